@@ -1,0 +1,1 @@
+//! quadd daemon library.

@@ -1,0 +1,2 @@
+//! `quadd` binary.
+fn main() {}

@@ -18,6 +18,11 @@
 //! * [`integrate`] — fixed-step RK4 and adaptive Dormand–Prince 5(4).
 //! * [`linearize`] — the hover linearization of eq. (24)–(26) (with J⁻¹) and eq. (27)'s rank test.
 
+#![cfg_attr(
+    test,
+    allow(clippy::float_cmp, reason = "tests assert exact values on purpose")
+)]
+
 pub mod environment;
 pub mod integrate;
 pub mod kinematics;
@@ -37,7 +42,9 @@ pub use state::State;
 pub enum DynamicsError {
     /// θ is at or beyond the Euler singularity |θ| ≥ π/2 − [`kinematics::SINGULARITY_MARGIN`],
     /// where L_ib of eq. (8) is undefined.
-    #[error("Euler singularity: |theta| = {theta} rad is within the margin of pi/2 (eq. 8 is undefined)")]
+    #[error(
+        "Euler singularity: |theta| = {theta} rad is within the margin of pi/2 (eq. 8 is undefined)"
+    )]
     EulerSingularity {
         /// The pitch angle θ [rad] that was rejected.
         theta: f64,

@@ -210,8 +210,10 @@ mod tests {
         assert_eq!(sat.high, [true; 4]);
         assert_eq!(sat.low, [false; 4]);
         assert!(out.iter().all(|&v| v == m.omega_sq_max()));
-        // A large roll moment at hover: rotor 1 high? No: hover Ω² + Mα/(2lb) on rotor 1.
-        let big = 0.5 * (m.omega_sq_max() - m.omega_sq_min()) * p.l * p.b * 2.0;
+        // A large roll moment at hover: rotor 1 gets Ω_h² + Mα/(2lb), rotor 3 Ω_h² − Mα/(2lb).
+        let hover_sq = p.hover_rotor_speed().powi(2);
+        let excess = (m.omega_sq_max() - hover_sq).max(hover_sq - m.omega_sq_min()) * 1.01;
+        let big = 2.0 * p.l * p.b * excess;
         let (_, sat) = m.omega_sq_clipped(p.hover_thrust(), &Vector3::new(big, 0.0, 0.0));
         assert_eq!(sat.high, [true, false, false, false]);
         assert_eq!(sat.low, [false, false, true, false]);

@@ -190,7 +190,10 @@ mod tests {
     #[test]
     fn defaults_are_table_1_and_valid() {
         let p = Params::default();
-        assert_eq!((p.m, p.l, p.jx, p.jy, p.jz), (0.8, 0.27, 0.0078, 0.0080, 0.034));
+        assert_eq!(
+            (p.m, p.l, p.jx, p.jy, p.jz),
+            (0.8, 0.27, 0.0078, 0.0080, 0.034)
+        );
         assert_eq!((p.b, p.d, p.g), (2.88e-7, 8.64e-9, 9.81));
         p.validate().unwrap();
         // Max thrust ≈ 2× hover, idle well below hover.
@@ -240,7 +243,9 @@ mod tests {
     fn unknown_and_mistyped_keys_are_errors() {
         let err = Params::from_toml_str("mass = 1.0").unwrap_err().to_string();
         assert!(err.contains("mass"), "{err}");
-        let err = Params::from_toml_str("m = \"heavy\"").unwrap_err().to_string();
+        let err = Params::from_toml_str("m = \"heavy\"")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains('m'), "{err}");
     }
 }

@@ -233,10 +233,11 @@ impl Imu {
         let gyro = state::body_rates(x)
             + self.gyro_bias
             + self.rng.gaussian3(c.gyro_noise_density / dt.sqrt());
-        let accel =
-            specific_force + self.accel_bias + self.rng.gaussian3(c.accel_noise_density / dt.sqrt());
-        let mag = rt * Vector3::from(c.mag_field_ned_gauss)
-            + self.rng.gaussian3(c.mag_noise_std_gauss);
+        let accel = specific_force
+            + self.accel_bias
+            + self.rng.gaussian3(c.accel_noise_density / dt.sqrt());
+        let mag =
+            rt * Vector3::from(c.mag_field_ned_gauss) + self.rng.gaussian3(c.mag_noise_std_gauss);
         ImuSample {
             t,
             gyro,
@@ -296,18 +297,24 @@ mod tests {
 
     #[test]
     fn rng_is_deterministic_and_seed_dependent() {
-        let a: Vec<u64> = (0..8).map({
-            let mut r = Rng::new(42);
-            move |_| r.next_u64()
-        }).collect();
-        let b: Vec<u64> = (0..8).map({
-            let mut r = Rng::new(42);
-            move |_| r.next_u64()
-        }).collect();
-        let c: Vec<u64> = (0..8).map({
-            let mut r = Rng::new(43);
-            move |_| r.next_u64()
-        }).collect();
+        let a: Vec<u64> = (0..8)
+            .map({
+                let mut r = Rng::new(42);
+                move |_| r.next_u64()
+            })
+            .collect();
+        let b: Vec<u64> = (0..8)
+            .map({
+                let mut r = Rng::new(42);
+                move |_| r.next_u64()
+            })
+            .collect();
+        let c: Vec<u64> = (0..8)
+            .map({
+                let mut r = Rng::new(43);
+                move |_| r.next_u64()
+            })
+            .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
     }

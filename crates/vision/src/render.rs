@@ -1,0 +1,574 @@
+//! Synthetic camera: renders the landing pad as the configured camera sees it from a vehicle
+//! pose, for putting the vision pipeline in the simulated loop.
+//!
+//! The pad is pre-rendered once as a texture (`aruco::draw_marker` on a white pad, one texel =
+//! [`RenderConfig::texture_resolution_m`]); each frame is one resampling of that texture through
+//! the ground-plane homography (`warp_perspective`, or `remap` with a per-pixel map when lens
+//! distortion is on), an optional Gaussian blur, then a single pass applying gain/offset and
+//! additive Gaussian pixel noise. Noise comes from a table drawn at construction from the seed
+//! (`quadd_dynamics::sensors::Rng`) and read at a per-frame random offset, so a renderer is
+//! deterministic per seed and frame sequence, and no frame allocates a large buffer.
+//!
+//! # Geometry
+//!
+//! A texel (u, v) (OpenCV pixel-centre convention) is the pad point north = n_max − (v + ½)·r,
+//! east = e_min + (u + ½)·r, which sits at `p = R_ned_pad (north, east, 0)` in NED. It images at
+//! `λ (x, y, 1)ᵀ = K R_cn (p − c)`, where (`R_nc`, `c`) is the camera pose from
+//! [`crate::camera::Extrinsics::camera_pose_ned`]. Marker sizes and positions are snapped to the
+//! texel grid (exact for the default layout at 1 mm). The horizon is not modelled: keep
+//! tilt + half the field of view below 90°.
+
+use nalgebra::{Matrix3, Vector3};
+use opencv::core::{self as cvcore, Mat, Rect, Scalar, Size};
+use opencv::prelude::*;
+use opencv::{aruco, imgproc};
+use serde::{Deserialize, Serialize};
+
+use quadd_dynamics::sensors::Rng;
+use quadd_dynamics::state::State;
+
+use crate::camera::{CameraConfig, Extrinsics, Intrinsics};
+use crate::error::{Result, VisionError};
+use crate::pad::PadConfig;
+
+/// Rendering options.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderConfig {
+    /// Standard deviation of additive Gaussian pixel noise [DN, 8-bit levels]; 0 = none.
+    pub noise_std_dn: f64,
+    /// Gaussian blur σ [px]; 0 = none (kernel 2⌈3σ⌉ + 1).
+    pub blur_sigma_px: f64,
+    /// Exposure × analogue gain, multiplies scene radiance (1 = nominal).
+    pub gain: f64,
+    /// Black level added after the gain [DN].
+    pub offset_dn: f64,
+    /// Apply the intrinsics' lens distortion (ignored if all coefficients are 0).
+    pub apply_distortion: bool,
+    /// Grey level of the ground around the pad [DN].
+    pub ground_dn: f64,
+    /// Grey level of the white pad surface and marker cells [DN].
+    pub white_dn: f64,
+    /// Grey level of black marker cells [DN].
+    pub black_dn: f64,
+    /// Texel size of the pre-rendered pad [m].
+    pub texture_resolution_m: f64,
+    /// White quiet zone around the outermost markers [m].
+    pub pad_margin_m: f64,
+}
+
+impl Default for RenderConfig {
+    fn default() -> Self {
+        Self {
+            noise_std_dn: 2.0,
+            blur_sigma_px: 0.0,
+            gain: 1.0,
+            offset_dn: 0.0,
+            apply_distortion: true,
+            ground_dn: 110.0,
+            white_dn: 225.0,
+            black_dn: 25.0,
+            texture_resolution_m: 0.001,
+            pad_margin_m: 0.06,
+        }
+    }
+}
+
+impl RenderConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: &str| Err(VisionError::InvalidConfig(format!("render: {what}")));
+        let all = [
+            self.noise_std_dn,
+            self.blur_sigma_px,
+            self.gain,
+            self.offset_dn,
+            self.ground_dn,
+            self.white_dn,
+            self.black_dn,
+            self.texture_resolution_m,
+            self.pad_margin_m,
+        ];
+        if all.iter().any(|v| !v.is_finite()) {
+            return bad("all values must be finite");
+        }
+        if self.noise_std_dn < 0.0 || self.noise_std_dn > 100.0 {
+            return bad("noise_std_dn must be in [0, 100]");
+        }
+        if self.blur_sigma_px < 0.0 || self.blur_sigma_px > 20.0 {
+            return bad("blur_sigma_px must be in [0, 20]");
+        }
+        if self.gain < 0.0 {
+            return bad("gain must be non-negative");
+        }
+        if self.texture_resolution_m <= 0.0 {
+            return bad("texture_resolution_m must be positive");
+        }
+        if self.pad_margin_m < 0.0 {
+            return bad("pad_margin_m must be non-negative");
+        }
+        for v in [self.ground_dn, self.white_dn, self.black_dn] {
+            if !(0.0..=255.0).contains(&v) {
+                return bad("grey levels must be in [0, 255]");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The synthetic camera. Build once, then call [`SyntheticCamera::render`] per frame.
+pub struct SyntheticCamera {
+    intr: Intrinsics,
+    extr: Extrinsics,
+    pad: PadConfig,
+    cfg: RenderConfig,
+    texture: Mat,
+    /// Texel (u, v, 1) → pad (north, east, 1).
+    tex_to_pad: Matrix3<f64>,
+    /// Normalized undistorted coordinates of every output pixel (distortion mode), row-major.
+    undist_norm: Vec<[f32; 2]>,
+    map_x: Mat,
+    map_y: Mat,
+    warped: Mat,
+    blurred: Mat,
+    out: Mat,
+    noise: Vec<i16>,
+    rng: Rng,
+    frames: u64,
+}
+
+/// Fixed-point scale of the noise table and gain LUT (1/16 DN).
+const FP: i32 = 16;
+
+impl SyntheticCamera {
+    /// A renderer for `camera` looking at `pad`, with `render` options and noise `seed`.
+    pub fn new(
+        camera: &CameraConfig,
+        pad: &PadConfig,
+        render: RenderConfig,
+        seed: u64,
+    ) -> Result<Self> {
+        camera.validate()?;
+        pad.validate()?;
+        render.validate()?;
+        let intr = camera.intrinsics;
+        let (texture, tex_to_pad) = build_texture(pad, &render)?;
+        let (w, h) = (intr.width, intr.height);
+        let use_dist = render.apply_distortion && intr.has_distortion();
+        let mut undist_norm = Vec::new();
+        if use_dist {
+            undist_norm.reserve((w * h) as usize);
+            for v in 0..h {
+                for u in 0..w {
+                    let n =
+                        intr.undistort_pixel(nalgebra::Vector2::new(f64::from(u), f64::from(v)));
+                    undist_norm.push([n.x as f32, n.y as f32]);
+                }
+            }
+        }
+        let zeros = |t: i32| Mat::new_rows_cols_with_default(h, w, t, Scalar::all(0.0));
+        let mut rng = Rng::stream(seed, 0xCA3E);
+        // Twice the frame plus a little: each frame reads a contiguous window at a random offset.
+        let npx = (w * h) as usize;
+        let noise = if render.noise_std_dn > 0.0 {
+            let len = 2 * npx + 4096;
+            let s = render.noise_std_dn * f64::from(FP);
+            (0..len)
+                .map(|_| (rng.gaussian() * s).round().clamp(-30000.0, 30000.0) as i16)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            intr,
+            extr: camera.extrinsics(),
+            pad: pad.clone(),
+            cfg: render,
+            texture,
+            tex_to_pad,
+            undist_norm,
+            map_x: if use_dist {
+                zeros(cvcore::CV_32FC1)?
+            } else {
+                Mat::default()
+            },
+            map_y: if use_dist {
+                zeros(cvcore::CV_32FC1)?
+            } else {
+                Mat::default()
+            },
+            warped: zeros(cvcore::CV_8UC1)?,
+            blurred: zeros(cvcore::CV_8UC1)?,
+            out: zeros(cvcore::CV_8UC1)?,
+            noise,
+            rng,
+            frames: 0,
+        })
+    }
+
+    /// The pre-rendered pad texture (8-bit gray, rows = pad south-to-north reversed, i.e. the
+    /// top row is the pad's northern edge).
+    pub fn texture(&self) -> &Mat {
+        &self.texture
+    }
+
+    /// The intrinsics used.
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intr
+    }
+
+    /// The pad rendered.
+    pub fn pad(&self) -> &PadConfig {
+        &self.pad
+    }
+
+    /// Frames rendered so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// The homography from texel coordinates to ideal (undistorted) image pixels for vehicle
+    /// state `x`, or `None` if the camera is at or below the ground plane.
+    pub fn homography(&self, x: &State) -> Option<Matrix3<f64>> {
+        self.tex_to_normalized(x).map(|h| self.intr.k() * h)
+    }
+
+    fn tex_to_normalized(&self, x: &State) -> Option<Matrix3<f64>> {
+        let (r_nc, c) = self.extr.camera_pose_ned(x);
+        if !(c.z < -1e-3) || !c.iter().all(|v| v.is_finite()) || !r_nc.iter().all(|v| v.is_finite())
+        {
+            return None;
+        }
+        let r_cn = r_nc.transpose();
+        let r_np = self.pad.r_ned_pad();
+        let mut m = Matrix3::zeros();
+        m.set_column(0, &(r_cn * r_np.column(0)));
+        m.set_column(1, &(r_cn * r_np.column(1)));
+        m.set_column(2, &(-(r_cn * c)));
+        Some(m * self.tex_to_pad)
+    }
+
+    /// Renders the frame seen from vehicle state `x` (pinned order, NED/FRD) into the internal
+    /// buffer and returns it (8-bit gray, intrinsics' size). Errors if the camera is not above
+    /// the ground or the pose is not finite.
+    pub fn render(&mut self, x: &State) -> Result<&Mat> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(VisionError::NonFinite("render: vehicle state"));
+        }
+        let h_norm = self.tex_to_normalized(x).ok_or_else(|| {
+            VisionError::InvalidConfig("render: the camera must be above the ground (z < 0)".into())
+        })?;
+        let size = Size::new(self.intr.width, self.intr.height);
+        let border = Scalar::all(self.cfg.ground_dn);
+        if self.undist_norm.is_empty() {
+            // Ideal image → texel: inverse of K·H.
+            let h_img = self.intr.k() * h_norm;
+            let inv = h_img
+                .try_inverse()
+                .ok_or_else(|| VisionError::InvalidConfig("render: degenerate view".into()))?;
+            let m = Mat::from_slice_2d(&[
+                [inv[(0, 0)], inv[(0, 1)], inv[(0, 2)]],
+                [inv[(1, 0)], inv[(1, 1)], inv[(1, 2)]],
+                [inv[(2, 0)], inv[(2, 1)], inv[(2, 2)]],
+            ])?;
+            imgproc::warp_perspective(
+                &self.texture,
+                &mut self.warped,
+                &m,
+                size,
+                imgproc::INTER_LINEAR | imgproc::WARP_INVERSE_MAP,
+                cvcore::BORDER_CONSTANT,
+                border,
+            )?;
+        } else {
+            let inv = h_norm
+                .try_inverse()
+                .ok_or_else(|| VisionError::InvalidConfig("render: degenerate view".into()))?;
+            let g = inv.map(|v| v as f32);
+            let mx = self.map_x.data_typed_mut::<f32>()?;
+            let my = self.map_y.data_typed_mut::<f32>()?;
+            for ((n, ox), oy) in self
+                .undist_norm
+                .iter()
+                .zip(mx.iter_mut())
+                .zip(my.iter_mut())
+            {
+                let (a, b) = (n[0], n[1]);
+                let w = g[(2, 0)] * a + g[(2, 1)] * b + g[(2, 2)];
+                if w > 1e-9 {
+                    let iw = 1.0 / w;
+                    *ox = (g[(0, 0)] * a + g[(0, 1)] * b + g[(0, 2)]) * iw;
+                    *oy = (g[(1, 0)] * a + g[(1, 1)] * b + g[(1, 2)]) * iw;
+                } else {
+                    // Beyond the horizon: outside the texture → ground colour.
+                    *ox = -1e6;
+                    *oy = -1e6;
+                }
+            }
+            imgproc::remap(
+                &self.texture,
+                &mut self.warped,
+                &self.map_x,
+                &self.map_y,
+                imgproc::INTER_LINEAR,
+                cvcore::BORDER_CONSTANT,
+                border,
+            )?;
+        }
+        let src: &Mat = if self.cfg.blur_sigma_px > 0.0 {
+            let k = 2 * (3.0 * self.cfg.blur_sigma_px).ceil() as i32 + 1;
+            imgproc::gaussian_blur(
+                &self.warped,
+                &mut self.blurred,
+                Size::new(k, k),
+                self.cfg.blur_sigma_px,
+                self.cfg.blur_sigma_px,
+                cvcore::BORDER_REPLICATE,
+            )?;
+            &self.blurred
+        } else {
+            &self.warped
+        };
+        // Gain and offset as a LUT in 1/16 DN, then noise, rounding and saturation in one pass.
+        let mut lut = [0i32; 256];
+        for (i, l) in lut.iter_mut().enumerate() {
+            *l = ((self.cfg.gain * i as f64 + self.cfg.offset_dn) * f64::from(FP))
+                .round()
+                .clamp(-1e6, 1e6) as i32;
+        }
+        let input = src.data_bytes()?;
+        let out = self.out.data_bytes_mut()?;
+        if self.noise.is_empty() {
+            for (o, &i) in out.iter_mut().zip(input) {
+                *o = ((lut[usize::from(i)] + FP / 2) / FP).clamp(0, 255) as u8;
+            }
+        } else {
+            let span = self.noise.len() - input.len();
+            let off = (self.rng.next_u64() % span as u64) as usize;
+            let noise = &self.noise[off..off + input.len()];
+            for ((o, &i), &n) in out.iter_mut().zip(input).zip(noise) {
+                let v = lut[usize::from(i)] + i32::from(n) + FP / 2;
+                *o = (v.div_euclid(FP)).clamp(0, 255) as u8;
+            }
+        }
+        self.frames += 1;
+        Ok(&self.out)
+    }
+
+    /// Where the centre of pad marker `id` images for state `x` (distorted pixel coordinates),
+    /// or `None` if the id is not on the pad or the point is behind the camera.
+    pub fn project_marker_center(&self, x: &State, id: i32) -> Option<nalgebra::Vector2<f64>> {
+        let m = self.pad.marker(id)?;
+        let (r_nc, c) = self.extr.camera_pose_ned(x);
+        let p_cam = r_nc.transpose() * (self.pad.marker_center_ned(m) - c);
+        self.intr.project(&p_cam)
+    }
+}
+
+/// Draws the pad texture and returns it with the texel → pad (north, east) map.
+fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<(Mat, Matrix3<f64>)> {
+    let r = cfg.texture_resolution_m;
+    let m = cfg.pad_margin_m;
+    let (mut n_min, mut n_max, mut e_min, mut e_max) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for mk in &pad.markers {
+        let h = 0.5 * mk.size_m;
+        n_min = n_min.min(mk.center_north_m - h - m);
+        n_max = n_max.max(mk.center_north_m + h + m);
+        e_min = e_min.min(mk.center_east_m - h - m);
+        e_max = e_max.max(mk.center_east_m + h + m);
+    }
+    // Snap the extents to the texel grid.
+    n_max = (n_max / r).ceil() * r;
+    e_min = (e_min / r).floor() * r;
+    let cols = ((e_max - e_min) / r).ceil() as i32;
+    let rows = ((n_max - n_min) / r).ceil() as i32;
+    if cols <= 0 || rows <= 0 || i64::from(cols) * i64::from(rows) > 64_000_000 {
+        return Err(VisionError::InvalidConfig(format!(
+            "render: pad texture of {cols}x{rows} texels (reduce the pad or coarsen texture_resolution_m)"
+        )));
+    }
+    let dict = pad.dictionary()?;
+    let mut tex = Mat::new_rows_cols_with_default(rows, cols, cvcore::CV_8UC1, Scalar::all(255.0))?;
+    for mk in &pad.markers {
+        let side = (mk.size_m / r).round() as i32;
+        let min_side = dict.marker_size() + 2;
+        if side < min_side {
+            return Err(VisionError::InvalidConfig(format!(
+                "render: marker {} is {side} texels wide, needs at least {min_side}",
+                mk.id
+            )));
+        }
+        let col0 = ((mk.center_east_m - 0.5 * mk.size_m - e_min) / r).round() as i32;
+        let row0 = ((n_max - (mk.center_north_m + 0.5 * mk.size_m)) / r).round() as i32;
+        let mut img = Mat::default();
+        aruco::draw_marker(&dict, mk.id, side, &mut img, 1)?;
+        let mut dst = Mat::roi_mut(&mut tex, Rect::new(col0, row0, side, side))?;
+        img.copy_to(&mut dst)?;
+    }
+    // Map 0 → black_dn, 255 → white_dn.
+    let mut scaled = Mat::default();
+    tex.convert_to(
+        &mut scaled,
+        cvcore::CV_8U,
+        (cfg.white_dn - cfg.black_dn) / 255.0,
+        cfg.black_dn,
+    )?;
+    let tex_to_pad = Matrix3::new(
+        0.0,
+        -r,
+        n_max - 0.5 * r,
+        r,
+        0.0,
+        e_min + 0.5 * r,
+        0.0,
+        0.0,
+        1.0,
+    );
+    Ok((scaled, tex_to_pad))
+}
+
+/// The vehicle state (pinned order) that puts the camera's optical centre at `camera_ned` [m]
+/// with Euler angles `euler` [rad] — a helper for tests and scenario set-up.
+pub fn state_for_camera_at(
+    extr: &Extrinsics,
+    camera_ned: Vector3<f64>,
+    euler: Vector3<f64>,
+) -> State {
+    let r_nb = quadd_dynamics::kinematics::rotation_matrix(euler.x, euler.y, euler.z);
+    let p = camera_ned - r_nb * extr.offset_body_m;
+    let mut x = State::zeros();
+    x.fixed_rows_mut::<3>(quadd_dynamics::state::X)
+        .copy_from(&p);
+    x.fixed_rows_mut::<3>(quadd_dynamics::state::PHI)
+        .copy_from(&euler);
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quadd_dynamics::state;
+
+    fn hover(z: f64) -> State {
+        let mut x = State::zeros();
+        x[state::Z] = z;
+        x
+    }
+
+    #[test]
+    fn rendering_is_deterministic_per_seed() {
+        let cam = CameraConfig::default();
+        let pad = PadConfig::default();
+        let mut a = SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 5).expect("a");
+        let mut b = SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 5).expect("b");
+        let mut c = SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 6).expect("c");
+        let x = hover(-1.5);
+        for _ in 0..3 {
+            let fa = a
+                .render(&x)
+                .expect("render")
+                .data_bytes()
+                .expect("bytes")
+                .to_vec();
+            let fb = b
+                .render(&x)
+                .expect("render")
+                .data_bytes()
+                .expect("bytes")
+                .to_vec();
+            let fc = c
+                .render(&x)
+                .expect("render")
+                .data_bytes()
+                .expect("bytes")
+                .to_vec();
+            assert_eq!(fa, fb);
+            assert_ne!(fa, fc);
+        }
+    }
+
+    #[test]
+    fn marker_centre_lands_where_projected() {
+        // Noise-free render: the small marker (id 1, at the origin) is a dark-bordered square
+        // whose centroid of dark pixels must sit at the projected centre.
+        let cam = CameraConfig::default();
+        let pad = PadConfig::single(1, 0.2);
+        let cfg = RenderConfig {
+            noise_std_dn: 0.0,
+            ..RenderConfig::default()
+        };
+        let mut r = SyntheticCamera::new(&cam, &pad, cfg, 1).expect("renderer");
+        let mut x = hover(-1.0);
+        x[state::X] = 0.1; // vehicle 10 cm north of the pad: pad appears below image centre.
+        let uv = r.project_marker_center(&x, 1).expect("visible");
+        assert!(uv.y > cam.intrinsics.cy + 40.0, "{uv}");
+        let img = r.render(&x).expect("render");
+        // The camera sits 5 cm below the body origin, 0.95 m above the pad: the 0.2 m marker
+        // spans 0.2 · 525 / 0.95 ≈ 110.5 px; its dark border ring is symmetric, so the bounding
+        // box of dark pixels is centred on the marker centre.
+        let (mut umin, mut umax, mut vmin, mut vmax) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+        for v in 0..img.rows() {
+            for u in 0..img.cols() {
+                if *img.at_2d::<u8>(v, u).expect("px") < 60 {
+                    umin = umin.min(u);
+                    umax = umax.max(u);
+                    vmin = vmin.min(v);
+                    vmax = vmax.max(v);
+                }
+            }
+        }
+        let cu = 0.5 * f64::from(umin + umax);
+        let cv = 0.5 * f64::from(vmin + vmax);
+        assert!(
+            (cu - uv.x).abs() < 1.0 && (cv - uv.y).abs() < 1.0,
+            "{cu},{cv} vs {uv}"
+        );
+        let width = f64::from(umax - umin + 1);
+        assert!((width - 0.2 * 525.0 / 0.95).abs() < 1.5, "width {width}");
+    }
+
+    #[test]
+    fn noise_has_the_configured_std() {
+        let cam = CameraConfig::default();
+        let pad = PadConfig::default();
+        let cfg = RenderConfig {
+            noise_std_dn: 4.0,
+            ..RenderConfig::default()
+        };
+        let mut r = SyntheticCamera::new(&cam, &pad, cfg, 2).expect("renderer");
+        // High up and far off the pad: the frame is uniform ground.
+        let mut x = hover(-2.0);
+        x[state::X] = 50.0;
+        let img = r.render(&x).expect("render");
+        let px = img.data_bytes().expect("bytes");
+        let n = px.len() as f64;
+        let mean = px.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+        let var = px
+            .iter()
+            .map(|&p| (f64::from(p) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!((mean - 110.0).abs() < 0.1, "mean {mean}");
+        // Rounding to integers adds 1/12 DN² of variance.
+        assert!(
+            (var.sqrt() - (16.0f64 + 1.0 / 12.0).sqrt()).abs() < 0.1,
+            "std {}",
+            var.sqrt()
+        );
+    }
+
+    #[test]
+    fn below_ground_and_nan_poses_are_errors() {
+        let mut r = SyntheticCamera::new(
+            &CameraConfig::default(),
+            &PadConfig::default(),
+            RenderConfig::default(),
+            1,
+        )
+        .expect("renderer");
+        assert!(r.render(&hover(0.5)).is_err());
+        let mut x = hover(-1.0);
+        x[state::PHI] = f64::NAN;
+        assert!(matches!(r.render(&x), Err(VisionError::NonFinite(_))));
+    }
+}

@@ -1,1 +1,99 @@
-//! Python bindings.
+//! Python bindings of the quadd simulator and controllers: the private module `quadrs._quadrs`.
+//!
+//! The pure-Python package `quadrs` (in `py/python/quadrs`) re-exports everything here and adds
+//! helpers. Every function checks shapes and finiteness and raises a `quadrs.QuadrsError`
+//! subclass (a `ValueError`) with a message that says what was expected; no Rust panic reaches
+//! Python (pyo3 turns any into `PanicException`, and the crates below do not panic on finite
+//! input).
+
+#![allow(
+    clippy::needless_pass_by_value,
+    reason = "pyo3 extracts arguments by value (PyRef, Bound) at the FFI boundary"
+)]
+
+mod arrays;
+mod errors;
+mod params;
+mod simulator;
+
+use numpy::{PyArray1, PyArray2};
+use pyo3::prelude::*;
+
+use crate::arrays::{matrix, scalar, to_py1, to_py2, vector};
+use crate::errors::{SolverError, dynamics_err};
+use crate::params::{PyParams, params_or_default};
+
+/// eq. (13): the state derivative for thrust `u` [N] and body moments `moments` [N m].
+#[pyfunction]
+#[pyo3(signature = (state, u, moments, params=None))]
+fn deriv<'py>(
+    py: Python<'py>,
+    state: &Bound<'py, PyAny>,
+    u: &Bound<'py, PyAny>,
+    moments: &Bound<'py, PyAny>,
+    params: Option<PyRef<'py, PyParams>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let p = params_or_default(params.as_deref())?;
+    let x = vector::<12>(state, "state")?;
+    let u = scalar(u, "u")?;
+    let m = vector::<3>(moments, "moments")?;
+    let d = quadd_dynamics::model::deriv(&p, &x, u, &m).map_err(dynamics_err)?;
+    Ok(to_py1(py, d.as_slice()))
+}
+
+/// Two numpy matrices.
+type MatrixPair<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
+/// (A, B) of eq. (24)-(26) about hover, with the J⁻¹ eq. (26) omits; input μ = [u1, Mα, Mβ, Mγ].
+#[pyfunction]
+#[pyo3(signature = (params=None))]
+fn linearize<'py>(
+    py: Python<'py>,
+    params: Option<PyRef<'py, PyParams>>,
+) -> PyResult<MatrixPair<'py>> {
+    let p = params_or_default(params.as_deref())?;
+    let (a, b) = quadd_dynamics::linearize::hover_linearization(&p);
+    let a = nalgebra::DMatrix::from_column_slice(12, 12, a.as_slice());
+    let b = nalgebra::DMatrix::from_column_slice(12, 4, b.as_slice());
+    Ok((to_py2(py, &a), to_py2(py, &b)))
+}
+
+/// Continuous-time LQR gain K (m, n) for ẋ = Ax + Bu minimizing ∫ xᵀQx + uᵀRu; u = −Kx.
+#[pyfunction]
+fn lqr<'py>(
+    py: Python<'py>,
+    a: &Bound<'py, PyAny>,
+    b: &Bound<'py, PyAny>,
+    q: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let a = matrix(a, "A", (None, None))?;
+    let n = a.nrows();
+    if a.ncols() != n {
+        return Err(errors::ShapeError::new_err(format!(
+            "A must be square, got ({n}, {})",
+            a.ncols()
+        )));
+    }
+    let b = matrix(b, "B", (Some(n), None))?;
+    let m = b.ncols();
+    let q = matrix(q, "Q", (Some(n), Some(n)))?;
+    let r = matrix(r, "R", (Some(m), Some(m)))?;
+    let sol = py
+        .detach(|| quadd_controller::lqr::care(&a, &b, &q, &r))
+        .map_err(|e| SolverError::new_err(e.to_string()))?;
+    Ok(to_py2(py, &sol.k))
+}
+
+/// The native module.
+#[pymodule]
+fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
+    m.add_class::<PyParams>()?;
+    m.add_class::<simulator::Simulator>()?;
+    m.add_function(wrap_pyfunction!(deriv, m)?)?;
+    m.add_function(wrap_pyfunction!(linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(lqr, m)?)?;
+    m.add("STATE_NAMES", quadd_dynamics::state::NAMES.to_vec())?;
+    Ok(())
+}

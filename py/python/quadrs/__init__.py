@@ -1,0 +1,41 @@
+"""quadrs: the quadd quadrotor simulator and controllers for analysis with numpy.
+
+Implements Zohar, Ailon & Guterman, "A simple controller for the nonlinear model of quadrotor
+helicopters and its application to vision-based landing". Units are SI, the inertial frame is NED
+(z down), the body frame FRD, and states use the pinned order
+``[x, y, z, vx, vy, vz, phi, theta, psi, p, q, r]`` (``quadrs.STATE_NAMES``).
+
+Errors derive from :class:`QuadrsError`, a :class:`ValueError`.
+"""
+
+from __future__ import annotations
+
+from ._quadrs import (
+    STATE_NAMES,
+    NonFiniteError,
+    ParameterError,
+    Params,
+    QuadrsError,
+    ShapeError,
+    Simulator,
+    SingularityError,
+    SolverError,
+    deriv,
+    linearize,
+    lqr,
+)
+
+__all__ = [
+    "STATE_NAMES",
+    "NonFiniteError",
+    "ParameterError",
+    "Params",
+    "QuadrsError",
+    "ShapeError",
+    "Simulator",
+    "SingularityError",
+    "SolverError",
+    "deriv",
+    "linearize",
+    "lqr",
+]

@@ -125,12 +125,18 @@ fn solve_vec(
 pub fn eigenvalues(a: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, ControllerError> {
     square_dim(a, "eigenvalues")?;
     finite(a, "eigenvalue input")?;
-    let schur =
-        Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ControllerError::NoConvergence {
-            what: "real Schur decomposition",
-            iterations: 100_000,
-        })?;
-    Ok(schur.complex_eigenvalues().iter().copied().collect())
+    // nalgebra's QR iteration deflates on |subdiagonal| ≤ eps·(|diagonal neighbours|); with
+    // eps = machine epsilon it can stall on badly scaled matrices, so relax it step by step
+    // (the eigenvalue error stays of the order of eps·‖A‖).
+    for eps in [f64::EPSILON, 1e-14, 1e-13, 1e-12] {
+        if let Some(schur) = Schur::try_new(a.clone(), eps, 20_000) {
+            return Ok(schur.complex_eigenvalues().iter().copied().collect());
+        }
+    }
+    Err(ControllerError::NoConvergence {
+        what: "real Schur decomposition",
+        iterations: 80_000,
+    })
 }
 
 /// max Re λ(A): negative iff A is Hurwitz.

@@ -1,0 +1,193 @@
+//! The full controller: supervisor + the active law + bumpless blend + allocation, as one pure
+//! core with explicit state (PX4 style). No I/O, no clock (time is an argument), no allocation.
+
+use nalgebra::{Vector3, Vector4};
+use quadd_dynamics::Params;
+use quadd_dynamics::state::State;
+
+use crate::ControllerError;
+use crate::allocation::{Allocation, Allocator};
+use crate::altitude::AltitudeLaw;
+use crate::attitude::AttitudeLaw;
+use crate::mode2::LinearFeedback;
+use crate::supervisor::{Mode, Supervisor, SupervisorConfig, Transition, pack};
+
+/// The regulation target: position ζ_d and yaw ψ_d (ξ_d = [0, 0, ψ_d], velocities and rates 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoint {
+    /// Desired position [x_d, y_d, z_d], NED [m] (z_d = −h). Mode 1 uses z_d only.
+    pub position_ned_m: Vector3<f64>,
+    /// Desired yaw ψ_d [rad].
+    pub yaw_rad: f64,
+}
+
+impl Setpoint {
+    /// Hold position (x, y, z) NED [m] with yaw 0.
+    pub fn at(x: f64, y: f64, z: f64) -> Self {
+        Self {
+            position_ned_m: Vector3::new(x, y, z),
+            yaw_rad: 0.0,
+        }
+    }
+}
+
+/// Total thrust u [N] (along −z_b) and body moments M_b [N·m] (FRD).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wrench {
+    /// Total thrust u [N].
+    pub u: f64,
+    /// Body moments [Mα, Mβ, Mγ] [N·m].
+    pub moments: Vector3<f64>,
+}
+
+/// The output of one [`Controller::step`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Sample time [s].
+    pub t: f64,
+    /// Mode in force for this command.
+    pub mode: Mode,
+    /// The law's wrench (before allocation).
+    pub wrench: Wrench,
+    /// Rotor speeds and the wrench they really produce (rotor limits applied).
+    pub allocation: Allocation,
+    /// Set when the mode changed at this sample.
+    pub transition: Option<Transition>,
+}
+
+/// Everything that defines a controller (see [`crate::profile`] for the paper and flight sets).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    /// Mode 1 torque law (eq. 15).
+    pub attitude: AttitudeLaw,
+    /// Mode 1 thrust law (eq. 19).
+    pub altitude: AltitudeLaw,
+    /// Mode 2 linear feedback (eq. 24–26).
+    pub mode2: LinearFeedback,
+    /// Mode switching.
+    pub supervisor: SupervisorConfig,
+}
+
+/// The two-mode controller of §4 with allocation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    attitude: AttitudeLaw,
+    altitude: AltitudeLaw,
+    mode2: LinearFeedback,
+    supervisor: Supervisor,
+    allocator: Allocator,
+}
+
+impl Controller {
+    /// A controller in mode 1 for the vehicle `params` (used for the allocator).
+    pub fn new(config: &ControllerConfig, params: &Params) -> Result<Self, ControllerError> {
+        Ok(Self {
+            attitude: config.attitude,
+            altitude: config.altitude,
+            mode2: config.mode2,
+            supervisor: Supervisor::new(config.supervisor)?,
+            allocator: Allocator::new(params),
+        })
+    }
+
+    /// The active mode.
+    pub fn mode(&self) -> Mode {
+        self.supervisor.mode()
+    }
+
+    /// The supervisor (mode, last transition).
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// Mutable access to the supervisor (e.g. to force a mode).
+    pub fn supervisor_mut(&mut self) -> &mut Supervisor {
+        &mut self.supervisor
+    }
+
+    /// The allocator.
+    pub fn allocator(&self) -> &Allocator {
+        &self.allocator
+    }
+
+    /// The command [u, Mα, Mβ, Mγ] of `mode`'s law alone at state `x` (no blend).
+    #[inline]
+    pub fn law(
+        &self,
+        mode: Mode,
+        x: &State,
+        setpoint: &Setpoint,
+    ) -> Result<Vector4<f64>, ControllerError> {
+        match mode {
+            Mode::AttitudeAltitude => {
+                let m = self
+                    .attitude
+                    .update(x, &Vector3::new(0.0, 0.0, setpoint.yaw_rad))?;
+                let u = self.altitude.update(x, setpoint.position_ned_m.z)?;
+                Ok(pack(u, &m))
+            }
+            Mode::LinearPosition => {
+                let (u, m) = self
+                    .mode2
+                    .update(x, &setpoint.position_ned_m, setpoint.yaw_rad)?;
+                Ok(pack(u, &m))
+            }
+        }
+    }
+
+    /// The wrench of the active mode plus the bumpless offset at time `t` — a pure function of
+    /// (t, x) between supervisor updates, so it can be evaluated inside an integrator.
+    #[inline]
+    pub fn wrench(
+        &self,
+        t: f64,
+        x: &State,
+        setpoint: &Setpoint,
+    ) -> Result<Wrench, ControllerError> {
+        let c = self.law(self.supervisor.mode(), x, setpoint)? + self.supervisor.offset_at(t);
+        Ok(Wrench {
+            u: c[0].max(self.altitude.guards().thrust_min_n),
+            moments: Vector3::new(c[1], c[2], c[3]),
+        })
+    }
+
+    /// Runs the supervisor at sample time `t`; on a switch, starts the bumpless blend so that
+    /// the command at `t` is unchanged (see [`crate::supervisor`] for the bound).
+    pub fn update_mode(
+        &mut self,
+        t: f64,
+        x: &State,
+        setpoint: &Setpoint,
+    ) -> Result<Option<Transition>, ControllerError> {
+        let before = self.supervisor;
+        let tr = self
+            .supervisor
+            .update(t, x, setpoint.position_ned_m.z, setpoint.yaw_rad);
+        if let Some(tr) = tr {
+            let old = self.law(tr.from, x, setpoint)? + before.offset_at(t);
+            let new = self.law(tr.to, x, setpoint)?;
+            self.supervisor.start_blend(t, old - new);
+        }
+        Ok(tr)
+    }
+
+    /// One full control step at sample time `t`: supervisor, law, blend, allocation.
+    #[inline]
+    pub fn step(
+        &mut self,
+        t: f64,
+        x: &State,
+        setpoint: &Setpoint,
+    ) -> Result<Command, ControllerError> {
+        let transition = self.update_mode(t, x, setpoint)?;
+        let wrench = self.wrench(t, x, setpoint)?;
+        let allocation = self.allocator.allocate(wrench.u, &wrench.moments)?;
+        Ok(Command {
+            t,
+            mode: self.supervisor.mode(),
+            wrench,
+            allocation,
+            transition,
+        })
+    }
+}

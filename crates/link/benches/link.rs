@@ -1,0 +1,2 @@
+//! Benchmarks of the link (filled below).
+fn main() {}

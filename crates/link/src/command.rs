@@ -1,0 +1,414 @@
+//! Commands to the vehicle: setpoints of the selected [`CommandProfile`] and COMMAND_LONG
+//! vehicle commands (arm, disarm, mode), with the normalization of (u, M) to the autopilot's
+//! ranges as configuration.
+
+use nalgebra::Vector3;
+use quadd_dynamics::Params;
+use serde::{Deserialize, Serialize};
+
+use crate::MavMessage;
+use crate::dialect::{
+    AttitudeTargetTypemask, COMMAND_LONG_DATA, LANDING_TARGET_DATA, LandingTargetType, MavBool,
+    MavCmd, MavFrame, SET_ACTUATOR_CONTROL_TARGET_DATA, SET_ATTITUDE_TARGET_DATA,
+};
+
+/// Which setpoint message quadd sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CommandProfile {
+    /// SET_ACTUATOR_CONTROL_TARGET, group 0: normalized roll, pitch, yaw moments and thrust.
+    /// quadd is the attitude controller (the paper's setting).
+    #[default]
+    Torque,
+    /// SET_ATTITUDE_TARGET: attitude quaternion and normalized thrust, for autopilots that keep
+    /// their own inner loop.
+    Attitude,
+    /// LANDING_TARGET: the marker position, for autopilots that land themselves.
+    LandingTarget,
+}
+
+/// Maps physical thrust and moments to the autopilot's normalized command ranges, linearly:
+/// `throttle = u / thrust_max_n` (clamped to [0, 1]) and `controls[i] = M_i / moment_max_nm[i]`
+/// (clamped to [−1, 1]). The vehicle side (the emulator) inverts the same map.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Normalization {
+    /// Total thrust u at throttle 1 [N].
+    pub thrust_max_n: f64,
+    /// Body moments [Mα, Mβ, Mγ] at control ±1 [N·m], body FRD.
+    pub moment_max_nm: [f64; 3],
+}
+
+impl Normalization {
+    /// The ranges a vehicle with `params` can produce: thrust 4bΩ_max², roll and pitch
+    /// l·b·(Ω_max² − Ω_min²), yaw 2d·(Ω_max² − Ω_min²) (eq. 12 with two rotors at each limit).
+    pub fn from_params(params: &Params) -> Self {
+        let span = params.rotor_speed_max_rad_s.powi(2) - params.rotor_speed_min_rad_s.powi(2);
+        let rp = params.l * params.b * span;
+        Self {
+            thrust_max_n: params.max_thrust(),
+            moment_max_nm: [rp, rp, 2.0 * params.d * span],
+        }
+    }
+
+    /// Checks that every range is finite and positive.
+    pub fn validate(&self) -> Result<(), &'static str> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !ok(self.thrust_max_n) {
+            return Err("normalization.thrust_max_n must be finite and > 0");
+        }
+        if !self.moment_max_nm.iter().all(|&v| ok(v)) {
+            return Err("normalization.moment_max_nm must be finite and > 0");
+        }
+        Ok(())
+    }
+
+    /// (u [N], M [N·m]) → (throttle in [0, 1], controls in [−1, 1]³, saturated?).
+    /// Non-finite inputs give zero thrust and moments.
+    pub fn normalize(&self, u_n: f64, moments_nm: &Vector3<f64>) -> Normalized {
+        let mut saturated = false;
+        let mut clamp = |v: f64, lo: f64, hi: f64| {
+            if !v.is_finite() {
+                saturated = true;
+                return 0.0;
+            }
+            if v < lo || v > hi {
+                saturated = true;
+            }
+            v.clamp(lo, hi)
+        };
+        let throttle = clamp(u_n / self.thrust_max_n, 0.0, 1.0);
+        let moments = [
+            clamp(moments_nm.x / self.moment_max_nm[0], -1.0, 1.0),
+            clamp(moments_nm.y / self.moment_max_nm[1], -1.0, 1.0),
+            clamp(moments_nm.z / self.moment_max_nm[2], -1.0, 1.0),
+        ];
+        Normalized {
+            throttle,
+            moments,
+            saturated,
+        }
+    }
+
+    /// Normalized (throttle, controls) → (u [N], M [N·m]), clamping to the ranges first and
+    /// mapping non-finite values to 0.
+    pub fn denormalize(&self, throttle: f64, controls: [f64; 3]) -> (f64, Vector3<f64>) {
+        let c = |v: f64, lo: f64, hi: f64| if v.is_finite() { v.clamp(lo, hi) } else { 0.0 };
+        (
+            c(throttle, 0.0, 1.0) * self.thrust_max_n,
+            Vector3::new(
+                c(controls[0], -1.0, 1.0) * self.moment_max_nm[0],
+                c(controls[1], -1.0, 1.0) * self.moment_max_nm[1],
+                c(controls[2], -1.0, 1.0) * self.moment_max_nm[2],
+            ),
+        )
+    }
+}
+
+/// A normalized wrench.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Normalized {
+    /// Throttle in [0, 1].
+    pub throttle: f64,
+    /// Roll, pitch, yaw controls in [−1, 1].
+    pub moments: [f64; 3],
+    /// Some input was outside the range (and was clamped) or not finite.
+    pub saturated: bool,
+}
+
+/// Frame of a LANDING_TARGET position.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LandingTargetFrame {
+    /// MAV_FRAME_BODY_FRD: target relative to the vehicle in body FRD (ArduPilot).
+    #[default]
+    BodyFrd,
+    /// MAV_FRAME_LOCAL_NED: target position in the local NED frame (PX4).
+    LocalNed,
+}
+
+/// One setpoint for the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setpoint {
+    /// Thrust and body moments ([`CommandProfile::Torque`]).
+    Torque {
+        /// Total thrust u [N] along −z_b.
+        u_n: f64,
+        /// Body moments M = [Mα, Mβ, Mγ] [N·m], body FRD.
+        moments_nm: Vector3<f64>,
+    },
+    /// Attitude and thrust ([`CommandProfile::Attitude`]).
+    Attitude {
+        /// Desired ξ = [φ, θ, ψ] [rad] (ZYX, NED → FRD).
+        euler_rad: Vector3<f64>,
+        /// Total thrust u [N].
+        u_n: f64,
+    },
+    /// Landing-target position ([`CommandProfile::LandingTarget`]).
+    LandingTarget {
+        /// Marker position [m] in `frame` (relative to the vehicle for BODY_FRD).
+        position_m: Vector3<f64>,
+        /// Coordinate frame of `position_m`.
+        frame: LandingTargetFrame,
+        /// Marker id (LANDING_TARGET.target_num).
+        target_num: u8,
+        /// Whether the position is valid (LANDING_TARGET.position_valid).
+        valid: bool,
+    },
+}
+
+impl Setpoint {
+    /// The profile this setpoint belongs to.
+    pub fn profile(&self) -> CommandProfile {
+        match self {
+            Self::Torque { .. } => CommandProfile::Torque,
+            Self::Attitude { .. } => CommandProfile::Attitude,
+            Self::LandingTarget { .. } => CommandProfile::LandingTarget,
+        }
+    }
+}
+
+/// Quaternion [w, x, y, z] of the ZYX Euler angles (NED → body FRD, Hamilton).
+pub fn quaternion_from_euler(euler: &Vector3<f64>) -> [f64; 4] {
+    let (sr, cr) = (0.5 * euler.x).sin_cos();
+    let (sp, cp) = (0.5 * euler.y).sin_cos();
+    let (sy, cy) = (0.5 * euler.z).sin_cos();
+    [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+}
+
+/// ZYX Euler angles [rad] of a quaternion [w, x, y, z]; pitch clamped to [−π/2, π/2].
+pub fn euler_from_quaternion(q: [f64; 4]) -> Vector3<f64> {
+    let [w, x, y, z] = q;
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    Vector3::new(roll, pitch, yaw)
+}
+
+/// Encodes a setpoint addressed to (`target_system`, `target_component`); `time_s` [s] is the
+/// host time the setpoint is valid for (sent as µs / ms since the link's epoch).
+pub fn encode_setpoint(
+    setpoint: &Setpoint,
+    normalization: &Normalization,
+    target_system: u8,
+    target_component: u8,
+    time_s: f64,
+) -> MavMessage {
+    let time_usec = (time_s.max(0.0) * 1e6) as u64;
+    match *setpoint {
+        Setpoint::Torque { u_n, moments_nm } => {
+            let n = normalization.normalize(u_n, &moments_nm);
+            let mut controls = [0f32; 8];
+            controls[0] = n.moments[0] as f32;
+            controls[1] = n.moments[1] as f32;
+            controls[2] = n.moments[2] as f32;
+            controls[3] = n.throttle as f32;
+            MavMessage::SET_ACTUATOR_CONTROL_TARGET(SET_ACTUATOR_CONTROL_TARGET_DATA {
+                time_usec,
+                controls,
+                group_mlx: 0,
+                target_system,
+                target_component,
+            })
+        }
+        Setpoint::Attitude { euler_rad, u_n } => {
+            let n = normalization.normalize(u_n, &Vector3::zeros());
+            let q = if euler_rad.iter().all(|v| v.is_finite()) {
+                quaternion_from_euler(&euler_rad)
+            } else {
+                [1.0, 0.0, 0.0, 0.0]
+            };
+            MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+                time_boot_ms: (time_s.max(0.0) * 1e3) as u32,
+                q: q.map(|v| v as f32),
+                body_roll_rate: 0.0,
+                body_pitch_rate: 0.0,
+                body_yaw_rate: 0.0,
+                thrust: n.throttle as f32,
+                target_system,
+                target_component,
+                type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+                thrust_body: [0.0; 3],
+            })
+        }
+        Setpoint::LandingTarget {
+            position_m,
+            frame,
+            target_num,
+            valid,
+        } => {
+            let p = if position_m.iter().all(|v| v.is_finite()) {
+                position_m
+            } else {
+                Vector3::zeros()
+            };
+            let valid = valid && p == position_m;
+            // Angular offsets as seen by a downward camera aligned with the body axes:
+            // angle_x about the image x axis (body right), angle_y (body forward).
+            let (angle_x, angle_y) = if p.z.abs() > 1e-9 {
+                (p.y.atan2(p.z), p.x.atan2(p.z))
+            } else {
+                (0.0, 0.0)
+            };
+            MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
+                time_usec,
+                angle_x: angle_x as f32,
+                angle_y: angle_y as f32,
+                distance: p.norm() as f32,
+                size_x: 0.0,
+                size_y: 0.0,
+                target_num,
+                frame: match frame {
+                    LandingTargetFrame::BodyFrd => MavFrame::MAV_FRAME_BODY_FRD,
+                    LandingTargetFrame::LocalNed => MavFrame::MAV_FRAME_LOCAL_NED,
+                },
+                x: p.x as f32,
+                y: p.y as f32,
+                z: p.z as f32,
+                q: [1.0, 0.0, 0.0, 0.0],
+                mavtype: LandingTargetType::LANDING_TARGET_TYPE_VISION_FIDUCIAL,
+                position_valid: if valid {
+                    MavBool::MAV_BOOL_TRUE
+                } else {
+                    MavBool::MAV_BOOL_FALSE
+                },
+            })
+        }
+    }
+}
+
+/// A vehicle command sent as COMMAND_LONG and acknowledged with COMMAND_ACK.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum VehicleCommand {
+    /// MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1.
+    Arm,
+    /// MAV_CMD_COMPONENT_ARM_DISARM, param1 = 0.
+    Disarm,
+    /// MAV_CMD_COMPONENT_ARM_DISARM, param1 = 0, param2 = 21196 (disarm even in flight).
+    ForceDisarm,
+    /// MAV_CMD_DO_SET_MODE with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: param2 = `custom_mode`
+    /// (ArduCopter mode number; PX4 main mode), param3 = `custom_sub_mode` (PX4 sub mode).
+    SetMode {
+        /// Autopilot-specific main mode.
+        custom_mode: u32,
+        /// Autopilot-specific sub mode (0 if unused).
+        custom_sub_mode: u32,
+    },
+}
+
+impl VehicleCommand {
+    /// The MAV_CMD this command is sent as (ACKs are matched on it).
+    pub fn mav_cmd(&self) -> MavCmd {
+        match self {
+            Self::Arm | Self::Disarm | Self::ForceDisarm => MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            Self::SetMode { .. } => MavCmd::MAV_CMD_DO_SET_MODE,
+        }
+    }
+
+    /// The COMMAND_LONG for `target`, transmission number `confirmation` (0 = first).
+    pub fn to_command_long(
+        &self,
+        target_system: u8,
+        target_component: u8,
+        confirmation: u8,
+    ) -> COMMAND_LONG_DATA {
+        let (param1, param2, param3) = match *self {
+            Self::Arm => (1.0, 0.0, 0.0),
+            Self::Disarm => (0.0, 0.0, 0.0),
+            Self::ForceDisarm => (0.0, 21196.0, 0.0),
+            Self::SetMode {
+                custom_mode,
+                custom_sub_mode,
+            } => (1.0, custom_mode as f32, custom_sub_mode as f32),
+        };
+        COMMAND_LONG_DATA {
+            param1,
+            param2,
+            param3,
+            param4: 0.0,
+            param5: 0.0,
+            param6: 0.0,
+            param7: 0.0,
+            command: self.mav_cmd(),
+            target_system,
+            target_component,
+            confirmation,
+        }
+    }
+
+    /// Parses a received COMMAND_LONG back into a command (the vehicle side).
+    pub fn from_command_long(c: &COMMAND_LONG_DATA) -> Option<Self> {
+        match c.command {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => Some(if c.param1 > 0.5 {
+                Self::Arm
+            } else if (c.param2 - 21196.0).abs() < 0.5 {
+                Self::ForceDisarm
+            } else {
+                Self::Disarm
+            }),
+            MavCmd::MAV_CMD_DO_SET_MODE if c.param2 >= 0.0 && c.param3 >= 0.0 => {
+                Some(Self::SetMode {
+                    custom_mode: c.param2 as u32,
+                    custom_sub_mode: c.param3 as u32,
+                })
+            }
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normalization_round_trips_and_clamps() {
+        let n = Normalization::from_params(&Params::default());
+        n.validate().unwrap();
+        let m = Vector3::new(0.1, -0.2, 0.05);
+        let k = n.normalize(7.848, &m);
+        assert!(!k.saturated);
+        let (u, back) = n.denormalize(k.throttle, k.moments);
+        assert!((u - 7.848).abs() < 1e-12);
+        assert!((back - m).norm() < 1e-12);
+        let k = n.normalize(1e3, &Vector3::new(1e3, f64::NAN, -1e3));
+        assert!(k.saturated);
+        assert_eq!((k.throttle, k.moments), (1.0, [1.0, 0.0, -1.0]));
+    }
+
+    #[test]
+    fn quaternion_matches_rotation_matrix_convention() {
+        let e = Vector3::new(0.3, -0.2, 1.1);
+        let q = quaternion_from_euler(&e);
+        assert!((euler_from_quaternion(q) - e).norm() < 1e-12);
+        // q rotates body vectors into NED like R(ξ) of eq. (6).
+        let r = quadd_dynamics::kinematics::rotation_matrix(e.x, e.y, e.z);
+        let uq = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        ));
+        assert!((uq.to_rotation_matrix().matrix() - r).norm() < 1e-12);
+    }
+
+    #[test]
+    fn command_long_round_trips() {
+        for c in [
+            VehicleCommand::Arm,
+            VehicleCommand::Disarm,
+            VehicleCommand::ForceDisarm,
+            VehicleCommand::SetMode {
+                custom_mode: 20,
+                custom_sub_mode: 0,
+            },
+        ] {
+            let m = c.to_command_long(1, 1, 0);
+            assert_eq!(VehicleCommand::from_command_long(&m), Some(c));
+        }
+    }
+}

@@ -1,1 +1,756 @@
-//! wip
+//! ArUco marker detection and pose (OpenCV 4.6 `aruco` contrib module), with region-of-interest
+//! tracking.
+//!
+//! Per frame: `aruco::detect_markers` (sub-pixel corner refinement) on a region of interest
+//! around the predicted marker location, falling back to the full frame, then for each pad
+//! marker `solvePnPGeneric` with `SOLVEPNP_IPPE_SQUARE` on the object points (−h, h), (h, h),
+//! (h, −h), (−h, −h) (see [`crate::pad`] for the marker frame). IPPE returns the two poses a
+//! planar square admits; the one whose marker normal agrees with the known attitude (the pad is
+//! level) is kept, and a detection is rejected when its RMS reprojection error is too large,
+//! when no solution has a plausible normal, or — without an attitude — when the two solutions
+//! are too close to call (ambiguous).
+//!
+//! Output: the marker centre in the camera frame (OpenCV axes), in the body frame (through the
+//! extrinsics) and, given the attitude, the pad origin relative to the vehicle in NED — the
+//! measurement of paper §5 ("the position of the origin of the target relative to drone, using
+//! the IMU data to calculate the orientation").
+
+use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+use opencv::aruco::{self, DetectorParameters, Dictionary};
+use opencv::calib3d;
+use opencv::core::{self as cvcore, Mat, Point2f, Point3f, Ptr, Rect, ToInputArray, Vector};
+use opencv::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use quadd_dynamics::state::State;
+
+use crate::camera::{CameraConfig, Extrinsics, Intrinsics};
+use crate::error::{Result, VisionError};
+use crate::estimator::MarkerObservation;
+use crate::pad::PadConfig;
+
+/// ArUco corner refinement (OpenCV `CornerRefineMethod`).
+///
+/// Measured on rendered frames of the default pad (OpenCV 4.6, noise 2 DN): `Subpixel` with a
+/// 5 px half-window leaves corners ≈ 0.1 px inside the marker (range error 0.1–0.6%); `Contour`
+/// leaves them ≈ 0.5–0.7 px inside (range error up to 2.8%); `None` gives integer corners.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CornerRefinement {
+    /// Integer contour corners.
+    None,
+    /// `cornerSubPix` on each corner's neighbourhood (`CORNER_REFINE_SUBPIX`). The default.
+    Subpixel,
+    /// Lines fitted to the contour's sides, intersected (`CORNER_REFINE_CONTOUR`).
+    Contour,
+}
+
+/// Detector and tracker options.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorConfig {
+    /// Sub-pixel corner refinement method.
+    pub refinement: CornerRefinement,
+    /// Half-size of the `Subpixel` refinement window [px].
+    pub refinement_window_px: i32,
+    /// Reject a pose whose RMS corner reprojection error exceeds this [px].
+    pub max_reprojection_error_px: f64,
+    /// With an attitude: reject a pose whose marker normal is further than this from vertical
+    /// [deg] (the pad is level).
+    pub max_normal_error_deg: f64,
+    /// Without an attitude: the second IPPE solution's reprojection error must exceed the
+    /// first's by this factor, or the detection is flagged ambiguous and not used for the best
+    /// marker.
+    pub ambiguity_ratio: f64,
+    /// Reject markers whose shortest side is below this [px]: tiny markers give poor depth.
+    pub min_side_px: f64,
+    /// Reject markers with a corner closer to the image border than this fraction of their
+    /// side (a marker cut by the border can still decode, with a shrunken quad).
+    pub min_border_margin_frac: f64,
+    /// Search a region of interest around the predicted marker location first.
+    pub roi_tracking: bool,
+    /// ROI margin around the predicted marker bounding box, as a fraction of its larger side.
+    pub roi_margin: f64,
+    /// Smallest ROI side [px].
+    pub roi_min_size_px: i32,
+    /// OpenCV adaptive-threshold window sizes: min, max, step [px] (OpenCV defaults 3, 23, 10).
+    pub adaptive_thresh_win: [i32; 3],
+    /// Minimum marker perimeter as a fraction of the larger image (or ROI) side.
+    pub min_marker_perimeter_rate: f64,
+    /// Use the ArUco3 speed-up (`useAruco3Detection`).
+    pub use_aruco3: bool,
+    /// Position noise model: 1σ per axis = `position_std_base_m + position_std_range_k · r²/s`
+    /// for range r [m] and marker side s [m]: the depth error of a square seen with a fixed
+    /// pixel noise σ_px grows as r² σ_px / (f s), so `position_std_range_k` ≈ σ_px / f plus
+    /// margin for corner bias (dimensionless).
+    pub position_std_base_m: f64,
+    /// See `position_std_base_m` (dimensionless).
+    pub position_std_range_k: f64,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            refinement: CornerRefinement::Subpixel,
+            refinement_window_px: 5,
+            max_reprojection_error_px: 1.5,
+            max_normal_error_deg: 30.0,
+            ambiguity_ratio: 1.2,
+            min_side_px: 24.0,
+            min_border_margin_frac: 0.1,
+            roi_tracking: true,
+            roi_margin: 0.5,
+            roi_min_size_px: 48,
+            adaptive_thresh_win: [5, 23, 9],
+            min_marker_perimeter_rate: 0.03,
+            use_aruco3: false,
+            position_std_base_m: 0.004,
+            position_std_range_k: 1e-3,
+        }
+    }
+}
+
+impl DetectorConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |w: &str| Err(VisionError::InvalidConfig(format!("detector: {w}")));
+        if !(self.max_reprojection_error_px.is_finite() && self.max_reprojection_error_px > 0.0) {
+            return bad("max_reprojection_error_px must be positive");
+        }
+        if !(self.max_normal_error_deg.is_finite() && self.max_normal_error_deg > 0.0) {
+            return bad("max_normal_error_deg must be positive");
+        }
+        if !(self.ambiguity_ratio.is_finite() && self.ambiguity_ratio >= 1.0) {
+            return bad("ambiguity_ratio must be ≥ 1");
+        }
+        if !(self.roi_margin.is_finite() && self.roi_margin >= 0.0) || self.roi_min_size_px < 8 {
+            return bad("roi_margin must be ≥ 0 and roi_min_size_px ≥ 8");
+        }
+        let [lo, hi, step] = self.adaptive_thresh_win;
+        if lo < 3 || hi < lo || step < 1 {
+            return bad("adaptive_thresh_win must be [min ≥ 3, max ≥ min, step ≥ 1]");
+        }
+        if !(self.min_marker_perimeter_rate > 0.0 && self.min_marker_perimeter_rate < 4.0) {
+            return bad("min_marker_perimeter_rate must be in (0, 4)");
+        }
+        if !(self.min_side_px >= 0.0 && self.min_border_margin_frac >= 0.0) {
+            return bad("min_side_px and min_border_margin_frac must be ≥ 0");
+        }
+        if self.refinement_window_px < 1 {
+            return bad("refinement_window_px must be ≥ 1");
+        }
+        if !(self.position_std_base_m > 0.0 && self.position_std_range_k >= 0.0) {
+            return bad("position_std_base_m must be > 0 and position_std_range_k ≥ 0");
+        }
+        Ok(())
+    }
+}
+
+/// One marker found in a frame, with its pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarkerPose {
+    /// ArUco id.
+    pub id: i32,
+    /// Side length used for the pose [m].
+    pub size_m: f64,
+    /// Corners in ArUco order (top-left, top-right, bottom-right, bottom-left of the printed
+    /// marker) [px, distorted image coordinates].
+    pub corners_px: [Vector2<f64>; 4],
+    /// Rotation marker → camera (`p_cam = R p_marker + t`).
+    pub r_cam_marker: Matrix3<f64>,
+    /// Marker centre in the camera frame [m] (OpenCV axes: x right, y down, z optical axis).
+    pub position_cam_m: Vector3<f64>,
+    /// Marker centre relative to the vehicle (body origin) in the body frame FRD [m].
+    pub position_body_m: Vector3<f64>,
+    /// RMS corner reprojection error of the chosen solution [px].
+    pub reprojection_error_px: f64,
+    /// RMS reprojection error of the other IPPE solution [px].
+    pub alternative_error_px: f64,
+    /// Angle between the chosen solution's marker normal and vertical [rad] (NaN without an
+    /// attitude).
+    pub normal_error_rad: f64,
+    /// The two IPPE solutions could not be told apart (only set without an attitude).
+    pub ambiguous: bool,
+    /// Marker perimeter in the image [px].
+    pub perimeter_px: f64,
+}
+
+impl MarkerPose {
+    /// Distance from the camera to the marker centre [m].
+    pub fn range_m(&self) -> f64 {
+        self.position_cam_m.norm()
+    }
+
+    /// Marker centre relative to the vehicle in NED [m], for body-to-NED rotation `r_nb`
+    /// (eq. 6) — the `/vision/marker` `x y z`.
+    pub fn position_ned_m(&self, r_nb: &Matrix3<f64>) -> Vector3<f64> {
+        r_nb * self.position_body_m
+    }
+}
+
+/// How a frame was searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchMode {
+    /// Only the region of interest was searched and it held the marker(s).
+    Roi(Rect),
+    /// The whole frame was searched (no track, or tracking off).
+    FullFrame,
+    /// The ROI held no pad marker, so the whole frame was searched too.
+    RoiThenFullFrame(Rect),
+}
+
+/// The result of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameDetections {
+    /// Accepted pad markers.
+    pub markers: Vec<MarkerPose>,
+    /// Index into `markers` of the one to use (largest in the image, unambiguous).
+    pub best: Option<usize>,
+    /// Detections rejected by the reprojection, normal or ambiguity checks in this frame.
+    pub rejected: u32,
+    /// How the frame was searched.
+    pub search: SearchMode,
+}
+
+impl FrameDetections {
+    /// The marker to use, if any.
+    pub fn best_marker(&self) -> Option<&MarkerPose> {
+        self.best.and_then(|i| self.markers.get(i))
+    }
+}
+
+/// Running counters of a detector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DetectorStats {
+    /// Frames processed.
+    pub frames: u64,
+    /// Frames whose ROI search found the marker.
+    pub roi_hits: u64,
+    /// Frames whose ROI search failed and fell back to the full frame.
+    pub roi_misses: u64,
+    /// Frames searched on the full frame only.
+    pub full_frame: u64,
+    /// Frames with a usable (best) marker.
+    pub with_marker: u64,
+    /// Rejected detections (bad reprojection, implausible normal, ambiguous).
+    pub rejected: u64,
+}
+
+/// A sized marker id set: either the pad's markers or "every id with one size".
+#[derive(Debug, Clone)]
+enum Targets {
+    Pad(PadConfig),
+    AnyId { size_m: f64 },
+}
+
+/// ArUco detector, pose estimator and ROI tracker for one camera and pad.
+pub struct MarkerDetector {
+    intr: Intrinsics,
+    extr: Extrinsics,
+    targets: Targets,
+    cfg: DetectorConfig,
+    dict: Ptr<Dictionary>,
+    params: Ptr<DetectorParameters>,
+    k: Mat,
+    dist: Mat,
+    corners: Vector<Vector<Point2f>>,
+    ids: Vector<i32>,
+    rejected: Vector<Vector<Point2f>>,
+    obj: Vector<Point3f>,
+    img_pts: Vector<Point2f>,
+    rvecs: Vector<Mat>,
+    tvecs: Vector<Mat>,
+    reproj: Mat,
+    /// Bounding box of the markers accepted in the last frame [px], if tracking.
+    track: Option<Rect>,
+    stats: DetectorStats,
+}
+
+impl MarkerDetector {
+    /// A detector for `camera` and the markers of `pad`.
+    pub fn new(camera: &CameraConfig, pad: &PadConfig, cfg: DetectorConfig) -> Result<Self> {
+        pad.validate()?;
+        let dict = pad.dictionary()?;
+        Self::build(camera, Targets::Pad(pad.clone()), dict, cfg)
+    }
+
+    /// A detector that reports every id of `dictionary`, all of side `size_m` [m] (the
+    /// `quadrs.detect_markers` behaviour). No pad offsets: poses are of each marker centre.
+    pub fn any_id(
+        camera: &CameraConfig,
+        dictionary: &str,
+        size_m: f64,
+        cfg: DetectorConfig,
+    ) -> Result<Self> {
+        if !(size_m.is_finite() && size_m > 0.0) {
+            return Err(VisionError::InvalidConfig(format!(
+                "marker size must be positive, got {size_m}"
+            )));
+        }
+        let dict = aruco::get_predefined_dictionary(crate::pad::parse_dictionary(dictionary)?)?;
+        Self::build(camera, Targets::AnyId { size_m }, dict, cfg)
+    }
+
+    fn build(
+        camera: &CameraConfig,
+        targets: Targets,
+        dict: Ptr<Dictionary>,
+        cfg: DetectorConfig,
+    ) -> Result<Self> {
+        camera.validate()?;
+        cfg.validate()?;
+        let mut params = DetectorParameters::create()?;
+        params.set_corner_refinement_method(match cfg.refinement {
+            CornerRefinement::None => aruco::CORNER_REFINE_NONE,
+            CornerRefinement::Subpixel => aruco::CORNER_REFINE_SUBPIX,
+            CornerRefinement::Contour => aruco::CORNER_REFINE_CONTOUR,
+        });
+        params.set_corner_refinement_win_size(cfg.refinement_window_px);
+        params.set_corner_refinement_max_iterations(30);
+        params.set_corner_refinement_min_accuracy(0.01);
+        let [lo, hi, step] = cfg.adaptive_thresh_win;
+        params.set_adaptive_thresh_win_size_min(lo);
+        params.set_adaptive_thresh_win_size_max(hi);
+        params.set_adaptive_thresh_win_size_step(step);
+        params.set_min_marker_perimeter_rate(cfg.min_marker_perimeter_rate);
+        params.set_use_aruco3_detection(cfg.use_aruco3);
+        let intr = camera.intrinsics;
+        Ok(Self {
+            k: intr.camera_matrix_mat()?,
+            dist: intr.distortion_mat()?,
+            intr,
+            extr: camera.extrinsics(),
+            targets,
+            cfg,
+            dict,
+            params,
+            corners: Vector::new(),
+            ids: Vector::new(),
+            rejected: Vector::new(),
+            obj: Vector::with_capacity(4),
+            img_pts: Vector::with_capacity(4),
+            rvecs: Vector::new(),
+            tvecs: Vector::new(),
+            reproj: Mat::default(),
+            track: None,
+            stats: DetectorStats::default(),
+        })
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> DetectorStats {
+        self.stats
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DetectorConfig {
+        &self.cfg
+    }
+
+    /// The current track (ROI seed), if any.
+    pub fn track(&self) -> Option<Rect> {
+        self.track
+    }
+
+    /// Forgets the track: the next frame is searched in full.
+    pub fn reset_tracking(&mut self) {
+        self.track = None;
+    }
+
+    fn check_image(&self, image: &Mat) -> Result<()> {
+        if image.empty() || image.rows() == 0 || image.cols() == 0 {
+            return Err(VisionError::EmptyImage);
+        }
+        if image.typ() != cvcore::CV_8UC1 {
+            return Err(VisionError::NotGray {
+                typ: image.typ(),
+                channels: image.channels(),
+            });
+        }
+        if image.cols() != self.intr.width || image.rows() != self.intr.height {
+            return Err(VisionError::ImageSize {
+                width: self.intr.width,
+                height: self.intr.height,
+                got_width: image.cols(),
+                got_height: image.rows(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Detects the pad in `image` (8-bit gray, the calibrated size).
+    ///
+    /// `r_nb` is the attitude (body → NED, eq. 6) at the frame's capture time, used to pick
+    /// between the two IPPE solutions and to reject implausible ones; without it the
+    /// lower-error solution is used and close calls are flagged ambiguous. `predicted` is the
+    /// estimator's state at capture time, used to place the ROI where the tracked markers are
+    /// expected; without it the ROI is the last detection's box. Both may be `None`.
+    pub fn detect(
+        &mut self,
+        image: &Mat,
+        r_nb: Option<&Matrix3<f64>>,
+        predicted: Option<&State>,
+    ) -> Result<FrameDetections> {
+        self.check_image(image)?;
+        self.stats.frames += 1;
+        let roi = if self.cfg.roi_tracking {
+            self.roi_for(predicted)
+        } else {
+            None
+        };
+        let mut out = FrameDetections {
+            markers: Vec::new(),
+            best: None,
+            rejected: 0,
+            search: SearchMode::FullFrame,
+        };
+        if let Some(rect) = roi {
+            let sub = Mat::roi(image, rect)?;
+            self.search(
+                &sub,
+                Vector2::new(f64::from(rect.x), f64::from(rect.y)),
+                r_nb,
+                &mut out,
+            )?;
+            if out.best.is_some() {
+                out.search = SearchMode::Roi(rect);
+                self.stats.roi_hits += 1;
+            } else {
+                out.markers.clear();
+                self.search(image, Vector2::zeros(), r_nb, &mut out)?;
+                out.search = SearchMode::RoiThenFullFrame(rect);
+                self.stats.roi_misses += 1;
+            }
+        } else {
+            self.search(image, Vector2::zeros(), r_nb, &mut out)?;
+            self.stats.full_frame += 1;
+        }
+        self.stats.rejected += u64::from(out.rejected);
+        if out.best.is_some() {
+            self.stats.with_marker += 1;
+            self.track = bounding_box(out.markers.iter().filter(|m| !m.ambiguous));
+        } else {
+            self.track = None;
+        }
+        Ok(out)
+    }
+
+    /// The ROI: the last track (moved to the predicted position if a prediction is given),
+    /// grown by the margin and clamped to the image.
+    fn roi_for(&self, predicted: Option<&State>) -> Option<Rect> {
+        let last = self.track?;
+        let mut bbox = last;
+        if let (Some(x), Targets::Pad(pad)) = (predicted, &self.targets) {
+            let (r_nc, c) = self.extr.camera_pose_ned(x);
+            let r_cn = r_nc.transpose();
+            let r_nm = pad.r_ned_marker();
+            let mut pts = Vec::with_capacity(4 * pad.markers.len());
+            for m in &pad.markers {
+                let h = 0.5 * m.size_m;
+                let centre = pad.marker_center_ned(m);
+                for (a, b) in [(-h, h), (h, h), (h, -h), (-h, -h)] {
+                    let p_ned = centre + r_nm * Vector3::new(a, b, 0.0);
+                    if let Some(uv) = self.intr.project(&(r_cn * (p_ned - c))) {
+                        // Keep predicted markers that overlap the last track.
+                        pts.push(uv);
+                    }
+                }
+            }
+            let pred = rect_of(pts.iter());
+            if let Some(p) = pred {
+                if overlaps(&p, &expand(&last, 1.0)) {
+                    bbox = union(&last, &p);
+                }
+            }
+        }
+        let margin = self.cfg.roi_margin * f64::from(bbox.width.max(bbox.height));
+        let grow = margin.ceil() as i32;
+        let mut r = Rect::new(
+            bbox.x - grow,
+            bbox.y - grow,
+            bbox.width + 2 * grow,
+            bbox.height + 2 * grow,
+        );
+        let min = self.cfg.roi_min_size_px;
+        if r.width < min {
+            r.x -= (min - r.width) / 2;
+            r.width = min;
+        }
+        if r.height < min {
+            r.y -= (min - r.height) / 2;
+            r.height = min;
+        }
+        let x0 = r.x.clamp(0, self.intr.width - 1);
+        let y0 = r.y.clamp(0, self.intr.height - 1);
+        let x1 = (r.x + r.width).clamp(x0 + 1, self.intr.width);
+        let y1 = (r.y + r.height).clamp(y0 + 1, self.intr.height);
+        let r = Rect::new(x0, y0, x1 - x0, y1 - y0);
+        if r.width < 16
+            || r.height < 16
+            || (r.width == self.intr.width && r.height == self.intr.height)
+        {
+            None
+        } else {
+            Some(r)
+        }
+    }
+
+    /// Detects markers in `img` (a full frame or ROI whose top-left is at `offset` px) and
+    /// appends accepted poses to `out`.
+    fn search(
+        &mut self,
+        img: &impl ToInputArray,
+        offset: Vector2<f64>,
+        r_nb: Option<&Matrix3<f64>>,
+        out: &mut FrameDetections,
+    ) -> Result<()> {
+        aruco::detect_markers(
+            img,
+            &self.dict,
+            &mut self.corners,
+            &mut self.ids,
+            &self.params,
+            &mut self.rejected,
+        )?;
+        for i in 0..self.ids.len() {
+            let id = self.ids.get(i)?;
+            let Some(size_m) = (match &self.targets {
+                Targets::Pad(p) => p.marker(id).map(|m| m.size_m),
+                Targets::AnyId { size_m } => Some(*size_m),
+            }) else {
+                continue;
+            };
+            if out.markers.iter().any(|m| m.id == id) {
+                // Duplicate id in one frame (a reflection or a second print): keep the first.
+                continue;
+            }
+            let c = self.corners.get(i)?;
+            if c.len() != 4 {
+                continue;
+            }
+            let mut corners = [Vector2::zeros(); 4];
+            for (k, dst) in corners.iter_mut().enumerate() {
+                let p = c.get(k)?;
+                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + offset;
+            }
+            match self.pose(id, size_m, corners, r_nb)? {
+                Some(p) => out.markers.push(p),
+                None => out.rejected += 1,
+            }
+        }
+        out.best = out
+            .markers
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| !m.ambiguous)
+            .max_by(|a, b| a.1.perimeter_px.total_cmp(&b.1.perimeter_px))
+            .map(|(i, _)| i);
+        Ok(())
+    }
+
+    /// IPPE-square pose of one marker, with the checks of the module docs.
+    fn pose(
+        &mut self,
+        id: i32,
+        size_m: f64,
+        corners: [Vector2<f64>; 4],
+        r_nb: Option<&Matrix3<f64>>,
+    ) -> Result<Option<MarkerPose>> {
+        let sides = (0..4).map(|k| (corners[(k + 1) % 4] - corners[k]).norm());
+        let min_side = sides.clone().fold(f64::INFINITY, f64::min);
+        let perimeter_px: f64 = sides.sum();
+        let margin = (self.cfg.min_border_margin_frac * min_side).max(2.0);
+        let (w, hgt) = (
+            f64::from(self.intr.width) - 1.0,
+            f64::from(self.intr.height) - 1.0,
+        );
+        let near_border = corners
+            .iter()
+            .any(|c| c.x < margin || c.y < margin || c.x > w - margin || c.y > hgt - margin);
+        if min_side < self.cfg.min_side_px || near_border {
+            return Ok(None);
+        }
+        let h = (0.5 * size_m) as f32;
+        self.obj.clear();
+        for (a, b) in [(-h, h), (h, h), (h, -h), (-h, -h)] {
+            self.obj.push(Point3f::new(a, b, 0.0));
+        }
+        self.img_pts.clear();
+        for c in &corners {
+            self.img_pts.push(Point2f::new(c.x as f32, c.y as f32));
+        }
+        let n = calib3d::solve_pnp_generic(
+            &self.obj,
+            &self.img_pts,
+            &self.k,
+            &self.dist,
+            &mut self.rvecs,
+            &mut self.tvecs,
+            false,
+            calib3d::SolvePnPMethod::SOLVEPNP_IPPE_SQUARE,
+            &cvcore::no_array(),
+            &cvcore::no_array(),
+            &mut self.reproj,
+        )?;
+        if n < 1 {
+            return Ok(None);
+        }
+        let errs = mat_f64(&self.reproj)?;
+        let mut sols: [(Matrix3<f64>, Vector3<f64>, f64); 2] =
+            [(Matrix3::identity(), Vector3::zeros(), f64::INFINITY); 2];
+        for (k, sol) in sols.iter_mut().enumerate().take((n as usize).min(2)) {
+            let rv = mat_f64(&self.rvecs.get(k)?)?;
+            let tv = mat_f64(&self.tvecs.get(k)?)?;
+            if rv.len() < 3 || tv.len() < 3 {
+                return Ok(None);
+            }
+            let r = Rotation3::from_scaled_axis(Vector3::new(rv[0], rv[1], rv[2])).into_inner();
+            *sol = (
+                r,
+                Vector3::new(tv[0], tv[1], tv[2]),
+                errs.get(k).copied().unwrap_or(f64::INFINITY),
+            );
+        }
+        let (chosen, other, normal_err, ambiguous) = if let Some(r_nb) = r_nb {
+            // Marker normal (object z) in NED should point up: n_ned = R_nb R_bc R_cm e_z.
+            let normal_error = |r_cm: &Matrix3<f64>| {
+                let n = r_nb * self.extr.r_body_camera * r_cm.column(2);
+                (-n.z).clamp(-1.0, 1.0).acos()
+            };
+            let e0 = normal_error(&sols[0].0);
+            let e1 = if sols[1].2.is_finite() {
+                normal_error(&sols[1].0)
+            } else {
+                f64::INFINITY
+            };
+            if e1 < e0 {
+                (1, 0, e1, false)
+            } else {
+                (0, 1, e0, false)
+            }
+        } else {
+            let amb =
+                sols[1].2.is_finite() && sols[1].2 < self.cfg.ambiguity_ratio * sols[0].2.max(0.05);
+            (0, 1, f64::NAN, amb)
+        };
+        let (r_cm, t, err) = sols[chosen];
+        if !(err <= self.cfg.max_reprojection_error_px)
+            || !t.iter().all(|v| v.is_finite())
+            || t.z <= 0.0
+        {
+            return Ok(None);
+        }
+        if normal_err.is_finite() && normal_err > self.cfg.max_normal_error_deg.to_radians() {
+            return Ok(None);
+        }
+        Ok(Some(MarkerPose {
+            id,
+            size_m,
+            corners_px: corners,
+            r_cam_marker: r_cm,
+            position_cam_m: t,
+            position_body_m: self.extr.camera_point_to_body(&t),
+            reprojection_error_px: err,
+            alternative_error_px: sols[other].2,
+            normal_error_rad: normal_err,
+            ambiguous,
+            perimeter_px,
+        }))
+    }
+
+    /// The estimator measurement for `pose`, captured at `t_capture` [s]: the marker centre in
+    /// body axes plus its offset from the pad origin, and a 1σ noise from the range model.
+    /// `None` for detectors built with [`MarkerDetector::any_id`] or ids not on the pad.
+    pub fn observation(&self, pose: &MarkerPose, t_capture: f64) -> Option<MarkerObservation> {
+        let Targets::Pad(pad) = &self.targets else {
+            return None;
+        };
+        let m = pad.marker(pose.id)?;
+        let range = pose.range_m();
+        Some(MarkerObservation {
+            t: t_capture,
+            id: pose.id,
+            marker_body_m: pose.position_body_m,
+            marker_offset_ned_m: pad.marker_center_ned(m),
+            std_m: self.cfg.position_std_base_m
+                + self.cfg.position_std_range_k * range * range / m.size_m,
+            reprojection_error_px: pose.reprojection_error_px,
+        })
+    }
+}
+
+fn mat_f64(m: &Mat) -> Result<Vec<f64>> {
+    if m.empty() {
+        return Ok(Vec::new());
+    }
+    let mut d = Mat::default();
+    m.convert_to_def(&mut d, cvcore::CV_64F)?;
+    let d = if d.is_continuous() { d } else { d.try_clone()? };
+    Ok(d.data_typed::<f64>()?.to_vec())
+}
+
+fn rect_of<'a>(pts: impl Iterator<Item = &'a Vector2<f64>>) -> Option<Rect> {
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    let mut any = false;
+    for p in pts {
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            continue;
+        }
+        any = true;
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    if !any {
+        return None;
+    }
+    let clamp = |v: f64| v.clamp(-1e6, 1e6);
+    let (x0, y0) = (clamp(x0).floor() as i32, clamp(y0).floor() as i32);
+    let (x1, y1) = (clamp(x1).ceil() as i32, clamp(y1).ceil() as i32);
+    Some(Rect::new(x0, y0, (x1 - x0).max(1), (y1 - y0).max(1)))
+}
+
+fn bounding_box<'a>(ms: impl Iterator<Item = &'a MarkerPose>) -> Option<Rect> {
+    let pts: Vec<Vector2<f64>> = ms.flat_map(|m| m.corners_px.iter().copied()).collect();
+    rect_of(pts.iter())
+}
+
+fn expand(r: &Rect, frac: f64) -> Rect {
+    let g = (frac * f64::from(r.width.max(r.height))).ceil() as i32;
+    Rect::new(r.x - g, r.y - g, r.width + 2 * g, r.height + 2 * g)
+}
+
+fn overlaps(a: &Rect, b: &Rect) -> bool {
+    a.x < b.x + b.width && b.x < a.x + a.width && a.y < b.y + b.height && b.y < a.y + a.height
+}
+
+fn union(a: &Rect, b: &Rect) -> Rect {
+    let x0 = a.x.min(b.x);
+    let y0 = a.y.min(b.y);
+    let x1 = (a.x + a.width).max(b.x + b.width);
+    let y1 = (a.y + a.height).max(b.y + b.height);
+    Rect::new(x0, y0, x1 - x0, y1 - y0)
+}
+
+/// Detects every marker of `dictionary` in `gray` and returns their poses, all of side
+/// `marker_size_m` [m], for a camera with `intrinsics` and the default mount — the function
+/// behind `quadrs.detect_markers` (positions are marker centres in the OpenCV camera frame,
+/// [`MarkerPose::position_cam_m`]). Ambiguous poses are included and flagged.
+pub fn detect_markers(
+    gray: &Mat,
+    intrinsics: &Intrinsics,
+    marker_size_m: f64,
+    dictionary: &str,
+) -> Result<Vec<MarkerPose>> {
+    let camera = CameraConfig {
+        intrinsics: *intrinsics,
+        ..CameraConfig::default()
+    };
+    let cfg = DetectorConfig {
+        roi_tracking: false,
+        ..DetectorConfig::default()
+    };
+    let mut det = MarkerDetector::any_id(&camera, dictionary, marker_size_m, cfg)?;
+    Ok(det.detect(gray, None, None)?.markers)
+}

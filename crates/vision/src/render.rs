@@ -2,7 +2,11 @@
 //! pose, for putting the vision pipeline in the simulated loop.
 //!
 //! The pad is pre-rendered once as a texture (`aruco::draw_marker` on a white pad, one texel =
-//! [`RenderConfig::texture_resolution_m`]); each frame is one resampling of that texture through
+//! [`RenderConfig::texture_resolution_m`]) with a mip-map pyramid (each level the area average of
+//! the one below). Each frame resamples the level whose texel is just larger than a pixel's
+//! footprint on the ground, so edges are area-integrated as a real sensor does: without this,
+//! point-sampling a fine texture puts every edge on the pixel grid (±0.5 px), which biases
+//! marker ranges by ≈ 1%. Each frame is one resampling of that level through
 //! the ground-plane homography (`warp_perspective`, or `remap` with a per-pixel map when lens
 //! distortion is on), an optional Gaussian blur, then a single pass applying gain/offset and
 //! additive Gaussian pixel noise. Noise comes from a table drawn at construction from the seed
@@ -122,9 +126,8 @@ pub struct SyntheticCamera {
     extr: Extrinsics,
     pad: PadConfig,
     cfg: RenderConfig,
-    texture: Mat,
-    /// Texel (u, v, 1) → pad (north, east, 1).
-    tex_to_pad: Matrix3<f64>,
+    /// Mip-map levels: texture and texel (u, v, 1) → pad (north, east, 1), texel size 2^L·r.
+    levels: Vec<(Mat, Matrix3<f64>)>,
     /// Normalized undistorted coordinates of every output pixel (distortion mode), row-major.
     undist_norm: Vec<[f32; 2]>,
     map_x: Mat,
@@ -152,7 +155,7 @@ impl SyntheticCamera {
         pad.validate()?;
         render.validate()?;
         let intr = camera.intrinsics;
-        let (texture, tex_to_pad) = build_texture(pad, &render)?;
+        let levels = build_texture(pad, &render)?;
         let (w, h) = (intr.width, intr.height);
         let use_dist = render.apply_distortion && intr.has_distortion();
         let mut undist_norm = Vec::new();
@@ -184,8 +187,7 @@ impl SyntheticCamera {
             extr: camera.extrinsics(),
             pad: pad.clone(),
             cfg: render,
-            texture,
-            tex_to_pad,
+            levels,
             undist_norm,
             map_x: if use_dist {
                 zeros(cvcore::CV_32FC1)?
@@ -209,7 +211,7 @@ impl SyntheticCamera {
     /// The pre-rendered pad texture (8-bit gray, rows = pad south-to-north reversed, i.e. the
     /// top row is the pad's northern edge).
     pub fn texture(&self) -> &Mat {
-        &self.texture
+        &self.levels[0].0
     }
 
     /// The intrinsics used.
@@ -230,10 +232,25 @@ impl SyntheticCamera {
     /// The homography from texel coordinates to ideal (undistorted) image pixels for vehicle
     /// state `x`, or `None` if the camera is at or below the ground plane.
     pub fn homography(&self, x: &State) -> Option<Matrix3<f64>> {
-        self.tex_to_normalized(x).map(|h| self.intr.k() * h)
+        self.tex_to_normalized(x, 0).map(|h| self.intr.k() * h)
     }
 
-    fn tex_to_normalized(&self, x: &State) -> Option<Matrix3<f64>> {
+    /// The mip level for state `x`: the finest whose texel is at least the ground footprint of a
+    /// pixel on the optical axis.
+    fn level_for(&self, x: &State) -> usize {
+        let (r_nc, c) = self.extr.camera_pose_ned(x);
+        let axis_down = r_nc[(2, 2)];
+        let dist = -c.z / axis_down.max(0.05);
+        let footprint = dist / self.intr.fx.max(self.intr.fy);
+        let ratio = footprint / self.cfg.texture_resolution_m;
+        if ratio <= 1.0 || !ratio.is_finite() {
+            0
+        } else {
+            (ratio.log2().ceil() as usize).min(self.levels.len() - 1)
+        }
+    }
+
+    fn tex_to_normalized(&self, x: &State, level: usize) -> Option<Matrix3<f64>> {
         let (r_nc, c) = self.extr.camera_pose_ned(x);
         if !(c.z < -1e-3) || !c.iter().all(|v| v.is_finite()) || !r_nc.iter().all(|v| v.is_finite())
         {
@@ -245,7 +262,7 @@ impl SyntheticCamera {
         m.set_column(0, &(r_cn * r_np.column(0)));
         m.set_column(1, &(r_cn * r_np.column(1)));
         m.set_column(2, &(-(r_cn * c)));
-        Some(m * self.tex_to_pad)
+        Some(m * self.levels[level].1)
     }
 
     /// Renders the frame seen from vehicle state `x` (pinned order, NED/FRD) into the internal
@@ -255,7 +272,8 @@ impl SyntheticCamera {
         if !x.iter().all(|v| v.is_finite()) {
             return Err(VisionError::NonFinite("render: vehicle state"));
         }
-        let h_norm = self.tex_to_normalized(x).ok_or_else(|| {
+        let level = self.level_for(x);
+        let h_norm = self.tex_to_normalized(x, level).ok_or_else(|| {
             VisionError::InvalidConfig("render: the camera must be above the ground (z < 0)".into())
         })?;
         let size = Size::new(self.intr.width, self.intr.height);
@@ -272,7 +290,7 @@ impl SyntheticCamera {
                 [inv[(2, 0)], inv[(2, 1)], inv[(2, 2)]],
             ])?;
             imgproc::warp_perspective(
-                &self.texture,
+                &self.levels[level].0,
                 &mut self.warped,
                 &m,
                 size,
@@ -306,7 +324,7 @@ impl SyntheticCamera {
                 }
             }
             imgproc::remap(
-                &self.texture,
+                &self.levels[level].0,
                 &mut self.warped,
                 &self.map_x,
                 &self.map_y,
@@ -365,8 +383,11 @@ impl SyntheticCamera {
     }
 }
 
-/// Draws the pad texture and returns it with the texel → pad (north, east) map.
-fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<(Mat, Matrix3<f64>)> {
+/// Mip levels built (texel sizes r, 2r, …, 32r).
+const MIP_LEVELS: usize = 6;
+
+/// Draws the pad texture and its mip pyramid, each with its texel → pad (north, east) map.
+fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<Vec<(Mat, Matrix3<f64>)>> {
     let r = cfg.texture_resolution_m;
     let m = cfg.pad_margin_m;
     let (mut n_min, mut n_max, mut e_min, mut e_max) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -377,11 +398,15 @@ fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<(Mat, Matrix3<f6
         e_min = e_min.min(mk.center_east_m - h - m);
         e_max = e_max.max(mk.center_east_m + h + m);
     }
-    // Snap the extents to the texel grid.
-    n_max = (n_max / r).ceil() * r;
-    e_min = (e_min / r).floor() * r;
-    let cols = ((e_max - e_min) / r).ceil() as i32;
-    let rows = ((n_max - n_min) / r).ceil() as i32;
+    // Snap the extents to the texel grid (rounding off float noise first), and make the size a
+    // multiple of the coarsest level's texel.
+    let snap = |v: f64, f: fn(f64) -> f64| f((v / r * 1e6).round() / 1e6) * r;
+    n_max = snap(n_max, f64::ceil);
+    e_min = snap(e_min, f64::floor);
+    let block = 1i32 << (MIP_LEVELS - 1);
+    let round_up = |n: i32| (n + block - 1) / block * block;
+    let cols = round_up((((e_max - e_min) / r * 1e6).round() / 1e6).ceil() as i32);
+    let rows = round_up((((n_max - n_min) / r * 1e6).round() / 1e6).ceil() as i32);
     if cols <= 0 || rows <= 0 || i64::from(cols) * i64::from(rows) > 64_000_000 {
         return Err(VisionError::InvalidConfig(format!(
             "render: pad texture of {cols}x{rows} texels (reduce the pad or coarsen texture_resolution_m)"
@@ -424,7 +449,34 @@ fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<(Mat, Matrix3<f6
         0.0,
         1.0,
     );
-    Ok((scaled, tex_to_pad))
+    let mut levels = vec![(scaled, tex_to_pad)];
+    for l in 1..MIP_LEVELS {
+        let (prev, _) = &levels[l - 1];
+        let mut next = Mat::default();
+        imgproc::resize(
+            prev,
+            &mut next,
+            Size::new(prev.cols() / 2, prev.rows() / 2),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
+        // Texel u of level l covers base texels s·u … s·u + s − 1: base coordinate s·u + (s − 1)/2.
+        let s = f64::from(1u32 << l);
+        let to_base = Matrix3::new(
+            s,
+            0.0,
+            0.5 * (s - 1.0),
+            0.0,
+            s,
+            0.5 * (s - 1.0),
+            0.0,
+            0.0,
+            1.0,
+        );
+        levels.push((next, tex_to_pad * to_base));
+    }
+    Ok(levels)
 }
 
 /// The vehicle state (pinned order) that puts the camera's optical centre at `camera_ned` [m]

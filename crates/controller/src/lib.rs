@@ -7,6 +7,7 @@
 //! * [`supervisor`] — the two-mode supervisor of §4 with bumpless transfer.
 //! * [`controller`] — supervisor + laws + allocation as one pure step.
 //! * [`profile`] — the paper and flight profiles, with the derivation and check of the flight gains.
+//! * [`scenario`] — Examples 1–3 (paper profile) and sampled/flight closed-loop runners.
 //! * [`lqr`], [`linalg`] — CARE/DARE solvers, matrix exponential, zero-order hold.
 //!
 //! Architecture invariant (DESIGN.md): nothing here does I/O, reads a clock, panics on finite
@@ -22,6 +23,7 @@ pub mod linalg;
 pub mod lqr;
 pub mod mode2;
 pub mod profile;
+pub mod scenario;
 pub mod supervisor;
 
 pub use altitude::{AltitudeGuards, AltitudeLaw, ThrustCommand};
@@ -29,4 +31,5 @@ pub use attitude::AttitudeLaw;
 pub use controller::{Command, Controller, ControllerConfig, Setpoint, Wrench};
 pub use error::ControllerError;
 pub use profile::Profile;
+pub use scenario::{Scenario, ScenarioOptions, Trace};
 pub use supervisor::{Mode, Supervisor, SupervisorConfig, SwitchPolicy};

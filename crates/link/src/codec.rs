@@ -382,3 +382,122 @@ impl Encoder {
 pub fn max_frame_len<D: MessageData>(signed: bool) -> usize {
     V2_OVERHEAD + D::ENCODED_LEN + if signed { SIGNATURE_LEN } else { 0 }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dialect::{ATTITUDE_DATA, HEARTBEAT_DATA};
+    use crate::signing::SigningKey;
+    use quadd_dynamics::sensors::Rng;
+
+    fn attitude(i: u32) -> MavMessage {
+        MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: i,
+            roll: i as f32 * 1e-3,
+            ..Default::default()
+        })
+    }
+
+    fn index_of(f: &Frame) -> u32 {
+        match &f.message {
+            MavMessage::ATTITUDE(a) => a.time_boot_ms,
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    #[test]
+    fn round_trip_in_arbitrary_chunks() {
+        let mut enc = Encoder::new(1, 1, None);
+        let mut bytes = Vec::new();
+        for i in 0..50 {
+            bytes.extend_from_slice(enc.encode(&attitude(i)));
+        }
+        bytes.extend_from_slice(enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())));
+        let mut dec = Decoder::default();
+        let mut got = Vec::new();
+        for chunk in bytes.chunks(7) {
+            dec.push(chunk);
+            while let Some(f) = dec.next_frame() {
+                got.push(f);
+            }
+        }
+        assert_eq!(got.len(), 51);
+        for (i, f) in got.iter().take(50).enumerate() {
+            assert_eq!(
+                (index_of(f), f.sequence, f.system_id),
+                (i as u32, i as u8, 1)
+            );
+        }
+        assert_eq!(dec.stats().errors(), 0);
+        assert_eq!(dec.stats().garbage_bytes, 0);
+        assert_eq!(dec.stats().bytes, bytes.len() as u64);
+    }
+
+    #[test]
+    fn garbage_truncation_and_bit_flips_lose_no_intact_frame() {
+        let mut rng = Rng::new(99);
+        let mut enc = Encoder::new(1, 1, None);
+        let mut stream = Vec::new();
+        let mut intact = Vec::new();
+        let mut corrupted = 0u64;
+        for i in 0..2000u32 {
+            // Random garbage, biased towards frame markers.
+            for _ in 0..(rng.next_u64() % 12) {
+                let r = rng.next_u64();
+                stream.push(if r.is_multiple_of(5) { STX_V2 } else { r as u8 });
+            }
+            let frame = enc.encode(&attitude(i)).to_vec();
+            let roll = rng.uniform();
+            if roll < 0.1 {
+                // Flip one bit anywhere after the marker.
+                let mut f = frame.clone();
+                let bit = 8 + (rng.next_u64() as usize % ((f.len() - 1) * 8));
+                f[bit / 8] ^= 1 << (bit % 8);
+                stream.extend_from_slice(&f);
+                corrupted += 1;
+            } else if roll < 0.15 {
+                let cut = 1 + rng.next_u64() as usize % (frame.len() - 1);
+                stream.extend_from_slice(&frame[..cut]);
+                corrupted += 1;
+            } else {
+                stream.extend_from_slice(&frame);
+                intact.push(i);
+            }
+        }
+        let mut dec = Decoder::default();
+        let mut got = Vec::new();
+        for chunk in stream.chunks(61) {
+            dec.push(chunk);
+            while let Some(f) = dec.next_frame() {
+                got.push(index_of(&f));
+            }
+        }
+        assert_eq!(got, intact);
+        let s = dec.stats();
+        assert!(
+            s.errors() >= corrupted,
+            "{s:?} vs {corrupted} corrupted frames"
+        );
+        assert!(s.garbage_bytes > 0);
+    }
+
+    #[test]
+    fn signed_frames_verify_and_bad_signatures_are_rejected() {
+        let key = SigningKey::from_bytes([3u8; 32]);
+        let other = SigningKey::from_bytes([4u8; 32]);
+        let good = Arc::new(Signing::new(&key, 0, false));
+        let mut enc = Encoder::new(1, 1, Some(Arc::new(Signing::new(&key, 0, false))));
+        let mut bad_enc = Encoder::new(1, 1, Some(Arc::new(Signing::new(&other, 0, false))));
+        let mut plain = Encoder::new(1, 1, None);
+        let mut dec = Decoder::new(Some(good));
+        dec.push(enc.encode(&attitude(1)));
+        dec.push(bad_enc.encode(&attitude(2)));
+        dec.push(plain.encode(&attitude(3)));
+        dec.push(enc.encode(&attitude(4)));
+        let got: Vec<_> = std::iter::from_fn(|| dec.next_frame()).collect();
+        assert_eq!(got.iter().map(index_of).collect::<Vec<_>>(), [1, 4]);
+        assert!(got.iter().all(|f| f.signed));
+        assert_eq!(dec.stats().signature_errors, 1);
+        assert_eq!(dec.stats().unsigned_rejected, 1);
+    }
+}

@@ -466,11 +466,12 @@ struct Vehicle {
 const MAX_CATCH_UP: u64 = 50;
 
 fn due(tick: u64, rate_hz: f64) -> bool {
-    if rate_hz <= 0.0 {
+    if rate_hz <= 0.0 || tick == 0 {
         return false;
     }
     let period = ((1.0 / (rate_hz * PLANT_DT_S)).round() as u64).max(1);
-    tick.is_multiple_of(period)
+    // Tick 1 (the first step) emits every stream, then every `period` ticks.
+    (tick - 1).is_multiple_of(period)
 }
 
 impl Vehicle {

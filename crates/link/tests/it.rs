@@ -1,0 +1,875 @@
+//! Process-level tests of the link over real pseudo-terminals (`TTYPort::pair`): no mock of the
+//! serial layer. Each test makes its own pty pair (and its own temp directory), so tests can
+//! run in parallel without sharing a device.
+
+// Reason: a test binary; a failed unwrap in a helper is a test failure with its message.
+#![allow(clippy::unwrap_used)]
+
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use quadd_dynamics::kinematics::euler_rate_matrix;
+use quadd_dynamics::sensors::Rng;
+use quadd_dynamics::{Params, state};
+use quadd_link::dialect::{
+    ALTITUDE_DATA, ATTITUDE_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
+    LOCAL_POSITION_NED_DATA, MavCmd, MavModeFlag, MavResult, RAW_IMU_DATA, SCALED_IMU_DATA,
+    SCALED_PRESSURE_DATA, SYS_STATUS_DATA,
+};
+use quadd_link::serial::{self, Xfer};
+use quadd_link::signing::Signing;
+use quadd_link::telemetry::{ImuSource, STANDARD_GRAVITY};
+use quadd_link::{
+    AckConfig, CommandOutcome, Decoder, Emulator, EmulatorConfig, Encoder, Frame, Link, LinkConfig,
+    LinkError, LinkState, MavMessage, Setpoint, SigningKey, SigningSettings, Telemetry,
+    VehicleCommand,
+};
+use serialport::{SerialPort, TTYPort};
+
+/// The vehicle side of a pty pair driven by the test itself.
+struct Peer {
+    master: TTYPort,
+    slave: TTYPort,
+    decoder: Decoder,
+    encoder: Encoder,
+}
+
+impl Peer {
+    fn new(sysid: u8) -> Self {
+        let (master, slave) = TTYPort::pair().expect("pty pair");
+        serial::set_nonblocking(master.as_raw_fd()).unwrap();
+        Self {
+            master,
+            slave,
+            decoder: Decoder::default(),
+            encoder: Encoder::new(sysid, 1, None),
+        }
+    }
+
+    fn path(&self) -> PathBuf {
+        PathBuf::from(self.slave.name().expect("pty name"))
+    }
+
+    /// Reads and decodes for `d`, returning frames with their arrival time.
+    fn pump(&mut self, d: Duration) -> Vec<(Instant, Frame)> {
+        let end = Instant::now() + d;
+        let mut out = Vec::new();
+        let fd = self.master.as_raw_fd();
+        let mut buf = [0u8; 4096];
+        while Instant::now() < end {
+            let _ = serial::poll([(fd, false)], Duration::from_millis(5));
+            while let Xfer::Bytes(n) = serial::read(fd, &mut buf) {
+                self.decoder.push(&buf[..n]);
+                let now = Instant::now();
+                while let Some(f) = self.decoder.next_frame() {
+                    out.push((now, f));
+                }
+            }
+        }
+        out
+    }
+
+    fn write_raw(&mut self, mut bytes: &[u8]) {
+        let fd = self.master.as_raw_fd();
+        while !bytes.is_empty() {
+            match serial::write(fd, bytes) {
+                Xfer::Bytes(n) => bytes = &bytes[n..],
+                Xfer::WouldBlock => {
+                    let _ = serial::poll([(fd, true)], Duration::from_millis(5));
+                }
+                Xfer::Gone(e) => panic!("pty write: {e}"),
+            }
+        }
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        let bytes = self.encoder.encode(msg).to_vec();
+        self.write_raw(&bytes);
+    }
+}
+
+fn config(device: &Path) -> LinkConfig {
+    LinkConfig {
+        device: device.to_path_buf(),
+        ..LinkConfig::default()
+    }
+}
+
+fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    f()
+}
+
+fn drain(link: &Link) -> Vec<Telemetry> {
+    std::iter::from_fn(|| link.try_recv()).collect()
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("quadd-link-it-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn heartbeats_at_1_hz_and_200_hz_setpoints_arrive_in_order() {
+    let mut peer = Peer::new(1);
+    let link = Link::open(config(&peer.path()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || link
+        .health()
+        .device_open));
+
+    let sender = std::thread::scope(|s| {
+        let h = s.spawn(|| peer.pump(Duration::from_millis(3300)));
+        // 400 setpoints at 200 Hz with distinct values.
+        let start = Instant::now();
+        for i in 0..400u32 {
+            let target = start + Duration::from_micros(5000 * u64::from(i));
+            std::thread::sleep(target.saturating_duration_since(Instant::now()));
+            let m = Vector3::new(1e-3 * f64::from(i), 0.0, 0.0);
+            link.send_setpoint(
+                Setpoint::Torque {
+                    u_n: 7.848,
+                    moments_nm: m,
+                },
+                link.now_s(),
+            )
+            .unwrap();
+        }
+        h.join().unwrap()
+    });
+
+    let beats: Vec<Instant> = sender
+        .iter()
+        .filter(|(_, f)| matches!(f.message, MavMessage::HEARTBEAT(_)))
+        .inspect(|(_, f)| assert_eq!((f.system_id, f.component_id), (1, 191)))
+        .map(|(t, _)| *t)
+        .collect();
+    assert!(beats.len() >= 4, "{} heartbeats in 3.3 s", beats.len());
+    for w in beats.windows(2) {
+        let dt = (w[1] - w[0]).as_secs_f64();
+        assert!((0.9..=1.1).contains(&dt), "heartbeat interval {dt} s");
+    }
+
+    let norm = link.config().normalization;
+    let setpoints: Vec<(u64, f32, f32)> = sender
+        .iter()
+        .filter_map(|(_, f)| match &f.message {
+            MavMessage::SET_ACTUATOR_CONTROL_TARGET(m) => {
+                Some((m.time_usec, m.controls[0], m.controls[3]))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(setpoints.len(), 400, "health {:?}", link.health());
+    for (i, (t, roll, thr)) in setpoints.iter().enumerate() {
+        let want = 1e-3 * i as f64 / norm.moment_max_nm[0];
+        assert!(
+            (f64::from(*roll) - want).abs() < 1e-6,
+            "setpoint {i} out of order"
+        );
+        assert!((f64::from(*thr) - 7.848 / norm.thrust_max_n).abs() < 1e-6);
+        if i > 0 {
+            assert!(*t > setpoints[i - 1].0, "timestamps not increasing at {i}");
+        }
+    }
+    let h = link.health();
+    assert_eq!(
+        (h.tx_queue_dropped, h.tx_stale_dropped, h.tx_device_dropped),
+        (0, 0, 0)
+    );
+}
+
+#[test]
+fn telemetry_is_decoded_with_si_scaling() {
+    let mut peer = Peer::new(1);
+    let link = Link::open(config(&peer.path()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || link
+        .health()
+        .device_open));
+    let msgs = [
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 20,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            ..Default::default()
+        }),
+        MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: 1500,
+            roll: 0.1,
+            pitch: -0.2,
+            yaw: 3.0,
+            rollspeed: 0.01,
+            pitchspeed: 0.02,
+            yawspeed: -0.03,
+        }),
+        MavMessage::SCALED_IMU(SCALED_IMU_DATA {
+            time_boot_ms: 1501,
+            xacc: 1000,
+            zacc: -1000,
+            xgyro: 500,
+            ymag: 350,
+            temperature: 2512,
+            ..Default::default()
+        }),
+        MavMessage::RAW_IMU(RAW_IMU_DATA {
+            time_usec: 1_502_000,
+            yacc: -500,
+            zgyro: 250,
+            ..Default::default()
+        }),
+        MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+            time_usec: 1_503_000,
+            zacc: -9.81,
+            ygyro: 0.25,
+            xmag: 0.3,
+            abs_pressure: 1013.25,
+            temperature: 30.0,
+            ..Default::default()
+        }),
+        MavMessage::SCALED_PRESSURE(SCALED_PRESSURE_DATA {
+            time_boot_ms: 1504,
+            press_abs: 1000.5,
+            press_diff: 0.25,
+            temperature: 2150,
+            ..Default::default()
+        }),
+        MavMessage::ALTITUDE(ALTITUDE_DATA {
+            time_usec: 1_505_000,
+            altitude_local: 2.5,
+            altitude_terrain: -2000.0,
+            bottom_clearance: 1.25,
+            ..Default::default()
+        }),
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 1506,
+            x: 1.0,
+            y: -2.0,
+            z: -3.0,
+            vx: 0.5,
+            vy: 0.0,
+            vz: -0.25,
+        }),
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            voltage_battery: 12_600,
+            current_battery: 1234,
+            battery_remaining: 87,
+            load: 250,
+            drop_rate_comm: 150,
+            ..Default::default()
+        }),
+    ];
+    for m in &msgs {
+        peer.send(m);
+    }
+    let mut got = Vec::new();
+    assert!(wait_until(Duration::from_secs(2), || {
+        got.extend(drain(&link));
+        got.len() >= msgs.len()
+    }));
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-5;
+    let v3 = |v: Vector3<f64>, w: [f64; 3]| (v - Vector3::from(w)).norm() < 1e-5;
+    let mut seen = 0;
+    for s in &got {
+        seen += 1;
+        match s {
+            Telemetry::Heartbeat(h) => assert!(h.armed && h.custom_mode == 20),
+            Telemetry::Attitude(a) => {
+                assert!(v3(a.euler_rad, [0.1, -0.2, 3.0]));
+                assert!(v3(a.body_rate_rad_s, [0.01, 0.02, -0.03]));
+                assert_eq!(a.stamp.vehicle_s, Some(1.5));
+            }
+            Telemetry::Imu(i) => match i.source {
+                ImuSource::Scaled(0) => {
+                    assert!(v3(i.accel_m_s2, [STANDARD_GRAVITY, 0.0, -STANDARD_GRAVITY]));
+                    assert!(v3(i.gyro_rad_s, [0.5, 0.0, 0.0]));
+                    assert!(v3(i.mag_gauss, [0.0, 0.35, 0.0]));
+                    assert!(close(i.temperature_c.unwrap(), 25.12));
+                }
+                ImuSource::Raw(0) => {
+                    assert!(v3(i.accel_m_s2, [0.0, -0.5 * STANDARD_GRAVITY, 0.0]));
+                    assert!(v3(i.gyro_rad_s, [0.0, 0.0, 0.25]));
+                    assert!(close(i.stamp.vehicle_s.unwrap(), 1.502));
+                }
+                ImuSource::Highres(0) => {
+                    assert!(v3(i.accel_m_s2, [0.0, 0.0, -9.81]));
+                    assert!(close(i.pressure_pa.unwrap(), 101_325.0));
+                    assert!(close(i.stamp.vehicle_s.unwrap(), 1.503));
+                }
+                other => panic!("{other:?}"),
+            },
+            Telemetry::Pressure(p) => {
+                assert!((p.pressure_pa - 100_050.0).abs() < 1e-2);
+                assert!(close(p.diff_pressure_pa, 25.0));
+                assert!(close(p.temperature_c, 21.5));
+            }
+            Telemetry::Altitude(a) => {
+                assert!(close(a.local_m, 2.5));
+                assert_eq!(a.terrain_m, None);
+                assert_eq!(a.bottom_clearance_m, Some(1.25));
+            }
+            Telemetry::LocalPosition(p) => {
+                assert!(v3(p.position_ned_m, [1.0, -2.0, -3.0]));
+                assert!(v3(p.velocity_ned_m_s, [0.5, 0.0, -0.25]));
+            }
+            Telemetry::SysStatus(s) => {
+                assert!(close(s.battery_voltage_v.unwrap(), 12.6));
+                assert!(close(s.battery_current_a.unwrap(), 12.34));
+                assert!(close(s.battery_remaining.unwrap(), 0.87));
+                assert!(close(s.load, 0.25));
+                assert!(close(s.drop_rate_comm, 0.015));
+            }
+        }
+    }
+    assert_eq!(seen, msgs.len());
+    assert!(got.iter().all(|s| s.stamp().host_rx_s > 0.0));
+    assert_eq!(link.health().vehicle_armed, Some(true));
+}
+
+#[test]
+fn fault_injection_keeps_every_intact_frame_and_counts_errors() {
+    let mut peer = Peer::new(1);
+    let link = Link::open(config(&peer.path()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || link
+        .health()
+        .device_open));
+    let mut rng = Rng::new(7);
+    let mut enc = Encoder::new(1, 1, None);
+    let (mut intact, mut corrupted) = (Vec::new(), 0u64);
+    let mut stream = Vec::new();
+    for i in 1..=600u32 {
+        for _ in 0..(rng.next_u64() % 16) {
+            let r = rng.next_u64();
+            stream.push(if r.is_multiple_of(4) { 0xFD } else { r as u8 });
+        }
+        let frame = enc
+            .encode(&MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: i,
+                ..Default::default()
+            }))
+            .to_vec();
+        let roll = rng.uniform();
+        if roll < 0.1 {
+            let mut f = frame.clone();
+            let bit = 8 + (rng.next_u64() as usize % ((f.len() - 1) * 8));
+            f[bit / 8] ^= 1 << (bit % 8);
+            stream.extend_from_slice(&f);
+            corrupted += 1;
+        } else if roll < 0.15 {
+            let cut = 1 + rng.next_u64() as usize % (frame.len() - 1);
+            stream.extend_from_slice(&frame[..cut]);
+            corrupted += 1;
+        } else {
+            stream.extend_from_slice(&frame);
+            intact.push(i);
+        }
+    }
+    // The stream goes on: a false marker in the garbage may hold up to one maximum frame
+    // (280 bytes) until its CRC can be checked, so the last frames need more bytes behind them.
+    stream.extend_from_slice(&[0u8; 300]);
+    stream.extend_from_slice(enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())));
+    for chunk in stream.chunks(97) {
+        peer.write_raw(chunk);
+    }
+    let mut got = Vec::new();
+    wait_until(Duration::from_secs(3), || {
+        got.extend(drain(&link).into_iter().filter_map(|s| match s {
+            Telemetry::Attitude(a) => a.stamp.vehicle_s,
+            _ => None,
+        }));
+        got.len() >= intact.len()
+    });
+    let got: Vec<u32> = got.iter().map(|t| (t * 1e3).round() as u32).collect();
+    assert_eq!(got, intact);
+    let h = link.health();
+    assert!(
+        h.decode.errors() >= corrupted,
+        "{:?} for {corrupted} corrupted frames",
+        h.decode
+    );
+    assert!(h.decode.crc_errors > 0 && h.decode.garbage_bytes > 0);
+    // Sequence gaps: the corrupted frames' numbers are missing.
+    assert_eq!(h.sequence_lost, corrupted);
+}
+
+#[test]
+fn device_loss_goes_lost_within_half_a_second_and_recovers() {
+    let dir = temp_dir("loss");
+    let link_path = dir.join("vehicle");
+    let emu = Emulator::spawn_pty(EmulatorConfig::default()).unwrap();
+    std::os::unix::fs::symlink(emu.device_path().unwrap(), &link_path).unwrap();
+    let link = Link::open(config(&link_path), Instant::now()).unwrap();
+    assert!(
+        wait_until(Duration::from_secs(3), || link.state() == LinkState::Up),
+        "{:?}",
+        link.health()
+    );
+
+    // The peer vanishes (pty master closed).
+    let t0 = Instant::now();
+    drop(emu);
+    assert!(wait_until(Duration::from_secs(2), || link.state() == LinkState::Lost));
+    let down_after = t0.elapsed().as_secs_f64();
+    assert!(down_after <= 0.5, "link down after {down_after} s");
+    assert!(!link.health().device_open);
+
+    // A new peer appears under the same name.
+    let emu2 = Emulator::spawn_pty(EmulatorConfig::default()).unwrap();
+    let tmp = dir.join("vehicle.new");
+    std::os::unix::fs::symlink(emu2.device_path().unwrap(), &tmp).unwrap();
+    std::fs::rename(&tmp, &link_path).unwrap();
+    assert!(
+        wait_until(Duration::from_secs(3), || link.state() == LinkState::Up),
+        "{:?}",
+        link.health()
+    );
+    let h = link.health();
+    assert!(h.device_losses >= 1 && h.opens >= 2, "{h:?}");
+    // Telemetry flows again from the new peer.
+    let _ = drain(&link);
+    assert!(wait_until(Duration::from_secs(1), || drain(&link)
+        .iter()
+        .any(|s| matches!(s, Telemetry::Attitude(_)))));
+    drop(emu2);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn frames_from_another_system_id_are_ignored() {
+    let mut stranger = Peer::new(2);
+    let link = Link::open(config(&stranger.path()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(2), || link
+        .health()
+        .device_open));
+    let id = link.send_command(VehicleCommand::Arm).unwrap();
+    for _ in 0..20 {
+        stranger.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        stranger.send(&MavMessage::ATTITUDE(ATTITUDE_DATA::default()));
+        stranger.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            result: MavResult::MAV_RESULT_ACCEPTED,
+            target_system: 1,
+            target_component: 191,
+            ..Default::default()
+        }));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(drain(&link).is_empty());
+    assert_eq!(link.state(), LinkState::Connecting);
+    assert!(
+        link.try_recv_outcome().is_none(),
+        "ack from system 2 accepted"
+    );
+    let h = link.health();
+    assert_eq!(h.foreign_frames, 60);
+    assert_eq!(h.decode.frames, 60);
+
+    // The same from the configured system id is accepted.
+    stranger.encoder = Encoder::new(1, 1, None);
+    stranger.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+    stranger.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        result: MavResult::MAV_RESULT_ACCEPTED,
+        target_system: 1,
+        target_component: 191,
+        ..Default::default()
+    }));
+    assert!(wait_until(Duration::from_secs(1), || link.state() == LinkState::Up));
+    let mut outcome = None;
+    assert!(wait_until(Duration::from_secs(1), || {
+        outcome = link.try_recv_outcome();
+        outcome.is_some()
+    }));
+    assert!(matches!(outcome, Some(CommandOutcome::Accepted { id: i, .. }) if i == id));
+}
+
+#[test]
+fn command_long_is_retried_then_times_out_without_ack() {
+    let emu = Emulator::spawn_pty(EmulatorConfig {
+        ack_commands: false,
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let link = Link::open(
+        LinkConfig {
+            ack: AckConfig {
+                timeout_s: 0.1,
+                retries: 2,
+            },
+            ..config(emu.device_path().unwrap())
+        },
+        Instant::now(),
+    )
+    .unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    let t0 = Instant::now();
+    let id = link.send_command(VehicleCommand::Arm).unwrap();
+    let mut outcome = None;
+    assert!(wait_until(Duration::from_secs(2), || {
+        outcome = link.try_recv_outcome();
+        outcome.is_some()
+    }));
+    let dt = t0.elapsed().as_secs_f64();
+    assert_eq!(
+        outcome,
+        Some(CommandOutcome::TimedOut {
+            id,
+            command: VehicleCommand::Arm,
+            attempts: 3
+        })
+    );
+    assert!((0.28..0.6).contains(&dt), "timed out after {dt} s");
+    assert!(wait_until(Duration::from_millis(200), || emu
+        .status()
+        .command_longs_received
+        == 3));
+    assert!(!emu.status().armed);
+}
+
+#[test]
+fn arm_and_mode_are_acknowledged_and_reflected_in_heartbeat() {
+    let emu = Emulator::spawn_pty(EmulatorConfig::default()).unwrap();
+    let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    link.send_command(VehicleCommand::SetMode {
+        custom_mode: 20,
+        custom_sub_mode: 0,
+    })
+    .unwrap();
+    link.send_command(VehicleCommand::Arm).unwrap();
+    let mut outcomes = Vec::new();
+    assert!(wait_until(Duration::from_secs(2), || {
+        outcomes.extend(std::iter::from_fn(|| link.try_recv_outcome()));
+        outcomes.len() == 2
+    }));
+    assert!(
+        outcomes
+            .iter()
+            .all(|o| matches!(o, CommandOutcome::Accepted { attempts: 1, .. })),
+        "{outcomes:?}"
+    );
+    assert!(emu.status().armed);
+    assert!(wait_until(Duration::from_millis(2500), || {
+        let h = link.health();
+        h.vehicle_armed == Some(true) && h.vehicle_custom_mode == Some(20)
+    }));
+    // TIMESYNC gives a round trip and a clock offset.
+    assert!(wait_until(Duration::from_millis(2500), || link
+        .health()
+        .rtt_s
+        .is_some()));
+    let h = link.health();
+    assert!(
+        h.rtt_s.unwrap() < 0.1 && h.clock_offset_s.is_some(),
+        "{h:?}"
+    );
+}
+
+fn write_key(dir: &Path, name: &str, key: [u8; 32], mode: u32) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let p = dir.join(name);
+    std::fs::write(&p, key).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+    p
+}
+
+#[test]
+fn signing_accepts_the_right_key_and_rejects_bad_signatures() {
+    let dir = temp_dir("sign");
+    let key = write_key(&dir, "key", [0x5a; 32], 0o600);
+    let settings = SigningSettings {
+        key_file: key.clone(),
+        link_id: 1,
+        allow_unsigned: false,
+    };
+
+    // A world-readable key is refused.
+    let open_key = write_key(&dir, "open", [0x5a; 32], 0o644);
+    let err = Link::open(
+        LinkConfig {
+            signing: Some(SigningSettings {
+                key_file: open_key,
+                ..settings.clone()
+            }),
+            command_rate_hz: 100.0,
+            ..config(Path::new("/nonexistent"))
+        },
+        Instant::now(),
+    )
+    .unwrap_err();
+    assert!(matches!(err, LinkError::Signing(_)), "{err}");
+
+    let mut peer = Peer::new(1);
+    let link = Link::open(
+        LinkConfig {
+            signing: Some(settings.clone()),
+            // Signed 200 Hz torque does not fit 115200 baud; 100 Hz does.
+            command_rate_hz: 100.0,
+            ..config(&peer.path())
+        },
+        Instant::now(),
+    )
+    .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || link
+        .health()
+        .device_open));
+    let att = MavMessage::ATTITUDE(ATTITUDE_DATA::default());
+    // Wrong key.
+    peer.encoder = Encoder::new(
+        1,
+        1,
+        Some(std::sync::Arc::new(Signing::new(
+            &SigningKey::from_bytes([0x11; 32]),
+            1,
+            false,
+        ))),
+    );
+    peer.send(&att);
+    // Unsigned.
+    peer.encoder = Encoder::new(1, 1, None);
+    peer.send(&att);
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(drain(&link).is_empty());
+    let h = link.health();
+    assert_eq!(
+        (h.decode.signature_errors, h.decode.unsigned_rejected),
+        (1, 1),
+        "{h:?}"
+    );
+    // Right key.
+    peer.encoder = Encoder::new(
+        1,
+        1,
+        Some(std::sync::Arc::new(Signing::new(
+            &SigningKey::from_bytes([0x5a; 32]),
+            1,
+            false,
+        ))),
+    );
+    peer.send(&att);
+    assert!(wait_until(Duration::from_secs(1), || !drain(&link).is_empty()));
+    // Our own frames are signed: the peer's verifying decoder accepts them.
+    peer.decoder = Decoder::new(Some(std::sync::Arc::new(Signing::new(
+        &SigningKey::from_bytes([0x5a; 32]),
+        9,
+        false,
+    ))));
+    let frames = peer.pump(Duration::from_millis(1200));
+    assert!(!frames.is_empty() && frames.iter().all(|(_, f)| f.signed));
+    let ds = peer.decoder.stats();
+    assert_eq!(
+        (ds.signature_errors, ds.unsigned_rejected),
+        (0, 0),
+        "{ds:?}"
+    );
+
+    // End to end with the emulator using the same key.
+    let emu = Emulator::spawn_pty(EmulatorConfig {
+        signing: Some(settings.clone()),
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let link2 = Link::open(
+        LinkConfig {
+            signing: Some(settings),
+            command_rate_hz: 100.0,
+            ..config(emu.device_path().unwrap())
+        },
+        Instant::now(),
+    )
+    .unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link2.state() == LinkState::Up));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn link_budget_refuses_200_hz_torque_at_57600_and_accepts_at_115200() {
+    let slow = LinkConfig {
+        baud: 57_600,
+        ..config(Path::new("/nonexistent"))
+    };
+    match Link::open(slow, Instant::now()) {
+        Err(LinkError::BudgetExceeded(b)) => {
+            assert!(b.utilization > 1.0);
+            assert!(b.required_bytes_per_s > 5760.0);
+        }
+        other => panic!("expected a budget refusal, got {other:?}"),
+    }
+    let fast = Link::open(config(Path::new("/nonexistent")), Instant::now()).unwrap();
+    assert!(fast.budget().utilization < 1.0);
+    // The device does not exist: the link keeps trying and reports it.
+    std::thread::sleep(Duration::from_millis(100));
+    let h = fast.health();
+    assert_eq!(h.state, LinkState::Connecting);
+    assert!(h.last_device_error.is_some());
+}
+
+#[test]
+fn emulator_telemetry_is_physical_at_rest() {
+    let emu = Emulator::spawn_pty(EmulatorConfig::default()).unwrap();
+    let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    // Long enough for the 1 Hz streams.
+    std::thread::sleep(Duration::from_millis(1200));
+    let got = drain(&link);
+    let mut kinds = std::collections::BTreeSet::new();
+    for s in &got {
+        match s {
+            Telemetry::Imu(i) => {
+                kinds.insert("imu");
+                // At rest, level: specific force ≈ [0, 0, −g] (bias + noise ≲ 0.3 m/s²).
+                assert!(
+                    (i.accel_m_s2 - Vector3::new(0.0, 0.0, -9.81)).norm() < 0.4,
+                    "{i:?}"
+                );
+                assert!(i.gyro_rad_s.norm() < 0.05);
+            }
+            Telemetry::Attitude(a) => {
+                kinds.insert("attitude");
+                assert!(a.euler_rad.norm() < 0.01);
+            }
+            Telemetry::Pressure(p) => {
+                kinds.insert("pressure");
+                assert!((p.pressure_pa - 101_325.0).abs() < 5.0, "{p:?}");
+            }
+            Telemetry::Altitude(a) => {
+                kinds.insert("altitude");
+                assert!(a.local_m.abs() < 0.01 && a.monotonic_m.abs() < 0.5);
+            }
+            Telemetry::LocalPosition(p) => {
+                kinds.insert("position");
+                assert!(p.position_ned_m.norm() < 0.1);
+            }
+            Telemetry::SysStatus(s) => {
+                kinds.insert("sys_status");
+                assert!((10.0..12.7).contains(&s.battery_voltage_v.unwrap()));
+            }
+            Telemetry::Heartbeat(h) => {
+                kinds.insert("heartbeat");
+                assert!(!h.armed);
+            }
+        }
+    }
+    assert_eq!(kinds.len(), 7, "{kinds:?}");
+}
+
+#[test]
+fn emulator_command_timeout_idles_the_motors() {
+    let emu = Emulator::spawn_pty(EmulatorConfig {
+        start_armed: true,
+        initial_state: {
+            let mut x = [0.0; 12];
+            x[state::Z] = -20.0;
+            x
+        },
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    let p = Params::default();
+    let hover = Setpoint::Torque {
+        u_n: p.hover_thrust(),
+        moments_nm: Vector3::zeros(),
+    };
+    for _ in 0..40 {
+        link.send_setpoint(hover, link.now_s()).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let s = emu.status();
+    assert!(!s.command_timed_out && s.setpoints_received >= 30, "{s:?}");
+    let timeouts_before = s.command_timeouts;
+    let w = s.rotor_speed_rad_s[0];
+    assert!((w - p.hover_rotor_speed()).abs() < 1.0, "{w}");
+    // Stop sending: 0.5 s later the motors idle.
+    std::thread::sleep(Duration::from_millis(650));
+    let s = emu.status();
+    assert!(
+        s.command_timed_out && s.command_timeouts == timeouts_before + 1,
+        "{s:?}"
+    );
+    assert!(
+        s.rotor_speed_rad_s
+            .iter()
+            .all(|&w| (w - p.rotor_speed_min_rad_s).abs() < 1e-6)
+    );
+    // Setpoints resume: so do the motors.
+    link.send_setpoint(hover, link.now_s()).unwrap();
+    assert!(wait_until(Duration::from_millis(200), || !emu
+        .status()
+        .command_timed_out));
+}
+
+/// GIVEN the emulated vehicle at a 20° roll and −10° pitch tilt, 10 m up,
+/// WHEN a PD attitude law M = −(Lᵀ K ξ + B ω) (paper eq. 15 form) runs at 100 Hz on the
+/// link's ATTITUDE telemetry and sends torque setpoints through the pty,
+/// THEN the vehicle is level within 2° after 3 s and its rates are small.
+#[test]
+fn emulator_closed_loop_stabilizes_from_20_degree_tilt() {
+    let mut x0 = [0.0; 12];
+    x0[state::Z] = -10.0;
+    x0[state::PHI] = 20f64.to_radians();
+    x0[state::THETA] = -10f64.to_radians();
+    let emu = Emulator::spawn_pty(EmulatorConfig {
+        initial_state: x0,
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    link.send_command(VehicleCommand::Arm).unwrap();
+    let p = Params::default();
+    let (k, b) = (Vector3::new(0.5, 0.5, 0.5), Vector3::new(0.1, 0.1, 0.1));
+    let start = Instant::now();
+    let mut latest = None;
+    let mut tick = 0u32;
+    while start.elapsed() < Duration::from_secs(3) {
+        for s in drain(&link) {
+            if let Telemetry::Attitude(a) = s {
+                latest = Some(a);
+            }
+        }
+        if let Some(a) = latest {
+            let xi = a.euler_rad;
+            let w = a.body_rate_rad_s;
+            let l = euler_rate_matrix(xi.x, xi.y).unwrap();
+            let m = -(l.transpose() * k.component_mul(&xi) + b.component_mul(&w));
+            let u = p.hover_thrust() / (xi.x.cos() * xi.y.cos()).max(0.5);
+            link.send_setpoint(
+                Setpoint::Torque {
+                    u_n: u,
+                    moments_nm: m,
+                },
+                link.now_s(),
+            )
+            .unwrap();
+        }
+        tick += 1;
+        let next = start + Duration::from_millis(10 * u64::from(tick));
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+    let s = emu.status();
+    assert!(s.armed && !s.command_timed_out, "{s:?}");
+    assert!(s.plant_error.is_none(), "{s:?}");
+    let (phi, theta) = (s.state[state::PHI], s.state[state::THETA]);
+    assert!(
+        phi.abs() < 2f64.to_radians() && theta.abs() < 2f64.to_radians(),
+        "not level after 3 s: phi {phi} theta {theta}"
+    );
+    let rates = Vector3::new(s.state[state::P], s.state[state::Q], s.state[state::R]);
+    assert!(rates.norm() < 0.1, "rates {rates}");
+    assert!(
+        s.state[state::Z] < -5.0,
+        "fell to z = {}",
+        s.state[state::Z]
+    );
+    assert!(s.setpoints_received > 200);
+}

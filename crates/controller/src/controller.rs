@@ -118,6 +118,9 @@ impl Controller {
         x: &State,
         setpoint: &Setpoint,
     ) -> Result<Vector4<f64>, ControllerError> {
+        if !(setpoint.position_ned_m.sum() + setpoint.yaw_rad).is_finite() {
+            return Err(ControllerError::NonFinite { what: "setpoint" });
+        }
         match mode {
             Mode::AttitudeAltitude => {
                 let m = self
@@ -189,5 +192,85 @@ impl Controller {
             allocation,
             transition,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::{self, FlightDesign};
+    use crate::supervisor::SwitchPolicy;
+    use proptest::prelude::*;
+    use quadd_dynamics::state;
+
+    fn controllers() -> [Controller; 2] {
+        let p = Params::default();
+        let paper = profile::paper_config(&p, SwitchPolicy::AtTime { t_s: 0.5 }).unwrap();
+        let design = FlightDesign::default();
+        let fp = profile::flight_params(&p, &design);
+        let (flight, _) = profile::flight_config(&fp, &design).unwrap();
+        [
+            Controller::new(&paper, &p).unwrap(),
+            Controller::new(&flight, &fp).unwrap(),
+        ]
+    }
+
+    #[test]
+    fn hover_at_the_setpoint_commands_mg_and_no_moment_in_both_modes() {
+        let p = Params::default();
+        for mut c in controllers() {
+            let mut x = State::zeros();
+            x[state::Z] = -2.0;
+            let sp = Setpoint::at(0.0, 0.0, -2.0);
+            for mode in [Mode::AttitudeAltitude, Mode::LinearPosition] {
+                let w = c.law(mode, &x, &sp).unwrap();
+                assert!((w[0] - p.m * p.g).abs() < 1e-12, "{w}");
+                assert!(w.fixed_rows::<3>(1).norm() < 1e-12);
+            }
+            let cmd = c.step(0.0, &x, &sp).unwrap();
+            assert!(!cmd.allocation.saturation.any());
+            assert!((cmd.allocation.u - p.m * p.g).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn non_finite_input_is_an_error() {
+        for mut c in controllers() {
+            let mut x = State::zeros();
+            x[state::VX] = f64::NAN;
+            let sp = Setpoint::at(0.0, 0.0, 0.0);
+            c.supervisor_mut().force_mode(Mode::LinearPosition);
+            assert!(c.step(1.0, &x, &sp).is_err());
+            let sp = Setpoint::at(f64::INFINITY, 0.0, 0.0);
+            assert!(c.step(1.0, &State::zeros(), &sp).is_err());
+        }
+    }
+
+    proptest! {
+        /// DESIGN invariant: never panic on finite input; either a finite command with rotor
+        /// speeds inside the limits (flight) or an error (e.g. the Euler singularity).
+        #[test]
+        fn finite_input_never_panics_and_gives_finite_commands(
+            pos in prop::array::uniform3(-1e4f64..1e4),
+            vel in prop::array::uniform3(-1e3f64..1e3),
+            phi in -10.0f64..10.0, theta in -1.5f64..1.5, psi in -10.0f64..10.0,
+            rates in prop::array::uniform3(-1e3f64..1e3),
+            t in 0.0f64..10.0,
+        ) {
+            let x = state::from_parts(
+                &Vector3::from(pos), &Vector3::from(vel),
+                &Vector3::new(phi, theta, psi), &Vector3::from(rates),
+            );
+            for mut c in controllers() {
+                for _ in 0..3 {
+                    if let Ok(cmd) = c.step(t, &x, &Setpoint::at(1.0, -2.0, -3.0)) {
+                        prop_assert!(cmd.wrench.u.is_finite() && cmd.wrench.u > 0.0);
+                        prop_assert!(cmd.wrench.moments.iter().all(|v| v.is_finite()));
+                        prop_assert!(cmd.allocation.omega_rad_s.iter().all(|v| v.is_finite()));
+                    }
+                    c.supervisor_mut().force_mode(Mode::LinearPosition);
+                }
+            }
+        }
     }
 }

@@ -24,7 +24,7 @@ use crate::ControllerError;
 /// What the allocator had to give up.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AllocationSaturation {
-    /// Achieved thrust minus requested thrust [N] (0 when thrust was met).
+    /// Achieved thrust minus requested thrust \[N\] (0 when thrust was met).
     pub thrust_change_n: f64,
     /// Factor applied to the requested roll/pitch moments, in [0, 1] (1 = met).
     pub roll_pitch_scale: f64,
@@ -46,7 +46,7 @@ pub struct Allocation {
     pub omega_rad_s: [f64; 4],
     /// Ω² [rad²/s²].
     pub omega_sq: Vector4<f64>,
-    /// Thrust u [N] actually produced by `omega_sq`.
+    /// Thrust u \[N\] actually produced by `omega_sq`.
     pub u: f64,
     /// Body moments M_b [N·m] actually produced by `omega_sq`.
     pub moments: Vector3<f64>,
@@ -87,7 +87,7 @@ impl Allocator {
         self.mixer.omega_sq_unconstrained(u, moments)
     }
 
-    /// Allocates thrust `u` [N] and body moments `moments` [N·m] with the priorities of the
+    /// Allocates thrust `u` \[N\] and body moments `moments` [N·m] with the priorities of the
     /// [module docs](self).
     #[inline]
     pub fn allocate(&self, u: f64, moments: &Vector3<f64>) -> Result<Allocation, ControllerError> {

@@ -34,9 +34,9 @@ use crate::ControllerError;
 pub struct AltitudeGuards {
     /// Lower bound on cos θ cos φ used as the divisor, in (0, 1] [-].
     pub min_cos_tilt: f64,
-    /// Minimum thrust [N], > 0.
+    /// Minimum thrust \[N\], > 0.
     pub thrust_min_n: f64,
-    /// Maximum thrust [N] (may be +∞).
+    /// Maximum thrust \[N\] (may be +∞).
     pub thrust_max_n: f64,
 }
 
@@ -86,7 +86,7 @@ impl AltitudeGuards {
 /// The thrust of eq. (19) and which guards bound.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ThrustCommand {
-    /// Total thrust u [N] (along −z_b).
+    /// Total thrust u \[N\] (along −z_b).
     pub u: f64,
     /// The tilt limit replaced cos θ cos φ.
     pub tilt_limited: bool,
@@ -94,7 +94,7 @@ pub struct ThrustCommand {
     pub thrust_limited: bool,
 }
 
-/// Lemma 2's thrust law with gains α [1/s²] and β [1/s], mass m [kg] and gravity g [m/s²].
+/// Lemma 2's thrust law with gains α [1/s²] and β [1/s], mass m \[kg\] and gravity g [m/s²].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AltitudeLaw {
     alpha: f64,
@@ -157,7 +157,7 @@ impl AltitudeLaw {
         &self.guards
     }
 
-    /// Thrust u [N] of eq. (19) for state `x` and altitude setpoint `z_d` [m, NED down].
+    /// Thrust u \[N\] of eq. (19) for state `x` and altitude setpoint `z_d` [m, NED down].
     #[inline]
     pub fn update(&self, x: &State, z_d: f64) -> Result<f64, ControllerError> {
         self.update_report(x, z_d).map(|c| c.u)
@@ -170,7 +170,7 @@ impl AltitudeLaw {
         self.thrust_from_cos(c, x[state::Z] - z_d, x[state::VZ])
     }
 
-    /// eq. (19) from c = cos θ cos φ, the altitude error `ez` = z − z_d [m] and ż [m/s].
+    /// eq. (19) from c = cos θ cos φ, the altitude error `ez` = z − z_d \[m\] and ż [m/s].
     #[inline]
     pub(crate) fn thrust_from_cos(
         &self,

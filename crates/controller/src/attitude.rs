@@ -59,7 +59,7 @@ impl AttitudeLaw {
         &self.b
     }
 
-    /// The attitude error ξ − ξ_d [rad] with the yaw component wrapped to (−π, π].
+    /// The attitude error ξ − ξ_d \[rad\] with the yaw component wrapped to (−π, π].
     #[inline]
     pub fn error(x: &State, xi_d: &Vector3<f64>) -> Vector3<f64> {
         let mut e = state::euler(x) - xi_d;
@@ -68,7 +68,7 @@ impl AttitudeLaw {
     }
 
     /// Body moments M_b [N·m] (FRD) of eq. (15) for the state `x` (pinned order) and the attitude
-    /// setpoint `xi_d` = [φ_d, θ_d, ψ_d] [rad].
+    /// setpoint `xi_d` = [φ_d, θ_d, ψ_d] \[rad\].
     ///
     /// Errors: a non-finite input, or θ at the Euler singularity where L_ib (eq. 8) is undefined.
     #[inline]
@@ -84,7 +84,7 @@ impl AttitudeLaw {
         }
     }
 
-    /// The Lyapunov function V_a of eq. (16) [J] for inertia `j` = [Jα, Jβ, Jγ] [kg·m²].
+    /// The Lyapunov function V_a of eq. (16) \[J\] for inertia `j` = [Jα, Jβ, Jγ] [kg·m²].
     pub fn lyapunov(&self, x: &State, xi_d: &Vector3<f64>, j: &Vector3<f64>) -> f64 {
         let e = Self::error(x, xi_d);
         let w = state::body_rates(x);

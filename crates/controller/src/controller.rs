@@ -15,14 +15,14 @@ use crate::supervisor::{Mode, Supervisor, SupervisorConfig, Transition, pack};
 /// The regulation target: position ζ_d and yaw ψ_d (ξ_d = [0, 0, ψ_d], velocities and rates 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Setpoint {
-    /// Desired position [x_d, y_d, z_d], NED [m] (z_d = −h). Mode 1 uses z_d only.
+    /// Desired position [x_d, y_d, z_d], NED \[m\] (z_d = −h). Mode 1 uses z_d only.
     pub position_ned_m: Vector3<f64>,
-    /// Desired yaw ψ_d [rad].
+    /// Desired yaw ψ_d \[rad\].
     pub yaw_rad: f64,
 }
 
 impl Setpoint {
-    /// Hold position (x, y, z) NED [m] with yaw 0.
+    /// Hold position (x, y, z) NED \[m\] with yaw 0.
     pub fn at(x: f64, y: f64, z: f64) -> Self {
         Self {
             position_ned_m: Vector3::new(x, y, z),
@@ -31,10 +31,10 @@ impl Setpoint {
     }
 }
 
-/// Total thrust u [N] (along −z_b) and body moments M_b [N·m] (FRD).
+/// Total thrust u \[N\] (along −z_b) and body moments M_b [N·m] (FRD).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Wrench {
-    /// Total thrust u [N].
+    /// Total thrust u \[N\].
     pub u: f64,
     /// Body moments [Mα, Mβ, Mγ] [N·m].
     pub moments: Vector3<f64>,
@@ -43,7 +43,7 @@ pub struct Wrench {
 /// The output of one [`Controller::step`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Command {
-    /// Sample time [s].
+    /// Sample time \[s\].
     pub t: f64,
     /// Mode in force for this command.
     pub mode: Mode,

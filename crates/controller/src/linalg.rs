@@ -46,7 +46,7 @@ pub fn expm(a: &DMatrix<f64>) -> Result<DMatrix<f64>, ControllerError> {
     Ok(e)
 }
 
-/// Zero-order-hold discretization of ẋ = A x + B u with period `ts` [s]:
+/// Zero-order-hold discretization of ẋ = A x + B u with period `ts` \[s\]:
 /// Φ = e^{A Ts}, Γ = ∫₀^Ts e^{A s} ds B, from the exponential of the augmented matrix
 /// [[A, B], [0, 0]] Ts = [[Φ, Γ], [0, I]].
 pub fn zoh(

@@ -46,7 +46,7 @@ pub struct LinearFeedback {
 
 impl LinearFeedback {
     /// A law with gain `k` for the vehicle `params`, thrust bounds from `guards`, and each of
-    /// x − x_d, y − y_d clamped to ±`max_position_error_m` [m] (use +∞ for the plain law). The
+    /// x − x_d, y − y_d clamped to ±`max_position_error_m` \[m\] (use +∞ for the plain law). The
     /// clamp keeps a far setpoint from commanding a tilt outside the linear model's validity.
     pub fn new(
         k: Gain,
@@ -81,7 +81,7 @@ impl LinearFeedback {
         &self.k
     }
 
-    /// The state error ζ − ζ_d for position setpoint `position_d` (NED, m) and yaw `psi_d` [rad]
+    /// The state error ζ − ζ_d for position setpoint `position_d` (NED, m) and yaw `psi_d` \[rad\]
     /// (ξ_d = [0, 0, ψ_d], velocities and rates 0), yaw wrapped, x/y clamped.
     #[inline]
     pub fn error(&self, x: &State, position_d: &Vector3<f64>, psi_d: f64) -> State {
@@ -100,7 +100,7 @@ impl LinearFeedback {
         -(self.k * self.error(x, position_d, psi_d))
     }
 
-    /// Thrust u [N] and body moments M_b [N·m]: u = m (g − u₁) clamped to the thrust bounds.
+    /// Thrust u \[N\] and body moments M_b [N·m]: u = m (g − u₁) clamped to the thrust bounds.
     #[inline]
     pub fn update(
         &self,
@@ -140,7 +140,7 @@ pub fn lqr_gain(
 }
 
 /// The discrete-time LQR gain for the hover linearization sampled with a zero-order hold at
-/// `ts` [s] (Φ = e^{A Ts}, Γ = ∫ e^{As} ds B), weights `q`, `r` per sample.
+/// `ts` \[s\] (Φ = e^{A Ts}, Γ = ∫ e^{As} ds B), weights `q`, `r` per sample.
 pub fn dlqr_gain(
     params: &Params,
     ts: f64,

@@ -102,7 +102,7 @@ pub fn paper_config(
 /// Design inputs of the flight profile (see the [module docs](self) for the derivation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlightDesign {
-    /// Control period Ts [s] (200 Hz).
+    /// Control period Ts \[s\] (200 Hz).
     pub sample_period_s: f64,
     /// Attitude natural frequencies ω [rad/s] per axis (roll, pitch, yaw).
     pub attitude_natural_frequency_rad_s: [f64; 3],
@@ -116,11 +116,11 @@ pub struct FlightDesign {
     pub state_bounds: [f64; 12],
     /// Bryson bounds on μ = [u₁ (m/s²), Mα, Mβ, Mγ (N·m)] (R = diag(1/u_max²)).
     pub input_bounds: [f64; 4],
-    /// Motor time constant τ [s] assumed by the verification (the flight plant's).
+    /// Motor time constant τ \[s\] assumed by the verification (the flight plant's).
     pub motor_time_constant_s: f64,
     /// Include a one-sample computation delay in the verification.
     pub computation_delay: bool,
-    /// Mode 2 clamp on |x − x_d|, |y − y_d| [m].
+    /// Mode 2 clamp on |x − x_d|, |y − y_d| \[m\].
     pub max_position_error_m: f64,
 }
 
@@ -282,7 +282,7 @@ pub fn mode1_linear_gain(attitude: &AttitudeLaw, altitude: &AltitudeLaw) -> Gain
 }
 
 /// The sampled closed loop of the hover linearization under μ = −K ζ, zero-order hold at `ts`
-/// [s], with a first-order actuator lag `motor_tau_s` [s] on every μ component (0: none) and an
+/// \[s\], with a first-order actuator lag `motor_tau_s` \[s\] on every μ component (0: none) and an
 /// optional one-sample computation delay (μₖ computed from ζₖ₋₁).
 ///
 /// State order: ζ (12), then the lagged μ (4, if τ > 0), then the held command (4, if delayed).

@@ -119,16 +119,16 @@ impl FromStr for Scenario {
 /// Overrides for a scenario run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioOptions {
-    /// Length [s] (`None`: the scenario's own).
+    /// Length \[s\] (`None`: the scenario's own).
     pub duration_s: Option<f64>,
     /// Random seed. The paper examples are noise-free and deterministic, so it does not change
     /// them; it is accepted so every scenario takes the same options.
     pub seed: u64,
-    /// Switch to mode 2 at this time [s] (`None`: the scenario's own rule).
+    /// Switch to mode 2 at this time \[s\] (`None`: the scenario's own rule).
     pub switch_time_s: Option<f64>,
     /// Vehicle parameters (Table 1 by default).
     pub params: Params,
-    /// Trace sampling period [s] (1e-3), also the supervisor's update period.
+    /// Trace sampling period \[s\] (1e-3), also the supervisor's update period.
     pub sample_period_s: f64,
     /// Adaptive integrator settings.
     pub integrator: AdaptiveConfig,
@@ -162,18 +162,18 @@ pub struct ScenarioSpec {
     pub disturbances: DisturbanceSchedule,
     /// Mode-2 switching.
     pub policy: SwitchPolicy,
-    /// Length [s].
+    /// Length \[s\].
     pub duration_s: f64,
 }
 
 /// A sampled trajectory. Row i of every field belongs to time `t[i]`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Trace {
-    /// Sample times [s].
+    /// Sample times \[s\].
     pub t: Vec<f64>,
     /// States, pinned order.
     pub state: Vec<[f64; 12]>,
-    /// Commanded thrust u [N] (the law's output; applied as is in the paper profile).
+    /// Commanded thrust u \[N\] (the law's output; applied as is in the paper profile).
     pub u: Vec<f64>,
     /// Commanded body moments [Mα, Mβ, Mγ] [N·m].
     pub moments: Vec<[f64; 3]>,
@@ -344,9 +344,9 @@ pub struct SampledRun {
     pub initial_state: State,
     /// Regulation target.
     pub setpoint: Setpoint,
-    /// Control period Ts [s]: one controller step and one plant step per tick.
+    /// Control period Ts \[s\]: one controller step and one plant step per tick.
     pub sample_period_s: f64,
-    /// Length [s].
+    /// Length \[s\].
     pub duration_s: f64,
     /// Actuation model.
     pub actuators: Actuators,

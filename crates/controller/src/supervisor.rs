@@ -62,9 +62,9 @@ impl Mode {
 pub enum SwitchPolicy {
     /// Stay in mode 1.
     Never,
-    /// Switch the first time t ≥ `t_s` [s].
+    /// Switch the first time t ≥ `t_s` \[s\].
     AtTime {
-        /// Switching time [s].
+        /// Switching time \[s\].
         t_s: f64,
     },
     /// Switch after the state has stayed in the `enter` region for `dwell_s`.
@@ -74,11 +74,11 @@ pub enum SwitchPolicy {
 /// A box around the attitude/altitude setpoint (each a bound on an absolute value, ∞-norm).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Region {
-    /// max |ξᵢ − ξ_dᵢ| [rad] (ξ_d = [0, 0, ψ_d], yaw wrapped).
+    /// max |ξᵢ − ξ_dᵢ| \[rad\] (ξ_d = [0, 0, ψ_d], yaw wrapped).
     pub attitude_rad: f64,
     /// max |ωᵢ| [rad/s].
     pub rate_rad_s: f64,
-    /// |z − z_d| [m].
+    /// |z − z_d| \[m\].
     pub altitude_m: f64,
     /// |ż| [m/s].
     pub climb_m_s: f64,
@@ -119,11 +119,11 @@ pub struct SupervisorConfig {
     pub policy: SwitchPolicy,
     /// Convergence region for entering mode 2 (used by `WhenConverged` and for re-entry).
     pub enter: Region,
-    /// How long the state must stay in `enter` before switching [s].
+    /// How long the state must stay in `enter` before switching \[s\].
     pub dwell_s: f64,
     /// Mode 2's region: leaving it falls back to mode 1 (`None`: never fall back).
     pub exit: Option<Region>,
-    /// Duration of the bumpless blend [s] (0: hard switch).
+    /// Duration of the bumpless blend \[s\] (0: hard switch).
     pub blend_s: f64,
 }
 
@@ -174,7 +174,7 @@ impl SupervisorConfig {
 /// A mode change decided by [`Supervisor::update`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transition {
-    /// Sample time of the switch [s].
+    /// Sample time of the switch \[s\].
     pub t: f64,
     /// Previous mode.
     pub from: Mode,
@@ -224,8 +224,8 @@ impl Supervisor {
         self.last
     }
 
-    /// Decides the mode at sample time `t` [s] for state `x` and the setpoint's z_d [m] and ψ_d
-    /// [rad]. Returns the transition when the mode changed; the caller then sets the bumpless
+    /// Decides the mode at sample time `t` \[s\] for state `x` and the setpoint's z_d \[m\] and ψ_d
+    /// \[rad\]. Returns the transition when the mode changed; the caller then sets the bumpless
     /// offset with [`Self::start_blend`].
     pub fn update(&mut self, t: f64, x: &State, z_d: f64, psi_d: f64) -> Option<Transition> {
         let from = self.mode;

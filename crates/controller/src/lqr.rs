@@ -66,7 +66,7 @@ pub fn care_with_tolerance(
     r: &DMatrix<f64>,
     tolerance: f64,
 ) -> Result<LqrSolution, ControllerError> {
-    let (n, m) = check_problem(a, b, q, r)?;
+    let (n, _m) = check_problem(a, b, q, r)?;
     let r_inv = r
         .clone()
         .cholesky()
@@ -137,7 +137,6 @@ pub fn care_with_tolerance(
             value: abscissa,
         });
     }
-    let _ = m;
     Ok(LqrSolution {
         k,
         p,

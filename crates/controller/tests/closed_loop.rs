@@ -414,3 +414,60 @@ fn flight_profile_switches_on_convergence_after_dwell_and_falls_back_under_a_big
     }
     assert!(switches >= 3, "{switches}");
 }
+
+#[test]
+fn example3_with_pole_placed_mode2_returns_smoothly() {
+    // The paper's conclusion: pole placement for "smooth convergence". All chain poles real and
+    // slow on position: after the switch the x/y error decays without oscillation.
+    use nalgebra::Complex;
+    use quadd_controller::mode2::{self, ChainPoles, LinearFeedback};
+    let opts = ScenarioOptions::default();
+    let params = opts.params;
+    let r = |s: f64| Complex::new(s, 0.0);
+    let poles = ChainPoles {
+        x: [r(-0.8), r(-1.2), r(-8.0), r(-10.0)],
+        y: [r(-0.8), r(-1.2), r(-8.0), r(-10.0)],
+        z: [r(-2.0), r(-3.0)],
+        psi: [r(-3.0), r(-4.0)],
+    };
+    let (a, b) = quadd_dynamics::linearize::hover_linearization(&params);
+    let k = mode2::place_chains(&a, &b, &poles).unwrap();
+    let spec = scenario::Scenario::Example3.spec(&opts);
+    let mut cfg = profile::paper_config(&params, spec.policy).unwrap();
+    cfg.mode2 = LinearFeedback::new(
+        k,
+        &params,
+        &quadd_controller::AltitudeGuards::paper(&params),
+        f64::INFINITY,
+    )
+    .unwrap();
+    let tr = scenario::run_continuous(&spec, &cfg, &opts).unwrap();
+    let last = tr.final_state().unwrap();
+    assert!(
+        last[state::X].abs() < 0.01 && last[state::Y].abs() < 0.01,
+        "{last:?}"
+    );
+    // Smooth: once the distance to the origin starts to shrink (the vehicle first coasts on its
+    // drift velocity), it never grows again by more than integration noise.
+    let i8 = at(&tr, 8.0);
+    let dist: Vec<f64> = tr.state[i8..]
+        .iter()
+        .map(|s| s[state::X].hypot(s[state::Y]))
+        .collect();
+    let peak = dist
+        .iter()
+        .enumerate()
+        .fold(
+            (0, 0.0),
+            |best, (i, &d)| if d > best.1 { (i, d) } else { best },
+        )
+        .0;
+    let worst_rise = dist[peak..]
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        worst_rise <= 1e-9,
+        "distance rose by {worst_rise} after its peak"
+    );
+}

@@ -65,7 +65,7 @@ fn encode(c: &mut Criterion) {
         let stop = Arc::clone(&stop);
         std::thread::spawn(move || {
             let fd = master.as_raw_fd();
-            let mut buf = [0u8; 65536];
+            let mut buf = [0u8; 16384];
             while !stop.load(Ordering::Relaxed) {
                 let _ = serial::poll([(fd, false)], Duration::from_millis(10));
                 while let Xfer::Bytes(_) = serial::read(fd, &mut buf) {}
@@ -88,17 +88,13 @@ fn encode(c: &mut Criterion) {
                     let bytes = enc.encode(&msg);
                     let r = serial::write(fd, bytes);
                     let dt = t0.elapsed();
-                    match r {
-                        Xfer::Bytes(n) => {
-                            black_box(n);
-                            total += dt;
-                            break;
-                        }
-                        _ => {
-                            full += 1;
-                            let _ = serial::poll([(fd, true)], Duration::from_millis(10));
-                        }
+                    if let Xfer::Bytes(n) = r {
+                        black_box(n);
+                        total += dt;
+                        break;
                     }
+                    full += 1;
+                    let _ = serial::poll([(fd, true)], Duration::from_millis(10));
                 }
             }
             total

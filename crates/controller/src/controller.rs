@@ -203,7 +203,14 @@ mod tests {
     use proptest::prelude::*;
     use quadd_dynamics::state;
 
+    /// Built once: the flight design solves a DARE and checks eigenvalues (slow in debug).
+    static CONTROLLERS: std::sync::LazyLock<[Controller; 2]> = std::sync::LazyLock::new(build);
+
     fn controllers() -> [Controller; 2] {
+        *CONTROLLERS
+    }
+
+    fn build() -> [Controller; 2] {
         let p = Params::default();
         let paper = profile::paper_config(&p, SwitchPolicy::AtTime { t_s: 0.5 }).unwrap();
         let design = FlightDesign::default();

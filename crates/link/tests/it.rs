@@ -873,3 +873,41 @@ fn emulator_closed_loop_stabilizes_from_20_degree_tilt() {
     );
     assert!(s.setpoints_received > 200);
 }
+
+#[test]
+fn emulator_on_a_device_path_streams_and_answers() {
+    let mut peer = Peer::new(1);
+    let emu = Emulator::spawn_device(EmulatorConfig::default(), &peer.path()).unwrap();
+    let frames = peer.pump(Duration::from_millis(400));
+    let attitudes = frames
+        .iter()
+        .filter(|(_, f)| matches!(f.message, MavMessage::ATTITUDE(_)))
+        .count();
+    // 100 Hz for ~0.4 s (minus start-up).
+    assert!(
+        (20..=45).contains(&attitudes),
+        "{attitudes} ATTITUDE frames"
+    );
+    assert!(
+        frames
+            .iter()
+            .any(|(_, f)| matches!(f.message, MavMessage::HEARTBEAT(_)))
+    );
+    assert!(
+        frames
+            .iter()
+            .all(|(_, f)| f.system_id == 1 && f.component_id == 1)
+    );
+    // It answers a COMMAND_LONG sent from the host side.
+    peer.encoder = Encoder::new(1, 191, None);
+    peer.send(&MavMessage::COMMAND_LONG(
+        VehicleCommand::Arm.to_command_long(1, 1, 0),
+    ));
+    let frames = peer.pump(Duration::from_millis(200));
+    assert!(frames.iter().any(|(_, f)| matches!(
+        &f.message,
+        MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_ACCEPTED
+            && a.target_system == 1 && a.target_component == 191
+    )));
+    assert!(emu.status().armed);
+}

@@ -48,7 +48,8 @@ use crate::signing::{Signing, SigningError, SigningSettings};
 /// Plant step [s] (1 kHz).
 pub const PLANT_DT_S: f64 = 1e-3;
 
-/// Telemetry stream rates [Hz] (0 disables a stream). Defaults fit a 115200-baud line with
+/// Telemetry stream rates [Hz] (0 disables a stream), each rounded to a whole number of 1 ms
+/// plant ticks (30 Hz runs every 33 ticks, 30.3 Hz). Defaults fit a 115200-baud line with
 /// margin (≈ 85 % worst case, less after MAVLink 2 zero truncation).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

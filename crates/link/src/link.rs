@@ -292,7 +292,8 @@ enum Outgoing {
 }
 
 /// The daemon's handle on the vehicle link. Cheap, non-blocking calls; dropping it stops the
-/// I/O thread.
+/// I/O thread. `Send` but not `Sync` (its receivers are single-consumer): own it in the loop
+/// thread that consumes telemetry.
 pub struct Link {
     config: LinkConfig,
     budget: LinkBudget,

@@ -52,8 +52,8 @@ pub struct Frame {
     pub message: MavMessage,
 }
 
-/// Counters of the decoder. Every byte that reaches the decoder ends up in exactly one of:
-/// a decoded frame, `garbage_bytes`, or a rejected frame counted below.
+/// Counters of the decoder. A rejected candidate is counted once under its reason; bytes skipped
+/// while resynchronising (including the marker of a rejected candidate) count as garbage.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct DecodeStats {
     /// Bytes pushed into the decoder.

@@ -55,7 +55,9 @@ pub fn scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(NonFiniteError::new_err(format!("{name} must be finite, got {v}")))
+        Err(NonFiniteError::new_err(format!(
+            "{name} must be finite, got {v}"
+        )))
     }
 }
 

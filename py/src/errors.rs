@@ -49,9 +49,7 @@ pub fn dynamics_err(e: quadd_dynamics::DynamicsError) -> PyErr {
         E::EulerSingularity { .. } => SingularityError::new_err(e.to_string()),
         E::NonFinite { .. } => NonFiniteError::new_err(e.to_string()),
         E::InvalidStep { .. } => ParameterError::new_err(e.to_string()),
-        E::StepSizeUnderflow { .. } | E::TooManySteps { .. } => {
-            SolverError::new_err(e.to_string())
-        }
+        E::StepSizeUnderflow { .. } | E::TooManySteps { .. } => SolverError::new_err(e.to_string()),
     }
 }
 

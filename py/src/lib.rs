@@ -14,6 +14,7 @@
 mod arrays;
 mod errors;
 mod params;
+mod scenario;
 mod simulator;
 
 use numpy::{PyArray1, PyArray2};
@@ -94,6 +95,9 @@ fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(deriv, m)?)?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(lqr, m)?)?;
+    m.add_class::<scenario::MonteCarloJob>()?;
+    m.add_function(wrap_pyfunction!(scenario::_run_scenario, m)?)?;
+    m.add("SCENARIO_NAMES", scenario::scenario_names())?;
     m.add("STATE_NAMES", quadd_dynamics::state::NAMES.to_vec())?;
     Ok(())
 }

@@ -123,7 +123,9 @@ impl PyParams {
 
     fn set(&mut self, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
         let bad = |e: PyErr| {
-            ParameterError::new_err(format!("Params.{key}: expected a number, got {value} ({e})"))
+            ParameterError::new_err(format!(
+                "Params.{key}: expected a number, got {value} ({e})"
+            ))
         };
         match key {
             "m" => self.m = value.extract().map_err(bad)?,

@@ -24,8 +24,17 @@ from ._quadrs import (
     linearize,
     lqr,
 )
+from ._quadrs import SCENARIO_NAMES
+from .logs import LogError, read_log
+from .scenarios import Trace, monte_carlo, run_scenario
 
 __all__ = [
+    "SCENARIO_NAMES",
+    "Trace",
+    "monte_carlo",
+    "run_scenario",
+    "LogError",
+    "read_log",
     "STATE_NAMES",
     "NonFiniteError",
     "ParameterError",

@@ -1,0 +1,133 @@
+"""Scenario runs (``run_scenario``) and parallel Monte Carlo (``monte_carlo``)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import _quadrs
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A sampled trajectory (every ``sample_period``, 1e-3 s by default).
+
+    Arrays: ``t`` (N,) [s], ``state`` (N, 12) pinned order, ``u`` (N,) thrust [N], ``moments``
+    (N, 3) [N m], ``mode`` (N,) 1 or 2, ``omega`` (N, 4) rotor speeds [rad/s]. Vision scenarios
+    also carry ``estimate`` (N, 12) and ``marker_visible`` (N,); the paper examples use full
+    state feedback and leave them ``None``.
+    """
+
+    scenario: str
+    t: np.ndarray
+    state: np.ndarray
+    u: np.ndarray
+    moments: np.ndarray
+    mode: np.ndarray
+    omega: np.ndarray
+    estimate: np.ndarray | None = None
+    marker_visible: np.ndarray | None = None
+    integrator: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def column(self, name: str) -> np.ndarray:
+        """One state column by name (``"x"``, ``"theta"``, ...)."""
+        try:
+            i = _quadrs.STATE_NAMES.index(name)
+        except ValueError:
+            raise _quadrs.ParameterError(f"no state named {name!r}; valid: {', '.join(_quadrs.STATE_NAMES)}") from None
+        return self.state[:, i]
+
+    @property
+    def final_state(self) -> np.ndarray:
+        """The last state, shape (12,)."""
+        return self.state[-1]
+
+
+def run_scenario(name: str, **overrides: Any) -> Trace:
+    """Runs a scenario by name (``quadrs.SCENARIO_NAMES``) and returns its :class:`Trace`.
+
+    Overrides: ``duration`` [s], ``seed``, ``switch_time`` [s] (mode 2 from then on, or None),
+    ``params`` (:class:`Params`), ``sample_period`` [s], ``rtol``, and the random perturbations
+    ``initial_attitude_std`` [rad], ``initial_rate_std`` [rad/s], ``initial_position_std`` [m],
+    ``torque_std`` [N m] drawn from ``seed`` (the pinned scenarios themselves are noise-free).
+    The run releases the GIL.
+    """
+    d = _quadrs._run_scenario(name, **overrides)
+    return Trace(
+        scenario=name,
+        t=d["t"],
+        state=d["state"],
+        u=d["u"],
+        moments=d["moments"],
+        mode=d["mode"],
+        omega=d["omega"],
+        integrator=d["integrator"],
+    )
+
+
+def _want_progress(progress: bool | None) -> bool:
+    if progress is not None:
+        return progress
+    return sys.stderr.isatty()
+
+
+def monte_carlo(
+    scenario: str,
+    n: int,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: bool | None = None,
+    **perturbations: Any,
+) -> Any:
+    """Runs ``n`` seeded, perturbed copies of ``scenario`` in parallel in Rust.
+
+    Run ``i`` draws its perturbations from ``(seed, i)`` alone, so the results are the same for
+    any ``workers`` (default: all cores). ``perturbations`` are those of :func:`run_scenario`.
+    Returns per-run metrics as a pandas DataFrame when pandas is installed, else a dict of numpy
+    arrays: ``final_x``, ``final_y``, ``final_z`` [m], ``final_position_error_m``,
+    ``final_attitude_rad``, ``max_tilt_rad``, ``max_horizontal_error_m``, ``success``,
+    ``completed``. A progress bar (tqdm, if installed) shows when ``progress`` is true, or by
+    default when stderr is a terminal.
+    """
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise _quadrs.ParameterError(f"n must be a positive integer, got {n!r}")
+    job = _quadrs.MonteCarloJob(scenario, n, seed=seed, workers=workers, **perturbations)
+    bar = None
+    if _want_progress(progress):
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n, desc=f"monte_carlo({scenario})", unit="run")
+        except ImportError:
+            bar = None
+    try:
+        if bar is not None:
+            shown = 0
+            while shown < n:
+                done = job.done()
+                if done > shown:
+                    bar.update(done - shown)
+                    shown = done
+                if shown < n:
+                    time.sleep(0.05)
+        out = job.join()
+    except KeyboardInterrupt:
+        job.cancel()
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    arrays = {k: np.asarray(v) for k, v in out.items()}
+    arrays["run"] = arrays["run"].astype(np.int64)
+    try:
+        import pandas as pd
+    except ImportError:
+        return arrays
+    return pd.DataFrame(arrays)

@@ -12,6 +12,7 @@
 )]
 
 mod arrays;
+mod control;
 mod errors;
 mod params;
 mod scenario;
@@ -96,6 +97,11 @@ fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(lqr, m)?)?;
     m.add_class::<scenario::MonteCarloJob>()?;
+    m.add_class::<control::AttitudeLaw>()?;
+    m.add_class::<control::AltitudeLaw>()?;
+    m.add_class::<control::Mixer>()?;
+    m.add_class::<control::Controller>()?;
+    m.add_function(wrap_pyfunction!(control::place_poles, m)?)?;
     m.add_function(wrap_pyfunction!(scenario::_run_scenario, m)?)?;
     m.add("SCENARIO_NAMES", scenario::scenario_names())?;
     m.add("STATE_NAMES", quadd_dynamics::state::NAMES.to_vec())?;

@@ -12,6 +12,11 @@ from __future__ import annotations
 
 from ._quadrs import (
     STATE_NAMES,
+    AltitudeLaw,
+    AttitudeLaw,
+    Controller,
+    Mixer,
+    place_poles,
     NonFiniteError,
     ParameterError,
     Params,
@@ -29,6 +34,11 @@ from .logs import LogError, read_log
 from .scenarios import Trace, monte_carlo, run_scenario
 
 __all__ = [
+    "AltitudeLaw",
+    "AttitudeLaw",
+    "Controller",
+    "Mixer",
+    "place_poles",
     "SCENARIO_NAMES",
     "Trace",
     "monte_carlo",

@@ -69,8 +69,11 @@ pub struct DetectorConfig {
     pub min_border_margin_frac: f64,
     /// Search a region of interest around the predicted marker location first.
     pub roi_tracking: bool,
-    /// ROI margin around the predicted marker bounding box, as a fraction of its larger side.
+    /// ROI margin around the predicted marker bounding box, as a fraction of its larger side,
+    /// capped at `roi_max_margin_px`.
     pub roi_margin: f64,
+    /// Largest ROI margin [px] (inter-frame motion left after prediction).
+    pub roi_max_margin_px: i32,
     /// Smallest ROI side [px].
     pub roi_min_size_px: i32,
     /// OpenCV adaptive-threshold window sizes: min, max, step [px] (OpenCV defaults 3, 23, 10).
@@ -99,7 +102,8 @@ impl Default for DetectorConfig {
             min_side_px: 24.0,
             min_border_margin_frac: 0.1,
             roi_tracking: true,
-            roi_margin: 0.5,
+            roi_margin: 0.3,
+            roi_max_margin_px: 40,
             roi_min_size_px: 48,
             adaptive_thresh_win: [5, 23, 9],
             min_marker_perimeter_rate: 0.03,
@@ -263,6 +267,8 @@ pub struct MarkerDetector {
     reproj: Mat,
     /// Bounding box of the markers accepted in the last frame [px], if tracking.
     track: Option<Rect>,
+    /// Id of the tracked marker.
+    track_id: Option<i32>,
     stats: DetectorStats,
 }
 
@@ -333,6 +339,7 @@ impl MarkerDetector {
             tvecs: Vector::new(),
             reproj: Mat::default(),
             track: None,
+            track_id: None,
             stats: DetectorStats::default(),
         })
     }
@@ -355,6 +362,7 @@ impl MarkerDetector {
     /// Forgets the track: the next frame is searched in full.
     pub fn reset_tracking(&mut self) {
         self.track = None;
+        self.track_id = None;
     }
 
     fn check_image(&self, image: &Mat) -> Result<()> {
@@ -428,15 +436,19 @@ impl MarkerDetector {
         self.stats.rejected += u64::from(out.rejected);
         if out.best.is_some() {
             self.stats.with_marker += 1;
-            self.track = bounding_box(out.markers.iter().filter(|m| !m.ambiguous));
+            // Track the marker in use only: the smallest ROI that keeps the fix.
+            self.track = bounding_box(out.best_marker().into_iter());
+            self.track_id = out.best_marker().map(|m| m.id);
         } else {
             self.track = None;
         }
         Ok(out)
     }
 
-    /// The ROI: the last track (moved to the predicted position if a prediction is given),
-    /// grown by the margin and clamped to the image.
+    /// The ROI. With a prediction: the predicted image box of the pad marker expected to be
+    /// largest and fully in view (united with the last detection's box if it is the same
+    /// marker and the two agree). Without one: the last detection's box. Then grown by the
+    /// margin and clamped to the image.
     fn roi_for(&self, predicted: Option<&State>) -> Option<Rect> {
         let last = self.track?;
         let mut bbox = last;
@@ -444,27 +456,57 @@ impl MarkerDetector {
             let (r_nc, c) = self.extr.camera_pose_ned(x);
             let r_cn = r_nc.transpose();
             let r_nm = pad.r_ned_marker();
-            let mut pts = Vec::with_capacity(4 * pad.markers.len());
+            let (w, h) = (
+                f64::from(self.intr.width) - 1.0,
+                f64::from(self.intr.height) - 1.0,
+            );
+            let mut best: Option<(f64, i32, Rect)> = None;
             for m in &pad.markers {
-                let h = 0.5 * m.size_m;
+                let hs = 0.5 * m.size_m;
                 let centre = pad.marker_center_ned(m);
-                for (a, b) in [(-h, h), (h, h), (h, -h), (-h, -h)] {
-                    let p_ned = centre + r_nm * Vector3::new(a, b, 0.0);
-                    if let Some(uv) = self.intr.project(&(r_cn * (p_ned - c))) {
-                        // Keep predicted markers that overlap the last track.
-                        pts.push(uv);
+                let mut pts = [Vector2::zeros(); 4];
+                let mut ok = true;
+                for (k, (a, b)) in [(-hs, hs), (hs, hs), (hs, -hs), (-hs, -hs)]
+                    .into_iter()
+                    .enumerate()
+                {
+                    match self
+                        .intr
+                        .project(&(r_cn * (centre + r_nm * Vector3::new(a, b, 0.0) - c)))
+                    {
+                        Some(uv) => pts[k] = uv,
+                        None => ok = false,
+                    }
+                }
+                if !ok {
+                    continue;
+                }
+                let sides = (0..4).map(|k| (pts[(k + 1) % 4] - pts[k]).norm());
+                let min_side = sides.clone().fold(f64::INFINITY, f64::min);
+                let perimeter: f64 = sides.sum();
+                let margin = (self.cfg.min_border_margin_frac * min_side).max(2.0);
+                let inside = pts.iter().all(|p| {
+                    p.x >= margin && p.y >= margin && p.x <= w - margin && p.y <= h - margin
+                });
+                if inside
+                    && min_side >= self.cfg.min_side_px
+                    && best.is_none_or(|b| perimeter > b.0)
+                {
+                    if let Some(r) = rect_of(pts.iter()) {
+                        best = Some((perimeter, m.id, r));
                     }
                 }
             }
-            let pred = rect_of(pts.iter());
-            if let Some(p) = pred {
-                if overlaps(&p, &expand(&last, 1.0)) {
-                    bbox = union(&last, &p);
-                }
+            if let Some((_, id, p)) = best {
+                bbox = if Some(id) == self.track_id && overlaps(&p, &expand(&last, 1.0)) {
+                    union(&last, &p)
+                } else {
+                    p
+                };
             }
         }
         let margin = self.cfg.roi_margin * f64::from(bbox.width.max(bbox.height));
-        let grow = margin.ceil() as i32;
+        let grow = (margin.ceil() as i32).clamp(4, self.cfg.roi_max_margin_px.max(4));
         let mut r = Rect::new(
             bbox.x - grow,
             bbox.y - grow,
@@ -712,8 +754,7 @@ fn rect_of<'a>(pts: impl Iterator<Item = &'a Vector2<f64>>) -> Option<Rect> {
 }
 
 fn bounding_box<'a>(ms: impl Iterator<Item = &'a MarkerPose>) -> Option<Rect> {
-    let pts: Vec<Vector2<f64>> = ms.flat_map(|m| m.corners_px.iter().copied()).collect();
-    rect_of(pts.iter())
+    rect_of(ms.flat_map(|m| m.corners_px.iter()))
 }
 
 fn expand(r: &Rect, frac: f64) -> Rect {

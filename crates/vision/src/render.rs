@@ -276,77 +276,168 @@ impl SyntheticCamera {
         let h_norm = self.tex_to_normalized(x, level).ok_or_else(|| {
             VisionError::InvalidConfig("render: the camera must be above the ground (z < 0)".into())
         })?;
-        let size = Size::new(self.intr.width, self.intr.height);
         let border = Scalar::all(self.cfg.ground_dn);
+        // Only the pad's image needs resampling; the rest of the frame is uniform ground.
+        self.warped.set_to_def(&border)?;
+        let Some(roi) = self.pad_bbox(&h_norm, level) else {
+            return self.finish(false);
+        };
+        let roi_rect = Rect::new(roi.0, roi.1, roi.2 - roi.0, roi.3 - roi.1);
+        let inv_norm = h_norm
+            .try_inverse()
+            .ok_or_else(|| VisionError::InvalidConfig("render: degenerate view".into()))?;
         if self.undist_norm.is_empty() {
-            // Ideal image → texel: inverse of K·H.
-            let h_img = self.intr.k() * h_norm;
-            let inv = h_img
+            // ROI pixel (x', y') → image pixel (x' + x0, y' + y0) → normalized → texel.
+            let k_inv = self
+                .intr
+                .k()
                 .try_inverse()
-                .ok_or_else(|| VisionError::InvalidConfig("render: degenerate view".into()))?;
+                .unwrap_or_else(Matrix3::identity);
+            let shift = Matrix3::new(
+                1.0,
+                0.0,
+                f64::from(roi.0),
+                0.0,
+                1.0,
+                f64::from(roi.1),
+                0.0,
+                0.0,
+                1.0,
+            );
+            let inv = inv_norm * k_inv * shift;
             let m = Mat::from_slice_2d(&[
                 [inv[(0, 0)], inv[(0, 1)], inv[(0, 2)]],
                 [inv[(1, 0)], inv[(1, 1)], inv[(1, 2)]],
                 [inv[(2, 0)], inv[(2, 1)], inv[(2, 2)]],
             ])?;
+            let mut dst = Mat::roi_mut(&mut self.warped, roi_rect)?;
             imgproc::warp_perspective(
                 &self.levels[level].0,
-                &mut self.warped,
+                &mut dst,
                 &m,
-                size,
+                roi_rect.size(),
                 imgproc::INTER_LINEAR | imgproc::WARP_INVERSE_MAP,
                 cvcore::BORDER_CONSTANT,
                 border,
             )?;
         } else {
-            let inv = h_norm
-                .try_inverse()
-                .ok_or_else(|| VisionError::InvalidConfig("render: degenerate view".into()))?;
-            let g = inv.map(|v| v as f32);
-            let mx = self.map_x.data_typed_mut::<f32>()?;
-            let my = self.map_y.data_typed_mut::<f32>()?;
-            for ((n, ox), oy) in self
-                .undist_norm
-                .iter()
-                .zip(mx.iter_mut())
-                .zip(my.iter_mut())
-            {
-                let (a, b) = (n[0], n[1]);
-                let w = g[(2, 0)] * a + g[(2, 1)] * b + g[(2, 2)];
-                if w > 1e-9 {
-                    let iw = 1.0 / w;
-                    *ox = (g[(0, 0)] * a + g[(0, 1)] * b + g[(0, 2)]) * iw;
-                    *oy = (g[(1, 0)] * a + g[(1, 1)] * b + g[(1, 2)]) * iw;
-                } else {
-                    // Beyond the horizon: outside the texture → ground colour.
-                    *ox = -1e6;
-                    *oy = -1e6;
+            let g = inv_norm.map(|v| v as f32);
+            let w = self.intr.width as usize;
+            for v in roi.1..roi.3 {
+                let row0 = v as usize * w;
+                let mx = self.map_x.at_row_mut::<f32>(v)?;
+                let my = self.map_y.at_row_mut::<f32>(v)?;
+                for u in roi.0 as usize..roi.2 as usize {
+                    let [a, b] = self.undist_norm[row0 + u];
+                    let wq = g[(2, 0)] * a + g[(2, 1)] * b + g[(2, 2)];
+                    if wq > 1e-9 {
+                        let iw = 1.0 / wq;
+                        mx[u] = (g[(0, 0)] * a + g[(0, 1)] * b + g[(0, 2)]) * iw;
+                        my[u] = (g[(1, 0)] * a + g[(1, 1)] * b + g[(1, 2)]) * iw;
+                    } else {
+                        // Beyond the horizon: outside the texture → ground colour.
+                        mx[u] = -1e6;
+                        my[u] = -1e6;
+                    }
                 }
             }
+            let map_x = Mat::roi(&self.map_x, roi_rect)?;
+            let map_y = Mat::roi(&self.map_y, roi_rect)?;
+            let mut dst = Mat::roi_mut(&mut self.warped, roi_rect)?;
             imgproc::remap(
                 &self.levels[level].0,
-                &mut self.warped,
-                &self.map_x,
-                &self.map_y,
+                &mut dst,
+                &map_x,
+                &map_y,
                 imgproc::INTER_LINEAR,
                 cvcore::BORDER_CONSTANT,
                 border,
             )?;
         }
-        let src: &Mat = if self.cfg.blur_sigma_px > 0.0 {
+        if self.cfg.blur_sigma_px > 0.0 {
             let k = 2 * (3.0 * self.cfg.blur_sigma_px).ceil() as i32 + 1;
+            // Blur the pad's box grown by the kernel radius; outside it the frame is uniform.
+            let r = k / 2 + 1;
+            let x0 = (roi.0 - r).max(0);
+            let y0 = (roi.1 - r).max(0);
+            let x1 = (roi.2 + r).min(self.intr.width);
+            let y1 = (roi.3 + r).min(self.intr.height);
+            let grown = Rect::new(x0, y0, x1 - x0, y1 - y0);
+            self.blurred.set_to_def(&border)?;
+            let src = Mat::roi(&self.warped, grown)?;
+            let mut dst = Mat::roi_mut(&mut self.blurred, grown)?;
             imgproc::gaussian_blur(
-                &self.warped,
-                &mut self.blurred,
+                &src,
+                &mut dst,
                 Size::new(k, k),
                 self.cfg.blur_sigma_px,
                 self.cfg.blur_sigma_px,
                 cvcore::BORDER_REPLICATE,
             )?;
-            &self.blurred
-        } else {
-            &self.warped
-        };
+            return self.finish(true);
+        }
+        self.finish(false)
+    }
+
+    /// Bounding box [x0, y0, x1, y1) (pixels) of the pad texture's image, from 16 samples per
+    /// edge plus a 3 px margin; the whole frame if part of the pad is behind the camera, `None`
+    /// if it is entirely outside the frame.
+    fn pad_bbox(&self, h_norm: &Matrix3<f64>, level: usize) -> Option<(i32, i32, i32, i32)> {
+        let tex = &self.levels[level].0;
+        let (tw, th) = (f64::from(tex.cols()) - 0.5, f64::from(tex.rows()) - 0.5);
+        let (w, h) = (self.intr.width, self.intr.height);
+        let full = Some((0, 0, w, h));
+        let distort = !self.undist_norm.is_empty();
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        const N: usize = 16;
+        for e in 0..4 {
+            for i in 0..N {
+                let s = i as f64 / N as f64;
+                let (u, v) = match e {
+                    0 => (-0.5 + s * (tw + 0.5), -0.5),
+                    1 => (tw, -0.5 + s * (th + 0.5)),
+                    2 => (tw - s * (tw + 0.5), th),
+                    _ => (-0.5, th - s * (th + 0.5)),
+                };
+                let p = h_norm * Vector3::new(u, v, 1.0);
+                if !(p.z > 1e-9) {
+                    return full;
+                }
+                let n = nalgebra::Vector2::new(p.x / p.z, p.y / p.z);
+                // Far outside the field of view the distortion polynomial is meaningless.
+                if n.norm() > 3.0 {
+                    return full;
+                }
+                let d = if distort {
+                    self.intr.distort_normalized(n)
+                } else {
+                    n
+                };
+                let (px, py) = (
+                    self.intr.fx * d.x + self.intr.cx,
+                    self.intr.fy * d.y + self.intr.cy,
+                );
+                x0 = x0.min(px);
+                y0 = y0.min(py);
+                x1 = x1.max(px);
+                y1 = y1.max(py);
+            }
+        }
+        let m = 3.0;
+        let bx0 = ((x0 - m).floor().max(0.0)) as i32;
+        let by0 = ((y0 - m).floor().max(0.0)) as i32;
+        let bx1 = ((x1 + m).ceil().min(f64::from(w))) as i32;
+        let by1 = ((y1 + m).ceil().min(f64::from(h))) as i32;
+        if bx1 <= bx0 || by1 <= by0 {
+            return None;
+        }
+        Some((bx0, by0, bx1, by1))
+    }
+
+    /// Gain/offset, noise, rounding and saturation of the resampled (or blurred) buffer into
+    /// the output.
+    fn finish(&mut self, blurred: bool) -> Result<&Mat> {
+        let src: &Mat = if blurred { &self.blurred } else { &self.warped };
         // Gain and offset as a LUT in 1/16 DN, then noise, rounding and saturation in one pass.
         let mut lut = [0i32; 256];
         for (i, l) in lut.iter_mut().enumerate() {
@@ -577,6 +668,61 @@ mod tests {
         );
         let width = f64::from(umax - umin + 1);
         assert!((width - 0.2 * 525.0 / 0.95).abs() < 1.5, "width {width}");
+    }
+
+    #[test]
+    fn pad_box_rendering_matches_a_full_frame_warp() {
+        let cam = CameraConfig::default();
+        let pad = PadConfig::default();
+        let cfg = RenderConfig {
+            noise_std_dn: 0.0,
+            ..RenderConfig::default()
+        };
+        let mut r = SyntheticCamera::new(&cam, &pad, cfg, 1).expect("renderer");
+        for (h, phi, psi, n) in [
+            (0.4, 0.1, 0.3, 0.05),
+            (1.5, -0.2, 1.2, -0.2),
+            (3.0, 0.3, -0.5, 0.4),
+        ] {
+            let mut x = hover(-h);
+            x[state::PHI] = phi;
+            x[state::PSI] = psi;
+            x[state::X] = n;
+            let level = r.level_for(&x);
+            let hn = r.tex_to_normalized(&x, level).expect("above ground");
+            let inv = (r.intr.k() * hn).try_inverse().expect("invertible");
+            let m = Mat::from_slice_2d(&[
+                [inv[(0, 0)], inv[(0, 1)], inv[(0, 2)]],
+                [inv[(1, 0)], inv[(1, 1)], inv[(1, 2)]],
+                [inv[(2, 0)], inv[(2, 1)], inv[(2, 2)]],
+            ])
+            .expect("mat");
+            let mut full = Mat::default();
+            imgproc::warp_perspective(
+                &r.levels[level].0,
+                &mut full,
+                &m,
+                Size::new(640, 480),
+                imgproc::INTER_LINEAR | imgproc::WARP_INVERSE_MAP,
+                cvcore::BORDER_CONSTANT,
+                Scalar::all(cfg.ground_dn),
+            )
+            .expect("warp");
+            let img = r.render(&x).expect("render");
+            let a = img.data_bytes().expect("bytes");
+            let b = full.data_bytes().expect("bytes");
+            let max = a
+                .iter()
+                .zip(b)
+                .map(|(p, q)| (i32::from(*p) - i32::from(*q)).abs())
+                .max()
+                .unwrap_or(0);
+            let differing = a.iter().zip(b).filter(|(p, q)| p != q).count();
+            assert!(
+                max <= 3 && differing < a.len() / 200,
+                "h={h}: max diff {max}, {differing} px differ"
+            );
+        }
     }
 
     #[test]

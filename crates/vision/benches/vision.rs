@@ -40,7 +40,11 @@ fn bench_render(c: &mut Criterion) {
     let mut r = SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 1).expect("renderer");
     let x = hover();
     c.bench_function("render_640x480", |b| {
-        b.iter(|| r.render(black_box(&x)).map(|m| m.rows()).expect("render"))
+        b.iter(|| {
+            r.render(black_box(&x))
+                .map(MatTraitConst::rows)
+                .expect("render")
+        });
     });
     let mut blur = SyntheticCamera::new(
         &cam,
@@ -55,9 +59,9 @@ fn bench_render(c: &mut Criterion) {
     c.bench_function("render_640x480_blur", |b| {
         b.iter(|| {
             blur.render(black_box(&x))
-                .map(|m| m.rows())
+                .map(MatTraitConst::rows)
                 .expect("render")
-        })
+        });
     });
     let dist_cam = CameraConfig {
         intrinsics: quadd_vision::camera::Intrinsics {
@@ -71,9 +75,9 @@ fn bench_render(c: &mut Criterion) {
     c.bench_function("render_640x480_distortion", |b| {
         b.iter(|| {
             dist.render(black_box(&x))
-                .map(|m| m.rows())
+                .map(MatTraitConst::rows)
                 .expect("render")
-        })
+        });
     });
 }
 
@@ -123,7 +127,7 @@ fn bench_detect(c: &mut Criterion) {
                 det.detect(black_box(&img), Some(&r_nb), None)
                     .expect("detect")
                     .best
-            })
+            });
         });
     }
     let mut det = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("detector");
@@ -140,7 +144,7 @@ fn bench_detect(c: &mut Criterion) {
                 .expect("detect");
             assert!(matches!(f.search, quadd_vision::detect::SearchMode::Roi(_)));
             f.best
-        })
+        });
     });
 }
 
@@ -156,7 +160,7 @@ fn bench_filters(c: &mut Criterion) {
         b.iter(|| {
             s.t += 0.005;
             m.step(black_box(&s), 0.005);
-        })
+        });
     });
     let mut kf = KalmanFilter::new(KalmanConfig::default(), 0.0).expect("kalman");
     let mut t = 0.0;
@@ -167,7 +171,7 @@ fn bench_filters(c: &mut Criterion) {
             kf.predict(t, black_box(&Vector3::new(0.01, 0.0, -0.02)))
                 .expect("predict");
             kf.update_position(t, black_box(&z), 0.01).expect("update")
-        })
+        });
     });
     let mut kf = KalmanFilter::new(KalmanConfig::default(), 0.0).expect("kalman");
     let mut t = 0.0;
@@ -178,7 +182,7 @@ fn bench_filters(c: &mut Criterion) {
                 .expect("predict");
             kf.update_position(t - 0.0475, black_box(&z), 0.01)
                 .expect("update")
-        })
+        });
     });
     let _ = Matrix3::<f64>::identity();
 }

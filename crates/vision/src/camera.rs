@@ -267,7 +267,8 @@ impl Intrinsics {
         for (dst, src) in distortion.iter_mut().zip(d.iter()) {
             *dst = *src;
         }
-        if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+        let no_skew = [k[1], k[3], k[6], k[7]].iter().all(|v| v.abs() < 1e-12);
+        if !no_skew || (k[8] - 1.0).abs() > 1e-12 {
             return Err(key_err(
                 "camera_matrix",
                 "expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew)".into(),

@@ -491,10 +491,9 @@ impl MarkerDetector {
                 if inside
                     && min_side >= self.cfg.min_side_px
                     && best.is_none_or(|b| perimeter > b.0)
+                    && let Some(r) = rect_of(pts.iter())
                 {
-                    if let Some(r) = rect_of(pts.iter()) {
-                        best = Some((perimeter, m.id, r));
-                    }
+                    best = Some((perimeter, m.id, r));
                 }
             }
             if let Some((_, id, p)) = best {

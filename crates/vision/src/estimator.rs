@@ -242,11 +242,11 @@ impl Estimator {
             }
             let r = self.mahony.rotation();
             let a = r * s.accel + Vector3::new(0.0, 0.0, self.cfg.mahony.gravity);
-            if let Some(kf) = &mut self.kf {
-                if let Err(e) = kf.predict(s.t, &a) {
-                    self.stats.imu_rejected += 1;
-                    return Err(e);
-                }
+            if let Some(kf) = &mut self.kf
+                && let Err(e) = kf.predict(s.t, &a)
+            {
+                self.stats.imu_rejected += 1;
+                return Err(e);
             }
             self.last_accel_ned = a;
         }
@@ -374,28 +374,25 @@ impl Estimator {
     /// returns the filter state as is (stamped with the filter time). Before the first IMU
     /// sample the state is zero with the initial covariance.
     pub fn estimate(&self, t: f64) -> Estimate {
-        let (t_f, mut p, mut v, pc, vc) = match &self.kf {
-            Some(kf) => {
-                let c = kf.covariance();
-                (
-                    kf.time(),
-                    kf.position(),
-                    kf.velocity(),
-                    c.fixed_view::<3, 3>(0, 0).into_owned(),
-                    c.fixed_view::<3, 3>(3, 3).into_owned(),
-                )
-            }
-            None => {
-                let sp = self.cfg.kalman.initial_position_std_m.powi(2);
-                let sv = self.cfg.kalman.initial_velocity_std_m_s.powi(2);
-                (
-                    if t.is_finite() { t } else { 0.0 },
-                    Vector3::zeros(),
-                    Vector3::zeros(),
-                    Matrix3::identity() * sp,
-                    Matrix3::identity() * sv,
-                )
-            }
+        let (t_f, mut p, mut v, pc, vc) = if let Some(kf) = &self.kf {
+            let c = kf.covariance();
+            (
+                kf.time(),
+                kf.position(),
+                kf.velocity(),
+                c.fixed_view::<3, 3>(0, 0).into_owned(),
+                c.fixed_view::<3, 3>(3, 3).into_owned(),
+            )
+        } else {
+            let sp = self.cfg.kalman.initial_position_std_m.powi(2);
+            let sv = self.cfg.kalman.initial_velocity_std_m_s.powi(2);
+            (
+                if t.is_finite() { t } else { 0.0 },
+                Vector3::zeros(),
+                Vector3::zeros(),
+                Matrix3::identity() * sp,
+                Matrix3::identity() * sv,
+            )
         };
         let dt = if t.is_finite() {
             (t - t_f).clamp(0.0, 0.1)

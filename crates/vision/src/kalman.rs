@@ -596,7 +596,7 @@ mod tests {
             let mut p = Vector3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()) * 0.5;
             let mut v = Vector3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()) * 0.3;
             let mut a = Vector3::zeros();
-            for k in 0..steps {
+            for (k, nees_k) in nees_sum.iter_mut().enumerate() {
                 if k % 100 == 0 {
                     a = rng.gaussian3(0.5);
                 }
@@ -617,7 +617,7 @@ mod tests {
                 e.fixed_rows_mut::<3>(0).copy_from(&(p - kf.position()));
                 e.fixed_rows_mut::<3>(3).copy_from(&(v - kf.velocity()));
                 let pinv = kf.covariance().try_inverse().expect("P invertible");
-                nees_sum[k] += (e.transpose() * pinv * e)[(0, 0)];
+                *nees_k += (e.transpose() * pinv * e)[(0, 0)];
             }
         }
         let m = runs as f64;

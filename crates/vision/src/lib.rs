@@ -24,6 +24,11 @@
 //! ZYX sequence, OpenCV camera frame (x right, y down, z optical axis); see [`camera`] for the
 //! mount and [`pad`] for the marker frame.
 
+#![allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    reason = "negated comparisons reject NaN on purpose: `!(x > 0.0)` is true for NaN, `x <= 0.0` is not"
+)]
+
 pub mod calibrate;
 pub mod camera;
 pub mod detect;

@@ -302,8 +302,10 @@ mod tests {
         ] {
             let mut f = Mahony::new(MahonyConfig::default()).expect("filter");
             // 30° off about `axis`.
-            let err = nalgebra::Rotation3::from_scaled_axis(axis.normalize() * 30f64.to_radians())
-                .into_inner();
+            let err = nalgebra::Rotation3::from_scaled_axis(
+                axis.try_normalize(1e-12).expect("non-zero axis") * 30f64.to_radians(),
+            )
+            .into_inner();
             f.set_attitude(&(r0 * err));
             assert!((angle(&f.rotation(), &r0).to_degrees() - 30.0).abs() < 1e-6);
             let mut e_end = 0.0;

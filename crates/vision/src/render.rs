@@ -383,13 +383,13 @@ impl SyntheticCamera {
     /// edge plus a 3 px margin; the whole frame if part of the pad is behind the camera, `None`
     /// if it is entirely outside the frame.
     fn pad_bbox(&self, h_norm: &Matrix3<f64>, level: usize) -> Option<(i32, i32, i32, i32)> {
+        const N: usize = 16;
         let tex = &self.levels[level].0;
         let (tw, th) = (f64::from(tex.cols()) - 0.5, f64::from(tex.rows()) - 0.5);
         let (w, h) = (self.intr.width, self.intr.height);
         let full = Some((0, 0, w, h));
         let distort = !self.undist_norm.is_empty();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        const N: usize = 16;
         for e in 0..4 {
             for i in 0..N {
                 let s = i as f64 / N as f64;

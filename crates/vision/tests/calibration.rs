@@ -140,7 +140,7 @@ fn calibration_recovers_focal_length_and_principal_point() {
     let dir = std::env::temp_dir().join(format!("quadd-vision-calib-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     for (i, img) in imgs.iter().enumerate() {
-        let ok = imgcodecs::imwrite(&dir.join(format!("view{i:02}.png")), img, &Vector::new())
+        let ok = imgcodecs::imwrite(dir.join(format!("view{i:02}.png")), img, &Vector::new())
             .expect("write");
         assert!(ok);
     }

@@ -93,8 +93,8 @@ fn run_grid(cam: &CameraConfig, label: &str, heights: &[f64]) {
                     let (r_nc, c) = cam.extrinsics().camera_pose_ned(&probe);
                     let axis = r_nc * Vector3::z();
                     let hit = c + axis * (-c.z / axis.z);
-                    let target = pad
-                        .marker_center_ned(pad.marker(if h < 1.0 { 1 } else { 0 }).expect("pad"));
+                    let target =
+                        pad.marker_center_ned(pad.marker(i32::from(h < 1.0)).expect("pad"));
                     let x = state(
                         target.x - hit.x + fn_ * h,
                         target.y - hit.y + fe * h,
@@ -129,7 +129,7 @@ fn run_grid(cam: &CameraConfig, label: &str, heights: &[f64]) {
                         best.corners_px
                     );
                     // The marker used must give the pad origin within tolerance.
-                    for m in frame.best_marker() {
+                    if let Some(m) = frame.best_marker() {
                         let obs = det.observation(m, 0.0).expect("pad marker");
                         let origin_rel = r_nb * obs.marker_body_m - obs.marker_offset_ned_m;
                         let truth = -state::position(&x);
@@ -210,7 +210,7 @@ fn no_detections_on_marker_free_images() {
                 }
                 // Random dark rectangles on a light floor.
                 _ => {
-                    px.iter_mut().for_each(|p| *p = 200);
+                    px.fill(200);
                     for _ in 0..25 {
                         let (x0, y0) = (
                             (rng.uniform() * 600.0) as usize,

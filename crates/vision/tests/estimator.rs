@@ -94,7 +94,7 @@ fn estimator_tracks_the_truth_through_the_full_vision_loop() {
         }
         if t > 3.0 {
             let e = est.estimate(t);
-            assert_eq!(e.t, t);
+            assert!((e.t - t).abs() < 1e-12, "estimate time {} vs {t}", e.t);
             let dp = state::position(&e.state) - state::position(&x);
             se_p += dp.norm_squared();
             se_axis += dp.component_mul(&dp);

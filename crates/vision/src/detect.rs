@@ -76,8 +76,13 @@ pub struct DetectorConfig {
     pub roi_max_margin_px: i32,
     /// Smallest ROI side [px].
     pub roi_min_size_px: i32,
-    /// OpenCV adaptive-threshold window sizes: min, max, step [px] (OpenCV defaults 3, 23, 10).
+    /// OpenCV adaptive-threshold window sizes for full-frame searches: min, max, step [px]
+    /// (OpenCV defaults 3, 23, 10). Each window is one thresholding pass over the image, the
+    /// detector's main cost.
     pub adaptive_thresh_win: [i32; 3],
+    /// In ROI searches use one threshold window matched to the tracked marker's cell size
+    /// (cell side rounded to an odd size, 5..=31 px).
+    pub roi_single_threshold_window: bool,
     /// Minimum marker perimeter as a fraction of the larger image (or ROI) side.
     pub min_marker_perimeter_rate: f64,
     /// Use the ArUco3 speed-up (`useAruco3Detection`).
@@ -106,6 +111,7 @@ impl Default for DetectorConfig {
             roi_max_margin_px: 40,
             roi_min_size_px: 48,
             adaptive_thresh_win: [5, 23, 9],
+            roi_single_threshold_window: true,
             min_marker_perimeter_rate: 0.03,
             use_aruco3: false,
             position_std_base_m: 0.004,
@@ -269,6 +275,8 @@ pub struct MarkerDetector {
     track: Option<Rect>,
     /// Id of the tracked marker.
     track_id: Option<i32>,
+    /// Cell size of the tracked marker in the image [px].
+    track_cell_px: Option<f64>,
     stats: DetectorStats,
 }
 
@@ -340,6 +348,7 @@ impl MarkerDetector {
             reproj: Mat::default(),
             track: None,
             track_id: None,
+            track_cell_px: None,
             stats: DetectorStats::default(),
         })
     }
@@ -363,6 +372,7 @@ impl MarkerDetector {
     pub fn reset_tracking(&mut self) {
         self.track = None;
         self.track_id = None;
+        self.track_cell_px = None;
     }
 
     fn check_image(&self, image: &Mat) -> Result<()> {
@@ -414,12 +424,28 @@ impl MarkerDetector {
         };
         if let Some(rect) = roi {
             let sub = Mat::roi(image, rect)?;
-            self.search(
+            // One adaptive-threshold window sized to the tracked marker's cells (the window
+            // count dominates the detector's cost), restored for a full-frame fallback.
+            let single = self.cfg.roi_single_threshold_window && self.track_cell_px.is_some();
+            if let Some(cell) = self.track_cell_px.filter(|_| single) {
+                let w = (2.0 * (0.5 * cell).round() + 1.0).clamp(5.0, 31.0) as i32;
+                self.params.set_adaptive_thresh_win_size_min(w);
+                self.params.set_adaptive_thresh_win_size_max(w);
+                self.params.set_adaptive_thresh_win_size_step(1);
+            }
+            let searched = self.search(
                 &sub,
                 Vector2::new(f64::from(rect.x), f64::from(rect.y)),
                 r_nb,
                 &mut out,
-            )?;
+            );
+            if single {
+                let [lo, hi, step] = self.cfg.adaptive_thresh_win;
+                self.params.set_adaptive_thresh_win_size_min(lo);
+                self.params.set_adaptive_thresh_win_size_max(hi);
+                self.params.set_adaptive_thresh_win_size_step(step);
+            }
+            searched?;
             if out.best.is_some() {
                 out.search = SearchMode::Roi(rect);
                 self.stats.roi_hits += 1;
@@ -439,6 +465,8 @@ impl MarkerDetector {
             // Track the marker in use only: the smallest ROI that keeps the fix.
             self.track = bounding_box(out.best_marker().into_iter());
             self.track_id = out.best_marker().map(|m| m.id);
+            let cells = f64::from(self.dict.marker_size() + 2);
+            self.track_cell_px = out.best_marker().map(|m| 0.25 * m.perimeter_px / cells);
         } else {
             self.track = None;
         }

@@ -1,1 +1,42 @@
-//! quadd daemon library.
+//! `quadd`, the quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller
+//! (`shared/paper.md`), as a library with a thin binary (`src/main.rs`).
+//!
+//! * [`cli`] — the pinned command line (clap definitions only).
+//! * [`config`] — the TOML configuration: every key defaulted and documented with its unit,
+//!   unknown keys rejected, errors with file, line and key.
+//! * [`scenario`] — the paper's Examples 1–3 and the controller each runs.
+//! * [`world`] — the paper-profile world: eq. (13) integrated by Dormand–Prince with the
+//!   control law evaluated continuously.
+//! * [`executor`] — the 200 Hz tick with its fixed stage order, timing and failsafes.
+//! * [`clock`] — lockstep and absolute-deadline real-time clocks; SCHED_FIFO, `mlockall`,
+//!   CPU affinity.
+//! * [`topics`] — every message payload (`#[repr(C)]`, zero-copy) and topic name, once.
+//! * [`ipc`] — iceoryx2 services `quadd/<instance>/<topic>`, stale-node cleanup.
+//! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
+//! * [`replay`] — re-running logged inputs through the controller and checking the commands.
+//! * [`run`] — what each command line does, and the run summary.
+//!
+//! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
+//! not allocate, does no blocking I/O and returns failures as values; all I/O (shared memory,
+//! files, the wall clock) lives in this crate, never in `dynamics` or `controller`.
+
+#![cfg_attr(
+    test,
+    allow(clippy::float_cmp, reason = "tests assert exact values on purpose")
+)]
+
+pub mod cli;
+pub mod clock;
+pub mod config;
+pub mod executor;
+pub mod ipc;
+pub mod recorder;
+pub mod replay;
+pub mod run;
+pub mod scenario;
+pub mod signals;
+pub mod stats;
+pub mod topics;
+pub mod world;
+
+pub use run::{DaemonError, Outcome, run};

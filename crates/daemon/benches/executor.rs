@@ -1,0 +1,2 @@
+//! Executor benchmarks.
+fn main() {}

@@ -1,0 +1,1048 @@
+//! The configuration: one TOML file with the sections `vehicle`, `controller`, `loop`, `sim`,
+//! `vision`, `link`, `mission`, `failsafe` and `log` (DESIGN.md). Every key has a default and
+//! its unit in its name or in its documentation ([`KEYS`], which `quadd --print-config` prints as
+//! comments). Unknown keys, wrong types and out-of-range values are errors that name the file,
+//! the line and the key ("parse, don't validate": a [`Config`] that exists is valid).
+//! Command-line flags override the file (see [`crate::cli::Overrides`]).
+
+use std::f64::consts::FRAC_PI_6;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use quadd_dynamics::Params;
+use quadd_dynamics::sensors::ImuConfig;
+use serde::{Deserialize, Serialize};
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Vehicle parameters (Table 1 and rotor/motor figures), `quadd_dynamics::Params`.
+    pub vehicle: Params,
+    /// Controller gains and mode switching.
+    pub controller: ControllerSection,
+    /// The control loop.
+    #[serde(rename = "loop")]
+    pub loop_: LoopSection,
+    /// Simulation.
+    pub sim: SimSection,
+    /// Vision.
+    pub vision: VisionSection,
+    /// Vehicle link.
+    pub link: LinkSection,
+    /// Scenario definitions.
+    pub mission: MissionSection,
+    /// Failsafes.
+    pub failsafe: FailsafeSection,
+    /// Logging.
+    pub log: LogSection,
+}
+
+/// `[controller]`: the paper profile's laws (Lemma 1, Lemma 2, mode-2 LQR) and the switch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// Lemma 1 gain K = diag(..) [N·m/rad] (eq. 15; Table 1: 180).
+    pub attitude_k_nm_per_rad: [f64; 3],
+    /// Lemma 1 gain B = diag(..) [N·m·s/rad] (eq. 15; Table 1: 240).
+    pub attitude_b_nm_s_per_rad: [f64; 3],
+    /// Lemma 2 gain α [1/s²] (eq. 19; Table 1: 4).
+    pub altitude_alpha_per_s2: f64,
+    /// Lemma 2 gain β [1/s] (eq. 19; Table 1: 4).
+    pub altitude_beta_per_s: f64,
+    /// Mode-2 LQR state weights Q = diag(..), pinned state order [1/unit²] (pinned default I₁₂).
+    pub lqr_q_diag: [f64; 12],
+    /// Mode-2 LQR input weights R = diag(..) for μ = [u₁, Mα, Mβ, Mγ] (pinned default I₄).
+    pub lqr_r_diag: [f64; 4],
+    /// Time of the switch to mode 2 in `example3` [s] (pinned default 8).
+    pub mode2_switch_time_s: f64,
+    /// Bumpless-transfer blend after a mode switch [s] (0: the paper's hard switch).
+    pub blend_s: f64,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        Self {
+            attitude_k_nm_per_rad: [180.0; 3],
+            attitude_b_nm_s_per_rad: [240.0; 3],
+            altitude_alpha_per_s2: 4.0,
+            altitude_beta_per_s: 4.0,
+            lqr_q_diag: [1.0; 12],
+            lqr_r_diag: [1.0; 4],
+            mode2_switch_time_s: 8.0,
+            blend_s: 0.1,
+        }
+    }
+}
+
+/// `[loop]`: the executor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopSection {
+    /// Tick rate [Hz] (period 1/rate).
+    pub rate_hz: u32,
+    /// Physics / integration sub-step [s]; the tick period must be a whole number of them.
+    pub physics_step_s: f64,
+    /// Pace ticks on the wall clock (absolute deadlines) instead of running as fast as possible.
+    pub realtime: bool,
+    /// SCHED_FIFO priority in real time [1..99].
+    pub realtime_priority: i32,
+    /// CPU to pin the loop thread to in real time: −1 = the last online CPU, −2 = do not pin.
+    pub cpu: i64,
+    /// `mlockall` the process in real time (no page faults in the loop).
+    pub lock_memory: bool,
+    /// iceoryx2 instance name: services are `quadd/<instance>/<topic>`.
+    pub instance: String,
+}
+
+impl Default for LoopSection {
+    fn default() -> Self {
+        Self {
+            rate_hz: 200,
+            physics_step_s: 1e-3,
+            realtime: false,
+            realtime_priority: 80,
+            cpu: -1,
+            lock_memory: true,
+            instance: "default".into(),
+        }
+    }
+}
+
+impl LoopSection {
+    /// The tick period [s].
+    pub fn period_s(&self) -> f64 {
+        1.0 / f64::from(self.rate_hz)
+    }
+
+    /// Physics sub-steps per tick (validated to be a whole number ≥ 1).
+    pub fn substeps(&self) -> u32 {
+        (self.period_s() / self.physics_step_s).round() as u32
+    }
+}
+
+/// `[sim]`: the simulated world.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSection {
+    /// Scenario run by `--sim` without `--scenario`: example1, example2, example3 (hover and
+    /// landing come with the vision mission).
+    pub scenario: String,
+    /// Simulated duration [s]; 0 = the scenario's own (example1: 10, example2/3: 20).
+    pub duration_s: f64,
+    /// Seed of every random stream (sensor noise) [-].
+    pub seed: u64,
+    /// Adaptive integrator (Dormand–Prince 5(4)) relative tolerance [-].
+    pub rtol: f64,
+    /// Adaptive integrator absolute tolerance [state units].
+    pub atol: f64,
+    /// Adaptive integrator largest step [s].
+    pub h_max_s: f64,
+    /// IMU gyro white-noise density [rad/s/√Hz].
+    pub imu_gyro_noise_density: f64,
+    /// IMU gyro bias random walk [rad/s²/√Hz].
+    pub imu_gyro_bias_random_walk: f64,
+    /// IMU gyro initial bias standard deviation [rad/s].
+    pub imu_gyro_initial_bias_std: f64,
+    /// IMU accelerometer white-noise density [m/s²/√Hz].
+    pub imu_accel_noise_density: f64,
+    /// IMU accelerometer bias random walk [m/s³/√Hz].
+    pub imu_accel_bias_random_walk: f64,
+    /// IMU accelerometer initial bias standard deviation [m/s²].
+    pub imu_accel_initial_bias_std: f64,
+    /// Earth magnetic field, NED [gauss].
+    pub imu_mag_field_ned_gauss: [f64; 3],
+    /// Magnetometer white noise per sample [gauss].
+    pub imu_mag_noise_std_gauss: f64,
+}
+
+impl Default for SimSection {
+    fn default() -> Self {
+        let imu = ImuConfig::default();
+        Self {
+            scenario: "example3".into(),
+            duration_s: 0.0,
+            seed: 1,
+            rtol: 1e-9,
+            atol: 1e-12,
+            h_max_s: 1e-3,
+            imu_gyro_noise_density: imu.gyro_noise_density,
+            imu_gyro_bias_random_walk: imu.gyro_bias_random_walk,
+            imu_gyro_initial_bias_std: imu.gyro_initial_bias_std,
+            imu_accel_noise_density: imu.accel_noise_density,
+            imu_accel_bias_random_walk: imu.accel_bias_random_walk,
+            imu_accel_initial_bias_std: imu.accel_initial_bias_std,
+            imu_mag_field_ned_gauss: imu.mag_field_ned_gauss,
+            imu_mag_noise_std_gauss: imu.mag_noise_std_gauss,
+        }
+    }
+}
+
+impl SimSection {
+    /// The IMU model configuration.
+    pub fn imu(&self) -> ImuConfig {
+        ImuConfig {
+            gyro_noise_density: self.imu_gyro_noise_density,
+            gyro_bias_random_walk: self.imu_gyro_bias_random_walk,
+            gyro_initial_bias_std: self.imu_gyro_initial_bias_std,
+            accel_noise_density: self.imu_accel_noise_density,
+            accel_bias_random_walk: self.imu_accel_bias_random_walk,
+            accel_initial_bias_std: self.imu_accel_initial_bias_std,
+            mag_field_ned_gauss: self.imu_mag_field_ned_gauss,
+            mag_noise_std_gauss: self.imu_mag_noise_std_gauss,
+        }
+    }
+}
+
+/// `[vision]`: the camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionSection {
+    /// Camera frame rate [Hz]: `/vision/marker` is written once per frame.
+    pub camera_rate_hz: f64,
+    /// ArUco id of the landing marker [-] (DICT_4X4_50).
+    pub marker_id: i32,
+}
+
+impl Default for VisionSection {
+    fn default() -> Self {
+        Self {
+            camera_rate_hz: 30.0,
+            marker_id: 0,
+        }
+    }
+}
+
+/// `[link]`: the MAVLink link of `--hardware`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkSection {
+    /// Serial device (`--hardware DEVICE` overrides), e.g. /dev/rfcomm0.
+    pub device: String,
+    /// Baud rate [bit/s] (`--baud` overrides).
+    pub baud: u32,
+}
+
+impl Default for LinkSection {
+    fn default() -> Self {
+        Self {
+            device: String::new(),
+            baud: 115_200,
+        }
+    }
+}
+
+/// `[mission]`: the paper's scenarios (§6, pinned defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionSection {
+    /// Example 1 initial attitude ξ(0) = [φ, θ, ψ] [rad] (pinned: [π/6, −π/6, 0]).
+    pub example1_attitude_rad: [f64; 3],
+    /// Example 1 initial and desired z(0) = z_d, NED [m] (pinned: −10).
+    pub example1_z_m: f64,
+    /// Examples 2–3 disturbance torque, body FRD [N·m] (pinned: [2, 2, 0]).
+    pub example2_torque_nm: [f64; 3],
+    /// Examples 2–3 disturbance start [s] (pinned: 5).
+    pub example2_torque_start_s: f64,
+    /// Examples 2–3 disturbance end (exclusive) [s] (pinned: 7).
+    pub example2_torque_end_s: f64,
+}
+
+impl Default for MissionSection {
+    fn default() -> Self {
+        Self {
+            example1_attitude_rad: [FRAC_PI_6, -FRAC_PI_6, 0.0],
+            example1_z_m: -10.0,
+            example2_torque_nm: [2.0, 2.0, 0.0],
+            example2_torque_start_s: 5.0,
+            example2_torque_end_s: 7.0,
+        }
+    }
+}
+
+/// `[failsafe]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FailsafeSection {
+    /// Abort the run (exit 1) when |φ| or |θ| exceeds this [rad].
+    pub max_tilt_rad: f64,
+    /// Report (event `failsafe_deadline_misses`) after this many consecutive deadline misses.
+    pub max_consecutive_deadline_misses: u32,
+    /// Abort the run (exit 1) when that happens, instead of only reporting.
+    pub abort_on_deadline_misses: bool,
+}
+
+impl Default for FailsafeSection {
+    fn default() -> Self {
+        Self {
+            max_tilt_rad: 1.2,
+            max_consecutive_deadline_misses: 20,
+            abort_on_deadline_misses: false,
+        }
+    }
+}
+
+/// `[log]`: the MCAP recorder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSection {
+    /// MCAP file (`--log` overrides); empty = `quadd-<scenario>.mcap` in the current directory.
+    pub path: String,
+    /// Uncompressed bytes per zstd chunk [B]; each finished chunk is flushed to the file, so a
+    /// killed process loses at most one chunk.
+    pub chunk_size_bytes: u64,
+    /// zstd compression level [1..19].
+    pub zstd_level: u32,
+    /// Recorder queue capacity [ticks]. Real time: a full queue drops the tick's messages (the
+    /// summary counts them); lockstep sim: the loop waits, so the log is complete.
+    pub queue_capacity_ticks: u32,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        Self {
+            path: String::new(),
+            chunk_size_bytes: 64 * 1024,
+            zstd_level: 3,
+            queue_capacity_ticks: 2048,
+        }
+    }
+}
+
+/// Every key with its documentation (unit included), in print order. `--print-config` prints
+/// these as comments; a test checks that it covers exactly the serialized keys.
+pub const KEYS: &[(&str, &str, &str)] = &[
+    ("vehicle", "m", "mass [kg] (Table 1: 0.8)"),
+    (
+        "vehicle",
+        "l",
+        "arm length, rotor to centre of mass [m] (Table 1: 0.27)",
+    ),
+    (
+        "vehicle",
+        "jx",
+        "roll inertia J_alpha [kg m^2] (Table 1: 0.0078)",
+    ),
+    (
+        "vehicle",
+        "jy",
+        "pitch inertia J_beta [kg m^2] (Table 1: 0.0080)",
+    ),
+    (
+        "vehicle",
+        "jz",
+        "yaw inertia J_gamma [kg m^2] (Table 1: 0.034)",
+    ),
+    (
+        "vehicle",
+        "b",
+        "thrust factor, T = b Omega^2 [N s^2] (Table 1: 2.88e-7)",
+    ),
+    (
+        "vehicle",
+        "d",
+        "rotor drag torque factor [N m s^2] (Table 1: 8.64e-9)",
+    ),
+    ("vehicle", "g", "gravity [m/s^2]"),
+    (
+        "vehicle",
+        "rotor_speed_min_rad_s",
+        "idle rotor speed [rad/s]",
+    ),
+    (
+        "vehicle",
+        "rotor_speed_max_rad_s",
+        "maximum rotor speed [rad/s]",
+    ),
+    (
+        "vehicle",
+        "motor_time_constant_s",
+        "first-order motor lag [s] (0: ideal rotors)",
+    ),
+    (
+        "vehicle",
+        "linear_drag_n_s_per_m",
+        "linear drag per NED axis [N s/m] (paper: 0)",
+    ),
+    (
+        "vehicle",
+        "ground_effect",
+        "Cheeseman-Bennett ground effect on/off",
+    ),
+    (
+        "vehicle",
+        "rotor_radius_m",
+        "rotor radius for the ground effect [m]",
+    ),
+    (
+        "controller",
+        "attitude_k_nm_per_rad",
+        "Lemma 1 gain K = diag(..) [N m/rad] (eq. 15)",
+    ),
+    (
+        "controller",
+        "attitude_b_nm_s_per_rad",
+        "Lemma 1 gain B = diag(..) [N m s/rad] (eq. 15)",
+    ),
+    (
+        "controller",
+        "altitude_alpha_per_s2",
+        "Lemma 2 gain alpha [1/s^2] (eq. 19)",
+    ),
+    (
+        "controller",
+        "altitude_beta_per_s",
+        "Lemma 2 gain beta [1/s] (eq. 19)",
+    ),
+    (
+        "controller",
+        "lqr_q_diag",
+        "mode-2 LQR state weights Q = diag(..), pinned state order",
+    ),
+    (
+        "controller",
+        "lqr_r_diag",
+        "mode-2 LQR input weights R = diag(..) for [u1, Ma, Mb, Mg]",
+    ),
+    (
+        "controller",
+        "mode2_switch_time_s",
+        "example3: switch to mode 2 at this time [s]",
+    ),
+    (
+        "controller",
+        "blend_s",
+        "bumpless blend after a mode switch [s] (0: hard switch)",
+    ),
+    ("loop", "rate_hz", "tick rate [Hz]"),
+    (
+        "loop",
+        "physics_step_s",
+        "physics sub-step [s]; the period must be a whole number of them",
+    ),
+    (
+        "loop",
+        "realtime",
+        "pace ticks on the wall clock (--realtime sets it)",
+    ),
+    (
+        "loop",
+        "realtime_priority",
+        "SCHED_FIFO priority in real time [1..99]",
+    ),
+    (
+        "loop",
+        "cpu",
+        "CPU for the loop thread in real time (-1: last online CPU, -2: no pinning)",
+    ),
+    ("loop", "lock_memory", "mlockall in real time"),
+    (
+        "loop",
+        "instance",
+        "iceoryx2 services are quadd/<instance>/<topic> (--instance sets it)",
+    ),
+    (
+        "sim",
+        "scenario",
+        "scenario when --scenario is not given: example1, example2, example3",
+    ),
+    (
+        "sim",
+        "duration_s",
+        "simulated duration [s]; 0 = the scenario's own (10 or 20 s)",
+    ),
+    (
+        "sim",
+        "seed",
+        "seed of every random stream (--seed sets it)",
+    ),
+    ("sim", "rtol", "Dormand-Prince 5(4) relative tolerance [-]"),
+    (
+        "sim",
+        "atol",
+        "Dormand-Prince 5(4) absolute tolerance [state units]",
+    ),
+    ("sim", "h_max_s", "Dormand-Prince 5(4) largest step [s]"),
+    (
+        "sim",
+        "imu_gyro_noise_density",
+        "gyro white noise [rad/s/sqrt(Hz)]",
+    ),
+    (
+        "sim",
+        "imu_gyro_bias_random_walk",
+        "gyro bias random walk [rad/s^2/sqrt(Hz)]",
+    ),
+    (
+        "sim",
+        "imu_gyro_initial_bias_std",
+        "gyro initial bias std [rad/s]",
+    ),
+    (
+        "sim",
+        "imu_accel_noise_density",
+        "accelerometer white noise [m/s^2/sqrt(Hz)]",
+    ),
+    (
+        "sim",
+        "imu_accel_bias_random_walk",
+        "accelerometer bias random walk [m/s^3/sqrt(Hz)]",
+    ),
+    (
+        "sim",
+        "imu_accel_initial_bias_std",
+        "accelerometer initial bias std [m/s^2]",
+    ),
+    (
+        "sim",
+        "imu_mag_field_ned_gauss",
+        "Earth magnetic field, NED [gauss]",
+    ),
+    (
+        "sim",
+        "imu_mag_noise_std_gauss",
+        "magnetometer white noise per sample [gauss]",
+    ),
+    (
+        "vision",
+        "camera_rate_hz",
+        "camera frame rate [Hz]; /vision/marker is written per frame",
+    ),
+    (
+        "vision",
+        "marker_id",
+        "ArUco id of the landing marker (DICT_4X4_50)",
+    ),
+    (
+        "link",
+        "device",
+        "serial device of --hardware (--hardware sets it)",
+    ),
+    ("link", "baud", "baud rate [bit/s] (--baud sets it)"),
+    (
+        "mission",
+        "example1_attitude_rad",
+        "Example 1 initial attitude [phi, theta, psi] [rad]",
+    ),
+    (
+        "mission",
+        "example1_z_m",
+        "Example 1 initial and desired z, NED [m]",
+    ),
+    (
+        "mission",
+        "example2_torque_nm",
+        "Examples 2-3 disturbance torque, body FRD [N m]",
+    ),
+    (
+        "mission",
+        "example2_torque_start_s",
+        "Examples 2-3 disturbance start [s]",
+    ),
+    (
+        "mission",
+        "example2_torque_end_s",
+        "Examples 2-3 disturbance end, exclusive [s]",
+    ),
+    (
+        "failsafe",
+        "max_tilt_rad",
+        "abort the run (exit 1) when |phi| or |theta| exceeds this [rad]",
+    ),
+    (
+        "failsafe",
+        "max_consecutive_deadline_misses",
+        "report after this many misses in a row",
+    ),
+    (
+        "failsafe",
+        "abort_on_deadline_misses",
+        "abort (exit 1) instead of only reporting",
+    ),
+    (
+        "log",
+        "path",
+        "MCAP file (--log sets it); empty = quadd-<scenario>.mcap",
+    ),
+    (
+        "log",
+        "chunk_size_bytes",
+        "uncompressed bytes per zstd chunk, flushed per chunk [B]",
+    ),
+    ("log", "zstd_level", "zstd level [1..19]"),
+    (
+        "log",
+        "queue_capacity_ticks",
+        "recorder queue [ticks]; real time drops when full",
+    ),
+];
+
+/// The section order of the file.
+pub const SECTIONS: [&str; 9] = [
+    "vehicle",
+    "controller",
+    "loop",
+    "sim",
+    "vision",
+    "link",
+    "mission",
+    "failsafe",
+    "log",
+];
+
+/// A configuration that failed to load. Displays as `file:line:column: key: message`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}{}: `{key}`: {message}", location(*.line, *.column))]
+pub struct ConfigError {
+    /// The file (or `<defaults>` / `<command line>`).
+    pub file: String,
+    /// 1-based line of the offending key or value, when known.
+    pub line: Option<usize>,
+    /// 1-based column, when known.
+    pub column: Option<usize>,
+    /// Dotted key, e.g. `loop.rate_hz`.
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn location(line: Option<usize>, column: Option<usize>) -> String {
+    match (line, column) {
+        (Some(l), Some(c)) => format!(":{l}:{c}"),
+        (Some(l), None) => format!(":{l}"),
+        _ => String::new(),
+    }
+}
+
+/// A range check that failed: dotted key and why.
+#[derive(Debug, Clone, PartialEq)]
+struct Invalid {
+    key: String,
+    message: String,
+}
+
+fn invalid(key: &str, message: impl Into<String>) -> Invalid {
+    Invalid {
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+impl Config {
+    /// Parses and validates TOML `text`; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
+        config.validate().map_err(|inv| {
+            let (section, key) = inv.key.split_once('.').unwrap_or(("", inv.key.as_str()));
+            let key = key.split('[').next().unwrap_or(key);
+            let (line, column) = locate(text, section, key).unzip();
+            ConfigError {
+                file: file.into(),
+                line,
+                column,
+                key: inv.key.clone(),
+                message: inv.message,
+            }
+        })?;
+        Ok(config)
+    }
+
+    /// Reads, parses and validates the file at `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: file.clone(),
+            line: None,
+            column: None,
+            key: String::new(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+
+    /// Validates a configuration built in code or changed by command-line overrides.
+    pub fn check(&self, origin: &str) -> Result<(), ConfigError> {
+        self.validate().map_err(|inv| ConfigError {
+            file: origin.into(),
+            line: None,
+            column: None,
+            key: inv.key,
+            message: inv.message,
+        })
+    }
+
+    fn validate(&self) -> Result<(), Invalid> {
+        self.vehicle.validate().map_err(|e| match e {
+            quadd_dynamics::ParamsError::Invalid { field, value, why } => {
+                invalid(&format!("vehicle.{field}"), format!("{value}: {why}"))
+            }
+            quadd_dynamics::ParamsError::Toml(m) => invalid("vehicle", m),
+        })?;
+        let c = &self.controller;
+        positive_all("controller.attitude_k_nm_per_rad", &c.attitude_k_nm_per_rad)?;
+        positive_all(
+            "controller.attitude_b_nm_s_per_rad",
+            &c.attitude_b_nm_s_per_rad,
+        )?;
+        positive_all(
+            "controller.altitude_alpha_per_s2",
+            &[c.altitude_alpha_per_s2],
+        )?;
+        positive_all("controller.altitude_beta_per_s", &[c.altitude_beta_per_s])?;
+        positive_all("controller.lqr_q_diag", &c.lqr_q_diag)?;
+        positive_all("controller.lqr_r_diag", &c.lqr_r_diag)?;
+        non_negative("controller.mode2_switch_time_s", c.mode2_switch_time_s)?;
+        non_negative("controller.blend_s", c.blend_s)?;
+
+        let l = &self.loop_;
+        if !(1..=10_000).contains(&l.rate_hz) {
+            return Err(invalid(
+                "loop.rate_hz",
+                format!("{}: must be in 1..=10000", l.rate_hz),
+            ));
+        }
+        positive_all("loop.physics_step_s", &[l.physics_step_s])?;
+        let ratio = l.period_s() / l.physics_step_s;
+        if ratio < 0.999_999 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+            return Err(invalid(
+                "loop.physics_step_s",
+                format!(
+                    "{}: the tick period {} s must be a whole number (>= 1) of physics steps",
+                    l.physics_step_s,
+                    l.period_s()
+                ),
+            ));
+        }
+        if !(1..=99).contains(&l.realtime_priority) {
+            return Err(invalid(
+                "loop.realtime_priority",
+                format!("{}: must be in 1..=99", l.realtime_priority),
+            ));
+        }
+        if l.cpu < -2 {
+            return Err(invalid("loop.cpu", format!("{}: must be >= -2", l.cpu)));
+        }
+        let name_ok = !l.instance.is_empty()
+            && l.instance.len() <= 64
+            && l.instance
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
+        if !name_ok {
+            return Err(invalid(
+                "loop.instance",
+                format!(
+                    "{:?}: must be 1..=64 characters of [A-Za-z0-9_-]",
+                    l.instance
+                ),
+            ));
+        }
+
+        let s = &self.sim;
+        if crate::scenario::ScenarioName::parse(&s.scenario).is_none() {
+            return Err(invalid(
+                "sim.scenario",
+                format!(
+                    "{:?}: expected one of {}",
+                    s.scenario,
+                    crate::scenario::ScenarioName::ALL_NAMES
+                ),
+            ));
+        }
+        non_negative("sim.duration_s", s.duration_s)?;
+        positive_all("sim.rtol", &[s.rtol])?;
+        positive_all("sim.atol", &[s.atol])?;
+        positive_all("sim.h_max_s", &[s.h_max_s])?;
+        for (key, v) in [
+            ("sim.imu_gyro_noise_density", s.imu_gyro_noise_density),
+            ("sim.imu_gyro_bias_random_walk", s.imu_gyro_bias_random_walk),
+            ("sim.imu_gyro_initial_bias_std", s.imu_gyro_initial_bias_std),
+            ("sim.imu_accel_noise_density", s.imu_accel_noise_density),
+            (
+                "sim.imu_accel_bias_random_walk",
+                s.imu_accel_bias_random_walk,
+            ),
+            (
+                "sim.imu_accel_initial_bias_std",
+                s.imu_accel_initial_bias_std,
+            ),
+            ("sim.imu_mag_noise_std_gauss", s.imu_mag_noise_std_gauss),
+        ] {
+            non_negative(key, v)?;
+        }
+        finite_all("sim.imu_mag_field_ned_gauss", &s.imu_mag_field_ned_gauss)?;
+
+        let v = &self.vision;
+        if !(v.camera_rate_hz.is_finite()
+            && v.camera_rate_hz > 0.0
+            && v.camera_rate_hz <= f64::from(l.rate_hz))
+        {
+            return Err(invalid(
+                "vision.camera_rate_hz",
+                format!("{}: must be in (0, loop.rate_hz]", v.camera_rate_hz),
+            ));
+        }
+        if !(0..50).contains(&v.marker_id) {
+            return Err(invalid(
+                "vision.marker_id",
+                format!("{}: DICT_4X4_50 ids are 0..=49", v.marker_id),
+            ));
+        }
+        if self.link.baud == 0 {
+            return Err(invalid("link.baud", "0: must be > 0"));
+        }
+
+        let m = &self.mission;
+        finite_all("mission.example1_attitude_rad", &m.example1_attitude_rad)?;
+        if m.example1_attitude_rad[1].abs() >= 1.5 {
+            return Err(invalid(
+                "mission.example1_attitude_rad",
+                "theta must stay clear of the Euler singularity (|theta| < 1.5 rad)",
+            ));
+        }
+        finite_all("mission.example1_z_m", &[m.example1_z_m])?;
+        finite_all("mission.example2_torque_nm", &m.example2_torque_nm)?;
+        non_negative("mission.example2_torque_start_s", m.example2_torque_start_s)?;
+        if !(m.example2_torque_end_s.is_finite()
+            && m.example2_torque_end_s >= m.example2_torque_start_s)
+        {
+            return Err(invalid(
+                "mission.example2_torque_end_s",
+                format!(
+                    "{}: must be finite and >= example2_torque_start_s",
+                    m.example2_torque_end_s
+                ),
+            ));
+        }
+
+        let f = &self.failsafe;
+        if !(f.max_tilt_rad > 0.0 && f.max_tilt_rad < 1.5) {
+            return Err(invalid(
+                "failsafe.max_tilt_rad",
+                format!("{}: must be in (0, 1.5)", f.max_tilt_rad),
+            ));
+        }
+        if f.max_consecutive_deadline_misses == 0 {
+            return Err(invalid(
+                "failsafe.max_consecutive_deadline_misses",
+                "0: must be >= 1",
+            ));
+        }
+
+        let g = &self.log;
+        if g.chunk_size_bytes < 1024 {
+            return Err(invalid(
+                "log.chunk_size_bytes",
+                format!("{}: must be >= 1024", g.chunk_size_bytes),
+            ));
+        }
+        if !(1..=19).contains(&g.zstd_level) {
+            return Err(invalid(
+                "log.zstd_level",
+                format!("{}: must be in 1..=19", g.zstd_level),
+            ));
+        }
+        if g.queue_capacity_ticks < 16 {
+            return Err(invalid(
+                "log.queue_capacity_ticks",
+                format!("{}: must be >= 16", g.queue_capacity_ticks),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The full configuration as TOML, every key preceded by its documentation.
+    pub fn to_documented_toml(&self) -> String {
+        let table = toml::Table::try_from(self).unwrap_or_default();
+        let mut out = String::from(
+            "# quadd configuration (all keys with their defaults; units in the name or comment).\n",
+        );
+        for section in SECTIONS {
+            let _ = write!(out, "\n[{section}]\n");
+            let values = table.get(section).and_then(toml::Value::as_table);
+            for (s, key, doc) in KEYS {
+                if *s != section {
+                    continue;
+                }
+                if let Some(v) = values.and_then(|t| t.get(*key)) {
+                    let _ = write!(out, "# {doc}\n{key} = {v}\n");
+                }
+            }
+        }
+        out
+    }
+}
+
+fn positive_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
+    match values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+        Some(v) => Err(invalid(key, format!("{v}: must be finite and > 0"))),
+        None => Ok(()),
+    }
+}
+
+fn finite_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(invalid(key, format!("{v}: must be finite"))),
+        None => Ok(()),
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("{v}: must be finite and >= 0")))
+    }
+}
+
+/// 1-based (line, column) of byte `offset` in `text`.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rfind('\n').map_or(offset, |i| offset - i - 1) + 1;
+    (line, col)
+}
+
+/// A TOML decode error as a [`ConfigError`]: the span gives the line; the key is read from that
+/// line (`key = value`) with the section header above it.
+fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
+    let message = e.message().trim().to_string();
+    let Some(span) = e.span() else {
+        return ConfigError {
+            file: file.into(),
+            line: None,
+            column: None,
+            key: String::new(),
+            message,
+        };
+    };
+    let (line, column) = line_col(text, span.start);
+    let mut section = String::new();
+    let mut key = String::new();
+    for (i, raw) in text.lines().enumerate() {
+        if i + 1 > line {
+            break;
+        }
+        let l = raw.trim();
+        if l.starts_with('[') {
+            section = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+            if i + 1 == line {
+                key.clone_from(&section);
+            }
+        } else if i + 1 == line {
+            key = l.split('=').next().unwrap_or("").trim().to_string();
+            if !section.is_empty() && !key.is_empty() {
+                key = format!("{section}.{key}");
+            }
+        }
+    }
+    ConfigError {
+        file: file.into(),
+        line: Some(line),
+        column: Some(column),
+        key,
+        message,
+    }
+}
+
+/// 1-based (line, column) of `key` in `[section]` of `text`, if written there.
+fn locate(text: &str, section: &str, key: &str) -> Option<(usize, usize)> {
+    let mut current = String::new();
+    for (i, raw) in text.lines().enumerate() {
+        let l = raw.trim_start();
+        if l.starts_with('[') {
+            current = l
+                .trim_end()
+                .trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string();
+            continue;
+        }
+        let name = l.split('=').next().unwrap_or("").trim();
+        if current == section && name == key && l.contains('=') {
+            return Some((i + 1, raw.len() - l.len() + 1));
+        }
+    }
+    // A dotted key at the top level (`loop.rate_hz = ..`).
+    let dotted = format!("{section}.{key}");
+    text.lines().enumerate().find_map(|(i, raw)| {
+        let l = raw.trim_start();
+        (l.split('=').next().unwrap_or("").trim() == dotted)
+            .then(|| (i + 1, raw.len() - l.len() + 1))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_print_config_round_trips() {
+        let c = Config::default();
+        c.check("<defaults>").unwrap();
+        let text = c.to_documented_toml();
+        let back = Config::from_toml_str(&text, "<printed>").unwrap();
+        assert_eq!(back, c);
+        assert_eq!(back.to_documented_toml(), text);
+    }
+
+    #[test]
+    fn every_serialized_key_is_documented_and_every_documented_key_exists() {
+        let table = toml::Table::try_from(Config::default()).unwrap();
+        let mut serialized = Vec::new();
+        for (section, v) in &table {
+            assert!(SECTIONS.contains(&section.as_str()), "{section}");
+            for key in v.as_table().unwrap().keys() {
+                serialized.push((section.clone(), key.clone()));
+            }
+        }
+        for (s, k) in &serialized {
+            assert!(
+                KEYS.iter().any(|(ds, dk, _)| ds == s && dk == k),
+                "{s}.{k} has no documentation"
+            );
+        }
+        assert_eq!(serialized.len(), KEYS.len());
+    }
+
+    #[test]
+    fn unknown_key_names_line_and_key() {
+        let text = "[loop]\nrate_hz = 200\nrate_hzz = 100\n";
+        let e = Config::from_toml_str(text, "a.toml").unwrap_err();
+        assert_eq!(e.line, Some(3), "{e}");
+        assert_eq!(e.key, "loop.rate_hzz", "{e}");
+        assert!(
+            e.to_string().starts_with("a.toml:3:1: `loop.rate_hzz`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn wrong_type_names_line_and_key() {
+        let text = "# c\n[vehicle]\nm = \"heavy\"\n";
+        let e = Config::from_toml_str(text, "b.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(3), "vehicle.m"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_names_line_and_key() {
+        let text = "[sim]\nseed = 3\n\n[vehicle]\n  m = -1.0\n";
+        let e = Config::from_toml_str(text, "c.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(5), "vehicle.m"), "{e}");
+        let text = "[loop]\nrate_hz = 200\nphysics_step_s = 0.003\n";
+        let e = Config::from_toml_str(text, "d.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(3), "loop.physics_step_s"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn missing_keys_take_defaults() {
+        let c = Config::from_toml_str("[sim]\nseed = 7\n", "e.toml").unwrap();
+        assert_eq!(c.sim.seed, 7);
+        assert_eq!(c.loop_.rate_hz, 200);
+        assert_eq!(c.loop_.substeps(), 5);
+    }
+}

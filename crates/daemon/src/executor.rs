@@ -1,0 +1,408 @@
+//! The 200 Hz executor. Each tick runs its stages in a fixed order:
+//!
+//! 1. **sensors in** — the world advances to the tick time (lockstep, `loop.physics_step_s`
+//!    sub-steps) and the IMU is sampled;
+//! 2. **vision** — a marker observation when a camera frame is due (`vision.camera_rate_hz`);
+//! 3. **estimator** — the state the controller will use;
+//! 4. **supervisor / controller** — mode decision and the law's wrench ([`control_stage`]);
+//! 5. **allocation** — H⁻¹ of eq. (12) to rotor speeds;
+//! 6. **actuators out** — the command is handed to the world (for the paper profile, the
+//!    controller with its updated supervisor, evaluated continuously until the next tick);
+//!
+//! then the tick's messages are published on iceoryx2 and queued for the recorder, and the
+//! failsafes are checked. The tick does not allocate, does no blocking I/O (the recorder queue
+//! never blocks in real time) and reports every failure as a value.
+//!
+//! **Paper profile** (Examples 1–3): the estimator stage is state feedback, estimate = truth,
+//! as in the paper; the vision stage publishes `/vision/marker` at the camera rate with
+//! `visible = 0` (there is no camera in these scenarios); actuators are ideal, so the command's
+//! rotor speeds are √(H⁻¹ [u, M]) and never saturate.
+//!
+//! **Determinism.** The same configuration and seed give bit-identical state, command, marker
+//! and IMU messages in lockstep and in real time: the physics and the controller only see
+//! simulated time. `/loop/timing` carries wall-clock measurements and differs between runs.
+
+use quadd_controller::supervisor::Transition;
+use quadd_controller::{Controller, ControllerError, Setpoint};
+use quadd_dynamics::integrate::AdaptiveConfig;
+use quadd_dynamics::mixer::speeds_from_squares;
+use quadd_dynamics::state;
+
+use crate::clock::{Clock, monotonic_ns};
+use crate::config::Config;
+use crate::ipc::Publishers;
+use crate::recorder::Recorder;
+use crate::scenario::PaperScenario;
+use crate::stats::Histogram;
+use crate::topics::{
+    CommandSample, Event, EventKind, ImuPayload, MarkerSample, StateSample, TickRecord,
+    TimingSample,
+};
+use crate::world::{PaperWorld, WorldError};
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopReason {
+    /// All ticks ran.
+    Completed,
+    /// SIGINT or SIGTERM (the signal number).
+    Signal(i32),
+    /// A failsafe aborted the run (mission failed).
+    Failsafe(EventKind),
+}
+
+/// A failure inside the tick that ends the run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TickError {
+    /// The simulated world failed.
+    #[error(transparent)]
+    World(#[from] WorldError),
+    /// The controller failed.
+    #[error("controller failed at t = {t} s: {source}")]
+    Controller {
+        /// Tick time [s].
+        t: f64,
+        /// The cause.
+        source: ControllerError,
+    },
+}
+
+/// Stages 4 and 5 for the paper profile: supervisor update at sample time `t` on the estimate
+/// `x`, the active law's wrench, and the ideal-actuator allocation. Pure apart from the
+/// controller's own state; [`crate::replay`] calls the same function on logged estimates.
+pub fn control_stage(
+    controller: &mut Controller,
+    t: f64,
+    x: &StateSample,
+    setpoint: &Setpoint,
+) -> Result<(CommandSample, Option<Transition>), ControllerError> {
+    let xs = quadd_dynamics::State::from(x.state);
+    let transition = controller.update_mode(t, &xs, setpoint)?;
+    let w = controller.wrench(t, &xs, setpoint)?;
+    let omega = speeds_from_squares(&controller.allocator().unconstrained(w.u, &w.moments));
+    Ok((
+        CommandSample {
+            t,
+            u: w.u,
+            moments: [w.moments.x, w.moments.y, w.moments.z],
+            omega,
+            mode: u32::from(controller.mode().number()),
+            saturated: 0,
+        },
+        transition,
+    ))
+}
+
+/// Loop statistics of a run.
+#[derive(Debug, Clone, Default)]
+pub struct LoopStats {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Tick periods [µs] (simulated in lockstep, wall-clock in real time).
+    pub period: Histogram,
+    /// Wall-clock compute time of the stages [µs].
+    pub compute: Histogram,
+    /// Start latency after the release time [µs] (real time only).
+    pub latency: Histogram,
+    /// Ticks that missed their deadline.
+    pub deadline_misses: u64,
+    /// Largest run of consecutive misses.
+    pub max_consecutive_misses: u32,
+    consecutive: u32,
+}
+
+/// The outcome of [`Executor::run`].
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// Why it ended.
+    pub stop: StopReason,
+    /// Loop statistics.
+    pub stats: LoopStats,
+    /// Last tick time [s].
+    pub final_t: f64,
+    /// Last true state.
+    pub final_state: [f64; 12],
+    /// Mode switches (t [s], new mode), at most [`MAX_TRANSITIONS_KEPT`] kept.
+    pub transitions: Vec<(f64, u8)>,
+    /// Events raised.
+    pub events: Vec<Event>,
+    /// Wall-clock duration of the loop [s].
+    pub wall_s: f64,
+    /// iceoryx2 sends that failed.
+    pub ipc_send_errors: u64,
+}
+
+/// Transitions and events kept in memory for the summary (preallocated; more are only logged).
+pub const MAX_TRANSITIONS_KEPT: usize = 64;
+
+/// The executor of a paper-profile scenario.
+#[derive(Debug)]
+pub struct Executor {
+    world: PaperWorld,
+    controller: Controller,
+    setpoint: Setpoint,
+    period_s: f64,
+    rate_hz: f64,
+    camera_rate_hz: f64,
+    marker_id: i32,
+    last_frame: Option<u64>,
+    max_tilt_rad: f64,
+    max_misses: u32,
+    abort_on_misses: bool,
+    publishers: Option<Publishers>,
+    recorder: Option<Recorder>,
+}
+
+impl Executor {
+    /// An executor for `scenario` under `config`, publishing on `publishers` and recording to
+    /// `recorder` when given.
+    pub fn new(
+        scenario: &PaperScenario,
+        config: &Config,
+        publishers: Option<Publishers>,
+        recorder: Option<Recorder>,
+    ) -> Result<Self, ControllerError> {
+        let controller = Controller::new(&scenario.controller, &config.vehicle)?;
+        let integrator = AdaptiveConfig {
+            rtol: config.sim.rtol,
+            atol: config.sim.atol,
+            h_max: config.sim.h_max_s,
+            h_init: config.sim.h_max_s.min(1e-4),
+            ..AdaptiveConfig::default()
+        };
+        let world = PaperWorld::new(
+            config.vehicle,
+            scenario.disturbances.clone(),
+            integrator,
+            scenario.initial,
+            controller,
+            scenario.setpoint,
+            (config.sim.imu(), config.sim.seed),
+            config.loop_.physics_step_s,
+            config.loop_.substeps(),
+        );
+        Ok(Self {
+            world,
+            controller,
+            setpoint: scenario.setpoint,
+            period_s: config.loop_.period_s(),
+            rate_hz: f64::from(config.loop_.rate_hz),
+            camera_rate_hz: config.vision.camera_rate_hz,
+            marker_id: config.vision.marker_id,
+            last_frame: None,
+            max_tilt_rad: config.failsafe.max_tilt_rad,
+            max_misses: config.failsafe.max_consecutive_deadline_misses,
+            abort_on_misses: config.failsafe.abort_on_deadline_misses,
+            publishers,
+            recorder,
+        })
+    }
+
+    /// Takes the recorder back (to finish the file after the run).
+    pub fn take_recorder(&mut self) -> Option<Recorder> {
+        self.recorder.take()
+    }
+
+    /// Stages 1–6 of tick `k` (see the [module docs](self)); the timing is filled in later.
+    pub fn stages(&mut self, k: u64) -> Result<(TickRecord, Option<Transition>), TickError> {
+        let t = self.world.tick_time(k);
+        // 1. Sensors in.
+        self.world.advance_to_tick(k)?;
+        let truth = StateSample {
+            t,
+            state: self.world.state().into(),
+        };
+        let imu = self.world.sample_imu(self.period_s)?;
+        let imu = ImuPayload {
+            t,
+            gyro: imu.gyro.into(),
+            accel: imu.accel.into(),
+            mag: imu.mag.into(),
+        };
+        // 2. Vision: a frame is due when the camera's frame counter advances.
+        let frame = (k as f64 * self.camera_rate_hz / self.rate_hz).floor() as u64;
+        let marker = (self.last_frame != Some(frame)).then(|| {
+            self.last_frame = Some(frame);
+            MarkerSample {
+                t,
+                position_ned_m: [0.0; 3],
+                reproj_err_px: 0.0,
+                id: self.marker_id,
+                visible: 0,
+            }
+        });
+        // 3. Estimator: state feedback (paper profile).
+        let estimate = truth;
+        // 4.–5. Supervisor, law, allocation.
+        let (command, transition) =
+            control_stage(&mut self.controller, t, &estimate, &self.setpoint)
+                .map_err(|source| TickError::Controller { t, source })?;
+        // 6. Actuators out: the continuous law until the next tick.
+        self.world.set_law(&self.controller);
+        Ok((
+            TickRecord {
+                truth: Some(truth),
+                estimate,
+                command,
+                marker,
+                imu,
+                timing: TimingSample {
+                    t,
+                    period_us: 0.0,
+                    compute_us: 0.0,
+                    tick: k,
+                    deadline_miss: 0,
+                    reserved: 0,
+                },
+            },
+            transition,
+        ))
+    }
+
+    fn raise(&self, events: &mut Vec<Event>, e: Event) {
+        if let Some(r) = &self.recorder {
+            r.event(&e);
+        }
+        if events.len() < events.capacity() {
+            events.push(e);
+        }
+    }
+
+    /// Runs ticks `0..=last_tick` on `clock` (tick `last_tick` is at the scenario's end time).
+    pub fn run<C: Clock>(
+        &mut self,
+        clock: &mut C,
+        last_tick: u64,
+    ) -> Result<RunOutcome, TickError> {
+        let period_us = self.period_s * 1e6;
+        let mut stats = LoopStats::default();
+        let mut transitions = Vec::with_capacity(MAX_TRANSITIONS_KEPT);
+        let mut events = Vec::with_capacity(MAX_TRANSITIONS_KEPT);
+        let mut prev_start: Option<u64> = None;
+        let mut stop = StopReason::Completed;
+        let mut final_state = [0.0; 12];
+        let mut final_t = 0.0;
+        let mut misses_reported = false;
+        let wall0 = monotonic_ns();
+        for k in 0..=last_tick {
+            let start = clock.wait_for_tick(k);
+            if let Some(sig) = crate::signals::stop_requested() {
+                let e = Event {
+                    t: final_t,
+                    kind: EventKind::Stop,
+                    value: f64::from(sig),
+                };
+                self.raise(&mut events, e);
+                stop = StopReason::Signal(sig);
+                break;
+            }
+            let result = self.stages(k);
+            let (mut record, transition) = match result {
+                Ok(v) => v,
+                Err(err) => {
+                    let e = Event {
+                        t: self.world.t(),
+                        kind: EventKind::EstimatorInvalid,
+                        value: f64::NAN,
+                    };
+                    self.raise(&mut events, e);
+                    return Err(err);
+                }
+            };
+            let end = monotonic_ns();
+            let compute_us = (end - start) as f64 * 1e-3;
+            let (period, late_us) = if clock.is_realtime() {
+                let p = prev_start.map_or(period_us, |p| (start - p) as f64 * 1e-3);
+                let late = start.saturating_sub(clock.release_ns(k)) as f64 * 1e-3;
+                (p, late)
+            } else {
+                (period_us, 0.0)
+            };
+            prev_start = Some(start);
+            let miss = late_us + compute_us > period_us;
+            stats.ticks += 1;
+            stats.period.add(period);
+            stats.compute.add(compute_us);
+            if clock.is_realtime() {
+                stats.latency.add(late_us);
+            }
+            if miss {
+                stats.deadline_misses += 1;
+                stats.consecutive += 1;
+                stats.max_consecutive_misses = stats.max_consecutive_misses.max(stats.consecutive);
+            } else {
+                stats.consecutive = 0;
+                misses_reported = false;
+            }
+            record.timing.period_us = period;
+            record.timing.compute_us = compute_us;
+            record.timing.deadline_miss = u32::from(miss);
+            if let Some(p) = &mut self.publishers {
+                p.publish(&record);
+            }
+            if let Some(r) = &self.recorder {
+                r.tick(&record);
+            }
+            final_state = record.truth.unwrap_or(record.estimate).state;
+            final_t = record.timing.t;
+            if let Some(tr) = transition {
+                let mode = tr.to.number();
+                if transitions.len() < transitions.capacity() {
+                    transitions.push((tr.t, mode));
+                }
+                let e = Event {
+                    t: tr.t,
+                    kind: EventKind::ModeSwitch,
+                    value: f64::from(mode),
+                };
+                self.raise(&mut events, e);
+            }
+            // Failsafes.
+            let est = &record.estimate.state;
+            let tilt = est[state::PHI].abs().max(est[state::THETA].abs());
+            if !est.iter().all(|v| v.is_finite()) {
+                let e = Event {
+                    t: final_t,
+                    kind: EventKind::EstimatorInvalid,
+                    value: f64::NAN,
+                };
+                self.raise(&mut events, e);
+                stop = StopReason::Failsafe(EventKind::EstimatorInvalid);
+                break;
+            }
+            if tilt > self.max_tilt_rad {
+                let e = Event {
+                    t: final_t,
+                    kind: EventKind::TiltLimit,
+                    value: tilt,
+                };
+                self.raise(&mut events, e);
+                stop = StopReason::Failsafe(EventKind::TiltLimit);
+                break;
+            }
+            if stats.consecutive >= self.max_misses && !misses_reported {
+                misses_reported = true;
+                let e = Event {
+                    t: final_t,
+                    kind: EventKind::DeadlineMisses,
+                    value: f64::from(stats.consecutive),
+                };
+                self.raise(&mut events, e);
+                if self.abort_on_misses {
+                    stop = StopReason::Failsafe(EventKind::DeadlineMisses);
+                    break;
+                }
+            }
+        }
+        Ok(RunOutcome {
+            stop,
+            stats,
+            final_t,
+            final_state,
+            transitions,
+            events,
+            wall_s: (monotonic_ns() - wall0) as f64 * 1e-9,
+            ipc_send_errors: self.publishers.as_ref().map_or(0, |p| p.send_errors),
+        })
+    }
+}

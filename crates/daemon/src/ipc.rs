@@ -1,0 +1,207 @@
+//! The iceoryx2 side: one node per `quadd` process named `quadd/<instance>`, one
+//! publish–subscribe service per topic (`quadd/<instance>/<topic>`, see [`crate::topics`]), and
+//! the start-up cleanup of services left behind by `quadd` processes that died.
+//!
+//! Services use the default iceoryx2 configuration (DESIGN.md), so any subscriber — Rust or the
+//! official Python bindings — opens them without extra settings. The subscriber buffer is
+//! raised to [`SUBSCRIBER_BUFFER`] samples so a subscriber that polls every few ticks loses
+//! nothing, and a short history lets a late subscriber see the latest samples at once.
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+
+use crate::topics::{
+    self, CommandSample, ImuPayload, MarkerSample, PoseSample, StateSample, TickRecord,
+    TimingSample, Topic,
+};
+
+/// Samples a subscriber may queue per service.
+pub const SUBSCRIBER_BUFFER: usize = 256;
+/// Samples a new subscriber receives from before it connected.
+pub const HISTORY: usize = 4;
+
+/// An iceoryx2 failure, with what was being done.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("iceoryx2: {what}: {detail}")]
+pub struct IpcError {
+    /// The operation.
+    pub what: String,
+    /// iceoryx2's error.
+    pub detail: String,
+}
+
+fn ipc_err(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
+    IpcError {
+        what: what.into(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// What the start-up cleanup found.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CleanupReport {
+    /// Dead `quadd` nodes whose resources were removed.
+    pub removed: usize,
+    /// Dead `quadd` nodes that could not be removed (permissions, or being cleaned elsewhere).
+    pub failed: usize,
+}
+
+/// Sets iceoryx2's own logging to errors only (its default warns that no config file exists,
+/// which is the pinned, intended setup).
+pub fn quiet_logs() {
+    set_log_level(LogLevel::Error);
+}
+
+/// The node name of instance `instance`.
+pub fn node_name(instance: &str) -> String {
+    format!("quadd/{instance}")
+}
+
+/// Removes the resources of dead `quadd` nodes (any instance) and reports whether a live
+/// `quadd` node of `instance` exists.
+pub fn cleanup_and_check(instance: &str) -> Result<(CleanupReport, bool), IpcError> {
+    let own = node_name(instance);
+    let mut report = CleanupReport::default();
+    let mut alive = false;
+    let config = Config::global_config();
+    Node::<ipc::Service>::list(config, |state| {
+        match state {
+            NodeState::Dead(view) => {
+                let is_quadd = view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str().starts_with("quadd/"));
+                if is_quadd {
+                    match view.try_remove_stale_resources() {
+                        Ok(()) => report.removed += 1,
+                        Err(_) => report.failed += 1,
+                    }
+                }
+            }
+            NodeState::Alive(view) => {
+                if view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == own)
+                {
+                    alive = true;
+                }
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| ipc_err("listing nodes", e))?;
+    Ok((report, alive))
+}
+
+/// Creates the node of `instance` (no iceoryx2 signal handling: `quadd` handles SIGINT and
+/// SIGTERM itself, see [`crate::signals`]).
+pub fn create_node(instance: &str) -> Result<Node<ipc::Service>, IpcError> {
+    let name = NodeName::new(&node_name(instance)).map_err(|e| ipc_err("node name", e))?;
+    NodeBuilder::new()
+        .name(&name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| ipc_err("creating the node", e))
+}
+
+fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    instance: &str,
+    topic: Topic,
+) -> Result<Publisher<ipc::Service, T, ()>, IpcError> {
+    let name = topic.service_name(instance);
+    let service_name: ServiceName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| ipc_err(format!("service name {name}"), e))?;
+    let service = node
+        .service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .history_size(HISTORY)
+        .open_or_create()
+        .map_err(|e| ipc_err(format!("opening service {name}"), e))?;
+    service
+        .publisher_builder()
+        .create()
+        .map_err(|e| ipc_err(format!("creating the publisher of {name}"), e))
+}
+
+/// The publishers of every topic of [`topics::PUBLISHED`].
+pub struct Publishers {
+    truth: Publisher<ipc::Service, StateSample, ()>,
+    estimate: Publisher<ipc::Service, StateSample, ()>,
+    command: Publisher<ipc::Service, CommandSample, ()>,
+    marker: Publisher<ipc::Service, MarkerSample, ()>,
+    imu: Publisher<ipc::Service, ImuPayload, ()>,
+    timing: Publisher<ipc::Service, TimingSample, ()>,
+    pose: Publisher<ipc::Service, PoseSample, ()>,
+    /// Sends that failed (counted, never fatal inside the tick).
+    pub send_errors: u64,
+    // Declared last: ports must drop before their node.
+    _node: Node<ipc::Service>,
+}
+
+impl std::fmt::Debug for Publishers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Publishers")
+            .field("send_errors", &self.send_errors)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Publishers {
+    /// Opens (or creates) every service of `instance` on `node` and a publisher on each.
+    pub fn new(node: Node<ipc::Service>, instance: &str) -> Result<Self, IpcError> {
+        Ok(Self {
+            truth: publisher(&node, instance, topics::TRUTH_STATE)?,
+            estimate: publisher(&node, instance, topics::ESTIMATE_STATE)?,
+            command: publisher(&node, instance, topics::CONTROL_COMMAND)?,
+            marker: publisher(&node, instance, topics::VISION_MARKER)?,
+            imu: publisher(&node, instance, topics::IMU)?,
+            timing: publisher(&node, instance, topics::LOOP_TIMING)?,
+            pose: publisher(&node, instance, topics::POSE)?,
+            send_errors: 0,
+            _node: node,
+        })
+    }
+
+    fn send<T: std::fmt::Debug + ZeroCopySend + Copy>(
+        p: &Publisher<ipc::Service, T, ()>,
+        v: T,
+        errors: &mut u64,
+    ) {
+        let ok = p
+            .loan_uninit()
+            .ok()
+            .and_then(|s| s.write_payload(v).send().ok());
+        if ok.is_none() {
+            *errors += 1;
+        }
+    }
+
+    /// Publishes everything of one tick (zero-copy: each payload is written once into shared
+    /// memory). No allocation; failures are counted in [`Self::send_errors`].
+    pub fn publish(&mut self, r: &TickRecord) {
+        let e = &mut self.send_errors;
+        if let Some(truth) = r.truth {
+            Self::send(&self.truth, truth, e);
+        }
+        Self::send(&self.estimate, r.estimate, e);
+        Self::send(&self.command, r.command, e);
+        if let Some(m) = r.marker {
+            Self::send(&self.marker, m, e);
+        }
+        Self::send(&self.imu, r.imu, e);
+        Self::send(&self.timing, r.timing, e);
+        let pose_source = r.truth.unwrap_or(r.estimate);
+        Self::send(
+            &self.pose,
+            PoseSample::from_state(pose_source.t, &pose_source.state),
+            e,
+        );
+    }
+}

@@ -1,0 +1,251 @@
+//! `quadd replay LOG.mcap`: feeds the recorded inputs back through the controller and checks
+//! that the recorded commands come out bit for bit.
+//!
+//! **What the inputs are.** In the paper profile the controller is state feedback: at each tick
+//! the supervisor and the law see the tick time and `/estimate/state` (equal to the truth, as in
+//! the paper). Replay rebuilds the controller from the configuration stored in the log's `quadd`
+//! metadata, walks the ticks in order, runs the very same stages 4–5
+//! ([`crate::executor::control_stage`]) on each recorded estimate — the supervisor keeps its
+//! state from tick to tick, as in the run — and compares mode, u, M and Ω with the recorded
+//! `/control/command`. JSON numbers round-trip f64 exactly, so any difference is a real one: an
+//! altered input, a different configuration or a change in the controller code.
+//!
+//! A log cut short (SIGKILL) replays up to its last complete chunk.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use mcap::read::Options;
+use quadd_controller::Controller;
+use serde_json::json;
+
+use crate::config::Config;
+use crate::executor::control_stage;
+use crate::recorder::{CommandJson, StateJson};
+use crate::scenario::{PaperScenario, ScenarioName};
+use crate::topics;
+
+/// Why a log could not be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not a quadd log.
+    #[error("{path}: {why}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+/// The first difference found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mismatch {
+    /// Tick time [s].
+    pub t: f64,
+    /// Index of the compared tick.
+    pub tick: u64,
+    /// The field that differs.
+    pub field: &'static str,
+    /// Recorded value.
+    pub recorded: f64,
+    /// Replayed value.
+    pub replayed: f64,
+}
+
+/// The result of a replay.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayReport {
+    /// The log.
+    pub path: PathBuf,
+    /// Scenario of the log.
+    pub scenario: String,
+    /// Ticks compared.
+    pub compared: u64,
+    /// Ticks whose command differed.
+    pub mismatches: u64,
+    /// The first one.
+    pub first: Option<Mismatch>,
+    /// Commands without a matching estimate (dropped records).
+    pub unpaired: u64,
+    /// The log ended without its summary (killed run); replay stopped at the last readable
+    /// message.
+    pub truncated: bool,
+}
+
+impl ReplayReport {
+    /// The human report.
+    pub fn human(&self) -> String {
+        let mut s = format!(
+            "quadd replay: {} (scenario {})\n  compared        {} ticks{}\n",
+            self.path.display(),
+            self.scenario,
+            self.compared,
+            if self.truncated {
+                " (log truncated: replayed its readable prefix)"
+            } else {
+                ""
+            }
+        );
+        match &self.first {
+            None if self.compared > 0 => s += "  result          identical: 0 mismatches\n",
+            None => s += "  result          FAILED: nothing to compare\n",
+            Some(m) => {
+                let _ = writeln!(
+                    s,
+                    "  result          FAILED: {} mismatching ticks\n  first mismatch  tick {} \
+                     (t = {:.3} s): {} recorded {:e}, replayed {:e}",
+                    self.mismatches, m.tick, m.t, m.field, m.recorded, m.replayed
+                );
+            }
+        }
+        if self.unpaired > 0 {
+            let _ = writeln!(
+                s,
+                "  unpaired        {} commands without an estimate",
+                self.unpaired
+            );
+        }
+        s
+    }
+
+    /// The JSON report.
+    pub fn json(&self) -> serde_json::Value {
+        json!({
+            "log": self.path.display().to_string(),
+            "scenario": self.scenario,
+            "compared": self.compared,
+            "mismatches": self.mismatches,
+            "unpaired": self.unpaired,
+            "truncated": self.truncated,
+            "first_mismatch": self.first.as_ref().map(|m| json!({
+                "t": m.t, "tick": m.tick, "field": m.field,
+                "recorded": m.recorded, "replayed": m.replayed,
+            })),
+        })
+    }
+}
+
+fn compare(rec: &CommandJson, rep: &CommandJson) -> Option<(&'static str, f64, f64)> {
+    let pairs = [
+        ("t", rec.t, rep.t),
+        ("mode", f64::from(rec.mode), f64::from(rep.mode)),
+        ("u", rec.u, rep.u),
+        ("mx", rec.mx, rep.mx),
+        ("my", rec.my, rep.my),
+        ("mz", rec.mz, rep.mz),
+        ("omega[0]", rec.omega[0], rep.omega[0]),
+        ("omega[1]", rec.omega[1], rep.omega[1]),
+        ("omega[2]", rec.omega[2], rep.omega[2]),
+        ("omega[3]", rec.omega[3], rep.omega[3]),
+    ];
+    pairs
+        .into_iter()
+        .find(|(_, a, b)| a.to_bits() != b.to_bits())
+}
+
+/// Replays the log at `path`.
+pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
+    let fmt = |why: String| ReplayError::Format {
+        path: path.to_path_buf(),
+        why,
+    };
+    let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let truncated = !bytes.ends_with(mcap::MAGIC);
+    // The configuration, from the metadata written before any message.
+    let mut meta = None;
+    let reader = mcap::read::LinearReader::new_with_options(&bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    for record in reader {
+        match record {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "quadd" => {
+                meta = Some(m.metadata);
+                break;
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    let meta = meta.ok_or_else(|| fmt("no `quadd` metadata: not a quadd log".into()))?;
+    let get = |k: &str| {
+        meta.get(k)
+            .cloned()
+            .ok_or_else(|| fmt(format!("metadata lacks `{k}`")))
+    };
+    let config = Config::from_toml_str(&get("config")?, "<log metadata>")
+        .map_err(|e| fmt(format!("stored configuration: {e}")))?;
+    let scenario_name = get("scenario")?;
+    let name = ScenarioName::parse(&scenario_name)
+        .ok_or_else(|| fmt(format!("unknown scenario `{scenario_name}`")))?;
+    let scenario = PaperScenario::new(name, &config).map_err(|e| fmt(e.to_string()))?;
+    let mut controller = Controller::new(&scenario.controller, &config.vehicle)
+        .map_err(|e| fmt(format!("controller: {e}")))?;
+
+    let mut report = ReplayReport {
+        path: path.to_path_buf(),
+        scenario: scenario_name,
+        compared: 0,
+        mismatches: 0,
+        first: None,
+        unpaired: 0,
+        truncated,
+    };
+    let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let mut estimate: Option<topics::StateSample> = None;
+    for message in stream {
+        let Ok(message) = message else {
+            report.truncated = true;
+            break;
+        };
+        let topic = message.channel.topic.as_str();
+        if topic == topics::ESTIMATE_STATE.log {
+            let s: StateJson = serde_json::from_slice(&message.data)
+                .map_err(|e| fmt(format!("bad {topic} message: {e}")))?;
+            estimate = Some(s.to_sample());
+        } else if topic == topics::CONTROL_COMMAND.log {
+            let recorded: CommandJson = serde_json::from_slice(&message.data)
+                .map_err(|e| fmt(format!("bad {topic} message: {e}")))?;
+            let Some(est) = estimate
+                .take()
+                .filter(|e| e.t.to_bits() == recorded.t.to_bits())
+            else {
+                report.unpaired += 1;
+                continue;
+            };
+            let tick = report.compared;
+            report.compared += 1;
+            let replayed = match control_stage(&mut controller, est.t, &est, &scenario.setpoint) {
+                Ok((c, _)) => CommandJson::from_sample(&c),
+                Err(_) => CommandJson {
+                    u: f64::NAN,
+                    ..recorded
+                },
+            };
+            if let Some((field, a, b)) = compare(&recorded, &replayed) {
+                report.mismatches += 1;
+                if report.first.is_none() {
+                    report.first = Some(Mismatch {
+                        t: recorded.t,
+                        tick,
+                        field,
+                        recorded: a,
+                        replayed: b,
+                    });
+                }
+            }
+        }
+    }
+    Ok(report)
+}

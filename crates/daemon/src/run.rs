@@ -1,0 +1,447 @@
+//! What `quadd` does for each command line: resolve the configuration (file, then flags),
+//! set up iceoryx2, the recorder and the clock, run the executor, and report.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use crate::cli::{Cli, Command, RunArgs};
+use crate::clock::{RealtimeClock, SimClock, realtime_setup};
+use crate::config::{Config, ConfigError};
+use crate::executor::{Executor, RunOutcome, StopReason, TickError};
+use crate::ipc::{self, IpcError, Publishers};
+use crate::recorder::{Recorder, RecorderConfig, RecorderError, RecorderStats};
+use crate::replay::{self, ReplayError};
+use crate::scenario::{PaperScenario, ScenarioError, ScenarioName};
+use crate::stats::Percentiles;
+
+/// Every way a `quadd` invocation can fail. [`DaemonError::exit_code`] maps them to the pinned
+/// exit codes.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// Bad configuration (exit 2).
+    #[error("configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// A request this build cannot serve, or bad arguments (exit 2).
+    #[error("{0}")]
+    Usage(String),
+    /// The scenario cannot run (exit 2).
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// iceoryx2 failed (exit 1).
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The recorder failed (exit 1).
+    #[error(transparent)]
+    Recorder(#[from] RecorderError),
+    /// The run failed inside a tick (exit 1).
+    #[error("run failed: {0}")]
+    Tick(#[from] TickError),
+    /// Replay could not read the log (exit 1).
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    /// Writing the summary or another output failed (exit 1).
+    #[error("{what}: {source}")]
+    Io {
+        /// What was written.
+        what: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+impl DaemonError {
+    /// The exit code: 2 for bad arguments or configuration, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            DaemonError::Config(_) | DaemonError::Usage(_) | DaemonError::Scenario(_) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// How a successful invocation ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Everything went as asked (exit 0).
+    Success,
+    /// The run finished but failed its mission, or replay found a mismatch (exit 1).
+    MissionFailed,
+}
+
+/// Runs one `quadd` invocation.
+pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
+    if let Some(cmd) = &cli.command {
+        return match cmd {
+            Command::Replay { log, summary } => replay_command(log, summary.as_deref()),
+            Command::Emulate { .. } => Err(DaemonError::Usage(
+                "`quadd emulate` is not available in this build: the daemon does not link the \
+                 link crate's vehicle emulator yet"
+                    .into(),
+            )),
+            Command::Calibrate { .. } => Err(DaemonError::Usage(
+                "`quadd calibrate` is not available in this build: the vision crate's camera \
+                 calibration is not finished"
+                    .into(),
+            )),
+        };
+    }
+    check_combination(cli)?;
+    if cli.mode.print_config {
+        let mut out = std::io::stdout().lock();
+        out.write_all(Config::default().to_documented_toml().as_bytes())
+            .map_err(|source| DaemonError::Io {
+                what: "stdout".into(),
+                source,
+            })?;
+        return Ok(Outcome::Success);
+    }
+    let config = resolve_config(&cli.run, cli.mode.hardware.as_deref())?;
+    if cli.mode.hardware.is_some() {
+        return Err(DaemonError::Usage(
+            "`quadd --hardware` is not available in this build: the daemon does not link the \
+             MAVLink link crate yet (use --sim)"
+                .into(),
+        ));
+    }
+    sim(&config, cli.run.summary.as_deref())
+}
+
+/// Refuses options that do not belong to the chosen mode (`--scenario` without `--sim`, ...).
+pub fn check_combination(cli: &Cli) -> Result<(), DaemonError> {
+    let r = &cli.run;
+    let sim_only = [
+        ("--scenario", r.scenario.is_some()),
+        ("--duration", r.duration.is_some()),
+        ("--seed", r.seed.is_some()),
+        ("--realtime", r.realtime),
+    ];
+    let hardware_only = [
+        ("--baud", r.baud.is_some()),
+        ("--camera", r.camera.is_some()),
+    ];
+    if !cli.mode.sim
+        && let Some((flag, _)) = sim_only.iter().find(|(_, set)| *set)
+    {
+        return Err(DaemonError::Usage(format!("{flag} needs --sim")));
+    }
+    if cli.mode.hardware.is_none()
+        && let Some((flag, _)) = hardware_only.iter().find(|(_, set)| *set)
+    {
+        return Err(DaemonError::Usage(format!(
+            "{flag} needs --hardware DEVICE"
+        )));
+    }
+    if cli.mode.print_config {
+        let any =
+            r.config.is_some() || r.log.is_some() || r.instance.is_some() || r.summary.is_some();
+        if any {
+            return Err(DaemonError::Usage(
+                "--print-config prints the defaults and takes no other option".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The configuration of a run: the file (or the defaults), then the command-line flags.
+pub fn resolve_config(args: &RunArgs, hardware: Option<&str>) -> Result<Config, DaemonError> {
+    let mut config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    if let Some(s) = args.scenario {
+        config.sim.scenario = s.name().into();
+    }
+    if let Some(d) = args.duration {
+        config.sim.duration_s = d;
+        if !(d.is_finite() && d > 0.0) {
+            return Err(DaemonError::Usage(format!(
+                "--duration {d}: must be a finite number of seconds > 0"
+            )));
+        }
+    }
+    if let Some(s) = args.seed {
+        config.sim.seed = s;
+    }
+    if let Some(l) = &args.log {
+        config.log.path = l.display().to_string();
+    }
+    if let Some(i) = &args.instance {
+        config.loop_.instance.clone_from(i);
+    }
+    if args.realtime {
+        config.loop_.realtime = true;
+    }
+    if let Some(d) = hardware {
+        config.link.device = d.into();
+        config.loop_.realtime = true;
+    }
+    if let Some(b) = args.baud {
+        config.link.baud = b;
+    }
+    config.check("<command line>")?;
+    Ok(config)
+}
+
+/// The effective log path of `config` for `scenario`.
+pub fn log_path(config: &Config, scenario: &str) -> PathBuf {
+    if config.log.path.is_empty() {
+        PathBuf::from(format!("quadd-{scenario}.mcap"))
+    } else {
+        PathBuf::from(&config.log.path)
+    }
+}
+
+/// A `--sim` run.
+fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonError> {
+    let name = ScenarioName::parse(&config.sim.scenario)
+        .ok_or_else(|| DaemonError::Usage(format!("unknown scenario `{}`", config.sim.scenario)))?;
+    let scenario = PaperScenario::new(name, config)?;
+    let duration_s = if config.sim.duration_s > 0.0 {
+        config.sim.duration_s
+    } else {
+        scenario.default_duration_s
+    };
+    let last_tick = (duration_s * f64::from(config.loop_.rate_hz)).round() as u64;
+    let instance = config.loop_.instance.as_str();
+
+    ipc::quiet_logs();
+    let (cleanup, alive) = ipc::cleanup_and_check(instance)?;
+    if alive {
+        return Err(DaemonError::Usage(format!(
+            "a quadd with instance `{instance}` is already running; pick another with --instance"
+        )));
+    }
+    if cleanup.removed + cleanup.failed > 0 {
+        eprintln!(
+            "quadd: removed stale iceoryx2 resources of {} dead quadd node(s){}",
+            cleanup.removed,
+            if cleanup.failed > 0 {
+                format!(", {} could not be removed", cleanup.failed)
+            } else {
+                String::new()
+            }
+        );
+    }
+    let publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
+    crate::signals::install().map_err(|source| DaemonError::Io {
+        what: "installing the SIGINT/SIGTERM handler".into(),
+        source,
+    })?;
+
+    let path = log_path(config, name.as_str());
+    let mut metadata = BTreeMap::new();
+    metadata.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    metadata.insert("scenario".into(), name.as_str().into());
+    metadata.insert("seed".into(), config.sim.seed.to_string());
+    metadata.insert("duration_s".into(), duration_s.to_string());
+    metadata.insert("profile".into(), "paper".into());
+    metadata.insert("config".into(), config.to_documented_toml());
+    let recorder = Recorder::start(&RecorderConfig {
+        path: path.clone(),
+        chunk_size_bytes: config.log.chunk_size_bytes,
+        zstd_level: config.log.zstd_level,
+        queue_capacity: config.log.queue_capacity_ticks as usize,
+        drop_when_full: config.loop_.realtime,
+        metadata,
+    })?;
+
+    let mut exec = Executor::new(&scenario, config, Some(publishers), Some(recorder))
+        .map_err(|e| DaemonError::Scenario(ScenarioError::Controller(e)))?;
+    let realtime = config.loop_.realtime;
+    let period_ns = (config.loop_.period_s() * 1e9).round() as u64;
+    let result = if realtime {
+        let l = &config.loop_;
+        let report = realtime_setup(l.realtime_priority, l.lock_memory, l.cpu);
+        if !report.refused.is_empty() {
+            eprintln!(
+                "quadd: warning: real-time setup refused: {}; running with normal scheduling",
+                report.refused.join(", ")
+            );
+        }
+        exec.run(&mut RealtimeClock::new(period_ns), last_tick)
+    } else {
+        exec.run(&mut SimClock::new(period_ns), last_tick)
+    };
+    // Finish the log whatever happened, then report.
+    let recorder = exec.take_recorder();
+    drop(exec);
+    let rec_stats = match recorder {
+        Some(r) => r.finish()?,
+        None => RecorderStats::default(),
+    };
+    let outcome = result?;
+    let report = SimReport {
+        scenario: name.as_str(),
+        duration_s,
+        realtime,
+        seed: config.sim.seed,
+        log: &path,
+        outcome: &outcome,
+        recorder: rec_stats,
+    };
+    print!("{}", report.human());
+    if let Some(p) = summary_path {
+        let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
+        std::fs::write(p, text + "\n").map_err(|source| DaemonError::Io {
+            what: format!("writing {}", p.display()),
+            source,
+        })?;
+    }
+    Ok(match outcome.stop {
+        StopReason::Completed | StopReason::Signal(_) => Outcome::Success,
+        StopReason::Failsafe(_) => Outcome::MissionFailed,
+    })
+}
+
+/// The report of a `--sim` run.
+struct SimReport<'a> {
+    scenario: &'a str,
+    duration_s: f64,
+    realtime: bool,
+    seed: u64,
+    log: &'a Path,
+    outcome: &'a RunOutcome,
+    recorder: RecorderStats,
+}
+
+impl SimReport<'_> {
+    fn json(&self) -> serde_json::Value {
+        let o = self.outcome;
+        let period = Percentiles::from(&o.stats.period);
+        let compute = Percentiles::from(&o.stats.compute);
+        json!({
+            "scenario": self.scenario,
+            "duration_s": o.final_t,
+            "requested_duration_s": self.duration_s,
+            "ticks": o.stats.ticks,
+            "deadline_misses": o.stats.deadline_misses,
+            "loop_period_us": period,
+            "compute_us": compute,
+            "start_latency_us": self.realtime.then(|| Percentiles::from(&o.stats.latency)),
+            "final_state": o.final_state,
+            "realtime": self.realtime,
+            "seed": self.seed,
+            "wall_time_s": o.wall_s,
+            "realtime_factor": if o.wall_s > 0.0 { o.final_t / o.wall_s } else { 0.0 },
+            "stop": stop_name(o.stop),
+            "mode_switches": o.transitions.iter().map(|(t, m)| json!({"t": t, "mode": m})).collect::<Vec<_>>(),
+            "events": o.events.iter().map(|e| json!({"t": e.t, "kind": e.kind.name(), "value": if e.value.is_finite() { json!(e.value) } else { json!(null) }})).collect::<Vec<_>>(),
+            "log": {
+                "path": self.log.display().to_string(),
+                "messages": self.recorder.messages,
+                "dropped_ticks": self.recorder.dropped,
+                "chunks": self.recorder.chunks,
+            },
+            "ipc_send_errors": o.ipc_send_errors,
+        })
+    }
+
+    fn human(&self) -> String {
+        let o = self.outcome;
+        let p = Percentiles::from(&o.stats.period);
+        let c = Percentiles::from(&o.stats.compute);
+        let x = &o.final_state;
+        let factor = if o.wall_s > 0.0 {
+            o.final_t / o.wall_s
+        } else {
+            0.0
+        };
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "quadd --sim: scenario {} ({}, seed {})",
+            self.scenario,
+            if self.realtime {
+                "real time"
+            } else {
+                "lockstep, as fast as possible"
+            },
+            self.seed
+        );
+        let _ = writeln!(
+            s,
+            "  result          {}",
+            match o.stop {
+                StopReason::Completed => "completed".to_string(),
+                StopReason::Signal(sig) => format!("stopped by signal {sig} (log finished)"),
+                StopReason::Failsafe(k) => format!("FAILED: failsafe {}", k.name()),
+            }
+        );
+        let _ = writeln!(
+            s,
+            "  simulated       {:.3} s in {:.3} s wall time ({:.1}x real time)",
+            o.final_t, o.wall_s, factor
+        );
+        let _ = writeln!(
+            s,
+            "  ticks           {} at {:.0} Hz, {} deadline misses",
+            o.stats.ticks,
+            1e6 / p.p50.max(1.0),
+            o.stats.deadline_misses
+        );
+        let _ = writeln!(
+            s,
+            "  loop period     p50 {:.0} us, p99 {:.0} us, max {:.0} us{}",
+            p.p50,
+            p.p99,
+            p.max,
+            if self.realtime { "" } else { " (simulated)" }
+        );
+        let _ = writeln!(
+            s,
+            "  compute / tick  p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            c.p50, c.p99, c.max
+        );
+        for (t, m) in &o.transitions {
+            let _ = writeln!(s, "  mode switch     t = {t:.3} s -> mode {m}");
+        }
+        let _ = writeln!(
+            s,
+            "  final state     position [{:+.4}, {:+.4}, {:+.4}] m, velocity [{:+.4}, {:+.4}, {:+.4}] m/s",
+            x[0], x[1], x[2], x[3], x[4], x[5]
+        );
+        let _ = writeln!(
+            s,
+            "                  attitude [{:+.5}, {:+.5}, {:+.5}] rad, rates [{:+.5}, {:+.5}, {:+.5}] rad/s",
+            x[6], x[7], x[8], x[9], x[10], x[11]
+        );
+        let _ = writeln!(
+            s,
+            "  log             {} ({} messages, {} ticks dropped)",
+            self.log.display(),
+            self.recorder.messages,
+            self.recorder.dropped
+        );
+        s
+    }
+}
+
+fn stop_name(s: StopReason) -> String {
+    match s {
+        StopReason::Completed => "completed".into(),
+        StopReason::Signal(sig) => format!("signal {sig}"),
+        StopReason::Failsafe(k) => k.name().into(),
+    }
+}
+
+fn replay_command(log: &Path, summary: Option<&Path>) -> Result<Outcome, DaemonError> {
+    let report = replay::replay(log)?;
+    print!("{}", report.human());
+    if let Some(p) = summary {
+        let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
+        std::fs::write(p, text + "\n").map_err(|source| DaemonError::Io {
+            what: format!("writing {}", p.display()),
+            source,
+        })?;
+    }
+    Ok(if report.mismatches == 0 && report.compared > 0 {
+        Outcome::Success
+    } else {
+        Outcome::MissionFailed
+    })
+}

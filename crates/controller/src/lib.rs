@@ -8,6 +8,7 @@
 //! * [`controller`] — supervisor + laws + allocation as one pure step.
 //! * [`profile`] — the paper and flight profiles, with the derivation and check of the flight gains.
 //! * [`scenario`] — Examples 1–3 (paper profile) and sampled/flight closed-loop runners.
+//! * [`mission`] — the §6.3 vision-landing mission state machine.
 //! * [`lqr`], [`linalg`] — CARE/DARE solvers, matrix exponential, zero-order hold.
 //!
 //! Architecture invariant (DESIGN.md): nothing here does I/O, reads a clock, panics on finite
@@ -21,6 +22,7 @@ pub mod controller;
 mod error;
 pub mod linalg;
 pub mod lqr;
+pub mod mission;
 pub mod mode2;
 pub mod profile;
 pub mod scenario;

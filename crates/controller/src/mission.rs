@@ -1,0 +1,799 @@
+//! The vision-landing mission of §6.3 as a pure state machine: take off, climb to the hover
+//! height, find the marker, level in mode 1, slide over the marker in mode 2 (the paper's
+//! two-mode strategy), hold, descend on marker-relative feedback, detect touchdown, disarm.
+//!
+//! ```text
+//! Idle ─arm→ Arming ─→ TakeOff ─→ Climb ─→ Acquire ─(marker)→ Align ─(mode 2 allowed)→ Slide
+//!                                            │ (not seen)                                │
+//!                                            └→ Search ─(marker)→ Align           (centred)
+//!                                                                                         ↓
+//!   Disarmed ←─ Touchdown ←─ Descend ←─(hold done, landing enabled)──────────────── Hover
+//!                  ↑            │ marker lost
+//!                  │            └→ LostHold ─(re-acquired)→ back ; ─(timeout)→ LandInPlace
+//!                  └────────────────────────────────────────────────────────────────┘
+//! ```
+//!
+//! Frames: the estimate and every setpoint are in the marker-centred NED frame (marker at the
+//! origin, z = 0 on the ground, altitude h = −z). Before the first marker fix the horizontal
+//! estimate is dead reckoning, so the mission keeps mode 2 (position control) off until the
+//! marker is seen, except while searching, where it steers relative to where the search began.
+//!
+//! Inputs come in through [`MissionInput`] with the time as an argument; the machine allocates
+//! nothing and reads no clock. Every transition is reported once in
+//! [`MissionOutput::transition`] so the daemon can log it.
+
+use nalgebra::Vector3;
+use quadd_dynamics::state::{self, State};
+
+use crate::ControllerError;
+use crate::controller::Setpoint;
+
+/// Mission phases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// On the ground, motors off.
+    Idle,
+    /// Motors armed, spinning up on the ground for `arm_time_s`.
+    Arming,
+    /// Leaving the ground: the altitude setpoint starts to rise.
+    TakeOff,
+    /// Climbing to the hover height (mode 1: attitude + altitude).
+    Climb,
+    /// At hover height, looking for the marker.
+    Acquire,
+    /// Marker not in view: flying an expanding square around where the search began.
+    Search,
+    /// Marker seen: mode 1 levels attitude at altitude before mode 2 is allowed.
+    Align,
+    /// Mode 2 slides the vehicle over the marker.
+    Slide,
+    /// Holding over the marker.
+    Hover,
+    /// Descending over the marker with a rate that slows near the ground.
+    Descend,
+    /// Marker lost: hold position (dead reckoning) and climb to re-acquire.
+    LostHold,
+    /// Marker lost for too long: descend where we are.
+    LandInPlace,
+    /// Ground contact detected: motors to idle.
+    Touchdown,
+    /// Motors off, mission over.
+    Disarmed,
+}
+
+impl Phase {
+    /// The name used in logs and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Idle => "idle",
+            Phase::Arming => "arming",
+            Phase::TakeOff => "takeoff",
+            Phase::Climb => "climb",
+            Phase::Acquire => "acquire",
+            Phase::Search => "search",
+            Phase::Align => "align",
+            Phase::Slide => "slide",
+            Phase::Hover => "hover",
+            Phase::Descend => "descend",
+            Phase::LostHold => "lost_hold",
+            Phase::LandInPlace => "land_in_place",
+            Phase::Touchdown => "touchdown",
+            Phase::Disarmed => "disarmed",
+        }
+    }
+
+    /// Phases in which the vehicle is flying under control.
+    pub fn airborne(self) -> bool {
+        !matches!(
+            self,
+            Phase::Idle | Phase::Arming | Phase::Touchdown | Phase::Disarmed
+        )
+    }
+}
+
+/// Mission settings. Units in the names; defaults as in §6.3 where the paper gives them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionConfig {
+    /// Hover height above the marker [m] (§6.3: 1.5 m).
+    pub hover_height_m: f64,
+    /// Spin-up time on the ground before take-off [s].
+    pub arm_time_s: f64,
+    /// Climb rate of the altitude setpoint [m/s].
+    pub climb_rate_m_s: f64,
+    /// Height above which the take-off counts as airborne [m].
+    pub takeoff_height_m: f64,
+    /// Altitude error within which the climb is complete [m].
+    pub altitude_tolerance_m: f64,
+    /// Time to wait at hover height for the marker before searching [s].
+    pub acquire_timeout_s: f64,
+    /// Side step of the expanding-square search [m].
+    pub search_step_m: f64,
+    /// Dwell at each search corner [s].
+    pub search_dwell_s: f64,
+    /// Time in Align before mode 2 may take over [s] (mode 1 levels the attitude first).
+    pub align_time_s: f64,
+    /// Horizontal error within which the vehicle counts as over the marker [m].
+    pub centred_tolerance_m: f64,
+    /// Horizontal speed below which the vehicle counts as settled [m/s].
+    pub settled_speed_m_s: f64,
+    /// Hold time over the marker before the descent [s].
+    pub hover_hold_s: f64,
+    /// Whether to land after the hover hold (false: hover until the run ends).
+    pub land: bool,
+    /// Descent rate above `slow_height_m` [m/s].
+    pub descent_rate_m_s: f64,
+    /// Descent rate below `slow_height_m` [m/s].
+    pub final_descent_rate_m_s: f64,
+    /// Height below which the descent slows [m].
+    pub slow_height_m: f64,
+    /// Height below which the pad's small marker is preferred [m].
+    pub small_marker_height_m: f64,
+    /// Horizontal error beyond which the descent pauses to re-centre [m].
+    pub descent_max_error_m: f64,
+    /// Altitude-setpoint depth below the ground at the end of the descent [m] (keeps pushing
+    /// down until contact).
+    pub ground_push_m: f64,
+    /// Estimated height below which touchdown may be declared [m].
+    pub touchdown_height_m: f64,
+    /// Vertical speed below which touchdown may be declared [m/s].
+    pub touchdown_speed_m_s: f64,
+    /// Time the touchdown conditions must hold [s].
+    pub touchdown_dwell_s: f64,
+    /// Time after touchdown until disarm [s].
+    pub disarm_delay_s: f64,
+    /// Time without a marker fix after which it counts as lost [s].
+    pub marker_lost_after_s: f64,
+    /// Climb while the marker is lost [m].
+    pub reacquire_climb_m: f64,
+    /// Time lost after which the vehicle lands in place [s].
+    pub land_in_place_after_s: f64,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        Self {
+            hover_height_m: 1.5,
+            arm_time_s: 0.5,
+            climb_rate_m_s: 0.5,
+            takeoff_height_m: 0.1,
+            altitude_tolerance_m: 0.1,
+            acquire_timeout_s: 1.0,
+            search_step_m: 0.5,
+            search_dwell_s: 2.0,
+            align_time_s: 1.0,
+            centred_tolerance_m: 0.05,
+            settled_speed_m_s: 0.1,
+            hover_hold_s: 2.0,
+            land: true,
+            descent_rate_m_s: 0.4,
+            final_descent_rate_m_s: 0.15,
+            slow_height_m: 0.5,
+            small_marker_height_m: 0.6,
+            descent_max_error_m: 0.15,
+            ground_push_m: 0.3,
+            touchdown_height_m: 0.08,
+            touchdown_speed_m_s: 0.1,
+            touchdown_dwell_s: 0.3,
+            disarm_delay_s: 0.5,
+            marker_lost_after_s: 0.5,
+            reacquire_climb_m: 0.5,
+            land_in_place_after_s: 5.0,
+        }
+    }
+}
+
+impl MissionConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        let positive: [(&'static str, f64); 14] = [
+            ("mission.hover_height_m", self.hover_height_m),
+            ("mission.climb_rate_m_s", self.climb_rate_m_s),
+            ("mission.takeoff_height_m", self.takeoff_height_m),
+            ("mission.altitude_tolerance_m", self.altitude_tolerance_m),
+            ("mission.search_step_m", self.search_step_m),
+            ("mission.centred_tolerance_m", self.centred_tolerance_m),
+            ("mission.settled_speed_m_s", self.settled_speed_m_s),
+            ("mission.descent_rate_m_s", self.descent_rate_m_s),
+            (
+                "mission.final_descent_rate_m_s",
+                self.final_descent_rate_m_s,
+            ),
+            ("mission.descent_max_error_m", self.descent_max_error_m),
+            ("mission.touchdown_height_m", self.touchdown_height_m),
+            ("mission.touchdown_speed_m_s", self.touchdown_speed_m_s),
+            ("mission.marker_lost_after_s", self.marker_lost_after_s),
+            ("mission.land_in_place_after_s", self.land_in_place_after_s),
+        ];
+        for (what, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ControllerError::Invalid {
+                    what,
+                    why: "must be finite and > 0",
+                });
+            }
+        }
+        let nonneg: [(&'static str, f64); 10] = [
+            ("mission.arm_time_s", self.arm_time_s),
+            ("mission.acquire_timeout_s", self.acquire_timeout_s),
+            ("mission.search_dwell_s", self.search_dwell_s),
+            ("mission.align_time_s", self.align_time_s),
+            ("mission.hover_hold_s", self.hover_hold_s),
+            ("mission.slow_height_m", self.slow_height_m),
+            ("mission.small_marker_height_m", self.small_marker_height_m),
+            ("mission.ground_push_m", self.ground_push_m),
+            ("mission.touchdown_dwell_s", self.touchdown_dwell_s),
+            ("mission.reacquire_climb_m", self.reacquire_climb_m),
+        ];
+        for (what, v) in nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ControllerError::Invalid {
+                    what,
+                    why: "must be finite and >= 0",
+                });
+            }
+        }
+        if !(self.disarm_delay_s.is_finite() && self.disarm_delay_s >= 0.0) {
+            return Err(ControllerError::Invalid {
+                what: "mission.disarm_delay_s",
+                why: "must be finite and >= 0",
+            });
+        }
+        if self.takeoff_height_m >= self.hover_height_m {
+            return Err(ControllerError::Invalid {
+                what: "mission.takeoff_height_m",
+                why: "must be below mission.hover_height_m",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What the mission sees each tick (all from the estimator, never truth).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionInput {
+    /// Time [s].
+    pub t: f64,
+    /// The 12-state estimate, marker-centred NED.
+    pub estimate: State,
+    /// A marker fix arrived recently enough to trust the horizontal estimate.
+    pub marker_visible: bool,
+    /// Time since the last marker fix [s] (∞ if never).
+    pub time_since_fix_s: f64,
+    /// Whether the controller is in mode 2 now.
+    pub in_mode2: bool,
+}
+
+/// A transition, reported once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhaseTransition {
+    /// Time [s].
+    pub t: f64,
+    /// Phase left.
+    pub from: Phase,
+    /// Phase entered.
+    pub to: Phase,
+}
+
+/// What the mission asks for this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionOutput {
+    /// The current phase.
+    pub phase: Phase,
+    /// Regulation target, marker-centred NED.
+    pub setpoint: Setpoint,
+    /// Motors armed (false: rotors at idle / off).
+    pub armed: bool,
+    /// Whether the supervisor may be in mode 2 (false forces mode 1).
+    pub mode2_allowed: bool,
+    /// Prefer the pad's small marker (close to the ground).
+    pub prefer_small_marker: bool,
+    /// Set on the tick a phase changed.
+    pub transition: Option<PhaseTransition>,
+}
+
+/// The mission state machine.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mission {
+    config: MissionConfig,
+    phase: Phase,
+    since: f64,
+    /// Altitude setpoint z_d [m] (ramped).
+    z_d: f64,
+    /// Horizontal setpoint [m].
+    xy_d: [f64; 2],
+    /// Where the search or the lost hold began (dead-reckoned) [m].
+    anchor: [f64; 2],
+    /// Phase to return to after a lost hold.
+    resume: Phase,
+    /// Time the current "condition holds" streak began.
+    streak: Option<f64>,
+    last_t: Option<f64>,
+    search_leg: u32,
+    land_in_place_reason: bool,
+}
+
+impl Mission {
+    /// A mission in `Idle`.
+    pub fn new(config: MissionConfig) -> Result<Self, ControllerError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            phase: Phase::Idle,
+            since: 0.0,
+            z_d: 0.0,
+            xy_d: [0.0; 2],
+            anchor: [0.0; 2],
+            resume: Phase::Slide,
+            streak: None,
+            last_t: None,
+            search_leg: 0,
+            land_in_place_reason: false,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MissionConfig {
+        &self.config
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// True if the mission ended by landing in place after losing the marker.
+    pub fn landed_in_place(&self) -> bool {
+        self.land_in_place_reason
+    }
+
+    /// Starts the mission (Idle → Arming) at time `t`.
+    pub fn arm(&mut self, t: f64) {
+        if self.phase == Phase::Idle {
+            self.phase = Phase::Arming;
+            self.since = t;
+        }
+    }
+
+    fn go(&mut self, t: f64, to: Phase) -> PhaseTransition {
+        let from = self.phase;
+        self.phase = to;
+        self.since = t;
+        self.streak = None;
+        PhaseTransition { t, from, to }
+    }
+
+    /// True once `cond` has held continuously for `dwell` seconds.
+    fn held(&mut self, t: f64, cond: bool, dwell: f64) -> bool {
+        if cond {
+            let s = *self.streak.get_or_insert(t);
+            t - s >= dwell
+        } else {
+            self.streak = None;
+            false
+        }
+    }
+
+    fn ramp(&mut self, target: f64, rate: f64, dt: f64) {
+        let step = rate * dt;
+        self.z_d += (target - self.z_d).clamp(-step, step);
+    }
+
+    /// One tick. Errors on a non-finite input (the mission state is then unchanged).
+    pub fn update(&mut self, input: &MissionInput) -> Result<MissionOutput, ControllerError> {
+        if !(input.t.is_finite() && input.estimate.iter().all(|v| v.is_finite())) {
+            return Err(ControllerError::NonFinite {
+                what: "mission input",
+            });
+        }
+        let c = self.config;
+        let t = input.t;
+        let dt = self.last_t.map_or(0.0, |l| (t - l).max(0.0));
+        self.last_t = Some(t);
+        let x = &input.estimate;
+        let pos = Vector3::new(x[state::X], x[state::Y], x[state::Z]);
+        let vel = Vector3::new(x[state::VX], x[state::VY], x[state::VZ]);
+        let height = -pos.z;
+        let hover_z = -c.hover_height_m;
+        let horiz_err = (pos.x - self.xy_d[0]).hypot(pos.y - self.xy_d[1]);
+        let horiz_speed = vel.x.hypot(vel.y);
+        let lost = input.time_since_fix_s > c.marker_lost_after_s;
+        let mut tr = None;
+
+        match self.phase {
+            Phase::Idle | Phase::Disarmed => {}
+            Phase::Arming => {
+                self.z_d = pos.z;
+                self.xy_d = [pos.x, pos.y];
+                if t - self.since >= c.arm_time_s {
+                    tr = Some(self.go(t, Phase::TakeOff));
+                }
+            }
+            Phase::TakeOff | Phase::Climb => {
+                self.ramp(hover_z, c.climb_rate_m_s, dt);
+                if self.phase == Phase::TakeOff && height > c.takeoff_height_m {
+                    tr = Some(self.go(t, Phase::Climb));
+                } else if self.phase == Phase::Climb
+                    && (pos.z - hover_z).abs() < c.altitude_tolerance_m
+                    && (self.z_d - hover_z).abs() < 1e-9
+                {
+                    tr = Some(self.go(t, Phase::Acquire));
+                }
+            }
+            Phase::Acquire => {
+                if input.marker_visible {
+                    tr = Some(self.go(t, Phase::Align));
+                } else if t - self.since >= c.acquire_timeout_s {
+                    self.anchor = [pos.x, pos.y];
+                    self.search_leg = 0;
+                    tr = Some(self.go(t, Phase::Search));
+                }
+            }
+            Phase::Search => {
+                if input.marker_visible {
+                    tr = Some(self.go(t, Phase::Align));
+                } else {
+                    // Expanding square: legs E, S, W, W, N, N, E, E, E, ... (lengths 1,1,2,2,3,3…)
+                    let leg = f64::from(self.search_leg);
+                    if t - self.since >= c.search_dwell_s * (1.0 + leg) {
+                        self.search_leg += 1;
+                    }
+                    self.xy_d = search_corner(self.anchor, c.search_step_m, self.search_leg);
+                }
+            }
+            Phase::Align => {
+                self.xy_d = [0.0, 0.0];
+                if lost {
+                    tr = Some(self.lose(t, pos));
+                } else if t - self.since >= c.align_time_s {
+                    tr = Some(self.go(t, Phase::Slide));
+                }
+            }
+            Phase::Slide => {
+                self.xy_d = [0.0, 0.0];
+                if lost {
+                    tr = Some(self.lose(t, pos));
+                } else if self.held(
+                    t,
+                    input.in_mode2
+                        && horiz_err < c.centred_tolerance_m
+                        && horiz_speed < c.settled_speed_m_s,
+                    0.5,
+                ) {
+                    tr = Some(self.go(t, Phase::Hover));
+                }
+            }
+            Phase::Hover => {
+                self.xy_d = [0.0, 0.0];
+                self.ramp(hover_z, c.climb_rate_m_s, dt);
+                if lost {
+                    tr = Some(self.lose(t, pos));
+                } else if c.land && t - self.since >= c.hover_hold_s {
+                    tr = Some(self.go(t, Phase::Descend));
+                }
+            }
+            Phase::Descend => {
+                self.xy_d = [0.0, 0.0];
+                if lost && height > c.touchdown_height_m * 2.0 {
+                    tr = Some(self.lose(t, pos));
+                } else {
+                    // Pause the descent while off-centre; slow down near the ground.
+                    let rate = if height > c.slow_height_m {
+                        c.descent_rate_m_s
+                    } else {
+                        c.final_descent_rate_m_s
+                    };
+                    if horiz_err < c.descent_max_error_m {
+                        self.ramp(c.ground_push_m, rate, dt);
+                    }
+                    if self.touched_down(t, height, vel.z) {
+                        tr = Some(self.go(t, Phase::Touchdown));
+                    }
+                }
+            }
+            Phase::LostHold => {
+                self.ramp(
+                    -(c.hover_height_m.max(height) + c.reacquire_climb_m)
+                        .min(c.hover_height_m + c.reacquire_climb_m),
+                    c.climb_rate_m_s,
+                    dt,
+                );
+                if !lost {
+                    let back = self.resume;
+                    tr = Some(self.go(t, back));
+                } else if t - self.since >= c.land_in_place_after_s {
+                    self.land_in_place_reason = true;
+                    tr = Some(self.go(t, Phase::LandInPlace));
+                }
+            }
+            Phase::LandInPlace => {
+                self.ramp(c.ground_push_m, c.final_descent_rate_m_s, dt);
+                if self.touched_down(t, height, vel.z) {
+                    tr = Some(self.go(t, Phase::Touchdown));
+                }
+            }
+            Phase::Touchdown => {
+                if t - self.since >= c.disarm_delay_s {
+                    tr = Some(self.go(t, Phase::Disarmed));
+                }
+            }
+        }
+
+        let phase = self.phase;
+        let mode2_allowed = matches!(
+            phase,
+            Phase::Search
+                | Phase::Slide
+                | Phase::Hover
+                | Phase::Descend
+                | Phase::LostHold
+                | Phase::LandInPlace
+        );
+        Ok(MissionOutput {
+            phase,
+            setpoint: Setpoint {
+                position_ned_m: Vector3::new(self.xy_d[0], self.xy_d[1], self.z_d),
+                yaw_rad: 0.0,
+            },
+            armed: !matches!(phase, Phase::Idle | Phase::Disarmed),
+            mode2_allowed,
+            prefer_small_marker: height < c.small_marker_height_m,
+            transition: tr,
+        })
+    }
+
+    fn lose(&mut self, t: f64, pos: Vector3<f64>) -> PhaseTransition {
+        self.resume = match self.phase {
+            Phase::Descend | Phase::Hover => Phase::Hover,
+            _ => Phase::Slide,
+        };
+        self.anchor = [pos.x, pos.y];
+        self.xy_d = self.anchor;
+        self.go(t, Phase::LostHold)
+    }
+
+    fn touched_down(&mut self, t: f64, height: f64, vz: f64) -> bool {
+        let c = self.config;
+        self.held(
+            t,
+            height < c.touchdown_height_m && vz.abs() < c.touchdown_speed_m_s,
+            c.touchdown_dwell_s,
+        )
+    }
+}
+
+/// The corner of leg `k` of an expanding square around `anchor` with side step `step`.
+fn search_corner(anchor: [f64; 2], step: f64, k: u32) -> [f64; 2] {
+    // Directions N, E, S, W repeated with lengths 1, 1, 2, 2, 3, 3, ...
+    let dirs = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]];
+    let mut p = anchor;
+    for i in 0..k.min(64) {
+        let len = f64::from(i / 2 + 1) * step;
+        let d = dirs[(i % 4) as usize];
+        p[0] += d[0] * len;
+        p[1] += d[1] * len;
+    }
+    p
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp, reason = "search corners are exact sums of whole steps")]
+mod tests {
+    use super::*;
+
+    fn input(t: f64, z: f64, visible: bool) -> MissionInput {
+        let mut x = State::zeros();
+        x[state::Z] = z;
+        MissionInput {
+            t,
+            estimate: x,
+            marker_visible: visible,
+            time_since_fix_s: if visible { 0.0 } else { f64::INFINITY },
+            in_mode2: true,
+        }
+    }
+
+    /// Drives the mission with an "ideal vehicle" that sits exactly at the setpoint.
+    fn fly(m: &mut Mission, t0: f64, t1: f64, visible: bool, trace: &mut Vec<Phase>) -> f64 {
+        let dt = 0.005;
+        let mut t = t0;
+        let mut z = -m.z_d;
+        let mut xy = m.xy_d;
+        while t < t1 {
+            let mut i = input(t, -z, visible);
+            i.estimate[state::X] = xy[0];
+            i.estimate[state::Y] = xy[1];
+            let out = m.update(&i).unwrap();
+            if let Some(tr) = out.transition {
+                trace.push(tr.to);
+            }
+            // Ideal tracking, but the ground stops the descent at 0.
+            z = (-out.setpoint.position_ned_m.z).max(0.0);
+            xy = [out.setpoint.position_ned_m.x, out.setpoint.position_ned_m.y];
+            t += dt;
+        }
+        t
+    }
+
+    #[test]
+    fn given_a_visible_marker_when_flown_then_the_phases_follow_the_paper_strategy() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        fly(&mut m, 0.0, 30.0, true, &mut phases);
+        assert_eq!(
+            phases,
+            vec![
+                Phase::TakeOff,
+                Phase::Climb,
+                Phase::Acquire,
+                Phase::Align,
+                Phase::Slide,
+                Phase::Hover,
+                Phase::Descend,
+                Phase::Touchdown,
+                Phase::Disarmed
+            ]
+        );
+        assert!(!m.landed_in_place());
+    }
+
+    #[test]
+    fn mode2_is_forbidden_until_the_marker_is_seen_and_aligned() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Acquire {
+            let out = m.update(&input(t, m.z_d, false)).unwrap();
+            assert!(!out.mode2_allowed, "{:?}", out.phase);
+            t += 0.005;
+        }
+        let out = m.update(&input(t, m.z_d, true)).unwrap();
+        assert_eq!(out.phase, Phase::Align);
+        assert!(!out.mode2_allowed);
+        let t_align = t;
+        while m.phase() == Phase::Align {
+            t += 0.005;
+            m.update(&input(t, m.z_d, true)).unwrap();
+        }
+        assert!(
+            (t - t_align - 1.0).abs() < 0.01,
+            "align lasted {}",
+            t - t_align
+        );
+        assert!(m.update(&input(t, m.z_d, true)).unwrap().mode2_allowed);
+    }
+
+    #[test]
+    fn climb_setpoint_ramps_at_the_climb_rate() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        m.arm(0.0);
+        let mut t = 0.0;
+        let mut out = m.update(&input(t, 0.0, false)).unwrap();
+        while out.phase != Phase::TakeOff {
+            t += 0.005;
+            out = m.update(&input(t, 0.0, false)).unwrap();
+        }
+        let z0 = out.setpoint.position_ned_m.z;
+        for _ in 0..100 {
+            t += 0.005;
+            out = m.update(&input(t, 0.0, false)).unwrap();
+        }
+        // 0.5 s at 0.5 m/s: 0.25 m up (z more negative).
+        assert!((out.setpoint.position_ned_m.z - (z0 - 0.25)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn given_no_marker_at_hover_height_then_it_searches_an_expanding_square() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let t = fly(&mut m, 0.0, 12.0, false, &mut phases);
+        assert_eq!(phases.last(), Some(&Phase::Search));
+        let sp = m
+            .update(&input(t, -1.5, false))
+            .unwrap()
+            .setpoint
+            .position_ned_m;
+        assert!(sp.x.hypot(sp.y) > 0.4, "search moved the setpoint: {sp}");
+        // The corners of an expanding square.
+        assert_eq!(search_corner([0.0, 0.0], 1.0, 1), [1.0, 0.0]);
+        assert_eq!(search_corner([0.0, 0.0], 1.0, 2), [1.0, 1.0]);
+        assert_eq!(search_corner([0.0, 0.0], 1.0, 3), [-1.0, 1.0]);
+        assert_eq!(search_corner([0.0, 0.0], 1.0, 4), [-1.0, -1.0]);
+        assert_eq!(search_corner([0.0, 0.0], 1.0, 5), [2.0, -1.0]);
+    }
+
+    #[test]
+    fn given_a_short_occlusion_in_the_descent_then_it_holds_climbs_and_resumes() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Descend {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        t = fly(&mut m, t, t + 1.0, true, &mut phases);
+        let z_before = m.z_d;
+        t = fly(&mut m, t, t + 1.0, false, &mut phases);
+        assert_eq!(m.phase(), Phase::LostHold);
+        assert!(
+            m.z_d < z_before,
+            "climbs while lost: {} vs {z_before}",
+            m.z_d
+        );
+        fly(&mut m, t, t + 30.0, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Disarmed);
+        assert!(!m.landed_in_place());
+        assert!(phases.contains(&Phase::LostHold));
+    }
+
+    #[test]
+    fn given_a_long_occlusion_then_it_lands_in_place_and_says_so() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Hover {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        fly(&mut m, t, t + 40.0, false, &mut phases);
+        assert_eq!(m.phase(), Phase::Disarmed);
+        assert!(m.landed_in_place());
+        assert!(phases.contains(&Phase::LandInPlace));
+    }
+
+    #[test]
+    fn hover_only_mission_never_descends() {
+        let cfg = MissionConfig {
+            land: false,
+            ..MissionConfig::default()
+        };
+        let mut m = Mission::new(cfg).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        fly(&mut m, 0.0, 60.0, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Hover);
+    }
+
+    #[test]
+    fn descent_pauses_while_off_centre() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Descend {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        let z0 = m.z_d;
+        let mut i = input(t, z0, true);
+        i.estimate[state::X] = 0.3;
+        for _ in 0..200 {
+            i.t += 0.005;
+            m.update(&i).unwrap();
+        }
+        assert!(
+            (m.z_d - z0).abs() < 1e-12,
+            "descended while 0.3 m off-centre"
+        );
+    }
+
+    #[test]
+    fn bad_config_and_input_are_errors() {
+        let bad = MissionConfig {
+            hover_height_m: -1.0,
+            ..MissionConfig::default()
+        };
+        assert!(
+            Mission::new(bad)
+                .unwrap_err()
+                .to_string()
+                .contains("hover_height_m")
+        );
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let before = m;
+        let mut i = input(0.0, 0.0, true);
+        i.estimate[state::VX] = f64::NAN;
+        assert!(m.update(&i).is_err());
+        assert_eq!(m, before);
+    }
+}

@@ -168,3 +168,109 @@ fn nan_imu_samples_are_rejected_and_counted() {
     assert_eq!(e.stats.imu_accepted, 101);
     assert!(!e.marker_visible && e.time_since_fix_s.is_infinite());
 }
+
+fn hover_imu(t: f64) -> ImuSample {
+    ImuSample {
+        t,
+        gyro: Vector3::zeros(),
+        accel: Vector3::new(0.0, 0.0, -9.81),
+        mag: Vector3::new(0.35, 0.0, 0.35),
+    }
+}
+
+fn observation(t: f64, vehicle: Vector3<f64>) -> quadd_vision::estimator::MarkerObservation {
+    // Level, heading north: body axes = NED axes; marker 1 sits at the pad origin.
+    quadd_vision::estimator::MarkerObservation {
+        t,
+        id: 1,
+        marker_body_m: -vehicle,
+        marker_offset_ned_m: Vector3::zeros(),
+        std_m: 0.01,
+        reprojection_error_px: 0.1,
+    }
+}
+
+#[test]
+fn marker_outliers_are_gated_counted_and_do_not_move_the_estimate() {
+    let mut est = Estimator::new(EstimatorConfig::default()).expect("estimator");
+    let truth = Vector3::new(0.2, -0.1, -1.5);
+    for k in 0..400 {
+        let t = f64::from(k) * 0.005;
+        est.update_imu(&hover_imu(t)).expect("imu");
+        if k % 7 == 0 {
+            est.update_marker(&observation(t - 0.02_f64.min(t), truth))
+                .expect("marker");
+        }
+    }
+    let before = est.estimate(1.995);
+    assert!(
+        (state::position(&before.state) - truth).norm() < 0.01,
+        "{:?}",
+        before.state
+    );
+    assert!(before.marker_visible && before.last_marker_id == Some(1));
+    let out = est
+        .update_marker(&observation(1.99, truth + Vector3::new(0.8, 0.0, 0.0)))
+        .expect("marker");
+    assert!(
+        matches!(out, quadd_vision::kalman::UpdateOutcome::Gated { .. }),
+        "{out:?}"
+    );
+    let after = est.estimate(1.995);
+    assert_eq!(after.stats.marker_gated, 1);
+    assert!((state::position(&after.state) - state::position(&before.state)).norm() < 1e-12);
+    // Non-finite observations are errors and counted.
+    let mut bad = observation(1.99, truth);
+    bad.marker_body_m.x = f64::NAN;
+    assert!(est.update_marker(&bad).is_err());
+    assert_eq!(est.stats().marker_rejected, 1);
+    // Without fixes the marker stops being visible after the timeout.
+    for k in 400..500 {
+        est.update_imu(&hover_imu(f64::from(k) * 0.005))
+            .expect("imu");
+    }
+    let late = est.estimate(2.495);
+    assert!(
+        !late.marker_visible && late.time_since_fix_s > 0.3,
+        "{late:?}"
+    );
+}
+
+#[test]
+fn the_loop_is_deterministic_per_seed() {
+    let run = |seed: u64| {
+        let cam = CameraConfig::default();
+        let pad = PadConfig::default();
+        let mut renderer =
+            SyntheticCamera::new(&cam, &pad, RenderConfig::default(), seed).expect("renderer");
+        let mut det = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("detector");
+        let mut imu = Imu::new(ImuConfig::default(), seed);
+        let mut est = Estimator::new(EstimatorConfig::default()).expect("estimator");
+        let mut trace = Vec::new();
+        for k in 0..300usize {
+            let t = k as f64 * 0.005;
+            let (x, a) = truth(t);
+            est.update_imu(&imu.sample(t, &x, &(a - Vector3::new(0.0, 0.0, 9.81)), 0.005))
+                .expect("imu");
+            if k % 7 == 0 {
+                let img = renderer.render(&x).expect("render").clone();
+                let f = det
+                    .detect(
+                        &img,
+                        est.attitude_at(t).as_ref(),
+                        Some(&est.estimate(t).state),
+                    )
+                    .expect("detect");
+                if let Some(m) = f.best_marker() {
+                    est.update_marker(&det.observation(m, t).expect("pad"))
+                        .expect("marker");
+                }
+            }
+            trace.push(est.estimate(t).state);
+        }
+        trace
+    };
+    let a = run(5);
+    assert_eq!(a, run(5));
+    assert_ne!(a, run(6));
+}

@@ -43,7 +43,7 @@ fn mount_rotation_and_offset_are_recovered_from_known_poses() {
             (0.2, 0.15, -0.06, 0.06, 1.2),
             (-0.15, -0.15, 0.1, 0.1, 2.5),
         ] {
-            let target = if h < 1.0 { 1 } else { 0 };
+            let target = i32::from(h < 1.0);
             let c = pad.marker_center_ned(pad.marker(target).expect("pad"));
             let mut x = State::zeros();
             x[state::X] = c.x + n * h;

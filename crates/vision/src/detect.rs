@@ -802,10 +802,9 @@ fn union(a: &Rect, b: &Rect) -> Rect {
 }
 
 /// Detects every marker of `dictionary` in `gray` and returns their poses, all of side
-/// `marker_size_m` [m], for a camera with `intrinsics` and the default mount — the function
-/// behind `quadrs.detect_markers` (positions are marker centres in the OpenCV camera frame,
-/// [`MarkerPose::position_cam_m`]). Ambiguous poses are included and flagged.
-pub fn detect_markers(
+/// `marker_size_m` [m], for a camera with `intrinsics` (its size must match the image) — see
+/// [`detect_markers`]. Ambiguous poses are included and flagged.
+pub fn detect_markers_with_intrinsics(
     gray: &Mat,
     intrinsics: &Intrinsics,
     marker_size_m: f64,
@@ -821,4 +820,34 @@ pub fn detect_markers(
     };
     let mut det = MarkerDetector::any_id(&camera, dictionary, marker_size_m, cfg)?;
     Ok(det.detect(gray, None, None)?.markers)
+}
+
+/// The function behind `quadrs.detect_markers(gray, fx, fy, cx, cy, marker_size, dictionary)`
+/// (DESIGN.md): every marker of `dictionary` (e.g. `"4X4_50"`) in the 8-bit gray image, all of
+/// side `marker_size_m` [m], seen by an undistorted pinhole camera with focal lengths `fx`, `fy`
+/// and principal point `cx`, `cy` [px]; the image size is taken from `gray`. Each result's
+/// [`MarkerPose::position_cam_m`] is the marker centre in the OpenCV camera frame (x right,
+/// y down, z along the optical axis) [m] and [`MarkerPose::corners_px`] its corners (4×2 px).
+pub fn detect_markers(
+    gray: &Mat,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    marker_size_m: f64,
+    dictionary: &str,
+) -> Result<Vec<MarkerPose>> {
+    if gray.empty() {
+        return Err(VisionError::EmptyImage);
+    }
+    let intrinsics = Intrinsics {
+        fx,
+        fy,
+        cx,
+        cy,
+        distortion: [0.0; 5],
+        width: gray.cols(),
+        height: gray.rows(),
+    };
+    detect_markers_with_intrinsics(gray, &intrinsics, marker_size_m, dictionary)
 }

@@ -64,6 +64,9 @@ pub enum VisionError {
     /// An input (sample, pose, measurement) contained NaN or infinity.
     #[error("non-finite input: {0}")]
     NonFinite(&'static str),
+    /// A sample's timestamp does not advance (or jumps too far) from the previous one.
+    #[error("bad timestamp: {0}")]
+    Timestamp(String),
     /// Camera calibration could not be carried out.
     #[error("calibration failed: {0}")]
     Calibration(String),

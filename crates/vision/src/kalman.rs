@@ -392,7 +392,7 @@ impl KalmanFilter {
         }
         let dt = t - self.t;
         if !(dt > 0.0 && dt <= self.cfg.max_step_s) {
-            return Err(VisionError::InvalidConfig(format!(
+            return Err(VisionError::Timestamp(format!(
                 "kalman: prediction step {dt} s (must be in (0, {}])",
                 self.cfg.max_step_s
             )));

@@ -177,7 +177,7 @@ impl Mahony {
         };
         let dt = s.t - t0;
         if !(dt > 0.0 && dt <= 0.5) {
-            return Err(VisionError::InvalidConfig(format!(
+            return Err(VisionError::Timestamp(format!(
                 "mahony: IMU interval {dt} s (samples must advance by at most 0.5 s)"
             )));
         }

@@ -430,3 +430,58 @@ fn roi_tracking_matches_full_frame_and_reacquires() {
     assert_eq!(phase_seen, [true, false, true]);
     let _ = Vector2::<f64>::zeros();
 }
+
+#[test]
+fn detect_markers_reports_camera_frame_positions() {
+    // A single 15 cm marker id 7 at the origin, seen from 1 m with a tilt.
+    let cam = CameraConfig::default();
+    let pad = PadConfig::single(7, 0.15);
+    let mut renderer =
+        SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 4).expect("renderer");
+    let x = state(0.05, -0.04, 1.0, 0.1, -0.05, 0.7);
+    let img = renderer.render(&x).expect("render").clone();
+    let i = cam.intrinsics;
+    let found = quadd_vision::detect::detect_markers(&img, i.fx, i.fy, i.cx, i.cy, 0.15, "4X4_50")
+        .expect("detect");
+    assert_eq!(found.len(), 1, "{found:?}");
+    let m = &found[0];
+    assert_eq!(m.id, 7);
+    let (r_nc, c) = cam.extrinsics().camera_pose_ned(&x);
+    let truth = r_nc.transpose() * (Vector3::zeros() - c);
+    let err = (m.position_cam_m - truth).norm();
+    assert!(
+        err < 0.01 * truth.norm() + 0.005,
+        "error {err} m at range {}",
+        truth.norm()
+    );
+    // Corners are where the marker's corners project.
+    let h = 0.075;
+    let r_nm = pad.r_ned_marker();
+    for (k, (a, b)) in [(-h, h), (h, h), (h, -h), (-h, -h)].into_iter().enumerate() {
+        let uv = i
+            .project(&(r_nc.transpose() * (r_nm * Vector3::new(a, b, 0.0) - c)))
+            .expect("in front");
+        assert!(
+            (m.corners_px[k] - uv).norm() < 0.5,
+            "corner {k}: {:?} vs {uv:?}",
+            m.corners_px[k]
+        );
+    }
+    // Wrong dictionary name, empty image.
+    assert!(matches!(
+        quadd_vision::detect::detect_markers(&img, i.fx, i.fy, i.cx, i.cy, 0.15, "4X4_49"),
+        Err(VisionError::UnknownDictionary(_))
+    ));
+    assert!(matches!(
+        quadd_vision::detect::detect_markers(
+            &Mat::default(),
+            i.fx,
+            i.fy,
+            i.cx,
+            i.cy,
+            0.15,
+            "4X4_50"
+        ),
+        Err(VisionError::EmptyImage)
+    ));
+}

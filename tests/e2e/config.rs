@@ -1,0 +1,103 @@
+//! Configuration errors exit 2 naming file, line and key; `--print-config` round-trips.
+
+use crate::support::{TempDir, expect_code, instance, run_in};
+
+fn error_of(dir: &TempDir, file: &str, text: &str) -> String {
+    std::fs::write(dir.path(file), text).unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--duration",
+            "0.1",
+            "--config",
+            file,
+            "--instance",
+            &instance("cfg"),
+        ],
+    );
+    expect_code(&out, 2);
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn bad_configurations_exit_2_with_file_line_and_key() {
+    let dir = TempDir::new("cfg");
+    let e = error_of(
+        &dir,
+        "unknown.toml",
+        "[loop]\nrate_hz = 200\nrate_hzz = 1\n",
+    );
+    assert!(e.contains("unknown.toml:3:1: `loop.rate_hzz`"), "{e}");
+    assert!(e.contains("unknown field"), "{e}");
+    let e = error_of(&dir, "type.toml", "[sim]\nseed = \"seven\"\n");
+    assert!(
+        e.contains("type.toml:2:") && e.contains("`sim.seed`"),
+        "{e}"
+    );
+    let e = error_of(
+        &dir,
+        "range.toml",
+        "# vehicle\n[vehicle]\nm = 0.8\njx = -0.01\n",
+    );
+    assert!(
+        e.contains("range.toml:4:1: `vehicle.jx`") && e.contains("> 0"),
+        "{e}"
+    );
+    let e = error_of(&dir, "section.toml", "[vehicel]\nm = 1\n");
+    assert!(
+        e.contains("section.toml:1:") && e.contains("vehicel"),
+        "{e}"
+    );
+}
+
+#[test]
+fn print_config_round_trips_and_flags_override_the_file() {
+    let dir = TempDir::new("print");
+    let out = run_in(&dir.0, &["--print-config"]);
+    expect_code(&out, 0);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("rate_hz = 200") && text.contains("# tick rate [Hz]"),
+        "{text}"
+    );
+    let parsed = quadd_daemon::config::Config::from_toml_str(&text, "printed").unwrap();
+    assert_eq!(parsed, quadd_daemon::config::Config::default());
+    // The printed file runs, and --duration / --seed override it.
+    std::fs::write(dir.path("c.toml"), &text).unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--config",
+            "c.toml",
+            "--duration",
+            "0.5",
+            "--seed",
+            "9",
+            "--summary",
+            "s.json",
+            "--instance",
+            &instance("print"),
+        ],
+    );
+    expect_code(&out, 0);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["duration_s"].as_f64(), Some(0.5));
+    assert_eq!(s["seed"].as_u64(), Some(9));
+    assert_eq!(s["scenario"], "example3");
+}
+
+#[test]
+fn options_of_the_wrong_mode_are_usage_errors() {
+    let dir = TempDir::new("usage");
+    for args in [
+        &["--hardware", "/dev/null", "--realtime"][..],
+        &["--sim", "--baud", "9600"],
+        &["--sim", "--hardware", "/dev/null"],
+        &[],
+    ] {
+        expect_code(&run_in(&dir.0, args), 2);
+    }
+}

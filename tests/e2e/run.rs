@@ -1,0 +1,169 @@
+//! `quadd --sim --scenario example3`: exit code, summary, every pinned topic at its rate.
+
+use crate::support::{TempDir, expect_code, instance, json_of, read_mcap, run_in};
+
+#[test]
+fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() {
+    // GIVEN the paper's Example 3 (torque pulse 5-7 s, mode 2 from 8 s), 20 s.
+    let dir = TempDir::new("ex3");
+    let inst = instance("ex3");
+    // WHEN quadd runs it with a log and a summary.
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example3",
+            "--log",
+            "x.mcap",
+            "--summary",
+            "s.json",
+            "--instance",
+            &inst,
+        ],
+    );
+    // THEN it succeeds, says so, and ...
+    expect_code(&out, 0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("scenario example3"), "{stdout}");
+    assert!(stdout.contains("mode 2"), "{stdout}");
+
+    // ... the summary has the pinned keys and the vehicle is back at the origin (as the
+    // controller's example3 test: |x|, |y| < 1 cm at 20 s).
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["scenario"], "example3");
+    assert_eq!(s["duration_s"].as_f64(), Some(20.0));
+    assert_eq!(s["ticks"].as_u64(), Some(4001));
+    assert!(s["deadline_misses"].as_u64().is_some());
+    for k in ["p50", "p99", "max"] {
+        assert_eq!(s["loop_period_us"][k].as_f64(), Some(5000.0), "{k}");
+    }
+    let fs: Vec<f64> = s["final_state"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(fs.len(), 12);
+    assert!(fs[0].abs() < 0.01 && fs[1].abs() < 0.01, "{fs:?}");
+    assert!(fs.iter().all(|v| v.abs() < 0.01), "{fs:?}");
+    assert_eq!(s["mode_switches"][0]["t"].as_f64(), Some(8.0));
+
+    // ... and the MCAP (read strictly by the `mcap` crate) has every pinned topic.
+    let path = dir.path("x.mcap");
+    let log = read_mcap(&path);
+    for topic in [
+        "/truth/state",
+        "/estimate/state",
+        "/control/command",
+        "/imu",
+        "/loop/timing",
+        "/pose",
+    ] {
+        let msgs = &log[topic];
+        assert_eq!(msgs.len(), 4001, "{topic}");
+        // 200 Hz exactly: log times 5 ms apart.
+        for w in msgs.windows(2) {
+            assert_eq!(w[1].log_time - w[0].log_time, 5_000_000, "{topic}");
+        }
+    }
+    // The camera topic at 30 Hz (paper profile: no camera, visible = false).
+    let marker = json_of(&log, "/vision/marker");
+    assert_eq!(marker.len(), 601);
+    assert!(marker.iter().all(|m| m["visible"] == false));
+    // Each message carries t; commands carry the pinned fields and switch to mode 2 at 8 s.
+    let cmds = json_of(&log, "/control/command");
+    for c in &cmds {
+        for k in ["t", "mode", "u", "mx", "my", "mz"] {
+            assert!(c[k].is_number(), "{k}: {c}");
+        }
+        assert_eq!(c["omega"].as_array().unwrap().len(), 4);
+        let expected = if c["t"].as_f64().unwrap() >= 8.0 {
+            2
+        } else {
+            1
+        };
+        assert_eq!(c["mode"].as_u64(), Some(expected), "{c}");
+    }
+    let pose = json_of(&log, "/pose");
+    assert!(pose[10]["pose"]["orientation"]["w"].is_number());
+    assert!(pose[10]["timestamp"]["sec"].is_u64());
+    let timing = json_of(&log, "/loop/timing");
+    assert!(
+        timing
+            .iter()
+            .all(|t| t["period_us"].is_number() && t["deadline_miss"].is_boolean())
+    );
+
+    // Encodings as pinned: JSON messages with JSON Schemas, zstd chunks.
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    for ch in summary.channels.values() {
+        assert_eq!(ch.message_encoding, "json", "{}", ch.topic);
+        let schema = ch.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "jsonschema");
+        let _: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+    }
+    assert!(!summary.chunk_indexes.is_empty());
+    assert!(
+        summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd")
+    );
+    let pose_ch = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/pose")
+        .unwrap();
+    assert_eq!(
+        pose_ch.schema.as_ref().unwrap().name,
+        "foxglove.PoseInFrame"
+    );
+}
+
+#[test]
+fn vision_scenarios_are_refused_with_exit_2_until_they_exist() {
+    let dir = TempDir::new("landing");
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "landing",
+            "--instance",
+            &instance("landing"),
+        ],
+    );
+    expect_code(&out, 2);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not available in this build"));
+}
+
+#[test]
+fn a_failsafe_abort_exits_1() {
+    // Example 1 starts at a 30 deg tilt; a 0.3 rad tilt limit must abort at once.
+    let dir = TempDir::new("failsafe");
+    std::fs::write(dir.path("c.toml"), "[failsafe]\nmax_tilt_rad = 0.3\n").unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example1",
+            "--config",
+            "c.toml",
+            "--summary",
+            "s.json",
+            "--instance",
+            &instance("failsafe"),
+        ],
+    );
+    expect_code(&out, 1);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["stop"], "failsafe_tilt_limit");
+    let log = read_mcap(&dir.path("quadd-example1.mcap"));
+    let events = json_of(&log, "/events");
+    assert!(events.iter().any(|e| e["kind"] == "failsafe_tilt_limit"));
+}

@@ -1,0 +1,97 @@
+//! SIGINT during `--realtime` finishes the MCAP; SIGKILL leaves a readable prefix.
+
+use std::process::Stdio;
+use std::time::Duration;
+
+use crate::support::{TempDir, instance, quadd, read_mcap};
+
+fn start(dir: &TempDir, tag: &str) -> std::process::Child {
+    quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--sim",
+            "--realtime",
+            "--scenario",
+            "example3",
+            "--log",
+            "rt.mcap",
+            "--instance",
+            &instance(tag),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn sigint_during_realtime_leaves_a_finished_valid_mcap() {
+    let dir = TempDir::new("sigint");
+    let child = start(&dir, "sigint");
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("stopped by signal 2"));
+    // The strict reader needs the summary and end magic: the file was finished.
+    let bytes = std::fs::read(dir.path("rt.mcap")).unwrap();
+    assert!(mcap::Summary::read(&bytes).unwrap().is_some());
+    let log = read_mcap(&dir.path("rt.mcap"));
+    let n = log["/estimate/state"].len();
+    // About 1.5 s at 200 Hz, far less than the 20 s scenario.
+    assert!((150..=600).contains(&n), "{n}");
+    assert_eq!(log["/control/command"].len(), n);
+    assert!(
+        log["/events"]
+            .iter()
+            .any(|m| String::from_utf8_lossy(&m.data).contains("stop_requested"))
+    );
+}
+
+#[test]
+fn sigkill_leaves_a_readable_prefix() {
+    let dir = TempDir::new("sigkill");
+    let mut child = start(&dir, "sigkill");
+    std::thread::sleep(Duration::from_secs(2));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let bytes = std::fs::read(dir.path("rt.mcap")).unwrap();
+    // No summary, no end magic ...
+    assert!(!bytes.ends_with(mcap::MAGIC));
+    // ... but a linear reader gets every message of the flushed chunks, in order.
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .unwrap();
+    let mut times = Vec::new();
+    for m in stream {
+        let Ok(m) = m else { break };
+        if m.channel.topic == "/estimate/state" {
+            times.push(m.log_time);
+        }
+    }
+    // ~2 s at 200 Hz were computed; chunks are flushed at least every second.
+    assert!(times.len() >= 150, "{}", times.len());
+    for w in times.windows(2) {
+        assert_eq!(w[1] - w[0], 5_000_000);
+    }
+    assert_eq!(times[0], 0);
+    // And replay accepts the prefix.
+    let out = quadd()
+        .current_dir(&dir.0)
+        .args(["replay", "rt.mcap"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("truncated"));
+}

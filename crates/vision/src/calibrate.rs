@@ -27,12 +27,12 @@ pub struct Chessboard {
     pub cols: i32,
     /// Inner corners per column.
     pub rows: i32,
-    /// Square side [m].
+    /// Square side \[m\].
     pub square_m: f64,
 }
 
 impl Chessboard {
-    /// Parses `"COLSxROWS"` (inner corners, e.g. `"9x6"`) with square side `square_m` [m].
+    /// Parses `"COLSxROWS"` (inner corners, e.g. `"9x6"`) with square side `square_m` \[m\].
     pub fn parse(spec: &str, square_m: f64) -> Result<Self> {
         let bad = || {
             VisionError::InvalidConfig(format!(
@@ -88,7 +88,7 @@ impl Chessboard {
 pub struct CalibrationResult {
     /// The calibrated intrinsics (k1, k2, p1, p2 estimated; k3 fixed at 0 unless asked).
     pub intrinsics: Intrinsics,
-    /// RMS reprojection error over all corners [px].
+    /// RMS reprojection error over all corners \[px\].
     pub rms_px: f64,
     /// Views in which the board was found and used.
     pub views_used: usize,
@@ -326,13 +326,13 @@ pub fn calibrate_from_dir(
 /// A fitted position-bias (and optional rotation) model: `measured ≈ rotation · true + bias`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BiasCalibration {
-    /// Constant offset b [m] (in the frame of the measurements).
+    /// Constant offset b \[m\] (in the frame of the measurements).
     pub bias_m: Vector3<f64>,
     /// Rotation R (identity unless estimated).
     pub rotation: Matrix3<f64>,
-    /// RMS of measured − true before correction [m].
+    /// RMS of measured − true before correction \[m\].
     pub rms_before_m: f64,
-    /// RMS of corrected − true after correction [m].
+    /// RMS of corrected − true after correction \[m\].
     pub rms_after_m: f64,
     /// Pairs used.
     pub samples: usize,
@@ -345,7 +345,7 @@ impl BiasCalibration {
     }
 }
 
-/// Fits [`BiasCalibration`] by least squares to pairs of measured and true positions [m] (same
+/// Fits [`BiasCalibration`] by least squares to pairs of measured and true positions \[m\] (same
 /// frame, e.g. marker centre in the camera frame from [`crate::detect::MarkerPose`] against the
 /// surveyed pose). With `estimate_rotation`, R is the Kabsch solution (needs ≥ 3 pairs not on
 /// one line); otherwise R = I and b is the mean difference.

@@ -37,19 +37,19 @@ use crate::error::{Result, VisionError};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Intrinsics {
-    /// Focal length along image x [px].
+    /// Focal length along image x \[px\].
     pub fx: f64,
-    /// Focal length along image y [px].
+    /// Focal length along image y \[px\].
     pub fy: f64,
-    /// Principal point x [px].
+    /// Principal point x \[px\].
     pub cx: f64,
-    /// Principal point y [px].
+    /// Principal point y \[px\].
     pub cy: f64,
     /// Distortion coefficients `[k1, k2, p1, p2, k3]` (OpenCV order, dimensionless).
     pub distortion: [f64; 5],
-    /// Image width [px].
+    /// Image width \[px\].
     pub width: i32,
-    /// Image height [px].
+    /// Image height \[px\].
     pub height: i32,
 }
 
@@ -131,7 +131,7 @@ impl Intrinsics {
         )
     }
 
-    /// Projects a point in the camera frame [m] to pixel coordinates [px] (with distortion).
+    /// Projects a point in the camera frame \[m\] to pixel coordinates \[px\] (with distortion).
     /// Returns `None` for points at or behind the optical centre (Z ≤ 1 mm).
     pub fn project(&self, p_cam: &Vector3<f64>) -> Option<Vector2<f64>> {
         if !(p_cam.z > 1e-3) {
@@ -144,7 +144,7 @@ impl Intrinsics {
         ))
     }
 
-    /// Inverts the distortion model for pixel `uv` [px] by fixed-point iteration (as OpenCV's
+    /// Inverts the distortion model for pixel `uv` \[px\] by fixed-point iteration (as OpenCV's
     /// `undistortPoints`), returning normalized coordinates (X/Z, Y/Z).
     pub fn undistort_pixel(&self, uv: Vector2<f64>) -> Vector2<f64> {
         let xd = Vector2::new((uv.x - self.cx) / self.fx, (uv.y - self.cy) / self.fy);
@@ -289,7 +289,7 @@ impl Intrinsics {
     }
 
     /// Saves in the OpenCV calibration layout read by [`Intrinsics::load_yaml`] (format chosen
-    /// by extension: `.yaml`/`.yml` or `.xml`), plus `avg_reprojection_error` when given [px].
+    /// by extension: `.yaml`/`.yml` or `.xml`), plus `avg_reprojection_error` when given \[px\].
     pub fn save_yaml(&self, path: impl AsRef<Path>, rms_px: Option<f64>) -> Result<()> {
         let path = path.as_ref();
         let file_err = |reason: String| VisionError::CalibrationFile {
@@ -330,9 +330,9 @@ fn to_cv(e: VisionError) -> opencv::Error {
 #[serde(deny_unknown_fields, default)]
 pub struct ExtrinsicsConfig {
     /// Extra rotation of the camera relative to the nominal downward mount, as roll, pitch, yaw
-    /// [rad] about the body axes in the eq. (6) sequence: `R_bc = R(rpy) · R_down`.
+    /// \[rad\] about the body axes in the eq. (6) sequence: `R_bc = R(rpy) · R_down`.
     pub mount_rpy_rad: [f64; 3],
-    /// Position of the camera's optical centre in the body frame (FRD) [m].
+    /// Position of the camera's optical centre in the body frame (FRD) \[m\].
     pub offset_body_m: [f64; 3],
 }
 
@@ -351,7 +351,7 @@ impl Default for ExtrinsicsConfig {
 pub struct Extrinsics {
     /// Rotation from camera axes to body axes, `R_bc`.
     pub r_body_camera: Matrix3<f64>,
-    /// Optical centre in the body frame [m].
+    /// Optical centre in the body frame \[m\].
     pub offset_body_m: Vector3<f64>,
 }
 
@@ -385,17 +385,17 @@ impl Extrinsics {
         }
     }
 
-    /// A point given in the camera frame, expressed in the body frame [m].
+    /// A point given in the camera frame, expressed in the body frame \[m\].
     pub fn camera_point_to_body(&self, p_cam: &Vector3<f64>) -> Vector3<f64> {
         self.r_body_camera * p_cam + self.offset_body_m
     }
 
-    /// A point given in the body frame, expressed in the camera frame [m].
+    /// A point given in the body frame, expressed in the camera frame \[m\].
     pub fn body_point_to_camera(&self, p_body: &Vector3<f64>) -> Vector3<f64> {
         self.r_body_camera.transpose() * (p_body - self.offset_body_m)
     }
 
-    /// The camera's pose in NED for vehicle state `x`: (`R_nc`, camera centre in NED [m]), so
+    /// The camera's pose in NED for vehicle state `x`: (`R_nc`, camera centre in NED \[m\]), so
     /// that `p_ned = R_nc p_cam + c_ned`.
     pub fn camera_pose_ned(&self, x: &State) -> (Matrix3<f64>, Vector3<f64>) {
         let r_nb = rotation_matrix(x[state::PHI], x[state::THETA], x[state::PSI]);
@@ -412,9 +412,9 @@ pub struct CameraConfig {
     pub intrinsics: Intrinsics,
     /// Camera mount on the vehicle.
     pub extrinsics: ExtrinsicsConfig,
-    /// Frame rate [Hz] (the paper's phone runs at 30 fps, §5).
+    /// Frame rate \[Hz\] (the paper's phone runs at 30 fps, §5).
     pub frame_rate_hz: f64,
-    /// Time from exposure to the frame being available to the detector [s].
+    /// Time from exposure to the frame being available to the detector \[s\].
     pub latency_s: f64,
 }
 

@@ -51,18 +51,18 @@ pub enum CornerRefinement {
 pub struct DetectorConfig {
     /// Sub-pixel corner refinement method.
     pub refinement: CornerRefinement,
-    /// Half-size of the `Subpixel` refinement window [px].
+    /// Half-size of the `Subpixel` refinement window \[px\].
     pub refinement_window_px: i32,
-    /// Reject a pose whose RMS corner reprojection error exceeds this [px].
+    /// Reject a pose whose RMS corner reprojection error exceeds this \[px\].
     pub max_reprojection_error_px: f64,
     /// With an attitude: reject a pose whose marker normal is further than this from vertical
-    /// [deg] (the pad is level).
+    /// \[deg\] (the pad is level).
     pub max_normal_error_deg: f64,
     /// Without an attitude: the second IPPE solution's reprojection error must exceed the
     /// first's by this factor, or the detection is flagged ambiguous and not used for the best
     /// marker.
     pub ambiguity_ratio: f64,
-    /// Reject markers whose shortest side is below this [px]: tiny markers give poor depth.
+    /// Reject markers whose shortest side is below this \[px\]: tiny markers give poor depth.
     pub min_side_px: f64,
     /// Reject markers with a corner closer to the image border than this fraction of their
     /// side (a marker cut by the border can still decode, with a shrunken quad).
@@ -72,11 +72,11 @@ pub struct DetectorConfig {
     /// ROI margin around the predicted marker bounding box, as a fraction of its larger side,
     /// capped at `roi_max_margin_px`.
     pub roi_margin: f64,
-    /// Largest ROI margin [px] (inter-frame motion left after prediction).
+    /// Largest ROI margin \[px\] (inter-frame motion left after prediction).
     pub roi_max_margin_px: i32,
-    /// Smallest ROI side [px].
+    /// Smallest ROI side \[px\].
     pub roi_min_size_px: i32,
-    /// OpenCV adaptive-threshold window sizes for full-frame searches: min, max, step [px]
+    /// OpenCV adaptive-threshold window sizes for full-frame searches: min, max, step \[px\]
     /// (OpenCV defaults 3, 23, 10). Each window is one thresholding pass over the image, the
     /// detector's main cost.
     pub adaptive_thresh_win: [i32; 3],
@@ -88,7 +88,7 @@ pub struct DetectorConfig {
     /// Use the ArUco3 speed-up (`useAruco3Detection`).
     pub use_aruco3: bool,
     /// Position noise model: 1σ per axis = `position_std_base_m + position_std_range_k · r²/s`
-    /// for range r [m] and marker side s [m]: the depth error of a square seen with a fixed
+    /// for range r \[m\] and marker side s \[m\]: the depth error of a square seen with a fixed
     /// pixel noise σ_px grows as r² σ_px / (f s), so `position_std_range_k` ≈ σ_px / f plus
     /// margin for corner bias (dimensionless).
     pub position_std_base_m: f64,
@@ -161,37 +161,37 @@ impl DetectorConfig {
 pub struct MarkerPose {
     /// ArUco id.
     pub id: i32,
-    /// Side length used for the pose [m].
+    /// Side length used for the pose \[m\].
     pub size_m: f64,
     /// Corners in ArUco order (top-left, top-right, bottom-right, bottom-left of the printed
     /// marker) [px, distorted image coordinates].
     pub corners_px: [Vector2<f64>; 4],
     /// Rotation marker → camera (`p_cam = R p_marker + t`).
     pub r_cam_marker: Matrix3<f64>,
-    /// Marker centre in the camera frame [m] (OpenCV axes: x right, y down, z optical axis).
+    /// Marker centre in the camera frame \[m\] (OpenCV axes: x right, y down, z optical axis).
     pub position_cam_m: Vector3<f64>,
-    /// Marker centre relative to the vehicle (body origin) in the body frame FRD [m].
+    /// Marker centre relative to the vehicle (body origin) in the body frame FRD \[m\].
     pub position_body_m: Vector3<f64>,
-    /// RMS corner reprojection error of the chosen solution [px].
+    /// RMS corner reprojection error of the chosen solution \[px\].
     pub reprojection_error_px: f64,
-    /// RMS reprojection error of the other IPPE solution [px].
+    /// RMS reprojection error of the other IPPE solution \[px\].
     pub alternative_error_px: f64,
-    /// Angle between the chosen solution's marker normal and vertical [rad] (NaN without an
+    /// Angle between the chosen solution's marker normal and vertical \[rad\] (NaN without an
     /// attitude).
     pub normal_error_rad: f64,
     /// The two IPPE solutions could not be told apart (only set without an attitude).
     pub ambiguous: bool,
-    /// Marker perimeter in the image [px].
+    /// Marker perimeter in the image \[px\].
     pub perimeter_px: f64,
 }
 
 impl MarkerPose {
-    /// Distance from the camera to the marker centre [m].
+    /// Distance from the camera to the marker centre \[m\].
     pub fn range_m(&self) -> f64 {
         self.position_cam_m.norm()
     }
 
-    /// Marker centre relative to the vehicle in NED [m], for body-to-NED rotation `r_nb`
+    /// Marker centre relative to the vehicle in NED \[m\], for body-to-NED rotation `r_nb`
     /// (eq. 6) — the `/vision/marker` `x y z`.
     pub fn position_ned_m(&self, r_nb: &Matrix3<f64>) -> Vector3<f64> {
         r_nb * self.position_body_m
@@ -271,11 +271,11 @@ pub struct MarkerDetector {
     rvecs: Vector<Mat>,
     tvecs: Vector<Mat>,
     reproj: Mat,
-    /// Bounding box of the markers accepted in the last frame [px], if tracking.
+    /// Bounding box of the markers accepted in the last frame \[px\], if tracking.
     track: Option<Rect>,
     /// Id of the tracked marker.
     track_id: Option<i32>,
-    /// Cell size of the tracked marker in the image [px].
+    /// Cell size of the tracked marker in the image \[px\].
     track_cell_px: Option<f64>,
     stats: DetectorStats,
 }
@@ -288,7 +288,7 @@ impl MarkerDetector {
         Self::build(camera, Targets::Pad(pad.clone()), dict, cfg)
     }
 
-    /// A detector that reports every id of `dictionary`, all of side `size_m` [m] (the
+    /// A detector that reports every id of `dictionary`, all of side `size_m` \[m\] (the
     /// `quadrs.detect_markers` behaviour). No pad offsets: poses are of each marker centre.
     pub fn any_id(
         camera: &CameraConfig,
@@ -727,7 +727,7 @@ impl MarkerDetector {
         }))
     }
 
-    /// The estimator measurement for `pose`, captured at `t_capture` [s]: the marker centre in
+    /// The estimator measurement for `pose`, captured at `t_capture` \[s\]: the marker centre in
     /// body axes plus its offset from the pad origin, and a 1σ noise from the range model.
     /// `None` for detectors built with [`MarkerDetector::any_id`] or ids not on the pad.
     pub fn observation(&self, pose: &MarkerPose, t_capture: f64) -> Option<MarkerObservation> {
@@ -802,7 +802,7 @@ fn union(a: &Rect, b: &Rect) -> Rect {
 }
 
 /// Detects every marker of `dictionary` in `gray` and returns their poses, all of side
-/// `marker_size_m` [m], for a camera with `intrinsics` (its size must match the image) — see
+/// `marker_size_m` \[m\], for a camera with `intrinsics` (its size must match the image) — see
 /// [`detect_markers`]. Ambiguous poses are included and flagged.
 pub fn detect_markers_with_intrinsics(
     gray: &Mat,
@@ -824,10 +824,10 @@ pub fn detect_markers_with_intrinsics(
 
 /// The function behind `quadrs.detect_markers(gray, fx, fy, cx, cy, marker_size, dictionary)`
 /// (DESIGN.md): every marker of `dictionary` (e.g. `"4X4_50"`) in the 8-bit gray image, all of
-/// side `marker_size_m` [m], seen by an undistorted pinhole camera with focal lengths `fx`, `fy`
-/// and principal point `cx`, `cy` [px]; the image size is taken from `gray`. Each result's
+/// side `marker_size_m` \[m\], seen by an undistorted pinhole camera with focal lengths `fx`, `fy`
+/// and principal point `cx`, `cy` \[px\]; the image size is taken from `gray`. Each result's
 /// [`MarkerPose::position_cam_m`] is the marker centre in the OpenCV camera frame (x right,
-/// y down, z along the optical axis) [m] and [`MarkerPose::corners_px`] its corners (4×2 px).
+/// y down, z along the optical axis) \[m\] and [`MarkerPose::corners_px`] its corners (4×2 px).
 pub fn detect_markers(
     gray: &Mat,
     fx: f64,

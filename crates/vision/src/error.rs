@@ -26,13 +26,13 @@ pub enum VisionError {
         "image is {got_width}x{got_height} px but the camera is calibrated for {width}x{height} px"
     )]
     ImageSize {
-        /// Configured width [px].
+        /// Configured width \[px\].
         width: i32,
-        /// Configured height [px].
+        /// Configured height \[px\].
         height: i32,
-        /// Width of the image given [px].
+        /// Width of the image given \[px\].
         got_width: i32,
-        /// Height of the image given [px].
+        /// Height of the image given \[px\].
         got_height: i32,
     },
     /// A calibration file could not be opened or parsed.

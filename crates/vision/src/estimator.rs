@@ -30,13 +30,13 @@ pub struct MarkerObservation {
     pub t: f64,
     /// ArUco id of the marker used.
     pub id: i32,
-    /// Marker centre relative to the vehicle (body origin), body frame FRD [m].
+    /// Marker centre relative to the vehicle (body origin), body frame FRD \[m\].
     pub marker_body_m: Vector3<f64>,
-    /// Marker centre relative to the pad origin, NED [m].
+    /// Marker centre relative to the pad origin, NED \[m\].
     pub marker_offset_ned_m: Vector3<f64>,
-    /// 1σ position noise per axis [m].
+    /// 1σ position noise per axis \[m\].
     pub std_m: f64,
-    /// RMS corner reprojection error [px] (for logging).
+    /// RMS corner reprojection error \[px\] (for logging).
     pub reprojection_error_px: f64,
 }
 
@@ -48,9 +48,9 @@ pub struct EstimatorConfig {
     pub mahony: MahonyConfig,
     /// Position/velocity filter.
     pub kalman: KalmanConfig,
-    /// The marker counts as visible while the last accepted fix is younger than this [s].
+    /// The marker counts as visible while the last accepted fix is younger than this \[s\].
     pub fix_timeout_s: f64,
-    /// 1σ attitude error assumed when rotating marker vectors to NED [rad]; adds
+    /// 1σ attitude error assumed when rotating marker vectors to NED \[rad\]; adds
     /// (range · σ)² to the vision variance.
     pub attitude_std_rad: f64,
     /// Initialize roll/pitch/heading from the first IMU sample (vehicle at rest at start-up).
@@ -119,18 +119,18 @@ pub struct EstimatorStats {
 /// The estimate at one time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
-    /// Time the estimate is valid for [s].
+    /// Time the estimate is valid for \[s\].
     pub t: f64,
     /// The pinned 12-state (position relative to the pad, NED; velocity NED; Euler eq. 6; body
     /// rates FRD).
     pub state: State,
-    /// Position covariance [m²], NED.
+    /// Position covariance \[m²\], NED.
     pub position_cov: Matrix3<f64>,
     /// Velocity covariance [m²/s²], NED.
     pub velocity_cov: Matrix3<f64>,
     /// A marker fix was accepted within [`EstimatorConfig::fix_timeout_s`].
     pub marker_visible: bool,
-    /// Time since the capture of the last accepted marker fix [s] (∞ if none yet).
+    /// Time since the capture of the last accepted marker fix \[s\] (∞ if none yet).
     pub time_since_fix_s: f64,
     /// Id of the marker of the last accepted fix.
     pub last_marker_id: Option<i32>,
@@ -295,7 +295,7 @@ impl Estimator {
         }
     }
 
-    /// The attitude estimate (body → NED) at time `t` [s], interpolated from the history;
+    /// The attitude estimate (body → NED) at time `t` \[s\], interpolated from the history;
     /// `None` if `t` is outside it.
     pub fn attitude_at(&self, t: f64) -> Option<Matrix3<f64>> {
         if self.hist_len == 0 || !t.is_finite() {
@@ -369,7 +369,7 @@ impl Estimator {
         self.stats
     }
 
-    /// The estimate at time `t` [s]: the filter state at its last IMU sample, extrapolated to
+    /// The estimate at time `t` \[s\]: the filter state at its last IMU sample, extrapolated to
     /// `t` (at most 0.1 s ahead) with the last acceleration; `t` earlier than the filter time
     /// returns the filter state as is (stamped with the filter time). Before the first IMU
     /// sample the state is zero with the initial covariance.

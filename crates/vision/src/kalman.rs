@@ -2,7 +2,7 @@
 //! "A Kalman filter is then implemented in order to improve the estimation of the speed and
 //! position of the marker").
 //!
-//! State `x = [p, v]` (6), p the vehicle position relative to the pad origin in NED [m], v its
+//! State `x = [p, v]` (6), p the vehicle position relative to the pad origin in NED \[m\], v its
 //! velocity [m/s]. Input: the acceleration a = R̂ f_b + g e₃ [m/s², NED] from the IMU specific
 //! force rotated by the attitude estimate, held constant over a step of length dt:
 //!
@@ -40,9 +40,9 @@ pub struct KalmanConfig {
     pub accel_noise_std: f64,
     /// Continuous acceleration noise PSD for unmodelled effects [m²/s³].
     pub accel_psd: f64,
-    /// Barometer 1σ noise [m].
+    /// Barometer 1σ noise \[m\].
     pub baro_std_m: f64,
-    /// Altitude of the pad above the barometer's zero [m].
+    /// Altitude of the pad above the barometer's zero \[m\].
     pub pad_altitude_m: f64,
     /// χ² gate for 3-D vision updates (16.27 = 99.9% for 3 degrees of freedom).
     pub vision_gate_chi2: f64,
@@ -51,11 +51,11 @@ pub struct KalmanConfig {
     /// Ring-buffer length in steps (bounds the latency that can be compensated: 64 steps at
     /// 200 Hz = 320 ms).
     pub history_len: usize,
-    /// Initial 1σ position uncertainty per axis [m].
+    /// Initial 1σ position uncertainty per axis \[m\].
     pub initial_position_std_m: f64,
     /// Initial 1σ velocity uncertainty per axis [m/s].
     pub initial_velocity_std_m_s: f64,
-    /// Longest accepted prediction step [s].
+    /// Longest accepted prediction step \[s\].
     pub max_step_s: f64,
 }
 
@@ -148,7 +148,7 @@ pub struct KalmanStats {
 
 #[derive(Debug, Clone, Copy)]
 struct VisionMeas {
-    /// Offset of the measurement time into the step [s].
+    /// Offset of the measurement time into the step \[s\].
     tau: f64,
     z: Vector3<f64>,
     var: f64,
@@ -185,7 +185,7 @@ pub struct KalmanFilter {
 }
 
 impl KalmanFilter {
-    /// A filter at time `t0` [s] with zero position and velocity and the configured initial
+    /// A filter at time `t0` \[s\] with zero position and velocity and the configured initial
     /// uncertainty.
     pub fn new(cfg: KalmanConfig, t0: f64) -> Result<Self> {
         cfg.validate()?;
@@ -224,7 +224,7 @@ impl KalmanFilter {
     }
 
     /// Resets the state at time `t` to `position` and `velocity` with 1σ uncertainties
-    /// `position_std` [m] and `velocity_std` [m/s] per axis, and clears the history.
+    /// `position_std` \[m\] and `velocity_std` [m/s] per axis, and clears the history.
     pub fn reset(
         &mut self,
         t: f64,
@@ -249,12 +249,12 @@ impl KalmanFilter {
         self.len = 0;
     }
 
-    /// Current time [s].
+    /// Current time \[s\].
     pub fn time(&self) -> f64 {
         self.t
     }
 
-    /// Position relative to the pad, NED [m].
+    /// Position relative to the pad, NED \[m\].
     pub fn position(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(0).into_owned()
     }
@@ -269,7 +269,7 @@ impl KalmanFilter {
         self.p
     }
 
-    /// Position covariance [m²].
+    /// Position covariance \[m²\].
     pub fn position_cov(&self) -> Matrix3<f64> {
         self.p.fixed_view::<3, 3>(0, 0).into_owned()
     }
@@ -385,7 +385,7 @@ impl KalmanFilter {
         (d2, true)
     }
 
-    /// Propagates to time `t` [s] with acceleration `accel_ned` [m/s², NED] held over the step.
+    /// Propagates to time `t` \[s\] with acceleration `accel_ned` [m/s², NED] held over the step.
     pub fn predict(&mut self, t: f64, accel_ned: &Vector3<f64>) -> Result<()> {
         if !(t.is_finite() && accel_ned.iter().all(|v| v.is_finite())) {
             return Err(VisionError::NonFinite("kalman: prediction input"));
@@ -449,7 +449,7 @@ impl KalmanFilter {
     }
 
     /// Vision position update: `position` [m, NED, relative to the pad] captured at `t_meas`
-    /// [s] with 1σ noise `std_m` [m] per axis. A measurement from the past is applied at its
+    /// \[s\] with 1σ noise `std_m` \[m\] per axis. A measurement from the past is applied at its
     /// time and re-propagated to now (see the module docs).
     pub fn update_position(
         &mut self,

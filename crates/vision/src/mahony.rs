@@ -45,13 +45,13 @@ pub struct MahonyConfig {
     pub k_mag: f64,
     /// Use the accelerometer only while | |f| − g | ≤ `accel_gate` · g.
     pub accel_gate: f64,
-    /// Pause bias integration while |ω_mes| exceeds this [rad] (large transient errors).
+    /// Pause bias integration while |ω_mes| exceeds this \[rad\] (large transient errors).
     pub bias_gate_rad: f64,
     /// Largest bias estimate per axis [rad/s].
     pub max_bias_rad_s: f64,
     /// Gravity g [m/s²].
     pub gravity: f64,
-    /// Earth magnetic field in NED [gauss] (only its horizontal direction is used).
+    /// Earth magnetic field in NED \[gauss\] (only its horizontal direction is used).
     pub mag_field_ned_gauss: [f64; 3],
 }
 
@@ -186,7 +186,7 @@ impl Mahony {
         Ok(())
     }
 
-    /// The filter step proper for a finite sample and interval `dt` [s].
+    /// The filter step proper for a finite sample and interval `dt` \[s\].
     pub fn step(&mut self, s: &ImuSample, dt: f64) {
         let c = &self.cfg;
         let r = self.q.to_rotation_matrix();
@@ -231,7 +231,7 @@ impl Mahony {
         self.q
     }
 
-    /// Euler angles [φ, θ, ψ] in the paper's eq. (6) convention [rad]; errors at the pitch
+    /// Euler angles [φ, θ, ψ] in the paper's eq. (6) convention \[rad\]; errors at the pitch
     /// singularity.
     pub fn euler(&self) -> Result<Vector3<f64>> {
         euler_from_rotation(&self.rotation()).map_err(|_| {
@@ -251,7 +251,7 @@ impl Mahony {
         self.rate
     }
 
-    /// Time of the last sample accepted [s].
+    /// Time of the last sample accepted \[s\].
     pub fn last_time(&self) -> Option<f64> {
         self.last_t
     }
@@ -264,7 +264,7 @@ mod tests {
     use quadd_dynamics::sensors::{Imu, ImuConfig};
     use quadd_dynamics::state::{self, State};
 
-    /// Angle of the rotation between two attitudes [rad].
+    /// Angle of the rotation between two attitudes \[rad\].
     fn angle(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
         let c = ((a.transpose() * b).trace() - 1.0) / 2.0;
         c.clamp(-1.0, 1.0).acos()

@@ -31,11 +31,11 @@ use crate::error::{Result, VisionError};
 pub struct PadMarker {
     /// ArUco id in the pad's dictionary.
     pub id: i32,
-    /// Side length of the black square, border included [m].
+    /// Side length of the black square, border included \[m\].
     pub size_m: f64,
-    /// Centre, pad-north coordinate [m].
+    /// Centre, pad-north coordinate \[m\].
     pub center_north_m: f64,
-    /// Centre, pad-east coordinate [m].
+    /// Centre, pad-east coordinate \[m\].
     pub center_east_m: f64,
 }
 
@@ -48,7 +48,7 @@ pub struct PadConfig {
     pub dictionary: String,
     /// The markers; ids must be distinct.
     pub markers: Vec<PadMarker>,
-    /// Heading of the pad's north axis in NED [rad] (rotation about down).
+    /// Heading of the pad's north axis in NED \[rad\] (rotation about down).
     pub yaw_rad: f64,
 }
 
@@ -76,7 +76,7 @@ impl Default for PadConfig {
 }
 
 impl PadConfig {
-    /// A pad with one marker of side `size_m` [m] centred at the origin.
+    /// A pad with one marker of side `size_m` \[m\] centred at the origin.
     pub fn single(id: i32, size_m: f64) -> Self {
         Self {
             markers: vec![PadMarker {
@@ -145,7 +145,7 @@ impl PadConfig {
         self.r_ned_pad() * Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0)
     }
 
-    /// The centre of `m` in NED [m] (z = 0).
+    /// The centre of `m` in NED \[m\] (z = 0).
     pub fn marker_center_ned(&self, m: &PadMarker) -> Vector3<f64> {
         self.r_ned_pad() * Vector3::new(m.center_north_m, m.center_east_m, 0.0)
     }

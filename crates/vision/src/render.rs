@@ -41,23 +41,23 @@ use crate::pad::PadConfig;
 pub struct RenderConfig {
     /// Standard deviation of additive Gaussian pixel noise [DN, 8-bit levels]; 0 = none.
     pub noise_std_dn: f64,
-    /// Gaussian blur σ [px]; 0 = none (kernel 2⌈3σ⌉ + 1).
+    /// Gaussian blur σ \[px\]; 0 = none (kernel 2⌈3σ⌉ + 1).
     pub blur_sigma_px: f64,
     /// Exposure × analogue gain, multiplies scene radiance (1 = nominal).
     pub gain: f64,
-    /// Black level added after the gain [DN].
+    /// Black level added after the gain \[DN\].
     pub offset_dn: f64,
     /// Apply the intrinsics' lens distortion (ignored if all coefficients are 0).
     pub apply_distortion: bool,
-    /// Grey level of the ground around the pad [DN].
+    /// Grey level of the ground around the pad \[DN\].
     pub ground_dn: f64,
-    /// Grey level of the white pad surface and marker cells [DN].
+    /// Grey level of the white pad surface and marker cells \[DN\].
     pub white_dn: f64,
-    /// Grey level of black marker cells [DN].
+    /// Grey level of black marker cells \[DN\].
     pub black_dn: f64,
-    /// Texel size of the pre-rendered pad [m].
+    /// Texel size of the pre-rendered pad \[m\].
     pub texture_resolution_m: f64,
-    /// White quiet zone around the outermost markers [m].
+    /// White quiet zone around the outermost markers \[m\].
     pub pad_margin_m: f64,
 }
 
@@ -570,8 +570,8 @@ fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<Vec<(Mat, Matrix
     Ok(levels)
 }
 
-/// The vehicle state (pinned order) that puts the camera's optical centre at `camera_ned` [m]
-/// with Euler angles `euler` [rad] — a helper for tests and scenario set-up.
+/// The vehicle state (pinned order) that puts the camera's optical centre at `camera_ned` \[m\]
+/// with Euler angles `euler` \[rad\] — a helper for tests and scenario set-up.
 pub fn state_for_camera_at(
     extr: &Extrinsics,
     camera_ned: Vector3<f64>,

@@ -46,6 +46,18 @@ fn bench_render(c: &mut Criterion) {
                 .expect("render")
         });
     });
+    // Worst case: 0.3 m over the small marker, the pad fills the frame.
+    let mut low = x;
+    low[state::X] = 0.0;
+    low[state::Y] = 0.0;
+    low[state::Z] = -0.3;
+    c.bench_function("render_640x480_pad_fills_frame", |b| {
+        b.iter(|| {
+            r.render(black_box(&low))
+                .map(MatTraitConst::rows)
+                .expect("render")
+        });
+    });
     let mut blur = SyntheticCamera::new(
         &cam,
         &pad,

@@ -40,3 +40,66 @@ pub mod pad;
 pub mod render;
 
 pub use error::{Result, VisionError};
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+/// Everything the vision pipeline needs, as one serializable section (the daemon's `vision`
+/// TOML table): camera, optional calibration file, pad, detector, renderer and estimator.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionConfig {
+    /// Camera model (intrinsics are replaced by `calibration_file` if given).
+    pub camera: camera::CameraConfig,
+    /// OpenCV calibration YAML to load the intrinsics from.
+    pub calibration_file: Option<PathBuf>,
+    /// Landing pad.
+    pub pad: pad::PadConfig,
+    /// Detector and tracker.
+    pub detector: detect::DetectorConfig,
+    /// Synthetic camera (simulation only).
+    pub render: render::RenderConfig,
+    /// Estimator (Mahony + Kalman).
+    pub estimator: estimator::EstimatorConfig,
+}
+
+impl VisionConfig {
+    /// Loads `calibration_file` (if set) into the camera intrinsics, then validates every part.
+    pub fn resolve(&mut self) -> Result<()> {
+        if let Some(path) = &self.calibration_file {
+            self.camera.intrinsics = camera::Intrinsics::load_yaml(path)?;
+        }
+        self.validate()
+    }
+
+    /// Validates every part.
+    pub fn validate(&self) -> Result<()> {
+        self.camera.validate()?;
+        self.pad.validate()?;
+        self.detector.validate()?;
+        self.render.validate()?;
+        self.estimator.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_is_valid_and_a_bad_part_is_reported() {
+        let mut c = VisionConfig::default();
+        c.resolve().expect("defaults are valid");
+        c.detector.max_reprojection_error_px = -1.0;
+        assert!(
+            matches!(c.validate(), Err(VisionError::InvalidConfig(m)) if m.contains("max_reprojection_error_px"))
+        );
+        let mut c = VisionConfig {
+            calibration_file: Some(PathBuf::from("/nonexistent/cam.yaml")),
+            ..VisionConfig::default()
+        };
+        let err = c.resolve().expect_err("missing file");
+        assert!(err.to_string().contains("/nonexistent/cam.yaml"), "{err}");
+    }
+}

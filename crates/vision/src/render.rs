@@ -570,23 +570,6 @@ fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<Vec<(Mat, Matrix
     Ok(levels)
 }
 
-/// The vehicle state (pinned order) that puts the camera's optical centre at `camera_ned` \[m\]
-/// with Euler angles `euler` \[rad\] — a helper for tests and scenario set-up.
-pub fn state_for_camera_at(
-    extr: &Extrinsics,
-    camera_ned: Vector3<f64>,
-    euler: Vector3<f64>,
-) -> State {
-    let r_nb = quadd_dynamics::kinematics::rotation_matrix(euler.x, euler.y, euler.z);
-    let p = camera_ned - r_nb * extr.offset_body_m;
-    let mut x = State::zeros();
-    x.fixed_rows_mut::<3>(quadd_dynamics::state::X)
-        .copy_from(&p);
-    x.fixed_rows_mut::<3>(quadd_dynamics::state::PHI)
-        .copy_from(&euler);
-    x
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -22,6 +22,9 @@ use crate::error::{Result, VisionError};
 use crate::kalman::{KalmanConfig, KalmanFilter, UpdateOutcome};
 use crate::mahony::{Mahony, MahonyConfig};
 
+/// IMU gap after which the attitude clock is restarted instead of integrating \[s\].
+pub const MAX_IMU_GAP_S: f64 = 0.5;
+
 /// A marker measurement for the estimator, produced by
 /// [`crate::detect::MarkerDetector::observation`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,6 +107,8 @@ pub struct EstimatorStats {
     pub imu_accepted: u64,
     /// IMU samples rejected (non-finite values, time not advancing).
     pub imu_rejected: u64,
+    /// Gaps in the IMU stream longer than 0.5 s (attitude clock restarted, position coasted).
+    pub imu_gaps: u64,
     /// Barometer samples applied.
     pub baro_applied: u64,
     /// Barometer samples rejected (non-finite or gated).
@@ -235,6 +240,18 @@ impl Estimator {
                 self.mahony.update(s)?;
             }
             self.kf = Some(KalmanFilter::new(self.cfg.kalman, s.t)?);
+        } else if self
+            .mahony
+            .last_time()
+            .is_some_and(|t0| s.t - t0 > MAX_IMU_GAP_S)
+        {
+            // A gap in the IMU stream: restart the attitude clock and coast the position
+            // filter across it (its covariance grows), then carry on.
+            self.mahony.resync(s)?;
+            if let Some(kf) = &mut self.kf {
+                kf.coast_to(s.t, &self.last_accel_ned)?;
+            }
+            self.stats.imu_gaps += 1;
         } else {
             if let Err(e) = self.mahony.update(s) {
                 self.stats.imu_rejected += 1;

@@ -391,7 +391,7 @@ impl KalmanFilter {
             return Err(VisionError::NonFinite("kalman: prediction input"));
         }
         let dt = t - self.t;
-        if !(dt > 0.0 && dt <= self.cfg.max_step_s) {
+        if !(dt > 0.0 && dt <= self.cfg.max_step_s * (1.0 + 1e-9)) {
             return Err(VisionError::Timestamp(format!(
                 "kalman: prediction step {dt} s (must be in (0, {}])",
                 self.cfg.max_step_s
@@ -419,6 +419,28 @@ impl KalmanFilter {
         self.x_prior = self.x;
         self.p_prior = self.p;
         self.stats.predictions += 1;
+        Ok(())
+    }
+
+    /// Propagates to time `t` across a gap longer than `max_step_s` in steps of at most
+    /// `max_step_s`, holding `accel_ned` (the covariance grows accordingly). A no-op if `t` is
+    /// not later than the filter time.
+    pub fn coast_to(&mut self, t: f64, accel_ned: &Vector3<f64>) -> Result<()> {
+        if !(t.is_finite() && accel_ned.iter().all(|v| v.is_finite())) {
+            return Err(VisionError::NonFinite("kalman: coast input"));
+        }
+        // Bounded: a gap of more than 10⁴ steps is refused rather than looped over.
+        let steps = ((t - self.t) / self.cfg.max_step_s).ceil();
+        if steps > 1e4 {
+            return Err(VisionError::Timestamp(format!(
+                "kalman: gap of {} s is too long to coast",
+                t - self.t
+            )));
+        }
+        while t - self.t > 1e-12 {
+            let next = (self.t + self.cfg.max_step_s).min(t);
+            self.predict(next, accel_ned)?;
+        }
         Ok(())
     }
 

@@ -186,6 +186,18 @@ impl Mahony {
         Ok(())
     }
 
+    /// Restarts the clock at sample `s` without integrating (after a gap in the IMU stream the
+    /// missing rotation is unknown; the accelerometer and magnetometer corrections then pull
+    /// the attitude back). Non-finite samples are refused.
+    pub fn resync(&mut self, s: &ImuSample) -> Result<()> {
+        if !(s.t.is_finite() && s.gyro.iter().all(|v| v.is_finite())) {
+            return Err(VisionError::NonFinite("IMU sample"));
+        }
+        self.last_t = Some(s.t);
+        self.rate = s.gyro - self.bias;
+        Ok(())
+    }
+
     /// The filter step proper for a finite sample and interval `dt` \[s\].
     pub fn step(&mut self, s: &ImuSample, dt: f64) {
         let c = &self.cfg;

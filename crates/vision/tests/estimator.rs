@@ -274,3 +274,24 @@ fn the_loop_is_deterministic_per_seed() {
     assert_eq!(a, run(5));
     assert_ne!(a, run(6));
 }
+
+#[test]
+fn an_imu_gap_is_bridged_not_fatal() {
+    let mut est = Estimator::new(EstimatorConfig::default()).expect("estimator");
+    for k in 0..200 {
+        est.update_imu(&hover_imu(f64::from(k) * 0.005))
+            .expect("imu");
+    }
+    let before = est.estimate(0.995);
+    // 1.5 s without samples, then the stream resumes.
+    for k in 500..700 {
+        est.update_imu(&hover_imu(f64::from(k) * 0.005))
+            .expect("imu after the gap");
+    }
+    let after = est.estimate(3.495);
+    assert_eq!(after.stats.imu_gaps, 1);
+    assert_eq!(after.stats.imu_accepted, 400);
+    assert!((after.t - 3.495).abs() < 1e-9);
+    assert!(after.position_cov.trace() > before.position_cov.trace());
+    assert!(after.state.iter().all(|v| v.is_finite()));
+}

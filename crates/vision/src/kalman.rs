@@ -651,6 +651,10 @@ mod tests {
             .count();
         let mean = nees_sum.iter().sum::<f64>() / (m * steps as f64);
         let frac = inside as f64 / steps as f64;
+        eprintln!(
+            "NEES: {:.1}% of steps inside [{lo:.2}, {hi:.2}], mean {mean:.3}",
+            100.0 * frac
+        );
         assert!(
             frac >= 0.9,
             "run-averaged NEES inside [{lo:.2}, {hi:.2}] only {:.1}% of the time (mean {mean:.2})",

@@ -715,6 +715,7 @@ mod tests {
         }
         let rms_comp = (se_comp / f64::from(n)).sqrt();
         let rms_naive = (se_naive / f64::from(n)).sqrt();
+        eprintln!("latency 100 ms: compensated RMS {rms_comp:.4} m, naive RMS {rms_naive:.4} m");
         assert!(
             replays > 100,
             "measurements must have been replayed ({replays})"

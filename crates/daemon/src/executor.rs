@@ -406,3 +406,57 @@ impl Executor {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::ScenarioName;
+    use quadd_controller::scenario::{Scenario, ScenarioOptions, run_scenario};
+
+    /// The estimate and command of every tick of `name` over `duration_s`.
+    fn ticks(name: ScenarioName, duration_s: f64) -> Vec<TickRecord> {
+        let config = Config::default();
+        let scenario = PaperScenario::new(name, &config).unwrap();
+        let mut exec = Executor::new(&scenario, &config, None, None).unwrap();
+        let last = (duration_s * 200.0).round() as u64;
+        (0..=last).map(|k| exec.stages(k).unwrap().0).collect()
+    }
+
+    #[test]
+    fn the_executor_reproduces_the_controller_crates_paper_examples() {
+        // GIVEN the controller crate's own runner of the examples (supervisor at 1 kHz),
+        // WHEN the executor runs the same scenarios with 200 Hz ticks,
+        // THEN states and commands agree to integration accuracy at every tick, through
+        // Example 1's large initial tilt and Example 3's pulse (5-7 s) and switch (8 s).
+        for (name, reference, duration) in [
+            (ScenarioName::Example1, Scenario::Example1, 2.0),
+            (ScenarioName::Example3, Scenario::Example3, 9.0),
+        ] {
+            let ours = ticks(name, duration);
+            let options = ScenarioOptions {
+                duration_s: Some(duration),
+                ..ScenarioOptions::default()
+            };
+            let trace = run_scenario(reference, &options).unwrap();
+            let (mut dx, mut du) = (0.0f64, 0.0f64);
+            for (k, r) in ours.iter().enumerate() {
+                let j = k * 5;
+                assert!((trace.t[j] - r.estimate.t).abs() < 1e-12);
+                assert_eq!(
+                    u8::try_from(r.command.mode).unwrap(),
+                    trace.mode[j],
+                    "t = {}",
+                    r.estimate.t
+                );
+                for i in 0..12 {
+                    dx = dx.max((r.estimate.state[i] - trace.state[j][i]).abs());
+                }
+                du = du.max((r.command.u - trace.u[j]).abs());
+                for i in 0..3 {
+                    du = du.max((r.command.moments[i] - trace.moments[j][i]).abs());
+                }
+            }
+            assert!(dx < 1e-6 && du < 1e-4, "{name:?}: state {dx}, command {du}");
+        }
+    }
+}

@@ -208,8 +208,8 @@ impl SyntheticCamera {
         })
     }
 
-    /// The pre-rendered pad texture (8-bit gray, rows = pad south-to-north reversed, i.e. the
-    /// top row is the pad's northern edge).
+    /// The pre-rendered pad texture (mip level 0, 8-bit gray; the top row is the pad's
+    /// northern edge, columns run west to east).
     pub fn texture(&self) -> &Mat {
         &self.levels[0].0
     }

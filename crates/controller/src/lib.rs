@@ -8,6 +8,7 @@
 //! * [`controller`] — supervisor + laws + allocation as one pure step.
 //! * [`profile`] — the paper and flight profiles, with the derivation and check of the flight gains.
 //! * [`scenario`] — Examples 1–3 (paper profile) and sampled/flight closed-loop runners.
+//! * [`trim`] — integral trim of the horizontal setpoint for mode 2.
 //! * [`mission`] — the §6.3 vision-landing mission state machine.
 //! * [`lqr`], [`linalg`] — CARE/DARE solvers, matrix exponential, zero-order hold.
 //!
@@ -27,6 +28,7 @@ pub mod mode2;
 pub mod profile;
 pub mod scenario;
 pub mod supervisor;
+pub mod trim;
 
 pub use altitude::{AltitudeGuards, AltitudeLaw, ThrustCommand};
 pub use attitude::AttitudeLaw;

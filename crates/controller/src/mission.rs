@@ -16,7 +16,8 @@
 //! Frames: the estimate and every setpoint are in the marker-centred NED frame (marker at the
 //! origin, z = 0 on the ground, altitude h = −z). Before the first marker fix the horizontal
 //! estimate is dead reckoning, so the mission keeps mode 2 (position control) off until the
-//! marker is seen, except while searching, where it steers relative to where the search began.
+//! marker is seen, except while searching, where it steers relative to where the search began;
+//! after losing the marker it holds level in mode 1 while it climbs.
 //!
 //! Inputs come in through [`MissionInput`] with the time as an argument; the machine allocates
 //! nothing and reads no clock. Every transition is reported once in
@@ -96,6 +97,9 @@ impl Phase {
 pub struct MissionConfig {
     /// Hover height above the marker [m] (§6.3: 1.5 m).
     pub hover_height_m: f64,
+    /// Height of the centre of mass above the ground when resting on the landing gear [m];
+    /// touchdown and the final descent are judged relative to it.
+    pub landed_height_m: f64,
     /// Spin-up time on the ground before take-off [s].
     pub arm_time_s: f64,
     /// Climb rate of the altitude setpoint [m/s].
@@ -130,11 +134,17 @@ pub struct MissionConfig {
     pub small_marker_height_m: f64,
     /// Horizontal error beyond which the descent pauses to re-centre [m].
     pub descent_max_error_m: f64,
-    /// Altitude-setpoint depth below the ground at the end of the descent [m] (keeps pushing
-    /// down until contact).
+    /// Altitude-setpoint depth below the resting height at the end of the descent [m]. It
+    /// keeps pushing down until contact, and must be deep enough that the proportional
+    /// altitude loop overcomes ground effect (up to +33 % thrust near the ground: with
+    /// α m = 3.2 N/m, 1 m of error takes away more than the 2.6 N cushion).
     pub ground_push_m: f64,
-    /// Estimated height below which touchdown may be declared [m].
+    /// Estimated gear height below which touchdown may be declared [m].
     pub touchdown_height_m: f64,
+    /// How far the altitude setpoint must be below the vehicle, which no longer descends, to
+    /// declare ground contact [m] (less than `ground_push_m`; large enough that ground effect
+    /// cannot hold the vehicle up against it, see `ground_push_m`).
+    pub contact_margin_m: f64,
     /// Vertical speed below which touchdown may be declared [m/s].
     pub touchdown_speed_m_s: f64,
     /// Time the touchdown conditions must hold [s].
@@ -153,6 +163,7 @@ impl Default for MissionConfig {
     fn default() -> Self {
         Self {
             hover_height_m: 1.5,
+            landed_height_m: 0.0,
             arm_time_s: 0.5,
             climb_rate_m_s: 0.5,
             takeoff_height_m: 0.1,
@@ -170,8 +181,9 @@ impl Default for MissionConfig {
             slow_height_m: 0.5,
             small_marker_height_m: 0.6,
             descent_max_error_m: 0.15,
-            ground_push_m: 0.3,
-            touchdown_height_m: 0.08,
+            ground_push_m: 1.0,
+            touchdown_height_m: 0.15,
+            contact_margin_m: 0.9,
             touchdown_speed_m_s: 0.1,
             touchdown_dwell_s: 0.3,
             disarm_delay_s: 0.5,
@@ -185,7 +197,7 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive: [(&'static str, f64); 14] = [
+        let positive: [(&'static str, f64); 15] = [
             ("mission.hover_height_m", self.hover_height_m),
             ("mission.climb_rate_m_s", self.climb_rate_m_s),
             ("mission.takeoff_height_m", self.takeoff_height_m),
@@ -200,6 +212,7 @@ impl MissionConfig {
             ),
             ("mission.descent_max_error_m", self.descent_max_error_m),
             ("mission.touchdown_height_m", self.touchdown_height_m),
+            ("mission.contact_margin_m", self.contact_margin_m),
             ("mission.touchdown_speed_m_s", self.touchdown_speed_m_s),
             ("mission.marker_lost_after_s", self.marker_lost_after_s),
             ("mission.land_in_place_after_s", self.land_in_place_after_s),
@@ -212,7 +225,8 @@ impl MissionConfig {
                 });
             }
         }
-        let nonneg: [(&'static str, f64); 10] = [
+        let nonneg: [(&'static str, f64); 11] = [
+            ("mission.landed_height_m", self.landed_height_m),
             ("mission.arm_time_s", self.arm_time_s),
             ("mission.acquire_timeout_s", self.acquire_timeout_s),
             ("mission.search_dwell_s", self.search_dwell_s),
@@ -238,10 +252,16 @@ impl MissionConfig {
                 why: "must be finite and >= 0",
             });
         }
-        if self.takeoff_height_m >= self.hover_height_m {
+        if self.contact_margin_m >= self.ground_push_m {
+            return Err(ControllerError::Invalid {
+                what: "mission.contact_margin_m",
+                why: "must be below mission.ground_push_m (the setpoint must get that far down)",
+            });
+        }
+        if self.landed_height_m + self.takeoff_height_m >= self.hover_height_m {
             return Err(ControllerError::Invalid {
                 what: "mission.takeoff_height_m",
-                why: "must be below mission.hover_height_m",
+                why: "plus mission.landed_height_m must be below mission.hover_height_m",
             });
         }
         Ok(())
@@ -393,6 +413,8 @@ impl Mission {
         let pos = Vector3::new(x[state::X], x[state::Y], x[state::Z]);
         let vel = Vector3::new(x[state::VX], x[state::VY], x[state::VZ]);
         let height = -pos.z;
+        // Height of the landing gear above the ground.
+        let gear = height - c.landed_height_m;
         let hover_z = -c.hover_height_m;
         let horiz_err = (pos.x - self.xy_d[0]).hypot(pos.y - self.xy_d[1]);
         let horiz_speed = vel.x.hypot(vel.y);
@@ -410,7 +432,7 @@ impl Mission {
             }
             Phase::TakeOff | Phase::Climb => {
                 self.ramp(hover_z, c.climb_rate_m_s, dt);
-                if self.phase == Phase::TakeOff && height > c.takeoff_height_m {
+                if self.phase == Phase::TakeOff && gear > c.takeoff_height_m {
                     tr = Some(self.go(t, Phase::Climb));
                 } else if self.phase == Phase::Climb
                     && (pos.z - hover_z).abs() < c.altitude_tolerance_m
@@ -442,6 +464,7 @@ impl Mission {
             }
             Phase::Align => {
                 self.xy_d = [0.0, 0.0];
+                self.ramp(hover_z, c.climb_rate_m_s, dt);
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if t - self.since >= c.align_time_s {
@@ -450,6 +473,7 @@ impl Mission {
             }
             Phase::Slide => {
                 self.xy_d = [0.0, 0.0];
+                self.ramp(hover_z, c.climb_rate_m_s, dt);
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if self.held(
@@ -473,19 +497,19 @@ impl Mission {
             }
             Phase::Descend => {
                 self.xy_d = [0.0, 0.0];
-                if lost && height > c.touchdown_height_m * 2.0 {
+                if lost && gear > c.touchdown_height_m * 2.0 {
                     tr = Some(self.lose(t, pos));
                 } else {
                     // Pause the descent while off-centre; slow down near the ground.
-                    let rate = if height > c.slow_height_m {
+                    let rate = if gear > c.slow_height_m {
                         c.descent_rate_m_s
                     } else {
                         c.final_descent_rate_m_s
                     };
                     if horiz_err < c.descent_max_error_m {
-                        self.ramp(c.ground_push_m, rate, dt);
+                        self.ramp(c.ground_push_m - c.landed_height_m, rate, dt);
                     }
-                    if self.touched_down(t, height, vel.z) {
+                    if self.touched_down(t, gear, pos.z, vel.z) {
                         tr = Some(self.go(t, Phase::Touchdown));
                     }
                 }
@@ -506,8 +530,12 @@ impl Mission {
                 }
             }
             Phase::LandInPlace => {
-                self.ramp(c.ground_push_m, c.final_descent_rate_m_s, dt);
-                if self.touched_down(t, height, vel.z) {
+                self.ramp(
+                    c.ground_push_m - c.landed_height_m,
+                    c.final_descent_rate_m_s,
+                    dt,
+                );
+                if self.touched_down(t, gear, pos.z, vel.z) {
                     tr = Some(self.go(t, Phase::Touchdown));
                 }
             }
@@ -519,14 +547,12 @@ impl Mission {
         }
 
         let phase = self.phase;
+        // Mode 2 needs a position fix: over the marker, or (searching) relative to where the
+        // search began. Without the marker, LostHold and LandInPlace stay level in mode 1
+        // rather than chase a dead-reckoned position.
         let mode2_allowed = matches!(
             phase,
-            Phase::Search
-                | Phase::Slide
-                | Phase::Hover
-                | Phase::Descend
-                | Phase::LostHold
-                | Phase::LandInPlace
+            Phase::Search | Phase::Slide | Phase::Hover | Phase::Descend
         );
         Ok(MissionOutput {
             phase,
@@ -536,7 +562,7 @@ impl Mission {
             },
             armed: !matches!(phase, Phase::Idle | Phase::Disarmed),
             mode2_allowed,
-            prefer_small_marker: height < c.small_marker_height_m,
+            prefer_small_marker: gear < c.small_marker_height_m,
             transition: tr,
         })
     }
@@ -551,11 +577,16 @@ impl Mission {
         self.go(t, Phase::LostHold)
     }
 
-    fn touched_down(&mut self, t: f64, height: f64, vz: f64) -> bool {
+    /// Ground contact: low, not moving vertically, although the altitude setpoint is already
+    /// `contact_margin_m` below the vehicle (the ground holds it up). Height alone is not
+    /// enough: a few centimetres of estimate error would cut the motors in the air.
+    fn touched_down(&mut self, t: f64, gear: f64, z: f64, vz: f64) -> bool {
         let c = self.config;
         self.held(
             t,
-            height < c.touchdown_height_m && vz.abs() < c.touchdown_speed_m_s,
+            gear < c.touchdown_height_m
+                && vz.abs() < c.touchdown_speed_m_s
+                && self.z_d - z > c.contact_margin_m,
             c.touchdown_dwell_s,
         )
     }
@@ -576,7 +607,10 @@ fn search_corner(anchor: [f64; 2], step: f64, k: u32) -> [f64; 2] {
 }
 
 #[cfg(test)]
-#[allow(clippy::float_cmp, reason = "search corners are exact sums of whole steps")]
+#[allow(
+    clippy::float_cmp,
+    reason = "search corners are exact sums of whole steps"
+)]
 mod tests {
     use super::*;
 

@@ -1,0 +1,365 @@
+//! The `hover` and `landing` scenarios of §6.3: world and flight stack in lockstep.
+//!
+//! * `hover`: take off, find the marker, hold 1.5 m above it; the metric is the standard
+//!   deviation of the true position error in x, y, z over the hold (the paper reports 1.81,
+//!   1.48 and 8.47 cm on its hardware). The hold window starts `hover_settle_s` after the
+//!   mission enters its hover phase.
+//! * `landing`: start on the ground at a seeded random offset of up to `start_offset_max_m`
+//!   from the marker, take off, find the marker, slide over it, descend and land; the metrics
+//!   are the touchdown position (marker-relative) and speed, and whether it landed.
+//!
+//! The trace is sampled every physics step (1 ms): truth every sample, the estimate and
+//! command as held by the zero-order hold.
+
+use quadd_controller::mission::{Phase, PhaseTransition};
+use quadd_dynamics::plant::{Actuation, Touchdown};
+use quadd_dynamics::sensors::Rng;
+use quadd_dynamics::state;
+
+use crate::SimError;
+use crate::profile::SimConfig;
+use crate::stack::FlightStack;
+use crate::world::VisionWorld;
+
+/// The vision scenarios.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VisionScenario {
+    /// Hold 1.5 m above the marker.
+    Hover,
+    /// Land on the marker from a random start.
+    Landing,
+}
+
+impl VisionScenario {
+    /// The scenario's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            VisionScenario::Hover => "hover",
+            VisionScenario::Landing => "landing",
+        }
+    }
+
+    /// Parses `hover` / `landing`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "hover" => Some(Self::Hover),
+            "landing" => Some(Self::Landing),
+            _ => None,
+        }
+    }
+
+    /// Default length [s].
+    pub fn default_duration_s(self) -> f64 {
+        match self {
+            VisionScenario::Hover => 30.0,
+            VisionScenario::Landing => 40.0,
+        }
+    }
+}
+
+/// A marker occlusion: the marker is covered for `duration_s`, starting `after_phase_s` after
+/// the mission enters `phase`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occlusion {
+    /// The phase whose start triggers the occlusion.
+    pub phase: Phase,
+    /// Delay after that phase starts [s].
+    pub after_phase_s: f64,
+    /// How long the marker stays covered [s].
+    pub duration_s: f64,
+}
+
+/// Options of a vision scenario run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionOptions {
+    /// Which scenario.
+    pub scenario: VisionScenario,
+    /// Length [s] (`None`: the scenario's default). A landing ends early 1 s after disarm.
+    pub duration_s: Option<f64>,
+    /// Seed of every random draw (sensor noise, start offset, gusts).
+    pub seed: u64,
+    /// The simulated loop.
+    pub config: SimConfig,
+    /// Largest start offset from the marker [m] (landing; hover starts on the marker).
+    pub start_offset_max_m: f64,
+    /// An explicit start offset (north, east) [m], overriding the random one.
+    pub start_ne_m: Option<[f64; 2]>,
+    /// Marker occlusion, if any.
+    pub occlusion: Option<Occlusion>,
+    /// Hover: time after entering the hover phase before the statistics window opens [s].
+    pub hover_settle_s: f64,
+    /// Record the per-sample trace (Monte Carlo turns it off and keeps the metrics).
+    pub record_trace: bool,
+}
+
+impl VisionOptions {
+    /// The scenario with default options (seed 0).
+    pub fn new(scenario: VisionScenario) -> Self {
+        Self {
+            scenario,
+            duration_s: None,
+            seed: 0,
+            config: SimConfig::default(),
+            start_offset_max_m: 1.0,
+            start_ne_m: None,
+            occlusion: None,
+            hover_settle_s: 3.0,
+            record_trace: true,
+        }
+    }
+}
+
+/// What a run measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionMetrics {
+    /// Simulated time run [s].
+    pub duration_s: f64,
+    /// Start offset (north, east) [m].
+    pub start_ne_m: [f64; 2],
+    /// The first touchdown after take-off (truth).
+    pub touchdown: Option<Touchdown>,
+    /// Horizontal touchdown error from the marker centre [m].
+    pub touchdown_error_m: Option<f64>,
+    /// Landed: the mission reached touchdown, the vehicle rests on the ground, and it touched
+    /// down at under 1 m/s.
+    pub landed: bool,
+    /// The mission landed in place after losing the marker.
+    pub landed_in_place: bool,
+    /// Hover: standard deviation of the true position error [m] in x, y, z over the window.
+    pub hover_std_m: Option<[f64; 3]>,
+    /// Hover: samples in the statistics window.
+    pub hover_samples: usize,
+    /// The mission's last phase.
+    pub final_phase: Phase,
+    /// Every mission transition.
+    pub transitions: Vec<PhaseTransition>,
+    /// Largest |estimate − truth| / σ over the run, per position axis, after the first fix.
+    pub max_position_error_sigma: [f64; 3],
+    /// Fraction of ticks (after the first fix, while flying) with a position error above 3σ
+    /// on any axis.
+    pub fraction_beyond_3_sigma: f64,
+    /// Camera frames processed and frames with an accepted marker.
+    pub frames: u64,
+    /// Frames with an accepted marker.
+    pub detections: u64,
+}
+
+/// A run's samples (every physics step) and metrics.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct VisionTrace {
+    /// Time [s].
+    pub t: Vec<f64>,
+    /// True state.
+    pub state: Vec<[f64; 12]>,
+    /// Estimated state (held between ticks).
+    pub estimate: Vec<[f64; 12]>,
+    /// Estimated position 1σ [m] (held).
+    pub estimate_std: Vec<[f64; 3]>,
+    /// Commanded thrust u [N] of the law (held).
+    pub u: Vec<f64>,
+    /// Commanded moments [N m] (held).
+    pub moments: Vec<[f64; 3]>,
+    /// Mode 1 or 2 (held).
+    pub mode: Vec<u8>,
+    /// Rotor speed commands [rad/s] (held).
+    pub omega: Vec<[f64; 4]>,
+    /// The estimator's marker-visible flag (held).
+    pub marker_visible: Vec<bool>,
+    /// Mission phase index (held): `Phase as u8`.
+    pub phase: Vec<u8>,
+    /// Metrics (also present when the trace was not recorded).
+    pub metrics: Option<VisionMetrics>,
+}
+
+/// The phase names indexed by `Phase as u8`.
+pub const PHASE_NAMES: [&str; 14] = [
+    "idle",
+    "arming",
+    "takeoff",
+    "climb",
+    "acquire",
+    "search",
+    "align",
+    "slide",
+    "hover",
+    "descend",
+    "lost_hold",
+    "land_in_place",
+    "touchdown",
+    "disarmed",
+];
+
+/// The start offset of a landing run: uniform over the disc of radius `r_max` (seeded).
+pub fn start_offset(seed: u64, r_max: f64) -> [f64; 2] {
+    let mut rng = Rng::stream(seed, 0x57A2);
+    let r = r_max * rng.uniform().sqrt();
+    let a = rng.uniform_range(0.0, std::f64::consts::TAU);
+    [r * a.cos(), r * a.sin()]
+}
+
+/// Runs a vision scenario.
+pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
+    let cfg = {
+        let mut c = opts.config.clone();
+        if opts.scenario == VisionScenario::Hover {
+            c.mission.land = false;
+        }
+        c
+    };
+    let duration = opts
+        .duration_s
+        .unwrap_or_else(|| opts.scenario.default_duration_s());
+    if !(duration.is_finite() && duration > 0.0 && duration <= 3600.0) {
+        return Err(SimError::Config(format!(
+            "duration must be in (0, 3600] s, got {duration}"
+        )));
+    }
+    let start = opts.start_ne_m.unwrap_or_else(|| match opts.scenario {
+        VisionScenario::Hover => [0.0, 0.0],
+        VisionScenario::Landing => start_offset(opts.seed, opts.start_offset_max_m),
+    });
+    let mut world = VisionWorld::new(&cfg, start, duration, opts.seed)?;
+    let mut stack = FlightStack::new(&cfg)?;
+    stack.arm(0.0);
+
+    let ticks = (duration / cfg.tick_s()).round() as u64;
+    let sub = cfg.substeps() as usize;
+    let mut tr = VisionTrace::default();
+    if opts.record_trace {
+        let n = ticks as usize * sub + 1;
+        tr.t.reserve(n);
+        tr.state.reserve(n);
+    }
+    let mut transitions = Vec::new();
+    let mut phase_start: Option<f64> = None;
+    let mut occl_phase_start: Option<f64> = None;
+    let mut hover_sum = [0.0f64; 3];
+    let mut hover_sq = [0.0f64; 3];
+    let mut hover_n = 0usize;
+    let mut first_fix = false;
+    let mut max_sigma = [0.0f64; 3];
+    let mut beyond = 0usize;
+    let mut checked = 0usize;
+    let mut disarmed_at: Option<f64> = None;
+    let mut t_end = 0.0;
+
+    for _ in 0..ticks {
+        let t = world.t();
+        if let Some(o) = opts.occlusion {
+            let covered = occl_phase_start.is_some_and(|s| {
+                t >= s + o.after_phase_s && t < s + o.after_phase_s + o.duration_s
+            });
+            world.set_occluded(covered);
+        }
+        let sensors = world.sense()?;
+        let image = sensors.frame_capture_t.map(|_| world.frame_image());
+        let out = stack.tick(&sensors, image)?;
+        if let Some(trn) = out.mission.transition {
+            transitions.push(trn);
+            if trn.to == Phase::Hover && phase_start.is_none() {
+                phase_start = Some(trn.t);
+            }
+            if let Some(o) = opts.occlusion
+                && trn.to == o.phase
+                && occl_phase_start.is_none()
+            {
+                occl_phase_start = Some(trn.t);
+            }
+            if trn.to == Phase::Disarmed {
+                disarmed_at = Some(trn.t);
+            }
+        }
+        let truth = world.truth().x;
+        let est = &out.estimate;
+        if est.marker_visible {
+            first_fix = true;
+        }
+        if first_fix && out.mission.phase.airborne() {
+            checked += 1;
+            let mut out3 = false;
+            for i in 0..3 {
+                let sigma = est.position_cov[(i, i)].max(1e-12).sqrt();
+                let e = (est.state[state::X + i] - truth[state::X + i]).abs() / sigma;
+                max_sigma[i] = max_sigma[i].max(e);
+                out3 |= e > 3.0;
+            }
+            beyond += usize::from(out3);
+        }
+        if opts.scenario == VisionScenario::Hover
+            && out.mission.phase == Phase::Hover
+            && phase_start.is_some_and(|s| t >= s + opts.hover_settle_s)
+        {
+            let sp = out.mission.setpoint.position_ned_m;
+            for i in 0..3 {
+                let e = truth[state::X + i] - sp[i];
+                hover_sum[i] += e;
+                hover_sq[i] += e * e;
+            }
+            hover_n += 1;
+        }
+
+        world.actuate(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s))?;
+
+        if opts.record_trace {
+            // Samples of this tick: the physics steps are at t + k·dt; record the tick start
+            // (the state the sensors saw) and the held command.
+            let std = [
+                est.position_cov[(0, 0)].max(0.0).sqrt(),
+                est.position_cov[(1, 1)].max(0.0).sqrt(),
+                est.position_cov[(2, 2)].max(0.0).sqrt(),
+            ];
+            let m = out.command.wrench.moments;
+            tr.t.push(t);
+            tr.state.push(truth.into());
+            tr.estimate.push(est.state.into());
+            tr.estimate_std.push(std);
+            tr.u.push(out.command.wrench.u);
+            tr.moments.push([m.x, m.y, m.z]);
+            tr.mode.push(out.command.mode.number());
+            tr.omega.push(out.rotor_speeds_rad_s);
+            tr.marker_visible.push(est.marker_visible);
+            tr.phase.push(out.mission.phase as u8);
+        }
+        t_end = world.t();
+        if disarmed_at.is_some_and(|d| t_end >= d + 1.0) {
+            break;
+        }
+    }
+
+    let truth = world.truth();
+    let touchdown = truth.contact.last_touchdown;
+    let final_phase = stack.mission().phase();
+    let reached = matches!(final_phase, Phase::Touchdown | Phase::Disarmed);
+    let landed = reached && truth.contact.on_ground && touchdown.is_some_and(|td| td.speed < 1.0);
+    let hover_std_m = (hover_n > 1).then(|| {
+        let mut s = [0.0; 3];
+        for i in 0..3 {
+            let n = hover_n as f64;
+            let mean = hover_sum[i] / n;
+            s[i] = (hover_sq[i] / n - mean * mean).max(0.0).sqrt();
+        }
+        s
+    });
+    let stats = stack.stats();
+    tr.metrics = Some(VisionMetrics {
+        duration_s: t_end,
+        start_ne_m: start,
+        touchdown,
+        touchdown_error_m: touchdown.map(|td| td.position_ned[0].hypot(td.position_ned[1])),
+        landed,
+        landed_in_place: stack.mission().landed_in_place(),
+        hover_std_m,
+        hover_samples: hover_n,
+        final_phase,
+        transitions,
+        max_position_error_sigma: max_sigma,
+        fraction_beyond_3_sigma: if checked > 0 {
+            beyond as f64 / checked as f64
+        } else {
+            0.0
+        },
+        frames: stats.frames,
+        detections: stats.detections,
+    });
+    Ok(tr)
+}

@@ -1,0 +1,302 @@
+//! The onboard flight software: detector → estimator → mission → two-mode controller →
+//! allocation. It sees sensor data only; nothing here reads the truth.
+//!
+//! [`FlightStack::tick`] runs the stages in the executor's fixed order; the daemon may call the
+//! stage methods one by one to publish each output.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use opencv::core::Mat;
+use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
+use quadd_controller::profile;
+use quadd_controller::trim::SetpointTrim;
+use quadd_controller::{Command, Controller, Mode};
+use quadd_dynamics::Params;
+use quadd_dynamics::sensors::{BaroSample, ImuSample};
+use quadd_vision::detect::MarkerDetector;
+use quadd_vision::estimator::{Estimate, Estimator};
+
+use crate::SimError;
+use crate::profile::SimConfig;
+use crate::world::SensorFrame;
+
+/// One processed camera frame, as logged on `/vision/marker`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarkerReport {
+    /// Capture time of the frame [s].
+    pub t_capture: f64,
+    /// ArUco id used (−1 when none was found).
+    pub id: i32,
+    /// A pad marker was found and accepted.
+    pub visible: bool,
+    /// Marker centre relative to the vehicle, NED [m] (zero when not visible).
+    pub relative_ned_m: Vector3<f64>,
+    /// RMS corner reprojection error [px] (NaN when not visible).
+    pub reprojection_error_px: f64,
+}
+
+/// Counters of the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StackStats {
+    /// Frames processed.
+    pub frames: u64,
+    /// Frames with an accepted marker.
+    pub detections: u64,
+    /// Detector failures (counted, not fatal).
+    pub vision_errors: u64,
+    /// Rejected sensor samples or marker updates (counted, not fatal).
+    pub estimator_errors: u64,
+}
+
+/// The output of one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StackOutput {
+    /// The state estimate the controller used.
+    pub estimate: Estimate,
+    /// The frame processed in this tick, if any.
+    pub marker: Option<MarkerReport>,
+    /// The mission's phase and setpoint.
+    pub mission: MissionOutput,
+    /// The controller's command (law wrench and allocation).
+    pub command: Command,
+    /// Rotor speed commands actually sent [rad/s] (idle while disarmed or on the ground).
+    pub rotor_speeds_rad_s: [f64; 4],
+}
+
+/// Sums of the IMU samples taken while the vehicle stands on the ground before take-off.
+#[derive(Debug, Clone, Copy, Default)]
+struct GroundAlignment {
+    n: u32,
+    gyro: Vector3<f64>,
+    accel: Vector3<f64>,
+    mag: Vector3<f64>,
+}
+
+/// The onboard software.
+pub struct FlightStack {
+    detector: MarkerDetector,
+    estimator: Estimator,
+    controller: Controller,
+    mission: Mission,
+    trim: SetpointTrim,
+    alignment: GroundAlignment,
+    last_control_t: Option<f64>,
+    idle_rad_s: f64,
+    small_marker_id: Option<i32>,
+    stats: StackStats,
+}
+
+impl FlightStack {
+    /// Builds the stack: the flight-profile controller is designed (and its sampled closed loop
+    /// verified) for the nominal Table-1 vehicle with the design's motor lag — the controller
+    /// does not know the truth's drag or ground effect.
+    pub fn new(cfg: &SimConfig) -> Result<Self, SimError> {
+        cfg.validate()?;
+        let nominal = profile::flight_params(&Params::default(), &cfg.flight);
+        let (config, _analysis) = profile::flight_config(&nominal, &cfg.flight)?;
+        let small_marker_id = cfg
+            .pad
+            .markers
+            .iter()
+            .min_by(|a, b| a.size_m.total_cmp(&b.size_m))
+            .filter(|_| cfg.pad.markers.len() > 1)
+            .map(|m| m.id);
+        Ok(Self {
+            detector: MarkerDetector::new(&cfg.camera, &cfg.pad, cfg.detector)?,
+            estimator: Estimator::new(cfg.estimator)?,
+            controller: Controller::new(&config, &nominal)?,
+            mission: Mission::new(cfg.mission)?,
+            trim: SetpointTrim::new(cfg.trim_ki_per_s, cfg.trim_limit_m)?,
+            alignment: GroundAlignment::default(),
+            last_control_t: None,
+            idle_rad_s: nominal.rotor_speed_min_rad_s,
+            small_marker_id,
+            stats: StackStats::default(),
+        })
+    }
+
+    /// Starts the mission at time `t`.
+    pub fn arm(&mut self, t: f64) {
+        self.mission.arm(t);
+    }
+
+    /// The mission state machine.
+    pub fn mission(&self) -> &Mission {
+        &self.mission
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> StackStats {
+        self.stats
+    }
+
+    /// Stage 1: sensors into the estimator. Bad samples are rejected and counted. While the
+    /// mission waits on the ground the samples are also averaged for the ground alignment.
+    pub fn sense(&mut self, imu: &ImuSample, baro: Option<&BaroSample>) {
+        if self.estimator.update_imu(imu).is_err() {
+            self.stats.estimator_errors += 1;
+        } else if matches!(self.mission.phase(), Phase::Idle | Phase::Arming) {
+            let a = &mut self.alignment;
+            a.n += 1;
+            a.gyro += imu.gyro;
+            a.accel += imu.accel;
+            a.mag += imu.mag;
+        }
+        if let Some(b) = baro
+            && self.estimator.update_baro(b).is_err()
+        {
+            self.stats.estimator_errors += 1;
+        }
+    }
+
+    /// Stage 2: one camera frame captured at `t_capture` through the detector, and its marker
+    /// fix into the estimator (latency-compensated there).
+    pub fn vision(&mut self, image: &Mat, t_capture: f64, prefer_small: bool) -> MarkerReport {
+        self.stats.frames += 1;
+        let r_nb: Option<Matrix3<f64>> = self.estimator.attitude_at(t_capture);
+        let predicted = self.estimator.estimate(t_capture).state;
+        let mut report = MarkerReport {
+            t_capture,
+            id: -1,
+            visible: false,
+            relative_ned_m: Vector3::zeros(),
+            reprojection_error_px: f64::NAN,
+        };
+        let Ok(det) = self.detector.detect(image, r_nb.as_ref(), Some(&predicted)) else {
+            self.stats.vision_errors += 1;
+            return report;
+        };
+        let small = self
+            .small_marker_id
+            .filter(|_| prefer_small)
+            .and_then(|id| det.markers.iter().find(|m| m.id == id));
+        let Some(pose) = small.or_else(|| det.best_marker()) else {
+            return report;
+        };
+        let Some(obs) = self.detector.observation(pose, t_capture) else {
+            return report;
+        };
+        if self.estimator.update_marker(&obs).is_err() {
+            self.stats.estimator_errors += 1;
+            return report;
+        }
+        self.stats.detections += 1;
+        let r = r_nb.unwrap_or_else(Matrix3::identity);
+        report.id = pose.id;
+        report.visible = true;
+        report.relative_ned_m = pose.position_ned_m(&r);
+        report.reprojection_error_px = pose.reprojection_error_px;
+        report
+    }
+
+    /// Stage 3: the estimate at `t`.
+    pub fn estimate(&self, t: f64) -> Estimate {
+        self.estimator.estimate(t)
+    }
+
+    /// Stages 4–5: mission, supervisor, law and allocation on the estimate.
+    pub fn control(
+        &mut self,
+        t: f64,
+        estimate: &Estimate,
+    ) -> Result<(MissionOutput, Command, [f64; 4]), SimError> {
+        let mission = self.mission.update(&MissionInput {
+            t,
+            estimate: estimate.state,
+            marker_visible: estimate.marker_visible,
+            time_since_fix_s: estimate.time_since_fix_s,
+            in_mode2: self.controller.mode() == Mode::LinearPosition,
+        })?;
+        if mission
+            .transition
+            .is_some_and(|tr| tr.from == Phase::Arming && tr.to == Phase::TakeOff)
+        {
+            self.align_on_ground(t);
+        }
+        if !mission.mode2_allowed {
+            self.controller
+                .supervisor_mut()
+                .force_mode(Mode::AttitudeAltitude);
+        }
+        // Integral trim while mode 2 flies over a visible marker (see quadd_controller::trim).
+        let dt = self.last_control_t.map_or(0.0, |l| t - l);
+        self.last_control_t = Some(t);
+        let sp = mission.setpoint.position_ned_m;
+        let err = Vector2::new(
+            estimate.state[quadd_dynamics::state::X] - sp.x,
+            estimate.state[quadd_dynamics::state::Y] - sp.y,
+        );
+        let trim_active = estimate.marker_visible
+            && self.controller.mode() == Mode::LinearPosition
+            && matches!(mission.phase, Phase::Slide | Phase::Hover | Phase::Descend);
+        let off = self.trim.update(dt, trim_active, &err);
+        let mut setpoint = mission.setpoint;
+        setpoint.position_ned_m.x += off.x;
+        setpoint.position_ned_m.y += off.y;
+        let command = self.controller.step(t, &estimate.state, &setpoint)?;
+        let flying = mission.armed && mission.phase.airborne();
+        let rotors = if flying {
+            command.allocation.omega_rad_s
+        } else {
+            [self.idle_rad_s; 4]
+        };
+        Ok((mission, command, rotors))
+    }
+
+    /// Ground alignment at take-off, as autopilots do before arming: the vehicle stood still,
+    /// so the mean gyro reading is the gyro bias and the mean specific force and field give
+    /// roll, pitch and heading — with the noise of one sample divided by √n. Without it the
+    /// turn-on gyro bias (≈ 0.3 °/s) leaks into the attitude during the climb, where the
+    /// accelerometer cannot see the tilt (it reads the thrust direction).
+    fn align_on_ground(&mut self, t: f64) {
+        let a = self.alignment;
+        if a.n < 10 {
+            return;
+        }
+        let n = f64::from(a.n);
+        let mean = ImuSample {
+            t,
+            gyro: Vector3::zeros(),
+            accel: a.accel / n,
+            mag: a.mag / n,
+        };
+        let m = self.estimator.mahony_mut();
+        m.set_bias(a.gyro / n);
+        m.initialize(&mean);
+    }
+
+    /// One tick: all stages in the executor's order.
+    pub fn tick(
+        &mut self,
+        sensors: &SensorFrame,
+        image: Option<&Mat>,
+    ) -> Result<StackOutput, SimError> {
+        self.sense(&sensors.imu, sensors.baro.as_ref());
+        let prefer_small = self.prefers_small_marker(sensors.t);
+        let marker = match (sensors.frame_capture_t, image) {
+            (Some(tc), Some(img)) => Some(self.vision(img, tc, prefer_small)),
+            _ => None,
+        };
+        let estimate = self.estimate(sensors.t);
+        let (mission, command, rotor_speeds_rad_s) = self.control(sensors.t, &estimate)?;
+        Ok(StackOutput {
+            estimate,
+            marker,
+            mission,
+            command,
+            rotor_speeds_rad_s,
+        })
+    }
+
+    /// Near the ground the pad's small marker is the one to track (the large one leaves the
+    /// view).
+    fn prefers_small_marker(&self, t: f64) -> bool {
+        let c = self.mission.config();
+        let e = self.estimator.estimate(t);
+        -e.state[quadd_dynamics::state::Z] - c.landed_height_m < c.small_marker_height_m
+    }
+}

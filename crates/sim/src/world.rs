@@ -1,0 +1,260 @@
+//! The truth side of the simulation: plant, IMU, barometer and the synthetic camera.
+//!
+//! One [`VisionWorld::sense`] per control tick samples the sensors at the current time; one
+//! [`VisionWorld::actuate`] holds the rotor command for the tick's physics steps (zero-order
+//! hold). Camera frames are rendered at their capture time into a small pre-allocated ring and
+//! handed out `latency_s` later, as a real camera pipeline delivers them. While
+//! [`VisionWorld::set_occluded`] is on, frames show bare ground (the marker is covered).
+
+use nalgebra::Vector3;
+use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
+use quadd_dynamics::environment::{Environment, Gust, Wind};
+use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo};
+use quadd_dynamics::sensors::{BaroSample, Barometer, Imu, ImuSample, Rng};
+use quadd_vision::render::SyntheticCamera;
+
+use crate::SimError;
+use crate::profile::SimConfig;
+
+/// Frames in flight between capture and delivery (latency / frame period, rounded up, + 1).
+const FRAME_RING: usize = 8;
+
+/// What the sensors report at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFrame {
+    /// Time of the tick [s].
+    pub t: f64,
+    /// The IMU sample of this tick.
+    pub imu: ImuSample,
+    /// A barometer sample, when one is due.
+    pub baro: Option<BaroSample>,
+    /// Capture time [s] of the camera frame delivered this tick (see
+    /// [`VisionWorld::frame_image`]), if any.
+    pub frame_capture_t: Option<f64>,
+}
+
+/// The simulated world (truth).
+pub struct VisionWorld {
+    plant: Plant,
+    state: PlantState,
+    imu: Imu,
+    baro: Barometer,
+    camera: SyntheticCamera,
+    ring: Vec<(f64, Mat)>,
+    ring_head: usize,
+    ring_len: usize,
+    delivered: Mat,
+    frame_period_s: f64,
+    latency_s: f64,
+    frame_index: u64,
+    baro_period_s: f64,
+    baro_index: u64,
+    tick_s: f64,
+    physics_step_s: f64,
+    substeps: u32,
+    tick: u64,
+    specific_force_ned: Vector3<f64>,
+    occluded: bool,
+    ground_dn: f64,
+    render_failures: u64,
+    last_step: StepInfo,
+}
+
+impl VisionWorld {
+    /// A world whose vehicle rests on its gear at horizontal offset `start_ne_m` [m] from the
+    /// pad, with all noise drawn from `seed`; gusts (if configured) cover `duration_s`.
+    pub fn new(
+        cfg: &SimConfig,
+        start_ne_m: [f64; 2],
+        duration_s: f64,
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        cfg.validate()?;
+        let mut wind = Wind::default();
+        if cfg.gusts {
+            let mut rng = Rng::stream(seed, 0x6057);
+            let mut t = rng.uniform_range(0.5, 1.5) * cfg.gust_interval_s;
+            while t < duration_s {
+                let heading = rng.uniform_range(0.0, std::f64::consts::TAU);
+                let peak = rng.uniform_range(0.5, 1.0) * cfg.gust_peak_m_s;
+                wind.gusts.push(Gust {
+                    start_s: t,
+                    duration_s: cfg.gust_duration_s,
+                    peak_ned_m_s: [peak * heading.cos(), peak * heading.sin(), 0.0],
+                });
+                t += rng.uniform_range(0.5, 1.5) * cfg.gust_interval_s;
+            }
+        }
+        let environment = Environment {
+            // The pad is the plane z = 0; the centre of mass rests gear_height above it.
+            ground_z_m: Some(-cfg.gear_height_m),
+            wind,
+            ..Environment::default()
+        };
+        let plant = Plant::new(cfg.params, environment);
+        let state = PlantState::on_ground(
+            &cfg.params,
+            -cfg.gear_height_m,
+            start_ne_m[0],
+            start_ne_m[1],
+        );
+        let camera = SyntheticCamera::new(&cfg.camera, &cfg.pad, cfg.render, seed)?;
+        let (w, h) = (cfg.camera.intrinsics.width, cfg.camera.intrinsics.height);
+        let blank = || Mat::new_rows_cols_with_default(h, w, CV_8UC1, Scalar::all(0.0));
+        let mut ring = Vec::with_capacity(FRAME_RING);
+        for _ in 0..FRAME_RING {
+            ring.push((
+                f64::NEG_INFINITY,
+                blank().map_err(quadd_vision::VisionError::from)?,
+            ));
+        }
+        Ok(Self {
+            plant,
+            state,
+            imu: Imu::new(cfg.imu, seed),
+            baro: Barometer::new(cfg.baro, seed),
+            camera,
+            ring,
+            ring_head: 0,
+            ring_len: 0,
+            delivered: blank().map_err(quadd_vision::VisionError::from)?,
+            frame_period_s: 1.0 / cfg.camera.frame_rate_hz,
+            latency_s: cfg.camera.latency_s,
+            frame_index: 0,
+            baro_period_s: 1.0 / cfg.baro_rate_hz,
+            baro_index: 0,
+            tick_s: cfg.tick_s(),
+            physics_step_s: cfg.physics_step_s,
+            substeps: cfg.substeps(),
+            tick: 0,
+            specific_force_ned: Vector3::new(0.0, 0.0, -cfg.params.g),
+            occluded: false,
+            ground_dn: cfg.render.ground_dn,
+            render_failures: 0,
+            last_step: StepInfo::default(),
+        })
+    }
+
+    /// Simulated time [s].
+    pub fn t(&self) -> f64 {
+        self.state.t
+    }
+
+    /// The true plant state.
+    pub fn truth(&self) -> &PlantState {
+        &self.state
+    }
+
+    /// The plant (parameters, environment).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The last physics step's report (saturation, produced wrench). Touchdowns are in
+    /// [`PlantState::contact`] of [`Self::truth`].
+    pub fn last_step(&self) -> &StepInfo {
+        &self.last_step
+    }
+
+    /// Covers or uncovers the marker.
+    pub fn set_occluded(&mut self, occluded: bool) {
+        self.occluded = occluded;
+    }
+
+    /// Frames that could not be rendered (camera at or below the ground).
+    pub fn render_failures(&self) -> u64 {
+        self.render_failures
+    }
+
+    /// The image delivered by the last [`Self::sense`] that reported a frame.
+    pub fn frame_image(&self) -> &Mat {
+        &self.delivered
+    }
+
+    /// Samples the sensors at the current time: IMU always, barometer and camera when due.
+    pub fn sense(&mut self) -> Result<SensorFrame, SimError> {
+        let t = self.state.t;
+        let imu = self
+            .imu
+            .sample(t, &self.state.x, &self.specific_force_ned, self.tick_s);
+        let eps = 1e-9;
+        let baro = if t + eps >= self.baro_index as f64 * self.baro_period_s {
+            self.baro_index += 1;
+            Some(self.baro.sample(t, &self.state.x))
+        } else {
+            None
+        };
+        // Capture.
+        if t + eps >= self.frame_index as f64 * self.frame_period_s {
+            self.frame_index += 1;
+            self.capture(t)?;
+        }
+        // Deliver the oldest frame whose latency has elapsed (newer ones wait for later ticks).
+        let mut frame_capture_t = None;
+        if self.ring_len > 0 {
+            let (tc, _) = &self.ring[self.ring_head];
+            if t + eps >= tc + self.latency_s {
+                let tc = *tc;
+                let (_, img) = &self.ring[self.ring_head];
+                img.copy_to(&mut self.delivered)
+                    .map_err(quadd_vision::VisionError::from)?;
+                self.ring_head = (self.ring_head + 1) % FRAME_RING;
+                self.ring_len -= 1;
+                frame_capture_t = Some(tc);
+            }
+        }
+        Ok(SensorFrame {
+            t,
+            imu,
+            baro,
+            frame_capture_t,
+        })
+    }
+
+    fn capture(&mut self, t: f64) -> Result<(), SimError> {
+        if self.ring_len == FRAME_RING {
+            // The consumer fell behind: drop the oldest frame.
+            self.ring_head = (self.ring_head + 1) % FRAME_RING;
+            self.ring_len -= 1;
+        }
+        let slot = (self.ring_head + self.ring_len) % FRAME_RING;
+        let x = self.state.x;
+        let ok = if self.occluded {
+            false
+        } else if let Ok(img) = self.camera.render(&x) {
+            img.copy_to(&mut self.ring[slot].1)
+                .map_err(quadd_vision::VisionError::from)?;
+            true
+        } else {
+            // The camera is at or below the pad plane (on the ground): nothing to see.
+            self.render_failures += 1;
+            false
+        };
+        if !ok {
+            self.ring[slot]
+                .1
+                .set_to_def(&Scalar::all(self.ground_dn))
+                .map_err(quadd_vision::VisionError::from)?;
+        }
+        self.ring[slot].0 = t;
+        self.ring_len += 1;
+        Ok(())
+    }
+
+    /// Holds `actuation` for one control tick of physics steps.
+    pub fn actuate(&mut self, actuation: &Actuation) -> Result<(), SimError> {
+        self.tick += 1;
+        let t_end = self.tick as f64 * self.tick_s;
+        for k in 0..self.substeps {
+            // Land exactly on the tick time (no drift from summing steps).
+            let dt = if k + 1 == self.substeps {
+                t_end - self.state.t
+            } else {
+                self.physics_step_s
+            };
+            self.last_step = self.plant.step(&mut self.state, actuation, dt)?;
+        }
+        self.specific_force_ned = self.last_step.specific_force_ned;
+        Ok(())
+    }
+}

@@ -15,6 +15,7 @@
 
 mod config;
 mod determinism;
+mod hardware;
 mod replay;
 mod run;
 mod signals;

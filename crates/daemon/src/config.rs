@@ -236,6 +236,10 @@ impl Default for LinkSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MissionSection {
+    /// `--hardware`: hover height above the start point [m] (paper §6.3: 1.5 m).
+    pub hover_height_m: f64,
+    /// `--hardware`: descent rate when stopping (SIGINT/SIGTERM) [m/s].
+    pub descent_rate_m_s: f64,
     /// Example 1 initial attitude ξ(0) = [φ, θ, ψ] [rad] (pinned: [π/6, −π/6, 0]).
     pub example1_attitude_rad: [f64; 3],
     /// Example 1 initial and desired z(0) = z_d, NED [m] (pinned: −10).
@@ -251,6 +255,8 @@ pub struct MissionSection {
 impl Default for MissionSection {
     fn default() -> Self {
         Self {
+            hover_height_m: 1.5,
+            descent_rate_m_s: 0.5,
             example1_attitude_rad: [FRAC_PI_6, -FRAC_PI_6, 0.0],
             example1_z_m: -10.0,
             example2_torque_nm: [2.0, 2.0, 0.0],
@@ -266,6 +272,9 @@ impl Default for MissionSection {
 pub struct FailsafeSection {
     /// Abort the run (exit 1) when |φ| or |θ| exceeds this [rad].
     pub max_tilt_rad: f64,
+    /// `--hardware`: the link counts as lost after this long without telemetry [s]; the daemon
+    /// then stops commanding, reports and exits 1.
+    pub link_lost_after_s: f64,
     /// Report (event `failsafe_deadline_misses`) after this many consecutive deadline misses.
     pub max_consecutive_deadline_misses: u32,
     /// Abort the run (exit 1) when that happens, instead of only reporting.
@@ -276,6 +285,7 @@ impl Default for FailsafeSection {
     fn default() -> Self {
         Self {
             max_tilt_rad: 1.2,
+            link_lost_after_s: 0.5,
             max_consecutive_deadline_misses: 20,
             abort_on_deadline_misses: false,
         }
@@ -521,6 +531,16 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     ("link", "baud", "baud rate [bit/s] (--baud sets it)"),
     (
         "mission",
+        "hover_height_m",
+        "--hardware: hover height above the start point [m]",
+    ),
+    (
+        "mission",
+        "descent_rate_m_s",
+        "--hardware: descent rate when stopped by a signal [m/s]",
+    ),
+    (
+        "mission",
         "example1_attitude_rad",
         "Example 1 initial attitude [phi, theta, psi] [rad]",
     ),
@@ -548,6 +568,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "failsafe",
         "max_tilt_rad",
         "abort the run (exit 1) when |phi| or |theta| exceeds this [rad]",
+    ),
+    (
+        "failsafe",
+        "link_lost_after_s",
+        "--hardware: no telemetry this long = link lost [s]",
     ),
     (
         "failsafe",
@@ -792,6 +817,21 @@ impl Config {
         }
 
         let m = &self.mission;
+        if !(m.hover_height_m.is_finite() && m.hover_height_m > 0.0 && m.hover_height_m <= 20.0) {
+            return Err(invalid(
+                "mission.hover_height_m",
+                format!("{}: must be in (0, 20]", m.hover_height_m),
+            ));
+        }
+        if !(m.descent_rate_m_s.is_finite()
+            && m.descent_rate_m_s > 0.0
+            && m.descent_rate_m_s <= 3.0)
+        {
+            return Err(invalid(
+                "mission.descent_rate_m_s",
+                format!("{}: must be in (0, 3]", m.descent_rate_m_s),
+            ));
+        }
         finite_all("mission.example1_attitude_rad", &m.example1_attitude_rad)?;
         if m.example1_attitude_rad[1].abs() >= 1.5 {
             return Err(invalid(
@@ -819,6 +859,12 @@ impl Config {
             return Err(invalid(
                 "failsafe.max_tilt_rad",
                 format!("{}: must be in (0, 1.5)", f.max_tilt_rad),
+            ));
+        }
+        if !(f.link_lost_after_s.is_finite() && f.link_lost_after_s > 0.0) {
+            return Err(invalid(
+                "failsafe.link_lost_after_s",
+                format!("{}: must be finite and > 0", f.link_lost_after_s),
             ));
         }
         if f.max_consecutive_deadline_misses == 0 {

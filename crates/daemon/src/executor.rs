@@ -111,6 +111,47 @@ pub struct LoopStats {
     consecutive: u32,
 }
 
+impl LoopStats {
+    /// Books one tick that started at `start_ns` (released at `release_ns`, the previous tick
+    /// started at `prev_start_ns`) and finished its stages at `end_ns`, for nominal period
+    /// `period_us`. Returns (period [µs], compute [µs], deadline missed). A tick misses its
+    /// deadline when its start latency plus compute exceeds the period. No allocation.
+    pub fn book(
+        &mut self,
+        realtime: bool,
+        (release_ns, prev_start_ns, start_ns, end_ns): (u64, Option<u64>, u64, u64),
+        period_us: f64,
+    ) -> (f64, f64, bool) {
+        let compute_us = end_ns.saturating_sub(start_ns) as f64 * 1e-3;
+        let (period, late_us) = if realtime {
+            let p = prev_start_ns.map_or(period_us, |p| start_ns.saturating_sub(p) as f64 * 1e-3);
+            (p, start_ns.saturating_sub(release_ns) as f64 * 1e-3)
+        } else {
+            (period_us, 0.0)
+        };
+        let miss = late_us + compute_us > period_us;
+        self.ticks += 1;
+        self.period.add(period);
+        self.compute.add(compute_us);
+        if realtime {
+            self.latency.add(late_us);
+        }
+        if miss {
+            self.deadline_misses += 1;
+            self.consecutive += 1;
+            self.max_consecutive_misses = self.max_consecutive_misses.max(self.consecutive);
+        } else {
+            self.consecutive = 0;
+        }
+        (period, compute_us, miss)
+    }
+
+    /// Current run of consecutive misses.
+    pub fn consecutive_misses(&self) -> u32 {
+        self.consecutive
+    }
+}
+
 /// The outcome of [`Executor::run`].
 #[derive(Debug, Clone)]
 pub struct RunOutcome {
@@ -310,28 +351,13 @@ impl Executor {
                 }
             };
             let end = monotonic_ns();
-            let compute_us = (end - start) as f64 * 1e-3;
-            let (period, late_us) = if clock.is_realtime() {
-                let p = prev_start.map_or(period_us, |p| (start - p) as f64 * 1e-3);
-                let late = start.saturating_sub(clock.release_ns(k)) as f64 * 1e-3;
-                (p, late)
-            } else {
-                (period_us, 0.0)
-            };
+            let (period, compute_us, miss) = stats.book(
+                clock.is_realtime(),
+                (clock.release_ns(k), prev_start, start, end),
+                period_us,
+            );
             prev_start = Some(start);
-            let miss = late_us + compute_us > period_us;
-            stats.ticks += 1;
-            stats.period.add(period);
-            stats.compute.add(compute_us);
-            if clock.is_realtime() {
-                stats.latency.add(late_us);
-            }
-            if miss {
-                stats.deadline_misses += 1;
-                stats.consecutive += 1;
-                stats.max_consecutive_misses = stats.max_consecutive_misses.max(stats.consecutive);
-            } else {
-                stats.consecutive = 0;
+            if !miss {
                 misses_reported = false;
             }
             record.timing.period_us = period;

@@ -14,6 +14,7 @@
 //! * [`ipc`] — iceoryx2 services `quadd/<instance>/<topic>`, stale-node cleanup.
 //! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
 //! * [`replay`] — re-running logged inputs through the controller and checking the commands.
+//! * [`vehicle`] — `quadd emulate --pty` and `quadd --hardware` over the MAVLink link crate.
 //! * [`run`] — what each command line does, and the run summary.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
@@ -37,6 +38,7 @@ pub mod scenario;
 pub mod signals;
 pub mod stats;
 pub mod topics;
+pub mod vehicle;
 pub mod world;
 
 pub use run::{DaemonError, Outcome, run};

@@ -77,11 +77,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
     if let Some(cmd) = &cli.command {
         return match cmd {
             Command::Replay { log, summary } => replay_command(log, summary.as_deref()),
-            Command::Emulate { .. } => Err(DaemonError::Usage(
-                "`quadd emulate` is not available in this build: the daemon does not link the \
-                 link crate's vehicle emulator yet"
-                    .into(),
-            )),
+            Command::Emulate { pty } => crate::vehicle::emulate(*pty),
             Command::Calibrate { .. } => Err(DaemonError::Usage(
                 "`quadd calibrate` is not available in this build: the vision crate's camera \
                  calibration is not finished"
@@ -101,11 +97,13 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
     }
     let config = resolve_config(&cli.run, cli.mode.hardware.as_deref())?;
     if cli.mode.hardware.is_some() {
-        return Err(DaemonError::Usage(
-            "`quadd --hardware` is not available in this build: the daemon does not link the \
-             MAVLink link crate yet (use --sim)"
-                .into(),
-        ));
+        if let Some(camera) = &cli.run.camera {
+            return Err(DaemonError::Usage(format!(
+                "--camera {camera}: camera capture is not available in this build (the vision \
+                 crate has no capture code yet); fly without --camera"
+            )));
+        }
+        return crate::vehicle::hardware(&config, cli.run.summary.as_deref());
     }
     sim(&config, cli.run.summary.as_deref())
 }
@@ -275,14 +273,45 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         None => RecorderStats::default(),
     };
     let outcome = result?;
-    let report = SimReport {
-        scenario: name.as_str(),
+    report_run(
+        name.as_str(),
         duration_s,
         realtime,
-        seed: config.sim.seed,
-        log: &path,
-        outcome: &outcome,
-        recorder: rec_stats,
+        config.sim.seed,
+        &path,
+        &outcome,
+        rec_stats,
+        summary_path,
+    )?;
+    Ok(match outcome.stop {
+        StopReason::Completed | StopReason::Signal(_) => Outcome::Success,
+        StopReason::Failsafe(_) => Outcome::MissionFailed,
+    })
+}
+
+/// Prints the human summary of a run and writes its JSON summary to `summary_path`.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "each argument is one part of the report"
+)]
+pub fn report_run(
+    scenario: &str,
+    duration_s: f64,
+    realtime: bool,
+    seed: u64,
+    log: &Path,
+    outcome: &RunOutcome,
+    recorder: RecorderStats,
+    summary_path: Option<&Path>,
+) -> Result<(), DaemonError> {
+    let report = SimReport {
+        scenario,
+        duration_s,
+        realtime,
+        seed,
+        log,
+        outcome,
+        recorder,
     };
     print!("{}", report.human());
     if let Some(p) = summary_path {
@@ -292,10 +321,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             source,
         })?;
     }
-    Ok(match outcome.stop {
-        StopReason::Completed | StopReason::Signal(_) => Outcome::Success,
-        StopReason::Failsafe(_) => Outcome::MissionFailed,
-    })
+    Ok(())
 }
 
 /// The report of a `--sim` run.
@@ -354,7 +380,12 @@ impl SimReport<'_> {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "quadd --sim: scenario {} ({}, seed {})",
+            "quadd {}: scenario {} ({}, seed {})",
+            if self.scenario == "hardware" {
+                "--hardware"
+            } else {
+                "--sim"
+            },
             self.scenario,
             if self.realtime {
                 "real time"
@@ -374,8 +405,15 @@ impl SimReport<'_> {
         );
         let _ = writeln!(
             s,
-            "  simulated       {:.3} s in {:.3} s wall time ({:.1}x real time)",
-            o.final_t, o.wall_s, factor
+            "  {}       {:.3} s in {:.3} s wall time ({:.1}x real time)",
+            if self.scenario == "hardware" {
+                "flown    "
+            } else {
+                "simulated"
+            },
+            o.final_t,
+            o.wall_s,
+            factor
         );
         let _ = writeln!(
             s,

@@ -213,6 +213,12 @@ pub enum EventKind {
     DeadlineMisses,
     /// A stop was requested by SIGINT/SIGTERM; `value` is the signal number.
     Stop,
+    /// Failsafe (`--hardware`): the link to the vehicle was lost; commanding stops, exit 1.
+    LinkLost,
+    /// `--hardware`: the vehicle accepted (`value` 1) or refused (0) the arm command.
+    Armed,
+    /// `--hardware`: the stop descent reached the ground and the vehicle was disarmed.
+    Landed,
 }
 
 impl EventKind {
@@ -224,6 +230,9 @@ impl EventKind {
             EventKind::EstimatorInvalid => "failsafe_estimator_invalid",
             EventKind::DeadlineMisses => "failsafe_deadline_misses",
             EventKind::Stop => "stop_requested",
+            EventKind::LinkLost => "failsafe_link_lost",
+            EventKind::Armed => "armed",
+            EventKind::Landed => "landed",
         }
     }
 }

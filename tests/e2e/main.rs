@@ -13,6 +13,7 @@
     reason = "test helpers: a panic is the failure report (clippy only exempts #[test] bodies)"
 )]
 
+mod calibrate;
 mod config;
 mod determinism;
 mod hardware;

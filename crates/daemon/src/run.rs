@@ -40,6 +40,9 @@ pub enum DaemonError {
     /// The run failed inside a tick (exit 1).
     #[error("run failed: {0}")]
     Tick(#[from] TickError),
+    /// Camera calibration failed (exit 1; a bad board or folder is a usage error, exit 2).
+    #[error("calibration: {0}")]
+    Vision(quadd_vision::VisionError),
     /// Replay could not read the log (exit 1).
     #[error(transparent)]
     Replay(#[from] ReplayError),
@@ -78,11 +81,12 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
         return match cmd {
             Command::Replay { log, summary } => replay_command(log, summary.as_deref()),
             Command::Emulate { pty } => crate::vehicle::emulate(*pty),
-            Command::Calibrate { .. } => Err(DaemonError::Usage(
-                "`quadd calibrate` is not available in this build: the vision crate's camera \
-                 calibration is not finished"
-                    .into(),
-            )),
+            Command::Calibrate {
+                images,
+                board,
+                square,
+                out,
+            } => calibrate(images, board, *square, out),
         };
     }
     check_combination(cli)?;
@@ -465,6 +469,56 @@ fn stop_name(s: StopReason) -> String {
         StopReason::Signal(sig) => format!("signal {sig}"),
         StopReason::Failsafe(k) => k.name().into(),
     }
+}
+
+/// `quadd calibrate`: intrinsics from the chessboard images in `images` (OpenCV
+/// `calibrateCamera` through the vision crate), written as OpenCV YAML to `out`.
+fn calibrate(
+    images: &Path,
+    board: &str,
+    square_m: f64,
+    out: &Path,
+) -> Result<Outcome, DaemonError> {
+    use quadd_vision::VisionError;
+    use quadd_vision::calibrate::{CalibrationOptions, Chessboard, calibrate_from_dir};
+    let usage = |e: VisionError| match e {
+        VisionError::InvalidConfig(m) => DaemonError::Usage(m),
+        VisionError::Io { path, reason } => {
+            DaemonError::Usage(format!("{}: {reason}", path.display()))
+        }
+        other => DaemonError::Vision(other),
+    };
+    if !(square_m.is_finite() && square_m > 0.0) {
+        return Err(DaemonError::Usage(format!(
+            "--square {square_m}: must be a size in metres > 0"
+        )));
+    }
+    let board = Chessboard::parse(board, square_m).map_err(usage)?;
+    let result =
+        calibrate_from_dir(images, &board, &CalibrationOptions::default()).map_err(usage)?;
+    result
+        .intrinsics
+        .save_yaml(out, Some(result.rms_px))
+        .map_err(DaemonError::Vision)?;
+    let k = &result.intrinsics;
+    println!(
+        "quadd calibrate: {} views used, {} rejected{}\n  fx {:.2} fy {:.2} cx {:.2} cy {:.2} px, \
+         RMS reprojection error {:.3} px\n  written to {}",
+        result.views_used,
+        result.views_rejected.len(),
+        if result.views_rejected.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", result.views_rejected.join(", "))
+        },
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        result.rms_px,
+        out.display()
+    );
+    Ok(Outcome::Success)
 }
 
 fn replay_command(log: &Path, summary: Option<&Path>) -> Result<Outcome, DaemonError> {

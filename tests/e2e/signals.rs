@@ -6,6 +6,10 @@ use std::time::Duration;
 use crate::support::{TempDir, instance, quadd, read_mcap};
 
 fn start(dir: &TempDir, tag: &str) -> std::process::Child {
+    start_as(dir, &instance(tag))
+}
+
+fn start_as(dir: &TempDir, inst: &str) -> std::process::Child {
     quadd()
         .current_dir(&dir.0)
         .args([
@@ -16,7 +20,7 @@ fn start(dir: &TempDir, tag: &str) -> std::process::Child {
             "--log",
             "rt.mcap",
             "--instance",
-            &instance(tag),
+            inst,
         ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -57,7 +61,8 @@ fn sigint_during_realtime_leaves_a_finished_valid_mcap() {
 #[test]
 fn sigkill_leaves_a_readable_prefix() {
     let dir = TempDir::new("sigkill");
-    let mut child = start(&dir, "sigkill");
+    let inst = instance("sigkill");
+    let mut child = start_as(&dir, &inst);
     std::thread::sleep(Duration::from_secs(2));
     child.kill().unwrap();
     child.wait().unwrap();
@@ -94,4 +99,78 @@ fn sigkill_leaves_a_readable_prefix() {
         String::from_utf8_lossy(&out.stdout)
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("truncated"));
+
+    // The killed process left its iceoryx2 node behind: the next quadd with the same instance
+    // removes it and runs (it is not mistaken for a live instance).
+    let out = quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--sim",
+            "--duration",
+            "0.1",
+            "--log",
+            "again.mcap",
+            "--instance",
+            &inst,
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("removed stale iceoryx2 resources"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_second_quadd_with_a_live_instance_name_is_refused_and_another_name_runs_alongside() {
+    let dir = TempDir::new("twice");
+    let inst = instance("twice");
+    let first = start_as(&dir, &inst);
+    std::thread::sleep(Duration::from_millis(500));
+    let same = quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--sim",
+            "--duration",
+            "0.1",
+            "--log",
+            "b.mcap",
+            "--instance",
+            &inst,
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(same.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&same.stderr).contains("already running"));
+    let other = quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--sim",
+            "--duration",
+            "0.1",
+            "--log",
+            "c.mcap",
+            "--instance",
+            &instance("other"),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        other.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&other.stderr)
+    );
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(first.id() as i32, libc::SIGTERM) }, 0);
+    let out = first.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("stopped by signal 15"));
 }

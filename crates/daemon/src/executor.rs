@@ -10,8 +10,11 @@
 //!    controller with its updated supervisor, evaluated continuously until the next tick);
 //!
 //! then the tick's messages are published on iceoryx2 and queued for the recorder, and the
-//! failsafes are checked. The tick does not allocate, does no blocking I/O (the recorder queue
-//! never blocks in real time) and reports every failure as a value.
+//! failsafes are checked. The tick's own code does not allocate (a unit test counts), does no
+//! blocking I/O (the recorder queue never blocks in real time) and reports every failure as a
+//! value. One exception sits inside iceoryx2 0.10: each loaned sample allocates one small `Rc`
+//! (48 B, `ChunkMutSharedState::new`), i.e. 6–7 small allocations per tick from the
+//! publishers; the test pins that count so any further allocation fails it.
 //!
 //! **Paper profile** (Examples 1–3): the estimator stage is state feedback, estimate = truth,
 //! as in the paper; the vision stage publishes `/vision/marker` at the camera rate with
@@ -436,8 +439,113 @@ impl Executor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::recorder::Recorder;
     use crate::scenario::ScenarioName;
     use quadd_controller::scenario::{Scenario, ScenarioOptions, run_scenario};
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+    use std::sync::atomic::{AtomicU64, Ordering};
+
+    /// Counts allocations made by a thread while its `TRACK` flag is set.
+    struct Counting;
+
+    static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+    thread_local! {
+        static TRACK: Cell<bool> = const { Cell::new(false) };
+    }
+
+    // SAFETY: forwards to the system allocator; the counter is a relaxed atomic.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            if TRACK.with(Cell::get) {
+                ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+            }
+            // SAFETY: same contract as the caller's.
+            unsafe { System.alloc(layout) }
+        }
+
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: same contract as the caller's.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            if TRACK.with(Cell::get) {
+                ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+            }
+            // SAFETY: same contract as the caller's.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    #[test]
+    fn the_tick_does_not_allocate_apart_from_iceoryx2s_per_sample_loan() {
+        // GIVEN an executor with its iceoryx2 publishers and recorder, past start-up,
+        let config = Config::default();
+        let scenario = PaperScenario::new(ScenarioName::Example3, &config).unwrap();
+        let instance = format!("unit_alloc_{}", std::process::id());
+        crate::ipc::quiet_logs();
+        let publishers =
+            Publishers::new(crate::ipc::create_node(&instance).unwrap(), &instance).unwrap();
+        let path = std::env::temp_dir().join(format!("quadd-alloc-{}.mcap", std::process::id()));
+        let recorder = Recorder::start(&crate::recorder::RecorderConfig {
+            path: path.clone(),
+            chunk_size_bytes: 64 * 1024,
+            zstd_level: 3,
+            queue_capacity: 4096,
+            drop_when_full: true,
+            metadata: std::collections::BTreeMap::new(),
+        })
+        .unwrap();
+        let mut exec = Executor::new(&scenario, &config, Some(publishers), Some(recorder)).unwrap();
+        let mut stats = LoopStats::default();
+        // Allocations of (stages + timing, iceoryx2 publish, recorder enqueue); samples sent.
+        let mut counts = [0u64; 3];
+        let mut samples = 0u64;
+        let mut tick = |exec: &mut Executor, k: u64, counts: &mut [u64; 3]| {
+            let a0 = ALLOCATIONS.load(Ordering::Relaxed);
+            let start = crate::clock::monotonic_ns();
+            let (mut r, _) = exec.stages(k).unwrap();
+            let (period, compute, miss) = stats.book(
+                false,
+                (start, None, start, crate::clock::monotonic_ns()),
+                5000.0,
+            );
+            r.timing.period_us = period;
+            r.timing.compute_us = compute;
+            r.timing.deadline_miss = u32::from(miss);
+            let a1 = ALLOCATIONS.load(Ordering::Relaxed);
+            exec.publishers.as_mut().unwrap().publish(&r);
+            let a2 = ALLOCATIONS.load(Ordering::Relaxed);
+            exec.recorder.as_ref().unwrap().tick(&r);
+            let a3 = ALLOCATIONS.load(Ordering::Relaxed);
+            counts[0] += a1 - a0;
+            counts[1] += a2 - a1;
+            counts[2] += a3 - a2;
+            6 + u64::from(r.marker.is_some())
+        };
+        for k in 0..10 {
+            tick(&mut exec, k, &mut counts);
+        }
+        counts = [0; 3];
+        // WHEN it ticks through the torque pulse (5-7 s) and the mode switch (8 s),
+        TRACK.with(|t| t.set(true));
+        for k in 980..1700 {
+            samples += tick(&mut exec, k, &mut counts);
+        }
+        TRACK.with(|t| t.set(false));
+        // THEN the stages, the loop bookkeeping and the recorder queue never allocate, and
+        // publishing allocates exactly what iceoryx2 0.10 itself allocates per loaned sample
+        // (one `Rc` of its chunk state, `ChunkMutSharedState::new`) and nothing more.
+        assert_eq!(counts[0], 0, "stages");
+        assert_eq!(counts[2], 0, "recorder");
+        assert_eq!(counts[1], samples, "iceoryx2 publish");
+        exec.take_recorder().unwrap().finish().unwrap();
+        let _ = std::fs::remove_file(path);
+    }
 
     /// The estimate and command of every tick of `name` over `duration_s`.
     fn ticks(name: ScenarioName, duration_s: f64) -> Vec<TickRecord> {

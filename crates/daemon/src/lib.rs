@@ -18,8 +18,9 @@
 //! * [`run`] — what each command line does, and the run summary.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
-//! not allocate, does no blocking I/O and returns failures as values; all I/O (shared memory,
-//! files, the wall clock) lives in this crate, never in `dynamics` or `controller`.
+//! not allocate (except iceoryx2 0.10's own 48-byte `Rc` per loaned sample, see [`executor`]),
+//! does no blocking I/O and returns failures as values; all I/O (shared memory, files, the wall
+//! clock) lives in this crate, never in `dynamics` or `controller`.
 
 #![cfg_attr(
     test,

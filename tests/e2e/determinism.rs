@@ -63,3 +63,39 @@ fn two_runs_with_the_same_seed_give_byte_identical_commands_and_estimates() {
             .all(|(m, n)| m.data == n.data)
     );
 }
+
+#[test]
+fn a_realtime_run_logs_the_same_messages_as_a_lockstep_run() {
+    // The physics and the controller only see simulated time, so pacing changes nothing but
+    // /loop/timing.
+    let dir = TempDir::new("rtdet");
+    for (name, extra) in [("lock.mcap", None), ("rt.mcap", Some("--realtime"))] {
+        let mut args = vec![
+            "--sim",
+            "--scenario",
+            "example1",
+            "--duration",
+            "1",
+            "--log",
+            name,
+        ];
+        args.extend(extra);
+        let inst = instance("rtdet");
+        args.extend(["--instance", inst.as_str()]);
+        expect_code(&run_in(&dir.0, &args), 0);
+    }
+    let (a, b) = (
+        read_mcap(&dir.path("lock.mcap")),
+        read_mcap(&dir.path("rt.mcap")),
+    );
+    for topic in ["/control/command", "/estimate/state", "/imu"] {
+        assert_eq!(a[topic].len(), 201, "{topic}");
+        assert!(
+            a[topic]
+                .iter()
+                .zip(&b[topic])
+                .all(|(m, n)| m.data == n.data),
+            "{topic}"
+        );
+    }
+}

@@ -42,7 +42,8 @@ pub struct ModeArgs {
     /// Run a simulated scenario in lockstep (as fast as possible unless --realtime).
     #[arg(long)]
     pub sim: bool,
-    /// Fly a real vehicle over MAVLink on DEVICE (always real time).
+    /// Fly a vehicle over MAVLink on DEVICE (always real time): arm, hover at
+    /// `mission.hover_height_m`, Ctrl-C descends and disarms; link lost exits 1.
     #[arg(long, value_name = "DEVICE")]
     pub hardware: Option<String>,
     /// Print the full default configuration as TOML (with units) and exit.
@@ -110,7 +111,8 @@ pub struct RunArgs {
     /// Baud rate of --hardware [bit/s].
     #[arg(long, value_name = "N")]
     pub baud: Option<u32>,
-    /// Camera of --hardware: a V4L2 device or a video file.
+    /// Camera of --hardware: a V4L2 device or a video file (refused in this build: the
+    /// vision crate has no capture code yet).
     #[arg(long, value_name = "DEVICE|FILE")]
     pub camera: Option<String>,
 }

@@ -186,8 +186,12 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let config = Config::from_toml_str(&get("config")?, "<log metadata>")
         .map_err(|e| fmt(format!("stored configuration: {e}")))?;
     let scenario_name = get("scenario")?;
-    let name = ScenarioName::parse(&scenario_name)
-        .ok_or_else(|| fmt(format!("unknown scenario `{scenario_name}`")))?;
+    let name = ScenarioName::parse(&scenario_name).ok_or_else(|| {
+        fmt(format!(
+            "scenario `{scenario_name}`: replay checks `quadd --sim` logs of the paper scenarios \
+             (example1..3); logs of `--hardware` runs are not replayable in this build"
+        ))
+    })?;
     let scenario = PaperScenario::new(name, &config).map_err(|e| fmt(e.to_string()))?;
     let mut controller = Controller::new(&scenario.controller, &config.vehicle)
         .map_err(|e| fmt(format!("controller: {e}")))?;

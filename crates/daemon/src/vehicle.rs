@@ -17,7 +17,8 @@
 //! 6. **link out** — a torque setpoint (SET_ACTUATOR_CONTROL_TARGET via the link's
 //!    normalization), queued without blocking.
 //!
-//! The vehicle is armed at start. SIGINT/SIGTERM starts a descent at `mission.descent_rate_m_s`
+//! A loop that falls a whole period behind skips the missed releases (no burst of catch-up
+//! commands) and reports how many. The vehicle is armed at start. SIGINT/SIGTERM starts a descent at `mission.descent_rate_m_s`
 //! and disarms on the ground (or after 20 s). **Failsafe:** when the link is lost (no
 //! telemetry for `failsafe.link_lost_after_s`) the daemon stops commanding — the vehicle's own
 //! command timeout takes over — logs `failsafe_link_lost` and exits 1.
@@ -233,8 +234,17 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
         }
     };
     let mut k: u64 = 0;
+    let mut skipped: u64 = 0;
     let stop = loop {
-        let start = clock.wait_for_tick(k);
+        let mut start = clock.wait_for_tick(k);
+        // A vehicle must not get a burst of catch-up commands: when the loop fell a whole
+        // period behind (the machine stalled), skip the missed releases and count them.
+        let behind = start.saturating_sub(clock.release_ns(k)) / period_ns;
+        if behind > 0 {
+            k += behind;
+            skipped += behind;
+            start = clock.wait_for_tick(k);
+        }
         let t = k as f64 * period_s;
         // 1. Telemetry in.
         while let Some(m) = link.try_recv() {
@@ -405,6 +415,9 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
         wall_s: (monotonic_ns() - wall0) as f64 * 1e-9,
         ipc_send_errors: publishers.send_errors,
     };
+    if skipped > 0 {
+        eprintln!("quadd: warning: {skipped} tick releases skipped because the loop stalled");
+    }
     // Give the disarm a moment to leave, then close the link.
     std::thread::sleep(Duration::from_millis(100));
     drop(link);

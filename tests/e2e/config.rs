@@ -71,6 +71,8 @@ fn print_config_round_trips_and_flags_override_the_file() {
             "--sim",
             "--config",
             "c.toml",
+            "--scenario",
+            "example2",
             "--duration",
             "0.5",
             "--seed",
@@ -86,7 +88,7 @@ fn print_config_round_trips_and_flags_override_the_file() {
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["duration_s"].as_f64(), Some(0.5));
     assert_eq!(s["seed"].as_u64(), Some(9));
-    assert_eq!(s["scenario"], "example3");
+    assert_eq!(s["scenario"], "example2");
 }
 
 #[test]

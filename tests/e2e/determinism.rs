@@ -99,3 +99,51 @@ fn a_realtime_run_logs_the_same_messages_as_a_lockstep_run() {
         );
     }
 }
+
+#[test]
+fn the_noisy_landing_is_deterministic_per_seed_and_differs_between_seeds() {
+    let dir = TempDir::new("landdet");
+    let run = |name: &str, seed: &str| {
+        let out = run_in(
+            &dir.0,
+            &[
+                "--sim",
+                "--scenario",
+                "landing",
+                "--duration",
+                "6",
+                "--seed",
+                seed,
+                "--log",
+                name,
+                "--instance",
+                &instance("landdet"),
+            ],
+        );
+        // Six seconds do not land: exit 1 (mission not met) with a complete log.
+        expect_code(&out, 1);
+        read_mcap(&dir.path(name))
+    };
+    let (a, b, c) = (run("a.mcap", "4"), run("b.mcap", "4"), run("c.mcap", "5"));
+    for topic in [
+        "/control/command",
+        "/estimate/state",
+        "/vision/marker",
+        "/imu",
+    ] {
+        assert_eq!(a[topic].len(), b[topic].len(), "{topic}");
+        assert!(
+            a[topic]
+                .iter()
+                .zip(&b[topic])
+                .all(|(m, n)| m.data == n.data),
+            "{topic}"
+        );
+    }
+    let same = a["/control/command"]
+        .iter()
+        .zip(&c["/control/command"])
+        .filter(|(m, n)| m.data == n.data)
+        .count();
+    assert!(same < a["/control/command"].len() / 2, "{same}");
+}

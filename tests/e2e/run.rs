@@ -124,20 +124,96 @@ fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() 
 }
 
 #[test]
-fn vision_scenarios_are_refused_with_exit_2_until_they_exist() {
+fn the_default_scenario_is_a_seeded_vision_landing_that_lands_on_the_marker() {
+    // GIVEN `quadd --sim` with no scenario (DESIGN.md: the vision-based landing), seed 3
     let dir = TempDir::new("landing");
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--seed",
+            "3",
+            "--summary",
+            "s.json",
+            "--instance",
+            &instance("landing"),
+        ],
+    );
+    // THEN it lands: exit 0, summary with the pinned landing keys, within issue 8's bounds
+    // (touchdown error <= 5 cm, speed <= 0.3 m/s), and says so to a newcomer.
+    expect_code(&out, 0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("LANDED"), "{stdout}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["scenario"], "landing");
+    assert_eq!(s["landed"], true);
+    let (x, y, v) = (
+        s["touchdown"]["x"].as_f64().unwrap(),
+        s["touchdown"]["y"].as_f64().unwrap(),
+        s["touchdown"]["speed"].as_f64().unwrap(),
+    );
+    assert!(x.hypot(y) <= 0.05 && v <= 0.3, "{}", s["touchdown"]);
+    // The log is the default one, with the camera topic holding real detections and the
+    // estimate differing from the truth (the loop never sees truth).
+    let log = read_mcap(&dir.path("quadd-landing.mcap"));
+    let marker = json_of(&log, "/vision/marker");
+    assert!(marker.iter().filter(|m| m["visible"] == true).count() > 100);
+    let est = json_of(&log, "/estimate/state");
+    let truth = json_of(&log, "/truth/state");
+    assert_eq!(est.len(), truth.len());
+    assert!(est.iter().zip(&truth).any(|(e, t)| e["x"] != t["x"]));
+    assert!(
+        json_of(&log, "/events")
+            .iter()
+            .any(|e| e["kind"] == "mission_phase")
+    );
+}
+
+#[test]
+fn hover_holds_above_the_marker_at_least_as_well_as_the_papers_hardware() {
+    let dir = TempDir::new("hover");
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "hover",
+            "--duration",
+            "20",
+            "--summary",
+            "s.json",
+            "--instance",
+            &instance("hover"),
+        ],
+    );
+    expect_code(&out, 0);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    let h = &s["hover_std_m"];
+    // Paper, hardware: 1.81 / 1.48 / 8.47 cm.
+    for (k, bound) in [("x", 0.0181), ("y", 0.0148), ("z", 0.0847)] {
+        assert!(h[k].as_f64().unwrap() <= bound, "{k}: {h}");
+    }
+}
+
+#[test]
+fn a_landing_cut_short_fails_its_mission_with_exit_1() {
+    let dir = TempDir::new("short");
     let out = run_in(
         &dir.0,
         &[
             "--sim",
             "--scenario",
             "landing",
+            "--duration",
+            "2",
             "--instance",
-            &instance("landing"),
+            &instance("short"),
         ],
     );
-    expect_code(&out, 2);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not available in this build"));
+    expect_code(&out, 1);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("NOT LANDED"));
 }
 
 #[test]

@@ -106,6 +106,8 @@ fn sigkill_leaves_a_readable_prefix() {
         .current_dir(&dir.0)
         .args([
             "--sim",
+            "--scenario",
+            "example1",
             "--duration",
             "0.1",
             "--log",
@@ -121,11 +123,27 @@ fn sigkill_leaves_a_readable_prefix() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("removed stale iceoryx2 resources"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // Whichever quadd started first after the kill (this one, or one of a parallel test:
+    // the cleanup covers every dead quadd node) removed the dead node's resources.
+    let mut dead = 0;
+    iceoryx2::prelude::Node::<iceoryx2::prelude::ipc::Service>::list(
+        iceoryx2::prelude::Config::global_config(),
+        |state| {
+            if let iceoryx2::prelude::NodeState::Dead(view) = state {
+                use iceoryx2::node::NodeView;
+                if view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == format!("quadd/{inst}"))
+                {
+                    dead += 1;
+                }
+            }
+            iceoryx2::prelude::CallbackProgression::Continue
+        },
+    )
+    .unwrap();
+    assert_eq!(dead, 0, "the killed node's resources are still there");
 }
 
 #[test]
@@ -138,6 +156,8 @@ fn a_second_quadd_with_a_live_instance_name_is_refused_and_another_name_runs_alo
         .current_dir(&dir.0)
         .args([
             "--sim",
+            "--scenario",
+            "example1",
             "--duration",
             "0.1",
             "--log",
@@ -153,6 +173,8 @@ fn a_second_quadd_with_a_live_instance_name_is_refused_and_another_name_runs_alo
         .current_dir(&dir.0)
         .args([
             "--sim",
+            "--scenario",
+            "example1",
             "--duration",
             "0.1",
             "--log",

@@ -60,9 +60,9 @@ pub enum ScenarioArg {
     Example2,
     /// Paper Example 3: as Example 2, switching to mode 2 at 8 s (back to the origin), 20 s.
     Example3,
-    /// Vision hover at 1.5 m above the marker (not available in this build).
+    /// Vision hover: take off, find the marker, hold 1.5 m above it (paper §6.3), 30 s.
     Hover,
-    /// Vision-based landing (not available in this build).
+    /// Vision-based landing from a seeded random start up to 1 m from the marker, 40 s.
     Landing,
 }
 
@@ -83,11 +83,10 @@ impl ScenarioArg {
 /// with which mode is checked by [`crate::run::check_combination`] (exit 2).
 #[derive(Debug, Clone, Default, Args)]
 pub struct RunArgs {
-    /// Scenario of --sim. Default: `sim.scenario` of the configuration, which is `example3`
-    /// in this build (DESIGN.md's default, `landing`, needs the vision mission, issue 8).
+    /// Scenario of --sim. Default: `sim.scenario` of the configuration, `landing`.
     #[arg(long, value_enum, value_name = "NAME")]
     pub scenario: Option<ScenarioArg>,
-    /// Simulated duration [s] (default: the scenario's, 10 s or 20 s).
+    /// Simulated duration [s] (default: the scenario's: 10, 20, 30 or 40 s).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
     /// Seed of every random stream (sensor noise).

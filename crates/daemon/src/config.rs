@@ -125,10 +125,11 @@ impl LoopSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimSection {
-    /// Scenario run by `--sim` without `--scenario`: example1, example2, example3 (hover and
-    /// landing come with the vision mission).
+    /// Scenario run by `--sim` without `--scenario`: landing (default), hover, example1,
+    /// example2, example3.
     pub scenario: String,
-    /// Simulated duration [s]; 0 = the scenario's own (example1: 10, example2/3: 20).
+    /// Simulated duration [s]; 0 = the scenario's own (example1: 10, example2/3: 20, hover: 30,
+    /// landing: 40, ending 1 s after disarm).
     pub duration_s: f64,
     /// Seed of every random stream (sensor noise) [-].
     pub seed: u64,
@@ -160,7 +161,7 @@ impl Default for SimSection {
     fn default() -> Self {
         let imu = ImuConfig::default();
         Self {
-            scenario: "example3".into(),
+            scenario: "landing".into(),
             duration_s: 0.0,
             seed: 1,
             rtol: 1e-9,
@@ -454,12 +455,12 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "sim",
         "scenario",
-        "scenario when --scenario is not given: example1, example2, example3",
+        "scenario when --scenario is not given: landing, hover, example1..3",
     ),
     (
         "sim",
         "duration_s",
-        "simulated duration [s]; 0 = the scenario's own (10 or 20 s)",
+        "simulated duration [s]; 0 = the scenario's own (10, 20, 30 or 40 s)",
     ),
     (
         "sim",

@@ -14,6 +14,7 @@
 //! * [`ipc`] — iceoryx2 services `quadd/<instance>/<topic>`, stale-node cleanup.
 //! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
 //! * [`replay`] — re-running logged inputs through the controller and checking the commands.
+//! * [`vision_run`] — the `hover` and `landing` scenarios (quadd-sim's world and flight stack).
 //! * [`vehicle`] — `quadd emulate --pty` and `quadd --hardware` over the MAVLink link crate.
 //! * [`run`] — what each command line does, and the run summary.
 //!
@@ -40,6 +41,7 @@ pub mod signals;
 pub mod stats;
 pub mod topics;
 pub mod vehicle;
+pub mod vision_run;
 pub mod world;
 
 pub use run::{DaemonError, Outcome, run};

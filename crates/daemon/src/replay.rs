@@ -189,9 +189,16 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let name = ScenarioName::parse(&scenario_name).ok_or_else(|| {
         fmt(format!(
             "scenario `{scenario_name}`: replay checks `quadd --sim` logs of the paper scenarios \
-             (example1..3); logs of `--hardware` runs are not replayable in this build"
+             (example1..3); `hover`/`landing` logs (their camera frames are not logged) and \
+             `--hardware` logs are not replayable in this build"
         ))
     })?;
+    if matches!(name, ScenarioName::Hover | ScenarioName::Landing) {
+        return Err(fmt(format!(
+            "scenario `{scenario_name}`: its inputs include camera frames, which are not logged, \
+             so `hover`/`landing` logs are not replayable in this build"
+        )));
+    }
     let scenario = PaperScenario::new(name, &config).map_err(|e| fmt(e.to_string()))?;
     let mut controller = Controller::new(&scenario.controller, &config.vehicle)
         .map_err(|e| fmt(format!("controller: {e}")))?;

@@ -43,6 +43,9 @@ pub enum DaemonError {
     /// Camera calibration failed (exit 1; a bad board or folder is a usage error, exit 2).
     #[error("calibration: {0}")]
     Vision(quadd_vision::VisionError),
+    /// A vision scenario failed to run (exit 1).
+    #[error(transparent)]
+    VisionRun(#[from] crate::vision_run::VisionRunError),
     /// Replay could not read the log (exit 1).
     #[error(transparent)]
     Replay(#[from] ReplayError),
@@ -200,15 +203,33 @@ pub fn log_path(config: &Config, scenario: &str) -> PathBuf {
 
 /// A `--sim` run.
 fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonError> {
+    use quadd_sim::scenario::VisionScenario;
     let name = ScenarioName::parse(&config.sim.scenario)
         .ok_or_else(|| DaemonError::Usage(format!("unknown scenario `{}`", config.sim.scenario)))?;
-    let scenario = PaperScenario::new(name, config)?;
+    let vision = match name {
+        ScenarioName::Hover => Some(VisionScenario::Hover),
+        ScenarioName::Landing => Some(VisionScenario::Landing),
+        _ => None,
+    };
+    let paper = match vision {
+        None => Some(PaperScenario::new(name, config)?),
+        Some(_) => None,
+    };
     let duration_s = if config.sim.duration_s > 0.0 {
         config.sim.duration_s
     } else {
-        scenario.default_duration_s
+        match (&paper, vision) {
+            (Some(p), _) => p.default_duration_s,
+            (None, Some(v)) => v.default_duration_s(),
+            (None, None) => 0.0,
+        }
     };
-    let last_tick = (duration_s * f64::from(config.loop_.rate_hz)).round() as u64;
+    let period_s = if vision.is_some() {
+        quadd_sim::SimConfig::default().tick_s()
+    } else {
+        config.loop_.period_s()
+    };
+    let last_tick = (duration_s / period_s).round() as u64;
     let instance = config.loop_.instance.as_str();
 
     ipc::quiet_logs();
@@ -229,7 +250,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             }
         );
     }
-    let publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
+    let mut publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
     crate::signals::install().map_err(|source| DaemonError::Io {
         what: "installing the SIGINT/SIGTERM handler".into(),
         source,
@@ -241,7 +262,10 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
     metadata.insert("scenario".into(), name.as_str().into());
     metadata.insert("seed".into(), config.sim.seed.to_string());
     metadata.insert("duration_s".into(), duration_s.to_string());
-    metadata.insert("profile".into(), "paper".into());
+    metadata.insert(
+        "profile".into(),
+        if vision.is_some() { "flight" } else { "paper" }.into(),
+    );
     metadata.insert("config".into(), config.to_documented_toml());
     let recorder = Recorder::start(&RecorderConfig {
         path: path.clone(),
@@ -252,11 +276,9 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         metadata,
     })?;
 
-    let mut exec = Executor::new(&scenario, config, Some(publishers), Some(recorder))
-        .map_err(|e| DaemonError::Scenario(ScenarioError::Controller(e)))?;
     let realtime = config.loop_.realtime;
-    let period_ns = (config.loop_.period_s() * 1e9).round() as u64;
-    let result = if realtime {
+    let period_ns = (period_s * 1e9).round() as u64;
+    if realtime {
         let l = &config.loop_;
         let report = realtime_setup(l.realtime_priority, l.lock_memory, l.cpu);
         if !report.refused.is_empty() {
@@ -265,18 +287,55 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
                 report.refused.join(", ")
             );
         }
-        exec.run(&mut RealtimeClock::new(period_ns), last_tick)
-    } else {
-        exec.run(&mut SimClock::new(period_ns), last_tick)
+    }
+    let (outcome, rec_stats, extra, met) = match (paper, vision) {
+        (Some(scenario), _) => {
+            let mut exec = Executor::new(&scenario, config, Some(publishers), Some(recorder))
+                .map_err(|e| DaemonError::Scenario(ScenarioError::Controller(e)))?;
+            let result = if realtime {
+                exec.run(&mut RealtimeClock::new(period_ns), last_tick)
+            } else {
+                exec.run(&mut SimClock::new(period_ns), last_tick)
+            };
+            // Finish the log whatever happened, then report.
+            let recorder = exec.take_recorder();
+            drop(exec);
+            let rec_stats = match recorder {
+                Some(r) => r.finish()?,
+                None => RecorderStats::default(),
+            };
+            (result?, rec_stats, None, true)
+        }
+        (None, Some(v)) => {
+            let result = if realtime {
+                let mut clock = RealtimeClock::new(period_ns);
+                crate::vision_run::run(
+                    v,
+                    config,
+                    duration_s,
+                    &mut clock,
+                    Some(&mut publishers),
+                    Some(&recorder),
+                )
+            } else {
+                let mut clock = SimClock::new(period_ns);
+                crate::vision_run::run(
+                    v,
+                    config,
+                    duration_s,
+                    &mut clock,
+                    Some(&mut publishers),
+                    Some(&recorder),
+                )
+            };
+            drop(publishers);
+            let rec_stats = recorder.finish()?;
+            let (outcome, vr) = result?;
+            let met = crate::vision_run::mission_met(v, &vr);
+            (outcome, rec_stats, Some((vr.json(v), vr.human(v))), met)
+        }
+        (None, None) => return Err(DaemonError::Usage("no scenario".into())),
     };
-    // Finish the log whatever happened, then report.
-    let recorder = exec.take_recorder();
-    drop(exec);
-    let rec_stats = match recorder {
-        Some(r) => r.finish()?,
-        None => RecorderStats::default(),
-    };
-    let outcome = result?;
     report_run(
         name.as_str(),
         duration_s,
@@ -286,10 +345,12 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         &outcome,
         rec_stats,
         summary_path,
+        extra,
     )?;
     Ok(match outcome.stop {
-        StopReason::Completed | StopReason::Signal(_) => Outcome::Success,
-        StopReason::Failsafe(_) => Outcome::MissionFailed,
+        StopReason::Completed if met => Outcome::Success,
+        StopReason::Signal(_) => Outcome::Success,
+        StopReason::Completed | StopReason::Failsafe(_) => Outcome::MissionFailed,
     })
 }
 
@@ -307,6 +368,7 @@ pub fn report_run(
     outcome: &RunOutcome,
     recorder: RecorderStats,
     summary_path: Option<&Path>,
+    extra: Option<(serde_json::Map<String, serde_json::Value>, String)>,
 ) -> Result<(), DaemonError> {
     let report = SimReport {
         scenario,
@@ -316,6 +378,7 @@ pub fn report_run(
         log,
         outcome,
         recorder,
+        extra,
     };
     print!("{}", report.human());
     if let Some(p) = summary_path {
@@ -337,6 +400,8 @@ struct SimReport<'a> {
     log: &'a Path,
     outcome: &'a RunOutcome,
     recorder: RecorderStats,
+    /// Scenario-specific summary keys and human lines (vision scenarios).
+    extra: Option<(serde_json::Map<String, serde_json::Value>, String)>,
 }
 
 impl SimReport<'_> {
@@ -344,7 +409,7 @@ impl SimReport<'_> {
         let o = self.outcome;
         let period = Percentiles::from(&o.stats.period);
         let compute = Percentiles::from(&o.stats.compute);
-        json!({
+        let mut v = json!({
             "scenario": self.scenario,
             "duration_s": o.final_t,
             "requested_duration_s": self.duration_s,
@@ -368,7 +433,13 @@ impl SimReport<'_> {
                 "chunks": self.recorder.chunks,
             },
             "ipc_send_errors": o.ipc_send_errors,
-        })
+        });
+        if let (Some((extra, _)), Some(map)) = (&self.extra, v.as_object_mut()) {
+            for (k, val) in extra {
+                map.insert(k.clone(), val.clone());
+            }
+        }
+        v
     }
 
     fn human(&self) -> String {
@@ -459,6 +530,9 @@ impl SimReport<'_> {
             self.recorder.messages,
             self.recorder.dropped
         );
+        if let Some((_, human)) = &self.extra {
+            s += human;
+        }
         s
     }
 }

@@ -2,9 +2,9 @@
 //! pinned initial conditions, disturbances, switching rules and durations, and the controller
 //! each one runs.
 //!
-//! `hover` and `landing` (the vision mission) need the camera, estimator and mission state
-//! machine of the vision and controller crates; until those exist they are refused with
-//! [`ScenarioError::NotAvailable`].
+//! `hover` and `landing` (the vision mission) run on `quadd-sim`'s world and flight stack
+//! ([`crate::vision_run`]); [`PaperScenario::new`] refuses them with
+//! [`ScenarioError::NotAvailable`] because they are not paper-profile scenarios.
 
 use nalgebra::SMatrix;
 use quadd_controller::altitude::{AltitudeGuards, AltitudeLaw};
@@ -65,10 +65,7 @@ impl ScenarioName {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScenarioError {
     /// The scenario needs parts that are not in this build.
-    #[error(
-        "scenario `{0}` is not available in this build: it needs the vision estimator and the \
-         landing mission (issue 8); available: example1, example2, example3"
-    )]
+    #[error("scenario `{0}` is not a paper-profile scenario (example1, example2, example3)")]
     NotAvailable(&'static str),
     /// The controller could not be built from the configuration.
     #[error("controller configuration: {0}")]
@@ -190,8 +187,11 @@ mod tests {
     }
 
     #[test]
-    fn vision_scenarios_are_refused_with_a_clear_error() {
+    fn vision_scenarios_are_not_paper_scenarios() {
         let e = PaperScenario::new(ScenarioName::Landing, &Config::default()).unwrap_err();
-        assert!(e.to_string().contains("not available in this build"), "{e}");
+        assert!(
+            e.to_string().contains("not a paper-profile scenario"),
+            "{e}"
+        );
     }
 }

@@ -219,6 +219,9 @@ pub enum EventKind {
     Armed,
     /// `--hardware`: the stop descent reached the ground and the vehicle was disarmed.
     Landed,
+    /// Vision scenarios: the mission entered a phase; `value` is its index in
+    /// `quadd_sim::scenario::PHASE_NAMES` (idle 0 … disarmed 13).
+    Phase,
 }
 
 impl EventKind {
@@ -233,6 +236,7 @@ impl EventKind {
             EventKind::LinkLost => "failsafe_link_lost",
             EventKind::Armed => "armed",
             EventKind::Landed => "landed",
+            EventKind::Phase => "mission_phase",
         }
     }
 }

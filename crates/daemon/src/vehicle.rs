@@ -422,7 +422,17 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
     std::thread::sleep(Duration::from_millis(100));
     drop(link);
     let rec = recorder.finish()?;
-    crate::run::report_run("hardware", 0.0, true, 0, &path, &outcome, rec, summary_path)?;
+    crate::run::report_run(
+        "hardware",
+        0.0,
+        true,
+        0,
+        &path,
+        &outcome,
+        rec,
+        summary_path,
+        None,
+    )?;
     Ok(match outcome.stop {
         StopReason::Completed | StopReason::Signal(_) => Outcome::Success,
         StopReason::Failsafe(_) => Outcome::MissionFailed,

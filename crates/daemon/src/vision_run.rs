@@ -1,0 +1,363 @@
+//! The vision scenarios `hover` and `landing` (paper §6.3) on the daemon's executor: the
+//! `quadd-sim` crate's truth world (flight-profile plant with rotor limits, motor lag, ground
+//! effect and contact, IMU, barometer, synthetic camera with latency) and its onboard flight
+//! stack (ArUco detection, Mahony + Kalman estimator, mission state machine, two-mode flight
+//! controller, allocation), driven stage by stage at 200 Hz:
+//!
+//! 1. **sensors in** — `VisionWorld::sense` (IMU every tick, barometer and camera when due);
+//! 2. **vision** — detection on the delivered frame (inside `FlightStack::tick`);
+//! 3. **estimator** — IMU, barometer and latency-compensated marker updates;
+//! 4. **supervisor / controller** — mission setpoint, two-mode controller on the *estimate*;
+//! 5. **allocation** — rotor speeds within the rotor limits;
+//! 6. **actuators out** — the rotor speeds held over the tick's physics steps (zero-order hold).
+//!
+//! The control loop never sees truth; `/truth/state` is logged beside `/estimate/state`.
+//! `/vision/marker` is written per processed camera frame with the detection result.
+//! The loop settings (rates, sensor profile, mission) are `quadd_sim::SimConfig`'s documented
+//! "paper-like" defaults; `sim.seed`, `sim.duration_s` and the `[failsafe]` tilt limit apply.
+
+use quadd_controller::mission::Phase;
+use quadd_dynamics::plant::Actuation;
+use quadd_dynamics::state;
+use quadd_sim::SimConfig;
+use quadd_sim::scenario::{VisionScenario, start_offset};
+use quadd_sim::stack::FlightStack;
+use quadd_sim::world::VisionWorld;
+use serde_json::json;
+
+use crate::clock::{Clock, monotonic_ns};
+use crate::config::Config;
+use crate::executor::{LoopStats, MAX_TRANSITIONS_KEPT, RunOutcome, StopReason};
+use crate::ipc::Publishers;
+use crate::recorder::Recorder;
+use crate::topics::{
+    CommandSample, Event, EventKind, ImuPayload, MarkerSample, StateSample, TickRecord,
+    TimingSample,
+};
+
+/// A vision-scenario failure.
+#[derive(Debug, thiserror::Error)]
+#[error("vision scenario: {0}")]
+pub struct VisionRunError(#[from] pub quadd_sim::SimError);
+
+/// What a vision run measured (the pinned summary keys of `hover` and `landing`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionResult {
+    /// Start offset (north, east) from the marker [m].
+    pub start_ne_m: [f64; 2],
+    /// Touchdown position relative to the marker (x, y) [m] and speed [m/s].
+    pub touchdown: Option<(f64, f64, f64)>,
+    /// The mission reached touchdown and the vehicle rests on the ground after touching down
+    /// at under 1 m/s.
+    pub landed: bool,
+    /// Hover: std of the true position error about the setpoint (x, y, z) [m].
+    pub hover_std_m: Option<[f64; 3]>,
+    /// The mission's last phase.
+    pub final_phase: &'static str,
+    /// Camera frames processed / with an accepted marker.
+    pub frames: (u64, u64),
+}
+
+impl VisionResult {
+    /// The scenario-specific summary keys.
+    pub fn json(&self, scenario: VisionScenario) -> serde_json::Map<String, serde_json::Value> {
+        let mut m = serde_json::Map::new();
+        m.insert("start_offset_m".into(), json!(self.start_ne_m));
+        m.insert("final_phase".into(), json!(self.final_phase));
+        m.insert("camera_frames".into(), json!(self.frames.0));
+        m.insert("marker_detections".into(), json!(self.frames.1));
+        match scenario {
+            VisionScenario::Landing => {
+                m.insert(
+                    "touchdown".into(),
+                    self.touchdown.map_or(
+                        serde_json::Value::Null,
+                        |(x, y, speed)| json!({"x": x, "y": y, "speed": speed}),
+                    ),
+                );
+                m.insert("landed".into(), json!(self.landed));
+            }
+            VisionScenario::Hover => {
+                m.insert(
+                    "hover_std_m".into(),
+                    self.hover_std_m.map_or(
+                        serde_json::Value::Null,
+                        |s| json!({"x": s[0], "y": s[1], "z": s[2]}),
+                    ),
+                );
+            }
+        }
+        m
+    }
+
+    /// The scenario-specific lines of the human summary.
+    pub fn human(&self, scenario: VisionScenario) -> String {
+        match scenario {
+            VisionScenario::Landing => match self.touchdown {
+                Some((x, y, v)) => format!(
+                    "  landing         {} (start offset [{:+.2}, {:+.2}] m): touchdown {:.1} cm \
+                     from the marker ([{:+.3}, {:+.3}] m) at {:.2} m/s, final phase {}\n",
+                    if self.landed { "LANDED" } else { "NOT LANDED" },
+                    self.start_ne_m[0],
+                    self.start_ne_m[1],
+                    100.0 * x.hypot(y),
+                    x,
+                    y,
+                    v,
+                    self.final_phase
+                ),
+                None => format!(
+                    "  landing         NOT LANDED: no touchdown, final phase {}\n",
+                    self.final_phase
+                ),
+            },
+            VisionScenario::Hover => match self.hover_std_m {
+                Some(s) => format!(
+                    "  hover           position-error std x {:.2} cm, y {:.2} cm, z {:.2} cm \
+                     (paper hardware: 1.81 / 1.48 / 8.47 cm)\n",
+                    100.0 * s[0],
+                    100.0 * s[1],
+                    100.0 * s[2]
+                ),
+                None => format!(
+                    "  hover           never held (final phase {})\n",
+                    self.final_phase
+                ),
+            },
+        }
+    }
+}
+
+/// Seconds after entering the hover phase before the hover statistics start (as `quadd-sim`).
+const HOVER_SETTLE_S: f64 = 3.0;
+
+/// Runs `scenario` for `duration_s` (0: the scenario's own) on `clock`.
+pub fn run<C: Clock>(
+    scenario: VisionScenario,
+    config: &Config,
+    duration_s: f64,
+    clock: &mut C,
+    mut publishers: Option<&mut Publishers>,
+    recorder: Option<&Recorder>,
+) -> Result<(RunOutcome, VisionResult), VisionRunError> {
+    let mut cfg = SimConfig::default();
+    if scenario == VisionScenario::Hover {
+        cfg.mission.land = false;
+    }
+    let seed = config.sim.seed;
+    let duration = if duration_s > 0.0 {
+        duration_s
+    } else {
+        scenario.default_duration_s()
+    };
+    let start_ne_m = match scenario {
+        VisionScenario::Hover => [0.0, 0.0],
+        VisionScenario::Landing => start_offset(seed, 1.0),
+    };
+    let mut world = VisionWorld::new(&cfg, start_ne_m, duration, seed)?;
+    let mut stack = FlightStack::new(&cfg)?;
+    stack.arm(0.0);
+    let period_s = cfg.tick_s();
+    let period_us = period_s * 1e6;
+    let last_tick = (duration / period_s).round() as u64;
+
+    let mut stats = LoopStats::default();
+    let mut events: Vec<Event> = Vec::with_capacity(MAX_TRANSITIONS_KEPT);
+    let mut transitions = Vec::with_capacity(MAX_TRANSITIONS_KEPT);
+    let raise = |events: &mut Vec<Event>, e: Event| {
+        if let Some(r) = recorder {
+            r.event(&e);
+        }
+        if events.len() < events.capacity() {
+            events.push(e);
+        }
+    };
+    let mut prev_start = None;
+    let mut hover_since: Option<f64> = None;
+    let (mut sum, mut sq, mut n) = ([0.0f64; 3], [0.0f64; 3], 0usize);
+    let mut disarmed_at: Option<f64> = None;
+    let mut final_state = [0.0; 12];
+    let mut final_t = 0.0;
+    let wall0 = monotonic_ns();
+    let mut stop = StopReason::Completed;
+    for k in 0..last_tick {
+        let start = clock.wait_for_tick(k);
+        if let Some(sig) = crate::signals::stop_requested() {
+            raise(
+                &mut events,
+                Event {
+                    t: final_t,
+                    kind: EventKind::Stop,
+                    value: f64::from(sig),
+                },
+            );
+            stop = StopReason::Signal(sig);
+            break;
+        }
+        // 1. Sensors in.
+        let sensors = world.sense()?;
+        let t = sensors.t;
+        let truth = world.truth().x;
+        // 2.-5. Vision, estimator, mission + controller, allocation.
+        let image = sensors.frame_capture_t.map(|_| world.frame_image());
+        let out = stack.tick(&sensors, image)?;
+        // 6. Actuators out: rotor speeds held over the tick's physics steps.
+        world.actuate(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s))?;
+        let end = monotonic_ns();
+        let (period, compute_us, miss) = stats.book(
+            clock.is_realtime(),
+            (clock.release_ns(k), prev_start, start, end),
+            period_us,
+        );
+        prev_start = Some(start);
+
+        let est = &out.estimate;
+        let c = &out.command;
+        let record = TickRecord {
+            truth: Some(StateSample {
+                t,
+                state: truth.into(),
+            }),
+            estimate: StateSample {
+                t,
+                state: est.state.into(),
+            },
+            command: CommandSample {
+                t,
+                u: c.wrench.u,
+                moments: [c.wrench.moments.x, c.wrench.moments.y, c.wrench.moments.z],
+                omega: out.rotor_speeds_rad_s,
+                mode: u32::from(c.mode.number()),
+                saturated: u32::from(c.allocation.saturation.any()),
+            },
+            marker: out.marker.map(|m| MarkerSample {
+                t: m.t_capture,
+                position_ned_m: m.relative_ned_m.into(),
+                reproj_err_px: m.reprojection_error_px,
+                id: m.id,
+                visible: u32::from(m.visible),
+            }),
+            imu: ImuPayload {
+                t,
+                gyro: sensors.imu.gyro.into(),
+                accel: sensors.imu.accel.into(),
+                mag: sensors.imu.mag.into(),
+            },
+            timing: TimingSample {
+                t,
+                period_us: period,
+                compute_us,
+                tick: k,
+                deadline_miss: u32::from(miss),
+                reserved: 0,
+            },
+        };
+        if let Some(p) = publishers.as_deref_mut() {
+            p.publish(&record);
+        }
+        if let Some(r) = recorder {
+            r.tick(&record);
+        }
+        if let Some(tr) = c.transition {
+            let mode = tr.to.number();
+            if transitions.len() < transitions.capacity() {
+                transitions.push((tr.t, mode));
+            }
+            raise(
+                &mut events,
+                Event {
+                    t: tr.t,
+                    kind: EventKind::ModeSwitch,
+                    value: f64::from(mode),
+                },
+            );
+        }
+        if let Some(tr) = out.mission.transition {
+            raise(
+                &mut events,
+                Event {
+                    t: tr.t,
+                    kind: EventKind::Phase,
+                    value: f64::from(tr.to as u8),
+                },
+            );
+            if tr.to == Phase::Hover && hover_since.is_none() {
+                hover_since = Some(tr.t);
+            }
+            if tr.to == Phase::Disarmed {
+                disarmed_at = Some(tr.t);
+            }
+        }
+        if scenario == VisionScenario::Hover
+            && out.mission.phase == Phase::Hover
+            && hover_since.is_some_and(|s| t >= s + HOVER_SETTLE_S)
+        {
+            let sp = out.mission.setpoint.position_ned_m;
+            for i in 0..3 {
+                let e = truth[state::X + i] - sp[i];
+                sum[i] += e;
+                sq[i] += e * e;
+            }
+            n += 1;
+        }
+        final_state = world.truth().x.into();
+        final_t = world.t();
+        let tilt = truth[state::PHI].abs().max(truth[state::THETA].abs());
+        if tilt > config.failsafe.max_tilt_rad {
+            raise(
+                &mut events,
+                Event {
+                    t,
+                    kind: EventKind::TiltLimit,
+                    value: tilt,
+                },
+            );
+            stop = StopReason::Failsafe(EventKind::TiltLimit);
+            break;
+        }
+        if disarmed_at.is_some_and(|d| final_t >= d + 1.0) {
+            break;
+        }
+    }
+    let truth = world.truth();
+    let touchdown = truth.contact.last_touchdown;
+    let final_phase = stack.mission().phase();
+    let reached = matches!(final_phase, Phase::Touchdown | Phase::Disarmed);
+    let landed = reached && truth.contact.on_ground && touchdown.is_some_and(|td| td.speed < 1.0);
+    let hover_std_m = (n > 1).then(|| {
+        let mut s = [0.0; 3];
+        for i in 0..3 {
+            let mean = sum[i] / n as f64;
+            s[i] = (sq[i] / n as f64 - mean * mean).max(0.0).sqrt();
+        }
+        s
+    });
+    let st = stack.stats();
+    let result = VisionResult {
+        start_ne_m,
+        touchdown: touchdown.map(|td| (td.position_ned[0], td.position_ned[1], td.speed)),
+        landed,
+        hover_std_m,
+        final_phase: final_phase.name(),
+        frames: (st.frames, st.detections),
+    };
+    let outcome = RunOutcome {
+        stop,
+        stats,
+        final_t,
+        final_state,
+        transitions,
+        events,
+        wall_s: (monotonic_ns() - wall0) as f64 * 1e-9,
+        ipc_send_errors: publishers.map_or(0, |p| p.send_errors),
+    };
+    Ok((outcome, result))
+}
+
+/// Whether a finished vision run met its mission: landing must land; hover must have held.
+pub fn mission_met(scenario: VisionScenario, r: &VisionResult) -> bool {
+    match scenario {
+        VisionScenario::Landing => r.landed,
+        VisionScenario::Hover => r.hover_std_m.is_some(),
+    }
+}

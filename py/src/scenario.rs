@@ -18,6 +18,7 @@ use quadd_controller::scenario::{self, Scenario, ScenarioOptions, Trace};
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
 use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
+use quadd_sim::scenario::{self as vision, Occlusion, VisionOptions, VisionScenario, VisionTrace};
 
 use crate::arrays::to_py1;
 use crate::errors::{ParameterError, QuadrsError, SolverError};
@@ -67,8 +68,20 @@ impl Perturbations {
     }
 }
 
-/// Everything that defines one run: scenario, options and perturbations. Picklable from
-/// Python as its keyword arguments.
+/// Any scenario: a paper example or a vision scenario.
+#[derive(Debug, Clone)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "built once per run request, never stored in bulk"
+)]
+pub enum AnySpec {
+    /// `example1..3` (paper profile).
+    Paper(RunSpec),
+    /// `hover`, `landing` (flight profile, vision in the loop).
+    Vision(VisionOptions),
+}
+
+/// Everything that defines one paper-profile run: scenario, options and perturbations.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
     scenario: Scenario,
@@ -86,7 +99,120 @@ fn controller_err(e: ControllerError) -> PyErr {
     }
 }
 
-/// Parses the scenario name and `**overrides` (duration, seed, switch_time, params,
+/// The scenario names, paper examples first.
+pub const ALL_NAMES: &str = "example1, example2, example3, hover, landing";
+
+/// Parses any scenario name and its overrides.
+pub fn parse_any(name: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<AnySpec> {
+    if let Some(v) = VisionScenario::from_name(name) {
+        return parse_vision(v, overrides).map(AnySpec::Vision);
+    }
+    if name.parse::<Scenario>().is_err() {
+        return Err(ParameterError::new_err(format!(
+            "unknown scenario {name:?}; valid: {ALL_NAMES}"
+        )));
+    }
+    parse_spec(name, overrides).map(AnySpec::Paper)
+}
+
+fn number(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let x: f64 = v
+        .extract()
+        .map_err(|_| ParameterError::new_err(format!("{key} must be a number, got {v}")))?;
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(ParameterError::new_err(format!(
+            "{key} must be finite, got {x}"
+        )))
+    }
+}
+
+/// Overrides of the vision scenarios: duration, seed, gusts, start_offset_max, start (north,
+/// east), occlusion_after_descent, occlusion_duration, hover_settle.
+pub fn parse_vision(
+    scenario: VisionScenario,
+    overrides: Option<&Bound<'_, PyDict>>,
+) -> PyResult<VisionOptions> {
+    let mut o = VisionOptions::new(scenario);
+    let mut occl_after: Option<f64> = None;
+    let mut occl_dur: Option<f64> = None;
+    if let Some(kw) = overrides {
+        for (k, v) in kw.iter() {
+            let key: String = k.extract()?;
+            match key.as_str() {
+                "duration" => {
+                    let d = number("duration [s]", &v)?;
+                    if d <= 0.0 {
+                        return Err(ParameterError::new_err(format!(
+                            "duration must be > 0 s, got {d}"
+                        )));
+                    }
+                    o.duration_s = Some(d);
+                }
+                "seed" => {
+                    o.seed = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "seed must be a non-negative integer, got {v}"
+                        ))
+                    })?;
+                }
+                "gusts" => {
+                    o.config.gusts = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!("gusts must be a bool, got {v}"))
+                    })?;
+                }
+                "start_offset_max" => {
+                    let r = number("start_offset_max [m]", &v)?;
+                    if r < 0.0 {
+                        return Err(ParameterError::new_err("start_offset_max must be >= 0 m"));
+                    }
+                    o.start_offset_max_m = r;
+                }
+                "start" => {
+                    let ne: [f64; 2] = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "start must be (north, east) in metres, got {v}"
+                        ))
+                    })?;
+                    if !ne.iter().all(|x| x.is_finite()) {
+                        return Err(ParameterError::new_err("start must be finite"));
+                    }
+                    o.start_ne_m = Some(ne);
+                }
+                "occlusion_after_descent" => occl_after = Some(number(&key, &v)?),
+                "occlusion_duration" => occl_dur = Some(number(&key, &v)?),
+                "hover_settle" => o.hover_settle_s = number("hover_settle [s]", &v)?,
+                other => {
+                    return Err(ParameterError::new_err(format!(
+                        "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
+                         start_offset_max, start, occlusion_after_descent, occlusion_duration, \
+                         hover_settle",
+                        scenario.name()
+                    )));
+                }
+            }
+        }
+    }
+    match (occl_after, occl_dur) {
+        (None, None) => {}
+        (a, Some(d)) if d > 0.0 => {
+            o.occlusion = Some(Occlusion {
+                phase: quadd_controller::mission::Phase::Descend,
+                after_phase_s: a.unwrap_or(0.0).max(0.0),
+                duration_s: d,
+            });
+        }
+        _ => {
+            return Err(ParameterError::new_err(
+                "occlusion_duration must be > 0 s (occlusion_after_descent alone is not enough)",
+            ));
+        }
+    }
+    Ok(o)
+}
+
+/// Parses a paper scenario name and `**overrides` (duration, seed, switch_time, params,
 /// sample_period, rtol, and the perturbations).
 pub fn parse_spec(name: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<RunSpec> {
     let scenario: Scenario = name.parse().map_err(controller_err)?;
@@ -244,9 +370,90 @@ pub fn _run_scenario<'py>(
     name: &str,
     overrides: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let spec = parse_spec(name, overrides)?;
-    let tr = py.detach(|| run_spec(&spec, 0)).map_err(controller_err)?;
-    trace_to_dict(py, &tr)
+    match parse_any(name, overrides)? {
+        AnySpec::Paper(spec) => {
+            let tr = py.detach(|| run_spec(&spec, 0)).map_err(controller_err)?;
+            trace_to_dict(py, &tr)
+        }
+        AnySpec::Vision(o) => {
+            let tr = py
+                .detach(|| vision::run(&o))
+                .map_err(|e| SolverError::new_err(e.to_string()))?;
+            vision_trace_to_dict(py, &tr)
+        }
+    }
+}
+
+fn vision_trace_to_dict<'py>(py: Python<'py>, tr: &VisionTrace) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t", to_py1(py, &tr.t))?;
+    d.set_item("state", rows_to_array(py, &tr.state)?)?;
+    d.set_item("estimate", rows_to_array(py, &tr.estimate)?)?;
+    d.set_item("estimate_std", rows_to_array(py, &tr.estimate_std)?)?;
+    d.set_item("u", to_py1(py, &tr.u))?;
+    d.set_item("moments", rows_to_array(py, &tr.moments)?)?;
+    d.set_item("omega", rows_to_array(py, &tr.omega)?)?;
+    let mode: Vec<f64> = tr.mode.iter().map(|&m| f64::from(m)).collect();
+    d.set_item(
+        "mode",
+        PyArray1::from_vec(py, mode).call_method1("astype", ("int8",))?,
+    )?;
+    d.set_item(
+        "marker_visible",
+        PyArray1::from_vec(py, tr.marker_visible.clone()),
+    )?;
+    let phase: Vec<f64> = tr.phase.iter().map(|&m| f64::from(m)).collect();
+    d.set_item(
+        "phase",
+        PyArray1::from_vec(py, phase).call_method1("astype", ("int8",))?,
+    )?;
+    d.set_item("phase_names", vision::PHASE_NAMES.to_vec())?;
+    if let Some(m) = &tr.metrics {
+        d.set_item("metrics", vision_metrics_dict(py, m)?)?;
+    }
+    Ok(d)
+}
+
+fn vision_metrics_dict<'py>(
+    py: Python<'py>,
+    m: &vision::VisionMetrics,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("duration_s", m.duration_s)?;
+    d.set_item("start_ne_m", m.start_ne_m.to_vec())?;
+    d.set_item("landed", m.landed)?;
+    d.set_item("landed_in_place", m.landed_in_place)?;
+    d.set_item("final_phase", m.final_phase.name())?;
+    if let Some(td) = m.touchdown {
+        let t = PyDict::new(py);
+        t.set_item("t", td.t)?;
+        t.set_item("x", td.position_ned[0])?;
+        t.set_item("y", td.position_ned[1])?;
+        t.set_item("speed", td.speed)?;
+        t.set_item("error_m", td.position_ned[0].hypot(td.position_ned[1]))?;
+        d.set_item("touchdown", t)?;
+    } else {
+        d.set_item("touchdown", py.None())?;
+    }
+    match m.hover_std_m {
+        Some(s) => d.set_item("hover_std_m", s.to_vec())?,
+        None => d.set_item("hover_std_m", py.None())?,
+    }
+    d.set_item("hover_samples", m.hover_samples)?;
+    d.set_item(
+        "max_position_error_sigma",
+        m.max_position_error_sigma.to_vec(),
+    )?;
+    d.set_item("fraction_beyond_3_sigma", m.fraction_beyond_3_sigma)?;
+    d.set_item("frames", m.frames)?;
+    d.set_item("detections", m.detections)?;
+    let trans: Vec<(f64, &str, &str)> = m
+        .transitions
+        .iter()
+        .map(|t| (t.t, t.from.name(), t.to.name()))
+        .collect();
+    d.set_item("transitions", trans)?;
+    Ok(d)
 }
 
 /// The metrics of one Monte Carlo run.
@@ -267,6 +474,41 @@ pub struct Metrics {
     pub success: bool,
     /// The run completed without a numerical error (a failed run has success = false).
     pub completed: bool,
+    /// Landing: touchdown position north, east relative to the marker [m] (NaN if none).
+    pub touchdown: [f64; 2],
+    /// Landing: touchdown speed [m/s] (NaN if none).
+    pub touchdown_speed_m_s: f64,
+    /// Landing: time of touchdown [s] (NaN if none).
+    pub touchdown_t_s: f64,
+    /// Hover: position-error standard deviations [m] (NaN if none).
+    pub hover_std_m: [f64; 3],
+    /// The seed this run used (vision runs: pass it to `run_scenario` to replay the run).
+    pub seed: u64,
+}
+
+fn vision_metrics(tr: &VisionTrace) -> Metrics {
+    let Some(m) = &tr.metrics else {
+        return Metrics::default();
+    };
+    let nan = f64::NAN;
+    let td = m.touchdown;
+    Metrics {
+        final_position: [nan; 3],
+        final_position_error_m: m.touchdown_error_m.unwrap_or(nan),
+        final_attitude_rad: nan,
+        max_tilt_rad: nan,
+        max_horizontal_error_m: nan,
+        success: match m.hover_std_m {
+            Some(_) => m.final_phase == quadd_controller::mission::Phase::Hover,
+            None => m.landed,
+        },
+        completed: true,
+        touchdown: td.map_or([nan; 2], |t| [t.position_ned[0], t.position_ned[1]]),
+        touchdown_speed_m_s: td.map_or(nan, |t| t.speed),
+        touchdown_t_s: td.map_or(nan, |t| t.t),
+        hover_std_m: m.hover_std_m.unwrap_or([nan; 3]),
+        seed: 0,
+    }
 }
 
 fn metrics(spec: &RunSpec, tr: &Trace) -> Metrics {
@@ -300,6 +542,11 @@ fn metrics(spec: &RunSpec, tr: &Trace) -> Metrics {
         max_horizontal_error_m: max_h,
         success,
         completed: true,
+        touchdown: [f64::NAN; 2],
+        touchdown_speed_m_s: f64::NAN,
+        touchdown_t_s: f64::NAN,
+        hover_std_m: [f64::NAN; 3],
+        seed: spec.options.seed,
     }
 }
 
@@ -315,6 +562,7 @@ struct Shared {
 pub struct MonteCarloJob {
     n: usize,
     workers: usize,
+    vision: bool,
     shared: Arc<Shared>,
     handle: Option<JoinHandle<()>>,
 }
@@ -334,13 +582,20 @@ impl MonteCarloJob {
         if n == 0 {
             return Err(ParameterError::new_err("n must be >= 1"));
         }
-        let mut spec = parse_spec(name, perturbations)?;
         if perturbations.is_some_and(|p| p.contains("seed").unwrap_or(false)) {
             return Err(ParameterError::new_err(
                 "pass seed as monte_carlo's own argument, not as a perturbation",
             ));
         }
-        spec.options.seed = seed;
+        let mut spec = parse_any(name, perturbations)?;
+        match &mut spec {
+            AnySpec::Paper(p) => p.options.seed = seed,
+            AnySpec::Vision(v) => {
+                v.seed = seed;
+                v.record_trace = false;
+            }
+        }
+        let is_vision = matches!(spec, AnySpec::Vision(_));
         let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
         let workers = workers.unwrap_or(cores);
         if workers == 0 {
@@ -368,8 +623,7 @@ impl MonteCarloJob {
                                 if i >= n {
                                     break;
                                 }
-                                let m = run_spec(&spec, i as u64)
-                                    .map_or_else(|_| Metrics::default(), |tr| metrics(&spec, &tr));
+                                let m = run_any(&spec, i as u64);
                                 if let Ok(mut r) = sh.results.lock() {
                                     r[i] = Some(m);
                                 }
@@ -383,6 +637,7 @@ impl MonteCarloJob {
         Ok(Self {
             n,
             workers,
+            vision: is_vision,
             shared,
             handle: Some(handle),
         })
@@ -428,6 +683,23 @@ impl MonteCarloJob {
         let d = PyDict::new(py);
         let col = |f: &dyn Fn(&Metrics) -> f64| -> Vec<f64> { ms.iter().map(f).collect() };
         d.set_item("run", (0..self.n).map(|i| i as f64).collect::<Vec<_>>())?;
+        if self.vision {
+            d.set_item("touchdown_x", col(&|m| m.touchdown[0]))?;
+            d.set_item("touchdown_y", col(&|m| m.touchdown[1]))?;
+            d.set_item("touchdown_error_m", col(&|m| m.final_position_error_m))?;
+            d.set_item("touchdown_speed", col(&|m| m.touchdown_speed_m_s))?;
+            d.set_item("time", col(&|m| m.touchdown_t_s))?;
+            d.set_item("hover_std_x", col(&|m| m.hover_std_m[0]))?;
+            d.set_item("hover_std_y", col(&|m| m.hover_std_m[1]))?;
+            d.set_item("hover_std_z", col(&|m| m.hover_std_m[2]))?;
+            d.set_item("success", ms.iter().map(|m| m.success).collect::<Vec<_>>())?;
+            d.set_item(
+                "completed",
+                ms.iter().map(|m| m.completed).collect::<Vec<_>>(),
+            )?;
+            d.set_item("seed", ms.iter().map(|m| m.seed).collect::<Vec<_>>())?;
+            return Ok(d);
+        }
         d.set_item("final_x", col(&|m| m.final_position[0]))?;
         d.set_item("final_y", col(&|m| m.final_position[1]))?;
         d.set_item("final_z", col(&|m| m.final_position[2]))?;
@@ -444,7 +716,27 @@ impl MonteCarloJob {
     }
 }
 
+/// Runs run `i` of a Monte Carlo job and measures it. Vision runs draw their seed from
+/// `(seed, i)`; a failed run reports `completed = false`.
+fn run_any(spec: &AnySpec, i: u64) -> Metrics {
+    match spec {
+        AnySpec::Paper(p) => {
+            run_spec(p, i).map_or_else(|_| Metrics::default(), |tr| metrics(p, &tr))
+        }
+        AnySpec::Vision(v) => {
+            let mut o = v.clone();
+            o.seed = Rng::stream(v.seed, i).next_u64();
+            let mut m =
+                vision::run(&o).map_or_else(|_| Metrics::default(), |tr| vision_metrics(&tr));
+            m.seed = o.seed;
+            m
+        }
+    }
+}
+
 /// The scenario names `run_scenario` accepts.
 pub fn scenario_names() -> Vec<&'static str> {
-    Scenario::ALL.iter().map(|s| s.name()).collect()
+    let mut v: Vec<&'static str> = Scenario::ALL.iter().map(|s| s.name()).collect();
+    v.extend(["hover", "landing"]);
+    v
 }

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! Idle ─arm→ Arming ─→ TakeOff ─→ Climb ─→ Acquire ─(marker)→ Align ─(mode 2 allowed)→ Slide
-//!                                            │ (not seen)                                │
+//!                                            │ (not seen: climb higher)                  │
 //!                                            └→ Search ─(marker)→ Align           (centred)
 //!                                                                                         ↓
 //!   Disarmed ←─ Touchdown ←─ Descend ←─(hold done, landing enabled)──────────────── Hover
@@ -16,7 +16,7 @@
 //! Frames: the estimate and every setpoint are in the marker-centred NED frame (marker at the
 //! origin, z = 0 on the ground, altitude h = −z). Before the first marker fix the horizontal
 //! estimate is dead reckoning, so the mission keeps mode 2 (position control) off until the
-//! marker is seen, except while searching, where it steers relative to where the search began;
+//! marker is seen; searching, it climbs level in mode 1 to widen the camera's footprint, and
 //! after losing the marker it holds level in mode 1 while it climbs.
 //!
 //! Inputs come in through [`MissionInput`] with the time as an argument; the machine allocates
@@ -42,7 +42,7 @@ pub enum Phase {
     Climb,
     /// At hover height, looking for the marker.
     Acquire,
-    /// Marker not in view: flying an expanding square around where the search began.
+    /// Marker not in view: climbing, level, to widen the camera's footprint.
     Search,
     /// Marker seen: mode 1 levels attitude at altitude before mode 2 is allowed.
     Align,
@@ -110,10 +110,14 @@ pub struct MissionConfig {
     pub altitude_tolerance_m: f64,
     /// Time to wait at hover height for the marker before searching [s].
     pub acquire_timeout_s: f64,
-    /// Side step of the expanding-square search [m].
-    pub search_step_m: f64,
-    /// Dwell at each search corner [s].
-    pub search_dwell_s: f64,
+    /// Height of the search climb [m]: the camera's footprint grows with height (at 3 m a
+    /// 62.7° × 49° camera sees 3.7 m × 2.7 m of ground).
+    pub search_height_m: f64,
+    /// Time searching without a marker before landing in place [s].
+    pub search_timeout_s: f64,
+    /// Gear height during the climb above which a visible marker starts the alignment at
+    /// once, without waiting for the hover height [m].
+    pub early_acquire_height_m: f64,
     /// Time in Align before mode 2 may take over [s] (mode 1 levels the attitude first).
     pub align_time_s: f64,
     /// Horizontal error within which the vehicle counts as over the marker [m].
@@ -155,6 +159,10 @@ pub struct MissionConfig {
     pub marker_lost_after_s: f64,
     /// Climb while the marker is lost [m].
     pub reacquire_climb_m: f64,
+    /// After losing the marker, mode 2 keeps steering towards it on the dead-reckoned
+    /// estimate for this long [s] (the Kalman filter's velocity was vision-corrected until
+    /// the loss); after that the vehicle holds level in mode 1.
+    pub blind_steer_s: f64,
     /// Time lost after which the vehicle lands in place [s].
     pub land_in_place_after_s: f64,
 }
@@ -169,8 +177,9 @@ impl Default for MissionConfig {
             takeoff_height_m: 0.1,
             altitude_tolerance_m: 0.1,
             acquire_timeout_s: 1.0,
-            search_step_m: 0.5,
-            search_dwell_s: 2.0,
+            search_height_m: 3.0,
+            search_timeout_s: 20.0,
+            early_acquire_height_m: 0.5,
             align_time_s: 1.0,
             centred_tolerance_m: 0.05,
             settled_speed_m_s: 0.1,
@@ -189,6 +198,7 @@ impl Default for MissionConfig {
             disarm_delay_s: 0.5,
             marker_lost_after_s: 0.5,
             reacquire_climb_m: 0.5,
+            blind_steer_s: 3.0,
             land_in_place_after_s: 5.0,
         }
     }
@@ -197,12 +207,13 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive: [(&'static str, f64); 15] = [
+        let positive: [(&'static str, f64); 16] = [
             ("mission.hover_height_m", self.hover_height_m),
             ("mission.climb_rate_m_s", self.climb_rate_m_s),
             ("mission.takeoff_height_m", self.takeoff_height_m),
             ("mission.altitude_tolerance_m", self.altitude_tolerance_m),
-            ("mission.search_step_m", self.search_step_m),
+            ("mission.search_height_m", self.search_height_m),
+            ("mission.search_timeout_s", self.search_timeout_s),
             ("mission.centred_tolerance_m", self.centred_tolerance_m),
             ("mission.settled_speed_m_s", self.settled_speed_m_s),
             ("mission.descent_rate_m_s", self.descent_rate_m_s),
@@ -225,11 +236,14 @@ impl MissionConfig {
                 });
             }
         }
-        let nonneg: [(&'static str, f64); 11] = [
+        let nonneg: [(&'static str, f64); 12] = [
             ("mission.landed_height_m", self.landed_height_m),
             ("mission.arm_time_s", self.arm_time_s),
             ("mission.acquire_timeout_s", self.acquire_timeout_s),
-            ("mission.search_dwell_s", self.search_dwell_s),
+            (
+                "mission.early_acquire_height_m",
+                self.early_acquire_height_m,
+            ),
             ("mission.align_time_s", self.align_time_s),
             ("mission.hover_hold_s", self.hover_hold_s),
             ("mission.slow_height_m", self.slow_height_m),
@@ -237,6 +251,7 @@ impl MissionConfig {
             ("mission.ground_push_m", self.ground_push_m),
             ("mission.touchdown_dwell_s", self.touchdown_dwell_s),
             ("mission.reacquire_climb_m", self.reacquire_climb_m),
+            ("mission.blind_steer_s", self.blind_steer_s),
         ];
         for (what, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -328,7 +343,6 @@ pub struct Mission {
     /// Time the current "condition holds" streak began.
     streak: Option<f64>,
     last_t: Option<f64>,
-    search_leg: u32,
     land_in_place_reason: bool,
 }
 
@@ -346,7 +360,6 @@ impl Mission {
             resume: Phase::Slide,
             streak: None,
             last_t: None,
-            search_leg: 0,
             land_in_place_reason: false,
         })
     }
@@ -435,6 +448,13 @@ impl Mission {
                 if self.phase == Phase::TakeOff && gear > c.takeoff_height_m {
                     tr = Some(self.go(t, Phase::Climb));
                 } else if self.phase == Phase::Climb
+                    && input.marker_visible
+                    && gear > c.early_acquire_height_m
+                {
+                    // Seen on the way up: start the two-mode alignment now (the climb to
+                    // the hover height goes on in Align and Slide).
+                    tr = Some(self.go(t, Phase::Align));
+                } else if self.phase == Phase::Climb
                     && (pos.z - hover_z).abs() < c.altitude_tolerance_m
                     && (self.z_d - hover_z).abs() < 1e-9
                 {
@@ -445,26 +465,26 @@ impl Mission {
                 if input.marker_visible {
                     tr = Some(self.go(t, Phase::Align));
                 } else if t - self.since >= c.acquire_timeout_s {
-                    self.anchor = [pos.x, pos.y];
-                    self.search_leg = 0;
                     tr = Some(self.go(t, Phase::Search));
                 }
             }
             Phase::Search => {
+                // Climb, level in mode 1, to widen the camera's footprint. No dead-reckoned
+                // pattern: without the marker the horizontal estimate drifts with the
+                // attitude-estimate bias, so a pattern would be flown in the wrong place.
+                self.ramp(-c.search_height_m, c.climb_rate_m_s, dt);
                 if input.marker_visible {
                     tr = Some(self.go(t, Phase::Align));
-                } else {
-                    // Expanding square: legs E, S, W, W, N, N, E, E, E, ... (lengths 1,1,2,2,3,3…)
-                    let leg = f64::from(self.search_leg);
-                    if t - self.since >= c.search_dwell_s * (1.0 + leg) {
-                        self.search_leg += 1;
-                    }
-                    self.xy_d = search_corner(self.anchor, c.search_step_m, self.search_leg);
+                } else if t - self.since >= c.search_timeout_s {
+                    self.land_in_place_reason = true;
+                    tr = Some(self.go(t, Phase::LandInPlace));
                 }
             }
             Phase::Align => {
+                // Hold the altitude the marker was found at: descending now would shrink the
+                // camera's footprint before mode 2 has centred the vehicle, and a moving z_d
+                // keeps the supervisor from seeing convergence.
                 self.xy_d = [0.0, 0.0];
-                self.ramp(hover_z, c.climb_rate_m_s, dt);
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if t - self.since >= c.align_time_s {
@@ -473,7 +493,6 @@ impl Mission {
             }
             Phase::Slide => {
                 self.xy_d = [0.0, 0.0];
-                self.ramp(hover_z, c.climb_rate_m_s, dt);
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if self.held(
@@ -487,8 +506,12 @@ impl Mission {
                 }
             }
             Phase::Hover => {
+                // Centred: go to the hover height (mode 2 keeps centring), then hold there.
                 self.xy_d = [0.0, 0.0];
-                self.ramp(hover_z, c.climb_rate_m_s, dt);
+                if (self.z_d - hover_z).abs() > 1e-9 {
+                    self.ramp(hover_z, c.climb_rate_m_s.min(c.descent_rate_m_s), dt);
+                    self.since = t;
+                }
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if c.land && t - self.since >= c.hover_hold_s {
@@ -547,13 +570,11 @@ impl Mission {
         }
 
         let phase = self.phase;
-        // Mode 2 needs a position fix: over the marker, or (searching) relative to where the
-        // search began. Without the marker, LostHold and LandInPlace stay level in mode 1
-        // rather than chase a dead-reckoned position.
-        let mode2_allowed = matches!(
-            phase,
-            Phase::Search | Phase::Slide | Phase::Hover | Phase::Descend
-        );
+        // Mode 2 needs a position fix over the marker. Without one (Search, LandInPlace, and
+        // LostHold after `blind_steer_s`) the vehicle stays level in mode 1 rather than chase
+        // a dead-reckoned position that drifts with the attitude-estimate bias.
+        let mode2_allowed = matches!(phase, Phase::Slide | Phase::Hover | Phase::Descend)
+            || (phase == Phase::LostHold && input.time_since_fix_s < c.blind_steer_s);
         Ok(MissionOutput {
             phase,
             setpoint: Setpoint {
@@ -572,8 +593,9 @@ impl Mission {
             Phase::Descend | Phase::Hover => Phase::Hover,
             _ => Phase::Slide,
         };
+        // Keep aiming at the marker: the estimate was vision-corrected until now.
         self.anchor = [pos.x, pos.y];
-        self.xy_d = self.anchor;
+        self.xy_d = [0.0, 0.0];
         self.go(t, Phase::LostHold)
     }
 
@@ -590,20 +612,6 @@ impl Mission {
             c.touchdown_dwell_s,
         )
     }
-}
-
-/// The corner of leg `k` of an expanding square around `anchor` with side step `step`.
-fn search_corner(anchor: [f64; 2], step: f64, k: u32) -> [f64; 2] {
-    // Directions N, E, S, W repeated with lengths 1, 1, 2, 2, 3, 3, ...
-    let dirs = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]];
-    let mut p = anchor;
-    for i in 0..k.min(64) {
-        let len = f64::from(i / 2 + 1) * step;
-        let d = dirs[(i % 4) as usize];
-        p[0] += d[0] * len;
-        p[1] += d[1] * len;
-    }
-    p
 }
 
 #[cfg(test)]
@@ -659,7 +667,7 @@ mod tests {
             vec![
                 Phase::TakeOff,
                 Phase::Climb,
-                Phase::Acquire,
+                // Seen on the way up: no wait at the hover height.
                 Phase::Align,
                 Phase::Slide,
                 Phase::Hover,
@@ -717,24 +725,40 @@ mod tests {
     }
 
     #[test]
-    fn given_no_marker_at_hover_height_then_it_searches_an_expanding_square() {
+    fn given_no_marker_at_hover_height_then_it_climbs_to_search_and_lands_in_place_at_timeout() {
         let mut m = Mission::new(MissionConfig::default()).unwrap();
         let mut phases = vec![];
         m.arm(0.0);
-        let t = fly(&mut m, 0.0, 12.0, false, &mut phases);
+        let t = fly(&mut m, 0.0, 15.0, false, &mut phases);
         assert_eq!(phases.last(), Some(&Phase::Search));
-        let sp = m
-            .update(&input(t, -1.5, false))
-            .unwrap()
-            .setpoint
-            .position_ned_m;
-        assert!(sp.x.hypot(sp.y) > 0.4, "search moved the setpoint: {sp}");
-        // The corners of an expanding square.
-        assert_eq!(search_corner([0.0, 0.0], 1.0, 1), [1.0, 0.0]);
-        assert_eq!(search_corner([0.0, 0.0], 1.0, 2), [1.0, 1.0]);
-        assert_eq!(search_corner([0.0, 0.0], 1.0, 3), [-1.0, 1.0]);
-        assert_eq!(search_corner([0.0, 0.0], 1.0, 4), [-1.0, -1.0]);
-        assert_eq!(search_corner([0.0, 0.0], 1.0, 5), [2.0, -1.0]);
+        let out = m.update(&input(t, m.z_d, false)).unwrap();
+        assert!(
+            (out.setpoint.position_ned_m.z + 3.0).abs() < 1e-9,
+            "{out:?}"
+        );
+        assert!(!out.mode2_allowed);
+        fly(&mut m, t, 60.0, false, &mut phases);
+        assert!(phases.contains(&Phase::LandInPlace));
+        assert!(m.landed_in_place());
+        assert_eq!(m.phase(), Phase::Disarmed);
+    }
+
+    #[test]
+    fn a_marker_seen_during_the_climb_starts_the_alignment_early() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Climb {
+            t = fly(&mut m, t, t + 0.005, false, &mut phases);
+        }
+        // Below the early-acquire height a sighting is ignored.
+        t = fly(&mut m, t, t + 0.2, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Climb);
+        t = fly(&mut m, t, t + 1.5, true, &mut phases);
+        assert_eq!(phases.last(), Some(&Phase::Align), "{phases:?}");
+        assert!(-m.z_d < 1.4, "aligned before the hover height");
+        let _ = t;
     }
 
     #[test]

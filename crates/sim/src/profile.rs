@@ -110,8 +110,8 @@ impl Default for SimConfig {
             detector: DetectorConfig::default(),
             estimator: EstimatorConfig {
                 mahony: MahonyConfig {
-                    kp: 0.5,
-                    ki: 0.05,
+                    kp: 0.1,
+                    ki: 0.01,
                     ..MahonyConfig::default()
                 },
                 ..EstimatorConfig::default()
@@ -119,8 +119,13 @@ impl Default for SimConfig {
             flight: FlightDesign::default(),
             mission: MissionConfig {
                 landed_height_m: gear,
-                // One second on the ground for the ground alignment (stack::FlightStack).
-                arm_time_s: 1.0,
+                // Two seconds on the ground for the ground alignment (stack::FlightStack):
+                // the mean of 400 gyro samples leaves ≈ 1e-4 rad/s of bias.
+                arm_time_s: 2.0,
+                // A brisk climb: before the marker is seen nothing measures the horizontal
+                // drift, which grows with the square of the time in the air.
+                climb_rate_m_s: 0.8,
+                search_height_m: 4.0,
                 ..MissionConfig::default()
             },
             trim_ki_per_s: 0.3,

@@ -8,8 +8,8 @@
 //!   from the marker, take off, find the marker, slide over it, descend and land; the metrics
 //!   are the touchdown position (marker-relative) and speed, and whether it landed.
 //!
-//! The trace is sampled every physics step (1 ms): truth every sample, the estimate and
-//! command as held by the zero-order hold.
+//! The trace is sampled every physics step (1 ms, from t = 0): truth at every sample; the
+//! estimate, command, mode, marker flag and phase of the tick that holds over it.
 
 use quadd_controller::mission::{Phase, PhaseTransition};
 use quadd_dynamics::plant::{Actuation, Touchdown};
@@ -242,6 +242,7 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
     let mut checked = 0usize;
     let mut disarmed_at: Option<f64> = None;
     let mut t_end = 0.0;
+    let mut first_sample = true;
 
     for _ in 0..ticks {
         let t = world.t();
@@ -298,19 +299,16 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
             hover_n += 1;
         }
 
-        world.actuate(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s))?;
-
-        if opts.record_trace {
-            // Samples of this tick: the physics steps are at t + k·dt; record the tick start
-            // (the state the sensors saw) and the held command.
-            let std = [
-                est.position_cov[(0, 0)].max(0.0).sqrt(),
-                est.position_cov[(1, 1)].max(0.0).sqrt(),
-                est.position_cov[(2, 2)].max(0.0).sqrt(),
-            ];
-            let m = out.command.wrench.moments;
-            tr.t.push(t);
-            tr.state.push(truth.into());
+        let std = [
+            est.position_cov[(0, 0)].max(0.0).sqrt(),
+            est.position_cov[(1, 1)].max(0.0).sqrt(),
+            est.position_cov[(2, 2)].max(0.0).sqrt(),
+        ];
+        let m = out.command.wrench.moments;
+        let mut record = |s: &quadd_dynamics::plant::PlantState| {
+            // Every physics step: truth as it evolves, the tick's estimate and command held.
+            tr.t.push(s.t);
+            tr.state.push(s.x.into());
             tr.estimate.push(est.state.into());
             tr.estimate_std.push(std);
             tr.u.push(out.command.wrench.u);
@@ -319,6 +317,16 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
             tr.omega.push(out.rotor_speeds_rad_s);
             tr.marker_visible.push(est.marker_visible);
             tr.phase.push(out.mission.phase as u8);
+        };
+        let act = Actuation::RotorSpeeds(out.rotor_speeds_rad_s);
+        if opts.record_trace {
+            if first_sample {
+                record(world.truth());
+                first_sample = false;
+            }
+            world.actuate_observed(&act, &mut record)?;
+        } else {
+            world.actuate(&act)?;
         }
         t_end = world.t();
         if disarmed_at.is_some_and(|d| t_end >= d + 1.0) {

@@ -267,6 +267,17 @@ impl FlightStack {
         let m = self.estimator.mahony_mut();
         m.set_bias(a.gyro / n);
         m.initialize(&mean);
+        // The vehicle stood still: whatever velocity the filter integrated on the ground is
+        // accelerometer error. Keep the (unknown) position, zero the velocity.
+        let e = self.estimator.estimate(t);
+        let p = Vector3::new(
+            e.state[quadd_dynamics::state::X],
+            e.state[quadd_dynamics::state::Y],
+            e.state[quadd_dynamics::state::Z],
+        );
+        let p_std = e.position_cov[(0, 0)].max(0.0).sqrt();
+        self.estimator
+            .reset_position(&p, &Vector3::zeros(), p_std, 0.02);
     }
 
     /// One tick: all stages in the executor's order.

@@ -243,6 +243,15 @@ impl VisionWorld {
 
     /// Holds `actuation` for one control tick of physics steps.
     pub fn actuate(&mut self, actuation: &Actuation) -> Result<(), SimError> {
+        self.actuate_observed(actuation, |_| {})
+    }
+
+    /// As [`Self::actuate`], calling `on_step` with the plant state after every physics step.
+    pub fn actuate_observed(
+        &mut self,
+        actuation: &Actuation,
+        mut on_step: impl FnMut(&PlantState),
+    ) -> Result<(), SimError> {
         self.tick += 1;
         let t_end = self.tick as f64 * self.tick_s;
         for k in 0..self.substeps {
@@ -253,6 +262,7 @@ impl VisionWorld {
                 self.physics_step_s
             };
             self.last_step = self.plant.step(&mut self.state, actuation, dt)?;
+            on_step(&self.state);
         }
         self.specific_force_ned = self.last_step.specific_force_ned;
         Ok(())

@@ -44,7 +44,7 @@ fn given_a_seeded_landing_when_flown_then_it_lands_on_the_marker_gently() {
         .t;
     let i_align = tr.t.iter().position(|&t| t >= align).unwrap();
     assert_eq!(tr.mode[i_align], 1);
-    assert!(tr.mode.iter().any(|&md| md == 2));
+    assert!(tr.mode.contains(&2));
 }
 
 #[test]

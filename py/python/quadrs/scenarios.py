@@ -18,8 +18,10 @@ class Trace:
 
     Arrays: ``t`` (N,) [s], ``state`` (N, 12) pinned order, ``u`` (N,) thrust [N], ``moments``
     (N, 3) [N m], ``mode`` (N,) 1 or 2, ``omega`` (N, 4) rotor speeds [rad/s]. Vision scenarios
-    also carry ``estimate`` (N, 12) and ``marker_visible`` (N,); the paper examples use full
-    state feedback and leave them ``None``.
+    (``hover``, ``landing``) also carry ``estimate`` (N, 12) and ``marker_visible`` (N,), the
+    estimate's position 1σ ``estimate_std`` (N, 3), the mission ``phase`` (N,) indexing
+    ``phase_names``, and ``metrics`` (touchdown, landed, hover_std_m, transitions, ...); the
+    paper examples use full state feedback and leave them empty.
     """
 
     scenario: str
@@ -32,6 +34,10 @@ class Trace:
     estimate: np.ndarray | None = None
     marker_visible: np.ndarray | None = None
     integrator: dict[str, int] = field(default_factory=dict)
+    estimate_std: np.ndarray | None = None
+    phase: np.ndarray | None = None
+    phase_names: list[str] = field(default_factory=list)
+    metrics: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -53,11 +59,17 @@ class Trace:
 def run_scenario(name: str, **overrides: Any) -> Trace:
     """Runs a scenario by name (``quadrs.SCENARIO_NAMES``) and returns its :class:`Trace`.
 
-    Overrides: ``duration`` [s], ``seed``, ``switch_time`` [s] (mode 2 from then on, or None),
-    ``params`` (:class:`Params`), ``sample_period`` [s], ``rtol``, and the random perturbations
-    ``initial_attitude_std`` [rad], ``initial_rate_std`` [rad/s], ``initial_position_std`` [m],
-    ``torque_std`` [N m] drawn from ``seed`` (the pinned scenarios themselves are noise-free).
-    The run releases the GIL.
+    Paper examples (``example1..3``): ``duration`` [s], ``seed``, ``switch_time`` [s] (mode 2
+    from then on, or None), ``params`` (:class:`Params`), ``sample_period`` [s], ``rtol``, and
+    the random perturbations ``initial_attitude_std`` [rad], ``initial_rate_std`` [rad/s],
+    ``initial_position_std`` [m], ``torque_std`` [N m] drawn from ``seed`` (the pinned
+    scenarios themselves are noise-free).
+
+    Vision scenarios (``hover``, ``landing``; flight profile with the paper-like sensors):
+    ``duration`` [s], ``seed`` (sensor noise, start offset, gusts), ``gusts`` (bool),
+    ``start_offset_max`` [m] (landing, default 1), ``start`` (north, east) [m],
+    ``occlusion_after_descent`` and ``occlusion_duration`` [s] (cover the marker during the
+    descent), ``hover_settle`` [s]. The run releases the GIL.
     """
     d = _quadrs._run_scenario(name, **overrides)
     return Trace(
@@ -68,7 +80,13 @@ def run_scenario(name: str, **overrides: Any) -> Trace:
         moments=d["moments"],
         mode=d["mode"],
         omega=d["omega"],
-        integrator=d["integrator"],
+        estimate=d.get("estimate"),
+        marker_visible=d.get("marker_visible"),
+        integrator=d.get("integrator", {}),
+        estimate_std=d.get("estimate_std"),
+        phase=d.get("phase"),
+        phase_names=list(d.get("phase_names", [])),
+        metrics=d.get("metrics", {}),
     )
 
 
@@ -91,9 +109,12 @@ def monte_carlo(
     Run ``i`` draws its perturbations from ``(seed, i)`` alone, so the results are the same for
     any ``workers`` (default: all cores). ``perturbations`` are those of :func:`run_scenario`.
     Returns per-run metrics as a pandas DataFrame when pandas is installed, else a dict of numpy
-    arrays: ``final_x``, ``final_y``, ``final_z`` [m], ``final_position_error_m``,
-    ``final_attitude_rad``, ``max_tilt_rad``, ``max_horizontal_error_m``, ``success``,
-    ``completed``. A progress bar (tqdm, if installed) shows when ``progress`` is true, or by
+    arrays. Paper examples: ``final_x``, ``final_y``, ``final_z`` [m],
+    ``final_position_error_m``, ``final_attitude_rad``, ``max_tilt_rad``,
+    ``max_horizontal_error_m``, ``success``, ``completed``. Vision scenarios (run ``i`` seeded
+    from ``(seed, i)``): ``touchdown_x``, ``touchdown_y`` [m, marker-relative],
+    ``touchdown_error_m``, ``touchdown_speed`` [m/s], ``time`` [s], ``hover_std_x/y/z`` [m],
+    ``success`` (landed, or held the hover), ``completed``. A progress bar (tqdm, if installed) shows when ``progress`` is true, or by
     default when stderr is a terminal.
     """
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:

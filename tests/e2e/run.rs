@@ -243,3 +243,38 @@ fn a_failsafe_abort_exits_1() {
     let events = json_of(&log, "/events");
     assert!(events.iter().any(|e| e["kind"] == "failsafe_tilt_limit"));
 }
+
+#[test]
+fn the_configuration_reaches_the_vision_scenarios() {
+    // GIVEN a hover height of 1 m and a 15 Hz camera in the file
+    let dir = TempDir::new("hovercfg");
+    std::fs::write(
+        dir.path("c.toml"),
+        "[mission]\nhover_height_m = 1.0\n\n[vision]\ncamera_rate_hz = 15.0\n",
+    )
+    .unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "hover",
+            "--duration",
+            "12",
+            "--config",
+            "c.toml",
+            "--log",
+            "h.mcap",
+            "--instance",
+            &instance("hovercfg"),
+        ],
+    );
+    expect_code(&out, 0);
+    // THEN the vehicle holds 1 m (not the default 1.5 m) and frames arrive at 15 Hz.
+    let log = read_mcap(&dir.path("h.mcap"));
+    let truth = json_of(&log, "/truth/state");
+    let z = truth.last().unwrap()["z"].as_f64().unwrap();
+    assert!((z + 1.0).abs() < 0.1, "z = {z}");
+    let frames = log["/vision/marker"].len();
+    assert!((170..=190).contains(&frames), "{frames} frames in 12 s");
+}

@@ -199,7 +199,8 @@ impl SimSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VisionSection {
-    /// Camera frame rate [Hz]: `/vision/marker` is written once per frame.
+    /// Camera frame rate [Hz] (synthetic camera of hover/landing); `/vision/marker` is written
+    /// once per frame.
     pub camera_rate_hz: f64,
     /// ArUco id of the landing marker [-] (DICT_4X4_50).
     pub marker_id: i32,
@@ -237,7 +238,8 @@ impl Default for LinkSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MissionSection {
-    /// `--hardware`: hover height above the start point [m] (paper §6.3: 1.5 m).
+    /// Hover height [m] (paper §6.3: 1.5 m): above the marker in `hover`/`landing`, above the
+    /// start point in `--hardware`.
     pub hover_height_m: f64,
     /// `--hardware`: descent rate when stopping (SIGINT/SIGTERM) [m/s].
     pub descent_rate_m_s: f64,
@@ -533,7 +535,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "mission",
         "hover_height_m",
-        "--hardware: hover height above the start point [m]",
+        "hover height [m]: above the marker (hover, landing), above the start (--hardware)",
     ),
     (
         "mission",

@@ -224,11 +224,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             (None, None) => 0.0,
         }
     };
-    let period_s = if vision.is_some() {
-        quadd_sim::SimConfig::default().tick_s()
-    } else {
-        config.loop_.period_s()
-    };
+    let period_s = config.loop_.period_s();
     let last_tick = (duration_s / period_s).round() as u64;
     let instance = config.loop_.instance.as_str();
 
@@ -330,7 +326,12 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             };
             drop(publishers);
             let rec_stats = recorder.finish()?;
-            let (outcome, vr) = result?;
+            let (outcome, vr) = result.map_err(|e| match e.0 {
+                quadd_sim::SimError::Config(m) => {
+                    DaemonError::Usage(format!("configuration of the {} scenario: {m}", v.name()))
+                }
+                other => DaemonError::VisionRun(crate::vision_run::VisionRunError(other)),
+            })?;
             let met = crate::vision_run::mission_met(v, &vr);
             (outcome, rec_stats, Some((vr.json(v), vr.human(v))), met)
         }

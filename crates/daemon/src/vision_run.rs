@@ -13,8 +13,10 @@
 //!
 //! The control loop never sees truth; `/truth/state` is logged beside `/estimate/state`.
 //! `/vision/marker` is written per processed camera frame with the detection result.
-//! The loop settings (rates, sensor profile, mission) are `quadd_sim::SimConfig`'s documented
-//! "paper-like" defaults; `sim.seed`, `sim.duration_s` and the `[failsafe]` tilt limit apply.
+//! The loop settings are `quadd_sim::SimConfig`'s documented "paper-like" defaults, with the
+//! daemon's `loop.rate_hz`, `loop.physics_step_s`, `vision.camera_rate_hz`,
+//! `mission.hover_height_m`, `sim.seed`, `sim.duration_s` and `failsafe.max_tilt_rad`
+//! ([`sim_config`]).
 
 use quadd_controller::mission::Phase;
 use quadd_dynamics::plant::Actuation;
@@ -128,6 +130,22 @@ impl VisionResult {
     }
 }
 
+/// The loop of `scenario`: `quadd_sim::SimConfig`'s defaults with the daemon's `loop.rate_hz`,
+/// `loop.physics_step_s`, `vision.camera_rate_hz` and `mission.hover_height_m`.
+pub fn sim_config(scenario: VisionScenario, config: &Config) -> SimConfig {
+    let mut cfg = SimConfig {
+        loop_rate_hz: f64::from(config.loop_.rate_hz),
+        physics_step_s: config.loop_.physics_step_s,
+        ..SimConfig::default()
+    };
+    cfg.camera.frame_rate_hz = config.vision.camera_rate_hz;
+    cfg.mission.hover_height_m = config.mission.hover_height_m;
+    if scenario == VisionScenario::Hover {
+        cfg.mission.land = false;
+    }
+    cfg
+}
+
 /// Seconds after entering the hover phase before the hover statistics start (as `quadd-sim`).
 const HOVER_SETTLE_S: f64 = 3.0;
 
@@ -140,10 +158,8 @@ pub fn run<C: Clock>(
     mut publishers: Option<&mut Publishers>,
     recorder: Option<&Recorder>,
 ) -> Result<(RunOutcome, VisionResult), VisionRunError> {
-    let mut cfg = SimConfig::default();
-    if scenario == VisionScenario::Hover {
-        cfg.mission.land = false;
-    }
+    let cfg = sim_config(scenario, config);
+    cfg.validate()?;
     let seed = config.sim.seed;
     let duration = if duration_s > 0.0 {
         duration_s

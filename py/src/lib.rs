@@ -17,6 +17,7 @@ mod errors;
 mod params;
 mod scenario;
 mod simulator;
+mod vision;
 
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
@@ -102,6 +103,8 @@ fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::Mixer>()?;
     m.add_class::<control::Controller>()?;
     m.add_function(wrap_pyfunction!(control::place_poles, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::detect_markers, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::render_camera, m)?)?;
     m.add_function(wrap_pyfunction!(scenario::_run_scenario, m)?)?;
     m.add("SCENARIO_NAMES", scenario::scenario_names())?;
     m.add("STATE_NAMES", quadd_dynamics::state::NAMES.to_vec())?;

@@ -17,6 +17,7 @@ mod calibrate;
 mod config;
 mod determinism;
 mod hardware;
+mod python;
 mod replay;
 mod run;
 mod signals;

@@ -8,11 +8,10 @@ use std::path::PathBuf;
 use crate::support::{TempDir, expect_code, instance, run_in};
 
 fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("QUADD_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python")
-        });
+    let p = std::env::var_os("QUADD_PYTHON").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"),
+        PathBuf::from,
+    );
     let ok = std::process::Command::new(&p)
         .args(["-c", "import mcap"])
         .output()

@@ -89,3 +89,71 @@ fn a_subscriber_in_another_node_receives_the_logged_estimates() {
         assert!(w[1].t > w[0].t);
     }
 }
+
+#[test]
+fn camera_frames_of_a_vision_run_arrive_in_shared_memory() {
+    use quadd_daemon::topics::{CameraFrame, FRAME_HEIGHT, FRAME_WIDTH};
+    let dir = TempDir::new("cam");
+    let inst = instance("cam");
+    let child = quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--sim",
+            "--realtime",
+            "--scenario",
+            "hover",
+            "--duration",
+            "2",
+            "--log",
+            "c.mcap",
+            "--instance",
+            &inst,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    set_log_level(LogLevel::Error);
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let name: ServiceName = format!("quadd/{inst}/camera/image")
+        .as_str()
+        .try_into()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let service = loop {
+        match node
+            .service_builder(&name)
+            .publish_subscribe::<CameraFrame>()
+            .open()
+        {
+            Ok(s) => break s,
+            Err(e) => {
+                assert!(Instant::now() < deadline, "service never appeared: {e:?}");
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+    };
+    let sub = service.subscriber_builder().create().unwrap();
+    let (mut frames, mut last_index, mut lit) = (0u64, None, false);
+    let end = Instant::now() + Duration::from_secs(4);
+    while Instant::now() < end {
+        while let Some(f) = sub.receive().unwrap() {
+            // Read in place from shared memory.
+            let f: &CameraFrame = f.payload();
+            assert_eq!(
+                (f.width as usize, f.height as usize),
+                (FRAME_WIDTH, FRAME_HEIGHT)
+            );
+            assert!(last_index.is_none_or(|i| f.index > i));
+            last_index = Some(f.index);
+            lit |= f.pixels.iter().any(|p| *p > 0);
+            frames += 1;
+        }
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success() || out.status.code() == Some(1));
+    // 2 s at 30 Hz: about 60 frames (the subscriber polls often enough to see most).
+    assert!(frames >= 40, "{frames}");
+    assert!(lit, "frames are all black");
+}

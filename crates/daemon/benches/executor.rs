@@ -4,6 +4,8 @@
 //!   on iceoryx2, received by one subscriber per topic, and queued for the recorder.
 //! * `ipc_hop` — one iceoryx2 hop (publish → receive in another thread); the p50 / p99 of the
 //!   one-way latency are printed (criterion reports medians only).
+//! * `camera_frame` — a 640×480 gray frame across `camera/image`: written once into the loaned
+//!   shared-memory sample, received and read in place by a subscriber (no copy in the hop).
 //! * `control_stage` — supervisor + law + allocation of the paper profile (stages 4–5).
 //! * `sim_example3` — a whole `--sim --scenario example3` run (20 s simulated) with publishing
 //!   and recording; its × real time is printed.
@@ -214,6 +216,26 @@ fn ipc_hop(c: &mut Criterion) {
     }
 }
 
+fn camera_frame(c: &mut Criterion) {
+    qipc::quiet_logs();
+    let inst = instance("cam");
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let mut camera = qipc::CameraPublisher::new(&node, &inst).unwrap();
+    let sub = subscriber::<topics::CameraFrame>(&node, &inst, topics::CAMERA_IMAGE);
+    let pixels = vec![7u8; topics::FRAME_WIDTH * topics::FRAME_HEIGHT];
+    c.bench_function(
+        "camera_frame 640x480 publish (one write) + receive in place",
+        |b| {
+            b.iter(|| {
+                assert!(camera.publish(1.0, black_box(&pixels)));
+                let f = sub.receive().unwrap().unwrap();
+                let p = &f.payload().pixels;
+                black_box(u32::from(p[0]) + u32::from(p[p.len() - 1]))
+            });
+        },
+    );
+}
+
 fn control(c: &mut Criterion) {
     let config = Config::default();
     let scenario = PaperScenario::new(ScenarioName::Example3, &config).unwrap();
@@ -272,5 +294,12 @@ fn sim_example3(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-criterion_group!(benches, tick_io, ipc_hop, control, sim_example3);
+criterion_group!(
+    benches,
+    tick_io,
+    ipc_hop,
+    camera_frame,
+    control,
+    sim_example3
+);
 criterion_main!(benches);

@@ -12,8 +12,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
 use crate::topics::{
-    self, CommandSample, ImuPayload, MarkerSample, PoseSample, StateSample, TickRecord,
-    TimingSample, Topic,
+    self, CameraFrame, CommandSample, FRAME_HEIGHT, FRAME_WIDTH, ImuPayload, MarkerSample,
+    PoseSample, StateSample, TickRecord, TimingSample, Topic,
 };
 
 /// Samples a subscriber may queue per service.
@@ -130,6 +130,87 @@ fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
         .map_err(|e| ipc_err(format!("creating the publisher of {name}"), e))
 }
 
+/// Camera frames queued per subscriber (frames are 300 KB; a slow reader skips to the newest).
+pub const CAMERA_BUFFER: usize = 2;
+
+/// The publisher of `camera/image`: frames are written once, straight into the loaned shared
+/// memory sample, and subscribers read them in place (no copy on either side of the hop).
+pub struct CameraPublisher {
+    publisher: Publisher<ipc::Service, CameraFrame, ()>,
+    index: u64,
+    /// Frames that could not be published (wrong size, no free sample).
+    pub errors: u64,
+}
+
+impl std::fmt::Debug for CameraPublisher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CameraPublisher")
+            .field("index", &self.index)
+            .field("errors", &self.errors)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CameraPublisher {
+    /// Opens (or creates) `quadd/<instance>/camera/image` on `node`.
+    pub fn new(node: &Node<ipc::Service>, instance: &str) -> Result<Self, IpcError> {
+        let name = topics::CAMERA_IMAGE.service_name(instance);
+        let service_name: ServiceName = name
+            .as_str()
+            .try_into()
+            .map_err(|e| ipc_err(format!("service name {name}"), e))?;
+        let service = node
+            .service_builder(&service_name)
+            .publish_subscribe::<CameraFrame>()
+            .subscriber_max_buffer_size(CAMERA_BUFFER)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| ipc_err(format!("opening service {name}"), e))?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| ipc_err(format!("creating the publisher of {name}"), e))?;
+        Ok(Self {
+            publisher,
+            index: 0,
+            errors: 0,
+        })
+    }
+
+    /// Publishes one gray frame captured at `t` [s]: `pixels` must hold exactly
+    /// `FRAME_WIDTH × FRAME_HEIGHT` bytes, row-major. Returns whether it was sent.
+    pub fn publish(&mut self, t: f64, pixels: &[u8]) -> bool {
+        let n = FRAME_WIDTH * FRAME_HEIGHT;
+        if pixels.len() != n {
+            self.errors += 1;
+            return false;
+        }
+        let Ok(mut sample) = self.publisher.loan_uninit() else {
+            self.errors += 1;
+            return false;
+        };
+        let p = sample.payload_mut().as_mut_ptr();
+        // SAFETY: `p` points to a loaned, properly aligned, writable `CameraFrame` in shared
+        // memory; every field is written exactly once below (the pixels by one copy of `n`
+        // bytes from a slice of length `n`) before `assume_init`.
+        let sample = unsafe {
+            (&raw mut (*p).t).write(t);
+            (&raw mut (*p).index).write(self.index);
+            (&raw mut (*p).width).write(FRAME_WIDTH as u32);
+            (&raw mut (*p).height).write(FRAME_HEIGHT as u32);
+            std::ptr::copy_nonoverlapping(pixels.as_ptr(), (&raw mut (*p).pixels).cast::<u8>(), n);
+            sample.assume_init()
+        };
+        self.index += 1;
+        if sample.send().is_err() {
+            self.errors += 1;
+            return false;
+        }
+        true
+    }
+}
+
 /// The publishers of every topic of [`topics::PUBLISHED`].
 pub struct Publishers {
     truth: Publisher<ipc::Service, StateSample, ()>,
@@ -141,8 +222,10 @@ pub struct Publishers {
     pose: Publisher<ipc::Service, PoseSample, ()>,
     /// Sends that failed (counted, never fatal inside the tick).
     pub send_errors: u64,
+    /// The camera frames' publisher (vision scenarios).
+    pub camera: Option<CameraPublisher>,
     // Declared last: ports must drop before their node.
-    _node: Node<ipc::Service>,
+    node: Node<ipc::Service>,
 }
 
 impl std::fmt::Debug for Publishers {
@@ -165,8 +248,15 @@ impl Publishers {
             timing: publisher(&node, instance, topics::LOOP_TIMING)?,
             pose: publisher(&node, instance, topics::POSE)?,
             send_errors: 0,
-            _node: node,
+            camera: None,
+            node,
         })
+    }
+
+    /// Opens `camera/image` for this instance (vision scenarios).
+    pub fn enable_camera(&mut self, instance: &str) -> Result<(), IpcError> {
+        self.camera = Some(CameraPublisher::new(&self.node, instance)?);
+        Ok(())
     }
 
     fn send<T: std::fmt::Debug + ZeroCopySend + Copy>(

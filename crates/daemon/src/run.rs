@@ -303,6 +303,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             (result?, rec_stats, None, true)
         }
         (None, Some(v)) => {
+            publishers.enable_camera(instance)?;
             let result = if realtime {
                 let mut clock = RealtimeClock::new(period_ns);
                 crate::vision_run::run(

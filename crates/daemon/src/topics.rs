@@ -56,6 +56,11 @@ pub const LOOP_TIMING: Topic = Topic {
 };
 /// `/pose`: the vehicle pose ([`PoseSample`]; `foxglove.PoseInFrame` in the log).
 pub const POSE: Topic = Topic { log: "/pose" };
+/// `camera/image` (iceoryx2 only, not logged): the camera frames of the vision scenarios
+/// ([`CameraFrame`]), written straight into shared memory and read by subscribers in place.
+pub const CAMERA_IMAGE: Topic = Topic {
+    log: "/camera/image",
+};
 /// `/events`: mode switches, failsafes and other discrete events (log only, not pinned).
 pub const EVENTS: Topic = Topic { log: "/events" };
 
@@ -187,6 +192,29 @@ impl PoseSample {
             orientation_xyzw: [qx, qy, qz, w],
         }
     }
+}
+
+/// Width of a [`CameraFrame`] [px].
+pub const FRAME_WIDTH: usize = 640;
+/// Height of a [`CameraFrame`] [px].
+pub const FRAME_HEIGHT: usize = 480;
+
+/// Payload of `camera/image`: one 8-bit gray camera frame, row-major, 640 × 480 (the default
+/// synthetic camera). Frames of another size are not published.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("quadd::CameraFrame")]
+pub struct CameraFrame {
+    /// Capture (exposure) time [s since start].
+    pub t: f64,
+    /// Frame counter since start.
+    pub index: u64,
+    /// Width [px] (= [`FRAME_WIDTH`]).
+    pub width: u32,
+    /// Height [px] (= [`FRAME_HEIGHT`]).
+    pub height: u32,
+    /// Gray levels, row-major, `width × height` bytes.
+    pub pixels: [u8; FRAME_WIDTH * FRAME_HEIGHT],
 }
 
 /// A discrete event of the run (log topic `/events`).

@@ -12,12 +12,14 @@
 //! 6. **actuators out** — the rotor speeds held over the tick's physics steps (zero-order hold).
 //!
 //! The control loop never sees truth; `/truth/state` is logged beside `/estimate/state`.
-//! `/vision/marker` is written per processed camera frame with the detection result.
+//! `/vision/marker` is written per processed camera frame with the detection result, and the
+//! frame itself goes to iceoryx2's `camera/image` ([`crate::topics::CameraFrame`], not logged).
 //! The loop settings are `quadd_sim::SimConfig`'s documented "paper-like" defaults, with the
 //! daemon's `loop.rate_hz`, `loop.physics_step_s`, `vision.camera_rate_hz`,
 //! `mission.hover_height_m`, `sim.seed`, `sim.duration_s` and `failsafe.max_tilt_rad`
 //! ([`sim_config`]).
 
+use opencv::prelude::MatTraitConstManual;
 use quadd_controller::mission::Phase;
 use quadd_dynamics::plant::Actuation;
 use quadd_dynamics::state;
@@ -217,6 +219,19 @@ pub fn run<C: Clock>(
         // 2.-5. Vision, estimator, mission + controller, allocation.
         let image = sensors.frame_capture_t.map(|_| world.frame_image());
         let out = stack.tick(&sensors, image)?;
+        // The frame itself, zero-copy to subscribers of camera/image.
+        if let (Some(tc), Some(img), Some(cam)) = (
+            sensors.frame_capture_t,
+            image,
+            publishers.as_deref_mut().and_then(|p| p.camera.as_mut()),
+        ) {
+            match img.data_bytes() {
+                Ok(bytes) => {
+                    cam.publish(tc, bytes);
+                }
+                Err(_) => cam.errors += 1,
+            }
+        }
         // 6. Actuators out: rotor speeds held over the tick's physics steps.
         world.actuate(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s))?;
         let end = monotonic_ns();

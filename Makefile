@@ -33,7 +33,7 @@ test-py: python
 	$(PY) -m pytest py/tests -q
 
 bench:
-	cargo bench -p quadd-dynamics -p quadd-controller -p quadd-vision -p quadd-link
+	cargo bench -p quadd-dynamics -p quadd-controller -p quadd-vision -p quadd-link -p quadd-daemon
 
 figures: python
 	$(PY) -m quadrs.figures --out figures

@@ -67,16 +67,39 @@ def main() -> None:
 
     if hasattr(quadrs, "run_scenario"):
         res["run_scenario_example3_ms"] = 1e3 * median_time(lambda: quadrs.run_scenario("example3"), 1, rep)
-        # The same 20 s in numpy: a fixed-step RK4 that the stiff Table-1 loop would need
-        # (h = 1e-4 s is at the edge of RK4's stability for the 3e4 1/s attitude pole) costs
-        # 2e5 steps; time 2000 of them and scale.
-        n = 2000
+        # The same closed loop in plain numpy: Lemma 1 + Lemma 2 (Table 1 gains) inside a
+        # fixed-step RK4. The stiff attitude pole (B/J = 3e4 1/s) keeps RK4 stable only for
+        # h < 2.785 / 3e4 = 9.3e-5 s, so h = 5e-5 s: 4e5 steps for 20 s. Time 2000 of them
+        # and scale (the whole run would take minutes).
+        def law(x: np.ndarray) -> tuple[float, np.ndarray]:
+            phi, th = x[6], x[7]
+            L = np.array(
+                [
+                    [1.0, np.sin(phi) * np.tan(th), np.cos(phi) * np.tan(th)],
+                    [0.0, np.cos(phi), -np.sin(phi)],
+                    [0.0, np.sin(phi) / np.cos(th), np.cos(phi) / np.cos(th)],
+                ]
+            )
+            m = -(L.T @ (180.0 * x[6:9]) + 240.0 * x[9:12])
+            u = p.m * (p.g + 4.0 * x[2] + 4.0 * x[5]) / (np.cos(th) * np.cos(phi))
+            return u, m
+
+        def f(x: np.ndarray) -> np.ndarray:
+            u, m = law(x)
+            return paper_deriv(x, u, m, p)
+
+        h, n = 5e-5, 2000
+        xx = np.zeros(12)
+        xx[6:8] = [0.3, -0.3]
         t0 = time.perf_counter()
-        xx = x.copy()
         for _ in range(n):
-            xx = numpy_rk4_step(xx * 0.0, u, m, p, 1e-4)
+            k1 = f(xx)
+            k2 = f(xx + 0.5 * h * k1)
+            k3 = f(xx + 0.5 * h * k2)
+            k4 = f(xx + h * k3)
+            xx = xx + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         per_step = (time.perf_counter() - t0) / n
-        res["numpy_example3_estimate_ms"] = 1e3 * per_step * 200_000
+        res["numpy_example3_estimate_ms"] = 1e3 * per_step * (20.0 / h)
         res["run_scenario_speedup_vs_numpy"] = res["numpy_example3_estimate_ms"] / res["run_scenario_example3_ms"]
 
     if hasattr(quadrs, "monte_carlo"):

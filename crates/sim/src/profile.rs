@@ -24,8 +24,9 @@
 //! With k_P = 0.5 /s the gyro carries the attitude through manoeuvres and the accelerometer only
 //! removes slow drift.
 //!
-//! Gusts (off by default): seeded 1 − cos gusts, one every `gust_interval_s`, peak up to
-//! `gust_peak_m_s` horizontally.
+//! Gusts (off by default): seeded 1 − cos gusts of 1.5 s, about one every 4 s (uniformly 0.5–1.5
+//! times that), horizontal peaks of 0.5–1 m/s in a random direction — an indoor draught or a
+//! light outdoor breeze; through the 0.2 N·s/m drag a 1 m/s gust pushes with 0.2 N.
 
 use quadd_controller::mission::MissionConfig;
 use quadd_controller::profile::FlightDesign;
@@ -125,14 +126,14 @@ impl Default for SimConfig {
                 // A brisk climb: before the marker is seen nothing measures the horizontal
                 // drift, which grows with the square of the time in the air.
                 climb_rate_m_s: 0.8,
-                search_height_m: 4.0,
+                search_height_m: 5.0,
                 ..MissionConfig::default()
             },
             trim_ki_per_s: 0.3,
             trim_limit_m: 0.3,
             gusts: false,
-            gust_interval_s: 3.0,
-            gust_peak_m_s: 2.0,
+            gust_interval_s: 4.0,
+            gust_peak_m_s: 1.0,
             gust_duration_s: 1.5,
         }
     }

@@ -52,7 +52,8 @@ impl VisionScenario {
     pub fn default_duration_s(self) -> f64 {
         match self {
             VisionScenario::Hover => 30.0,
-            VisionScenario::Landing => 40.0,
+            // A landing from the search height (5 m) takes up to ≈ 45 s.
+            VisionScenario::Landing => 60.0,
         }
     }
 }

@@ -145,7 +145,7 @@ def monte_carlo(
     finally:
         if bar is not None:
             bar.close()
-    arrays = {k: np.asarray(v) for k, v in out.items()}
+    arrays = {k: np.asarray(v, dtype=np.uint64 if k == "seed" else None) for k, v in out.items()}
     arrays["run"] = arrays["run"].astype(np.int64)
     try:
         import pandas as pd

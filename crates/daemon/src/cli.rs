@@ -62,7 +62,7 @@ pub enum ScenarioArg {
     Example3,
     /// Vision hover: take off, find the marker, hold 1.5 m above it (paper §6.3), 30 s.
     Hover,
-    /// Vision-based landing from a seeded random start up to 1 m from the marker, 40 s.
+    /// Vision-based landing from a seeded random start up to 1 m from the marker, 60 s (it stops 1 s after disarming).
     Landing,
 }
 
@@ -86,7 +86,7 @@ pub struct RunArgs {
     /// Scenario of --sim. Default: `sim.scenario` of the configuration, `landing`.
     #[arg(long, value_enum, value_name = "NAME")]
     pub scenario: Option<ScenarioArg>,
-    /// Simulated duration [s] (default: the scenario's: 10, 20, 30 or 40 s).
+    /// Simulated duration [s] (default: the scenario's: 10, 20, 30 or 60 s).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
     /// Seed of every random stream (sensor noise).

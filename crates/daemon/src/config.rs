@@ -462,7 +462,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "sim",
         "duration_s",
-        "simulated duration [s]; 0 = the scenario's own (10, 20, 30 or 40 s)",
+        "simulated duration [s]; 0 = the scenario's own (10, 20, 30 or 60 s)",
     ),
     (
         "sim",

@@ -128,6 +128,24 @@ fn number(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     }
 }
 
+/// A `duration` override [s]: finite and > 0.
+fn duration(v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let d = number("duration [s]", v)?;
+    if d <= 0.0 {
+        return Err(ParameterError::new_err(format!(
+            "duration must be > 0 s, got {d}"
+        )));
+    }
+    Ok(d)
+}
+
+/// A `seed` override: a non-negative integer.
+fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
+    v.extract().map_err(|_| {
+        ParameterError::new_err(format!("seed must be a non-negative integer, got {v}"))
+    })
+}
+
 /// Overrides of the vision scenarios: duration, seed, gusts, start_offset_max, start (north,
 /// east), occlusion_after_descent, occlusion_duration, hover_settle.
 pub fn parse_vision(
@@ -141,22 +159,8 @@ pub fn parse_vision(
         for (k, v) in kw.iter() {
             let key: String = k.extract()?;
             match key.as_str() {
-                "duration" => {
-                    let d = number("duration [s]", &v)?;
-                    if d <= 0.0 {
-                        return Err(ParameterError::new_err(format!(
-                            "duration must be > 0 s, got {d}"
-                        )));
-                    }
-                    o.duration_s = Some(d);
-                }
-                "seed" => {
-                    o.seed = v.extract().map_err(|_| {
-                        ParameterError::new_err(format!(
-                            "seed must be a non-negative integer, got {v}"
-                        ))
-                    })?;
-                }
+                "duration" => o.duration_s = Some(duration(&v)?),
+                "seed" => o.seed = seed(&v)?,
                 "gusts" => {
                     o.config.gusts = v.extract().map_err(|_| {
                         ParameterError::new_err(format!("gusts must be a bool, got {v}"))
@@ -234,22 +238,8 @@ pub fn parse_spec(name: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult
                 }
             };
             match key.as_str() {
-                "duration" => {
-                    let d = num("duration [s]")?;
-                    if d <= 0.0 {
-                        return Err(ParameterError::new_err(format!(
-                            "duration must be > 0 s, got {d}"
-                        )));
-                    }
-                    options.duration_s = Some(d);
-                }
-                "seed" => {
-                    options.seed = v.extract().map_err(|_| {
-                        ParameterError::new_err(format!(
-                            "seed must be a non-negative integer, got {v}"
-                        ))
-                    })?;
-                }
+                "duration" => options.duration_s = Some(duration(&v)?),
+                "seed" => options.seed = seed(&v)?,
                 "switch_time" => {
                     options.switch_time_s = if v.is_none() {
                         None

@@ -117,7 +117,18 @@ impl Default for SimConfig {
                 },
                 ..EstimatorConfig::default()
             },
-            flight: FlightDesign::default(),
+            flight: FlightDesign {
+                // Tighter horizontal position and velocity weights than the generic flight
+                // design (Bryson bounds 0.3 m, 0.5 m/s instead of 1 m, 1 m/s): precision
+                // landing wants the vehicle held over the marker against gusts.
+                state_bounds: [
+                    0.3, 0.3, 0.5, // position
+                    0.5, 0.5, 1.0, // velocity
+                    0.15, 0.15, 0.3, // attitude
+                    1.5, 1.5, 1.5, // rates
+                ],
+                ..FlightDesign::default()
+            },
             mission: MissionConfig {
                 landed_height_m: gear,
                 // Two seconds on the ground for the ground alignment (stack::FlightStack):

@@ -19,6 +19,7 @@ def test_figures_write_pngs_with_the_papers_behaviour(tmp_path: Path) -> None:
         "fig3_example1_attitude_altitude.png",
         "fig4_example2_drift.png",
         "fig5_example3_two_mode.png",
+        "landing.png",
     ]
     for p in pngs:
         data = p.read_bytes()
@@ -35,3 +36,6 @@ def test_figures_write_pngs_with_the_papers_behaviour(tmp_path: Path) -> None:
     t5 = traces["fig5"]
     assert np.hypot(*t5.final_state[:2]) < 0.01
     assert t5.mode[t5.t >= 8.0].min() == 2
+    # Landing: on the marker, gently.
+    tl = traces["landing"]
+    assert tl.metrics["landed"] and tl.metrics["touchdown"]["error_m"] <= 0.05

@@ -3,6 +3,8 @@
 * Fig. 3 — Example 1: attitude recovery from ξ(0) = [π/6, −π/6, 0] at constant altitude.
 * Fig. 4 — Example 2: x/y drift caused by the 2 N·m torque pulse (5 s ≤ t < 7 s) in mode 1.
 * Fig. 5 — Example 3: the two-mode controller; mode 2 from t = 8 s returns x, y to the origin.
+* Landing — the §6.3 application in simulation: top-down path onto the marker, altitude, mode
+  and mission phase, and the estimator's error against truth with its reported 3σ.
 
 Each ``figN`` function returns the Trace it plotted, so the data behind a figure can be checked.
 """
@@ -92,7 +94,64 @@ def fig5(out: Path) -> Trace:
     return tr
 
 
-FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5}
+def landing(out: Path, seed: int = 3) -> Trace:
+    """The vision landing (seeded): path, altitude, mode/phase, estimator error vs 3σ."""
+    plt = _plt()
+    tr = run_scenario("landing", seed=seed)
+    m = tr.metrics
+    fig = plt.figure(figsize=(11, 8))
+    ax = fig.add_subplot(2, 2, 1)
+    ax.plot(tr.state[:, 1], tr.state[:, 0], label="true path")
+    ax.plot(tr.estimate[tr.marker_visible, 1], tr.estimate[tr.marker_visible, 0], ".", ms=1, alpha=0.3, label="estimate (marker visible)")
+    ax.add_patch(plt.Rectangle((-0.16, 0.30 - 0.16), 0.32, 0.32, fill=False, color="k", label="large marker"))
+    ax.add_patch(plt.Rectangle((-0.04, -0.04), 0.08, 0.08, fill=False, color="r", label="small marker (landing point)"))
+    td = m.get("touchdown")
+    if td:
+        ax.plot([td["y"]], [td["x"]], "rx", ms=10, label=f"touchdown ({100 * td['error_m']:.1f} cm, {td['speed']:.2f} m/s)")
+    ax.plot([tr.state[0, 1]], [tr.state[0, 0]], "go", label="start")
+    ax.set_xlabel("east y [m]")
+    ax.set_ylabel("north x [m]")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7)
+    ax.set_title("Top-down path (marker-centred NED)")
+    ax.grid(True)
+    ax = fig.add_subplot(2, 2, 2)
+    ax.plot(tr.t, -tr.state[:, 2], label="true h = −z")
+    ax.plot(tr.t, -tr.estimate[:, 2], "--", label="estimate")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("altitude of the centre of mass [m]")
+    ax.legend()
+    ax.grid(True)
+    ax.set_title("Altitude")
+    ax = fig.add_subplot(2, 2, 3)
+    ax.step(tr.t, tr.mode, where="post", label="controller mode (1, 2)")
+    ax.step(tr.t, tr.phase / 4.0, where="post", alpha=0.6, label="mission phase index / 4")
+    ax.plot(tr.t, tr.marker_visible * 0.5, lw=0.8, label="marker visible (0.5)")
+    ax.set_xlabel("time t [s]")
+    ax.set_yticks([0, 0.5, 1, 2])
+    ax.legend(fontsize=7)
+    ax.grid(True)
+    ax.set_title("Mode, phase and marker")
+    ax = fig.add_subplot(2, 2, 4)
+    err = tr.estimate[:, :3] - tr.state[:, :3]
+    for i, name in enumerate("xyz"):
+        ax.plot(tr.t, 100 * err[:, i], lw=0.8, label=f"{name} error")
+    ax.plot(tr.t, 300 * tr.estimate_std[:, 0], "k:", lw=0.8, label="±3σ (x)")
+    ax.plot(tr.t, -300 * tr.estimate_std[:, 0], "k:", lw=0.8)
+    ax.set_ylim(-20, 20)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("estimate − truth [cm]")
+    ax.legend(fontsize=7)
+    ax.grid(True)
+    ax.set_title("Estimator error")
+    fig.suptitle(f"Vision-based landing (seed {seed}): landed = {m.get('landed')}")
+    fig.tight_layout()
+    fig.savefig(out / "landing.png", dpi=110)
+    plt.close(fig)
+    return tr
+
+
+FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "landing": landing}
 
 
 def main(argv: list[str] | None = None) -> dict[str, Trace]:

@@ -113,6 +113,9 @@ pub struct MissionConfig {
     /// Height of the search climb [m]: the camera's footprint grows with height (at 3 m a
     /// 62.7° × 49° camera sees 3.7 m × 2.7 m of ground).
     pub search_height_m: f64,
+    /// Climb rate of the search climb [m/s] (fast: the drift without a fix grows with the
+    /// square of the time).
+    pub search_climb_rate_m_s: f64,
     /// Time searching without a marker before landing in place [s].
     pub search_timeout_s: f64,
     /// Gear height during the climb above which a visible marker starts the alignment at
@@ -178,6 +181,7 @@ impl Default for MissionConfig {
             altitude_tolerance_m: 0.1,
             acquire_timeout_s: 1.0,
             search_height_m: 3.0,
+            search_climb_rate_m_s: 1.5,
             search_timeout_s: 20.0,
             early_acquire_height_m: 0.5,
             align_time_s: 1.0,
@@ -207,13 +211,14 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive: [(&'static str, f64); 16] = [
+        let positive: [(&'static str, f64); 17] = [
             ("mission.hover_height_m", self.hover_height_m),
             ("mission.climb_rate_m_s", self.climb_rate_m_s),
             ("mission.takeoff_height_m", self.takeoff_height_m),
             ("mission.altitude_tolerance_m", self.altitude_tolerance_m),
             ("mission.search_height_m", self.search_height_m),
             ("mission.search_timeout_s", self.search_timeout_s),
+            ("mission.search_climb_rate_m_s", self.search_climb_rate_m_s),
             ("mission.centred_tolerance_m", self.centred_tolerance_m),
             ("mission.settled_speed_m_s", self.settled_speed_m_s),
             ("mission.descent_rate_m_s", self.descent_rate_m_s),
@@ -472,7 +477,7 @@ impl Mission {
                 // Climb, level in mode 1, to widen the camera's footprint. No dead-reckoned
                 // pattern: without the marker the horizontal estimate drifts with the
                 // attitude-estimate bias, so a pattern would be flown in the wrong place.
-                self.ramp(-c.search_height_m, c.climb_rate_m_s, dt);
+                self.ramp(-c.search_height_m, c.search_climb_rate_m_s, dt);
                 if input.marker_visible {
                     tr = Some(self.go(t, Phase::Align));
                 } else if t - self.since >= c.search_timeout_s {

@@ -137,7 +137,7 @@ impl Default for SimConfig {
                 // A brisk climb: before the marker is seen nothing measures the horizontal
                 // drift, which grows with the square of the time in the air.
                 climb_rate_m_s: 0.8,
-                search_height_m: 5.0,
+                search_height_m: 6.0,
                 ..MissionConfig::default()
             },
             trim_ki_per_s: 0.3,

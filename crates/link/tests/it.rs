@@ -177,8 +177,11 @@ fn heartbeats_at_1_hz_and_200_hz_setpoints_arrive_in_order() {
             "setpoint {i} out of order"
         );
         assert!((f64::from(*thr) - 7.848 / norm.thrust_max_n).abs() < 1e-6);
+        // Non-decreasing, not strictly: when the sender falls behind its 5 ms schedule on a
+        // loaded machine it catches up with back-to-back sends that can share a microsecond.
+        // The order itself is checked by the values above.
         if i > 0 {
-            assert!(*t > setpoints[i - 1].0, "timestamps not increasing at {i}");
+            assert!(*t >= setpoints[i - 1].0, "timestamps decreasing at {i}");
         }
     }
     let h = link.health();

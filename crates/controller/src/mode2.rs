@@ -83,12 +83,25 @@ impl LinearFeedback {
 
     /// The state error ζ − ζ_d for position setpoint `position_d` (NED, m) and yaw `psi_d` \[rad\]
     /// (ξ_d = [0, 0, ψ_d], velocities and rates 0), yaw wrapped, x/y clamped.
+    ///
+    /// **Heading frame.** The hover linearization of eq. (24)–(26) is taken at ψ = 0, where
+    /// ẍ = −g θ and ÿ = g φ. At a heading ψ_d the same holds for the horizontal position and
+    /// velocity errors expressed in the frame turned by ψ_d about z (x′ = cψ x + sψ y,
+    /// y′ = −sψ x + cψ y: ẍ′ = −g θ, ÿ′ = g φ to first order, since φ and θ of the ZYX Euler
+    /// angles tilt about the heading frame's axes). So those four errors are rotated into it
+    /// before K is applied, and the clamp acts there. At ψ_d = 0 the rotation is exactly the
+    /// identity (sin 0 = 0, cos 0 = 1), so the paper's examples are unchanged bit for bit.
     #[inline]
     pub fn error(&self, x: &State, position_d: &Vector3<f64>, psi_d: f64) -> State {
         let mut e = *x;
         let lim = self.max_position_error_m;
-        e[state::X] = (x[state::X] - position_d.x).clamp(-lim, lim);
-        e[state::Y] = (x[state::Y] - position_d.y).clamp(-lim, lim);
+        let (s, c) = psi_d.sin_cos();
+        let (ex, ey) = (x[state::X] - position_d.x, x[state::Y] - position_d.y);
+        let (vx, vy) = (x[state::VX], x[state::VY]);
+        e[state::X] = (c * ex + s * ey).clamp(-lim, lim);
+        e[state::Y] = (-s * ex + c * ey).clamp(-lim, lim);
+        e[state::VX] = c * vx + s * vy;
+        e[state::VY] = -s * vx + c * vy;
         e[state::Z] = x[state::Z] - position_d.z;
         e[state::PSI] = wrap_angle(x[state::PSI] - psi_d);
         e
@@ -388,6 +401,66 @@ mod tests {
             law2.mu(&far, &Vector3::zeros(), 0.0),
             law2.mu(&near, &Vector3::zeros(), 0.0)
         );
+    }
+
+    /// Closed loop of the nonlinear model (eq. 13) under the mode-2 law, RK4 at 1 ms for `t_s`.
+    fn fly(law: &LinearFeedback, p: &Params, x0: State, sp: &Vector3<f64>, psi_d: f64) -> State {
+        let mut x = x0;
+        for k in 0..4000 {
+            let (u, m) = law.update(&x, sp, psi_d).unwrap();
+            x = quadd_dynamics::integrate::rk4_step(
+                |_, s| quadd_dynamics::model::deriv(p, s, u, &m),
+                f64::from(k) * 1e-3,
+                &x,
+                1e-3,
+            )
+            .unwrap();
+        }
+        x
+    }
+
+    #[test]
+    fn given_a_heading_setpoint_when_regulating_then_the_flight_is_the_yaw_rotated_one() {
+        // GIVEN the Table-1 vehicle under the paper's LQR, 1 m north and 0.5 m east of the
+        // setpoint, facing ψ_d = 0; and the same situation turned by α about the vertical
+        // (position, velocity and heading rotated, setpoint heading α).
+        let p = Params::default();
+        let (k, _) = lqr_gain(&p, &SMatrix::identity(), &SMatrix::identity()).unwrap();
+        let law = LinearFeedback::new(k, &p, &AltitudeGuards::paper(&p), f64::INFINITY).unwrap();
+        let sp = Vector3::new(0.0, 0.0, -2.0);
+        let mut x0 = State::zeros();
+        x0[state::X] = 1.0;
+        x0[state::Y] = 0.5;
+        x0[state::Z] = -2.0;
+        x0[state::VX] = 0.2;
+        let rot = |x: &State, a: f64| {
+            let (s, c) = a.sin_cos();
+            let mut y = *x;
+            y[state::X] = c * x[state::X] - s * x[state::Y];
+            y[state::Y] = s * x[state::X] + c * x[state::Y];
+            y[state::VX] = c * x[state::VX] - s * x[state::VY];
+            y[state::VY] = s * x[state::VX] + c * x[state::VY];
+            y[state::PSI] = x[state::PSI] + a;
+            y
+        };
+        let reference = fly(&law, &p, x0, &sp, 0.0);
+        // The law converges at ψ_d = 0 (1 m off in 4 s with Q = I, R = I: not fully).
+        assert!(reference[state::X].hypot(reference[state::Y]) < 0.5);
+        for alpha in [0.7, std::f64::consts::FRAC_PI_2, 2.5, -2.0] {
+            // WHEN the turned situation is flown with ψ_d = α
+            let turned = fly(&law, &p, rot(&x0, alpha), &sp, alpha);
+            // THEN it is the reference flight turned by α (the model is yaw-invariant), to
+            // rounding; without the heading frame it diverges or ends far from this.
+            let expect = rot(&reference, alpha);
+            for i in 0..12 {
+                let d = if i == state::PSI {
+                    quadd_dynamics::kinematics::wrap_angle(turned[i] - expect[i])
+                } else {
+                    turned[i] - expect[i]
+                };
+                assert!(d.abs() < 1e-9, "α {alpha}: state {i}: {} vs {}", turned[i], expect[i]);
+            }
+        }
     }
 
     fn mirrored_gain_error(k: &Gain) -> f64 {

@@ -210,6 +210,7 @@ impl FlightStack {
             marker_visible: estimate.marker_visible,
             time_since_fix_s: estimate.time_since_fix_s,
             in_mode2: self.controller.mode() == Mode::LinearPosition,
+            estimate_valid: true,
         })?;
         if mission
             .transition

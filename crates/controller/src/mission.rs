@@ -16,14 +16,21 @@
 //! Frames: the estimate and every setpoint are in the marker-centred NED frame (marker at the
 //! origin, z = 0 on the ground, altitude h = −z). Before the first marker fix the horizontal
 //! estimate is dead reckoning, so the mission keeps mode 2 (position control) off until the
-//! marker is seen; searching, it climbs level in mode 1 to widen the camera's footprint, and
-//! after losing the marker it holds level in mode 1 while it climbs.
+//! marker is seen; searching, it climbs level in mode 1 to widen the camera's footprint and
+//! turns its heading to sweep the footprint round (which also averages out the drift from the
+//! attitude-estimate bias), and after losing the marker it holds level in mode 1 while it
+//! climbs. The heading where the marker was found is kept for the rest of the flight.
+//!
+//! From any airborne phase, an estimator failure ([`MissionInput::estimate_valid`] false)
+//! latches `FailsafeDescent`: mode 1, level, descending on the fallback altitude to
+//! touchdown and disarm.
 //!
 //! Inputs come in through [`MissionInput`] with the time as an argument; the machine allocates
 //! nothing and reads no clock. Every transition is reported once in
 //! [`MissionOutput::transition`] so the daemon can log it.
 
 use nalgebra::Vector3;
+use quadd_dynamics::kinematics::wrap_angle;
 use quadd_dynamics::state::{self, State};
 
 use crate::ControllerError;
@@ -60,6 +67,9 @@ pub enum Phase {
     Touchdown,
     /// Motors off, mission over.
     Disarmed,
+    /// The estimator failed (see [`MissionInput::estimate_valid`]): level attitude in mode 1
+    /// and a controlled descent on the fallback altitude, to touchdown. Latched.
+    FailsafeDescent,
 }
 
 impl Phase {
@@ -80,6 +90,7 @@ impl Phase {
             Phase::LandInPlace => "land_in_place",
             Phase::Touchdown => "touchdown",
             Phase::Disarmed => "disarmed",
+            Phase::FailsafeDescent => "failsafe_descent",
         }
     }
 
@@ -118,6 +129,13 @@ pub struct MissionConfig {
     pub search_climb_rate_m_s: f64,
     /// Time searching without a marker before landing in place [s].
     pub search_timeout_s: f64,
+    /// Yaw rate of the heading setpoint while searching [rad/s] (0: no turn). The camera's
+    /// footprint is a rectangle (62.7° × 49°): turning sweeps its long side around, and it
+    /// also stops the drift — the attitude-estimate bias is fixed in the body, so the tilt it
+    /// leaves (and the horizontal acceleration) turns with the vehicle and averages out
+    /// instead of pushing one way (a bias b gives a circle of radius b/ω² instead of a drift
+    /// growing with t²).
+    pub search_yaw_rate_rad_s: f64,
     /// Gear height during the climb above which a visible marker starts the alignment at
     /// once, without waiting for the hover height [m].
     pub early_acquire_height_m: f64,
@@ -168,6 +186,8 @@ pub struct MissionConfig {
     pub blind_steer_s: f64,
     /// Time lost after which the vehicle lands in place [s].
     pub land_in_place_after_s: f64,
+    /// Descent rate of the estimator failsafe [m/s].
+    pub failsafe_descent_rate_m_s: f64,
 }
 
 impl Default for MissionConfig {
@@ -183,6 +203,7 @@ impl Default for MissionConfig {
             search_height_m: 3.0,
             search_climb_rate_m_s: 1.5,
             search_timeout_s: 20.0,
+            search_yaw_rate_rad_s: 0.5,
             early_acquire_height_m: 0.5,
             align_time_s: 1.0,
             centred_tolerance_m: 0.05,
@@ -204,6 +225,7 @@ impl Default for MissionConfig {
             reacquire_climb_m: 0.5,
             blind_steer_s: 3.0,
             land_in_place_after_s: 5.0,
+            failsafe_descent_rate_m_s: 0.3,
         }
     }
 }
@@ -211,7 +233,7 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive: [(&'static str, f64); 17] = [
+        let positive: [(&'static str, f64); 18] = [
             ("mission.hover_height_m", self.hover_height_m),
             ("mission.climb_rate_m_s", self.climb_rate_m_s),
             ("mission.takeoff_height_m", self.takeoff_height_m),
@@ -232,6 +254,10 @@ impl MissionConfig {
             ("mission.touchdown_speed_m_s", self.touchdown_speed_m_s),
             ("mission.marker_lost_after_s", self.marker_lost_after_s),
             ("mission.land_in_place_after_s", self.land_in_place_after_s),
+            (
+                "mission.failsafe_descent_rate_m_s",
+                self.failsafe_descent_rate_m_s,
+            ),
         ];
         for (what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -241,7 +267,7 @@ impl MissionConfig {
                 });
             }
         }
-        let nonneg: [(&'static str, f64); 12] = [
+        let nonneg: [(&'static str, f64); 13] = [
             ("mission.landed_height_m", self.landed_height_m),
             ("mission.arm_time_s", self.arm_time_s),
             ("mission.acquire_timeout_s", self.acquire_timeout_s),
@@ -257,6 +283,7 @@ impl MissionConfig {
             ("mission.touchdown_dwell_s", self.touchdown_dwell_s),
             ("mission.reacquire_climb_m", self.reacquire_climb_m),
             ("mission.blind_steer_s", self.blind_steer_s),
+            ("mission.search_yaw_rate_rad_s", self.search_yaw_rate_rad_s),
         ];
         for (what, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -301,6 +328,12 @@ pub struct MissionInput {
     pub time_since_fix_s: f64,
     /// Whether the controller is in mode 2 now.
     pub in_mode2: bool,
+    /// The estimator is healthy. False means its translational estimate cannot be trusted
+    /// (non-finite, no IMU, or its altitude rejected by the barometer's innovation gate for
+    /// too long); `estimate` then holds the fallback: attitude and rates from the attitude
+    /// filter, altitude and climb rate from the barometer alone, no horizontal information.
+    /// While airborne this latches [`Phase::FailsafeDescent`].
+    pub estimate_valid: bool,
 }
 
 /// A transition, reported once.
@@ -341,6 +374,9 @@ pub struct Mission {
     z_d: f64,
     /// Horizontal setpoint [m].
     xy_d: [f64; 2],
+    /// Heading setpoint ψ_d [rad]: 0 (the pad's north) until a search turns it; kept from
+    /// then on (mode 2 regulates in the heading frame, see `mode2::LinearFeedback::error`).
+    yaw_d: f64,
     /// Where the search or the lost hold began (dead-reckoned) [m].
     anchor: [f64; 2],
     /// Phase to return to after a lost hold.
@@ -361,6 +397,7 @@ impl Mission {
             since: 0.0,
             z_d: 0.0,
             xy_d: [0.0; 2],
+            yaw_d: 0.0,
             anchor: [0.0; 2],
             resume: Phase::Slide,
             streak: None,
@@ -438,6 +475,14 @@ impl Mission {
         let horiz_speed = vel.x.hypot(vel.y);
         let lost = input.time_since_fix_s > c.marker_lost_after_s;
         let mut tr = None;
+        if !input.estimate_valid && self.phase.airborne() && self.phase != Phase::FailsafeDescent {
+            // Estimator failsafe: whatever the phase, descend level where we are (PX4 and
+            // ArduPilot land on an EKF failure too). The setpoint starts at the fallback
+            // altitude so the switch does not jump.
+            self.z_d = pos.z;
+            self.xy_d = [pos.x, pos.y];
+            tr = Some(self.go(t, Phase::FailsafeDescent));
+        }
 
         match self.phase {
             Phase::Idle | Phase::Disarmed => {}
@@ -478,6 +523,8 @@ impl Mission {
                 // pattern: without the marker the horizontal estimate drifts with the
                 // attitude-estimate bias, so a pattern would be flown in the wrong place.
                 self.ramp(-c.search_height_m, c.search_climb_rate_m_s, dt);
+                // Sweep the footprint round; ψ_d stops where the marker is found.
+                self.yaw_d = wrap_angle(self.yaw_d + c.search_yaw_rate_rad_s * dt);
                 if input.marker_visible {
                     tr = Some(self.go(t, Phase::Align));
                 } else if t - self.since >= c.search_timeout_s {
@@ -567,6 +614,18 @@ impl Mission {
                     tr = Some(self.go(t, Phase::Touchdown));
                 }
             }
+            Phase::FailsafeDescent => {
+                if tr.is_none() {
+                    self.ramp(
+                        c.ground_push_m - c.landed_height_m,
+                        c.failsafe_descent_rate_m_s,
+                        dt,
+                    );
+                    if self.touched_down(t, gear, pos.z, vel.z) {
+                        tr = Some(self.go(t, Phase::Touchdown));
+                    }
+                }
+            }
             Phase::Touchdown => {
                 if t - self.since >= c.disarm_delay_s {
                     tr = Some(self.go(t, Phase::Disarmed));
@@ -584,7 +643,7 @@ impl Mission {
             phase,
             setpoint: Setpoint {
                 position_ned_m: Vector3::new(self.xy_d[0], self.xy_d[1], self.z_d),
-                yaw_rad: 0.0,
+                yaw_rad: self.yaw_d,
             },
             armed: !matches!(phase, Phase::Idle | Phase::Disarmed),
             mode2_allowed,
@@ -636,6 +695,7 @@ mod tests {
             marker_visible: visible,
             time_since_fix_s: if visible { 0.0 } else { f64::INFINITY },
             in_mode2: true,
+            estimate_valid: true,
         }
     }
 
@@ -746,6 +806,94 @@ mod tests {
         assert!(phases.contains(&Phase::LandInPlace));
         assert!(m.landed_in_place());
         assert_eq!(m.phase(), Phase::Disarmed);
+    }
+
+    #[test]
+    fn given_a_search_when_the_marker_appears_then_the_heading_stops_where_it_was_found() {
+        let c = MissionConfig::default();
+        let mut m = Mission::new(c).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Search {
+            t = fly(&mut m, t, t + 0.005, false, &mut phases);
+        }
+        // Before the search the heading setpoint is the pad's north.
+        assert_eq!(m.yaw_d, 0.0);
+        // The sweep turns ψ_d at the configured rate: 400 updates 5 ms apart turn it by 2 s
+        // of the rate.
+        let z = m.z_d;
+        m.update(&input(t, z, false)).unwrap();
+        let y0 = m.yaw_d;
+        for _ in 0..400 {
+            t += 0.005;
+            m.update(&input(t, z, false)).unwrap();
+        }
+        let expect = y0 + c.search_yaw_rate_rad_s * 2.0;
+        assert!((m.yaw_d - expect).abs() < 1e-9, "{} vs {expect}", m.yaw_d);
+        let found = m.yaw_d;
+        t = fly(&mut m, t, t + 3.0, true, &mut phases);
+        assert!(phases.contains(&Phase::Align) && phases.contains(&Phase::Slide));
+        let out = m.update(&input(t, m.z_d, true)).unwrap();
+        assert_eq!(out.setpoint.yaw_rad, found, "kept after the search");
+        // A full turn wraps into (−π, π].
+        let mut m2 = Mission::new(MissionConfig {
+            search_timeout_s: 60.0,
+            ..c
+        })
+        .unwrap();
+        m2.arm(0.0);
+        fly(&mut m2, 0.0, 30.0, false, &mut phases);
+        assert_eq!(m2.phase(), Phase::Search);
+        assert!(m2.yaw_d.abs() <= std::f64::consts::PI);
+    }
+
+    #[test]
+    fn given_an_estimator_failure_in_flight_then_it_descends_level_and_disarms_and_stays_latched() {
+        let c = MissionConfig::default();
+        let mut m = Mission::new(c).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Hover {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        // WHEN the estimator fails at 1.5 m, 3 cm off the marker
+        let mut i = input(t, -1.5, true);
+        i.estimate[state::X] = 0.03;
+        i.estimate_valid = false;
+        let out = m.update(&i).unwrap();
+        // THEN the failsafe starts where the vehicle is, in mode 1
+        let tr = out.transition.unwrap();
+        assert_eq!((tr.from, tr.to), (Phase::Hover, Phase::FailsafeDescent));
+        assert!(!out.mode2_allowed);
+        assert!((out.setpoint.position_ned_m.z + 1.5).abs() < 1e-12);
+        // and the altitude setpoint descends at the failsafe rate, even with the marker seen
+        // and the estimate declared valid again (latched).
+        let z0 = m.z_d;
+        let mut t1 = t;
+        for _ in 0..200 {
+            t1 += 0.005;
+            let mut j = input(t1, -1.5, true);
+            j.estimate_valid = true;
+            let o = m.update(&j).unwrap();
+            assert_eq!(o.phase, Phase::FailsafeDescent);
+            assert!(!o.mode2_allowed);
+        }
+        assert!(
+            (m.z_d - z0 - c.failsafe_descent_rate_m_s * 1.0).abs() < 1e-9,
+            "{} vs {z0}",
+            m.z_d
+        );
+        // On the ground it touches down and disarms.
+        fly(&mut m, t1, t1 + 20.0, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Disarmed, "{phases:?}");
+        assert!(phases.contains(&Phase::Touchdown));
+        // On the ground (not airborne) an invalid estimate changes nothing.
+        let mut m2 = Mission::new(c).unwrap();
+        let mut j = input(0.0, 0.0, false);
+        j.estimate_valid = false;
+        assert_eq!(m2.update(&j).unwrap().phase, Phase::Idle);
     }
 
     #[test]

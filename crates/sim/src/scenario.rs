@@ -173,7 +173,7 @@ pub struct VisionTrace {
 }
 
 /// The phase names indexed by `Phase as u8`.
-pub const PHASE_NAMES: [&str; 14] = [
+pub const PHASE_NAMES: [&str; 15] = [
     "idle",
     "arming",
     "takeoff",
@@ -188,6 +188,7 @@ pub const PHASE_NAMES: [&str; 14] = [
     "land_in_place",
     "touchdown",
     "disarmed",
+    "failsafe_descent",
 ];
 
 /// The start offset of a landing run: uniform over the disc of radius `r_max` (seeded).
@@ -371,4 +372,35 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
         detections: stats.detections,
     });
     Ok(tr)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn phase_names_are_indexed_by_the_phase_number() {
+        use Phase::*;
+        let all = [
+            Idle,
+            Arming,
+            TakeOff,
+            Climb,
+            Acquire,
+            Search,
+            Align,
+            Slide,
+            Hover,
+            Descend,
+            LostHold,
+            LandInPlace,
+            Touchdown,
+            Disarmed,
+            FailsafeDescent,
+        ];
+        assert_eq!(all.len(), PHASE_NAMES.len());
+        for p in all {
+            assert_eq!(PHASE_NAMES[p as usize], p.name());
+        }
+    }
 }

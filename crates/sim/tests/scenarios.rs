@@ -135,3 +135,19 @@ fn the_estimate_stays_within_its_reported_covariance() {
         m.max_position_error_sigma
     );
 }
+
+#[test]
+fn a_marker_out_of_view_at_hover_height_is_found_by_the_search_turn_despite_the_attitude_bias() {
+    // Seed 11654236353377934551 (from the 100-run benchmark) starts 0.78 m south of the
+    // marker, along the camera's narrow field of view, with an accelerometer bias that leaves
+    // a 0.4° tilt after the ground alignment: the marker is not in view at the hover height,
+    // and a level climb drifted out of the footprint as fast as it grew (it landed in place).
+    // The search turn sweeps the long side of the footprint round and averages the drift out.
+    let tr = scenario::run(&landing(11_654_236_353_377_934_551)).unwrap();
+    let m = tr.metrics.as_ref().unwrap();
+    let phases: Vec<Phase> = m.transitions.iter().map(|t| t.to).collect();
+    assert!(phases.contains(&Phase::Search), "{phases:?}");
+    assert!(m.landed && !m.landed_in_place, "{m:#?}");
+    let err = m.touchdown_error_m.unwrap();
+    assert!(err <= 0.05, "touchdown error {err} m");
+}

@@ -458,7 +458,12 @@ mod tests {
                 } else {
                     turned[i] - expect[i]
                 };
-                assert!(d.abs() < 1e-9, "α {alpha}: state {i}: {} vs {}", turned[i], expect[i]);
+                assert!(
+                    d.abs() < 1e-9,
+                    "α {alpha}: state {i}: {} vs {}",
+                    turned[i],
+                    expect[i]
+                );
             }
         }
     }

@@ -3,6 +3,12 @@
 //!
 //! [`FlightStack::tick`] runs the stages in the executor's fixed order; the daemon may call the
 //! stage methods one by one to publish each output.
+//!
+//! **Replay.** The stack's inputs are the IMU and barometer samples and, per camera frame, the
+//! detector's raw ArUco corners ([`FlightStack::last_detection`]); everything after the image
+//! search is a function of those. [`FlightStack::tick_with`] given
+//! [`CameraInput::Recorded`] corners runs the same stages as given the image, so a log of the
+//! inputs reproduces the commands bit for bit.
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
@@ -12,7 +18,7 @@ use quadd_controller::trim::SetpointTrim;
 use quadd_controller::{Command, Controller, Mode};
 use quadd_dynamics::Params;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
-use quadd_vision::detect::MarkerDetector;
+use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
 
 use crate::SimError;
@@ -32,6 +38,18 @@ pub struct MarkerReport {
     pub relative_ned_m: Vector3<f64>,
     /// RMS corner reprojection error [px] (NaN when not visible).
     pub reprojection_error_px: f64,
+}
+
+/// The camera input of one tick.
+#[derive(Debug, Clone, Copy)]
+pub enum CameraInput<'a> {
+    /// No frame this tick.
+    None,
+    /// The delivered frame (8-bit gray), to run the detector on.
+    Image(&'a Mat),
+    /// A frame's recorded detector output ([`FlightStack::last_detection`] of the run), to run
+    /// only the pose stage on; `None` when the detector failed on that frame.
+    Recorded(Option<&'a [RawMarker]>),
 }
 
 /// Counters of the stack.
@@ -82,6 +100,9 @@ pub struct FlightStack {
     last_control_t: Option<f64>,
     idle_rad_s: f64,
     small_marker_id: Option<i32>,
+    /// Raw detector output of the last processed frame; `raw_ok` is false when it failed.
+    raw: Vec<RawMarker>,
+    raw_ok: bool,
     stats: StackStats,
 }
 
@@ -110,6 +131,8 @@ impl FlightStack {
             last_control_t: None,
             idle_rad_s: nominal.rotor_speed_min_rad_s,
             small_marker_id,
+            raw: Vec::with_capacity(cfg.pad.markers.len().max(4)),
+            raw_ok: false,
             stats: StackStats::default(),
         })
     }
@@ -156,9 +179,54 @@ impl FlightStack {
     /// Stage 2: one camera frame captured at `t_capture` through the detector, and its marker
     /// fix into the estimator (latency-compensated there).
     pub fn vision(&mut self, image: &Mat, t_capture: f64, prefer_small: bool) -> MarkerReport {
-        self.stats.frames += 1;
         let r_nb: Option<Matrix3<f64>> = self.estimator.attitude_at(t_capture);
         let predicted = self.estimator.estimate(t_capture).state;
+        let det = self.detector.detect(image, r_nb.as_ref(), Some(&predicted));
+        self.raw.clear();
+        self.raw_ok = false;
+        if let Ok(d) = &det {
+            self.raw.extend_from_slice(&d.raw);
+            self.raw_ok = true;
+        }
+        self.marker_report(det.ok(), t_capture, r_nb, prefer_small)
+    }
+
+    /// Stage 2 from a frame's recorded detector output (`None`: the detector failed on it):
+    /// the pose stage on the raw corners, then the same path into the estimator as
+    /// [`Self::vision`].
+    pub fn vision_recorded(
+        &mut self,
+        raw: Option<&[RawMarker]>,
+        t_capture: f64,
+        prefer_small: bool,
+    ) -> MarkerReport {
+        let r_nb: Option<Matrix3<f64>> = self.estimator.attitude_at(t_capture);
+        self.raw.clear();
+        self.raw_ok = raw.is_some();
+        let det = raw.and_then(|raw| {
+            self.raw.extend_from_slice(raw);
+            self.detector.poses_from_corners(raw, r_nb.as_ref()).ok()
+        });
+        self.marker_report(det, t_capture, r_nb, prefer_small)
+    }
+
+    /// The raw ArUco corners of the last frame processed by [`Self::vision`] or
+    /// [`Self::vision_recorded`] — the input a replay needs — or `None` when the detector
+    /// failed on it (or no frame was processed yet).
+    pub fn last_detection(&self) -> Option<&[RawMarker]> {
+        self.raw_ok.then_some(self.raw.as_slice())
+    }
+
+    /// The shared tail of stage 2: marker choice, observation and estimator update (`det`
+    /// `None`: the detector failed, counted).
+    fn marker_report(
+        &mut self,
+        det: Option<FrameDetections>,
+        t_capture: f64,
+        r_nb: Option<Matrix3<f64>>,
+        prefer_small: bool,
+    ) -> MarkerReport {
+        self.stats.frames += 1;
         let mut report = MarkerReport {
             t_capture,
             id: -1,
@@ -166,7 +234,7 @@ impl FlightStack {
             relative_ned_m: Vector3::zeros(),
             reprojection_error_px: f64::NAN,
         };
-        let Ok(det) = self.detector.detect(image, r_nb.as_ref(), Some(&predicted)) else {
+        let Some(det) = det else {
             self.stats.vision_errors += 1;
             return report;
         };
@@ -287,10 +355,24 @@ impl FlightStack {
         sensors: &SensorFrame,
         image: Option<&Mat>,
     ) -> Result<StackOutput, SimError> {
+        let camera = image.map_or(CameraInput::None, CameraInput::Image);
+        self.tick_with(sensors, camera)
+    }
+
+    /// One tick with the camera input given explicitly: the frame of
+    /// `sensors.frame_capture_t` as an image or as its recorded detector output (replay).
+    pub fn tick_with(
+        &mut self,
+        sensors: &SensorFrame,
+        camera: CameraInput<'_>,
+    ) -> Result<StackOutput, SimError> {
         self.sense(&sensors.imu, sensors.baro.as_ref());
         let prefer_small = self.prefers_small_marker(sensors.t);
-        let marker = match (sensors.frame_capture_t, image) {
-            (Some(tc), Some(img)) => Some(self.vision(img, tc, prefer_small)),
+        let marker = match (sensors.frame_capture_t, camera) {
+            (Some(tc), CameraInput::Image(img)) => Some(self.vision(img, tc, prefer_small)),
+            (Some(tc), CameraInput::Recorded(raw)) => {
+                Some(self.vision_recorded(raw, tc, prefer_small))
+            }
             _ => None,
         };
         let estimate = self.estimate(sensors.t);

@@ -14,6 +14,12 @@
 //! extrinsics) and, given the attitude, the pad origin relative to the vehicle in NED — the
 //! measurement of paper §5 ("the position of the origin of the target relative to drone, using
 //! the IMU data to calculate the orientation").
+//!
+//! The two steps are separable: the image step yields [`RawMarker`]s (id and corner pixels,
+//! [`FrameDetections::raw`]), and [`MarkerDetector::poses_from_corners`] runs the pose step —
+//! the only one whose result reaches the estimator — on recorded corners without an image, so
+//! a run can be replayed from its logged detections. The ROI track is an output of the pose
+//! step and an input of the image step only.
 
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use opencv::aruco::{self, DetectorParameters, Dictionary};
@@ -207,6 +213,20 @@ pub enum SearchMode {
     FullFrame,
     /// The ROI held no pad marker, so the whole frame was searched too.
     RoiThenFullFrame(Rect),
+    /// No image: the poses come from recorded corners ([`MarkerDetector::poses_from_corners`]).
+    Recorded,
+}
+
+/// One pad marker as ArUco found it in a frame, before any pose: the detector's raw
+/// measurement (what the daemon logs on `/vision/detection`, and replays).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawMarker {
+    /// ArUco id (one of the detector's targets).
+    pub id: i32,
+    /// Corners in ArUco order (top-left, top-right, bottom-right, bottom-left of the printed
+    /// marker) [px, distorted full-image coordinates: an ROI search's offset is added]. OpenCV
+    /// returns them as `f32`, so each value is an `f32` widened to `f64` plus an integer.
+    pub corners_px: [Vector2<f64>; 4],
 }
 
 /// The result of one frame.
@@ -220,6 +240,11 @@ pub struct FrameDetections {
     pub rejected: u32,
     /// How the frame was searched.
     pub search: SearchMode,
+    /// The raw ArUco output of the search that produced `markers` (for a ROI miss, the
+    /// full-frame search): every target id with four corners, duplicates included, in OpenCV's
+    /// order. [`MarkerDetector::poses_from_corners`] on these (and the same attitude) gives
+    /// the same `markers`, `best` and track.
+    pub raw: Vec<RawMarker>,
 }
 
 impl FrameDetections {
@@ -421,6 +446,7 @@ impl MarkerDetector {
             best: None,
             rejected: 0,
             search: SearchMode::FullFrame,
+            raw: Vec::new(),
         };
         if let Some(rect) = roi {
             let sub = Mat::roi(image, rect)?;
@@ -433,11 +459,10 @@ impl MarkerDetector {
                 self.params.set_adaptive_thresh_win_size_max(w);
                 self.params.set_adaptive_thresh_win_size_step(1);
             }
-            let searched = self.search(
+            let searched = self.find_corners(
                 &sub,
                 Vector2::new(f64::from(rect.x), f64::from(rect.y)),
-                r_nb,
-                &mut out,
+                &mut out.raw,
             );
             if single {
                 let [lo, hi, step] = self.cfg.adaptive_thresh_win;
@@ -446,19 +471,52 @@ impl MarkerDetector {
                 self.params.set_adaptive_thresh_win_size_step(step);
             }
             searched?;
+            self.add_poses(r_nb, &mut out)?;
             if out.best.is_some() {
                 out.search = SearchMode::Roi(rect);
                 self.stats.roi_hits += 1;
             } else {
                 out.markers.clear();
-                self.search(image, Vector2::zeros(), r_nb, &mut out)?;
+                out.raw.clear();
+                self.find_corners(image, Vector2::zeros(), &mut out.raw)?;
+                self.add_poses(r_nb, &mut out)?;
                 out.search = SearchMode::RoiThenFullFrame(rect);
                 self.stats.roi_misses += 1;
             }
         } else {
-            self.search(image, Vector2::zeros(), r_nb, &mut out)?;
+            self.find_corners(image, Vector2::zeros(), &mut out.raw)?;
+            self.add_poses(r_nb, &mut out)?;
             self.stats.full_frame += 1;
         }
+        self.finish_frame(&out);
+        Ok(out)
+    }
+
+    /// The pose stage alone, on corners `raw` found earlier (e.g. [`FrameDetections::raw`] of
+    /// a recorded run): IPPE poses with the checks of the module docs for attitude `r_nb`
+    /// (body → NED, as in [`Self::detect`]), the best marker, and the track update. Ids that
+    /// are not targets of this detector are skipped. Nothing here depends on the image search,
+    /// so the result equals that of the [`Self::detect`] call that produced `raw`.
+    pub fn poses_from_corners(
+        &mut self,
+        raw: &[RawMarker],
+        r_nb: Option<&Matrix3<f64>>,
+    ) -> Result<FrameDetections> {
+        self.stats.frames += 1;
+        let mut out = FrameDetections {
+            markers: Vec::new(),
+            best: None,
+            rejected: 0,
+            search: SearchMode::Recorded,
+            raw: raw.to_vec(),
+        };
+        self.add_poses(r_nb, &mut out)?;
+        self.finish_frame(&out);
+        Ok(out)
+    }
+
+    /// Counters and the track after a frame's final search.
+    fn finish_frame(&mut self, out: &FrameDetections) {
         self.stats.rejected += u64::from(out.rejected);
         if out.best.is_some() {
             self.stats.with_marker += 1;
@@ -470,7 +528,6 @@ impl MarkerDetector {
         } else {
             self.track = None;
         }
-        Ok(out)
     }
 
     /// The ROI. With a prediction: the predicted image box of the pad marker expected to be
@@ -564,14 +621,13 @@ impl MarkerDetector {
         }
     }
 
-    /// Detects markers in `img` (a full frame or ROI whose top-left is at `offset` px) and
-    /// appends accepted poses to `out`.
-    fn search(
+    /// Runs ArUco on `img` (a full frame or ROI whose top-left is at `offset` px) and appends
+    /// the corners of every target id to `raw`.
+    fn find_corners(
         &mut self,
         img: &impl ToInputArray,
         offset: Vector2<f64>,
-        r_nb: Option<&Matrix3<f64>>,
-        out: &mut FrameDetections,
+        raw: &mut Vec<RawMarker>,
     ) -> Result<()> {
         aruco::detect_markers(
             img,
@@ -583,26 +639,43 @@ impl MarkerDetector {
         )?;
         for i in 0..self.ids.len() {
             let id = self.ids.get(i)?;
-            let Some(size_m) = (match &self.targets {
-                Targets::Pad(p) => p.marker(id).map(|m| m.size_m),
-                Targets::AnyId { size_m } => Some(*size_m),
-            }) else {
-                continue;
-            };
-            if out.markers.iter().any(|m| m.id == id) {
-                // Duplicate id in one frame (a reflection or a second print): keep the first.
+            if self.target_size_m(id).is_none() {
                 continue;
             }
             let c = self.corners.get(i)?;
             if c.len() != 4 {
                 continue;
             }
-            let mut corners = [Vector2::zeros(); 4];
-            for (k, dst) in corners.iter_mut().enumerate() {
+            let mut corners_px = [Vector2::zeros(); 4];
+            for (k, dst) in corners_px.iter_mut().enumerate() {
                 let p = c.get(k)?;
                 *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + offset;
             }
-            match self.pose(id, size_m, corners, r_nb)? {
+            raw.push(RawMarker { id, corners_px });
+        }
+        Ok(())
+    }
+
+    /// Side length of target `id` \[m\], `None` when it is not a target.
+    fn target_size_m(&self, id: i32) -> Option<f64> {
+        match &self.targets {
+            Targets::Pad(p) => p.marker(id).map(|m| m.size_m),
+            Targets::AnyId { size_m } => Some(*size_m),
+        }
+    }
+
+    /// Poses of `out.raw`, appended to `out.markers` (rejections counted), and the best one.
+    fn add_poses(&mut self, r_nb: Option<&Matrix3<f64>>, out: &mut FrameDetections) -> Result<()> {
+        for i in 0..out.raw.len() {
+            let RawMarker { id, corners_px } = out.raw[i];
+            let Some(size_m) = self.target_size_m(id) else {
+                continue;
+            };
+            if out.markers.iter().any(|m| m.id == id) {
+                // Duplicate id in one frame (a reflection or a second print): keep the first.
+                continue;
+            }
+            match self.pose(id, size_m, corners_px, r_nb)? {
                 Some(p) => out.markers.push(p),
                 None => out.rejected += 1,
             }

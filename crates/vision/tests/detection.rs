@@ -485,3 +485,57 @@ fn detect_markers_reports_camera_frame_positions() {
         Err(VisionError::EmptyImage)
     ));
 }
+
+#[test]
+fn the_pose_stage_on_recorded_corners_reproduces_detect_exactly() {
+    // GIVEN a tracking detector flown over the pad (in and out of view, so ROI hits, ROI
+    // misses and full-frame searches all occur), with and without an attitude,
+    let cam = CameraConfig::default();
+    let pad = PadConfig::default();
+    let mut renderer =
+        SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 11).expect("renderer");
+    let mut live = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("live");
+    let mut replayed = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("replay");
+    let (mut roi, mut roi_miss, mut full, mut with_marker) = (0, 0, 0, 0);
+    for k in 0..240u32 {
+        let t = f64::from(k) / 30.0;
+        let north = -1.0 + 2.0 * f64::from(k) / 240.0;
+        let x = state(
+            north,
+            -0.1,
+            1.0 + 0.2 * (0.7 * t).sin(),
+            0.1 * (2.0 * t).sin(),
+            0.06 * (1.3 * t).cos(),
+            0.4,
+        );
+        let img = renderer.render(&x).expect("render").clone();
+        let r_nb = rotation_matrix(x[state::PHI], x[state::THETA], x[state::PSI]);
+        let att = (k % 7 != 3).then_some(&r_nb);
+        // WHEN the image is detected live and only its raw corners go through the pose stage
+        let a = live.detect(&img, att, Some(&x)).expect("detect");
+        let b = replayed.poses_from_corners(&a.raw, att).expect("poses");
+        // THEN poses (every f64; Debug prints the shortest round-trip form, and NaN — the
+        // normal error without an attitude — equal to itself), the best marker and the track
+        // are identical.
+        assert_eq!(
+            format!("{:?}", a.markers),
+            format!("{:?}", b.markers),
+            "frame {k}"
+        );
+        assert_eq!(a.best, b.best, "frame {k}");
+        assert_eq!(a.raw, b.raw, "frame {k}");
+        assert_eq!(live.track(), replayed.track(), "frame {k}");
+        assert!(matches!(b.search, SearchMode::Recorded));
+        match a.search {
+            SearchMode::Roi(_) => {
+                roi += 1;
+                assert_eq!(a.rejected, b.rejected, "frame {k}");
+            }
+            SearchMode::RoiThenFullFrame(_) => roi_miss += 1,
+            SearchMode::FullFrame | SearchMode::Recorded => full += 1,
+        }
+        with_marker += usize::from(a.best.is_some());
+    }
+    eprintln!("roi {roi}, roi miss {roi_miss}, full {full}, with marker {with_marker}");
+    assert!(roi > 50 && roi_miss > 0 && full > 0 && with_marker > 80);
+}

@@ -14,8 +14,11 @@
 //! daemon drives the same two halves stage by stage on its executor; Python and Monte Carlo
 //! call [`scenario::run`].
 //!
+//! [`health`] watches the estimator and provides the fallback the estimator failsafe flies on.
+//!
 //! [`profile`] holds the documented "paper-like" sensor profile and every default.
 
+pub mod health;
 pub mod profile;
 pub mod scenario;
 pub mod stack;

@@ -40,6 +40,7 @@ use quadd_vision::pad::PadConfig;
 use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
+use crate::health::HealthConfig;
 
 /// Everything that defines the simulated loop (truth and onboard).
 #[derive(Debug, Clone, PartialEq)]
@@ -72,6 +73,8 @@ pub struct SimConfig {
     pub flight: FlightDesign,
     /// Mission.
     pub mission: MissionConfig,
+    /// Estimator health monitor (the estimator failsafe).
+    pub health: HealthConfig,
     /// Mode-2 horizontal integral trim gain [1/s] (`quadd_controller::trim`).
     pub trim_ki_per_s: f64,
     /// Largest trim [m].
@@ -140,6 +143,7 @@ impl Default for SimConfig {
                 search_height_m: 6.0,
                 ..MissionConfig::default()
             },
+            health: HealthConfig::default(),
             trim_ki_per_s: 0.3,
             trim_limit_m: 0.3,
             gusts: false,
@@ -198,6 +202,7 @@ impl SimConfig {
         self.detector.validate()?;
         self.estimator.validate()?;
         self.mission.validate()?;
+        self.health.validate()?;
         Ok(())
     }
 }

@@ -17,6 +17,7 @@ use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
 
 use crate::SimError;
+use crate::health::EstimatorFault;
 use crate::profile::SimConfig;
 use crate::stack::FlightStack;
 use crate::world::VisionWorld;
@@ -70,6 +71,18 @@ pub struct Occlusion {
     pub duration_s: f64,
 }
 
+/// An injected accelerometer failure: from `after_phase_s` after the mission enters `phase`,
+/// every accelerometer reading is off by `offset_body_m_s2` (body FRD) for the rest of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccelFault {
+    /// The phase whose start triggers the fault.
+    pub phase: Phase,
+    /// Delay after that phase starts [s].
+    pub after_phase_s: f64,
+    /// Offset added to the specific force, body FRD [m/s²].
+    pub offset_body_m_s2: [f64; 3],
+}
+
 /// Options of a vision scenario run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisionOptions {
@@ -87,6 +100,8 @@ pub struct VisionOptions {
     pub start_ne_m: Option<[f64; 2]>,
     /// Marker occlusion, if any.
     pub occlusion: Option<Occlusion>,
+    /// Accelerometer failure, if any (exercises the estimator failsafe).
+    pub accel_fault: Option<AccelFault>,
     /// Hover: time after entering the hover phase before the statistics window opens [s].
     pub hover_settle_s: f64,
     /// Record the per-sample trace (Monte Carlo turns it off and keeps the metrics).
@@ -104,6 +119,7 @@ impl VisionOptions {
             start_offset_max_m: 1.0,
             start_ne_m: None,
             occlusion: None,
+            accel_fault: None,
             hover_settle_s: 3.0,
             record_trace: true,
         }
@@ -143,6 +159,8 @@ pub struct VisionMetrics {
     pub frames: u64,
     /// Frames with an accepted marker.
     pub detections: u64,
+    /// The estimator failsafe: when the estimate was declared invalid [s], and why.
+    pub estimator_fault: Option<(f64, EstimatorFault)>,
 }
 
 /// A run's samples (every physics step) and metrics.
@@ -235,6 +253,7 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
     let mut transitions = Vec::new();
     let mut phase_start: Option<f64> = None;
     let mut occl_phase_start: Option<f64> = None;
+    let mut fault_phase_start: Option<f64> = None;
     let mut hover_sum = [0.0f64; 3];
     let mut hover_sq = [0.0f64; 3];
     let mut hover_n = 0usize;
@@ -254,6 +273,11 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
             });
             world.set_occluded(covered);
         }
+        if let Some(f) = opts.accel_fault
+            && fault_phase_start.is_some_and(|s| t >= s + f.after_phase_s)
+        {
+            world.set_accel_fault(f.offset_body_m_s2.into());
+        }
         let sensors = world.sense()?;
         let image = sensors.frame_capture_t.map(|_| world.frame_image());
         let out = stack.tick(&sensors, image)?;
@@ -268,6 +292,12 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
             {
                 occl_phase_start = Some(trn.t);
             }
+            if let Some(f) = opts.accel_fault
+                && trn.to == f.phase
+                && fault_phase_start.is_none()
+            {
+                fault_phase_start = Some(trn.t);
+            }
             if trn.to == Phase::Disarmed {
                 disarmed_at = Some(trn.t);
             }
@@ -277,7 +307,9 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
         if est.marker_visible {
             first_fix = true;
         }
-        if first_fix && out.mission.phase.airborne() {
+        // The covariance check covers the healthy estimator (after a declared fault the
+        // estimate is the failsafe's fallback).
+        if first_fix && out.mission.phase.airborne() && stack.estimator_fault().is_none() {
             checked += 1;
             let mut out3 = false;
             for i in 0..3 {
@@ -370,6 +402,7 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
         },
         frames: stats.frames,
         detections: stats.detections,
+        estimator_fault: stack.estimator_fault(),
     });
     Ok(tr)
 }

@@ -20,8 +20,10 @@ use quadd_dynamics::Params;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
 use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
+use quadd_vision::kalman::UpdateOutcome;
 
 use crate::SimError;
+use crate::health::{EstimatorFault, EstimatorMonitor};
 use crate::profile::SimConfig;
 use crate::world::SensorFrame;
 
@@ -100,6 +102,8 @@ pub struct FlightStack {
     last_control_t: Option<f64>,
     idle_rad_s: f64,
     small_marker_id: Option<i32>,
+    health: EstimatorMonitor,
+    gravity: f64,
     /// Raw detector output of the last processed frame; `raw_ok` is false when it failed.
     raw: Vec<RawMarker>,
     raw_ok: bool,
@@ -131,6 +135,8 @@ impl FlightStack {
             last_control_t: None,
             idle_rad_s: nominal.rotor_speed_min_rad_s,
             small_marker_id,
+            health: EstimatorMonitor::new(cfg.health, cfg.estimator.kalman.pad_altitude_m)?,
+            gravity: cfg.estimator.mahony.gravity,
             raw: Vec::with_capacity(cfg.pad.markers.len().max(4)),
             raw_ok: false,
             stats: StackStats::default(),
@@ -162,17 +168,27 @@ impl FlightStack {
     pub fn sense(&mut self, imu: &ImuSample, baro: Option<&BaroSample>) {
         if self.estimator.update_imu(imu).is_err() {
             self.stats.estimator_errors += 1;
-        } else if matches!(self.mission.phase(), Phase::Idle | Phase::Arming) {
-            let a = &mut self.alignment;
-            a.n += 1;
-            a.gyro += imu.gyro;
-            a.accel += imu.accel;
-            a.mag += imu.mag;
+        } else {
+            let a_up = self
+                .estimator
+                .attitude_at(imu.t)
+                .map_or(f64::NAN, |r| -(r * imu.accel).z - self.gravity);
+            self.health.imu_accepted(imu.t, a_up);
+            if matches!(self.mission.phase(), Phase::Idle | Phase::Arming) {
+                let a = &mut self.alignment;
+                a.n += 1;
+                a.gyro += imu.gyro;
+                a.accel += imu.accel;
+                a.mag += imu.mag;
+            }
         }
-        if let Some(b) = baro
-            && self.estimator.update_baro(b).is_err()
-        {
-            self.stats.estimator_errors += 1;
+        if let Some(b) = baro {
+            let outcome = self.estimator.update_baro(b);
+            if outcome.is_err() {
+                self.stats.estimator_errors += 1;
+            }
+            let applied = matches!(outcome, Ok(UpdateOutcome::Applied { .. }));
+            self.health.baro(b, applied);
         }
     }
 
@@ -262,8 +278,22 @@ impl FlightStack {
     }
 
     /// Stage 3: the estimate at `t`.
-    pub fn estimate(&self, t: f64) -> Estimate {
-        self.estimator.estimate(t)
+    ///
+    /// The estimate is checked by the [`EstimatorMonitor`] first: once it has failed
+    /// (latched), this is the monitor's fallback — attitude kept, altitude and climb rate from
+    /// its barometer-aided vertical channel — and the mission flies its failsafe descent on it.
+    pub fn estimate(&mut self, t: f64) -> Estimate {
+        let e = self.estimator.estimate(t);
+        if self.health.check(t, &e).is_some() {
+            self.health.fallback(&e)
+        } else {
+            e
+        }
+    }
+
+    /// The estimator fault, once declared: (time [s], reason).
+    pub fn estimator_fault(&self) -> Option<(f64, EstimatorFault)> {
+        self.health.fault()
     }
 
     /// Stages 4–5: mission, supervisor, law and allocation on the estimate.
@@ -278,7 +308,7 @@ impl FlightStack {
             marker_visible: estimate.marker_visible,
             time_since_fix_s: estimate.time_since_fix_s,
             in_mode2: self.controller.mode() == Mode::LinearPosition,
-            estimate_valid: true,
+            estimate_valid: self.health.fault().is_none(),
         })?;
         if mission
             .transition

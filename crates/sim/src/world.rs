@@ -5,6 +5,9 @@
 //! hold). Camera frames are rendered at their capture time into a small pre-allocated ring and
 //! handed out `latency_s` later, as a real camera pipeline delivers them. While
 //! [`VisionWorld::set_occluded`] is on, frames show bare ground (the marker is covered).
+//! [`VisionWorld::set_accel_fault`] injects a sensor failure: an offset on the accelerometer's
+//! reading (as a damaged or clipping accelerometer gives), the way PX4's `failure` command
+//! injects faults in simulation.
 
 use nalgebra::Vector3;
 use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
@@ -55,6 +58,7 @@ pub struct VisionWorld {
     tick: u64,
     specific_force_ned: Vector3<f64>,
     occluded: bool,
+    accel_fault_m_s2: Vector3<f64>,
     ground_dn: f64,
     render_failures: u64,
     last_step: StepInfo,
@@ -129,6 +133,7 @@ impl VisionWorld {
             tick: 0,
             specific_force_ned: Vector3::new(0.0, 0.0, -cfg.params.g),
             occluded: false,
+            accel_fault_m_s2: Vector3::zeros(),
             ground_dn: cfg.render.ground_dn,
             render_failures: 0,
             last_step: StepInfo::default(),
@@ -161,6 +166,12 @@ impl VisionWorld {
         self.occluded = occluded;
     }
 
+    /// Adds `offset_m_s2` (body FRD, m/s²) to every accelerometer reading from now on (zero:
+    /// the accelerometer is healthy again).
+    pub fn set_accel_fault(&mut self, offset_m_s2: Vector3<f64>) {
+        self.accel_fault_m_s2 = offset_m_s2;
+    }
+
     /// Frames that could not be rendered (camera at or below the ground).
     pub fn render_failures(&self) -> u64 {
         self.render_failures
@@ -174,9 +185,10 @@ impl VisionWorld {
     /// Samples the sensors at the current time: IMU always, barometer and camera when due.
     pub fn sense(&mut self) -> Result<SensorFrame, SimError> {
         let t = self.state.t;
-        let imu = self
+        let mut imu = self
             .imu
             .sample(t, &self.state.x, &self.specific_force_ned, self.tick_s);
+        imu.accel += self.accel_fault_m_s2;
         let eps = 1e-9;
         let baro = if t + eps >= self.baro_index as f64 * self.baro_period_s {
             self.baro_index += 1;

@@ -4,7 +4,9 @@
 #![allow(missing_docs, reason = "test binary")]
 
 use quadd_controller::mission::Phase;
-use quadd_sim::scenario::{self, Occlusion, VisionOptions, VisionScenario};
+use quadd_dynamics::state;
+use quadd_sim::health::EstimatorFault;
+use quadd_sim::scenario::{self, AccelFault, Occlusion, VisionOptions, VisionScenario};
 
 fn landing(seed: u64) -> VisionOptions {
     let mut o = VisionOptions::new(VisionScenario::Landing);
@@ -35,6 +37,9 @@ fn given_a_seeded_landing_when_flown_then_it_lands_on_the_marker_gently() {
     ] {
         assert!(phases.contains(&p), "{p:?} missing from {phases:?}");
     }
+    // A healthy estimator never trips the failsafe.
+    assert_eq!(m.estimator_fault, None);
+    assert!(!phases.contains(&Phase::FailsafeDescent));
     // Mode 1 while levelling, mode 2 while sliding over the marker.
     let align = m
         .transitions
@@ -150,4 +155,58 @@ fn a_marker_out_of_view_at_hover_height_is_found_by_the_search_turn_despite_the_
     assert!(m.landed && !m.landed_in_place, "{m:#?}");
     let err = m.touchdown_error_m.unwrap();
     assert!(err <= 0.05, "touchdown error {err} m");
+}
+
+#[test]
+fn given_an_accelerometer_failure_in_the_hover_then_the_failsafe_descends_level_and_lands() {
+    // GIVEN a landing run whose accelerometer reads 3 m/s² too little specific force along the
+    // thrust axis from 1 s into the hover hold (the Kalman filter's altitude runs away, the
+    // barometer disagrees).
+    let mut o = landing(3);
+    o.accel_fault = Some(AccelFault {
+        phase: Phase::Hover,
+        after_phase_s: 1.0,
+        offset_body_m_s2: [0.0, 0.0, 3.0],
+    });
+    let tr = scenario::run(&o).unwrap();
+    let m = tr.metrics.as_ref().unwrap();
+    let hover = m
+        .transitions
+        .iter()
+        .find(|t| t.to == Phase::Hover)
+        .unwrap()
+        .t;
+    let t_fault = hover + 1.0;
+    // THEN the estimator is declared invalid within 4 s: vision keeps its position on the
+    // truth, but its climb rate leaves the barometer's
+    let (t_invalid, why) = m.estimator_fault.expect("fault declared");
+    assert_eq!(why, EstimatorFault::ClimbRateInconsistent);
+    assert!(
+        t_invalid > t_fault && t_invalid < t_fault + 4.0,
+        "{t_invalid} vs {t_fault}"
+    );
+    let fs = m
+        .transitions
+        .iter()
+        .find(|t| t.to == Phase::FailsafeDescent)
+        .expect("failsafe entered");
+    assert!((fs.t - t_invalid).abs() < 0.01);
+    // and the vehicle descends level in mode 1 at a controlled rate to a gentle touchdown
+    // (it need not be on the marker: nothing measures the horizontal position any more).
+    let i0 = tr.t.iter().position(|&t| t >= fs.t + 0.5).unwrap();
+    let td = m.touchdown.expect("touched down");
+    let i1 = tr.t.iter().position(|&t| t >= td.t).unwrap();
+    let mut max_tilt = 0.0f64;
+    let mut max_sink = 0.0f64;
+    for i in i0..i1 {
+        let x = &tr.state[i];
+        max_tilt = max_tilt.max(x[state::PHI].abs().max(x[state::THETA].abs()));
+        max_sink = max_sink.max(x[state::VZ]);
+        assert_eq!(tr.mode[i], 1, "mode 2 at t {}", tr.t[i]);
+    }
+    assert!(max_tilt < 5f64.to_radians(), "tilt {max_tilt}");
+    assert!(max_sink < 0.8, "sink rate {max_sink} m/s");
+    assert!(td.speed <= 0.5, "touchdown at {} m/s", td.speed);
+    assert!(m.landed, "{m:#?}");
+    assert_eq!(m.final_phase, Phase::Disarmed);
 }

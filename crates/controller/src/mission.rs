@@ -23,7 +23,7 @@
 //!
 //! From any airborne phase, an estimator failure ([`MissionInput::estimate_valid`] false)
 //! latches `FailsafeDescent`: mode 1, level, descending on the fallback altitude to
-//! touchdown and disarm.
+//! touchdown and disarm. While arming on the ground it refuses the take-off (disarms).
 //!
 //! Inputs come in through [`MissionInput`] with the time as an argument; the machine allocates
 //! nothing and reads no clock. Every transition is reported once in
@@ -489,7 +489,10 @@ impl Mission {
             Phase::Arming => {
                 self.z_d = pos.z;
                 self.xy_d = [pos.x, pos.y];
-                if t - self.since >= c.arm_time_s {
+                if !input.estimate_valid {
+                    // Pre-arm check: never take off on a failed estimator.
+                    tr = Some(self.go(t, Phase::Disarmed));
+                } else if t - self.since >= c.arm_time_s {
                     tr = Some(self.go(t, Phase::TakeOff));
                 }
             }
@@ -889,11 +892,21 @@ mod tests {
         fly(&mut m, t1, t1 + 20.0, true, &mut phases);
         assert_eq!(m.phase(), Phase::Disarmed, "{phases:?}");
         assert!(phases.contains(&Phase::Touchdown));
-        // On the ground (not airborne) an invalid estimate changes nothing.
+        // Before arming an invalid estimate changes nothing; while arming it refuses the
+        // take-off (disarms).
         let mut m2 = Mission::new(c).unwrap();
         let mut j = input(0.0, 0.0, false);
         j.estimate_valid = false;
         assert_eq!(m2.update(&j).unwrap().phase, Phase::Idle);
+        m2.arm(0.0);
+        assert_eq!(
+            m2.update(&input(0.1, 0.0, false)).unwrap().phase,
+            Phase::Arming
+        );
+        j.t = 0.2;
+        let o = m2.update(&j).unwrap();
+        assert_eq!(o.phase, Phase::Disarmed);
+        assert!(!o.armed);
     }
 
     #[test]

@@ -18,7 +18,9 @@ use quadd_controller::scenario::{self, Scenario, ScenarioOptions, Trace};
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
 use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
-use quadd_sim::scenario::{self as vision, Occlusion, VisionOptions, VisionScenario, VisionTrace};
+use quadd_sim::scenario::{
+    self as vision, AccelFault, Occlusion, VisionOptions, VisionScenario, VisionTrace,
+};
 
 use crate::arrays::to_py1;
 use crate::errors::{ParameterError, QuadrsError, SolverError};
@@ -147,7 +149,8 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 }
 
 /// Overrides of the vision scenarios: duration, seed, gusts, start_offset_max, start (north,
-/// east), occlusion_after_descent, occlusion_duration, hover_settle.
+/// east), occlusion_after_descent, occlusion_duration, hover_settle, accel_fault (body FRD
+/// offset of the accelerometer, m/s²) and accel_fault_after_hover (s, default 1).
 pub fn parse_vision(
     scenario: VisionScenario,
     overrides: Option<&Bound<'_, PyDict>>,
@@ -155,6 +158,8 @@ pub fn parse_vision(
     let mut o = VisionOptions::new(scenario);
     let mut occl_after: Option<f64> = None;
     let mut occl_dur: Option<f64> = None;
+    let mut fault: Option<[f64; 3]> = None;
+    let mut fault_after: Option<f64> = None;
     if let Some(kw) = overrides {
         for (k, v) in kw.iter() {
             let key: String = k.extract()?;
@@ -187,11 +192,31 @@ pub fn parse_vision(
                 "occlusion_after_descent" => occl_after = Some(number(&key, &v)?),
                 "occlusion_duration" => occl_dur = Some(number(&key, &v)?),
                 "hover_settle" => o.hover_settle_s = number("hover_settle [s]", &v)?,
+                "accel_fault" => {
+                    let f: [f64; 3] = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "accel_fault must be 3 numbers (body FRD, m/s^2), got {v}"
+                        ))
+                    })?;
+                    if !f.iter().all(|x| x.is_finite()) {
+                        return Err(ParameterError::new_err("accel_fault must be finite"));
+                    }
+                    fault = Some(f);
+                }
+                "accel_fault_after_hover" => {
+                    let a = number("accel_fault_after_hover [s]", &v)?;
+                    if a < 0.0 {
+                        return Err(ParameterError::new_err(
+                            "accel_fault_after_hover must be >= 0 s",
+                        ));
+                    }
+                    fault_after = Some(a);
+                }
                 other => {
                     return Err(ParameterError::new_err(format!(
                         "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
                          start_offset_max, start, occlusion_after_descent, occlusion_duration, \
-                         hover_settle",
+                         hover_settle, accel_fault, accel_fault_after_hover",
                         scenario.name()
                     )));
                 }
@@ -212,6 +237,21 @@ pub fn parse_vision(
                 "occlusion_duration must be > 0 s (occlusion_after_descent alone is not enough)",
             ));
         }
+    }
+    match (fault, fault_after) {
+        (Some(f), a) => {
+            o.accel_fault = Some(AccelFault {
+                phase: quadd_controller::mission::Phase::Hover,
+                after_phase_s: a.unwrap_or(1.0),
+                offset_body_m_s2: f,
+            });
+        }
+        (None, Some(_)) => {
+            return Err(ParameterError::new_err(
+                "accel_fault_after_hover needs accel_fault",
+            ));
+        }
+        (None, None) => {}
     }
     Ok(o)
 }
@@ -437,6 +477,15 @@ fn vision_metrics_dict<'py>(
     d.set_item("fraction_beyond_3_sigma", m.fraction_beyond_3_sigma)?;
     d.set_item("frames", m.frames)?;
     d.set_item("detections", m.detections)?;
+    match m.estimator_fault {
+        Some((t, why)) => {
+            let f = PyDict::new(py);
+            f.set_item("t", t)?;
+            f.set_item("reason", why.name())?;
+            d.set_item("estimator_fault", f)?;
+        }
+        None => d.set_item("estimator_fault", py.None())?,
+    }
     let trans: Vec<(f64, &str, &str)> = m
         .transitions
         .iter()

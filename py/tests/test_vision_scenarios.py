@@ -56,3 +56,22 @@ def test_monte_carlo_landing_same_for_1_and_2_workers() -> None:
         np.testing.assert_array_equal(one[k], two[k], err_msg=k)
     assert np.all(one["success"])
     assert np.all(np.hypot(one["touchdown_x"], one["touchdown_y"]) <= 0.05)
+
+
+def test_an_accelerometer_fault_trips_the_estimator_failsafe_and_it_lands_level() -> None:
+    healthy = quadrs.run_scenario("landing", seed=3)
+    assert healthy.metrics["estimator_fault"] is None
+    tr = quadrs.run_scenario("landing", seed=3, accel_fault=(0.0, 0.0, 3.0), accel_fault_after_hover=1.0)
+    m = tr.metrics
+    fault = m["estimator_fault"]
+    assert fault is not None and fault["reason"] == "climb_rate_inconsistent"
+    names = [tr.phase_names[p] for p in tr.phase]
+    after = np.array([n == "failsafe_descent" for n in names])
+    assert after.any() and np.all(tr.mode[after] == 1)
+    # Level and a controlled sink rate while descending on the fallback (0.5 s after entry).
+    settled = after & (tr.t >= fault["t"] + 0.5)
+    tilt = np.max(np.abs(tr.state[settled, 6:8]))
+    assert tilt < np.radians(5.0)
+    assert m["landed"] and m["touchdown"]["speed"] <= 0.5
+    with pytest.raises(quadrs.ParameterError, match="accel_fault_after_hover needs accel_fault"):
+        quadrs.run_scenario("landing", accel_fault_after_hover=1.0)

@@ -69,7 +69,10 @@ def run_scenario(name: str, **overrides: Any) -> Trace:
     ``duration`` [s], ``seed`` (sensor noise, start offset, gusts), ``gusts`` (bool),
     ``start_offset_max`` [m] (landing, default 1), ``start`` (north, east) [m],
     ``occlusion_after_descent`` and ``occlusion_duration`` [s] (cover the marker during the
-    descent), ``hover_settle`` [s]. The run releases the GIL.
+    descent), ``hover_settle`` [s], ``accel_fault`` (3 numbers, body FRD m/s^2: the
+    accelerometer reads off by that from ``accel_fault_after_hover`` [s, default 1] into the
+    hover hold, to exercise the estimator failsafe; ``metrics["estimator_fault"]`` then says
+    when and why the estimate was declared invalid). The run releases the GIL.
     """
     d = _quadrs._run_scenario(name, **overrides)
     return Trace(

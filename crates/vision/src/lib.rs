@@ -7,6 +7,8 @@
 //!   YAML I/O.
 //! * [`calibrate`] — intrinsic calibration from chessboard images; position-bias / rotation-offset
 //!   calibration from observations with known marker poses.
+//! * [`calibration_views`] — synthetic chessboard views with known intrinsics, to test a
+//!   calibration end to end.
 //! * [`pad`] — the landing pad: ArUco dictionary, marker ids, sizes and positions.
 //! * [`render`] — synthetic camera: the pad as seen from a vehicle pose (homography warp), with
 //!   noise, blur, exposure and lens distortion, deterministic per seed.
@@ -30,6 +32,7 @@
 )]
 
 pub mod calibrate;
+pub mod calibration_views;
 pub mod camera;
 pub mod detect;
 pub mod error;

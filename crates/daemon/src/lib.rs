@@ -16,6 +16,8 @@
 //! * [`replay`] — re-running logged inputs through the controller and checking the commands.
 //! * [`vision_run`] — the `hover` and `landing` scenarios (quadd-sim's world and flight stack).
 //! * [`vehicle`] — `quadd emulate --pty` and `quadd --hardware` over the MAVLink link crate.
+//! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
+//!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`run`] — what each command line does, and the run summary.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
@@ -28,6 +30,7 @@
     allow(clippy::float_cmp, reason = "tests assert exact values on purpose")
 )]
 
+pub mod camera;
 pub mod cli;
 pub mod clock;
 pub mod config;

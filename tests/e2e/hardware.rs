@@ -8,7 +8,8 @@ use std::time::Duration;
 
 use crate::support::{TempDir, instance, json_of, quadd, read_mcap, state_of};
 
-fn emulator() -> (Child, String) {
+/// Starts `quadd emulate --pty`; returns the process and the pty path it serves on.
+pub fn emulator() -> (Child, String) {
     let mut child = quadd()
         .args(["emulate", "--pty"])
         .stdout(Stdio::piped())
@@ -24,7 +25,8 @@ fn emulator() -> (Child, String) {
     (child, path)
 }
 
-fn sigint(child: &Child) {
+/// Sends SIGINT to `child`.
+pub fn sigint(child: &Child) {
     // SAFETY: plain kill(2) on our own child.
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
 }

@@ -14,6 +14,7 @@
 )]
 
 mod calibrate;
+mod camera;
 mod config;
 mod determinism;
 mod hardware;

@@ -43,7 +43,8 @@ pub struct ModeArgs {
     #[arg(long)]
     pub sim: bool,
     /// Fly a vehicle over MAVLink on DEVICE (always real time): arm, hover at
-    /// `mission.hover_height_m`, Ctrl-C descends and disarms; link lost exits 1.
+    /// `mission.hover_height_m`, Ctrl-C descends and disarms; link lost exits 1. With
+    /// --camera the hover follows the marker; marker lost holds, then lands (exit 1).
     #[arg(long, value_name = "DEVICE")]
     pub hardware: Option<String>,
     /// Print the full default configuration as TOML (with units) and exit.
@@ -110,10 +111,15 @@ pub struct RunArgs {
     /// Baud rate of --hardware [bit/s].
     #[arg(long, value_name = "N")]
     pub baud: Option<u32>,
-    /// Camera of --hardware: a V4L2 device or a video file (refused in this build: the
-    /// vision crate has no capture code yet).
+    /// Camera of --hardware: a V4L2 device (/dev/videoN) or a video file (played in real
+    /// time). Needs a calibration (`vision.calibration_file` or --calibration) of the frames'
+    /// size; the hover setpoint follows marker `vision.marker_id` (`vision.marker_size_m`).
     #[arg(long, value_name = "DEVICE|FILE")]
     pub camera: Option<String>,
+    /// Camera calibration of --camera (OpenCV YAML as written by `quadd calibrate`);
+    /// overrides `vision.calibration_file`.
+    #[arg(long, value_name = "FILE.yaml")]
+    pub calibration: Option<PathBuf>,
 }
 
 /// Subcommands.
@@ -194,6 +200,8 @@ mod tests {
                 "57600",
                 "--camera",
                 "/dev/video0",
+                "--calibration",
+                "camera.yaml",
             ],
             &["quadd", "replay", "x.mcap", "--summary", "r.json"],
             &["quadd", "emulate", "--pty"],

@@ -204,6 +204,18 @@ pub struct VisionSection {
     pub camera_rate_hz: f64,
     /// ArUco id of the landing marker [-] (DICT_4X4_50).
     pub marker_id: i32,
+    /// `--hardware --camera`: OpenCV calibration YAML of the camera (as written by `quadd
+    /// calibrate`; `--calibration` overrides); its image size must match the frames. Empty =
+    /// none, which `--camera` refuses. A relative path is relative to the current directory.
+    pub calibration_file: String,
+    /// `--hardware --camera`: side of the landing marker's black square [m].
+    pub marker_size_m: f64,
+    /// `--hardware --camera`: largest speed at which the hover setpoint moves over the marker
+    /// [m/s] (rate limit; a jump of the fix moves it no faster).
+    pub follow_speed_m_s: f64,
+    /// `--hardware --camera`: a fix further than this from the filtered marker position is
+    /// rejected, unless three in a row agree with each other [m].
+    pub fix_gate_m: f64,
 }
 
 impl Default for VisionSection {
@@ -211,6 +223,10 @@ impl Default for VisionSection {
         Self {
             camera_rate_hz: 30.0,
             marker_id: 0,
+            calibration_file: String::new(),
+            marker_size_m: 0.32,
+            follow_speed_m_s: 0.3,
+            fix_gate_m: 0.5,
         }
     }
 }
@@ -282,6 +298,14 @@ pub struct FailsafeSection {
     pub max_consecutive_deadline_misses: u32,
     /// Abort the run (exit 1) when that happens, instead of only reporting.
     pub abort_on_deadline_misses: bool,
+    /// `--hardware --camera`: no marker fix for this long = marker lost (event `marker_lost`):
+    /// the hover setpoint stops following and the altitude is held [s]. Counted from the last
+    /// fix, or — before the first — from reaching the hover height.
+    pub marker_lost_after_s: f64,
+    /// `--hardware --camera`: marker lost for this long = land in place at
+    /// `mission.descent_rate_m_s`, disarm on the ground and exit 1 (event
+    /// `failsafe_marker_lost`) [s]; must be >= `marker_lost_after_s`.
+    pub marker_lost_land_after_s: f64,
 }
 
 impl Default for FailsafeSection {
@@ -291,6 +315,8 @@ impl Default for FailsafeSection {
             link_lost_after_s: 0.5,
             max_consecutive_deadline_misses: 20,
             abort_on_deadline_misses: false,
+            marker_lost_after_s: 0.5,
+            marker_lost_land_after_s: 5.0,
         }
     }
 }
@@ -527,6 +553,26 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "ArUco id of the landing marker (DICT_4X4_50)",
     ),
     (
+        "vision",
+        "calibration_file",
+        "--camera: OpenCV calibration YAML (quadd calibrate; --calibration sets it); \"\" = none",
+    ),
+    (
+        "vision",
+        "marker_size_m",
+        "--camera: side of the marker's black square [m]",
+    ),
+    (
+        "vision",
+        "follow_speed_m_s",
+        "--camera: top speed of the hover setpoint moving over the marker [m/s]",
+    ),
+    (
+        "vision",
+        "fix_gate_m",
+        "--camera: reject a fix this far from the marker estimate, unless 3 in a row agree [m]",
+    ),
+    (
         "link",
         "device",
         "serial device of --hardware (--hardware sets it)",
@@ -586,6 +632,16 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "failsafe",
         "abort_on_deadline_misses",
         "abort (exit 1) instead of only reporting",
+    ),
+    (
+        "failsafe",
+        "marker_lost_after_s",
+        "--camera: no marker fix this long = lost: hold position and altitude [s]",
+    ),
+    (
+        "failsafe",
+        "marker_lost_land_after_s",
+        "--camera: lost this long = land in place, disarm, exit 1 [s]",
     ),
     (
         "log",
@@ -815,6 +871,22 @@ impl Config {
                 format!("{}: DICT_4X4_50 ids are 0..=49", v.marker_id),
             ));
         }
+        if !(v.marker_size_m.is_finite() && v.marker_size_m > 0.0 && v.marker_size_m <= 5.0) {
+            return Err(invalid(
+                "vision.marker_size_m",
+                format!("{}: must be in (0, 5]", v.marker_size_m),
+            ));
+        }
+        if !(v.follow_speed_m_s.is_finite()
+            && v.follow_speed_m_s > 0.0
+            && v.follow_speed_m_s <= 3.0)
+        {
+            return Err(invalid(
+                "vision.follow_speed_m_s",
+                format!("{}: must be in (0, 3]", v.follow_speed_m_s),
+            ));
+        }
+        positive_all("vision.fix_gate_m", &[v.fix_gate_m])?;
         if self.link.baud == 0 {
             return Err(invalid("link.baud", "0: must be > 0"));
         }
@@ -874,6 +946,18 @@ impl Config {
             return Err(invalid(
                 "failsafe.max_consecutive_deadline_misses",
                 "0: must be >= 1",
+            ));
+        }
+        positive_all("failsafe.marker_lost_after_s", &[f.marker_lost_after_s])?;
+        if !(f.marker_lost_land_after_s.is_finite()
+            && f.marker_lost_land_after_s >= f.marker_lost_after_s)
+        {
+            return Err(invalid(
+                "failsafe.marker_lost_land_after_s",
+                format!(
+                    "{}: must be finite and >= failsafe.marker_lost_after_s ({})",
+                    f.marker_lost_land_after_s, f.marker_lost_after_s
+                ),
             ));
         }
 
@@ -1093,5 +1177,34 @@ mod tests {
         assert_eq!(c.sim.seed, 7);
         assert_eq!(c.loop_.rate_hz, 200);
         assert_eq!(c.loop_.substeps(), 5);
+    }
+
+    #[test]
+    fn camera_keys_are_range_checked_with_file_line_and_key() {
+        let text = "[vision]\nmarker_size_m = 0.0\n";
+        let e = Config::from_toml_str(text, "v.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(2), "vision.marker_size_m"),
+            "{e}"
+        );
+        let text = "[vision]\ncalibration_file = \"cam.yaml\"\nfollow_speed_m_s = 9.0\n";
+        let e = Config::from_toml_str(text, "v.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(3), "vision.follow_speed_m_s"),
+            "{e}"
+        );
+        let text = "[failsafe]\nmarker_lost_after_s = 2.0\nmarker_lost_land_after_s = 1.0\n";
+        let e = Config::from_toml_str(text, "f.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(3), "failsafe.marker_lost_land_after_s"),
+            "{e}"
+        );
+        let c = Config::from_toml_str("[vision]\ncalibration_file = \"cam.yaml\"\n", "ok.toml")
+            .unwrap();
+        assert_eq!(c.vision.calibration_file, "cam.yaml");
+        assert_eq!(c.failsafe.marker_lost_land_after_s, 5.0);
     }
 }

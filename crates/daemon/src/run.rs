@@ -49,6 +49,9 @@ pub enum DaemonError {
     /// Replay could not read the log (exit 1).
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    /// `--camera` cannot be used (exit 2; exit 1 if its capture thread could not start).
+    #[error(transparent)]
+    Camera(#[from] crate::camera::CameraError),
     /// Writing the summary or another output failed (exit 1).
     #[error("{what}: {source}")]
     Io {
@@ -64,6 +67,13 @@ impl DaemonError {
     pub fn exit_code(&self) -> u8 {
         match self {
             DaemonError::Config(_) | DaemonError::Usage(_) | DaemonError::Scenario(_) => 2,
+            DaemonError::Camera(e) => {
+                if matches!(e, crate::camera::CameraError::Thread { .. }) {
+                    1
+                } else {
+                    2
+                }
+            }
             _ => 1,
         }
     }
@@ -104,13 +114,11 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
     }
     let config = resolve_config(&cli.run, cli.mode.hardware.as_deref())?;
     if cli.mode.hardware.is_some() {
-        if let Some(camera) = &cli.run.camera {
-            return Err(DaemonError::Usage(format!(
-                "--camera {camera}: camera capture is not available in this build (the vision \
-                 crate has no capture code yet); fly without --camera"
-            )));
-        }
-        return crate::vehicle::hardware(&config, cli.run.summary.as_deref());
+        return crate::vehicle::hardware(
+            &config,
+            cli.run.camera.as_deref(),
+            cli.run.summary.as_deref(),
+        );
     }
     sim(&config, cli.run.summary.as_deref())
 }
@@ -127,6 +135,7 @@ pub fn check_combination(cli: &Cli) -> Result<(), DaemonError> {
     let hardware_only = [
         ("--baud", r.baud.is_some()),
         ("--camera", r.camera.is_some()),
+        ("--calibration", r.calibration.is_some()),
     ];
     if !cli.mode.sim
         && let Some((flag, _)) = sim_only.iter().find(|(_, set)| *set)
@@ -187,6 +196,9 @@ pub fn resolve_config(args: &RunArgs, hardware: Option<&str>) -> Result<Config, 
     }
     if let Some(b) = args.baud {
         config.link.baud = b;
+    }
+    if let Some(c) = &args.calibration {
+        config.vision.calibration_file = c.display().to_string();
     }
     config.check("<command line>")?;
     Ok(config)

@@ -7,7 +7,14 @@
 //!
 //! 1. **telemetry in** — drain the link's queue (never blocks): ATTITUDE (φ θ ψ, p q r),
 //!    LOCAL_POSITION_NED (position, velocity), IMU;
-//! 2. **vision** — none in this build (`--camera` is refused), `/vision/marker` is not written;
+//! 2. **vision** (with `--camera`) — take the newest processed frame from the camera's
+//!    mailbox without waiting ([`crate::camera`]: capture, gray conversion and ArUco detection
+//!    run on the capture thread, because a full-frame detection would take up to half of the
+//!    5 ms period) and write it to `/vision/marker` (capture time, id, visible, marker relative
+//!    to the vehicle in NED [m], reprojection error); a fix steers the hover setpoint (below).
+//!    The tick shares its attitude with the detector through a `try_lock` ring. Frames that
+//!    arrive before the first complete telemetry are superseded unread. Without `--camera`
+//!    `/vision/marker` is not written;
 //! 3. **estimator** — the latest telemetry assembled into the pinned 12-state (the vehicle's
 //!    own estimates, held between messages); the controller starts once both have arrived;
 //! 4. **supervisor / controller** — the *flight* profile (`quadd_controller::profile::
@@ -22,27 +29,48 @@
 //! and disarms on the ground (or after 20 s). **Failsafe:** when the link is lost (no
 //! telemetry for `failsafe.link_lost_after_s`) the daemon stops commanding — the vehicle's own
 //! command timeout takes over — logs `failsafe_link_lost` and exits 1.
+//!
+//! # Following the marker (`--camera`)
+//!
+//! Each accepted fix gives the marker's position in the vehicle's local NED frame: the
+//! vehicle position at the capture time plus the relative offset. [`MarkerFollow`] rejects a
+//! fix further than `vision.fix_gate_m` from its filtered marker position (unless three in a
+//! row agree with each other: the marker really is elsewhere), low-passes the accepted ones
+//! (time constant 0.2 s) and moves the hover setpoint's x, y towards it at no more than
+//! `vision.follow_speed_m_s`, so one bad fix cannot yank the vehicle. The altitude setpoint
+//! stays `mission.hover_height_m` above the start.
+//!
+//! **Marker lost.** With no accepted fix for `failsafe.marker_lost_after_s` (counted from the
+//! last fix or, before the first, from reaching the hover height) the setpoint stops
+//! following and the vehicle holds position and altitude (`marker_lost`); a new fix resumes
+//! following (`marker_acquired`). Lost for `failsafe.marker_lost_land_after_s`: land in place
+//! at `mission.descent_rate_m_s` (`failsafe_marker_lost`), disarm on the ground and exit 1.
+//! A camera that stops (end of the file, device gone) logs `camera_stopped` and the same
+//! rules take over; the loop never waits for the camera.
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 use quadd_controller::profile::{FlightDesign, flight_config, flight_params};
 use quadd_controller::{Controller, Setpoint};
 use quadd_link::telemetry::Telemetry;
 use quadd_link::{CommandOutcome, VehicleCommand};
 use quadd_link::{Emulator, EmulatorConfig, Link, LinkConfig, LinkState, Normalization};
 
+use crate::camera::{Camera, CameraOptions, CameraSource, SampleRing};
 use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
 use crate::config::Config;
 use crate::executor::{LoopStats, RunOutcome, StopReason};
 use crate::ipc::{self, Publishers};
 use crate::recorder::{Recorder, RecorderConfig};
 use crate::run::{DaemonError, Outcome};
+use crate::stats::{Histogram, Percentiles};
 use crate::topics::{
-    CommandSample, Event, EventKind, ImuPayload, StateSample, TickRecord, TimingSample,
+    CommandSample, Event, EventKind, ImuPayload, MarkerSample, StateSample, TickRecord,
+    TimingSample,
 };
 
 /// `quadd emulate --pty`: runs the vehicle emulator on a new pty, prints the device path, and
@@ -139,8 +167,163 @@ impl TelemetryEstimate {
     }
 }
 
-/// `quadd --hardware DEVICE`.
-pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonError> {
+/// Time constant of the low-pass on accepted marker fixes [s].
+const FIX_FILTER_S: f64 = 0.2;
+/// Consecutive gated-out fixes that agree with each other (within the gate) after which the
+/// marker estimate jumps to them.
+const REACQUIRE_FIXES: u32 = 3;
+
+/// The hover setpoint over the marker (see the module docs): gate, low-pass, rate limit.
+/// Positions are x, y in the vehicle's local NED frame [m]; times in seconds since the start.
+#[derive(Debug, Clone)]
+pub struct MarkerFollow {
+    gate_m: f64,
+    speed_m_s: f64,
+    /// Filtered marker position.
+    estimate: Option<Vector2<f64>>,
+    /// Capture time of the last accepted fix.
+    last_fix_t: Option<f64>,
+    /// The first of the current run of gated-out fixes, and the run's length.
+    outlier: Option<(Vector2<f64>, u32)>,
+    /// The x, y setpoint.
+    setpoint: Vector2<f64>,
+    last_step_t: Option<f64>,
+    /// Fixes accepted / rejected by the gate.
+    pub accepted: u64,
+    /// See `accepted`.
+    pub rejected: u64,
+}
+
+impl MarkerFollow {
+    /// Starts with the setpoint at `start` [m]; `gate_m` [m], `speed_m_s` [m/s].
+    pub fn new(start: Vector2<f64>, gate_m: f64, speed_m_s: f64) -> Self {
+        Self {
+            gate_m,
+            speed_m_s,
+            estimate: None,
+            last_fix_t: None,
+            outlier: None,
+            setpoint: start,
+            last_step_t: None,
+            accepted: 0,
+            rejected: 0,
+        }
+    }
+
+    /// A fix: the marker at `marker` [m], captured at `t_capture` [s]. Returns whether it was
+    /// accepted. Non-finite fixes are rejected.
+    pub fn fix(&mut self, t_capture: f64, marker: Vector2<f64>) -> bool {
+        if !(t_capture.is_finite() && marker.iter().all(|v| v.is_finite())) {
+            self.rejected += 1;
+            return false;
+        }
+        let accepted = match self.estimate {
+            None => {
+                self.estimate = Some(marker);
+                true
+            }
+            Some(e) if (marker - e).norm() <= self.gate_m => {
+                let dt = self
+                    .last_fix_t
+                    .map_or(0.0, |l| (t_capture - l).clamp(0.0, 1.0));
+                let a = 1.0 - (-dt / FIX_FILTER_S).exp();
+                self.estimate = Some(e + a * (marker - e));
+                self.outlier = None;
+                true
+            }
+            Some(_) => {
+                let run = match self.outlier {
+                    Some((first, n)) if (marker - first).norm() <= self.gate_m => n + 1,
+                    _ => {
+                        self.outlier = Some((marker, 1));
+                        1
+                    }
+                };
+                if let Some(o) = self.outlier.as_mut() {
+                    o.1 = run;
+                }
+                if run >= REACQUIRE_FIXES {
+                    self.estimate = Some(marker);
+                    self.outlier = None;
+                    true
+                } else {
+                    false
+                }
+            }
+        };
+        if accepted {
+            self.accepted += 1;
+            self.last_fix_t = Some(t_capture);
+        } else {
+            self.rejected += 1;
+        }
+        accepted
+    }
+
+    /// Capture time of the last accepted fix [s].
+    pub fn last_fix_t(&self) -> Option<f64> {
+        self.last_fix_t
+    }
+
+    /// The filtered marker position [m], once a fix was accepted.
+    pub fn marker(&self) -> Option<Vector2<f64>> {
+        self.estimate
+    }
+
+    /// Advances to `t` [s]: when `follow`, the setpoint moves towards the marker estimate by
+    /// at most `speed_m_s · dt`; otherwise it holds. Returns the x, y setpoint [m].
+    pub fn step(&mut self, t: f64, follow: bool) -> Vector2<f64> {
+        let dt = self.last_step_t.map_or(0.0, |l| (t - l).max(0.0));
+        self.last_step_t = Some(t);
+        if let (true, Some(e)) = (follow, self.estimate) {
+            let d = e - self.setpoint;
+            let max = self.speed_m_s * dt;
+            let n = d.norm();
+            self.setpoint += if n > max { d * (max / n) } else { d };
+        }
+        self.setpoint
+    }
+}
+
+/// Why the vehicle is descending.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Descent {
+    /// SIGINT/SIGTERM.
+    Stop,
+    /// The marker-lost failsafe.
+    MarkerLost,
+}
+
+/// Loads the calibration and opens `--camera arg` (before the loop thread turns real time).
+fn open_camera(config: &Config, arg: &str) -> Result<Camera, DaemonError> {
+    let source = CameraSource::parse(arg)?;
+    let file = &config.vision.calibration_file;
+    if file.is_empty() {
+        return Err(DaemonError::Usage(format!(
+            "--camera {arg} needs the camera's calibration: set `vision.calibration_file` in \
+             the configuration or pass --calibration FILE.yaml (`quadd calibrate` writes one)"
+        )));
+    }
+    let intrinsics = quadd_vision::camera::Intrinsics::load_yaml(file)
+        .map_err(|e| DaemonError::Usage(format!("`vision.calibration_file`: {e}")))?;
+    Ok(Camera::open(
+        &source,
+        &CameraOptions {
+            intrinsics,
+            calibration_file: file.clone(),
+            marker_id: config.vision.marker_id,
+            marker_size_m: config.vision.marker_size_m,
+            fallback_rate_hz: config.vision.camera_rate_hz,
+        },
+    )?)
+}
+
+/// `quadd --hardware DEVICE [--camera DEVICE|FILE]`.
+pub fn hardware(
+    config: &Config,
+    camera_arg: Option<&str>,
+    summary_path: Option<&Path>,
+) -> Result<Outcome, DaemonError> {
     let instance = config.loop_.instance.as_str();
     ipc::quiet_logs();
     let (_, alive) = ipc::cleanup_and_check(instance)?;
@@ -158,6 +341,9 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
         .map_err(|e| DaemonError::Usage(format!("flight profile: {e}")))?;
     let mut controller = Controller::new(&controller_config, &params)
         .map_err(|e| DaemonError::Usage(format!("flight profile: {e}")))?;
+    // The camera first: a bad camera is refused before the vehicle is touched, and its thread
+    // is spawned before this thread asks for SCHED_FIFO and a CPU (threads inherit both).
+    let mut camera = camera_arg.map(|a| open_camera(config, a)).transpose()?;
 
     let epoch = Instant::now();
     let mut link_config = LinkConfig {
@@ -182,6 +368,21 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
     metadata.insert("scenario".into(), "hardware".into());
     metadata.insert("device".into(), config.link.device.clone());
     metadata.insert("profile".into(), "flight".into());
+    if let Some(c) = &camera {
+        let i = c.info();
+        metadata.insert(
+            "camera".into(),
+            format!(
+                "{} {} ({}, {}x{} px, {:.1} Hz)",
+                i.source.kind(),
+                i.source.path().display(),
+                i.backend,
+                i.width,
+                i.height,
+                i.rate_hz
+            ),
+        );
+    }
     metadata.insert("config".into(), config.to_documented_toml());
     let recorder = Recorder::start(&RecorderConfig {
         path: path.clone(),
@@ -216,13 +417,29 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
     let period_s = config.loop_.period_s();
     let period_ns = (period_s * 1e9).round() as u64;
     let mut clock = RealtimeClock::new(period_ns);
+    if let Some(c) = camera.as_mut() {
+        c.start(clock.release_ns(0));
+    }
     let mut stats = LoopStats::default();
     let mut events: Vec<Event> = Vec::with_capacity(64);
     let mut est = TelemetryEstimate::default();
     let mut publishers = publishers;
     let hover_z = -config.mission.hover_height_m;
     let mut z_origin: Option<f64> = None;
-    let mut descending_since: Option<f64> = None;
+    let mut descending_since: Option<(f64, Descent)> = None;
+    let mut follow = MarkerFollow::new(
+        Vector2::zeros(),
+        config.vision.fix_gate_m,
+        config.vision.follow_speed_m_s,
+    );
+    let mut positions = SampleRing::default();
+    let mut hover_reached: Option<f64> = None;
+    let mut marker_lost = false;
+    let mut marker_seen = false;
+    let mut camera_stop_seen = false;
+    let mut camera_latency = Histogram::new();
+    let mut camera_frames: u64 = 0;
+    let fs = &config.failsafe;
     let mut final_state = [0.0; 12];
     let mut final_t = 0.0;
     let mut prev_start = None;
@@ -292,7 +509,7 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
         if descending_since.is_none()
             && let Some(sig) = crate::signals::stop_requested()
         {
-            descending_since = Some(t);
+            descending_since = Some((t, Descent::Stop));
             raise(
                 &mut events,
                 &recorder,
@@ -303,18 +520,122 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
                 },
             );
         }
-        // 3. Estimator.
+        // 3. Estimator (the vehicle's own estimates; vision waits for them).
         let Some(x) = est.state() else {
             k += 1;
             continue;
         };
         let z0 = *z_origin.get_or_insert(x[2]);
-        // 4. Mission setpoint: hover above the start point, or descend when stopping.
+        positions.push(t, [x[0], x[1], x[2]]);
+        // 2. Vision: the newest processed frame, if any (never waits).
+        let mut marker = None;
+        if let Some(cam) = camera.as_ref() {
+            cam.share_attitude(t, [x[6], x[7], x[8]]);
+            if let Some(f) = cam.try_frame() {
+                camera_frames += 1;
+                camera_latency.add((t - f.t_capture_s) * 1e6);
+                let r_now = quadd_dynamics::kinematics::rotation_matrix(x[6], x[7], x[8]);
+                let fix = f.marker.map(|m| {
+                    (
+                        m,
+                        m.position_ned_m
+                            .unwrap_or_else(|| r_now * m.position_body_m),
+                    )
+                });
+                marker = Some(match fix {
+                    Some((m, rel)) => MarkerSample {
+                        t: f.t_capture_s,
+                        position_ned_m: rel.into(),
+                        reproj_err_px: m.reprojection_error_px,
+                        id: m.id,
+                        visible: 1,
+                    },
+                    None => MarkerSample {
+                        t: f.t_capture_s,
+                        position_ned_m: [0.0; 3],
+                        reproj_err_px: 0.0,
+                        id: -1,
+                        visible: 0,
+                    },
+                });
+                if let Some((_, rel)) = fix {
+                    let p = positions
+                        .nearest(f.t_capture_s, 0.1)
+                        .unwrap_or([x[0], x[1], x[2]]);
+                    let at = Vector2::new(p[0] + rel.x, p[1] + rel.y);
+                    if follow.fix(f.t_capture_s, at) && (marker_lost || !marker_seen) {
+                        marker_seen = true;
+                        marker_lost = false;
+                        raise(
+                            &mut events,
+                            &recorder,
+                            Event {
+                                t,
+                                kind: EventKind::MarkerAcquired,
+                                value: f64::from(marker.map_or(-1, |m| m.id)),
+                            },
+                        );
+                    }
+                }
+            }
+            if !camera_stop_seen && let Some(st) = cam.stopped() {
+                camera_stop_seen = true;
+                eprintln!(
+                    "quadd: camera stopped at t = {:.2} s: {} (the loop carries on)",
+                    st.t_s, st.reason
+                );
+                raise(
+                    &mut events,
+                    &recorder,
+                    Event {
+                        t,
+                        kind: EventKind::CameraStopped,
+                        value: st.frames as f64,
+                    },
+                );
+            }
+            // Marker lost: hold, then land in place.
+            if hover_reached.is_none() && (x[2] - (z0 + hover_z)).abs() < 0.2 {
+                hover_reached = Some(t);
+            }
+            if let Some(t_ref) = follow.last_fix_t().or(hover_reached) {
+                let gap = t - t_ref;
+                if !marker_lost && gap > fs.marker_lost_after_s {
+                    marker_lost = true;
+                    raise(
+                        &mut events,
+                        &recorder,
+                        Event {
+                            t,
+                            kind: EventKind::MarkerLost,
+                            value: -hover_z,
+                        },
+                    );
+                }
+                if descending_since.is_none() && gap > fs.marker_lost_land_after_s {
+                    descending_since = Some((t, Descent::MarkerLost));
+                    raise(
+                        &mut events,
+                        &recorder,
+                        Event {
+                            t,
+                            kind: EventKind::MarkerLostLanding,
+                            value: gap,
+                        },
+                    );
+                }
+            }
+        }
+        // 4. Mission setpoint: hover above the start point (over the marker with a camera),
+        // or descend when stopping or when the marker stayed lost.
         let z_d = match descending_since {
             None => z0 + hover_z,
-            Some(t0) => (z0 + hover_z + config.mission.descent_rate_m_s * (t - t0)).min(z0 + 0.3),
+            Some((t0, _)) => {
+                (z0 + hover_z + config.mission.descent_rate_m_s * (t - t0)).min(z0 + 0.3)
+            }
         };
-        let setpoint = Setpoint::at(0.0, 0.0, z_d);
+        let xy = follow.step(t, camera.is_some() && !marker_lost);
+        let setpoint = Setpoint::at(xy.x, xy.y, z_d);
         let xs = quadd_dynamics::State::from(x);
         let Ok(command) = controller.step(t, &xs, &setpoint) else {
             raise(
@@ -356,7 +677,7 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
                 mode: u32::from(command.mode.number()),
                 saturated: u32::from(a.saturation.any()),
             },
-            marker: None,
+            marker,
             imu: est.imu.unwrap_or(ImuPayload {
                 t,
                 gyro: [0.0; 3],
@@ -387,7 +708,7 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
         }
         final_state = x;
         final_t = t;
-        if let Some(t0) = descending_since {
+        if let Some((t0, why)) = descending_since {
             let on_ground = x[2] >= z0 - 0.05 && x[5].abs() < 0.2;
             if on_ground || t - t0 > 20.0 {
                 let _ = link.send_command(VehicleCommand::ForceDisarm);
@@ -400,7 +721,12 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
                         value: f64::from(u8::from(on_ground)),
                     },
                 );
-                break StopReason::Signal(crate::signals::stop_requested().unwrap_or(0));
+                break match why {
+                    Descent::Stop => {
+                        StopReason::Signal(crate::signals::stop_requested().unwrap_or(0))
+                    }
+                    Descent::MarkerLost => StopReason::Failsafe(EventKind::MarkerLostLanding),
+                };
             }
         }
         k += 1;
@@ -421,6 +747,21 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
     // Give the disarm a moment to leave, then close the link.
     std::thread::sleep(Duration::from_millis(100));
     drop(link);
+    let extra = camera.map(|c| {
+        let dropped = c.dropped();
+        let info = c.info().clone();
+        let stop = c.stopped().cloned();
+        let cs = c.finish();
+        camera_summary(
+            &info,
+            &cs,
+            stop.as_ref(),
+            dropped,
+            camera_frames,
+            &camera_latency,
+            &follow,
+        )
+    });
     let rec = recorder.finish()?;
     crate::run::report_run(
         "hardware",
@@ -431,10 +772,132 @@ pub fn hardware(config: &Config, summary_path: Option<&Path>) -> Result<Outcome,
         &outcome,
         rec,
         summary_path,
-        None,
+        extra,
     )?;
     Ok(match outcome.stop {
         StopReason::Completed | StopReason::Signal(_) => Outcome::Success,
         StopReason::Failsafe(_) => Outcome::MissionFailed,
     })
+}
+
+/// The `camera` key of the summary and its human lines.
+fn camera_summary(
+    info: &crate::camera::CameraInfo,
+    cs: &crate::camera::CaptureStats,
+    stop: Option<&crate::camera::CameraStop>,
+    dropped: u64,
+    used: u64,
+    latency: &Histogram,
+    follow: &MarkerFollow,
+) -> (serde_json::Map<String, serde_json::Value>, String) {
+    use serde_json::json;
+    let process = Percentiles::from(&cs.process_us);
+    let detect = Percentiles::from(&cs.detect_us);
+    let lat = Percentiles::from(latency);
+    let mut m = serde_json::Map::new();
+    m.insert(
+        "camera".into(),
+        json!({
+            "source": info.source.path().display().to_string(),
+            "kind": info.source.kind(),
+            "backend": info.backend,
+            "width": info.width,
+            "height": info.height,
+            "rate_hz": info.rate_hz,
+            "file_frames": info.frame_count,
+            "frames": cs.frames,
+            "frames_used": used,
+            "frames_dropped": dropped,
+            "frames_with_marker": cs.with_marker,
+            "detect_errors": cs.detect_errors,
+            "fixes_accepted": follow.accepted,
+            "fixes_rejected": follow.rejected,
+            "process_us": process,
+            "detect_us": detect,
+            "capture_to_tick_us": lat,
+            "stopped": stop.is_some(),
+            "stop_reason": stop.map(|s| s.reason.clone()),
+        }),
+    );
+    let human = format!(
+        "  camera          {} {} ({}, {}x{} px): {} frames, {} with the marker, {} used by the \
+         loop, {} dropped{}\n                  capture+detect p50 {:.0} us, p99 {:.0} us \
+         (detect p50 {:.0} us); capture to tick p50 {:.0} us; fixes {} accepted, {} \
+         rejected\n",
+        info.source.kind(),
+        info.source.path().display(),
+        info.backend,
+        info.width,
+        info.height,
+        cs.frames,
+        cs.with_marker,
+        used,
+        dropped,
+        stop.map_or(String::new(), |s| format!("; stopped: {}", s.reason)),
+        process.p50,
+        process.p99,
+        detect.p50,
+        lat.p50,
+        follow.accepted,
+        follow.rejected,
+    );
+    (m, human)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn follow_moves_the_setpoint_to_the_marker_no_faster_than_the_speed_limit() {
+        // GIVEN a setpoint at the start and a marker 1 m north
+        let mut f = MarkerFollow::new(Vector2::zeros(), 0.5, 0.3);
+        assert_eq!(f.step(0.0, true), Vector2::zeros(), "no fix: holds");
+        assert!(f.fix(0.0, Vector2::new(1.0, 0.0)));
+        // WHEN 1 s passes in 5 ms ticks
+        let mut xy = Vector2::zeros();
+        for k in 1..=200 {
+            xy = f.step(f64::from(k) * 0.005, true);
+        }
+        // THEN it moved 0.3 m towards the marker, then reaches it and stays
+        assert!((xy - Vector2::new(0.3, 0.0)).norm() < 1e-9, "{xy}");
+        for k in 201..=1000 {
+            xy = f.step(f64::from(k) * 0.005, true);
+        }
+        assert!((xy - Vector2::new(1.0, 0.0)).norm() < 1e-9, "{xy}");
+        // ... and holds when not following.
+        assert!(f.fix(5.0, Vector2::new(1.2, 0.0)));
+        assert_eq!(f.step(6.0, false), xy);
+    }
+
+    #[test]
+    fn a_single_bad_fix_is_rejected_but_three_agreeing_ones_move_the_marker() {
+        let mut f = MarkerFollow::new(Vector2::zeros(), 0.5, 0.3);
+        for k in 0..30 {
+            assert!(f.fix(f64::from(k) / 30.0, Vector2::new(0.2, -0.1)));
+        }
+        // One wild fix 2 m away is gated out, the estimate does not move ...
+        assert!(!f.fix(1.0, Vector2::new(2.2, -0.1)));
+        assert!((f.marker().unwrap() - Vector2::new(0.2, -0.1)).norm() < 1e-12);
+        assert!(f.fix(1.04, Vector2::new(0.21, -0.1)));
+        // ... nor do two agreeing outliers, but the third jumps to them (the marker moved).
+        assert!(!f.fix(1.07, Vector2::new(1.5, 1.0)));
+        assert!(!f.fix(1.10, Vector2::new(1.52, 1.0)));
+        assert!(f.fix(1.13, Vector2::new(1.51, 1.01)));
+        assert_eq!(f.marker(), Some(Vector2::new(1.51, 1.01)));
+        assert_eq!((f.accepted, f.rejected), (32, 3));
+        assert!(!f.fix(f64::NAN, Vector2::zeros()));
+        assert!(!f.fix(1.2, Vector2::new(f64::INFINITY, 0.0)));
+        assert_eq!(f.last_fix_t(), Some(1.13));
+    }
+
+    #[test]
+    fn accepted_fixes_are_low_passed_with_the_filter_time_constant() {
+        let mut f = MarkerFollow::new(Vector2::zeros(), 0.5, 0.3);
+        assert!(f.fix(0.0, Vector2::zeros()));
+        // A 10 cm step, seen for 0.2 s (one time constant) in one fix: 1 − e⁻¹ of it.
+        assert!(f.fix(0.2, Vector2::new(0.1, 0.0)));
+        let x = f.marker().unwrap().x;
+        assert!((x - 0.1 * (1.0 - (-1.0f64).exp())).abs() < 1e-12, "{x}");
+    }
 }

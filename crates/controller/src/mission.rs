@@ -155,6 +155,13 @@ pub struct MissionConfig {
     pub final_descent_rate_m_s: f64,
     /// Height below which the descent slows [m].
     pub slow_height_m: f64,
+    /// Gear height below which the descent commits to the touchdown [m]: the altitude
+    /// setpoint then runs down at `commit_descent_rate_m_s`, so the push that overcomes the
+    /// ground-effect cushion builds in a second instead of hanging the vehicle a few
+    /// centimetres up (where the camera no longer sees the marker and a gust drifts it).
+    pub commit_height_m: f64,
+    /// Setpoint descent rate below `commit_height_m` [m/s].
+    pub commit_descent_rate_m_s: f64,
     /// Height below which the pad's small marker is preferred [m].
     pub small_marker_height_m: f64,
     /// Horizontal error beyond which the descent pauses to re-centre [m].
@@ -213,6 +220,8 @@ impl Default for MissionConfig {
             descent_rate_m_s: 0.4,
             final_descent_rate_m_s: 0.15,
             slow_height_m: 0.5,
+            commit_height_m: 0.1,
+            commit_descent_rate_m_s: 0.3,
             small_marker_height_m: 0.6,
             descent_max_error_m: 0.15,
             ground_push_m: 1.0,
@@ -233,7 +242,7 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive: [(&'static str, f64); 18] = [
+        let positive: [(&'static str, f64); 20] = [
             ("mission.hover_height_m", self.hover_height_m),
             ("mission.climb_rate_m_s", self.climb_rate_m_s),
             ("mission.takeoff_height_m", self.takeoff_height_m),
@@ -249,6 +258,11 @@ impl MissionConfig {
                 self.final_descent_rate_m_s,
             ),
             ("mission.descent_max_error_m", self.descent_max_error_m),
+            ("mission.commit_height_m", self.commit_height_m),
+            (
+                "mission.commit_descent_rate_m_s",
+                self.commit_descent_rate_m_s,
+            ),
             ("mission.touchdown_height_m", self.touchdown_height_m),
             ("mission.contact_margin_m", self.contact_margin_m),
             ("mission.touchdown_speed_m_s", self.touchdown_speed_m_s),
@@ -581,8 +595,10 @@ impl Mission {
                     // Pause the descent while off-centre; slow down near the ground.
                     let rate = if gear > c.slow_height_m {
                         c.descent_rate_m_s
-                    } else {
+                    } else if gear > c.commit_height_m {
                         c.final_descent_rate_m_s
+                    } else {
+                        c.commit_descent_rate_m_s
                     };
                     if horiz_err < c.descent_max_error_m {
                         self.ramp(c.ground_push_m - c.landed_height_m, rate, dt);
@@ -907,6 +923,39 @@ mod tests {
         let o = m2.update(&j).unwrap();
         assert_eq!(o.phase, Phase::Disarmed);
         assert!(!o.armed);
+    }
+
+    #[test]
+    fn the_descent_setpoint_runs_at_the_rate_of_its_height_band() {
+        let c = MissionConfig::default();
+        let mut m = Mission::new(c).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Descend {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        // A vehicle held at a fixed gear height (ground effect): 1 s of updates moves z_d by
+        // the band's rate.
+        for (gear, rate) in [
+            (1.0, c.descent_rate_m_s),
+            (0.3, c.final_descent_rate_m_s),
+            (0.05, c.commit_descent_rate_m_s),
+        ] {
+            m.update(&input(t, -(gear + c.landed_height_m), true))
+                .unwrap();
+            let z0 = m.z_d;
+            for _ in 0..200 {
+                t += 0.005;
+                m.update(&input(t, -(gear + c.landed_height_m), true))
+                    .unwrap();
+            }
+            assert!(
+                (m.z_d - z0 - rate).abs() < 1e-9,
+                "gear {gear}: {}",
+                m.z_d - z0
+            );
+        }
     }
 
     #[test]

@@ -18,6 +18,7 @@ mod camera;
 mod config;
 mod determinism;
 mod hardware;
+mod images;
 mod python;
 mod replay;
 mod run;

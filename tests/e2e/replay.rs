@@ -96,3 +96,114 @@ fn replay_of_a_recorded_run_is_identical_and_an_altered_input_is_reported() {
     // Roll enters the thrust law through cos(phi) cos(theta) (eq. 19) before the moments.
     assert_eq!(b["first_mismatch"]["field"], "u");
 }
+
+/// Runs `quadd replay` on `log` in `dir`; returns (exit code, JSON summary, stdout).
+fn replay_in(dir: &TempDir, log: &str) -> (Option<i32>, serde_json::Value, String) {
+    let out = run_in(&dir.0, &["replay", log, "--summary", "r.json"]);
+    let r = serde_json::from_str(&std::fs::read_to_string(dir.path("r.json")).unwrap()).unwrap();
+    (
+        out.status.code(),
+        r,
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
+}
+
+#[test]
+fn replay_of_a_landing_run_is_identical_and_altered_sensor_data_is_reported() {
+    // GIVEN a recorded 8 s landing: take-off, climb, acquisition of the marker, mode 2 over it
+    let dir = TempDir::new("replayland");
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "landing",
+            "--duration",
+            "8",
+            "--log",
+            "run.mcap",
+            "--instance",
+            &instance("replayland"),
+        ],
+    );
+    // (8 s is too short to land: exit 1 for the mission; the log is complete.)
+    expect_code(&out, 1);
+    let log = crate::support::read_mcap(&dir.path("run.mcap"));
+    let detections = crate::support::json_of(&log, "/vision/detection");
+    let commands = crate::support::json_of(&log, "/control/command");
+    assert!(
+        commands.iter().any(|c| c["mode"] == 2),
+        "never reached mode 2"
+    );
+    // The stack's inputs are all there: a barometer sample every 20 ms (50 Hz), one raw
+    // detection per processed frame.
+    let baro = crate::support::json_of(&log, "/baro");
+    assert_eq!(baro.len(), 400);
+    assert!(baro.iter().all(|b| b["altitude_m"].is_number()));
+    assert_eq!(
+        detections.len(),
+        crate::support::json_of(&log, "/vision/marker").len()
+    );
+
+    // WHEN it is replayed THEN every estimate and command is reproduced bit for bit.
+    let (code, r, stdout) = replay_in(&dir, "run.mcap");
+    assert_eq!(code, Some(0), "{stdout}");
+    assert_eq!(r["compared"].as_u64(), Some(1600));
+    assert_eq!(r["mismatches"].as_u64(), Some(0));
+    assert_eq!(r["unpaired"].as_u64(), Some(0));
+
+    // WHEN one gyro reading (tick 700, t = 3.5 s) is altered by 1e-9 rad/s
+    rewrite(
+        &dir.path("run.mcap"),
+        &dir.path("imu.mcap"),
+        "/imu",
+        |i, v| {
+            if i == 700 {
+                v["gyro"][0] = serde_json::json!(v["gyro"][0].as_f64().unwrap() + 1e-9);
+            }
+        },
+    );
+    // THEN replay exits 1 and names that tick: the attitude estimate moves first.
+    let (code, r, stdout) = replay_in(&dir, "imu.mcap");
+    assert_eq!(code, Some(1), "{stdout}");
+    assert_eq!(r["first_mismatch"]["tick"].as_u64(), Some(700), "{stdout}");
+    assert!(
+        stdout.contains("first mismatch  tick 700 (t = 3.500 s)"),
+        "{stdout}"
+    );
+
+    // WHEN one corner of a frame whose marker fix reached the estimator is moved by 0.01 px
+    let markers = crate::support::json_of(&log, "/vision/marker");
+    let k = markers
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| m["visible"] == true)
+        .nth(20)
+        .map(|(k, _)| k)
+        .expect("at least 21 frames with the marker");
+    assert!(detections[k]["ok"] == true && !detections[k]["markers"][0].is_null());
+    let t_frame = detections[k]["t"].as_f64().unwrap();
+    rewrite(
+        &dir.path("run.mcap"),
+        &dir.path("corner.mcap"),
+        "/vision/detection",
+        |i, v| {
+            if i == k {
+                let u = &mut v["markers"][0]["corners"][2][0];
+                *u = serde_json::json!(u.as_f64().unwrap() + 0.01);
+            }
+        },
+    );
+    // THEN the first mismatch is that frame's tick, in the marker-relative position estimate.
+    let (code, r, stdout) = replay_in(&dir, "corner.mcap");
+    assert_eq!(code, Some(1), "{stdout}");
+    let tick = (t_frame * 200.0).round() as u64;
+    assert_eq!(r["first_mismatch"]["tick"].as_u64(), Some(tick), "{stdout}");
+    assert!(
+        r["first_mismatch"]["field"]
+            .as_str()
+            .unwrap()
+            .starts_with("estimate."),
+        "{stdout}"
+    );
+}

@@ -335,6 +335,36 @@ pub struct LogSection {
     /// Recorder queue capacity [ticks]. Real time: a full queue drops the tick's messages (the
     /// summary counts them); lockstep sim: the loop waits, so the log is complete.
     pub queue_capacity_ticks: u32,
+    /// Vision scenarios: log every n-th processed camera frame on `/camera/image`
+    /// (`foxglove.CompressedImage`) [frames]; 0 logs none. The default 6 gives 5 Hz from the
+    /// 30 Hz camera. Optional work: dropped (counted) when the recorder falls behind in real
+    /// time, and stopped for the rest of the run by the deadline-miss failsafe.
+    pub image_every_n_frames: u32,
+    /// Encoding of the logged images: `"jpeg"` or `"png"` (lossless, ≈ 5x larger on the noisy
+    /// synthetic frames).
+    pub image_format: ImageFormat,
+    /// JPEG quality of the logged images [1..100].
+    pub image_jpeg_quality: u32,
+}
+
+/// Encoding of the logged camera images (`log.image_format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageFormat {
+    /// JPEG (lossy), at `log.image_jpeg_quality`.
+    Jpeg,
+    /// PNG (lossless).
+    Png,
+}
+
+impl ImageFormat {
+    /// The `format` of `foxglove.CompressedImage`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ImageFormat::Jpeg => "jpeg",
+            ImageFormat::Png => "png",
+        }
+    }
 }
 
 impl Default for LogSection {
@@ -344,6 +374,9 @@ impl Default for LogSection {
             chunk_size_bytes: 64 * 1024,
             zstd_level: 3,
             queue_capacity_ticks: 2048,
+            image_every_n_frames: 6,
+            image_format: ImageFormat::Jpeg,
+            image_jpeg_quality: 90,
         }
     }
 }
@@ -658,6 +691,21 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "log",
         "queue_capacity_ticks",
         "recorder queue [ticks]; real time drops when full",
+    ),
+    (
+        "log",
+        "image_every_n_frames",
+        "hover/landing: log every n-th camera frame on /camera/image [frames]; 0 = none",
+    ),
+    (
+        "log",
+        "image_format",
+        "encoding of the logged images: \"jpeg\" or \"png\"",
+    ),
+    (
+        "log",
+        "image_jpeg_quality",
+        "JPEG quality of the logged images [1..100]",
     ),
 ];
 
@@ -980,6 +1028,12 @@ impl Config {
                 format!("{}: must be >= 16", g.queue_capacity_ticks),
             ));
         }
+        if !(1..=100).contains(&g.image_jpeg_quality) {
+            return Err(invalid(
+                "log.image_jpeg_quality",
+                format!("{}: must be in 1..=100", g.image_jpeg_quality),
+            ));
+        }
         Ok(())
     }
 
@@ -1167,6 +1221,29 @@ mod tests {
         assert_eq!(
             (e.line, e.key.as_str()),
             (Some(3), "loop.physics_step_s"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn image_logging_keys_are_checked_with_their_line() {
+        let c = Config::from_toml_str(
+            "[log]\nimage_every_n_frames = 0\nimage_format = \"png\"\n",
+            "i.toml",
+        )
+        .unwrap();
+        assert_eq!(c.log.image_every_n_frames, 0);
+        assert_eq!(c.log.image_format, ImageFormat::Png);
+        let e = Config::from_toml_str("[log]\n\nimage_format = \"gif\"\n", "j.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(3), "log.image_format"),
+            "{e}"
+        );
+        let e = Config::from_toml_str("[log]\nimage_jpeg_quality = 0\n", "k.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(2), "log.image_jpeg_quality"),
             "{e}"
         );
     }

@@ -15,7 +15,22 @@
 //!
 //! Topics written: `/truth/state` (sim), `/estimate/state`, `/control/command`,
 //! `/vision/marker`, `/imu`, `/loop/timing` (all per tick except the marker, per camera frame),
-//! `/pose` (`foxglove.PoseInFrame`, per tick) and `/events` (per event).
+//! `/pose` (`foxglove.PoseInFrame`, per tick) and `/events` (per event); for the vision
+//! scenarios also the stack's other inputs, so [`crate::replay`] can re-run it: `/baro` (`t`,
+//! `altitude_m`, per barometer sample) and `/vision/detection` (per processed frame: `t` of the
+//! tick, `t_capture`, `ok`, `markers` `[{id, corners: [[u, v] × 4]}]` — the detector's raw ArUco
+//! corners [px]; `overflow` counts markers beyond the record's capacity). Numbers are written in
+//! shortest round-trip form, so every f64 reads back bit for bit.
+//!
+//! **Camera images** (vision scenarios, [`Recorder::start_with_images`]): `/camera/image` as
+//! `foxglove.CompressedImage` (`timestamp`, `frame_id` `camera`, `format` `jpeg` or `png`,
+//! `data` base64 as Foxglove's JSON schema has it, plus `t`, the capture time). The tick only
+//! copies the 8-bit gray frame into a free buffer of a small preallocated pool
+//! ([`IMAGE_POOL_FRAMES`]) and queues it; OpenCV's `imencode` runs in the recorder thread, which
+//! then returns the buffer. In real time a frame finding no free buffer or a full queue is
+//! dropped and counted ([`RecorderStats::images_dropped`]); in lockstep the tick waits, as for
+//! ticks. [`Recorder::stop_images`] ends image logging for the rest of the run (the
+//! deadline-miss failsafe drops this optional work).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -27,10 +42,18 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use std::cell::Cell;
+use std::sync::atomic::AtomicBool;
+
+use opencv::core::{Mat, Vector};
+use opencv::imgcodecs;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::topics::{self, Event, PoseSample, StateSample, TickRecord};
+use crate::config::ImageFormat;
+use crate::topics::{
+    self, BaroPayload, DetectionSample, Event, PoseSample, StateSample, TickRecord,
+};
 
 /// A recorder failure.
 #[derive(Debug, thiserror::Error)]
@@ -73,6 +96,22 @@ pub struct RecorderConfig {
     pub metadata: BTreeMap<String, String>,
 }
 
+/// Frame buffers of the image pool: images queued or being encoded at once.
+pub const IMAGE_POOL_FRAMES: usize = 4;
+
+/// Camera-image logging (vision scenarios).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageLogConfig {
+    /// Frame width [px].
+    pub width: u32,
+    /// Frame height [px].
+    pub height: u32,
+    /// Encoding.
+    pub format: ImageFormat,
+    /// JPEG quality [1..100].
+    pub jpeg_quality: u32,
+}
+
 /// What went through the recorder.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RecorderStats {
@@ -82,17 +121,59 @@ pub struct RecorderStats {
     pub dropped: u64,
     /// Chunks flushed.
     pub chunks: u64,
+    /// Camera images written.
+    pub images_written: u64,
+    /// Camera images offered but not written: no free pool buffer or a full queue (real time),
+    /// a frame of the wrong size, or an encoder failure.
+    pub images_dropped: u64,
+    /// Encoded image bytes written (before base64) [B].
+    pub image_bytes: u64,
+    /// Recorder-thread time spent encoding images (OpenCV `imencode` + base64), total [ns].
+    pub image_encode_ns: u64,
+    /// The longest single image encode [ns].
+    pub image_encode_ns_max: u64,
 }
 
-/// One queued item.
-#[derive(Debug, Clone, Copy)]
-#[expect(
-    clippy::large_enum_variant,
-    reason = "queue slots are fixed-size and preallocated, so the tick never allocates"
-)]
+/// A camera frame on its way to the encoder: a pool buffer and its capture time.
+#[derive(Debug)]
+struct ImageRecord {
+    t: f64,
+    pixels: Box<[u8]>,
+}
+
+/// One queued item. Queue slots are fixed-size and preallocated (images travel as pool
+/// buffers), so the tick never allocates.
+#[derive(Debug)]
 enum Record {
     Tick(TickRecord),
     Event(Event),
+    Baro(BaroPayload),
+    Detection(DetectionSample),
+    Image(ImageRecord),
+}
+
+/// The tick's end of the image pool.
+struct ImagePool {
+    /// Free buffers, returned by the writer after encoding.
+    free: Receiver<Box<[u8]>>,
+    /// A buffer the queue refused (real time), reused first.
+    spare: Cell<Option<Box<[u8]>>>,
+    /// Bytes of one frame.
+    len: usize,
+    stopped: AtomicBool,
+    queued: AtomicU64,
+    dropped: Arc<AtomicU64>,
+}
+
+impl std::fmt::Debug for ImagePool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ImagePool")
+            .field("len", &self.len)
+            .field("stopped", &self.stopped)
+            .field("queued", &self.queued)
+            .field("dropped", &self.dropped)
+            .finish_non_exhaustive()
+    }
 }
 
 /// The tick's end of the recorder.
@@ -101,6 +182,7 @@ pub struct Recorder {
     tx: Option<SyncSender<Record>>,
     drop_when_full: bool,
     dropped: Arc<AtomicU64>,
+    images: Option<ImagePool>,
     thread: Option<JoinHandle<Result<RecorderStats, RecorderError>>>,
     path: PathBuf,
 }
@@ -108,20 +190,50 @@ pub struct Recorder {
 impl Recorder {
     /// Creates the file and starts the writer thread.
     pub fn start(config: &RecorderConfig) -> Result<Self, RecorderError> {
+        Self::start_with_images(config, None)
+    }
+
+    /// As [`Self::start`], with camera-image logging when `images` is given: the pool's
+    /// [`IMAGE_POOL_FRAMES`] frame buffers are allocated here, once.
+    pub fn start_with_images(
+        config: &RecorderConfig,
+        images: Option<ImageLogConfig>,
+    ) -> Result<Self, RecorderError> {
         let path = config.path.clone();
         let file = File::create(&path).map_err(|source| RecorderError::Io {
             path: path.clone(),
             source,
         })?;
-        let writer = Writer::new(BufWriter::with_capacity(256 * 1024, file), config)?;
+        let mut writer = Writer::new(BufWriter::with_capacity(256 * 1024, file), config)?;
+        let pool = images.map(|cfg| {
+            let len = cfg.width as usize * cfg.height as usize;
+            let (free_tx, free_rx) = sync_channel(IMAGE_POOL_FRAMES);
+            for _ in 0..IMAGE_POOL_FRAMES {
+                // Cannot fail: the channel holds exactly the pool.
+                let _ = free_tx.try_send(vec![0u8; len].into_boxed_slice());
+            }
+            writer.images = Some(ImageEncoder::new(cfg, free_tx));
+            ImagePool {
+                free: free_rx,
+                spare: Cell::new(None),
+                len,
+                stopped: AtomicBool::new(false),
+                queued: AtomicU64::new(0),
+                dropped: Arc::new(AtomicU64::new(0)),
+            }
+        });
         let (tx, rx) = sync_channel(config.queue_capacity);
         let dropped = Arc::new(AtomicU64::new(0));
         let dropped_thread = Arc::clone(&dropped);
+        let images_dropped_thread = pool.as_ref().map(|p| Arc::clone(&p.dropped));
         let thread = std::thread::Builder::new()
             .name("quadd-recorder".into())
             .spawn(move || {
                 let mut stats = writer.run(&rx)?;
                 stats.dropped = dropped_thread.load(Ordering::Relaxed);
+                if let Some(d) = images_dropped_thread {
+                    stats.images_dropped += d.load(Ordering::Relaxed);
+                }
                 Ok(stats)
             })
             .map_err(|source| RecorderError::Io {
@@ -132,6 +244,7 @@ impl Recorder {
             tx: Some(tx),
             drop_when_full: config.drop_when_full,
             dropped,
+            images: pool,
             thread: Some(thread),
             path,
         })
@@ -142,28 +255,107 @@ impl Recorder {
         &self.path
     }
 
-    fn push(&self, r: &Record) {
-        let Some(tx) = &self.tx else { return };
+    /// Queues `r`; in real time a full queue hands it back.
+    #[expect(
+        clippy::result_large_err,
+        reason = "the refused record goes back to the caller by value: no allocation"
+    )]
+    fn push(&self, r: Record) -> Result<(), Record> {
+        let Some(tx) = &self.tx else { return Ok(()) };
         if self.drop_when_full {
-            match tx.try_send(*r) {
-                Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-                Err(TrySendError::Full(_)) => {
-                    self.dropped.fetch_add(1, Ordering::Relaxed);
-                }
+            match tx.try_send(r) {
+                Ok(()) | Err(TrySendError::Disconnected(_)) => Ok(()),
+                Err(TrySendError::Full(r)) => Err(r),
             }
-        } else if tx.send(*r).is_err() {
-            // The writer stopped (its error is reported by `finish`).
+        } else {
+            // An error means the writer stopped (its error is reported by `finish`).
+            let _ = tx.send(r);
+            Ok(())
+        }
+    }
+
+    fn push_counted(&self, r: Record) {
+        if self.push(r).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
     /// Queues one tick (never allocates; in real time never blocks).
     pub fn tick(&self, r: &TickRecord) {
-        self.push(&Record::Tick(*r));
+        self.push_counted(Record::Tick(*r));
     }
 
     /// Queues one event.
     pub fn event(&self, e: &Event) {
-        self.push(&Record::Event(*e));
+        self.push_counted(Record::Event(*e));
+    }
+
+    /// Queues one barometer sample (`/baro`).
+    pub fn baro(&self, b: &BaroPayload) {
+        self.push_counted(Record::Baro(*b));
+    }
+
+    /// Queues one frame's raw detection (`/vision/detection`).
+    pub fn detection(&self, d: &DetectionSample) {
+        self.push_counted(Record::Detection(*d));
+    }
+
+    /// Offers camera frame `pixels` (8-bit gray, row-major, the configured size), captured at
+    /// `t` [s], for `/camera/image`: copied into a free pool buffer and queued for encoding.
+    /// Never allocates. Real time: never blocks — no free buffer or a full queue drops the
+    /// frame (counted); lockstep: waits for a buffer. Returns whether the frame was queued;
+    /// false as well without image logging or after [`Self::stop_images`].
+    pub fn image(&self, t: f64, pixels: &[u8]) -> bool {
+        let Some(pool) = &self.images else {
+            return false;
+        };
+        if pool.stopped.load(Ordering::Relaxed) {
+            return false;
+        }
+        let drop = || {
+            pool.dropped.fetch_add(1, Ordering::Relaxed);
+            false
+        };
+        if pixels.len() != pool.len {
+            return drop();
+        }
+        let buf = match pool.spare.take() {
+            Some(b) => Some(b),
+            None if self.drop_when_full => pool.free.try_recv().ok(),
+            None => pool.free.recv().ok(),
+        };
+        let Some(mut buf) = buf else {
+            return drop();
+        };
+        buf.copy_from_slice(pixels);
+        match self.push(Record::Image(ImageRecord { t, pixels: buf })) {
+            Ok(()) => {
+                pool.queued.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(r) => {
+                if let Record::Image(img) = r {
+                    pool.spare.set(Some(img.pixels));
+                }
+                drop()
+            }
+        }
+    }
+
+    /// Stops image logging for the rest of the run (optional work dropped by a failsafe).
+    /// Returns the number of images queued until now.
+    pub fn stop_images(&self) -> u64 {
+        self.images.as_ref().map_or(0, |p| {
+            p.stopped.store(true, Ordering::Relaxed);
+            p.queued.load(Ordering::Relaxed)
+        })
+    }
+
+    /// Whether camera images are being logged (configured and not stopped).
+    pub fn logs_images(&self) -> bool {
+        self.images
+            .as_ref()
+            .is_some_and(|p| !p.stopped.load(Ordering::Relaxed))
     }
 
     /// Records dropped so far.
@@ -201,12 +393,76 @@ struct Channels {
     timing: u16,
     pose: u16,
     events: u16,
+    baro: u16,
+    detection: u16,
+    image: u16,
+}
+
+/// The recorder thread's image encoder: settings, reused buffers, the pool's return path.
+struct ImageEncoder {
+    cfg: ImageLogConfig,
+    ext: &'static str,
+    params: Vector<i32>,
+    encoded: Vector<u8>,
+    base64: String,
+    free: SyncSender<Box<[u8]>>,
+}
+
+impl ImageEncoder {
+    fn new(cfg: ImageLogConfig, free: SyncSender<Box<[u8]>>) -> Self {
+        let (ext, params) = match cfg.format {
+            ImageFormat::Jpeg => (
+                ".jpg",
+                [
+                    imgcodecs::IMWRITE_JPEG_QUALITY,
+                    i32::try_from(cfg.jpeg_quality).unwrap_or(90),
+                ],
+            ),
+            ImageFormat::Png => (".png", [imgcodecs::IMWRITE_PNG_COMPRESSION, 3]),
+        };
+        Self {
+            cfg,
+            ext,
+            params: Vector::from_slice(&params),
+            encoded: Vector::new(),
+            base64: String::new(),
+            free,
+        }
+    }
+
+    /// Encodes `pixels` into `self.encoded` and its base64 into `self.base64`.
+    fn encode(&mut self, pixels: &[u8]) -> opencv::Result<()> {
+        let rows = i32::try_from(self.cfg.height).unwrap_or(0);
+        let cols = i32::try_from(self.cfg.width).unwrap_or(0);
+        let mat = Mat::new_rows_cols_with_data(rows, cols, pixels)?;
+        imgcodecs::imencode(self.ext, &mat, &mut self.encoded, &self.params)?;
+        base64_into(self.encoded.as_slice(), &mut self.base64);
+        Ok(())
+    }
+}
+
+/// Standard base64 (RFC 4648 §4, with padding) of `data` into `out`.
+fn base64_into(data: &[u8], out: &mut String) {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    out.clear();
+    out.reserve(data.len().div_ceil(3) * 4);
+    for c in data.chunks(3) {
+        let b1 = c.get(1).copied().unwrap_or(0);
+        let b2 = c.get(2).copied().unwrap_or(0);
+        let n = (u32::from(c[0]) << 16) | (u32::from(b1) << 8) | u32::from(b2);
+        let sym = |shift: u32| char::from(ALPHABET[((n >> shift) & 63) as usize]);
+        out.push(sym(18));
+        out.push(sym(12));
+        out.push(if c.len() > 1 { sym(6) } else { '=' });
+        out.push(if c.len() > 2 { sym(0) } else { '=' });
+    }
 }
 
 struct Writer {
     mcap: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
     channels: Channels,
+    images: Option<ImageEncoder>,
     sequence: u32,
     buf: Vec<u8>,
     since_flush: u64,
@@ -233,7 +489,7 @@ fn state_schema(title: &str) -> serde_json::Value {
     json!({"title": title, "type": "object", "properties": props})
 }
 
-fn schemas() -> [(&'static str, &'static str, serde_json::Value); 8] {
+fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
     let vec3 = json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3});
     let t = json!({"type": "number", "description": "seconds since start"});
     [
@@ -305,6 +561,45 @@ fn schemas() -> [(&'static str, &'static str, serde_json::Value); 8] {
             "quadd.Event",
             json!({"title": "quadd.Event", "type": "object", "properties": {
                 "t": t, "kind": {"type": "string"}, "value": {"type": "number"}}}),
+        ),
+        (
+            topics::BARO.log,
+            "quadd.Baro",
+            json!({"title": "quadd.Baro", "type": "object", "properties": {
+                "t": t,
+                "altitude_m": {"type": "number",
+                               "description": "pressure altitude above the start [m], h = -z"}}}),
+        ),
+        (
+            topics::VISION_DETECTION.log,
+            "quadd.Detection",
+            json!({"title": "quadd.Detection", "type": "object",
+                "description": "the detector's raw ArUco output of one processed camera frame",
+                "properties": {
+                "t": {"type": "number", "description": "tick that processed the frame [s since start]"},
+                "t_capture": {"type": "number", "description": "capture time [s since start]"},
+                "ok": {"type": "boolean", "description": "false: the detector failed on the frame"},
+                "markers": {"type": "array", "items": {"type": "object", "properties": {
+                    "id": {"type": "integer"},
+                    "corners": {"type": "array", "minItems": 4, "maxItems": 4,
+                        "description": "[u, v] px (distorted image, origin top-left), ArUco order: top-left, top-right, bottom-right, bottom-left",
+                        "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}}}}},
+                "overflow": {"type": "integer", "description": "markers not logged (record full)"}}}),
+        ),
+        (
+            topics::CAMERA_IMAGE.log,
+            "foxglove.CompressedImage",
+            json!({"title": "foxglove.CompressedImage", "description": "A compressed image",
+                "type": "object", "properties": {
+                "t": {"type": "number", "description": "capture time [s since start]"},
+                "timestamp": {"type": "object", "title": "time", "properties": {
+                    "sec": {"type": "integer", "minimum": 0},
+                    "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
+                    "description": "Timestamp of image"},
+                "frame_id": {"type": "string", "description": "camera optical frame: x right, y down, z along the optical axis"},
+                "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
+                "format": {"type": "string", "description": "Image format: jpeg or png"}},
+                "required": ["timestamp", "frame_id", "data", "format"]}),
         ),
     ]
 }
@@ -421,12 +716,17 @@ struct MarkerJson {
     reproj_err_px: f64,
 }
 
-#[derive(Serialize)]
-struct ImuJson {
-    t: f64,
-    gyro: [f64; 3],
-    accel: [f64; 3],
-    mag: [f64; 3],
+/// `/imu` as JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ImuJson {
+    /// Sample time [s since start].
+    pub t: f64,
+    /// Angular rate [rad/s], FRD.
+    pub gyro: [f64; 3],
+    /// Specific force [m/s²], FRD.
+    pub accel: [f64; 3],
+    /// Magnetic field [gauss], FRD.
+    pub mag: [f64; 3],
 }
 
 #[derive(Serialize)]
@@ -480,6 +780,73 @@ struct EventJson {
     value: f64,
 }
 
+/// `/baro` as JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BaroJson {
+    /// Sample time [s since start].
+    pub t: f64,
+    /// Pressure altitude above the start [m].
+    pub altitude_m: f64,
+}
+
+/// One marker of `/vision/detection`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RawMarkerJson {
+    /// ArUco id.
+    pub id: i32,
+    /// Corners [u, v] [px], ArUco order.
+    pub corners: [[f64; 2]; 4],
+}
+
+/// `/vision/detection` as JSON.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionJson {
+    /// The tick that processed the frame [s since start].
+    pub t: f64,
+    /// Capture time [s since start].
+    pub t_capture: f64,
+    /// False when the detector failed on the frame.
+    pub ok: bool,
+    /// The raw markers.
+    pub markers: Vec<RawMarkerJson>,
+    /// Markers not logged (record full).
+    pub overflow: u32,
+}
+
+/// `/vision/detection` as written (borrowing the fixed-size record: no allocation).
+#[derive(Serialize)]
+struct DetectionOut<'a> {
+    t: f64,
+    t_capture: f64,
+    ok: bool,
+    markers: &'a [MarkerOut],
+    overflow: u32,
+}
+
+#[derive(Serialize, Clone, Copy, Default)]
+struct MarkerOut {
+    id: i32,
+    corners: [[f64; 2]; 4],
+}
+
+#[derive(Serialize)]
+struct CompressedImageJson<'a> {
+    t: f64,
+    timestamp: Stamp,
+    frame_id: &'static str,
+    data: &'a str,
+    format: &'static str,
+}
+
+/// The foxglove `time` of `t` seconds.
+fn stamp(t: f64) -> Stamp {
+    let ns = ns(t);
+    Stamp {
+        sec: ns / 1_000_000_000,
+        nsec: (ns % 1_000_000_000) as u32,
+    }
+}
+
 /// Nanoseconds of `t` seconds (log and publish time of a message).
 fn ns(t: f64) -> u64 {
     (t.max(0.0) * 1e9).round() as u64
@@ -505,7 +872,7 @@ impl Writer {
             metadata: config.metadata.clone(),
         })
         .map_err(mcap_err)?;
-        let mut ids = [0u16; 8];
+        let mut ids = [0u16; 11];
         for (i, (topic, name, schema)) in schemas().into_iter().enumerate() {
             let bytes = serde_json::to_vec(&schema).unwrap_or_default();
             let sid = mcap
@@ -524,6 +891,9 @@ impl Writer {
             timing: ids[5],
             pose: ids[6],
             events: ids[7],
+            baro: ids[8],
+            detection: ids[9],
+            image: ids[10],
         };
         // Schemas, channels and metadata reach the file before any message.
         mcap.flush().map_err(mcap_err)?;
@@ -531,6 +901,7 @@ impl Writer {
             mcap,
             path,
             channels,
+            images: None,
             sequence: 0,
             buf: Vec::with_capacity(1024),
             since_flush: 0,
@@ -637,6 +1008,60 @@ impl Writer {
         self.write(ch.pose, p.t, &j)
     }
 
+    fn write_detection(&mut self, d: &DetectionSample) -> Result<(), RecorderError> {
+        let mut markers = [MarkerOut::default(); topics::MAX_LOGGED_MARKERS];
+        let n = d.n.min(topics::MAX_LOGGED_MARKERS);
+        for (o, m) in markers.iter_mut().zip(&d.markers[..n]) {
+            *o = MarkerOut {
+                id: m.id,
+                corners: m.corners_px,
+            };
+        }
+        let j = DetectionOut {
+            t: d.t,
+            t_capture: d.t_capture,
+            ok: d.ok,
+            markers: &markers[..n],
+            overflow: d.overflow,
+        };
+        self.write(self.channels.detection, d.t, &j)
+    }
+
+    fn write_image(&mut self, img: ImageRecord) -> Result<(), RecorderError> {
+        let Some(enc) = self.images.as_mut() else {
+            return Ok(());
+        };
+        let t0 = Instant::now();
+        let encoded = enc.encode(&img.pixels);
+        let dt = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        // The buffer goes back to the pool (it has room for every buffer: cannot fail).
+        let _ = enc.free.try_send(img.pixels);
+        if encoded.is_err() {
+            self.stats.images_dropped += 1;
+            return Ok(());
+        }
+        self.stats.image_encode_ns += dt;
+        self.stats.image_encode_ns_max = self.stats.image_encode_ns_max.max(dt);
+        self.stats.image_bytes += enc.encoded.len() as u64;
+        let format = enc.cfg.format.name();
+        // Take the text out for the write (no copy), then put it back for reuse.
+        let data = std::mem::take(&mut enc.base64);
+        let j = CompressedImageJson {
+            t: img.t,
+            timestamp: stamp(img.t),
+            frame_id: "camera",
+            data: &data,
+            format,
+        };
+        let res = self.write(self.channels.image, img.t, &j);
+        if let Some(enc) = self.images.as_mut() {
+            enc.base64 = data;
+        }
+        res?;
+        self.stats.images_written += 1;
+        Ok(())
+    }
+
     fn maybe_flush(&mut self) -> Result<(), RecorderError> {
         if self.since_flush >= self.chunk_size
             || self.last_flush.elapsed() >= Duration::from_secs(1)
@@ -662,6 +1087,15 @@ impl Writer {
                     };
                     self.write(self.channels.events, e.t, &j)?;
                 }
+                Record::Baro(b) => {
+                    let j = BaroJson {
+                        t: b.t,
+                        altitude_m: b.altitude_m,
+                    };
+                    self.write(self.channels.baro, b.t, &j)?;
+                }
+                Record::Detection(d) => self.write_detection(&d)?,
+                Record::Image(img) => self.write_image(img)?,
             }
             self.maybe_flush()?;
         }
@@ -674,5 +1108,141 @@ impl Writer {
             source,
         })?;
         Ok(self.stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{MatTraitConst, MatTraitConstManual};
+
+    #[test]
+    fn base64_matches_rfc_4648_test_vectors() {
+        let mut s = String::new();
+        for (plain, coded) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            base64_into(plain.as_bytes(), &mut s);
+            assert_eq!(s, coded);
+        }
+        base64_into(&[0xfb, 0xff, 0xbf], &mut s);
+        assert_eq!(s, "+/+/");
+    }
+
+    fn decode_base64(s: &str) -> Vec<u8> {
+        let alphabet = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+        let mut bits = 0u32;
+        let (mut n, mut out) = (0, Vec::new());
+        for c in s.bytes().filter(|&c| c != b'=') {
+            let v = alphabet.iter().position(|&a| a == c).unwrap();
+            bits = (bits << 6) | u32::try_from(v).unwrap();
+            n += 6;
+            if n >= 8 {
+                n -= 8;
+                out.push(u8::try_from((bits >> n) & 0xff).unwrap());
+            }
+        }
+        out
+    }
+
+    fn start(path: &Path, drop_when_full: bool, format: ImageFormat, size: (u32, u32)) -> Recorder {
+        Recorder::start_with_images(
+            &RecorderConfig {
+                path: path.to_path_buf(),
+                chunk_size_bytes: 64 * 1024,
+                zstd_level: 3,
+                queue_capacity: 64,
+                drop_when_full,
+                metadata: BTreeMap::new(),
+            },
+            Some(ImageLogConfig {
+                width: size.0,
+                height: size.1,
+                format,
+                jpeg_quality: 90,
+            }),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn png_images_round_trip_bit_exact_through_the_mcap_reader_and_opencv() {
+        // GIVEN a recorder logging 64 x 48 PNG frames and three distinct frames
+        let path = std::env::temp_dir().join(format!("quadd-rec-png-{}.mcap", std::process::id()));
+        let rec = start(&path, false, ImageFormat::Png, (64, 48));
+        let frames: Vec<Vec<u8>> = (0..3u32)
+            .map(|k| {
+                (0..64 * 48u32)
+                    .map(|i| u8::try_from((i * 7 + k * 31) % 251).unwrap())
+                    .collect()
+            })
+            .collect();
+        for (k, f) in frames.iter().enumerate() {
+            assert!(rec.image(0.2 * k as f64, f));
+        }
+        // a frame of the wrong size is refused and counted, and stop_images ends the logging.
+        assert!(!rec.image(0.7, &frames[0][1..]));
+        assert_eq!(rec.stop_images(), 3);
+        assert!(!rec.image(0.8, &frames[0]));
+        let stats = rec.finish().unwrap();
+        assert_eq!((stats.images_written, stats.images_dropped), (3, 1));
+        // WHEN the log is read with the mcap crate and each image decoded by OpenCV
+        let bytes = std::fs::read(&path).unwrap();
+        let mut seen = 0;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            if m.channel.topic != topics::CAMERA_IMAGE.log {
+                continue;
+            }
+            assert_eq!(
+                m.channel.schema.as_ref().unwrap().name,
+                "foxglove.CompressedImage"
+            );
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            assert_eq!(v["format"], "png");
+            let png = decode_base64(v["data"].as_str().unwrap());
+            let img =
+                imgcodecs::imdecode(&Vector::<u8>::from_slice(&png), imgcodecs::IMREAD_UNCHANGED)
+                    .unwrap();
+            // THEN each is the frame that went in, pixel for pixel, at its capture time.
+            assert_eq!((img.cols(), img.rows(), img.channels()), (64, 48, 1));
+            assert_eq!(img.data_bytes().unwrap(), frames[seen].as_slice());
+            assert_eq!(m.log_time, ns(0.2 * seen as f64));
+            seen += 1;
+        }
+        assert_eq!(seen, 3);
+        let _ = std::fs::remove_file(path);
+    }
+
+    #[test]
+    fn in_real_time_a_frame_without_a_free_buffer_is_dropped_and_counted() {
+        // GIVEN a real-time recorder and many more frames offered at once than its pool holds
+        let path = std::env::temp_dir().join(format!("quadd-rec-rt-{}.mcap", std::process::id()));
+        let rec = start(&path, true, ImageFormat::Jpeg, (640, 480));
+        let frame: Vec<u8> = (0..640 * 480u32)
+            .map(|i| u8::try_from(i % 253).unwrap())
+            .collect();
+        let offered = 200u32;
+        let queued = (0..offered)
+            .filter(|k| rec.image(f64::from(*k) * 1e-3, &frame))
+            .count() as u64;
+        let stats = rec.finish().unwrap();
+        // THEN the caller never waited for the encoder (a 640 x 480 encode takes ≈ 1 ms, a copy
+        // ≈ 0.03 ms, so most frames found the pool busy and were dropped), and every frame is
+        // either written or counted as dropped.
+        assert_eq!(stats.images_written, queued);
+        assert_eq!(
+            stats.images_written + stats.images_dropped,
+            u64::from(offered)
+        );
+        assert!(stats.images_written >= IMAGE_POOL_FRAMES as u64);
+        assert!(stats.images_dropped > 0, "{stats:?}");
+        let _ = std::fs::remove_file(path);
     }
 }

@@ -10,18 +10,36 @@
 //! `/control/command`. JSON numbers round-trip f64 exactly, so any difference is a real one: an
 //! altered input, a different configuration or a change in the controller code.
 //!
+//! **Vision scenarios** (`hover`, `landing`). The onboard stack (detector → estimator →
+//! mission → two-mode controller → allocation, `quadd_sim::stack::FlightStack`) is rebuilt
+//! from the stored configuration exactly as the run built it ([`crate::vision_run::sim_config`])
+//! and armed at t = 0. Its inputs are in the log: `/imu` every tick, `/baro` per barometer
+//! sample and `/vision/detection` per processed camera frame — the detector's raw ArUco corners
+//! of the frame, which the pose stage turns into the marker fix (the image search itself is not
+//! re-run; nothing downstream depends on it). The recorder writes a tick's `/baro` and
+//! `/vision/detection` before its `/imu`, so at each `/imu` the tick is complete: replay feeds
+//! it to the same `FlightStack::tick_with` and compares, bit for bit, the estimate with
+//! `/estimate/state` (fields `estimate.x` …) and then mode, u, M and Ω with `/control/command`.
+//! The truth, the plant and the seed play no part: the stack never saw them.
+//!
 //! A log cut short (SIGKILL) replays up to its last complete chunk.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use mcap::read::Options;
+use nalgebra::{Vector2, Vector3};
 use quadd_controller::Controller;
+use quadd_dynamics::sensors::{BaroSample, ImuSample};
+use quadd_sim::scenario::VisionScenario;
+use quadd_sim::stack::{CameraInput, FlightStack};
+use quadd_sim::world::SensorFrame;
+use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
 use crate::config::Config;
 use crate::executor::control_stage;
-use crate::recorder::{CommandJson, StateJson};
+use crate::recorder::{BaroJson, CommandJson, DetectionJson, ImuJson, StateJson};
 use crate::scenario::{PaperScenario, ScenarioName};
 use crate::topics;
 
@@ -152,6 +170,173 @@ fn compare(rec: &CommandJson, rep: &CommandJson) -> Option<(&'static str, f64, f
         .find(|(_, a, b)| a.to_bits() != b.to_bits())
 }
 
+/// The first estimate field that differs (names `estimate.<field>`).
+fn compare_state(rec: &StateJson, rep: &StateJson) -> Option<(&'static str, f64, f64)> {
+    const NAMES: [&str; 13] = [
+        "estimate.t",
+        "estimate.x",
+        "estimate.y",
+        "estimate.z",
+        "estimate.vx",
+        "estimate.vy",
+        "estimate.vz",
+        "estimate.phi",
+        "estimate.theta",
+        "estimate.psi",
+        "estimate.p",
+        "estimate.q",
+        "estimate.r",
+    ];
+    let (a, b) = (rec.to_sample(), rep.to_sample());
+    let va = std::iter::once(a.t).chain(a.state);
+    let vb = std::iter::once(b.t).chain(b.state);
+    NAMES
+        .into_iter()
+        .zip(va.zip(vb))
+        .map(|(n, (x, y))| (n, x, y))
+        .find(|(_, x, y)| x.to_bits() != y.to_bits())
+}
+
+/// The running comparison of one replay.
+struct Tally {
+    report: ReplayReport,
+}
+
+impl Tally {
+    /// Books compared tick `tick` at `t` with its first difference, if any.
+    fn book(&mut self, t: f64, diff: Option<(&'static str, f64, f64)>) {
+        let tick = self.report.compared;
+        self.report.compared += 1;
+        if let Some((field, recorded, replayed)) = diff {
+            self.report.mismatches += 1;
+            if self.report.first.is_none() {
+                self.report.first = Some(Mismatch {
+                    t,
+                    tick,
+                    field,
+                    recorded,
+                    replayed,
+                });
+            }
+        }
+    }
+}
+
+/// Replays a `hover`/`landing` log (see the [module docs](self)).
+fn replay_vision(
+    path: &Path,
+    bytes: &[u8],
+    truncated: bool,
+    config: &Config,
+    scenario_name: String,
+    scenario: VisionScenario,
+) -> Result<ReplayReport, ReplayError> {
+    let fmt = |why: String| ReplayError::Format {
+        path: path.to_path_buf(),
+        why,
+    };
+    let cfg = crate::vision_run::sim_config(scenario, config);
+    let mut stack = FlightStack::new(&cfg).map_err(|e| fmt(format!("flight stack: {e}")))?;
+    stack.arm(0.0);
+    let mut tally = Tally {
+        report: ReplayReport {
+            path: path.to_path_buf(),
+            scenario: scenario_name,
+            compared: 0,
+            mismatches: 0,
+            first: None,
+            unpaired: 0,
+            truncated,
+        },
+    };
+    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+    let (mut baro, mut detection, mut estimate, mut command) = (None, None, None, None);
+    let mut raw: Vec<RawMarker> = Vec::new();
+    for message in stream {
+        let Ok(message) = message else {
+            tally.report.truncated = true;
+            break;
+        };
+        let topic = message.channel.topic.as_str();
+        let bad = |e: serde_json::Error| fmt(format!("bad {topic} message: {e}"));
+        if topic == topics::BARO.log {
+            baro = Some(serde_json::from_slice::<BaroJson>(&message.data).map_err(bad)?);
+        } else if topic == topics::VISION_DETECTION.log {
+            let d: DetectionJson = serde_json::from_slice(&message.data).map_err(bad)?;
+            if d.overflow > 0 {
+                return Err(fmt(format!(
+                    "the frame captured at t = {} s had {} markers more than the log holds: it \
+                     cannot be replayed exactly",
+                    d.t_capture, d.overflow
+                )));
+            }
+            detection = Some(d);
+        } else if topic == topics::ESTIMATE_STATE.log {
+            estimate = Some(serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?);
+        } else if topic == topics::CONTROL_COMMAND.log {
+            command = Some(serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?);
+        } else if topic == topics::IMU.log {
+            // The tick is complete: its inputs came before its `/imu`.
+            let i: ImuJson = serde_json::from_slice(&message.data).map_err(bad)?;
+            let t = i.t;
+            let baro = baro.take().filter(|b: &BaroJson| same(b.t, t));
+            let frame = detection.take().filter(|d: &DetectionJson| same(d.t, t));
+            let sensors = SensorFrame {
+                t,
+                imu: ImuSample {
+                    t,
+                    gyro: Vector3::from(i.gyro),
+                    accel: Vector3::from(i.accel),
+                    mag: Vector3::from(i.mag),
+                },
+                baro: baro.map(|b| BaroSample {
+                    t: b.t,
+                    altitude_m: b.altitude_m,
+                }),
+                frame_capture_t: frame.as_ref().map(|d| d.t_capture),
+            };
+            raw.clear();
+            let camera = match &frame {
+                None => CameraInput::None,
+                Some(d) if !d.ok => CameraInput::Recorded(None),
+                Some(d) => {
+                    raw.extend(d.markers.iter().map(|m| RawMarker {
+                        id: m.id,
+                        corners_px: m.corners.map(|[u, v]| Vector2::new(u, v)),
+                    }));
+                    CameraInput::Recorded(Some(&raw))
+                }
+            };
+            let out = stack.tick_with(&sensors, camera);
+            let rec_est = estimate.take().filter(|e: &StateJson| same(e.t, t));
+            let Some(rec_cmd) = command.take().filter(|c: &CommandJson| same(c.t, t)) else {
+                tally.report.unpaired += 1;
+                continue;
+            };
+            let diff = match &out {
+                Ok(o) => {
+                    let est = StateJson::from_sample(&topics::StateSample {
+                        t,
+                        state: o.estimate.state.into(),
+                    });
+                    let cmd = CommandJson::from_sample(&crate::vision_run::command_sample(t, o));
+                    if rec_est.is_none() {
+                        tally.report.unpaired += 1;
+                    }
+                    rec_est
+                        .and_then(|rec| compare_state(&rec, &est))
+                        .or_else(|| compare(&rec_cmd, &cmd))
+                }
+                Err(_) => Some(("u", rec_cmd.u, f64::NAN)),
+            };
+            tally.book(t, diff);
+        }
+    }
+    Ok(tally.report)
+}
+
 /// Replays the log at `path`.
 pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let fmt = |why: String| ReplayError::Format {
@@ -188,16 +373,17 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let scenario_name = get("scenario")?;
     let name = ScenarioName::parse(&scenario_name).ok_or_else(|| {
         fmt(format!(
-            "scenario `{scenario_name}`: replay checks `quadd --sim` logs of the paper scenarios \
-             (example1..3); `hover`/`landing` logs (their camera frames are not logged) and \
-             `--hardware` logs are not replayable in this build"
+            "scenario `{scenario_name}`: replay checks `quadd --sim` logs (example1..3, hover, \
+             landing); `--hardware` logs are not replayable in this build"
         ))
     })?;
-    if matches!(name, ScenarioName::Hover | ScenarioName::Landing) {
-        return Err(fmt(format!(
-            "scenario `{scenario_name}`: its inputs include camera frames, which are not logged, \
-             so `hover`/`landing` logs are not replayable in this build"
-        )));
+    let vision = match name {
+        ScenarioName::Hover => Some(VisionScenario::Hover),
+        ScenarioName::Landing => Some(VisionScenario::Landing),
+        _ => None,
+    };
+    if let Some(v) = vision {
+        return replay_vision(path, &bytes, truncated, &config, scenario_name, v);
     }
     let scenario = PaperScenario::new(name, &config).map_err(|e| fmt(e.to_string()))?;
     let mut controller = Controller::new(&scenario.controller, &config.vehicle)

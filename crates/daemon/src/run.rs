@@ -275,14 +275,18 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         if vision.is_some() { "flight" } else { "paper" }.into(),
     );
     metadata.insert("config".into(), config.to_documented_toml());
-    let recorder = Recorder::start(&RecorderConfig {
-        path: path.clone(),
-        chunk_size_bytes: config.log.chunk_size_bytes,
-        zstd_level: config.log.zstd_level,
-        queue_capacity: config.log.queue_capacity_ticks as usize,
-        drop_when_full: config.loop_.realtime,
-        metadata,
-    })?;
+    let images = vision.and_then(|v| crate::vision_run::image_log_config(v, config));
+    let recorder = Recorder::start_with_images(
+        &RecorderConfig {
+            path: path.clone(),
+            chunk_size_bytes: config.log.chunk_size_bytes,
+            zstd_level: config.log.zstd_level,
+            queue_capacity: config.log.queue_capacity_ticks as usize,
+            drop_when_full: config.loop_.realtime,
+            metadata,
+        },
+        images,
+    )?;
 
     let realtime = config.loop_.realtime;
     let period_ns = (period_s * 1e9).round() as u64;
@@ -445,6 +449,11 @@ impl SimReport<'_> {
                 "messages": self.recorder.messages,
                 "dropped_ticks": self.recorder.dropped,
                 "chunks": self.recorder.chunks,
+                "images_written": self.recorder.images_written,
+                "images_dropped": self.recorder.images_dropped,
+                "image_bytes": self.recorder.image_bytes,
+                "image_encode_ms_mean": image_encode_ms_mean(&self.recorder),
+                "image_encode_ms_max": self.recorder.image_encode_ns_max as f64 * 1e-6,
             },
             "ipc_send_errors": o.ipc_send_errors,
         });
@@ -544,10 +553,32 @@ impl SimReport<'_> {
             self.recorder.messages,
             self.recorder.dropped
         );
+        let r = &self.recorder;
+        if r.images_written + r.images_dropped > 0 {
+            let _ = writeln!(
+                s,
+                "  camera images   {} written ({:.1} MB encoded), {} dropped; encode {:.2} ms \
+                 mean, {:.2} ms max (recorder thread)",
+                r.images_written,
+                r.image_bytes as f64 * 1e-6,
+                r.images_dropped,
+                image_encode_ms_mean(r),
+                r.image_encode_ns_max as f64 * 1e-6
+            );
+        }
         if let Some((_, human)) = &self.extra {
             s += human;
         }
         s
+    }
+}
+
+/// Mean recorder-thread encode time of one image [ms] (0 without images).
+fn image_encode_ms_mean(r: &RecorderStats) -> f64 {
+    if r.images_written == 0 {
+        0.0
+    } else {
+        r.image_encode_ns as f64 * 1e-6 / r.images_written as f64
     }
 }
 

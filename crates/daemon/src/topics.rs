@@ -56,10 +56,20 @@ pub const LOOP_TIMING: Topic = Topic {
 };
 /// `/pose`: the vehicle pose ([`PoseSample`]; `foxglove.PoseInFrame` in the log).
 pub const POSE: Topic = Topic { log: "/pose" };
-/// `camera/image` (iceoryx2 only, not logged): the camera frames of the vision scenarios
-/// ([`CameraFrame`]), written straight into shared memory and read by subscribers in place.
+/// `camera/image`: the camera frames of the vision scenarios. On iceoryx2 every frame
+/// ([`CameraFrame`]), written straight into shared memory and read by subscribers in place; in
+/// the log every `log.image_every_n_frames`-th processed frame as `foxglove.CompressedImage`
+/// (JPEG or PNG, encoded by the recorder thread), `t` and `timestamp` its capture time.
 pub const CAMERA_IMAGE: Topic = Topic {
     log: "/camera/image",
+};
+/// `/baro` (log only): each barometer sample the estimator received ([`BaroPayload`]), a
+/// replay input of the vision scenarios.
+pub const BARO: Topic = Topic { log: "/baro" };
+/// `/vision/detection` (log only): per processed camera frame, the detector's raw ArUco
+/// corners ([`DetectionSample`]) — the camera input replay feeds to the pose stage.
+pub const VISION_DETECTION: Topic = Topic {
+    log: "/vision/detection",
 };
 /// `/events`: mode switches, failsafes and other discrete events (log only, not pinned).
 pub const EVENTS: Topic = Topic { log: "/events" };
@@ -217,6 +227,49 @@ pub struct CameraFrame {
     pub pixels: [u8; FRAME_WIDTH * FRAME_HEIGHT],
 }
 
+/// A barometer sample (log topic `/baro`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaroPayload {
+    /// Time the sample is valid for [s since start].
+    pub t: f64,
+    /// Pressure altitude above the start point [m] (h = −z), noisy and quantized.
+    pub altitude_m: f64,
+}
+
+/// Markers one [`DetectionSample`] holds (the default pad has 2; more raw detections of pad
+/// ids in one frame, e.g. reflections, are counted in [`DetectionSample::overflow`]).
+pub const MAX_LOGGED_MARKERS: usize = 8;
+
+/// One marker of a [`DetectionSample`]: ArUco id and corners.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RawMarkerSample {
+    /// ArUco id.
+    pub id: i32,
+    /// Corners [u, v] in ArUco order (top-left, top-right, bottom-right, bottom-left of the
+    /// printed marker) [px, distorted full-image coordinates, origin at the top-left pixel].
+    pub corners_px: [[f64; 2]; 4],
+}
+
+/// The detector's raw output for one processed camera frame (log topic `/vision/detection`):
+/// every pad-id marker ArUco found in the search that gave the frame's result, before any
+/// pose. Fixed size, so the tick never allocates to log it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectionSample {
+    /// The tick that processed the frame [s since start].
+    pub t: f64,
+    /// Capture time of the frame [s since start].
+    pub t_capture: f64,
+    /// False when the detector failed on the frame (nothing reached the estimator).
+    pub ok: bool,
+    /// Markers used in `markers`.
+    pub n: usize,
+    /// The markers, `n` of them.
+    pub markers: [RawMarkerSample; MAX_LOGGED_MARKERS],
+    /// Raw markers beyond [`MAX_LOGGED_MARKERS`], not logged (such a frame cannot be replayed
+    /// exactly).
+    pub overflow: u32,
+}
+
 /// A discrete event of the run (log topic `/events`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Event {
@@ -239,6 +292,9 @@ pub enum EventKind {
     EstimatorInvalid,
     /// Failsafe: `failsafe.max_consecutive_deadline_misses` reached; `value` is the count.
     DeadlineMisses,
+    /// Optional work dropped after [`EventKind::DeadlineMisses`]: camera images are no longer
+    /// logged for the rest of the run; `value` is the number of images queued until then.
+    ImageLoggingStopped,
     /// A stop was requested by SIGINT/SIGTERM; `value` is the signal number.
     Stop,
     /// Failsafe (`--hardware`): the link to the vehicle was lost; commanding stops, exit 1.
@@ -273,6 +329,7 @@ impl EventKind {
             EventKind::TiltLimit => "failsafe_tilt_limit",
             EventKind::EstimatorInvalid => "failsafe_estimator_invalid",
             EventKind::DeadlineMisses => "failsafe_deadline_misses",
+            EventKind::ImageLoggingStopped => "image_logging_stopped",
             EventKind::Stop => "stop_requested",
             EventKind::LinkLost => "failsafe_link_lost",
             EventKind::Armed => "armed",

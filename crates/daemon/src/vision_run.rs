@@ -13,7 +13,14 @@
 //!
 //! The control loop never sees truth; `/truth/state` is logged beside `/estimate/state`.
 //! `/vision/marker` is written per processed camera frame with the detection result, and the
-//! frame itself goes to iceoryx2's `camera/image` ([`crate::topics::CameraFrame`], not logged).
+//! frame itself goes to iceoryx2's `camera/image` ([`crate::topics::CameraFrame`]) and, every
+//! `log.image_every_n_frames`-th frame, to the log's `/camera/image` (encoded by the recorder
+//! thread). The stack's inputs are logged too — `/imu`, `/baro` and `/vision/detection` (the
+//! detector's raw corners) — so [`crate::replay`] re-runs the stack from the log.
+//!
+//! Failsafe: after `failsafe.max_consecutive_deadline_misses` missed deadlines in a row the
+//! run reports `failsafe_deadline_misses`, stops image logging (`image_logging_stopped`: the
+//! optional work is dropped) and, with `failsafe.abort_on_deadline_misses`, aborts.
 //! The loop settings are `quadd_sim::SimConfig`'s documented "paper-like" defaults, with the
 //! daemon's `loop.rate_hz`, `loop.physics_step_s`, `vision.camera_rate_hz`,
 //! `mission.hover_height_m`, `sim.seed`, `sim.duration_s` and `failsafe.max_tilt_rad`
@@ -33,11 +40,13 @@ use crate::clock::{Clock, monotonic_ns};
 use crate::config::Config;
 use crate::executor::{LoopStats, MAX_TRANSITIONS_KEPT, RunOutcome, StopReason};
 use crate::ipc::Publishers;
-use crate::recorder::Recorder;
+use crate::recorder::{ImageLogConfig, Recorder};
 use crate::topics::{
-    CommandSample, Event, EventKind, ImuPayload, MarkerSample, StateSample, TickRecord,
-    TimingSample,
+    BaroPayload, CommandSample, DetectionSample, Event, EventKind, ImuPayload, MAX_LOGGED_MARKERS,
+    MarkerSample, RawMarkerSample, StateSample, TickRecord, TimingSample,
 };
+use quadd_sim::stack::StackOutput;
+use quadd_vision::detect::RawMarker;
 
 /// A vision-scenario failure.
 #[derive(Debug, thiserror::Error)]
@@ -148,6 +157,62 @@ pub fn sim_config(scenario: VisionScenario, config: &Config) -> SimConfig {
     cfg
 }
 
+/// The image logging of `scenario` under `config` (`None`: `log.image_every_n_frames` is 0).
+pub fn image_log_config(scenario: VisionScenario, config: &Config) -> Option<ImageLogConfig> {
+    let intr = sim_config(scenario, config).camera.intrinsics;
+    (config.log.image_every_n_frames > 0).then(|| ImageLogConfig {
+        width: u32::try_from(intr.width).unwrap_or(0),
+        height: u32::try_from(intr.height).unwrap_or(0),
+        format: config.log.image_format,
+        jpeg_quality: config.log.image_jpeg_quality,
+    })
+}
+
+/// The `/control/command` of a tick at `t` [s] (shared with [`crate::replay`]).
+pub fn command_sample(t: f64, out: &StackOutput) -> CommandSample {
+    let c = &out.command;
+    CommandSample {
+        t,
+        u: c.wrench.u,
+        moments: [c.wrench.moments.x, c.wrench.moments.y, c.wrench.moments.z],
+        omega: out.rotor_speeds_rad_s,
+        mode: u32::from(c.mode.number()),
+        saturated: u32::from(c.allocation.saturation.any()),
+    }
+}
+
+/// The `/vision/detection` record of a frame captured at `t_capture` and processed by the tick
+/// at `t` [s]: the stack's [`quadd_sim::stack::FlightStack::last_detection`] (`None`: the
+/// detector failed).
+pub fn detection_sample(t: f64, t_capture: f64, raw: Option<&[RawMarker]>) -> DetectionSample {
+    let mut d = DetectionSample {
+        t,
+        t_capture,
+        ok: raw.is_some(),
+        n: 0,
+        markers: [RawMarkerSample::default(); MAX_LOGGED_MARKERS],
+        overflow: 0,
+    };
+    for m in raw.unwrap_or_default() {
+        if d.n == MAX_LOGGED_MARKERS {
+            d.overflow += 1;
+            continue;
+        }
+        let c = &m.corners_px;
+        d.markers[d.n] = RawMarkerSample {
+            id: m.id,
+            corners_px: [
+                [c[0].x, c[0].y],
+                [c[1].x, c[1].y],
+                [c[2].x, c[2].y],
+                [c[3].x, c[3].y],
+            ],
+        };
+        d.n += 1;
+    }
+    d
+}
+
 /// Seconds after entering the hover phase before the hover statistics start (as `quadd-sim`).
 const HOVER_SETTLE_S: f64 = 3.0;
 
@@ -191,6 +256,9 @@ pub fn run<C: Clock>(
         }
     };
     let mut prev_start = None;
+    let mut misses_reported = false;
+    let image_every = u64::from(config.log.image_every_n_frames);
+    let mut frames_seen = 0u64;
     let mut hover_since: Option<f64> = None;
     let (mut sum, mut sq, mut n) = ([0.0f64; 3], [0.0f64; 3], 0usize);
     let mut disarmed_at: Option<f64> = None;
@@ -219,6 +287,29 @@ pub fn run<C: Clock>(
         // 2.-5. Vision, estimator, mission + controller, allocation.
         let image = sensors.frame_capture_t.map(|_| world.frame_image());
         let out = stack.tick(&sensors, image)?;
+        // The stack's other inputs, for replay (queued before the tick's record: replay
+        // finds them when it reaches the tick's `/imu`), and the decimated camera image.
+        if let Some(r) = recorder {
+            if let Some(b) = &sensors.baro {
+                r.baro(&BaroPayload {
+                    t: b.t,
+                    altitude_m: b.altitude_m,
+                });
+            }
+            if let Some(m) = &out.marker {
+                r.detection(&detection_sample(t, m.t_capture, stack.last_detection()));
+            }
+            if let (Some(tc), Some(img)) = (sensors.frame_capture_t, image) {
+                if image_every > 0
+                    && frames_seen.is_multiple_of(image_every)
+                    && r.logs_images()
+                    && let Ok(bytes) = img.data_bytes()
+                {
+                    r.image(tc, bytes);
+                }
+                frames_seen += 1;
+            }
+        }
         // The frame itself, zero-copy to subscribers of camera/image.
         if let (Some(tc), Some(img), Some(cam)) = (
             sensors.frame_capture_t,
@@ -241,6 +332,9 @@ pub fn run<C: Clock>(
             period_us,
         );
         prev_start = Some(start);
+        if !miss {
+            misses_reported = false;
+        }
 
         let est = &out.estimate;
         let c = &out.command;
@@ -253,14 +347,7 @@ pub fn run<C: Clock>(
                 t,
                 state: est.state.into(),
             },
-            command: CommandSample {
-                t,
-                u: c.wrench.u,
-                moments: [c.wrench.moments.x, c.wrench.moments.y, c.wrench.moments.z],
-                omega: out.rotor_speeds_rad_s,
-                mode: u32::from(c.mode.number()),
-                saturated: u32::from(c.allocation.saturation.any()),
-            },
+            command: command_sample(t, &out),
             marker: out.marker.map(|m| MarkerSample {
                 t: m.t_capture,
                 position_ned_m: m.relative_ned_m.into(),
@@ -345,6 +432,35 @@ pub fn run<C: Clock>(
             );
             stop = StopReason::Failsafe(EventKind::TiltLimit);
             break;
+        }
+        if stats.consecutive_misses() >= config.failsafe.max_consecutive_deadline_misses
+            && !misses_reported
+        {
+            misses_reported = true;
+            raise(
+                &mut events,
+                Event {
+                    t,
+                    kind: EventKind::DeadlineMisses,
+                    value: f64::from(stats.consecutive_misses()),
+                },
+            );
+            // Drop the optional work: no more camera images in the log.
+            if let Some(r) = recorder.filter(|r| r.logs_images()) {
+                let queued = r.stop_images();
+                raise(
+                    &mut events,
+                    Event {
+                        t,
+                        kind: EventKind::ImageLoggingStopped,
+                        value: queued as f64,
+                    },
+                );
+            }
+            if config.failsafe.abort_on_deadline_misses {
+                stop = StopReason::Failsafe(EventKind::DeadlineMisses);
+                break;
+            }
         }
         if disarmed_at.is_some_and(|d| final_t >= d + 1.0) {
             break;

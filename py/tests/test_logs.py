@@ -64,3 +64,28 @@ def test_read_log_errors(tmp_path: Path) -> None:
     bad.write_bytes(b"this is not an mcap file at all")
     with pytest.raises(quadrs.QuadrsError, match="not a readable MCAP"):
         quadrs.read_log(bad)
+
+
+def test_read_log_decodes_compressed_images_and_keeps_ragged_records(tmp_path: Path) -> None:
+    import base64
+
+    p = tmp_path / "img.mcap"
+    payloads = [bytes(range(i, i + 7)) for i in range(3)]
+    with open(p, "wb") as f:
+        w = mcap_writer.Writer(f)
+        w.start()
+        img = w.register_schema(name="foxglove.CompressedImage", encoding="jsonschema", data=b'{"type":"object"}')
+        det = w.register_schema(name="quadd.Detection", encoding="jsonschema", data=b'{"type":"object"}')
+        ic = w.register_channel(topic="/camera/image", message_encoding="json", schema_id=img)
+        dc = w.register_channel(topic="/vision/detection", message_encoding="json", schema_id=det)
+        for i, b in enumerate(payloads):
+            m = {"timestamp": {"sec": i, "nsec": 0}, "frame_id": "camera", "format": "png", "data": base64.b64encode(b).decode()}
+            w.add_message(ic, log_time=i, publish_time=i, data=json.dumps(m).encode())
+            markers = [{"id": k, "corners": [[1.0, 2.0]] * 4} for k in range(i)]
+            w.add_message(dc, log_time=i, publish_time=i, data=json.dumps({"t": float(i), "markers": markers}).encode())
+        w.finish()
+    log = quadrs.read_log(p)
+    assert list(log["/camera/image"]["data"]) == payloads
+    m = log["/vision/detection"]["markers"]
+    assert m.shape == (3,) and [len(x) for x in m] == [0, 1, 2]
+    assert m[2][1]["id"] == 1

@@ -6,6 +6,7 @@ this needs only the ``mcap`` package, not project code.
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 from collections import defaultdict
@@ -33,7 +34,11 @@ def read_log(path: str | os.PathLike[str], topics: list[str] | None = None) -> d
 
     Scalars become arrays of shape (N,), fixed-length lists (``gyro``, ``omega``) arrays of shape
     (N, k); nested objects (``/pose``) are flattened with dotted names (``pose.position.x``).
-    Numbers are float64, booleans bool, strings object arrays. ``topics`` restricts the read.
+    Numbers are float64, booleans bool, strings object arrays; lists of records
+    (``/vision/detection``'s ``markers``) are object arrays of shape (N,) holding the lists.
+    ``/camera/image`` (``foxglove.CompressedImage``) has ``data`` decoded from base64 into
+    ``bytes`` (``cv2.imdecode(np.frombuffer(d, np.uint8), 0)`` gives the frame). ``topics``
+    restricts the read.
     """
     try:
         from mcap.reader import make_reader
@@ -46,11 +51,13 @@ def read_log(path: str | os.PathLike[str], topics: list[str] | None = None) -> d
     try:
         with open(p, "rb") as f:
             reader = make_reader(f)
-            for _schema, channel, message in reader.iter_messages(topics=topics):
+            for schema, channel, message in reader.iter_messages(topics=topics):
                 if channel.message_encoding != "json":
                     continue
                 row: dict[str, Any] = {}
                 _flatten("", json.loads(message.data), row)
+                if schema is not None and schema.name == "foxglove.CompressedImage" and isinstance(row.get("data"), str):
+                    row["data"] = base64.b64decode(row["data"])
                 cols = columns[channel.topic]
                 for k, v in row.items():
                     cols[k].append(v)
@@ -69,7 +76,15 @@ def read_log(path: str | os.PathLike[str], topics: list[str] | None = None) -> d
                 try:
                     out[topic][k] = np.asarray(vals, dtype=np.float64)
                 except ValueError:
-                    out[topic][k] = np.asarray(vals, dtype=object)
+                    out[topic][k] = _objects(vals)
             else:
-                out[topic][k] = np.asarray(vals, dtype=object)
+                out[topic][k] = _objects(vals)
     return out
+
+
+def _objects(vals: list[Any]) -> np.ndarray:
+    """An object array of shape (N,) holding the values as they are (no ragged broadcasting)."""
+    arr = np.empty(len(vals), dtype=object)
+    for i, v in enumerate(vals):
+        arr[i] = v
+    return arr

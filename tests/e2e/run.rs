@@ -217,6 +217,79 @@ fn a_landing_cut_short_fails_its_mission_with_exit_1() {
 }
 
 #[test]
+fn an_accelerometer_fault_in_the_hover_trips_the_estimator_failsafe_which_lands_level() {
+    // GIVEN a seeded landing whose accelerometer reads 3 m/s^2 off along the thrust axis from
+    // 1 s into the hover hold (sim fault injection in the config file)
+    let dir = TempDir::new("accelfault");
+    std::fs::write(
+        dir.path("c.toml"),
+        "[sim]\nseed = 3\naccel_fault_body_m_s2 = [0.0, 0.0, 3.0]\naccel_fault_after_hover_s = 1.0\n",
+    )
+    .unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--config",
+            "c.toml",
+            "--summary",
+            "s.json",
+            "--log",
+            "f.mcap",
+            "--instance",
+            &instance("accelfault"),
+        ],
+    );
+    // THEN the health monitor declares the estimate invalid, the mission descends level to a
+    // gentle touchdown, and the run says so and exits 1 (safe, but not on the marker by design).
+    expect_code(&out, 1);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("estimator invalid"), "{stdout}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(
+        s["estimator_fault"]["reason"], "climb_rate_inconsistent",
+        "{s}"
+    );
+    assert_eq!(s["landed"], true, "{s}");
+    assert!(s["touchdown"]["speed"].as_f64().unwrap() <= 0.5, "{s}");
+    let events = json_of(&read_mcap(&dir.path("f.mcap")), "/events");
+    let t_fault = s["estimator_fault"]["t"].as_f64().unwrap();
+    assert!(
+        events
+            .iter()
+            .any(|e| e["kind"] == "failsafe_estimator_invalid"
+                && (e["t"].as_f64().unwrap() - t_fault).abs() < 1e-9
+                && e["value"] == 3.0)
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e["kind"] == "mission_phase" && e["value"] == 14.0)
+    );
+    // The same run without the fault lands on the marker with no failsafe.
+    std::fs::write(dir.path("ok.toml"), "[sim]\nseed = 3\n").unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--config",
+            "ok.toml",
+            "--summary",
+            "ok.json",
+            "--log",
+            "ok.mcap",
+            "--instance",
+            &instance("accelfault"),
+        ],
+    );
+    expect_code(&out, 0);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("ok.json")).unwrap()).unwrap();
+    assert!(s["estimator_fault"].is_null(), "{s}");
+}
+
+#[test]
 fn a_failsafe_abort_exits_1() {
     // Example 1 starts at a 30 deg tilt; a 0.3 rad tilt limit must abort at once.
     let dir = TempDir::new("failsafe");

@@ -155,11 +155,31 @@ pub struct SimSection {
     pub imu_mag_field_ned_gauss: [f64; 3],
     /// Magnetometer white noise per sample [gauss].
     pub imu_mag_noise_std_gauss: f64,
+    /// hover/landing: barometer white noise [m].
+    pub baro_noise_std_m: f64,
+    /// hover/landing: barometer quantization step [m] (0 = none).
+    pub baro_resolution_m: f64,
+    /// hover/landing: horizontal wind gusts (1 − cos, seeded) on or off.
+    pub gusts: bool,
+    /// hover/landing: mean time between gusts [s].
+    pub gust_interval_s: f64,
+    /// hover/landing: largest gust peak [m/s] (each gust draws 50–100 % of it).
+    pub gust_peak_m_s: f64,
+    /// hover/landing: gust duration [s].
+    pub gust_duration_s: f64,
+    /// hover/landing fault injection: accelerometer offset, body FRD [m/s²], from
+    /// `accel_fault_after_hover_s` into the hover hold (all zero: no fault). Exercises the
+    /// estimator failsafe.
+    pub accel_fault_body_m_s2: [f64; 3],
+    /// hover/landing fault injection: delay after entering the hover hold [s].
+    pub accel_fault_after_hover_s: f64,
 }
 
 impl Default for SimSection {
     fn default() -> Self {
-        let imu = ImuConfig::default();
+        // The "paper-like" sensor profile of the vision scenarios (quadd_sim::profile).
+        let paper_like = quadd_sim::SimConfig::default();
+        let imu = paper_like.imu;
         Self {
             scenario: "landing".into(),
             duration_s: 0.0,
@@ -175,6 +195,14 @@ impl Default for SimSection {
             imu_accel_initial_bias_std: imu.accel_initial_bias_std,
             imu_mag_field_ned_gauss: imu.mag_field_ned_gauss,
             imu_mag_noise_std_gauss: imu.mag_noise_std_gauss,
+            baro_noise_std_m: paper_like.baro.noise_std_m,
+            baro_resolution_m: paper_like.baro.resolution_m,
+            gusts: paper_like.gusts,
+            gust_interval_s: paper_like.gust_interval_s,
+            gust_peak_m_s: paper_like.gust_peak_m_s,
+            gust_duration_s: paper_like.gust_duration_s,
+            accel_fault_body_m_s2: [0.0; 3],
+            accel_fault_after_hover_s: 1.0,
         }
     }
 }
@@ -576,6 +604,42 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "magnetometer white noise per sample [gauss]",
     ),
     (
+        "sim",
+        "baro_noise_std_m",
+        "hover/landing: barometer white noise [m]",
+    ),
+    (
+        "sim",
+        "baro_resolution_m",
+        "hover/landing: barometer quantization [m] (0 = none)",
+    ),
+    (
+        "sim",
+        "gusts",
+        "hover/landing: seeded 1-cos wind gusts on/off",
+    ),
+    (
+        "sim",
+        "gust_interval_s",
+        "hover/landing: mean time between gusts [s]",
+    ),
+    (
+        "sim",
+        "gust_peak_m_s",
+        "hover/landing: largest gust peak [m/s] (each draws 50-100 %)",
+    ),
+    ("sim", "gust_duration_s", "hover/landing: gust duration [s]"),
+    (
+        "sim",
+        "accel_fault_body_m_s2",
+        "hover/landing fault injection: accelerometer offset, body FRD [m/s^2] (0 = none)",
+    ),
+    (
+        "sim",
+        "accel_fault_after_hover_s",
+        "hover/landing fault injection: delay after entering the hover hold [s]",
+    ),
+    (
         "vision",
         "camera_rate_hz",
         "camera frame rate [Hz]; /vision/marker is written per frame",
@@ -902,6 +966,13 @@ impl Config {
             non_negative(key, v)?;
         }
         finite_all("sim.imu_mag_field_ned_gauss", &s.imu_mag_field_ned_gauss)?;
+        non_negative("sim.baro_noise_std_m", s.baro_noise_std_m)?;
+        non_negative("sim.baro_resolution_m", s.baro_resolution_m)?;
+        positive_all("sim.gust_interval_s", &[s.gust_interval_s])?;
+        non_negative("sim.gust_peak_m_s", s.gust_peak_m_s)?;
+        positive_all("sim.gust_duration_s", &[s.gust_duration_s])?;
+        finite_all("sim.accel_fault_body_m_s2", &s.accel_fault_body_m_s2)?;
+        non_negative("sim.accel_fault_after_hover_s", s.accel_fault_after_hover_s)?;
 
         let v = &self.vision;
         if !(v.camera_rate_hz.is_finite()

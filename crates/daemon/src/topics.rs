@@ -288,7 +288,10 @@ pub enum EventKind {
     ModeSwitch,
     /// Failsafe: tilt beyond `failsafe.max_tilt_rad`; `value` is the tilt [rad]. The run aborts.
     TiltLimit,
-    /// Failsafe: the state became non-finite or the integrator failed; the run aborts.
+    /// Failsafe: paper profile — the state became non-finite or the integrator failed, the run
+    /// aborts; hover/landing — the estimator health monitor (`quadd_sim::health`) declared the
+    /// estimate invalid, `value` the reason (0 non-finite, 1 IMU silent, 2 barometer gated,
+    /// 3 climb rate inconsistent), and the mission descends level (`failsafe_descent`).
     EstimatorInvalid,
     /// Failsafe: `failsafe.max_consecutive_deadline_misses` reached; `value` is the count.
     DeadlineMisses,
@@ -304,7 +307,7 @@ pub enum EventKind {
     /// `--hardware`: the stop descent reached the ground and the vehicle was disarmed.
     Landed,
     /// Vision scenarios: the mission entered a phase; `value` is its index in
-    /// `quadd_sim::scenario::PHASE_NAMES` (idle 0 … disarmed 13).
+    /// `quadd_sim::scenario::PHASE_NAMES` (idle 0 … disarmed 13, failsafe_descent 14).
     Phase,
     /// `--hardware --camera`: the capture stopped (end of the video file, device gone);
     /// `value` is the number of frames delivered. The loop carries on.

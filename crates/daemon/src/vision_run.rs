@@ -26,6 +26,8 @@
 //! `mission.hover_height_m`, `sim.seed`, `sim.duration_s` and `failsafe.max_tilt_rad`
 //! ([`sim_config`]).
 
+use std::fmt::Write as _;
+
 use opencv::prelude::MatTraitConstManual;
 use quadd_controller::mission::Phase;
 use quadd_dynamics::plant::Actuation;
@@ -69,6 +71,10 @@ pub struct VisionResult {
     pub final_phase: &'static str,
     /// Camera frames processed / with an accepted marker.
     pub frames: (u64, u64),
+    /// The mission landed in place (marker not found or lost too long).
+    pub landed_in_place: bool,
+    /// The estimator failsafe: when the estimate was declared invalid [s], and why.
+    pub estimator_fault: Option<(f64, &'static str)>,
 }
 
 impl VisionResult {
@@ -78,6 +84,14 @@ impl VisionResult {
         m.insert("start_offset_m".into(), json!(self.start_ne_m));
         m.insert("final_phase".into(), json!(self.final_phase));
         m.insert("camera_frames".into(), json!(self.frames.0));
+        m.insert("landed_in_place".into(), json!(self.landed_in_place));
+        m.insert(
+            "estimator_fault".into(),
+            self.estimator_fault.map_or(
+                serde_json::Value::Null,
+                |(t, why)| json!({"t": t, "reason": why}),
+            ),
+        );
         m.insert("marker_detections".into(), json!(self.frames.1));
         match scenario {
             VisionScenario::Landing => {
@@ -105,7 +119,18 @@ impl VisionResult {
 
     /// The scenario-specific lines of the human summary.
     pub fn human(&self, scenario: VisionScenario) -> String {
-        match scenario {
+        let mut out = String::new();
+        if let Some((t, why)) = self.estimator_fault {
+            let _ = writeln!(
+                out,
+                "  failsafe        estimator invalid ({why}) at t = {t:.2} s: level descent on the \
+                 barometer/accelerometer vertical channel, no longer over the marker"
+            );
+        }
+        if self.landed_in_place {
+            out.push_str("  failsafe        marker not found or lost too long: landed in place\n");
+        }
+        out + &match scenario {
             VisionScenario::Landing => match self.touchdown {
                 Some((x, y, v)) => format!(
                     "  landing         {} (start offset [{:+.2}, {:+.2}] m): touchdown {:.1} cm \
@@ -141,14 +166,23 @@ impl VisionResult {
     }
 }
 
-/// The loop of `scenario`: `quadd_sim::SimConfig`'s defaults with the daemon's `loop.rate_hz`,
-/// `loop.physics_step_s`, `vision.camera_rate_hz` and `mission.hover_height_m`.
+/// The loop of `scenario`: `quadd_sim::SimConfig`'s defaults (the "paper-like" profile) with
+/// the daemon's `loop.rate_hz`, `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and
+/// `sim.gust*` keys, `vision.camera_rate_hz` and `mission.hover_height_m`.
 pub fn sim_config(scenario: VisionScenario, config: &Config) -> SimConfig {
+    let s = &config.sim;
     let mut cfg = SimConfig {
         loop_rate_hz: f64::from(config.loop_.rate_hz),
         physics_step_s: config.loop_.physics_step_s,
+        imu: s.imu(),
+        gusts: s.gusts,
+        gust_interval_s: s.gust_interval_s,
+        gust_peak_m_s: s.gust_peak_m_s,
+        gust_duration_s: s.gust_duration_s,
         ..SimConfig::default()
     };
+    cfg.baro.noise_std_m = s.baro_noise_std_m;
+    cfg.baro.resolution_m = s.baro_resolution_m;
     cfg.camera.frame_rate_hz = config.vision.camera_rate_hz;
     cfg.mission.hover_height_m = config.mission.hover_height_m;
     if scenario == VisionScenario::Hover {
@@ -260,6 +294,8 @@ pub fn run<C: Clock>(
     let image_every = u64::from(config.log.image_every_n_frames);
     let mut frames_seen = 0u64;
     let mut hover_since: Option<f64> = None;
+    let mut fault_on = config.sim.accel_fault_body_m_s2.iter().any(|v| *v != 0.0);
+    let mut fault_reported = false;
     let (mut sum, mut sq, mut n) = ([0.0f64; 3], [0.0f64; 3], 0usize);
     let mut disarmed_at: Option<f64> = None;
     let mut final_state = [0.0; 12];
@@ -279,6 +315,13 @@ pub fn run<C: Clock>(
             );
             stop = StopReason::Signal(sig);
             break;
+        }
+        // Fault injection (sim.accel_fault_*): the accelerometer goes wrong in the hover hold.
+        if fault_on
+            && hover_since.is_some_and(|h| world.t() >= h + config.sim.accel_fault_after_hover_s)
+        {
+            world.set_accel_fault(config.sim.accel_fault_body_m_s2.into());
+            fault_on = false;
         }
         // 1. Sensors in.
         let sensors = world.sense()?;
@@ -390,6 +433,17 @@ pub fn run<C: Clock>(
                 },
             );
         }
+        if let (false, Some((tf, why))) = (fault_reported, stack.estimator_fault()) {
+            fault_reported = true;
+            raise(
+                &mut events,
+                Event {
+                    t: tf,
+                    kind: EventKind::EstimatorInvalid,
+                    value: f64::from(why as u8),
+                },
+            );
+        }
         if let Some(tr) = out.mission.transition {
             raise(
                 &mut events,
@@ -487,6 +541,8 @@ pub fn run<C: Clock>(
         hover_std_m,
         final_phase: final_phase.name(),
         frames: (st.frames, st.detections),
+        landed_in_place: stack.mission().landed_in_place(),
+        estimator_fault: stack.estimator_fault().map(|(t, why)| (t, why.name())),
     };
     let outcome = RunOutcome {
         stop,
@@ -504,7 +560,9 @@ pub fn run<C: Clock>(
 /// Whether a finished vision run met its mission: landing must land; hover must have held.
 pub fn mission_met(scenario: VisionScenario, r: &VisionResult) -> bool {
     match scenario {
-        VisionScenario::Landing => r.landed,
+        // Landing on the marker; a failsafe landing (in place, or on a failed estimator) is
+        // safe but not the mission.
+        VisionScenario::Landing => r.landed && !r.landed_in_place && r.estimator_fault.is_none(),
         VisionScenario::Hover => r.hover_std_m.is_some(),
     }
 }

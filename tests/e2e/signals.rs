@@ -48,8 +48,10 @@ fn sigint_during_realtime_leaves_a_finished_valid_mcap() {
     assert!(mcap::Summary::read(&bytes).unwrap().is_some());
     let log = read_mcap(&dir.path("rt.mcap"));
     let n = log["/estimate/state"].len();
-    // About 1.5 s at 200 Hz, far less than the 20 s scenario.
-    assert!((150..=600).contains(&n), "{n}");
+    // Up to the signal: about 1.5 s at 200 Hz (300), far less than the 20 s scenario (4000).
+    // The lower bound is loose on purpose: on a loaded machine start-up eats into the 1.5 s and
+    // the real-time clock skips missed releases (72 ticks were seen under a parallel benchmark).
+    assert!((20..=600).contains(&n), "{n}");
     assert_eq!(log["/control/command"].len(), n);
     assert!(
         log["/events"]
@@ -80,8 +82,9 @@ fn sigkill_leaves_a_readable_prefix() {
             times.push(m.log_time);
         }
     }
-    // ~2 s at 200 Hz were computed; chunks are flushed at least every second.
-    assert!(times.len() >= 150, "{}", times.len());
+    // ~2 s at 200 Hz were computed; chunks are flushed at least every second (loose bound: a
+    // loaded machine computes fewer ticks in real time, see the SIGINT test).
+    assert!(times.len() >= 20, "{}", times.len());
     for w in times.windows(2) {
         assert_eq!(w[1] - w[0], 5_000_000);
     }

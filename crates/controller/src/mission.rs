@@ -73,6 +73,25 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// Every phase, in the order of their numbers (`Phase as u8`: the logged phase index).
+    pub const ALL: [Phase; 15] = [
+        Phase::Idle,
+        Phase::Arming,
+        Phase::TakeOff,
+        Phase::Climb,
+        Phase::Acquire,
+        Phase::Search,
+        Phase::Align,
+        Phase::Slide,
+        Phase::Hover,
+        Phase::Descend,
+        Phase::LostHold,
+        Phase::LandInPlace,
+        Phase::Touchdown,
+        Phase::Disarmed,
+        Phase::FailsafeDescent,
+    ];
+
     /// The name used in logs and summaries.
     pub fn name(self) -> &'static str {
         match self {

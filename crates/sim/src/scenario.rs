@@ -413,27 +413,10 @@ mod tests {
 
     #[test]
     fn phase_names_are_indexed_by_the_phase_number() {
-        use Phase::*;
-        let all = [
-            Idle,
-            Arming,
-            TakeOff,
-            Climb,
-            Acquire,
-            Search,
-            Align,
-            Slide,
-            Hover,
-            Descend,
-            LostHold,
-            LandInPlace,
-            Touchdown,
-            Disarmed,
-            FailsafeDescent,
-        ];
-        assert_eq!(all.len(), PHASE_NAMES.len());
-        for p in all {
-            assert_eq!(PHASE_NAMES[p as usize], p.name());
+        assert_eq!(Phase::ALL.len(), PHASE_NAMES.len());
+        for (i, p) in Phase::ALL.into_iter().enumerate() {
+            assert_eq!(p as usize, i);
+            assert_eq!(PHASE_NAMES[i], p.name());
         }
     }
 }

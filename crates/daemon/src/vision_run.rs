@@ -33,7 +33,7 @@ use quadd_controller::mission::Phase;
 use quadd_dynamics::plant::Actuation;
 use quadd_dynamics::state;
 use quadd_sim::SimConfig;
-use quadd_sim::scenario::{VisionScenario, start_offset};
+use quadd_sim::scenario::{HoverStats, VisionScenario, landed, start_offset};
 use quadd_sim::stack::FlightStack;
 use quadd_sim::world::VisionWorld;
 use serde_json::json;
@@ -296,7 +296,7 @@ pub fn run<C: Clock>(
     let mut hover_since: Option<f64> = None;
     let mut fault_on = config.sim.accel_fault_body_m_s2.iter().any(|v| *v != 0.0);
     let mut fault_reported = false;
-    let (mut sum, mut sq, mut n) = ([0.0f64; 3], [0.0f64; 3], 0usize);
+    let mut hover = HoverStats::default();
     let mut disarmed_at: Option<f64> = None;
     let mut final_state = [0.0; 12];
     let mut final_t = 0.0;
@@ -465,12 +465,10 @@ pub fn run<C: Clock>(
             && hover_since.is_some_and(|s| t >= s + HOVER_SETTLE_S)
         {
             let sp = out.mission.setpoint.position_ned_m;
-            for i in 0..3 {
-                let e = truth[state::X + i] - sp[i];
-                sum[i] += e;
-                sq[i] += e * e;
-            }
-            n += 1;
+            hover.push(
+                &[truth[state::X], truth[state::Y], truth[state::Z]],
+                &sp.into(),
+            );
         }
         final_state = world.truth().x.into();
         final_t = world.t();
@@ -523,16 +521,8 @@ pub fn run<C: Clock>(
     let truth = world.truth();
     let touchdown = truth.contact.last_touchdown;
     let final_phase = stack.mission().phase();
-    let reached = matches!(final_phase, Phase::Touchdown | Phase::Disarmed);
-    let landed = reached && truth.contact.on_ground && touchdown.is_some_and(|td| td.speed < 1.0);
-    let hover_std_m = (n > 1).then(|| {
-        let mut s = [0.0; 3];
-        for i in 0..3 {
-            let mean = sum[i] / n as f64;
-            s[i] = (sq[i] / n as f64 - mean * mean).max(0.0).sqrt();
-        }
-        s
-    });
+    let landed = landed(final_phase, truth);
+    let hover_std_m = hover.std_m();
     let st = stack.stats();
     let result = VisionResult {
         start_ne_m,

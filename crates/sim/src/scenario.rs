@@ -12,7 +12,7 @@
 //! estimate, command, mode, marker flag and phase of the tick that holds over it.
 
 use quadd_controller::mission::{Phase, PhaseTransition};
-use quadd_dynamics::plant::{Actuation, Touchdown};
+use quadd_dynamics::plant::{Actuation, PlantState, Touchdown};
 use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
 
@@ -209,6 +209,54 @@ pub const PHASE_NAMES: [&str; 15] = [
     "failsafe_descent",
 ];
 
+/// The hover statistics: the true position error about the setpoint over the hold window,
+/// summed per axis so the standard deviation needs no stored samples.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HoverStats {
+    sum: [f64; 3],
+    sq: [f64; 3],
+    n: usize,
+}
+
+impl HoverStats {
+    /// Adds one sample: true position and setpoint, NED [m].
+    pub fn push(&mut self, truth: &[f64; 3], setpoint: &[f64; 3]) {
+        for i in 0..3 {
+            let e = truth[i] - setpoint[i];
+            self.sum[i] += e;
+            self.sq[i] += e * e;
+        }
+        self.n += 1;
+    }
+
+    /// Samples so far.
+    pub fn samples(&self) -> usize {
+        self.n
+    }
+
+    /// Standard deviation per axis [m] (population), once there are two samples.
+    pub fn std_m(&self) -> Option<[f64; 3]> {
+        (self.n > 1).then(|| {
+            let n = self.n as f64;
+            std::array::from_fn(|i| {
+                let mean = self.sum[i] / n;
+                (self.sq[i] / n - mean * mean).max(0.0).sqrt()
+            })
+        })
+    }
+}
+
+/// Landed: the mission reached touchdown, and the vehicle rests on the ground after touching
+/// down at under 1 m/s.
+pub fn landed(final_phase: Phase, truth: &PlantState) -> bool {
+    matches!(final_phase, Phase::Touchdown | Phase::Disarmed)
+        && truth.contact.on_ground
+        && truth
+            .contact
+            .last_touchdown
+            .is_some_and(|td| td.speed < 1.0)
+}
+
 /// The start offset of a landing run: uniform over the disc of radius `r_max` (seeded).
 pub fn start_offset(seed: u64, r_max: f64) -> [f64; 2] {
     let mut rng = Rng::stream(seed, 0x57A2);
@@ -254,9 +302,7 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
     let mut phase_start: Option<f64> = None;
     let mut occl_phase_start: Option<f64> = None;
     let mut fault_phase_start: Option<f64> = None;
-    let mut hover_sum = [0.0f64; 3];
-    let mut hover_sq = [0.0f64; 3];
-    let mut hover_n = 0usize;
+    let mut hover = HoverStats::default();
     let mut first_fix = false;
     let mut max_sigma = [0.0f64; 3];
     let mut beyond = 0usize;
@@ -325,12 +371,10 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
             && phase_start.is_some_and(|s| t >= s + opts.hover_settle_s)
         {
             let sp = out.mission.setpoint.position_ned_m;
-            for i in 0..3 {
-                let e = truth[state::X + i] - sp[i];
-                hover_sum[i] += e;
-                hover_sq[i] += e * e;
-            }
-            hover_n += 1;
+            hover.push(
+                &[truth[state::X], truth[state::Y], truth[state::Z]],
+                &sp.into(),
+            );
         }
 
         let std = [
@@ -371,17 +415,8 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
     let truth = world.truth();
     let touchdown = truth.contact.last_touchdown;
     let final_phase = stack.mission().phase();
-    let reached = matches!(final_phase, Phase::Touchdown | Phase::Disarmed);
-    let landed = reached && truth.contact.on_ground && touchdown.is_some_and(|td| td.speed < 1.0);
-    let hover_std_m = (hover_n > 1).then(|| {
-        let mut s = [0.0; 3];
-        for i in 0..3 {
-            let n = hover_n as f64;
-            let mean = hover_sum[i] / n;
-            s[i] = (hover_sq[i] / n - mean * mean).max(0.0).sqrt();
-        }
-        s
-    });
+    let landed = landed(final_phase, truth);
+    let hover_std_m = hover.std_m();
     let stats = stack.stats();
     tr.metrics = Some(VisionMetrics {
         duration_s: t_end,
@@ -391,7 +426,7 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
         landed,
         landed_in_place: stack.mission().landed_in_place(),
         hover_std_m,
-        hover_samples: hover_n,
+        hover_samples: hover.samples(),
         final_phase,
         transitions,
         max_position_error_sigma: max_sigma,
@@ -410,6 +445,28 @@ pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hover_stats_give_the_population_std_about_the_setpoint() {
+        let mut h = HoverStats::default();
+        h.push(&[1.0, 0.0, -1.5], &[0.0, 0.0, -1.5]);
+        assert_eq!(h.std_m(), None, "one sample has no spread");
+        // Errors x: +1, −1, +1, −1 (std 1); y: 0, 0, 2, 2 (std 1); z: constant 0.5 (std 0).
+        h.push(&[-1.0, 0.0, -1.0], &[0.0, 0.0, -1.5]);
+        h.push(&[1.0, 2.0, -1.0], &[0.0, 0.0, -1.5]);
+        h.push(&[-1.0, 2.0, -1.0], &[0.0, 0.0, -1.5]);
+        let s = h.std_m().unwrap();
+        assert_eq!(h.samples(), 4);
+        assert!(
+            (s[0] - 1.0).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12,
+            "{s:?}"
+        );
+        // z: errors 0, 0.5, 0.5, 0.5 → mean 0.375, std √(0.1875 − 0.140625).
+        assert!(
+            (s[2] - (0.1875f64 - 0.140_625).sqrt()).abs() < 1e-12,
+            "{s:?}"
+        );
+    }
 
     #[test]
     fn phase_names_are_indexed_by_the_phase_number() {

@@ -15,12 +15,13 @@ use pyo3::types::PyDict;
 use quadd_controller::ControllerError;
 use quadd_controller::profile;
 use quadd_controller::scenario::{self, Scenario, ScenarioOptions, Trace};
+use quadd_daemon::config::Config;
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
 use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
-use quadd_sim::scenario::{
-    self as vision, AccelFault, Occlusion, VisionOptions, VisionScenario, VisionTrace,
-};
+use quadd_sim::faults::{AccelFault, Occlusion};
+use quadd_sim::metrics::RunMetrics;
+use quadd_sim::scenario::{self as vision, VisionOptions, VisionScenario, VisionTrace};
 
 use crate::arrays::to_py1;
 use crate::errors::{ParameterError, QuadrsError, SolverError};
@@ -104,10 +105,93 @@ fn controller_err(e: ControllerError) -> PyErr {
 /// The scenario names, paper examples first.
 pub const ALL_NAMES: &str = "example1, example2, example3, hover, landing";
 
-/// Parses any scenario name and its overrides.
-pub fn parse_any(name: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<AnySpec> {
+/// A TOML value from a Python value of a config dict (bool, int, float, str, list, dict).
+fn toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    use pyo3::types::{PyBool, PyDict as Dict, PyFloat, PyInt, PyList, PyString, PyTuple};
+    if v.is_instance_of::<PyBool>() {
+        return Ok(toml::Value::Boolean(v.extract()?));
+    }
+    if v.is_instance_of::<PyInt>() {
+        let i: i64 = v.extract().map_err(|_| {
+            ParameterError::new_err(format!(
+                "config key {key}: {v} does not fit a 64-bit integer"
+            ))
+        })?;
+        return Ok(toml::Value::Integer(i));
+    }
+    if v.is_instance_of::<PyFloat>() {
+        return Ok(toml::Value::Float(v.extract()?));
+    }
+    if v.is_instance_of::<PyString>() {
+        return Ok(toml::Value::String(v.extract()?));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let items: Vec<Bound<'_, PyAny>> = v.try_iter()?.collect::<PyResult<_>>()?;
+        return items
+            .iter()
+            .map(|x| toml_value(key, x))
+            .collect::<PyResult<Vec<_>>>()
+            .map(toml::Value::Array);
+    }
+    if let Ok(d) = v.cast::<Dict>() {
+        let mut t = toml::Table::new();
+        for (k, x) in d.iter() {
+            let k: String = k.extract().map_err(|_| {
+                ParameterError::new_err(format!("config keys must be strings, got {k} in {key}"))
+            })?;
+            let full = if key.is_empty() {
+                k.clone()
+            } else {
+                format!("{key}.{k}")
+            };
+            t.insert(k, toml_value(&full, &x)?);
+        }
+        return Ok(toml::Value::Table(t));
+    }
+    Err(ParameterError::new_err(format!(
+        "config key {key}: {v} is not a TOML value (bool, int, float, str, list or dict)"
+    )))
+}
+
+/// The daemon's configuration from `config=`: a path to a quadd TOML file (str or
+/// os.PathLike), or a dict of its sections (`{"sim": {"seed": 3}, "loop": {"rate_hz": 400}}`).
+/// Errors name the file (or `<config dict>`), the line and the key, as `quadd` does.
+pub fn parse_config(config: &Bound<'_, PyAny>) -> PyResult<Config> {
+    if let Ok(d) = config.cast::<PyDict>() {
+        let toml::Value::Table(table) = toml_value("", d.as_any())? else {
+            return Err(ParameterError::new_err("config must be a dict of sections"));
+        };
+        let text = toml::to_string(&table)
+            .map_err(|e| ParameterError::new_err(format!("config dict: {e}")))?;
+        return Config::from_toml_str(&text, "<config dict>")
+            .map_err(|e| ParameterError::new_err(e.to_string()));
+    }
+    let path: std::path::PathBuf = config.extract().map_err(|_| {
+        ParameterError::new_err(format!(
+            "config must be a path to a quadd TOML file or a dict of its sections, got {config}"
+        ))
+    })?;
+    Config::load(&path).map_err(|e| ParameterError::new_err(e.to_string()))
+}
+
+/// Parses any scenario name, its configuration and its overrides.
+pub fn parse_any(
+    name: &str,
+    config: Option<&Bound<'_, PyAny>>,
+    overrides: Option<&Bound<'_, PyDict>>,
+) -> PyResult<AnySpec> {
+    let config = config
+        .filter(|c| !c.is_none())
+        .map(parse_config)
+        .transpose()?;
     if let Some(v) = VisionScenario::from_name(name) {
-        return parse_vision(v, overrides).map(AnySpec::Vision);
+        return parse_vision(v, config.as_ref(), overrides).map(AnySpec::Vision);
+    }
+    if config.is_some() {
+        return Err(ParameterError::new_err(format!(
+            "config= applies to the vision scenarios (hover, landing); the paper example {name:?} \
+             takes its options as keyword arguments"
+        )));
     }
     if name.parse::<Scenario>().is_err() {
         return Err(ParameterError::new_err(format!(
@@ -148,14 +232,26 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
     })
 }
 
-/// Overrides of the vision scenarios: duration, seed, gusts, start_offset_max, start (north,
-/// east), occlusion_after_descent, occlusion_duration, hover_settle, accel_fault (body FRD
-/// offset of the accelerometer, m/s²) and accel_fault_after_hover (s, default 1).
+/// A vision scenario: the daemon's definition under `config` when given (the same
+/// [`quadd_daemon::vision_run::vision_options`] `quadd --sim` flies, so the same TOML and seed
+/// give the daemon's run exactly), else the paper-like defaults with seed 0; then the
+/// overrides: duration, seed, gusts, gust_peak (m/s; > 0 turns gusts on), start_offset_max,
+/// start (north, east), occlusion_after_descent, occlusion_duration, hover_settle,
+/// accel_fault (body FRD offset of the accelerometer, m/s²) and accel_fault_after_hover (s,
+/// default 1).
 pub fn parse_vision(
     scenario: VisionScenario,
+    config: Option<&Config>,
     overrides: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<VisionOptions> {
-    let mut o = VisionOptions::new(scenario);
+    let mut o = match config {
+        Some(c) => {
+            let mut o = quadd_daemon::vision_run::vision_options(scenario, c, 0.0);
+            o.record_trace = true;
+            o
+        }
+        None => VisionOptions::new(scenario),
+    };
     let mut occl_after: Option<f64> = None;
     let mut occl_dur: Option<f64> = None;
     let mut fault: Option<[f64; 3]> = None;
@@ -170,6 +266,14 @@ pub fn parse_vision(
                     o.config.gusts = v.extract().map_err(|_| {
                         ParameterError::new_err(format!("gusts must be a bool, got {v}"))
                     })?;
+                }
+                "gust_peak" => {
+                    let g = number("gust_peak [m/s]", &v)?;
+                    if g < 0.0 {
+                        return Err(ParameterError::new_err("gust_peak must be >= 0 m/s"));
+                    }
+                    o.config.gust_peak_m_s = g;
+                    o.config.gusts = g > 0.0;
                 }
                 "start_offset_max" => {
                     let r = number("start_offset_max [m]", &v)?;
@@ -215,7 +319,7 @@ pub fn parse_vision(
                 other => {
                     return Err(ParameterError::new_err(format!(
                         "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
-                         start_offset_max, start, occlusion_after_descent, occlusion_duration, \
+                         gust_peak, start_offset_max, start, occlusion_after_descent, occlusion_duration, \
                          hover_settle, accel_fault, accel_fault_after_hover",
                         scenario.name()
                     )));
@@ -226,7 +330,7 @@ pub fn parse_vision(
     match (occl_after, occl_dur) {
         (None, None) => {}
         (a, Some(d)) if d > 0.0 => {
-            o.occlusion = Some(Occlusion {
+            o.faults.occlusion = Some(Occlusion {
                 phase: quadd_controller::mission::Phase::Descend,
                 after_phase_s: a.unwrap_or(0.0).max(0.0),
                 duration_s: d,
@@ -240,7 +344,7 @@ pub fn parse_vision(
     }
     match (fault, fault_after) {
         (Some(f), a) => {
-            o.accel_fault = Some(AccelFault {
+            o.faults.accel_fault = Some(AccelFault {
                 phase: quadd_controller::mission::Phase::Hover,
                 after_phase_s: a.unwrap_or(1.0),
                 offset_body_m_s2: f,
@@ -392,25 +496,38 @@ pub fn trace_to_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, Py
     Ok(d)
 }
 
-/// `_run_scenario(name, **overrides) -> dict` (the Python layer wraps it in a `Trace`).
+/// `_run_scenario(name, config=None, **overrides) -> dict` (the Python layer wraps it in a
+/// `Trace`).
 #[pyfunction]
-#[pyo3(signature = (name, **overrides))]
+#[pyo3(signature = (name, config=None, **overrides))]
 pub fn _run_scenario<'py>(
     py: Python<'py>,
     name: &str,
+    config: Option<&Bound<'py, PyAny>>,
     overrides: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    match parse_any(name, overrides)? {
+    match parse_any(name, config, overrides)? {
         AnySpec::Paper(spec) => {
             let tr = py.detach(|| run_spec(&spec, 0)).map_err(controller_err)?;
             trace_to_dict(py, &tr)
         }
         AnySpec::Vision(o) => {
-            let tr = py
-                .detach(|| vision::run(&o))
-                .map_err(|e| SolverError::new_err(e.to_string()))?;
+            let tr = py.detach(|| vision::run(&o)).map_err(|e| sim_err(&e))?;
             vision_trace_to_dict(py, &tr)
         }
+    }
+}
+
+/// A simulation error as Python sees it: configuration problems are `ParameterError`s, the
+/// rest `SolverError`s.
+fn sim_err(e: &quadd_sim::SimError) -> PyErr {
+    match e {
+        quadd_sim::SimError::Config(_)
+        | quadd_sim::SimError::Flight(
+            quadd_flight::FlightError::Config(_)
+            | quadd_flight::FlightError::Controller(ControllerError::Invalid { .. }),
+        ) => ParameterError::new_err(e.to_string()),
+        _ => SolverError::new_err(e.to_string()),
     }
 }
 
@@ -444,10 +561,7 @@ fn vision_trace_to_dict<'py>(py: Python<'py>, tr: &VisionTrace) -> PyResult<Boun
     Ok(d)
 }
 
-fn vision_metrics_dict<'py>(
-    py: Python<'py>,
-    m: &vision::VisionMetrics,
-) -> PyResult<Bound<'py, PyDict>> {
+fn vision_metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("duration_s", m.duration_s)?;
     d.set_item("start_ne_m", m.start_ne_m.to_vec())?;
@@ -525,9 +639,31 @@ pub struct Metrics {
     pub seed: u64,
 }
 
-fn vision_metrics(tr: &VisionTrace) -> Metrics {
+impl Metrics {
+    /// A run that failed (numerical error, bad configuration): every figure NaN, never a
+    /// plausible 0.0.
+    fn failed(seed: u64) -> Self {
+        let nan = f64::NAN;
+        Self {
+            final_position: [nan; 3],
+            final_position_error_m: nan,
+            final_attitude_rad: nan,
+            max_tilt_rad: nan,
+            max_horizontal_error_m: nan,
+            success: false,
+            completed: false,
+            touchdown: [nan; 2],
+            touchdown_speed_m_s: nan,
+            touchdown_t_s: nan,
+            hover_std_m: [nan; 3],
+            seed,
+        }
+    }
+}
+
+fn vision_metrics(scenario: VisionScenario, tr: &VisionTrace) -> Metrics {
     let Some(m) = &tr.metrics else {
-        return Metrics::default();
+        return Metrics::failed(0);
     };
     let nan = f64::NAN;
     let td = m.touchdown;
@@ -537,10 +673,7 @@ fn vision_metrics(tr: &VisionTrace) -> Metrics {
         final_attitude_rad: nan,
         max_tilt_rad: nan,
         max_horizontal_error_m: nan,
-        success: match m.hover_std_m {
-            Some(_) => m.final_phase == quadd_controller::mission::Phase::Hover,
-            None => m.landed,
-        },
+        success: m.mission_met(scenario),
         completed: true,
         touchdown: td.map_or([nan; 2], |t| [t.position_ned[0], t.position_ned[1]]),
         touchdown_speed_m_s: td.map_or(nan, |t| t.speed),
@@ -557,7 +690,7 @@ fn metrics(spec: &RunSpec, tr: &Trace) -> Metrics {
         quadd_controller::supervisor::SwitchPolicy::Never
     );
     let Some(last) = tr.final_state() else {
-        return Metrics::default();
+        return Metrics::failed(spec.options.seed);
     };
     let pos = Vector3::new(last[state::X], last[state::Y], last[state::Z]);
     let err = pos - sp;
@@ -589,6 +722,28 @@ fn metrics(spec: &RunSpec, tr: &Trace) -> Metrics {
     }
 }
 
+/// Most runs of one Monte Carlo job (their metrics are kept in memory, 128 B each).
+pub const MAX_RUNS: usize = 1_000_000;
+
+/// An integer argument in `[lo, hi]`, as a `ParameterError` (a `ValueError`) otherwise — also
+/// for negative values and Python ints beyond 64 bits.
+fn bounded_int(what: &str, v: &Bound<'_, PyAny>, lo: i128, hi: i128) -> PyResult<i128> {
+    let bad = || {
+        ParameterError::new_err(format!(
+            "{what} must be an integer in [{lo}, {hi}], got {v}"
+        ))
+    };
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(bad());
+    }
+    let x: i128 = v.extract().map_err(|_| bad())?;
+    if (lo..=hi).contains(&x) {
+        Ok(x)
+    } else {
+        Err(bad())
+    }
+}
+
 struct Shared {
     done: AtomicUsize,
     next: AtomicUsize,
@@ -610,23 +765,30 @@ pub struct MonteCarloJob {
 impl MonteCarloJob {
     /// Starts `n` runs of `name` on `workers` threads (default: all cores).
     #[new]
-    #[pyo3(signature = (name, n, seed=0, workers=None, **perturbations))]
+    #[pyo3(signature = (name, n, seed=None, workers=None, config=None, **perturbations))]
     fn new(
         name: &str,
-        n: usize,
-        seed: u64,
-        workers: Option<usize>,
+        n: &Bound<'_, PyAny>,
+        seed: Option<&Bound<'_, PyAny>>,
+        workers: Option<&Bound<'_, PyAny>>,
+        config: Option<&Bound<'_, PyAny>>,
         perturbations: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        if n == 0 {
-            return Err(ParameterError::new_err("n must be >= 1"));
-        }
+        let n = bounded_int("n", n, 1, MAX_RUNS as i128)? as usize;
+        let seed = seed
+            .filter(|s| !s.is_none())
+            .map_or(Ok(0), |s| bounded_int("seed", s, 0, i128::from(u64::MAX)))?
+            as u64;
+        let workers = workers
+            .filter(|w| !w.is_none())
+            .map(|w| bounded_int("workers", w, 1, 4096).map(|w| w as usize))
+            .transpose()?;
         if perturbations.is_some_and(|p| p.contains("seed").unwrap_or(false)) {
             return Err(ParameterError::new_err(
                 "pass seed as monte_carlo's own argument, not as a perturbation",
             ));
         }
-        let mut spec = parse_any(name, perturbations)?;
+        let mut spec = parse_any(name, config, perturbations)?;
         match &mut spec {
             AnySpec::Paper(p) => p.options.seed = seed,
             AnySpec::Vision(v) => {
@@ -636,11 +798,7 @@ impl MonteCarloJob {
         }
         let is_vision = matches!(spec, AnySpec::Vision(_));
         let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-        let workers = workers.unwrap_or(cores);
-        if workers == 0 {
-            return Err(ParameterError::new_err("workers must be >= 1"));
-        }
-        let workers = workers.min(n);
+        let workers = workers.unwrap_or(cores).min(n);
         let shared = Arc::new(Shared {
             done: AtomicUsize::new(0),
             next: AtomicUsize::new(0),
@@ -704,10 +862,26 @@ impl MonteCarloJob {
         self.shared.cancel.store(true, Ordering::Relaxed);
     }
 
+    /// Whether the job was cancelled.
+    #[getter]
+    fn cancelled(&self) -> bool {
+        self.shared.cancel.load(Ordering::Relaxed)
+    }
+
     /// Waits for the job (GIL released) and returns the metrics as numpy arrays.
     fn join<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         if let Some(h) = self.handle.take() {
-            py.detach(|| h.join())
+            // Wait in short slices with the GIL released, so Ctrl-C (KeyboardInterrupt) stops
+            // the job: the workers are cancelled and the error propagates.
+            while !h.is_finished() {
+                py.detach(|| std::thread::sleep(std::time::Duration::from_millis(20)));
+                if let Err(e) = py.check_signals() {
+                    self.shared.cancel.store(true, Ordering::Relaxed);
+                    self.handle = Some(h);
+                    return Err(e);
+                }
+            }
+            h.join()
                 .map_err(|_| QuadrsError::new_err("a Monte Carlo worker panicked"))?;
         }
         let results = self
@@ -755,18 +929,30 @@ impl MonteCarloJob {
     }
 }
 
+impl Drop for MonteCarloJob {
+    /// A job dropped without `join()` cancels its workers and waits for their current runs.
+    fn drop(&mut self) {
+        self.shared.cancel.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 /// Runs run `i` of a Monte Carlo job and measures it. Vision runs draw their seed from
 /// `(seed, i)`; a failed run reports `completed = false`.
 fn run_any(spec: &AnySpec, i: u64) -> Metrics {
     match spec {
         AnySpec::Paper(p) => {
-            run_spec(p, i).map_or_else(|_| Metrics::default(), |tr| metrics(p, &tr))
+            run_spec(p, i).map_or_else(|_| Metrics::failed(p.options.seed), |tr| metrics(p, &tr))
         }
         AnySpec::Vision(v) => {
             let mut o = v.clone();
             o.seed = Rng::stream(v.seed, i).next_u64();
-            let mut m =
-                vision::run(&o).map_or_else(|_| Metrics::default(), |tr| vision_metrics(&tr));
+            let mut m = vision::run(&o).map_or_else(
+                |_| Metrics::failed(o.seed),
+                |tr| vision_metrics(o.scenario, &tr),
+            );
             m.seed = o.seed;
             m
         }

@@ -96,8 +96,8 @@ pub fn render_camera<'py>(
     if !noise {
         render.noise_std_dn = 0.0;
     }
-    let mut cam =
-        SyntheticCamera::new(&cfg.camera, &cfg.pad, render, seed).map_err(|e| vision_err(&e))?;
+    let mut cam = SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, render, seed)
+        .map_err(|e| vision_err(&e))?;
     let img = cam.render(&x).map_err(|e| vision_err(&e))?;
     let (h, w) = (img.rows(), img.cols());
     let bytes = img

@@ -116,7 +116,7 @@ fn a_landing_log_holds_decimated_jpeg_frames_that_decode_and_show_the_pad() {
     // gray frame, in which the detector finds that marker again — the pad's marker 0 among
     // them.
     let cfg = quadd_sim::SimConfig::default();
-    let intr = cfg.camera.intrinsics;
+    let intr = cfg.stack.camera.intrinsics;
     let (mut checked, mut with_id0) = (0, 0);
     for (k, img) in images.iter().enumerate() {
         let f = &frames[6 * k];
@@ -132,7 +132,7 @@ fn a_landing_log_holds_decimated_jpeg_frames_that_decode_and_show_the_pad() {
         .unwrap();
         assert_eq!((gray.cols(), gray.rows(), gray.channels()), (640, 480, 1));
         assert_eq!((gray.cols(), gray.rows()), (intr.width, intr.height));
-        let size = cfg.pad.marker(id).unwrap().size_m;
+        let size = cfg.stack.pad.marker(id).unwrap().size_m;
         let found =
             quadd_vision::detect::detect_markers_with_intrinsics(&gray, &intr, size, "4X4_50")
                 .unwrap();

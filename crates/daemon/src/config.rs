@@ -129,7 +129,7 @@ pub struct SimSection {
     /// example2, example3.
     pub scenario: String,
     /// Simulated duration [s]; 0 = the scenario's own (example1: 10, example2/3: 20, hover: 30,
-    /// landing: 40, ending 1 s after disarm).
+    /// landing: 60, ending 1 s after disarm).
     pub duration_s: f64,
     /// Seed of every random stream (sensor noise) [-].
     pub seed: u64,
@@ -173,6 +173,16 @@ pub struct SimSection {
     pub accel_fault_body_m_s2: [f64; 3],
     /// hover/landing fault injection: delay after entering the hover hold [s].
     pub accel_fault_after_hover_s: f64,
+    /// hover/landing fault injection: the marker is covered for this long [s], starting
+    /// `occlusion_after_descent_s` into the descent (0 = never).
+    pub occlusion_duration_s: f64,
+    /// hover/landing fault injection: delay after the descent starts before the marker is
+    /// covered [s].
+    pub occlusion_after_descent_s: f64,
+    /// landing: largest start offset from the marker [m] (drawn uniformly over the disc, seeded).
+    pub start_offset_max_m: f64,
+    /// hover: time after entering the hover phase before the statistics window opens [s].
+    pub hover_settle_s: f64,
 }
 
 impl Default for SimSection {
@@ -203,6 +213,10 @@ impl Default for SimSection {
             gust_duration_s: paper_like.gust_duration_s,
             accel_fault_body_m_s2: [0.0; 3],
             accel_fault_after_hover_s: 1.0,
+            occlusion_duration_s: 0.0,
+            occlusion_after_descent_s: 0.0,
+            start_offset_max_m: 1.0,
+            hover_settle_s: 3.0,
         }
     }
 }
@@ -640,6 +654,26 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "hover/landing fault injection: delay after entering the hover hold [s]",
     ),
     (
+        "sim",
+        "occlusion_duration_s",
+        "hover/landing fault injection: the marker is covered this long in the descent [s] (0 = never)",
+    ),
+    (
+        "sim",
+        "occlusion_after_descent_s",
+        "hover/landing fault injection: delay after the descent starts before the occlusion [s]",
+    ),
+    (
+        "sim",
+        "start_offset_max_m",
+        "landing: largest start offset from the marker [m] (uniform over the disc, seeded)",
+    ),
+    (
+        "sim",
+        "hover_settle_s",
+        "hover: time after entering the hover before the statistics window opens [s]",
+    ),
+    (
         "vision",
         "camera_rate_hz",
         "camera frame rate [Hz]; /vision/marker is written per frame",
@@ -891,14 +925,24 @@ impl Config {
         non_negative("controller.blend_s", c.blend_s)?;
 
         let l = &self.loop_;
-        if !(1..=10_000).contains(&l.rate_hz) {
+        if !(10..=2000).contains(&l.rate_hz) {
             return Err(invalid(
                 "loop.rate_hz",
-                format!("{}: must be in 1..=10000", l.rate_hz),
+                format!("{}: must be in 10..=2000", l.rate_hz),
             ));
         }
         positive_all("loop.physics_step_s", &[l.physics_step_s])?;
         let ratio = l.period_s() / l.physics_step_s;
+        if ratio > quadd_sim::profile::MAX_SUBSTEPS_PER_TICK {
+            return Err(invalid(
+                "loop.physics_step_s",
+                format!(
+                    "{}: {ratio:.0} physics steps per tick; at most {} are allowed",
+                    l.physics_step_s,
+                    quadd_sim::profile::MAX_SUBSTEPS_PER_TICK
+                ),
+            ));
+        }
         if ratio < 0.999_999 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
             return Err(invalid(
                 "loop.physics_step_s",
@@ -973,6 +1017,33 @@ impl Config {
         positive_all("sim.gust_duration_s", &[s.gust_duration_s])?;
         finite_all("sim.accel_fault_body_m_s2", &s.accel_fault_body_m_s2)?;
         non_negative("sim.accel_fault_after_hover_s", s.accel_fault_after_hover_s)?;
+        non_negative("sim.occlusion_duration_s", s.occlusion_duration_s)?;
+        non_negative("sim.occlusion_after_descent_s", s.occlusion_after_descent_s)?;
+        non_negative("sim.start_offset_max_m", s.start_offset_max_m)?;
+        non_negative("sim.hover_settle_s", s.hover_settle_s)?;
+        if !(s.rtol > 0.0 && s.rtol <= 1e-2) {
+            return Err(invalid(
+                "sim.rtol",
+                format!("{}: must be in (0, 1e-2]", s.rtol),
+            ));
+        }
+        if !(s.atol > 0.0 && s.atol <= 1e-2) {
+            return Err(invalid(
+                "sim.atol",
+                format!("{}: must be in (0, 1e-2]", s.atol),
+            ));
+        }
+        let h_min = quadd_dynamics::integrate::AdaptiveConfig::default().h_min;
+        if !(s.h_max_s >= 1e3 * h_min && s.h_max_s <= 1.0) {
+            return Err(invalid(
+                "sim.h_max_s",
+                format!(
+                    "{}: must be in [{}, 1] s (the integrator's smallest step is {h_min} s)",
+                    s.h_max_s,
+                    1e3 * h_min,
+                ),
+            ));
+        }
 
         let v = &self.vision;
         if !(v.camera_rate_hz.is_finite()

@@ -11,8 +11,8 @@
 //! altered input, a different configuration or a change in the controller code.
 //!
 //! **Vision scenarios** (`hover`, `landing`). The onboard stack (detector → estimator →
-//! mission → two-mode controller → allocation, `quadd_sim::stack::FlightStack`) is rebuilt
-//! from the stored configuration exactly as the run built it ([`crate::vision_run::sim_config`])
+//! mission → two-mode controller → allocation, `quadd_flight::FlightStack`) is rebuilt
+//! from the stored configuration exactly as the run built it ([`crate::vision_run::vision_options`])
 //! and armed at t = 0. Its inputs are in the log: `/imu` every tick, `/baro` per barometer
 //! sample and `/vision/detection` per processed camera frame — the detector's raw ArUco corners
 //! of the frame, which the pose stage turns into the marker fix (the image search itself is not
@@ -24,16 +24,20 @@
 //!
 //! A log cut short (SIGKILL) replays up to its last complete chunk.
 
+use std::cell::RefCell;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 use mcap::read::Options;
 use nalgebra::{Vector2, Vector3};
 use quadd_controller::Controller;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
+use quadd_flight::stack::{CameraInput, FlightStack, SensorFrame, StackOutput};
+use quadd_sim::SimError;
+use quadd_sim::faults::FaultSchedule;
 use quadd_sim::scenario::VisionScenario;
-use quadd_sim::stack::{CameraInput, FlightStack};
-use quadd_sim::world::SensorFrame;
+use quadd_sim::session::{Flow, Observer, Session, SessionSpec, Tick, World};
 use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
@@ -222,7 +226,148 @@ impl Tally {
     }
 }
 
-/// Replays a `hover`/`landing` log (see the [module docs](self)).
+/// The recorded estimate and command of the tick a [`ReplayWorld`] last sensed, for the
+/// comparing observer.
+#[derive(Debug, Default)]
+struct Recorded {
+    estimate: Option<StateJson>,
+    command: Option<CommandJson>,
+}
+
+/// A world that plays a log's recorded stack inputs back, tick by tick: `/imu` every tick,
+/// `/baro` and `/vision/detection` when the run had them (written before the tick's `/imu`).
+/// Its actuators go nowhere; the tick's recorded estimate and command go to the comparing
+/// observer through a shared slot.
+struct ReplayWorld<'a> {
+    stream: mcap::MessageStream<'a>,
+    raw: Vec<RawMarker>,
+    camera_ok: Option<bool>,
+    recorded: Rc<RefCell<Recorded>>,
+    t: f64,
+    period_s: f64,
+    truncated: bool,
+}
+
+impl World for ReplayWorld<'_> {
+    fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        let (mut baro, mut detection, mut estimate, mut command) = (None, None, None, None);
+        for message in self.stream.by_ref() {
+            let Ok(message) = message else {
+                self.truncated = true;
+                return Ok(None);
+            };
+            let topic = message.channel.topic.as_str();
+            let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
+            if topic == topics::BARO.log {
+                baro = Some(serde_json::from_slice::<BaroJson>(&message.data).map_err(bad)?);
+            } else if topic == topics::VISION_DETECTION.log {
+                let d: DetectionJson = serde_json::from_slice(&message.data).map_err(bad)?;
+                if d.overflow > 0 {
+                    return Err(SimError::Input(format!(
+                        "the frame captured at t = {} s had {} markers more than the log holds: \
+                         it cannot be replayed exactly",
+                        d.t_capture, d.overflow
+                    )));
+                }
+                detection = Some(d);
+            } else if topic == topics::ESTIMATE_STATE.log {
+                estimate = Some(serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?);
+            } else if topic == topics::CONTROL_COMMAND.log {
+                command = Some(serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?);
+            } else if topic == topics::IMU.log {
+                // The tick is complete: its inputs came before its `/imu`.
+                let i: ImuJson = serde_json::from_slice(&message.data).map_err(bad)?;
+                let t = i.t;
+                let baro = baro.take().filter(|b: &BaroJson| same(b.t, t));
+                let frame = detection.take().filter(|d: &DetectionJson| same(d.t, t));
+                self.raw.clear();
+                self.camera_ok = frame.as_ref().map(|d| d.ok);
+                if let Some(d) = frame.as_ref().filter(|d| d.ok) {
+                    self.raw.extend(d.markers.iter().map(|m| RawMarker {
+                        id: m.id,
+                        corners_px: m.corners.map(|[u, v]| Vector2::new(u, v)),
+                    }));
+                }
+                *self.recorded.borrow_mut() = Recorded {
+                    estimate: estimate.take().filter(|e: &StateJson| same(e.t, t)),
+                    command: command.take().filter(|c: &CommandJson| same(c.t, t)),
+                };
+                self.t = t;
+                return Ok(Some(SensorFrame {
+                    t,
+                    imu: ImuSample {
+                        t,
+                        gyro: Vector3::from(i.gyro),
+                        accel: Vector3::from(i.accel),
+                        mag: Vector3::from(i.mag),
+                    },
+                    baro: baro.map(|b| BaroSample {
+                        t: b.t,
+                        altitude_m: b.altitude_m,
+                    }),
+                    frame_capture_t: frame.as_ref().map(|d| d.t_capture),
+                }));
+            }
+        }
+        Ok(None)
+    }
+
+    fn camera(&self) -> CameraInput<'_> {
+        match self.camera_ok {
+            None => CameraInput::None,
+            Some(false) => CameraInput::Recorded(None),
+            Some(true) => CameraInput::Recorded(Some(&self.raw)),
+        }
+    }
+
+    fn actuate(
+        &mut self,
+        _out: &StackOutput,
+        _on_step: &mut dyn FnMut(&quadd_dynamics::plant::PlantState),
+    ) -> Result<(), SimError> {
+        self.t += self.period_s;
+        Ok(())
+    }
+
+    fn t(&self) -> f64 {
+        self.t
+    }
+}
+
+/// Compares every replayed tick with the recorded one.
+struct Comparer {
+    recorded: Rc<RefCell<Recorded>>,
+    tally: Tally,
+}
+
+impl Observer for Comparer {
+    fn on_tick(&mut self, tick: &Tick<'_>) -> Flow {
+        let t = tick.sensors.t;
+        let rec = std::mem::take(&mut *self.recorded.borrow_mut());
+        let Some(rec_cmd) = rec.command else {
+            self.tally.report.unpaired += 1;
+            return Flow::Continue;
+        };
+        if rec.estimate.is_none() {
+            self.tally.report.unpaired += 1;
+        }
+        let est = StateJson::from_sample(&topics::StateSample {
+            t,
+            state: tick.out.estimate.state.into(),
+        });
+        let cmd = CommandJson::from_sample(&crate::vision_run::command_sample(t, tick.out));
+        let diff = rec
+            .estimate
+            .and_then(|r| compare_state(&r, &est))
+            .or_else(|| compare(&rec_cmd, &cmd));
+        self.tally.book(t, diff);
+        Flow::Continue
+    }
+}
+
+/// Replays a `hover`/`landing` log (see the [module docs](self)): the stack of the stored
+/// configuration on the one stepper, in a [`ReplayWorld`], with a comparing observer.
 fn replay_vision(
     path: &Path,
     bytes: &[u8],
@@ -235,106 +380,64 @@ fn replay_vision(
         path: path.to_path_buf(),
         why,
     };
-    let cfg = crate::vision_run::sim_config(scenario, config);
-    let mut stack = FlightStack::new(&cfg).map_err(|e| fmt(format!("flight stack: {e}")))?;
-    stack.arm(0.0);
-    let mut tally = Tally {
-        report: ReplayReport {
-            path: path.to_path_buf(),
-            scenario: scenario_name,
-            compared: 0,
-            mismatches: 0,
-            first: None,
-            unpaired: 0,
-            truncated,
-        },
-    };
+    let opts = crate::vision_run::vision_options(scenario, config, 0.0);
+    let cfg = opts.sim_config();
+    let stack = FlightStack::new(&cfg.stack).map_err(|e| fmt(format!("flight stack: {e}")))?;
     let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
         .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
-    let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
-    let (mut baro, mut detection, mut estimate, mut command) = (None, None, None, None);
-    let mut raw: Vec<RawMarker> = Vec::new();
-    for message in stream {
-        let Ok(message) = message else {
-            tally.report.truncated = true;
-            break;
-        };
-        let topic = message.channel.topic.as_str();
-        let bad = |e: serde_json::Error| fmt(format!("bad {topic} message: {e}"));
-        if topic == topics::BARO.log {
-            baro = Some(serde_json::from_slice::<BaroJson>(&message.data).map_err(bad)?);
-        } else if topic == topics::VISION_DETECTION.log {
-            let d: DetectionJson = serde_json::from_slice(&message.data).map_err(bad)?;
-            if d.overflow > 0 {
-                return Err(fmt(format!(
-                    "the frame captured at t = {} s had {} markers more than the log holds: it \
-                     cannot be replayed exactly",
-                    d.t_capture, d.overflow
-                )));
-            }
-            detection = Some(d);
-        } else if topic == topics::ESTIMATE_STATE.log {
-            estimate = Some(serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?);
-        } else if topic == topics::CONTROL_COMMAND.log {
-            command = Some(serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?);
-        } else if topic == topics::IMU.log {
-            // The tick is complete: its inputs came before its `/imu`.
-            let i: ImuJson = serde_json::from_slice(&message.data).map_err(bad)?;
-            let t = i.t;
-            let baro = baro.take().filter(|b: &BaroJson| same(b.t, t));
-            let frame = detection.take().filter(|d: &DetectionJson| same(d.t, t));
-            let sensors = SensorFrame {
+    let recorded = Rc::new(RefCell::new(Recorded::default()));
+    let world = ReplayWorld {
+        stream,
+        raw: Vec::new(),
+        camera_ok: None,
+        recorded: Rc::clone(&recorded),
+        t: 0.0,
+        period_s: cfg.tick_s(),
+        truncated: false,
+    };
+    let mut session = Session::new(
+        world,
+        stack,
+        &SessionSpec {
+            scenario,
+            ticks: None,
+            faults: FaultSchedule::default(),
+            hover_settle_s: opts.hover_settle_s,
+        },
+    );
+    let mut comparer = Comparer {
+        recorded: Rc::clone(&recorded),
+        tally: Tally {
+            report: ReplayReport {
+                path: path.to_path_buf(),
+                scenario: scenario_name,
+                compared: 0,
+                mismatches: 0,
+                first: None,
+                unpaired: 0,
+                truncated,
+            },
+        },
+    };
+    let result = session.run(&mut comparer);
+    let mut report = comparer.tally.report;
+    report.truncated |= session.world().truncated;
+    match result {
+        Ok(_) => Ok(report),
+        Err(SimError::Input(why)) => Err(fmt(why)),
+        Err(_) => {
+            // The stack failed on a recorded input the run had handled: a mismatch at that
+            // tick, and the end of the comparison.
+            let rec = std::mem::take(&mut *recorded.borrow_mut());
+            let t = session.world().t;
+            let mut tally = Tally { report };
+            tally.book(
                 t,
-                imu: ImuSample {
-                    t,
-                    gyro: Vector3::from(i.gyro),
-                    accel: Vector3::from(i.accel),
-                    mag: Vector3::from(i.mag),
-                },
-                baro: baro.map(|b| BaroSample {
-                    t: b.t,
-                    altitude_m: b.altitude_m,
-                }),
-                frame_capture_t: frame.as_ref().map(|d| d.t_capture),
-            };
-            raw.clear();
-            let camera = match &frame {
-                None => CameraInput::None,
-                Some(d) if !d.ok => CameraInput::Recorded(None),
-                Some(d) => {
-                    raw.extend(d.markers.iter().map(|m| RawMarker {
-                        id: m.id,
-                        corners_px: m.corners.map(|[u, v]| Vector2::new(u, v)),
-                    }));
-                    CameraInput::Recorded(Some(&raw))
-                }
-            };
-            let out = stack.tick_with(&sensors, camera);
-            let rec_est = estimate.take().filter(|e: &StateJson| same(e.t, t));
-            let Some(rec_cmd) = command.take().filter(|c: &CommandJson| same(c.t, t)) else {
-                tally.report.unpaired += 1;
-                continue;
-            };
-            let diff = match &out {
-                Ok(o) => {
-                    let est = StateJson::from_sample(&topics::StateSample {
-                        t,
-                        state: o.estimate.state.into(),
-                    });
-                    let cmd = CommandJson::from_sample(&crate::vision_run::command_sample(t, o));
-                    if rec_est.is_none() {
-                        tally.report.unpaired += 1;
-                    }
-                    rec_est
-                        .and_then(|rec| compare_state(&rec, &est))
-                        .or_else(|| compare(&rec_cmd, &cmd))
-                }
-                Err(_) => Some(("u", rec_cmd.u, f64::NAN)),
-            };
-            tally.book(t, diff);
+                Some(("u", rec.command.map_or(f64::NAN, |c| c.u), f64::NAN)),
+            );
+            Ok(tally.report)
         }
     }
-    Ok(tally.report)
 }
 
 /// Replays the log at `path`.

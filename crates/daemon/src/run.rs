@@ -275,7 +275,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         if vision.is_some() { "flight" } else { "paper" }.into(),
     );
     metadata.insert("config".into(), config.to_documented_toml());
-    let images = vision.and_then(|v| crate::vision_run::image_log_config(v, config));
+    let images = vision.and_then(|_| crate::vision_run::image_log_config(config));
     let recorder = Recorder::start_with_images(
         &RecorderConfig {
             path: path.clone(),
@@ -344,12 +344,13 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             drop(publishers);
             let rec_stats = recorder.finish()?;
             let (outcome, vr) = result.map_err(|e| match e.0 {
-                quadd_sim::SimError::Config(m) => {
+                quadd_sim::SimError::Config(m)
+                | quadd_sim::SimError::Flight(quadd_flight::FlightError::Config(m)) => {
                     DaemonError::Usage(format!("configuration of the {} scenario: {m}", v.name()))
                 }
                 other => DaemonError::VisionRun(crate::vision_run::VisionRunError(other)),
             })?;
-            let met = crate::vision_run::mission_met(v, &vr);
+            let met = crate::vision_run::mission_met(&vr);
             (outcome, rec_stats, Some((vr.json(v), vr.human(v))), met)
         }
         (None, None) => return Err(DaemonError::Usage("no scenario".into())),

@@ -29,13 +29,14 @@
 use std::fmt::Write as _;
 
 use opencv::prelude::MatTraitConstManual;
-use quadd_controller::mission::Phase;
-use quadd_dynamics::plant::Actuation;
 use quadd_dynamics::state;
+use quadd_flight::stack::{CameraInput, StackOutput};
 use quadd_sim::SimConfig;
-use quadd_sim::scenario::{HoverStats, VisionScenario, landed, start_offset};
-use quadd_sim::stack::FlightStack;
-use quadd_sim::world::VisionWorld;
+use quadd_sim::faults::{AccelFault, FaultSchedule, Occlusion};
+use quadd_sim::metrics::RunMetrics;
+use quadd_sim::scenario::{VisionOptions, VisionScenario};
+use quadd_sim::session::{End, Flow, Observer, Tick};
+use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
 use crate::clock::{Clock, monotonic_ns};
@@ -47,8 +48,6 @@ use crate::topics::{
     BaroPayload, CommandSample, DetectionSample, Event, EventKind, ImuPayload, MAX_LOGGED_MARKERS,
     MarkerSample, RawMarkerSample, StateSample, TickRecord, TimingSample,
 };
-use quadd_sim::stack::StackOutput;
-use quadd_vision::detect::RawMarker;
 
 /// A vision-scenario failure.
 #[derive(Debug, thiserror::Error)]
@@ -75,9 +74,28 @@ pub struct VisionResult {
     pub landed_in_place: bool,
     /// The estimator failsafe: when the estimate was declared invalid [s], and why.
     pub estimator_fault: Option<(f64, &'static str)>,
+    /// The run met its mission ([`RunMetrics::mission_met`]).
+    pub mission_met: bool,
 }
 
 impl VisionResult {
+    /// The summary of a run's metrics.
+    pub fn from_metrics(scenario: VisionScenario, m: &RunMetrics) -> Self {
+        Self {
+            start_ne_m: m.start_ne_m,
+            touchdown: m
+                .touchdown
+                .map(|td| (td.position_ned[0], td.position_ned[1], td.speed)),
+            landed: m.landed,
+            hover_std_m: m.hover_std_m,
+            final_phase: m.final_phase.name(),
+            frames: (m.frames, m.detections),
+            landed_in_place: m.landed_in_place,
+            estimator_fault: m.estimator_fault.map(|(t, why)| (t, why.name())),
+            mission_met: m.mission_met(scenario),
+        }
+    }
+
     /// The scenario-specific summary keys.
     pub fn json(&self, scenario: VisionScenario) -> serde_json::Map<String, serde_json::Value> {
         let mut m = serde_json::Map::new();
@@ -166,13 +184,13 @@ impl VisionResult {
     }
 }
 
-/// The loop of `scenario`: `quadd_sim::SimConfig`'s defaults (the "paper-like" profile) with
-/// the daemon's `loop.rate_hz`, `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and
-/// `sim.gust*` keys, `vision.camera_rate_hz` and `mission.hover_height_m`.
-pub fn sim_config(scenario: VisionScenario, config: &Config) -> SimConfig {
+/// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
+/// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
+/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and `sim.gust*` keys,
+/// `vision.camera_rate_hz` and `mission.hover_height_m`.
+pub fn sim_config(config: &Config) -> SimConfig {
     let s = &config.sim;
     let mut cfg = SimConfig {
-        loop_rate_hz: f64::from(config.loop_.rate_hz),
         physics_step_s: config.loop_.physics_step_s,
         imu: s.imu(),
         gusts: s.gusts,
@@ -183,17 +201,53 @@ pub fn sim_config(scenario: VisionScenario, config: &Config) -> SimConfig {
     };
     cfg.baro.noise_std_m = s.baro_noise_std_m;
     cfg.baro.resolution_m = s.baro_resolution_m;
-    cfg.camera.frame_rate_hz = config.vision.camera_rate_hz;
-    cfg.mission.hover_height_m = config.mission.hover_height_m;
-    if scenario == VisionScenario::Hover {
-        cfg.mission.land = false;
-    }
+    cfg.stack.loop_rate_hz = f64::from(config.loop_.rate_hz);
+    cfg.stack.camera.frame_rate_hz = config.vision.camera_rate_hz;
+    cfg.stack.mission.hover_height_m = config.mission.hover_height_m;
     cfg
 }
 
+/// The one definition of a vision run under `config` — the daemon flies it, and
+/// `quadrs.run_scenario(name, config=...)` starts from it: seed `sim.seed`, length
+/// `duration_s` (0: `sim.duration_s`, and if that is 0 too the scenario's own), start offset
+/// drawn within `sim.start_offset_max_m`, hover window after `sim.hover_settle_s`, and the
+/// fault schedule of `sim.occlusion_*` (in the descent) and `sim.accel_fault_*` (in the hover).
+pub fn vision_options(scenario: VisionScenario, config: &Config, duration_s: f64) -> VisionOptions {
+    let s = &config.sim;
+    let duration = if duration_s > 0.0 {
+        duration_s
+    } else {
+        s.duration_s
+    };
+    let mut o = VisionOptions::new(scenario);
+    o.config = sim_config(config);
+    o.seed = s.seed;
+    o.duration_s = (duration > 0.0).then_some(duration);
+    o.start_offset_max_m = s.start_offset_max_m;
+    o.hover_settle_s = s.hover_settle_s;
+    o.record_trace = false;
+    o.faults = FaultSchedule {
+        occlusion: (s.occlusion_duration_s > 0.0).then_some(Occlusion {
+            phase: quadd_controller::mission::Phase::Descend,
+            after_phase_s: s.occlusion_after_descent_s,
+            duration_s: s.occlusion_duration_s,
+        }),
+        accel_fault: s
+            .accel_fault_body_m_s2
+            .iter()
+            .any(|v| *v != 0.0)
+            .then_some(AccelFault {
+                phase: quadd_controller::mission::Phase::Hover,
+                after_phase_s: s.accel_fault_after_hover_s,
+                offset_body_m_s2: s.accel_fault_body_m_s2,
+            }),
+    };
+    o
+}
+
 /// The image logging of `scenario` under `config` (`None`: `log.image_every_n_frames` is 0).
-pub fn image_log_config(scenario: VisionScenario, config: &Config) -> Option<ImageLogConfig> {
-    let intr = sim_config(scenario, config).camera.intrinsics;
+pub fn image_log_config(config: &Config) -> Option<ImageLogConfig> {
+    let intr = sim_config(config).stack.camera.intrinsics;
     (config.log.image_every_n_frames > 0).then(|| ImageLogConfig {
         width: u32::try_from(intr.width).unwrap_or(0),
         height: u32::try_from(intr.height).unwrap_or(0),
@@ -216,7 +270,7 @@ pub fn command_sample(t: f64, out: &StackOutput) -> CommandSample {
 }
 
 /// The `/vision/detection` record of a frame captured at `t_capture` and processed by the tick
-/// at `t` [s]: the stack's [`quadd_sim::stack::FlightStack::last_detection`] (`None`: the
+/// at `t` [s]: the stack's [`quadd_flight::FlightStack::last_detection`] (`None`: the
 /// detector failed).
 pub fn detection_sample(t: f64, t_capture: f64, raw: Option<&[RawMarker]>) -> DetectionSample {
     let mut d = DetectionSample {
@@ -247,117 +301,148 @@ pub fn detection_sample(t: f64, t_capture: f64, raw: Option<&[RawMarker]>) -> De
     d
 }
 
-/// Seconds after entering the hover phase before the hover statistics start (as `quadd-sim`).
-const HOVER_SETTLE_S: f64 = 3.0;
+/// The daemon's side effects of a run on the one stepper: it paces the ticks on its clock and
+/// checks for SIGINT/SIGTERM before each, then publishes every tick on iceoryx2, queues it for
+/// the MCAP recorder (the stack's inputs first, so replay finds a tick complete at its
+/// `/imu`), books the loop timing and runs the daemon's failsafes (tilt limit, deadline
+/// misses).
+pub struct DaemonObserver<'a, C: Clock> {
+    clock: &'a mut C,
+    publishers: Option<&'a mut Publishers>,
+    recorder: Option<&'a Recorder>,
+    config: &'a Config,
+    period_us: f64,
+    stats: LoopStats,
+    events: Vec<Event>,
+    transitions: Vec<(f64, u8)>,
+    tick_start: u64,
+    prev_start: Option<u64>,
+    misses_reported: bool,
+    image_every: u64,
+    frames_seen: u64,
+    stop: StopReason,
+    final_state: [f64; 12],
+    final_t: f64,
+}
 
-/// Runs `scenario` for `duration_s` (0: the scenario's own) on `clock`.
-pub fn run<C: Clock>(
-    scenario: VisionScenario,
-    config: &Config,
-    duration_s: f64,
-    clock: &mut C,
-    mut publishers: Option<&mut Publishers>,
-    recorder: Option<&Recorder>,
-) -> Result<(RunOutcome, VisionResult), VisionRunError> {
-    let cfg = sim_config(scenario, config);
-    cfg.validate()?;
-    let seed = config.sim.seed;
-    let duration = if duration_s > 0.0 {
-        duration_s
-    } else {
-        scenario.default_duration_s()
-    };
-    let start_ne_m = match scenario {
-        VisionScenario::Hover => [0.0, 0.0],
-        VisionScenario::Landing => start_offset(seed, 1.0),
-    };
-    let mut world = VisionWorld::new(&cfg, start_ne_m, duration, seed)?;
-    let mut stack = FlightStack::new(&cfg)?;
-    stack.arm(0.0);
-    let period_s = cfg.tick_s();
-    let period_us = period_s * 1e6;
-    let last_tick = (duration / period_s).round() as u64;
+impl<'a, C: Clock> DaemonObserver<'a, C> {
+    /// An observer for a loop of period `period_s` [s].
+    pub fn new(
+        clock: &'a mut C,
+        publishers: Option<&'a mut Publishers>,
+        recorder: Option<&'a Recorder>,
+        config: &'a Config,
+        period_s: f64,
+    ) -> Self {
+        Self {
+            clock,
+            publishers,
+            recorder,
+            config,
+            period_us: period_s * 1e6,
+            stats: LoopStats::default(),
+            events: Vec::with_capacity(MAX_TRANSITIONS_KEPT),
+            transitions: Vec::with_capacity(MAX_TRANSITIONS_KEPT),
+            tick_start: 0,
+            prev_start: None,
+            misses_reported: false,
+            image_every: u64::from(config.log.image_every_n_frames),
+            frames_seen: 0,
+            stop: StopReason::Completed,
+            final_state: [0.0; 12],
+            final_t: 0.0,
+        }
+    }
 
-    let mut stats = LoopStats::default();
-    let mut events: Vec<Event> = Vec::with_capacity(MAX_TRANSITIONS_KEPT);
-    let mut transitions = Vec::with_capacity(MAX_TRANSITIONS_KEPT);
-    let raise = |events: &mut Vec<Event>, e: Event| {
-        if let Some(r) = recorder {
+    fn raise(&mut self, e: Event) {
+        if let Some(r) = self.recorder {
             r.event(&e);
         }
-        if events.len() < events.capacity() {
-            events.push(e);
+        if self.events.len() < self.events.capacity() {
+            self.events.push(e);
         }
-    };
-    let mut prev_start = None;
-    let mut misses_reported = false;
-    let image_every = u64::from(config.log.image_every_n_frames);
-    let mut frames_seen = 0u64;
-    let mut hover_since: Option<f64> = None;
-    let mut fault_on = config.sim.accel_fault_body_m_s2.iter().any(|v| *v != 0.0);
-    let mut fault_reported = false;
-    let mut hover = HoverStats::default();
-    let mut disarmed_at: Option<f64> = None;
-    let mut final_state = [0.0; 12];
-    let mut final_t = 0.0;
-    let wall0 = monotonic_ns();
-    let mut stop = StopReason::Completed;
-    for k in 0..last_tick {
-        let start = clock.wait_for_tick(k);
+    }
+
+    /// The loop's outcome, `wall_s` after the start.
+    pub fn outcome(self, wall_s: f64) -> RunOutcome {
+        RunOutcome {
+            stop: self.stop,
+            stats: self.stats,
+            final_t: self.final_t,
+            final_state: self.final_state,
+            transitions: self.transitions,
+            events: self.events,
+            wall_s,
+            ipc_send_errors: self.publishers.map_or(0, |p| p.send_errors),
+        }
+    }
+
+    /// The stack's inputs of the tick (for replay) and the decimated camera image, queued
+    /// before the tick's record.
+    fn record_inputs(&mut self, tick: &Tick<'_>, image: Option<&opencv::core::Mat>) {
+        let Some(r) = self.recorder else {
+            return;
+        };
+        let sensors = tick.sensors;
+        if let Some(b) = &sensors.baro {
+            r.baro(&BaroPayload {
+                t: b.t,
+                altitude_m: b.altitude_m,
+            });
+        }
+        if let Some(m) = &tick.out.marker {
+            r.detection(&detection_sample(
+                sensors.t,
+                m.t_capture,
+                tick.stack.last_detection(),
+            ));
+        }
+        if let (Some(tc), Some(img)) = (sensors.frame_capture_t, image) {
+            if self.image_every > 0
+                && self.frames_seen.is_multiple_of(self.image_every)
+                && r.logs_images()
+                && let Ok(bytes) = img.data_bytes()
+            {
+                r.image(tc, bytes);
+            }
+            self.frames_seen += 1;
+        }
+    }
+}
+
+impl<C: Clock> Observer for DaemonObserver<'_, C> {
+    fn before_tick(&mut self, k: u64) -> Flow {
+        self.tick_start = self.clock.wait_for_tick(k);
         if let Some(sig) = crate::signals::stop_requested() {
-            raise(
-                &mut events,
-                Event {
-                    t: final_t,
-                    kind: EventKind::Stop,
-                    value: f64::from(sig),
-                },
-            );
-            stop = StopReason::Signal(sig);
-            break;
+            self.raise(Event {
+                t: self.final_t,
+                kind: EventKind::Stop,
+                value: f64::from(sig),
+            });
+            self.stop = StopReason::Signal(sig);
+            return Flow::Stop;
         }
-        // Fault injection (sim.accel_fault_*): the accelerometer goes wrong in the hover hold.
-        if fault_on
-            && hover_since.is_some_and(|h| world.t() >= h + config.sim.accel_fault_after_hover_s)
-        {
-            world.set_accel_fault(config.sim.accel_fault_body_m_s2.into());
-            fault_on = false;
-        }
-        // 1. Sensors in.
-        let sensors = world.sense()?;
+        Flow::Continue
+    }
+
+    fn on_tick(&mut self, tick: &Tick<'_>) -> Flow {
+        let k = tick.k;
+        let end = monotonic_ns();
+        let sensors = tick.sensors;
         let t = sensors.t;
-        let truth = world.truth().x;
-        // 2.-5. Vision, estimator, mission + controller, allocation.
-        let image = sensors.frame_capture_t.map(|_| world.frame_image());
-        let out = stack.tick(&sensors, image)?;
-        // The stack's other inputs, for replay (queued before the tick's record: replay
-        // finds them when it reaches the tick's `/imu`), and the decimated camera image.
-        if let Some(r) = recorder {
-            if let Some(b) = &sensors.baro {
-                r.baro(&BaroPayload {
-                    t: b.t,
-                    altitude_m: b.altitude_m,
-                });
-            }
-            if let Some(m) = &out.marker {
-                r.detection(&detection_sample(t, m.t_capture, stack.last_detection()));
-            }
-            if let (Some(tc), Some(img)) = (sensors.frame_capture_t, image) {
-                if image_every > 0
-                    && frames_seen.is_multiple_of(image_every)
-                    && r.logs_images()
-                    && let Ok(bytes) = img.data_bytes()
-                {
-                    r.image(tc, bytes);
-                }
-                frames_seen += 1;
-            }
-        }
+        let out = tick.out;
+        let image = match tick.camera {
+            CameraInput::Image(img) => Some(img),
+            _ => None,
+        };
+        self.record_inputs(tick, image);
         // The frame itself, zero-copy to subscribers of camera/image.
         if let (Some(tc), Some(img), Some(cam)) = (
             sensors.frame_capture_t,
             image,
-            publishers.as_deref_mut().and_then(|p| p.camera.as_mut()),
+            self.publishers
+                .as_deref_mut()
+                .and_then(|p| p.camera.as_mut()),
         ) {
             match img.data_bytes() {
                 Ok(bytes) => {
@@ -366,31 +451,31 @@ pub fn run<C: Clock>(
                 Err(_) => cam.errors += 1,
             }
         }
-        // 6. Actuators out: rotor speeds held over the tick's physics steps.
-        world.actuate(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s))?;
-        let end = monotonic_ns();
-        let (period, compute_us, miss) = stats.book(
-            clock.is_realtime(),
-            (clock.release_ns(k), prev_start, start, end),
-            period_us,
+        let (period, compute_us, miss) = self.stats.book(
+            self.clock.is_realtime(),
+            (
+                self.clock.release_ns(k),
+                self.prev_start,
+                self.tick_start,
+                end,
+            ),
+            self.period_us,
         );
-        prev_start = Some(start);
+        self.prev_start = Some(self.tick_start);
         if !miss {
-            misses_reported = false;
+            self.misses_reported = false;
         }
-
         let est = &out.estimate;
-        let c = &out.command;
         let record = TickRecord {
-            truth: Some(StateSample {
+            truth: tick.truth.map(|x| StateSample {
                 t,
-                state: truth.into(),
+                state: (*x).into(),
             }),
             estimate: StateSample {
                 t,
                 state: est.state.into(),
             },
-            command: command_sample(t, &out),
+            command: command_sample(t, out),
             marker: out.marker.map(|m| MarkerSample {
                 t: m.t_capture,
                 position_ned_m: m.relative_ned_m.into(),
@@ -413,146 +498,107 @@ pub fn run<C: Clock>(
                 reserved: 0,
             },
         };
-        if let Some(p) = publishers.as_deref_mut() {
+        if let Some(p) = self.publishers.as_deref_mut() {
             p.publish(&record);
         }
-        if let Some(r) = recorder {
+        if let Some(r) = self.recorder {
             r.tick(&record);
         }
-        if let Some(tr) = c.transition {
+        if let Some(tr) = out.command.transition {
             let mode = tr.to.number();
-            if transitions.len() < transitions.capacity() {
-                transitions.push((tr.t, mode));
+            if self.transitions.len() < self.transitions.capacity() {
+                self.transitions.push((tr.t, mode));
             }
-            raise(
-                &mut events,
-                Event {
-                    t: tr.t,
-                    kind: EventKind::ModeSwitch,
-                    value: f64::from(mode),
-                },
-            );
+            self.raise(Event {
+                t: tr.t,
+                kind: EventKind::ModeSwitch,
+                value: f64::from(mode),
+            });
         }
-        if let (false, Some((tf, why))) = (fault_reported, stack.estimator_fault()) {
-            fault_reported = true;
-            raise(
-                &mut events,
-                Event {
-                    t: tf,
-                    kind: EventKind::EstimatorInvalid,
-                    value: f64::from(why as u8),
-                },
-            );
+        if let Some((tf, why)) = tick.new_estimator_fault {
+            self.raise(Event {
+                t: tf,
+                kind: EventKind::EstimatorInvalid,
+                value: f64::from(why as u8),
+            });
         }
         if let Some(tr) = out.mission.transition {
-            raise(
-                &mut events,
-                Event {
-                    t: tr.t,
-                    kind: EventKind::Phase,
-                    value: f64::from(tr.to as u8),
-                },
-            );
-            if tr.to == Phase::Hover && hover_since.is_none() {
-                hover_since = Some(tr.t);
-            }
-            if tr.to == Phase::Disarmed {
-                disarmed_at = Some(tr.t);
-            }
+            self.raise(Event {
+                t: tr.t,
+                kind: EventKind::Phase,
+                value: f64::from(tr.to as u8),
+            });
         }
-        if scenario == VisionScenario::Hover
-            && out.mission.phase == Phase::Hover
-            && hover_since.is_some_and(|s| t >= s + HOVER_SETTLE_S)
+        if let Some(after) = tick.truth_after {
+            self.final_state = after.x.into();
+        } else {
+            self.final_state = est.state.into();
+        }
+        self.final_t = tick.t_after;
+        // Failsafes: the tilt of the vehicle (the truth in simulation, else the estimate).
+        let x = tick.truth.map_or(est.state.into(), |x| *x);
+        let tilt = x[state::PHI].abs().max(x[state::THETA].abs());
+        if tilt > self.config.failsafe.max_tilt_rad {
+            self.raise(Event {
+                t,
+                kind: EventKind::TiltLimit,
+                value: tilt,
+            });
+            self.stop = StopReason::Failsafe(EventKind::TiltLimit);
+            return Flow::Stop;
+        }
+        if self.stats.consecutive_misses() >= self.config.failsafe.max_consecutive_deadline_misses
+            && !self.misses_reported
         {
-            let sp = out.mission.setpoint.position_ned_m;
-            hover.push(
-                &[truth[state::X], truth[state::Y], truth[state::Z]],
-                &sp.into(),
-            );
-        }
-        final_state = world.truth().x.into();
-        final_t = world.t();
-        let tilt = truth[state::PHI].abs().max(truth[state::THETA].abs());
-        if tilt > config.failsafe.max_tilt_rad {
-            raise(
-                &mut events,
-                Event {
-                    t,
-                    kind: EventKind::TiltLimit,
-                    value: tilt,
-                },
-            );
-            stop = StopReason::Failsafe(EventKind::TiltLimit);
-            break;
-        }
-        if stats.consecutive_misses() >= config.failsafe.max_consecutive_deadline_misses
-            && !misses_reported
-        {
-            misses_reported = true;
-            raise(
-                &mut events,
-                Event {
-                    t,
-                    kind: EventKind::DeadlineMisses,
-                    value: f64::from(stats.consecutive_misses()),
-                },
-            );
+            self.misses_reported = true;
+            self.raise(Event {
+                t,
+                kind: EventKind::DeadlineMisses,
+                value: f64::from(self.stats.consecutive_misses()),
+            });
             // Drop the optional work: no more camera images in the log.
-            if let Some(r) = recorder.filter(|r| r.logs_images()) {
+            if let Some(r) = self.recorder.filter(|r| r.logs_images()) {
                 let queued = r.stop_images();
-                raise(
-                    &mut events,
-                    Event {
-                        t,
-                        kind: EventKind::ImageLoggingStopped,
-                        value: queued as f64,
-                    },
-                );
+                self.raise(Event {
+                    t,
+                    kind: EventKind::ImageLoggingStopped,
+                    value: queued as f64,
+                });
             }
-            if config.failsafe.abort_on_deadline_misses {
-                stop = StopReason::Failsafe(EventKind::DeadlineMisses);
-                break;
+            if self.config.failsafe.abort_on_deadline_misses {
+                self.stop = StopReason::Failsafe(EventKind::DeadlineMisses);
+                return Flow::Stop;
             }
         }
-        if disarmed_at.is_some_and(|d| final_t >= d + 1.0) {
-            break;
-        }
+        Flow::Continue
     }
-    let truth = world.truth();
-    let touchdown = truth.contact.last_touchdown;
-    let final_phase = stack.mission().phase();
-    let landed = landed(final_phase, truth);
-    let hover_std_m = hover.std_m();
-    let st = stack.stats();
-    let result = VisionResult {
-        start_ne_m,
-        touchdown: touchdown.map(|td| (td.position_ned[0], td.position_ned[1], td.speed)),
-        landed,
-        hover_std_m,
-        final_phase: final_phase.name(),
-        frames: (st.frames, st.detections),
-        landed_in_place: stack.mission().landed_in_place(),
-        estimator_fault: stack.estimator_fault().map(|(t, why)| (t, why.name())),
-    };
-    let outcome = RunOutcome {
-        stop,
-        stats,
-        final_t,
-        final_state,
-        transitions,
-        events,
-        wall_s: (monotonic_ns() - wall0) as f64 * 1e-9,
-        ipc_send_errors: publishers.map_or(0, |p| p.send_errors),
-    };
+}
+
+/// Runs `scenario` for `duration_s` (0: `sim.duration_s` or the scenario's own) on `clock`:
+/// the scenario's [`VisionOptions::session`] driven by a [`DaemonObserver`].
+pub fn run<C: Clock>(
+    scenario: VisionScenario,
+    config: &Config,
+    duration_s: f64,
+    clock: &mut C,
+    publishers: Option<&mut Publishers>,
+    recorder: Option<&Recorder>,
+) -> Result<(RunOutcome, VisionResult), VisionRunError> {
+    let opts = vision_options(scenario, config, duration_s);
+    let mut session = opts.session()?;
+    let period_s = opts.config.tick_s();
+    let wall0 = monotonic_ns();
+    let mut observer = DaemonObserver::new(clock, publishers, recorder, config, period_s);
+    let end = session.run(&mut observer)?;
+    debug_assert!(end != End::WorldEnded, "a simulated world never runs out");
+    let mut metrics = session.metrics();
+    metrics.start_ne_m = opts.start();
+    let result = VisionResult::from_metrics(scenario, &metrics);
+    let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     Ok((outcome, result))
 }
 
-/// Whether a finished vision run met its mission: landing must land; hover must have held.
-pub fn mission_met(scenario: VisionScenario, r: &VisionResult) -> bool {
-    match scenario {
-        // Landing on the marker; a failsafe landing (in place, or on a failed estimator) is
-        // safe but not the mission.
-        VisionScenario::Landing => r.landed && !r.landed_in_place && r.estimator_fault.is_none(),
-        VisionScenario::Hover => r.hover_std_m.is_some(),
-    }
+/// Whether a finished vision run met its mission ([`RunMetrics::mission_met`]).
+pub fn mission_met(r: &VisionResult) -> bool {
+    r.mission_met
 }

@@ -1,31 +1,27 @@
-//! The simulated vision-landing loop of the paper's §6.3.
-//!
-//! Two halves, kept apart the way a real vehicle keeps them apart:
+//! The truth side of the simulation, and the one stepper every front end drives.
 //!
 //! * [`world`] — the **truth**: the plant of `quadd-dynamics` in the flight profile (rotor
 //!   limits, motor lag, ground effect, ground contact, drag and wind), its IMU and barometer, and
 //!   the synthetic downward camera of `quadd-vision` with frame rate and latency.
-//! * [`stack`] — the **onboard software**: marker detection, the estimator (Mahony + Kalman),
-//!   the mission state machine and the two-mode controller with allocation. It sees only sensor
-//!   data — never truth.
-//!
-//! [`scenario`] runs them together for the `hover` and `landing` scenarios and measures what the
-//! paper reports (position-error standard deviation in hover, touchdown error and speed). The
-//! daemon drives the same two halves stage by stage on its executor; Python and Monte Carlo
-//! call [`scenario::run`].
-//!
-//! [`health`] watches the estimator and provides the fallback the estimator failsafe flies on.
-//!
-//! [`profile`] holds the documented "paper-like" sensor profile and every default.
+//! * [`session`] — the **one stepper**: a [`session::World`] and the onboard flight stack of
+//!   `quadd-flight` (which sees only sensor data — never truth), advanced tick by tick with
+//!   an [`session::Observer`] for side effects. The daemon (`quadd --sim`, replay, hardware),
+//!   Python and Monte Carlo all drive it.
+//! * [`faults`] — the fault schedule (marker occlusion, accelerometer failure), triggered by
+//!   mission phase.
+//! * [`metrics`] — what a run measured and the one rule for "landed" and "mission met".
+//! * [`scenario`] — the `hover` and `landing` scenarios: their options and [`scenario::run`].
+//! * [`profile`] — the documented "paper-like" sensor profile and every default.
 
-pub mod health;
+pub mod faults;
+pub mod metrics;
 pub mod profile;
 pub mod scenario;
-pub mod stack;
+pub mod session;
 pub mod world;
 
 pub use profile::SimConfig;
-pub use scenario::{VisionMetrics, VisionOptions, VisionScenario, VisionTrace};
+pub use scenario::{VisionOptions, VisionScenario, VisionTrace};
 
 /// Errors of the simulated loop.
 #[derive(Debug, thiserror::Error)]
@@ -33,13 +29,16 @@ pub enum SimError {
     /// The plant failed (Euler singularity, non-finite state).
     #[error("plant: {0}")]
     Dynamics(#[from] quadd_dynamics::DynamicsError),
-    /// The controller or mission failed.
-    #[error("controller: {0}")]
-    Controller(#[from] quadd_controller::ControllerError),
-    /// Camera, detector or estimator set-up failed.
+    /// The flight stack failed.
+    #[error(transparent)]
+    Flight(#[from] quadd_flight::FlightError),
+    /// Camera renderer set-up failed.
     #[error("vision: {0}")]
     Vision(#[from] quadd_vision::VisionError),
     /// A configuration value is out of range.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A world's input is unusable (a corrupt or foreign log, a malformed message).
+    #[error("input: {0}")]
+    Input(String),
 }

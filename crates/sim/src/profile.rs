@@ -28,29 +28,22 @@
 //! times that), horizontal peaks of 0.5–1 m/s in a random direction — an indoor draught or a
 //! light outdoor breeze; through the 0.2 N·s/m drag a 1 m/s gust pushes with 0.2 N.
 
-use quadd_controller::mission::MissionConfig;
-use quadd_controller::profile::FlightDesign;
 use quadd_dynamics::Params;
 use quadd_dynamics::sensors::{BaroConfig, ImuConfig};
-use quadd_vision::camera::CameraConfig;
-use quadd_vision::detect::DetectorConfig;
-use quadd_vision::estimator::EstimatorConfig;
-use quadd_vision::mahony::MahonyConfig;
-use quadd_vision::pad::PadConfig;
+use quadd_flight::FlightConfig;
+use quadd_flight::config::DEFAULT_GEAR_HEIGHT_M;
 use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
-use crate::health::HealthConfig;
 
-/// Everything that defines the simulated loop (truth and onboard).
+/// Everything that defines the simulated loop: the truth side, and the onboard software's
+/// configuration ([`FlightConfig`], which flies unchanged on hardware).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     /// Vehicle parameters of the truth plant (flight profile: motor lag, ground effect, drag).
     pub params: Params,
     /// Height of the centre of mass above the ground when resting on the gear [m].
     pub gear_height_m: f64,
-    /// Control loop rate [Hz].
-    pub loop_rate_hz: f64,
     /// Physics step [s] (an integer number per control period).
     pub physics_step_s: f64,
     /// IMU noise.
@@ -59,26 +52,8 @@ pub struct SimConfig {
     pub baro: BaroConfig,
     /// Barometer rate [Hz].
     pub baro_rate_hz: f64,
-    /// Camera (intrinsics, mount, frame rate, latency).
-    pub camera: CameraConfig,
-    /// The landing pad.
-    pub pad: PadConfig,
     /// Synthetic image options.
     pub render: RenderConfig,
-    /// Marker detector.
-    pub detector: DetectorConfig,
-    /// Estimator.
-    pub estimator: EstimatorConfig,
-    /// Flight-profile controller design.
-    pub flight: FlightDesign,
-    /// Mission.
-    pub mission: MissionConfig,
-    /// Estimator health monitor (the estimator failsafe).
-    pub health: HealthConfig,
-    /// Mode-2 horizontal integral trim gain [1/s] (`quadd_controller::trim`).
-    pub trim_ki_per_s: f64,
-    /// Largest trim [m].
-    pub trim_limit_m: f64,
     /// Gusts on/off.
     pub gusts: bool,
     /// Mean time between gusts [s].
@@ -87,11 +62,13 @@ pub struct SimConfig {
     pub gust_peak_m_s: f64,
     /// Gust duration [s].
     pub gust_duration_s: f64,
+    /// The onboard software (loop rate, camera calibration, pad layout, estimator, controller
+    /// design, mission, health monitor). The simulated camera and pad are the calibrated ones.
+    pub stack: FlightConfig,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
-        let gear = 0.15;
         Self {
             params: Params {
                 motor_time_constant_s: 0.02,
@@ -99,8 +76,7 @@ impl Default for SimConfig {
                 linear_drag_n_s_per_m: [0.2; 3],
                 ..Params::default()
             },
-            gear_height_m: gear,
-            loop_rate_hz: 200.0,
+            gear_height_m: DEFAULT_GEAR_HEIGHT_M,
             physics_step_s: 1e-3,
             imu: ImuConfig {
                 accel_initial_bias_std: 0.02,
@@ -108,48 +84,12 @@ impl Default for SimConfig {
             },
             baro: BaroConfig::default(),
             baro_rate_hz: 50.0,
-            camera: CameraConfig::default(),
-            pad: PadConfig::default(),
             render: RenderConfig::default(),
-            detector: DetectorConfig::default(),
-            estimator: EstimatorConfig {
-                mahony: MahonyConfig {
-                    kp: 0.1,
-                    ki: 0.01,
-                    ..MahonyConfig::default()
-                },
-                ..EstimatorConfig::default()
-            },
-            flight: FlightDesign {
-                // Tighter horizontal position and velocity weights than the generic flight
-                // design (Bryson bounds 0.3 m, 0.5 m/s instead of 1 m, 1 m/s): precision
-                // landing wants the vehicle held over the marker against gusts.
-                state_bounds: [
-                    0.3, 0.3, 0.5, // position
-                    0.5, 0.5, 1.0, // velocity
-                    0.15, 0.15, 0.3, // attitude
-                    1.5, 1.5, 1.5, // rates
-                ],
-                ..FlightDesign::default()
-            },
-            mission: MissionConfig {
-                landed_height_m: gear,
-                // Two seconds on the ground for the ground alignment (stack::FlightStack):
-                // the mean of 400 gyro samples leaves ≈ 1e-4 rad/s of bias.
-                arm_time_s: 2.0,
-                // A brisk climb: before the marker is seen nothing measures the horizontal
-                // drift, which grows with the square of the time in the air.
-                climb_rate_m_s: 0.8,
-                search_height_m: 6.0,
-                ..MissionConfig::default()
-            },
-            health: HealthConfig::default(),
-            trim_ki_per_s: 0.3,
-            trim_limit_m: 0.3,
             gusts: false,
             gust_interval_s: 4.0,
             gust_peak_m_s: 1.0,
             gust_duration_s: 1.5,
+            stack: FlightConfig::default(),
         }
     }
 }
@@ -157,7 +97,7 @@ impl Default for SimConfig {
 impl SimConfig {
     /// Control period [s].
     pub fn tick_s(&self) -> f64 {
-        1.0 / self.loop_rate_hz
+        self.stack.tick_s()
     }
 
     /// Physics steps per control tick.
@@ -172,7 +112,6 @@ impl SimConfig {
             .map_err(|e| SimError::Config(e.to_string()))?;
         let pos = [
             ("gear_height_m", self.gear_height_m),
-            ("loop_rate_hz", self.loop_rate_hz),
             ("physics_step_s", self.physics_step_s),
             ("baro_rate_hz", self.baro_rate_hz),
             ("gust_interval_s", self.gust_interval_s),
@@ -188,6 +127,7 @@ impl SimConfig {
         if !(self.gust_peak_m_s.is_finite() && self.gust_peak_m_s >= 0.0) {
             return Err(SimError::Config("gust_peak_m_s must be >= 0".into()));
         }
+        self.stack.validate()?;
         let ratio = self.tick_s() / self.physics_step_s;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
             return Err(SimError::Config(format!(
@@ -196,13 +136,18 @@ impl SimConfig {
                 self.tick_s()
             )));
         }
-        self.camera.validate()?;
-        self.pad.validate()?;
+        if ratio > MAX_SUBSTEPS_PER_TICK {
+            return Err(SimError::Config(format!(
+                "physics_step_s = {} gives {ratio:.0} physics steps per control tick; at most \
+                 {MAX_SUBSTEPS_PER_TICK} are allowed",
+                self.physics_step_s
+            )));
+        }
         self.render.validate()?;
-        self.detector.validate()?;
-        self.estimator.validate()?;
-        self.mission.validate()?;
-        self.health.validate()?;
         Ok(())
     }
 }
+
+/// Most physics steps per control tick (a 1 µs step at 100 Hz): beyond that one tick would
+/// take seconds of wall time.
+pub const MAX_SUBSTEPS_PER_TICK: f64 = 10_000.0;

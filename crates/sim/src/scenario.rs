@@ -11,15 +11,15 @@
 //! The trace is sampled every physics step (1 ms, from t = 0): truth at every sample; the
 //! estimate, command, mode, marker flag and phase of the tick that holds over it.
 
-use quadd_controller::mission::{Phase, PhaseTransition};
-use quadd_dynamics::plant::{Actuation, PlantState, Touchdown};
+use quadd_dynamics::plant::PlantState;
 use quadd_dynamics::sensors::Rng;
-use quadd_dynamics::state;
+use quadd_flight::stack::{FlightStack, StackOutput};
 
 use crate::SimError;
-use crate::health::EstimatorFault;
+use crate::faults::FaultSchedule;
+use crate::metrics::RunMetrics;
 use crate::profile::SimConfig;
-use crate::stack::FlightStack;
+use crate::session::{Observer, Session, SessionSpec};
 use crate::world::VisionWorld;
 
 /// The vision scenarios.
@@ -59,30 +59,6 @@ impl VisionScenario {
     }
 }
 
-/// A marker occlusion: the marker is covered for `duration_s`, starting `after_phase_s` after
-/// the mission enters `phase`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Occlusion {
-    /// The phase whose start triggers the occlusion.
-    pub phase: Phase,
-    /// Delay after that phase starts [s].
-    pub after_phase_s: f64,
-    /// How long the marker stays covered [s].
-    pub duration_s: f64,
-}
-
-/// An injected accelerometer failure: from `after_phase_s` after the mission enters `phase`,
-/// every accelerometer reading is off by `offset_body_m_s2` (body FRD) for the rest of the run.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AccelFault {
-    /// The phase whose start triggers the fault.
-    pub phase: Phase,
-    /// Delay after that phase starts [s].
-    pub after_phase_s: f64,
-    /// Offset added to the specific force, body FRD [m/s²].
-    pub offset_body_m_s2: [f64; 3],
-}
-
 /// Options of a vision scenario run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisionOptions {
@@ -98,10 +74,8 @@ pub struct VisionOptions {
     pub start_offset_max_m: f64,
     /// An explicit start offset (north, east) [m], overriding the random one.
     pub start_ne_m: Option<[f64; 2]>,
-    /// Marker occlusion, if any.
-    pub occlusion: Option<Occlusion>,
-    /// Accelerometer failure, if any (exercises the estimator failsafe).
-    pub accel_fault: Option<AccelFault>,
+    /// What goes wrong, and when.
+    pub faults: FaultSchedule,
     /// Hover: time after entering the hover phase before the statistics window opens [s].
     pub hover_settle_s: f64,
     /// Record the per-sample trace (Monte Carlo turns it off and keeps the metrics).
@@ -118,49 +92,11 @@ impl VisionOptions {
             config: SimConfig::default(),
             start_offset_max_m: 1.0,
             start_ne_m: None,
-            occlusion: None,
-            accel_fault: None,
+            faults: FaultSchedule::default(),
             hover_settle_s: 3.0,
             record_trace: true,
         }
     }
-}
-
-/// What a run measured.
-#[derive(Debug, Clone, PartialEq)]
-pub struct VisionMetrics {
-    /// Simulated time run [s].
-    pub duration_s: f64,
-    /// Start offset (north, east) [m].
-    pub start_ne_m: [f64; 2],
-    /// The first touchdown after take-off (truth).
-    pub touchdown: Option<Touchdown>,
-    /// Horizontal touchdown error from the marker centre [m].
-    pub touchdown_error_m: Option<f64>,
-    /// Landed: the mission reached touchdown, the vehicle rests on the ground, and it touched
-    /// down at under 1 m/s.
-    pub landed: bool,
-    /// The mission landed in place after losing the marker.
-    pub landed_in_place: bool,
-    /// Hover: standard deviation of the true position error [m] in x, y, z over the window.
-    pub hover_std_m: Option<[f64; 3]>,
-    /// Hover: samples in the statistics window.
-    pub hover_samples: usize,
-    /// The mission's last phase.
-    pub final_phase: Phase,
-    /// Every mission transition.
-    pub transitions: Vec<PhaseTransition>,
-    /// Largest |estimate − truth| / σ over the run, per position axis, after the first fix.
-    pub max_position_error_sigma: [f64; 3],
-    /// Fraction of ticks (after the first fix, while flying) with a position error above 3σ
-    /// on any axis.
-    pub fraction_beyond_3_sigma: f64,
-    /// Camera frames processed and frames with an accepted marker.
-    pub frames: u64,
-    /// Frames with an accepted marker.
-    pub detections: u64,
-    /// The estimator failsafe: when the estimate was declared invalid [s], and why.
-    pub estimator_fault: Option<(f64, EstimatorFault)>,
 }
 
 /// A run's samples (every physics step) and metrics.
@@ -187,7 +123,7 @@ pub struct VisionTrace {
     /// Mission phase index (held): `Phase as u8`.
     pub phase: Vec<u8>,
     /// Metrics (also present when the trace was not recorded).
-    pub metrics: Option<VisionMetrics>,
+    pub metrics: Option<RunMetrics>,
 }
 
 /// The phase names indexed by `Phase as u8`.
@@ -209,54 +145,6 @@ pub const PHASE_NAMES: [&str; 15] = [
     "failsafe_descent",
 ];
 
-/// The hover statistics: the true position error about the setpoint over the hold window,
-/// summed per axis so the standard deviation needs no stored samples.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct HoverStats {
-    sum: [f64; 3],
-    sq: [f64; 3],
-    n: usize,
-}
-
-impl HoverStats {
-    /// Adds one sample: true position and setpoint, NED [m].
-    pub fn push(&mut self, truth: &[f64; 3], setpoint: &[f64; 3]) {
-        for i in 0..3 {
-            let e = truth[i] - setpoint[i];
-            self.sum[i] += e;
-            self.sq[i] += e * e;
-        }
-        self.n += 1;
-    }
-
-    /// Samples so far.
-    pub fn samples(&self) -> usize {
-        self.n
-    }
-
-    /// Standard deviation per axis [m] (population), once there are two samples.
-    pub fn std_m(&self) -> Option<[f64; 3]> {
-        (self.n > 1).then(|| {
-            let n = self.n as f64;
-            std::array::from_fn(|i| {
-                let mean = self.sum[i] / n;
-                (self.sq[i] / n - mean * mean).max(0.0).sqrt()
-            })
-        })
-    }
-}
-
-/// Landed: the mission reached touchdown, and the vehicle rests on the ground after touching
-/// down at under 1 m/s.
-pub fn landed(final_phase: Phase, truth: &PlantState) -> bool {
-    matches!(final_phase, Phase::Touchdown | Phase::Disarmed)
-        && truth.contact.on_ground
-        && truth
-            .contact
-            .last_touchdown
-            .is_some_and(|td| td.speed < 1.0)
-}
-
 /// The start offset of a landing run: uniform over the disc of radius `r_max` (seeded).
 pub fn start_offset(seed: u64, r_max: f64) -> [f64; 2] {
     let mut rng = Rng::stream(seed, 0x57A2);
@@ -265,208 +153,116 @@ pub fn start_offset(seed: u64, r_max: f64) -> [f64; 2] {
     [r * a.cos(), r * a.sin()]
 }
 
-/// Runs a vision scenario.
-pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
-    let cfg = {
-        let mut c = opts.config.clone();
-        if opts.scenario == VisionScenario::Hover {
-            c.mission.land = false;
+impl VisionOptions {
+    /// The run's length [s] (checked: finite, in (0, 3600]).
+    pub fn duration(&self) -> Result<f64, SimError> {
+        let d = self
+            .duration_s
+            .unwrap_or_else(|| self.scenario.default_duration_s());
+        if d.is_finite() && d > 0.0 && d <= MAX_DURATION_S {
+            Ok(d)
+        } else {
+            Err(SimError::Config(format!(
+                "duration must be in (0, {MAX_DURATION_S}] s, got {d}"
+            )))
+        }
+    }
+
+    /// The start offset (north, east) from the pad [m]: the explicit one, or the seeded draw.
+    pub fn start(&self) -> [f64; 2] {
+        self.start_ne_m.unwrap_or_else(|| match self.scenario {
+            VisionScenario::Hover => [0.0, 0.0],
+            VisionScenario::Landing => start_offset(self.seed, self.start_offset_max_m),
+        })
+    }
+
+    /// The simulated loop as this scenario flies it (a hover never lands).
+    pub fn sim_config(&self) -> SimConfig {
+        let mut c = self.config.clone();
+        if self.scenario == VisionScenario::Hover {
+            c.stack.mission.land = false;
         }
         c
-    };
-    let duration = opts
-        .duration_s
-        .unwrap_or_else(|| opts.scenario.default_duration_s());
-    if !(duration.is_finite() && duration > 0.0 && duration <= 3600.0) {
-        return Err(SimError::Config(format!(
-            "duration must be in (0, 3600] s, got {duration}"
-        )));
     }
-    let start = opts.start_ne_m.unwrap_or_else(|| match opts.scenario {
-        VisionScenario::Hover => [0.0, 0.0],
-        VisionScenario::Landing => start_offset(opts.seed, opts.start_offset_max_m),
-    });
-    let mut world = VisionWorld::new(&cfg, start, duration, opts.seed)?;
-    let mut stack = FlightStack::new(&cfg)?;
-    stack.arm(0.0);
 
-    let ticks = (duration / cfg.tick_s()).round() as u64;
-    let sub = cfg.substeps() as usize;
-    let mut tr = VisionTrace::default();
-    if opts.record_trace {
-        let n = ticks as usize * sub + 1;
-        tr.t.reserve(n);
-        tr.state.reserve(n);
+    /// The world, the stack and the stepper of this run, ready to tick.
+    pub fn session(&self) -> Result<Session<VisionWorld>, SimError> {
+        let cfg = self.sim_config();
+        let duration = self.duration()?;
+        let world = VisionWorld::new(&cfg, self.start(), duration, self.seed)?;
+        let stack = FlightStack::new(&cfg.stack)?;
+        let ticks = (duration / cfg.tick_s()).round() as u64;
+        Ok(Session::new(
+            world,
+            stack,
+            &SessionSpec {
+                scenario: self.scenario,
+                ticks: Some(ticks),
+                faults: self.faults,
+                hover_settle_s: self.hover_settle_s,
+            },
+        ))
     }
-    let mut transitions = Vec::new();
-    let mut phase_start: Option<f64> = None;
-    let mut occl_phase_start: Option<f64> = None;
-    let mut fault_phase_start: Option<f64> = None;
-    let mut hover = HoverStats::default();
-    let mut first_fix = false;
-    let mut max_sigma = [0.0f64; 3];
-    let mut beyond = 0usize;
-    let mut checked = 0usize;
-    let mut disarmed_at: Option<f64> = None;
-    let mut t_end = 0.0;
-    let mut first_sample = true;
+}
 
-    for _ in 0..ticks {
-        let t = world.t();
-        if let Some(o) = opts.occlusion {
-            let covered = occl_phase_start.is_some_and(|s| {
-                t >= s + o.after_phase_s && t < s + o.after_phase_s + o.duration_s
-            });
-            world.set_occluded(covered);
-        }
-        if let Some(f) = opts.accel_fault
-            && fault_phase_start.is_some_and(|s| t >= s + f.after_phase_s)
-        {
-            world.set_accel_fault(f.offset_body_m_s2.into());
-        }
-        let sensors = world.sense()?;
-        let image = sensors.frame_capture_t.map(|_| world.frame_image());
-        let out = stack.tick(&sensors, image)?;
-        if let Some(trn) = out.mission.transition {
-            transitions.push(trn);
-            if trn.to == Phase::Hover && phase_start.is_none() {
-                phase_start = Some(trn.t);
-            }
-            if let Some(o) = opts.occlusion
-                && trn.to == o.phase
-                && occl_phase_start.is_none()
-            {
-                occl_phase_start = Some(trn.t);
-            }
-            if let Some(f) = opts.accel_fault
-                && trn.to == f.phase
-                && fault_phase_start.is_none()
-            {
-                fault_phase_start = Some(trn.t);
-            }
-            if trn.to == Phase::Disarmed {
-                disarmed_at = Some(trn.t);
-            }
-        }
-        let truth = world.truth().x;
+/// Longest run [s].
+pub const MAX_DURATION_S: f64 = 3600.0;
+
+/// Records every physics step into a [`VisionTrace`]: truth as it evolves, the tick's
+/// estimate and command held over it.
+#[derive(Debug, Default)]
+pub struct TraceObserver {
+    /// The trace so far.
+    pub trace: VisionTrace,
+}
+
+impl Observer for TraceObserver {
+    fn on_step(&mut self, s: &PlantState, out: &StackOutput) {
+        let tr = &mut self.trace;
         let est = &out.estimate;
-        if est.marker_visible {
-            first_fix = true;
-        }
-        // The covariance check covers the healthy estimator (after a declared fault the
-        // estimate is the failsafe's fallback).
-        if first_fix && out.mission.phase.airborne() && stack.estimator_fault().is_none() {
-            checked += 1;
-            let mut out3 = false;
-            for i in 0..3 {
-                let sigma = est.position_cov[(i, i)].max(1e-12).sqrt();
-                let e = (est.state[state::X + i] - truth[state::X + i]).abs() / sigma;
-                max_sigma[i] = max_sigma[i].max(e);
-                out3 |= e > 3.0;
-            }
-            beyond += usize::from(out3);
-        }
-        if opts.scenario == VisionScenario::Hover
-            && out.mission.phase == Phase::Hover
-            && phase_start.is_some_and(|s| t >= s + opts.hover_settle_s)
-        {
-            let sp = out.mission.setpoint.position_ned_m;
-            hover.push(
-                &[truth[state::X], truth[state::Y], truth[state::Z]],
-                &sp.into(),
-            );
-        }
-
-        let std = [
+        let m = out.command.wrench.moments;
+        tr.t.push(s.t);
+        tr.state.push(s.x.into());
+        tr.estimate.push(est.state.into());
+        tr.estimate_std.push([
             est.position_cov[(0, 0)].max(0.0).sqrt(),
             est.position_cov[(1, 1)].max(0.0).sqrt(),
             est.position_cov[(2, 2)].max(0.0).sqrt(),
-        ];
-        let m = out.command.wrench.moments;
-        let mut record = |s: &quadd_dynamics::plant::PlantState| {
-            // Every physics step: truth as it evolves, the tick's estimate and command held.
-            tr.t.push(s.t);
-            tr.state.push(s.x.into());
-            tr.estimate.push(est.state.into());
-            tr.estimate_std.push(std);
-            tr.u.push(out.command.wrench.u);
-            tr.moments.push([m.x, m.y, m.z]);
-            tr.mode.push(out.command.mode.number());
-            tr.omega.push(out.rotor_speeds_rad_s);
-            tr.marker_visible.push(est.marker_visible);
-            tr.phase.push(out.mission.phase as u8);
-        };
-        let act = Actuation::RotorSpeeds(out.rotor_speeds_rad_s);
-        if opts.record_trace {
-            if first_sample {
-                record(world.truth());
-                first_sample = false;
-            }
-            world.actuate_observed(&act, &mut record)?;
-        } else {
-            world.actuate(&act)?;
-        }
-        t_end = world.t();
-        if disarmed_at.is_some_and(|d| t_end >= d + 1.0) {
-            break;
-        }
+        ]);
+        tr.u.push(out.command.wrench.u);
+        tr.moments.push([m.x, m.y, m.z]);
+        tr.mode.push(out.command.mode.number());
+        tr.omega.push(out.rotor_speeds_rad_s);
+        tr.marker_visible.push(est.marker_visible);
+        tr.phase.push(out.mission.phase as u8);
     }
+}
 
-    let truth = world.truth();
-    let touchdown = truth.contact.last_touchdown;
-    let final_phase = stack.mission().phase();
-    let landed = landed(final_phase, truth);
-    let hover_std_m = hover.std_m();
-    let stats = stack.stats();
-    tr.metrics = Some(VisionMetrics {
-        duration_s: t_end,
-        start_ne_m: start,
-        touchdown,
-        touchdown_error_m: touchdown.map(|td| td.position_ned[0].hypot(td.position_ned[1])),
-        landed,
-        landed_in_place: stack.mission().landed_in_place(),
-        hover_std_m,
-        hover_samples: hover.samples(),
-        final_phase,
-        transitions,
-        max_position_error_sigma: max_sigma,
-        fraction_beyond_3_sigma: if checked > 0 {
-            beyond as f64 / checked as f64
-        } else {
-            0.0
-        },
-        frames: stats.frames,
-        detections: stats.detections,
-        estimator_fault: stack.estimator_fault(),
-    });
-    Ok(tr)
+/// Runs a vision scenario: its [`VisionOptions::session`] to the end, traced when
+/// `record_trace` is set.
+pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
+    let mut session = opts.session()?;
+    let mut trace = if opts.record_trace {
+        let mut obs = TraceObserver::default();
+        let n = (opts.duration()? / opts.config.physics_step_s).round() as usize + 1;
+        obs.trace.t.reserve(n);
+        obs.trace.state.reserve(n);
+        session.run(&mut obs)?;
+        obs.trace
+    } else {
+        session.run(&mut ())?;
+        VisionTrace::default()
+    };
+    let mut metrics = session.metrics();
+    metrics.start_ne_m = opts.start();
+    trace.metrics = Some(metrics);
+    Ok(trace)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn hover_stats_give_the_population_std_about_the_setpoint() {
-        let mut h = HoverStats::default();
-        h.push(&[1.0, 0.0, -1.5], &[0.0, 0.0, -1.5]);
-        assert_eq!(h.std_m(), None, "one sample has no spread");
-        // Errors x: +1, −1, +1, −1 (std 1); y: 0, 0, 2, 2 (std 1); z: constant 0.5 (std 0).
-        h.push(&[-1.0, 0.0, -1.0], &[0.0, 0.0, -1.5]);
-        h.push(&[1.0, 2.0, -1.0], &[0.0, 0.0, -1.5]);
-        h.push(&[-1.0, 2.0, -1.0], &[0.0, 0.0, -1.5]);
-        let s = h.std_m().unwrap();
-        assert_eq!(h.samples(), 4);
-        assert!(
-            (s[0] - 1.0).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12,
-            "{s:?}"
-        );
-        // z: errors 0, 0.5, 0.5, 0.5 → mean 0.375, std √(0.1875 − 0.140625).
-        assert!(
-            (s[2] - (0.1875f64 - 0.140_625).sqrt()).abs() < 1e-12,
-            "{s:?}"
-        );
-    }
+    use quadd_controller::mission::Phase;
 
     #[test]
     fn phase_names_are_indexed_by_the_phase_number() {

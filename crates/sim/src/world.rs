@@ -13,7 +13,8 @@ use nalgebra::Vector3;
 use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
 use quadd_dynamics::environment::{Environment, Gust, Wind};
 use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo};
-use quadd_dynamics::sensors::{BaroSample, Barometer, Imu, ImuSample, Rng};
+use quadd_dynamics::sensors::{Barometer, Imu, Rng};
+use quadd_flight::stack::{CameraInput, SensorFrame, StackOutput};
 use quadd_vision::render::SyntheticCamera;
 
 use crate::SimError;
@@ -21,20 +22,6 @@ use crate::profile::SimConfig;
 
 /// Frames in flight between capture and delivery (latency / frame period, rounded up, + 1).
 const FRAME_RING: usize = 8;
-
-/// What the sensors report at one tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SensorFrame {
-    /// Time of the tick [s].
-    pub t: f64,
-    /// The IMU sample of this tick.
-    pub imu: ImuSample,
-    /// A barometer sample, when one is due.
-    pub baro: Option<BaroSample>,
-    /// Capture time [s] of the camera frame delivered this tick (see
-    /// [`VisionWorld::frame_image`]), if any.
-    pub frame_capture_t: Option<f64>,
-}
 
 /// The simulated world (truth).
 pub struct VisionWorld {
@@ -62,6 +49,7 @@ pub struct VisionWorld {
     ground_dn: f64,
     render_failures: u64,
     last_step: StepInfo,
+    frame_delivered: bool,
 }
 
 impl VisionWorld {
@@ -102,8 +90,11 @@ impl VisionWorld {
             start_ne_m[0],
             start_ne_m[1],
         );
-        let camera = SyntheticCamera::new(&cfg.camera, &cfg.pad, cfg.render, seed)?;
-        let (w, h) = (cfg.camera.intrinsics.width, cfg.camera.intrinsics.height);
+        let camera = SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
+        let (w, h) = (
+            cfg.stack.camera.intrinsics.width,
+            cfg.stack.camera.intrinsics.height,
+        );
         let blank = || Mat::new_rows_cols_with_default(h, w, CV_8UC1, Scalar::all(0.0));
         let mut ring = Vec::with_capacity(FRAME_RING);
         for _ in 0..FRAME_RING {
@@ -122,8 +113,8 @@ impl VisionWorld {
             ring_head: 0,
             ring_len: 0,
             delivered: blank().map_err(quadd_vision::VisionError::from)?,
-            frame_period_s: 1.0 / cfg.camera.frame_rate_hz,
-            latency_s: cfg.camera.latency_s,
+            frame_period_s: 1.0 / cfg.stack.camera.frame_rate_hz,
+            latency_s: cfg.stack.camera.latency_s,
             frame_index: 0,
             baro_period_s: 1.0 / cfg.baro_rate_hz,
             baro_index: 0,
@@ -137,6 +128,7 @@ impl VisionWorld {
             ground_dn: cfg.render.ground_dn,
             render_failures: 0,
             last_step: StepInfo::default(),
+            frame_delivered: false,
         })
     }
 
@@ -215,6 +207,7 @@ impl VisionWorld {
                 frame_capture_t = Some(tc);
             }
         }
+        self.frame_delivered = frame_capture_t.is_some();
         Ok(SensorFrame {
             t,
             imu,
@@ -278,5 +271,40 @@ impl VisionWorld {
         }
         self.specific_force_ned = self.last_step.specific_force_ned;
         Ok(())
+    }
+}
+
+impl crate::session::World for VisionWorld {
+    fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
+        VisionWorld::sense(self).map(Some)
+    }
+
+    fn camera(&self) -> CameraInput<'_> {
+        if self.frame_delivered {
+            CameraInput::Image(&self.delivered)
+        } else {
+            CameraInput::None
+        }
+    }
+
+    fn actuate(
+        &mut self,
+        out: &StackOutput,
+        on_step: &mut dyn FnMut(&PlantState),
+    ) -> Result<(), SimError> {
+        self.actuate_observed(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s), on_step)
+    }
+
+    fn truth(&self) -> Option<&PlantState> {
+        Some(&self.state)
+    }
+
+    fn t(&self) -> f64 {
+        self.state.t
+    }
+
+    fn inject(&mut self, faults: &crate::faults::ActiveFaults) {
+        self.occluded = faults.occluded;
+        self.accel_fault_m_s2 = faults.accel_offset_body_m_s2.into();
     }
 }

@@ -5,8 +5,9 @@
 
 use quadd_controller::mission::Phase;
 use quadd_dynamics::state;
-use quadd_sim::health::EstimatorFault;
-use quadd_sim::scenario::{self, AccelFault, Occlusion, VisionOptions, VisionScenario};
+use quadd_flight::health::EstimatorFault;
+use quadd_sim::faults::{AccelFault, Occlusion};
+use quadd_sim::scenario::{self, VisionOptions, VisionScenario};
 
 fn landing(seed: u64) -> VisionOptions {
     let mut o = VisionOptions::new(VisionScenario::Landing);
@@ -90,7 +91,7 @@ fn given_a_hover_then_the_position_error_std_beats_the_papers_hardware() {
 #[test]
 fn given_a_one_second_occlusion_in_the_descent_then_it_holds_reacquires_and_lands() {
     let mut o = landing(3);
-    o.occlusion = Some(Occlusion {
+    o.faults.occlusion = Some(Occlusion {
         phase: Phase::Descend,
         after_phase_s: 1.0,
         duration_s: 1.0,
@@ -110,7 +111,7 @@ fn given_a_one_second_occlusion_in_the_descent_then_it_holds_reacquires_and_land
 #[test]
 fn given_a_long_occlusion_then_it_lands_in_place_and_says_so() {
     let mut o = landing(3);
-    o.occlusion = Some(Occlusion {
+    o.faults.occlusion = Some(Occlusion {
         phase: Phase::Descend,
         after_phase_s: 1.0,
         duration_s: 60.0,
@@ -163,7 +164,7 @@ fn given_an_accelerometer_failure_in_the_hover_then_the_failsafe_descends_level_
     // thrust axis from 1 s into the hover hold (the Kalman filter's altitude runs away, the
     // barometer disagrees).
     let mut o = landing(3);
-    o.accel_fault = Some(AccelFault {
+    o.faults.accel_fault = Some(AccelFault {
         phase: Phase::Hover,
         after_phase_s: 1.0,
         offset_body_m_s2: [0.0, 0.0, 3.0],

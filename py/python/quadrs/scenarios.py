@@ -56,8 +56,14 @@ class Trace:
         return self.state[-1]
 
 
-def run_scenario(name: str, **overrides: Any) -> Trace:
+def run_scenario(name: str, config: Any = None, **overrides: Any) -> Trace:
     """Runs a scenario by name (``quadrs.SCENARIO_NAMES``) and returns its :class:`Trace`.
+
+    ``config`` (vision scenarios): a quadd TOML file (path) or a dict of its sections
+    (``{"sim": {"seed": 3, "gusts": True}, "loop": {"rate_hz": 400}}``). The run is then the
+    one ``quadd --sim --config FILE`` flies — same seed, start, faults, loop rate — so its
+    touchdown equals the daemon's bit for bit; the keyword overrides apply on top. Without it
+    the paper-like defaults with seed 0 fly.
 
     Paper examples (``example1..3``): ``duration`` [s], ``seed``, ``switch_time`` [s] (mode 2
     from then on, or None), ``params`` (:class:`Params`), ``sample_period`` [s], ``rtol``, and
@@ -74,7 +80,7 @@ def run_scenario(name: str, **overrides: Any) -> Trace:
     hover hold, to exercise the estimator failsafe; ``metrics["estimator_fault"]`` then says
     when and why the estimate was declared invalid). The run releases the GIL.
     """
-    d = _quadrs._run_scenario(name, **overrides)
+    d = _quadrs._run_scenario(name, config=config, **overrides)
     return Trace(
         scenario=name,
         t=d["t"],
@@ -105,6 +111,7 @@ def monte_carlo(
     seed: int = 0,
     workers: int | None = None,
     progress: bool | None = None,
+    config: Any = None,
     **perturbations: Any,
 ) -> Any:
     """Runs ``n`` seeded, perturbed copies of ``scenario`` in parallel in Rust.
@@ -118,11 +125,13 @@ def monte_carlo(
     from ``(seed, i)``): ``touchdown_x``, ``touchdown_y`` [m, marker-relative],
     ``touchdown_error_m``, ``touchdown_speed`` [m/s], ``time`` [s], ``hover_std_x/y/z`` [m],
     ``success`` (landed, or held the hover), ``completed``. A progress bar (tqdm, if installed) shows when ``progress`` is true, or by
-    default when stderr is a terminal.
+    default when stderr is a terminal. ``config`` is :func:`run_scenario`'s (run ``i`` still
+    draws its seed from ``(seed, i)``). A run that fails has ``completed`` false and NaN
+    figures. Ctrl-C cancels the job and raises ``KeyboardInterrupt``.
     """
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
         raise _quadrs.ParameterError(f"n must be a positive integer, got {n!r}")
-    job = _quadrs.MonteCarloJob(scenario, n, seed=seed, workers=workers, **perturbations)
+    job = _quadrs.MonteCarloJob(scenario, n, seed=seed, workers=workers, config=config, **perturbations)
     bar = None
     if _want_progress(progress):
         try:

@@ -22,10 +22,48 @@ use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
 use quadd_vision::kalman::UpdateOutcome;
 
-use crate::SimError;
+use crate::FlightError;
+use crate::config::FlightConfig;
 use crate::health::{EstimatorFault, EstimatorMonitor};
-use crate::profile::SimConfig;
-use crate::world::SensorFrame;
+
+/// What the sensors report at one tick: the stack's whole non-camera input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFrame {
+    /// Time of the tick [s] (the world's clock: simulated, recorded or the vehicle's).
+    pub t: f64,
+    /// The IMU sample of this tick (body FRD: gyro [rad/s], specific force [m/s²], field).
+    pub imu: ImuSample,
+    /// A barometer sample, when one is due (altitude above the pad [m]).
+    pub baro: Option<BaroSample>,
+    /// Capture time [s] of the camera frame delivered with this tick, if any.
+    pub frame_capture_t: Option<f64>,
+}
+
+/// Largest plausible body rate [rad/s] (a 2000 °/s MEMS gyro's range).
+pub const MAX_PLAUSIBLE_RATE_RAD_S: f64 = 35.0;
+/// Largest plausible specific force [m/s²] (a 16 g accelerometer's range).
+pub const MAX_PLAUSIBLE_ACCEL_M_S2: f64 = 160.0;
+/// Largest plausible magnetometer reading [gauss-like units] (Earth's field is ≈ 0.5).
+pub const MAX_PLAUSIBLE_MAG: f64 = 100.0;
+/// Plausible barometric altitudes above the pad [m].
+pub const PLAUSIBLE_BARO_ALTITUDE_M: std::ops::RangeInclusive<f64> = -1000.0..=10_000.0;
+
+/// Whether an IMU sample is physically possible: finite, within a MEMS sensor's range, and
+/// stamped with a finite time. Anything else (a corrupt log, a garbage telemetry field) is
+/// rejected at the stack's input, before it reaches a filter or a law.
+pub fn imu_plausible(imu: &ImuSample) -> bool {
+    let within =
+        |v: &nalgebra::Vector3<f64>, max: f64| v.iter().all(|c| c.is_finite() && c.abs() <= max);
+    imu.t.is_finite()
+        && within(&imu.gyro, MAX_PLAUSIBLE_RATE_RAD_S)
+        && within(&imu.accel, MAX_PLAUSIBLE_ACCEL_M_S2)
+        && within(&imu.mag, MAX_PLAUSIBLE_MAG)
+}
+
+/// Whether a barometer sample is physically possible (finite time, altitude in range).
+pub fn baro_plausible(b: &BaroSample) -> bool {
+    b.t.is_finite() && PLAUSIBLE_BARO_ALTITUDE_M.contains(&b.altitude_m)
+}
 
 /// One processed camera frame, as logged on `/vision/marker`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -114,10 +152,11 @@ impl FlightStack {
     /// Builds the stack: the flight-profile controller is designed (and its sampled closed loop
     /// verified) for the nominal Table-1 vehicle with the design's motor lag — the controller
     /// does not know the truth's drag or ground effect.
-    pub fn new(cfg: &SimConfig) -> Result<Self, SimError> {
+    pub fn new(cfg: &FlightConfig) -> Result<Self, FlightError> {
         cfg.validate()?;
-        let nominal = profile::flight_params(&Params::default(), &cfg.flight);
-        let (config, _analysis) = profile::flight_config(&nominal, &cfg.flight)?;
+        let design = cfg.design();
+        let nominal = profile::flight_params(&Params::default(), &design);
+        let (config, _analysis) = profile::flight_config(&nominal, &design)?;
         let small_marker_id = cfg
             .pad
             .markers
@@ -166,7 +205,7 @@ impl FlightStack {
     /// Stage 1: sensors into the estimator. Bad samples are rejected and counted. While the
     /// mission waits on the ground the samples are also averaged for the ground alignment.
     pub fn sense(&mut self, imu: &ImuSample, baro: Option<&BaroSample>) {
-        if self.estimator.update_imu(imu).is_err() {
+        if !imu_plausible(imu) || self.estimator.update_imu(imu).is_err() {
             self.stats.estimator_errors += 1;
         } else {
             let a_up = self
@@ -183,6 +222,10 @@ impl FlightStack {
             }
         }
         if let Some(b) = baro {
+            if !baro_plausible(b) {
+                self.stats.estimator_errors += 1;
+                return;
+            }
             let outcome = self.estimator.update_baro(b);
             if outcome.is_err() {
                 self.stats.estimator_errors += 1;
@@ -301,7 +344,7 @@ impl FlightStack {
         &mut self,
         t: f64,
         estimate: &Estimate,
-    ) -> Result<(MissionOutput, Command, [f64; 4]), SimError> {
+    ) -> Result<(MissionOutput, Command, [f64; 4]), FlightError> {
         let mission = self.mission.update(&MissionInput {
             t,
             estimate: estimate.state,
@@ -384,7 +427,7 @@ impl FlightStack {
         &mut self,
         sensors: &SensorFrame,
         image: Option<&Mat>,
-    ) -> Result<StackOutput, SimError> {
+    ) -> Result<StackOutput, FlightError> {
         let camera = image.map_or(CameraInput::None, CameraInput::Image);
         self.tick_with(sensors, camera)
     }
@@ -395,7 +438,7 @@ impl FlightStack {
         &mut self,
         sensors: &SensorFrame,
         camera: CameraInput<'_>,
-    ) -> Result<StackOutput, SimError> {
+    ) -> Result<StackOutput, FlightError> {
         self.sense(&sensors.imu, sensors.baro.as_ref());
         let prefer_small = self.prefers_small_marker(sensors.t);
         let marker = match (sensors.frame_capture_t, camera) {

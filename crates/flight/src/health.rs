@@ -32,7 +32,7 @@ use quadd_dynamics::sensors::BaroSample;
 use quadd_dynamics::state;
 use quadd_vision::estimator::Estimate;
 
-use crate::SimError;
+use crate::FlightError;
 
 /// Health-monitor settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,7 +64,7 @@ impl Default for HealthConfig {
 
 impl HealthConfig {
     /// Checks every field.
-    pub fn validate(&self) -> Result<(), SimError> {
+    pub fn validate(&self) -> Result<(), FlightError> {
         for (what, v) in [
             ("health.imu_timeout_s", self.imu_timeout_s),
             ("health.baro_rejected_for_s", self.baro_rejected_for_s),
@@ -76,7 +76,7 @@ impl HealthConfig {
             ("health.disagreement_for_s", self.disagreement_for_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(SimError::Config(format!(
+                return Err(FlightError::Config(format!(
                     "{what} = {v}: must be finite and > 0"
                 )));
             }
@@ -211,7 +211,7 @@ pub struct EstimatorMonitor {
 
 impl EstimatorMonitor {
     /// A monitor; `pad_altitude_m` is the barometer reading on the pad (as the Kalman filter's).
-    pub fn new(cfg: HealthConfig, pad_altitude_m: f64) -> Result<Self, SimError> {
+    pub fn new(cfg: HealthConfig, pad_altitude_m: f64) -> Result<Self, FlightError> {
         cfg.validate()?;
         Ok(Self {
             cfg,

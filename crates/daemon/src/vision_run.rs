@@ -117,7 +117,9 @@ impl VisionResult {
                     "touchdown".into(),
                     self.touchdown.map_or(
                         serde_json::Value::Null,
-                        |(x, y, speed)| json!({"x": x, "y": y, "speed": speed}),
+                        |(x, y, speed)| {
+                            json!({"x": x, "y": y, "speed": speed, "error_m": x.hypot(y)})
+                        },
                     ),
                 );
                 m.insert("landed".into(), json!(self.landed));

@@ -1,0 +1,112 @@
+"""One flight runtime: the daemon, Python and replay fly the same stack on the same stepper.
+
+The same TOML and seed must give the daemon's landing exactly: the same rotor commands at
+every tick (read from the daemon's MCAP log with the standard ``mcap`` reader), the same
+touchdown bit for bit, and a replay of the log that reproduces every command — at 100, 200
+and 400 Hz, with gusts and a 2 m hover height (the loop rate also sets the controller design's
+sample period, so each rate flies its own gains).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+import quadrs
+
+ROOT = Path(__file__).resolve().parents[2]
+QUADD = ROOT / "target" / "release" / "quadd"
+
+
+def _quadd() -> Path:
+    if not QUADD.exists():
+        pytest.fail(f"{QUADD} is missing: build it first (make build)")
+    return QUADD
+
+
+def _commands(log: Path) -> dict[str, np.ndarray]:
+    cols: dict[str, list] = {"t": [], "u": [], "m": [], "omega": [], "mode": []}
+    with log.open("rb") as f:
+        for _schema, _channel, message in make_reader(f).iter_messages(topics=["/control/command"]):
+            d = json.loads(message.data)
+            cols["t"].append(d["t"])
+            cols["u"].append(d["u"])
+            cols["m"].append([d["mx"], d["my"], d["mz"]])
+            cols["omega"].append(d["omega"])
+            cols["mode"].append(d["mode"])
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+@pytest.mark.parametrize("rate_hz", [100, 200, 400])
+def test_daemon_python_and_replay_fly_identical_commands(tmp_path: Path, rate_hz: int) -> None:
+    # GIVEN one configuration: a gusty landing from a 2 m hover at `rate_hz`,
+    physics_step = 0.0005 if rate_hz == 400 else 0.001
+    config = tmp_path / "quadd.toml"
+    config.write_text(
+        f"[loop]\nrate_hz = {rate_hz}\nphysics_step_s = {physics_step}\n"
+        "[sim]\nseed = 7\ngusts = true\n[mission]\nhover_height_m = 2.0\n"
+    )
+    log, summary = tmp_path / "run.mcap", tmp_path / "run.json"
+    # WHEN the daemon flies it,
+    run = subprocess.run(
+        [str(_quadd()), "--sim", "--config", str(config), "--log", str(log), "--summary", str(summary),
+         "--instance", f"pyeq{rate_hz}"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    daemon = json.loads(summary.read_text())
+    # AND Python flies the same configuration,
+    tr = quadrs.run_scenario("landing", config=config)
+    # THEN both land, at the same touchdown, bit for bit,
+    assert daemon["landed"] and tr.metrics["landed"]
+    for k in ("x", "y", "speed"):
+        assert daemon["touchdown"][k] == tr.metrics["touchdown"][k], k
+    assert daemon["touchdown"]["error_m"] == tr.metrics["touchdown"]["error_m"]
+    assert daemon["touchdown"]["error_m"] <= 0.05
+    # AND every tick's command is the same: tick k's command is held over the physics steps
+    # k*sub+1 .. (k+1)*sub of the trace (sample 0 is the state at t = 0).
+    cmd = _commands(log)
+    sub = round(1.0 / rate_hz / physics_step)
+    ticks = len(cmd["t"])
+    assert ticks == (len(tr.t) - 1) // sub
+    np.testing.assert_array_equal(cmd["t"], tr.t[np.arange(ticks) * sub])
+    held = np.arange(ticks) * sub + 1
+    np.testing.assert_array_equal(cmd["u"], tr.u[held])
+    np.testing.assert_array_equal(cmd["m"], tr.moments[held])
+    np.testing.assert_array_equal(cmd["omega"], tr.omega[held])
+    np.testing.assert_array_equal(cmd["mode"], tr.mode[held])
+    # AND the replay of the log reproduces every one of them from the recorded inputs.
+    rep = subprocess.run(
+        [str(_quadd()), "replay", str(log), "--summary", str(tmp_path / "replay.json")],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert rep.returncode == 0, rep.stdout + rep.stderr
+    report = json.loads((tmp_path / "replay.json").read_text())
+    assert report["compared"] == ticks and report["mismatches"] == 0, report
+
+
+def test_config_errors_name_the_file_and_key(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[loop]\nrate_hz = 5\n")
+    with pytest.raises(quadrs.ParameterError, match=r"bad\.toml.*loop\.rate_hz"):
+        quadrs.run_scenario("landing", config=bad)
+    with pytest.raises(quadrs.ParameterError, match=r"<config dict>.*sim\.nope"):
+        quadrs.run_scenario("hover", config={"sim": {"nope": 1}})
+    with pytest.raises(quadrs.ParameterError, match="config="):
+        quadrs.run_scenario("example1", config={"sim": {}})
+
+
+def test_a_config_dict_equals_its_toml_file(tmp_path: Path) -> None:
+    f = tmp_path / "q.toml"
+    f.write_text("[sim]\nseed = 11\n[mission]\nhover_height_m = 1.8\n")
+    a = quadrs.run_scenario("hover", config=f, duration=20.0)
+    b = quadrs.run_scenario("hover", config={"sim": {"seed": 11}, "mission": {"hover_height_m": 1.8}}, duration=20.0)
+    np.testing.assert_array_equal(a.state, b.state)
+    # and the configured hover height is flown (1.8 m, not the default 1.5 m).
+    assert a.phase_names[a.phase[-1]] == "hover"
+    assert abs(-a.state[-1, 2] - 1.8) < 0.05

@@ -63,7 +63,9 @@ pub enum Profile {
 
 /// The paper profile's supervisor: `policy` with a convergence region (|ξ| ≤ 0.01 rad,
 /// |ω| ≤ 0.05 rad/s, |z − z_d| ≤ 0.05 m, |ż| ≤ 0.05 m/s, dwell 0.5 s), fall-back outside
-/// (0.5 rad, 3 rad/s, 2 m, 2 m/s), blend 0.1 s.
+/// (0.5 rad, 3 rad/s, 2 m, 2 m/s), and the paper's hard switch (`blend_s` 0: from the switch on
+/// the command is mode 2's, μ = −K(ζ − ζ_d)). Bumpless transfer is an option (`blend_s` > 0),
+/// never the paper profile's default (DESIGN.md, paper notes).
 pub fn paper_supervisor(policy: SwitchPolicy) -> SupervisorConfig {
     SupervisorConfig {
         policy,
@@ -80,7 +82,7 @@ pub fn paper_supervisor(policy: SwitchPolicy) -> SupervisorConfig {
             altitude_m: 2.0,
             climb_m_s: 2.0,
         }),
-        blend_s: 0.1,
+        blend_s: 0.0,
     }
 }
 

@@ -163,8 +163,13 @@ fn example3_switches_at_8_s_and_returns_to_the_origin() {
 
 #[test]
 fn example3_switch_is_bumpless_within_the_documented_bound() {
+    // GIVEN Example 3 with the bumpless-transfer option (the paper profile's default is the
+    // paper's hard switch, checked at the end),
     let opts = ScenarioOptions::default();
-    let tr = scenario::run("example3", &opts).unwrap();
+    let spec3 = scenario::Scenario::Example3.spec(&opts);
+    let mut bumpless = profile::paper_config(&opts.params, spec3.policy).unwrap();
+    bumpless.supervisor.blend_s = 0.1;
+    let tr = scenario::run_continuous(&spec3, &bumpless, &opts).unwrap();
     let cfg = profile::paper_config(&opts.params, SwitchPolicy::Never).unwrap();
     let probe = Controller::new(&cfg, &opts.params).unwrap();
     let sp = Setpoint::at(0.0, 0.0, 0.0);
@@ -204,17 +209,20 @@ fn example3_switch_is_bumpless_within_the_documented_bound() {
             .unwrap()
     };
     let delta = (old(i8) - new(i8)).norm();
-    let blend = cfg.supervisor.blend_s;
+    let blend = bumpless.supervisor.blend_s;
     for i in i8 + 1..at(&tr, 8.0 + blend + 0.01) {
         let step = (cmd(i) - cmd(i - 1)).norm();
         let b = (new(i) - new(i - 1)).norm() + delta * 1e-3 / blend;
         assert!(step <= b + 1e-9, "sample {i}: step {step} > {b}");
     }
-    // A hard switch (blend 0) breaks bound 1 here, so the test can fail.
-    let spec = scenario::Scenario::Example3.spec(&opts);
-    let mut hard = profile::paper_config(&opts.params, spec.policy).unwrap();
-    hard.supervisor.blend_s = 0.0;
-    let tr_hard = scenario::run_continuous(&spec, &hard, &opts).unwrap();
+    // A hard switch (blend 0, the paper profile's default) breaks bound 1 here, so the test
+    // can fail.
+    let hard = profile::paper_config(&opts.params, spec3.policy).unwrap();
+    assert_eq!(
+        hard.supervisor.blend_s, 0.0,
+        "the paper's hard switch is the default"
+    );
+    let tr_hard = scenario::run("example3", &opts).unwrap();
     let hard_cmd = |i: usize| {
         Vector4::new(
             tr_hard.u[i],

@@ -70,7 +70,7 @@ impl Default for ControllerSection {
             lqr_q_diag: [1.0; 12],
             lqr_r_diag: [1.0; 4],
             mode2_switch_time_s: 8.0,
-            blend_s: 0.1,
+            blend_s: 0.0,
         }
     }
 }

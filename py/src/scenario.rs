@@ -512,7 +512,20 @@ pub fn _run_scenario<'py>(
             trace_to_dict(py, &tr)
         }
         AnySpec::Vision(o) => {
-            let tr = py.detach(|| vision::run(&o)).map_err(|e| sim_err(&e))?;
+            // Ctrl-C: every 200 ticks the run briefly takes the GIL back to ask Python whether
+            // a signal is pending; KeyboardInterrupt then ends it.
+            let mut pending: Option<PyErr> = None;
+            let mut check = |k: u64| {
+                k % 200 == 199
+                    && Python::attach(|py| py.check_signals())
+                        .map_err(|e| pending = Some(e))
+                        .is_err()
+            };
+            let result = py.detach(|| vision::run_until(&o, Some(&mut check)));
+            if let Some(e) = pending {
+                return Err(e);
+            }
+            let tr = result.map_err(|e| sim_err(&e))?;
             vision_trace_to_dict(py, &tr)
         }
     }

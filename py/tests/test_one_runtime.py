@@ -110,3 +110,30 @@ def test_a_config_dict_equals_its_toml_file(tmp_path: Path) -> None:
     # and the configured hover height is flown (1.8 m, not the default 1.5 m).
     assert a.phase_names[a.phase[-1]] == "hover"
     assert abs(-a.state[-1, 2] - 1.8) < 0.05
+
+
+def test_ctrl_c_stops_a_long_vision_run(tmp_path: Path) -> None:
+    import signal
+    import sys
+    import time
+
+    # GIVEN an hour-long landing run in a child interpreter,
+    script = tmp_path / "long.py"
+    script.write_text(
+        "import quadrs, sys\n"
+        "print('started', flush=True)\n"
+        "try:\n"
+        "    quadrs.run_scenario('hover', duration=3600.0)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+        "    sys.exit(3)\n"
+    )
+    child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None and child.stdout.readline().strip() == "started"
+    time.sleep(1.0)
+    # WHEN it gets SIGINT, THEN KeyboardInterrupt ends it long before the hour is simulated.
+    t0 = time.monotonic()
+    child.send_signal(signal.SIGINT)
+    out, _ = child.communicate(timeout=60)
+    assert child.returncode == 3 and "interrupted" in out
+    assert time.monotonic() - t0 < 30

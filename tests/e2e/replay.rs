@@ -207,3 +207,21 @@ fn replay_of_a_landing_run_is_identical_and_altered_sensor_data_is_reported() {
         "{stdout}"
     );
 }
+
+#[test]
+fn replay_refuses_what_is_not_a_log_file_at_once() {
+    let dir = TempDir::new("replaybad");
+    std::fs::write(dir.path("notes.txt"), "not an mcap file\n").unwrap();
+    // A device that never ends (it used to be read until memory ran out), a directory and a
+    // text file are bad arguments: exit 2, naming what is wrong.
+    for (arg, needle) in [
+        ("/dev/zero", "not a regular file"),
+        (".", "not a regular file"),
+        ("notes.txt", "not a quadd log"),
+    ] {
+        let out = run_in(&dir.0, &["replay", arg]);
+        expect_code(&out, 2);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{arg}: {err}");
+    }
+}

@@ -440,16 +440,31 @@ fn replay_vision(
     }
 }
 
+/// Largest log replay reads [B] (4 GiB: about 40 minutes of a landing with images).
+pub const MAX_LOG_BYTES: u64 = 4 << 30;
+
 /// Replays the log at `path`.
 pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let fmt = |why: String| ReplayError::Format {
         path: path.to_path_buf(),
         why,
     };
-    let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
+    let io = |source| ReplayError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    // Only regular files of bounded size: `/dev/zero` or a FIFO would be read forever.
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(fmt("not a regular file: replay reads MCAP log files".into()));
+    }
+    if meta.len() > MAX_LOG_BYTES {
+        return Err(fmt(format!(
+            "{} bytes: larger than the {MAX_LOG_BYTES} bytes replay reads",
+            meta.len()
+        )));
+    }
+    let bytes = std::fs::read(path).map_err(io)?;
     let truncated = !bytes.ends_with(mcap::MAGIC);
     // The configuration, from the metadata written before any message.
     let mut meta = None;

@@ -46,7 +46,7 @@ pub enum DaemonError {
     /// A vision scenario failed to run (exit 1).
     #[error(transparent)]
     VisionRun(#[from] crate::vision_run::VisionRunError),
-    /// Replay could not read the log (exit 1).
+    /// Replay could not read the log (exit 1), or it is not a replayable log (exit 2).
     #[error(transparent)]
     Replay(#[from] ReplayError),
     /// `--camera` cannot be used (exit 2; exit 1 if its capture thread could not start).
@@ -66,7 +66,10 @@ impl DaemonError {
     /// The exit code: 2 for bad arguments or configuration, 1 otherwise.
     pub fn exit_code(&self) -> u8 {
         match self {
-            DaemonError::Config(_) | DaemonError::Usage(_) | DaemonError::Scenario(_) => 2,
+            DaemonError::Config(_)
+            | DaemonError::Usage(_)
+            | DaemonError::Scenario(_)
+            | DaemonError::Replay(ReplayError::Format { .. }) => 2,
             DaemonError::Camera(e) => {
                 if matches!(e, crate::camera::CameraError::Thread { .. }) {
                     1

@@ -38,6 +38,9 @@ pub enum SimError {
     /// A configuration value is out of range.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// The caller asked the run to stop (Python's Ctrl-C).
+    #[error("interrupted")]
+    Interrupted,
     /// A world's input is unusable (a corrupt or foreign log, a malformed message).
     #[error("input: {0}")]
     Input(String),

@@ -19,7 +19,7 @@ use crate::SimError;
 use crate::faults::FaultSchedule;
 use crate::metrics::RunMetrics;
 use crate::profile::SimConfig;
-use crate::session::{Observer, Session, SessionSpec};
+use crate::session::{Flow, Observer, Session, SessionSpec};
 use crate::world::VisionWorld;
 
 /// The vision scenarios.
@@ -208,16 +208,29 @@ impl VisionOptions {
 /// Longest run [s].
 pub const MAX_DURATION_S: f64 = 3600.0;
 
-/// Records every physics step into a [`VisionTrace`]: truth as it evolves, the tick's
-/// estimate and command held over it.
-#[derive(Debug, Default)]
-pub struct TraceObserver {
+/// Records every physics step into a [`VisionTrace`] (when `record` is set): truth as it
+/// evolves, the tick's estimate and command held over it; and asks `stop` before each tick.
+#[derive(Default)]
+pub struct TraceObserver<'a> {
+    /// Record the trace.
+    pub record: bool,
     /// The trace so far.
     pub trace: VisionTrace,
+    /// Asked before tick `k`: give up?
+    pub stop: Option<&'a mut dyn FnMut(u64) -> bool>,
+    /// `stop` said yes.
+    pub interrupted: bool,
 }
 
-impl Observer for TraceObserver {
+impl Observer for TraceObserver<'_> {
+    fn before_tick(&mut self, k: u64) -> Flow {
+        self.stop_requested(k)
+    }
+
     fn on_step(&mut self, s: &PlantState, out: &StackOutput) {
+        if !self.record {
+            return;
+        }
         let tr = &mut self.trace;
         let est = &out.estimate;
         let m = out.command.wrench.moments;
@@ -238,21 +251,48 @@ impl Observer for TraceObserver {
     }
 }
 
+impl TraceObserver<'_> {
+    fn stop_requested(&mut self, k: u64) -> Flow {
+        if self.stop.as_mut().is_some_and(|stop| stop(k)) {
+            self.interrupted = true;
+            Flow::Stop
+        } else {
+            Flow::Continue
+        }
+    }
+}
+
 /// Runs a vision scenario: its [`VisionOptions::session`] to the end, traced when
 /// `record_trace` is set.
 pub fn run(opts: &VisionOptions) -> Result<VisionTrace, SimError> {
+    run_until(opts, None)
+}
+
+/// [`run`], asking `stop(k)` before every tick `k` whether to give up (Python's Ctrl-C):
+/// then the run ends with [`SimError::Interrupted`].
+pub fn run_until(
+    opts: &VisionOptions,
+    stop: Option<&mut dyn FnMut(u64) -> bool>,
+) -> Result<VisionTrace, SimError> {
     let mut session = opts.session()?;
+    let mut obs = TraceObserver {
+        record: opts.record_trace,
+        stop,
+        ..TraceObserver::default()
+    };
     let mut trace = if opts.record_trace {
-        let mut obs = TraceObserver::default();
         let n = (opts.duration()? / opts.config.physics_step_s).round() as usize + 1;
         obs.trace.t.reserve(n);
         obs.trace.state.reserve(n);
         session.run(&mut obs)?;
-        obs.trace
+        std::mem::take(&mut obs.trace)
     } else {
-        session.run(&mut ())?;
+        session.run(&mut obs)?;
         VisionTrace::default()
     };
+    if obs.interrupted {
+        return Err(SimError::Interrupted);
+    }
     let mut metrics = session.metrics();
     metrics.start_ne_m = opts.start();
     trace.metrics = Some(metrics);

@@ -351,3 +351,46 @@ fn the_configuration_reaches_the_vision_scenarios() {
     let frames = log["/vision/marker"].len();
     assert!((170..=190).contains(&frames), "{frames} frames in 12 s");
 }
+
+#[test]
+fn a_full_or_closed_stdout_loses_neither_the_summary_nor_the_exit_code() {
+    // GIVEN stdout on /dev/full (every write fails with ENOSPC) or on a pipe closed at once,
+    let dir = TempDir::new("fullout");
+    for (tag, stdout) in [
+        (
+            "full",
+            std::process::Stdio::from(std::fs::File::create("/dev/full").unwrap()),
+        ),
+        ("closed", std::process::Stdio::piped()),
+    ] {
+        let mut child = crate::support::quadd()
+            .current_dir(&dir.0)
+            .args([
+                "--sim",
+                "--scenario",
+                "example1",
+                "--duration",
+                "1",
+                "--log",
+                &format!("{tag}.mcap"),
+                "--summary",
+                &format!("{tag}.json"),
+                "--instance",
+                &instance(tag),
+            ])
+            .stdout(stdout)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        // THEN the run succeeds (no panic in the report) and its summary and log are complete.
+        expect_code(&out, 0);
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path(&format!("{tag}.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(s["scenario"], "example1", "{tag}");
+        assert!(read_mcap(&dir.path(&format!("{tag}.mcap")))["/control/command"].len() > 150);
+    }
+}

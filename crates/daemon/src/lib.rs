@@ -19,6 +19,7 @@
 //! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`run`] — what each command line does, and the run summary.
+//! * [`output`] — terminal output that never panics (closed or full stdout/stderr).
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
 //! not allocate (except iceoryx2 0.10's own 48-byte `Rc` per loaned sample, see [`executor`]),
@@ -36,6 +37,7 @@ pub mod clock;
 pub mod config;
 pub mod executor;
 pub mod ipc;
+pub mod output;
 pub mod recorder;
 pub mod replay;
 pub mod run;

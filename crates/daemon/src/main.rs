@@ -15,7 +15,7 @@ fn main() -> ExitCode {
         Ok(Outcome::MissionFailed) => ExitCode::from(1),
         Err(e) => {
             let code = e.exit_code();
-            eprintln!("quadd: error: {e}");
+            quadd_daemon::output::warn(&format!("quadd: error: {e}"));
             ExitCode::from(code)
         }
     }

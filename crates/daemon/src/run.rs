@@ -251,7 +251,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         )));
     }
     if cleanup.removed + cleanup.failed > 0 {
-        eprintln!(
+        crate::output::warn(&format!(
             "quadd: removed stale iceoryx2 resources of {} dead quadd node(s){}",
             cleanup.removed,
             if cleanup.failed > 0 {
@@ -259,7 +259,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
             } else {
                 String::new()
             }
-        );
+        ));
     }
     let mut publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
     crate::signals::install().map_err(|source| DaemonError::Io {
@@ -297,10 +297,10 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
         let l = &config.loop_;
         let report = realtime_setup(l.realtime_priority, l.lock_memory, l.cpu);
         if !report.refused.is_empty() {
-            eprintln!(
+            crate::output::warn(&format!(
                 "quadd: warning: real-time setup refused: {}; running with normal scheduling",
                 report.refused.join(", ")
-            );
+            ));
         }
     }
     let (outcome, rec_stats, extra, met) = match (paper, vision) {
@@ -402,7 +402,7 @@ pub fn report_run(
         recorder,
         extra,
     };
-    print!("{}", report.human());
+    // The summary file first: a closed terminal must not lose it.
     if let Some(p) = summary_path {
         let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
         std::fs::write(p, text + "\n").map_err(|source| DaemonError::Io {
@@ -410,6 +410,7 @@ pub fn report_run(
             source,
         })?;
     }
+    crate::output::say(&report.human());
     Ok(())
 }
 
@@ -624,9 +625,9 @@ fn calibrate(
         .save_yaml(out, Some(result.rms_px))
         .map_err(DaemonError::Vision)?;
     let k = &result.intrinsics;
-    println!(
+    crate::output::say(&format!(
         "quadd calibrate: {} views used, {} rejected{}\n  fx {:.2} fy {:.2} cx {:.2} cy {:.2} px, \
-         RMS reprojection error {:.3} px\n  written to {}",
+         RMS reprojection error {:.3} px\n  written to {}\n",
         result.views_used,
         result.views_rejected.len(),
         if result.views_rejected.is_empty() {
@@ -640,13 +641,12 @@ fn calibrate(
         k.cy,
         result.rms_px,
         out.display()
-    );
+    ));
     Ok(Outcome::Success)
 }
 
 fn replay_command(log: &Path, summary: Option<&Path>) -> Result<Outcome, DaemonError> {
     let report = replay::replay(log)?;
-    print!("{}", report.human());
     if let Some(p) = summary {
         let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
         std::fs::write(p, text + "\n").map_err(|source| DaemonError::Io {
@@ -654,6 +654,7 @@ fn replay_command(log: &Path, summary: Option<&Path>) -> Result<Outcome, DaemonE
             source,
         })?;
     }
+    crate::output::say(&report.human());
     Ok(if report.mismatches == 0 && report.compared > 0 {
         Outcome::Success
     } else {

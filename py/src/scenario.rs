@@ -517,7 +517,7 @@ pub fn _run_scenario<'py>(
             let mut pending: Option<PyErr> = None;
             let mut check = |k: u64| {
                 k % 200 == 199
-                    && Python::attach(|py| py.check_signals())
+                    && Python::attach(check_signals)
                         .map_err(|e| pending = Some(e))
                         .is_err()
             };
@@ -529,6 +529,11 @@ pub fn _run_scenario<'py>(
             vision_trace_to_dict(py, &tr)
         }
     }
+}
+
+/// Asks Python whether a signal (Ctrl-C) is pending; its handler's error if so.
+fn check_signals(py: Python<'_>) -> PyResult<()> {
+    py.check_signals()
 }
 
 /// A simulation error as Python sees it: configuration problems are `ParameterError`s, the

@@ -5,6 +5,38 @@ use std::time::Duration;
 
 use crate::support::{TempDir, instance, quadd, read_mcap};
 
+/// Waits until the run's log holds at least `bytes` bytes (at most 60 s): the recorder starts
+/// after the signal handlers are installed, and a loaded machine can take seconds to get there,
+/// so a fixed sleep would signal a process that has no handler yet.
+fn wait_for_log(dir: &TempDir, bytes: u64) {
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(dir.path("rt.mcap")).map_or(0, |m| m.len()) < bytes {
+        assert!(
+            t0.elapsed() < Duration::from_mins(1),
+            "the run did not write {bytes} bytes of log within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The log times of the `/estimate/state` messages a linear reader gets from `bytes` (a log
+/// that may be cut short).
+fn estimate_times(bytes: &[u8]) -> Vec<u64> {
+    let Ok(stream) =
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+    else {
+        return Vec::new();
+    };
+    let mut times = Vec::new();
+    for m in stream {
+        let Ok(m) = m else { break };
+        if m.channel.topic == "/estimate/state" {
+            times.push(m.log_time);
+        }
+    }
+    times
+}
+
 fn start(dir: &TempDir, tag: &str) -> std::process::Child {
     start_as(dir, &instance(tag))
 }
@@ -32,6 +64,7 @@ fn start_as(dir: &TempDir, inst: &str) -> std::process::Child {
 fn sigint_during_realtime_leaves_a_finished_valid_mcap() {
     let dir = TempDir::new("sigint");
     let child = start(&dir, "sigint");
+    wait_for_log(&dir, 1);
     std::thread::sleep(Duration::from_millis(1500));
     // SAFETY: plain kill(2) on our own child.
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
@@ -65,23 +98,24 @@ fn sigkill_leaves_a_readable_prefix() {
     let dir = TempDir::new("sigkill");
     let inst = instance("sigkill");
     let mut child = start_as(&dir, &inst);
-    std::thread::sleep(Duration::from_secs(2));
+    // At least one flushed chunk of messages beyond the header (a loaded machine can take
+    // seconds to get there), then half a second more.
+    let t0 = std::time::Instant::now();
+    while estimate_times(&std::fs::read(dir.path("rt.mcap")).unwrap_or_default()).is_empty() {
+        assert!(
+            t0.elapsed() < Duration::from_mins(1),
+            "no chunk flushed in 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
     child.kill().unwrap();
     child.wait().unwrap();
     let bytes = std::fs::read(dir.path("rt.mcap")).unwrap();
     // No summary, no end magic ...
     assert!(!bytes.ends_with(mcap::MAGIC));
     // ... but a linear reader gets every message of the flushed chunks, in order.
-    let stream =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .unwrap();
-    let mut times = Vec::new();
-    for m in stream {
-        let Ok(m) = m else { break };
-        if m.channel.topic == "/estimate/state" {
-            times.push(m.log_time);
-        }
-    }
+    let times = estimate_times(&bytes);
     // ~2 s at 200 Hz were computed; chunks are flushed at least every second (loose bound: a
     // loaded machine computes fewer ticks in real time, see the SIGINT test).
     assert!(times.len() >= 20, "{}", times.len());

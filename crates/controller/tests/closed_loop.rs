@@ -218,8 +218,8 @@ fn example3_switch_is_bumpless_within_the_documented_bound() {
     // A hard switch (blend 0, the paper profile's default) breaks bound 1 here, so the test
     // can fail.
     let hard = profile::paper_config(&opts.params, spec3.policy).unwrap();
-    assert_eq!(
-        hard.supervisor.blend_s, 0.0,
+    assert!(
+        hard.supervisor.blend_s == 0.0,
         "the paper's hard switch is the default"
     );
     let tr_hard = scenario::run("example3", &opts).unwrap();

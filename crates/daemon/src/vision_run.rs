@@ -538,7 +538,7 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
         }
         self.final_t = tick.t_after;
         // Failsafes: the tilt of the vehicle (the truth in simulation, else the estimate).
-        let x = tick.truth.map_or(est.state.into(), |x| *x);
+        let x = tick.truth.map_or(est.state, |x| *x);
         let tilt = x[state::PHI].abs().max(x[state::THETA].abs());
         if tilt > self.config.failsafe.max_tilt_rad {
             self.raise(Event {

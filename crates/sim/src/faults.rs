@@ -113,6 +113,10 @@ impl FaultTimeline {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::float_cmp,
+    reason = "the offsets are copied, so exact equality is the check"
+)]
 mod tests {
     use super::*;
 

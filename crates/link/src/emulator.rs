@@ -4,7 +4,16 @@
 //!
 //! * Telemetry (rates configurable): HEARTBEAT, SYS_STATUS, ATTITUDE, HIGHRES_IMU,
 //!   SCALED_PRESSURE, ALTITUDE, LOCAL_POSITION_NED, with the IMU and barometer models of
-//!   `quadd_dynamics::sensors` and white noise on attitude and position.
+//!   `quadd_dynamics::sensors` and white noise on attitude and position. With
+//!   [`EmulatorConfig::local_position`] off the vehicle has no position fix and never sends
+//!   LOCAL_POSITION_NED (a vehicle flying on its IMU, barometer and camera only).
+//! * Ground: with `environment.ground_z_m` set, a vehicle whose initial state is at or below the
+//!   ground rests on its landing gear there (centre of mass at `ground_z_m`); contact, lift-off
+//!   and every touchdown (time, position, velocity, speed) are the plant's
+//!   ([`quadd_dynamics::plant::Contact`]) and are reported in [`EmulatorStatus`].
+//!   [`EmulatorConfig::landing_vehicle`] builds the vehicle of the vision-landing simulation:
+//!   its parameters (motor lag, rotor limits, ground effect, drag), IMU and barometer, resting on
+//!   gear of a given height at a given offset from the pad (the origin, on the plane z = 0).
 //! * Setpoints: SET_ACTUATOR_CONTROL_TARGET (group 0) is mapped back to (u, M) through the same
 //!   [`Normalization`] the link uses, then to rotor speeds through the mixer H of eq. (12)
 //!   (clipped to [Ω_min, Ω_max]). SET_ATTITUDE_TARGET is tracked by a PD inner loop on the
@@ -27,7 +36,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Vector3;
 use quadd_dynamics::environment::Environment;
 use quadd_dynamics::mixer::speeds_from_squares;
-use quadd_dynamics::plant::{Actuation, Plant, PlantState};
+use quadd_dynamics::plant::{Actuation, Plant, PlantState, Touchdown};
 use quadd_dynamics::sensors::{BaroConfig, Barometer, Imu, ImuConfig, Rng};
 use quadd_dynamics::{Params, State, state};
 use serde::{Deserialize, Serialize};
@@ -126,6 +135,9 @@ pub struct EmulatorConfig {
     pub baud: u32,
     /// MAVLink 2 signing (off by default).
     pub signing: Option<SigningSettings>,
+    /// Send LOCAL_POSITION_NED (at `rates.local_position_hz`). Default true; false: the
+    /// vehicle has no position fix and the stream is never sent, whatever its rate.
+    pub local_position: bool,
 }
 
 impl Default for EmulatorConfig {
@@ -154,6 +166,66 @@ impl Default for EmulatorConfig {
             attitude_gains: [0.5, 0.1],
             baud: 115_200,
             signing: None,
+            local_position: true,
+        }
+    }
+}
+
+impl EmulatorConfig {
+    /// A vehicle with parameters `params` (rotor limits, motor lag, ground effect, drag), IMU
+    /// `imu` and barometer `baro` (noise seeded by `seed`) resting on landing gear
+    /// `gear_height_m` [m] tall (centre of mass that far above the ground) at horizontal
+    /// offset `start_ne_m` (north, east) [m] from the pad, which is the origin on the ground
+    /// plane z = 0 (NED). The rest is [`EmulatorConfig::default`], with the link normalization
+    /// of `params`.
+    pub fn landing_vehicle(
+        params: Params,
+        imu: ImuConfig,
+        baro: BaroConfig,
+        gear_height_m: f64,
+        start_ne_m: [f64; 2],
+        seed: u64,
+    ) -> Self {
+        let mut initial_state = [0.0; 12];
+        initial_state[state::X] = start_ne_m[0];
+        initial_state[state::Y] = start_ne_m[1];
+        initial_state[state::Z] = -gear_height_m;
+        Self {
+            params,
+            environment: Environment {
+                ground_z_m: Some(-gear_height_m),
+                ..Environment::default()
+            },
+            initial_state,
+            normalization: Normalization::from_params(&params),
+            imu,
+            baro,
+            seed,
+            ..Self::default()
+        }
+    }
+}
+
+/// A touchdown of the emulated vehicle (truth, from the plant's ground contact).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TouchdownRecord {
+    /// Plant time of contact [s].
+    pub t_s: f64,
+    /// Centre-of-mass position at contact, NED [m] (the pad is the origin).
+    pub position_ned_m: [f64; 3],
+    /// Velocity at contact, NED [m/s].
+    pub velocity_ned_m_s: [f64; 3],
+    /// Speed |v| at contact [m/s].
+    pub speed_m_s: f64,
+}
+
+impl From<Touchdown> for TouchdownRecord {
+    fn from(td: Touchdown) -> Self {
+        Self {
+            t_s: td.t,
+            position_ned_m: td.position_ned,
+            velocity_ned_m_s: td.velocity_ned,
+            speed_m_s: td.speed,
         }
     }
 }
@@ -212,6 +284,12 @@ pub struct EmulatorStatus {
     pub overrun_steps: u64,
     /// The plant returned an error (e.g. Euler singularity) and was held.
     pub plant_error: Option<String>,
+    /// Resting on the ground (truth).
+    pub on_ground: bool,
+    /// Touchdowns so far (bounces count; the resting start is none).
+    pub touchdowns: u32,
+    /// The most recent touchdown (truth).
+    pub last_touchdown: Option<TouchdownRecord>,
 }
 
 enum Port {
@@ -362,6 +440,9 @@ impl Emulator {
             tx_dropped: 0,
             overrun_steps: 0,
             plant_error: None,
+            on_ground: ps.contact.on_ground,
+            touchdowns: ps.contact.touchdowns,
+            last_touchdown: ps.contact.last_touchdown.map(TouchdownRecord::from),
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let seed = config.seed;
@@ -718,7 +799,7 @@ impl Vehicle {
                 yawspeed: w.z as f32,
             }));
         }
-        if due(tick, r.local_position_hz) {
+        if self.config.local_position && due(tick, r.local_position_hz) {
             let p = state::position(&x) + self.rng.gaussian3(self.config.position_noise_std_m);
             let v = state::velocity(&x) + self.rng.gaussian3(self.config.velocity_noise_std_m_s);
             self.send(&MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
@@ -823,6 +904,9 @@ impl Vehicle {
         s.armed = self.armed;
         s.custom_mode = self.custom_mode;
         s.decode = self.decoder.stats();
+        s.on_ground = self.ps.contact.on_ground;
+        s.touchdowns = self.ps.contact.touchdowns;
+        s.last_touchdown = self.ps.contact.last_touchdown.map(TouchdownRecord::from);
         self.status
             .lock()
             .unwrap_or_else(PoisonError::into_inner)

@@ -45,7 +45,7 @@ pub use ack::{AckConfig, CommandId, CommandOutcome};
 pub use budget::{BudgetVerdict, LinkBudget};
 pub use codec::{DecodeStats, Decoder, Encoder, Frame};
 pub use command::{CommandProfile, LandingTargetFrame, Normalization, Setpoint, VehicleCommand};
-pub use emulator::{Emulator, EmulatorConfig, EmulatorError, EmulatorStatus};
+pub use emulator::{Emulator, EmulatorConfig, EmulatorError, EmulatorStatus, TouchdownRecord};
 pub use health::{HealthConfig, LinkState};
 pub use link::{Link, LinkConfig, LinkError, LinkHealth, SendError};
 pub use signing::{SigningError, SigningKey, SigningSettings};

@@ -931,3 +931,63 @@ fn emulator_on_a_device_path_streams_and_answers() {
     )));
     assert!(emu.status().armed);
 }
+
+#[test]
+fn a_landing_vehicle_without_a_position_fix_falls_onto_its_gear_and_records_the_touchdown() {
+    // GIVEN a landing vehicle on 0.15 m gear, 0.3 m N / 0.2 m W of the pad, started 1 m above
+    // the ground, disarmed (rotors idle, no motor lag), that sends no LOCAL_POSITION_NED
+    let p = Params::default();
+    let mut cfg = EmulatorConfig::landing_vehicle(
+        p,
+        quadd_dynamics::sensors::ImuConfig::default(),
+        quadd_dynamics::sensors::BaroConfig::default(),
+        0.15,
+        [0.3, -0.2],
+        5,
+    );
+    cfg.local_position = false;
+    assert_eq!(cfg.initial_state[state::Z], -0.15);
+    cfg.initial_state[state::Z] = -1.15;
+    let emu = Emulator::spawn_pty(cfg).unwrap();
+    let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    // WHEN it falls
+    assert!(wait_until(Duration::from_secs(5), || emu
+        .status()
+        .touchdowns
+        > 0));
+    std::thread::sleep(Duration::from_millis(1200));
+    // THEN it touched down where it started at the speed of a fall of 1 m under gravity less
+    // the idle thrust, v = √(2 (g − T_idle/m) h), and rests on the ground ...
+    let s = emu.status();
+    let td = s.last_touchdown.unwrap();
+    let a = p.g - p.min_thrust() / p.m;
+    let v = (2.0 * a * 1.0).sqrt();
+    assert!(
+        (td.speed_m_s - v).abs() < 0.01 * v,
+        "{} vs {v}",
+        td.speed_m_s
+    );
+    assert!((td.velocity_ned_m_s[2] - v).abs() < 0.01 * v);
+    assert!((td.position_ned_m[0] - 0.3).abs() < 1e-9 && (td.position_ned_m[1] + 0.2).abs() < 1e-9);
+    assert!((td.position_ned_m[2] + 0.15).abs() < 1e-9);
+    assert!(s.on_ground);
+    assert!((s.state[state::Z] + 0.15).abs() < 1e-9, "{:?}", s.state);
+    // ... and the link saw every stream but the position.
+    let kinds: std::collections::BTreeSet<&str> = drain(&link)
+        .iter()
+        .map(|t| match t {
+            Telemetry::Imu(_) => "imu",
+            Telemetry::Attitude(_) => "attitude",
+            Telemetry::Pressure(_) => "pressure",
+            Telemetry::Altitude(_) => "altitude",
+            Telemetry::LocalPosition(_) => "position",
+            Telemetry::SysStatus(_) => "sys_status",
+            Telemetry::Heartbeat(_) => "heartbeat",
+        })
+        .collect();
+    assert!(!kinds.contains("position"), "{kinds:?}");
+    for k in ["imu", "attitude", "pressure", "heartbeat"] {
+        assert!(kinds.contains(k), "{k} missing: {kinds:?}");
+    }
+}

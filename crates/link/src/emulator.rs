@@ -137,6 +137,10 @@ pub struct EmulatorConfig {
     pub signing: Option<SigningSettings>,
     /// Send LOCAL_POSITION_NED (at `rates.local_position_hz`). Default true; false: the
     /// vehicle has no position fix and the stream is never sent, whatever its rate.
+    ///
+    /// LOCAL_POSITION_NED (and ALTITUDE's `altitude_local`) are in the vehicle's local frame,
+    /// as an autopilot's are: NED axes with the origin where the vehicle was at start (its
+    /// power-on / home point), not the world origin of [`EmulatorStatus::state`].
     pub local_position: bool,
 }
 
@@ -461,6 +465,7 @@ impl Emulator {
             specific_force_ned: Vector3::new(0.0, 0.0, -config.params.g),
             last_gyro: Vector3::zeros(),
             energy_used_j: 0.0,
+            local_origin: state::position(&ps.x),
             port,
             status: Arc::clone(&status),
             stop: Arc::clone(&stop),
@@ -538,6 +543,8 @@ struct Vehicle {
     specific_force_ned: Vector3<f64>,
     last_gyro: Vector3<f64>,
     energy_used_j: f64,
+    /// Origin of the local frame (LOCAL_POSITION_NED): the start position, world NED [m].
+    local_origin: Vector3<f64>,
     port: Port,
     status: Arc<Mutex<EmulatorStatus>>,
     stop: Arc<AtomicBool>,
@@ -800,7 +807,8 @@ impl Vehicle {
             }));
         }
         if self.config.local_position && due(tick, r.local_position_hz) {
-            let p = state::position(&x) + self.rng.gaussian3(self.config.position_noise_std_m);
+            let p = state::position(&x) - self.local_origin
+                + self.rng.gaussian3(self.config.position_noise_std_m);
             let v = state::velocity(&x) + self.rng.gaussian3(self.config.velocity_noise_std_m_s);
             self.send(&MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                 time_boot_ms,
@@ -824,7 +832,7 @@ impl Vehicle {
         }
         if due(tick, r.altitude_hz) {
             let baro = self.baro.sample(t, &x);
-            let h = -x[state::Z];
+            let h = self.local_origin.z - x[state::Z];
             let above_ground = self
                 .config
                 .environment

@@ -946,7 +946,7 @@ fn a_landing_vehicle_without_a_position_fix_falls_onto_its_gear_and_records_the_
         5,
     );
     cfg.local_position = false;
-    assert_eq!(cfg.initial_state[state::Z], -0.15);
+    assert!((cfg.initial_state[state::Z] + 0.15).abs() < 1e-12);
     cfg.initial_state[state::Z] = -1.15;
     let emu = Emulator::spawn_pty(cfg).unwrap();
     let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
@@ -990,4 +990,41 @@ fn a_landing_vehicle_without_a_position_fix_falls_onto_its_gear_and_records_the_
     for k in ["imu", "attitude", "pressure", "heartbeat"] {
         assert!(kinds.contains(k), "{k} missing: {kinds:?}");
     }
+}
+
+#[test]
+fn local_position_is_relative_to_the_start_point_as_an_autopilots_is() {
+    // GIVEN a landing vehicle resting on its gear 0.3 m N, 0.2 m W of the pad
+    let p = Params::default();
+    let emu = Emulator::spawn_pty(EmulatorConfig::landing_vehicle(
+        p,
+        quadd_dynamics::sensors::ImuConfig::default(),
+        quadd_dynamics::sensors::BaroConfig::default(),
+        0.15,
+        [0.3, -0.2],
+        6,
+    ))
+    .unwrap();
+    let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    std::thread::sleep(Duration::from_millis(500));
+    // THEN the truth is in the world (pad) frame, and LOCAL_POSITION_NED / ALTITUDE's local
+    // altitude read the start point as their origin (0.01 m noise)
+    let s = emu.status();
+    assert!((s.state[state::X] - 0.3).abs() < 1e-12 && (s.state[state::Z] + 0.15).abs() < 1e-12);
+    assert!(s.on_ground && s.touchdowns == 0 && s.last_touchdown.is_none());
+    let got = drain(&link);
+    let positions: Vec<_> = got
+        .iter()
+        .filter_map(|t| match t {
+            Telemetry::LocalPosition(p) => Some(p.position_ned_m),
+            _ => None,
+        })
+        .collect();
+    assert!(positions.len() > 5);
+    assert!(positions.iter().all(|p| p.norm() < 0.06), "{positions:?}");
+    assert!(
+        got.iter()
+            .any(|t| matches!(t, Telemetry::Altitude(a) if a.local_m.abs() < 1e-6))
+    );
 }

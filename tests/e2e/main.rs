@@ -17,6 +17,7 @@ mod calibrate;
 mod camera;
 mod config;
 mod determinism;
+mod emulate;
 mod hardware;
 mod images;
 mod python;

@@ -1,4 +1,4 @@
-//! Camera capture of `quadd --hardware DEVICE --camera DEVICE|FILE`: OpenCV `videoio` on its
+//! Camera capture of `quadd --hardware DEVICE --camera DEVICE|FILE|URL`: OpenCV `videoio` on its
 //! own thread, ArUco detection beside it, and a non-blocking hand-over to the 200 Hz tick
 //! (stage 2 "vision" of [`crate::vehicle`]).
 //!
@@ -10,6 +10,32 @@
 //! * A **video file** (anything FFmpeg reads; `CAP_FFMPEG`, then `CAP_ANY`): played in real
 //!   time as a camera would deliver it — frame k is grabbed at `start + k / fps`, with the
 //!   file's `CAP_PROP_FPS` (or `vision.camera_rate_hz` when the file has none).
+//! * A **network stream** (`scheme://...`: `http://`, `https://`, `rtsp://`, ... — an IP
+//!   camera, or `quadd emulate --camera-port`'s MJPEG): opened with `CAP_FFMPEG` (then
+//!   `CAP_ANY`) with an open timeout of [`STREAM_OPEN_TIMEOUT_MS`] and a read timeout of
+//!   [`STREAM_READ_TIMEOUT_MS`]; frames are taken as they arrive. A grab that fails (end of
+//!   the stream, or nothing for the read timeout) stops the camera.
+//!
+//! # Streams: latency and FFmpeg options
+//!
+//! Measured on this machine (2 loaded cores, release build) over `quadd emulate`'s MJPEG
+//! stream on 127.0.0.1 (640×480 gray JPEG, ≈ 30 kB, 30 Hz):
+//!
+//! * publish → end of `grab()`: median 0.4 ms, p90 0.5 ms, max ≈ 5 ms, with or without
+//!   `OPENCV_FFMPEG_CAPTURE_OPTIONS=fflags;nobuffer|flags;low_delay` (median 0.4 vs 0.5 ms):
+//!   FFmpeg's MJPEG demuxer hands each part over as it completes and the server sends only the
+//!   newest frame, so no queue builds up (frames carry their number in their pixels:
+//!   `cargo test --release -p quadd-daemon --test e2e mjpeg_stream -- --nocapture`);
+//! * grab → result posted (decode, gray, detection) in the capture thread: median 1.0–1.1 ms,
+//!   p90 2.8–3.3 ms, detection alone median 0.3 ms (real renderings of the pad from a 1.65 m
+//!   hover: `cargo test --release -p quadd-daemon --test e2e emulate::hil -- --nocapture`).
+//!
+//! So the grab time is the capture time for that stream (a 0.4 ms error, far below the 33 ms
+//! frame period) and no latency estimate is subtracted, and quadd does not set
+//! [`FFMPEG_OPTIONS_ENV`]: it did not help, and setting it would drop OpenCV's own default
+//! (`rtsp_transport;tcp`). A real IP camera adds its own encoder and network delay (often
+//! 50–200 ms), which this grab time does not see; for RTSP cameras that buffer, set
+//! `OPENCV_FFMPEG_CAPTURE_OPTIONS` yourself (e.g. `rtsp_transport;udp|fflags;nobuffer`).
 //!
 //! The first frame is read when the camera is opened, so a source that opens but yields no
 //! frame, or whose frame size differs from the calibration, is refused before the vehicle is
@@ -24,7 +50,7 @@
 //!
 //! **Timestamps.** `t_capture_s` is `CLOCK_MONOTONIC` read right after `grab()` returned,
 //! in seconds since the run's epoch (the release time of tick 0), i.e. the same time base as
-//! the tick's `t`. For files `file_pos_s` is the frame's own position in the file
+//! the tick's `t` (for streams see "Streams" above). For files `file_pos_s` is the frame's own position in the file
 //! (`CAP_PROP_POS_MSEC` / 1000).
 //!
 //! **Why detection runs here and not in the tick.** Measured on this machine (release build,
@@ -188,19 +214,39 @@ pub enum CameraSource {
     Device(PathBuf),
     /// A video file, played in real time.
     File(PathBuf),
+    /// A network stream (`scheme://...`: `http://`, `https://`, `rtsp://`, `udp://`, ...), e.g.
+    /// an IP camera's MJPEG or the emulator's `http://127.0.0.1:PORT/stream.mjpg`: opened with
+    /// FFmpeg, frames taken as they arrive.
+    Stream(String),
 }
 
 impl CameraSource {
-    /// Classifies `--camera` `arg`: a character device is a V4L2 device, a regular file a
-    /// video file; anything else is refused.
+    /// Classifies `--camera` `arg`: `scheme://...` is a network stream, a character device a
+    /// V4L2 device, a regular file a video file; anything else is refused.
     pub fn parse(arg: &str) -> Result<Self, CameraError> {
+        if let Some((scheme, rest)) = arg.split_once("://") {
+            let ok = !scheme.is_empty()
+                && scheme
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '+' | '-' | '.'))
+                && !rest.is_empty();
+            if ok {
+                return Ok(Self::Stream(arg.into()));
+            }
+            return Err(CameraError::NotFound {
+                camera: arg.into(),
+                reason: "not a URL of the form scheme://host/path".into(),
+            });
+        }
         let path = PathBuf::from(arg);
         match std::fs::metadata(&path) {
             Ok(m) if m.file_type().is_char_device() => Ok(Self::Device(path)),
             Ok(m) if m.is_file() => Ok(Self::File(path)),
             Ok(_) => Err(CameraError::NotFound {
                 camera: arg.into(),
-                reason: "neither a V4L2 device (character device) nor a video file".into(),
+                reason: "neither a V4L2 device (character device), a video file nor a \
+                         scheme:// URL"
+                    .into(),
             }),
             Err(e) => Err(CameraError::NotFound {
                 camera: arg.into(),
@@ -209,18 +255,20 @@ impl CameraSource {
         }
     }
 
-    /// The path.
+    /// The path (for a stream, its URL as a path, for display).
     pub fn path(&self) -> &Path {
         match self {
             Self::Device(p) | Self::File(p) => p,
+            Self::Stream(u) => Path::new(u),
         }
     }
 
-    /// `"device"` or `"file"`.
+    /// `"device"`, `"file"` or `"stream"`.
     pub fn kind(&self) -> &'static str {
         match self {
             Self::Device(_) => "device",
             Self::File(_) => "file",
+            Self::Stream(_) => "stream",
         }
     }
 }
@@ -397,6 +445,15 @@ const OPEN_TIMEOUT: Duration = Duration::from_secs(15);
 const ATTITUDE_MAX_GAP_S: f64 = 0.1;
 /// Consecutive failed grabs after which a device counts as stopped.
 const DEVICE_MAX_FAILED_GRABS: u32 = 3;
+/// A stream that has not opened after this long is refused [ms] (`CAP_PROP_OPEN_TIMEOUT_MSEC`).
+pub const STREAM_OPEN_TIMEOUT_MS: i32 = 10_000;
+/// A grab on a stream that delivers nothing for this long fails, and the stream counts as
+/// stopped [ms] (`CAP_PROP_READ_TIMEOUT_MSEC`).
+pub const STREAM_READ_TIMEOUT_MS: i32 = 2_000;
+/// The environment variable OpenCV's FFmpeg backend reads its demuxer options from at each
+/// open (`key;value` pairs separated by `|`, e.g. `rtsp_transport;udp|fflags;nobuffer`). quadd
+/// leaves it as the user set it; see the module docs ("Streams").
+pub const FFMPEG_OPTIONS_ENV: &str = "OPENCV_FFMPEG_CAPTURE_OPTIONS";
 
 impl Camera {
     /// Opens `source` on a new capture thread, reads the first frame, checks its size against
@@ -528,8 +585,10 @@ fn cv_msg(e: &opencv::Error) -> String {
     e.message.clone()
 }
 
-/// Opens the capture: V4L2 for devices, FFmpeg then any backend for files.
-fn open_capture(
+/// Opens the capture: V4L2 for devices, FFmpeg then any backend for files and streams.
+/// Streams are opened with [`STREAM_OPEN_TIMEOUT_MS`] and [`STREAM_READ_TIMEOUT_MS`] (a grab
+/// on a stalled stream fails after that, so the capture thread notices a dead stream).
+pub fn open_capture(
     source: &CameraSource,
     opts: &CameraOptions,
 ) -> Result<videoio::VideoCapture, CameraError> {
@@ -537,8 +596,17 @@ fn open_capture(
     let path = source.path().to_string_lossy().into_owned();
     let apis: &[(i32, &str)] = match source {
         CameraSource::Device(_) => &[(videoio::CAP_V4L2, "V4L2")],
-        CameraSource::File(_) => &[(videoio::CAP_FFMPEG, "FFMPEG"), (videoio::CAP_ANY, "any")],
+        CameraSource::File(_) | CameraSource::Stream(_) => {
+            &[(videoio::CAP_FFMPEG, "FFMPEG"), (videoio::CAP_ANY, "any")]
+        }
     };
+    let is_stream = matches!(source, CameraSource::Stream(_));
+    let params = cvcore::Vector::<i32>::from_slice(&[
+        videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
+        STREAM_OPEN_TIMEOUT_MS,
+        videoio::CAP_PROP_READ_TIMEOUT_MSEC,
+        STREAM_READ_TIMEOUT_MS,
+    ]);
     let mut tried = Vec::new();
     for (n, &(api, api_name)) in apis.iter().enumerate() {
         // The fallback backends (GStreamer, image sequences) log their own failures loudly;
@@ -546,7 +614,11 @@ fn open_capture(
         let level = (n > 0)
             .then(|| cvcore::set_log_level(cvcore::LogLevel::LOG_LEVEL_SILENT).ok())
             .flatten();
-        let opened = videoio::VideoCapture::from_file(&path, api);
+        let opened = if is_stream && api == videoio::CAP_FFMPEG {
+            videoio::VideoCapture::from_file_with_params(&path, api, &params)
+        } else {
+            videoio::VideoCapture::from_file(&path, api)
+        };
         if let Some(l) = level {
             let _ = cvcore::set_log_level(l);
         }
@@ -630,6 +702,7 @@ fn capture_thread(
         }
     };
     let is_file = matches!(source, CameraSource::File(_));
+    let is_stream = matches!(source, CameraSource::Stream(_));
     let mut frame = Mat::default();
     let mut gray = Mat::default();
     let first = match cap.read(&mut frame) {
@@ -747,6 +820,17 @@ fn capture_thread(
                     break;
                 }
                 failed_grabs += 1;
+                if is_stream {
+                    // FFmpeg gives up on a stream only at its end or after the read timeout.
+                    stop(
+                        grab_ns,
+                        index,
+                        format!(
+                            "the stream ended or delivered no frame within {STREAM_READ_TIMEOUT_MS} ms"
+                        ),
+                    );
+                    break;
+                }
                 let gone = !source.path().exists();
                 if gone || failed_grabs >= DEVICE_MAX_FAILED_GRABS {
                     stop(
@@ -903,5 +987,19 @@ mod tests {
             CameraSource::File(f.clone())
         );
         std::fs::remove_file(&f).ok();
+        // Anything of the form scheme://rest is a stream, whether or not it exists.
+        for url in [
+            "http://127.0.0.1:8080/stream.mjpg",
+            "https://cam.local/video",
+            "rtsp://192.0.2.1:554/live",
+        ] {
+            let s = CameraSource::parse(url).unwrap();
+            assert_eq!(s, CameraSource::Stream(url.into()));
+            assert_eq!(s.kind(), "stream");
+            assert_eq!(s.path().display().to_string(), url);
+        }
+        for bad in ["://x", "http://", "ht tp://x"] {
+            assert!(CameraSource::parse(bad).is_err(), "{bad}");
+        }
     }
 }

@@ -111,15 +111,40 @@ pub struct RunArgs {
     /// Baud rate of --hardware [bit/s].
     #[arg(long, value_name = "N")]
     pub baud: Option<u32>,
-    /// Camera of --hardware: a V4L2 device (/dev/videoN) or a video file (played in real
-    /// time). Needs a calibration (`vision.calibration_file` or --calibration) of the frames'
+    /// Camera of --hardware: a V4L2 device (/dev/videoN), a video file (played in real
+    /// time) or a stream URL (http://, https://, rtsp://, ...: an IP camera, or the camera of
+    /// `quadd emulate --camera-port`). Needs a calibration (`vision.calibration_file` or --calibration) of the frames'
     /// size; the hover setpoint follows marker `vision.marker_id` (`vision.marker_size_m`).
-    #[arg(long, value_name = "DEVICE|FILE")]
+    #[arg(long, value_name = "DEVICE|FILE|URL")]
     pub camera: Option<String>,
     /// Camera calibration of --camera (OpenCV YAML as written by `quadd calibrate`);
     /// overrides `vision.calibration_file`.
     #[arg(long, value_name = "FILE.yaml")]
     pub calibration: Option<PathBuf>,
+}
+
+/// Options of `quadd emulate`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct EmulateArgs {
+    /// Create a pseudo-terminal and serve on it.
+    #[arg(long)]
+    pub pty: bool,
+    /// Serve the synthetic camera as MJPEG on http://127.0.0.1:PORT/stream.mjpg (0: any free
+    /// port; the URL is printed).
+    #[arg(long, value_name = "PORT")]
+    pub camera_port: Option<u16>,
+    /// Seed of the start offset and of the sensor and camera noise (default: `sim.seed`).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Configuration file (TOML; its `sim.*` sensor keys and `vision.camera_rate_hz` apply).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Write the true touchdown (relative to the pad) as JSON on SIGINT/SIGTERM.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary: Option<PathBuf>,
+    /// Never send LOCAL_POSITION_NED (a vehicle without a position fix).
+    #[arg(long)]
+    pub no_local_position: bool,
 }
 
 /// Subcommands.
@@ -137,11 +162,12 @@ pub enum Command {
         summary: Option<PathBuf>,
     },
     /// Vehicle emulator speaking MAVLink; prints the device path to pass to --hardware.
-    Emulate {
-        /// Create a pseudo-terminal and serve on it.
-        #[arg(long)]
-        pty: bool,
-    },
+    ///
+    /// The landing simulation's vehicle, resting on its gear at a seeded offset (up to 1 m)
+    /// from the pad. With --camera-port it also serves the synthetic downward camera rendered
+    /// from the true state as MJPEG over HTTP (stdout line 2: `camera URL`). SIGINT/SIGTERM
+    /// stop it, writing --summary.
+    Emulate(EmulateArgs),
     /// Camera calibration from chessboard images, written as OpenCV YAML.
     Calibrate {
         /// Folder of chessboard images.
@@ -205,6 +231,20 @@ mod tests {
             ],
             &["quadd", "replay", "x.mcap", "--summary", "r.json"],
             &["quadd", "emulate", "--pty"],
+            &[
+                "quadd",
+                "emulate",
+                "--pty",
+                "--camera-port",
+                "0",
+                "--seed",
+                "3",
+                "--config",
+                "c.toml",
+                "--summary",
+                "e.json",
+                "--no-local-position",
+            ],
             &["quadd", "--print-config"],
             &[
                 "quadd",
@@ -227,6 +267,8 @@ mod tests {
             &["quadd"][..],
             &["quadd", "--sim", "--hardware", "/dev/x"],
             &["quadd", "--sim", "--scenario", "nope"],
+            &["quadd", "emulate", "--pty", "--camera-port", "70000"],
+            &["quadd", "emulate", "--pty", "--camera-port", "http"],
         ] {
             assert!(Cli::try_parse_from(args).is_err(), "{args:?}");
         }

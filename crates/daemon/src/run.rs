@@ -96,7 +96,14 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
     if let Some(cmd) = &cli.command {
         return match cmd {
             Command::Replay { log, summary } => replay_command(log, summary.as_deref()),
-            Command::Emulate { pty } => crate::vehicle::emulate(*pty),
+            Command::Emulate(args) => crate::emulate::emulate(&crate::emulate::EmulateOptions {
+                pty: args.pty,
+                camera_port: args.camera_port,
+                seed: args.seed,
+                config: args.config.clone(),
+                summary: args.summary.clone(),
+                no_local_position: args.no_local_position,
+            }),
             Command::Calibrate {
                 images,
                 board,

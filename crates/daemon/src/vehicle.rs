@@ -1,5 +1,5 @@
-//! The real-vehicle side of `quadd`: `quadd emulate --pty` (the link crate's vehicle emulator
-//! behind a pseudo-terminal) and `quadd --hardware DEVICE` (flying a vehicle over MAVLink).
+//! The real-vehicle side of `quadd`: `quadd --hardware DEVICE` (flying a vehicle over MAVLink).
+//! The emulated vehicle it can fly, `quadd emulate --pty`, is [`crate::emulate`].
 //!
 //! # Hardware mode
 //!
@@ -49,7 +49,6 @@
 //! rules take over; the loop never waits for the camera.
 
 use std::collections::BTreeMap;
-use std::io::Write as _;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -58,7 +57,7 @@ use quadd_controller::profile::{FlightDesign, flight_config, flight_params};
 use quadd_controller::{Controller, Setpoint};
 use quadd_link::telemetry::Telemetry;
 use quadd_link::{CommandOutcome, VehicleCommand};
-use quadd_link::{Emulator, EmulatorConfig, Link, LinkConfig, LinkState, Normalization};
+use quadd_link::{Link, LinkConfig, LinkState, Normalization};
 
 use crate::camera::{Camera, CameraOptions, CameraSource, SampleRing};
 use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
@@ -72,65 +71,6 @@ use crate::topics::{
     CommandSample, Event, EventKind, ImuPayload, MarkerSample, StateSample, TickRecord,
     TimingSample,
 };
-
-/// `quadd emulate --pty`: runs the vehicle emulator on a new pty, prints the device path, and
-/// serves until SIGINT/SIGTERM.
-pub fn emulate(pty: bool) -> Result<Outcome, DaemonError> {
-    if !pty {
-        return Err(DaemonError::Usage(
-            "`quadd emulate` serves on a pseudo-terminal only: use `quadd emulate --pty`".into(),
-        ));
-    }
-    let config = Config::default();
-    crate::signals::install().map_err(|source| DaemonError::Io {
-        what: "installing the SIGINT/SIGTERM handler".into(),
-        source,
-    })?;
-    let emulator = Emulator::spawn_pty(EmulatorConfig {
-        params: config.vehicle,
-        normalization: Normalization::from_params(&config.vehicle),
-        seed: config.sim.seed,
-        ..EmulatorConfig::default()
-    })
-    .map_err(|e| DaemonError::Usage(format!("cannot start the emulator: {e}")))?;
-    let path = emulator
-        .device_path()
-        .map(|p| p.display().to_string())
-        .unwrap_or_default();
-    {
-        let mut out = std::io::stdout().lock();
-        let _ = writeln!(out, "{path}");
-        let _ = writeln!(
-            out,
-            "quadd emulate: vehicle emulator (1 kHz plant, MAVLink 2) on {path}; fly it with \
-             `quadd --hardware {path}`; Ctrl-C stops"
-        );
-        let _ = out.flush();
-    }
-    let mut last_print = Instant::now();
-    while crate::signals::stop_requested().is_none() {
-        std::thread::sleep(Duration::from_millis(50));
-        if last_print.elapsed() >= Duration::from_secs(5) {
-            last_print = Instant::now();
-            let s = emulator.status();
-            println!(
-                "  t {:.1} s  armed {}  altitude {:.2} m  setpoints {}  host heartbeats {}{}",
-                s.t_s,
-                s.armed,
-                -s.state[2],
-                s.setpoints_received,
-                s.host_heartbeats,
-                if s.command_timed_out {
-                    "  (command timeout: motors idle)"
-                } else {
-                    ""
-                }
-            );
-        }
-    }
-    emulator.stop();
-    Ok(Outcome::Success)
-}
 
 /// The latest telemetry, assembled into the pinned state.
 #[derive(Debug, Clone, Copy, Default)]

@@ -1,0 +1,897 @@
+//! `quadd emulate --pty [--camera-port PORT] [--seed N] [--config FILE] [--summary FILE.json]
+//! [--no-local-position]`: closed-loop hardware-in-the-loop without a drone.
+//!
+//! # The vehicle
+//!
+//! The link crate's [`Emulator`] (1 kHz plant, MAVLink 2 on a new pty) built as the vehicle the
+//! `landing` simulation flies ([`emulator_config`]): `quadd_sim::SimConfig`'s parameters (rotor
+//! limits, 20 ms motor lag, ground effect, drag), its IMU and barometer models (with the
+//! configuration's `sim.imu_*` / `sim.baro_*` keys, as [`crate::vision_run::sim_config`] reads
+//! them), resting on its landing gear (`gear_height_m` = 0.15 m) on the ground plane z = 0 at
+//! the start offset `quadd_sim::scenario::start_offset(seed, 1.0)` from the pad, which is the
+//! origin. `--seed` (default `sim.seed`) seeds the offset, the sensor noise and the camera
+//! noise. `--no-local-position`: the vehicle has no position fix and never sends
+//! LOCAL_POSITION_NED.
+//!
+//! # The camera (`--camera-port PORT`, 0 = any free port)
+//!
+//! A renderer thread draws the synthetic downward camera
+//! ([`quadd_vision::render::SyntheticCamera`] with `SimConfig`'s camera, pad and render
+//! settings — the camera the `landing` simulation flies with, 640×480, so `--hardware --camera`
+//! needs no calibration file) from the emulator's **true** state at `vision.camera_rate_hz`
+//! (30 Hz, absolute deadlines; a late frame is skipped, not bunched), JPEG-encodes it (OpenCV
+//! `imencode`, quality [`JPEG_QUALITY`]) and hands it to an [`MjpegServer`] on 127.0.0.1, which
+//! serves it as MJPEG over HTTP: `GET /stream.mjpg` (or `/`) answers `multipart/x-mixed-replace;
+//! boundary=frame`, each part `Content-Type: image/jpeg` + `Content-Length`. The frame is what
+//! the camera sees at the moment it is rendered: no artificial latency is added (the stream's
+//! own is measured in [`crate::camera`]). With the camera at or below the pad plane the frame is
+//! uniform ground (`render.ground_dn`), as `quadd_sim::world::VisionWorld` delivers it.
+//! `GET /state.json` answers the emulator's true state ([`quadd_link::EmulatorStatus`] as JSON),
+//! for tests.
+//!
+//! # Output
+//!
+//! stdout line 1 is the pty path (pinned); with a camera line 2 is `camera URL`
+//! (`camera http://127.0.0.1:PORT/stream.mjpg`); a human line follows, then a status line
+//! every 5 s. SIGINT/SIGTERM stop it (exit 0) after writing `--summary` ([`summary_json`]): the
+//! seed, the start offset, whether the vehicle `landed` (on the ground after a touchdown under
+//! 1 m/s) and the true last `touchdown` relative to the pad.
+//!
+//! Exit 2: bad arguments (no `--pty`), a bad configuration, or a camera port that cannot be
+//! listened on (in use, or privileged).
+
+use std::io::{BufRead as _, BufReader, Write as _};
+use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::os::fd::AsRawFd as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use opencv::core::{Mat, Scalar, Vector, VectorToVec as _};
+use opencv::imgcodecs;
+use quadd_dynamics::State;
+use quadd_link::{Emulator, EmulatorConfig, EmulatorStatus};
+use quadd_sim::profile::SimConfig;
+use quadd_sim::scenario::{VisionScenario, start_offset};
+use quadd_vision::render::SyntheticCamera;
+use serde_json::json;
+
+use crate::clock::monotonic_ns;
+use crate::config::Config;
+use crate::run::{DaemonError, Outcome};
+
+/// JPEG quality of the served frames (OpenCV `IMWRITE_JPEG_QUALITY`, 0–100).
+pub const JPEG_QUALITY: i32 = 90;
+/// Radius of the seeded start offset [m] (as the `landing` simulation's).
+pub const START_OFFSET_MAX_M: f64 = 1.0;
+/// Most clients streaming at once; more are answered 503.
+pub const MAX_CLIENTS: usize = 8;
+/// Kernel send buffer per client [bytes]: about two frames, so a slow client sees the newest
+/// frame instead of a queue of old ones.
+const CLIENT_SNDBUF_BYTES: libc::c_int = 128 * 1024;
+/// A client that cannot take a frame for this long is dropped.
+const CLIENT_WRITE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// What `quadd emulate` was asked for (the CLI flags).
+#[derive(Debug, Clone, Default)]
+pub struct EmulateOptions {
+    /// `--pty`: serve on a new pseudo-terminal (the only transport).
+    pub pty: bool,
+    /// `--camera-port PORT`: serve the synthetic camera on 127.0.0.1:PORT (0: any free port).
+    pub camera_port: Option<u16>,
+    /// `--seed N` (default: `sim.seed` of the configuration).
+    pub seed: Option<u64>,
+    /// `--config FILE`.
+    pub config: Option<PathBuf>,
+    /// `--summary FILE.json`, written on SIGINT/SIGTERM.
+    pub summary: Option<PathBuf>,
+    /// `--no-local-position`: never send LOCAL_POSITION_NED.
+    pub no_local_position: bool,
+}
+
+/// The emulated vehicle of `config` and `seed`, and its start offset (north, east) [m] from the
+/// pad: the `landing` simulation's vehicle (see the module docs).
+pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2]) {
+    let sim = crate::vision_run::sim_config(VisionScenario::Landing, config);
+    let start = start_offset(seed, START_OFFSET_MAX_M);
+    let emu = EmulatorConfig::landing_vehicle(
+        sim.params,
+        sim.imu,
+        sim.baro,
+        sim.gear_height_m,
+        start,
+        seed,
+    );
+    (emu, start)
+}
+
+/// The `--summary` of an emulator run from its final `status`: `seed`, `start_offset_m`
+/// (north, east) [m], `landed` (on the ground after a touchdown under 1 m/s), `touchdown`
+/// (`x`, `y` [m] relative to the pad, NED; `speed` [m/s]; `t` [s] plant time; `null` if it
+/// never touched down), and the counters.
+pub fn summary_json(
+    seed: u64,
+    start_ne_m: [f64; 2],
+    status: &EmulatorStatus,
+    camera: Option<&CameraStats>,
+) -> serde_json::Value {
+    let landed = landed(status);
+    let td = status.last_touchdown.map(|td| {
+        json!({
+            "x": td.position_ned_m[0],
+            "y": td.position_ned_m[1],
+            "speed": td.speed_m_s,
+            "t": td.t_s,
+            "velocity_ned": td.velocity_ned_m_s,
+        })
+    });
+    let names = [
+        "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
+    ];
+    let state: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(status.state)
+        .map(|(n, v)| ((*n).to_string(), json!(v)))
+        .collect();
+    json!({
+        "seed": seed,
+        "start_offset_m": start_ne_m,
+        "landed": landed,
+        "touchdown": td,
+        "touchdowns": status.touchdowns,
+        "on_ground": status.on_ground,
+        "armed": status.armed,
+        "t_s": status.t_s,
+        "final_state": state,
+        "setpoints_received": status.setpoints_received,
+        "command_timeouts": status.command_timeouts,
+        "overrun_steps": status.overrun_steps,
+        "plant_error": status.plant_error,
+        "camera": camera.map(|c| json!({
+            "url": c.url,
+            "frames": c.frames,
+            "ground_frames": c.ground_frames,
+            "late_frames": c.late_frames,
+            "clients": c.clients,
+        })),
+    })
+}
+
+/// Landed: resting on the ground after a touchdown under 1 m/s (the simulation's rule on the
+/// truth side, `quadd_sim::scenario::landed`, without the mission phase the emulator cannot see).
+pub fn landed(status: &EmulatorStatus) -> bool {
+    status.on_ground
+        && status.touchdowns > 0
+        && status.last_touchdown.is_some_and(|td| td.speed_m_s < 1.0)
+}
+
+/// `quadd emulate`.
+pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
+    if !opts.pty {
+        return Err(DaemonError::Usage(
+            "`quadd emulate` serves on a pseudo-terminal only: use `quadd emulate --pty`".into(),
+        ));
+    }
+    let config = match &opts.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    let seed = opts.seed.unwrap_or(config.sim.seed);
+    let (mut emu_cfg, start) = emulator_config(&config, seed);
+    emu_cfg.local_position = !opts.no_local_position;
+    let sim = crate::vision_run::sim_config(VisionScenario::Landing, &config);
+    // Bind first: a port in use is refused before anything starts.
+    let server = opts
+        .camera_port
+        .map(|port| {
+            MjpegServer::bind(port).map_err(|e| {
+                DaemonError::Usage(format!(
+                    "--camera-port {port}: cannot listen on 127.0.0.1:{port}: {e}"
+                ))
+            })
+        })
+        .transpose()?;
+    crate::signals::install().map_err(|source| DaemonError::Io {
+        what: "installing the SIGINT/SIGTERM handler".into(),
+        source,
+    })?;
+    let emulator = Arc::new(
+        Emulator::spawn_pty(emu_cfg)
+            .map_err(|e| DaemonError::Usage(format!("cannot start the emulator: {e}")))?,
+    );
+    let mut server = server;
+    let camera = match server.as_mut() {
+        Some(srv) => {
+            let em = Arc::clone(&emulator);
+            srv.set_state_source(Box::new(move || {
+                serde_json::to_string(&em.status()).unwrap_or_else(|_| "{}".into())
+            }));
+            let em = Arc::clone(&emulator);
+            Some(CameraRenderer::start(
+                &sim,
+                seed,
+                srv.publisher(),
+                Box::new(move || em.status().state),
+            )?)
+        }
+        None => None,
+    };
+    let path = emulator
+        .device_path()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    {
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "{path}");
+        if let Some(srv) = &server {
+            let _ = writeln!(out, "camera {}", srv.url());
+        }
+        let _ = writeln!(
+            out,
+            "quadd emulate: vehicle emulator (1 kHz plant, MAVLink 2) on {path}, resting on the \
+             ground {:.2} m N, {:.2} m E of the pad (seed {seed}){}; fly it with `quadd \
+             --hardware {path}`; Ctrl-C stops",
+            start[0],
+            start[1],
+            if opts.no_local_position {
+                ", no LOCAL_POSITION_NED"
+            } else {
+                ""
+            }
+        );
+        let _ = out.flush();
+    }
+    let mut last_print = Instant::now();
+    while crate::signals::stop_requested().is_none() {
+        std::thread::sleep(Duration::from_millis(50));
+        if last_print.elapsed() >= Duration::from_secs(5) {
+            last_print = Instant::now();
+            let s = emulator.status();
+            println!(
+                "  t {:.1} s  armed {}  altitude {:.2} m  on ground {}  touchdowns {}  setpoints \
+                 {}  host heartbeats {}{}",
+                s.t_s,
+                s.armed,
+                -s.state[2],
+                s.on_ground,
+                s.touchdowns,
+                s.setpoints_received,
+                s.host_heartbeats,
+                if s.command_timed_out {
+                    "  (command timeout: motors idle)"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    let status = emulator.status();
+    let camera_stats = camera.map(|c| {
+        let mut st = c.stop();
+        if let Some(srv) = &server {
+            st.url = srv.url();
+            st.clients = srv.clients_served();
+        }
+        st
+    });
+    drop(server);
+    drop(emulator);
+    if let Some(p) = &opts.summary {
+        write_summary(
+            p,
+            &summary_json(seed, start, &status, camera_stats.as_ref()),
+        )?;
+    }
+    println!(
+        "quadd emulate: stopped at t {:.1} s: {}",
+        status.t_s,
+        match status.last_touchdown {
+            Some(td) if landed(&status) => format!(
+                "landed at ({:.3}, {:.3}) m from the pad at {:.2} m/s",
+                td.position_ned_m[0], td.position_ned_m[1], td.speed_m_s
+            ),
+            Some(td) => format!(
+                "not landed (last touchdown at {:.2} m/s, on ground {})",
+                td.speed_m_s, status.on_ground
+            ),
+            None => "no touchdown".into(),
+        }
+    );
+    Ok(Outcome::Success)
+}
+
+fn write_summary(path: &Path, v: &serde_json::Value) -> Result<(), DaemonError> {
+    let text = serde_json::to_string_pretty(v).unwrap_or_default();
+    std::fs::write(path, text + "\n").map_err(|source| DaemonError::Io {
+        what: format!("writing the summary {}", path.display()),
+        source,
+    })
+}
+
+/// Counters of the camera renderer.
+#[derive(Debug, Clone, Default)]
+pub struct CameraStats {
+    /// The stream's URL.
+    pub url: String,
+    /// Frames rendered and published.
+    pub frames: u64,
+    /// Frames served as uniform ground (camera at or below the pad plane).
+    pub ground_frames: u64,
+    /// Frame times skipped because the renderer fell a whole period behind.
+    pub late_frames: u64,
+    /// Clients that connected to the stream.
+    pub clients: u64,
+}
+
+/// The renderer thread: the synthetic camera from a true-state source at the camera rate,
+/// JPEG-encoded, published to an [`MjpegServer`].
+pub struct CameraRenderer {
+    quit: Arc<AtomicBool>,
+    thread: Option<JoinHandle<CameraStats>>,
+}
+
+/// The vehicle's true state in the pinned order, NED/FRD, sampled when a frame is rendered.
+pub type StateSource = Box<dyn Fn() -> [f64; 12] + Send>;
+
+impl CameraRenderer {
+    /// Starts rendering `sim`'s camera, pad and render settings (noise seeded by `seed`) from
+    /// `state()` at `sim.camera.frame_rate_hz`, publishing each JPEG to `out`.
+    pub fn start(
+        sim: &SimConfig,
+        seed: u64,
+        out: FramePublisher,
+        state: StateSource,
+    ) -> Result<Self, DaemonError> {
+        let camera = SyntheticCamera::new(&sim.camera, &sim.pad, sim.render, seed)
+            .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
+        let (w, h) = (sim.camera.intrinsics.width, sim.camera.intrinsics.height);
+        let ground = Mat::new_rows_cols_with_default(
+            h,
+            w,
+            opencv::core::CV_8UC1,
+            Scalar::all(sim.render.ground_dn),
+        )
+        .map_err(|e| DaemonError::Usage(format!("emulator camera: {}", e.message)))?;
+        let period_ns = (1e9 / sim.camera.frame_rate_hz).round() as u64;
+        let quit = Arc::new(AtomicBool::new(false));
+        let q = Arc::clone(&quit);
+        let thread = std::thread::Builder::new()
+            .name("quadd-emu-camera".into())
+            .spawn(move || render_loop(camera, &ground, period_ns, &out, &state, &q))
+            .map_err(|source| DaemonError::Io {
+                what: "starting the emulator camera thread".into(),
+                source,
+            })?;
+        Ok(Self {
+            quit,
+            thread: Some(thread),
+        })
+    }
+
+    /// Stops the thread and returns its counters.
+    pub fn stop(mut self) -> CameraStats {
+        self.quit.store(true, Ordering::Relaxed);
+        self.thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for CameraRenderer {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn render_loop(
+    mut camera: SyntheticCamera,
+    ground: &Mat,
+    period_ns: u64,
+    out: &FramePublisher,
+    state: &StateSource,
+    quit: &AtomicBool,
+) -> CameraStats {
+    let mut stats = CameraStats::default();
+    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, JPEG_QUALITY]);
+    let mut buf = Vector::<u8>::new();
+    let t0 = monotonic_ns();
+    let mut k: u64 = 0;
+    while !quit.load(Ordering::Relaxed) {
+        let release = t0 + k * period_ns;
+        let now = monotonic_ns();
+        if now < release {
+            std::thread::sleep(Duration::from_nanos((release - now).min(50_000_000)));
+            continue;
+        }
+        // A whole period late: skip to the current frame time.
+        let behind = (now - release) / period_ns;
+        stats.late_frames += behind;
+        k += behind + 1;
+        let x = State::from_row_slice(&state());
+        let encoded = if let Ok(img) = camera.render(&x) {
+            imgcodecs::imencode(".jpg", img, &mut buf, &params)
+        } else {
+            stats.ground_frames += 1;
+            imgcodecs::imencode(".jpg", ground, &mut buf, &params)
+        };
+        if matches!(encoded, Ok(true)) {
+            out.publish(buf.to_vec());
+            stats.frames += 1;
+        }
+    }
+    stats
+}
+
+/// One published JPEG frame.
+#[derive(Debug, Clone)]
+struct Frame {
+    seq: u64,
+    jpeg: Arc<Vec<u8>>,
+}
+
+#[derive(Default)]
+struct Latest {
+    frame: Mutex<Option<Frame>>,
+    cond: Condvar,
+}
+
+/// The producer's handle on an [`MjpegServer`]: newest frame wins.
+#[derive(Clone)]
+pub struct FramePublisher {
+    latest: Arc<Latest>,
+    seq: Arc<AtomicU64>,
+}
+
+impl std::fmt::Debug for FramePublisher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FramePublisher")
+            .field("published", &self.seq.load(Ordering::Relaxed))
+            .finish_non_exhaustive()
+    }
+}
+
+impl FramePublisher {
+    /// Replaces the served frame with `jpeg` (a complete JPEG file) and wakes the clients.
+    /// Holds the lock only for the swap; never waits for a client.
+    pub fn publish(&self, jpeg: Vec<u8>) {
+        let seq = self.seq.fetch_add(1, Ordering::Relaxed) + 1;
+        let frame = Frame {
+            seq,
+            jpeg: Arc::new(jpeg),
+        };
+        *self
+            .latest
+            .frame
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner) = Some(frame);
+        self.latest.cond.notify_all();
+    }
+
+    /// Frames published so far.
+    pub fn published(&self) -> u64 {
+        self.seq.load(Ordering::Relaxed)
+    }
+}
+
+type StateJson = Arc<Mutex<Option<Box<dyn Fn() -> String + Send>>>>;
+
+/// An MJPEG-over-HTTP server on 127.0.0.1 (std::net only): an accept thread and one thread per
+/// client (at most [`MAX_CLIENTS`]), each sending the newest published frame whenever a new one
+/// arrives (frames published while a client is still writing are skipped for it). Dropping it
+/// stops every thread.
+pub struct MjpegServer {
+    addr: SocketAddr,
+    latest: Arc<Latest>,
+    seq: Arc<AtomicU64>,
+    quit: Arc<AtomicBool>,
+    served: Arc<AtomicU64>,
+    state_json: StateJson,
+    accept: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for MjpegServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MjpegServer")
+            .field("addr", &self.addr)
+            .finish_non_exhaustive()
+    }
+}
+
+impl MjpegServer {
+    /// Listens on 127.0.0.1:`port` (0: a free port chosen by the system).
+    pub fn bind(port: u16) -> std::io::Result<Self> {
+        let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, port))?;
+        listener.set_nonblocking(true)?;
+        let addr = listener.local_addr()?;
+        let latest = Arc::new(Latest::default());
+        let quit = Arc::new(AtomicBool::new(false));
+        let served = Arc::new(AtomicU64::new(0));
+        let state_json: StateJson = Arc::new(Mutex::new(None));
+        let ctx = ClientCtx {
+            latest: Arc::clone(&latest),
+            quit: Arc::clone(&quit),
+            active: Arc::new(AtomicUsize::new(0)),
+            served: Arc::clone(&served),
+            state_json: Arc::clone(&state_json),
+        };
+        let accept = std::thread::Builder::new()
+            .name("quadd-mjpeg".into())
+            .spawn(move || accept_loop(&listener, &ctx))?;
+        Ok(Self {
+            addr,
+            latest,
+            seq: Arc::new(AtomicU64::new(0)),
+            quit,
+            served,
+            state_json,
+            accept: Some(accept),
+        })
+    }
+
+    /// The address listened on.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The stream's URL, `http://127.0.0.1:PORT/stream.mjpg`.
+    pub fn url(&self) -> String {
+        format!("http://{}/stream.mjpg", self.addr)
+    }
+
+    /// The producer's handle.
+    pub fn publisher(&self) -> FramePublisher {
+        FramePublisher {
+            latest: Arc::clone(&self.latest),
+            seq: Arc::clone(&self.seq),
+        }
+    }
+
+    /// Serves `f()` as `GET /state.json` (`application/json`).
+    pub fn set_state_source(&self, f: Box<dyn Fn() -> String + Send>) {
+        *self
+            .state_json
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner) = Some(f);
+    }
+
+    /// Stream clients accepted so far.
+    pub fn clients_served(&self) -> u64 {
+        self.served.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for MjpegServer {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::Relaxed);
+        self.latest.cond.notify_all();
+        if let Some(t) = self.accept.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+struct ClientCtx {
+    latest: Arc<Latest>,
+    quit: Arc<AtomicBool>,
+    active: Arc<AtomicUsize>,
+    served: Arc<AtomicU64>,
+    state_json: StateJson,
+}
+
+impl ClientCtx {
+    fn clone_ctx(&self) -> Self {
+        Self {
+            latest: Arc::clone(&self.latest),
+            quit: Arc::clone(&self.quit),
+            active: Arc::clone(&self.active),
+            served: Arc::clone(&self.served),
+            state_json: Arc::clone(&self.state_json),
+        }
+    }
+}
+
+fn accept_loop(listener: &TcpListener, ctx: &ClientCtx) {
+    let mut clients: Vec<JoinHandle<()>> = Vec::new();
+    while !ctx.quit.load(Ordering::Relaxed) {
+        match listener.accept() {
+            Ok((stream, _)) => {
+                clients.retain(|c| !c.is_finished());
+                let c = ctx.clone_ctx();
+                if let Ok(h) = std::thread::Builder::new()
+                    .name("quadd-mjpeg-client".into())
+                    .spawn(move || serve_client(&stream, &c))
+                {
+                    clients.push(h);
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+    for c in clients {
+        let _ = c.join();
+    }
+}
+
+/// Reads the request line and headers; returns the path of a GET.
+fn read_request(stream: &TcpStream) -> Option<String> {
+    let mut reader = BufReader::new(stream.try_clone().ok()?);
+    let mut line = String::new();
+    reader.read_line(&mut line).ok()?;
+    let mut parts = line.split_whitespace();
+    let method = parts.next()?;
+    let path = parts.next()?.to_string();
+    // Headers until the blank line (bounded).
+    for _ in 0..100 {
+        let mut h = String::new();
+        match reader.read_line(&mut h) {
+            Ok(0) | Err(_) => break,
+            Ok(_) if h.trim().is_empty() => break,
+            Ok(_) => {}
+        }
+    }
+    (method == "GET").then_some(path)
+}
+
+fn respond(mut stream: &TcpStream, status: &str, ctype: &str, body: &str) {
+    let _ = write!(
+        stream,
+        "HTTP/1.0 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nConnection: \
+         close\r\n\r\n{body}",
+        body.len()
+    );
+}
+
+fn set_sndbuf(stream: &TcpStream, bytes: libc::c_int) {
+    // SAFETY: setsockopt on a socket we own, with a pointer to a c_int that outlives the call.
+    unsafe {
+        libc::setsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            (&raw const bytes).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        );
+    }
+}
+
+fn serve_client(stream: &TcpStream, ctx: &ClientCtx) {
+    let _ = stream.set_nonblocking(false);
+    let _ = stream.set_read_timeout(Some(Duration::from_secs(2)));
+    let _ = stream.set_write_timeout(Some(CLIENT_WRITE_TIMEOUT));
+    let _ = stream.set_nodelay(true);
+    let Some(path) = read_request(stream) else {
+        respond(stream, "400 Bad Request", "text/plain", "GET only\n");
+        return;
+    };
+    let path = path.split('?').next().unwrap_or_default();
+    match path {
+        "/" | "/stream.mjpg" => {}
+        "/state.json" => {
+            let body = ctx
+                .state_json
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .as_ref()
+                .map(|f| f());
+            match body {
+                Some(b) => respond(stream, "200 OK", "application/json", &b),
+                None => respond(stream, "404 Not Found", "text/plain", "no state\n"),
+            }
+            return;
+        }
+        _ => {
+            respond(
+                stream,
+                "404 Not Found",
+                "text/plain",
+                "try /stream.mjpg or /state.json\n",
+            );
+            return;
+        }
+    }
+    if ctx.active.fetch_add(1, Ordering::AcqRel) >= MAX_CLIENTS {
+        ctx.active.fetch_sub(1, Ordering::AcqRel);
+        respond(
+            stream,
+            "503 Service Unavailable",
+            "text/plain",
+            "too many clients\n",
+        );
+        return;
+    }
+    ctx.served.fetch_add(1, Ordering::Relaxed);
+    set_sndbuf(stream, CLIENT_SNDBUF_BYTES);
+    stream_frames(stream, ctx);
+    ctx.active.fetch_sub(1, Ordering::AcqRel);
+}
+
+fn stream_frames(mut stream: &TcpStream, ctx: &ClientCtx) {
+    let head = "HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=frame\r\n\
+                Cache-Control: no-cache, no-store\r\nPragma: no-cache\r\nConnection: close\r\n\r\n";
+    if stream.write_all(head.as_bytes()).is_err() {
+        return;
+    }
+    let mut last_seq = 0;
+    loop {
+        let frame = {
+            let mut g = ctx
+                .latest
+                .frame
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner);
+            loop {
+                if ctx.quit.load(Ordering::Relaxed) {
+                    return;
+                }
+                if let Some(f) = g.as_ref()
+                    && f.seq != last_seq
+                {
+                    break f.clone();
+                }
+                g = ctx
+                    .latest
+                    .cond
+                    .wait_timeout(g, Duration::from_millis(200))
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .0;
+            }
+        };
+        last_seq = frame.seq;
+        let part = format!(
+            "--frame\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n",
+            frame.jpeg.len()
+        );
+        let ok = stream.write_all(part.as_bytes()).is_ok()
+            && stream.write_all(&frame.jpeg).is_ok()
+            && stream.write_all(b"\r\n").is_ok();
+        if !ok {
+            return;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read as _;
+
+    fn get(addr: SocketAddr, path: &str) -> TcpStream {
+        let mut s = TcpStream::connect(addr).unwrap();
+        write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        s
+    }
+
+    /// Reads one multipart part; returns its body.
+    fn read_part(r: &mut BufReader<TcpStream>) -> Vec<u8> {
+        let mut line = String::new();
+        // Boundary (skipping the blank line after a previous part).
+        loop {
+            line.clear();
+            r.read_line(&mut line).unwrap();
+            if line.trim() == "--frame" {
+                break;
+            }
+            assert!(line.trim().is_empty(), "unexpected line {line:?}");
+        }
+        let mut len = None;
+        let mut ctype = None;
+        loop {
+            line.clear();
+            r.read_line(&mut line).unwrap();
+            let l = line.trim();
+            if l.is_empty() {
+                break;
+            }
+            if let Some(v) = l.strip_prefix("Content-Length: ") {
+                len = Some(v.parse::<usize>().unwrap());
+            }
+            if let Some(v) = l.strip_prefix("Content-Type: ") {
+                ctype = Some(v.to_string());
+            }
+        }
+        assert_eq!(ctype.as_deref(), Some("image/jpeg"));
+        let mut body = vec![0; len.unwrap()];
+        r.read_exact(&mut body).unwrap();
+        body
+    }
+
+    #[test]
+    fn the_server_streams_the_newest_frame_as_multipart_jpeg_parts() {
+        let srv = MjpegServer::bind(0).unwrap();
+        assert!(srv.url().starts_with("http://127.0.0.1:"));
+        let publisher = srv.publisher();
+        publisher.publish(b"first".to_vec());
+        publisher.publish(b"second".to_vec());
+        let s = get(srv.addr(), "/stream.mjpg");
+        let mut r = BufReader::new(s);
+        let mut status = String::new();
+        r.read_line(&mut status).unwrap();
+        assert!(status.starts_with("HTTP/1.0 200"), "{status}");
+        let mut ctype = String::new();
+        loop {
+            let mut l = String::new();
+            r.read_line(&mut l).unwrap();
+            if l.trim().is_empty() {
+                break;
+            }
+            if l.starts_with("Content-Type:") {
+                ctype = l.trim().to_string();
+            }
+        }
+        assert_eq!(
+            ctype,
+            "Content-Type: multipart/x-mixed-replace; boundary=frame"
+        );
+        // A new client gets the newest frame first (the older one was replaced) ...
+        assert_eq!(read_part(&mut r), b"second");
+        // ... then each frame published after it.
+        publisher.publish(b"third".to_vec());
+        assert_eq!(read_part(&mut r), b"third");
+        assert_eq!(srv.clients_served(), 1);
+        assert_eq!(publisher.published(), 3);
+    }
+
+    #[test]
+    fn the_server_answers_state_and_refuses_other_paths_and_extra_clients() {
+        let srv = MjpegServer::bind(0).unwrap();
+        srv.set_state_source(Box::new(|| "{\"t_s\":1.5}".into()));
+        let mut body = String::new();
+        get(srv.addr(), "/state.json")
+            .read_to_string(&mut body)
+            .unwrap();
+        assert!(body.starts_with("HTTP/1.0 200 OK"), "{body}");
+        assert!(body.ends_with("{\"t_s\":1.5}"), "{body}");
+        let mut body = String::new();
+        get(srv.addr(), "/nope").read_to_string(&mut body).unwrap();
+        assert!(body.starts_with("HTTP/1.0 404"), "{body}");
+        // MAX_CLIENTS streams are served; the next is refused.
+        srv.publisher().publish(b"f".to_vec());
+        let mut held = Vec::new();
+        for _ in 0..MAX_CLIENTS {
+            let mut r = BufReader::new(get(srv.addr(), "/stream.mjpg"));
+            let mut status = String::new();
+            r.read_line(&mut status).unwrap();
+            assert!(status.starts_with("HTTP/1.0 200"), "{status}");
+            held.push(r);
+        }
+        let mut body = String::new();
+        get(srv.addr(), "/stream.mjpg")
+            .read_to_string(&mut body)
+            .unwrap();
+        assert!(body.starts_with("HTTP/1.0 503"), "{body}");
+    }
+
+    #[test]
+    fn a_port_in_use_is_refused() {
+        let srv = MjpegServer::bind(0).unwrap();
+        let e = MjpegServer::bind(srv.addr().port()).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::AddrInUse);
+    }
+
+    #[test]
+    fn the_emulated_vehicle_is_the_landing_simulations_vehicle_at_the_seeded_offset() {
+        let config = Config::default();
+        let (emu, start) = emulator_config(&config, 7);
+        let sim = SimConfig::default();
+        assert_eq!(start, start_offset(7, 1.0));
+        assert_eq!(emu.params, sim.params);
+        assert_eq!(emu.imu, sim.imu);
+        assert_eq!(emu.environment.ground_z_m, Some(-sim.gear_height_m));
+        assert_eq!(
+            &emu.initial_state[..3],
+            &[start[0], start[1], -sim.gear_height_m]
+        );
+        assert_eq!(emu.seed, 7);
+        assert!(emu.local_position);
+    }
+}

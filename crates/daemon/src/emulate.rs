@@ -762,6 +762,7 @@ fn stream_frames(mut stream: &TcpStream, ctx: &ClientCtx) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use opencv::core::MatTraitConst as _;
     use std::io::Read as _;
 
     fn get(addr: SocketAddr, path: &str) -> TcpStream {
@@ -869,6 +870,64 @@ mod tests {
             .read_to_string(&mut body)
             .unwrap();
         assert!(body.starts_with("HTTP/1.0 503"), "{body}");
+    }
+
+    /// The first JPEG part of `srv`'s stream, decoded to gray.
+    fn first_frame(srv: &MjpegServer) -> Mat {
+        let s = get(srv.addr(), "/stream.mjpg");
+        let mut r = BufReader::new(s);
+        let mut l = String::new();
+        loop {
+            l.clear();
+            r.read_line(&mut l).unwrap();
+            if l.trim().is_empty() {
+                break;
+            }
+        }
+        let jpeg = Vector::<u8>::from_slice(&read_part(&mut r));
+        imgcodecs::imdecode(&jpeg, imgcodecs::IMREAD_GRAYSCALE).unwrap()
+    }
+
+    fn min_max(img: &Mat) -> (f64, f64) {
+        let (mut lo, mut hi) = (0.0, 0.0);
+        opencv::core::min_max_loc(
+            img,
+            Some(&mut lo),
+            Some(&mut hi),
+            None,
+            None,
+            &opencv::core::no_array(),
+        )
+        .unwrap();
+        (lo, hi)
+    }
+
+    #[test]
+    fn the_renderer_serves_the_pad_from_above_and_bare_ground_from_below_the_pad_plane() {
+        let sim = SimConfig::default();
+        for (z, pad_visible) in [(-1.5, true), (0.05, false)] {
+            let srv = MjpegServer::bind(0).unwrap();
+            let mut x = [0.0; 12];
+            x[2] = z;
+            let r = CameraRenderer::start(&sim, 1, srv.publisher(), Box::new(move || x)).unwrap();
+            let img = first_frame(&srv);
+            let st = r.stop();
+            assert_eq!((img.cols(), img.rows()), (640, 480));
+            let (lo, hi) = min_max(&img);
+            if pad_visible {
+                // 1.5 m above the pad: black marker cells and white paper in view.
+                assert!(lo < 60.0 && hi > 180.0, "z {z}: {lo}..{hi}");
+                assert_eq!(st.ground_frames, 0);
+            } else {
+                // Below the pad plane: uniform ground (JPEG keeps a flat image flat).
+                let g = sim.render.ground_dn;
+                assert!(
+                    (lo - g).abs() <= 1.0 && (hi - g).abs() <= 1.0,
+                    "z {z}: {lo}..{hi}"
+                );
+                assert!(st.ground_frames >= 1 && st.ground_frames == st.frames);
+            }
+        }
     }
 
     #[test]

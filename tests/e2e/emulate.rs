@@ -99,7 +99,7 @@ fn wait_for(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
 fn camera_options() -> CameraOptions {
     let sim = SimConfig::default();
     CameraOptions {
-        intrinsics: sim.camera.intrinsics,
+        intrinsics: sim.stack.camera.intrinsics,
         calibration_file: String::new(),
         marker_id: 0,
         marker_size_m: 0.32,
@@ -166,7 +166,8 @@ fn hil_camera_stream_shows_the_pad_where_the_truth_says_and_the_summary_holds_th
     assert_eq!(src, CameraSource::Stream(url.clone()));
     let mut cap = open_capture(&src, &camera_options()).unwrap();
     let sim = SimConfig::default();
-    let mut detector = MarkerDetector::new(&sim.camera, &sim.pad, sim.detector).unwrap();
+    let mut detector =
+        MarkerDetector::new(&sim.stack.camera, &sim.stack.pad, sim.stack.detector).unwrap();
     let mut frame = Mat::default();
     let mut errors = Vec::new();
     let mut frames = 0;
@@ -182,7 +183,10 @@ fn hil_camera_stream_shows_the_pad_where_the_truth_says_and_the_summary_holds_th
             continue;
         };
         let rel = m.position_ned_m(&r_nb);
-        let expected = sim.pad.marker_center_ned(sim.pad.marker(0).unwrap());
+        let expected = sim
+            .stack
+            .pad
+            .marker_center_ned(sim.stack.pad.marker(0).unwrap());
         let marker = [x[0] + rel.x, x[1] + rel.y, x[2] + rel.z];
         errors.push(
             (marker[0] - expected.x)

@@ -8,8 +8,9 @@
 //! limits, 20 ms motor lag, ground effect, drag), its IMU and barometer models (with the
 //! configuration's `sim.imu_*` / `sim.baro_*` keys, as [`crate::vision_run::sim_config`] reads
 //! them), resting on its landing gear (`gear_height_m` = 0.15 m) on the ground plane z = 0 at
-//! the start offset `quadd_sim::scenario::start_offset(seed, 1.0)` from the pad, which is the
-//! origin. `--seed` (default `sim.seed`) seeds the offset, the sensor noise and the camera
+//! the start offset `quadd_sim::scenario::start_offset(seed, sim.start_offset_max_m)` (1 m by
+//! default) from the pad, which is the origin — the offset a `landing` run of the same seed
+//! starts from. `--seed` (default `sim.seed`) seeds the offset, the sensor noise and the camera
 //! noise. `--no-local-position`: the vehicle has no position fix and never sends
 //! LOCAL_POSITION_NED.
 //!
@@ -54,7 +55,7 @@ use opencv::imgcodecs;
 use quadd_dynamics::State;
 use quadd_link::{Emulator, EmulatorConfig, EmulatorStatus};
 use quadd_sim::profile::SimConfig;
-use quadd_sim::scenario::{VisionScenario, start_offset};
+use quadd_sim::scenario::start_offset;
 use quadd_vision::render::SyntheticCamera;
 use serde_json::json;
 
@@ -64,8 +65,6 @@ use crate::run::{DaemonError, Outcome};
 
 /// JPEG quality of the served frames (OpenCV `IMWRITE_JPEG_QUALITY`, 0–100).
 pub const JPEG_QUALITY: i32 = 90;
-/// Radius of the seeded start offset [m] (as the `landing` simulation's).
-pub const START_OFFSET_MAX_M: f64 = 1.0;
 /// Most clients streaming at once; more are answered 503.
 pub const MAX_CLIENTS: usize = 8;
 /// Kernel send buffer per client [bytes]: about two frames, so a slow client sees the newest
@@ -94,8 +93,8 @@ pub struct EmulateOptions {
 /// The emulated vehicle of `config` and `seed`, and its start offset (north, east) [m] from the
 /// pad: the `landing` simulation's vehicle (see the module docs).
 pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2]) {
-    let sim = crate::vision_run::sim_config(VisionScenario::Landing, config);
-    let start = start_offset(seed, START_OFFSET_MAX_M);
+    let sim = crate::vision_run::sim_config(config);
+    let start = start_offset(seed, config.sim.start_offset_max_m);
     let emu = EmulatorConfig::landing_vehicle(
         sim.params,
         sim.imu,
@@ -181,7 +180,7 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
     let seed = opts.seed.unwrap_or(config.sim.seed);
     let (mut emu_cfg, start) = emulator_config(&config, seed);
     emu_cfg.local_position = !opts.no_local_position;
-    let sim = crate::vision_run::sim_config(VisionScenario::Landing, &config);
+    let sim = crate::vision_run::sim_config(&config);
     // Bind first: a port in use is refused before anything starts.
     let server = opts
         .camera_port
@@ -337,16 +336,19 @@ pub type StateSource = Box<dyn Fn() -> [f64; 12] + Send>;
 
 impl CameraRenderer {
     /// Starts rendering `sim`'s camera, pad and render settings (noise seeded by `seed`) from
-    /// `state()` at `sim.camera.frame_rate_hz`, publishing each JPEG to `out`.
+    /// `state()` at `sim.stack.camera.frame_rate_hz`, publishing each JPEG to `out`.
     pub fn start(
         sim: &SimConfig,
         seed: u64,
         out: FramePublisher,
         state: StateSource,
     ) -> Result<Self, DaemonError> {
-        let camera = SyntheticCamera::new(&sim.camera, &sim.pad, sim.render, seed)
+        let camera = SyntheticCamera::new(&sim.stack.camera, &sim.stack.pad, sim.render, seed)
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
-        let (w, h) = (sim.camera.intrinsics.width, sim.camera.intrinsics.height);
+        let (w, h) = (
+            sim.stack.camera.intrinsics.width,
+            sim.stack.camera.intrinsics.height,
+        );
         let ground = Mat::new_rows_cols_with_default(
             h,
             w,
@@ -354,7 +356,7 @@ impl CameraRenderer {
             Scalar::all(sim.render.ground_dn),
         )
         .map_err(|e| DaemonError::Usage(format!("emulator camera: {}", e.message)))?;
-        let period_ns = (1e9 / sim.camera.frame_rate_hz).round() as u64;
+        let period_ns = (1e9 / sim.stack.camera.frame_rate_hz).round() as u64;
         let quit = Arc::new(AtomicBool::new(false));
         let q = Arc::clone(&quit);
         let thread = std::thread::Builder::new()

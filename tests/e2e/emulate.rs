@@ -27,7 +27,7 @@ use crate::support::{TempDir, instance, quadd};
 
 /// Starts `quadd emulate --pty --camera-port 0` with `args`; returns the process, the pty path
 /// (stdout line 1) and the camera URL (line 2, `camera URL`).
-fn emulator_with_camera(args: &[&str]) -> (Child, String, String) {
+pub fn emulator_with_camera(args: &[&str]) -> (Child, String, String) {
     let mut child = quadd()
         .args(["emulate", "--pty", "--camera-port", "0"])
         .args(args)
@@ -59,7 +59,7 @@ fn emulator_with_camera(args: &[&str]) -> (Child, String, String) {
 }
 
 /// The emulator's true status from `GET /state.json` beside the stream.
-fn truth(url: &str) -> serde_json::Value {
+pub fn truth(url: &str) -> serde_json::Value {
     let addr = url
         .strip_prefix("http://")
         .unwrap()
@@ -75,12 +75,12 @@ fn truth(url: &str) -> serde_json::Value {
     serde_json::from_str(json).unwrap()
 }
 
-fn state_of(v: &serde_json::Value) -> [f64; 12] {
+pub fn state_of(v: &serde_json::Value) -> [f64; 12] {
     let s = v["state"].as_array().unwrap();
     std::array::from_fn(|i| s[i].as_f64().unwrap())
 }
 
-fn sigterm(child: &Child) {
+pub fn sigterm(child: &Child) {
     // SAFETY: plain kill(2) on our own child.
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
 }

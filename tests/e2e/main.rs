@@ -15,6 +15,7 @@
 
 mod calibrate;
 mod camera;
+mod completions;
 mod config;
 mod determinism;
 mod hardware;

@@ -11,7 +11,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 /// log, or prints the default configuration. Every run publishes its topics on iceoryx2
 /// (`quadd/<instance>/<topic>`) and writes an MCAP log.
 ///
-/// Exit codes: 0 success, 1 the run failed its mission (failsafe, diverged, replay mismatch),
+/// Exit codes: 0 success; 1 the run failed its mission (failsafe, diverged, replay mismatch);
 /// 2 bad arguments or configuration.
 #[derive(Debug, Clone, Parser)]
 #[command(
@@ -30,9 +30,13 @@ pub struct Cli {
     /// Options of a run.
     #[command(flatten)]
     pub run: RunArgs,
-    /// Subcommands (replay, emulate, calibrate).
+    /// Subcommands (replay, emulate, calibrate, completions, man).
     #[command(subcommand)]
     pub command: Option<Command>,
+    /// No live status line: --realtime and --hardware otherwise refresh one line on stderr
+    /// (10 Hz) when it is a terminal.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Exactly one of `--sim`, `--hardware`, `--print-config` (or a subcommand).
@@ -157,6 +161,36 @@ pub enum Command {
         #[arg(long, value_name = "FILE.yaml", default_value = "camera.yaml")]
         out: PathBuf,
     },
+    /// Print a shell completion script for quadd on stdout.
+    ///
+    /// bash: `quadd completions bash > ~/.local/share/bash-completion/completions/quadd`;
+    /// zsh: into a directory of `$fpath` as `_quadd`; fish: `~/.config/fish/completions/quadd.fish`.
+    Completions {
+        /// The shell.
+        #[arg(value_enum, value_name = "SHELL")]
+        shell: ShellArg,
+    },
+    /// Print the man page quadd(1) (roff) on stdout: `quadd man | man -l -`.
+    Man,
+    /// Regenerate the generated reference pages of docs/ (cli, configuration, log topics,
+    /// shared memory) from the code: `quadd docs --out docs`.
+    #[command(hide = true)]
+    Docs {
+        /// Folder to write the pages to.
+        #[arg(long, value_name = "DIR", default_value = "docs")]
+        out: PathBuf,
+    },
+}
+
+/// The shells of `quadd completions`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ShellArg {
+    /// GNU bash (with bash-completion).
+    Bash,
+    /// Z shell.
+    Zsh,
+    /// fish.
+    Fish,
 }
 
 #[cfg(test)]
@@ -206,6 +240,12 @@ mod tests {
             &["quadd", "replay", "x.mcap", "--summary", "r.json"],
             &["quadd", "emulate", "--pty"],
             &["quadd", "--print-config"],
+            &["quadd", "--sim", "--realtime", "--quiet"],
+            &["quadd", "completions", "bash"],
+            &["quadd", "completions", "zsh"],
+            &["quadd", "completions", "fish"],
+            &["quadd", "man"],
+            &["quadd", "docs", "--out", "d"],
             &[
                 "quadd",
                 "calibrate",
@@ -227,6 +267,7 @@ mod tests {
             &["quadd"][..],
             &["quadd", "--sim", "--hardware", "/dev/x"],
             &["quadd", "--sim", "--scenario", "nope"],
+            &["quadd", "completions", "tcsh"],
         ] {
             assert!(Cli::try_parse_from(args).is_err(), "{args:?}");
         }

@@ -18,6 +18,8 @@
 //! * [`vehicle`] — `quadd emulate --pty` and `quadd --hardware` over the MAVLink link crate.
 //! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
+//! * [`docs`] — shell completions, the man page and the generated pages of `docs/`.
+//! * [`status`] — the live status line of a real-time run on a terminal.
 //! * [`run`] — what each command line does, and the run summary.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
@@ -34,6 +36,7 @@ pub mod camera;
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod docs;
 pub mod executor;
 pub mod ipc;
 pub mod recorder;
@@ -42,6 +45,7 @@ pub mod run;
 pub mod scenario;
 pub mod signals;
 pub mod stats;
+pub mod status;
 pub mod topics;
 pub mod vehicle;
 pub mod vision_run;

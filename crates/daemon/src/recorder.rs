@@ -475,23 +475,46 @@ fn state_schema(title: &str) -> serde_json::Value {
     let mut props = serde_json::Map::new();
     props.insert(
         "t".into(),
-        json!({"type": "number", "description": "seconds since start"}),
+        json!({"type": "number", "description": "time the state is valid for [s] since start"}),
     );
-    let units = [
-        "m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s",
+    let docs = [
+        "north position [m], NED",
+        "east position [m], NED",
+        "down position [m], NED (altitude h = -z)",
+        "north velocity [m/s], NED",
+        "east velocity [m/s], NED",
+        "down velocity [m/s], NED",
+        "roll angle phi [rad], ZYX Euler (eq. 6)",
+        "pitch angle theta [rad], ZYX Euler (eq. 6)",
+        "yaw angle psi [rad], ZYX Euler (eq. 6)",
+        "roll rate p [rad/s], body FRD",
+        "pitch rate q [rad/s], body FRD",
+        "yaw rate r [rad/s], body FRD",
     ];
-    for (name, unit) in quadd_dynamics::state::NAMES.iter().zip(units) {
+    for (name, doc) in quadd_dynamics::state::NAMES.iter().zip(docs) {
         props.insert(
             (*name).into(),
-            json!({"type": "number", "description": format!("[{unit}] NED / ZYX Euler / FRD body rates")}),
+            json!({"type": "number", "description": doc}),
         );
     }
-    json!({"title": title, "type": "object", "properties": props})
+    json!({"title": title, "type": "object", "properties": props,
+           "description": "the 12-state in the pinned order x y z vx vy vz phi theta psi p q r"})
 }
 
-fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
-    let vec3 = json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3});
-    let t = json!({"type": "number", "description": "seconds since start"});
+/// The channels the recorder registers: (topic, schema name, JSON Schema), in channel order.
+/// `docs/log-topics.md` is generated from them.
+pub fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
+    let vec3 = |doc: &str| {
+        json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+               "description": doc})
+    };
+    let t = json!({"type": "number", "description": "time the data is valid for [s] since start"});
+    let stamp = json!({"type": "object", "title": "time",
+        "description": "the same time as sec + nsec since start",
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0, "description": "whole seconds [s]"},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999,
+                     "description": "nanoseconds [ns]"}}});
     [
         (
             topics::TRUTH_STATE.log,
@@ -508,59 +531,74 @@ fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
             "quadd.Command",
             json!({"title": "quadd.Command", "type": "object", "properties": {
                 "t": t,
-                "mode": {"type": "integer", "description": "1: Lemma 1+2, 2: linear state feedback"},
+                "mode": {"type": "integer", "description": "control mode: 1 (Lemma 1 + 2) or 2 (linear state feedback)"},
                 "u": {"type": "number", "description": "total thrust [N] along -z_b"},
-                "mx": {"type": "number", "description": "body moment M_alpha [N m]"},
-                "my": {"type": "number", "description": "body moment M_beta [N m]"},
-                "mz": {"type": "number", "description": "body moment M_gamma [N m]"},
+                "mx": {"type": "number", "description": "body moment M_alpha [N m], FRD"},
+                "my": {"type": "number", "description": "body moment M_beta [N m], FRD"},
+                "mz": {"type": "number", "description": "body moment M_gamma [N m], FRD"},
                 "omega": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
                           "description": "rotor speeds [rad/s], rotor order of Fig. 2"},
-                "saturated": {"type": "boolean"}}}),
+                "saturated": {"type": "boolean", "description": "true when the allocation saturated a rotor"}}}),
         ),
         (
             topics::VISION_MARKER.log,
             "quadd.Marker",
             json!({"title": "quadd.Marker", "type": "object", "properties": {
-                "t": t, "id": {"type": "integer"}, "visible": {"type": "boolean"},
-                "x": {"type": "number", "description": "marker relative to vehicle, NED [m]"},
-                "y": {"type": "number"}, "z": {"type": "number"},
-                "reproj_err_px": {"type": "number"}}}),
+                "t": {"type": "number", "description": "capture time of the frame [s] since start"},
+                "id": {"type": "integer", "description": "ArUco id of the marker (-1: none)"},
+                "visible": {"type": "boolean", "description": "true when the marker was detected in this frame"},
+                "x": {"type": "number", "description": "north offset of the marker from the vehicle [m], NED (0 when not visible)"},
+                "y": {"type": "number", "description": "east offset of the marker from the vehicle [m], NED"},
+                "z": {"type": "number", "description": "down offset of the marker from the vehicle [m], NED"},
+                "reproj_err_px": {"type": "number", "description": "RMS corner reprojection error [px] (0 when not visible)"}}}),
         ),
         (
             topics::IMU.log,
             "quadd.Imu",
             json!({"title": "quadd.Imu", "type": "object", "properties": {
-                "t": t, "gyro": vec3, "accel": vec3, "mag": vec3},
-                "description": "body FRD: gyro [rad/s], accel specific force [m/s^2], mag [gauss]"}),
+                "t": t,
+                "gyro": vec3("angular rate [rad/s], body FRD"),
+                "accel": vec3("specific force [m/s^2], body FRD (about [0, 0, -g] at rest, level)"),
+                "mag": vec3("magnetic field [gauss], body FRD")},
+                "description": "one IMU sample"}),
         ),
         (
             topics::LOOP_TIMING.log,
             "quadd.LoopTiming",
             json!({"title": "quadd.LoopTiming", "type": "object", "properties": {
-                "t": t, "tick": {"type": "integer"},
-                "period_us": {"type": "number"}, "compute_us": {"type": "number"},
-                "deadline_miss": {"type": "boolean"}}}),
+                "t": {"type": "number", "description": "the tick's nominal time [s] since start"},
+                "tick": {"type": "integer", "description": "tick index since start"},
+                "period_us": {"type": "number", "description": "time since the previous tick started [us]: wall clock in real time, the simulated period in lockstep"},
+                "compute_us": {"type": "number", "description": "wall-clock time spent in the tick's stages [us]"},
+                "deadline_miss": {"type": "boolean", "description": "true when the tick missed its deadline"}}}),
         ),
         (
             topics::POSE.log,
             "foxglove.PoseInFrame",
             json!({"title": "foxglove.PoseInFrame", "type": "object", "properties": {
                 "t": t,
-                "timestamp": {"type": "object", "properties": {
-                    "sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}},
-                "frame_id": {"type": "string"},
+                "timestamp": stamp,
+                "frame_id": {"type": "string", "description": "the frame the pose is in: ned"},
                 "pose": {"type": "object", "properties": {
                     "position": {"type": "object", "properties": {
-                        "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
-                    "orientation": {"type": "object", "properties": {
-                        "x": {"type": "number"}, "y": {"type": "number"},
-                        "z": {"type": "number"}, "w": {"type": "number"}}}}}}}),
+                        "x": {"type": "number", "description": "north [m], NED"},
+                        "y": {"type": "number", "description": "east [m], NED"},
+                        "z": {"type": "number", "description": "down [m], NED"}}},
+                    "orientation": {"type": "object",
+                        "description": "Hamilton quaternion rotating body FRD vectors into NED",
+                        "properties": {
+                        "x": {"type": "number", "description": "quaternion x [1]"},
+                        "y": {"type": "number", "description": "quaternion y [1]"},
+                        "z": {"type": "number", "description": "quaternion z [1]"},
+                        "w": {"type": "number", "description": "quaternion w [1]"}}}}}}}),
         ),
         (
             topics::EVENTS.log,
             "quadd.Event",
             json!({"title": "quadd.Event", "type": "object", "properties": {
-                "t": t, "kind": {"type": "string"}, "value": {"type": "number"}}}),
+                "t": t,
+                "kind": {"type": "string", "description": "what happened: mode_switch, mission_phase, failsafe_*, armed, landed, ..."},
+                "value": {"type": ["number", "null"], "description": "a number qualifying the event [unit set by the kind] (null when none)"}}}),
         ),
         (
             topics::BARO.log,
@@ -576,13 +614,13 @@ fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
             json!({"title": "quadd.Detection", "type": "object",
                 "description": "the detector's raw ArUco output of one processed camera frame",
                 "properties": {
-                "t": {"type": "number", "description": "tick that processed the frame [s since start]"},
-                "t_capture": {"type": "number", "description": "capture time [s since start]"},
+                "t": {"type": "number", "description": "time of the tick that processed the frame [s] since start"},
+                "t_capture": {"type": "number", "description": "capture time of the frame [s] since start"},
                 "ok": {"type": "boolean", "description": "false: the detector failed on the frame"},
-                "markers": {"type": "array", "items": {"type": "object", "properties": {
-                    "id": {"type": "integer"},
+                "markers": {"type": "array", "description": "the pad-id markers found", "items": {"type": "object", "properties": {
+                    "id": {"type": "integer", "description": "ArUco id"},
                     "corners": {"type": "array", "minItems": 4, "maxItems": 4,
-                        "description": "[u, v] px (distorted image, origin top-left), ArUco order: top-left, top-right, bottom-right, bottom-left",
+                        "description": "the 4 corners as (u, v) [px] in the distorted image (origin top-left pixel), ArUco order: top-left, top-right, bottom-right, bottom-left",
                         "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}}}}},
                 "overflow": {"type": "integer", "description": "markers not logged (record full)"}}}),
         ),
@@ -591,14 +629,11 @@ fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
             "foxglove.CompressedImage",
             json!({"title": "foxglove.CompressedImage", "description": "A compressed image",
                 "type": "object", "properties": {
-                "t": {"type": "number", "description": "capture time [s since start]"},
-                "timestamp": {"type": "object", "title": "time", "properties": {
-                    "sec": {"type": "integer", "minimum": 0},
-                    "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
-                    "description": "Timestamp of image"},
+                "t": {"type": "number", "description": "capture time of the frame [s] since start"},
+                "timestamp": stamp,
                 "frame_id": {"type": "string", "description": "camera optical frame: x right, y down, z along the optical axis"},
-                "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
-                "format": {"type": "string", "description": "Image format: jpeg or png"}},
+                "data": {"type": "string", "contentEncoding": "base64", "description": "the compressed image (JPEG or PNG, 8-bit gray), base64"},
+                "format": {"type": "string", "description": "image format: jpeg or png"}},
                 "required": ["timestamp", "frame_id", "data", "format"]}),
         ),
     ]

@@ -90,6 +90,7 @@ pub enum Outcome {
 
 /// Runs one `quadd` invocation.
 pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
+    crate::status::allow(!cli.quiet);
     if let Some(cmd) = &cli.command {
         return match cmd {
             Command::Replay { log, summary } => replay_command(log, summary.as_deref()),
@@ -100,6 +101,20 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 square,
                 out,
             } => calibrate(images, board, *square, out),
+            Command::Completions { shell } => write_stdout(&crate::docs::completions(*shell)),
+            Command::Man => {
+                write_stdout(&crate::docs::man_page().map_err(|source| DaemonError::Io {
+                    what: "rendering the man page".into(),
+                    source,
+                })?)
+            }
+            Command::Docs { out } => {
+                crate::docs::write_pages(out).map_err(|source| DaemonError::Io {
+                    what: format!("writing the docs into {}", out.display()),
+                    source,
+                })?;
+                Ok(Outcome::Success)
+            }
         };
     }
     check_combination(cli)?;
@@ -121,6 +136,18 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
         );
     }
     sim(&config, cli.run.summary.as_deref())
+}
+
+/// Writes `bytes` to stdout (`quadd completions`, `quadd man`).
+fn write_stdout(bytes: &[u8]) -> Result<Outcome, DaemonError> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(bytes)
+        .and_then(|()| out.flush())
+        .map_err(|source| DaemonError::Io {
+            what: "stdout".into(),
+            source,
+        })?;
+    Ok(Outcome::Success)
 }
 
 /// Refuses options that do not belong to the chosen mode (`--scenario` without `--sim`, ...).

@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CARGO_FLAGS := --release --locked
 
-.PHONY: setup build run test test-rust test-py lint fmt bench python figures clean
+.PHONY: setup build run test test-rust test-py lint fmt bench python figures docs clean
 
 setup:
 	@scripts/setup.sh
@@ -37,6 +37,11 @@ bench:
 
 figures: python
 	$(PY) -m quadrs.figures --out figures
+
+## The generated reference pages of docs/ (cli, configuration, log topics, shared memory),
+## from the code; a test fails when the committed pages differ.
+docs:
+	cargo run $(CARGO_FLAGS) -q -p quadd-daemon --bin quadd -- docs --out docs
 
 fmt:
 	cargo fmt --all

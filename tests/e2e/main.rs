@@ -18,6 +18,7 @@ mod camera;
 mod completions;
 mod config;
 mod determinism;
+mod docs;
 mod hardware;
 mod images;
 mod python;

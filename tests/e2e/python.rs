@@ -1,4 +1,4 @@
-//! The log opens with Python's standard `mcap` package, without project code (DESIGN.md).
+//! The log opens with Python's standard `mcap` package, without project code (docs/log-topics.md).
 //! Uses `$QUADD_PYTHON`, else the repository's `.venv/bin/python` (created by `make setup`);
 //! when neither has `mcap` the test says so and passes vacuously (the Rust-reader tests still
 //! check the format).

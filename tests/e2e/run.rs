@@ -125,7 +125,7 @@ fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() 
 
 #[test]
 fn the_default_scenario_is_a_seeded_vision_landing_that_lands_on_the_marker() {
-    // GIVEN `quadd --sim` with no scenario (DESIGN.md: the vision-based landing), seed 3
+    // GIVEN `quadd --sim` with no scenario (docs/cli.md: the vision-based landing), seed 3
     let dir = TempDir::new("landing");
     let out = run_in(
         &dir.0,

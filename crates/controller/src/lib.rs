@@ -1,4 +1,4 @@
-//! Controllers of Zohar, Ailon & Guterman (`shared/paper.md`) as a pure library.
+//! Controllers of Zohar, Ailon & Guterman (`docs/paper.md`) as a pure library.
 //!
 //! * [`attitude`] — Lemma 1's torque law (eq. 15) and its Lyapunov function (eq. 16).
 //! * [`altitude`] — Lemma 2's thrust law (eq. 19) with guards.
@@ -12,7 +12,7 @@
 //! * [`mission`] — the §6.3 vision-landing mission state machine.
 //! * [`lqr`], [`linalg`] — CARE/DARE solvers, matrix exponential, zero-order hold.
 //!
-//! Architecture invariant (DESIGN.md): nothing here does I/O, reads a clock, panics on finite
+//! Architecture invariant (ARCHITECTURE.md): nothing here does I/O, reads a clock, panics on finite
 //! input or allocates per control step; time is always an argument. Design-time functions
 //! (Riccati solvers, pole placement, discretization) allocate and are meant to run once.
 

@@ -136,7 +136,7 @@ impl LinearFeedback {
 }
 
 /// The continuous-time LQR gain on the hover linearization (eq. 24–26 with J⁻¹) for weights
-/// `q` (12 × 12) and `r` (4 × 4). The paper profile uses Q = I₁₂, R = I₄ (DESIGN.md).
+/// `q` (12 × 12) and `r` (4 × 4). The paper profile uses Q = I₁₂, R = I₄ (docs/paper.md).
 pub fn lqr_gain(
     params: &Params,
     q: &SMatrix<f64, 12, 12>,

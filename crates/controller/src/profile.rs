@@ -1,4 +1,4 @@
-//! The two controller profiles of DESIGN.md.
+//! The two controller profiles (docs/paper.md, errata).
 //!
 //! # Paper profile
 //!
@@ -52,7 +52,7 @@ use crate::lqr::dyn_of;
 use crate::mode2::{self, Gain, LinearFeedback};
 use crate::supervisor::{Region, SupervisorConfig, SwitchPolicy};
 
-/// Which profile (DESIGN.md).
+/// Which profile (docs/paper.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
     /// Table 1 gains, continuous-time control, ideal actuators.

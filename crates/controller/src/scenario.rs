@@ -2,7 +2,7 @@
 //! (paper profile, continuous-time control inside the adaptive integrator) and a sampled-loop
 //! runner for the flight profile (plant with rotor limits and motor lag, zero-order hold).
 //!
-//! # Pinned examples (DESIGN.md, paper §6.2)
+//! # Pinned examples (docs/paper.md, paper §6.2)
 //!
 //! | name | initial state | setpoint | disturbance | duration | modes |
 //! | --- | --- | --- | --- | --- | --- |

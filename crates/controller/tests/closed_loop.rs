@@ -232,7 +232,7 @@ fn example3_switch_is_bumpless_within_the_documented_bound() {
 
 #[test]
 fn paper_gains_under_a_1_khz_zero_order_hold_diverge() {
-    // DESIGN.md: the fast attitude pole B/J ≈ 3e4 s⁻¹ makes the sampled rate loop's pole
+    // docs/paper.md (errata): the fast attitude pole B/J ≈ 3e4 s⁻¹ makes the sampled rate loop's pole
     // 1 − Ts B/J ≈ −29 at Ts = 1 ms. From Example 1's initial state the rates explode within a
     // few ticks and the run ends at the Euler singularity or with non-finite numbers.
     let params = Params::default();

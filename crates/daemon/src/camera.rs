@@ -30,7 +30,7 @@
 //! **Why detection runs here and not in the tick.** Measured on this machine (release build,
 //! 640×480 frames of a 32 cm marker seen from 1.5 m, MJPG file, two cores shared with other
 //! builds): read + decode ≈ 0.9 ms, gray conversion ≈ 0.14 ms, detection ≈ 0.6 ms with ROI
-//! tracking and ≈ 1.7 ms on a full frame (NOTES.md: ≈ 2.5 ms). A full-frame search in the tick
+//! tracking and ≈ 1.7 ms on a full frame (≈ 2.5 ms in an earlier measurement). A full-frame search in the tick
 //! would take a third to half of the 5 ms period on every camera tick, more under load, and a
 //! decode must run off the tick anyway. So the tick only takes a finished result: its vision
 //! stage costs a `try_lock` and a copy. The price is that detection uses the attitude the tick

@@ -1,4 +1,4 @@
-//! The command line of `quadd` (DESIGN.md, pinned), as clap definitions only; the logic lives
+//! The command line of `quadd` (pinned; docs/cli.md is generated from it), as clap definitions only; the logic lives
 //! in [`crate::run`].
 
 use std::path::PathBuf;

@@ -1,5 +1,5 @@
 //! The configuration: one TOML file with the sections `vehicle`, `controller`, `loop`, `sim`,
-//! `vision`, `link`, `mission`, `failsafe` and `log` (DESIGN.md). Every key has a default and
+//! `vision`, `link`, `mission`, `failsafe` and `log` (docs/configuration.md, generated from [`KEYS`]). Every key has a default and
 //! its unit in its name or in its documentation ([`KEYS`], which `quadd --print-config` prints as
 //! comments). Unknown keys, wrong types and out-of-range values are errors that name the file,
 //! the line and the key ("parse, don't validate": a [`Config`] that exists is valid).

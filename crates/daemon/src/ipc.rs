@@ -2,7 +2,7 @@
 //! publish–subscribe service per topic (`quadd/<instance>/<topic>`, see [`crate::topics`]), and
 //! the start-up cleanup of services left behind by `quadd` processes that died.
 //!
-//! Services use the default iceoryx2 configuration (DESIGN.md), so any subscriber — Rust or the
+//! Services use the default iceoryx2 configuration (docs/shared-memory.md), so any subscriber — Rust or the
 //! official Python bindings — opens them without extra settings. The subscriber buffer is
 //! raised to [`SUBSCRIBER_BUFFER`] samples so a subscriber that polls every few ticks loses
 //! nothing, and a short history lets a late subscriber see the latest samples at once.

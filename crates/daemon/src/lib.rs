@@ -1,5 +1,5 @@
 //! `quadd`, the quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller
-//! (`shared/paper.md`), as a library with a thin binary (`src/main.rs`).
+//! (`docs/paper.md`), as a library with a thin binary (`src/main.rs`).
 //!
 //! * [`cli`] — the pinned command line (clap definitions only).
 //! * [`config`] — the TOML configuration: every key defaulted and documented with its unit,

@@ -18,7 +18,7 @@ use quadd_dynamics::state;
 
 use crate::config::Config;
 
-/// A scenario name (DESIGN.md).
+/// A scenario name (docs/cli.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ScenarioName {
     /// Example 1: ξ(0) = [π/6, −π/6, 0], z(0) = z_d = −10 m, 10 s, mode 1 only.

@@ -1,7 +1,7 @@
 //! Every message the daemon publishes, defined once: the `#[repr(C)]` zero-copy payloads of the
 //! iceoryx2 services `quadd/<instance>/<topic>` and the topic names shared with the MCAP log.
 //!
-//! Frames and units follow DESIGN.md: SI units, inertial frame NED (z down), body frame FRD,
+//! Frames and units follow docs/README.md: SI units, inertial frame NED (z down), body frame FRD,
 //! ZYX Euler angles (paper eq. 6), the pinned state order `[x y z vx vy vz phi theta psi p q r]`.
 //! Every payload starts with `t`, the time its data is valid for, in seconds since the start of
 //! the run (simulated time in `--sim`, monotonic time since start on hardware).
@@ -85,7 +85,7 @@ pub const PUBLISHED: [Topic; 7] = [
     POSE,
 ];
 
-/// **Pinned** (DESIGN.md) payload of `truth/state` and `estimate/state`, published every tick,
+/// **Pinned** (docs/shared-memory.md) payload of `truth/state` and `estimate/state`, published every tick,
 /// no user header.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]

@@ -1,7 +1,7 @@
 //! The simulated world of the paper profile: the rigid body of eq. (13) with ideal actuators and
 //! the scenario's disturbances, integrated by Dormand–Prince 5(4) with the control law evaluated
 //! **continuously** inside the integrator (Table 1's gains are too stiff for any zero-order
-//! hold, DESIGN.md "Paper notes"). The executor's tick only samples this trajectory and, between
+//! hold, docs/paper.md "Errata"). The executor's tick only samples this trajectory and, between
 //! ticks, hands the world the controller with its updated supervisor (mode and bumpless blend).
 //!
 //! The world lands exactly on every physics sub-step (`loop.physics_step_s`, 1 ms by default:

@@ -3,7 +3,7 @@
 //!
 //! Both take the derivative as a closure `f(t, x) -> Result<ẋ, DynamicsError>`, so a control law
 //! can be evaluated *inside* the derivative (continuous-time control), which is how the paper's
-//! stiff Table-1 loop is reproduced (DESIGN.md, paper notes). [`Dopri5::advance_to`] integrates
+//! stiff Table-1 loop is reproduced (docs/paper.md, errata). [`Dopri5::advance_to`] integrates
 //! exactly to a requested time and keeps its step-size estimate across calls, so a caller can
 //! sample the trajectory at fixed times and update discrete logic (a mode supervisor) between
 //! samples.

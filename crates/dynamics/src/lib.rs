@@ -1,10 +1,10 @@
 //! The quadrotor plant of Zohar, Ailon & Guterman, "A simple controller for the nonlinear model of
-//! quadrotor helicopters and its application to vision-based landing" (`shared/paper.md`).
+//! quadrotor helicopters and its application to vision-based landing" (`docs/paper.md`).
 //!
 //! Everything here is pure: no I/O, no clock, no allocation per step. Time always comes in as an
 //! argument, and state that feeds the next step is passed in explicitly (rapier-style `step`).
 //!
-//! Conventions (DESIGN.md): SI units, inertial frame NED (z down), body frame FRD, Euler angles
+//! Conventions (docs/README.md): SI units, inertial frame NED (z down), body frame FRD, Euler angles
 //! ξ = [φ, θ, ψ] in the ZYX (Etkin) sequence of eq. (6). The pinned state order is
 //! `[x, y, z, vx, vy, vz, phi, theta, psi, p, q, r]` (see [`state`]).
 //!

@@ -1,4 +1,4 @@
-//! The pinned 12-element state vector (DESIGN.md) and its index constants.
+//! The pinned 12-element state vector (docs/README.md) and its index constants.
 //!
 //! `[x, y, z, vx, vy, vz, phi, theta, psi, p, q, r]`: position [m] and velocity [m/s] of the centre
 //! of mass in NED, Euler angles ξ = [φ, θ, ψ] [rad] (eq. 6 sequence), body rates ω_b = [p, q, r]

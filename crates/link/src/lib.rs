@@ -19,7 +19,7 @@
 //!   protocol, with sensor noise and a command timeout.
 //! * [`serial`] — the thin device layer (open raw 8N1, non-blocking read/write/poll).
 //!
-//! Conventions (DESIGN.md): SI units, NED inertial frame, FRD body frame, ZYX Euler angles
+//! Conventions (docs/README.md): SI units, NED inertial frame, FRD body frame, ZYX Euler angles
 //! ξ = [φ, θ, ψ] (paper eq. 6), thrust u along −z_b, moments M = [Mα, Mβ, Mγ].
 //!
 //! Architecture invariant: only [`link`], [`emulator`] and [`serial`] touch devices or clocks;

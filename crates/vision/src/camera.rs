@@ -5,7 +5,7 @@
 //!
 //! * **Camera frame** (OpenCV): origin at the optical centre, x to the right in the image, y down
 //!   in the image, z along the optical axis (out of the lens).
-//! * **Body frame** FRD (DESIGN.md): x forward, y right, z down.
+//! * **Body frame** FRD (docs/README.md): x forward, y right, z down.
 //! * The default mount ([`Extrinsics::downward`]) looks straight down, with the top of the image
 //!   pointing forward: camera x = body y (right), camera y = −body x (backward), camera z = body
 //!   z (down). As a rotation, `v_body = R_bc v_cam` with

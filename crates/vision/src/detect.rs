@@ -896,7 +896,7 @@ pub fn detect_markers_with_intrinsics(
 }
 
 /// The function behind `quadrs.detect_markers(gray, fx, fy, cx, cy, marker_size, dictionary)`
-/// (DESIGN.md): every marker of `dictionary` (e.g. `"4X4_50"`) in the 8-bit gray image, all of
+/// (docs/python.md): every marker of `dictionary` (e.g. `"4X4_50"`) in the 8-bit gray image, all of
 /// side `marker_size_m` \[m\], seen by an undistorted pinhole camera with focal lengths `fx`, `fy`
 /// and principal point `cx`, `cy` \[px\]; the image size is taken from `gray`. Each result's
 /// [`MarkerPose::position_cam_m`] is the marker centre in the OpenCV camera frame (x right,

@@ -1,6 +1,6 @@
 //! The 200 Hz state estimator: Mahony attitude ([`crate::mahony`]) + marker-relative Kalman
 //! filter ([`crate::kalman`]) → the pinned 12-state `[x, y, z, vx, vy, vz, phi, theta, psi, p,
-//! q, r]` (DESIGN.md) the two-mode controller consumes.
+//! q, r]` (docs/README.md) the two-mode controller consumes.
 //!
 //! Frames: position and velocity are the vehicle's in a NED frame whose origin is the landing
 //! pad's origin (so x, y, z = vehicle position relative to the pad, and the controller's

@@ -1,4 +1,4 @@
-//! Vision and state estimation for the `quadd` quadrotor (paper §5, `shared/paper.md`): the
+//! Vision and state estimation for the `quadd` quadrotor (paper §5, `docs/paper.md`): the
 //! vehicle carries a downward camera, detects a landing marker and fuses the marker position with
 //! an IMU attitude (Mahony filter) in a Kalman filter to produce the 12-state estimate the
 //! two-mode controller needs, at 200 Hz.

@@ -1,6 +1,6 @@
 """Reading quadd's MCAP logs into numpy (``quadrs.read_log``).
 
-A quadd log is a standard MCAP file with JSON messages and JSON-Schema schemas (DESIGN.md), so
+A quadd log is a standard MCAP file with JSON messages and JSON-Schema schemas (docs/log-topics.md), so
 this needs only the ``mcap`` package, not project code.
 """
 

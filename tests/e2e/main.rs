@@ -25,5 +25,6 @@ mod python;
 mod replay;
 mod run;
 mod signals;
+mod status;
 mod subscribe;
 mod support;

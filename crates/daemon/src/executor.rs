@@ -328,6 +328,8 @@ impl Executor {
         let mut final_t = 0.0;
         let mut misses_reported = false;
         let wall0 = monotonic_ns();
+        // Status line (crate::status): erased when it drops, before the caller's summary.
+        let mut status = crate::status::StatusLine::new(clock.is_realtime());
         for k in 0..=last_tick {
             let start = clock.wait_for_tick(k);
             if let Some(sig) = crate::signals::stop_requested() {
@@ -372,6 +374,16 @@ impl Executor {
             if let Some(r) = &self.recorder {
                 r.tick(&record);
             }
+            // Status line (crate::status): at most every 100 ms, nothing when disabled.
+            status.maybe_show(end, || crate::status::StatusSnapshot {
+                t_s: record.timing.t,
+                phase: "",
+                mode: record.command.mode,
+                altitude_m: -record.estimate.state[state::Z],
+                marker_seen: None,
+                link: None,
+                deadline_misses: stats.deadline_misses,
+            });
             final_state = record.truth.unwrap_or(record.estimate).state;
             final_t = record.timing.t;
             if let Some(tr) = transition {

@@ -52,6 +52,16 @@ pub fn allow(allowed: bool) {
     ALLOWED.store(allowed, Ordering::Relaxed);
 }
 
+/// The status line's name of a link state.
+pub fn link_name(state: quadd_link::LinkState) -> &'static str {
+    match state {
+        quadd_link::LinkState::Connecting => "connecting",
+        quadd_link::LinkState::Up => "up",
+        quadd_link::LinkState::Degraded => "DEGRADED",
+        quadd_link::LinkState::Lost => "LOST",
+    }
+}
+
 /// What the status line shows, built by the loop only when a refresh is due.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StatusSnapshot {

@@ -452,6 +452,8 @@ pub fn hardware(
     };
     let mut k: u64 = 0;
     let mut skipped: u64 = 0;
+    // Status line (crate::status): erased after the loop, before the summary.
+    let mut status = crate::status::StatusLine::new(true);
     let stop = loop {
         let mut start = clock.wait_for_tick(k);
         // A vehicle must not get a burst of catch-up commands: when the loop fell a whole
@@ -695,6 +697,20 @@ pub fn hardware(
         };
         publishers.publish(&record);
         recorder.tick(&record);
+        // Status line (crate::status): at most every 100 ms, nothing when disabled.
+        status.maybe_show(end, || crate::status::StatusSnapshot {
+            t_s: t,
+            phase: match descending_since {
+                None => "hover",
+                Some((_, Descent::Stop)) => "stop descent",
+                Some((_, Descent::MarkerLost)) => "marker-lost landing",
+            },
+            mode: record.command.mode,
+            altitude_m: z0 - x[2],
+            marker_seen: camera.as_ref().map(|_| marker_seen && !marker_lost),
+            link: Some(crate::status::link_name(link.state())),
+            deadline_misses: stats.deadline_misses,
+        });
         if let Some(tr) = command.transition {
             raise(
                 &mut events,
@@ -731,6 +747,7 @@ pub fn hardware(
         }
         k += 1;
     };
+    drop(status); // Status line: erased before the warnings and the summary.
     let outcome = RunOutcome {
         stop,
         stats,

@@ -302,6 +302,8 @@ pub fn run<C: Clock>(
     let mut final_t = 0.0;
     let wall0 = monotonic_ns();
     let mut stop = StopReason::Completed;
+    // Status line (crate::status): erased when it drops, before the caller's summary.
+    let mut status = crate::status::StatusLine::new(clock.is_realtime());
     for k in 0..last_tick {
         let start = clock.wait_for_tick(k);
         if let Some(sig) = crate::signals::stop_requested() {
@@ -419,6 +421,16 @@ pub fn run<C: Clock>(
         if let Some(r) = recorder {
             r.tick(&record);
         }
+        // Status line (crate::status): at most every 100 ms, nothing when disabled.
+        status.maybe_show(end, || crate::status::StatusSnapshot {
+            t_s: t,
+            phase: out.mission.phase.name(),
+            mode: record.command.mode,
+            altitude_m: -est.state[state::Z],
+            marker_seen: Some(est.marker_visible),
+            link: None,
+            deadline_misses: stats.deadline_misses,
+        });
         if let Some(tr) = c.transition {
             let mode = tr.to.number();
             if transitions.len() < transitions.capacity() {

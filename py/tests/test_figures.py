@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
@@ -39,3 +40,55 @@ def test_figures_write_pngs_with_the_papers_behaviour(tmp_path: Path) -> None:
     # Landing: on the marker, gently.
     tl = traces["landing"]
     assert tl.metrics["landed"] and tl.metrics["touchdown"]["error_m"] <= 0.05
+
+
+def _covered(ax, points: np.ndarray) -> int:
+    """How many of ``points`` (data coordinates) the legend of ``ax`` covers on the canvas."""
+    ax.figure.draw_without_rendering()
+    renderer = ax.figure.canvas.get_renderer()
+    box = ax.get_legend().get_window_extent(renderer)
+    shown = ax.transData.transform(points)
+    inside = (shown[:, 0] >= box.x0) & (shown[:, 0] <= box.x1) & (shown[:, 1] >= box.y0) & (shown[:, 1] <= box.y1)
+    return int(inside.sum())
+
+
+def test_the_landing_legend_covers_no_point_of_the_path() -> None:
+    import matplotlib.pyplot as plt
+
+    from quadrs import run_scenario
+
+    for seed in (3, 7):
+        tr = run_scenario("landing", seed=seed)
+        fig = figures.landing_figure(tr, seed)
+        ax = fig.axes[0]
+        assert ax.get_title().startswith("Top-down path")
+        true_path = tr.state[:, [1, 0]]
+        estimate = tr.estimate[tr.marker_visible][:, [1, 0]]
+        assert _covered(ax, true_path) == 0, seed
+        assert _covered(ax, estimate) == 0, seed
+        # The same holds in the saved image (drawn again at the saved resolution).
+        fig.savefig(BytesIO(), format="png", dpi=110)
+        assert _covered(ax, np.vstack([true_path, estimate])) == 0, seed
+        plt.close(fig)
+
+
+def test_place_legend_goes_below_the_axes_when_every_place_inside_is_covered() -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4, 4))
+    g = np.linspace(0.0, 1.0, 60)
+    points = np.array([(x, y) for x in g for y in g])
+    ax.plot(points[:, 0], points[:, 1], ".", ms=1, label="points everywhere")
+    fig.tight_layout()
+    leg = figures.place_legend(ax, points, fontsize=7)
+    renderer = fig.canvas.get_renderer()
+    assert _covered(ax, points) == 0
+    assert leg.get_window_extent(renderer).y1 <= ax.get_window_extent(renderer).y0
+    # With one free corner the legend takes it, inside the axes.
+    free = points[~((points[:, 0] > 0.55) & (points[:, 1] > 0.7))]
+    ax.cla()
+    ax.plot(free[:, 0], free[:, 1], ".", ms=1, label="upper right free")
+    leg = figures.place_legend(ax, free, fontsize=7)
+    assert _covered(ax, free) == 0
+    assert ax.get_window_extent(renderer).contains(*leg.get_window_extent(renderer).corners()[0])
+    plt.close(fig)

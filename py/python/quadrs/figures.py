@@ -94,10 +94,36 @@ def fig5(out: Path) -> Trace:
     return tr
 
 
-def landing(out: Path, seed: int = 3) -> Trace:
-    """The vision landing (seeded): path, altitude, mode/phase, estimator error vs 3σ."""
+# Legend locations tried inside the axes, in order of preference.
+_INSIDE = ("upper right", "upper left", "lower left", "lower right", "center right", "center left", "lower center", "upper center")
+
+
+def place_legend(ax, points: np.ndarray, **kwargs):
+    """A legend of ``ax`` that covers none of ``points`` (N, 2) [data coordinates].
+
+    Tries the corners and edges of the axes in turn and takes the first whose box holds no
+    point; when every one would cover some, the legend goes outside, below the axes. The figure
+    must be laid out (``tight_layout``) before: the check is made in display coordinates, on the
+    figure as drawn.
+    """
+    fig = ax.figure
+    # Lay the figure out as it will be drawn (an equal-aspect axes shrinks its box only then).
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()
+    shown = ax.transData.transform(np.asarray(points, dtype=float))
+    for loc in _INSIDE:
+        leg = ax.legend(loc=loc, **kwargs)
+        box = leg.get_window_extent(renderer).padded(2.0)
+        inside = (shown[:, 0] >= box.x0) & (shown[:, 0] <= box.x1) & (shown[:, 1] >= box.y0) & (shown[:, 1] <= box.y1)
+        if not inside.any():
+            return leg
+        leg.remove()
+    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, **kwargs)
+
+
+def landing_figure(tr: Trace, seed: int):
+    """The landing figure of ``tr`` (a ``landing`` Trace): a matplotlib Figure of 4 panels."""
     plt = _plt()
-    tr = run_scenario("landing", seed=seed)
     m = tr.metrics
     fig = plt.figure(figsize=(11, 8))
     ax = fig.add_subplot(2, 2, 1)
@@ -112,9 +138,9 @@ def landing(out: Path, seed: int = 3) -> Trace:
     ax.set_xlabel("east y [m]")
     ax.set_ylabel("north x [m]")
     ax.set_aspect("equal")
-    ax.legend(fontsize=7)
     ax.set_title("Top-down path (marker-centred NED)")
     ax.grid(True)
+    top_down = ax
     ax = fig.add_subplot(2, 2, 2)
     ax.plot(tr.t, -tr.state[:, 2], label="true h = −z")
     ax.plot(tr.t, -tr.estimate[:, 2], "--", label="estimate")
@@ -146,6 +172,19 @@ def landing(out: Path, seed: int = 3) -> Trace:
     ax.set_title("Estimator error")
     fig.suptitle(f"Vision-based landing (seed {seed}): landed = {m.get('landed')}")
     fig.tight_layout()
+    # The legend of the path goes where it covers no point of the path (true and estimated).
+    path = np.vstack([tr.state[:, [1, 0]], tr.estimate[tr.marker_visible][:, [1, 0]]])
+    leg = place_legend(top_down, path, fontsize=7)
+    if leg.get_bbox_to_anchor() is not top_down.bbox:
+        fig.tight_layout()
+    return fig
+
+
+def landing(out: Path, seed: int = 3) -> Trace:
+    """The vision landing (seeded): path, altitude, mode/phase, estimator error vs 3σ."""
+    plt = _plt()
+    tr = run_scenario("landing", seed=seed)
+    fig = landing_figure(tr, seed)
     fig.savefig(out / "landing.png", dpi=110)
     plt.close(fig)
     return tr

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
-/// quadd — quadrotor control daemon (Zohar, Ailon & Guterman's two-mode controller).
+/// The quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller.
 ///
 /// Runs a simulated scenario (`--sim`), flies a vehicle over MAVLink (`--hardware`), replays a
 /// log, or prints the default configuration. Every run publishes its topics on iceoryx2

@@ -18,7 +18,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::cli::{Cli, ShellArg};
 use crate::config::{Config, KEYS, SECTIONS};
 use crate::topics::{
-    self, CameraFrame, CommandSample, ImuPayload, MarkerSample, PoseSample, StateSample,
+    self, CameraFrame, CommandSample, EventKind, ImuPayload, MarkerSample, PoseSample, StateSample,
     TimingSample, Topic,
 };
 
@@ -409,6 +409,20 @@ fn log_topics_page() -> String {
         for (field, ty, desc) in rows {
             let _ = writeln!(s, "| `{field}` | {ty} | {} |", cell(&desc));
         }
+        if *topic == topics::EVENTS.log {
+            s += "\n| `kind` | meaning and `value` |\n| --- | --- |\n";
+            for k in EVENT_KINDS {
+                let mut doc = event_doc(k).1.to_string();
+                if k == EventKind::Phase {
+                    let phases: Vec<String> = quadd_controller::mission::Phase::ALL
+                        .iter()
+                        .map(|p| format!("{} `{}`", *p as u8, p.name()))
+                        .collect();
+                    let _ = write!(doc, " {}", phases.join(", "));
+                }
+                let _ = writeln!(s, "| `{}` | {} |", k.name(), cell(&doc));
+            }
+        }
         let pretty = serde_json::to_string_pretty(schema).unwrap_or_default();
         let _ = write!(
             s,
@@ -416,6 +430,92 @@ fn log_topics_page() -> String {
         );
     }
     s
+}
+
+/// Every event kind, in the order of [`event_doc`]'s indices.
+const EVENT_KINDS: [EventKind; 14] = [
+    EventKind::ModeSwitch,
+    EventKind::Phase,
+    EventKind::TiltLimit,
+    EventKind::EstimatorInvalid,
+    EventKind::DeadlineMisses,
+    EventKind::ImageLoggingStopped,
+    EventKind::Stop,
+    EventKind::LinkLost,
+    EventKind::Armed,
+    EventKind::Landed,
+    EventKind::CameraStopped,
+    EventKind::MarkerAcquired,
+    EventKind::MarkerLost,
+    EventKind::MarkerLostLanding,
+];
+
+/// (index in [`EVENT_KINDS`], what an event of `kind` means and what its `value` is). The
+/// match is exhaustive, so a new kind cannot be left undocumented; a test checks the indices.
+fn event_doc(kind: EventKind) -> (usize, &'static str) {
+    match kind {
+        EventKind::ModeSwitch => (
+            0,
+            "the supervisor switched mode; value: the new mode (1 or 2)",
+        ),
+        EventKind::Phase => (
+            1,
+            "vision scenarios: the mission entered a phase; value: its index:",
+        ),
+        EventKind::TiltLimit => (
+            2,
+            "failsafe: tilt beyond `failsafe.max_tilt_rad`, the run aborts; value: the tilt [rad]",
+        ),
+        EventKind::EstimatorInvalid => (
+            3,
+            "failsafe: the estimate is invalid; value: the reason (0 non-finite, 1 IMU silent, \
+             2 barometer gated, 3 climb rate inconsistent; null in the paper profile, which \
+             aborts)",
+        ),
+        EventKind::DeadlineMisses => (
+            4,
+            "failsafe: `failsafe.max_consecutive_deadline_misses` reached; value: the count",
+        ),
+        EventKind::ImageLoggingStopped => (
+            5,
+            "camera images are no longer logged after the deadline-miss failsafe; value: the \
+             images queued until then",
+        ),
+        EventKind::Stop => (
+            6,
+            "SIGINT or SIGTERM asked the run to stop; value: the signal",
+        ),
+        EventKind::LinkLost => (
+            7,
+            "failsafe (`--hardware`): the link to the vehicle was lost, exit 1; value: 0",
+        ),
+        EventKind::Armed => (
+            8,
+            "`--hardware`: the vehicle accepted (value 1) or refused (0) the arm command",
+        ),
+        EventKind::Landed => (
+            9,
+            "`--hardware`: the stop descent reached the ground and the vehicle was disarmed",
+        ),
+        EventKind::CameraStopped => (
+            10,
+            "`--camera`: the capture stopped (end of file, device gone); value: frames delivered",
+        ),
+        EventKind::MarkerAcquired => (
+            11,
+            "`--camera`: a marker fix after none or after a loss; value: its id",
+        ),
+        EventKind::MarkerLost => (
+            12,
+            "`--camera`: no fix for `failsafe.marker_lost_after_s`, holding; value: the held \
+             height above the start [m]",
+        ),
+        EventKind::MarkerLostLanding => (
+            13,
+            "failsafe (`--camera`): lost for `failsafe.marker_lost_land_after_s`, landing in \
+             place, exit 1; value: the time since the last fix [s]",
+        ),
+    }
 }
 
 /// The Markdown anchor of a heading `` `topic` `` (GitHub's rule: lower case, punctuation but
@@ -459,6 +559,10 @@ fn schema_rows(schema: &serde_json::Value, prefix: &str, rows: &mut Vec<(String,
 }
 
 fn type_of(v: &serde_json::Value) -> String {
+    if let Some(types) = v.get("type").and_then(|t| t.as_array()) {
+        let names: Vec<&str> = types.iter().filter_map(|t| t.as_str()).collect();
+        return names.join(" or ");
+    }
     let ty = v.get("type").and_then(|t| t.as_str()).unwrap_or("any");
     if ty != "array" {
         return ty.into();
@@ -896,6 +1000,21 @@ mod tests {
                 end = f.offset + elem(f.c_type) * count(f.c_type);
             }
             assert_eq!(end.next_multiple_of(p.align), p.size, "{}", p.rust);
+        }
+    }
+
+    #[test]
+    fn every_event_kind_is_listed_once_in_the_order_of_its_documentation() {
+        for (i, k) in EVENT_KINDS.iter().enumerate() {
+            assert_eq!(event_doc(*k).0, i, "{}", k.name());
+        }
+        let page = log_topics_page();
+        for k in EVENT_KINDS {
+            assert!(
+                page.contains(&format!("| `{}` |", k.name())),
+                "{}",
+                k.name()
+            );
         }
     }
 

@@ -1,8 +1,9 @@
 //! The configuration: one TOML file with the sections `vehicle`, `controller`, `loop`, `sim`,
-//! `vision`, `link`, `mission`, `failsafe` and `log` (docs/configuration.md, generated from [`KEYS`]). Every key has a default and
-//! its unit in its name or in its documentation ([`KEYS`], which `quadd --print-config` prints as
-//! comments). Unknown keys, wrong types and out-of-range values are errors that name the file,
-//! the line and the key ("parse, don't validate": a [`Config`] that exists is valid).
+//! `vision`, `link`, `mission`, `failsafe` and `log` (docs/configuration.md). Every key has a
+//! default and its unit in its name or in its documentation ([`KEYS`], which
+//! `quadd --print-config` prints as comments). Unknown keys, wrong types and out-of-range values
+//! are errors that name the file, the line and the key ("parse, don't validate": a [`Config`]
+//! that exists is valid).
 //! Command-line flags override the file (see [`crate::cli::Overrides`]).
 
 use std::f64::consts::FRAC_PI_6;

@@ -1019,6 +1019,19 @@ mod tests {
     }
 
     #[test]
+    fn every_published_service_has_its_payload_documented() {
+        let documented: Vec<&str> = services().iter().map(|(t, _)| t.log).collect();
+        for t in topics::PUBLISHED.iter().chain([&topics::CAMERA_IMAGE]) {
+            assert!(documented.contains(&t.log), "{} has no payload row", t.log);
+        }
+        let page = shared_memory_page();
+        for (t, rust) in services() {
+            assert!(payloads().iter().any(|p| p.rust == rust), "{rust}");
+            assert!(page.contains(&format!("`quadd/<instance>/{}`", t.service_suffix())));
+        }
+    }
+
+    #[test]
     fn the_bash_completion_names_every_subcommand() {
         let bash = String::from_utf8(completions(ShellArg::Bash)).unwrap();
         for sub in Cli::command().get_subcommands() {

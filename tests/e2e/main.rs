@@ -15,8 +15,10 @@
 
 mod calibrate;
 mod camera;
+mod completions;
 mod config;
 mod determinism;
+mod docs;
 mod emulate;
 mod hardware;
 mod images;
@@ -24,5 +26,6 @@ mod python;
 mod replay;
 mod run;
 mod signals;
+mod status;
 mod subscribe;
 mod support;

@@ -1,17 +1,17 @@
-//! The command line of `quadd` (DESIGN.md, pinned), as clap definitions only; the logic lives
+//! The command line of `quadd` (pinned; docs/cli.md is generated from it), as clap definitions only; the logic lives
 //! in [`crate::run`].
 
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
-/// quadd — quadrotor control daemon (Zohar, Ailon & Guterman's two-mode controller).
+/// The quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller.
 ///
 /// Runs a simulated scenario (`--sim`), flies a vehicle over MAVLink (`--hardware`), replays a
 /// log, or prints the default configuration. Every run publishes its topics on iceoryx2
 /// (`quadd/<instance>/<topic>`) and writes an MCAP log.
 ///
-/// Exit codes: 0 success, 1 the run failed its mission (failsafe, diverged, replay mismatch),
+/// Exit codes: 0 success; 1 the run failed its mission (failsafe, diverged, replay mismatch);
 /// 2 bad arguments or configuration.
 #[derive(Debug, Clone, Parser)]
 #[command(
@@ -30,9 +30,13 @@ pub struct Cli {
     /// Options of a run.
     #[command(flatten)]
     pub run: RunArgs,
-    /// Subcommands (replay, emulate, calibrate).
+    /// Subcommands (replay, emulate, calibrate, completions, man).
     #[command(subcommand)]
     pub command: Option<Command>,
+    /// No live status line: --realtime and --hardware otherwise refresh one line on stderr
+    /// (10 Hz) when it is a terminal.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Exactly one of `--sim`, `--hardware`, `--print-config` (or a subcommand).
@@ -183,6 +187,36 @@ pub enum Command {
         #[arg(long, value_name = "FILE.yaml", default_value = "camera.yaml")]
         out: PathBuf,
     },
+    /// Print a shell completion script for quadd on stdout.
+    ///
+    /// bash: `quadd completions bash > ~/.local/share/bash-completion/completions/quadd`;
+    /// zsh: into a directory of `$fpath` as `_quadd`; fish: `~/.config/fish/completions/quadd.fish`.
+    Completions {
+        /// The shell.
+        #[arg(value_enum, value_name = "SHELL")]
+        shell: ShellArg,
+    },
+    /// Print the man page quadd(1) (roff) on stdout: `quadd man | man -l -`.
+    Man,
+    /// Regenerate the generated reference pages of docs/ (cli, configuration, log topics,
+    /// shared memory) from the code: `quadd docs --out docs`.
+    #[command(hide = true)]
+    Docs {
+        /// Folder to write the pages to.
+        #[arg(long, value_name = "DIR", default_value = "docs")]
+        out: PathBuf,
+    },
+}
+
+/// The shells of `quadd completions`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ShellArg {
+    /// GNU bash (with bash-completion).
+    Bash,
+    /// Z shell.
+    Zsh,
+    /// fish.
+    Fish,
 }
 
 #[cfg(test)]
@@ -246,6 +280,12 @@ mod tests {
                 "--no-local-position",
             ],
             &["quadd", "--print-config"],
+            &["quadd", "--sim", "--realtime", "--quiet"],
+            &["quadd", "completions", "bash"],
+            &["quadd", "completions", "zsh"],
+            &["quadd", "completions", "fish"],
+            &["quadd", "man"],
+            &["quadd", "docs", "--out", "d"],
             &[
                 "quadd",
                 "calibrate",
@@ -269,6 +309,7 @@ mod tests {
             &["quadd", "--sim", "--scenario", "nope"],
             &["quadd", "emulate", "--pty", "--camera-port", "70000"],
             &["quadd", "emulate", "--pty", "--camera-port", "http"],
+            &["quadd", "completions", "tcsh"],
         ] {
             assert!(Cli::try_parse_from(args).is_err(), "{args:?}");
         }

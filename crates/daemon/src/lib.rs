@@ -1,5 +1,5 @@
 //! `quadd`, the quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller
-//! (`shared/paper.md`), as a library with a thin binary (`src/main.rs`).
+//! (`docs/paper.md`), as a library with a thin binary (`src/main.rs`).
 //!
 //! * [`cli`] — the pinned command line (clap definitions only).
 //! * [`config`] — the TOML configuration: every key defaulted and documented with its unit,
@@ -20,6 +20,8 @@
 //!   synthetic camera served as MJPEG over HTTP, and the true touchdown in `--summary`.
 //! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
+//! * [`docs`] — shell completions, the man page and the generated pages of `docs/`.
+//! * [`status`] — the live status line of a real-time run on a terminal.
 //! * [`run`] — what each command line does, and the run summary.
 //! * [`output`] — terminal output that never panics (closed or full stdout/stderr).
 //!
@@ -37,6 +39,7 @@ pub mod camera;
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod docs;
 pub mod emulate;
 pub mod executor;
 pub mod ipc;
@@ -47,6 +50,7 @@ pub mod run;
 pub mod scenario;
 pub mod signals;
 pub mod stats;
+pub mod status;
 pub mod topics;
 pub mod vehicle;
 pub mod vision_run;

@@ -325,6 +325,8 @@ pub struct DaemonObserver<'a, C: Clock> {
     stop: StopReason,
     final_state: [f64; 12],
     final_t: f64,
+    /// The live status line; erased when the observer is dropped, before the summary.
+    status: crate::status::StatusLine,
 }
 
 impl<'a, C: Clock> DaemonObserver<'a, C> {
@@ -336,7 +338,9 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
         config: &'a Config,
         period_s: f64,
     ) -> Self {
+        let status = crate::status::StatusLine::new(clock.is_realtime());
         Self {
+            status,
             clock,
             publishers,
             recorder,
@@ -506,6 +510,18 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
         if let Some(r) = self.recorder {
             r.tick(&record);
         }
+        // Status line (crate::status): at most every 100 ms, nothing when disabled.
+        let misses = self.stats.deadline_misses;
+        self.status
+            .maybe_show(end, || crate::status::StatusSnapshot {
+                t_s: t,
+                phase: out.mission.phase.name(),
+                mode: record.command.mode,
+                altitude_m: -est.state[state::Z],
+                marker_seen: Some(est.marker_visible),
+                link: None,
+                deadline_misses: misses,
+            });
         if let Some(tr) = out.command.transition {
             let mode = tr.to.number();
             if self.transitions.len() < self.transitions.capacity() {

@@ -16,6 +16,7 @@
 mod calibrate;
 mod camera;
 mod config;
+mod convert;
 mod determinism;
 mod hardware;
 mod images;

@@ -142,6 +142,18 @@ pub enum Command {
         #[arg(long)]
         pty: bool,
     },
+    /// MAVLink telemetry log (.tlog) to MCAP: one JSON topic per message (`/mavlink/NAME`),
+    /// JSON Schemas from the ardupilotmega dialect, plus Foxglove `/pose`.
+    ///
+    /// Exits 2 when FILE is unreadable or holds no valid tlog record.
+    Convert {
+        /// The tlog (8-byte big-endian µs timestamp before each MAVLink 1 or 2 packet).
+        #[arg(value_name = "FILE.tlog")]
+        input: PathBuf,
+        /// Output file (default: FILE with the extension .mcap).
+        #[arg(short = 'o', long = "out", value_name = "FILE.mcap")]
+        out: Option<PathBuf>,
+    },
     /// Camera calibration from chessboard images, written as OpenCV YAML.
     Calibrate {
         /// Folder of chessboard images.
@@ -205,6 +217,7 @@ mod tests {
             ],
             &["quadd", "replay", "x.mcap", "--summary", "r.json"],
             &["quadd", "emulate", "--pty"],
+            &["quadd", "convert", "f.tlog", "-o", "f.mcap"],
             &["quadd", "--print-config"],
             &[
                 "quadd",

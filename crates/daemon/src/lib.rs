@@ -19,6 +19,7 @@
 //! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`run`] — what each command line does, and the run summary.
+//! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
 //! not allocate (except iceoryx2 0.10's own 48-byte `Rc` per loaned sample, see [`executor`]),
@@ -34,6 +35,7 @@ pub mod camera;
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod convert;
 pub mod executor;
 pub mod ipc;
 pub mod recorder;

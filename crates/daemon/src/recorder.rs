@@ -489,6 +489,22 @@ fn state_schema(title: &str) -> serde_json::Value {
     json!({"title": title, "type": "object", "properties": props})
 }
 
+/// The JSON Schema of `/pose` (`foxglove.PoseInFrame` plus quadd's `t`), shared with
+/// [`crate::convert`].
+pub(crate) fn pose_schema() -> serde_json::Value {
+    json!({"title": "foxglove.PoseInFrame", "type": "object", "properties": {
+        "t": {"type": "number", "description": "seconds since start"},
+        "timestamp": {"type": "object", "properties": {
+            "sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}},
+        "frame_id": {"type": "string"},
+        "pose": {"type": "object", "properties": {
+            "position": {"type": "object", "properties": {
+                "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
+            "orientation": {"type": "object", "properties": {
+                "x": {"type": "number"}, "y": {"type": "number"},
+                "z": {"type": "number"}, "w": {"type": "number"}}}}}}})
+}
+
 fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
     let vec3 = json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3});
     let t = json!({"type": "number", "description": "seconds since start"});
@@ -541,21 +557,7 @@ fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {
                 "period_us": {"type": "number"}, "compute_us": {"type": "number"},
                 "deadline_miss": {"type": "boolean"}}}),
         ),
-        (
-            topics::POSE.log,
-            "foxglove.PoseInFrame",
-            json!({"title": "foxglove.PoseInFrame", "type": "object", "properties": {
-                "t": t,
-                "timestamp": {"type": "object", "properties": {
-                    "sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}},
-                "frame_id": {"type": "string"},
-                "pose": {"type": "object", "properties": {
-                    "position": {"type": "object", "properties": {
-                        "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}},
-                    "orientation": {"type": "object", "properties": {
-                        "x": {"type": "number"}, "y": {"type": "number"},
-                        "z": {"type": "number"}, "w": {"type": "number"}}}}}}}),
-        ),
+        (topics::POSE.log, "foxglove.PoseInFrame", pose_schema()),
         (
             topics::EVENTS.log,
             "quadd.Event",

@@ -100,6 +100,8 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 square,
                 out,
             } => calibrate(images, board, *square, out),
+            // quadd convert / report (issue 14).
+            Command::Convert { input, out } => crate::convert::command(input, out.as_deref()),
         };
     }
     check_combination(cli)?;

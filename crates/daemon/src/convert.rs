@@ -1,0 +1,1157 @@
+//! `quadd convert FILE.tlog [-o FILE.mcap]`: a MAVLink telemetry log to MCAP.
+//!
+//! **Input.** A `.tlog` as MAVProxy, QGroundControl, MAVExplorer and pymavlink write it: each
+//! packet preceded by an 8-byte big-endian timestamp [µs since the UNIX epoch]; packets are
+//! MAVLink 1 or 2 (signed or not) from any system and component ids.
+//!
+//! **Output.** One MCAP channel per message name, `/mavlink/<NAME>`, JSON messages with a JSON
+//! Schema (`jsonschema`) generated from the dialect ([`dialect`]: ArduPilot's, which includes
+//! `common`); fields under their MAVLink XML names in wire order, integers as JSON integers,
+//! `float`/`double` as numbers (NaN and ±∞, MAVLink's "unknown", as `null`), `char[N]` as a
+//! string up to its first NUL, arrays as arrays; MAVLink 2 extension fields a sender truncated
+//! are 0, as on the wire. Each message also carries its frame header: `_sysid`, `_compid`,
+//! `_seq`, `_mavlink` (1 or 2). Log and publish time are the tlog timestamp [ns]. Frames with a
+//! message id the dialect does not know (their checksum cannot be checked) are kept when the
+//! next record starts right after them, on `/mavlink/UNKNOWN` (`msgid`, the header, `payload`
+//! as hex). Where ATTITUDE and LOCAL_POSITION_NED are present, `/pose` is written too
+//! (`foxglove.PoseInFrame`, frame `ned`, quadd's convention: position NED [m] and the ZYX
+//! Euler attitude as a body-FRD-to-NED quaternion), one per ATTITUDE once a position is known,
+//! for the first system id that sends both. MCAP metadata `quadd.convert` records the source
+//! and the counts. The writer follows [`crate::recorder`]: zstd chunks, JSON + JSON Schema.
+//!
+//! **Nothing dropped.** Every record whose checksum verifies becomes one message; per-name
+//! counts in and out are reported and equal. Bytes that do not belong to a valid record
+//! (line noise in the file, a truncated tail, a damaged record) are skipped and counted: the
+//! reader re-synchronises byte by byte on the next position where an 8-byte timestamp is
+//! followed by a frame with a valid checksum.
+//!
+//! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
+//! A progress line is drawn on stderr when stderr is a terminal.
+
+pub mod dialect;
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Read, Write as _};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde_json::ser::{CompactFormatter, Formatter};
+use serde_json::{Value, json};
+
+use crate::run::{DaemonError, Outcome};
+use crate::topics::PoseSample;
+use dialect::{CType, MessageDef};
+
+/// Start-of-frame marker of MAVLink 2.
+const STX_V2: u8 = 0xFD;
+/// Start-of-frame marker of MAVLink 1.
+const STX_V1: u8 = 0xFE;
+/// Bytes of the tlog timestamp before each frame.
+const TS_LEN: usize = 8;
+/// MAVLink 2 header length including the marker [bytes].
+const V2_HEADER: usize = 10;
+/// MAVLink 1 header length including the marker [bytes].
+const V1_HEADER: usize = 6;
+/// MAVLink 2 signature trailer [bytes].
+const SIGNATURE_LEN: usize = 13;
+/// The longest record: timestamp + signed MAVLink 2 frame of 255 payload bytes.
+const MAX_RECORD: usize = TS_LEN + V2_HEADER + 255 + 2 + SIGNATURE_LEN;
+/// Bytes read from the file at a time.
+const READ_BLOCK: usize = 4 << 20;
+/// Uncompressed bytes per MCAP chunk.
+const CHUNK_BYTES: u64 = 4 << 20;
+/// zstd level of the output (fast: convert is I/O- and JSON-bound).
+const ZSTD_LEVEL: u32 = 1;
+/// Topic of frames with an id the dialect does not know.
+pub const UNKNOWN_TOPIC: &str = "/mavlink/UNKNOWN";
+
+/// A conversion failure.
+#[derive(Debug, thiserror::Error)]
+pub enum ConvertError {
+    /// The input cannot be read (exit 2).
+    #[error("{path}: {source}")]
+    Input {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The input holds no valid tlog record (exit 2).
+    #[error(
+        "{path}: not a MAVLink telemetry log (.tlog): no 8-byte timestamp followed by a valid \
+         MAVLink frame in {bytes} bytes"
+    )]
+    NotTlog {
+        /// The file.
+        path: PathBuf,
+        /// Its size [B].
+        bytes: u64,
+    },
+    /// The output cannot be written (exit 1).
+    #[error("{path}: {source}")]
+    Output {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed (exit 1).
+    #[error("MCAP writer ({path}): {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: mcap::McapError,
+    },
+}
+
+impl From<ConvertError> for DaemonError {
+    fn from(e: ConvertError) -> Self {
+        match e {
+            ConvertError::Input { .. } | ConvertError::NotTlog { .. } => {
+                DaemonError::Usage(e.to_string())
+            }
+            ConvertError::Output { path, source } => DaemonError::Io {
+                what: format!("writing {}", path.display()),
+                source,
+            },
+            ConvertError::Mcap { .. } => DaemonError::Io {
+                what: "convert".into(),
+                source: std::io::Error::other(e.to_string()),
+            },
+        }
+    }
+}
+
+/// What a conversion read and wrote.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ConvertStats {
+    /// Input bytes.
+    pub bytes: u64,
+    /// Valid records read (known and unknown messages).
+    pub records: u64,
+    /// Records per message name read from the tlog (`UNKNOWN` for unknown ids).
+    pub messages_in: BTreeMap<String, u64>,
+    /// Messages per topic written (`/mavlink/<NAME>`, `/pose`).
+    pub messages_out: BTreeMap<String, u64>,
+    /// Bytes skipped because they belong to no valid record.
+    pub corrupt_bytes: u64,
+    /// Runs of skipped bytes (each a place where the reader lost and regained sync).
+    pub corrupt_runs: u64,
+    /// MAVLink 1 records.
+    pub mavlink1: u64,
+    /// MAVLink 2 records.
+    pub mavlink2: u64,
+    /// Signed MAVLink 2 records (signature kept unverified: no key).
+    pub signed: u64,
+    /// `/pose` messages written.
+    pub poses: u64,
+    /// First and last record timestamp [µs since the epoch].
+    pub time_range_us: Option<(u64, u64)>,
+}
+
+impl ConvertStats {
+    /// The summary as JSON.
+    pub fn json(&self) -> Value {
+        json!({
+            "bytes": self.bytes,
+            "records": self.records,
+            "messages_in": self.messages_in,
+            "messages_out": self.messages_out,
+            "corrupt_bytes": self.corrupt_bytes,
+            "corrupt_runs": self.corrupt_runs,
+            "mavlink1": self.mavlink1,
+            "mavlink2": self.mavlink2,
+            "signed": self.signed,
+            "poses": self.poses,
+            "time_range_us": self.time_range_us.map(|(a, b)| [a, b]),
+        })
+    }
+}
+
+/// One record found in the buffer.
+#[derive(Debug, Clone, Copy)]
+struct Record {
+    /// Tlog timestamp [µs].
+    t_us: u64,
+    /// Offset of the frame marker in the buffer.
+    frame: usize,
+    /// Frame length (marker to end of checksum/signature).
+    frame_len: usize,
+    /// Offset of the payload in the buffer.
+    payload: usize,
+    /// Payload length on the wire (may be truncated, MAVLink 2).
+    payload_len: usize,
+    msgid: u32,
+    sysid: u8,
+    compid: u8,
+    seq: u8,
+    v2: bool,
+    signed: bool,
+    /// The dialect knows `msgid` (and the checksum verified).
+    known: bool,
+}
+
+/// What is at a position of the buffer.
+enum Probe {
+    /// A complete, valid record of this many bytes.
+    Valid(Record),
+    /// A record of an unknown message id, structurally complete (checksum not checkable).
+    Unknown(Record),
+    /// More bytes are needed to decide.
+    NeedMore,
+    /// Not a record.
+    Invalid,
+}
+
+/// Looks for a record starting at `p` of `b`.
+fn probe(b: &[u8], p: usize) -> Probe {
+    let Some(&stx) = b.get(p + TS_LEN) else {
+        return Probe::NeedMore;
+    };
+    let h = p + TS_LEN;
+    let (hdr, v2) = match stx {
+        STX_V2 => (V2_HEADER, true),
+        STX_V1 => (V1_HEADER, false),
+        _ => return Probe::Invalid,
+    };
+    if b.len() < h + hdr {
+        return Probe::NeedMore;
+    }
+    let len = usize::from(b[h + 1]);
+    let (msgid, sysid, compid, seq, signed) = if v2 {
+        let flags = b[h + 2];
+        if flags & !0x01 != 0 {
+            return Probe::Invalid;
+        }
+        (
+            u32::from_le_bytes([b[h + 7], b[h + 8], b[h + 9], 0]),
+            b[h + 5],
+            b[h + 6],
+            b[h + 4],
+            flags & 0x01 != 0,
+        )
+    } else {
+        (u32::from(b[h + 5]), b[h + 3], b[h + 4], b[h + 2], false)
+    };
+    let body = h + hdr + len;
+    let frame_len = hdr + len + 2 + if signed { SIGNATURE_LEN } else { 0 };
+    if b.len() < h + frame_len {
+        return Probe::NeedMore;
+    }
+    let mut ts = [0u8; 8];
+    ts.copy_from_slice(&b[p..p + 8]);
+    let rec = Record {
+        t_us: u64::from_be_bytes(ts),
+        frame: h,
+        frame_len,
+        payload: h + hdr,
+        payload_len: len,
+        msgid,
+        sysid,
+        compid,
+        seq,
+        v2,
+        signed,
+        known: false,
+    };
+    match dialect::message(msgid) {
+        Some(def) => {
+            let crc = u16::from_le_bytes([b[body], b[body + 1]]);
+            if mavlink::calculate_crc(&b[h + 1..body], def.extra_crc) == crc
+                && (v2 || len == def.base_len)
+            {
+                Probe::Valid(Record { known: true, ..rec })
+            } else {
+                Probe::Invalid
+            }
+        }
+        None => Probe::Unknown(rec),
+    }
+}
+
+/// Writes `m`'s payload `p` (zero-extended to the full length) as the JSON object of a
+/// converted message into `out`.
+fn write_message_json(out: &mut Vec<u8>, m: &MessageDef, r: &Record, p: &[u8]) {
+    let mut f = CompactFormatter;
+    out.extend_from_slice(b"{\"_sysid\":");
+    let _ = f.write_u8(out, r.sysid);
+    out.extend_from_slice(b",\"_compid\":");
+    let _ = f.write_u8(out, r.compid);
+    out.extend_from_slice(b",\"_seq\":");
+    let _ = f.write_u8(out, r.seq);
+    out.extend_from_slice(if r.v2 {
+        b",\"_mavlink\":2"
+    } else {
+        b",\"_mavlink\":1"
+    });
+    for field in m.fields {
+        out.push(b',');
+        out.extend_from_slice(field.key.as_bytes());
+        let bytes = p.get(field.offset..field.offset + field.ty.size() * field.count);
+        let Some(bytes) = bytes else {
+            // Cannot happen: `p` has the full length.
+            out.extend_from_slice(b"null");
+            continue;
+        };
+        if field.string {
+            let end = bytes.iter().position(|&c| c == 0).unwrap_or(bytes.len());
+            let s = String::from_utf8_lossy(&bytes[..end]);
+            let _ = serde_json::to_writer(&mut *out, s.as_ref());
+        } else if field.array {
+            out.push(b'[');
+            for (i, e) in bytes.chunks_exact(field.ty.size()).enumerate() {
+                if i > 0 {
+                    out.push(b',');
+                }
+                write_scalar(out, field.ty, e);
+            }
+            out.push(b']');
+        } else {
+            write_scalar(out, field.ty, bytes);
+        }
+    }
+    out.push(b'}');
+}
+
+/// One little-endian scalar of type `ty` from `e` (exactly its size) as JSON.
+fn write_scalar(out: &mut Vec<u8>, ty: CType, e: &[u8]) {
+    let mut f = CompactFormatter;
+    let mut a8 = [0u8; 8];
+    a8[..e.len().min(8)].copy_from_slice(&e[..e.len().min(8)]);
+    let a4 = [a8[0], a8[1], a8[2], a8[3]];
+    let a2 = [a8[0], a8[1]];
+    let _ = match ty {
+        CType::U8 => f.write_u8(out, a8[0]),
+        CType::I8 => f.write_i8(out, a8[0] as i8),
+        CType::U16 => f.write_u16(out, u16::from_le_bytes(a2)),
+        CType::I16 => f.write_i16(out, i16::from_le_bytes(a2)),
+        CType::U32 => f.write_u32(out, u32::from_le_bytes(a4)),
+        CType::I32 => f.write_i32(out, i32::from_le_bytes(a4)),
+        CType::U64 => f.write_u64(out, u64::from_le_bytes(a8)),
+        CType::I64 => f.write_i64(out, i64::from_le_bytes(a8)),
+        CType::F32 => {
+            let v = f32::from_le_bytes(a4);
+            if v.is_finite() {
+                f.write_f32(out, v)
+            } else {
+                f.write_null(out)
+            }
+        }
+        CType::F64 => {
+            let v = f64::from_le_bytes(a8);
+            if v.is_finite() {
+                f.write_f64(out, v)
+            } else {
+                f.write_null(out)
+            }
+        }
+        CType::Char => {
+            // A lone `char` (not an array): a one-character string.
+            let end = usize::from(a8[0] != 0);
+            serde_json::to_writer(&mut *out, String::from_utf8_lossy(&a8[..end]).as_ref())
+                .map_err(std::io::Error::other)
+        }
+    };
+}
+
+#[derive(serde::Serialize)]
+struct StampJson {
+    sec: u64,
+    nsec: u32,
+}
+
+#[derive(serde::Serialize)]
+struct XyzJson {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(serde::Serialize)]
+struct XyzwJson {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(serde::Serialize)]
+struct PoseBodyJson {
+    position: XyzJson,
+    orientation: XyzwJson,
+}
+
+/// `/pose` as `foxglove.PoseInFrame` (plus quadd's `t`), as [`crate::recorder`] writes it.
+#[derive(serde::Serialize)]
+struct PoseJson {
+    t: f64,
+    timestamp: StampJson,
+    frame_id: &'static str,
+    pose: PoseBodyJson,
+}
+
+/// Message id of ATTITUDE.
+const ATTITUDE_ID: u32 = 30;
+/// Message id of LOCAL_POSITION_NED.
+const LOCAL_POSITION_NED_ID: u32 = 32;
+
+/// The latest attitude/position of the pose system.
+#[derive(Debug)]
+struct PoseState {
+    /// The system `/pose` follows (the first to send both messages).
+    system: Option<u8>,
+    attitude_seen: [bool; 256],
+    position_seen: [bool; 256],
+    /// LOCAL_POSITION_NED x, y, z [m] of the pose system.
+    position: [f64; 3],
+}
+
+/// The MCAP side of a conversion.
+struct Output {
+    mcap: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    /// Channel id per dialect message index (0: not yet created).
+    channels: Vec<u16>,
+    unknown_channel: Option<u16>,
+    pose_channel: Option<u16>,
+    /// Per dialect message index: written.
+    counts: Vec<u64>,
+    unknown_count: u64,
+    sequence: u32,
+    buf: Vec<u8>,
+    t0_us: Option<u64>,
+    pose: PoseState,
+    poses: u64,
+}
+
+impl Output {
+    fn err(&self, source: mcap::McapError) -> ConvertError {
+        ConvertError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn channel_for(&mut self, idx: usize, m: &MessageDef) -> Result<u16, ConvertError> {
+        if self.channels[idx] != 0 {
+            return Ok(self.channels[idx]);
+        }
+        let schema = serde_json::to_vec(&dialect::schema(m)).unwrap_or_default();
+        let res = self
+            .mcap
+            .add_schema(&format!("mavlink.{}", m.name), "jsonschema", &schema);
+        let sid = res.map_err(|e| self.err(e))?;
+        let topic = format!("/mavlink/{}", m.name);
+        let res = self.mcap.add_channel(sid, &topic, "json", &BTreeMap::new());
+        let ch = res.map_err(|e| self.err(e))?;
+        self.channels[idx] = ch;
+        Ok(ch)
+    }
+
+    fn write_buf(&mut self, channel: u16, t_us: u64) -> Result<(), ConvertError> {
+        self.sequence = self.sequence.wrapping_add(1);
+        let ns = t_us.saturating_mul(1000);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: ns,
+            publish_time: ns,
+        };
+        let res = self.mcap.write_to_known_channel(&header, &self.buf);
+        res.map_err(|e| self.err(e))
+    }
+
+    fn record(&mut self, b: &[u8], r: &Record) -> Result<(), ConvertError> {
+        self.t0_us.get_or_insert(r.t_us);
+        let idx = if r.known {
+            dialect::message_index(r.msgid)
+        } else {
+            None
+        };
+        let Some((idx, m)) = idx.and_then(|i| dialect::MESSAGES.get(i).map(|m| (i, m))) else {
+            return self.unknown(b, r);
+        };
+        // The payload zero-extended to the full length (MAVLink 2 truncates trailing zeros).
+        let n = r.payload_len.min(m.len);
+        let mut payload = [0u8; 256];
+        payload[..n].copy_from_slice(&b[r.payload..r.payload + n]);
+        let payload = &payload[..m.len];
+        let ch = self.channel_for(idx, m)?;
+        self.buf.clear();
+        write_message_json(&mut self.buf, m, r, payload);
+        self.write_buf(ch, r.t_us)?;
+        self.counts[idx] += 1;
+        self.update_pose(m, r, payload)
+    }
+
+    fn unknown_channel(&mut self) -> Result<u16, ConvertError> {
+        if let Some(c) = self.unknown_channel {
+            return Ok(c);
+        }
+        let schema = json!({
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "mavlink.UNKNOWN",
+            "description": "a frame whose message id the ardupilotmega dialect does not know (checksum not checked)",
+            "type": "object",
+            "properties": {
+                "_sysid": {"type": "integer", "minimum": 0, "maximum": 255},
+                "_compid": {"type": "integer", "minimum": 0, "maximum": 255},
+                "_seq": {"type": "integer", "minimum": 0, "maximum": 255},
+                "_mavlink": {"type": "integer", "minimum": 1, "maximum": 2},
+                "msgid": {"type": "integer", "minimum": 0, "maximum": 16_777_215},
+                "payload": {"type": "string", "description": "payload bytes as lower-case hex"}},
+            "required": ["_sysid", "_compid", "_seq", "_mavlink", "msgid", "payload"],
+            "additionalProperties": false});
+        let bytes = serde_json::to_vec(&schema).unwrap_or_default();
+        let res = self
+            .mcap
+            .add_schema("mavlink.UNKNOWN", "jsonschema", &bytes);
+        let sid = res.map_err(|e| self.err(e))?;
+        let res = self
+            .mcap
+            .add_channel(sid, UNKNOWN_TOPIC, "json", &BTreeMap::new());
+        let c = res.map_err(|e| self.err(e))?;
+        self.unknown_channel = Some(c);
+        Ok(c)
+    }
+
+    fn unknown(&mut self, b: &[u8], r: &Record) -> Result<(), ConvertError> {
+        let ch = self.unknown_channel()?;
+        let payload = &b[r.payload..r.payload + r.payload_len];
+        let mut hex = String::with_capacity(payload.len() * 2);
+        for byte in payload {
+            let _ = std::fmt::Write::write_fmt(&mut hex, format_args!("{byte:02x}"));
+        }
+        let v = json!({"_sysid": r.sysid, "_compid": r.compid, "_seq": r.seq,
+                       "_mavlink": if r.v2 { 2 } else { 1 }, "msgid": r.msgid, "payload": hex});
+        self.buf.clear();
+        let _ = serde_json::to_writer(&mut self.buf, &v);
+        self.write_buf(ch, r.t_us)?;
+        self.unknown_count += 1;
+        Ok(())
+    }
+
+    fn pose_channel(&mut self) -> Result<u16, ConvertError> {
+        if let Some(c) = self.pose_channel {
+            return Ok(c);
+        }
+        let bytes = serde_json::to_vec(&crate::recorder::pose_schema()).unwrap_or_default();
+        let res = self
+            .mcap
+            .add_schema("foxglove.PoseInFrame", "jsonschema", &bytes);
+        let sid = res.map_err(|e| self.err(e))?;
+        let res = self
+            .mcap
+            .add_channel(sid, crate::topics::POSE.log, "json", &BTreeMap::new());
+        let c = res.map_err(|e| self.err(e))?;
+        self.pose_channel = Some(c);
+        Ok(c)
+    }
+
+    fn update_pose(&mut self, m: &MessageDef, r: &Record, p: &[u8]) -> Result<(), ConvertError> {
+        let f32_at = |name: &str| -> f64 {
+            m.fields
+                .iter()
+                .find(|f| f.name == name)
+                .and_then(|f| p.get(f.offset..f.offset + 4))
+                .map_or(f64::NAN, |b| {
+                    f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                })
+        };
+        let s = usize::from(r.sysid);
+        match m.id {
+            LOCAL_POSITION_NED_ID => {
+                self.pose.position_seen[s] = true;
+                if self.pose.system.is_none() && self.pose.attitude_seen[s] {
+                    self.pose.system = Some(r.sysid);
+                }
+                if self.pose.system == Some(r.sysid) {
+                    self.pose.position = [f32_at("x"), f32_at("y"), f32_at("z")];
+                }
+                Ok(())
+            }
+            ATTITUDE_ID => {
+                self.pose.attitude_seen[s] = true;
+                if self.pose.system.is_none() && self.pose.position_seen[s] {
+                    // The position arrived before this system's first attitude: it is used
+                    // from the next LOCAL_POSITION_NED on.
+                    self.pose.system = Some(r.sysid);
+                    return Ok(());
+                }
+                if self.pose.system != Some(r.sysid) {
+                    return Ok(());
+                }
+                let [x, y, z] = self.pose.position;
+                let state = [
+                    x,
+                    y,
+                    z,
+                    0.0,
+                    0.0,
+                    0.0,
+                    f32_at("roll"),
+                    f32_at("pitch"),
+                    f32_at("yaw"),
+                    0.0,
+                    0.0,
+                    0.0,
+                ];
+                if state.iter().any(|v| !v.is_finite()) {
+                    return Ok(());
+                }
+                let t0 = self.t0_us.unwrap_or(r.t_us);
+                let t = (r.t_us as f64 - t0 as f64) * 1e-6;
+                let pose = PoseSample::from_state(t, &state);
+                let ch = self.pose_channel()?;
+                let ns = r.t_us.saturating_mul(1000);
+                let [qx, qy, qz, qw] = pose.orientation_xyzw;
+                let j = PoseJson {
+                    t,
+                    timestamp: StampJson {
+                        sec: ns / 1_000_000_000,
+                        nsec: (ns % 1_000_000_000) as u32,
+                    },
+                    frame_id: "ned",
+                    pose: PoseBodyJson {
+                        position: XyzJson { x, y, z },
+                        orientation: XyzwJson {
+                            x: qx,
+                            y: qy,
+                            z: qz,
+                            w: qw,
+                        },
+                    },
+                };
+                self.buf.clear();
+                let _ = serde_json::to_writer(&mut self.buf, &j);
+                self.write_buf(ch, r.t_us)?;
+                self.poses += 1;
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Draws the progress line on stderr (terminal only).
+struct Progress {
+    total: u64,
+    start: Instant,
+    last: Instant,
+    on: bool,
+}
+
+impl Progress {
+    fn new(total: u64) -> Self {
+        let now = Instant::now();
+        Self {
+            total,
+            start: now,
+            last: now,
+            on: std::io::stderr().is_terminal(),
+        }
+    }
+
+    fn update(&mut self, done: u64) {
+        if !self.on || self.last.elapsed().as_millis() < 200 {
+            return;
+        }
+        self.last = Instant::now();
+        let frac = if self.total > 0 {
+            done as f64 / self.total as f64
+        } else {
+            1.0
+        };
+        let width = 30;
+        let filled = ((frac * f64::from(width)) as usize).min(width as usize);
+        let secs = self.start.elapsed().as_secs_f64().max(1e-9);
+        eprint!(
+            "\rconvert [{}{}] {:5.1}%  {:.1}/{:.1} MB  {:.0} MB/s ",
+            "#".repeat(filled),
+            " ".repeat(width as usize - filled),
+            frac * 100.0,
+            done as f64 * 1e-6,
+            self.total as f64 * 1e-6,
+            done as f64 * 1e-6 / secs
+        );
+    }
+
+    fn finish(&self) {
+        if self.on {
+            eprint!("\r{}\r", " ".repeat(72));
+        }
+    }
+}
+
+/// Converts `input` (a tlog) into the MCAP file `output`. On error no output file is left.
+pub fn convert(input: &Path, output: &Path) -> Result<ConvertStats, ConvertError> {
+    let in_err = |source| ConvertError::Input {
+        path: input.to_path_buf(),
+        source,
+    };
+    let mut file = File::open(input).map_err(in_err)?;
+    let meta = file.metadata().map_err(in_err)?;
+    if meta.is_dir() {
+        return Err(in_err(std::io::Error::other("is a directory")));
+    }
+    let total = meta.len();
+    let result = convert_stream(&mut file, total, input, output);
+    if result.is_err() {
+        let _ = std::fs::remove_file(output);
+    }
+    result
+}
+
+fn convert_stream(
+    file: &mut File,
+    total: u64,
+    input: &Path,
+    output: &Path,
+) -> Result<ConvertStats, ConvertError> {
+    let out_file = File::create(output).map_err(|source| ConvertError::Output {
+        path: output.to_path_buf(),
+        source,
+    })?;
+    let mcap_err = |source| ConvertError::Mcap {
+        path: output.to_path_buf(),
+        source,
+    };
+    let mcap = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(ZSTD_LEVEL)
+        .compression_threads(0)
+        .chunk_size(Some(CHUNK_BYTES))
+        .profile("")
+        .library(concat!("quadd ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::with_capacity(1 << 20, out_file))
+        .map_err(mcap_err)?;
+    let n_defs = dialect::MESSAGES.len();
+    let mut out = Output {
+        mcap,
+        path: output.to_path_buf(),
+        channels: vec![0; n_defs],
+        unknown_channel: None,
+        pose_channel: None,
+        counts: vec![0; n_defs],
+        unknown_count: 0,
+        sequence: 0,
+        buf: Vec::with_capacity(4096),
+        t0_us: None,
+        pose: PoseState {
+            system: None,
+            attitude_seen: [false; 256],
+            position_seen: [false; 256],
+            position: [0.0; 3],
+        },
+        poses: 0,
+    };
+    let mut stats = ConvertStats {
+        bytes: total,
+        ..ConvertStats::default()
+    };
+    let mut counts_in = vec![0u64; n_defs];
+    let mut unknown_in = 0u64;
+    let mut progress = Progress::new(total);
+    let mut buf: Vec<u8> = Vec::with_capacity(READ_BLOCK + MAX_RECORD);
+    let mut consumed = 0u64;
+    let mut eof = false;
+    let mut in_corrupt_run = false;
+    let mut read_bytes = 0u64;
+    let mut block = vec![0u8; READ_BLOCK];
+    loop {
+        // Refill: keep the unconsumed tail, append a block.
+        if !eof {
+            let mut got = 0;
+            while got < READ_BLOCK {
+                match file.read(&mut block[got..]) {
+                    Ok(0) => {
+                        eof = true;
+                        break;
+                    }
+                    Ok(n) => got += n,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(source) => {
+                        return Err(ConvertError::Input {
+                            path: input.to_path_buf(),
+                            source,
+                        });
+                    }
+                }
+            }
+            buf.extend_from_slice(&block[..got]);
+            read_bytes += got as u64;
+        }
+        let mut p = 0usize;
+        loop {
+            // Near the end of a non-final buffer, wait for more bytes.
+            // (Two records: an unknown id is accepted only with a valid record behind it.)
+            if !eof && buf.len() - p < 2 * MAX_RECORD {
+                break;
+            }
+            if p >= buf.len() {
+                break;
+            }
+            let found = match probe(&buf, p) {
+                Probe::Valid(r) => Some(r),
+                Probe::Unknown(r) => {
+                    // Accept an unknown id only when a valid record (or the end) follows.
+                    let next = r.frame + r.frame_len;
+                    let follows = if next == buf.len() {
+                        eof
+                    } else {
+                        matches!(probe(&buf, next), Probe::Valid(_))
+                    };
+                    follows.then_some(r)
+                }
+                Probe::NeedMore | Probe::Invalid => None,
+            };
+            if let Some(r) = found {
+                in_corrupt_run = false;
+                stats.records += 1;
+                if r.v2 {
+                    stats.mavlink2 += 1;
+                } else {
+                    stats.mavlink1 += 1;
+                }
+                stats.signed += u64::from(r.signed);
+                stats.time_range_us = Some(match stats.time_range_us {
+                    None => (r.t_us, r.t_us),
+                    Some((a, b)) => (a.min(r.t_us), b.max(r.t_us)),
+                });
+                match r.known.then(|| dialect::message_index(r.msgid)).flatten() {
+                    Some(i) => counts_in[i] += 1,
+                    None => unknown_in += 1,
+                }
+                out.record(&buf, &r)?;
+                p = r.frame + r.frame_len;
+            } else {
+                if !in_corrupt_run {
+                    stats.corrupt_runs += 1;
+                    in_corrupt_run = true;
+                }
+                stats.corrupt_bytes += 1;
+                p += 1;
+            }
+        }
+        consumed += p as u64;
+        buf.drain(..p);
+        progress.update(consumed);
+        if eof {
+            // Whatever is left could not form a record.
+            if !buf.is_empty() {
+                if !in_corrupt_run {
+                    stats.corrupt_runs += 1;
+                }
+                stats.corrupt_bytes += buf.len() as u64;
+            }
+            break;
+        }
+    }
+    progress.finish();
+    stats.bytes = read_bytes;
+    if stats.records == 0 {
+        return Err(ConvertError::NotTlog {
+            path: input.to_path_buf(),
+            bytes: read_bytes,
+        });
+    }
+    for (i, m) in dialect::MESSAGES.iter().enumerate() {
+        if counts_in[i] > 0 {
+            stats.messages_in.insert(m.name.into(), counts_in[i]);
+        }
+        if out.counts[i] > 0 {
+            stats
+                .messages_out
+                .insert(format!("/mavlink/{}", m.name), out.counts[i]);
+        }
+    }
+    if unknown_in > 0 {
+        stats.messages_in.insert("UNKNOWN".into(), unknown_in);
+        stats
+            .messages_out
+            .insert(UNKNOWN_TOPIC.into(), out.unknown_count);
+    }
+    if out.poses > 0 {
+        stats
+            .messages_out
+            .insert(crate::topics::POSE.log.into(), out.poses);
+    }
+    stats.poses = out.poses;
+    let mut meta = BTreeMap::new();
+    meta.insert("source".into(), input.display().to_string());
+    meta.insert(
+        "dialect".into(),
+        "ardupilotmega (mavlink crate 0.21 definitions)".into(),
+    );
+    meta.insert("stats".into(), stats.json().to_string());
+    let res = out.mcap.write_metadata(&mcap::records::Metadata {
+        name: "quadd.convert".into(),
+        metadata: meta,
+    });
+    res.map_err(|e| out.err(e))?;
+    let res = out.mcap.finish();
+    res.map_err(|e| out.err(e))?;
+    let mut w = out.mcap.into_inner();
+    w.flush().map_err(|source| ConvertError::Output {
+        path: output.to_path_buf(),
+        source,
+    })?;
+    Ok(stats)
+}
+
+/// The default output of `input`: the same path with the extension `.mcap`.
+pub fn default_output(input: &Path) -> PathBuf {
+    input.with_extension("mcap")
+}
+
+/// `quadd convert`: converts, prints the summary (counts in and out per message, corrupt
+/// bytes, throughput).
+pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonError> {
+    let output = output.map_or_else(|| default_output(input), Path::to_path_buf);
+    if output == input {
+        return Err(DaemonError::Usage(format!(
+            "{}: the output would overwrite the input; give -o FILE.mcap",
+            input.display()
+        )));
+    }
+    let t0 = Instant::now();
+    let stats = convert(input, &output)?;
+    let wall = t0.elapsed().as_secs_f64();
+    print!("{}", human(&stats, input, &output, wall));
+    Ok(Outcome::Success)
+}
+
+fn human(s: &ConvertStats, input: &Path, output: &Path, wall_s: f64) -> String {
+    use std::fmt::Write as _;
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "quadd convert: {} -> {}\n  read            {:.1} MB, {} records (MAVLink 1: {}, MAVLink 2: {}, signed: {}) in {:.3} s ({:.0} MB/s)",
+        input.display(),
+        output.display(),
+        s.bytes as f64 * 1e-6,
+        s.records,
+        s.mavlink1,
+        s.mavlink2,
+        s.signed,
+        wall_s,
+        s.bytes as f64 * 1e-6 / wall_s.max(1e-9)
+    );
+    let _ = writeln!(
+        o,
+        "  corrupt         {} bytes skipped in {} run(s)",
+        s.corrupt_bytes, s.corrupt_runs
+    );
+    if let Some((a, b)) = s.time_range_us {
+        let _ = writeln!(o, "  time span       {:.3} s", (b - a) as f64 * 1e-6);
+    }
+    let _ = writeln!(o, "  messages        in -> out");
+    for (name, n_in) in &s.messages_in {
+        let topic = if name == "UNKNOWN" {
+            UNKNOWN_TOPIC.to_string()
+        } else {
+            format!("/mavlink/{name}")
+        };
+        let n_out = s.messages_out.get(&topic).copied().unwrap_or(0);
+        let _ = writeln!(
+            o,
+            "    {name:<32} {n_in:>9} -> {n_out:<9}{}",
+            if n_out == *n_in { "" } else { "  MISMATCH" }
+        );
+    }
+    if s.poses > 0 {
+        let _ = writeln!(
+            o,
+            "  /pose           {} (ATTITUDE + LOCAL_POSITION_NED)",
+            s.poses
+        );
+    }
+    o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quadd_link::dialect::{ATTITUDE_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavType};
+    use quadd_link::{Encoder, MavMessage};
+
+    fn tmp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("quadd-convert-{}-{name}", std::process::id()))
+    }
+
+    fn record(out: &mut Vec<u8>, t_us: u64, frame: &[u8]) {
+        out.extend_from_slice(&t_us.to_be_bytes());
+        out.extend_from_slice(frame);
+    }
+
+    fn read(path: &Path) -> Vec<(String, u64, Value)> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (
+                    m.channel.topic.clone(),
+                    m.log_time,
+                    serde_json::from_slice(&m.data).unwrap(),
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn records_convert_and_garbage_is_skipped_and_counted() {
+        // GIVEN a tlog of heartbeats, attitudes and positions from two systems, with 37 bytes
+        // of garbage between two records and a truncated record at the end
+        let mut enc1 = Encoder::new(1, 1, None);
+        let mut enc2 = Encoder::new(7, 190, None);
+        let mut tlog = Vec::new();
+        let mut t = 1_700_000_000_000_000u64;
+        for i in 0..100u32 {
+            t += 10_000;
+            let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: i,
+                roll: 0.1,
+                pitch: -0.2,
+                yaw: 1.5 + i as f32 * 1e-3,
+                rollspeed: f32::NAN,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc1.encode(&att));
+            let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: i,
+                x: 1.0,
+                y: 2.0,
+                z: -3.0 - i as f32 * 0.01,
+                ..Default::default()
+            });
+            record(&mut tlog, t + 1, enc1.encode(&pos));
+            if i % 10 == 0 {
+                let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    mavtype: MavType::MAV_TYPE_QUADROTOR,
+                    custom_mode: 42,
+                    ..Default::default()
+                });
+                record(&mut tlog, t + 2, enc2.encode(&hb));
+            }
+            if i == 50 {
+                tlog.extend((0..37u8).map(|k| k.wrapping_mul(97) | 1));
+            }
+        }
+        let mut last = Vec::new();
+        record(
+            &mut last,
+            t + 5,
+            enc1.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())),
+        );
+        tlog.extend_from_slice(&last[..last.len() - 3]);
+        let input = tmp("a.tlog");
+        let output = tmp("a.mcap");
+        std::fs::write(&input, &tlog).unwrap();
+        // WHEN it is converted
+        let stats = convert(&input, &output).unwrap();
+        // THEN every intact record is a message, the garbage and the torn tail are counted
+        assert_eq!(stats.messages_in["ATTITUDE"], 100);
+        assert_eq!(stats.messages_in["LOCAL_POSITION_NED"], 100);
+        assert_eq!(stats.messages_in["HEARTBEAT"], 10);
+        assert_eq!(stats.corrupt_bytes, 37 + (last.len() as u64 - 3));
+        assert_eq!(stats.corrupt_runs, 2);
+        let msgs = read(&output);
+        let count = |topic: &str| msgs.iter().filter(|m| m.0 == topic).count() as u64;
+        assert_eq!(count("/mavlink/ATTITUDE"), 100);
+        assert_eq!(count("/mavlink/HEARTBEAT"), 10);
+        // one pose per attitude once the position is known (from the second attitude on)
+        assert_eq!(count("/pose"), 99);
+        let hb = msgs.iter().find(|m| m.0 == "/mavlink/HEARTBEAT").unwrap();
+        assert_eq!(hb.2["type"], 2, "{}", hb.2);
+        assert_eq!(hb.2["custom_mode"], 42);
+        assert_eq!(
+            (hb.2["_sysid"].as_u64(), hb.2["_compid"].as_u64()),
+            (Some(7), Some(190))
+        );
+        let att = msgs.iter().find(|m| m.0 == "/mavlink/ATTITUDE").unwrap();
+        assert_eq!(att.1, (1_700_000_000_000_000 + 10_000) * 1000);
+        assert_eq!(att.2["roll"].as_f64().unwrap() as f32, 0.1f32);
+        assert!(att.2["rollspeed"].is_null());
+        let pose = msgs.iter().find(|m| m.0 == "/pose").unwrap();
+        let q = &pose.2["pose"]["orientation"];
+        let n: f64 = ["x", "y", "z", "w"]
+            .iter()
+            .map(|k| q[k].as_f64().unwrap().powi(2))
+            .sum();
+        assert!((n - 1.0).abs() < 1e-12);
+        assert_eq!(pose.2["pose"]["position"]["x"], 1.0);
+        let _ = std::fs::remove_file(input);
+        let _ = std::fs::remove_file(output);
+    }
+
+    #[test]
+    fn pose_message_ids_are_the_dialect_s() {
+        assert_eq!(ATTITUDE_ID, <ATTITUDE_DATA as mavlink::MessageData>::ID);
+        assert_eq!(
+            LOCAL_POSITION_NED_ID,
+            <LOCAL_POSITION_NED_DATA as mavlink::MessageData>::ID
+        );
+    }
+
+    #[test]
+    fn a_file_without_records_is_not_a_tlog_and_leaves_no_output() {
+        let input = tmp("b.tlog");
+        let output = tmp("b.mcap");
+        std::fs::write(&input, b"# this is a text file, not a tlog\n".repeat(100)).unwrap();
+        let e = convert(&input, &output).unwrap_err();
+        assert!(matches!(e, ConvertError::NotTlog { .. }), "{e}");
+        assert_eq!(DaemonError::from(e).exit_code(), 2);
+        assert!(!output.exists());
+        let e = convert(&tmp("missing.tlog"), &output).unwrap_err();
+        assert_eq!(DaemonError::from(e).exit_code(), 2);
+        let _ = std::fs::remove_file(input);
+    }
+
+    #[test]
+    fn a_mavlink1_frame_and_an_unknown_id_are_kept() {
+        // GIVEN a MAVLink 1 HEARTBEAT (hand-built), then a MAVLink 2 frame of id 60000
+        // (unknown to the dialect), then an ATTITUDE
+        let mut tlog = Vec::new();
+        let hb = dialect::message(0).unwrap();
+        let mut v1 = vec![STX_V1, hb.base_len as u8, 9, 3, 4, 0];
+        let mut payload = vec![0u8; hb.base_len];
+        payload[..4].copy_from_slice(&77u32.to_le_bytes());
+        payload[4] = 2; // type
+        v1.extend_from_slice(&payload);
+        let crc = mavlink::calculate_crc(&v1[1..], hb.extra_crc);
+        v1.extend_from_slice(&crc.to_le_bytes());
+        record(&mut tlog, 10, &v1);
+        let unknown = [
+            STX_V2, 3, 0, 0, 5, 1, 1, 0x60, 0xEA, 0x00, 0xAA, 0xBB, 0xCC, 0x12, 0x34,
+        ];
+        record(&mut tlog, 20, &unknown);
+        let mut enc = Encoder::new(1, 1, None);
+        record(
+            &mut tlog,
+            30,
+            enc.encode(&MavMessage::ATTITUDE(ATTITUDE_DATA::default())),
+        );
+        let input = tmp("c.tlog");
+        let output = tmp("c.mcap");
+        std::fs::write(&input, &tlog).unwrap();
+        let stats = convert(&input, &output).unwrap();
+        assert_eq!(
+            (stats.records, stats.mavlink1, stats.corrupt_bytes),
+            (3, 1, 0)
+        );
+        let msgs = read(&output);
+        assert_eq!(msgs[0].0, "/mavlink/HEARTBEAT");
+        assert_eq!(msgs[0].2["custom_mode"], 77);
+        assert_eq!(msgs[0].2["_mavlink"], 1);
+        assert_eq!(msgs[0].2["_seq"], 9);
+        assert_eq!(msgs[1].0, UNKNOWN_TOPIC);
+        assert_eq!(msgs[1].2["msgid"], 60_000);
+        assert_eq!(msgs[1].2["payload"], "aabbcc");
+        assert_eq!(msgs[2].0, "/mavlink/ATTITUDE");
+        let _ = std::fs::remove_file(input);
+        let _ = std::fs::remove_file(output);
+    }
+}

@@ -22,6 +22,7 @@ mod hardware;
 mod images;
 mod python;
 mod replay;
+mod report;
 mod run;
 mod signals;
 mod subscribe;

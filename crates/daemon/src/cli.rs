@@ -142,6 +142,17 @@ pub enum Command {
         #[arg(long)]
         pty: bool,
     },
+    /// Flight review: one self-contained HTML page of plots from a quadd MCAP log.
+    ///
+    /// Exits 2 when FILE is unreadable or not an MCAP file.
+    Report {
+        /// The MCAP log (sim or hardware).
+        #[arg(value_name = "FILE.mcap")]
+        input: PathBuf,
+        /// Output file (default: FILE with the extension .html).
+        #[arg(short = 'o', long = "out", value_name = "FILE.html")]
+        out: Option<PathBuf>,
+    },
     /// MAVLink telemetry log (.tlog) to MCAP: one JSON topic per message (`/mavlink/NAME`),
     /// JSON Schemas from the ardupilotmega dialect, plus Foxglove `/pose`.
     ///
@@ -218,6 +229,7 @@ mod tests {
             &["quadd", "replay", "x.mcap", "--summary", "r.json"],
             &["quadd", "emulate", "--pty"],
             &["quadd", "convert", "f.tlog", "-o", "f.mcap"],
+            &["quadd", "report", "f.mcap", "-o", "f.html"],
             &["quadd", "--print-config"],
             &[
                 "quadd",

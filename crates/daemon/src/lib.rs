@@ -20,6 +20,7 @@
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`run`] — what each command line does, and the run summary.
 //! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
+//! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
 //! not allocate (except iceoryx2 0.10's own 48-byte `Rc` per loaned sample, see [`executor`]),
@@ -40,6 +41,7 @@ pub mod executor;
 pub mod ipc;
 pub mod recorder;
 pub mod replay;
+pub mod report;
 pub mod run;
 pub mod scenario;
 pub mod signals;

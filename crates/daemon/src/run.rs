@@ -102,6 +102,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
             } => calibrate(images, board, *square, out),
             // quadd convert / report (issue 14).
             Command::Convert { input, out } => crate::convert::command(input, out.as_deref()),
+            Command::Report { input, out } => crate::report::command(input, out.as_deref()),
         };
     }
     check_combination(cli)?;

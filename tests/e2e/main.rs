@@ -27,3 +27,4 @@ mod run;
 mod signals;
 mod subscribe;
 mod support;
+mod tlog;

@@ -18,6 +18,7 @@
 //! * [`emulator`] — the vehicle side: the `quadd-dynamics` plant at 1 kHz behind the same
 //!   protocol, with sensor noise and a command timeout.
 //! * [`serial`] — the thin device layer (open raw 8N1, non-blocking read/write/poll).
+//! * [`tlog`] — a `.tlog` tee of the raw stream, both directions (not wired into [`Link`] yet).
 //!
 //! Conventions (DESIGN.md): SI units, NED inertial frame, FRD body frame, ZYX Euler angles
 //! ξ = [φ, θ, ψ] (paper eq. 6), thrust u along −z_b, moments M = [Mα, Mβ, Mγ].
@@ -35,6 +36,7 @@ pub mod link;
 pub mod serial;
 pub mod signing;
 pub mod telemetry;
+pub mod tlog;
 
 /// The MAVLink dialect spoken on the link: ArduPilot's, a superset of `common`.
 pub use mavlink::dialects::ardupilotmega as dialect;

@@ -18,6 +18,7 @@ mod camera;
 mod config;
 mod convert;
 mod determinism;
+mod gcs;
 mod hardware;
 mod images;
 mod python;

@@ -20,6 +20,7 @@
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`run`] — what each command line does, and the run summary.
 //! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
+//! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (not wired in yet).
 //! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
@@ -38,6 +39,7 @@ pub mod clock;
 pub mod config;
 pub mod convert;
 pub mod executor;
+pub mod gcs;
 pub mod ipc;
 pub mod recorder;
 pub mod replay;

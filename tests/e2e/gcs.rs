@@ -1,0 +1,110 @@
+//! `--gcs` streamer (`quadd_daemon::gcs`) received by pymavlink on 127.0.0.1: a 200 Hz tick
+//! paced in real time for 3 s streams to a pymavlink `udpin` listener, which must receive every
+//! message at its rate, with the values sent. Needs the `.venv` with pymavlink; without a venv
+//! the test says so and passes vacuously.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use quadd_daemon::gcs::{GcsConfig, GcsStatus, GcsStream};
+
+const LISTEN: &str = r#"
+import json, os, sys, time, collections
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+c = mavutil.mavlink_connection("udpin:127.0.0.1:" + sys.argv[1], dialect="ardupilotmega")
+print("ready", flush=True)
+n = collections.Counter()
+first = last = None
+sample = {}
+while True:
+    m = c.recv_match(blocking=True, timeout=1.5 if first else 20)
+    if m is None:
+        break
+    if m.get_type() == "BAD_DATA":
+        n["BAD_DATA"] += 1
+        continue
+    now = time.monotonic()
+    first = first or now
+    last = now
+    n[m.get_type()] += 1
+    sample[m.get_type()] = m.to_dict()
+    sample[m.get_type()]["_src"] = [m.get_srcSystem(), m.get_srcComponent()]
+print(json.dumps({"counts": n, "seconds": (last - first) if first else 0, "sample": sample}))
+"#;
+
+#[test]
+fn pymavlink_receives_every_gcs_message_at_its_rate() {
+    let py = std::env::var_os("QUADD_PYTHON").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"),
+        PathBuf::from,
+    );
+    if !py.exists() {
+        eprintln!("no Python venv: skipped");
+        return;
+    }
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut child = Command::new(py)
+        .args(["-c", LISTEN, &port.to_string()])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready");
+    let mut g = GcsStream::open(&format!("udp:127.0.0.1:{port}"), GcsConfig::default()).unwrap();
+    let x = [
+        1.0, 2.0, -3.0, 0.1, 0.2, 0.3, 0.05, -0.04, 1.2, 0.01, 0.02, 0.03,
+    ];
+    let start = Instant::now();
+    for k in 0..600u32 {
+        let t = f64::from(k) * 0.005;
+        let status = GcsStatus {
+            armed: true,
+            mode: 1,
+            estimator_healthy: true,
+            compute_fraction: 0.02,
+            marker_ned_m: (t >= 1.5).then_some([0.0, 0.0, 2.0]),
+            ..GcsStatus::default()
+        };
+        g.on_tick(t, &x, &status);
+        let due = start + Duration::from_micros(5000 * u64::from(k + 1));
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+    }
+    let mut json = String::new();
+    out.read_line(&mut json).unwrap();
+    assert!(child.wait().unwrap().success());
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let c = &v["counts"];
+    // 3 s of ticks: 1 Hz heartbeat and status, 20 Hz state, 10 Hz target over its 1.5 s.
+    assert_eq!(c["HEARTBEAT"], 3, "{v}");
+    assert_eq!(c["SYS_STATUS"], 3, "{v}");
+    assert_eq!(c["ATTITUDE"], 60, "{v}");
+    assert_eq!(c["LOCAL_POSITION_NED"], 60, "{v}");
+    assert_eq!(c["LANDING_TARGET"], 15, "{v}");
+    assert!(c.get("BAD_DATA").is_none(), "{v}");
+    assert_eq!(g.stats().sent, 141);
+    let s = &v["sample"];
+    assert_eq!(
+        s["HEARTBEAT"]["type"], 18,
+        "MAV_TYPE_ONBOARD_CONTROLLER: {v}"
+    );
+    assert_eq!(s["HEARTBEAT"]["_src"], serde_json::json!([1, 191]));
+    assert_eq!(
+        s["HEARTBEAT"]["base_mode"].as_u64().unwrap() & 128,
+        128,
+        "armed"
+    );
+    let yaw = s["ATTITUDE"]["yaw"].as_f64().unwrap();
+    assert!((yaw - 1.2).abs() < 1e-6, "{v}");
+    assert!((s["LOCAL_POSITION_NED"]["z"].as_f64().unwrap() + 3.0).abs() < 1e-6);
+    assert!((s["LANDING_TARGET"]["distance"].as_f64().unwrap() - 2.0).abs() < 1e-6);
+    assert!((s["LANDING_TARGET"]["z"].as_f64().unwrap() + 1.0).abs() < 1e-6);
+}

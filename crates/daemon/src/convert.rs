@@ -27,6 +27,19 @@
 //!
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
 //! A progress line is drawn on stderr when stderr is a terminal.
+//!
+//! **Throughput** (one thread; zstd level 1 without worker threads): measured with
+//!
+//! ```text
+//! .venv/bin/python tests/e2e/tlog_check.py write /tmp/a.tlog           # 57 kB, pymavlink
+//! python3 -c "d=open('/tmp/a.tlog','rb').read(); open('/tmp/big.tlog','wb').write(d*1742)"
+//! /usr/bin/time target/release/quadd convert /tmp/big.tlog -o /tmp/big.mcap   # 100 MB
+//! ```
+//!
+//! ≈ 2.7 s of CPU for 100 MB (2.1 M records) on this project's 2-core machine, i.e. ≈ 37 MB/s
+//! per core — below the 100 MB/s goal. The time is spread over checksum, JSON formatting
+//! (≈ 200 B per message, 4–5× the binary size) and the MCAP writer's per-record zstd stream
+//! calls; the next step would be writing chunks with one compressor call each.
 
 pub mod dialect;
 

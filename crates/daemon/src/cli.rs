@@ -172,6 +172,29 @@ pub enum Command {
     /// from the true state as MJPEG over HTTP (stdout line 2: `camera URL`). SIGINT/SIGTERM
     /// stop it, writing --summary.
     Emulate(EmulateArgs),
+    /// Flight review: one self-contained HTML page of plots from a quadd MCAP log.
+    ///
+    /// Exits 2 when FILE is unreadable or not an MCAP file.
+    Report {
+        /// The MCAP log (sim or hardware).
+        #[arg(value_name = "FILE.mcap")]
+        input: PathBuf,
+        /// Output file (default: FILE with the extension .html).
+        #[arg(short = 'o', long = "out", value_name = "FILE.html")]
+        out: Option<PathBuf>,
+    },
+    /// MAVLink telemetry log (.tlog) to MCAP: one JSON topic per message (`/mavlink/NAME`),
+    /// JSON Schemas from the ardupilotmega dialect, plus Foxglove `/pose`.
+    ///
+    /// Exits 2 when FILE is unreadable or holds no valid tlog record.
+    Convert {
+        /// The tlog (8-byte big-endian µs timestamp before each MAVLink 1 or 2 packet).
+        #[arg(value_name = "FILE.tlog")]
+        input: PathBuf,
+        /// Output file (default: FILE with the extension .mcap).
+        #[arg(short = 'o', long = "out", value_name = "FILE.mcap")]
+        out: Option<PathBuf>,
+    },
     /// Camera calibration from chessboard images, written as OpenCV YAML.
     Calibrate {
         /// Folder of chessboard images.
@@ -279,6 +302,8 @@ mod tests {
                 "e.json",
                 "--no-local-position",
             ],
+            &["quadd", "convert", "f.tlog", "-o", "f.mcap"],
+            &["quadd", "report", "f.mcap", "-o", "f.html"],
             &["quadd", "--print-config"],
             &["quadd", "--sim", "--realtime", "--quiet"],
             &["quadd", "completions", "bash"],

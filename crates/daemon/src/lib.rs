@@ -24,6 +24,9 @@
 //! * [`status`] — the live status line of a real-time run on a terminal.
 //! * [`run`] — what each command line does, and the run summary.
 //! * [`output`] — terminal output that never panics (closed or full stdout/stderr).
+//! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
+//! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (not wired in yet).
+//! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
 //! not allocate (except iceoryx2 0.10's own 48-byte `Rc` per loaned sample, see [`executor`]),
@@ -39,13 +42,16 @@ pub mod camera;
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod convert;
 pub mod docs;
 pub mod emulate;
 pub mod executor;
+pub mod gcs;
 pub mod ipc;
 pub mod output;
 pub mod recorder;
 pub mod replay;
+pub mod report;
 pub mod run;
 pub mod scenario;
 pub mod signals;

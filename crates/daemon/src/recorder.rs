@@ -501,6 +501,16 @@ fn state_schema(title: &str) -> serde_json::Value {
            "description": "the 12-state in the pinned order x y z vx vy vz phi theta psi p q r"})
 }
 
+/// The JSON Schema of `/pose` (`foxglove.PoseInFrame` plus quadd's `t`), shared with
+/// [`crate::convert`].
+pub(crate) fn pose_schema() -> serde_json::Value {
+    schemas()
+        .into_iter()
+        .find(|(topic, _, _)| *topic == topics::POSE.log)
+        .map(|(_, _, schema)| schema)
+        .unwrap_or_default()
+}
+
 /// The channels the recorder registers: (topic, schema name, JSON Schema), in channel order.
 /// `docs/log-topics.md` is generated from them.
 pub fn schemas() -> [(&'static str, &'static str, serde_json::Value); 11] {

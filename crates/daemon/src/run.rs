@@ -125,6 +125,9 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 })?;
                 Ok(Outcome::Success)
             }
+            // quadd convert / report (issue 14).
+            Command::Convert { input, out } => crate::convert::command(input, out.as_deref()),
+            Command::Report { input, out } => crate::report::command(input, out.as_deref()),
         };
     }
     check_combination(cli)?;

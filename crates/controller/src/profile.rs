@@ -65,7 +65,7 @@ pub enum Profile {
 /// |ω| ≤ 0.05 rad/s, |z − z_d| ≤ 0.05 m, |ż| ≤ 0.05 m/s, dwell 0.5 s), fall-back outside
 /// (0.5 rad, 3 rad/s, 2 m, 2 m/s), and the paper's hard switch (`blend_s` 0: from the switch on
 /// the command is mode 2's, μ = −K(ζ − ζ_d)). Bumpless transfer is an option (`blend_s` > 0),
-/// never the paper profile's default (DESIGN.md, paper notes).
+/// never the paper profile's default (`docs/paper.md`).
 pub fn paper_supervisor(policy: SwitchPolicy) -> SupervisorConfig {
     SupervisorConfig {
         policy,

@@ -2,7 +2,7 @@
 //! any scenario) as one self-contained HTML page — no script, no style sheet, no font or image
 //! is fetched: styles and figures are inline, so the page opens offline and can be mailed.
 //!
-//! What it shows, from what the log carries (DESIGN.md topics and the `quadd` MCAP metadata):
+//! What it shows, from what the log carries (`docs/log-topics.md`, the `quadd` MCAP metadata):
 //! * **Header**: scenario, seed, profile, version, a digest of the configuration (FNV-1a 64 of
 //!   the TOML in the metadata), the outcome (the last mission phase and any failsafe event),
 //!   touchdown error and speed (sim: from `/truth/state` — the first return to the resting

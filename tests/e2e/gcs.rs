@@ -35,15 +35,20 @@ while True:
 print(json.dumps({"counts": n, "seconds": (last - first) if first else 0, "sample": sample}))
 "#;
 
-#[test]
-fn pymavlink_receives_every_gcs_message_at_its_rate() {
+/// A pymavlink `udpin` listener on a free 127.0.0.1 port, ready to receive: (child, its
+/// stdout, port); `None` without the venv.
+fn listener() -> Option<(
+    std::process::Child,
+    BufReader<std::process::ChildStdout>,
+    u16,
+)> {
     let py = std::env::var_os("QUADD_PYTHON").map_or_else(
         || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"),
         PathBuf::from,
     );
     if !py.exists() {
         eprintln!("no Python venv: skipped");
-        return;
+        return None;
     }
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -59,6 +64,77 @@ fn pymavlink_receives_every_gcs_message_at_its_rate() {
     let mut line = String::new();
     out.read_line(&mut line).unwrap();
     assert_eq!(line.trim(), "ready");
+    Some((child, out, port))
+}
+
+#[test]
+fn a_realtime_sim_run_streams_to_pymavlink_what_its_log_says() {
+    // GIVEN a pymavlink ground station on 127.0.0.1,
+    let Some((mut child, mut out, port)) = listener() else {
+        return;
+    };
+    // WHEN a 4 s real-time hover streams to it,
+    let dir = crate::support::TempDir::new("gcsrun");
+    let run = crate::support::run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "hover",
+            "--realtime",
+            "--duration",
+            "4",
+            "--gcs",
+            &format!("udp:127.0.0.1:{port}"),
+            "--log",
+            "g.mcap",
+            "--summary",
+            "g.json",
+            "--instance",
+            &crate::support::instance("gcsrun"),
+        ],
+    );
+    // (4 s is too short to reach the hover hold: exit 1 for the mission.)
+    crate::support::expect_code(&run, 1);
+    let mut json = String::new();
+    out.read_line(&mut json).unwrap();
+    assert!(child.wait().unwrap().success());
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let c = &v["counts"];
+    // THEN it receives, without a bad byte, everything the summary says was sent: the
+    // heartbeat of a quadrotor at 1 Hz and the state at 20 Hz of the ticks that ran,
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("g.json")).unwrap()).unwrap();
+    let sent = summary["gcs"]["sent"].as_u64().unwrap();
+    let received: u64 = c
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(received, sent, "{v} vs {summary}");
+    assert!(c.get("BAD_DATA").is_none(), "{v}");
+    let ticks = summary["ticks"].as_u64().unwrap();
+    assert_eq!(c["ATTITUDE"].as_u64().unwrap(), ticks.div_ceil(10), "{v}");
+    assert!(c["HEARTBEAT"].as_u64().unwrap() >= ticks / 200, "{v}");
+    let s = &v["sample"];
+    assert_eq!(s["HEARTBEAT"]["type"], 2, "MAV_TYPE_QUADROTOR: {v}");
+    // AND the last position sent is one the log's estimate went through.
+    let log = crate::support::read_mcap(&dir.path("g.mcap"));
+    let est = crate::support::json_of(&log, "/estimate/state");
+    let z = s["LOCAL_POSITION_NED"]["z"].as_f64().unwrap();
+    assert!(
+        est.iter()
+            .any(|e| (e["z"].as_f64().unwrap() - z).abs() < 1e-6),
+        "z {z} not in the log"
+    );
+}
+
+#[test]
+fn pymavlink_receives_every_gcs_message_at_its_rate() {
+    let Some((mut child, mut out, port)) = listener() else {
+        return;
+    };
     let mut g = GcsStream::open(&format!("udp:127.0.0.1:{port}"), GcsConfig::default()).unwrap();
     let x = [
         1.0, 2.0, -3.0, 0.1, 0.2, 0.3, 0.05, -0.04, 1.2, 0.01, 0.02, 0.03,

@@ -125,6 +125,12 @@ pub struct RunArgs {
     /// overrides `vision.calibration_file`.
     #[arg(long, value_name = "FILE.yaml")]
     pub calibration: Option<PathBuf>,
+    /// Stream MAVLink to a ground station (QGroundControl, MAVProxy, pymavlink) over UDP:
+    /// HEARTBEAT and SYS_STATUS at 1 Hz, ATTITUDE and LOCAL_POSITION_NED at 20 Hz,
+    /// LANDING_TARGET at 10 Hz while the marker is seen; never blocks the loop (a full socket
+    /// drops and counts). With `--sim --realtime` (hover, landing).
+    #[arg(long, value_name = "udp:HOST:PORT")]
+    pub gcs: Option<String>,
 }
 
 /// Options of `quadd emulate`.

@@ -148,7 +148,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
             cli.run.summary.as_deref(),
         );
     }
-    sim(&config, cli.run.summary.as_deref())
+    sim(&config, cli.run.summary.as_deref(), cli.run.gcs.as_deref())
 }
 
 /// Writes `bytes` to stdout (`quadd completions`, `quadd man`).
@@ -188,6 +188,11 @@ pub fn check_combination(cli: &Cli) -> Result<(), DaemonError> {
         return Err(DaemonError::Usage(format!(
             "{flag} needs --hardware DEVICE"
         )));
+    }
+    if r.gcs.is_some() && !(r.realtime || cli.mode.hardware.is_some()) {
+        return Err(DaemonError::Usage(
+            "--gcs streams a live run: it needs --sim --realtime".into(),
+        ));
     }
     if cli.mode.print_config {
         let any =
@@ -254,7 +259,11 @@ pub fn log_path(config: &Config, scenario: &str) -> PathBuf {
 }
 
 /// A `--sim` run.
-fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonError> {
+fn sim(
+    config: &Config,
+    summary_path: Option<&Path>,
+    gcs: Option<&str>,
+) -> Result<Outcome, DaemonError> {
     use quadd_sim::scenario::VisionScenario;
     let name = ScenarioName::parse(&config.sim.scenario)
         .ok_or_else(|| DaemonError::Usage(format!("unknown scenario `{}`", config.sim.scenario)))?;
@@ -279,6 +288,24 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
     let period_s = config.loop_.period_s();
     let last_tick = (duration_s / period_s).round() as u64;
     let instance = config.loop_.instance.as_str();
+    let gcs = match gcs {
+        None => None,
+        Some(_) if vision.is_none() => {
+            return Err(DaemonError::Usage(
+                "--gcs streams the vision scenarios (hover, landing) and --hardware".into(),
+            ));
+        }
+        Some(spec) => Some(
+            crate::gcs::GcsStream::open(
+                spec,
+                crate::gcs::GcsConfig {
+                    identity: crate::gcs::Identity::Vehicle,
+                    ..crate::gcs::GcsConfig::default()
+                },
+            )
+            .map_err(|e| DaemonError::Usage(e.to_string()))?,
+        ),
+    };
 
     ipc::quiet_logs();
     let (cleanup, alive) = ipc::cleanup_and_check(instance)?;
@@ -369,6 +396,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
                     &mut clock,
                     Some(&mut publishers),
                     Some(&recorder),
+                    gcs,
                 )
             } else {
                 let mut clock = SimClock::new(period_ns);
@@ -379,6 +407,7 @@ fn sim(config: &Config, summary_path: Option<&Path>) -> Result<Outcome, DaemonEr
                     &mut clock,
                     Some(&mut publishers),
                     Some(&recorder),
+                    gcs,
                 )
             };
             drop(publishers);

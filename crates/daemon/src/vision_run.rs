@@ -76,6 +76,8 @@ pub struct VisionResult {
     pub estimator_fault: Option<(f64, &'static str)>,
     /// The run met its mission ([`RunMetrics::mission_met`]).
     pub mission_met: bool,
+    /// What `--gcs` sent, when it streamed.
+    pub gcs: Option<crate::gcs::GcsStats>,
 }
 
 impl VisionResult {
@@ -93,6 +95,7 @@ impl VisionResult {
             landed_in_place: m.landed_in_place,
             estimator_fault: m.estimator_fault.map(|(t, why)| (t, why.name())),
             mission_met: m.mission_met(scenario),
+            gcs: None,
         }
     }
 
@@ -111,6 +114,12 @@ impl VisionResult {
             ),
         );
         m.insert("marker_detections".into(), json!(self.frames.1));
+        if let Some(g) = self.gcs {
+            m.insert(
+                "gcs".into(),
+                json!({"sent": g.sent, "dropped": g.dropped, "errors": g.errors}),
+            );
+        }
         match scenario {
             VisionScenario::Landing => {
                 m.insert(
@@ -327,6 +336,8 @@ pub struct DaemonObserver<'a, C: Clock> {
     final_t: f64,
     /// The live status line; erased when the observer is dropped, before the summary.
     status: crate::status::StatusLine,
+    /// `--gcs`: MAVLink to a ground station.
+    gcs: Option<crate::gcs::GcsStream>,
 }
 
 impl<'a, C: Clock> DaemonObserver<'a, C> {
@@ -341,6 +352,7 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
         let status = crate::status::StatusLine::new(clock.is_realtime());
         Self {
             status,
+            gcs: None,
             clock,
             publishers,
             recorder,
@@ -367,6 +379,17 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
         if self.events.len() < self.events.capacity() {
             self.events.push(e);
         }
+    }
+
+    /// Streams every tick to a ground station (`--gcs`).
+    pub fn with_gcs(mut self, gcs: Option<crate::gcs::GcsStream>) -> Self {
+        self.gcs = gcs;
+        self
+    }
+
+    /// What `--gcs` sent so far.
+    pub fn gcs_stats(&self) -> Option<crate::gcs::GcsStats> {
+        self.gcs.as_ref().map(crate::gcs::GcsStream::stats)
     }
 
     /// The loop's outcome, `wall_s` after the start.
@@ -510,6 +533,24 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
         if let Some(r) = self.recorder {
             r.tick(&record);
         }
+        if let Some(g) = self.gcs.as_mut() {
+            g.on_tick(
+                t,
+                &record.estimate.state,
+                &crate::gcs::GcsStatus {
+                    armed: out.mission.armed,
+                    mode: record.command.mode,
+                    failsafe: tick.stack.estimator_fault().is_some()
+                        || tick.stack.mission().landed_in_place(),
+                    estimator_healthy: tick.stack.estimator_fault().is_none(),
+                    compute_fraction: compute_us / self.period_us,
+                    marker_ned_m: out
+                        .marker
+                        .filter(|m| m.visible)
+                        .map(|m| m.relative_ned_m.into()),
+                },
+            );
+        }
         // Status line (crate::status): at most every 100 ms, nothing when disabled.
         let misses = self.stats.deadline_misses;
         self.status
@@ -601,17 +642,20 @@ pub fn run<C: Clock>(
     clock: &mut C,
     publishers: Option<&mut Publishers>,
     recorder: Option<&Recorder>,
+    gcs: Option<crate::gcs::GcsStream>,
 ) -> Result<(RunOutcome, VisionResult), VisionRunError> {
     let opts = vision_options(scenario, config, duration_s);
     let mut session = opts.session()?;
     let period_s = opts.config.tick_s();
     let wall0 = monotonic_ns();
-    let mut observer = DaemonObserver::new(clock, publishers, recorder, config, period_s);
+    let mut observer =
+        DaemonObserver::new(clock, publishers, recorder, config, period_s).with_gcs(gcs);
     let end = session.run(&mut observer)?;
     debug_assert!(end != End::WorldEnded, "a simulated world never runs out");
     let mut metrics = session.metrics();
     metrics.start_ne_m = opts.start();
-    let result = VisionResult::from_metrics(scenario, &metrics);
+    let mut result = VisionResult::from_metrics(scenario, &metrics);
+    result.gcs = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     Ok((outcome, result))
 }

@@ -382,6 +382,7 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
     }
 
     /// Streams every tick to a ground station (`--gcs`).
+    #[must_use]
     pub fn with_gcs(mut self, gcs: Option<crate::gcs::GcsStream>) -> Self {
         self.gcs = gcs;
         self

@@ -25,6 +25,13 @@
 //! latches `FailsafeDescent`: mode 1, level, descending on the fallback altitude to
 //! touchdown and disarm. While arming on the ground it refuses the take-off (disarms).
 //!
+//! An operator's "land now" ([`Mission::request_land`], the daemon's first SIGINT on a real
+//! vehicle) is handled at the next update: airborne, the mission enters `LandInPlace` (level in
+//! mode 1, the final descent rate, the same touchdown rule) unless it is already descending
+//! over the marker (`Descend`, which keeps going and, should it lose the marker, lands in place
+//! instead of holding) or already in a failsafe descent; on the ground it disarms. A request is
+//! never undone.
+//!
 //! Inputs come in through [`MissionInput`] with the time as an argument; the machine allocates
 //! nothing and reads no clock. Every transition is reported once in
 //! [`MissionOutput::transition`] so the daemon can log it.
@@ -418,6 +425,7 @@ pub struct Mission {
     streak: Option<f64>,
     last_t: Option<f64>,
     land_in_place_reason: bool,
+    land_requested: bool,
 }
 
 impl Mission {
@@ -436,6 +444,7 @@ impl Mission {
             streak: None,
             last_t: None,
             land_in_place_reason: false,
+            land_requested: false,
         })
     }
 
@@ -452,6 +461,17 @@ impl Mission {
     /// True if the mission ended by landing in place after losing the marker.
     pub fn landed_in_place(&self) -> bool {
         self.land_in_place_reason
+    }
+
+    /// Asks the mission to land now (see the module docs); takes effect at the next
+    /// [`Self::update`]. Idempotent.
+    pub fn request_land(&mut self) {
+        self.land_requested = true;
+    }
+
+    /// Whether a landing was requested ([`Self::request_land`]).
+    pub fn land_requested(&self) -> bool {
+        self.land_requested
     }
 
     /// Starts the mission (Idle → Arming) at time `t`.
@@ -515,6 +535,27 @@ impl Mission {
             self.z_d = pos.z;
             self.xy_d = [pos.x, pos.y];
             tr = Some(self.go(t, Phase::FailsafeDescent));
+        }
+        if self.land_requested && tr.is_none() {
+            match self.phase {
+                Phase::Idle | Phase::Arming => tr = Some(self.go(t, Phase::Disarmed)),
+                Phase::TakeOff
+                | Phase::Climb
+                | Phase::Acquire
+                | Phase::Search
+                | Phase::Align
+                | Phase::Slide
+                | Phase::Hover
+                | Phase::LostHold => {
+                    // Descend level from the altitude setpoint flown now (no jump).
+                    tr = Some(self.go(t, Phase::LandInPlace));
+                }
+                Phase::Descend
+                | Phase::LandInPlace
+                | Phase::FailsafeDescent
+                | Phase::Touchdown
+                | Phase::Disarmed => {}
+            }
         }
 
         match self.phase {
@@ -608,7 +649,9 @@ impl Mission {
             }
             Phase::Descend => {
                 self.xy_d = [0.0, 0.0];
-                if lost && gear > c.touchdown_height_m * 2.0 {
+                if lost && gear > c.touchdown_height_m * 2.0 && self.land_requested {
+                    tr = Some(self.go(t, Phase::LandInPlace));
+                } else if lost && gear > c.touchdown_height_m * 2.0 {
                     tr = Some(self.lose(t, pos));
                 } else {
                     // Pause the descent while off-centre; slow down near the ground.
@@ -1087,5 +1130,67 @@ mod tests {
         i.estimate[state::VX] = f64::NAN;
         assert!(m.update(&i).is_err());
         assert_eq!(m, before);
+    }
+
+    #[test]
+    fn a_land_request_in_a_hold_lands_in_place_and_on_the_ground_disarms() {
+        // GIVEN a hover-only mission (no landing) holding over the marker
+        let mut m = Mission::new(MissionConfig {
+            land: false,
+            ..MissionConfig::default()
+        })
+        .unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let t = fly(&mut m, 0.0, 40.0, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Hover, "{phases:?}");
+        assert!(!m.land_requested());
+        // WHEN the operator asks to land
+        m.request_land();
+        let z_hover = m.z_d;
+        phases.clear();
+        let out = m.update(&input(t, -z_hover, true)).unwrap();
+        // THEN it enters LandInPlace at once, from the altitude it holds (no setpoint jump),
+        // in mode 1, descends at the final descent rate and touches down and disarms; the
+        // marker-lost reason is not claimed.
+        let tr = out.transition.unwrap();
+        assert_eq!((tr.from, tr.to), (Phase::Hover, Phase::LandInPlace));
+        assert!(!out.mode2_allowed);
+        assert!((out.setpoint.position_ned_m.z - z_hover).abs() < 0.01);
+        let c = *m.config();
+        let dt = 0.5;
+        fly(&mut m, t + 0.005, t + 0.005 + dt, true, &mut phases);
+        let rate = (m.z_d - z_hover) / dt;
+        assert!((rate - c.final_descent_rate_m_s).abs() < 0.05 * c.final_descent_rate_m_s);
+        fly(&mut m, t + dt, t + 60.0, true, &mut phases);
+        assert_eq!(phases, vec![Phase::Touchdown, Phase::Disarmed]);
+        assert!(!m.landed_in_place());
+        assert!(m.land_requested());
+    }
+
+    #[test]
+    fn a_land_request_while_arming_disarms_and_a_descent_over_the_marker_goes_on() {
+        // On the ground: no take-off.
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        m.arm(0.0);
+        assert!(m.update(&input(0.0, 0.0, false)).unwrap().transition.is_none());
+        m.request_land();
+        let tr = m.update(&input(0.005, 0.0, false)).unwrap().transition.unwrap();
+        assert_eq!((tr.from, tr.to), (Phase::Arming, Phase::Disarmed));
+        // Descending over the marker: the request changes nothing while it is seen ...
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Descend {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        m.request_land();
+        t = fly(&mut m, t, t + 0.2, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Descend);
+        // ... and losing the marker then lands in place instead of holding to re-acquire it.
+        let c = *m.config();
+        fly(&mut m, t, t + c.marker_lost_after_s + 0.1, false, &mut phases);
+        assert_eq!(m.phase(), Phase::LandInPlace, "{phases:?}");
     }
 }

@@ -1173,9 +1173,18 @@ mod tests {
         // On the ground: no take-off.
         let mut m = Mission::new(MissionConfig::default()).unwrap();
         m.arm(0.0);
-        assert!(m.update(&input(0.0, 0.0, false)).unwrap().transition.is_none());
+        assert!(
+            m.update(&input(0.0, 0.0, false))
+                .unwrap()
+                .transition
+                .is_none()
+        );
         m.request_land();
-        let tr = m.update(&input(0.005, 0.0, false)).unwrap().transition.unwrap();
+        let tr = m
+            .update(&input(0.005, 0.0, false))
+            .unwrap()
+            .transition
+            .unwrap();
         assert_eq!((tr.from, tr.to), (Phase::Arming, Phase::Disarmed));
         // Descending over the marker: the request changes nothing while it is seen ...
         let mut m = Mission::new(MissionConfig::default()).unwrap();
@@ -1190,7 +1199,13 @@ mod tests {
         assert_eq!(m.phase(), Phase::Descend);
         // ... and losing the marker then lands in place instead of holding to re-acquire it.
         let c = *m.config();
-        fly(&mut m, t, t + c.marker_lost_after_s + 0.1, false, &mut phases);
+        fly(
+            &mut m,
+            t,
+            t + c.marker_lost_after_s + 0.1,
+            false,
+            &mut phases,
+        );
         assert_eq!(m.phase(), Phase::LandInPlace, "{phases:?}");
     }
 }

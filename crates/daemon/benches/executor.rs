@@ -56,12 +56,12 @@ fn record(t: f64) -> TickRecord {
             id: 0,
             visible: 0,
         }),
-        imu: ImuPayload {
+        imu: Some(ImuPayload {
             t,
             gyro: [0.0; 3],
             accel: [0.0, 0.0, -9.81],
             mag: [0.35, 0.0, 0.35],
-        },
+        }),
         timing: TimingSample {
             t,
             period_us: 5000.0,

@@ -68,7 +68,7 @@ use opencv::prelude::*;
 use opencv::{imgproc, videoio};
 use quadd_dynamics::kinematics::rotation_matrix;
 use quadd_vision::camera::{CameraConfig, Intrinsics};
-use quadd_vision::detect::{DetectorConfig, MarkerDetector};
+use quadd_vision::detect::{DetectorConfig, MarkerDetector, RawMarker};
 use quadd_vision::pad::PadConfig;
 
 use crate::clock::monotonic_ns;
@@ -302,6 +302,10 @@ pub struct CameraOptions {
     pub marker_size_m: f64,
     /// Frame rate to play a file at when it does not state one [Hz].
     pub fallback_rate_hz: f64,
+    /// The landing pad whose markers the detector looks for (`None`: the single marker
+    /// `marker_id` of side `marker_size_m`). The flight stack's pad, so that the raw corners
+    /// of [`ProcessedFrame::raw`] are the ones its pose stage expects.
+    pub pad: Option<PadConfig>,
 }
 
 /// What was opened.
@@ -337,7 +341,7 @@ pub struct MarkerFix {
 }
 
 /// One processed frame, as handed to the tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ProcessedFrame {
     /// Frame counter since the start (0-based).
     pub index: u64,
@@ -349,6 +353,10 @@ pub struct ProcessedFrame {
     pub marker: Option<MarkerFix>,
     /// The detector returned an error for this frame (counted; the frame has no marker).
     pub detect_error: bool,
+    /// The detector's raw ArUco corners of the pad's markers in this frame
+    /// (`quadd_vision::detect::FrameDetections::raw`), what the flight stack's pose stage
+    /// (`FlightStack::vision_recorded`) takes; `None` when the detector failed.
+    pub raw: Option<Vec<RawMarker>>,
     /// Time from the grab to posting the result (decode, gray, detect) [µs].
     pub process_us: f64,
 }
@@ -660,7 +668,10 @@ fn capture_thread(
         intrinsics: intr,
         ..CameraConfig::default()
     };
-    let pad = PadConfig::single(opts.marker_id, opts.marker_size_m);
+    let pad = opts
+        .pad
+        .clone()
+        .unwrap_or_else(|| PadConfig::single(opts.marker_id, opts.marker_size_m));
     let mut detector = match MarkerDetector::new(&camera, &pad, DetectorConfig::default()) {
         Ok(d) => d,
         Err(e) => {
@@ -789,6 +800,7 @@ fn capture_thread(
             ),
             Err(_) => (None, true),
         };
+        let raw = detected.ok().map(|d| d.raw);
         let file_pos_s =
             is_file.then(|| cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN) * 1e-3);
         let process_us = (monotonic_ns() - grab_ns) as f64 * 1e-3;
@@ -803,6 +815,7 @@ fn capture_thread(
             file_pos_s,
             marker,
             detect_error,
+            raw,
             process_us,
         });
         index += 1;

@@ -42,9 +42,11 @@ pub struct ModeArgs {
     /// Run a simulated scenario in lockstep (as fast as possible unless --realtime).
     #[arg(long)]
     pub sim: bool,
-    /// Fly a vehicle over MAVLink on DEVICE (always real time): arm, hover at
-    /// `mission.hover_height_m`, Ctrl-C descends and disarms; link lost exits 1. With
-    /// --camera the hover follows the marker; marker lost holds, then lands (exit 1).
+    /// Fly a vehicle over MAVLink on DEVICE with the flight stack of --sim (always real
+    /// time; estimator on the vehicle's IMU and barometer plus the camera): pre-arm checks,
+    /// arm, then the mission. With --camera the default scenario is `landing` (exit 0 on the
+    /// marker); `--scenario hover` holds until Ctrl-C. The first Ctrl-C lands, the second
+    /// disarms at once; link lost exits 1.
     #[arg(long, value_name = "DEVICE")]
     pub hardware: Option<String>,
     /// Print the full default configuration as TOML (with units) and exit.
@@ -112,8 +114,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     pub baud: Option<u32>,
     /// Camera of --hardware: a V4L2 device (/dev/videoN) or a video file (played in real
-    /// time). Needs a calibration (`vision.calibration_file` or --calibration) of the frames'
-    /// size; the hover setpoint follows marker `vision.marker_id` (`vision.marker_size_m`).
+    /// time). Its calibration is `vision.calibration_file` (or --calibration), else the
+    /// default camera (the emulator's synthetic one); the frames must have its size.
     #[arg(long, value_name = "DEVICE|FILE")]
     pub camera: Option<String>,
     /// Camera calibration of --camera (OpenCV YAML as written by `quadd calibrate`);

@@ -289,7 +289,7 @@ impl Executor {
                 estimate,
                 command,
                 marker,
-                imu,
+                imu: Some(imu),
                 timing: TimingSample {
                     t,
                     period_us: 0.0,

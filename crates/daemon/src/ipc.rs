@@ -285,7 +285,9 @@ impl Publishers {
         if let Some(m) = r.marker {
             Self::send(&self.marker, m, e);
         }
-        Self::send(&self.imu, r.imu, e);
+        if let Some(i) = r.imu {
+            Self::send(&self.imu, i, e);
+        }
         Self::send(&self.timing, r.timing, e);
         let pose_source = r.truth.unwrap_or(r.estimate);
         Self::send(

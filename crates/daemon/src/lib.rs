@@ -15,7 +15,9 @@
 //! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
 //! * [`replay`] — re-running logged inputs through the controller and checking the commands.
 //! * [`vision_run`] — the `hover` and `landing` scenarios (quadd-sim's world and flight stack).
-//! * [`vehicle`] — `quadd emulate --pty` and `quadd --hardware` over the MAVLink link crate.
+//! * [`vehicle`] — `quadd emulate --pty`: the link crate's vehicle emulator behind a pty.
+//! * [`hardware`] — `quadd --hardware`: the flight stack on a vehicle world (link telemetry
+//!   and camera in, MAVLink commands out) driven by the one stepper.
 //! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`run`] — what each command line does, and the run summary.
@@ -35,6 +37,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod executor;
+pub mod hardware;
 pub mod ipc;
 pub mod recorder;
 pub mod replay;

@@ -964,14 +964,15 @@ impl Writer {
             };
             self.write(ch.marker, m.t, &j)?;
         }
-        let i = &r.imu;
-        let j = ImuJson {
-            t: i.t,
-            gyro: i.gyro,
-            accel: i.accel,
-            mag: i.mag,
-        };
-        self.write(ch.imu, i.t, &j)?;
+        if let Some(i) = &r.imu {
+            let j = ImuJson {
+                t: i.t,
+                gyro: i.gyro,
+                accel: i.accel,
+                mag: i.mag,
+            };
+            self.write(ch.imu, i.t, &j)?;
+        }
         let tm = &r.timing;
         let j = TimingJson {
             t: tm.t,

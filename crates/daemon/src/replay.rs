@@ -296,12 +296,12 @@ impl World for ReplayWorld<'_> {
                 self.t = t;
                 return Ok(Some(SensorFrame {
                     t,
-                    imu: ImuSample {
+                    imu: Some(ImuSample {
                         t,
                         gyro: Vector3::from(i.gyro),
                         accel: Vector3::from(i.accel),
                         mag: Vector3::from(i.mag),
-                    },
+                    }),
                     baro: baro.map(|b| BaroSample {
                         t: b.t,
                         altitude_m: b.altitude_m,

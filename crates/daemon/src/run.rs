@@ -52,6 +52,10 @@ pub enum DaemonError {
     /// `--camera` cannot be used (exit 2; exit 1 if its capture thread could not start).
     #[error(transparent)]
     Camera(#[from] crate::camera::CameraError),
+    /// `--hardware`: the vehicle was not armed — no heartbeat, a pre-arm check failed, ARM
+    /// refused, or a signal during the waits (exit 1; see [`crate::hardware`]).
+    #[error("{0}")]
+    PreArm(String),
     /// Writing the summary or another output failed (exit 1).
     #[error("{what}: {source}")]
     Io {
@@ -114,8 +118,20 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
     }
     let config = resolve_config(&cli.run, cli.mode.hardware.as_deref())?;
     if cli.mode.hardware.is_some() {
-        return crate::vehicle::hardware(
+        let scenario = match cli.run.scenario {
+            None => None,
+            Some(s) => Some(
+                quadd_sim::scenario::VisionScenario::from_name(s.name()).ok_or_else(|| {
+                    DaemonError::Usage(format!(
+                        "--scenario {} is a --sim scenario; --hardware flies hover or landing",
+                        s.name()
+                    ))
+                })?,
+            ),
+        };
+        return crate::hardware::hardware(
             &config,
+            scenario,
             cli.run.camera.as_deref(),
             cli.run.summary.as_deref(),
         );
@@ -126,8 +142,12 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
 /// Refuses options that do not belong to the chosen mode (`--scenario` without `--sim`, ...).
 pub fn check_combination(cli: &Cli) -> Result<(), DaemonError> {
     let r = &cli.run;
+    if r.scenario.is_some() && !cli.mode.sim && cli.mode.hardware.is_none() {
+        return Err(DaemonError::Usage(
+            "--scenario needs --sim or --hardware".into(),
+        ));
+    }
     let sim_only = [
-        ("--scenario", r.scenario.is_some()),
         ("--duration", r.duration.is_some()),
         ("--seed", r.seed.is_some()),
         ("--realtime", r.realtime),

@@ -357,8 +357,8 @@ pub struct TickRecord {
     pub command: CommandSample,
     /// The marker observation, when a camera frame was due this tick.
     pub marker: Option<MarkerSample>,
-    /// The IMU sample.
-    pub imu: ImuPayload,
+    /// The IMU sample the stack got this tick (`None`: no new sample; `/imu` is not written).
+    pub imu: Option<ImuPayload>,
     /// Timing.
     pub timing: TimingSample,
 }

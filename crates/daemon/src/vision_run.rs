@@ -325,6 +325,8 @@ pub struct DaemonObserver<'a, C: Clock> {
     stop: StopReason,
     final_state: [f64; 12],
     final_t: f64,
+    land_on_first_signal: bool,
+    land_signal_seen: bool,
 }
 
 impl<'a, C: Clock> DaemonObserver<'a, C> {
@@ -353,7 +355,29 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
             stop: StopReason::Completed,
             final_state: [0.0; 12],
             final_t: 0.0,
+            land_on_first_signal: false,
+            land_signal_seen: false,
         }
+    }
+
+    /// A real vehicle's signal policy: the first SIGINT/SIGTERM is logged (`stop_requested`)
+    /// and the run goes on — the world passes it to the mission as a land request
+    /// ([`quadd_sim::session::World::land_requested`]) — and the second stops the run at once.
+    #[must_use]
+    pub fn land_on_first_signal(mut self) -> Self {
+        self.land_on_first_signal = true;
+        self
+    }
+
+    /// Raises an event from outside the tick (arming, a failsafe the world detected): it is
+    /// logged and goes into the summary's events.
+    pub fn event(&mut self, e: Event) {
+        self.raise(e);
+    }
+
+    /// Sets why the run ended (a failsafe the world detected, such as a lost link).
+    pub fn set_stop(&mut self, stop: StopReason) {
+        self.stop = stop;
     }
 
     fn raise(&mut self, e: Event) {
@@ -416,6 +440,18 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
     fn before_tick(&mut self, k: u64) -> Flow {
         self.tick_start = self.clock.wait_for_tick(k);
         if let Some(sig) = crate::signals::stop_requested() {
+            if self.land_on_first_signal && crate::signals::count() < 2 {
+                if !self.land_signal_seen {
+                    self.land_signal_seen = true;
+                    self.stop = StopReason::Signal(sig);
+                    self.raise(Event {
+                        t: self.final_t,
+                        kind: EventKind::Stop,
+                        value: f64::from(sig),
+                    });
+                }
+                return Flow::Continue;
+            }
             self.raise(Event {
                 t: self.final_t,
                 kind: EventKind::Stop,
@@ -485,12 +521,12 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
                 id: m.id,
                 visible: u32::from(m.visible),
             }),
-            imu: ImuPayload {
+            imu: sensors.imu.map(|i| ImuPayload {
                 t,
-                gyro: sensors.imu.gyro.into(),
-                accel: sensors.imu.accel.into(),
-                mag: sensors.imu.mag.into(),
-            },
+                gyro: i.gyro.into(),
+                accel: i.accel.into(),
+                mag: i.mag.into(),
+            }),
             timing: TimingSample {
                 t,
                 period_us: period,
@@ -538,7 +574,7 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
         }
         self.final_t = tick.t_after;
         // Failsafes: the tilt of the vehicle (the truth in simulation, else the estimate).
-        let x = tick.truth.map_or(est.state.into(), |x| *x);
+        let x = tick.truth.map_or(est.state, |x| *x);
         let tilt = x[state::PHI].abs().max(x[state::THETA].abs());
         if tilt > self.config.failsafe.max_tilt_rad {
             self.raise(Event {

@@ -31,8 +31,12 @@ use crate::health::{EstimatorFault, EstimatorMonitor};
 pub struct SensorFrame {
     /// Time of the tick [s] (the world's clock: simulated, recorded or the vehicle's).
     pub t: f64,
-    /// The IMU sample of this tick (body FRD: gyro [rad/s], specific force [m/s²], field).
-    pub imu: ImuSample,
+    /// The IMU sample of this tick (body FRD: gyro [rad/s], specific force [m/s²], field);
+    /// `None` when no new sample arrived since the last tick (a vehicle's IMU stream is slower
+    /// than the loop, or silent). The estimator then extrapolates, and the health monitor
+    /// declares `ImuStale` once no sample was accepted for `health.imu_timeout_s`: a world
+    /// never repeats an old sample or invents one.
+    pub imu: Option<ImuSample>,
     /// A barometer sample, when one is due (altitude above the pad [m]).
     pub baro: Option<BaroSample>,
     /// Capture time [s] of the camera frame delivered with this tick, if any.
@@ -202,9 +206,34 @@ impl FlightStack {
         self.stats
     }
 
+    /// Asks the mission to land now ([`Mission::request_land`]: land in place when airborne,
+    /// disarm on the ground); the operator's "land" switch.
+    pub fn request_land(&mut self) {
+        self.mission.request_land();
+    }
+
     /// Stage 1: sensors into the estimator. Bad samples are rejected and counted. While the
     /// mission waits on the ground the samples are also averaged for the ground alignment.
-    pub fn sense(&mut self, imu: &ImuSample, baro: Option<&BaroSample>) {
+    /// `imu` is `None` on a tick without a new IMU sample (see [`SensorFrame::imu`]).
+    pub fn sense(&mut self, imu: Option<&ImuSample>, baro: Option<&BaroSample>) {
+        if let Some(imu) = imu {
+            self.sense_imu(imu);
+        }
+        if let Some(b) = baro {
+            if !baro_plausible(b) {
+                self.stats.estimator_errors += 1;
+                return;
+            }
+            let outcome = self.estimator.update_baro(b);
+            if outcome.is_err() {
+                self.stats.estimator_errors += 1;
+            }
+            let applied = matches!(outcome, Ok(UpdateOutcome::Applied { .. }));
+            self.health.baro(b, applied);
+        }
+    }
+
+    fn sense_imu(&mut self, imu: &ImuSample) {
         if !imu_plausible(imu) || self.estimator.update_imu(imu).is_err() {
             self.stats.estimator_errors += 1;
         } else {
@@ -220,18 +249,6 @@ impl FlightStack {
                 a.accel += imu.accel;
                 a.mag += imu.mag;
             }
-        }
-        if let Some(b) = baro {
-            if !baro_plausible(b) {
-                self.stats.estimator_errors += 1;
-                return;
-            }
-            let outcome = self.estimator.update_baro(b);
-            if outcome.is_err() {
-                self.stats.estimator_errors += 1;
-            }
-            let applied = matches!(outcome, Ok(UpdateOutcome::Applied { .. }));
-            self.health.baro(b, applied);
         }
     }
 
@@ -439,7 +456,7 @@ impl FlightStack {
         sensors: &SensorFrame,
         camera: CameraInput<'_>,
     ) -> Result<StackOutput, FlightError> {
-        self.sense(&sensors.imu, sensors.baro.as_ref());
+        self.sense(sensors.imu.as_ref(), sensors.baro.as_ref());
         let prefer_small = self.prefers_small_marker(sensors.t);
         let marker = match (sensors.frame_capture_t, camera) {
             (Some(tc), CameraInput::Image(img)) => Some(self.vision(img, tc, prefer_small)),

@@ -60,6 +60,13 @@ pub trait World {
 
     /// The world's current time [s] (the time of the next [`Self::sense`]).
     fn t(&self) -> f64;
+
+    /// Whether the operator asks to land now (a vehicle world's "land" switch: the daemon's
+    /// first SIGINT). Asked after every [`Self::sense`]; once true the session passes it to
+    /// the mission ([`FlightStack::request_land`]). Simulated worlds never ask.
+    fn land_requested(&self) -> bool {
+        false
+    }
 }
 
 /// Whether to go on.
@@ -197,6 +204,9 @@ impl<W: World> Session<W> {
         let Some(sensors) = self.world.sense()? else {
             return Ok(Flow::Stop);
         };
+        if self.world.land_requested() && !self.stack.mission().land_requested() {
+            self.stack.request_land();
+        }
         let truth_now: Option<State> = self.world.truth().map(|s| s.x);
         let out = self.stack.tick_with(&sensors, self.world.camera())?;
         if let Some(tr) = out.mission.transition {

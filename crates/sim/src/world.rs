@@ -210,7 +210,7 @@ impl VisionWorld {
         self.frame_delivered = frame_capture_t.is_some();
         Ok(SensorFrame {
             t,
-            imu,
+            imu: Some(imu),
             baro,
             frame_capture_t,
         })

@@ -1,0 +1,1030 @@
+//! `quadd --hardware DEVICE [--camera SOURCE] [--scenario hover|landing]`: the flight stack of
+//! `--sim` (estimator, mission, two-mode controller, health monitor and failsafes —
+//! `quadd_flight::FlightStack`) flying a real vehicle over MAVLink. What differs from the
+//! simulation is only the world: [`HardwareWorld`] takes the stack's inputs from the link's
+//! telemetry and the camera thread and sends its commands to the link; the one stepper
+//! (`quadd_sim::session::Session::run`) drives it with the daemon's observer
+//! ([`crate::vision_run::DaemonObserver`]: absolute-deadline pacing on a
+//! [`RealtimeClock`], iceoryx2, MCAP, tilt and deadline failsafes).
+//!
+//! # One tick ([`HardwareWorld`])
+//!
+//! * **sense** — drain the link's telemetry queue (never blocks). The IMU sample of the tick is
+//!   the newest HIGHRES_IMU / SCALED_IMU(2,3) / RAW_IMU received since the last tick (the
+//!   first IMU message kind and instance seen is the one used for the whole run, so two
+//!   sensors are never mixed), stamped with the tick time; a tick without a new one has none
+//!   (`SensorFrame::imu` `None`): the estimator extrapolates, and an IMU that goes silent is
+//!   declared `imu_stale` by the stack's health monitor after `health.imu_timeout_s` (0.1 s),
+//!   which starts the failsafe descent — no sample is repeated or invented. The barometer is
+//!   SCALED_PRESSURE (the lowest instance seen before arming) or, when the vehicle sends
+//!   none, HIGHRES_IMU's `abs_pressure`; each new pressure sample, once, becomes the
+//!   altitude above the start point by the ISA formula ([`BaroReference`]) against a
+//!   reference pressure averaged on the ground before arming, plus the landing-gear height
+//!   (`mission.landed_height_m`: the stack's altitude is the centre of mass above the pad).
+//!   LOCAL_POSITION_NED and ATTITUDE are not used (they are counted): the vehicle's own
+//!   estimates never reach the stack, and a vehicle without a position fix flies the same.
+//! * **camera** (with `--camera`) — the newest result of the camera thread
+//!   ([`crate::camera`]: capture and ArUco search off the tick, newest-wins mailbox) as the
+//!   detector's raw corners, `CameraInput::Recorded`, with its capture time on the tick's
+//!   time base; the stack's pose stage (`FlightStack::vision_recorded`) with the stack's
+//!   camera calibration (`vision.calibration_file`, else the default camera — the emulator's
+//!   synthetic one) turns them into the marker fix.
+//! * **actuate** — the stack's realizable wrench (u, M after allocation) as a torque setpoint
+//!   (SET_ACTUATOR_CONTROL_TARGET, queued without blocking); zero thrust (motors at idle)
+//!   while the mission is on the ground; COMMAND_LONG disarm when the mission disarms.
+//!
+//! # Before the take-off
+//!
+//! The configuration and the camera are checked first (exit 2). Then the link opens and
+//! quadd waits up to [`HEARTBEAT_TIMEOUT_S`] for the vehicle's HEARTBEAT, then runs the
+//! **pre-arm checks** over one-second windows for up to [`PREARM_TIMEOUT_S`]: IMU telemetry at
+//! ≥ [`MIN_IMU_HZ`] Hz, plausible and at rest (|specific force| within
+//! [`REST_ACCEL_TOLERANCE_M_S2`] of g, |ω| below [`REST_RATE_MAX_RAD_S`]), barometer at
+//! ≥ [`MIN_BARO_HZ`] Hz with plausible pressures (its mean over the window is the reference),
+//! and with `--camera` frames at ≥ [`MIN_CAMERA_HZ`] Hz. A failed check is refused with the
+//! check named; SIGINT/SIGTERM interrupt every wait at once. Both end the run with **exit 1**:
+//! the arguments were fine (those are refused with exit 2 before the link opens), the vehicle
+//! was not fit to fly or the operator stopped it — the same code as a run that failed its
+//! mission. Then ARM (COMMAND_LONG with ACK and retries; a refusal is exit 1) and the mission
+//! starts: its `Arming` phase is the estimator's ground alignment (2 s at idle), and an
+//! estimator that is not healthy at its end refuses the take-off (`Arming → Disarmed`, exit 1,
+//! "estimator unhealthy after the ground alignment").
+//!
+//! # The flight, and how it ends
+//!
+//! The mission flies take-off, climb, search, align, hover and — `landing` — descent,
+//! touchdown and disarm: exit 0 when it landed on the marker
+//! (`quadd_sim::metrics::RunMetrics::mission_met`). `hover` holds over the marker until
+//! Ctrl-C. The **first SIGINT/SIGTERM** asks the mission to land
+//! (`FlightStack::request_land`: land in place, level; a descent over the marker goes on); a
+//! hover that reached its hold and landed on that request exits 0. The **second** stops at
+//! once: zero thrust and a forced disarm, exit 1. Without `--camera` the mission never sees
+//! the marker: it searches, then lands in place (exit 1, the failsafe landing) — or lands on
+//! Ctrl-C. **Link lost** (no telemetry for `failsafe.link_lost_after_s`): commanding stops
+//! (the vehicle's own command timeout takes over), `failsafe_link_lost`, exit 1. The tilt and
+//! deadline failsafes of the observer stop the run like a second signal.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use quadd_controller::mission::Phase;
+use quadd_dynamics::sensors::{BaroSample, ImuSample};
+use quadd_flight::stack::{CameraInput, FlightStack, SensorFrame, StackOutput, imu_plausible};
+use quadd_link::telemetry::{ImuSource, Telemetry};
+use quadd_link::{CommandOutcome, VehicleCommand};
+use quadd_link::{Link, LinkConfig, LinkState, Normalization};
+use quadd_sim::SimError;
+use quadd_sim::faults::FaultSchedule;
+use quadd_sim::scenario::VisionScenario;
+use quadd_sim::session::{End, Session, SessionSpec, World};
+use quadd_vision::detect::RawMarker;
+
+use crate::camera::{Camera, CameraOptions, CameraSource};
+use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
+use crate::config::Config;
+use crate::executor::StopReason;
+use crate::ipc::{self, Publishers};
+use crate::recorder::{Recorder, RecorderConfig};
+use crate::run::{DaemonError, Outcome};
+use crate::stats::{Histogram, Percentiles};
+use crate::topics::{Event, EventKind};
+use crate::vision_run::{DaemonObserver, VisionResult, vision_options};
+
+/// Longest wait for the vehicle's first HEARTBEAT [s].
+pub const HEARTBEAT_TIMEOUT_S: f64 = 10.0;
+/// Longest time the pre-arm checks may take to pass [s] (in one-second windows).
+pub const PREARM_TIMEOUT_S: f64 = 5.0;
+/// Slowest IMU stream accepted [Hz]: two samples per `health.imu_timeout_s` (0.1 s), so a
+/// single lost message does not trip the stale-IMU failsafe.
+pub const MIN_IMU_HZ: f64 = 20.0;
+/// Slowest barometer stream accepted [Hz].
+pub const MIN_BARO_HZ: f64 = 5.0;
+/// Slowest camera accepted [Hz].
+pub const MIN_CAMERA_HZ: f64 = 5.0;
+/// At rest, the mean specific force must be within this of g [m/s²].
+pub const REST_ACCEL_TOLERANCE_M_S2: f64 = 1.0;
+/// At rest, the mean body rate must be below this [rad/s] (gyro turn-on biases are ≈ 0.005).
+pub const REST_RATE_MAX_RAD_S: f64 = 0.1;
+/// Plausible absolute pressures [Pa] (the ISA troposphere from −500 m to 9 km).
+pub const PLAUSIBLE_PRESSURE_PA: std::ops::RangeInclusive<f64> = 30_000.0..=110_000.0;
+/// Longest wait for the vehicle's answer to ARM [s] (the link retries meanwhile).
+const ARM_TIMEOUT_S: f64 = 3.0;
+
+/// ISA pressure altitude [m] of an absolute pressure `p_pa` [Pa] (troposphere; the inverse
+/// of `quadd_link::emulator::isa_pressure_pa`).
+pub fn isa_altitude_m(p_pa: f64) -> f64 {
+    (1.0 - (p_pa / 101_325.0).powf(1.0 / 5.255_88)) / 2.255_77e-5
+}
+
+/// The barometer's zero: altitude above the start point from absolute pressure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaroReference {
+    /// ISA altitude of the reference pressure averaged on the ground [m].
+    reference_altitude_m: f64,
+    /// Height of the stack's altitude reference at the start [m] (the centre of mass above
+    /// the pad when resting on the landing gear).
+    start_height_m: f64,
+}
+
+impl BaroReference {
+    /// A reference pressure `p_ref_pa` [Pa] measured with the vehicle `start_height_m` [m]
+    /// above the pad.
+    pub fn new(p_ref_pa: f64, start_height_m: f64) -> Self {
+        Self {
+            reference_altitude_m: isa_altitude_m(p_ref_pa),
+            start_height_m,
+        }
+    }
+
+    /// The stack's barometric altitude [m] (above the pad, up positive) at pressure `p_pa`.
+    pub fn altitude_m(&self, p_pa: f64) -> f64 {
+        isa_altitude_m(p_pa) - self.reference_altitude_m + self.start_height_m
+    }
+}
+
+/// Where the barometer comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PressureSource {
+    /// SCALED_PRESSURE(2,3) of this instance.
+    Scaled(u8),
+    /// HIGHRES_IMU's `abs_pressure` of the IMU in use.
+    Highres,
+}
+
+impl PressureSource {
+    fn name(self) -> String {
+        match self {
+            PressureSource::Scaled(0) => "SCALED_PRESSURE".into(),
+            PressureSource::Scaled(i) => format!("SCALED_PRESSURE{}", i + 1),
+            PressureSource::Highres => "HIGHRES_IMU abs_pressure".into(),
+        }
+    }
+}
+
+fn imu_source_name(s: ImuSource) -> String {
+    match s {
+        ImuSource::Highres(i) => format!("HIGHRES_IMU (id {i})"),
+        ImuSource::Scaled(0) => "SCALED_IMU".into(),
+        ImuSource::Scaled(i) => format!("SCALED_IMU{}", i + 1),
+        ImuSource::Raw(i) => format!("RAW_IMU (id {i})"),
+    }
+}
+
+/// The telemetry the stack uses, drained from the link: the newest unconsumed IMU and
+/// pressure samples of the sources in use, and counters.
+#[derive(Debug, Clone, Default)]
+struct TelemetryIn {
+    imu_source: Option<ImuSource>,
+    pressure_source: Option<PressureSource>,
+    imu: Option<quadd_link::telemetry::ImuSample>,
+    scaled_pressure: Option<(u8, f64)>,
+    highres_pressure: Option<f64>,
+    heartbeats: u64,
+    imu_samples: u64,
+    pressure_samples: u64,
+    ignored_position: u64,
+}
+
+impl TelemetryIn {
+    fn drain(&mut self, link: &Link) {
+        while let Some(m) = link.try_recv() {
+            match m {
+                Telemetry::Heartbeat(_) => self.heartbeats += 1,
+                Telemetry::Imu(i) => {
+                    let src = *self.imu_source.get_or_insert(i.source);
+                    if i.source == src {
+                        self.imu_samples += 1;
+                        if let Some(p) = i.pressure_pa {
+                            self.highres_pressure = Some(p);
+                        }
+                        self.imu = Some(i);
+                    }
+                }
+                Telemetry::Pressure(p) => {
+                    // Before the source is chosen, the lowest instance wins.
+                    let keep = match (self.pressure_source, self.scaled_pressure) {
+                        (Some(PressureSource::Scaled(i)), _) => p.instance == i,
+                        (Some(PressureSource::Highres), _) => false,
+                        (None, Some((i, _))) => p.instance <= i,
+                        (None, None) => true,
+                    };
+                    if keep {
+                        self.scaled_pressure = Some((p.instance, p.pressure_pa));
+                        if matches!(self.pressure_source, Some(PressureSource::Scaled(_))) {
+                            self.pressure_samples += 1;
+                        }
+                    }
+                }
+                Telemetry::LocalPosition(_) | Telemetry::Attitude(_) => {
+                    self.ignored_position += 1;
+                }
+                Telemetry::Altitude(_) | Telemetry::SysStatus(_) => {}
+            }
+        }
+    }
+
+    /// The newest IMU sample since the last call.
+    fn take_imu(&mut self) -> Option<quadd_link::telemetry::ImuSample> {
+        self.imu.take()
+    }
+
+    /// The newest pressure [Pa] of the chosen source since the last call.
+    fn take_pressure(&mut self) -> Option<f64> {
+        match self.pressure_source? {
+            PressureSource::Scaled(_) => self.scaled_pressure.take().map(|(_, p)| p),
+            PressureSource::Highres => {
+                let p = self.highres_pressure.take();
+                self.pressure_samples += u64::from(p.is_some());
+                p
+            }
+        }
+    }
+}
+
+/// Counters of a hardware run, for the summary.
+#[derive(Debug, Clone, Default)]
+pub struct HardwareStats {
+    /// Ticks with a new IMU sample.
+    pub imu_ticks: u64,
+    /// Barometer samples given to the stack.
+    pub baro_samples: u64,
+    /// Camera frames given to the stack.
+    pub frames_used: u64,
+    /// Capture to tick [µs] of the frames used.
+    pub capture_to_tick_us: Histogram,
+    /// Setpoints the link refused to queue (its queue was full).
+    pub setpoints_dropped: u64,
+}
+
+/// The vehicle as a [`World`]: link telemetry and camera frames in, link commands out (see
+/// the [module docs](self)). It has no truth.
+pub struct HardwareWorld<'a> {
+    link: &'a Link,
+    camera: Option<&'a Camera>,
+    tel: TelemetryIn,
+    baro: BaroReference,
+    period_s: f64,
+    /// Ticks actuated so far (the time is `k · period_s`, not a running sum).
+    k: u64,
+    t: f64,
+    /// Camera capture time + this = tick time base [s].
+    camera_offset_s: f64,
+    raw: Vec<RawMarker>,
+    /// The camera input of the last sense: `None` no frame, `Some(ok)` a frame (ok: the
+    /// detector ran on it).
+    frame: Option<bool>,
+    land: bool,
+    link_lost: bool,
+    disarm_sent: bool,
+    stats: HardwareStats,
+}
+
+impl<'a> HardwareWorld<'a> {
+    /// A world at t = 0 on `link` (and `camera`, whose capture times plus `camera_offset_s`
+    /// are tick times), ticking every `period_s`, with the barometer zero `baro` and the
+    /// telemetry sources chosen before arming.
+    fn new(
+        link: &'a Link,
+        camera: Option<&'a Camera>,
+        prearm: &PreArm,
+        period_s: f64,
+        camera_offset_s: f64,
+    ) -> Self {
+        Self {
+            link,
+            camera,
+            tel: prearm.tel.clone(),
+            baro: prearm.baro,
+            period_s,
+            k: 0,
+            t: 0.0,
+            camera_offset_s,
+            raw: Vec::with_capacity(8),
+            frame: None,
+            land: false,
+            link_lost: false,
+            disarm_sent: false,
+            stats: HardwareStats::default(),
+        }
+    }
+
+    /// The link was lost (the world ended because of it).
+    pub fn link_lost(&self) -> bool {
+        self.link_lost
+    }
+
+    /// The run's counters.
+    pub fn stats(&self) -> &HardwareStats {
+        &self.stats
+    }
+
+    /// Makes the vehicle safe at once: zero thrust, forced disarm (also in the air).
+    fn make_safe(&mut self) {
+        let _ = self.link.send_setpoint(idle_setpoint(), self.link.now_s());
+        let _ = self.link.send_command(VehicleCommand::ForceDisarm);
+        self.disarm_sent = true;
+    }
+}
+
+fn idle_setpoint() -> quadd_link::Setpoint {
+    quadd_link::Setpoint::Torque {
+        u_n: 0.0,
+        moments_nm: Vector3::zeros(),
+    }
+}
+
+impl World for HardwareWorld<'_> {
+    fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
+        if crate::signals::count() >= 1 {
+            self.land = true;
+        }
+        if self.link.state() == LinkState::Lost {
+            self.link_lost = true;
+            return Ok(None);
+        }
+        let t = self.t;
+        self.tel.drain(self.link);
+        let imu = self.tel.take_imu().map(|s| ImuSample {
+            t,
+            gyro: s.gyro_rad_s,
+            accel: s.accel_m_s2,
+            mag: s.mag_gauss,
+        });
+        self.stats.imu_ticks += u64::from(imu.is_some());
+        let baro = self.tel.take_pressure().map(|p| BaroSample {
+            t,
+            altitude_m: self.baro.altitude_m(p),
+        });
+        self.stats.baro_samples += u64::from(baro.is_some());
+        self.frame = None;
+        let mut frame_capture_t = None;
+        if let Some(f) = self.camera.and_then(Camera::try_frame) {
+            let tc = (f.t_capture_s + self.camera_offset_s).min(t);
+            self.raw.clear();
+            self.frame = Some(f.raw.is_some());
+            if let Some(raw) = &f.raw {
+                self.raw.extend_from_slice(raw);
+            }
+            self.stats.frames_used += 1;
+            self.stats.capture_to_tick_us.add((t - tc) * 1e6);
+            frame_capture_t = Some(tc);
+        }
+        Ok(Some(SensorFrame {
+            t,
+            imu,
+            baro,
+            frame_capture_t,
+        }))
+    }
+
+    fn camera(&self) -> CameraInput<'_> {
+        match self.frame {
+            None => CameraInput::None,
+            Some(false) => CameraInput::Recorded(None),
+            Some(true) => CameraInput::Recorded(Some(&self.raw)),
+        }
+    }
+
+    fn actuate(
+        &mut self,
+        out: &StackOutput,
+        _on_step: &mut dyn FnMut(&quadd_dynamics::plant::PlantState),
+    ) -> Result<(), SimError> {
+        let m = &out.mission;
+        let setpoint = if m.armed && m.phase.airborne() {
+            let a = &out.command.allocation;
+            quadd_link::Setpoint::Torque {
+                u_n: a.u,
+                moments_nm: a.moments,
+            }
+        } else {
+            idle_setpoint()
+        };
+        if self
+            .link
+            .send_setpoint(setpoint, self.link.now_s())
+            .is_err()
+        {
+            self.stats.setpoints_dropped += 1;
+        }
+        if m.phase == Phase::Disarmed && !self.disarm_sent {
+            // On the ground (touchdown, or a take-off refused): an ordinary disarm.
+            let _ = self.link.send_command(VehicleCommand::Disarm);
+            self.disarm_sent = true;
+        }
+        if let Some(cam) = self.camera {
+            let x = &out.estimate.state;
+            cam.share_attitude(
+                self.t,
+                [
+                    x[quadd_dynamics::state::PHI],
+                    x[quadd_dynamics::state::THETA],
+                    x[quadd_dynamics::state::PSI],
+                ],
+            );
+        }
+        self.k += 1;
+        self.t = self.k as f64 * self.period_s;
+        Ok(())
+    }
+
+    fn t(&self) -> f64 {
+        self.t
+    }
+
+    fn land_requested(&self) -> bool {
+        self.land
+    }
+}
+
+/// Why the vehicle was not armed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PreArmError {
+    /// No HEARTBEAT within [`HEARTBEAT_TIMEOUT_S`].
+    NoHeartbeat,
+    /// SIGINT/SIGTERM during the wait.
+    Signal(i32),
+    /// A check failed for [`PREARM_TIMEOUT_S`]; the failed checks.
+    Checks(Vec<String>),
+    /// The vehicle refused or did not answer the ARM command.
+    Arm(String),
+}
+
+/// What the pre-arm checks found.
+#[derive(Debug, Clone)]
+struct PreArm {
+    tel: TelemetryIn,
+    baro: BaroReference,
+    imu_hz: f64,
+    baro_hz: f64,
+    camera_hz: Option<f64>,
+}
+
+/// Sleeps `d` unless a signal arrived; returns the signal.
+fn pause(d: Duration) -> Result<(), PreArmError> {
+    std::thread::sleep(d);
+    crate::signals::stop_requested().map_or(Ok(()), |s| Err(PreArmError::Signal(s)))
+}
+
+/// The waits before arming (see the [module docs](self)).
+fn prearm(
+    link: &Link,
+    camera: Option<&Camera>,
+    start_height_m: f64,
+) -> Result<PreArm, PreArmError> {
+    let mut tel = TelemetryIn::default();
+    let t0 = Instant::now();
+    while tel.heartbeats == 0 {
+        if t0.elapsed().as_secs_f64() > HEARTBEAT_TIMEOUT_S {
+            return Err(PreArmError::NoHeartbeat);
+        }
+        pause(Duration::from_millis(10))?;
+        tel.drain(link);
+    }
+    let g = quadd_link::telemetry::STANDARD_GRAVITY;
+    let t1 = Instant::now();
+    loop {
+        // One window: count and average.
+        let w0 = Instant::now();
+        let (mut n_imu, mut n_bad, mut acc, mut rate) = (0u32, 0u32, 0.0, 0.0);
+        let (mut scaled, mut highres) = (Vec::new(), Vec::new());
+        let mut frames = 0u32;
+        let mut last_imu_count = tel.imu_samples;
+        while w0.elapsed() < Duration::from_secs(1) {
+            pause(Duration::from_millis(5))?;
+            tel.drain(link);
+            // Every sample of the window, not only the newest: count what arrived.
+            if let Some(i) = tel.take_imu() {
+                let new = tel.imu_samples - last_imu_count;
+                last_imu_count = tel.imu_samples;
+                let s = ImuSample {
+                    t: 0.0,
+                    gyro: i.gyro_rad_s,
+                    accel: i.accel_m_s2,
+                    mag: i.mag_gauss,
+                };
+                n_imu += u32::try_from(new).unwrap_or(u32::MAX);
+                if imu_plausible(&s) {
+                    acc += s.accel.norm();
+                    rate += s.gyro.norm();
+                } else {
+                    n_bad += 1;
+                }
+            }
+            if let Some((inst, p)) = tel.scaled_pressure.take() {
+                scaled.push((inst, p));
+            }
+            if let Some(p) = tel.highres_pressure.take() {
+                highres.push(p);
+            }
+            if let Some(cam) = camera
+                && cam.try_frame().is_some()
+            {
+                frames += 1;
+            }
+        }
+        let win = w0.elapsed().as_secs_f64();
+        let used = f64::from(n_imu.saturating_sub(n_bad)).max(1.0);
+        // The chosen barometer: SCALED_PRESSURE (lowest instance), else the IMU's pressure.
+        let lowest = scaled.iter().map(|(i, _)| *i).min();
+        let (source, pressures): (Option<PressureSource>, Vec<f64>) = match lowest {
+            Some(i) => (
+                Some(PressureSource::Scaled(i)),
+                scaled
+                    .iter()
+                    .filter(|(j, _)| *j == i)
+                    .map(|(_, p)| *p)
+                    .collect(),
+            ),
+            None if !highres.is_empty() => (Some(PressureSource::Highres), highres),
+            None => (None, Vec::new()),
+        };
+        let plausible: Vec<f64> = pressures
+            .iter()
+            .copied()
+            .filter(|p| PLAUSIBLE_PRESSURE_PA.contains(p))
+            .collect();
+        let imu_hz = f64::from(n_imu) / win;
+        let baro_hz = pressures.len() as f64 / win;
+        let camera_hz = camera.map(|_| f64::from(frames) / win);
+        let mut failed = Vec::new();
+        // Samples that arrived between polls are counted but only the newest is checked.
+        let samples_checked = f64::from(n_imu.min(200));
+        if imu_hz < MIN_IMU_HZ {
+            failed.push(format!(
+                "IMU telemetry (HIGHRES_IMU, SCALED_IMU or RAW_IMU): {imu_hz:.0} Hz, need at \
+                 least {MIN_IMU_HZ:.0} Hz"
+            ));
+        } else if n_bad > 0 {
+            failed.push(format!(
+                "IMU: {n_bad} implausible samples (non-finite or beyond the sensor's range)"
+            ));
+        } else {
+            let checked = samples_checked.min(used);
+            let (a, w) = (acc / checked, rate / checked);
+            if (a - g).abs() > REST_ACCEL_TOLERANCE_M_S2 || w > REST_RATE_MAX_RAD_S {
+                failed.push(format!(
+                    "IMU not at rest: mean |specific force| {a:.2} m/s² (g = {g:.2}), mean |rate| \
+                     {w:.3} rad/s"
+                ));
+            }
+        }
+        if baro_hz < MIN_BARO_HZ {
+            failed.push(format!(
+                "barometer telemetry (SCALED_PRESSURE or HIGHRES_IMU abs_pressure): \
+                 {baro_hz:.0} Hz, need at least {MIN_BARO_HZ:.0} Hz"
+            ));
+        } else if plausible.len() != pressures.len() {
+            failed.push(format!(
+                "barometer: {} of {} pressures outside {:.0}..{:.0} Pa",
+                pressures.len() - plausible.len(),
+                pressures.len(),
+                PLAUSIBLE_PRESSURE_PA.start(),
+                PLAUSIBLE_PRESSURE_PA.end()
+            ));
+        }
+        if let Some(hz) = camera_hz
+            && hz < MIN_CAMERA_HZ
+        {
+            failed.push(format!(
+                "camera: {hz:.1} frames/s delivered, need at least {MIN_CAMERA_HZ:.0}"
+            ));
+        }
+        if failed.is_empty()
+            && let Some(src) = source
+        {
+            let p_ref = plausible.iter().sum::<f64>() / plausible.len() as f64;
+            tel.pressure_source = Some(src);
+            // Start the run with fresh samples only.
+            tel.imu = None;
+            tel.scaled_pressure = None;
+            tel.highres_pressure = None;
+            if let Some(cam) = camera {
+                let _ = cam.try_frame();
+            }
+            return Ok(PreArm {
+                tel,
+                baro: BaroReference::new(p_ref, start_height_m),
+                imu_hz,
+                baro_hz,
+                camera_hz,
+            });
+        }
+        if t1.elapsed().as_secs_f64() >= PREARM_TIMEOUT_S {
+            return Err(PreArmError::Checks(failed));
+        }
+    }
+}
+
+/// Sends ARM and waits for the vehicle's answer (the link retries without an ACK).
+fn arm(link: &Link) -> Result<f64, PreArmError> {
+    let id = link
+        .send_command(VehicleCommand::Arm)
+        .map_err(|e| PreArmError::Arm(format!("cannot send ARM: {e}")))?;
+    let t0 = Instant::now();
+    loop {
+        while let Some(o) = link.try_recv_outcome() {
+            if o.id() != id {
+                continue;
+            }
+            return match o {
+                CommandOutcome::Accepted { rtt_s, .. } => Ok(rtt_s),
+                CommandOutcome::Rejected { result, .. } => Err(PreArmError::Arm(format!(
+                    "the vehicle refused ARM (MAV_RESULT {result})"
+                ))),
+                CommandOutcome::TimedOut { attempts, .. } => Err(PreArmError::Arm(format!(
+                    "no answer to ARM after {attempts} transmissions"
+                ))),
+                CommandOutcome::Superseded { .. } => {
+                    Err(PreArmError::Arm("ARM was superseded".into()))
+                }
+            };
+        }
+        if t0.elapsed().as_secs_f64() > ARM_TIMEOUT_S {
+            return Err(PreArmError::Arm(format!(
+                "no answer to ARM within {ARM_TIMEOUT_S} s"
+            )));
+        }
+        pause(Duration::from_millis(5))?;
+    }
+}
+
+/// The scenario `--hardware` flies: `--scenario`, else `landing` with a camera and `hover`
+/// without; `landing` needs a camera.
+pub fn hardware_scenario(
+    requested: Option<VisionScenario>,
+    camera: bool,
+) -> Result<VisionScenario, DaemonError> {
+    match (requested, camera) {
+        (Some(VisionScenario::Landing), false) => Err(DaemonError::Usage(
+            "--scenario landing needs --camera (the landing is flown on the marker); without a \
+             camera fly --scenario hover"
+                .into(),
+        )),
+        (Some(s), _) => Ok(s),
+        (None, true) => Ok(VisionScenario::Landing),
+        (None, false) => Ok(VisionScenario::Hover),
+    }
+}
+
+/// `quadd --hardware DEVICE` (see the [module docs](self)).
+pub fn hardware(
+    config: &Config,
+    scenario: Option<VisionScenario>,
+    camera_arg: Option<&str>,
+    summary_path: Option<&Path>,
+) -> Result<Outcome, DaemonError> {
+    // 1. Refuse bad configuration before touching anything.
+    let scenario = hardware_scenario(scenario, camera_arg.is_some())?;
+    let opts = vision_options(scenario, config, 0.0);
+    let mut stack_cfg = opts.sim_config().stack;
+    let calibration = &config.vision.calibration_file;
+    if !calibration.is_empty() {
+        stack_cfg.camera.intrinsics = quadd_vision::camera::Intrinsics::load_yaml(calibration)
+            .map_err(|e| DaemonError::Usage(format!("`vision.calibration_file`: {e}")))?;
+    }
+    let stack = FlightStack::new(&stack_cfg)
+        .map_err(|e| DaemonError::Usage(format!("flight stack configuration: {e}")))?;
+    let instance = config.loop_.instance.as_str();
+    ipc::quiet_logs();
+    let (_, alive) = ipc::cleanup_and_check(instance)?;
+    if alive {
+        return Err(DaemonError::Usage(format!(
+            "a quadd with instance `{instance}` is already running; pick another with --instance"
+        )));
+    }
+    // The camera next: a bad camera is refused before the vehicle is touched, and its thread
+    // is spawned before this thread asks for SCHED_FIFO and a CPU (threads inherit both).
+    let mut camera = match camera_arg {
+        Some(arg) => Some(Camera::open(
+            &CameraSource::parse(arg)?,
+            &CameraOptions {
+                intrinsics: stack_cfg.camera.intrinsics,
+                calibration_file: if calibration.is_empty() {
+                    "the default camera (no `vision.calibration_file`)".into()
+                } else {
+                    calibration.clone()
+                },
+                marker_id: config.vision.marker_id,
+                marker_size_m: config.vision.marker_size_m,
+                fallback_rate_hz: stack_cfg.camera.frame_rate_hz,
+                pad: Some(stack_cfg.pad.clone()),
+            },
+        )?),
+        None => None,
+    };
+
+    // 2. The link, the topics, the log.
+    let mut link_config = LinkConfig {
+        device: config.link.device.clone().into(),
+        baud: config.link.baud,
+        command_rate_hz: f64::from(config.loop_.rate_hz),
+        normalization: Normalization::from_params(&config.vehicle),
+        ..LinkConfig::default()
+    };
+    link_config.health.lost_after_s = config.failsafe.link_lost_after_s;
+    let link = Link::open(link_config, Instant::now())
+        .map_err(|e| DaemonError::Usage(format!("link to {}: {e}", config.link.device)))?;
+    let mut publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
+    crate::signals::install().map_err(|source| DaemonError::Io {
+        what: "installing the SIGINT/SIGTERM handler".into(),
+        source,
+    })?;
+    let path = crate::run::log_path(config, "hardware");
+    let mut metadata = BTreeMap::new();
+    metadata.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    metadata.insert("scenario".into(), scenario.name().into());
+    metadata.insert("mode".into(), "hardware".into());
+    metadata.insert("device".into(), config.link.device.clone());
+    metadata.insert("profile".into(), "flight".into());
+    if let Some(c) = &camera {
+        let i = c.info();
+        metadata.insert(
+            "camera".into(),
+            format!(
+                "{} {} ({}, {}x{} px, {:.1} Hz)",
+                i.source.kind(),
+                i.source.path().display(),
+                i.backend,
+                i.width,
+                i.height,
+                i.rate_hz
+            ),
+        );
+    }
+    metadata.insert("config".into(), config.to_documented_toml());
+    let recorder = Recorder::start(&RecorderConfig {
+        path: path.clone(),
+        chunk_size_bytes: config.log.chunk_size_bytes,
+        zstd_level: config.log.zstd_level,
+        queue_capacity: config.log.queue_capacity_ticks as usize,
+        drop_when_full: true,
+        metadata,
+    })?;
+    let l = &config.loop_;
+    let report = realtime_setup(l.realtime_priority, l.lock_memory, l.cpu);
+    if !report.refused.is_empty() {
+        eprintln!(
+            "quadd: warning: real-time setup refused: {}; running with normal scheduling",
+            report.refused.join(", ")
+        );
+    }
+
+    // 3. Pre-arm checks, then ARM.
+    let camera_epoch_ns = monotonic_ns();
+    if let Some(c) = camera.as_mut() {
+        c.start(camera_epoch_ns);
+    }
+    let checked = prearm(&link, camera.as_ref(), stack_cfg.mission.landed_height_m)
+        .and_then(|p| arm(&link).map(|rtt| (p, rtt)));
+    let (pre, arm_rtt_s) = match checked {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = recorder.finish();
+            if let Some(c) = camera {
+                c.finish();
+            }
+            let device = &config.link.device;
+            return Err(DaemonError::PreArm(match e {
+                PreArmError::NoHeartbeat => format!(
+                    "no HEARTBEAT from the vehicle on {device} within {HEARTBEAT_TIMEOUT_S} s; \
+                     not armed"
+                ),
+                PreArmError::Signal(s) => {
+                    format!("stopped by signal {s} before arming; the vehicle was not armed")
+                }
+                PreArmError::Checks(failed) => format!(
+                    "pre-arm checks failed on {device} for {PREARM_TIMEOUT_S} s, not armed: {}",
+                    failed.join("; ")
+                ),
+                PreArmError::Arm(why) => format!("arming {device}: {why}"),
+            }));
+        }
+    };
+    eprintln!(
+        "quadd: pre-arm checks passed: IMU {} at {:.0} Hz, barometer {} at {:.0} Hz{}; armed \
+         (ACK after {:.0} ms); flying `{}`",
+        pre.tel.imu_source.map_or_else(String::new, imu_source_name),
+        pre.imu_hz,
+        pre.tel
+            .pressure_source
+            .map_or_else(String::new, PressureSource::name),
+        pre.baro_hz,
+        pre.camera_hz
+            .map_or_else(String::new, |hz| format!(", camera at {hz:.0} frames/s")),
+        arm_rtt_s * 1e3,
+        scenario.name()
+    );
+
+    // 4. The flight: the one stepper with the daemon's observer on a real-time clock.
+    let period_s = config.loop_.period_s();
+    let mut clock = RealtimeClock::new((period_s * 1e9).round() as u64);
+    let camera_offset_s = (camera_epoch_ns as f64 - clock.release_ns(0) as f64) * 1e-9;
+    let world = HardwareWorld::new(&link, camera.as_ref(), &pre, period_s, camera_offset_s);
+    let mut session = Session::new(
+        world,
+        stack,
+        &SessionSpec {
+            scenario,
+            ticks: None,
+            faults: FaultSchedule::default(),
+            hover_settle_s: opts.hover_settle_s,
+        },
+    );
+    let wall0 = monotonic_ns();
+    let mut observer = DaemonObserver::new(
+        &mut clock,
+        Some(&mut publishers),
+        Some(&recorder),
+        config,
+        period_s,
+    )
+    .land_on_first_signal();
+    observer.event(Event {
+        t: 0.0,
+        kind: EventKind::Armed,
+        value: 1.0,
+    });
+    let end = session.run(&mut observer);
+    let t_end = session.world().t();
+    match &end {
+        Ok(End::WorldEnded) if session.world().link_lost() => {
+            // Stop commanding: the vehicle's own command timeout takes over.
+            observer.event(Event {
+                t: t_end,
+                kind: EventKind::LinkLost,
+                value: 0.0,
+            });
+            observer.set_stop(StopReason::Failsafe(EventKind::LinkLost));
+        }
+        Ok(End::Disarmed) => {}
+        // A second signal, a failsafe of the observer, or an error: safe at once.
+        _ => session.world_mut().make_safe(),
+    }
+    let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
+    end.map_err(|e| DaemonError::VisionRun(crate::vision_run::VisionRunError(e)))?;
+    let metrics = session.metrics();
+    let land_requested = session.stack().mission().land_requested();
+    let refused_takeoff = metrics
+        .transitions
+        .iter()
+        .any(|tr| tr.from == Phase::Arming && tr.to == Phase::Disarmed);
+    let hw_stats = session.world().stats().clone();
+    let ignored = session.world().tel.ignored_position;
+    drop(session);
+    // Give the last commands a moment to leave, then close the link.
+    std::thread::sleep(Duration::from_millis(100));
+    drop(link);
+    let result = VisionResult::from_metrics(scenario, &metrics);
+    let reached_hover = metrics.transitions.iter().any(|tr| tr.to == Phase::Hover);
+    let safe_landing = result.landed && result.estimator_fault.is_none() && !result.landed_in_place;
+    let met = !matches!(outcome.stop, StopReason::Failsafe(_))
+        && match scenario {
+            VisionScenario::Landing => result.mission_met && !land_requested,
+            VisionScenario::Hover => reached_hover && land_requested && safe_landing,
+        };
+    if refused_takeoff && !land_requested {
+        eprintln!(
+            "quadd: take-off refused: estimator unhealthy after the ground alignment ({}); \
+             disarmed",
+            result.estimator_fault.map_or("unknown", |(_, why)| why)
+        );
+    }
+    let (mut extra, mut human) = (result.json(scenario), result.human(scenario));
+    extra.insert("mode".into(), serde_json::json!("hardware"));
+    extra.insert("mission".into(), serde_json::json!(scenario.name()));
+    extra.insert("mission_met".into(), serde_json::json!(met));
+    extra.insert("land_requested".into(), serde_json::json!(land_requested));
+    extra.insert(
+        "telemetry".into(),
+        serde_json::json!({
+            "imu_source": pre.tel.imu_source.map(imu_source_name),
+            "imu_hz_prearm": pre.imu_hz,
+            "barometer_source": pre.tel.pressure_source.map(PressureSource::name),
+            "barometer_hz_prearm": pre.baro_hz,
+            "imu_ticks": hw_stats.imu_ticks,
+            "baro_samples": hw_stats.baro_samples,
+            "setpoints_dropped": hw_stats.setpoints_dropped,
+            "vehicle_estimates_ignored": ignored,
+        }),
+    );
+    if let Some(c) = camera {
+        let (m, h) = camera_summary(c, &hw_stats);
+        extra.extend(m);
+        human += &h;
+    }
+    let rec = recorder.finish()?;
+    crate::run::report_run(
+        "hardware",
+        0.0,
+        true,
+        0,
+        &path,
+        &outcome,
+        rec,
+        summary_path,
+        Some((extra, human)),
+    )?;
+    Ok(if met {
+        Outcome::Success
+    } else {
+        Outcome::MissionFailed
+    })
+}
+
+/// The `camera` key of the summary and its human lines.
+fn camera_summary(
+    c: Camera,
+    hw: &HardwareStats,
+) -> (serde_json::Map<String, serde_json::Value>, String) {
+    use serde_json::json;
+    let dropped = c.dropped();
+    let info = c.info().clone();
+    let stop = c.stopped().cloned();
+    let cs = c.finish();
+    let process = Percentiles::from(&cs.process_us);
+    let detect = Percentiles::from(&cs.detect_us);
+    let lat = Percentiles::from(&hw.capture_to_tick_us);
+    let mut m = serde_json::Map::new();
+    m.insert(
+        "camera".into(),
+        json!({
+            "source": info.source.path().display().to_string(),
+            "kind": info.source.kind(),
+            "backend": info.backend,
+            "width": info.width,
+            "height": info.height,
+            "rate_hz": info.rate_hz,
+            "file_frames": info.frame_count,
+            "frames": cs.frames,
+            "frames_used": hw.frames_used,
+            "frames_dropped": dropped,
+            "frames_with_marker": cs.with_marker,
+            "detect_errors": cs.detect_errors,
+            "process_us": process,
+            "detect_us": detect,
+            "capture_to_tick_us": lat,
+            "stopped": stop.is_some(),
+            "stop_reason": stop.as_ref().map(|s| s.reason.clone()),
+        }),
+    );
+    let human = format!(
+        "  camera          {} {} ({}, {}x{} px): {} frames, {} with the marker, {} used by the \
+         stack, {} dropped{}\n                  capture+detect p50 {:.0} us, p99 {:.0} us \
+         (detect p50 {:.0} us); capture to tick p50 {:.0} us\n",
+        info.source.kind(),
+        info.source.path().display(),
+        info.backend,
+        info.width,
+        info.height,
+        cs.frames,
+        cs.with_marker,
+        hw.frames_used,
+        dropped,
+        stop.map_or(String::new(), |s| format!("; stopped: {}", s.reason)),
+        process.p50,
+        process.p99,
+        detect.p50,
+        lat.p50,
+    );
+    (m, human)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isa_altitude_inverts_the_emulators_pressure_and_the_reference_zeroes_the_start() {
+        for h in [-200.0, 0.0, 0.15, 1.5, 6.0, 2500.0] {
+            let p = quadd_link::emulator::isa_pressure_pa(h);
+            assert!((isa_altitude_m(p) - h).abs() < 1e-6, "{h}");
+        }
+        // A start 400 m above sea level, resting 0.15 m above the pad: the reference pressure
+        // reads 0.15 m, 1.5 m of climb reads 1.65 m.
+        let r = BaroReference::new(quadd_link::emulator::isa_pressure_pa(400.0), 0.15);
+        assert!((r.altitude_m(quadd_link::emulator::isa_pressure_pa(400.0)) - 0.15).abs() < 1e-9);
+        assert!((r.altitude_m(quadd_link::emulator::isa_pressure_pa(401.5)) - 1.65).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_scenario_defaults_to_landing_with_a_camera_and_hover_without() {
+        assert_eq!(
+            hardware_scenario(None, true).unwrap(),
+            VisionScenario::Landing
+        );
+        assert_eq!(
+            hardware_scenario(None, false).unwrap(),
+            VisionScenario::Hover
+        );
+        assert_eq!(
+            hardware_scenario(Some(VisionScenario::Hover), true).unwrap(),
+            VisionScenario::Hover
+        );
+        let e = hardware_scenario(Some(VisionScenario::Landing), false).unwrap_err();
+        assert!(e.to_string().contains("needs --camera"), "{e}");
+        assert_eq!(e.exit_code(), 2);
+    }
+}

@@ -484,3 +484,89 @@ impl FlightStack {
         -e.state[quadd_dynamics::state::Z] - c.landed_height_m < c.small_marker_height_m
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, reason = "tests")]
+mod tests {
+    use super::*;
+    use crate::config::DEFAULT_GEAR_HEIGHT_M;
+    use crate::health::EstimatorFault;
+
+    /// A level vehicle at rest on its gear: the IMU reads −g along z and the field.
+    fn at_rest(t: f64) -> ImuSample {
+        ImuSample {
+            t,
+            gyro: Vector3::zeros(),
+            accel: Vector3::new(0.0, 0.0, -9.81),
+            mag: Vector3::new(0.2, 0.0, 0.4),
+        }
+    }
+
+    fn frame(t: f64, imu: bool, k: u64) -> SensorFrame {
+        SensorFrame {
+            t,
+            imu: imu.then(|| at_rest(t)),
+            baro: k.is_multiple_of(20).then_some(BaroSample {
+                t,
+                altitude_m: DEFAULT_GEAR_HEIGHT_M,
+            }),
+            frame_capture_t: None,
+        }
+    }
+
+    #[test]
+    fn ticks_without_an_imu_sample_extrapolate_and_a_silent_imu_is_declared_stale() {
+        // GIVEN the stack on the ground, its IMU at a quarter of the loop rate (a vehicle's
+        // 50 Hz HIGHRES_IMU under a 200 Hz loop)
+        let cfg = FlightConfig::default();
+        let dt = cfg.tick_s();
+        let mut stack = FlightStack::new(&cfg).unwrap();
+        let mut k = 0u64;
+        while k < 200 {
+            let t = k as f64 * dt;
+            stack
+                .tick_with(&frame(t, k % 4 == 0, k), CameraInput::None)
+                .unwrap();
+            k += 1;
+        }
+        // THEN the gaps between samples are no fault
+        assert_eq!(stack.estimator_fault(), None);
+        let last_imu = (k - 4) as f64 * dt;
+        // WHEN the IMU goes silent (the barometer goes on)
+        let mut declared = None;
+        while k < 400 && declared.is_none() {
+            let t = k as f64 * dt;
+            stack
+                .tick_with(&frame(t, false, k), CameraInput::None)
+                .unwrap();
+            declared = stack.estimator_fault();
+            k += 1;
+        }
+        // THEN `imu_stale` is declared within a tick of `health.imu_timeout_s` without a sample
+        let (t_fault, why) = declared.unwrap();
+        assert_eq!(why, EstimatorFault::ImuStale);
+        let due = last_imu + cfg.health.imu_timeout_s;
+        assert!(
+            t_fault >= due - 1e-9 && t_fault <= due + dt + 1e-9,
+            "{t_fault} vs {due}"
+        );
+    }
+
+    #[test]
+    fn a_land_request_on_the_ground_disarms_without_taking_off() {
+        let cfg = FlightConfig::default();
+        let mut stack = FlightStack::new(&cfg).unwrap();
+        stack.arm(0.0);
+        let out = stack
+            .tick_with(&frame(0.0, true, 0), CameraInput::None)
+            .unwrap();
+        assert_eq!(out.mission.phase, Phase::Arming);
+        stack.request_land();
+        let out = stack
+            .tick_with(&frame(cfg.tick_s(), true, 1), CameraInput::None)
+            .unwrap();
+        assert_eq!(out.mission.phase, Phase::Disarmed);
+        assert!(!out.mission.armed);
+        assert_eq!(out.rotor_speeds_rad_s, [stack.idle_rad_s; 4]);
+    }
+}

@@ -1,10 +1,19 @@
-//! `quadd --hardware` against `quadd emulate --pty`: heartbeats and commands flow, the
-//! emulated vehicle takes off and holds 1.5 m; killing the emulator triggers the link-lost
-//! failsafe (exit 1).
+//! `quadd --hardware` on the flight stack, over real pseudo-terminals: a vehicle that sends
+//! only heartbeats is refused at pre-arm (and a SIGINT during the checks stops quadd at
+//! once); against the link crate's emulator (which also streams LOCAL_POSITION_NED and
+//! ATTITUDE, never fed to the stack) the hover takes off and climbs on the onboard estimator,
+//! the first SIGINT lands in place, the second disarms at once; killing the vehicle triggers
+//! the link-lost failsafe (exit 1).
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Stdio};
-use std::time::Duration;
+use std::io::{BufRead, BufReader, Read};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::process::{Child, Output, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use quadd_link::dialect::HEARTBEAT_DATA;
+use quadd_link::{Decoder, Emulator, EmulatorConfig, Encoder, MavMessage};
 
 use crate::support::{TempDir, instance, json_of, quadd, read_mcap, state_of};
 
@@ -31,67 +40,405 @@ pub fn sigint(child: &Child) {
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
 }
 
+/// Waits for `child` for at most `limit`; kills it and fails if it is still running.
+pub fn wait_with_limit(mut child: Child, limit: Duration) -> (Output, Duration) {
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "quadd did not finish within {limit:?}\nstdout:\n{}\nstderr:\n{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (child.wait_with_output().unwrap(), t0.elapsed())
+}
+
+fn text(out: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// A vehicle that only sends HEARTBEAT (1 Hz, like an autopilot's) on a pty it owns, and
+/// records the message ids it receives.
+struct HeartbeatOnlyVehicle {
+    path: String,
+    stop: Arc<AtomicBool>,
+    received: Arc<Mutex<Vec<MavMessage>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl HeartbeatOnlyVehicle {
+    fn start() -> Self {
+        // SAFETY: plain pty syscalls; the fd is owned by the OwnedFd below.
+        let (master, path) = unsafe {
+            let fd = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK);
+            assert!(fd >= 0);
+            assert_eq!(libc::grantpt(fd), 0);
+            assert_eq!(libc::unlockpt(fd), 0);
+            let mut buf = [0 as libc::c_char; 128];
+            assert_eq!(libc::ptsname_r(fd, buf.as_mut_ptr(), buf.len()), 0);
+            let path = std::ffi::CStr::from_ptr(buf.as_ptr())
+                .to_string_lossy()
+                .into_owned();
+            (OwnedFd::from_raw_fd(fd), path)
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let received = Arc::new(Mutex::new(Vec::new()));
+        let (s, r) = (Arc::clone(&stop), Arc::clone(&received));
+        let thread = std::thread::spawn(move || {
+            let mut enc = Encoder::new(1, 1, None);
+            let mut dec = Decoder::default();
+            let mut file = std::fs::File::from(master);
+            let mut next_hb = Instant::now();
+            let mut buf = [0u8; 512];
+            while !s.load(Ordering::Relaxed) {
+                if Instant::now() >= next_hb {
+                    next_hb += Duration::from_secs(1);
+                    let bytes = enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+                    // SAFETY: write(2) of a valid buffer on our own fd.
+                    let _ = unsafe {
+                        libc::write(file.as_raw_fd(), bytes.as_ptr().cast(), bytes.len())
+                    };
+                }
+                if let Ok(n) = file.read(&mut buf) {
+                    dec.push(&buf[..n]);
+                    while let Some(f) = dec.next_frame() {
+                        r.lock().unwrap().push(f.message);
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        });
+        Self {
+            path,
+            stop,
+            received,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for HeartbeatOnlyVehicle {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Whether the vehicle received a COMMAND_LONG (ARM).
+fn got_command(v: &HeartbeatOnlyVehicle) -> bool {
+    v.received
+        .lock()
+        .unwrap()
+        .iter()
+        .any(|m| matches!(m, MavMessage::COMMAND_LONG(_)))
+}
+
 #[test]
-fn hardware_mode_flies_the_emulator_and_fails_safe_when_the_link_is_lost() {
-    // GIVEN a vehicle emulator on a pty
-    let (emu, device) = emulator();
-    let dir = TempDir::new("hw");
-    // WHEN quadd flies it for 5 s
-    let hw = quadd()
+fn a_vehicle_that_sends_only_heartbeats_is_refused_at_pre_arm_and_sigint_stops_the_wait() {
+    // GIVEN a vehicle that sends HEARTBEAT and nothing else
+    let vehicle = HeartbeatOnlyVehicle::start();
+    let dir = TempDir::new("hw-hb");
+    let hw = |tag: &str| {
+        quadd()
+            .current_dir(&dir.0)
+            .args([
+                "--hardware",
+                &vehicle.path,
+                "--scenario",
+                "hover",
+                "--log",
+                &format!("{tag}.mcap"),
+                "--instance",
+                &instance(tag),
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    // WHEN quadd is asked to fly it
+    let (out, took) = wait_with_limit(hw("hb"), Duration::from_secs(30));
+    // THEN the pre-arm checks refuse it, naming the missing IMU and barometer, exit 1, after
+    // the checks' 5 s (plus the heartbeat wait and the last window) ...
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("pre-arm checks failed")
+            && err.contains("IMU telemetry")
+            && err.contains("barometer telemetry")
+            && err.contains("not armed"),
+        "{t}"
+    );
+    assert!(took < Duration::from_secs(20), "{took:?}");
+    // ... and never sends ARM (COMMAND_LONG).
+    assert!(!got_command(&vehicle), "ARM was sent");
+    // (the host's own heartbeats did arrive: the vehicle side really was listening)
+    assert!(
+        vehicle
+            .received
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|m| matches!(m, MavMessage::HEARTBEAT(_)))
+    );
+    // WHEN a SIGINT arrives during the pre-arm wait
+    let child = hw("hb-int");
+    std::thread::sleep(Duration::from_millis(2500));
+    sigint(&child);
+    let t_sig = Instant::now();
+    let (out, _) = wait_with_limit(child, Duration::from_secs(10));
+    // THEN quadd stops at once (the waits poll every 5-10 ms; 1 s covers a loaded machine),
+    // exit 1, saying the vehicle was not armed.
+    let stopped_in = t_sig.elapsed();
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(stopped_in < Duration::from_secs(1), "{stopped_in:?}\n{t}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("stopped by signal 2 before arming") && err.contains("not armed"),
+        "{t}"
+    );
+    assert!(!got_command(&vehicle));
+}
+
+/// The emulator's true altitude above its start [m], sampled every 10 ms with the wall time.
+struct TruthLog {
+    samples: Arc<Mutex<Vec<(Instant, f64)>>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl TruthLog {
+    fn start(emu: &Arc<Emulator>) -> Self {
+        let samples = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (s, q, e) = (Arc::clone(&samples), Arc::clone(&stop), Arc::clone(emu));
+        let thread = std::thread::spawn(move || {
+            let z0 = e.status().state[2];
+            while !q.load(Ordering::Relaxed) {
+                let z = e.status().state[2];
+                s.lock().unwrap().push((Instant::now(), z0 - z));
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        });
+        Self {
+            samples,
+            stop,
+            thread: Some(thread),
+        }
+    }
+
+    fn latest(&self) -> f64 {
+        self.samples.lock().unwrap().last().map_or(0.0, |s| s.1)
+    }
+
+    /// The sample nearest `at`.
+    fn at(&self, at: Instant) -> f64 {
+        let s = self.samples.lock().unwrap();
+        s.iter()
+            .min_by_key(|(t, _)| if *t > at { *t - at } else { at - *t })
+            .unwrap()
+            .1
+    }
+
+    fn wait_for(&self, altitude_m: f64, limit: Duration) {
+        let t0 = Instant::now();
+        while self.latest() < altitude_m {
+            assert!(
+                t0.elapsed() < limit,
+                "the vehicle did not reach {altitude_m} m within {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for TruthLog {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn spawn_hover(dir: &TempDir, device: &str, tag: &str) -> Child {
+    quadd()
         .current_dir(&dir.0)
         .args([
             "--hardware",
-            &device,
+            device,
+            "--scenario",
+            "hover",
             "--log",
             "hw.mcap",
             "--summary",
             "s.json",
             "--instance",
-            &instance("hw"),
+            &instance(tag),
         ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_secs(5));
-    // ... and then the emulator dies,
-    sigint(&emu);
-    let emu_out = emu.wait_with_output().unwrap();
-    assert_eq!(emu_out.status.code(), Some(0));
-    // THEN quadd reports the link-lost failsafe and exits 1 ...
-    let out = hw.wait_with_output().unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .unwrap()
+}
+
+fn phase_events(
+    log: &std::collections::BTreeMap<String, Vec<crate::support::Msg>>,
+) -> Vec<(f64, u64)> {
+    json_of(log, "/events")
+        .iter()
+        .filter(|e| e["kind"] == "mission_phase")
+        .map(|e| {
+            (
+                e["t"].as_f64().unwrap(),
+                e["value"].as_f64().unwrap() as u64,
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn hardware_hover_climbs_on_the_onboard_estimator_and_the_first_sigint_lands_the_second_disarms() {
+    // GIVEN the emulated vehicle on a pty (in this process, so the test reads its truth)
+    let emu = Arc::new(Emulator::spawn_pty(EmulatorConfig::default()).unwrap());
+    let device = emu.device_path().unwrap().display().to_string();
+    let truth = TruthLog::start(&emu);
+    let dir = TempDir::new("hw-hover");
+    // WHEN quadd flies the hover and the vehicle has climbed to 1 m
+    let hw = spawn_hover(&dir, &device, "hwhover");
+    truth.wait_for(1.0, Duration::from_secs(40));
+    sigint(&hw);
+    let t_land = Instant::now();
+    let h_land = truth.at(t_land);
+    // ... and, 6 s after the first SIGINT, a second one
+    std::thread::sleep(Duration::from_secs(6));
+    let h_late = truth.latest();
+    sigint(&hw);
+    let (out, _) = wait_with_limit(hw, Duration::from_secs(10));
+    let t = text(&out);
+    // THEN the second signal stopped it in the air (exit 1) after the land request ...
+    assert_eq!(out.status.code(), Some(1), "{t}");
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
-    assert_eq!(s["stop"], "failsafe_link_lost");
-    // ... with a finished log: the vehicle was armed, commanded at 200 Hz, climbed and held
-    // the hover height (1.5 m) in mode 2.
+    assert_eq!(s["land_requested"], true, "{t}");
+    assert_eq!(s["mission_met"], false);
+    assert_eq!(s["final_phase"], "land_in_place");
+    assert_eq!(s["telemetry"]["imu_source"], "HIGHRES_IMU (id 0)");
+    assert_eq!(s["telemetry"]["barometer_source"], "SCALED_PRESSURE");
+    // ... the vehicle, commanded to disarm, is disarmed, and the truth descended after the
+    // first signal: at the final descent rate (0.15 m/s) the setpoint falls 0.9 m in 6 s
+    // from where it led the climb; 0.2 m is a margin for the catch-up of the climb.
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(!emu.status().armed, "not disarmed");
+    assert!(h_late < h_land - 0.2, "{h_land} -> {h_late}");
+    // ... the log: armed, take-off, climb, the stop request and land_in_place at once.
     let log = read_mcap(&dir.path("hw.mcap"));
     let events = json_of(&log, "/events");
     assert!(
         events
             .iter()
-            .any(|e| e["kind"] == "armed" && e["value"] == 1.0),
-        "{events:?}"
+            .any(|e| e["kind"] == "armed" && e["value"] == 1.0)
     );
-    assert!(events.iter().any(|e| e["kind"] == "failsafe_link_lost"));
-    let cmds = json_of(&log, "/control/command");
-    assert!(cmds.len() > 700, "{}", cmds.len());
-    assert!(cmds.iter().any(|c| c["mode"] == 2));
-    let states: Vec<[f64; 12]> = json_of(&log, "/estimate/state")
+    let stops: Vec<f64> = events
         .iter()
-        .map(state_of)
+        .filter(|e| e["kind"] == "stop_requested")
+        .map(|e| e["t"].as_f64().unwrap())
         .collect();
-    let tail = &states[states.len() - 200..];
-    for x in tail {
-        assert!((x[2] + 1.5).abs() < 0.15, "altitude {}", -x[2]);
-        assert!(x[6].abs() < 0.1 && x[7].abs() < 0.1, "attitude {x:?}");
-    }
+    assert_eq!(stops.len(), 2, "{events:?}");
+    let phases = phase_events(&log);
+    let names: Vec<u64> = phases.iter().map(|p| p.1).collect();
+    // takeoff 2, climb 3, land_in_place 11 (quadd_controller::mission::Phase::ALL)
+    assert!(names.starts_with(&[2, 3]), "{phases:?}");
+    let landing = phases.iter().find(|p| p.1 == 11).expect("land_in_place");
+    assert!(
+        (landing.0 - stops[0]).abs() < 0.011,
+        "{landing:?} vs {stops:?}"
+    );
+    assert!(phases.iter().all(|p| p.0 <= landing.0 || p.1 == 11));
+    // ... every tick commanded, the IMU fed when it arrived (the emulator's 50 Hz)
+    let cmds = json_of(&log, "/control/command");
+    let ticks = json_of(&log, "/loop/timing").len();
+    assert_eq!(cmds.len(), ticks);
+    let imu = json_of(&log, "/imu").len() as f64 / ticks as f64;
+    assert!((0.15..=0.3).contains(&imu), "IMU on {imu} of the ticks");
     assert!(!log.contains_key("/truth/state"));
+    // ... and the onboard estimate climbed with the truth: at the first signal the climb
+    // above the start agrees within 0.3 m (barometer noise 5 cm quantized to 10 cm, filtered;
+    // the 10 ms truth sampling and the link's latency at 0.8 m/s: < 5 cm; the rest is margin
+    // for a loaded machine), and it came down afterwards.
+    let states: Vec<(f64, [f64; 12])> = json_of(&log, "/estimate/state")
+        .iter()
+        .map(|v| (v["t"].as_f64().unwrap(), state_of(v)))
+        .collect();
+    let h0 = -states[0].1[2];
+    let h_est = |t: f64| {
+        -states
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .unwrap()
+            .1[2]
+            - h0
+    };
+    let peak = states.iter().map(|s| -s.1[2] - h0).fold(f64::MIN, f64::max);
+    assert!(peak > 0.5, "estimate peak {peak}");
+    let at_signal = h_est(stops[0]);
+    assert!(
+        (at_signal - h_land).abs() < 0.3,
+        "estimate {at_signal} m vs truth {h_land} m above the start"
+    );
+    let h_est_late = h_est(stops[1]);
+    assert!(
+        (h_est_late - h_late).abs() < 0.3 && h_est_late < peak - 0.2,
+        "estimate {h_est_late} m vs truth {h_late} m, peak {peak}"
+    );
+    drop(truth);
+    match Arc::try_unwrap(emu) {
+        Ok(e) => e.stop(),
+        Err(_) => panic!("emulator still shared"),
+    }
+}
+
+#[test]
+fn hardware_mode_fails_safe_when_the_link_is_lost() {
+    // GIVEN quadd flying the emulated vehicle's hover
+    let emu = Arc::new(Emulator::spawn_pty(EmulatorConfig::default()).unwrap());
+    let device = emu.device_path().unwrap().display().to_string();
+    let truth = TruthLog::start(&emu);
+    let dir = TempDir::new("hw-lost");
+    let hw = spawn_hover(&dir, &device, "hwlost");
+    truth.wait_for(0.5, Duration::from_secs(40));
+    // WHEN the vehicle goes away
+    drop(truth);
+    match Arc::try_unwrap(emu) {
+        Ok(e) => e.stop(),
+        Err(_) => panic!("emulator still shared"),
+    }
+    // THEN quadd reports the link-lost failsafe and exits 1, with a finished log
+    let (out, _) = wait_with_limit(hw, Duration::from_secs(15));
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["stop"], "failsafe_link_lost", "{t}");
+    let log = read_mcap(&dir.path("hw.mcap"));
+    let events = json_of(&log, "/events");
+    assert!(events.iter().any(|e| e["kind"] == "failsafe_link_lost"));
+    let states = json_of(&log, "/estimate/state");
+    assert!(
+        states.iter().map(state_of).any(|x| -x[2] > 0.5),
+        "climbed on the estimate"
+    );
 }

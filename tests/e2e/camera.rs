@@ -1,8 +1,9 @@
 //! `quadd --hardware DEVICE --camera FILE` against `quadd emulate --pty`, with a real video
 //! file: frames rendered by the synthetic camera (the marker at a known pose relative to the
 //! vehicle), written by OpenCV's `VideoWriter` (MJPG in AVI) and read back by quadd's capture
-//! thread through `VideoCapture`, with the matching calibration YAML. And the refusals: no
-//! such camera, no calibration, a calibration of another size, a file that is not a video.
+//! thread through `VideoCapture`, with the matching calibration YAML, whose raw ArUco corners
+//! the flight stack's pose stage turns into marker fixes. And the refusals: no such camera, a
+//! missing calibration file, a calibration of another size, a file that is not a video.
 
 use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -15,13 +16,13 @@ use quadd_vision::pad::PadConfig;
 use quadd_vision::render::{RenderConfig, SyntheticCamera};
 
 use crate::hardware::{emulator, sigint};
-use crate::support::{TempDir, expect_code, instance, json_of, quadd, read_mcap, state_of};
+use crate::support::{TempDir, expect_code, instance, json_of, quadd, read_mcap};
 
 /// Marker centre relative to the vehicle in the rendered frames, NED [m]: the marker (id 0,
 /// 32 cm) lies 15 cm north and 10 cm east of the vehicle, 1.5 m below its body origin.
 const TRUTH_REL_NED: [f64; 3] = [0.15, 0.10, 1.5];
-/// Frames in the clip, and its rate [Hz]: a 3 s clip.
-const CLIP_FRAMES: usize = 90;
+/// Frames in the clip, and its rate [Hz]: a 10 s clip.
+const CLIP_FRAMES: usize = 300;
 const CLIP_FPS: f64 = 30.0;
 
 /// Writes a `CLIP_FRAMES`-frame MJPG/AVI of the level vehicle hovering at `-TRUTH_REL_NED`
@@ -97,20 +98,16 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 #[test]
-fn hardware_camera_file_sees_the_marker_then_holds_altitude_and_lands_when_the_file_ends() {
-    // GIVEN a 3 s video of the marker 15 cm north, 10 cm east and 1.5 m below the vehicle,
-    // its calibration, a marker-lost landing after 4 s, and a vehicle emulator on a pty
+fn hardware_camera_corners_reach_the_stacks_pose_stage_and_a_contradicting_camera_refuses_the_take_off()
+ {
+    // GIVEN a 10 s video of the marker 15 cm north, 10 cm east and 1.5 m below the vehicle,
+    // its calibration, and a vehicle emulator on a pty resting on the ground
     let dir = TempDir::new("camera");
     let intr = write_clip(&dir.path("clip.avi"));
     intr.save_yaml(dir.path("cam.yaml"), None).unwrap();
-    std::fs::write(
-        dir.path("c.toml"),
-        "[vision]\ncalibration_file = \"cam.yaml\"\n\n[failsafe]\nmarker_lost_land_after_s = 4.0\n",
-    )
-    .unwrap();
     let (emu, device) = emulator();
     let mut emu = Reap(Some(emu));
-    // WHEN quadd flies it with the clip as its camera
+    // WHEN quadd flies it with the clip as its camera (the default scenario: landing)
     let hw = quadd()
         .current_dir(&dir.0)
         .args([
@@ -118,8 +115,8 @@ fn hardware_camera_file_sees_the_marker_then_holds_altitude_and_lands_when_the_f
             &device,
             "--camera",
             "clip.avi",
-            "--config",
-            "c.toml",
+            "--calibration",
+            "cam.yaml",
             "--log",
             "hw.mcap",
             "--summary",
@@ -131,8 +128,7 @@ fn hardware_camera_file_sees_the_marker_then_holds_altitude_and_lands_when_the_f
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // (3 s of video, lost 0.5 s later, landing 4 s after the last fix at 0.5 m/s from 1.5 m)
-    let out = wait_with_limit(hw, Duration::from_mins(1));
+    let out = wait_with_limit(hw, Duration::from_secs(40));
     let emu = emu.take();
     sigint(&emu);
     assert_eq!(emu.wait_with_output().unwrap().status.code(), Some(0));
@@ -141,44 +137,63 @@ fn hardware_camera_file_sees_the_marker_then_holds_altitude_and_lands_when_the_f
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    // THEN the run ends with the marker-lost failsafe landing (exit 1) ...
-    assert_eq!(out.status.code(), Some(1), "{text}");
+    // THEN the pre-arm checks saw the camera deliver ...
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("pre-arm checks passed") && err.contains("camera at"),
+        "{text}"
+    );
+    // ... the stack's pose stage turned the camera thread's raw corners into fixes of marker
+    // 0 within a few cm of the rendered truth (the vehicle level on the ground) ...
+    let log = read_mcap(&dir.path("hw.mcap"));
+    let detections = json_of(&log, "/vision/detection");
+    assert!(!detections.is_empty(), "{text}");
+    assert!(
+        detections
+            .iter()
+            .all(|d| d["ok"] == true && d["markers"].as_array().is_some_and(|m| !m.is_empty())),
+        "{detections:?}"
+    );
+    let markers = json_of(&log, "/vision/marker");
+    assert_eq!(markers.len(), detections.len());
+    // The frames captured on the ground, before the take-off or the estimator's failure
+    // (after it, the failsafe tilts and moves the vehicle the clip shows standing still).
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
-    assert_eq!(s["stop"], "failsafe_marker_lost", "{text}");
-    let cam = &s["camera"];
-    assert_eq!(cam["frames"], CLIP_FRAMES as u64, "{cam}");
-    assert_eq!(cam["width"], 640);
-    assert_eq!(cam["stopped"], true);
+    let events = json_of(&log, "/events");
+    let takeoff = events
+        .iter()
+        .find(|e| e["kind"] == "mission_phase" && e["value"] == 2.0)
+        .map_or(f64::INFINITY, |e| e["t"].as_f64().unwrap());
+    let ground_until = takeoff.min(s["estimator_fault"]["t"].as_f64().unwrap_or(f64::INFINITY));
+    let on_ground: Vec<_> = markers
+        .iter()
+        .filter(|m| m["t"].as_f64().unwrap() < ground_until)
+        .collect();
     assert!(
-        cam["stop_reason"]
-            .as_str()
-            .unwrap()
-            .contains("end of the video file")
+        on_ground.len() >= 10,
+        "{} frames on the ground\n{text}",
+        on_ground.len()
     );
-    // ... the MCAP has the detections: marker 0, within a few cm of the rendered truth ...
-    let log = read_mcap(&dir.path("hw.mcap"));
-    let markers = json_of(&log, "/vision/marker");
-    let visible: Vec<_> = markers.iter().filter(|m| m["visible"] == true).collect();
-    assert!(
-        visible.len() >= CLIP_FRAMES * 8 / 10,
-        "{} of {} frames with the marker\n{text}",
-        visible.len(),
-        markers.len()
-    );
-    assert_eq!(
-        markers.len() as u64 + cam["frames_dropped"].as_u64().unwrap(),
-        CLIP_FRAMES as u64,
-        "every frame is logged or counted as dropped"
-    );
+    let visible: Vec<_> = on_ground
+        .iter()
+        .filter(|m| m["visible"] == true)
+        .copied()
+        .collect();
+    assert!(visible.len() * 10 >= on_ground.len() * 8, "{text}");
     for (axis, truth) in ["x", "y", "z"].iter().zip(TRUTH_REL_NED) {
         let err: Vec<f64> = visible
             .iter()
             .map(|m| m[axis].as_f64().unwrap() - truth)
             .collect();
         let worst = err.iter().fold(0.0f64, |a, e| a.max(e.abs()));
-        assert!(median(err).abs() < 0.01, "{axis}: median error");
-        assert!(worst < 0.05, "{axis}: worst error {worst}");
+        let med = median(err);
+        // (rotated into NED by the estimated attitude, which on the ground is levelled by the
+        // accelerometer: the emulator's turn-on accelerometer bias, 0.05 m/s² std per axis,
+        // tilts it by up to 3 · 0.05 / 9.81 = 15 mrad, which moves the 1.5 m-down vector by
+        // 2.3 cm sideways; plus 1 cm for the detection)
+        assert!(med.abs() < 0.035, "{axis}: median error {med}");
+        assert!(worst < 0.07, "{axis}: worst error {worst}");
     }
     assert!(visible.iter().all(|m| m["id"] == 0));
     let t_capture: Vec<f64> = markers.iter().map(|m| m["t"].as_f64().unwrap()).collect();
@@ -186,80 +201,23 @@ fn hardware_camera_file_sees_the_marker_then_holds_altitude_and_lands_when_the_f
         t_capture.windows(2).all(|w| w[1] > w[0]),
         "capture times increase"
     );
-    let span = t_capture[t_capture.len() - 1] - t_capture[0];
-    assert!(
-        (span - (CLIP_FRAMES - 1) as f64 / CLIP_FPS).abs() < 0.2,
-        "the file plays in real time: {span} s"
-    );
-    // ... the events: acquired, camera stopped after the last frame, lost, failsafe, landed ...
-    let events = json_of(&log, "/events");
-    let at = |kind: &str| {
-        events
-            .iter()
-            .find(|e| e["kind"] == kind)
-            .and_then(|e| e["t"].as_f64())
-            .unwrap_or_else(|| panic!("no {kind} event in {events:?}"))
-    };
-    let (acquired, stopped, lost, failsafe, landed) = (
-        at("marker_acquired"),
-        at("camera_stopped"),
-        at("marker_lost"),
-        at("failsafe_marker_lost"),
-        at("landed"),
-    );
-    let last_fix = visible.last().unwrap()["t"].as_f64().unwrap();
-    // (tolerances: a tick, plus the stalls of a loaded 2-core VM)
-    assert!(acquired < 1.0, "acquired {acquired}");
-    assert!(
-        stopped > last_fix && stopped < last_fix + 0.3,
-        "stopped {stopped}"
-    );
-    let late = |t: f64, due: f64| t >= due && t < due + 0.25;
-    assert!(
-        late(lost, last_fix + 0.5),
-        "lost {lost}, last fix {last_fix}"
-    );
-    assert!(late(failsafe, last_fix + 4.0), "failsafe {failsafe}");
-    assert!(landed > failsafe + 2.0);
-    // ... and the vehicle kept flying on the emulator: after the camera stopped it held 1.5 m
-    // until the failsafe, over the marker's side of its start, then landed.
-    let states: Vec<(f64, [f64; 12])> = json_of(&log, "/estimate/state")
-        .iter()
-        .map(|v| (v["t"].as_f64().unwrap(), state_of(v)))
-        .collect();
-    let z0 = states[0].1[2];
-    let settled = states
-        .iter()
-        .find(|(t, x)| *t > stopped && (x[2] - z0 + 1.5).abs() < 0.05)
-        .map(|(t, _)| *t)
-        .expect("reaches 1.5 m after the camera stopped");
-    assert!(
-        failsafe - settled > 2.0,
-        "held for {} s",
-        failsafe - settled
-    );
-    for (t, x) in states
-        .iter()
-        .filter(|(t, _)| *t >= settled && *t <= failsafe)
-    {
-        assert!(
-            (x[2] - z0 + 1.5).abs() < 0.15,
-            "t {t}: altitude {}",
-            z0 - x[2]
-        );
-        assert!(
-            x[6].abs() < 0.1 && x[7].abs() < 0.1,
-            "t {t}: attitude {x:?}"
-        );
+    // ... and a camera that puts the vehicle 1.5 m above the marker while the barometer and
+    // the accelerometer say it stands on the ground makes the health monitor declare the
+    // estimator invalid (the barometer gated for 0.5 s): during the ground alignment that
+    // refuses the take-off, just after it the failsafe descends; either way the mission ends
+    // disarmed, not met, exit 1.
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    let fault_t = s["estimator_fault"]["t"].as_f64().unwrap();
+    if fault_t < 2.0 {
+        assert!(err.contains("take-off refused"), "{text}");
     }
-    let held = states.iter().find(|(t, _)| *t >= failsafe).unwrap().1;
-    assert!(
-        held[0] > 0.03 && held[1] > 0.02 && held[0].hypot(held[1]) < 0.6,
-        "followed the marker north-east, rate-limited: {held:?}"
-    );
-    let last = states.last().unwrap().1;
-    assert!((last[2] - z0).abs() < 0.1, "on the ground: {last:?}");
-    assert!(!log.contains_key("/truth/state"));
+    assert_eq!(s["final_phase"], "disarmed");
+    assert_eq!(s["mission_met"], false);
+    assert_eq!(s["mission"], "landing");
+    assert!(s["estimator_fault"].is_object(), "{s}");
+    let cam = &s["camera"];
+    assert_eq!(cam["width"], 640);
+    assert!(cam["frames_used"].as_u64().unwrap() >= markers.len() as u64);
 }
 
 #[test]
@@ -299,11 +257,6 @@ fn hardware_camera_refusals_name_the_problem_and_exit_2() {
     ]);
     assert!(
         e.contains("--camera /nonexistent/video0") && e.contains("No such file"),
-        "{e}"
-    );
-    let e = run(&["--camera", "clip.avi"]);
-    assert!(
-        e.contains("vision.calibration_file") && e.contains("--calibration"),
         "{e}"
     );
     let e = run(&["--camera", "clip.avi", "--calibration", "nope.yaml"]);

@@ -47,8 +47,8 @@
 //! was not fit to fly or the operator stopped it — the same code as a run that failed its
 //! mission. Then ARM (COMMAND_LONG with ACK and retries; a refusal is exit 1) and the mission
 //! starts: its `Arming` phase is the estimator's ground alignment (2 s at idle), and an
-//! estimator that is not healthy at its end refuses the take-off (`Arming → Disarmed`, exit 1,
-//! "estimator unhealthy after the ground alignment").
+//! estimator declared unhealthy in it refuses the take-off (`Arming → Disarmed`, exit 1,
+//! "take-off refused: estimator unhealthy during the ground alignment").
 //!
 //! # The flight, and how it ends
 //!
@@ -887,7 +887,7 @@ pub fn hardware(
         };
     if refused_takeoff && !land_requested {
         eprintln!(
-            "quadd: take-off refused: estimator unhealthy after the ground alignment ({}); \
+            "quadd: take-off refused: estimator unhealthy during the ground alignment ({}); \
              disarmed",
             result.estimator_fault.map_or("unknown", |(_, why)| why)
         );

@@ -1,6 +1,6 @@
 //! Camera capture of `quadd --hardware DEVICE --camera DEVICE|FILE`: OpenCV `videoio` on its
 //! own thread, ArUco detection beside it, and a non-blocking hand-over to the 200 Hz tick
-//! (stage 2 "vision" of [`crate::vehicle`]).
+//! (the camera input of [`crate::hardware::HardwareWorld`]).
 //!
 //! # Sources
 //!
@@ -49,7 +49,7 @@
 //! End of file, or a device that stops delivering frames (three failed grabs in a row, or its
 //! node disappears), ends the capture thread: it records a [`CameraStop`] that the tick reads
 //! without blocking ([`Camera::stopped`]) and reports as the `camera_stopped` event. The loop
-//! carries on; the vehicle's marker-lost failsafe takes over (see [`crate::vehicle`]).
+//! carries on; the mission's marker-lost rules take over (see [`crate::hardware`]).
 //!
 //! The capture thread must be spawned before the loop thread asks for SCHED_FIFO and a CPU
 //! (threads inherit both): [`Camera::open`] is called before `realtime_setup`.

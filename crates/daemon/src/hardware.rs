@@ -735,8 +735,10 @@ pub fn hardware(
     let path = crate::run::log_path(config, "hardware");
     let mut metadata = BTreeMap::new();
     metadata.insert("version".into(), env!("CARGO_PKG_VERSION").into());
-    metadata.insert("scenario".into(), scenario.name().into());
-    metadata.insert("mode".into(), "hardware".into());
+    // `scenario = hardware` keeps `quadd replay` from taking the log for a `--sim` one (its
+    // IMU is not on every tick, and the stack's camera may be a calibrated one).
+    metadata.insert("scenario".into(), "hardware".into());
+    metadata.insert("mission".into(), scenario.name().into());
     metadata.insert("device".into(), config.link.device.clone());
     metadata.insert("profile".into(), "flight".into());
     if let Some(c) = &camera {
@@ -862,6 +864,20 @@ pub fn hardware(
         Ok(End::Disarmed) => {}
         // A second signal, a failsafe of the observer, or an error: safe at once.
         _ => session.world_mut().make_safe(),
+    }
+    if let Some(st) = camera.as_ref().and_then(Camera::stopped) {
+        // The capture ended during the flight (end of a file, a device gone); the mission's
+        // marker-lost rules flew on. Logged with the time it happened.
+        eprintln!(
+            "quadd: camera stopped at t = {:.2} s: {}",
+            st.t_s + camera_offset_s,
+            st.reason
+        );
+        observer.event(Event {
+            t: st.t_s + camera_offset_s,
+            kind: EventKind::CameraStopped,
+            value: st.frames as f64,
+        });
     }
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     end.map_err(|e| DaemonError::VisionRun(crate::vision_run::VisionRunError(e)))?;

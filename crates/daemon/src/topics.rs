@@ -302,26 +302,15 @@ pub enum EventKind {
     Stop,
     /// Failsafe (`--hardware`): the link to the vehicle was lost; commanding stops, exit 1.
     LinkLost,
-    /// `--hardware`: the vehicle accepted (`value` 1) or refused (0) the arm command.
+    /// `--hardware`: the vehicle accepted the arm command (`value` 1) after the pre-arm checks.
     Armed,
-    /// `--hardware`: the stop descent reached the ground and the vehicle was disarmed.
-    Landed,
     /// Vision scenarios: the mission entered a phase; `value` is its index in
     /// `quadd_sim::scenario::PHASE_NAMES` (idle 0 … disarmed 13, failsafe_descent 14).
     Phase,
     /// `--hardware --camera`: the capture stopped (end of the video file, device gone);
-    /// `value` is the number of frames delivered. The loop carries on.
+    /// `value` is the number of frames delivered. The loop carries on; the mission's
+    /// marker-lost rules take over.
     CameraStopped,
-    /// `--hardware --camera`: a marker fix after none (or after a loss); `value` is its id.
-    MarkerAcquired,
-    /// `--hardware --camera`: no marker fix for `failsafe.marker_lost_after_s`: the setpoint
-    /// stops following, position and altitude are held; `value` is the held height [m] above
-    /// the start.
-    MarkerLost,
-    /// Failsafe (`--hardware --camera`): the marker stayed lost for
-    /// `failsafe.marker_lost_land_after_s`; landing in place; `value` is the time since the
-    /// last fix (or the hover) [s]. The run exits 1 after landing.
-    MarkerLostLanding,
 }
 
 impl EventKind {
@@ -336,12 +325,8 @@ impl EventKind {
             EventKind::Stop => "stop_requested",
             EventKind::LinkLost => "failsafe_link_lost",
             EventKind::Armed => "armed",
-            EventKind::Landed => "landed",
             EventKind::Phase => "mission_phase",
             EventKind::CameraStopped => "camera_stopped",
-            EventKind::MarkerAcquired => "marker_acquired",
-            EventKind::MarkerLost => "marker_lost",
-            EventKind::MarkerLostLanding => "failsafe_marker_lost",
         }
     }
 }

@@ -274,12 +274,19 @@ impl Drop for TruthLog {
     }
 }
 
+/// Starts `quadd --hardware DEVICE --scenario hover`. The emulator and quadd share this
+/// machine's two loaded cores (a real autopilot has its own CPU): a starved emulator thread
+/// leaves gaps in its IMU stream longer than the default 0.1 s stale-IMU limit, so the test
+/// allows 0.5 s (`failsafe.imu_timeout_s`).
 fn spawn_hover(dir: &TempDir, device: &str, tag: &str) -> Child {
+    std::fs::write(dir.path("c.toml"), "[failsafe]\nimu_timeout_s = 0.5\n").unwrap();
     quadd()
         .current_dir(&dir.0)
         .args([
             "--hardware",
             device,
+            "--config",
+            "c.toml",
             "--scenario",
             "hover",
             "--log",
@@ -335,7 +342,7 @@ fn hardware_hover_climbs_on_the_onboard_estimator_and_the_first_sigint_lands_the
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["land_requested"], true, "{t}");
     assert_eq!(s["mission_met"], false);
-    assert_eq!(s["final_phase"], "land_in_place");
+    assert_eq!(s["final_phase"], "land_in_place", "{s}");
     assert_eq!(s["telemetry"]["imu_source"], "HIGHRES_IMU (id 0)");
     assert_eq!(s["telemetry"]["barometer_source"], "SCALED_PRESSURE");
     // ... the vehicle, commanded to disarm, is disarmed, and the truth descended after the

@@ -336,6 +336,10 @@ pub struct FailsafeSection {
     /// `--hardware`: the link counts as lost after this long without telemetry [s]; the daemon
     /// then stops commanding, reports and exits 1.
     pub link_lost_after_s: f64,
+    /// Vision scenarios and `--hardware`: the estimator is declared invalid (`imu_stale`, the
+    /// failsafe descent) after this long without an accepted IMU sample [s]
+    /// (`quadd_flight::health::HealthConfig::imu_timeout_s`).
+    pub imu_timeout_s: f64,
     /// Report (event `failsafe_deadline_misses`) after this many consecutive deadline misses.
     pub max_consecutive_deadline_misses: u32,
     /// Abort the run (exit 1) when that happens, instead of only reporting.
@@ -355,6 +359,7 @@ impl Default for FailsafeSection {
         Self {
             max_tilt_rad: 1.2,
             link_lost_after_s: 0.5,
+            imu_timeout_s: 0.1,
             max_consecutive_deadline_misses: 20,
             abort_on_deadline_misses: false,
             marker_lost_after_s: 0.5,
@@ -756,6 +761,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     ),
     (
         "failsafe",
+        "imu_timeout_s",
+        "no IMU sample this long = estimator invalid, failsafe descent [s]",
+    ),
+    (
+        "failsafe",
         "max_consecutive_deadline_misses",
         "report after this many misses in a row",
     ),
@@ -1126,6 +1136,7 @@ impl Config {
                 format!("{}: must be in (0, 1.5)", f.max_tilt_rad),
             ));
         }
+        positive_all("failsafe.imu_timeout_s", &[f.imu_timeout_s])?;
         if !(f.link_lost_after_s.is_finite() && f.link_lost_after_s > 0.0) {
             return Err(invalid(
                 "failsafe.link_lost_after_s",

@@ -488,7 +488,8 @@ fn prearm(
     loop {
         // One window: count and average.
         let w0 = Instant::now();
-        let (mut n_imu, mut n_bad, mut acc, mut rate) = (0u32, 0u32, 0.0, 0.0);
+        // Samples that arrived (counted) and the newest of each poll (checked).
+        let (mut n_imu, mut n_checked, mut n_bad, mut acc, mut rate) = (0u32, 0u32, 0u32, 0.0, 0.0);
         let (mut scaled, mut highres) = (Vec::new(), Vec::new());
         let mut frames = 0u32;
         let mut last_imu_count = tel.imu_samples;
@@ -507,6 +508,7 @@ fn prearm(
                 };
                 n_imu += u32::try_from(new).unwrap_or(u32::MAX);
                 if imu_plausible(&s) {
+                    n_checked += 1;
                     acc += s.accel.norm();
                     rate += s.gyro.norm();
                 } else {
@@ -526,7 +528,6 @@ fn prearm(
             }
         }
         let win = w0.elapsed().as_secs_f64();
-        let used = f64::from(n_imu.saturating_sub(n_bad)).max(1.0);
         // The chosen barometer: SCALED_PRESSURE (lowest instance), else the IMU's pressure.
         let lowest = scaled.iter().map(|(i, _)| *i).min();
         let (source, pressures): (Option<PressureSource>, Vec<f64>) = match lowest {
@@ -550,8 +551,6 @@ fn prearm(
         let baro_hz = pressures.len() as f64 / win;
         let camera_hz = camera.map(|_| f64::from(frames) / win);
         let mut failed = Vec::new();
-        // Samples that arrived between polls are counted but only the newest is checked.
-        let samples_checked = f64::from(n_imu.min(200));
         if imu_hz < MIN_IMU_HZ {
             failed.push(format!(
                 "IMU telemetry (HIGHRES_IMU, SCALED_IMU or RAW_IMU): {imu_hz:.0} Hz, need at \
@@ -562,7 +561,7 @@ fn prearm(
                 "IMU: {n_bad} implausible samples (non-finite or beyond the sensor's range)"
             ));
         } else {
-            let checked = samples_checked.min(used);
+            let checked = f64::from(n_checked.max(1));
             let (a, w) = (acc / checked, rate / checked);
             if (a - g).abs() > REST_ACCEL_TOLERANCE_M_S2 || w > REST_RATE_MAX_RAD_S {
                 failed.push(format!(

@@ -412,10 +412,10 @@ fn hardware_hover_climbs_on_the_onboard_estimator_and_the_first_sigint_lands_the
         "estimate {h_est_late} m vs truth {h_late} m, peak {peak}"
     );
     drop(truth);
-    match Arc::try_unwrap(emu) {
-        Ok(e) => e.stop(),
-        Err(_) => panic!("emulator still shared"),
-    }
+    let Ok(e) = Arc::try_unwrap(emu) else {
+        panic!("emulator still shared")
+    };
+    e.stop();
 }
 
 #[test]
@@ -429,10 +429,10 @@ fn hardware_mode_fails_safe_when_the_link_is_lost() {
     truth.wait_for(0.5, Duration::from_secs(40));
     // WHEN the vehicle goes away
     drop(truth);
-    match Arc::try_unwrap(emu) {
-        Ok(e) => e.stop(),
-        Err(_) => panic!("emulator still shared"),
-    }
+    let Ok(e) = Arc::try_unwrap(emu) else {
+        panic!("emulator still shared")
+    };
+    e.stop();
     // THEN quadd reports the link-lost failsafe and exits 1, with a finished log
     let (out, _) = wait_with_limit(hw, Duration::from_secs(15));
     let t = text(&out);

@@ -486,7 +486,11 @@ impl FlightStack {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, reason = "tests")]
+#[allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    reason = "tests: a panic is the failure report; idle speeds are exact copies"
+)]
 mod tests {
     use super::*;
     use crate::config::DEFAULT_GEAR_HEIGHT_M;
@@ -525,7 +529,7 @@ mod tests {
         while k < 200 {
             let t = k as f64 * dt;
             stack
-                .tick_with(&frame(t, k % 4 == 0, k), CameraInput::None)
+                .tick_with(&frame(t, k.is_multiple_of(4), k), CameraInput::None)
                 .unwrap();
             k += 1;
         }

@@ -9,20 +9,17 @@ use std::net::{TcpListener, TcpStream};
 use std::process::{Child, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use opencv::core::{Mat, MatTraitConst, Scalar, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
-use quadd_daemon::camera::{Camera, CameraOptions, CameraSource, open_capture};
+use quadd_daemon::camera::{CameraOptions, CameraSource, open_capture};
 use quadd_daemon::clock::monotonic_ns;
 use quadd_daemon::emulate::MjpegServer;
-use quadd_dynamics::kinematics::rotation_matrix;
 use quadd_sim::profile::SimConfig;
 use quadd_sim::scenario::start_offset;
-use quadd_vision::detect::MarkerDetector;
 
-use crate::hardware::sigint;
 use crate::support::{TempDir, instance, quadd};
 
 /// Starts `quadd emulate --pty --camera-port 0` with `args`; returns the process, the pty path
@@ -85,17 +82,6 @@ pub fn sigterm(child: &Child) {
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
 }
 
-fn wait_for(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + timeout;
-    while Instant::now() < end {
-        if f() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    false
-}
-
 fn camera_options() -> CameraOptions {
     let sim = SimConfig::default();
     CameraOptions {
@@ -104,6 +90,7 @@ fn camera_options() -> CameraOptions {
         marker_id: 0,
         marker_size_m: 0.32,
         fallback_rate_hz: 30.0,
+        pad: None,
     }
 }
 
@@ -118,166 +105,83 @@ fn gray(frame: &Mat) -> Mat {
 }
 
 #[test]
-fn hil_camera_stream_shows_the_pad_where_the_truth_says_and_the_summary_holds_the_true_touchdown() {
-    // GIVEN the emulated landing vehicle, seeded so that it starts within 0.4 m of the pad
-    // (the pad stays in view from the hover height above the start) ...
-    let seed = (1..1000u64)
-        .find(|&s| {
-            let o = start_offset(s, 1.0);
-            o[0].hypot(o[1]) < 0.4 && o[0].hypot(o[1]) > 0.1
-        })
-        .unwrap();
+fn hil_quadd_hardware_lands_the_emulated_vehicle_on_the_marker_through_the_http_camera() {
+    // GIVEN the emulated landing vehicle resting at a seeded offset from the pad (here 0.85 m,
+    // outside the camera's view from the hover height), its synthetic camera served as MJPEG
+    // over HTTP,
+    let seed = 5u64;
     let dir = TempDir::new("hil");
     let summary = dir.path("emu.json");
-    let seed_arg = seed.to_string();
-    let (emu, device, url) =
-        emulator_with_camera(&["--seed", &seed_arg, "--summary", summary.to_str().unwrap()]);
+    let (emu, device, url) = emulator_with_camera(&[
+        "--seed",
+        &seed.to_string(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
     let start = start_offset(seed, 1.0);
-    let t0 = truth(&url);
-    let x0 = state_of(&t0);
-    // ... resting on its gear at the seeded offset from the pad
+    let x0 = state_of(&truth(&url));
     assert_eq!([x0[0], x0[1], x0[2]], [start[0], start[1], -0.15]);
-    assert_eq!(t0["on_ground"], true);
-    // WHEN quadd --hardware flies it up to the hover 1.5 m above the start
+    // WHEN `quadd --hardware DEV --camera URL` flies its default scenario (landing) on the
+    // vehicle's IMU, barometer and the stream alone (the same flight stack as `--sim`),
+    let src = CameraSource::parse(&url).unwrap();
+    assert_eq!(src, CameraSource::Stream(url.clone()));
     let hw = quadd()
         .current_dir(&dir.0)
         .args([
             "--hardware",
             &device,
+            "--camera",
+            &url,
             "--log",
             "hw.mcap",
+            "--summary",
+            "hw.json",
             "--instance",
             &instance("hil"),
         ])
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let hovering = wait_for(Duration::from_secs(45), || {
-        let x = state_of(&truth(&url));
-        (x[2] + 1.65).abs() < 0.1 && x[3].hypot(x[4]).hypot(x[5]) < 0.1
-    });
-    assert!(hovering, "no hover: {}", truth(&url));
-    // THEN the camera URL opens in OpenCV's VideoCapture (FFmpeg, as an IP camera) and the
-    // decoded frames show the marker where the truth puts it: marker = vehicle + the
-    // detector's vehicle-to-marker offset, and the pad's marker 0 is 0.30 m north of the
-    // landing point (the origin).
-    let src = CameraSource::parse(&url).unwrap();
-    assert_eq!(src, CameraSource::Stream(url.clone()));
-    let mut cap = open_capture(&src, &camera_options()).unwrap();
-    let sim = SimConfig::default();
-    let mut detector =
-        MarkerDetector::new(&sim.stack.camera, &sim.stack.pad, sim.stack.detector).unwrap();
-    let mut frame = Mat::default();
-    let mut errors = Vec::new();
-    let mut frames = 0;
-    while errors.len() < 10 && frames < 150 {
-        assert!(cap.read(&mut frame).unwrap(), "no frame");
-        frames += 1;
-        let x = state_of(&truth(&url));
-        let g = gray(&frame);
-        assert_eq!((g.cols(), g.rows()), (640, 480));
-        let r_nb = rotation_matrix(x[6], x[7], x[8]);
-        let det = detector.detect(&g, Some(&r_nb), None).unwrap();
-        let Some(m) = det.markers.iter().find(|m| m.id == 0) else {
-            continue;
-        };
-        let rel = m.position_ned_m(&r_nb);
-        let expected = sim
-            .stack
-            .pad
-            .marker_center_ned(sim.stack.pad.marker(0).unwrap());
-        let marker = [x[0] + rel.x, x[1] + rel.y, x[2] + rel.z];
-        errors.push(
-            (marker[0] - expected.x)
-                .hypot(marker[1] - expected.y)
-                .hypot(marker[2] - expected.z),
-        );
-    }
-    assert!(
-        errors.len() >= 10,
-        "marker 0 seen in {} of {frames} frames",
-        errors.len()
-    );
-    errors.sort_by(f64::total_cmp);
-    let median = errors[errors.len() / 2];
-    assert!(median < 0.04, "marker error vs truth {errors:?}");
-    println!(
-        "marker 0 from the stream vs truth: median error {:.1} mm over {} frames",
-        median * 1e3,
-        errors.len()
-    );
-    drop(cap);
-    // ... and the `--camera URL` capture thread (grab, decode, gray, detect) finds it in most
-    // frames; its grab-to-result time is reported.
-    let mut camera = Camera::open(&src, &camera_options()).unwrap();
-    assert_eq!(camera.info().backend, "FFMPEG");
-    assert_eq!((camera.info().width, camera.info().height), (640, 480));
-    camera.start(monotonic_ns());
-    std::thread::sleep(Duration::from_secs(3));
-    let cs = camera.finish();
-    assert!(cs.frames >= 30, "{} frames in 3 s", cs.frames);
-    assert!(
-        2 * cs.with_marker >= cs.frames,
-        "{} of {}",
-        cs.with_marker,
-        cs.frames
-    );
-    println!(
-        "--camera {url}: {} frames, {} with the marker; grab-to-result median {:.2} ms, p90 \
-         {:.2} ms (detect median {:.2} ms)",
-        cs.frames,
-        cs.with_marker,
-        cs.process_us.quantile(0.5) * 1e-3,
-        cs.process_us.quantile(0.9) * 1e-3,
-        cs.detect_us.quantile(0.5) * 1e-3,
-    );
-    // WHEN quadd --hardware is stopped (Ctrl-C: descend, disarm on the ground)
-    sigint(&hw);
     let hw_out = hw.wait_with_output().unwrap();
-    assert_eq!(
-        hw_out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&hw_out.stderr)
-    );
     let before = truth(&url);
-    // ... and then the emulator (SIGTERM)
     sigterm(&emu);
     let out = emu.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0));
-    // THEN the summary holds the true touchdown (the emulator's own record) relative to the
-    // pad, the seed and its start offset, and the vehicle counts as landed
+    // THEN it lands and says so (exit 0), having found the marker with the camera,
+    assert_eq!(
+        hw_out.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&hw_out.stdout),
+        String::from_utf8_lossy(&hw_out.stderr)
+    );
+    let h: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("hw.json")).unwrap()).unwrap();
+    assert_eq!(h["landed"], true, "{h}");
+    assert!(h["marker_detections"].as_u64().unwrap() > 30, "{h}");
+    // AND the emulator's truth agrees: on the ground after one gentle touchdown within 10 cm
+    // of the pad — the summary holds the emulator's own contact record.
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["seed"], seed);
     assert_eq!(s["start_offset_m"][0].as_f64().unwrap(), start[0]);
-    assert_eq!(s["start_offset_m"][1].as_f64().unwrap(), start[1]);
     let td = before["last_touchdown"].clone();
     assert_eq!(s["touchdown"]["x"], td["position_ned_m"][0]);
-    assert_eq!(s["touchdown"]["y"], td["position_ned_m"][1]);
     assert_eq!(s["touchdown"]["speed"], td["speed_m_s"]);
-    // The landing rule on the truth: on the ground after a touchdown under 1 m/s (today's
-    // --hardware Ctrl-C descent touches down at 0.5–1 m/s, so the rule is checked, not the
-    // verdict).
-    assert_eq!(s["on_ground"], true, "{s}");
-    assert!(s["touchdowns"].as_u64().unwrap() >= 1, "{s}");
-    // ... where the vehicle now rests (the contact record agrees with the final true state),
-    // touched down by a descent (not resting from the start)
+    assert_eq!(s["landed"], true, "{s}");
     let (x, y) = (
         s["touchdown"]["x"].as_f64().unwrap(),
         s["touchdown"]["y"].as_f64().unwrap(),
     );
-    let fin = &s["final_state"];
-    assert!(
-        (x - fin["x"].as_f64().unwrap()).hypot(y - fin["y"].as_f64().unwrap()) < 0.02,
-        "touchdown ({x}, {y}) vs final {fin}"
-    );
-    assert!((fin["z"].as_f64().unwrap() + 0.15).abs() < 1e-6, "{fin}");
     let speed = s["touchdown"]["speed"].as_f64().unwrap();
-    assert!((0.2..1.5).contains(&speed), "touchdown speed {speed}");
-    assert_eq!(s["landed"], speed < 1.0, "{s}");
-    assert!(s["camera"]["frames"].as_u64().unwrap() > 30);
+    println!(
+        "HIL landing, seed {seed}: touchdown {:.1} cm from the pad at {speed:.2} m/s",
+        100.0 * x.hypot(y)
+    );
+    assert!(x.hypot(y) < 0.10, "touchdown ({x}, {y}) m from the pad");
+    assert!(speed < 0.5, "touchdown speed {speed}");
+    assert!(s["camera"]["frames"].as_u64().unwrap() > 100);
 }
 
 #[test]

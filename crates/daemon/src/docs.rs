@@ -433,7 +433,7 @@ fn log_topics_page() -> String {
 }
 
 /// Every event kind, in the order of [`event_doc`]'s indices.
-const EVENT_KINDS: [EventKind; 14] = [
+const EVENT_KINDS: [EventKind; 10] = [
     EventKind::ModeSwitch,
     EventKind::Phase,
     EventKind::TiltLimit,
@@ -443,11 +443,7 @@ const EVENT_KINDS: [EventKind; 14] = [
     EventKind::Stop,
     EventKind::LinkLost,
     EventKind::Armed,
-    EventKind::Landed,
     EventKind::CameraStopped,
-    EventKind::MarkerAcquired,
-    EventKind::MarkerLost,
-    EventKind::MarkerLostLanding,
 ];
 
 /// (index in [`EVENT_KINDS`], what an event of `kind` means and what its `value` is). The
@@ -493,27 +489,9 @@ fn event_doc(kind: EventKind) -> (usize, &'static str) {
             8,
             "`--hardware`: the vehicle accepted (value 1) or refused (0) the arm command",
         ),
-        EventKind::Landed => (
-            9,
-            "`--hardware`: the stop descent reached the ground and the vehicle was disarmed",
-        ),
         EventKind::CameraStopped => (
-            10,
+            9,
             "`--camera`: the capture stopped (end of file, device gone); value: frames delivered",
-        ),
-        EventKind::MarkerAcquired => (
-            11,
-            "`--camera`: a marker fix after none or after a loss; value: its id",
-        ),
-        EventKind::MarkerLost => (
-            12,
-            "`--camera`: no fix for `failsafe.marker_lost_after_s`, holding; value: the held \
-             height above the start [m]",
-        ),
-        EventKind::MarkerLostLanding => (
-            13,
-            "failsafe (`--camera`): lost for `failsafe.marker_lost_land_after_s`, landing in \
-             place, exit 1; value: the time since the last fix [s]",
         ),
     }
 }

@@ -15,7 +15,8 @@
 //! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
 //! * [`replay`] — re-running logged inputs through the controller and checking the commands.
 //! * [`vision_run`] — the `hover` and `landing` scenarios (quadd-sim's world and flight stack).
-//! * [`vehicle`] — `quadd --hardware` over the MAVLink link crate.
+//! * [`hardware`] — `quadd --hardware`: the flight stack on a vehicle world (link telemetry
+//!   and camera in, MAVLink commands out) driven by the one stepper.
 //! * [`emulate`] — `quadd emulate --pty`: the emulated landing vehicle behind a pty, its
 //!   synthetic camera served as MJPEG over HTTP, and the true touchdown in `--summary`.
 //! * [`camera`] — `--hardware --camera`: OpenCV capture and marker detection on their own
@@ -47,6 +48,7 @@ pub mod docs;
 pub mod emulate;
 pub mod executor;
 pub mod gcs;
+pub mod hardware;
 pub mod ipc;
 pub mod output;
 pub mod recorder;
@@ -58,7 +60,6 @@ pub mod signals;
 pub mod stats;
 pub mod status;
 pub mod topics;
-pub mod vehicle;
 pub mod vision_run;
 pub mod world;
 

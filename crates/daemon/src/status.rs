@@ -31,9 +31,10 @@
 //! Whether the line may be shown at all is set once per process by the binary
 //! ([`allow`], from `--quiet`); a library caller that never calls [`allow`] gets no output.
 //!
-//! Hooked today in [`crate::vision_run::run`], [`crate::executor::Executor::run`] and
-//! [`crate::vehicle::hardware`] (one `StatusLine::new` before the loop and one `maybe_show` per
-//! tick, each marked `// Status line`).
+//! Hooked in the daemon's observer of the one stepper ([`crate::vision_run::DaemonObserver`],
+//! which `--sim` hover/landing and `--hardware` use) and in [`crate::executor::Executor::run`]
+//! (one `StatusLine::new` before the loop and one `maybe_show` per tick, each marked
+//! `// Status line`).
 
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -173,6 +173,13 @@ impl VisionResult {
                     v,
                     self.final_phase
                 ),
+                // A vehicle world has no truth: the mission's own verdict (touchdown detected,
+                // disarmed) is all there is.
+                None if self.landed => format!(
+                    "  landing         LANDED (the mission detected the touchdown and disarmed; \
+                     the true touchdown is not known on hardware), final phase {}\n",
+                    self.final_phase
+                ),
                 None => format!(
                     "  landing         NOT LANDED: no touchdown, final phase {}\n",
                     self.final_phase
@@ -198,7 +205,7 @@ impl VisionResult {
 /// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
 /// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
 /// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and `sim.gust*` keys,
-/// `vision.camera_rate_hz` and `mission.hover_height_m`.
+/// `vision.camera_rate_hz`, `mission.hover_height_m` and `failsafe.imu_timeout_s`.
 pub fn sim_config(config: &Config) -> SimConfig {
     let s = &config.sim;
     let mut cfg = SimConfig {
@@ -215,6 +222,7 @@ pub fn sim_config(config: &Config) -> SimConfig {
     cfg.stack.loop_rate_hz = f64::from(config.loop_.rate_hz);
     cfg.stack.camera.frame_rate_hz = config.vision.camera_rate_hz;
     cfg.stack.mission.hover_height_m = config.mission.hover_height_m;
+    cfg.stack.health.imu_timeout_s = config.failsafe.imu_timeout_s;
     cfg
 }
 
@@ -338,6 +346,8 @@ pub struct DaemonObserver<'a, C: Clock> {
     status: crate::status::StatusLine,
     /// `--gcs`: MAVLink to a ground station.
     gcs: Option<crate::gcs::GcsStream>,
+    land_on_first_signal: bool,
+    land_signal_seen: bool,
 }
 
 impl<'a, C: Clock> DaemonObserver<'a, C> {
@@ -369,7 +379,29 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
             stop: StopReason::Completed,
             final_state: [0.0; 12],
             final_t: 0.0,
+            land_on_first_signal: false,
+            land_signal_seen: false,
         }
+    }
+
+    /// A real vehicle's signal policy: the first SIGINT/SIGTERM is logged (`stop_requested`)
+    /// and the run goes on — the world passes it to the mission as a land request
+    /// ([`quadd_sim::session::World::land_requested`]) — and the second stops the run at once.
+    #[must_use]
+    pub fn land_on_first_signal(mut self) -> Self {
+        self.land_on_first_signal = true;
+        self
+    }
+
+    /// Raises an event from outside the tick (arming, a failsafe the world detected): it is
+    /// logged and goes into the summary's events.
+    pub fn event(&mut self, e: Event) {
+        self.raise(e);
+    }
+
+    /// Sets why the run ended (a failsafe the world detected, such as a lost link).
+    pub fn set_stop(&mut self, stop: StopReason) {
+        self.stop = stop;
     }
 
     fn raise(&mut self, e: Event) {
@@ -444,6 +476,18 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
     fn before_tick(&mut self, k: u64) -> Flow {
         self.tick_start = self.clock.wait_for_tick(k);
         if let Some(sig) = crate::signals::stop_requested() {
+            if self.land_on_first_signal && crate::signals::count() < 2 {
+                if !self.land_signal_seen {
+                    self.land_signal_seen = true;
+                    self.stop = StopReason::Signal(sig);
+                    self.raise(Event {
+                        t: self.final_t,
+                        kind: EventKind::Stop,
+                        value: f64::from(sig),
+                    });
+                }
+                return Flow::Continue;
+            }
             self.raise(Event {
                 t: self.final_t,
                 kind: EventKind::Stop,
@@ -513,12 +557,12 @@ impl<C: Clock> Observer for DaemonObserver<'_, C> {
                 id: m.id,
                 visible: u32::from(m.visible),
             }),
-            imu: ImuPayload {
+            imu: sensors.imu.map(|i| ImuPayload {
                 t,
-                gyro: sensors.imu.gyro.into(),
-                accel: sensors.imu.accel.into(),
-                mag: sensors.imu.mag.into(),
-            },
+                gyro: i.gyro.into(),
+                accel: i.accel.into(),
+                mag: i.mag.into(),
+            }),
             timing: TimingSample {
                 t,
                 period_us: period,

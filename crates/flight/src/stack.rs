@@ -31,8 +31,12 @@ use crate::health::{EstimatorFault, EstimatorMonitor};
 pub struct SensorFrame {
     /// Time of the tick [s] (the world's clock: simulated, recorded or the vehicle's).
     pub t: f64,
-    /// The IMU sample of this tick (body FRD: gyro [rad/s], specific force [m/s²], field).
-    pub imu: ImuSample,
+    /// The IMU sample of this tick (body FRD: gyro [rad/s], specific force [m/s²], field);
+    /// `None` when no new sample arrived since the last tick (a vehicle's IMU stream is slower
+    /// than the loop, or silent). The estimator then extrapolates, and the health monitor
+    /// declares `ImuStale` once no sample was accepted for `health.imu_timeout_s`: a world
+    /// never repeats an old sample or invents one.
+    pub imu: Option<ImuSample>,
     /// A barometer sample, when one is due (altitude above the pad [m]).
     pub baro: Option<BaroSample>,
     /// Capture time [s] of the camera frame delivered with this tick, if any.
@@ -202,9 +206,34 @@ impl FlightStack {
         self.stats
     }
 
+    /// Asks the mission to land now ([`Mission::request_land`]: land in place when airborne,
+    /// disarm on the ground); the operator's "land" switch.
+    pub fn request_land(&mut self) {
+        self.mission.request_land();
+    }
+
     /// Stage 1: sensors into the estimator. Bad samples are rejected and counted. While the
     /// mission waits on the ground the samples are also averaged for the ground alignment.
-    pub fn sense(&mut self, imu: &ImuSample, baro: Option<&BaroSample>) {
+    /// `imu` is `None` on a tick without a new IMU sample (see [`SensorFrame::imu`]).
+    pub fn sense(&mut self, imu: Option<&ImuSample>, baro: Option<&BaroSample>) {
+        if let Some(imu) = imu {
+            self.sense_imu(imu);
+        }
+        if let Some(b) = baro {
+            if !baro_plausible(b) {
+                self.stats.estimator_errors += 1;
+                return;
+            }
+            let outcome = self.estimator.update_baro(b);
+            if outcome.is_err() {
+                self.stats.estimator_errors += 1;
+            }
+            let applied = matches!(outcome, Ok(UpdateOutcome::Applied { .. }));
+            self.health.baro(b, applied);
+        }
+    }
+
+    fn sense_imu(&mut self, imu: &ImuSample) {
         if !imu_plausible(imu) || self.estimator.update_imu(imu).is_err() {
             self.stats.estimator_errors += 1;
         } else {
@@ -220,18 +249,6 @@ impl FlightStack {
                 a.accel += imu.accel;
                 a.mag += imu.mag;
             }
-        }
-        if let Some(b) = baro {
-            if !baro_plausible(b) {
-                self.stats.estimator_errors += 1;
-                return;
-            }
-            let outcome = self.estimator.update_baro(b);
-            if outcome.is_err() {
-                self.stats.estimator_errors += 1;
-            }
-            let applied = matches!(outcome, Ok(UpdateOutcome::Applied { .. }));
-            self.health.baro(b, applied);
         }
     }
 
@@ -439,7 +456,7 @@ impl FlightStack {
         sensors: &SensorFrame,
         camera: CameraInput<'_>,
     ) -> Result<StackOutput, FlightError> {
-        self.sense(&sensors.imu, sensors.baro.as_ref());
+        self.sense(sensors.imu.as_ref(), sensors.baro.as_ref());
         let prefer_small = self.prefers_small_marker(sensors.t);
         let marker = match (sensors.frame_capture_t, camera) {
             (Some(tc), CameraInput::Image(img)) => Some(self.vision(img, tc, prefer_small)),
@@ -465,5 +482,95 @@ impl FlightStack {
         let c = self.mission.config();
         let e = self.estimator.estimate(t);
         -e.state[quadd_dynamics::state::Z] - c.landed_height_m < c.small_marker_height_m
+    }
+}
+
+#[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    reason = "tests: a panic is the failure report; idle speeds are exact copies"
+)]
+mod tests {
+    use super::*;
+    use crate::config::DEFAULT_GEAR_HEIGHT_M;
+    use crate::health::EstimatorFault;
+
+    /// A level vehicle at rest on its gear: the IMU reads −g along z and the field.
+    fn at_rest(t: f64) -> ImuSample {
+        ImuSample {
+            t,
+            gyro: Vector3::zeros(),
+            accel: Vector3::new(0.0, 0.0, -9.81),
+            mag: Vector3::new(0.2, 0.0, 0.4),
+        }
+    }
+
+    fn frame(t: f64, imu: bool, k: u64) -> SensorFrame {
+        SensorFrame {
+            t,
+            imu: imu.then(|| at_rest(t)),
+            baro: k.is_multiple_of(20).then_some(BaroSample {
+                t,
+                altitude_m: DEFAULT_GEAR_HEIGHT_M,
+            }),
+            frame_capture_t: None,
+        }
+    }
+
+    #[test]
+    fn ticks_without_an_imu_sample_extrapolate_and_a_silent_imu_is_declared_stale() {
+        // GIVEN the stack on the ground, its IMU at a quarter of the loop rate (a vehicle's
+        // 50 Hz HIGHRES_IMU under a 200 Hz loop)
+        let cfg = FlightConfig::default();
+        let dt = cfg.tick_s();
+        let mut stack = FlightStack::new(&cfg).unwrap();
+        let mut k = 0u64;
+        while k < 200 {
+            let t = k as f64 * dt;
+            stack
+                .tick_with(&frame(t, k.is_multiple_of(4), k), CameraInput::None)
+                .unwrap();
+            k += 1;
+        }
+        // THEN the gaps between samples are no fault
+        assert_eq!(stack.estimator_fault(), None);
+        let last_imu = (k - 4) as f64 * dt;
+        // WHEN the IMU goes silent (the barometer goes on)
+        let mut declared = None;
+        while k < 400 && declared.is_none() {
+            let t = k as f64 * dt;
+            stack
+                .tick_with(&frame(t, false, k), CameraInput::None)
+                .unwrap();
+            declared = stack.estimator_fault();
+            k += 1;
+        }
+        // THEN `imu_stale` is declared within a tick of `health.imu_timeout_s` without a sample
+        let (t_fault, why) = declared.unwrap();
+        assert_eq!(why, EstimatorFault::ImuStale);
+        let due = last_imu + cfg.health.imu_timeout_s;
+        assert!(
+            t_fault >= due - 1e-9 && t_fault <= due + dt + 1e-9,
+            "{t_fault} vs {due}"
+        );
+    }
+
+    #[test]
+    fn a_land_request_on_the_ground_disarms_without_taking_off() {
+        let cfg = FlightConfig::default();
+        let mut stack = FlightStack::new(&cfg).unwrap();
+        stack.arm(0.0);
+        let out = stack
+            .tick_with(&frame(0.0, true, 0), CameraInput::None)
+            .unwrap();
+        assert_eq!(out.mission.phase, Phase::Arming);
+        stack.request_land();
+        let out = stack
+            .tick_with(&frame(cfg.tick_s(), true, 1), CameraInput::None)
+            .unwrap();
+        assert_eq!(out.mission.phase, Phase::Disarmed);
+        assert!(!out.mission.armed);
+        assert_eq!(out.rotor_speeds_rad_s, [stack.idle_rad_s; 4]);
     }
 }

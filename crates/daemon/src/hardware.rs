@@ -277,6 +277,8 @@ pub struct HardwareWorld<'a> {
     frame: Option<bool>,
     land: bool,
     link_lost: bool,
+    /// The link state as of the last `sense` (for the status line).
+    link_state: &'static str,
     disarm_sent: bool,
     stats: HardwareStats,
 }
@@ -305,6 +307,7 @@ impl<'a> HardwareWorld<'a> {
             frame: None,
             land: false,
             link_lost: false,
+            link_state: "connecting",
             disarm_sent: false,
             stats: HardwareStats::default(),
         }
@@ -336,11 +339,22 @@ fn idle_setpoint() -> quadd_link::Setpoint {
 }
 
 impl World for HardwareWorld<'_> {
+    fn link_state(&self) -> Option<&'static str> {
+        Some(self.link_state)
+    }
+
     fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
         if crate::signals::count() >= 1 {
             self.land = true;
         }
-        if self.link.state() == LinkState::Lost {
+        let state = self.link.state();
+        self.link_state = match state {
+            LinkState::Connecting => "connecting",
+            LinkState::Up => "up",
+            LinkState::Degraded => "degraded",
+            LinkState::Lost => "lost",
+        };
+        if state == LinkState::Lost {
             self.link_lost = true;
             return Ok(None);
         }

@@ -61,6 +61,12 @@ pub trait World {
     /// The world's current time [s] (the time of the next [`Self::sense`]).
     fn t(&self) -> f64;
 
+    /// The state of the link to a vehicle (`up`, `degraded`, …) as of the last
+    /// [`Self::sense`]; `None` for worlds without one.
+    fn link_state(&self) -> Option<&'static str> {
+        None
+    }
+
     /// Whether the operator asks to land now (a vehicle world's "land" switch: the daemon's
     /// first SIGINT). Asked after every [`Self::sense`]; once true the session passes it to
     /// the mission ([`FlightStack::request_land`]). Simulated worlds never ask.
@@ -94,6 +100,8 @@ pub struct Tick<'a> {
     pub truth_after: Option<&'a PlantState>,
     /// The world's time after the tick [s].
     pub t_after: f64,
+    /// The vehicle link's state ([`World::link_state`]).
+    pub link: Option<&'static str>,
     /// The stack after the tick (raw detections for the log, counters, the estimator fault).
     pub stack: &'a FlightStack,
     /// The estimator fault, on the tick it was declared.
@@ -239,6 +247,7 @@ impl<W: World> Session<W> {
             truth: truth_now.as_ref(),
             truth_after: self.world.truth(),
             t_after: self.world.t(),
+            link: self.world.link_state(),
             stack: &self.stack,
             new_estimator_fault,
         };

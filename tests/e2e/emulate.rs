@@ -108,7 +108,7 @@ fn gray(frame: &Mat) -> Mat {
 fn hil_quadd_hardware_lands_the_emulated_vehicle_on_the_marker_through_the_http_camera() {
     // GIVEN the emulated landing vehicle resting at a seeded offset from the pad (here 0.85 m,
     // outside the camera's view from the hover height), its synthetic camera served as MJPEG
-    // over HTTP,
+    // over HTTP, and no position of its own (it never sends LOCAL_POSITION_NED),
     let seed = 5u64;
     let dir = TempDir::new("hil");
     let summary = dir.path("emu.json");
@@ -117,6 +117,7 @@ fn hil_quadd_hardware_lands_the_emulated_vehicle_on_the_marker_through_the_http_
         &seed.to_string(),
         "--summary",
         summary.to_str().unwrap(),
+        "--no-local-position",
     ]);
     let start = start_offset(seed, 1.0);
     let x0 = state_of(&truth(&url));

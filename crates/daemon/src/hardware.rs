@@ -71,7 +71,9 @@ use std::time::{Duration, Instant};
 use nalgebra::Vector3;
 use quadd_controller::mission::Phase;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
-use quadd_flight::stack::{CameraInput, FlightStack, SensorFrame, StackOutput, imu_plausible};
+use quadd_flight::stack::{
+    CameraInput, FlightStack, RecordedCorners, SensorFrame, StackOutput, imu_plausible,
+};
 use quadd_link::telemetry::{ImuSource, Telemetry};
 use quadd_link::{CommandOutcome, VehicleCommand};
 use quadd_link::{Link, LinkConfig, LinkState, Normalization};
@@ -79,7 +81,6 @@ use quadd_sim::SimError;
 use quadd_sim::faults::FaultSchedule;
 use quadd_sim::scenario::VisionScenario;
 use quadd_sim::session::{End, Session, SessionSpec, World};
-use quadd_vision::detect::RawMarker;
 
 use crate::camera::{Camera, CameraOptions, CameraSource};
 use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
@@ -271,10 +272,8 @@ pub struct HardwareWorld<'a> {
     t: f64,
     /// Camera capture time + this = tick time base [s].
     camera_offset_s: f64,
-    raw: Vec<RawMarker>,
-    /// The camera input of the last sense: `None` no frame, `Some(ok)` a frame (ok: the
-    /// detector ran on it).
-    frame: Option<bool>,
+    /// The camera input of the last sense (the camera thread's corners).
+    corners: RecordedCorners,
     land: bool,
     link_lost: bool,
     /// The link state as of the last `sense` (for the status line).
@@ -303,8 +302,7 @@ impl<'a> HardwareWorld<'a> {
             k: 0,
             t: 0.0,
             camera_offset_s,
-            raw: Vec::with_capacity(8),
-            frame: None,
+            corners: RecordedCorners::default(),
             land: false,
             link_lost: false,
             link_state: "connecting",
@@ -372,15 +370,12 @@ impl World for HardwareWorld<'_> {
             altitude_m: self.baro.altitude_m(p),
         });
         self.stats.baro_samples += u64::from(baro.is_some());
-        self.frame = None;
+        self.corners.clear();
         let mut frame_capture_t = None;
         if let Some(f) = self.camera.and_then(Camera::try_frame) {
             let tc = (f.t_capture_s + self.camera_offset_s).min(t);
-            self.raw.clear();
-            self.frame = Some(f.raw.is_some());
-            if let Some(raw) = &f.raw {
-                self.raw.extend_from_slice(raw);
-            }
+            self.corners
+                .set(f.raw.as_deref().map(|r| r.iter().copied()));
             self.stats.frames_used += 1;
             self.stats.capture_to_tick_us.add((t - tc) * 1e6);
             frame_capture_t = Some(tc);
@@ -394,11 +389,7 @@ impl World for HardwareWorld<'_> {
     }
 
     fn camera(&self) -> CameraInput<'_> {
-        match self.frame {
-            None => CameraInput::None,
-            Some(false) => CameraInput::Recorded(None),
-            Some(true) => CameraInput::Recorded(Some(&self.raw)),
-        }
+        self.corners.input()
     }
 
     fn actuate(

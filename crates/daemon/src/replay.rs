@@ -33,7 +33,7 @@ use mcap::read::Options;
 use nalgebra::{Vector2, Vector3};
 use quadd_controller::Controller;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
-use quadd_flight::stack::{CameraInput, FlightStack, SensorFrame, StackOutput};
+use quadd_flight::stack::{CameraInput, FlightStack, RecordedCorners, SensorFrame, StackOutput};
 use quadd_sim::SimError;
 use quadd_sim::faults::FaultSchedule;
 use quadd_sim::scenario::VisionScenario;
@@ -240,8 +240,7 @@ struct Recorded {
 /// observer through a shared slot.
 struct ReplayWorld<'a> {
     stream: mcap::MessageStream<'a>,
-    raw: Vec<RawMarker>,
-    camera_ok: Option<bool>,
+    corners: RecordedCorners,
     recorded: Rc<RefCell<Recorded>>,
     t: f64,
     period_s: f64,
@@ -281,13 +280,14 @@ impl World for ReplayWorld<'_> {
                 let t = i.t;
                 let baro = baro.take().filter(|b: &BaroJson| same(b.t, t));
                 let frame = detection.take().filter(|d: &DetectionJson| same(d.t, t));
-                self.raw.clear();
-                self.camera_ok = frame.as_ref().map(|d| d.ok);
-                if let Some(d) = frame.as_ref().filter(|d| d.ok) {
-                    self.raw.extend(d.markers.iter().map(|m| RawMarker {
-                        id: m.id,
-                        corners_px: m.corners.map(|[u, v]| Vector2::new(u, v)),
-                    }));
+                match frame.as_ref() {
+                    None => self.corners.clear(),
+                    Some(d) => self.corners.set(d.ok.then(|| {
+                        d.markers.iter().map(|m| RawMarker {
+                            id: m.id,
+                            corners_px: m.corners.map(|[u, v]| Vector2::new(u, v)),
+                        })
+                    })),
                 }
                 *self.recorded.borrow_mut() = Recorded {
                     estimate: estimate.take().filter(|e: &StateJson| same(e.t, t)),
@@ -314,11 +314,7 @@ impl World for ReplayWorld<'_> {
     }
 
     fn camera(&self) -> CameraInput<'_> {
-        match self.camera_ok {
-            None => CameraInput::None,
-            Some(false) => CameraInput::Recorded(None),
-            Some(true) => CameraInput::Recorded(Some(&self.raw)),
-        }
+        self.corners.input()
     }
 
     fn actuate(
@@ -388,8 +384,7 @@ fn replay_vision(
     let recorded = Rc::new(RefCell::new(Recorded::default()));
     let world = ReplayWorld {
         stream,
-        raw: Vec::new(),
-        camera_ok: None,
+        corners: RecordedCorners::default(),
         recorded: Rc::clone(&recorded),
         t: 0.0,
         period_s: cfg.tick_s(),

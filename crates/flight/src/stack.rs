@@ -96,6 +96,41 @@ pub enum CameraInput<'a> {
     Recorded(Option<&'a [RawMarker]>),
 }
 
+/// The camera input of a world that hands the stack recorded detector output instead of
+/// images (replay of a log, a vehicle's camera thread): one frame's raw ArUco corners, kept in
+/// a buffer that is reused from frame to frame.
+#[derive(Debug, Clone, Default)]
+pub struct RecordedCorners {
+    raw: Vec<RawMarker>,
+    /// `None`: no frame this tick; `Some(ok)`: a frame, `ok` when the detector ran on it.
+    frame: Option<bool>,
+}
+
+impl RecordedCorners {
+    /// No frame this tick.
+    pub fn clear(&mut self) {
+        self.frame = None;
+    }
+
+    /// A frame whose detector output was `raw` (`None`: the detector failed on it).
+    pub fn set(&mut self, raw: Option<impl IntoIterator<Item = RawMarker>>) {
+        self.raw.clear();
+        self.frame = Some(raw.is_some());
+        if let Some(raw) = raw {
+            self.raw.extend(raw);
+        }
+    }
+
+    /// The stack's camera input for this tick.
+    pub fn input(&self) -> CameraInput<'_> {
+        match self.frame {
+            None => CameraInput::None,
+            Some(false) => CameraInput::Recorded(None),
+            Some(true) => CameraInput::Recorded(Some(&self.raw)),
+        }
+    }
+}
+
 /// Counters of the stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct StackStats {

@@ -439,7 +439,7 @@ fn sim(
                 }
                 other => DaemonError::VisionRun(crate::vision_run::VisionRunError(other)),
             })?;
-            let met = crate::vision_run::mission_met(&vr);
+            let met = vr.mission_met;
             (outcome, rec_stats, Some((vr.json(v), vr.human(v))), met)
         }
         (None, None) => return Err(DaemonError::Usage("no scenario".into())),

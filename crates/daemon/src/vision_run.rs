@@ -704,8 +704,3 @@ pub fn run<C: Clock>(
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     Ok((outcome, result))
 }
-
-/// Whether a finished vision run met its mission ([`RunMetrics::mission_met`]).
-pub fn mission_met(r: &VisionResult) -> bool {
-    r.mission_met
-}

@@ -25,7 +25,7 @@ fn ctrl_err(e: quadd_controller::ControllerError) -> PyErr {
     match e {
         E::Dynamics(d) => crate::errors::dynamics_err(d),
         E::NonFinite { .. } => crate::errors::NonFiniteError::new_err(e.to_string()),
-        E::Invalid { .. } | E::UnknownScenario { .. } => ParameterError::new_err(e.to_string()),
+        E::Invalid { .. } => ParameterError::new_err(e.to_string()),
         _ => SolverError::new_err(e.to_string()),
     }
 }

@@ -12,15 +12,15 @@ use nalgebra::Vector3;
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use quadd_controller::ControllerError;
-use quadd_controller::profile;
-use quadd_controller::scenario::{self, Scenario, ScenarioOptions, Trace};
+use quadd_controller::{ControllerError, SwitchPolicy};
 use quadd_daemon::config::Config;
+use quadd_daemon::scenario::{ScenarioName, paper_run, paper_scenario};
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
 use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
 use quadd_sim::faults::{AccelFault, Occlusion};
 use quadd_sim::metrics::RunMetrics;
+use quadd_sim::paper::{PaperRun, PaperTrace};
 use quadd_sim::scenario::{self as vision, VisionOptions, VisionScenario, VisionTrace};
 
 use crate::arrays::to_py1;
@@ -84,26 +84,17 @@ pub enum AnySpec {
     Vision(VisionOptions),
 }
 
-/// Everything that defines one paper-profile run: scenario, options and perturbations.
+/// Everything that defines one paper-profile run: the daemon's run of the example under the
+/// configuration, the seed of the perturbations, and the perturbations.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
-    scenario: Scenario,
-    options: ScenarioOptions,
+    run: PaperRun,
+    seed: u64,
     perturbations: Perturbations,
 }
 
-fn controller_err(e: ControllerError) -> PyErr {
-    match e {
-        ControllerError::UnknownScenario { .. } | ControllerError::Invalid { .. } => {
-            ParameterError::new_err(e.to_string())
-        }
-        ControllerError::Dynamics(d) => crate::errors::dynamics_err(d),
-        _ => SolverError::new_err(e.to_string()),
-    }
-}
-
 /// The scenario names, paper examples first.
-pub const ALL_NAMES: &str = "example1, example2, example3, hover, landing";
+pub const ALL_NAMES: &str = ScenarioName::ALL_NAMES;
 
 /// A TOML value from a Python value of a config dict (bool, int, float, str, list, dict).
 fn toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
@@ -184,21 +175,15 @@ pub fn parse_any(
         .filter(|c| !c.is_none())
         .map(parse_config)
         .transpose()?;
-    if let Some(v) = VisionScenario::from_name(name) {
-        return parse_vision(v, config.as_ref(), overrides).map(AnySpec::Vision);
-    }
-    if config.is_some() {
-        return Err(ParameterError::new_err(format!(
-            "config= applies to the vision scenarios (hover, landing); the paper example {name:?} \
-             takes its options as keyword arguments"
-        )));
-    }
-    if name.parse::<Scenario>().is_err() {
+    let Some(scenario) = ScenarioName::parse(name) else {
         return Err(ParameterError::new_err(format!(
             "unknown scenario {name:?}; valid: {ALL_NAMES}"
         )));
+    };
+    match scenario.vision() {
+        Some(v) => parse_vision(v, config.as_ref(), overrides).map(AnySpec::Vision),
+        None => parse_spec(scenario, config, overrides).map(AnySpec::Paper),
     }
-    parse_spec(name, overrides).map(AnySpec::Paper)
 }
 
 fn number(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
@@ -360,92 +345,97 @@ pub fn parse_vision(
     Ok(o)
 }
 
-/// Parses a paper scenario name and `**overrides` (duration, seed, switch_time, params,
-/// sample_period, rtol, and the perturbations).
-pub fn parse_spec(name: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<RunSpec> {
-    let scenario: Scenario = name.parse().map_err(controller_err)?;
-    let mut options = ScenarioOptions::default();
+/// A paper example: the daemon's run of it under `config` (the same
+/// [`quadd_daemon::scenario::paper_run`] `quadd --sim` flies, so the same TOML gives the
+/// daemon's trajectory exactly; without `config` the defaults), then the overrides: duration,
+/// seed, switch_time, params, rtol, and the perturbations.
+pub fn parse_spec(
+    scenario: ScenarioName,
+    config: Option<Config>,
+    overrides: Option<&Bound<'_, PyDict>>,
+) -> PyResult<RunSpec> {
+    let mut config = config.unwrap_or_default();
+    let mut duration_s = None;
+    let mut switch: Option<Option<f64>> = None;
     let mut perturbations = Perturbations::default();
     if let Some(kw) = overrides {
         for (k, v) in kw.iter() {
             let key: String = k.extract()?;
-            let num = |what: &str| -> PyResult<f64> {
-                let x: f64 = v.extract().map_err(|_| {
-                    ParameterError::new_err(format!("{what} must be a number, got {v}"))
-                })?;
-                if x.is_finite() {
-                    Ok(x)
-                } else {
-                    Err(ParameterError::new_err(format!(
-                        "{what} must be finite, got {x}"
-                    )))
-                }
-            };
             match key.as_str() {
-                "duration" => options.duration_s = Some(duration(&v)?),
-                "seed" => options.seed = seed(&v)?,
+                "duration" => duration_s = Some(duration(&v)?),
+                "seed" => config.sim.seed = seed(&v)?,
                 "switch_time" => {
-                    options.switch_time_s = if v.is_none() {
+                    switch = Some(if v.is_none() {
                         None
                     } else {
-                        Some(num("switch_time [s]")?)
-                    };
+                        Some(number("switch_time [s]", &v)?)
+                    });
                 }
                 "params" => {
                     let p: PyRef<'_, PyParams> = v
                         .extract()
                         .map_err(|_| ParameterError::new_err("params must be a quadrs.Params"))?;
-                    options.params = p.to_rust()?;
-                }
-                "sample_period" => {
-                    let dt = num("sample_period [s]")?;
-                    if dt <= 0.0 {
-                        return Err(ParameterError::new_err(format!(
-                            "sample_period must be > 0 s, got {dt}"
-                        )));
-                    }
-                    options.sample_period_s = dt;
+                    config.vehicle = p.to_rust()?;
                 }
                 "rtol" => {
-                    let r = num("rtol")?;
+                    let r = number("rtol", &v)?;
                     if !(r > 0.0 && r < 1.0) {
                         return Err(ParameterError::new_err(format!(
                             "rtol must be in (0, 1), got {r}"
                         )));
                     }
-                    options.integrator.rtol = r;
-                    options.integrator.atol = r * 1e-2;
+                    config.sim.rtol = r;
+                    config.sim.atol = r * 1e-3;
                 }
                 other => {
-                    if !perturbations.set(other, num(other)?)? {
+                    if !perturbations.set(other, number(other, &v)?)? {
                         return Err(ParameterError::new_err(format!(
                             "unknown scenario option {other:?}; valid: duration, seed, \
-                             switch_time, params, sample_period, rtol, {PERTURBATION_NAMES}"
+                             switch_time, params, rtol, {PERTURBATION_NAMES} (the loop and the \
+                             integrator are set with config=, e.g. {{\"loop\": \
+                             {{\"physics_step_s\": 0.0005}}}})"
                         )));
                     }
                 }
             }
         }
     }
+    config
+        .check("<overrides>")
+        .map_err(|e| ParameterError::new_err(e.to_string()))?;
+    let mut paper =
+        paper_scenario(scenario, &config).map_err(|e| ParameterError::new_err(e.to_string()))?;
+    if let Some(Some(t_s)) = switch {
+        paper.controller.supervisor.policy = SwitchPolicy::AtTime { t_s };
+    }
+    let run = paper_run(paper, &config, duration_s);
+    run.ticks()
+        .map_err(|e| ParameterError::new_err(e.to_string()))?;
     Ok(RunSpec {
-        scenario,
-        options,
+        run,
+        seed: config.sim.seed,
         perturbations,
     })
 }
 
-/// Runs one (possibly perturbed) scenario. Pure Rust: no GIL needed.
-pub fn run_spec(spec: &RunSpec, run_index: u64) -> Result<Trace, ControllerError> {
+/// Runs one (possibly perturbed) paper example on the one stepper. Pure Rust: no GIL needed.
+/// Run `run_index` draws its perturbations from `(seed, run_index)` alone.
+pub fn run_spec(
+    spec: &RunSpec,
+    run_index: u64,
+    stop: Option<&mut dyn FnMut(u64) -> bool>,
+) -> Result<PaperTrace, quadd_sim::SimError> {
     if spec.perturbations.is_zero() {
-        return scenario::run_scenario(spec.scenario, &spec.options);
+        return quadd_sim::paper::run_paper(&spec.run, stop);
     }
-    let mut s = spec.scenario.spec(&spec.options);
-    let mut rng = Rng::stream(spec.options.seed, run_index);
+    let mut run = spec.run.clone();
+    let s = &mut run.scenario;
+    let mut rng = Rng::stream(spec.seed, run_index);
     let pert = spec.perturbations;
     for i in 0..3 {
-        s.initial_state[state::X + i] += pert.initial_position_std * rng.gaussian();
-        s.initial_state[state::PHI + i] += pert.initial_attitude_std * rng.gaussian();
-        s.initial_state[state::P + i] += pert.initial_rate_std * rng.gaussian();
+        s.initial[state::X + i] += pert.initial_position_std * rng.gaussian();
+        s.initial[state::PHI + i] += pert.initial_attitude_std * rng.gaussian();
+        s.initial[state::P + i] += pert.initial_rate_std * rng.gaussian();
     }
     if pert.torque_std > 0.0 {
         let items: Vec<Disturbance> = s
@@ -462,8 +452,7 @@ pub fn run_spec(spec: &RunSpec, run_index: u64) -> Result<Trace, ControllerError
             .collect();
         s.disturbances = DisturbanceSchedule::new(items);
     }
-    let config = profile::paper_config(&spec.options.params, s.policy)?;
-    scenario::run_continuous(&s, &config, &spec.options)
+    quadd_sim::paper::run_paper(&run, stop)
 }
 
 /// An (N, K) float64 array from N rows of K numbers.
@@ -476,7 +465,7 @@ fn rows_to_array<'py, const K: usize>(
 }
 
 /// Flat per-sample columns of a trace as numpy arrays.
-pub fn trace_to_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> {
+pub fn trace_to_dict<'py>(py: Python<'py>, tr: &PaperTrace) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("t", to_py1(py, &tr.t))?;
     d.set_item("state", rows_to_array(py, &tr.state)?)?;
@@ -506,21 +495,25 @@ pub fn _run_scenario<'py>(
     config: Option<&Bound<'py, PyAny>>,
     overrides: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    // Ctrl-C: every 200 ticks the run briefly takes the GIL back to ask Python whether a
+    // signal is pending; KeyboardInterrupt then ends it.
+    let mut pending: Option<PyErr> = None;
+    let mut check = |k: u64| {
+        k % 200 == 199
+            && Python::attach(check_signals)
+                .map_err(|e| pending = Some(e))
+                .is_err()
+    };
     match parse_any(name, config, overrides)? {
         AnySpec::Paper(spec) => {
-            let tr = py.detach(|| run_spec(&spec, 0)).map_err(controller_err)?;
+            let result = py.detach(|| run_spec(&spec, 0, Some(&mut check)));
+            if let Some(e) = pending {
+                return Err(e);
+            }
+            let tr = result.map_err(|e| sim_err(&e))?;
             trace_to_dict(py, &tr)
         }
         AnySpec::Vision(o) => {
-            // Ctrl-C: every 200 ticks the run briefly takes the GIL back to ask Python whether
-            // a signal is pending; KeyboardInterrupt then ends it.
-            let mut pending: Option<PyErr> = None;
-            let mut check = |k: u64| {
-                k % 200 == 199
-                    && Python::attach(check_signals)
-                        .map_err(|e| pending = Some(e))
-                        .is_err()
-            };
             let result = py.detach(|| vision::run_until(&o, Some(&mut check)));
             if let Some(e) = pending {
                 return Err(e);
@@ -540,6 +533,7 @@ fn check_signals(py: Python<'_>) -> PyResult<()> {
 /// rest `SolverError`s.
 fn sim_err(e: &quadd_sim::SimError) -> PyErr {
     match e {
+        quadd_sim::SimError::Dynamics(d) => crate::errors::dynamics_err(*d),
         quadd_sim::SimError::Config(_)
         | quadd_sim::SimError::Flight(
             quadd_flight::FlightError::Config(_)
@@ -701,14 +695,12 @@ fn vision_metrics(scenario: VisionScenario, tr: &VisionTrace) -> Metrics {
     }
 }
 
-fn metrics(spec: &RunSpec, tr: &Trace) -> Metrics {
-    let sp = spec.scenario.spec(&spec.options).setpoint.position_ned_m;
-    let has_switch = !matches!(
-        spec.scenario.spec(&spec.options).policy,
-        quadd_controller::supervisor::SwitchPolicy::Never
-    );
+fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
+    let sc = &spec.run.scenario;
+    let sp = sc.setpoint.position_ned_m;
+    let has_switch = !matches!(sc.controller.supervisor.policy, SwitchPolicy::Never);
     let Some(last) = tr.final_state() else {
-        return Metrics::failed(spec.options.seed);
+        return Metrics::failed(spec.seed);
     };
     let pos = Vector3::new(last[state::X], last[state::Y], last[state::Z]);
     let err = pos - sp;
@@ -736,7 +728,7 @@ fn metrics(spec: &RunSpec, tr: &Trace) -> Metrics {
         touchdown_speed_m_s: f64::NAN,
         touchdown_t_s: f64::NAN,
         hover_std_m: [f64::NAN; 3],
-        seed: spec.options.seed,
+        seed: spec.seed,
     }
 }
 
@@ -808,7 +800,10 @@ impl MonteCarloJob {
         }
         let mut spec = parse_any(name, config, perturbations)?;
         match &mut spec {
-            AnySpec::Paper(p) => p.options.seed = seed,
+            AnySpec::Paper(p) => {
+                p.seed = seed;
+                p.run.imu.1 = seed;
+            }
             AnySpec::Vision(v) => {
                 v.seed = seed;
                 v.record_trace = false;
@@ -962,7 +957,7 @@ impl Drop for MonteCarloJob {
 fn run_any(spec: &AnySpec, i: u64) -> Metrics {
     match spec {
         AnySpec::Paper(p) => {
-            run_spec(p, i).map_or_else(|_| Metrics::failed(p.options.seed), |tr| metrics(p, &tr))
+            run_spec(p, i, None).map_or_else(|_| Metrics::failed(p.seed), |tr| metrics(p, &tr))
         }
         AnySpec::Vision(v) => {
             let mut o = v.clone();
@@ -979,7 +974,5 @@ fn run_any(spec: &AnySpec, i: u64) -> Metrics {
 
 /// The scenario names `run_scenario` accepts.
 pub fn scenario_names() -> Vec<&'static str> {
-    let mut v: Vec<&'static str> = Scenario::ALL.iter().map(|s| s.name()).collect();
-    v.extend(["hover", "landing"]);
-    v
+    ScenarioName::ALL.iter().map(|s| s.as_str()).collect()
 }

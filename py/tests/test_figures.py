@@ -36,7 +36,7 @@ def test_figures_write_pngs_with_the_papers_behaviour(tmp_path: Path) -> None:
     # Fig. 5: back to the origin after the switch.
     t5 = traces["fig5"]
     assert np.hypot(*t5.final_state[:2]) < 0.01
-    assert t5.mode[t5.t >= 8.0].min() == 2
+    assert t5.mode[t5.t > 8.0 + 1e-9].min() == 2
     # Landing: on the marker, gently.
     tl = traces["landing"]
     assert tl.metrics["landed"] and tl.metrics["touchdown"]["error_m"] <= 0.05

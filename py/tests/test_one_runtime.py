@@ -10,6 +10,7 @@ sample period, so each rate flies its own gains).
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -97,8 +98,30 @@ def test_config_errors_name_the_file_and_key(tmp_path: Path) -> None:
         quadrs.run_scenario("landing", config=bad)
     with pytest.raises(quadrs.ParameterError, match=r"<config dict>.*sim\.nope"):
         quadrs.run_scenario("hover", config={"sim": {"nope": 1}})
-    with pytest.raises(quadrs.ParameterError, match="config="):
-        quadrs.run_scenario("example1", config={"sim": {}})
+    with pytest.raises(quadrs.ParameterError, match=r"<config dict>.*mission\.example1_z_m"):
+        quadrs.run_scenario("example1", config={"mission": {"example1_z_m": "high"}})
+
+
+def test_a_paper_example_flies_the_daemons_definition_under_the_config(tmp_path: Path) -> None:
+    # GIVEN a config that moves Example 1 to 5 m and runs the loop at 400 Hz
+    cfg = {"mission": {"example1_z_m": -5.0}, "loop": {"rate_hz": 400, "physics_step_s": 0.0005}}
+    tr = quadrs.run_scenario("example1", config=cfg, duration=2.0)
+    # THEN the trace samples every physics step and the altitude law holds z = -5 m
+    assert tr.t[1] - tr.t[0] == pytest.approx(5e-4)
+    assert len(tr.t) == 4001
+    assert np.abs(tr.column("z") + 5.0).max() < 1e-6
+    # AND the daemon, given the same file, ends in the same state bit for bit
+    f = tmp_path / "ex1.toml"
+    f.write_text("[mission]\nexample1_z_m = -5.0\n[loop]\nrate_hz = 400\nphysics_step_s = 0.0005\n")
+    summary = tmp_path / "s.json"
+    subprocess.run(
+        [str(_quadd()), "--sim", "--scenario", "example1", "--config", str(f), "--duration", "2",
+         "--log", str(tmp_path / "ex1.mcap"), "--summary", str(summary),
+         "--instance", f"py_ex1_{os.getpid()}"],
+        check=True, capture_output=True,
+    )
+    s = json.loads(summary.read_text())
+    assert s["final_state"] == tr.final_state.tolist()
 
 
 def test_a_config_dict_equals_its_toml_file(tmp_path: Path) -> None:

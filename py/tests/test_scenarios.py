@@ -23,9 +23,10 @@ def test_example3_shapes_switch_and_return(example3: quadrs.Trace) -> None:
     assert tr.omega.shape == (n, 4)
     assert tr.t[1] - tr.t[0] == pytest.approx(1e-3)
     assert tr.t[-1] == pytest.approx(20.0)
-    # Mode 1 until the switch at t = 8 s, mode 2 from then on.
-    assert np.all(tr.mode[tr.t < 8.0 - 1e-9] == 1)
-    assert np.all(tr.mode[tr.t >= 8.0 - 1e-9] == 2)
+    # Mode 1 until the switch at t = 8 s, mode 2 from then on: row i holds the mode that flew
+    # the step ending at t[i], so the sample at 8 s is the last of mode 1.
+    assert np.all(tr.mode[tr.t < 8.0 + 1e-9] == 1)
+    assert np.all(tr.mode[tr.t > 8.0 + 1e-9] == 2)
     # The torque pulse (5 s <= t < 7 s) drifted the vehicle; mode 2 brought it back.
     drift = np.hypot(tr.column("x"), tr.column("y"))
     assert drift[8000] > 0.1
@@ -61,7 +62,8 @@ def test_seed_changes_perturbed_runs_reproducibly() -> None:
 def test_switch_time_and_duration_overrides() -> None:
     tr = quadrs.run_scenario("example2", duration=3.0, switch_time=1.0)
     assert tr.t[-1] == pytest.approx(3.0)
-    assert tr.mode[999] == 1 and tr.mode[1000] == 2
+    # The sample at the switch (t = 1 s) ends the last step flown in mode 1.
+    assert tr.mode[1000] == 1 and tr.mode[1001] == 2
 
 
 def test_params_override_changes_the_run() -> None:

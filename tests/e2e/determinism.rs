@@ -89,7 +89,7 @@ fn a_realtime_run_logs_the_same_messages_as_a_lockstep_run() {
         read_mcap(&dir.path("rt.mcap")),
     );
     for topic in ["/control/command", "/estimate/state", "/imu"] {
-        assert_eq!(a[topic].len(), 201, "{topic}");
+        assert_eq!(a[topic].len(), 200, "{topic}");
         assert!(
             a[topic]
                 .iter()

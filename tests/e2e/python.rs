@@ -72,7 +72,7 @@ print(json.dumps(n))
         "/loop/timing",
         "/pose",
     ] {
-        assert_eq!(n[topic].as_u64(), Some(401), "{topic}: {n}");
+        assert_eq!(n[topic].as_u64(), Some(400), "{topic}: {n}");
     }
-    assert_eq!(n["/vision/marker"].as_u64(), Some(61), "{n}");
+    assert_eq!(n["/vision/marker"].as_u64(), Some(60), "{n}");
 }

@@ -59,7 +59,7 @@ fn replay_of_a_recorded_run_is_identical_and_an_altered_input_is_reported() {
     expect_code(&out, 0);
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("r.json")).unwrap()).unwrap();
-    assert_eq!(r["compared"].as_u64(), Some(2001));
+    assert_eq!(r["compared"].as_u64(), Some(2000));
     assert_eq!(r["mismatches"].as_u64(), Some(0));
 
     // A faithful copy (re-encoded JSON) still replays identically: the check is on values.

@@ -34,7 +34,8 @@ fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() 
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["scenario"], "example3");
     assert_eq!(s["duration_s"].as_f64(), Some(20.0));
-    assert_eq!(s["ticks"].as_u64(), Some(4001));
+    // Ticks 0 … 3999 (the last at 19.995 s); the truth after it is at 20 s.
+    assert_eq!(s["ticks"].as_u64(), Some(4000));
     assert!(s["deadline_misses"].as_u64().is_some());
     for k in ["p50", "p99", "max"] {
         assert_eq!(s["loop_period_us"][k].as_f64(), Some(5000.0), "{k}");
@@ -62,7 +63,7 @@ fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() 
         "/pose",
     ] {
         let msgs = &log[topic];
-        assert_eq!(msgs.len(), 4001, "{topic}");
+        assert_eq!(msgs.len(), 4000, "{topic}");
         // 200 Hz exactly: log times 5 ms apart.
         for w in msgs.windows(2) {
             assert_eq!(w[1].log_time - w[0].log_time, 5_000_000, "{topic}");
@@ -70,7 +71,7 @@ fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() 
     }
     // The camera topic at 30 Hz (paper profile: no camera, visible = false).
     let marker = json_of(&log, "/vision/marker");
-    assert_eq!(marker.len(), 601);
+    assert_eq!(marker.len(), 600);
     assert!(marker.iter().all(|m| m["visible"] == false));
     // Each message carries t; commands carry the pinned fields and switch to mode 2 at 8 s.
     let cmds = json_of(&log, "/control/command");

@@ -1,5 +1,5 @@
-//! Hot paths: one full controller step (supervisor + law + blend + allocation) and a whole
-//! Example 3 run in the paper profile.
+//! Hot path: one full controller step (supervisor + law + blend + allocation). A whole
+//! Example 3 run on the one stepper is benched in `quadd-daemon` (`benches/executor.rs`).
 
 #![allow(missing_docs)] // Reason: criterion's macros generate undocumented items.
 #![allow(clippy::unwrap_used)] // Reason: a bench set-up failure should abort the bench loudly.
@@ -9,7 +9,6 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use quadd_controller::controller::{Controller, Setpoint};
 use quadd_controller::profile::{self, FlightDesign};
-use quadd_controller::scenario::{self, ScenarioOptions};
 use quadd_controller::supervisor::SwitchPolicy;
 use quadd_dynamics::Params;
 use quadd_dynamics::state::{self, State};
@@ -49,17 +48,5 @@ fn bench_step(c: &mut Criterion) {
     });
 }
 
-fn bench_example3(c: &mut Criterion) {
-    let opts = ScenarioOptions::default();
-    let tr = scenario::run("example3", &opts).unwrap();
-    eprintln!("example3 integrator stats: {:?}", tr.stats);
-    let mut g = c.benchmark_group("scenario");
-    g.sample_size(20);
-    g.bench_function("example3_paper_20s", |b| {
-        b.iter(|| black_box(scenario::run("example3", &opts).unwrap()));
-    });
-    g.finish();
-}
-
-criterion_group!(benches, bench_step, bench_example3);
+criterion_group!(benches, bench_step);
 criterion_main!(benches);

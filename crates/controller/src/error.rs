@@ -68,12 +68,4 @@ pub enum ControllerError {
         /// What was wrong.
         why: &'static str,
     },
-    /// A scenario name that does not exist.
-    #[error("unknown scenario `{name}`; valid scenarios: {valid}")]
-    UnknownScenario {
-        /// The name asked for.
-        name: String,
-        /// The valid names, comma separated.
-        valid: &'static str,
-    },
 }

@@ -7,7 +7,6 @@
 //! * [`supervisor`] — the two-mode supervisor of §4 with bumpless transfer.
 //! * [`controller`] — supervisor + laws + allocation as one pure step.
 //! * [`profile`] — the paper and flight profiles, with the derivation and check of the flight gains.
-//! * [`scenario`] — Examples 1–3 (paper profile) and sampled/flight closed-loop runners.
 //! * [`trim`] — integral trim of the horizontal setpoint for mode 2.
 //! * [`mission`] — the §6.3 vision-landing mission state machine.
 //! * [`lqr`], [`linalg`] — CARE/DARE solvers, matrix exponential, zero-order hold.
@@ -26,7 +25,6 @@ pub mod lqr;
 pub mod mission;
 pub mod mode2;
 pub mod profile;
-pub mod scenario;
 pub mod supervisor;
 pub mod trim;
 
@@ -35,5 +33,4 @@ pub use attitude::AttitudeLaw;
 pub use controller::{Command, Controller, ControllerConfig, Setpoint, Wrench};
 pub use error::ControllerError;
 pub use profile::Profile;
-pub use scenario::{Scenario, ScenarioOptions, Trace};
 pub use supervisor::{Mode, Supervisor, SupervisorConfig, SwitchPolicy};

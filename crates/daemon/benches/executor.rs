@@ -6,7 +6,8 @@
 //!   one-way latency are printed (criterion reports medians only).
 //! * `camera_frame` — a 640×480 gray frame across `camera/image`: written once into the loaned
 //!   shared-memory sample, received and read in place by a subscriber (no copy in the hop).
-//! * `control_stage` — supervisor + law + allocation of the paper profile (stages 4–5).
+//! * `state_feedback_tick` — supervisor + law + allocation of the paper profile (stages 4–5,
+//!   `quadd_flight::paper::StateFeedback::tick`).
 //! * `sim_example3` — a whole `--sim --scenario example3` run (20 s simulated) with publishing
 //!   and recording; its × real time is printed.
 
@@ -25,13 +26,14 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
 use quadd_daemon::clock::{SimClock, monotonic_ns};
 use quadd_daemon::config::Config;
-use quadd_daemon::executor::{Executor, control_stage};
+use quadd_daemon::executor::run_paper;
 use quadd_daemon::ipc::{self as qipc, Publishers};
 use quadd_daemon::recorder::{Recorder, RecorderConfig};
-use quadd_daemon::scenario::{PaperScenario, ScenarioName};
+use quadd_daemon::scenario::{ScenarioName, paper_run, paper_scenario};
 use quadd_daemon::topics::{
     self, CommandSample, ImuPayload, MarkerSample, StateSample, TickRecord, TimingSample,
 };
+use quadd_flight::paper::{StateFeedback, StateInput};
 
 fn record(t: f64) -> TickRecord {
     let s = StateSample {
@@ -238,24 +240,26 @@ fn camera_frame(c: &mut Criterion) {
 
 fn control(c: &mut Criterion) {
     let config = Config::default();
-    let scenario = PaperScenario::new(ScenarioName::Example3, &config).unwrap();
-    let mut controller =
-        quadd_controller::Controller::new(&scenario.controller, &config.vehicle).unwrap();
-    let x = StateSample {
+    let scenario = paper_scenario(ScenarioName::Example3, &config).unwrap();
+    let mut onboard =
+        StateFeedback::new(&scenario.controller, &config.vehicle, scenario.setpoint).unwrap();
+    let x = StateInput {
         t: 1.0,
-        state: [
+        state: quadd_dynamics::State::from([
             0.01, -0.02, 0.03, 0.0, 0.1, 0.0, 0.05, -0.04, 0.01, 0.1, 0.0, -0.1,
-        ],
+        ]),
+        imu: None,
     };
-    c.bench_function("control_stage (supervisor + law + allocation)", |b| {
-        b.iter(|| control_stage(&mut controller, 1.0, black_box(&x), &scenario.setpoint).unwrap());
+    c.bench_function("state_feedback_tick (supervisor + law + allocation)", |b| {
+        b.iter(|| onboard.tick(black_box(&x)).unwrap());
     });
 }
 
 fn sim_example3(c: &mut Criterion) {
     qipc::quiet_logs();
     let config = Config::default();
-    let scenario = PaperScenario::new(ScenarioName::Example3, &config).unwrap();
+    let scenario = paper_scenario(ScenarioName::Example3, &config).unwrap();
+    let run = paper_run(scenario, &config, None);
     let inst = instance("sim");
     let dir = std::env::temp_dir().join(format!("quadd-bench-sim-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -264,7 +268,7 @@ fn sim_example3(c: &mut Criterion) {
     let mut factors = Vec::new();
     group.bench_function("example3 20 s (publish + record)", |b| {
         b.iter(|| {
-            let publishers = Publishers::new(qipc::create_node(&inst).unwrap(), &inst).unwrap();
+            let mut publishers = Publishers::new(qipc::create_node(&inst).unwrap(), &inst).unwrap();
             let recorder = Recorder::start(&RecorderConfig {
                 path: dir.join("ex3.mcap"),
                 chunk_size_bytes: 64 * 1024,
@@ -274,10 +278,15 @@ fn sim_example3(c: &mut Criterion) {
                 metadata: BTreeMap::new(),
             })
             .unwrap();
-            let mut exec =
-                Executor::new(&scenario, &config, Some(publishers), Some(recorder)).unwrap();
-            let out = exec.run(&mut SimClock::new(5_000_000), 4000).unwrap();
-            exec.take_recorder().unwrap().finish().unwrap();
+            let out = run_paper(
+                &run,
+                &config,
+                &mut SimClock::new(5_000_000),
+                Some(&mut publishers),
+                Some(&recorder),
+            )
+            .unwrap();
+            recorder.finish().unwrap();
             factors.push(out.final_t / out.wall_s);
             black_box(out.final_state)
         });

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use quadd_sim::scenario::ScenarioName;
 
 /// The quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller.
 ///
@@ -58,31 +59,32 @@ pub struct ModeArgs {
     pub print_config: bool,
 }
 
-/// The scenarios of `--sim`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ScenarioArg {
-    /// Paper Example 1: attitude recovery from ξ(0) = [π/6, −π/6, 0] at z = −10 m, 10 s.
-    Example1,
-    /// Paper Example 2: torque pulse [2, 2, 0] N·m for 5–7 s, mode 1 only, 20 s.
-    Example2,
-    /// Paper Example 3: as Example 2, switching to mode 2 at 8 s (back to the origin), 20 s.
-    Example3,
-    /// Vision hover: take off, find the marker, hold 1.5 m above it (paper §6.3), 30 s.
-    Hover,
-    /// Vision-based landing from a seeded random start up to 1 m from the marker, 60 s (it stops 1 s after disarming).
-    Landing,
-}
+/// A scenario of `--sim`: [`ScenarioName`], the one scenario type of every front end, as a
+/// command-line value with its one-line help.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScenarioArg(pub ScenarioName);
 
 impl ScenarioArg {
     /// The scenario's name.
     pub fn name(self) -> &'static str {
-        match self {
-            Self::Example1 => "example1",
-            Self::Example2 => "example2",
-            Self::Example3 => "example3",
-            Self::Hover => "hover",
-            Self::Landing => "landing",
-        }
+        self.0.as_str()
+    }
+}
+
+impl ValueEnum for ScenarioArg {
+    fn value_variants<'a>() -> &'a [Self] {
+        const ALL: [ScenarioArg; 5] = [
+            ScenarioArg(ScenarioName::ALL[0]),
+            ScenarioArg(ScenarioName::ALL[1]),
+            ScenarioArg(ScenarioName::ALL[2]),
+            ScenarioArg(ScenarioName::ALL[3]),
+            ScenarioArg(ScenarioName::ALL[4]),
+        ];
+        &ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.0.as_str()).help(self.0.summary()))
     }
 }
 

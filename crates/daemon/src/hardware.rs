@@ -885,7 +885,11 @@ pub fn hardware(
     }
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     end.map_err(|e| DaemonError::VisionRun(crate::vision_run::VisionRunError(e)))?;
-    let metrics = session.metrics();
+    let metrics = session.metrics().ok_or_else(|| {
+        DaemonError::VisionRun(crate::vision_run::VisionRunError(
+            quadd_sim::SimError::Config("a vision session without metrics".into()),
+        ))
+    })?;
     let land_requested = session.stack().mission().land_requested();
     let refused_takeoff = metrics
         .transitions

@@ -4,10 +4,12 @@
 //! * [`cli`] — the pinned command line (clap definitions only).
 //! * [`config`] — the TOML configuration: every key defaulted and documented with its unit,
 //!   unknown keys rejected, errors with file, line and key.
-//! * [`scenario`] — the paper's Examples 1–3 and the controller each runs.
-//! * [`world`] — the paper-profile world: eq. (13) integrated by Dormand–Prince with the
-//!   control law evaluated continuously.
-//! * [`executor`] — the 200 Hz tick with its fixed stage order, timing and failsafes.
+//! * [`scenario`] — the paper's Examples 1–3 under the configuration (the one definition the
+//!   daemon and Python fly) and the controller each runs.
+//! * [`executor`] — the tick's fixed stage order, the loop statistics and outcome of a run,
+//!   and the paper examples' run (quadd-sim's paper world on the one stepper).
+//! * [`observer`] — the daemon's observer of the one stepper: clock, signals, iceoryx2, MCAP,
+//!   status line, `--gcs` and failsafes, for the flight stack and the paper controller alike.
 //! * [`clock`] — lockstep and absolute-deadline real-time clocks; SCHED_FIFO, `mlockall`,
 //!   CPU affinity.
 //! * [`topics`] — every message payload (`#[repr(C)]`, zero-copy) and topic name, once.
@@ -29,7 +31,8 @@
 //! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (not wired in yet).
 //! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
 //!
-//! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
+//! Architecture invariant: the tick (one [`quadd_sim::session::Session::tick`] with the
+//! [`observer::DaemonObserver`] around it) does
 //! not allocate (except iceoryx2 0.10's own 48-byte `Rc` per loaned sample, see [`executor`]),
 //! does no blocking I/O and returns failures as values; all I/O (shared memory, files, the wall
 //! clock) lives in this crate, never in `dynamics` or `controller`.
@@ -50,6 +53,7 @@ pub mod executor;
 pub mod gcs;
 pub mod hardware;
 pub mod ipc;
+pub mod observer;
 pub mod output;
 pub mod recorder;
 pub mod replay;
@@ -61,6 +65,5 @@ pub mod stats;
 pub mod status;
 pub mod topics;
 pub mod vision_run;
-pub mod world;
 
 pub use run::{DaemonError, Outcome, run};

@@ -4,9 +4,9 @@
 //! **What the inputs are.** In the paper profile the controller is state feedback: at each tick
 //! the supervisor and the law see the tick time and `/estimate/state` (equal to the truth, as in
 //! the paper). Replay rebuilds the controller from the configuration stored in the log's `quadd`
-//! metadata, walks the ticks in order, runs the very same stages 4–5
-//! ([`crate::executor::control_stage`]) on each recorded estimate — the supervisor keeps its
-//! state from tick to tick, as in the run — and compares mode, u, M and Ω with the recorded
+//! metadata and runs it on the one stepper in a world that plays the recorded estimates back
+//! ([`quadd_flight::paper::StateFeedback::tick`] on each, in order — the supervisor keeps its
+//! state from tick to tick, as in the run), and compares mode, u, M and Ω with the recorded
 //! `/control/command`. JSON numbers round-trip f64 exactly, so any difference is a real one: an
 //! altered input, a different configuration or a change in the controller code.
 //!
@@ -31,8 +31,8 @@ use std::rc::Rc;
 
 use mcap::read::Options;
 use nalgebra::{Vector2, Vector3};
-use quadd_controller::Controller;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
+use quadd_flight::paper::{StateFeedback, StateFeedbackOutput, StateInput};
 use quadd_flight::stack::{CameraInput, FlightStack, RecordedCorners, SensorFrame, StackOutput};
 use quadd_sim::SimError;
 use quadd_sim::faults::FaultSchedule;
@@ -42,9 +42,8 @@ use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
 use crate::config::Config;
-use crate::executor::control_stage;
 use crate::recorder::{BaroJson, CommandJson, DetectionJson, ImuJson, StateJson};
-use crate::scenario::{PaperScenario, ScenarioName};
+use crate::scenario::{PaperScenario, ScenarioName, paper_scenario};
 use crate::topics;
 
 /// Why a log could not be replayed.
@@ -490,72 +489,146 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
              landing); `--hardware` logs are not replayable in this build"
         ))
     })?;
-    let vision = match name {
-        ScenarioName::Hover => Some(VisionScenario::Hover),
-        ScenarioName::Landing => Some(VisionScenario::Landing),
-        _ => None,
-    };
-    if let Some(v) = vision {
+    if let Some(v) = name.vision() {
         return replay_vision(path, &bytes, truncated, &config, scenario_name, v);
     }
-    let scenario = PaperScenario::new(name, &config).map_err(|e| fmt(e.to_string()))?;
-    let mut controller = Controller::new(&scenario.controller, &config.vehicle)
-        .map_err(|e| fmt(format!("controller: {e}")))?;
+    let scenario = paper_scenario(name, &config).map_err(|e| fmt(e.to_string()))?;
+    replay_paper(path, &bytes, truncated, &config, scenario_name, &scenario)
+}
 
-    let mut report = ReplayReport {
-        path: path.to_path_buf(),
-        scenario: scenario_name,
-        compared: 0,
-        mismatches: 0,
-        first: None,
-        unpaired: 0,
-        truncated,
-    };
-    let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
-    let mut estimate: Option<topics::StateSample> = None;
-    for message in stream {
-        let Ok(message) = message else {
-            report.truncated = true;
-            break;
-        };
-        let topic = message.channel.topic.as_str();
-        if topic == topics::ESTIMATE_STATE.log {
-            let s: StateJson = serde_json::from_slice(&message.data)
-                .map_err(|e| fmt(format!("bad {topic} message: {e}")))?;
-            estimate = Some(s.to_sample());
-        } else if topic == topics::CONTROL_COMMAND.log {
-            let recorded: CommandJson = serde_json::from_slice(&message.data)
-                .map_err(|e| fmt(format!("bad {topic} message: {e}")))?;
-            let Some(est) = estimate
-                .take()
-                .filter(|e| e.t.to_bits() == recorded.t.to_bits())
-            else {
-                report.unpaired += 1;
-                continue;
+/// A world that plays a paper-profile log back: each tick's `/estimate/state` (the state
+/// feedback the controller saw) and, through a shared slot to the comparing observer, the
+/// `/control/command` recorded with it. Commands without their estimate are counted unpaired.
+struct PaperReplayWorld<'a> {
+    stream: mcap::MessageStream<'a>,
+    recorded: Rc<RefCell<Option<CommandJson>>>,
+    unpaired: u64,
+    t: f64,
+    truncated: bool,
+}
+
+impl World<StateFeedback> for PaperReplayWorld<'_> {
+    fn sense(&mut self) -> Result<Option<StateInput>, SimError> {
+        let mut estimate: Option<topics::StateSample> = None;
+        for message in self.stream.by_ref() {
+            let Ok(message) = message else {
+                self.truncated = true;
+                return Ok(None);
             };
-            let tick = report.compared;
-            report.compared += 1;
-            let replayed = match control_stage(&mut controller, est.t, &est, &scenario.setpoint) {
-                Ok((c, _)) => CommandJson::from_sample(&c),
-                Err(_) => CommandJson {
-                    u: f64::NAN,
-                    ..recorded
-                },
-            };
-            if let Some((field, a, b)) = compare(&recorded, &replayed) {
-                report.mismatches += 1;
-                if report.first.is_none() {
-                    report.first = Some(Mismatch {
-                        t: recorded.t,
-                        tick,
-                        field,
-                        recorded: a,
-                        replayed: b,
-                    });
-                }
+            let topic = message.channel.topic.as_str();
+            let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
+            if topic == topics::ESTIMATE_STATE.log {
+                let s: StateJson = serde_json::from_slice(&message.data).map_err(bad)?;
+                estimate = Some(s.to_sample());
+            } else if topic == topics::CONTROL_COMMAND.log {
+                let recorded: CommandJson = serde_json::from_slice(&message.data).map_err(bad)?;
+                let Some(est) = estimate
+                    .take()
+                    .filter(|e| e.t.to_bits() == recorded.t.to_bits())
+                else {
+                    self.unpaired += 1;
+                    continue;
+                };
+                *self.recorded.borrow_mut() = Some(recorded);
+                self.t = est.t;
+                return Ok(Some(StateInput {
+                    t: est.t,
+                    state: quadd_dynamics::State::from(est.state),
+                    imu: None,
+                }));
             }
         }
+        Ok(None)
     }
-    Ok(report)
+
+    fn actuate(
+        &mut self,
+        _out: &StateFeedbackOutput,
+        _on_step: &mut dyn FnMut(&quadd_dynamics::plant::PlantState),
+    ) -> Result<(), SimError> {
+        Ok(())
+    }
+
+    fn t(&self) -> f64 {
+        self.t
+    }
+}
+
+/// Compares every replayed paper-profile command with the recorded one.
+struct PaperComparer {
+    recorded: Rc<RefCell<Option<CommandJson>>>,
+    tally: Tally,
+}
+
+impl Observer<StateFeedback> for PaperComparer {
+    fn on_tick(&mut self, tick: &Tick<'_, StateFeedback>) -> Flow {
+        let Some(recorded) = self.recorded.borrow_mut().take() else {
+            return Flow::Continue;
+        };
+        let replayed = CommandJson::from_sample(&crate::observer::paper_command_sample(tick.out));
+        self.tally.book(recorded.t, compare(&recorded, &replayed));
+        Flow::Continue
+    }
+}
+
+/// Replays a paper-profile log (see the [module docs](self)): the controller of the stored
+/// configuration on the one stepper, in a [`PaperReplayWorld`], with a comparing observer.
+fn replay_paper(
+    path: &Path,
+    bytes: &[u8],
+    truncated: bool,
+    config: &Config,
+    scenario_name: String,
+    scenario: &PaperScenario,
+) -> Result<ReplayReport, ReplayError> {
+    let fmt = |why: String| ReplayError::Format {
+        path: path.to_path_buf(),
+        why,
+    };
+    let onboard = StateFeedback::new(&scenario.controller, &config.vehicle, scenario.setpoint)
+        .map_err(|e| fmt(format!("controller: {e}")))?;
+    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let recorded = Rc::new(RefCell::new(None));
+    let world = PaperReplayWorld {
+        stream,
+        recorded: Rc::clone(&recorded),
+        unpaired: 0,
+        t: 0.0,
+        truncated: false,
+    };
+    let mut session = Session::with_onboard(world, onboard, None);
+    let mut comparer = PaperComparer {
+        recorded: Rc::clone(&recorded),
+        tally: Tally {
+            report: ReplayReport {
+                path: path.to_path_buf(),
+                scenario: scenario_name,
+                compared: 0,
+                mismatches: 0,
+                first: None,
+                unpaired: 0,
+                truncated,
+            },
+        },
+    };
+    let result = session.run(&mut comparer);
+    let mut report = comparer.tally.report;
+    report.truncated |= session.world().truncated;
+    report.unpaired += session.world().unpaired;
+    match result {
+        Ok(_) => Ok(report),
+        Err(SimError::Input(why)) => Err(fmt(why)),
+        Err(_) => {
+            // The law failed on a recorded input the run had handled: a mismatch at that
+            // tick, and the end of the comparison.
+            let rec = recorded.borrow_mut().take();
+            let mut tally = Tally { report };
+            tally.book(
+                session.world().t,
+                Some(("u", rec.map_or(f64::NAN, |c| c.u), f64::NAN)),
+            );
+            Ok(tally.report)
+        }
+    }
 }

@@ -11,11 +11,11 @@ use serde_json::json;
 use crate::cli::{Cli, Command, RunArgs};
 use crate::clock::{RealtimeClock, SimClock, realtime_setup};
 use crate::config::{Config, ConfigError};
-use crate::executor::{Executor, RunOutcome, StopReason, TickError};
+use crate::executor::{RunOutcome, StopReason};
 use crate::ipc::{self, IpcError, Publishers};
 use crate::recorder::{Recorder, RecorderConfig, RecorderError, RecorderStats};
 use crate::replay::{self, ReplayError};
-use crate::scenario::{PaperScenario, ScenarioError, ScenarioName};
+use crate::scenario::{ScenarioError, ScenarioName, paper_run, paper_scenario};
 use crate::stats::Percentiles;
 
 /// Every way a `quadd` invocation can fail. [`DaemonError::exit_code`] maps them to the pinned
@@ -37,9 +37,9 @@ pub enum DaemonError {
     /// The recorder failed (exit 1).
     #[error(transparent)]
     Recorder(#[from] RecorderError),
-    /// The run failed inside a tick (exit 1).
+    /// A paper example failed inside a tick (exit 1).
     #[error("run failed: {0}")]
-    Tick(#[from] TickError),
+    Tick(quadd_sim::SimError),
     /// Camera calibration failed (exit 1; a bad board or folder is a usage error, exit 2).
     #[error("calibration: {0}")]
     Vision(quadd_vision::VisionError),
@@ -284,16 +284,11 @@ fn sim(
     summary_path: Option<&Path>,
     gcs: Option<&str>,
 ) -> Result<Outcome, DaemonError> {
-    use quadd_sim::scenario::VisionScenario;
     let name = ScenarioName::parse(&config.sim.scenario)
         .ok_or_else(|| DaemonError::Usage(format!("unknown scenario `{}`", config.sim.scenario)))?;
-    let vision = match name {
-        ScenarioName::Hover => Some(VisionScenario::Hover),
-        ScenarioName::Landing => Some(VisionScenario::Landing),
-        _ => None,
-    };
+    let vision = name.vision();
     let paper = match vision {
-        None => Some(PaperScenario::new(name, config)?),
+        None => Some(paper_scenario(name, config)?),
         Some(_) => None,
     };
     let duration_s = if config.sim.duration_s > 0.0 {
@@ -306,7 +301,6 @@ fn sim(
         }
     };
     let period_s = config.loop_.period_s();
-    let last_tick = (duration_s / period_s).round() as u64;
     let instance = config.loop_.instance.as_str();
     let gcs = match gcs {
         None => None,
@@ -389,21 +383,35 @@ fn sim(
     }
     let (outcome, rec_stats, extra, met) = match (paper, vision) {
         (Some(scenario), _) => {
-            let mut exec = Executor::new(&scenario, config, Some(publishers), Some(recorder))
-                .map_err(|e| DaemonError::Scenario(ScenarioError::Controller(e)))?;
+            let run = paper_run(scenario, config, Some(duration_s));
             let result = if realtime {
-                exec.run(&mut RealtimeClock::new(period_ns), last_tick)
+                crate::executor::run_paper(
+                    &run,
+                    config,
+                    &mut RealtimeClock::new(period_ns),
+                    Some(&mut publishers),
+                    Some(&recorder),
+                )
             } else {
-                exec.run(&mut SimClock::new(period_ns), last_tick)
+                crate::executor::run_paper(
+                    &run,
+                    config,
+                    &mut SimClock::new(period_ns),
+                    Some(&mut publishers),
+                    Some(&recorder),
+                )
             };
             // Finish the log whatever happened, then report.
-            let recorder = exec.take_recorder();
-            drop(exec);
-            let rec_stats = match recorder {
-                Some(r) => r.finish()?,
-                None => RecorderStats::default(),
-            };
-            (result?, rec_stats, None, true)
+            drop(publishers);
+            let rec_stats = recorder.finish()?;
+            let outcome = result.map_err(|e| match e {
+                quadd_sim::SimError::Config(m) => DaemonError::Usage(format!(
+                    "configuration of the {} scenario: {m}",
+                    name.as_str()
+                )),
+                other => DaemonError::Tick(other),
+            })?;
+            (outcome, rec_stats, None, true)
         }
         (None, Some(v)) => {
             publishers.enable_camera(instance)?;

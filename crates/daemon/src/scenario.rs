@@ -3,7 +3,7 @@
 //! each one runs.
 //!
 //! `hover` and `landing` (the vision mission) run on `quadd-sim`'s world and flight stack
-//! ([`crate::vision_run`]); [`PaperScenario::new`] refuses them with
+//! ([`crate::vision_run`]); [`paper_scenario`] refuses them with
 //! [`ScenarioError::NotAvailable`] because they are not paper-profile scenarios.
 
 use nalgebra::SMatrix;
@@ -14,52 +14,13 @@ use quadd_controller::profile::paper_supervisor;
 use quadd_controller::{ControllerConfig, ControllerError, Setpoint, SwitchPolicy};
 use quadd_dynamics::State;
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
+use quadd_dynamics::integrate::AdaptiveConfig;
 use quadd_dynamics::state;
 
 use crate::config::Config;
 
-/// A scenario name (docs/cli.md).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ScenarioName {
-    /// Example 1: ξ(0) = [π/6, −π/6, 0], z(0) = z_d = −10 m, 10 s, mode 1 only.
-    Example1,
-    /// Example 2: all states 0, z_d = 0, torque [2, 2, 0] N·m for 5 s ≤ t < 7 s, 20 s, mode 1.
-    Example2,
-    /// Example 3: as Example 2, switching to mode 2 at t = 8 s.
-    Example3,
-    /// Vision hover (issue 8).
-    Hover,
-    /// Vision landing (issue 8).
-    Landing,
-}
-
-impl ScenarioName {
-    /// The names accepted, for messages.
-    pub const ALL_NAMES: &'static str = "example1, example2, example3, hover, landing";
-
-    /// Parses a scenario name.
-    pub fn parse(name: &str) -> Option<Self> {
-        Some(match name {
-            "example1" => Self::Example1,
-            "example2" => Self::Example2,
-            "example3" => Self::Example3,
-            "hover" => Self::Hover,
-            "landing" => Self::Landing,
-            _ => return None,
-        })
-    }
-
-    /// The name as written in logs and summaries.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Example1 => "example1",
-            Self::Example2 => "example2",
-            Self::Example3 => "example3",
-            Self::Hover => "hover",
-            Self::Landing => "landing",
-        }
-    }
-}
+pub use quadd_sim::paper::{PaperRun, PaperScenario};
+pub use quadd_sim::scenario::ScenarioName;
 
 /// Why a scenario cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -72,76 +33,80 @@ pub enum ScenarioError {
     Controller(#[from] ControllerError),
 }
 
-/// Everything that defines a paper-profile run.
-#[derive(Debug, Clone)]
-pub struct PaperScenario {
-    /// Which example.
-    pub name: ScenarioName,
-    /// Initial state (pinned order).
-    pub initial: State,
-    /// Regulation target.
-    pub setpoint: Setpoint,
-    /// External disturbances.
-    pub disturbances: DisturbanceSchedule,
-    /// Controller (laws + supervisor).
-    pub controller: ControllerConfig,
-    /// The scenario's own duration [s].
-    pub default_duration_s: f64,
+/// The one definition of the paper examples under `config`, which the daemon flies and
+/// `quadrs.run_scenario` starts from: Example `name` from the `[mission]` keys (initial state,
+/// torque pulse; their defaults are the paper's), the `[controller]` gains and the vehicle.
+pub fn paper_scenario(name: ScenarioName, config: &Config) -> Result<PaperScenario, ScenarioError> {
+    let m = &config.mission;
+    let (initial, setpoint, disturbances, policy, duration) = match name {
+        ScenarioName::Example1 => {
+            let mut x = State::zeros();
+            x[state::Z] = m.example1_z_m;
+            x[state::PHI] = m.example1_attitude_rad[0];
+            x[state::THETA] = m.example1_attitude_rad[1];
+            x[state::PSI] = m.example1_attitude_rad[2];
+            (
+                x,
+                Setpoint::at(0.0, 0.0, m.example1_z_m),
+                DisturbanceSchedule::default(),
+                SwitchPolicy::Never,
+                10.0,
+            )
+        }
+        ScenarioName::Example2 | ScenarioName::Example3 => {
+            let pulse = DisturbanceSchedule::new(vec![Disturbance {
+                start_s: m.example2_torque_start_s,
+                end_s: m.example2_torque_end_s,
+                force_ned_n: [0.0; 3],
+                torque_body_nm: m.example2_torque_nm,
+            }]);
+            let policy = if name == ScenarioName::Example3 {
+                SwitchPolicy::AtTime {
+                    t_s: config.controller.mode2_switch_time_s,
+                }
+            } else {
+                SwitchPolicy::Never
+            };
+            (
+                State::zeros(),
+                Setpoint::at(0.0, 0.0, 0.0),
+                pulse,
+                policy,
+                20.0,
+            )
+        }
+        ScenarioName::Hover | ScenarioName::Landing => {
+            return Err(ScenarioError::NotAvailable(name.as_str()));
+        }
+    };
+    Ok(PaperScenario {
+        initial,
+        setpoint,
+        disturbances,
+        controller: paper_controller(config, policy)?,
+        default_duration_s: duration,
+    })
 }
 
-impl PaperScenario {
-    /// Builds scenario `name` from `config` (vehicle, controller gains, mission definitions).
-    pub fn new(name: ScenarioName, config: &Config) -> Result<Self, ScenarioError> {
-        let m = &config.mission;
-        let (initial, setpoint, disturbances, policy, duration) = match name {
-            ScenarioName::Example1 => {
-                let mut x = State::zeros();
-                x[state::Z] = m.example1_z_m;
-                x[state::PHI] = m.example1_attitude_rad[0];
-                x[state::THETA] = m.example1_attitude_rad[1];
-                x[state::PSI] = m.example1_attitude_rad[2];
-                (
-                    x,
-                    Setpoint::at(0.0, 0.0, m.example1_z_m),
-                    DisturbanceSchedule::default(),
-                    SwitchPolicy::Never,
-                    10.0,
-                )
-            }
-            ScenarioName::Example2 | ScenarioName::Example3 => {
-                let pulse = DisturbanceSchedule::new(vec![Disturbance {
-                    start_s: m.example2_torque_start_s,
-                    end_s: m.example2_torque_end_s,
-                    force_ned_n: [0.0; 3],
-                    torque_body_nm: m.example2_torque_nm,
-                }]);
-                let policy = if name == ScenarioName::Example3 {
-                    SwitchPolicy::AtTime {
-                        t_s: config.controller.mode2_switch_time_s,
-                    }
-                } else {
-                    SwitchPolicy::Never
-                };
-                (
-                    State::zeros(),
-                    Setpoint::at(0.0, 0.0, 0.0),
-                    pulse,
-                    policy,
-                    20.0,
-                )
-            }
-            ScenarioName::Hover | ScenarioName::Landing => {
-                return Err(ScenarioError::NotAvailable(name.as_str()));
-            }
-        };
-        Ok(Self {
-            name,
-            initial,
-            setpoint,
-            disturbances,
-            controller: paper_controller(config, policy)?,
-            default_duration_s: duration,
-        })
+/// The paper run of `scenario` under `config`: its vehicle, the `sim.rtol`, `sim.atol` and
+/// `sim.h_max_s` integrator settings, the `sim.imu_*` IMU with seed `sim.seed`, and the tick of
+/// `loop.rate_hz` with `loop.physics_step_s` sub-steps; length `duration_s` (`None`: the
+/// scenario's own).
+pub fn paper_run(scenario: PaperScenario, config: &Config, duration_s: Option<f64>) -> PaperRun {
+    PaperRun {
+        scenario,
+        params: config.vehicle,
+        integrator: AdaptiveConfig {
+            rtol: config.sim.rtol,
+            atol: config.sim.atol,
+            h_max: config.sim.h_max_s,
+            h_init: config.sim.h_max_s.min(1e-4),
+            ..AdaptiveConfig::default()
+        },
+        imu: (config.sim.imu(), config.sim.seed),
+        period_s: config.loop_.period_s(),
+        substeps: config.loop_.substeps(),
+        duration_s,
     }
 }
 
@@ -174,9 +139,49 @@ pub fn paper_controller(
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "tests: a panic is the failure report"
+)]
 mod tests {
     use super::*;
+    use nalgebra::Vector4;
+    use quadd_controller::Controller;
     use quadd_controller::profile::paper_config;
+    use quadd_dynamics::Params;
+    use quadd_sim::paper::{PaperTrace, run_paper};
+
+    /// Example `name` as `quadd --sim` flies it under the default configuration (200 Hz,
+    /// 1 ms physics steps), with `edit` applied to its definition first.
+    fn fly(name: ScenarioName, edit: impl FnOnce(&mut PaperScenario)) -> PaperTrace {
+        let config = Config::default();
+        let mut scenario = paper_scenario(name, &config).unwrap();
+        edit(&mut scenario);
+        run_paper(&paper_run(scenario, &config, None), None).unwrap()
+    }
+
+    fn at(trace: &PaperTrace, t: f64) -> usize {
+        trace
+            .t
+            .iter()
+            .position(|&s| s >= t - 1e-9)
+            .expect("time inside the trace")
+    }
+
+    fn attitude_norm(row: &[f64; 12]) -> f64 {
+        row[state::PHI]
+            .abs()
+            .max(row[state::THETA].abs())
+            .max(row[state::PSI].abs())
+    }
+
+    fn rate_norm(row: &[f64; 12]) -> f64 {
+        row[state::P]
+            .abs()
+            .max(row[state::Q].abs())
+            .max(row[state::R].abs())
+    }
 
     #[test]
     fn default_gains_equal_the_controller_crates_paper_profile() {
@@ -188,10 +193,181 @@ mod tests {
 
     #[test]
     fn vision_scenarios_are_not_paper_scenarios() {
-        let e = PaperScenario::new(ScenarioName::Landing, &Config::default()).unwrap_err();
+        let e = paper_scenario(ScenarioName::Landing, &Config::default()).unwrap_err();
         assert!(
             e.to_string().contains("not a paper-profile scenario"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn example1_attitude_converges_and_altitude_stays_at_minus_10() {
+        let tr = fly(ScenarioName::Example1, |_| {});
+        assert_eq!(tr.len(), 10_001);
+        let worst_z = tr
+            .state
+            .iter()
+            .map(|r| (r[state::Z] + 10.0).abs())
+            .fold(0.0, f64::max);
+        assert!(worst_z < 1e-6, "altitude left −10 m by {worst_z}");
+        let last = tr.final_state().unwrap();
+        // (π/6) e^{−7.5} ≈ 2.9e-4 rad at 10 s.
+        assert!(attitude_norm(&last) < 5e-4, "{last:?}");
+        assert!(rate_norm(&last) < 5e-4, "{last:?}");
+        // Monotone decay after the initial transient (Fig. 3).
+        let i2 = at(&tr, 2.0);
+        assert!(attitude_norm(&tr.state[i2]) < 0.25 * std::f64::consts::FRAC_PI_6);
+        assert!(tr.mode.iter().all(|&m| m == 1));
+        assert!(tr.u.iter().all(|&u| u > 0.0));
+    }
+
+    #[test]
+    fn example2_torque_pulse_drifts_x_y_and_attitude_returns_to_zero() {
+        let tr = fly(ScenarioName::Example2, |_| {});
+        assert_eq!(tr.len(), 20_001);
+        // Nothing moves before the pulse.
+        let i5 = at(&tr, 5.0);
+        assert!(tr.state[..i5].iter().all(|r| r.iter().all(|v| *v == 0.0)));
+        // The pulse M = [2, 2, 0] rolls right (φ > 0 → ÿ = gφ > 0) and pitches up
+        // (θ > 0 → ẍ = −gθ < 0): the vehicle drifts to −x, +y and keeps drifting (Fig. 4).
+        let i7 = at(&tr, 7.0);
+        assert!(tr.state[i7][state::PHI] > 5e-3 && tr.state[i7][state::THETA] > 5e-3);
+        let last = tr.final_state().unwrap();
+        assert!(last[state::X] < -0.5 && last[state::Y] > 0.5, "{last:?}");
+        let i15 = at(&tr, 15.0);
+        assert!(last[state::X] < tr.state[i15][state::X]);
+        assert!(last[state::Y] > tr.state[i15][state::Y]);
+        // Attitude back to 0 (e^{−0.75·13} ≈ 6e-5 of the peak) and altitude held.
+        assert!(attitude_norm(&last) < 1e-5, "{last:?}");
+        assert!(last[state::Z].abs() < 1e-3, "{last:?}");
+        assert!(tr.mode.iter().all(|&m| m == 1));
+    }
+
+    #[test]
+    fn example3_switches_at_8_s_and_returns_to_the_origin() {
+        let tr = fly(ScenarioName::Example3, |_| {});
+        // The sample at 8 s ends the last step flown in mode 1; mode 2 flies from 8 s on.
+        let i8 = at(&tr, 8.0);
+        assert!(tr.mode[..=i8].iter().all(|&m| m == 1));
+        assert!(
+            tr.mode[i8 + 1..].iter().all(|&m| m == 2),
+            "fell back to mode 1"
+        );
+        // Drift had built up before the switch …
+        let d8 = tr.state[i8][state::X].hypot(tr.state[i8][state::Y]);
+        assert!(d8 > 0.05, "drift at 8 s: {d8}");
+        // … and mode 2 removes it.
+        let last = tr.final_state().unwrap();
+        assert!(
+            last[state::X].abs() < 0.01 && last[state::Y].abs() < 0.01,
+            "{last:?}"
+        );
+        assert!(
+            last[state::Z].abs() < 0.01 && attitude_norm(&last) < 0.01,
+            "{last:?}"
+        );
+    }
+
+    #[test]
+    fn example3_switch_is_bumpless_within_the_documented_bound_with_the_blend_option() {
+        // GIVEN Example 3 with the bumpless-transfer option (the default is the paper's hard
+        // switch, checked at the end),
+        let blend = 0.1;
+        let tr = fly(ScenarioName::Example3, |s| {
+            s.controller.supervisor.blend_s = blend
+        });
+        let params = Params::default();
+        let cfg = paper_config(&params, SwitchPolicy::Never).unwrap();
+        let probe = Controller::new(&cfg, &params).unwrap();
+        let sp = Setpoint::at(0.0, 0.0, 0.0);
+        let cmd = |tr: &PaperTrace, i: usize| {
+            Vector4::new(
+                tr.u[i],
+                tr.moments[i][0],
+                tr.moments[i][1],
+                tr.moments[i][2],
+            )
+        };
+        let law = |mode, i: usize| {
+            probe
+                .law(mode, &State::from_column_slice(&tr.state[i]), &sp)
+                .unwrap()
+        };
+        let old = |i| law(quadd_controller::Mode::AttitudeAltitude, i);
+        let new = |i| law(quadd_controller::Mode::LinearPosition, i);
+        // The switch is decided at the 8 s tick: the sample at 8 s is still mode 1's.
+        let i8 = at(&tr, 8.0);
+        assert!((cmd(&tr, i8) - old(i8)).norm() < 1e-9);
+        // Bound 1: across the switch the command moves at most as the old law itself does.
+        let jump = (cmd(&tr, i8 + 1) - cmd(&tr, i8)).norm();
+        let bound = (old(i8 + 1) - old(i8)).norm();
+        assert!(jump <= bound + 1e-9, "jump {jump} > bound {bound}");
+        // Bound 2: during the blend each sample changes by at most the new law's own change
+        // plus |Δ| Ts / blend_s.
+        let delta = (old(i8) - new(i8)).norm();
+        for i in i8 + 2..at(&tr, 8.0 + blend + 0.01) {
+            let step = (cmd(&tr, i) - cmd(&tr, i - 1)).norm();
+            let b = (new(i) - new(i - 1)).norm() + delta * 1e-3 / blend;
+            assert!(step <= b + 1e-9, "sample {i}: step {step} > {b}");
+        }
+        // A hard switch (blend 0, the default) breaks bound 1 here, so the test can fail.
+        assert_eq!(Config::default().controller.blend_s, 0.0);
+        let hard = fly(ScenarioName::Example3, |_| {});
+        let hard_jump = (cmd(&hard, i8 + 1) - cmd(&hard, i8)).norm();
+        assert!(
+            hard_jump > 3.0 * bound,
+            "hard switch jump {hard_jump} vs bound {bound}"
+        );
+    }
+
+    #[test]
+    fn example3_with_pole_placed_mode2_returns_smoothly() {
+        // The paper's conclusion: pole placement for "smooth convergence". All chain poles real
+        // and slow on position: after the switch the x/y error decays without oscillation.
+        use nalgebra::Complex;
+        use quadd_controller::mode2::ChainPoles;
+        let params = Params::default();
+        let r = |s: f64| Complex::new(s, 0.0);
+        let poles = ChainPoles {
+            x: [r(-0.8), r(-1.2), r(-8.0), r(-10.0)],
+            y: [r(-0.8), r(-1.2), r(-8.0), r(-10.0)],
+            z: [r(-2.0), r(-3.0)],
+            psi: [r(-3.0), r(-4.0)],
+        };
+        let (a, b) = quadd_dynamics::linearize::hover_linearization(&params);
+        let k = mode2::place_chains(&a, &b, &poles).unwrap();
+        let tr = fly(ScenarioName::Example3, |s| {
+            s.controller.mode2 =
+                LinearFeedback::new(k, &params, &AltitudeGuards::paper(&params), f64::INFINITY)
+                    .unwrap();
+        });
+        let last = tr.final_state().unwrap();
+        assert!(
+            last[state::X].abs() < 0.01 && last[state::Y].abs() < 0.01,
+            "{last:?}"
+        );
+        // Smooth: once the distance to the origin starts to shrink (the vehicle first coasts on
+        // its drift velocity), it never grows again by more than integration noise.
+        let i8 = at(&tr, 8.0);
+        let dist: Vec<f64> = tr.state[i8..]
+            .iter()
+            .map(|s| s[state::X].hypot(s[state::Y]))
+            .collect();
+        let peak = dist
+            .iter()
+            .enumerate()
+            .fold(
+                (0, 0.0),
+                |best, (i, &d)| if d > best.1 { (i, d) } else { best },
+            )
+            .0;
+        let worst_rise = dist[peak..]
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            worst_rise <= 1e-9,
+            "distance rose by {worst_rise} after its peak"
         );
     }
 }

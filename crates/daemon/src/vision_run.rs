@@ -28,26 +28,22 @@
 
 use std::fmt::Write as _;
 
-use opencv::prelude::MatTraitConstManual;
-use quadd_dynamics::state;
-use quadd_flight::stack::{CameraInput, StackOutput};
+use quadd_flight::stack::StackOutput;
 use quadd_sim::SimConfig;
 use quadd_sim::faults::{AccelFault, FaultSchedule, Occlusion};
 use quadd_sim::metrics::RunMetrics;
 use quadd_sim::scenario::{VisionOptions, VisionScenario};
-use quadd_sim::session::{End, Flow, Observer, Tick};
+use quadd_sim::session::End;
 use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
 use crate::clock::{Clock, monotonic_ns};
 use crate::config::Config;
-use crate::executor::{LoopStats, MAX_TRANSITIONS_KEPT, RunOutcome, StopReason};
+use crate::executor::RunOutcome;
 use crate::ipc::Publishers;
+pub use crate::observer::DaemonObserver;
 use crate::recorder::{ImageLogConfig, Recorder};
-use crate::topics::{
-    BaroPayload, CommandSample, DetectionSample, Event, EventKind, ImuPayload, MAX_LOGGED_MARKERS,
-    MarkerSample, RawMarkerSample, StateSample, TickRecord, TimingSample,
-};
+use crate::topics::{CommandSample, DetectionSample, MAX_LOGGED_MARKERS, RawMarkerSample};
 
 /// A vision-scenario failure.
 #[derive(Debug, thiserror::Error)]
@@ -320,364 +316,6 @@ pub fn detection_sample(t: f64, t_capture: f64, raw: Option<&[RawMarker]>) -> De
     d
 }
 
-/// The daemon's side effects of a run on the one stepper: it paces the ticks on its clock and
-/// checks for SIGINT/SIGTERM before each, then publishes every tick on iceoryx2, queues it for
-/// the MCAP recorder (the stack's inputs first, so replay finds a tick complete at its
-/// `/imu`), books the loop timing and runs the daemon's failsafes (tilt limit, deadline
-/// misses).
-pub struct DaemonObserver<'a, C: Clock> {
-    clock: &'a mut C,
-    publishers: Option<&'a mut Publishers>,
-    recorder: Option<&'a Recorder>,
-    config: &'a Config,
-    period_us: f64,
-    stats: LoopStats,
-    events: Vec<Event>,
-    transitions: Vec<(f64, u8)>,
-    tick_start: u64,
-    prev_start: Option<u64>,
-    misses_reported: bool,
-    image_every: u64,
-    frames_seen: u64,
-    stop: StopReason,
-    final_state: [f64; 12],
-    final_t: f64,
-    /// The live status line; erased when the observer is dropped, before the summary.
-    status: crate::status::StatusLine,
-    /// `--gcs`: MAVLink to a ground station.
-    gcs: Option<crate::gcs::GcsStream>,
-    land_on_first_signal: bool,
-    land_signal_seen: bool,
-}
-
-impl<'a, C: Clock> DaemonObserver<'a, C> {
-    /// An observer for a loop of period `period_s` [s].
-    pub fn new(
-        clock: &'a mut C,
-        publishers: Option<&'a mut Publishers>,
-        recorder: Option<&'a Recorder>,
-        config: &'a Config,
-        period_s: f64,
-    ) -> Self {
-        let status = crate::status::StatusLine::new(clock.is_realtime());
-        Self {
-            status,
-            gcs: None,
-            clock,
-            publishers,
-            recorder,
-            config,
-            period_us: period_s * 1e6,
-            stats: LoopStats::default(),
-            events: Vec::with_capacity(MAX_TRANSITIONS_KEPT),
-            transitions: Vec::with_capacity(MAX_TRANSITIONS_KEPT),
-            tick_start: 0,
-            prev_start: None,
-            misses_reported: false,
-            image_every: u64::from(config.log.image_every_n_frames),
-            frames_seen: 0,
-            stop: StopReason::Completed,
-            final_state: [0.0; 12],
-            final_t: 0.0,
-            land_on_first_signal: false,
-            land_signal_seen: false,
-        }
-    }
-
-    /// A real vehicle's signal policy: the first SIGINT/SIGTERM is logged (`stop_requested`)
-    /// and the run goes on — the world passes it to the mission as a land request
-    /// ([`quadd_sim::session::World::land_requested`]) — and the second stops the run at once.
-    #[must_use]
-    pub fn land_on_first_signal(mut self) -> Self {
-        self.land_on_first_signal = true;
-        self
-    }
-
-    /// Raises an event from outside the tick (arming, a failsafe the world detected): it is
-    /// logged and goes into the summary's events.
-    pub fn event(&mut self, e: Event) {
-        self.raise(e);
-    }
-
-    /// Sets why the run ended (a failsafe the world detected, such as a lost link).
-    pub fn set_stop(&mut self, stop: StopReason) {
-        self.stop = stop;
-    }
-
-    fn raise(&mut self, e: Event) {
-        if let Some(r) = self.recorder {
-            r.event(&e);
-        }
-        if self.events.len() < self.events.capacity() {
-            self.events.push(e);
-        }
-    }
-
-    /// Streams every tick to a ground station (`--gcs`).
-    #[must_use]
-    pub fn with_gcs(mut self, gcs: Option<crate::gcs::GcsStream>) -> Self {
-        self.gcs = gcs;
-        self
-    }
-
-    /// What `--gcs` sent so far.
-    pub fn gcs_stats(&self) -> Option<crate::gcs::GcsStats> {
-        self.gcs.as_ref().map(crate::gcs::GcsStream::stats)
-    }
-
-    /// The loop's outcome, `wall_s` after the start.
-    pub fn outcome(self, wall_s: f64) -> RunOutcome {
-        RunOutcome {
-            stop: self.stop,
-            stats: self.stats,
-            final_t: self.final_t,
-            final_state: self.final_state,
-            transitions: self.transitions,
-            events: self.events,
-            wall_s,
-            ipc_send_errors: self.publishers.map_or(0, |p| p.send_errors),
-        }
-    }
-
-    /// The stack's inputs of the tick (for replay) and the decimated camera image, queued
-    /// before the tick's record.
-    fn record_inputs(&mut self, tick: &Tick<'_>, image: Option<&opencv::core::Mat>) {
-        let Some(r) = self.recorder else {
-            return;
-        };
-        let sensors = tick.sensors;
-        if let Some(b) = &sensors.baro {
-            r.baro(&BaroPayload {
-                t: b.t,
-                altitude_m: b.altitude_m,
-            });
-        }
-        if let Some(m) = &tick.out.marker {
-            r.detection(&detection_sample(
-                sensors.t,
-                m.t_capture,
-                tick.stack.last_detection(),
-            ));
-        }
-        if let (Some(tc), Some(img)) = (sensors.frame_capture_t, image) {
-            if self.image_every > 0
-                && self.frames_seen.is_multiple_of(self.image_every)
-                && r.logs_images()
-                && let Ok(bytes) = img.data_bytes()
-            {
-                r.image(tc, bytes);
-            }
-            self.frames_seen += 1;
-        }
-    }
-}
-
-impl<C: Clock> Observer for DaemonObserver<'_, C> {
-    fn before_tick(&mut self, k: u64) -> Flow {
-        self.tick_start = self.clock.wait_for_tick(k);
-        if let Some(sig) = crate::signals::stop_requested() {
-            if self.land_on_first_signal && crate::signals::count() < 2 {
-                if !self.land_signal_seen {
-                    self.land_signal_seen = true;
-                    self.stop = StopReason::Signal(sig);
-                    self.raise(Event {
-                        t: self.final_t,
-                        kind: EventKind::Stop,
-                        value: f64::from(sig),
-                    });
-                }
-                return Flow::Continue;
-            }
-            self.raise(Event {
-                t: self.final_t,
-                kind: EventKind::Stop,
-                value: f64::from(sig),
-            });
-            self.stop = StopReason::Signal(sig);
-            return Flow::Stop;
-        }
-        Flow::Continue
-    }
-
-    fn on_tick(&mut self, tick: &Tick<'_>) -> Flow {
-        let k = tick.k;
-        let end = monotonic_ns();
-        let sensors = tick.sensors;
-        let t = sensors.t;
-        let out = tick.out;
-        let image = match tick.camera {
-            CameraInput::Image(img) => Some(img),
-            _ => None,
-        };
-        self.record_inputs(tick, image);
-        // The frame itself, zero-copy to subscribers of camera/image.
-        if let (Some(tc), Some(img), Some(cam)) = (
-            sensors.frame_capture_t,
-            image,
-            self.publishers
-                .as_deref_mut()
-                .and_then(|p| p.camera.as_mut()),
-        ) {
-            match img.data_bytes() {
-                Ok(bytes) => {
-                    cam.publish(tc, bytes);
-                }
-                Err(_) => cam.errors += 1,
-            }
-        }
-        let (period, compute_us, miss) = self.stats.book(
-            self.clock.is_realtime(),
-            (
-                self.clock.release_ns(k),
-                self.prev_start,
-                self.tick_start,
-                end,
-            ),
-            self.period_us,
-        );
-        self.prev_start = Some(self.tick_start);
-        if !miss {
-            self.misses_reported = false;
-        }
-        let est = &out.estimate;
-        let record = TickRecord {
-            truth: tick.truth.map(|x| StateSample {
-                t,
-                state: (*x).into(),
-            }),
-            estimate: StateSample {
-                t,
-                state: est.state.into(),
-            },
-            command: command_sample(t, out),
-            marker: out.marker.map(|m| MarkerSample {
-                t: m.t_capture,
-                position_ned_m: m.relative_ned_m.into(),
-                reproj_err_px: m.reprojection_error_px,
-                id: m.id,
-                visible: u32::from(m.visible),
-            }),
-            imu: sensors.imu.map(|i| ImuPayload {
-                t,
-                gyro: i.gyro.into(),
-                accel: i.accel.into(),
-                mag: i.mag.into(),
-            }),
-            timing: TimingSample {
-                t,
-                period_us: period,
-                compute_us,
-                tick: k,
-                deadline_miss: u32::from(miss),
-                reserved: 0,
-            },
-        };
-        if let Some(p) = self.publishers.as_deref_mut() {
-            p.publish(&record);
-        }
-        if let Some(r) = self.recorder {
-            r.tick(&record);
-        }
-        if let Some(g) = self.gcs.as_mut() {
-            g.on_tick(
-                t,
-                &record.estimate.state,
-                &crate::gcs::GcsStatus {
-                    armed: out.mission.armed,
-                    mode: record.command.mode,
-                    failsafe: tick.stack.estimator_fault().is_some()
-                        || tick.stack.mission().landed_in_place(),
-                    estimator_healthy: tick.stack.estimator_fault().is_none(),
-                    compute_fraction: compute_us / self.period_us,
-                    marker_ned_m: out
-                        .marker
-                        .filter(|m| m.visible)
-                        .map(|m| m.relative_ned_m.into()),
-                },
-            );
-        }
-        // Status line (crate::status): at most every 100 ms, nothing when disabled.
-        let misses = self.stats.deadline_misses;
-        self.status
-            .maybe_show(end, || crate::status::StatusSnapshot {
-                t_s: t,
-                phase: out.mission.phase.name(),
-                mode: record.command.mode,
-                altitude_m: -est.state[state::Z],
-                marker_seen: Some(est.marker_visible),
-                link: None,
-                deadline_misses: misses,
-            });
-        if let Some(tr) = out.command.transition {
-            let mode = tr.to.number();
-            if self.transitions.len() < self.transitions.capacity() {
-                self.transitions.push((tr.t, mode));
-            }
-            self.raise(Event {
-                t: tr.t,
-                kind: EventKind::ModeSwitch,
-                value: f64::from(mode),
-            });
-        }
-        if let Some((tf, why)) = tick.new_estimator_fault {
-            self.raise(Event {
-                t: tf,
-                kind: EventKind::EstimatorInvalid,
-                value: f64::from(why as u8),
-            });
-        }
-        if let Some(tr) = out.mission.transition {
-            self.raise(Event {
-                t: tr.t,
-                kind: EventKind::Phase,
-                value: f64::from(tr.to as u8),
-            });
-        }
-        if let Some(after) = tick.truth_after {
-            self.final_state = after.x.into();
-        } else {
-            self.final_state = est.state.into();
-        }
-        self.final_t = tick.t_after;
-        // Failsafes: the tilt of the vehicle (the truth in simulation, else the estimate).
-        let x = tick.truth.map_or(est.state, |x| *x);
-        let tilt = x[state::PHI].abs().max(x[state::THETA].abs());
-        if tilt > self.config.failsafe.max_tilt_rad {
-            self.raise(Event {
-                t,
-                kind: EventKind::TiltLimit,
-                value: tilt,
-            });
-            self.stop = StopReason::Failsafe(EventKind::TiltLimit);
-            return Flow::Stop;
-        }
-        if self.stats.consecutive_misses() >= self.config.failsafe.max_consecutive_deadline_misses
-            && !self.misses_reported
-        {
-            self.misses_reported = true;
-            self.raise(Event {
-                t,
-                kind: EventKind::DeadlineMisses,
-                value: f64::from(self.stats.consecutive_misses()),
-            });
-            // Drop the optional work: no more camera images in the log.
-            if let Some(r) = self.recorder.filter(|r| r.logs_images()) {
-                let queued = r.stop_images();
-                self.raise(Event {
-                    t,
-                    kind: EventKind::ImageLoggingStopped,
-                    value: queued as f64,
-                });
-            }
-            if self.config.failsafe.abort_on_deadline_misses {
-                self.stop = StopReason::Failsafe(EventKind::DeadlineMisses);
-                return Flow::Stop;
-            }
-        }
-        Flow::Continue
-    }
-}
-
 /// Runs `scenario` for `duration_s` (0: `sim.duration_s` or the scenario's own) on `clock`:
 /// the scenario's [`VisionOptions::session`] driven by a [`DaemonObserver`].
 pub fn run<C: Clock>(
@@ -697,7 +335,11 @@ pub fn run<C: Clock>(
         DaemonObserver::new(clock, publishers, recorder, config, period_s).with_gcs(gcs);
     let end = session.run(&mut observer)?;
     debug_assert!(end != End::WorldEnded, "a simulated world never runs out");
-    let mut metrics = session.metrics();
+    let Some(mut metrics) = session.metrics() else {
+        return Err(VisionRunError(quadd_sim::SimError::Config(
+            "a vision session without metrics".into(),
+        )));
+    };
     metrics.start_ne_m = opts.start();
     let mut result = VisionResult::from_metrics(scenario, &metrics);
     result.gcs = observer.gcs_stats();

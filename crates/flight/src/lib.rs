@@ -19,9 +19,12 @@
 //! * [`config`] — [`FlightConfig`], everything the onboard software is configured with.
 //! * [`stack`] — [`FlightStack`].
 //! * [`health`] — the estimator health monitor and the fallback the failsafe flies on.
+//! * [`paper`] — [`paper::StateFeedback`], the onboard part of the paper's Examples 1–3: the
+//!   two-mode controller on full-state feedback with ideal actuators (paper profile).
 
 pub mod config;
 pub mod health;
+pub mod paper;
 pub mod stack;
 
 pub use config::FlightConfig;

@@ -10,18 +10,22 @@
 //! * [`faults`] — the fault schedule (marker occlusion, accelerometer failure), triggered by
 //!   mission phase.
 //! * [`metrics`] — what a run measured and the one rule for "landed" and "mission met".
-//! * [`scenario`] — the `hover` and `landing` scenarios: their options and [`scenario::run`].
+//! * [`scenario`] — the five scenario names ([`scenario::ScenarioName`]), and the `hover` and
+//!   `landing` scenarios: their options and [`scenario::run`].
+//! * [`paper`] — the paper profile (Examples 1–3): the continuous-law world
+//!   [`paper::PaperWorld`] flown by the paper's state-feedback controller on the same stepper.
 //! * [`profile`] — the documented "paper-like" sensor profile and every default.
 
 pub mod faults;
 pub mod metrics;
+pub mod paper;
 pub mod profile;
 pub mod scenario;
 pub mod session;
 pub mod world;
 
 pub use profile::SimConfig;
-pub use scenario::{VisionOptions, VisionScenario, VisionTrace};
+pub use scenario::{ScenarioName, VisionOptions, VisionScenario, VisionTrace};
 
 /// Errors of the simulated loop.
 #[derive(Debug, thiserror::Error)]
@@ -44,4 +48,12 @@ pub enum SimError {
     /// A world's input is unusable (a corrupt or foreign log, a malformed message).
     #[error("input: {0}")]
     Input(String),
+    /// The paper profile's continuous control law failed inside the integrator.
+    #[error("control law failed at t = {t} s: {source}")]
+    Law {
+        /// Simulated time [s].
+        t: f64,
+        /// The cause.
+        source: quadd_controller::ControllerError,
+    },
 }

@@ -22,6 +22,97 @@ use crate::profile::SimConfig;
 use crate::session::{Flow, Observer, Session, SessionSpec};
 use crate::world::VisionWorld;
 
+/// A scenario of `quadd --sim --scenario`, `quadrs.run_scenario` and Monte Carlo: the one name
+/// type of all front ends (docs/cli.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScenarioName {
+    /// Example 1: ξ(0) = [π/6, −π/6, 0], z(0) = z_d = −10 m, 10 s, mode 1 only (Fig. 3).
+    Example1,
+    /// Example 2: all states 0, z_d = 0, torque [2, 2, 0] N·m for 5 s ≤ t < 7 s, 20 s, mode 1
+    /// (Fig. 4).
+    Example2,
+    /// Example 3: as Example 2, switching to mode 2 at t = 8 s (Fig. 5).
+    Example3,
+    /// Vision hover (§6.3).
+    Hover,
+    /// Vision landing (§6.3).
+    Landing,
+}
+
+impl ScenarioName {
+    /// Every scenario, paper examples first.
+    pub const ALL: [ScenarioName; 5] = [
+        Self::Example1,
+        Self::Example2,
+        Self::Example3,
+        Self::Hover,
+        Self::Landing,
+    ];
+
+    /// The names accepted, for messages.
+    pub const ALL_NAMES: &'static str = "example1, example2, example3, hover, landing";
+
+    /// Parses a scenario name.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.as_str() == name)
+    }
+
+    /// The name as written in logs and summaries.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Example1 => "example1",
+            Self::Example2 => "example2",
+            Self::Example3 => "example3",
+            Self::Hover => "hover",
+            Self::Landing => "landing",
+        }
+    }
+
+    /// One line on what the scenario flies (the CLI's help).
+    pub fn summary(self) -> &'static str {
+        match self {
+            Self::Example1 => {
+                "Paper Example 1: attitude recovery from ξ(0) = [π/6, −π/6, 0] at z = −10 m, 10 s"
+            }
+            Self::Example2 => {
+                "Paper Example 2: torque pulse [2, 2, 0] N·m for 5–7 s, mode 1 only, 20 s"
+            }
+            Self::Example3 => {
+                "Paper Example 3: as Example 2, switching to mode 2 at 8 s (back to the origin), 20 s"
+            }
+            Self::Hover => {
+                "Vision hover: take off, find the marker, hold 1.5 m above it (paper §6.3), 30 s"
+            }
+            Self::Landing => {
+                "Vision-based landing from a seeded random start up to 1 m from the marker, 60 s \
+                 (it stops 1 s after disarming)"
+            }
+        }
+    }
+
+    /// The vision scenario, for `hover` and `landing`; `None` for the paper examples.
+    pub fn vision(self) -> Option<VisionScenario> {
+        match self {
+            Self::Hover => Some(VisionScenario::Hover),
+            Self::Landing => Some(VisionScenario::Landing),
+            Self::Example1 | Self::Example2 | Self::Example3 => None,
+        }
+    }
+}
+
+impl std::str::FromStr for ScenarioName {
+    type Err = SimError;
+
+    fn from_str(s: &str) -> Result<Self, SimError> {
+        Self::parse(s).ok_or_else(|| {
+            SimError::Config(format!(
+                "unknown scenario `{s}`; valid: {}",
+                Self::ALL_NAMES
+            ))
+        })
+    }
+}
+
 /// The vision scenarios.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum VisionScenario {
@@ -42,11 +133,7 @@ impl VisionScenario {
 
     /// Parses `hover` / `landing`.
     pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "hover" => Some(Self::Hover),
-            "landing" => Some(Self::Landing),
-            _ => None,
-        }
+        ScenarioName::parse(name).and_then(ScenarioName::vision)
     }
 
     /// Default length [s].
@@ -293,7 +380,9 @@ pub fn run_until(
     if obs.interrupted {
         return Err(SimError::Interrupted);
     }
-    let mut metrics = session.metrics();
+    let Some(mut metrics) = session.metrics() else {
+        return Err(SimError::Config("a vision session without metrics".into()));
+    };
     metrics.start_ne_m = opts.start();
     trace.metrics = Some(metrics);
     Ok(trace)

@@ -16,6 +16,7 @@
 //! * [`plant`] — the simulated vehicle: model + rotors + environment, one explicit `step`.
 //! * [`sensors`] — seeded IMU, magnetometer and barometer models.
 //! * [`integrate`] — fixed-step RK4 and adaptive Dormand–Prince 5(4).
+//! * [`batch`] — n vehicles of eq. (13) stepped together (structure-of-arrays RK4, SIMD lanes).
 //! * [`linearize`] — the hover linearization of eq. (24)–(26) (with J⁻¹) and eq. (27)'s rank test.
 
 #![cfg_attr(
@@ -23,6 +24,7 @@
     allow(clippy::float_cmp, reason = "tests assert exact values on purpose")
 )]
 
+pub mod batch;
 pub mod environment;
 pub mod integrate;
 pub mod kinematics;

@@ -1,0 +1,861 @@
+//! A batch of `n` independent vehicles of eq. (13), stepped together with RK4 (u and M held over
+//! the step: ideal actuators) — the batched plant of Monte Carlo campaigns and parameter sweeps.
+//!
+//! The state is stored structure-of-arrays: one contiguous `f64` slice of length `n` per entry of
+//! the pinned state order `[x y z vx vy vz φ θ ψ p q r]` (position [m] and velocity [m/s] in NED,
+//! Euler angles [rad], body rates [rad/s] in FRD). A step walks the vehicles in chunks of
+//! [`LANES`], loads each chunk into fixed-size lane arrays and evaluates eq. (13) with plain loops
+//! over those lanes, which the compiler turns into SIMD arithmetic (AVX2 when the CPU has it,
+//! chosen at run time). Nothing is allocated per step on one thread.
+//!
+//! **Each row is bit for bit [`crate::integrate::rk4_step`] of [`crate::model::deriv`]**, the step
+//! of `quadrs.Simulator`: the lane code performs the same IEEE-754 operations in the same order
+//! as the scalar code (Rust never contracts `a * b + c` into a fused multiply-add, and SIMD lanes
+//! round exactly like scalar instructions), including the terms nalgebra's matrix–vector product
+//! and the zero external force contribute (`0·p`, `+ 0·(1/m)`, which matter for signed zeros),
+//! and it calls the same `f64::sin_cos` per lane. The trigonometric calls are the part that stays
+//! scalar: vectorized sines would round differently from the libm that the scalar path calls.
+//!
+//! Errors are the scalar step's: a lane whose stage input is not finite, too large to be summed
+//! safely, or at the Euler singularity is flagged by a cheap conservative test, and the flagged row
+//! is recomputed by the scalar step itself, so the error (or, for a false alarm, the result) is
+//! exactly the scalar one, tagged with the row index. A failed step leaves the batch unchanged.
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "index loops over the lanes of several arrays at once are what vectorizes"
+)]
+#![allow(
+    clippy::inline_always,
+    reason = "the lane kernels must inline into the AVX2 entry point to be compiled for AVX2"
+)]
+
+use std::num::NonZeroUsize;
+use std::thread;
+
+use nalgebra::Vector3;
+
+use crate::kinematics::SINGULARITY_MARGIN;
+use crate::state::{self, State};
+use crate::{DynamicsError, Params};
+
+/// Vehicles per chunk: the lane width of the kernel (two AVX2 registers of four `f64` each).
+pub const LANES: usize = 8;
+
+/// The largest batch [`BatchSim::new`] accepts: 10⁸ vehicles (about 10 GB of state and scratch).
+pub const MAX_VEHICLES: usize = 100_000_000;
+
+/// Below this many vehicles per thread a step stays on the calling thread: spawning a scoped
+/// thread costs tens of µs, about the time of 500 vehicle-steps.
+pub const MIN_VEHICLES_PER_THREAD: usize = 1024;
+
+/// |θ| must stay below this [rad]: the bound of [`crate::kinematics::check_pitch`].
+const PITCH_LIMIT: f64 = std::f64::consts::FRAC_PI_2 - SINGULARITY_MARGIN;
+
+/// Entries with |v| above this are handed to the scalar step: 16 such values (state, u, M) sum to
+/// less than `f64::MAX`, so an unflagged lane can never trip the scalar overflow test.
+const MAGNITUDE_LIMIT: f64 = 1e300;
+
+/// A batch step that failed: which vehicle, and the scalar step's error for it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BatchError {
+    /// Vehicle `row` could not be stepped; `source` is exactly what the scalar RK4 step of
+    /// eq. (13) returns for that row. The lowest failing row is reported.
+    #[error("row {row}: {source}")]
+    Row {
+        /// Index of the vehicle (0-based).
+        row: usize,
+        /// The scalar step's error.
+        source: DynamicsError,
+    },
+    /// The batch size is 0 or above [`MAX_VEHICLES`].
+    #[error("batch size n = {n} is out of range: it must be in 1..={MAX_VEHICLES}")]
+    BadSize {
+        /// The rejected size.
+        n: usize,
+    },
+    /// An input slice had the wrong length.
+    #[error("{what} has length {got}, expected {expected}")]
+    Length {
+        /// Which input.
+        what: &'static str,
+        /// Required length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// The step size was not finite and positive.
+    #[error("dt must be a finite number > 0 [s], got {dt}")]
+    BadStep {
+        /// The rejected step [s].
+        dt: f64,
+    },
+}
+
+/// `n` vehicles of eq. (13) with one parameter set, stored structure-of-arrays.
+///
+/// `x[c][i]` is entry `c` of the pinned state order of vehicle `i`. The time `t` [s] is shared.
+#[derive(Debug, Clone)]
+pub struct BatchSim {
+    params: Params,
+    dt: f64,
+    t: f64,
+    n: usize,
+    threads: usize,
+    /// The state, one slice per state entry.
+    x: [Vec<f64>; 12],
+    /// Scratch for the next state: a failed step must leave `x` untouched.
+    next: [Vec<f64>; 12],
+}
+
+/// The constants of eq. (13) and RK4 that every lane shares.
+#[derive(Debug, Clone, Copy)]
+struct Consts {
+    inv_m: f64,
+    /// The zero external force's acceleration 0·(1/m) = +0 that [`crate::model::deriv`] adds.
+    force_acc: f64,
+    g: f64,
+    jx: f64,
+    jy: f64,
+    jz: f64,
+    dt: f64,
+    h2: f64,
+    dt6: f64,
+}
+
+impl Consts {
+    fn new(p: &Params, dt: f64) -> Self {
+        let inv_m = 1.0 / p.m;
+        Self {
+            inv_m,
+            force_acc: 0.0 * inv_m,
+            g: p.g,
+            jx: p.jx,
+            jy: p.jy,
+            jz: p.jz,
+            dt,
+            h2: 0.5 * dt,
+            dt6: dt / 6.0,
+        }
+    }
+}
+
+/// One chunk: 12 state entries × [`LANES`] vehicles.
+type Block = [[f64; LANES]; 12];
+
+impl BatchSim {
+    /// `n` vehicles at the zero state (level, at rest, at the origin), time 0, step `dt` [s].
+    ///
+    /// Errors: `n` = 0 or `n` > [`MAX_VEHICLES`], or `dt` not finite and positive.
+    pub fn new(n: usize, params: Params, dt: f64) -> Result<Self, BatchError> {
+        if n == 0 || n > MAX_VEHICLES {
+            return Err(BatchError::BadSize { n });
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(BatchError::BadStep { dt });
+        }
+        let zeros = || std::array::from_fn(|_| vec![0.0; n]);
+        Ok(Self {
+            params,
+            dt,
+            t: 0.0,
+            n,
+            threads: 1,
+            x: zeros(),
+            next: zeros(),
+        })
+    }
+
+    /// Number of vehicles.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Step size [s].
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Time since the last reset [s] (the number of successful steps times `dt`, summed as the
+    /// scalar simulator sums it).
+    pub fn t(&self) -> f64 {
+        self.t
+    }
+
+    /// The parameters every vehicle shares.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The most threads a step may use (1 by default). A step uses at most one thread per
+    /// [`MIN_VEHICLES_PER_THREAD`] vehicles; more than one thread spawns scoped threads per step
+    /// (which allocates). Results do not depend on the thread count.
+    pub fn set_threads(&mut self, threads: NonZeroUsize) {
+        self.threads = threads.get();
+    }
+
+    /// The configured thread limit.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// State entry `c` (pinned order, [`state::X`] … [`state::R`]) of every vehicle.
+    ///
+    /// # Panics
+    /// If `c` ≥ 12.
+    pub fn component(&self, c: usize) -> &[f64] {
+        &self.x[c]
+    }
+
+    /// The state of vehicle `i`.
+    ///
+    /// # Panics
+    /// If `i` ≥ n.
+    pub fn row(&self, i: usize) -> State {
+        State::from_fn(|c, _| self.x[c][i])
+    }
+
+    /// Sets every state from `rows`, row-major (n × 12, pinned order), and the time back to 0.
+    /// Nothing is checked here (the step reports bad rows), as `Simulator.reset` checks only
+    /// finiteness, which its callers do.
+    pub fn set_rows(&mut self, rows: &[f64]) -> Result<(), BatchError> {
+        self.check_len("states", rows.len(), 12 * self.n)?;
+        for (i, row) in rows.chunks_exact(12).enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                self.x[c][i] = *v;
+            }
+        }
+        self.t = 0.0;
+        Ok(())
+    }
+
+    /// Writes every state into `rows`, row-major (n × 12, pinned order).
+    pub fn write_rows(&self, rows: &mut [f64]) -> Result<(), BatchError> {
+        self.check_len("output rows", rows.len(), 12 * self.n)?;
+        for (i, row) in rows.chunks_exact_mut(12).enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = self.x[c][i];
+            }
+        }
+        Ok(())
+    }
+
+    fn check_len(&self, what: &'static str, got: usize, expected: usize) -> Result<(), BatchError> {
+        if got == expected {
+            Ok(())
+        } else {
+            Err(BatchError::Length {
+                what,
+                expected,
+                got,
+            })
+        }
+    }
+
+    /// One RK4 step of eq. (13) for every vehicle: thrust `u[i]` [N] along −z_b and body moments
+    /// `(mx[i], my[i], mz[i])` [N·m] held over the step; the time advances by `dt`.
+    ///
+    /// Row `i` of the result equals `rk4_step(|_, s| deriv(params, s, u[i], M[i]), t, x[i], dt)`
+    /// bit for bit. On error (the lowest failing row, with the scalar step's error) nothing
+    /// changes.
+    pub fn step(&mut self, u: &[f64], moments: [&[f64]; 3]) -> Result<(), BatchError> {
+        let n = self.n;
+        self.check_len("u", u.len(), n)?;
+        self.check_len("moments[0]", moments[0].len(), n)?;
+        self.check_len("moments[1]", moments[1].len(), n)?;
+        self.check_len("moments[2]", moments[2].len(), n)?;
+        let c = Consts::new(&self.params, self.dt);
+        let input = Input {
+            x: std::array::from_fn(|k| self.x[k].as_slice()),
+            u,
+            m: moments,
+        };
+        let workers = self.threads.min(n / MIN_VEHICLES_PER_THREAD).max(1);
+        let mut out: [&mut [f64]; 12] = self.next.each_mut().map(Vec::as_mut_slice);
+        if workers == 1 {
+            step_range(&self.params, &c, &input, 0, &mut out)?;
+        } else {
+            // Contiguous ranges, each a whole number of chunks except the last.
+            let per = n.div_ceil(workers).div_ceil(LANES) * LANES;
+            let mut parts: Vec<(usize, [&mut [f64]; 12])> = Vec::with_capacity(workers);
+            let mut rest = out;
+            let mut start = 0;
+            while start < n {
+                let len = per.min(n - start);
+                let mut head: [&mut [f64]; 12] = std::array::from_fn(|_| <&mut [f64]>::default());
+                let mut tail: [&mut [f64]; 12] = std::array::from_fn(|_| <&mut [f64]>::default());
+                for (k, s) in rest.into_iter().enumerate() {
+                    let (a, b) = s.split_at_mut(len);
+                    head[k] = a;
+                    tail[k] = b;
+                }
+                parts.push((start, head));
+                rest = tail;
+                start += len;
+            }
+            let params = &self.params;
+            let input = &input;
+            let results: Vec<Result<(), BatchError>> = thread::scope(|scope| {
+                let handles: Vec<_> = parts
+                    .into_iter()
+                    .map(|(start, mut part)| {
+                        scope.spawn(move || step_range(params, &c, input, start, &mut part))
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                    .collect()
+            });
+            // Ranges are in row order, so the first error is the lowest failing row.
+            results.into_iter().collect::<Result<(), _>>()?;
+        }
+        std::mem::swap(&mut self.x, &mut self.next);
+        self.t += self.dt;
+        Ok(())
+    }
+}
+
+/// The inputs of one step, borrowed structure-of-arrays.
+struct Input<'a> {
+    x: [&'a [f64]; 12],
+    u: &'a [f64],
+    m: [&'a [f64]; 3],
+}
+
+/// Steps rows `start .. start + out[0].len()` into `out` (indexed from 0 at `start`).
+fn step_range(
+    params: &Params,
+    c: &Consts,
+    input: &Input<'_>,
+    start: usize,
+    out: &mut [&mut [f64]; 12],
+) -> Result<(), BatchError> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of a
+            // `#[target_feature(enable = "avx2")]` function.
+            return unsafe { step_range_avx2(params, c, input, start, out) };
+        }
+    }
+    step_range_generic(params, c, input, start, out)
+}
+
+/// [`step_range_generic`] compiled for AVX2 (4 `f64` lanes per instruction instead of SSE2's 2).
+/// Same operations, same rounding: only the instruction width differs.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn step_range_avx2(
+    params: &Params,
+    c: &Consts,
+    input: &Input<'_>,
+    start: usize,
+    out: &mut [&mut [f64]; 12],
+) -> Result<(), BatchError> {
+    step_range_body(params, c, input, start, out)
+}
+
+fn step_range_generic(
+    params: &Params,
+    c: &Consts,
+    input: &Input<'_>,
+    start: usize,
+    out: &mut [&mut [f64]; 12],
+) -> Result<(), BatchError> {
+    step_range_body(params, c, input, start, out)
+}
+
+#[inline(always)]
+fn step_range_body(
+    params: &Params,
+    c: &Consts,
+    input: &Input<'_>,
+    start: usize,
+    out: &mut [&mut [f64]; 12],
+) -> Result<(), BatchError> {
+    let len = out[0].len();
+    let mut base = 0;
+    while base < len {
+        let lanes = LANES.min(len - base);
+        let row0 = start + base;
+        // Load the chunk; a partial last chunk is padded with the zero state and zero input,
+        // which is finite and far from the singularity, so padding never raises a flag.
+        let mut x: Block = [[0.0; LANES]; 12];
+        let mut u = [0.0; LANES];
+        let mut m = [[0.0; LANES]; 3];
+        for k in 0..12 {
+            x[k][..lanes].copy_from_slice(&input.x[k][row0..row0 + lanes]);
+        }
+        u[..lanes].copy_from_slice(&input.u[row0..row0 + lanes]);
+        for k in 0..3 {
+            m[k][..lanes].copy_from_slice(&input.m[k][row0..row0 + lanes]);
+        }
+        let mut next: Block = [[0.0; LANES]; 12];
+        let flagged = rk4_lanes(c, &x, &u, &m, &mut next);
+        for k in 0..12 {
+            out[k][base..base + lanes].copy_from_slice(&next[k][..lanes]);
+        }
+        if flagged != 0 {
+            for lane in 0..lanes {
+                if flagged & (1 << lane) != 0 {
+                    let row = row0 + lane;
+                    let s = scalar_step(params, c.dt, &input_row(input, row))
+                        .map_err(|source| BatchError::Row { row, source })?;
+                    for k in 0..12 {
+                        out[k][base + lane] = s[k];
+                    }
+                }
+            }
+        }
+        base += lanes;
+    }
+    Ok(())
+}
+
+/// Row `i` of the inputs.
+fn input_row(input: &Input<'_>, i: usize) -> (State, f64, Vector3<f64>) {
+    (
+        State::from_fn(|k, _| input.x[k][i]),
+        input.u[i],
+        Vector3::new(input.m[0][i], input.m[1][i], input.m[2][i]),
+    )
+}
+
+/// The scalar step that `quadrs.Simulator` takes (the reference each row must equal).
+fn scalar_step(
+    params: &Params,
+    dt: f64,
+    (x, u, m): &(State, f64, Vector3<f64>),
+) -> Result<State, DynamicsError> {
+    crate::integrate::rk4_step(
+        |_t, s| crate::model::deriv(params, s, *u, m),
+        0.0,
+        x,
+        dt,
+    )
+}
+
+/// RK4 of eq. (13) on one chunk, in the operation order of [`crate::integrate::rk4_step`].
+/// Returns a bit mask of lanes whose stage inputs need the scalar step's checks.
+#[inline(always)]
+fn rk4_lanes(
+    c: &Consts,
+    x: &Block,
+    u: &[f64; LANES],
+    m: &[[f64; LANES]; 3],
+    next: &mut Block,
+) -> u32 {
+    let mut ok = [true; LANES];
+    for i in 0..LANES {
+        ok[i] = u[i].abs() <= MAGNITUDE_LIMIT
+            && m[0][i].abs() <= MAGNITUDE_LIMIT
+            && m[1][i].abs() <= MAGNITUDE_LIMIT
+            && m[2][i].abs() <= MAGNITUDE_LIMIT;
+    }
+    let mut k1: Block = [[0.0; LANES]; 12];
+    let mut k2: Block = [[0.0; LANES]; 12];
+    let mut k3: Block = [[0.0; LANES]; 12];
+    let mut k4: Block = [[0.0; LANES]; 12];
+    let mut s: Block = [[0.0; LANES]; 12];
+
+    deriv_lanes(c, x, u, m, &mut k1, &mut ok);
+    axpy(x, &k1, c.h2, &mut s);
+    deriv_lanes(c, &s, u, m, &mut k2, &mut ok);
+    axpy(x, &k2, c.h2, &mut s);
+    deriv_lanes(c, &s, u, m, &mut k3, &mut ok);
+    axpy(x, &k3, c.dt, &mut s);
+    deriv_lanes(c, &s, u, m, &mut k4, &mut ok);
+    // x + (k1 + (k2 + k3)·2 + k4)·(dt/6), as nalgebra evaluates it element by element.
+    for k in 0..12 {
+        for i in 0..LANES {
+            next[k][i] = x[k][i] + (k1[k][i] + (k2[k][i] + k3[k][i]) * 2.0 + k4[k][i]) * c.dt6;
+        }
+    }
+    let mut mask = 0u32;
+    for (i, o) in ok.iter().enumerate() {
+        if !o {
+            mask |= 1 << i;
+        }
+    }
+    mask
+}
+
+/// `out = x + k·h` per element (an RK4 stage input).
+#[inline(always)]
+fn axpy(x: &Block, k: &Block, h: f64, out: &mut Block) {
+    for c in 0..12 {
+        for i in 0..LANES {
+            out[c][i] = x[c][i] + k[c][i] * h;
+        }
+    }
+}
+
+/// eq. (13) on one chunk: `d = ζ̇(x, u, M)`, in the operation order of
+/// [`crate::model::deriv`]. Clears `ok` for lanes that [`crate::model::deriv`] might reject.
+#[inline(always)]
+fn deriv_lanes(
+    c: &Consts,
+    x: &Block,
+    u: &[f64; LANES],
+    m: &[[f64; LANES]; 3],
+    d: &mut Block,
+    ok: &mut [bool; LANES],
+) {
+    // Conservative version of model::check_finite and kinematics::check_pitch.
+    for i in 0..LANES {
+        let mut fine = x[state::THETA][i].abs() < PITCH_LIMIT;
+        for k in 0..12 {
+            fine &= x[k][i].abs() <= MAGNITUDE_LIMIT;
+        }
+        ok[i] &= fine;
+    }
+    // The one scalar part: the same libm calls as the scalar path.
+    let mut sf = [0.0; LANES];
+    let mut cf = [0.0; LANES];
+    let mut st = [0.0; LANES];
+    let mut ct = [0.0; LANES];
+    let mut sp = [0.0; LANES];
+    let mut cp = [0.0; LANES];
+    for i in 0..LANES {
+        (sf[i], cf[i]) = x[state::PHI][i].sin_cos();
+        (st[i], ct[i]) = x[state::THETA][i].sin_cos();
+        (sp[i], cp[i]) = x[state::PSI][i].sin_cos();
+    }
+    for i in 0..LANES {
+        let (sf, cf, st, ct, sp, cp) = (sf[i], cf[i], st[i], ct[i], sp[i], cp[i]);
+        // Translational part: third column of R (eq. 6) times −u/m, plus g e₃ (eq. 13).
+        let thrust_acc = -u[i] * c.inv_m;
+        d[state::X][i] = x[state::VX][i];
+        d[state::Y][i] = x[state::VY][i];
+        d[state::Z][i] = x[state::VZ][i];
+        d[state::VX][i] = (cp * st * cf + sf * sp) * thrust_acc + c.force_acc;
+        d[state::VY][i] = (-sf * cp + st * cf * sp) * thrust_acc + c.force_acc;
+        d[state::VZ][i] = ct * cf * thrust_acc + c.g + c.force_acc;
+
+        // ξ̇ = L_ib ω (eq. 7, 8), summed column by column as nalgebra's gemv does.
+        let (p, q, r) = (x[state::P][i], x[state::Q][i], x[state::R][i]);
+        let sec = 1.0 / ct;
+        let tan = st * sec;
+        d[state::PHI][i] = (1.0 * p + sf * tan * q) + cf * tan * r;
+        d[state::THETA][i] = (0.0 * p + cf * q) + -sf * r;
+        d[state::PSI][i] = (0.0 * p + sf * sec * q) + cf * sec * r;
+
+        // ω̇ = J⁻¹ ((Jω) × ω + M) with diagonal J (eq. 9, 10).
+        let (jwx, jwy, jwz) = (c.jx * p, c.jy * q, c.jz * r);
+        let gx = jwy * r - jwz * q;
+        let gy = jwz * p - jwx * r;
+        let gz = jwx * q - jwy * p;
+        d[state::P][i] = (gx + m[0][i]) / c.jx;
+        d[state::Q][i] = (gy + m[1][i]) / c.jy;
+        d[state::R][i] = (gz + m[2][i]) / c.jz;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensors::Rng;
+
+    /// A random state well inside the envelope (|θ| ≤ 1, |ω| ≤ 1 rad/s) so that 200 steps of
+    /// 1 ms cannot reach the singularity, with yaw far from 0 to exercise argument reduction.
+    fn mild_state(rng: &mut Rng) -> State {
+        let mut s = State::zeros();
+        for k in 0..6 {
+            s[k] = rng.uniform_range(-20.0, 20.0);
+        }
+        s[state::PHI] = rng.uniform_range(-3.2, 3.2);
+        s[state::THETA] = rng.uniform_range(-1.0, 1.0);
+        s[state::PSI] = rng.uniform_range(-40.0, 40.0);
+        for k in state::P..=state::R {
+            s[k] = rng.uniform_range(-1.0, 1.0);
+        }
+        s
+    }
+
+    fn batch_of(params: Params, rows: &[State]) -> BatchSim {
+        let mut b = BatchSim::new(rows.len(), params, 1e-3).unwrap();
+        let flat: Vec<f64> = rows.iter().flat_map(|r| r.iter().copied()).collect();
+        b.set_rows(&flat).unwrap();
+        b
+    }
+
+    fn scalar(p: &Params, x: &State, u: f64, m: &Vector3<f64>) -> Result<State, DynamicsError> {
+        crate::integrate::rk4_step(|_t, s| crate::model::deriv(p, s, u, m), 0.0, x, 1e-3)
+    }
+
+    fn assert_rows_bitwise(b: &BatchSim, expected: &[State], step: usize) {
+        for (i, e) in expected.iter().enumerate() {
+            let got = b.row(i);
+            for k in 0..12 {
+                assert_eq!(
+                    got[k].to_bits(),
+                    e[k].to_bits(),
+                    "step {step}, row {i}, entry {}: batch {} vs scalar {}",
+                    state::NAMES[k],
+                    got[k],
+                    e[k]
+                );
+            }
+        }
+    }
+
+    /// Runs `steps` random-input steps of a batch and of the scalar step side by side.
+    fn compare_over_steps(n: usize, steps: usize, threads: usize, seed: u64) {
+        let p = Params {
+            m: 1.3,
+            jx: 0.011,
+            jy: 0.013,
+            jz: 0.029,
+            ..Params::default()
+        };
+        let mut rng = Rng::new(seed);
+        let mut rows: Vec<State> = (0..n).map(|_| mild_state(&mut rng)).collect();
+        let mut b = batch_of(p, &rows);
+        b.set_threads(NonZeroUsize::new(threads).unwrap());
+        let mut u = vec![0.0; n];
+        let mut m = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        for step in 0..steps {
+            for i in 0..n {
+                u[i] = rng.uniform_range(0.0, 25.0);
+                for axis in &mut m {
+                    axis[i] = rng.uniform_range(-0.05, 0.05);
+                }
+                let mi = Vector3::new(m[0][i], m[1][i], m[2][i]);
+                rows[i] = scalar(&p, &rows[i], u[i], &mi).unwrap();
+            }
+            b.step(&u, [&m[0], &m[1], &m[2]]).unwrap();
+            assert_rows_bitwise(&b, &rows, step);
+        }
+        assert_eq!(b.t().to_bits(), (0..steps).fold(0.0, |t, _| t + 1e-3f64).to_bits());
+    }
+
+    #[test]
+    fn rows_equal_scalar_rk4_bit_for_bit_over_many_steps() {
+        // 37 is not a multiple of LANES: the padded last chunk is covered too.
+        compare_over_steps(37, 200, 1, 1);
+    }
+
+    #[test]
+    fn rows_equal_scalar_rk4_bit_for_bit_on_several_threads() {
+        compare_over_steps(3 * MIN_VEHICLES_PER_THREAD + 5, 20, 3, 2);
+    }
+
+    #[test]
+    fn rows_equal_scalar_rk4_bit_for_bit_across_the_envelope() {
+        // One step from many states spread over the whole valid envelope: large angles (argument
+        // reduction of sin/cos), θ close to the limit, fast rates, signed zeros, large thrust.
+        let p = Params::default();
+        let mut rng = Rng::new(3);
+        let n = 4099;
+        let mut rows = Vec::with_capacity(n);
+        let mut u = vec![0.0; n];
+        let mut m = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        for i in 0..n {
+            let mut s = State::zeros();
+            for k in 0..12 {
+                s[k] = rng.uniform_range(-50.0, 50.0);
+            }
+            s[state::PHI] = rng.uniform_range(-1e3, 1e3);
+            s[state::PSI] = rng.uniform_range(-1e5, 1e5);
+            s[state::THETA] = rng.uniform_range(-1.5, 1.5);
+            match i % 5 {
+                0 => s[state::THETA] = (1.570_796_2 - 1e-4) * if i % 2 == 0 { 1.0 } else { -1.0 },
+                1 => s = State::from_fn(|_, _| -0.0),
+                _ => {}
+            }
+            u[i] = rng.uniform_range(-10.0, 100.0);
+            for axis in &mut m {
+                axis[i] = if i % 5 == 1 { -0.0 } else { rng.uniform_range(-2.0, 2.0) };
+            }
+            rows.push(s);
+        }
+        let expected: Vec<Result<State, DynamicsError>> = (0..n)
+            .map(|i| scalar(&p, &rows[i], u[i], &Vector3::new(m[0][i], m[1][i], m[2][i])))
+            .collect();
+        // The whole batch fails on the first row the scalar step rejects (a fast pitch rate near
+        // the limit can step into the singularity), with that row's scalar error.
+        let first_bad = (0..n).find(|&i| expected[i].is_err()).unwrap();
+        let mut all = batch_of(p, &rows);
+        assert_eq!(
+            all.step(&u, [&m[0], &m[1], &m[2]]),
+            Err(BatchError::Row {
+                row: first_bad,
+                source: expected[first_bad].unwrap_err()
+            })
+        );
+        // Without the rejected rows, every row is the scalar step's.
+        let keep: Vec<usize> = (0..n).filter(|&i| expected[i].is_ok()).collect();
+        assert!(keep.len() > n / 2, "{} of {n} rows kept", keep.len());
+        let rows_kept: Vec<State> = keep.iter().map(|&i| rows[i]).collect();
+        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<f64>>();
+        let (uk, m0, m1, m2) = (pick(&u), pick(&m[0]), pick(&m[1]), pick(&m[2]));
+        let mut b = batch_of(p, &rows_kept);
+        b.step(&uk, [&m0, &m1, &m2]).unwrap();
+        let want: Vec<State> = keep.iter().map(|&i| expected[i].unwrap()).collect();
+        assert_rows_bitwise(&b, &want, 0);
+    }
+
+    #[test]
+    fn hover_stays_put() {
+        let p = Params::default();
+        let mut hover = State::zeros();
+        hover[state::Z] = -2.0;
+        hover[state::PSI] = 0.7;
+        let mut b = batch_of(p, &[hover; 11]);
+        let u = vec![p.m * p.g; 11];
+        let zero = vec![0.0; 11];
+        for _ in 0..1000 {
+            b.step(&u, [&zero, &zero, &zero]).unwrap();
+        }
+        for i in 0..11 {
+            assert!((b.row(i) - hover).abs().max() < 1e-12, "{}", b.row(i));
+        }
+    }
+
+    #[test]
+    fn singularity_error_names_the_lowest_row_and_changes_nothing() {
+        let p = Params::default();
+        let n = 2 * MIN_VEHICLES_PER_THREAD + 3;
+        let mut rows = vec![State::zeros(); n];
+        rows[n - 2][state::THETA] = std::f64::consts::FRAC_PI_2 - 1e-5;
+        rows[1500][state::THETA] = -std::f64::consts::FRAC_PI_2;
+        for threads in [1, 2] {
+            let mut b = batch_of(p, &rows);
+            b.set_threads(NonZeroUsize::new(threads).unwrap());
+            let u = vec![1.0; n];
+            let zero = vec![0.0; n];
+            let err = b.step(&u, [&zero, &zero, &zero]).unwrap_err();
+            assert_eq!(
+                err,
+                BatchError::Row {
+                    row: 1500,
+                    source: DynamicsError::EulerSingularity {
+                        theta: -std::f64::consts::FRAC_PI_2
+                    }
+                }
+            );
+            assert!(err.to_string().starts_with("row 1500: Euler singularity"), "{err}");
+            assert_eq!(b.t(), 0.0);
+            for (i, r) in rows.iter().enumerate() {
+                assert_eq!(&b.row(i), r);
+            }
+        }
+    }
+
+    #[test]
+    fn stepping_into_the_singularity_is_the_scalar_error() {
+        // θ just inside the limit with a fast pitch rate: a later RK4 stage crosses it.
+        let p = Params::default();
+        let mut rows = vec![State::zeros(); 9];
+        rows[6][state::THETA] = PITCH_LIMIT - 1e-6;
+        rows[6][state::Q] = 10.0;
+        let expected = scalar(&p, &rows[6], 0.0, &Vector3::zeros()).unwrap_err();
+        assert!(matches!(expected, DynamicsError::EulerSingularity { theta } if theta > PITCH_LIMIT));
+        let mut b = batch_of(p, &rows);
+        let zero = vec![0.0; 9];
+        let err = b.step(&zero, [&zero, &zero, &zero]).unwrap_err();
+        assert_eq!(err, BatchError::Row { row: 6, source: expected });
+    }
+
+    #[test]
+    fn non_finite_inputs_are_the_scalar_errors_with_their_row() {
+        let p = Params::default();
+        let n = 12;
+        let zero = vec![0.0; n];
+        let mut b = BatchSim::new(n, p, 1e-3).unwrap();
+        let mut u = vec![p.m * p.g; n];
+        u[10] = f64::NAN;
+        assert_eq!(
+            b.step(&u, [&zero, &zero, &zero]),
+            Err(BatchError::Row {
+                row: 10,
+                source: DynamicsError::NonFinite { what: "thrust u" }
+            })
+        );
+        let u = vec![p.m * p.g; n];
+        let mut my = zero.clone();
+        my[3] = f64::INFINITY;
+        assert_eq!(
+            b.step(&u, [&zero, &my, &zero]),
+            Err(BatchError::Row {
+                row: 3,
+                source: DynamicsError::NonFinite { what: "moments M" }
+            })
+        );
+        let mut rows = vec![0.0; 12 * n];
+        rows[12 * 7 + state::VY] = f64::NAN;
+        b.set_rows(&rows).unwrap();
+        assert_eq!(
+            b.step(&u, [&zero, &zero, &zero]),
+            Err(BatchError::Row {
+                row: 7,
+                source: DynamicsError::NonFinite { what: "state" }
+            })
+        );
+    }
+
+    #[test]
+    fn huge_but_finite_rows_take_the_scalar_path_and_match_it() {
+        // 1e301 trips the conservative magnitude flag; the scalar step accepts it, and so must
+        // the batch, with the scalar result. 1e308 twice overflows the scalar sum: its error.
+        let p = Params::default();
+        let mut rows = vec![State::zeros(); 5];
+        rows[2][state::X] = 1e301;
+        rows[4][state::X] = 1e308;
+        rows[4][state::Y] = 1e308;
+        let zero = vec![0.0; 5];
+        let mut b = batch_of(p, &rows[..3]);
+        b.step(&zero[..3], [&zero[..3], &zero[..3], &zero[..3]]).unwrap();
+        let want: Vec<State> =
+            rows[..3].iter().map(|r| scalar(&p, r, 0.0, &Vector3::zeros()).unwrap()).collect();
+        assert_rows_bitwise(&b, &want, 0);
+        let mut b = batch_of(p, &rows);
+        assert_eq!(
+            b.step(&zero, [&zero, &zero, &zero]),
+            Err(BatchError::Row {
+                row: 4,
+                source: scalar(&p, &rows[4], 0.0, &Vector3::zeros()).unwrap_err()
+            })
+        );
+    }
+
+    #[test]
+    fn sizes_lengths_and_step_are_validated() {
+        let p = Params::default();
+        assert_eq!(BatchSim::new(0, p, 1e-3).unwrap_err(), BatchError::BadSize { n: 0 });
+        assert_eq!(
+            BatchSim::new(MAX_VEHICLES + 1, p, 1e-3).unwrap_err(),
+            BatchError::BadSize { n: MAX_VEHICLES + 1 }
+        );
+        assert!(matches!(BatchSim::new(3, p, 0.0), Err(BatchError::BadStep { .. })));
+        assert!(matches!(BatchSim::new(3, p, f64::NAN), Err(BatchError::BadStep { .. })));
+        let mut b = BatchSim::new(3, p, 1e-3).unwrap();
+        let three = [0.0; 3];
+        assert_eq!(
+            b.step(&[0.0; 2], [&three, &three, &three]),
+            Err(BatchError::Length { what: "u", expected: 3, got: 2 })
+        );
+        assert_eq!(
+            b.step(&three, [&three, &[0.0; 4], &three]),
+            Err(BatchError::Length { what: "moments[1]", expected: 3, got: 4 })
+        );
+        assert_eq!(
+            b.set_rows(&[0.0; 35]),
+            Err(BatchError::Length { what: "states", expected: 36, got: 35 })
+        );
+    }
+
+    #[test]
+    fn row_round_trip_through_the_row_major_layout() {
+        let mut rng = Rng::new(9);
+        let rows: Vec<f64> = (0..12 * 19).map(|_| rng.uniform()).collect();
+        let mut b = BatchSim::new(19, Params::default(), 1e-3).unwrap();
+        b.set_rows(&rows).unwrap();
+        let mut back = vec![0.0; rows.len()];
+        b.write_rows(&mut back).unwrap();
+        assert_eq!(back, rows);
+        assert_eq!(b.component(state::PSI)[4], rows[12 * 4 + state::PSI]);
+        assert_eq!(b.row(5)[state::Q], rows[12 * 5 + state::Q]);
+    }
+}

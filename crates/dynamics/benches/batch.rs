@@ -1,0 +1,86 @@
+//! The batched plant against a loop of scalar RK4 steps, in one run: n = 4096 vehicles of
+//! eq. (13), one RK4 step of 1 ms each, reported as vehicle-steps per second (criterion's
+//! element throughput). The batch runs exact (libm sin/cos, rows bit for bit the scalar step)
+//! and with vectorized trigonometry, on 1 and 2 threads.
+//!
+//! Run: `cargo bench --locked -p quadd-dynamics --bench batch`
+
+use std::hint::black_box;
+use std::num::NonZeroUsize;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use quadd_dynamics::batch::{BatchSim, Trig};
+use quadd_dynamics::integrate::rk4_step;
+use quadd_dynamics::model::deriv;
+use quadd_dynamics::sensors::Rng;
+use quadd_dynamics::{Params, State};
+
+const N: usize = 4096;
+const DT: f64 = 1e-3;
+
+/// Random states near hover with slow body rates (|ω| ≤ 0.05 rad/s) and zero moments, so that
+/// stepping on in place for the whole measurement (≈ 10⁴ steps, 10 s simulated) stays far from
+/// the Euler singularity: torque-free, |ω| is conserved and θ moves by at most 0.5 rad.
+fn fleet() -> (Vec<State>, Vec<f64>, [Vec<f64>; 3]) {
+    let mut rng = Rng::new(4096);
+    let states = (0..N)
+        .map(|_| {
+            let mut s = State::zeros();
+            for k in 0..9 {
+                s[k] = rng.uniform_range(-0.5, 0.5);
+            }
+            for k in 9..12 {
+                s[k] = rng.uniform_range(-0.03, 0.03);
+            }
+            s
+        })
+        .collect();
+    let u = (0..N).map(|_| rng.uniform_range(7.0, 9.0)).collect();
+    let m = std::array::from_fn(|_| vec![0.0; N]);
+    (states, u, m)
+}
+
+fn benches(c: &mut Criterion) {
+    let p = Params::default();
+    let (states, u, m) = fleet();
+    let flat: Vec<f64> = states.iter().flat_map(|s| s.iter().copied()).collect();
+
+    let mut group = c.benchmark_group("rk4_4096_vehicles");
+    group.throughput(Throughput::Elements(N as u64));
+
+    // Both step on in place from the same start: nothing but the steps is timed.
+    let moments: Vec<Vector3<f64>> = (0..N)
+        .map(|i| Vector3::new(m[0][i], m[1][i], m[2][i]))
+        .collect();
+    group.bench_function("scalar_loop", |b| {
+        let mut xs = states.clone();
+        b.iter(|| {
+            for ((x, ui), mi) in xs.iter_mut().zip(&u).zip(&moments) {
+                *x = rk4_step(|_t, s| deriv(&p, s, *ui, mi), 0.0, x, DT)
+                    .expect("states inside the envelope");
+            }
+            black_box(&xs);
+        });
+    });
+
+    for (trig, name) in [(Trig::Libm, "exact"), (Trig::Vectorized, "vectorized_trig")] {
+        for threads in [1, 2] {
+            let mut batch = BatchSim::new(N, p, DT).expect("a valid batch");
+            batch.set_threads(NonZeroUsize::new(threads).expect("threads > 0"));
+            batch.set_trig(trig);
+            batch.set_rows(&flat).expect("n x 12 rows");
+            group.bench_function(format!("batch_{name}_threads_{threads}"), |b| {
+                b.iter(|| {
+                    batch
+                        .step(black_box(&u), [&m[0], &m[1], &m[2]])
+                        .expect("states inside the envelope");
+                });
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(batch, benches);
+criterion_main!(batch);

@@ -12,6 +12,7 @@
 )]
 
 mod arrays;
+mod batch;
 mod control;
 mod errors;
 mod params;
@@ -94,6 +95,7 @@ fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     m.add_class::<PyParams>()?;
     m.add_class::<simulator::Simulator>()?;
+    m.add_class::<batch::BatchSimulator>()?;
     m.add_function(wrap_pyfunction!(deriv, m)?)?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(lqr, m)?)?;

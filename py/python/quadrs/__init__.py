@@ -14,6 +14,7 @@ from ._quadrs import (
     STATE_NAMES,
     AltitudeLaw,
     AttitudeLaw,
+    BatchSimulator,
     Controller,
     Mixer,
     detect_markers,
@@ -38,6 +39,7 @@ from .scenarios import Trace, monte_carlo, run_scenario
 __all__ = [
     "AltitudeLaw",
     "AttitudeLaw",
+    "BatchSimulator",
     "Controller",
     "Mixer",
     "detect_markers",

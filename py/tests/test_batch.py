@@ -1,0 +1,230 @@
+"""quadrs.BatchSimulator: n vehicles of eq. (13) in one call, each row exactly Simulator's step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import quadrs
+
+N = 37  # not a multiple of the kernel's lane width (8)
+
+
+def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
+    """States well inside the envelope (|theta| <= 1, |omega| <= 1 rad/s), large yaw angles."""
+    s = np.empty((n, 12))
+    s[:, 0:6] = rng.uniform(-20.0, 20.0, (n, 6))
+    s[:, 6] = rng.uniform(-3.2, 3.2, n)
+    s[:, 7] = rng.uniform(-1.0, 1.0, n)
+    s[:, 8] = rng.uniform(-40.0, 40.0, n)
+    s[:, 9:12] = rng.uniform(-1.0, 1.0, (n, 3))
+    return s
+
+
+def random_inputs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    return rng.uniform(0.0, 25.0, n), rng.uniform(-0.05, 0.05, (n, 3))
+
+
+def bits(a: np.ndarray) -> np.ndarray:
+    """The IEEE-754 bit patterns (so that -0.0 and 0.0 differ)."""
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+def numpy_rk4_step(x: np.ndarray, u: np.ndarray, m: np.ndarray, p: quadrs.Params, dt: float) -> np.ndarray:
+    """One RK4 step of eq. (13) for every row, written from the paper with full matrices:
+    R(xi) of eq. (6), L_ib of eq. (8), J^-1 (S(J w) w + M) of eq. (9)-(10)."""
+
+    def f(s: np.ndarray) -> np.ndarray:
+        phi, th, psi = s[:, 6], s[:, 7], s[:, 8]
+        cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+        n = len(s)
+        rot = np.empty((n, 3, 3))
+        rot[:, 0] = np.stack([ct * cp, cp * st * sf - cf * sp, cp * st * cf + sf * sp], 1)
+        rot[:, 1] = np.stack([ct * sp, cf * cp + st * sf * sp, -sf * cp + st * cf * sp], 1)
+        rot[:, 2] = np.stack([-st, ct * sf, ct * cf], 1)
+        thrust_body = np.zeros((n, 3))
+        thrust_body[:, 2] = -u
+        acc = np.einsum("nij,nj->ni", rot, thrust_body) / p.m + np.array([0.0, 0.0, p.g])
+        lib = np.zeros((n, 3, 3))
+        lib[:, 0] = np.stack([np.ones(n), sf * np.tan(th), cf * np.tan(th)], 1)
+        lib[:, 1] = np.stack([np.zeros(n), cf, -sf], 1)
+        lib[:, 2] = np.stack([np.zeros(n), sf / ct, cf / ct], 1)
+        w = s[:, 9:12]
+        j = np.array([p.jx, p.jy, p.jz])
+        wdot = (np.cross(j * w, w) + m) / j
+        return np.concatenate([s[:, 3:6], acc, np.einsum("nij,nj->ni", lib, w), wdot], axis=1)
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt * k1)
+    k3 = f(x + 0.5 * dt * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def test_rows_equal_simulator_bit_for_bit_over_100_steps(rng: np.random.Generator) -> None:
+    p = quadrs.Params(m=1.3, jx=0.011, jy=0.013, jz=0.029)
+    x0 = random_states(rng, N)
+    batch = quadrs.BatchSimulator(N, params=p, dt=1e-3)
+    batch.reset(x0)
+    sims = []
+    for row in x0:
+        s = quadrs.Simulator(params=p, dt=1e-3)
+        s.reset(row)
+        sims.append(s)
+    for step in range(100):
+        u, m = random_inputs(rng, N)
+        out = batch.step(u, m)
+        want = np.array([s.step(u[i], m[i]) for i, s in enumerate(sims)])
+        assert out.shape == (N, 12) and out.dtype == np.float64
+        mismatch = np.argwhere(bits(out) != bits(want))
+        assert mismatch.size == 0, f"step {step}: first differing (row, entry) {mismatch[0]}"
+        assert np.array_equal(bits(batch.state), bits(want))
+    assert batch.t == sims[0].t
+
+
+def test_rows_equal_simulator_bit_for_bit_at_signed_zeros_and_large_angles(rng: np.random.Generator) -> None:
+    x0 = random_states(rng, N)
+    x0[:5] = -0.0
+    x0[5:10, 6] = rng.uniform(-1e4, 1e4, 5)
+    x0[5:10, 8] = rng.uniform(-1e6, 1e6, 5)
+    u, m = random_inputs(rng, N)
+    u[:5] = -0.0
+    m[:5] = -0.0
+    batch = quadrs.BatchSimulator(N)
+    batch.reset(x0)
+    out = batch.step(u, m)
+    for i in range(N):
+        s = quadrs.Simulator()
+        s.reset(x0[i])
+        assert np.array_equal(bits(out[i]), bits(s.step(u[i], m[i]))), f"row {i}"
+
+
+def test_vectorized_trig_agrees_with_simulator_to_1e_15(rng: np.random.Generator) -> None:
+    x0 = random_states(rng, N)
+    fast = quadrs.BatchSimulator(N, exact=False)
+    exact = quadrs.BatchSimulator(N)
+    assert (fast.exact, exact.exact) == (False, True)
+    fast.reset(x0)
+    exact.reset(x0)
+    worst = 0.0
+    for _ in range(100):
+        u, m = random_inputs(rng, N)
+        want = exact.step(u, m)
+        got = fast.step(u, m)
+        worst = max(worst, float(np.max(np.abs(got - want) / np.maximum(np.abs(want), 1.0))))
+    assert 0.0 < worst <= 1e-15
+
+
+def test_thread_count_does_not_change_any_bit(rng: np.random.Generator) -> None:
+    n = 3000
+    x0 = random_states(rng, n)
+    one = quadrs.BatchSimulator(n, threads=1)
+    two = quadrs.BatchSimulator(n, threads=2)
+    one.reset(x0)
+    two.reset(x0)
+    for _ in range(5):
+        u, m = random_inputs(rng, n)
+        assert np.array_equal(bits(one.step(u, m)), bits(two.step(u, m)))
+
+
+def test_agrees_with_an_independent_numpy_rk4(rng: np.random.Generator) -> None:
+    p = quadrs.Params()
+    x = random_states(rng, N)
+    batch = quadrs.BatchSimulator(N, params=p)
+    batch.reset(x)
+    for _ in range(100):
+        u, m = random_inputs(rng, N)
+        x = numpy_rk4_step(x, u, m, p, 1e-3)
+        out = batch.step(u, m)
+        np.testing.assert_allclose(out, x, rtol=1e-12, atol=1e-12)
+
+
+def test_hover_stays_put() -> None:
+    p = quadrs.Params()
+    hover = np.zeros((N, 12))
+    hover[:, 2] = -np.linspace(1.0, 5.0, N)
+    hover[:, 8] = np.linspace(-3.0, 3.0, N)
+    batch = quadrs.BatchSimulator(N, params=p)
+    batch.reset(hover)
+    u = np.full(N, p.m * p.g)
+    for _ in range(1000):
+        batch.step(u, np.zeros((N, 3)))
+    np.testing.assert_allclose(batch.state, hover, rtol=0.0, atol=1e-12)
+    assert batch.t == pytest.approx(1.0, abs=1e-12)
+
+
+def test_properties_and_defaults() -> None:
+    batch = quadrs.BatchSimulator(5, dt=2e-3)
+    assert (batch.n, batch.dt, batch.t, len(batch)) == (5, 2e-3, 0.0, 5)
+    assert batch.state.shape == (5, 12) and not batch.state.any()
+    assert batch.threads >= 1
+    batch.step(np.zeros(5), np.zeros((5, 3)))
+    assert batch.t == 2e-3
+    batch.reset(np.zeros((5, 12)))
+    assert batch.t == 0.0
+
+
+@pytest.mark.parametrize("n", [0, -1, 10**8 + 1, 10**30, 2.5, True, "4"])
+def test_absurd_batch_sizes_are_value_errors(n: object) -> None:
+    with pytest.raises(ValueError, match=r"n must be an integer in 1\.\.=100000000"):
+        quadrs.BatchSimulator(n)  # type: ignore[arg-type]
+
+
+def test_bad_dt_is_a_value_error() -> None:
+    with pytest.raises(quadrs.ParameterError, match="dt must be a finite number > 0"):
+        quadrs.BatchSimulator(3, dt=0.0)
+
+
+@pytest.mark.parametrize(
+    ("states", "u", "moments", "message"),
+    [
+        ((N - 1, 12), (N,), (N, 3), r"states must have shape \(37, 12\), got \(36, 12\)"),
+        ((N, 11), (N,), (N, 3), r"states must have shape \(37, 12\), got \(37, 11\)"),
+        ((N * 12,), (N,), (N, 3), r"states must have shape \(37, 12\), got \(444,\)"),
+        ((N, 12), (N + 1,), (N, 3), r"u must have shape \(37,\), got \(38,\)"),
+        ((N, 12), (N, 1), (N, 3), r"u must have shape \(37,\), got \(37, 1\)"),
+        ((N, 12), (N,), (3, N), r"moments must have shape \(37, 3\), got \(3, 37\)"),
+        ((N, 12), (N,), (N,), r"moments must have shape \(37, 3\), got \(37,\)"),
+    ],
+)
+def test_wrong_shapes_name_expected_and_got(states, u, moments, message) -> None:
+    batch = quadrs.BatchSimulator(N)
+    with pytest.raises(quadrs.ShapeError, match=message) as err:
+        batch.reset(np.zeros(states))
+        batch.step(np.zeros(u), np.zeros(moments))
+    assert isinstance(err.value, ValueError)
+
+
+def test_non_finite_inputs_name_the_row() -> None:
+    batch = quadrs.BatchSimulator(N)
+    states = np.zeros((N, 12))
+    states[5, 3] = np.nan
+    with pytest.raises(quadrs.NonFiniteError, match="states row 5 contains NaN"):
+        batch.reset(states)
+    u = np.zeros(N)
+    u[4] = np.inf
+    with pytest.raises(quadrs.NonFiniteError, match=r"u\[4\] must be finite"):
+        batch.step(u, np.zeros((N, 3)))
+    m = np.zeros((N, 3))
+    m[9, 2] = -np.inf
+    with pytest.raises(quadrs.NonFiniteError, match="moments row 9 contains NaN"):
+        batch.step(np.zeros(N), m)
+    assert batch.t == 0.0
+
+
+def test_singularity_names_the_row_as_the_scalar_simulator_fails() -> None:
+    states = np.zeros((N, 12))
+    states[13, 7] = np.pi / 2
+    states[30, 7] = -np.pi / 2
+    batch = quadrs.BatchSimulator(N)
+    batch.reset(states)
+    with pytest.raises(quadrs.SingularityError, match=r"^row 13: Euler singularity") as err:
+        batch.step(np.ones(N), np.zeros((N, 3)))
+    scalar = quadrs.Simulator()
+    scalar.reset(states[13])
+    with pytest.raises(quadrs.SingularityError) as scalar_err:
+        scalar.step(1.0, np.zeros(3))
+    assert str(err.value) == f"row 13: {scalar_err.value}"
+    # A failed step changes nothing.
+    assert batch.t == 0.0
+    assert np.array_equal(bits(batch.state), bits(states))

@@ -781,13 +781,20 @@ mod tests {
             s[state::THETA] = rng.uniform_range(-1.5, 1.5);
             match i % 5 {
                 0 => s[state::THETA] = (1.570_796_2 - 1e-4) * if i % 2 == 0 { 1.0 } else { -1.0 },
-                1 => s = State::from_fn(|_, _| -0.0),
+                // Every entry a zero of random sign: the 0·p terms of nalgebra's L_ib ω and the
+                // +0 external force decide the sign of the result here.
+                1 => s = State::from_fn(|_, _| if rng.uniform() < 0.5 { -0.0 } else { 0.0 }),
                 _ => {}
             }
-            u[i] = rng.uniform_range(-10.0, 100.0);
+            let signed_zero = |rng: &mut Rng| if rng.uniform() < 0.5 { -0.0 } else { 0.0 };
+            u[i] = if i % 5 == 1 {
+                signed_zero(&mut rng)
+            } else {
+                rng.uniform_range(-10.0, 100.0)
+            };
             for axis in &mut m {
                 axis[i] = if i % 5 == 1 {
-                    -0.0
+                    signed_zero(&mut rng)
                 } else {
                     rng.uniform_range(-2.0, 2.0)
                 };
@@ -942,6 +949,62 @@ mod tests {
             worst > 0.0,
             "vectorized trig matched libm bit for bit over 200 steps"
         );
+    }
+
+    #[test]
+    fn lane_derivative_equals_model_deriv_bit_for_bit_at_signed_zeros() {
+        // The RK4 sums rarely let the sign of a zero derivative through, so check eq. (13) itself:
+        // every combination of signed zeros in (p, q, r, φ) and of the thrust sign.
+        let p = Params::default();
+        let c = Consts::new(&p, 1e-3);
+        let mut cases = Vec::new();
+        for bits in 0..32u32 {
+            let z = |k: u32| if bits & (1 << k) == 0 { 0.0 } else { -0.0 };
+            let mut s = State::from_fn(|_, _| z(4));
+            s[state::PHI] = z(0);
+            s[state::P] = z(1);
+            s[state::Q] = z(2);
+            s[state::R] = z(3);
+            cases.push((s, z(4), Vector3::new(z(1), z(2), z(3))));
+        }
+        let mut rng = Rng::new(13);
+        for _ in 0..64 {
+            cases.push((
+                mild_state(&mut rng),
+                rng.uniform_range(0.0, 20.0),
+                Vector3::zeros(),
+            ));
+        }
+        for chunk in cases.chunks(LANES) {
+            let mut x: Block = [[0.0; LANES]; 12];
+            let mut u = [0.0; LANES];
+            let mut m = [[0.0; LANES]; 3];
+            for (i, (s, ui, mi)) in chunk.iter().enumerate() {
+                for k in 0..12 {
+                    x[k][i] = s[k];
+                }
+                u[i] = *ui;
+                for a in 0..3 {
+                    m[a][i] = mi[a];
+                }
+            }
+            let mut d: Block = [[0.0; LANES]; 12];
+            let mut ok = [true; LANES];
+            deriv_lanes::<false>(&c, &x, &u, &m, &mut d, &mut ok);
+            for (i, (s, ui, mi)) in chunk.iter().enumerate() {
+                let want = crate::model::deriv(&p, s, *ui, mi).unwrap();
+                for k in 0..12 {
+                    assert_eq!(
+                        d[k][i].to_bits(),
+                        want[k].to_bits(),
+                        "entry {}: lanes {} vs deriv {} for {s:?}",
+                        state::NAMES[k],
+                        d[k][i],
+                        want[k]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -61,11 +61,12 @@ def numpy_rk4(x: np.ndarray, u: np.ndarray, m: np.ndarray, p: quadrs.Params, dt:
     return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def rate(fn, vehicle_steps: int) -> float:
-    """Vehicle-steps per second of one call of `fn`."""
-    t0 = time.perf_counter()
+def rate(fn, vehicle_steps: int) -> tuple[float, float]:
+    """Vehicle-steps per second of one call of `fn`: per wall-clock second and per CPU second of
+    this process (on a shared machine the second shows what a core does while it runs us)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     fn()
-    return vehicle_steps / (time.perf_counter() - t0)
+    return vehicle_steps / (time.perf_counter() - t0), vehicle_steps / (time.process_time() - c0)
 
 
 def main() -> None:
@@ -118,12 +119,16 @@ def main() -> None:
         "simulator": (scalar_run, scalar_vehicles),
     }
     samples: dict[str, list[float]] = {name: [] for name in runs}
+    cpu_samples: dict[str, list[float]] = {name: [] for name in runs}
     for fn, _ in runs.values():
         fn()  # warm-up
     for _ in range(args.repeats):
         for name, (fn, work) in runs.items():
-            samples[name].append(rate(fn, work))
+            wall, cpu = rate(fn, work)
+            samples[name].append(wall)
+            cpu_samples[name].append(cpu)
     med = {k: statistics.median(v) for k, v in samples.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu_samples.items()}
 
     # The same model: after 50 steps from the same start the two agree to rounding.
     one.reset(x0)
@@ -138,7 +143,9 @@ def main() -> None:
         "repeats": args.repeats,
         "cpus": os.cpu_count(),
         "threads_all": many.threads,
+        "load_average_1min": os.getloadavg()[0],
         "median_vehicle_steps_per_s": med,
+        "median_vehicle_steps_per_cpu_s": med_cpu,
         "ratio_batch_1_thread_over_numpy": med["batch_1_thread"] / med["numpy"],
         "ratio_batch_all_threads_over_numpy": med["batch_all_threads"] / med["numpy"],
         "ratio_batch_fast_1_thread_over_numpy": med["batch_fast_1_thread"] / med["numpy"],
@@ -146,13 +153,14 @@ def main() -> None:
         "ratio_batch_1_thread_over_simulator": med["batch_1_thread"] / med["simulator"],
         "max_abs_diff_batch_vs_numpy_after_50_steps": max_diff,
     }
-    print(f"n = {n}, medians of {args.repeats} samples (vehicle-steps/s):")
-    print(f"  BatchSimulator, 1 thread        {med['batch_1_thread'] / 1e6:8.2f} M/s")
-    print(f"  BatchSimulator, {many.threads} threads       {med['batch_all_threads'] / 1e6:8.2f} M/s")
-    print(f"  BatchSimulator exact=False, 1 thread   {med['batch_fast_1_thread'] / 1e6:8.2f} M/s")
-    print(f"  BatchSimulator exact=False, {many.threads} threads  {med['batch_fast_all_threads'] / 1e6:8.2f} M/s")
-    print(f"  numpy RK4 (vectorized)          {med['numpy'] / 1e6:8.2f} M/s")
-    print(f"  Simulator, one call per vehicle {med['simulator'] / 1e6:8.2f} M/s")
+    print(f"n = {n}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second):")
+    print(f"  BatchSimulator, 1 thread        {med['batch_1_thread'] / 1e6:8.2f} M/s  ({med_cpu['batch_1_thread'] / 1e6:.2f})")
+    print(f"  BatchSimulator, {many.threads} threads       {med['batch_all_threads'] / 1e6:8.2f} M/s  ({med_cpu['batch_all_threads'] / 1e6:.2f})")
+    print(f"  BatchSimulator exact=False, 1 thread   {med['batch_fast_1_thread'] / 1e6:8.2f} M/s  ({med_cpu['batch_fast_1_thread'] / 1e6:.2f})")
+    print(f"  BatchSimulator exact=False, {many.threads} threads  {med['batch_fast_all_threads'] / 1e6:8.2f} M/s  ({med_cpu['batch_fast_all_threads'] / 1e6:.2f})")
+    print(f"  numpy RK4 (vectorized)          {med['numpy'] / 1e6:8.2f} M/s  ({med_cpu['numpy'] / 1e6:.2f})")
+    print(f"  Simulator, one call per vehicle {med['simulator'] / 1e6:8.2f} M/s  ({med_cpu['simulator'] / 1e6:.2f})")
     print(f"  ratio batch (1 thread) / numpy: {result['ratio_batch_1_thread_over_numpy']:.1f}x")
     print(f"  ratio batch (all) / numpy:      {result['ratio_batch_all_threads_over_numpy']:.1f}x")
     print(f"  ratio batch exact=False (1 thread) / numpy: {result['ratio_batch_fast_1_thread_over_numpy']:.1f}x")

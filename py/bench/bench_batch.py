@@ -93,9 +93,9 @@ def main() -> None:
         return run
 
     one = quadrs.BatchSimulator(n, params=p, dt=dt, threads=1)
-    many = quadrs.BatchSimulator(n, params=p, dt=dt)
+    many = quadrs.BatchSimulator(n, params=p, dt=dt, threads=None)
     fast_one = quadrs.BatchSimulator(n, params=p, dt=dt, threads=1, exact=False)
-    fast_many = quadrs.BatchSimulator(n, params=p, dt=dt, exact=False)
+    fast_many = quadrs.BatchSimulator(n, params=p, dt=dt, threads=None, exact=False)
 
     def numpy_run() -> None:
         x = x0

@@ -13,7 +13,7 @@ use crate::errors::{NonFiniteError, ParameterError, ShapeError, SingularityError
 use crate::params::{PyParams, params_or_default};
 
 /// A batch of `n` vehicles of eq. (13) with one parameter set: `BatchSimulator(n, params=None,
-/// dt=1e-3, threads=None, exact=True)`; `reset(states (n, 12))`, `step(u (n,), moments (n, 3))
+/// dt=1e-3, threads=1, exact=True)`; `reset(states (n, 12))`, `step(u (n,), moments (n, 3))
 /// -> (n, 12)`, attributes `state` (n, 12), `t` [s], `n`, `dt` [s], `threads`, `exact`.
 ///
 /// With `exact=True` (the default) row i of every step is bit for bit
@@ -30,7 +30,7 @@ pub struct BatchSimulator {
 #[pymethods]
 impl BatchSimulator {
     #[new]
-    #[pyo3(signature = (n, params=None, dt=1e-3, threads=None, exact=true))]
+    #[pyo3(signature = (n, params=None, dt=1e-3, threads=1, exact=true))]
     fn new(
         n: &Bound<'_, PyAny>,
         params: Option<PyRef<'_, PyParams>>,
@@ -57,6 +57,7 @@ impl BatchSimulator {
             Some(t) => NonZeroUsize::new(t).ok_or_else(|| {
                 ParameterError::new_err("threads must be >= 1 (or None: all cores)")
             })?,
+            // None: every core this process may use.
             None => std::thread::available_parallelism().unwrap_or(NonZeroUsize::MIN),
         };
         sim.set_threads(threads);

@@ -157,7 +157,10 @@ def test_properties_and_defaults() -> None:
     batch = quadrs.BatchSimulator(5, dt=2e-3)
     assert (batch.n, batch.dt, batch.t, len(batch)) == (5, 2e-3, 0.0, 5)
     assert batch.state.shape == (5, 12) and not batch.state.any()
-    assert batch.threads >= 1
+    assert batch.threads == 1 and batch.exact
+    assert quadrs.BatchSimulator(5, threads=None).threads >= 1
+    with pytest.raises(quadrs.ParameterError, match="threads must be >= 1"):
+        quadrs.BatchSimulator(5, threads=0)
     batch.step(np.zeros(5), np.zeros((5, 3)))
     assert batch.t == 2e-3
     batch.reset(np.zeros((5, 12)))

@@ -223,45 +223,50 @@ pub struct MissionConfig {
     pub failsafe_descent_rate_m_s: f64,
 }
 
+impl MissionConfig {
+    /// The defaults (§6.3 where the paper gives them), as a constant for other crates' defaults.
+    pub const DEFAULT: Self = Self {
+        hover_height_m: 1.5,
+        landed_height_m: 0.0,
+        arm_time_s: 0.5,
+        climb_rate_m_s: 0.5,
+        takeoff_height_m: 0.1,
+        altitude_tolerance_m: 0.1,
+        acquire_timeout_s: 1.0,
+        search_height_m: 3.0,
+        search_climb_rate_m_s: 1.5,
+        search_timeout_s: 20.0,
+        search_yaw_rate_rad_s: 0.5,
+        early_acquire_height_m: 0.5,
+        align_time_s: 1.0,
+        centred_tolerance_m: 0.05,
+        settled_speed_m_s: 0.1,
+        hover_hold_s: 2.0,
+        land: true,
+        descent_rate_m_s: 0.4,
+        final_descent_rate_m_s: 0.15,
+        slow_height_m: 0.5,
+        commit_height_m: 0.1,
+        commit_descent_rate_m_s: 0.3,
+        small_marker_height_m: 0.6,
+        descent_max_error_m: 0.15,
+        ground_push_m: 1.0,
+        touchdown_height_m: 0.15,
+        contact_margin_m: 0.9,
+        touchdown_speed_m_s: 0.1,
+        touchdown_dwell_s: 0.3,
+        disarm_delay_s: 0.5,
+        marker_lost_after_s: 0.5,
+        reacquire_climb_m: 0.5,
+        blind_steer_s: 3.0,
+        land_in_place_after_s: 5.0,
+        failsafe_descent_rate_m_s: 0.3,
+    };
+}
+
 impl Default for MissionConfig {
     fn default() -> Self {
-        Self {
-            hover_height_m: 1.5,
-            landed_height_m: 0.0,
-            arm_time_s: 0.5,
-            climb_rate_m_s: 0.5,
-            takeoff_height_m: 0.1,
-            altitude_tolerance_m: 0.1,
-            acquire_timeout_s: 1.0,
-            search_height_m: 3.0,
-            search_climb_rate_m_s: 1.5,
-            search_timeout_s: 20.0,
-            search_yaw_rate_rad_s: 0.5,
-            early_acquire_height_m: 0.5,
-            align_time_s: 1.0,
-            centred_tolerance_m: 0.05,
-            settled_speed_m_s: 0.1,
-            hover_hold_s: 2.0,
-            land: true,
-            descent_rate_m_s: 0.4,
-            final_descent_rate_m_s: 0.15,
-            slow_height_m: 0.5,
-            commit_height_m: 0.1,
-            commit_descent_rate_m_s: 0.3,
-            small_marker_height_m: 0.6,
-            descent_max_error_m: 0.15,
-            ground_push_m: 1.0,
-            touchdown_height_m: 0.15,
-            contact_margin_m: 0.9,
-            touchdown_speed_m_s: 0.1,
-            touchdown_dwell_s: 0.3,
-            disarm_delay_s: 0.5,
-            marker_lost_after_s: 0.5,
-            reacquire_climb_m: 0.5,
-            blind_steer_s: 3.0,
-            land_in_place_after_s: 5.0,
-            failsafe_descent_rate_m_s: 0.3,
-        }
+        Self::DEFAULT
     }
 }
 

@@ -253,12 +253,6 @@ pub struct VisionSection {
     pub calibration_file: String,
     /// `--hardware --camera`: side of the landing marker's black square [m].
     pub marker_size_m: f64,
-    /// `--hardware --camera`: largest speed at which the hover setpoint moves over the marker
-    /// [m/s] (rate limit; a jump of the fix moves it no faster).
-    pub follow_speed_m_s: f64,
-    /// `--hardware --camera`: a fix further than this from the filtered marker position is
-    /// rejected, unless three in a row agree with each other [m].
-    pub fix_gate_m: f64,
 }
 
 impl Default for VisionSection {
@@ -268,8 +262,6 @@ impl Default for VisionSection {
             marker_id: 0,
             calibration_file: String::new(),
             marker_size_m: 0.32,
-            follow_speed_m_s: 0.3,
-            fix_gate_m: 0.5,
         }
     }
 }
@@ -293,15 +285,45 @@ impl Default for LinkSection {
     }
 }
 
-/// `[mission]`: the paper's scenarios (§6, pinned defaults).
+/// The landing mission's defaults (`quadd_controller::mission::MissionConfig`): the `[mission]`
+/// keys of the landing default to them, so the file and the mission cannot disagree.
+const LANDING: quadd_controller::mission::MissionConfig =
+    quadd_controller::mission::MissionConfig::DEFAULT;
+
+/// `[mission]`: the vision mission (§6.3) and the paper's examples (§6.2, pinned defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MissionSection {
-    /// Hover height [m] (paper §6.3: 1.5 m): above the marker in `hover`/`landing`, above the
-    /// start point in `--hardware`.
+    /// Hover height above the marker [m] (paper §6.3: 1.5 m), in `hover`, `landing` and
+    /// `--hardware`.
     pub hover_height_m: f64,
-    /// `--hardware`: descent rate when stopping (SIGINT/SIGTERM) [m/s].
+    /// Climb rate of the take-off [m/s].
+    pub climb_rate_m_s: f64,
+    /// Time at hover height waiting for the marker before the search [s].
+    pub acquire_timeout_s: f64,
+    /// Height of the search climb [m].
+    pub search_height_m: f64,
+    /// Yaw rate of the search turn [rad/s] (0: no turn).
+    pub search_yaw_rate_rad_s: f64,
+    /// Searching this long without a marker lands in place [s].
+    pub search_timeout_s: f64,
+    /// Horizontal error within which the vehicle counts as over the marker [m].
+    pub centred_tolerance_m: f64,
+    /// Hold time over the marker before the descent [s].
+    pub hover_hold_s: f64,
+    /// Descent rate above `slow_height_m` [m/s] (also the land-in-place descent of a Ctrl-C on
+    /// `--hardware`).
     pub descent_rate_m_s: f64,
+    /// Descent rate below `slow_height_m` [m/s].
+    pub final_descent_rate_m_s: f64,
+    /// Height above the pad below which the descent slows [m].
+    pub slow_height_m: f64,
+    /// Horizontal error beyond which the descent pauses to re-centre [m].
+    pub descent_max_error_m: f64,
+    /// No marker fix for this long counts as lost: hold, re-acquire [s].
+    pub marker_lost_after_s: f64,
+    /// Lost for this long lands in place (exit 1) [s].
+    pub land_in_place_after_s: f64,
     /// Example 1 initial attitude ξ(0) = [φ, θ, ψ] [rad] (pinned: [π/6, −π/6, 0]).
     pub example1_attitude_rad: [f64; 3],
     /// Example 1 initial and desired z(0) = z_d, NED [m] (pinned: −10).
@@ -317,8 +339,20 @@ pub struct MissionSection {
 impl Default for MissionSection {
     fn default() -> Self {
         Self {
-            hover_height_m: 1.5,
-            descent_rate_m_s: 0.5,
+            hover_height_m: LANDING.hover_height_m,
+            climb_rate_m_s: LANDING.climb_rate_m_s,
+            acquire_timeout_s: LANDING.acquire_timeout_s,
+            search_height_m: LANDING.search_height_m,
+            search_yaw_rate_rad_s: LANDING.search_yaw_rate_rad_s,
+            search_timeout_s: LANDING.search_timeout_s,
+            centred_tolerance_m: LANDING.centred_tolerance_m,
+            hover_hold_s: LANDING.hover_hold_s,
+            descent_rate_m_s: LANDING.descent_rate_m_s,
+            final_descent_rate_m_s: LANDING.final_descent_rate_m_s,
+            slow_height_m: LANDING.slow_height_m,
+            descent_max_error_m: LANDING.descent_max_error_m,
+            marker_lost_after_s: LANDING.marker_lost_after_s,
+            land_in_place_after_s: LANDING.land_in_place_after_s,
             example1_attitude_rad: [FRAC_PI_6, -FRAC_PI_6, 0.0],
             example1_z_m: -10.0,
             example2_torque_nm: [2.0, 2.0, 0.0],
@@ -345,14 +379,6 @@ pub struct FailsafeSection {
     pub max_consecutive_deadline_misses: u32,
     /// Abort the run (exit 1) when that happens, instead of only reporting.
     pub abort_on_deadline_misses: bool,
-    /// `--hardware --camera`: no marker fix for this long = marker lost (event `marker_lost`):
-    /// the hover setpoint stops following and the altitude is held [s]. Counted from the last
-    /// fix, or — before the first — from reaching the hover height.
-    pub marker_lost_after_s: f64,
-    /// `--hardware --camera`: marker lost for this long = land in place at
-    /// `mission.descent_rate_m_s`, disarm on the ground and exit 1 (event
-    /// `failsafe_marker_lost`) [s]; must be >= `marker_lost_after_s`.
-    pub marker_lost_land_after_s: f64,
 }
 
 impl Default for FailsafeSection {
@@ -363,8 +389,6 @@ impl Default for FailsafeSection {
             imu_timeout_s: 0.1,
             max_consecutive_deadline_misses: 20,
             abort_on_deadline_misses: false,
-            marker_lost_after_s: 0.5,
-            marker_lost_land_after_s: 5.0,
         }
     }
 }
@@ -700,16 +724,6 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "--camera: side of the marker's black square [m]",
     ),
     (
-        "vision",
-        "follow_speed_m_s",
-        "--camera: top speed of the hover setpoint moving over the marker [m/s]",
-    ),
-    (
-        "vision",
-        "fix_gate_m",
-        "--camera: reject a fix this far from the marker estimate, unless 3 in a row agree [m]",
-    ),
-    (
         "link",
         "device",
         "serial device of --hardware (--hardware sets it)",
@@ -722,8 +736,68 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     ),
     (
         "mission",
+        "climb_rate_m_s",
+        "climb rate of the take-off [m/s]",
+    ),
+    (
+        "mission",
+        "acquire_timeout_s",
+        "wait at hover height for the marker before searching [s]",
+    ),
+    (
+        "mission",
+        "search_height_m",
+        "height of the search climb [m]",
+    ),
+    (
+        "mission",
+        "search_yaw_rate_rad_s",
+        "yaw rate of the search turn [rad/s] (0: no turn)",
+    ),
+    (
+        "mission",
+        "search_timeout_s",
+        "search this long without a marker = land in place [s]",
+    ),
+    (
+        "mission",
+        "centred_tolerance_m",
+        "horizontal error within which the vehicle is over the marker [m]",
+    ),
+    (
+        "mission",
+        "hover_hold_s",
+        "hold over the marker this long before the descent [s]",
+    ),
+    (
+        "mission",
         "descent_rate_m_s",
-        "--hardware: descent rate when stopped by a signal [m/s]",
+        "descent rate above slow_height_m (and of a Ctrl-C landing) [m/s]",
+    ),
+    (
+        "mission",
+        "final_descent_rate_m_s",
+        "descent rate below slow_height_m [m/s]",
+    ),
+    (
+        "mission",
+        "slow_height_m",
+        "height above the pad below which the descent slows [m]",
+    ),
+    (
+        "mission",
+        "descent_max_error_m",
+        "horizontal error beyond which the descent pauses to re-centre [m]",
+    ),
+    (
+        "mission",
+        "marker_lost_after_s",
+        "no marker fix this long = lost: hold and re-acquire [s]",
+    ),
+    (
+        "mission",
+        "land_in_place_after_s",
+        "lost this long = land in place (exit 1) [s]",
     ),
     (
         "mission",
@@ -774,16 +848,6 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "failsafe",
         "abort_on_deadline_misses",
         "abort (exit 1) instead of only reporting",
-    ),
-    (
-        "failsafe",
-        "marker_lost_after_s",
-        "--camera: no marker fix this long = lost: hold position and altitude [s]",
-    ),
-    (
-        "failsafe",
-        "marker_lost_land_after_s",
-        "--camera: lost this long = land in place, disarm, exit 1 [s]",
     ),
     (
         "log",
@@ -989,13 +1053,13 @@ impl Config {
         }
 
         let s = &self.sim;
-        if crate::scenario::ScenarioName::parse(&s.scenario).is_none() {
+        if quadd_sim::ScenarioName::parse(&s.scenario).is_none() {
             return Err(invalid(
                 "sim.scenario",
                 format!(
                     "{:?}: expected one of {}",
                     s.scenario,
-                    crate::scenario::ScenarioName::ALL_NAMES
+                    quadd_sim::ScenarioName::ALL_NAMES
                 ),
             ));
         }
@@ -1078,16 +1142,6 @@ impl Config {
                 format!("{}: must be in (0, 5]", v.marker_size_m),
             ));
         }
-        if !(v.follow_speed_m_s.is_finite()
-            && v.follow_speed_m_s > 0.0
-            && v.follow_speed_m_s <= 3.0)
-        {
-            return Err(invalid(
-                "vision.follow_speed_m_s",
-                format!("{}: must be in (0, 3]", v.follow_speed_m_s),
-            ));
-        }
-        positive_all("vision.fix_gate_m", &[v.fix_gate_m])?;
         if self.link.baud == 0 {
             return Err(invalid("link.baud", "0: must be > 0"));
         }
@@ -1099,14 +1153,10 @@ impl Config {
                 format!("{}: must be in (0, 20]", m.hover_height_m),
             ));
         }
-        if !(m.descent_rate_m_s.is_finite()
-            && m.descent_rate_m_s > 0.0
-            && m.descent_rate_m_s <= 3.0)
+        if let Err(quadd_controller::ControllerError::Invalid { what, why }) =
+            self.landing_mission(LANDING).validate()
         {
-            return Err(invalid(
-                "mission.descent_rate_m_s",
-                format!("{}: must be in (0, 3]", m.descent_rate_m_s),
-            ));
+            return Err(invalid(what, why));
         }
         finite_all("mission.example1_attitude_rad", &m.example1_attitude_rad)?;
         if m.example1_attitude_rad[1].abs() >= 1.5 {
@@ -1150,18 +1200,6 @@ impl Config {
                 "0: must be >= 1",
             ));
         }
-        positive_all("failsafe.marker_lost_after_s", &[f.marker_lost_after_s])?;
-        if !(f.marker_lost_land_after_s.is_finite()
-            && f.marker_lost_land_after_s >= f.marker_lost_after_s)
-        {
-            return Err(invalid(
-                "failsafe.marker_lost_land_after_s",
-                format!(
-                    "{}: must be finite and >= failsafe.marker_lost_after_s ({})",
-                    f.marker_lost_land_after_s, f.marker_lost_after_s
-                ),
-            ));
-        }
 
         let g = &self.log;
         if g.chunk_size_bytes < 1024 {
@@ -1189,6 +1227,32 @@ impl Config {
             ));
         }
         Ok(())
+    }
+
+    /// The landing mission of `hover`, `landing` and `--hardware` under this configuration:
+    /// `base` (the flight stack's mission, e.g. with its gear height) with the `[mission]` keys.
+    pub fn landing_mission(
+        &self,
+        base: quadd_controller::mission::MissionConfig,
+    ) -> quadd_controller::mission::MissionConfig {
+        let m = &self.mission;
+        quadd_controller::mission::MissionConfig {
+            hover_height_m: m.hover_height_m,
+            climb_rate_m_s: m.climb_rate_m_s,
+            acquire_timeout_s: m.acquire_timeout_s,
+            search_height_m: m.search_height_m,
+            search_yaw_rate_rad_s: m.search_yaw_rate_rad_s,
+            search_timeout_s: m.search_timeout_s,
+            centred_tolerance_m: m.centred_tolerance_m,
+            hover_hold_s: m.hover_hold_s,
+            descent_rate_m_s: m.descent_rate_m_s,
+            final_descent_rate_m_s: m.final_descent_rate_m_s,
+            slow_height_m: m.slow_height_m,
+            descent_max_error_m: m.descent_max_error_m,
+            marker_lost_after_s: m.marker_lost_after_s,
+            land_in_place_after_s: m.land_in_place_after_s,
+            ..base
+        }
     }
 
     /// The full configuration as TOML, every key preceded by its documentation.
@@ -1419,23 +1483,35 @@ mod tests {
             (Some(2), "vision.marker_size_m"),
             "{e}"
         );
-        let text = "[vision]\ncalibration_file = \"cam.yaml\"\nfollow_speed_m_s = 9.0\n";
-        let e = Config::from_toml_str(text, "v.toml").unwrap_err();
-        assert_eq!(
-            (e.line, e.key.as_str()),
-            (Some(3), "vision.follow_speed_m_s"),
-            "{e}"
-        );
-        let text = "[failsafe]\nmarker_lost_after_s = 2.0\nmarker_lost_land_after_s = 1.0\n";
-        let e = Config::from_toml_str(text, "f.toml").unwrap_err();
-        assert_eq!(
-            (e.line, e.key.as_str()),
-            (Some(3), "failsafe.marker_lost_land_after_s"),
-            "{e}"
-        );
         let c = Config::from_toml_str("[vision]\ncalibration_file = \"cam.yaml\"\n", "ok.toml")
             .unwrap();
         assert_eq!(c.vision.calibration_file, "cam.yaml");
-        assert_eq!(c.failsafe.marker_lost_land_after_s, 5.0);
+    }
+
+    #[test]
+    fn the_landing_missions_keys_default_to_the_mission_and_reach_it() {
+        // GIVEN no [mission] keys THEN the landing mission is the mission crate's default
+        let c = Config::default();
+        let base = quadd_controller::mission::MissionConfig::DEFAULT;
+        assert_eq!(c.landing_mission(base), base);
+        // GIVEN some keys THEN they are the mission's, and the rest stays default
+        let c = Config::from_toml_str(
+            "[mission]\nsearch_height_m = 4.0\ndescent_rate_m_s = 0.25\n",
+            "m.toml",
+        )
+        .unwrap();
+        let m = c.landing_mission(quadd_controller::mission::MissionConfig::DEFAULT);
+        assert_eq!((m.search_height_m, m.descent_rate_m_s), (4.0, 0.25));
+        assert_eq!(
+            m.final_descent_rate_m_s,
+            quadd_controller::mission::MissionConfig::DEFAULT.final_descent_rate_m_s
+        );
+        // GIVEN a bad value THEN the error names the file, line and key
+        let e = Config::from_toml_str("[mission]\n\nhover_hold_s = -1.0\n", "m.toml").unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(3), "mission.hover_hold_s"),
+            "{e}"
+        );
     }
 }

@@ -274,7 +274,7 @@ mod tests {
         // switch, checked at the end),
         let blend = 0.1;
         let tr = fly(ScenarioName::Example3, |s| {
-            s.controller.supervisor.blend_s = blend
+            s.controller.supervisor.blend_s = blend;
         });
         let params = Params::default();
         let cfg = paper_config(&params, SwitchPolicy::Never).unwrap();

@@ -31,10 +31,9 @@
 //! Whether the line may be shown at all is set once per process by the binary
 //! ([`allow`], from `--quiet`); a library caller that never calls [`allow`] gets no output.
 //!
-//! Hooked in the daemon's observer of the one stepper ([`crate::vision_run::DaemonObserver`],
-//! which `--sim` hover/landing and `--hardware` use) and in [`crate::executor::Executor::run`]
-//! (one `StatusLine::new` before the loop and one `maybe_show` per tick, each marked
-//! `// Status line`).
+//! Hooked in the daemon's observer of the one stepper ([`crate::observer::DaemonObserver`],
+//! which every `--sim` scenario and `--hardware` use): one `StatusLine::new` when the observer
+//! is made and one `maybe_show` per tick, marked `// Status line`.
 
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};

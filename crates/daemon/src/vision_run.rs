@@ -201,7 +201,8 @@ impl VisionResult {
 /// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
 /// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
 /// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and `sim.gust*` keys,
-/// `vision.camera_rate_hz`, `mission.hover_height_m` and `failsafe.imu_timeout_s`.
+/// `vision.camera_rate_hz`, the landing mission's `[mission]` keys
+/// ([`Config::landing_mission`]) and `failsafe.imu_timeout_s`.
 pub fn sim_config(config: &Config) -> SimConfig {
     let s = &config.sim;
     let mut cfg = SimConfig {
@@ -217,7 +218,7 @@ pub fn sim_config(config: &Config) -> SimConfig {
     cfg.baro.resolution_m = s.baro_resolution_m;
     cfg.stack.loop_rate_hz = f64::from(config.loop_.rate_hz);
     cfg.stack.camera.frame_rate_hz = config.vision.camera_rate_hz;
-    cfg.stack.mission.hover_height_m = config.mission.hover_height_m;
+    cfg.stack.mission = config.landing_mission(cfg.stack.mission);
     cfg.stack.health.imu_timeout_s = config.failsafe.imu_timeout_s;
     cfg
 }

@@ -14,7 +14,10 @@ from . import _quadrs
 
 @dataclass(frozen=True)
 class Trace:
-    """A sampled trajectory (every ``sample_period``, 1e-3 s by default).
+    """A sampled trajectory: every physics step (``loop.physics_step_s``, 1e-3 s by default).
+
+    Row i holds the truth at ``t[i]`` and the command of the tick that flew the step ending
+    there (so the sample at a mode switch is the last of the old mode).
 
     Arrays: ``t`` (N,) [s], ``state`` (N, 12) pinned order, ``u`` (N,) thrust [N], ``moments``
     (N, 3) [N m], ``mode`` (N,) 1 or 2, ``omega`` (N, 4) rotor speeds [rad/s]. Vision scenarios
@@ -59,14 +62,16 @@ class Trace:
 def run_scenario(name: str, config: Any = None, **overrides: Any) -> Trace:
     """Runs a scenario by name (``quadrs.SCENARIO_NAMES``) and returns its :class:`Trace`.
 
-    ``config`` (vision scenarios): a quadd TOML file (path) or a dict of its sections
+    ``config``: a quadd TOML file (path) or a dict of its sections
     (``{"sim": {"seed": 3, "gusts": True}, "loop": {"rate_hz": 400}}``). The run is then the
-    one ``quadd --sim --config FILE`` flies — same seed, start, faults, loop rate — so its
-    touchdown equals the daemon's bit for bit; the keyword overrides apply on top. Without it
-    the paper-like defaults with seed 0 fly.
+    one ``quadd --sim --config FILE`` flies — same seed, start, faults, loop rate, and for the
+    paper examples the same ``[mission]`` definition, gains and integrator — so its touchdown
+    (or final state) equals the daemon's bit for bit; the keyword overrides apply on top.
+    Without it the defaults fly (the paper-like profile, seed 0).
 
     Paper examples (``example1..3``): ``duration`` [s], ``seed``, ``switch_time`` [s] (mode 2
-    from then on, or None), ``params`` (:class:`Params`), ``sample_period`` [s], ``rtol``, and
+    from then on, or None), ``params`` (:class:`Params`), ``rtol`` (sets ``sim.rtol``, and
+    ``sim.atol`` to 1e-3 of it), and
     the random perturbations ``initial_attitude_std`` [rad], ``initial_rate_std`` [rad/s],
     ``initial_position_std`` [m], ``torque_std`` [N m] drawn from ``seed`` (the pinned
     scenarios themselves are noise-free).

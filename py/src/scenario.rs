@@ -698,7 +698,6 @@ fn vision_metrics(scenario: VisionScenario, tr: &VisionTrace) -> Metrics {
 fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
     let sc = &spec.run.scenario;
     let sp = sc.setpoint.position_ned_m;
-    let has_switch = !matches!(sc.controller.supervisor.policy, SwitchPolicy::Never);
     let Some(last) = tr.final_state() else {
         return Metrics::failed(spec.seed);
     };
@@ -712,10 +711,7 @@ fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
         max_tilt = max_tilt.max(c.acos());
         max_h = max_h.max((s[state::X] - sp.x).hypot(s[state::Y] - sp.y));
     }
-    let mut success = att < 1e-3 && err.z.abs() < 1e-2;
-    if has_switch {
-        success &= err.x.abs() < 1e-2 && err.y.abs() < 1e-2;
-    }
+    let success = sc.regulated(&last);
     Metrics {
         final_position: pos.into(),
         final_position_error_m: err.norm(),

@@ -411,7 +411,22 @@ fn sim(
                 )),
                 other => DaemonError::Tick(other),
             })?;
-            (outcome, rec_stats, None, true)
+            let met = run.scenario.regulated(&outcome.final_state);
+            let mut json = serde_json::Map::new();
+            json.insert("regulated".into(), json!(met));
+            let human = format!(
+                "  regulated       {} (|attitude| < 1e-3 rad and |z - z_d| < 1 cm{})\n",
+                if met { "yes" } else { "NO" },
+                if matches!(
+                    run.scenario.controller.supervisor.policy,
+                    quadd_controller::SwitchPolicy::Never
+                ) {
+                    ""
+                } else {
+                    ", and x, y within 1 cm after mode 2"
+                }
+            );
+            (outcome, rec_stats, Some((json, human)), met)
         }
         (None, Some(v)) => {
             publishers.enable_camera(instance)?;

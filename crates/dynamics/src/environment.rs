@@ -37,16 +37,6 @@ impl DisturbanceSchedule {
         Self { items }
     }
 
-    /// The paper's Example 2 torque pulse: M = [2, 2, 0] N·m for 5 s ≤ t < 7 s.
-    pub fn example2_pulse() -> Self {
-        Self::new(vec![Disturbance {
-            start_s: 5.0,
-            end_s: 7.0,
-            force_ned_n: [0.0; 3],
-            torque_body_nm: [2.0, 2.0, 0.0],
-        }])
-    }
-
     /// The disturbances.
     pub fn items(&self) -> &[Disturbance] {
         &self.items
@@ -144,12 +134,22 @@ pub fn ground_effect_factor(radius: f64, height: f64) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
+    /// A torque pulse M = [2, 2, 0] N·m for 5 s ≤ t < 7 s (the shape of Example 2's).
+    pub(crate) fn pulse() -> DisturbanceSchedule {
+        DisturbanceSchedule::new(vec![Disturbance {
+            start_s: 5.0,
+            end_s: 7.0,
+            force_ned_n: [0.0; 3],
+            torque_body_nm: [2.0, 2.0, 0.0],
+        }])
+    }
+
     #[test]
-    fn example2_pulse_is_active_on_its_window_only() {
-        let s = DisturbanceSchedule::example2_pulse();
+    fn a_pulse_is_active_on_its_window_only() {
+        let s = pulse();
         assert_eq!(s.at(4.999).1, Vector3::zeros());
         assert_eq!(s.at(5.0).1, Vector3::new(2.0, 2.0, 0.0));
         assert_eq!(s.at(6.999).1, Vector3::new(2.0, 2.0, 0.0));

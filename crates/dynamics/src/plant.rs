@@ -394,7 +394,6 @@ fn locate_touchdown(t0: f64, x0: &State, t1: f64, x1: &State, zg: f64) -> Touchd
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::environment::DisturbanceSchedule;
 
     #[test]
     fn dropped_vehicle_touches_down_at_sqrt_2gh_and_rests() {
@@ -515,7 +514,7 @@ mod tests {
         let plant = Plant::new(
             p,
             Environment {
-                disturbances: DisturbanceSchedule::example2_pulse(),
+                disturbances: crate::environment::tests::pulse(),
                 ..Environment::default()
             },
         );

@@ -19,7 +19,7 @@
 //! step from t = 0, with the wrench the continuous law applied at that instant.
 
 use nalgebra::Vector3;
-use quadd_controller::{Controller, ControllerConfig, ControllerError, Setpoint};
+use quadd_controller::{Controller, ControllerConfig, ControllerError, Setpoint, SwitchPolicy};
 use quadd_dynamics::environment::DisturbanceSchedule;
 use quadd_dynamics::integrate::{AdaptiveConfig, Dopri5, IntegratorStats};
 use quadd_dynamics::model::deriv_with_force;
@@ -45,6 +45,24 @@ pub struct PaperScenario {
     pub controller: ControllerConfig,
     /// The scenario's own duration [s].
     pub default_duration_s: f64,
+}
+
+impl PaperScenario {
+    /// Whether a run of this scenario that ended in `final_state` met its aim — the one success
+    /// rule of the daemon's exit code and Python's `success`: the attitude regulated
+    /// (|ξ| < 1e-3 rad) and the altitude held (|z − z_d| < 1 cm), and, when the supervisor
+    /// switches to mode 2, the position regulated too (|x − x_d|, |y − y_d| < 1 cm). (Mode 1
+    /// alone does not regulate x and y: Example 2 drifts, as in the paper's Fig. 4.)
+    pub fn regulated(&self, final_state: &[f64; 12]) -> bool {
+        let sp = self.setpoint.position_ned_m;
+        let x = final_state;
+        let attitude = Vector3::new(x[state::PHI], x[state::THETA], x[state::PSI]).norm();
+        let mut ok = attitude < 1e-3 && (x[state::Z] - sp.z).abs() < 1e-2;
+        if !matches!(self.controller.supervisor.policy, SwitchPolicy::Never) {
+            ok &= (x[state::X] - sp.x).abs() < 1e-2 && (x[state::Y] - sp.y).abs() < 1e-2;
+        }
+        ok
+    }
 }
 
 /// A paper-profile run: the scenario and the loop that flies it.

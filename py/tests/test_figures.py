@@ -10,17 +10,20 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
+import quadrs  # noqa: E402
 from quadrs import figures  # noqa: E402
 
 
 def test_figures_write_pngs_with_the_papers_behaviour(tmp_path: Path) -> None:
-    traces = figures.main(["--out", str(tmp_path)])
+    traces = figures.main(["--out", str(tmp_path), "--mc-n", "4", "--mc-seed", "1"])
     pngs = sorted(tmp_path.glob("*.png"))
     assert [p.name for p in pngs] == [
         "fig3_example1_attitude_altitude.png",
         "fig4_example2_drift.png",
         "fig5_example3_two_mode.png",
         "landing.png",
+        "mc_touchdown_error_hist.png",
+        "mc_touchdown_scatter.png",
     ]
     for p in pngs:
         data = p.read_bytes()
@@ -40,6 +43,41 @@ def test_figures_write_pngs_with_the_papers_behaviour(tmp_path: Path) -> None:
     # Landing: on the marker, gently.
     tl = traces["landing"]
     assert tl.metrics["landed"] and tl.metrics["touchdown"]["error_m"] <= 0.05
+    # Monte Carlo: the 4 runs plotted are quadrs.monte_carlo's, and they landed on the pad.
+    mc = traces["montecarlo"]
+    rows = quadrs.monte_carlo("landing", 4, seed=1, progress=False)
+    for k, v in mc.items():
+        assert len(v) == 4, k
+        np.testing.assert_array_equal(v, np.asarray(rows[k]), err_msg=k)
+    assert mc["success"].all()
+    np.testing.assert_allclose(np.hypot(mc["touchdown_x"], mc["touchdown_y"]), mc["touchdown_error_m"], rtol=1e-9)
+    assert np.all(mc["touchdown_error_m"] <= 0.1)
+
+
+def test_monte_carlo_figures_mark_what_they_plot(tmp_path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    calls = []
+    real_savefig = plt.Figure.savefig
+
+    def spy(self, fname, *a, **k):
+        calls.append((Path(fname).name, self))
+        return real_savefig(self, fname, *a, **k)
+
+    plt.Figure.savefig = spy
+    try:
+        cols = figures.monte_carlo_figures(tmp_path, n=3, seed=2)
+    finally:
+        plt.Figure.savefig = real_savefig
+    by_name = dict(calls)
+    scatter = by_name["mc_touchdown_scatter.png"].axes[0]
+    # The scatter's points are the touchdowns (east, north) of the runs that met the mission.
+    offsets = np.vstack([c.get_offsets() for c in scatter.collections if len(c.get_offsets())])
+    ok = cols["success"].astype(bool)
+    np.testing.assert_allclose(np.sort(offsets[:, 0]), np.sort(cols["touchdown_y"][ok]))
+    np.testing.assert_allclose(np.sort(offsets[:, 1]), np.sort(cols["touchdown_x"][ok]))
+    hist = by_name["mc_touchdown_error_hist.png"].axes[0]
+    assert sum(p.get_height() for p in hist.patches) == np.isfinite(cols["touchdown_error_m"]).sum()
 
 
 def _covered(ax, points: np.ndarray) -> int:

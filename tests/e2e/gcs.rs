@@ -17,8 +17,10 @@ from pymavlink import mavutil
 c = mavutil.mavlink_connection("udpin:127.0.0.1:" + sys.argv[1], dialect="ardupilotmega")
 print("ready", flush=True)
 n = collections.Counter()
+by_src = collections.Counter()
 first = last = None
 sample = {}
+sample_src = {}
 while True:
     m = c.recv_match(blocking=True, timeout=1.5 if first else 20)
     if m is None:
@@ -32,12 +34,18 @@ while True:
     n[m.get_type()] += 1
     sample[m.get_type()] = m.to_dict()
     sample[m.get_type()]["_src"] = [m.get_srcSystem(), m.get_srcComponent()]
-print(json.dumps({"counts": n, "seconds": (last - first) if first else 0, "sample": sample}))
+    key = "%s/%d/%d" % (m.get_type(), m.get_srcSystem(), m.get_srcComponent())
+    by_src[key] += 1
+    sample_src[key] = sample[m.get_type()]
+print(json.dumps({"counts": n, "by_src": by_src, "seconds": (last - first) if first else 0,
+                  "sample": sample, "sample_src": sample_src}))
 "#;
 
 /// A pymavlink `udpin` listener on a free 127.0.0.1 port, ready to receive: (child, its
-/// stdout, port); `None` without the venv.
-fn listener() -> Option<(
+/// stdout, port); `None` without the venv. It prints one JSON line 1.5 s after the last
+/// message: `counts` per type, `by_src` per `TYPE/sysid/compid`, `seconds` from the first to
+/// the last message, and the last message of each type (`sample`) and source (`sample_src`).
+pub fn listener() -> Option<(
     std::process::Child,
     BufReader<std::process::ChildStdout>,
     u16,

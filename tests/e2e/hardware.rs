@@ -3,7 +3,9 @@
 //! once); against the link crate's emulator (which also streams LOCAL_POSITION_NED and
 //! ATTITUDE, never fed to the stack) the hover takes off and climbs on the onboard estimator,
 //! the first SIGINT lands in place, the second disarms at once; killing the vehicle triggers
-//! the link-lost failsafe (exit 1).
+//! the link-lost failsafe (exit 1). A flight with `--gcs` writes its `.tlog` (read back by
+//! pymavlink and `quadd convert`) and streams to a pymavlink ground station, vehicle frames
+//! forwarded.
 
 use std::io::{BufRead, BufReader, Read};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
@@ -279,9 +281,15 @@ impl Drop for TruthLog {
 /// leaves gaps in its IMU stream longer than the default 0.1 s stale-IMU limit, so the test
 /// allows 0.5 s (`failsafe.imu_timeout_s`).
 fn spawn_hover(dir: &TempDir, device: &str, tag: &str) -> Child {
+    spawn_hover_with(dir, device, tag, &[])
+}
+
+/// [`spawn_hover`] with more arguments.
+fn spawn_hover_with(dir: &TempDir, device: &str, tag: &str, extra: &[&str]) -> Child {
     std::fs::write(dir.path("c.toml"), "[failsafe]\nimu_timeout_s = 0.5\n").unwrap();
     quadd()
         .current_dir(&dir.0)
+        .args(extra)
         .args([
             "--hardware",
             device,
@@ -447,5 +455,163 @@ fn hardware_mode_fails_safe_when_the_link_is_lost() {
     assert!(
         states.iter().map(state_of).any(|x| -x[2] > 0.5),
         "climbed on the estimate"
+    );
+}
+
+/// Reads a `.tlog` with pymavlink: counts per `TYPE/sysid/compid`, bad data, and the range of
+/// the record timestamps [s since the UNIX epoch].
+const TLOG_READ: &str = r#"
+import json, os, sys, collections
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+c = mavutil.mavlink_connection(sys.argv[1], dialect="ardupilotmega")
+n = collections.Counter()
+t = []
+while True:
+    m = c.recv_match()
+    if m is None:
+        break
+    if m.get_type() == "BAD_DATA":
+        n["BAD_DATA"] += 1
+        continue
+    n["%s/%d/%d" % (m.get_type(), m.get_srcSystem(), m.get_srcComponent())] += 1
+    t.append(m._timestamp)
+print(json.dumps({"counts": n, "t_min": min(t), "t_max": max(t)}))
+"#;
+
+fn unix_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+/// Sum of the counts whose `TYPE/sysid/compid` key satisfies `pred`.
+fn sum_where(counts: &serde_json::Value, pred: impl Fn(&str) -> bool) -> u64 {
+    counts
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| pred(k))
+        .map(|(_, v)| v.as_u64().unwrap())
+        .sum()
+}
+
+#[test]
+fn a_hardware_flight_writes_its_tlog_both_ways_and_streams_to_a_ground_station() {
+    // GIVEN a pymavlink ground station on 127.0.0.1 and the emulated vehicle on a pty
+    let Some((mut station, mut station_out, port)) = crate::gcs::listener() else {
+        return;
+    };
+    let emu = Arc::new(Emulator::spawn_pty(EmulatorConfig::default()).unwrap());
+    let device = emu.device_path().unwrap().display().to_string();
+    let truth = TruthLog::start(&emu);
+    let dir = TempDir::new("hw-taps");
+    // WHEN quadd flies the hover with --gcs and --log, and is stopped by two signals once
+    // it has climbed 0.5 m
+    let t0 = unix_s();
+    let gcs = format!("udp:127.0.0.1:{port}");
+    let hw = spawn_hover_with(&dir, &device, "hwtaps", &["--gcs", &gcs]);
+    truth.wait_for(0.5, Duration::from_secs(40));
+    sigint(&hw);
+    std::thread::sleep(Duration::from_secs(1));
+    sigint(&hw);
+    let (out, _) = wait_with_limit(hw, Duration::from_secs(10));
+    let t1 = unix_s();
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    drop(truth);
+    let Ok(e) = Arc::try_unwrap(emu) else {
+        panic!("emulator still shared")
+    };
+    e.stop();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    let log = read_mcap(&dir.path("hw.mcap"));
+    let ticks = json_of(&log, "/loop/timing").len() as u64;
+    let imu_used = json_of(&log, "/imu").len() as u64;
+
+    // THEN the .tlog beside the log holds both directions, as pymavlink reads it: exactly the
+    // frames the summary counts, ours (component 191) sent and the vehicle's received,
+    let tl = &s["tlog"];
+    assert_eq!(tl["path"], "hw.tlog", "{s}");
+    assert!(tl["error"].is_null(), "{s}");
+    let py = crate::support::python();
+    let read = std::process::Command::new(&py)
+        .args(["-c", TLOG_READ])
+        .arg(dir.path("hw.tlog"))
+        .output()
+        .unwrap();
+    crate::support::expect_code(&read, 0);
+    let v: serde_json::Value = serde_json::from_slice(&read.stdout).unwrap();
+    let c = &v["counts"];
+    assert!(c.get("BAD_DATA").is_none(), "{v}");
+    let n = |k: &str| c.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let ours = sum_where(c, |k| k.ends_with("/1/191"));
+    let theirs = sum_where(c, |k| k.ends_with("/1/1"));
+    assert_eq!(ours, tl["frames_tx"].as_u64().unwrap(), "{v} {s}");
+    assert_eq!(theirs, tl["frames_rx"].as_u64().unwrap(), "{v} {s}");
+    assert_eq!(ours + theirs, sum_where(c, |_| true), "{v}");
+    // ... heartbeats both ways, the ARM command and its answer, a setpoint on most ticks
+    // (never more than one per tick), and every IMU sample the stack used (it takes the
+    // newest of those received, so it used no more than arrived),
+    assert!(n("HEARTBEAT/1/191") >= 1 && n("HEARTBEAT/1/1") >= 1, "{v}");
+    assert!(n("COMMAND_LONG/1/191") >= 1 && n("COMMAND_ACK/1/1") >= 1, "{v}");
+    let setpoints = n("SET_ACTUATOR_CONTROL_TARGET/1/191");
+    assert!(setpoints <= ticks && 2 * setpoints >= ticks, "{setpoints} of {ticks} ticks");
+    assert!(imu_used > 0 && n("HIGHRES_IMU/1/1") >= imu_used, "{v}: {imu_used} used");
+    assert!(n("SCALED_PRESSURE/1/1") > 0 && n("TIMESYNC/1/191") > 0, "{v}");
+    // ... stamped with the wall clock of the run,
+    let (a, b) = (v["t_min"].as_f64().unwrap(), v["t_max"].as_f64().unwrap());
+    assert!(t0 - 1.0 <= a && a <= b && b <= t1 + 1.0, "{a}..{b} outside {t0}..{t1}");
+    // ... and `quadd convert` reads every record of it without a corrupt byte.
+    let conv = crate::support::run_in(&dir.0, &["convert", "hw.tlog", "-o", "tlog.mcap"]);
+    crate::support::expect_code(&conv, 0);
+    let stdout = String::from_utf8_lossy(&conv.stdout);
+    assert!(stdout.contains("corrupt         0 bytes"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("{} records", ours + theirs)),
+        "{stdout}"
+    );
+
+    // AND the ground station saw the vehicle: our heartbeat as an onboard controller of its
+    // system, the onboard estimate, and the vehicle's own frames forwarded unchanged,
+    let mut json = String::new();
+    station_out.read_line(&mut json).unwrap();
+    assert!(station.wait().unwrap().success());
+    let g: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let by = &g["by_src"];
+    assert!(g["counts"].get("BAD_DATA").is_none(), "{g}");
+    let got = |k: &str| by.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    assert_eq!(g["sample_src"]["HEARTBEAT/1/191"]["type"], 18, "{g}");
+    assert_eq!(g["sample_src"]["HEARTBEAT/1/1"]["type"], 2, "quadrotor: {g}");
+    for k in [
+        "ATTITUDE/1/191",
+        "LOCAL_POSITION_NED/1/191",
+        "SYS_STATUS/1/191",
+        "HIGHRES_IMU/1/1",
+        "SCALED_PRESSURE/1/1",
+    ] {
+        assert!(got(k) > 0, "{k}: {g}");
+    }
+    // ... no more than the summary says was sent; every received vehicle frame (the tlog's)
+    // was handed to the forwarder.
+    let gs = &s["gcs"];
+    let sent = gs["sent"].as_u64().unwrap();
+    let forwarded = gs["forwarded"].as_u64().unwrap();
+    assert!(sum_where(by, |k| k.ends_with("/1/191")) <= sent, "{g} {s}");
+    assert!(sum_where(by, |k| k.ends_with("/1/1")) <= forwarded, "{g} {s}");
+    let handed = forwarded
+        + gs["forward_dropped"].as_u64().unwrap()
+        + gs["forward_errors"].as_u64().unwrap();
+    assert_eq!(handed, tl["frames_rx"].as_u64().unwrap(), "{s}");
+    let secs = g["seconds"].as_f64().unwrap().max(1e-9);
+    eprintln!(
+        "gcs: {:.0} messages/s received over {secs:.1} s ({} of {} sent, {} of {} forwarded)",
+        sum_where(by, |_| true) as f64 / secs,
+        sum_where(by, |k| k.ends_with("/1/191")),
+        sent,
+        sum_where(by, |k| k.ends_with("/1/1")),
+        forwarded
     );
 }

@@ -12,6 +12,14 @@ pub fn quadd() -> Command {
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
+/// The Python of the project's venv (`QUADD_PYTHON` overrides it); it may not exist.
+pub fn python() -> PathBuf {
+    std::env::var_os("QUADD_PYTHON").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"),
+        PathBuf::from,
+    )
+}
+
 /// A fresh temporary directory for one test, removed on drop.
 pub struct TempDir(pub PathBuf);
 

@@ -102,7 +102,8 @@ pub struct RunArgs {
     /// Configuration file (TOML; see --print-config). Flags override it.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// MCAP log file (default: quadd-<scenario>.mcap in the current directory).
+    /// MCAP log file (default: quadd-<scenario>.mcap in the current directory). --hardware also
+    /// writes the raw MAVLink stream beside it as a .tlog (run.mcap: run.tlog).
     #[arg(long, value_name = "FILE.mcap")]
     pub log: Option<PathBuf>,
     /// iceoryx2 instance: services are quadd/<NAME>/<topic> (default: `default`).
@@ -131,7 +132,8 @@ pub struct RunArgs {
     /// Stream MAVLink to a ground station (QGroundControl, MAVProxy, pymavlink) over UDP:
     /// HEARTBEAT and SYS_STATUS at 1 Hz, ATTITUDE and LOCAL_POSITION_NED at 20 Hz,
     /// LANDING_TARGET at 10 Hz while the marker is seen; never blocks the loop (a full socket
-    /// drops and counts). With `--sim --realtime` (hover, landing).
+    /// drops and counts). With `--sim --realtime` (hover, landing) and with `--hardware`, which
+    /// also forwards every frame the vehicle sends.
     #[arg(long, value_name = "udp:HOST:PORT")]
     pub gcs: Option<String>,
 }

@@ -26,7 +26,7 @@
 //! followed by a frame with a valid checksum.
 //!
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
-//! A progress line is drawn on stderr when stderr is a terminal.
+//! A progress line ([`crate::progress`]) is drawn on stderr when stderr is a terminal.
 //!
 //! **Throughput** (one thread; zstd level 1 without worker threads): measured with
 //!
@@ -45,13 +45,14 @@ pub mod dialect;
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Read, Write as _};
+use std::io::{BufWriter, Read, Write as _};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde_json::ser::{CompactFormatter, Formatter};
 use serde_json::{Value, json};
 
+use crate::progress::{Progress, Unit};
 use crate::run::{DaemonError, Outcome};
 use crate::topics::PoseSample;
 use dialect::{CType, MessageDef};
@@ -648,56 +649,6 @@ impl Output {
     }
 }
 
-/// Draws the progress line on stderr (terminal only).
-struct Progress {
-    total: u64,
-    start: Instant,
-    last: Instant,
-    on: bool,
-}
-
-impl Progress {
-    fn new(total: u64) -> Self {
-        let now = Instant::now();
-        Self {
-            total,
-            start: now,
-            last: now,
-            on: std::io::stderr().is_terminal(),
-        }
-    }
-
-    fn update(&mut self, done: u64) {
-        if !self.on || self.last.elapsed().as_millis() < 200 {
-            return;
-        }
-        self.last = Instant::now();
-        let frac = if self.total > 0 {
-            done as f64 / self.total as f64
-        } else {
-            1.0
-        };
-        let width = 30;
-        let filled = ((frac * f64::from(width)) as usize).min(width as usize);
-        let secs = self.start.elapsed().as_secs_f64().max(1e-9);
-        eprint!(
-            "\rconvert [{}{}] {:5.1}%  {:.1}/{:.1} MB  {:.0} MB/s ",
-            "#".repeat(filled),
-            " ".repeat(width as usize - filled),
-            frac * 100.0,
-            done as f64 * 1e-6,
-            self.total as f64 * 1e-6,
-            done as f64 * 1e-6 / secs
-        );
-    }
-
-    fn finish(&self) {
-        if self.on {
-            eprint!("\r{}\r", " ".repeat(72));
-        }
-    }
-}
-
 /// Converts `input` (a tlog) into the MCAP file `output`. On error no output file is left.
 pub fn convert(input: &Path, output: &Path) -> Result<ConvertStats, ConvertError> {
     let in_err = |source| ConvertError::Input {
@@ -766,7 +717,7 @@ fn convert_stream(
     };
     let mut counts_in = vec![0u64; n_defs];
     let mut unknown_in = 0u64;
-    let mut progress = Progress::new(total);
+    let mut progress = Progress::new("convert", Unit::Bytes, Some(total as f64));
     let mut buf: Vec<u8> = Vec::with_capacity(READ_BLOCK + MAX_RECORD);
     let mut consumed = 0u64;
     let mut eof = false;
@@ -850,7 +801,7 @@ fn convert_stream(
         }
         consumed += p as u64;
         buf.drain(..p);
-        progress.update(consumed);
+        progress.update(consumed as f64);
         if eof {
             // Whatever is left could not form a record.
             if !buf.is_empty() {

@@ -22,31 +22,22 @@
 //! stream carries on. `on_tick` allocates nothing: messages are built on the stack, encoded
 //! into the [`Encoder`]'s buffer and sent with one `send` each.
 //!
-//! # How the tick loop uses it (not wired in yet)
+//! # Where it runs
 //!
-//! ```text
-//! // start-up (allocates): `spec` is the --gcs value, e.g. "udp:127.0.0.1:14550"
-//! let mut gcs = match cli.gcs.as_deref() {
-//!     Some(spec) => Some(GcsStream::open(spec, GcsConfig::default())?), // GcsError -> exit 2
-//!     None => None,
-//! };
-//! // every tick, after the estimator and the controller (never blocks, never allocates):
-//! if let Some(g) = gcs.as_mut() {
-//!     g.on_tick(t, &estimate.state, &GcsStatus {
-//!         armed, mode, phase_failsafe: failsafe_active, estimator_healthy,
-//!         compute_fraction: compute_s / period_s,
-//!         marker_ned_m: marker_visible.then_some(marker.position_ned_m),
-//!     });
-//! }
-//! // end: put g.stats() in the summary (`gcs`: sent, dropped, errors).
-//! ```
-//! With `--hardware`, use `GcsConfig { identity: Identity::OnboardController, system_id:
-//! <the vehicle's system id>, .. }`, and forward the vehicle's own frames with
-//! [`GcsStream::forward`] (raw bytes of each received frame, e.g. from the link's decoder);
-//! with `--sim --realtime`, `Identity::Vehicle` makes QGroundControl show a vehicle.
+//! `--sim --realtime` and `--hardware` give the stream to the daemon's observer
+//! (`vision_run::DaemonObserver::with_gcs`), which calls [`GcsStream::on_tick`] after the
+//! stack's step. `--sim` uses [`Identity::Vehicle`], so QGroundControl shows a vehicle.
+//! `--hardware` uses [`Identity::OnboardController`] with the vehicle's system id, and
+//! forwards the vehicle's own frames too: a [`GcsForwarder`] (a clone of the socket, made
+//! with [`GcsStream::forwarder`]) runs on the link's I/O thread (`quadd_link::Taps::forward`)
+//! and sends each valid frame read from the vehicle unchanged, one datagram per frame, with
+//! the same drop-and-count rule; its counters show in [`GcsStream::stats`]
+//! (`forwarded`, `forward_dropped`, `forward_errors`).
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use quadd_dynamics::kinematics::rotation_matrix;
 use quadd_link::dialect::{
@@ -134,6 +125,62 @@ pub struct GcsStats {
     pub dropped: u64,
     /// Messages lost to other send errors (no station listening, network down).
     pub errors: u64,
+    /// Vehicle frames forwarded by the [`GcsForwarder`] (hardware mode).
+    pub forwarded: u64,
+    /// Vehicle frames the forwarder dropped because the socket buffer was full.
+    pub forward_dropped: u64,
+    /// Vehicle frames the forwarder lost to other send errors.
+    pub forward_errors: u64,
+}
+
+/// Counters of a [`GcsForwarder`], shared with its [`GcsStream`].
+#[derive(Debug, Default)]
+struct ForwardCounters {
+    sent: AtomicU64,
+    dropped: AtomicU64,
+    errors: AtomicU64,
+}
+
+/// Sends the vehicle's own frames to the station, from another thread than the tick (the
+/// link's I/O thread). Never blocks: a full socket drops the frame and counts it. Clones
+/// share the socket and the counters.
+#[derive(Debug, Clone)]
+pub struct GcsForwarder {
+    socket: Arc<UdpSocket>,
+    counters: Arc<ForwardCounters>,
+}
+
+/// What a [`GcsForwarder`] (and its clones) did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ForwardStats {
+    /// Frames sent.
+    pub sent: u64,
+    /// Frames dropped because the socket buffer was full.
+    pub dropped: u64,
+    /// Frames lost to other send errors.
+    pub errors: u64,
+}
+
+impl GcsForwarder {
+    /// The counters so far.
+    pub fn stats(&self) -> ForwardStats {
+        let c = &self.counters;
+        ForwardStats {
+            sent: c.sent.load(Ordering::Relaxed),
+            dropped: c.dropped.load(Ordering::Relaxed),
+            errors: c.errors.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Forwards one raw frame as received from the vehicle, unchanged, as one datagram.
+    pub fn forward(&self, frame: &[u8]) {
+        let c = &self.counters;
+        match self.socket.send(frame) {
+            Ok(_) => c.sent.fetch_add(1, Ordering::Relaxed),
+            Err(e) if e.kind() == ErrorKind::WouldBlock => c.dropped.fetch_add(1, Ordering::Relaxed),
+            Err(_) => c.errors.fetch_add(1, Ordering::Relaxed),
+        };
+    }
 }
 
 /// Parses `udp:HOST:PORT` (HOST may be a name, an IPv4 address or `[IPv6]`).
@@ -193,6 +240,8 @@ pub struct GcsStream {
     position: Every,
     target: Every,
     stats: GcsStats,
+    /// The counters of the forwarder, once one was made.
+    forwarded: Option<Arc<ForwardCounters>>,
 }
 
 impl GcsStream {
@@ -228,6 +277,21 @@ impl GcsStream {
             target: Every::new(config.landing_target_hz, 0.010),
             config,
             stats: GcsStats::default(),
+            forwarded: None,
+        })
+    }
+
+    /// A forwarder of the vehicle's frames to the same station, over a clone of this
+    /// stream's socket (hardware mode; see the [module docs](self)).
+    pub fn forwarder(&mut self) -> Result<GcsForwarder, GcsError> {
+        let socket = self.socket.try_clone().map_err(|source| GcsError::Socket {
+            spec: format!("udp:{}", self.peer),
+            source,
+        })?;
+        let counters = Arc::clone(self.forwarded.get_or_insert_with(Arc::default));
+        Ok(GcsForwarder {
+            socket: Arc::new(socket),
+            counters,
         })
     }
 
@@ -236,23 +300,20 @@ impl GcsStream {
         self.peer
     }
 
-    /// What was sent so far.
+    /// What was sent so far (the forwarder's frames included, in their own counters).
     pub fn stats(&self) -> GcsStats {
-        self.stats
+        let mut s = self.stats;
+        if let Some(c) = &self.forwarded {
+            s.forwarded = c.sent.load(Ordering::Relaxed);
+            s.forward_dropped = c.dropped.load(Ordering::Relaxed);
+            s.forward_errors = c.errors.load(Ordering::Relaxed);
+        }
+        s
     }
 
     fn send(&mut self, m: &MavMessage) {
         let bytes = self.encoder.encode(m);
         match self.socket.send(bytes) {
-            Ok(_) => self.stats.sent += 1,
-            Err(e) if e.kind() == ErrorKind::WouldBlock => self.stats.dropped += 1,
-            Err(_) => self.stats.errors += 1,
-        }
-    }
-
-    /// Forwards one raw frame as received from the vehicle (hardware mode), unchanged.
-    pub fn forward(&mut self, frame: &[u8]) {
-        match self.socket.send(frame) {
             Ok(_) => self.stats.sent += 1,
             Err(e) if e.kind() == ErrorKind::WouldBlock => self.stats.dropped += 1,
             Err(_) => self.stats.errors += 1,

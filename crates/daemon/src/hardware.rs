@@ -63,6 +63,19 @@
 //! Ctrl-C. **Link lost** (no telemetry for `failsafe.link_lost_after_s`): commanding stops
 //! (the vehicle's own command timeout takes over), `failsafe_link_lost`, exit 1. The tilt and
 //! deadline failsafes of the observer stop the run like a second signal.
+//!
+//! # What it writes besides the MCAP
+//!
+//! * **`.tlog`** — every run writes the raw MAVLink stream, both directions, beside its log
+//!   (`--log run.mcap` → `run.tlog`, [`quadd_link::tlog::tlog_path`]), from the link's I/O
+//!   thread ([`quadd_link::Taps`]): the tick never touches the file. The summary's `tlog` key
+//!   has its path and counts.
+//! * **`--gcs udp:HOST:PORT`** — the ground-station stream of [`crate::gcs`] as an onboard
+//!   controller (component 191) of the vehicle's system: HEARTBEAT, SYS_STATUS, ATTITUDE and
+//!   LOCAL_POSITION_NED of the onboard estimate and LANDING_TARGET while the marker is seen,
+//!   sent by the observer after each tick; and every frame the vehicle sends, forwarded
+//!   unchanged by the link's I/O thread ([`crate::gcs::GcsForwarder`]). Neither blocks: a full
+//!   socket drops and counts (the summary's `gcs` key).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -76,7 +89,8 @@ use quadd_flight::stack::{
 };
 use quadd_link::telemetry::{ImuSource, Telemetry};
 use quadd_link::{CommandOutcome, VehicleCommand};
-use quadd_link::{Link, LinkConfig, LinkState, Normalization};
+use quadd_link::tlog::{TlogWriter, tlog_path};
+use quadd_link::{Link, LinkConfig, LinkState, Normalization, Taps, TapsReport};
 use quadd_sim::SimError;
 use quadd_sim::faults::FaultSchedule;
 use quadd_sim::scenario::VisionScenario;
@@ -679,6 +693,7 @@ pub fn hardware(
     scenario: Option<VisionScenario>,
     camera_arg: Option<&str>,
     summary_path: Option<&Path>,
+    gcs: Option<&str>,
 ) -> Result<Outcome, DaemonError> {
     // 1. Refuse bad configuration before touching anything.
     let scenario = hardware_scenario(scenario, camera_arg.is_some())?;
@@ -729,14 +744,44 @@ pub fn hardware(
         ..LinkConfig::default()
     };
     link_config.health.lost_after_s = config.failsafe.link_lost_after_s;
-    let link = Link::open(link_config, Instant::now())
+    let mut gcs = match gcs {
+        Some(spec) => Some(
+            crate::gcs::GcsStream::open(
+                spec,
+                crate::gcs::GcsConfig {
+                    identity: crate::gcs::Identity::OnboardController,
+                    system_id: link_config.vehicle_system_id,
+                    ..crate::gcs::GcsConfig::default()
+                },
+            )
+            .map_err(|e| DaemonError::Usage(e.to_string()))?,
+        ),
+        None => None,
+    };
+    let forwarder = match gcs.as_mut() {
+        Some(g) => Some(g.forwarder().map_err(|e| DaemonError::Usage(e.to_string()))?),
+        None => None,
+    };
+    let path = crate::run::log_path(config, "hardware");
+    let tlog_file = tlog_path(&path);
+    let tlog = TlogWriter::create(&tlog_file).map_err(|e| DaemonError::Io {
+        what: format!("creating {}", tlog_file.display()),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    let taps = Taps {
+        tlog: Some(tlog),
+        forward: forwarder.clone().map(|f| {
+            let forward: quadd_link::FrameForward = Box::new(move |frame| f.forward(frame));
+            forward
+        }),
+    };
+    let link = Link::open_with(link_config, Instant::now(), taps)
         .map_err(|e| DaemonError::Usage(format!("link to {}: {e}", config.link.device)))?;
     let mut publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
     crate::signals::install().map_err(|source| DaemonError::Io {
         what: "installing the SIGINT/SIGTERM handler".into(),
         source,
     })?;
-    let path = crate::run::log_path(config, "hardware");
     let mut metadata = BTreeMap::new();
     metadata.insert("version".into(), env!("CARGO_PKG_VERSION").into());
     // `scenario = hardware` keeps `quadd replay` from taking the log for a `--sim` one (its
@@ -847,7 +892,8 @@ pub fn hardware(
         config,
         period_s,
     )
-    .land_on_first_signal();
+    .land_on_first_signal()
+    .with_gcs(gcs);
     observer.event(Event {
         t: 0.0,
         kind: EventKind::Armed,
@@ -883,6 +929,7 @@ pub fn hardware(
             value: st.frames as f64,
         });
     }
+    let gcs_stats = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     end.map_err(|e| DaemonError::VisionRun(crate::vision_run::VisionRunError(e)))?;
     let metrics = session.metrics();
@@ -896,7 +943,7 @@ pub fn hardware(
     drop(session);
     // Give the last commands a moment to leave, then close the link.
     std::thread::sleep(Duration::from_millis(100));
-    drop(link);
+    let taps = link.finish();
     let result = VisionResult::from_metrics(scenario, &metrics);
     let reached_hover = metrics.transitions.iter().any(|tr| tr.to == Phase::Hover);
     let safe_landing = result.landed && result.estimator_fault.is_none() && !result.landed_in_place;
@@ -935,6 +982,9 @@ pub fn hardware(
         extra.extend(m);
         human += &h;
     }
+    let (m, h) = taps_summary(&tlog_file, taps, gcs_stats, forwarder.as_ref());
+    extra.extend(m);
+    human += &h;
     let rec = recorder.finish()?;
     crate::run::report_run(
         "hardware",
@@ -952,6 +1002,76 @@ pub fn hardware(
     } else {
         Outcome::MissionFailed
     })
+}
+
+/// The `tlog` and `gcs` keys of the summary and their human lines. A `.tlog` that could not
+/// be written completely is a warning on stderr, not a failed mission.
+fn taps_summary(
+    path: &Path,
+    taps: TapsReport,
+    gcs: Option<crate::gcs::GcsStats>,
+    forwarder: Option<&crate::gcs::GcsForwarder>,
+) -> (serde_json::Map<String, serde_json::Value>, String) {
+    use serde_json::json;
+    let mut m = serde_json::Map::new();
+    let mut human = String::new();
+    match taps.tlog {
+        Some(Ok(t)) => {
+            m.insert(
+                "tlog".into(),
+                json!({
+                    "path": path.display().to_string(),
+                    "frames_rx": t.frames_rx,
+                    "frames_tx": t.frames_tx,
+                    "bytes": t.bytes,
+                    "skipped_rx_bytes": t.skipped_rx_bytes,
+                    "error": null,
+                }),
+            );
+            human += &format!(
+                "  tlog            {}: {} frames received, {} sent ({:.1} kB)\n",
+                path.display(),
+                t.frames_rx,
+                t.frames_tx,
+                t.bytes as f64 * 1e-3
+            );
+        }
+        Some(Err(e)) => {
+            eprintln!("quadd: warning: the .tlog is incomplete: {e}");
+            m.insert(
+                "tlog".into(),
+                json!({"path": path.display().to_string(), "error": e.to_string()}),
+            );
+            human += &format!("  tlog            {}: incomplete: {e}\n", path.display());
+        }
+        None => {}
+    }
+    if let Some(mut g) = gcs {
+        if let Some(f) = forwarder {
+            let fs = f.stats();
+            (g.forwarded, g.forward_dropped, g.forward_errors) = (fs.sent, fs.dropped, fs.errors);
+        }
+        m.insert(
+            "gcs".into(),
+            json!({
+                "sent": g.sent,
+                "dropped": g.dropped,
+                "errors": g.errors,
+                "forwarded": g.forwarded,
+                "forward_dropped": g.forward_dropped,
+                "forward_errors": g.forward_errors,
+            }),
+        );
+        human += &format!(
+            "  gcs             {} messages sent, {} vehicle frames forwarded, {} dropped, {} \
+             errors\n",
+            g.sent,
+            g.forwarded,
+            g.dropped + g.forward_dropped,
+            g.errors + g.forward_errors
+        );
+    }
+    (m, human)
 }
 
 /// The `camera` key of the summary and its human lines.

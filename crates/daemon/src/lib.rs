@@ -23,10 +23,11 @@
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`docs`] — shell completions, the man page and the generated pages of `docs/`.
 //! * [`status`] — the live status line of a real-time run on a terminal.
+//! * [`progress`] — the progress line of `quadd convert` and `quadd replay` on a terminal.
 //! * [`run`] — what each command line does, and the run summary.
 //! * [`output`] — terminal output that never panics (closed or full stdout/stderr).
 //! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
-//! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (not wired in yet).
+//! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (`--sim --realtime`, `--hardware`).
 //! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
 //!
 //! Architecture invariant: the tick ([`executor::Executor::stages`] and the loop around it) does
@@ -51,6 +52,7 @@ pub mod gcs;
 pub mod hardware;
 pub mod ipc;
 pub mod output;
+pub mod progress;
 pub mod recorder;
 pub mod replay;
 pub mod report;

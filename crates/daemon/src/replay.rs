@@ -335,11 +335,13 @@ impl World for ReplayWorld<'_> {
 struct Comparer {
     recorded: Rc<RefCell<Recorded>>,
     tally: Tally,
+    progress: crate::progress::Progress,
 }
 
 impl Observer for Comparer {
     fn on_tick(&mut self, tick: &Tick<'_>) -> Flow {
         let t = tick.sensors.t;
+        self.progress.update(t);
         let rec = std::mem::take(&mut *self.recorded.borrow_mut());
         let Some(rec_cmd) = rec.command else {
             self.tally.report.unpaired += 1;
@@ -413,6 +415,7 @@ fn replay_vision(
                 truncated,
             },
         },
+        progress: progress(bytes),
     };
     let result = session.run(&mut comparer);
     let mut report = comparer.tally.report;
@@ -433,6 +436,16 @@ fn replay_vision(
             Ok(tally.report)
         }
     }
+}
+
+/// The progress line of a replay of the log `bytes` (its length: the summary's last log time).
+fn progress(bytes: &[u8]) -> crate::progress::Progress {
+    let end_s = mcap::Summary::read(bytes)
+        .ok()
+        .flatten()
+        .and_then(|s| s.stats)
+        .map(|st| st.message_end_time as f64 * 1e-9);
+    crate::progress::Progress::new("replay", crate::progress::Unit::LogSeconds, end_s)
 }
 
 /// Largest log replay reads [B] (4 GiB: about 40 minutes of a landing with images).
@@ -514,6 +527,7 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
         .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
     let mut estimate: Option<topics::StateSample> = None;
+    let mut progress = progress(&bytes);
     for message in stream {
         let Ok(message) = message else {
             report.truncated = true;
@@ -536,6 +550,7 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
             };
             let tick = report.compared;
             report.compared += 1;
+            progress.update(recorded.t);
             let replayed = match control_stage(&mut controller, est.t, &est, &scenario.setpoint) {
                 Ok((c, _)) => CommandJson::from_sample(&c),
                 Err(_) => CommandJson {

@@ -162,6 +162,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
             scenario,
             cli.run.camera.as_deref(),
             cli.run.summary.as_deref(),
+            cli.run.gcs.as_deref(),
         );
     }
     sim(&config, cli.run.summary.as_deref(), cli.run.gcs.as_deref())

@@ -18,7 +18,8 @@
 //! * [`emulator`] — the vehicle side: the `quadd-dynamics` plant at 1 kHz behind the same
 //!   protocol, with sensor noise and a command timeout.
 //! * [`serial`] — the thin device layer (open raw 8N1, non-blocking read/write/poll).
-//! * [`tlog`] — a `.tlog` tee of the raw stream, both directions (not wired into [`Link`] yet).
+//! * [`tlog`] — a `.tlog` tee of the raw stream, both directions, which [`Link::open_with`]'s
+//!   I/O thread writes ([`Taps`]).
 //!
 //! Conventions (docs/README.md): SI units, NED inertial frame, FRD body frame, ZYX Euler angles
 //! ξ = [φ, θ, ψ] (paper eq. 6), thrust u along −z_b, moments M = [Mα, Mβ, Mγ].
@@ -49,6 +50,6 @@ pub use codec::{DecodeStats, Decoder, Encoder, Frame};
 pub use command::{CommandProfile, LandingTargetFrame, Normalization, Setpoint, VehicleCommand};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorError, EmulatorStatus, TouchdownRecord};
 pub use health::{HealthConfig, LinkState};
-pub use link::{Link, LinkConfig, LinkError, LinkHealth, SendError};
+pub use link::{FrameForward, Link, LinkConfig, LinkError, LinkHealth, SendError, Taps, TapsReport};
 pub use signing::{SigningError, SigningKey, SigningSettings};
 pub use telemetry::Telemetry;

@@ -8,6 +8,13 @@
 //! [`TimeSync`]) with the time it reads from its monotonic clock. When the device vanishes
 //! (EIO, hang-up, ENOENT on reopen) the link reports [`LinkState::Lost`], drops queued
 //! setpoints (they would be stale), and reopens the device when it comes back.
+//!
+//! **Taps.** [`Link::open_with`] hands the I/O thread [`Taps`]: a `.tlog` of the raw stream in
+//! both directions ([`crate::tlog`]: each received chunk cut into valid frames, each frame
+//! queued for the device as encoded) and a forward of every valid received frame (e.g. to a
+//! ground station). Both run on the I/O thread, next to the device I/O, so the caller's loop
+//! never does file or socket I/O for them; the `.tlog` is flushed once a second and closed by
+//! [`Link::finish`].
 
 use std::collections::VecDeque;
 use std::io::{self, Write};
@@ -33,6 +40,7 @@ use crate::health::{HealthConfig, HealthMonitor, LinkState, TimeSync};
 use crate::serial;
 use crate::signing::{Signing, SigningError, SigningSettings};
 use crate::telemetry::{self, RawImuScale, Telemetry};
+use crate::tlog::{FrameSplitter, TlogError, TlogStats, TlogWriter, unix_time_us};
 
 /// MAV_COMP_ID_ONBOARD_COMPUTER.
 pub const COMP_ID_ONBOARD_COMPUTER: u8 = 191;
@@ -219,6 +227,127 @@ pub enum SendError {
     Closed,
 }
 
+/// A callback of the I/O thread that takes each valid frame received from the device (raw
+/// bytes as on the wire). It runs on the I/O thread: it must not block.
+pub type FrameForward = Box<dyn FnMut(&[u8]) + Send>;
+
+/// Copies of the raw MAVLink stream the I/O thread makes (see the [module docs](self)).
+#[derive(Default)]
+pub struct Taps {
+    /// The `.tlog` of both directions: received frames with the time of the read that
+    /// completed them, sent frames with the time they were queued for the device (a frame
+    /// queued just before the device vanished may be logged but never have left).
+    pub tlog: Option<TlogWriter>,
+    /// Every valid frame received, from any system id, in stream order.
+    pub forward: Option<FrameForward>,
+}
+
+impl std::fmt::Debug for Taps {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Taps")
+            .field("tlog", &self.tlog)
+            .field("forward", &self.forward.is_some())
+            .finish()
+    }
+}
+
+/// What the taps did, reported by [`Link::finish`].
+#[derive(Debug, Default)]
+pub struct TapsReport {
+    /// The `.tlog`'s counters once closed, or the first error writing it (the file then ends
+    /// at the last complete write; logging stopped there).
+    pub tlog: Option<Result<TlogStats, TlogError>>,
+    /// Frames handed to [`Taps::forward`].
+    pub forwarded: u64,
+}
+
+/// The I/O thread's side of the taps.
+struct TapState {
+    tlog: Option<TlogWriter>,
+    tlog_error: Option<TlogError>,
+    forward: Option<FrameForward>,
+    /// Splits received bytes for `forward` when there is no `.tlog` (which splits itself).
+    splitter: FrameSplitter,
+    forwarded: u64,
+    next_flush_s: f64,
+}
+
+impl TapState {
+    fn new(taps: Taps) -> Self {
+        Self {
+            tlog: taps.tlog,
+            tlog_error: None,
+            forward: taps.forward,
+            splitter: FrameSplitter::default(),
+            forwarded: 0,
+            next_flush_s: 1.0,
+        }
+    }
+
+    fn active(&self) -> bool {
+        self.tlog.is_some() || self.forward.is_some()
+    }
+
+    fn fail(&mut self, e: TlogError) {
+        self.tlog = None;
+        self.tlog_error.get_or_insert(e);
+    }
+
+    fn sent(&mut self, frame: &[u8]) {
+        if let Some(t) = self.tlog.as_mut()
+            && let Err(e) = t.sent(unix_time_us(), frame)
+        {
+            self.fail(e);
+        }
+    }
+
+    fn received(&mut self, bytes: &[u8]) {
+        let (forward, forwarded) = (&mut self.forward, &mut self.forwarded);
+        let mut fwd = |f: &[u8]| {
+            if let Some(cb) = forward.as_mut() {
+                cb(f);
+                *forwarded += 1;
+            }
+        };
+        if let Some(t) = self.tlog.as_mut() {
+            if let Err(e) = t.received_with(unix_time_us(), bytes, &mut fwd) {
+                self.fail(e);
+            }
+        } else {
+            let res = self.splitter.push(bytes, |f| {
+                fwd(f);
+                Ok::<(), std::convert::Infallible>(())
+            });
+            let Ok(()) = res;
+        }
+    }
+
+    /// Flushes the `.tlog` once a second.
+    fn tick(&mut self, now: f64) {
+        if now < self.next_flush_s {
+            return;
+        }
+        self.next_flush_s = now + 1.0;
+        if let Some(t) = self.tlog.as_mut()
+            && let Err(e) = t.flush()
+        {
+            self.fail(e);
+        }
+    }
+
+    fn finish(self) -> TapsReport {
+        let tlog = match (self.tlog, self.tlog_error) {
+            (_, Some(e)) => Some(Err(e)),
+            (Some(t), None) => Some(t.finish()),
+            (None, None) => None,
+        };
+        TapsReport {
+            tlog,
+            forwarded: self.forwarded,
+        }
+    }
+}
+
 /// Counters and ages reported by [`Link::health`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LinkHealth {
@@ -304,7 +433,7 @@ pub struct Link {
     outcomes: Receiver<CommandOutcome>,
     wake: UnixStream,
     next_command_id: AtomicU64,
-    thread: Option<JoinHandle<()>>,
+    thread: Option<JoinHandle<TapsReport>>,
 }
 
 impl std::fmt::Debug for Link {
@@ -321,6 +450,12 @@ impl Link {
     /// I/O thread. Times reported by the link are seconds since `epoch`. The device need not
     /// exist yet: the link keeps trying to open it (state `Connecting`).
     pub fn open(config: LinkConfig, epoch: Instant) -> Result<Self, LinkError> {
+        Self::open_with(config, epoch, Taps::default())
+    }
+
+    /// As [`Link::open`], with the I/O thread also feeding `taps` (a `.tlog`, a forward of the
+    /// received frames); [`Link::finish`] reports on them.
+    pub fn open_with(config: LinkConfig, epoch: Instant, taps: Taps) -> Result<Self, LinkError> {
         let budget = config.validate()?;
         let signing = match &config.signing {
             Some(s) => Some(Arc::new(Signing::from_settings(s)?)),
@@ -369,6 +504,7 @@ impl Link {
             last_seq: [None; 256],
             resend: Vec::new(),
             finished: Vec::new(),
+            taps: TapState::new(taps),
         };
         let thread = std::thread::Builder::new()
             .name("quadd-link-io".into())
@@ -487,14 +623,27 @@ impl Link {
     }
 }
 
-impl Drop for Link {
-    fn drop(&mut self) {
+impl Link {
+    /// Stops the I/O thread, closes the taps (flushing the `.tlog`) and reports on them.
+    /// Dropping the link does the same and discards the report.
+    pub fn finish(mut self) -> TapsReport {
+        self.stop()
+    }
+
+    fn stop(&mut self) -> TapsReport {
         self.shared.stop.store(true, Ordering::Relaxed);
         self.poke();
-        if let Some(t) = self.thread.take() {
-            // A panicked I/O thread has nothing left to clean up.
-            let _ = t.join();
-        }
+        // A panicked I/O thread has nothing left to report.
+        self.thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        let _ = self.stop();
     }
 }
 
@@ -552,6 +701,7 @@ struct IoThread {
     last_seq: [Option<u8>; 256],
     resend: Vec<crate::dialect::COMMAND_LONG_DATA>,
     finished: Vec<CommandOutcome>,
+    taps: TapState,
 }
 
 impl IoThread {
@@ -563,9 +713,10 @@ impl IoThread {
         i64::try_from(self.epoch.elapsed().as_nanos()).unwrap_or(i64::MAX)
     }
 
-    fn run(mut self) {
+    fn run(mut self) -> TapsReport {
         while !self.shared.stop.load(Ordering::Relaxed) {
             let now = self.now_s();
+            self.taps.tick(now);
             if self.port.is_none() && now >= self.next_open_s {
                 self.try_open(now);
             }
@@ -582,6 +733,7 @@ impl IoThread {
         for o in self.finished.drain(..) {
             let _ = self.out_tx.try_send(o);
         }
+        self.taps.finish()
     }
 
     fn try_open(&mut self, now: f64) {
@@ -633,6 +785,7 @@ impl IoThread {
             return;
         }
         self.txbuf.extend(bytes);
+        self.taps.sent(bytes);
         self.health.tx_frames += 1;
     }
 
@@ -769,6 +922,9 @@ impl IoThread {
         loop {
             match serial::read(fd, &mut buf) {
                 serial::Xfer::Bytes(n) => {
+                    if self.taps.active() {
+                        self.taps.received(&buf[..n]);
+                    }
                     self.decoder.push(&buf[..n]);
                     while let Some(frame) = self.decoder.next_frame() {
                         self.handle_frame(&frame);

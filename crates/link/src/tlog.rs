@@ -12,10 +12,13 @@
 //! not know, torn frames) are counted in [`TlogStats::skipped_rx_bytes`], never written. Frames
 //! are written whole, in the order they were handed in, through a buffered writer.
 //!
-//! Not wired into the link here: the owner of the device calls [`TlogWriter::received`] after
-//! each read and [`TlogWriter::sent`] after each write (both on the I/O thread, which owns the
-//! device; nothing here blocks on anything but the file), then [`TlogWriter::finish`]. The
-//! splitter's buffer is allocated once ([`MAX_FRAME`] × 4) and reused.
+//! The link's I/O thread owns the writer when a [`crate::link::Taps`] carries one
+//! ([`crate::Link::open_with`]): it hands every chunk it reads to
+//! [`TlogWriter::received_with`] (which also passes each frame on, e.g. to a ground station)
+//! and each frame it queues for the device to [`TlogWriter::sent`] — on that thread, never on
+//! the caller's control loop; nothing here blocks on anything but the file. The frame
+//! splitting is [`FrameSplitter`]'s, whose buffer is allocated once ([`MAX_FRAME`] × 4) and
+//! reused.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -104,11 +107,84 @@ fn frame_at(b: &[u8]) -> Result<Option<usize>, ()> {
     }
 }
 
+/// Cuts a byte stream, read in chunks of any size, into the valid MAVLink frames it holds (see
+/// the [module docs](self) for what counts as valid); bytes that belong to no valid frame are
+/// counted, never returned.
+#[derive(Debug, Clone)]
+pub struct FrameSplitter {
+    buf: Vec<u8>,
+    skipped: u64,
+}
+
+impl Default for FrameSplitter {
+    fn default() -> Self {
+        Self {
+            buf: Vec::with_capacity(4 * MAX_FRAME),
+            skipped: 0,
+        }
+    }
+}
+
+impl FrameSplitter {
+    /// Appends `bytes` and calls `frame` with every frame they complete, in stream order; a
+    /// trailing partial frame waits for the next call. An error of `frame` stops the split
+    /// and is returned; the frames after it stay buffered.
+    pub fn push<E>(
+        &mut self,
+        bytes: &[u8],
+        mut frame: impl FnMut(&[u8]) -> Result<(), E>,
+    ) -> Result<(), E> {
+        self.buf.extend_from_slice(bytes);
+        let mut p = 0;
+        let mut res = Ok(());
+        while p < self.buf.len() {
+            match frame_at(&self.buf[p..]) {
+                Ok(Some(n)) => {
+                    res = frame(&self.buf[p..p + n]);
+                    p += n;
+                    if res.is_err() {
+                        break;
+                    }
+                }
+                Ok(None) => break,
+                Err(()) => {
+                    self.skipped += 1;
+                    p += 1;
+                }
+            }
+        }
+        self.buf.drain(..p);
+        // A partial "frame" longer than any frame is garbage.
+        if self.buf.len() > MAX_FRAME && res.is_ok() {
+            let extra = self.buf.len() - MAX_FRAME;
+            self.skipped += extra as u64;
+            self.buf.drain(..extra);
+        }
+        res
+    }
+
+    /// Bytes that formed no valid frame so far.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Bytes waiting for the rest of their frame.
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Drops the buffered bytes (counted as skipped), e.g. when the device was reopened.
+    pub fn reset(&mut self) {
+        self.skipped += self.buf.len() as u64;
+        self.buf.clear();
+    }
+}
+
 /// The tee writing one `.tlog`.
 pub struct TlogWriter<W: Write = BufWriter<File>> {
     out: W,
     path: PathBuf,
-    rx: Vec<u8>,
+    rx: FrameSplitter,
     stats: TlogStats,
 }
 
@@ -116,7 +192,7 @@ impl<W: Write> std::fmt::Debug for TlogWriter<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("TlogWriter")
             .field("path", &self.path)
-            .field("buffered_rx", &self.rx.len())
+            .field("buffered_rx", &self.rx.buffered())
             .field("stats", &self.stats)
             .finish_non_exhaustive()
     }
@@ -139,7 +215,7 @@ impl<W: Write> TlogWriter<W> {
         Self {
             out,
             path: path.to_path_buf(),
-            rx: Vec::with_capacity(4 * MAX_FRAME),
+            rx: FrameSplitter::default(),
             stats: TlogStats::default(),
         }
     }
@@ -171,38 +247,28 @@ impl<W: Write> TlogWriter<W> {
     /// Bytes read from the vehicle at `t_us` [µs since the epoch]: every frame they complete is
     /// logged; a trailing partial frame waits for the next call.
     pub fn received(&mut self, t_us: u64, bytes: &[u8]) -> Result<(), TlogError> {
-        self.rx.extend_from_slice(bytes);
-        let mut p = 0;
-        while p < self.rx.len() {
-            match frame_at(&self.rx[p..]) {
-                Ok(Some(n)) => {
-                    let res = self
-                        .out
-                        .write_all(&t_us.to_be_bytes())
-                        .and_then(|()| self.out.write_all(&self.rx[p..p + n]));
-                    if let Err(e) = res {
-                        self.rx.drain(..p);
-                        return Err(self.io(e));
-                    }
-                    self.stats.bytes += 8 + n as u64;
-                    self.stats.frames_rx += 1;
-                    p += n;
-                }
-                Ok(None) => break,
-                Err(()) => {
-                    self.stats.skipped_rx_bytes += 1;
-                    p += 1;
-                }
-            }
-        }
-        self.rx.drain(..p);
-        // A partial "frame" longer than any frame is garbage.
-        if self.rx.len() > MAX_FRAME {
-            let extra = self.rx.len() - MAX_FRAME;
-            self.stats.skipped_rx_bytes += extra as u64;
-            self.rx.drain(..extra);
-        }
-        Ok(())
+        self.received_with(t_us, bytes, |_| {})
+    }
+
+    /// As [`TlogWriter::received`], and also hands each logged frame to `also` (e.g. to
+    /// forward it to a ground station) — the stream is cut into frames once.
+    pub fn received_with(
+        &mut self,
+        t_us: u64,
+        bytes: &[u8],
+        mut also: impl FnMut(&[u8]),
+    ) -> Result<(), TlogError> {
+        let (out, stats) = (&mut self.out, &mut self.stats);
+        let res = self.rx.push(bytes, |f| {
+            out.write_all(&t_us.to_be_bytes())
+                .and_then(|()| out.write_all(f))?;
+            stats.bytes += 8 + f.len() as u64;
+            stats.frames_rx += 1;
+            also(f);
+            Ok(())
+        });
+        self.stats.skipped_rx_bytes = self.rx.skipped();
+        res.map_err(|e| self.io(e))
     }
 
     /// What was logged so far.
@@ -218,7 +284,8 @@ impl<W: Write> TlogWriter<W> {
 
     /// Flushes and closes; a partial received frame is counted as skipped.
     pub fn finish(mut self) -> Result<TlogStats, TlogError> {
-        self.stats.skipped_rx_bytes += self.rx.len() as u64;
+        self.rx.reset();
+        self.stats.skipped_rx_bytes = self.rx.skipped();
         self.flush()?;
         Ok(self.stats)
     }

@@ -5,8 +5,12 @@
 * Fig. 5 — Example 3: the two-mode controller; mode 2 from t = 8 s returns x, y to the origin.
 * Landing — the §6.3 application in simulation: top-down path onto the marker, altitude, mode
   and mission phase, and the estimator's error against truth with its reported 3σ.
+* Monte Carlo — ``--mc-n`` seeded landings (default 50, perturbed as
+  :func:`quadrs.monte_carlo` perturbs them): the touchdown points on the pad (top-down,
+  coloured by touchdown speed, failed runs marked) and the histogram of the touchdown error.
 
-Each ``figN`` function returns the Trace it plotted, so the data behind a figure can be checked.
+Each ``figN`` function returns the Trace it plotted (``monte_carlo_figures`` the per-run rows),
+so the data behind a figure can be checked.
 """
 
 from __future__ import annotations
@@ -14,10 +18,11 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .scenarios import Trace, run_scenario
+from .scenarios import Trace, monte_carlo, run_scenario
 
 
 def _plt():
@@ -190,19 +195,90 @@ def landing(out: Path, seed: int = 3) -> Trace:
     return tr
 
 
-FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "landing": landing}
+# The landing pad as drawn in the top-down figures [m, marker-centred NED]: the large marker
+# (0.32 m, centred 0.30 m north) and the small one the vehicle lands on (0.08 m).
+_LARGE_MARKER = (0.30, 0.32)
+_SMALL_MARKER = 0.08
 
 
-def main(argv: list[str] | None = None) -> dict[str, Trace]:
+def monte_carlo_figures(out: Path, n: int = 50, seed: int = 0) -> dict[str, np.ndarray]:
+    """Monte Carlo of ``n`` landings from ``seed``: touchdown scatter and error histogram.
+
+    Writes ``mc_touchdown_scatter.png`` (touchdown x north / y east [m] relative to the pad,
+    coloured by touchdown speed [m/s]; runs that did not meet the mission marked ×) and
+    ``mc_touchdown_error_hist.png`` (touchdown error [cm] with its median and 95th percentile).
+    Returns the per-run columns plotted (``touchdown_x``, ``touchdown_y``,
+    ``touchdown_error_m``, ``touchdown_speed``, ``success``) as numpy arrays.
+    """
+    plt = _plt()
+    rows = monte_carlo("landing", n, seed=seed, progress=False)
+    cols = {k: np.asarray(rows[k]) for k in ("touchdown_x", "touchdown_y", "touchdown_error_m", "touchdown_speed", "success")}
+    x, y, err, speed = cols["touchdown_x"], cols["touchdown_y"], cols["touchdown_error_m"], cols["touchdown_speed"]
+    ok = cols["success"].astype(bool)
+    seen = np.isfinite(x) & np.isfinite(y)
+
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    cx, size = _LARGE_MARKER
+    ax.add_patch(plt.Rectangle((-size / 2, cx - size / 2), size, size, fill=False, color="k", label="large marker"))
+    h = _SMALL_MARKER / 2
+    ax.add_patch(plt.Rectangle((-h, -h), 2 * h, 2 * h, fill=False, color="r", label="small marker (landing point)"))
+    good = seen & ok
+    sc = ax.scatter(y[good], x[good], c=speed[good], cmap="viridis", s=18, label=f"touchdown ({good.sum()} met the mission)")
+    if (seen & ~ok).any():
+        ax.plot(y[seen & ~ok], x[seen & ~ok], "rx", ms=7, label=f"touchdown, mission not met ({(seen & ~ok).sum()})")
+    fig.colorbar(sc, ax=ax, label="touchdown speed [m/s]")
+    ax.set_aspect("equal")
+    lim = max(0.1, 1.15 * float(np.nanmax(np.abs(np.concatenate([x[seen], y[seen]])))) if seen.any() else 0.1)
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_xlabel("east y [m]")
+    ax.set_ylabel("north x [m]")
+    ax.grid(True)
+    ax.set_title(f"Monte Carlo landing: {n} runs from seed {seed}, {n - seen.sum()} without touchdown")
+    fig.tight_layout()
+    points = np.column_stack([y[seen], x[seen]]) if seen.any() else np.zeros((0, 2))
+    place_legend(ax, points, fontsize=7)
+    fig.savefig(out / "mc_touchdown_scatter.png", dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    e = 100.0 * err[np.isfinite(err)]
+    if e.size:
+        ax.hist(e, bins=max(5, min(30, e.size // 2)), color="C0", edgecolor="k")
+        med, p95 = np.median(e), np.percentile(e, 95)
+        ax.axvline(med, color="k", ls="--", label=f"median {med:.1f} cm")
+        ax.axvline(p95, color="r", ls=":", label=f"95th percentile {p95:.1f} cm")
+        ax.legend()
+    ax.set_xlabel("touchdown error |(x, y)| [cm]")
+    ax.set_ylabel("runs")
+    ax.set_title(f"Touchdown error over {e.size} landings")
+    ax.grid(True)
+    fig.tight_layout()
+    fig.savefig(out / "mc_touchdown_error_hist.png", dpi=110)
+    plt.close(fig)
+    return cols
+
+
+FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "landing": landing, "montecarlo": monte_carlo_figures}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(prog="python -m quadrs.figures", description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="directory for the PNG files (created if missing)")
     ap.add_argument("--only", choices=sorted(FIGURES), action="append", help="draw only these figures")
+    ap.add_argument("--mc-n", type=int, default=50, help="landings of the Monte Carlo figures (default 50)")
+    ap.add_argument("--mc-seed", type=int, default=0, help="seed of the Monte Carlo figures (default 0)")
     args = ap.parse_args(argv)
+    if args.mc_n < 1:
+        ap.error("--mc-n must be >= 1")
     out = Path(args.out)
     os.makedirs(out, exist_ok=True)
     traces = {}
     for name in args.only or sorted(FIGURES):
-        traces[name] = FIGURES[name](out)
+        if name == "montecarlo":
+            traces[name] = monte_carlo_figures(out, n=args.mc_n, seed=args.mc_seed)
+        else:
+            traces[name] = FIGURES[name](out)
     for p in sorted(out.glob("*.png")):
         print(p)
     summary = traces.get("fig3")

@@ -552,18 +552,34 @@ fn a_hardware_flight_writes_its_tlog_both_ways_and_streams_to_a_ground_station()
     assert_eq!(ours, tl["frames_tx"].as_u64().unwrap(), "{v} {s}");
     assert_eq!(theirs, tl["frames_rx"].as_u64().unwrap(), "{v} {s}");
     assert_eq!(ours + theirs, sum_where(c, |_| true), "{v}");
-    // ... heartbeats both ways, the ARM command and its answer, a setpoint on most ticks
-    // (never more than one per tick), and every IMU sample the stack used (it takes the
-    // newest of those received, so it used no more than arrived),
+    // ... heartbeats both ways, ARM (answered) and the forced disarm of the second signal, a
+    // setpoint on most ticks (never more than one per tick, plus the idle one of
+    // the forced disarm), and every IMU sample the stack used (it takes the newest of those
+    // received, so it used no more than arrived),
     assert!(n("HEARTBEAT/1/191") >= 1 && n("HEARTBEAT/1/1") >= 1, "{v}");
-    assert!(n("COMMAND_LONG/1/191") >= 1 && n("COMMAND_ACK/1/1") >= 1, "{v}");
+    assert!(
+        n("COMMAND_LONG/1/191") >= 2 && n("COMMAND_ACK/1/1") >= 1,
+        "{v}"
+    );
     let setpoints = n("SET_ACTUATOR_CONTROL_TARGET/1/191");
-    assert!(setpoints <= ticks && 2 * setpoints >= ticks, "{setpoints} of {ticks} ticks");
-    assert!(imu_used > 0 && n("HIGHRES_IMU/1/1") >= imu_used, "{v}: {imu_used} used");
-    assert!(n("SCALED_PRESSURE/1/1") > 0 && n("TIMESYNC/1/191") > 0, "{v}");
+    assert!(
+        setpoints <= ticks + 1 && 2 * setpoints >= ticks,
+        "{setpoints} setpoints in {ticks} ticks"
+    );
+    assert!(
+        imu_used > 0 && n("HIGHRES_IMU/1/1") >= imu_used,
+        "{v}: {imu_used} used"
+    );
+    assert!(
+        n("SCALED_PRESSURE/1/1") > 0 && n("TIMESYNC/1/191") > 0,
+        "{v}"
+    );
     // ... stamped with the wall clock of the run,
     let (a, b) = (v["t_min"].as_f64().unwrap(), v["t_max"].as_f64().unwrap());
-    assert!(t0 - 1.0 <= a && a <= b && b <= t1 + 1.0, "{a}..{b} outside {t0}..{t1}");
+    assert!(
+        t0 - 1.0 <= a && a <= b && b <= t1 + 1.0,
+        "{a}..{b} outside {t0}..{t1}"
+    );
     // ... and `quadd convert` reads every record of it without a corrupt byte.
     let conv = crate::support::run_in(&dir.0, &["convert", "hw.tlog", "-o", "tlog.mcap"]);
     crate::support::expect_code(&conv, 0);
@@ -584,7 +600,10 @@ fn a_hardware_flight_writes_its_tlog_both_ways_and_streams_to_a_ground_station()
     assert!(g["counts"].get("BAD_DATA").is_none(), "{g}");
     let got = |k: &str| by.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
     assert_eq!(g["sample_src"]["HEARTBEAT/1/191"]["type"], 18, "{g}");
-    assert_eq!(g["sample_src"]["HEARTBEAT/1/1"]["type"], 2, "quadrotor: {g}");
+    assert_eq!(
+        g["sample_src"]["HEARTBEAT/1/1"]["type"], 2,
+        "quadrotor: {g}"
+    );
     for k in [
         "ATTITUDE/1/191",
         "LOCAL_POSITION_NED/1/191",
@@ -600,7 +619,10 @@ fn a_hardware_flight_writes_its_tlog_both_ways_and_streams_to_a_ground_station()
     let sent = gs["sent"].as_u64().unwrap();
     let forwarded = gs["forwarded"].as_u64().unwrap();
     assert!(sum_where(by, |k| k.ends_with("/1/191")) <= sent, "{g} {s}");
-    assert!(sum_where(by, |k| k.ends_with("/1/1")) <= forwarded, "{g} {s}");
+    assert!(
+        sum_where(by, |k| k.ends_with("/1/1")) <= forwarded,
+        "{g} {s}"
+    );
     let handed = forwarded
         + gs["forward_dropped"].as_u64().unwrap()
         + gs["forward_errors"].as_u64().unwrap();

@@ -177,7 +177,9 @@ impl GcsForwarder {
         let c = &self.counters;
         match self.socket.send(frame) {
             Ok(_) => c.sent.fetch_add(1, Ordering::Relaxed),
-            Err(e) if e.kind() == ErrorKind::WouldBlock => c.dropped.fetch_add(1, Ordering::Relaxed),
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                c.dropped.fetch_add(1, Ordering::Relaxed)
+            }
             Err(_) => c.errors.fetch_add(1, Ordering::Relaxed),
         };
     }

@@ -88,8 +88,8 @@ use quadd_flight::stack::{
     CameraInput, FlightStack, RecordedCorners, SensorFrame, StackOutput, imu_plausible,
 };
 use quadd_link::telemetry::{ImuSource, Telemetry};
-use quadd_link::{CommandOutcome, VehicleCommand};
 use quadd_link::tlog::{TlogWriter, tlog_path};
+use quadd_link::{CommandOutcome, VehicleCommand};
 use quadd_link::{Link, LinkConfig, LinkState, Normalization, Taps, TapsReport};
 use quadd_sim::SimError;
 use quadd_sim::faults::FaultSchedule;
@@ -759,7 +759,10 @@ pub fn hardware(
         None => None,
     };
     let forwarder = match gcs.as_mut() {
-        Some(g) => Some(g.forwarder().map_err(|e| DaemonError::Usage(e.to_string()))?),
+        Some(g) => Some(
+            g.forwarder()
+                .map_err(|e| DaemonError::Usage(e.to_string()))?,
+        ),
         None => None,
     };
     let path = crate::run::log_path(config, "hardware");

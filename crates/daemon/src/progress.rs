@@ -92,7 +92,12 @@ impl Progress {
             None => String::new(),
         };
         let amount = match (self.unit, self.total) {
-            (Unit::Bytes, Some(t)) => format!("{:.1}/{:.1} MB  {:.0} MB/s", done * 1e-6, t * 1e-6, rate * 1e-6),
+            (Unit::Bytes, Some(t)) => format!(
+                "{:.1}/{:.1} MB  {:.0} MB/s",
+                done * 1e-6,
+                t * 1e-6,
+                rate * 1e-6
+            ),
             (Unit::Bytes, None) => format!("{:.1} MB  {:.0} MB/s", done * 1e-6, rate * 1e-6),
             (Unit::LogSeconds, Some(t)) => format!("t = {done:.1}/{t:.1} s  {rate:.0}x real time"),
             (Unit::LogSeconds, None) => format!("t = {done:.1} s  {rate:.0}x real time"),
@@ -126,7 +131,10 @@ mod tests {
         let p = Progress::with_output("convert", Unit::Bytes, Some(100e6), false);
         let l = p.line(25e6, 0.5);
         assert!(l.starts_with("\rconvert [#######"), "{l}");
-        assert!(l.contains(" 25.0%") && l.contains("25.0/100.0 MB") && l.contains("50 MB/s"), "{l}");
+        assert!(
+            l.contains(" 25.0%") && l.contains("25.0/100.0 MB") && l.contains("50 MB/s"),
+            "{l}"
+        );
         let r = Progress::with_output("replay", Unit::LogSeconds, None, false);
         let l = r.line(30.0, 0.1);
         assert_eq!(l, "\rreplay t = 30.0 s  300x real time ");

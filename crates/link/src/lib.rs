@@ -50,6 +50,8 @@ pub use codec::{DecodeStats, Decoder, Encoder, Frame};
 pub use command::{CommandProfile, LandingTargetFrame, Normalization, Setpoint, VehicleCommand};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorError, EmulatorStatus, TouchdownRecord};
 pub use health::{HealthConfig, LinkState};
-pub use link::{FrameForward, Link, LinkConfig, LinkError, LinkHealth, SendError, Taps, TapsReport};
+pub use link::{
+    FrameForward, Link, LinkConfig, LinkError, LinkHealth, SendError, Taps, TapsReport,
+};
 pub use signing::{SigningError, SigningKey, SigningSettings};
 pub use telemetry::Telemetry;

@@ -42,6 +42,7 @@
 //! calls; the next step would be writing chunks with one compressor call each.
 
 pub mod dialect;
+pub mod mcap_writer;
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -74,9 +75,9 @@ const MAX_RECORD: usize = TS_LEN + V2_HEADER + 255 + 2 + SIGNATURE_LEN;
 /// Bytes read from the file at a time.
 const READ_BLOCK: usize = 4 << 20;
 /// Uncompressed bytes per MCAP chunk.
-const CHUNK_BYTES: u64 = 4 << 20;
+const CHUNK_BYTES: usize = 4 << 20;
 /// zstd level of the output (fast: convert is I/O- and JSON-bound).
-const ZSTD_LEVEL: u32 = 1;
+const ZSTD_LEVEL: i32 = 1;
 /// Topic of frames with an id the dialect does not know.
 pub const UNKNOWN_TOPIC: &str = "/mavlink/UNKNOWN";
 
@@ -110,14 +111,6 @@ pub enum ConvertError {
         /// The cause.
         source: std::io::Error,
     },
-    /// The MCAP writer failed (exit 1).
-    #[error("MCAP writer ({path}): {source}")]
-    Mcap {
-        /// The file.
-        path: PathBuf,
-        /// The cause.
-        source: mcap::McapError,
-    },
 }
 
 impl From<ConvertError> for DaemonError {
@@ -129,10 +122,6 @@ impl From<ConvertError> for DaemonError {
             ConvertError::Output { path, source } => DaemonError::Io {
                 what: format!("writing {}", path.display()),
                 source,
-            },
-            ConvertError::Mcap { .. } => DaemonError::Io {
-                what: "convert".into(),
-                source: std::io::Error::other(e.to_string()),
             },
         }
     }
@@ -219,6 +208,37 @@ enum Probe {
     Invalid,
 }
 
+/// CRC-16/MCRF4XX (X.25 without the final inversion: reflected polynomial 0x8408, initial
+/// 0xFFFF), one byte at a time.
+const CRC_TABLE: [u16; 256] = {
+    let mut t = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u16;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0x8408
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+/// The MAVLink checksum of `data` (header after the marker, and payload) with the message's
+/// `extra` CRC byte: what `mavlink::calculate_crc` computes, table-driven (that one was a
+/// tenth of the conversion's time).
+fn mavlink_crc(data: &[u8], extra: u8) -> u16 {
+    let step = |crc: u16, b: u8| (crc >> 8) ^ CRC_TABLE[usize::from((crc as u8) ^ b)];
+    let crc = data.iter().fold(0xFFFF, |c, &b| step(c, b));
+    step(crc, extra)
+}
+
 /// Looks for a record starting at `p` of `b`.
 fn probe(b: &[u8], p: usize) -> Probe {
     let Some(&stx) = b.get(p + TS_LEN) else {
@@ -273,9 +293,7 @@ fn probe(b: &[u8], p: usize) -> Probe {
     match dialect::message(msgid) {
         Some(def) => {
             let crc = u16::from_le_bytes([b[body], b[body + 1]]);
-            if mavlink::calculate_crc(&b[h + 1..body], def.extra_crc) == crc
-                && (v2 || len == def.base_len)
-            {
+            if mavlink_crc(&b[h + 1..body], def.extra_crc) == crc && (v2 || len == def.base_len) {
                 Probe::Valid(Record { known: true, ..rec })
             } else {
                 Probe::Invalid
@@ -331,22 +349,23 @@ fn write_message_json(out: &mut Vec<u8>, m: &MessageDef, r: &Record, p: &[u8]) {
 
 /// One little-endian scalar of type `ty` from `e` (exactly its size) as JSON.
 fn write_scalar(out: &mut Vec<u8>, ty: CType, e: &[u8]) {
+    // Fixed-size reads (a short slice, which cannot happen, reads as 0): no length-dependent
+    // copy per field.
+    fn le<const N: usize>(e: &[u8]) -> [u8; N] {
+        e.first_chunk::<N>().copied().unwrap_or([0; N])
+    }
     let mut f = CompactFormatter;
-    let mut a8 = [0u8; 8];
-    a8[..e.len().min(8)].copy_from_slice(&e[..e.len().min(8)]);
-    let a4 = [a8[0], a8[1], a8[2], a8[3]];
-    let a2 = [a8[0], a8[1]];
     let _ = match ty {
-        CType::U8 => f.write_u8(out, a8[0]),
-        CType::I8 => f.write_i8(out, a8[0] as i8),
-        CType::U16 => f.write_u16(out, u16::from_le_bytes(a2)),
-        CType::I16 => f.write_i16(out, i16::from_le_bytes(a2)),
-        CType::U32 => f.write_u32(out, u32::from_le_bytes(a4)),
-        CType::I32 => f.write_i32(out, i32::from_le_bytes(a4)),
-        CType::U64 => f.write_u64(out, u64::from_le_bytes(a8)),
-        CType::I64 => f.write_i64(out, i64::from_le_bytes(a8)),
+        CType::U8 => f.write_u8(out, le::<1>(e)[0]),
+        CType::I8 => f.write_i8(out, i8::from_le_bytes(le(e))),
+        CType::U16 => f.write_u16(out, u16::from_le_bytes(le(e))),
+        CType::I16 => f.write_i16(out, i16::from_le_bytes(le(e))),
+        CType::U32 => f.write_u32(out, u32::from_le_bytes(le(e))),
+        CType::I32 => f.write_i32(out, i32::from_le_bytes(le(e))),
+        CType::U64 => f.write_u64(out, u64::from_le_bytes(le(e))),
+        CType::I64 => f.write_i64(out, i64::from_le_bytes(le(e))),
         CType::F32 => {
-            let v = f32::from_le_bytes(a4);
+            let v = f32::from_le_bytes(le(e));
             if v.is_finite() {
                 f.write_f32(out, v)
             } else {
@@ -354,7 +373,7 @@ fn write_scalar(out: &mut Vec<u8>, ty: CType, e: &[u8]) {
             }
         }
         CType::F64 => {
-            let v = f64::from_le_bytes(a8);
+            let v = f64::from_le_bytes(le(e));
             if v.is_finite() {
                 f.write_f64(out, v)
             } else {
@@ -363,47 +382,42 @@ fn write_scalar(out: &mut Vec<u8>, ty: CType, e: &[u8]) {
         }
         CType::Char => {
             // A lone `char` (not an array): a one-character string.
-            let end = usize::from(a8[0] != 0);
-            serde_json::to_writer(&mut *out, String::from_utf8_lossy(&a8[..end]).as_ref())
+            let c = le::<1>(e);
+            let end = usize::from(c[0] != 0);
+            serde_json::to_writer(&mut *out, String::from_utf8_lossy(&c[..end]).as_ref())
                 .map_err(std::io::Error::other)
         }
     };
 }
 
-#[derive(serde::Serialize)]
-struct StampJson {
-    sec: u64,
-    nsec: u32,
-}
-
-#[derive(serde::Serialize)]
-struct XyzJson {
-    x: f64,
-    y: f64,
-    z: f64,
-}
-
-#[derive(serde::Serialize)]
-struct XyzwJson {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-#[derive(serde::Serialize)]
-struct PoseBodyJson {
-    position: XyzJson,
-    orientation: XyzwJson,
-}
-
-/// `/pose` as `foxglove.PoseInFrame` (plus quadd's `t`), as [`crate::recorder`] writes it.
-#[derive(serde::Serialize)]
-struct PoseJson {
-    t: f64,
-    timestamp: StampJson,
-    frame_id: &'static str,
-    pose: PoseBodyJson,
+/// Writes `/pose` as `foxglove.PoseInFrame` (plus quadd's `t` [s]) into `out`, as
+/// [`crate::recorder`] writes it: `timestamp` from `ns` [ns since the epoch], position NED
+/// [m], orientation `xyzw`. The bytes are those `serde_json` writes for the same object
+/// (test `pose_json_is_serde_json_s`), without its per-key escaping.
+fn write_pose_json(out: &mut Vec<u8>, t: f64, ns: u64, p: [f64; 3], q: [f64; 4]) {
+    let mut f = CompactFormatter;
+    let mut num = |out: &mut Vec<u8>, key: &[u8], v: f64| {
+        out.extend_from_slice(key);
+        let _ = if v.is_finite() {
+            f.write_f64(out, v)
+        } else {
+            f.write_null(out)
+        };
+    };
+    num(out, b"{\"t\":", t);
+    out.extend_from_slice(b",\"timestamp\":{\"sec\":");
+    let _ = CompactFormatter.write_u64(out, ns / 1_000_000_000);
+    out.extend_from_slice(b",\"nsec\":");
+    let _ = CompactFormatter.write_u32(out, (ns % 1_000_000_000) as u32);
+    out.extend_from_slice(b"},\"frame_id\":\"ned\",\"pose\":");
+    num(out, b"{\"position\":{\"x\":", p[0]);
+    num(out, b",\"y\":", p[1]);
+    num(out, b",\"z\":", p[2]);
+    num(out, b"},\"orientation\":{\"x\":", q[0]);
+    num(out, b",\"y\":", q[1]);
+    num(out, b",\"z\":", q[2]);
+    num(out, b",\"w\":", q[3]);
+    out.extend_from_slice(b"}}}");
 }
 
 /// Message id of ATTITUDE.
@@ -424,7 +438,7 @@ struct PoseState {
 
 /// The MCAP side of a conversion.
 struct Output {
-    mcap: mcap::Writer<BufWriter<File>>,
+    mcap: mcap_writer::McapOut<BufWriter<File>>,
     path: PathBuf,
     /// Channel id per dialect message index (0: not yet created).
     channels: Vec<u16>,
@@ -434,15 +448,14 @@ struct Output {
     counts: Vec<u64>,
     unknown_count: u64,
     sequence: u32,
-    buf: Vec<u8>,
     t0_us: Option<u64>,
     pose: PoseState,
     poses: u64,
 }
 
 impl Output {
-    fn err(&self, source: mcap::McapError) -> ConvertError {
-        ConvertError::Mcap {
+    fn err(&self, source: std::io::Error) -> ConvertError {
+        ConvertError::Output {
             path: self.path.clone(),
             source,
         }
@@ -458,22 +471,22 @@ impl Output {
             .add_schema(&format!("mavlink.{}", m.name), "jsonschema", &schema);
         let sid = res.map_err(|e| self.err(e))?;
         let topic = format!("/mavlink/{}", m.name);
-        let res = self.mcap.add_channel(sid, &topic, "json", &BTreeMap::new());
+        let res = self.mcap.add_channel(sid, &topic, "json");
         let ch = res.map_err(|e| self.err(e))?;
         self.channels[idx] = ch;
         Ok(ch)
     }
 
-    fn write_buf(&mut self, channel: u16, t_us: u64) -> Result<(), ConvertError> {
+    /// Writes one message on `channel` at `t_us` [µs] whose JSON `write` appends.
+    fn write_msg(
+        &mut self,
+        channel: u16,
+        t_us: u64,
+        write: impl FnOnce(&mut Vec<u8>),
+    ) -> Result<(), ConvertError> {
         self.sequence = self.sequence.wrapping_add(1);
         let ns = t_us.saturating_mul(1000);
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: self.sequence,
-            log_time: ns,
-            publish_time: ns,
-        };
-        let res = self.mcap.write_to_known_channel(&header, &self.buf);
+        let res = self.mcap.message(channel, self.sequence, ns, write);
         res.map_err(|e| self.err(e))
     }
 
@@ -493,9 +506,7 @@ impl Output {
         payload[..n].copy_from_slice(&b[r.payload..r.payload + n]);
         let payload = &payload[..m.len];
         let ch = self.channel_for(idx, m)?;
-        self.buf.clear();
-        write_message_json(&mut self.buf, m, r, payload);
-        self.write_buf(ch, r.t_us)?;
+        self.write_msg(ch, r.t_us, |out| write_message_json(out, m, r, payload))?;
         self.counts[idx] += 1;
         self.update_pose(m, r, payload)
     }
@@ -523,9 +534,7 @@ impl Output {
             .mcap
             .add_schema("mavlink.UNKNOWN", "jsonschema", &bytes);
         let sid = res.map_err(|e| self.err(e))?;
-        let res = self
-            .mcap
-            .add_channel(sid, UNKNOWN_TOPIC, "json", &BTreeMap::new());
+        let res = self.mcap.add_channel(sid, UNKNOWN_TOPIC, "json");
         let c = res.map_err(|e| self.err(e))?;
         self.unknown_channel = Some(c);
         Ok(c)
@@ -540,9 +549,9 @@ impl Output {
         }
         let v = json!({"_sysid": r.sysid, "_compid": r.compid, "_seq": r.seq,
                        "_mavlink": if r.v2 { 2 } else { 1 }, "msgid": r.msgid, "payload": hex});
-        self.buf.clear();
-        let _ = serde_json::to_writer(&mut self.buf, &v);
-        self.write_buf(ch, r.t_us)?;
+        self.write_msg(ch, r.t_us, |out| {
+            let _ = serde_json::to_writer(out, &v);
+        })?;
         self.unknown_count += 1;
         Ok(())
     }
@@ -556,9 +565,7 @@ impl Output {
             .mcap
             .add_schema("foxglove.PoseInFrame", "jsonschema", &bytes);
         let sid = res.map_err(|e| self.err(e))?;
-        let res = self
-            .mcap
-            .add_channel(sid, crate::topics::POSE.log, "json", &BTreeMap::new());
+        let res = self.mcap.add_channel(sid, crate::topics::POSE.log, "json");
         let c = res.map_err(|e| self.err(e))?;
         self.pose_channel = Some(c);
         Ok(c)
@@ -620,27 +627,10 @@ impl Output {
                 let pose = PoseSample::from_state(t, &state);
                 let ch = self.pose_channel()?;
                 let ns = r.t_us.saturating_mul(1000);
-                let [qx, qy, qz, qw] = pose.orientation_xyzw;
-                let j = PoseJson {
-                    t,
-                    timestamp: StampJson {
-                        sec: ns / 1_000_000_000,
-                        nsec: (ns % 1_000_000_000) as u32,
-                    },
-                    frame_id: "ned",
-                    pose: PoseBodyJson {
-                        position: XyzJson { x, y, z },
-                        orientation: XyzwJson {
-                            x: qx,
-                            y: qy,
-                            z: qz,
-                            w: qw,
-                        },
-                    },
-                };
-                self.buf.clear();
-                let _ = serde_json::to_writer(&mut self.buf, &j);
-                self.write_buf(ch, r.t_us)?;
+                let q = pose.orientation_xyzw;
+                self.write_msg(ch, r.t_us, |out| {
+                    write_pose_json(out, t, ns, [x, y, z], q);
+                })?;
                 self.poses += 1;
                 Ok(())
             }
@@ -678,19 +668,17 @@ fn convert_stream(
         path: output.to_path_buf(),
         source,
     })?;
-    let mcap_err = |source| ConvertError::Mcap {
+    let mcap = mcap_writer::McapOut::new(
+        BufWriter::with_capacity(1 << 20, out_file),
+        "",
+        concat!("quadd ", env!("CARGO_PKG_VERSION")),
+        CHUNK_BYTES,
+        ZSTD_LEVEL,
+    )
+    .map_err(|source| ConvertError::Output {
         path: output.to_path_buf(),
         source,
-    };
-    let mcap = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(ZSTD_LEVEL)
-        .compression_threads(0)
-        .chunk_size(Some(CHUNK_BYTES))
-        .profile("")
-        .library(concat!("quadd ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::with_capacity(1 << 20, out_file))
-        .map_err(mcap_err)?;
+    })?;
     let n_defs = dialect::MESSAGES.len();
     let mut out = Output {
         mcap,
@@ -701,7 +689,6 @@ fn convert_stream(
         counts: vec![0; n_defs],
         unknown_count: 0,
         sequence: 0,
-        buf: Vec::with_capacity(4096),
         t0_us: None,
         pose: PoseState {
             system: None,
@@ -850,18 +837,12 @@ fn convert_stream(
         "ardupilotmega (mavlink crate 0.21 definitions)".into(),
     );
     meta.insert("stats".into(), stats.json().to_string());
-    let res = out.mcap.write_metadata(&mcap::records::Metadata {
-        name: "quadd.convert".into(),
-        metadata: meta,
-    });
+    let res = out.mcap.metadata("quadd.convert", &meta);
     res.map_err(|e| out.err(e))?;
-    let res = out.mcap.finish();
-    res.map_err(|e| out.err(e))?;
-    let mut w = out.mcap.into_inner();
-    w.flush().map_err(|source| ConvertError::Output {
-        path: output.to_path_buf(),
-        source,
-    })?;
+    let Output { mcap, path, .. } = out;
+    mcap.finish()
+        .and_then(|mut w| w.flush())
+        .map_err(|source| ConvertError::Output { path, source })?;
     Ok(stats)
 }
 
@@ -1049,6 +1030,104 @@ mod tests {
         assert_eq!(pose.2["pose"]["position"]["x"], 1.0);
         let _ = std::fs::remove_file(input);
         let _ = std::fs::remove_file(output);
+    }
+
+    #[test]
+    fn pose_json_is_serde_json_s() {
+        #[derive(serde::Serialize)]
+        struct StampJson {
+            sec: u64,
+            nsec: u32,
+        }
+
+        #[derive(serde::Serialize)]
+        struct XyzJson {
+            x: f64,
+            y: f64,
+            z: f64,
+        }
+
+        #[derive(serde::Serialize)]
+        struct XyzwJson {
+            x: f64,
+            y: f64,
+            z: f64,
+            w: f64,
+        }
+
+        #[derive(serde::Serialize)]
+        struct PoseBodyJson {
+            position: XyzJson,
+            orientation: XyzwJson,
+        }
+
+        #[derive(serde::Serialize)]
+        struct PoseJson {
+            t: f64,
+            timestamp: StampJson,
+            frame_id: &'static str,
+            pose: PoseBodyJson,
+        }
+
+        for (t, ns, p, q) in [
+            (0.0, 0, [0.0; 3], [0.0, 0.0, 0.0, 1.0]),
+            (
+                12.345_678_9,
+                1_734_000_000_123_456_789,
+                [1.0e-7, -2.5, 1e21],
+                [0.1, -0.2, 0.3, 0.927_361_849_549_570_3],
+            ),
+        ] {
+            let j = PoseJson {
+                t,
+                timestamp: StampJson {
+                    sec: ns / 1_000_000_000,
+                    nsec: (ns % 1_000_000_000) as u32,
+                },
+                frame_id: "ned",
+                pose: PoseBodyJson {
+                    position: XyzJson {
+                        x: p[0],
+                        y: p[1],
+                        z: p[2],
+                    },
+                    orientation: XyzwJson {
+                        x: q[0],
+                        y: q[1],
+                        z: q[2],
+                        w: q[3],
+                    },
+                },
+            };
+            let mut ours = Vec::new();
+            write_pose_json(&mut ours, t, ns, p, q);
+            assert_eq!(
+                String::from_utf8(ours).unwrap(),
+                serde_json::to_string(&j).unwrap()
+            );
+        }
+    }
+
+    #[test]
+    fn the_table_checksum_is_mavlinks() {
+        // Every length 0..300 of a pseudo-random byte stream, with every extra byte value.
+        let mut x = 0x1234_5678_u32;
+        let data: Vec<u8> = (0..300)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 17;
+                x ^= x << 5;
+                x as u8
+            })
+            .collect();
+        for n in 0..data.len() {
+            let extra = (n * 37) as u8;
+            assert_eq!(
+                mavlink_crc(&data[..n], extra),
+                mavlink::calculate_crc(&data[..n], extra),
+                "{n}"
+            );
+        }
     }
 
     #[test]

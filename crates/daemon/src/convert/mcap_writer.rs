@@ -1,0 +1,538 @@
+//! The MCAP writer of `quadd convert`: chunked, zstd-compressed, indexed, built for throughput.
+//!
+//! It writes what `mcap::Writer` writes for the converter — header, schemas and channels (in
+//! the chunk of their first message and again in the summary), message records in zstd chunks
+//! with their chunk CRC, message indexes after each chunk, a metadata record, the data-end
+//! record with the data-section CRC, a summary (schemas, channels, statistics, chunk indexes,
+//! metadata index) with summary offsets and its CRC, and the footer — but builds each chunk's
+//! records in one reused buffer (a message is one `memcpy` plus its JSON, written in place)
+//! and compresses a whole chunk with one zstd call, where `mcap::Writer` streams every field
+//! of every record through the compressor (≈ 7 stream calls per message, which were a quarter
+//! of the conversion's time). Compression and file output run on a second thread
+//! (`quadd-convert-out`), so they overlap the decoding of the next chunk; the chunk buffers go
+//! back and forth through bounded channels and are reused, so the writer allocates nothing per
+//! message and holds at most [`IN_FLIGHT`] chunks.
+//!
+//! Record layouts are the MCAP specification's (<https://mcap.dev/spec>): little-endian
+//! integers, `u32`-length-prefixed strings, byte arrays and maps, opcode + `u64` length
+//! before each record.
+
+use std::collections::BTreeMap;
+use std::io::{self, Write};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::JoinHandle;
+
+/// The MCAP magic, at both ends of the file.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// Chunks queued for or being compressed at once.
+pub const IN_FLIGHT: usize = 2;
+
+mod op {
+    pub const HEADER: u8 = 0x01;
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const MESSAGE_INDEX: u8 = 0x07;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const STATISTICS: u8 = 0x0B;
+    pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const SUMMARY_OFFSET: u8 = 0x0E;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+fn put_u16(b: &mut Vec<u8>, v: u16) {
+    b.extend_from_slice(&v.to_le_bytes());
+}
+fn put_u32(b: &mut Vec<u8>, v: u32) {
+    b.extend_from_slice(&v.to_le_bytes());
+}
+fn put_u64(b: &mut Vec<u8>, v: u64) {
+    b.extend_from_slice(&v.to_le_bytes());
+}
+fn put_str(b: &mut Vec<u8>, s: &str) {
+    put_bytes(b, s.as_bytes());
+}
+fn put_bytes(b: &mut Vec<u8>, s: &[u8]) {
+    put_u32(b, s.len() as u32);
+    b.extend_from_slice(s);
+}
+fn put_map(b: &mut Vec<u8>, m: &BTreeMap<String, String>) {
+    let at = b.len();
+    put_u32(b, 0);
+    for (k, v) in m {
+        put_str(b, k);
+        put_str(b, v);
+    }
+    let n = (b.len() - at - 4) as u32;
+    b[at..at + 4].copy_from_slice(&n.to_le_bytes());
+}
+
+/// Starts a record of opcode `op` in `b`; returns where its length goes ([`end_record`]).
+fn begin_record(b: &mut Vec<u8>, op: u8) -> usize {
+    b.push(op);
+    put_u64(b, 0);
+    b.len()
+}
+
+/// Fills in the length of the record whose content starts at `content`.
+fn end_record(b: &mut [u8], content: usize) {
+    let n = (b.len() - content) as u64;
+    b[content - 8..content].copy_from_slice(&n.to_le_bytes());
+}
+
+fn schema_record(b: &mut Vec<u8>, id: u16, name: &str, encoding: &str, data: &[u8]) {
+    let c = begin_record(b, op::SCHEMA);
+    put_u16(b, id);
+    put_str(b, name);
+    put_str(b, encoding);
+    put_bytes(b, data);
+    end_record(b, c);
+}
+
+fn channel_record(b: &mut Vec<u8>, id: u16, schema: u16, topic: &str, encoding: &str) {
+    let c = begin_record(b, op::CHANNEL);
+    put_u16(b, id);
+    put_u16(b, schema);
+    put_str(b, topic);
+    put_str(b, encoding);
+    put_map(b, &BTreeMap::new());
+    end_record(b, c);
+}
+
+/// A chunk on its way to the output thread (and back, emptied, for reuse).
+#[derive(Debug, Default)]
+struct Chunk {
+    /// The uncompressed records.
+    records: Vec<u8>,
+    /// First and last log time [ns].
+    bounds: Option<(u64, u64)>,
+    /// Per channel id: (log time, offset of the message record in `records`).
+    index: Vec<Vec<(u64, u64)>>,
+    /// The channel ids with entries in `index`, in order of first use.
+    channels: Vec<u16>,
+}
+
+impl Chunk {
+    fn clear(&mut self) {
+        self.records.clear();
+        self.bounds = None;
+        for &c in &self.channels {
+            self.index[usize::from(c)].clear();
+        }
+        self.channels.clear();
+    }
+}
+
+/// What the output thread is asked to do.
+enum Job {
+    Chunk(Chunk),
+    /// A metadata record (serialized) and its name, for the metadata index.
+    Metadata(Vec<u8>, String),
+    /// The summary's schema, channel and statistics records (serialized): write the data end,
+    /// the summary and the footer.
+    Finish(Vec<u8>, Vec<u8>, Vec<u8>),
+}
+
+/// The file side, on the output thread: position, data-section CRC, the indexes for the
+/// summary.
+struct Sink<W: Write> {
+    out: W,
+    pos: u64,
+    crc: crc32fast::Hasher,
+    chunk_indexes: Vec<u8>,
+    metadata_indexes: Vec<u8>,
+    compressor: zstd::bulk::Compressor<'static>,
+    compressed: Vec<u8>,
+    scratch: Vec<u8>,
+}
+
+impl<W: Write> Sink<W> {
+    fn write(&mut self, b: &[u8]) -> io::Result<()> {
+        self.out.write_all(b)?;
+        self.crc.update(b);
+        self.pos += b.len() as u64;
+        Ok(())
+    }
+
+    fn chunk(&mut self, c: &Chunk) -> io::Result<()> {
+        let Some((start, end)) = c.bounds else {
+            return Ok(());
+        };
+        self.compressed.clear();
+        self.compressed
+            .reserve(zstd::zstd_safe::compress_bound(c.records.len()));
+        self.compressor
+            .compress_to_buffer(&c.records, &mut self.compressed)?;
+        let chunk_start = self.pos;
+        let mut h = std::mem::take(&mut self.scratch);
+        h.clear();
+        let content = begin_record(&mut h, op::CHUNK);
+        put_u64(&mut h, start);
+        put_u64(&mut h, end);
+        put_u64(&mut h, c.records.len() as u64);
+        put_u32(&mut h, crc32fast::hash(&c.records));
+        put_str(&mut h, "zstd");
+        put_u64(&mut h, self.compressed.len() as u64);
+        let len = (h.len() - content + self.compressed.len()) as u64;
+        h[content - 8..content].copy_from_slice(&len.to_le_bytes());
+        let res = self.write(&h);
+        let compressed = std::mem::take(&mut self.compressed);
+        let res = res.and_then(|()| self.write(&compressed));
+        self.compressed = compressed;
+        res?;
+        let chunk_length = self.pos - chunk_start;
+        // Message indexes, one record per channel of the chunk.
+        h.clear();
+        let index_start = self.pos;
+        let mut offsets = Vec::with_capacity(c.channels.len());
+        for &ch in &c.channels {
+            offsets.push((ch, index_start + h.len() as u64));
+            let rc = begin_record(&mut h, op::MESSAGE_INDEX);
+            put_u16(&mut h, ch);
+            let entries = &c.index[usize::from(ch)];
+            put_u32(&mut h, (entries.len() * 16) as u32);
+            for &(t, o) in entries {
+                put_u64(&mut h, t);
+                put_u64(&mut h, o);
+            }
+            end_record(&mut h, rc);
+        }
+        let res = self.write(&h);
+        self.scratch = h;
+        res?;
+        let b = &mut self.chunk_indexes;
+        let rc = begin_record(b, op::CHUNK_INDEX);
+        put_u64(b, start);
+        put_u64(b, end);
+        put_u64(b, chunk_start);
+        put_u64(b, chunk_length);
+        put_u32(b, (offsets.len() * 10) as u32);
+        for (ch, o) in offsets {
+            put_u16(b, ch);
+            put_u64(b, o);
+        }
+        put_u64(b, self.pos - index_start);
+        put_str(b, "zstd");
+        put_u64(b, self.compressed.len() as u64);
+        put_u64(b, c.records.len() as u64);
+        end_record(b, rc);
+        Ok(())
+    }
+
+    fn metadata(&mut self, record: &[u8], name: &str) -> io::Result<()> {
+        let offset = self.pos;
+        self.write(record)?;
+        let b = &mut self.metadata_indexes;
+        let rc = begin_record(b, op::METADATA_INDEX);
+        put_u64(b, offset);
+        put_u64(b, record.len() as u64);
+        put_str(b, name);
+        end_record(b, rc);
+        Ok(())
+    }
+
+    fn finish(&mut self, schemas: &[u8], channels: &[u8], statistics: &[u8]) -> io::Result<()> {
+        let mut b = Vec::new();
+        let rc = begin_record(&mut b, op::DATA_END);
+        put_u32(&mut b, self.crc.clone().finalize());
+        end_record(&mut b, rc);
+        self.write(&b)?;
+        // The summary, with its own CRC from here.
+        self.crc = crc32fast::Hasher::new();
+        let summary_start = self.pos;
+        let chunk_indexes = std::mem::take(&mut self.chunk_indexes);
+        let metadata_indexes = std::mem::take(&mut self.metadata_indexes);
+        let mut groups = Vec::new();
+        for (opcode, bytes) in [
+            (op::SCHEMA, schemas),
+            (op::CHANNEL, channels),
+            (op::STATISTICS, statistics),
+            (op::CHUNK_INDEX, &chunk_indexes[..]),
+            (op::METADATA_INDEX, &metadata_indexes[..]),
+        ] {
+            if !bytes.is_empty() {
+                groups.push((opcode, self.pos, bytes.len() as u64));
+                self.write(bytes)?;
+            }
+        }
+        let summary_offset_start = self.pos;
+        b.clear();
+        for (opcode, start, len) in groups {
+            let rc = begin_record(&mut b, op::SUMMARY_OFFSET);
+            b.push(opcode);
+            put_u64(&mut b, start);
+            put_u64(&mut b, len);
+            end_record(&mut b, rc);
+        }
+        b.push(op::FOOTER);
+        put_u64(&mut b, 20);
+        put_u64(&mut b, summary_start);
+        put_u64(&mut b, summary_offset_start);
+        self.write(&b)?;
+        let summary_crc = self.crc.clone().finalize();
+        self.write(&summary_crc.to_le_bytes())?;
+        self.write(MAGIC)?;
+        self.out.flush()
+    }
+}
+
+fn output_thread<W: Write>(
+    mut sink: Sink<W>,
+    jobs: &Receiver<Job>,
+    back: &SyncSender<Chunk>,
+) -> io::Result<W> {
+    for job in jobs {
+        match job {
+            Job::Chunk(mut c) => {
+                sink.chunk(&c)?;
+                c.clear();
+                // The producer may have finished; then the buffer is not needed.
+                let _ = back.try_send(c);
+            }
+            Job::Metadata(record, name) => sink.metadata(&record, &name)?,
+            Job::Finish(schemas, channels, statistics) => {
+                sink.finish(&schemas, &channels, &statistics)?;
+                return Ok(sink.out);
+            }
+        }
+    }
+    Err(io::Error::other(
+        "the converter stopped before finishing the MCAP file",
+    ))
+}
+
+/// A chunked MCAP writer (see the [module docs](self)). Channel and schema ids are assigned
+/// from 1 in order of creation.
+pub struct McapOut<W: Write + Send + 'static> {
+    chunk: Chunk,
+    chunk_bytes: usize,
+    jobs: Option<SyncSender<Job>>,
+    back: Receiver<Chunk>,
+    thread: Option<JoinHandle<io::Result<W>>>,
+    schemas: Vec<u8>,
+    channels: Vec<u8>,
+    schema_count: u16,
+    channel_count: u16,
+    /// Messages per channel id.
+    counts: Vec<u64>,
+    messages: u64,
+    chunks: u32,
+    bounds: Option<(u64, u64)>,
+    metadata_count: u32,
+}
+
+impl<W: Write + Send + 'static> std::fmt::Debug for McapOut<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("McapOut")
+            .field("messages", &self.messages)
+            .field("chunks", &self.chunks)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<W: Write + Send + 'static> McapOut<W> {
+    /// Starts the file in `out`: magic and header (`profile`, `library`); chunks of about
+    /// `chunk_bytes` uncompressed bytes, compressed at zstd `level`.
+    pub fn new(
+        mut out: W,
+        profile: &str,
+        library: &str,
+        chunk_bytes: usize,
+        level: i32,
+    ) -> io::Result<Self> {
+        let mut b = MAGIC.to_vec();
+        let rc = begin_record(&mut b, op::HEADER);
+        put_str(&mut b, profile);
+        put_str(&mut b, library);
+        end_record(&mut b, rc);
+        out.write_all(&b)?;
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(&b);
+        let sink = Sink {
+            out,
+            pos: b.len() as u64,
+            crc,
+            chunk_indexes: Vec::new(),
+            metadata_indexes: Vec::new(),
+            compressor: zstd::bulk::Compressor::new(level)?,
+            compressed: Vec::new(),
+            scratch: Vec::new(),
+        };
+        let (jobs, jobs_rx) = sync_channel(IN_FLIGHT);
+        let (back_tx, back) = sync_channel(IN_FLIGHT + 1);
+        for _ in 0..IN_FLIGHT {
+            let _ = back_tx.try_send(Chunk::default());
+        }
+        let thread = std::thread::Builder::new()
+            .name("quadd-convert-out".into())
+            .spawn(move || output_thread(sink, &jobs_rx, &back_tx))?;
+        Ok(Self {
+            chunk: Chunk {
+                records: Vec::with_capacity(chunk_bytes + 4096),
+                ..Chunk::default()
+            },
+            chunk_bytes,
+            jobs: Some(jobs),
+            back,
+            thread: Some(thread),
+            schemas: Vec::new(),
+            channels: Vec::new(),
+            schema_count: 0,
+            channel_count: 0,
+            counts: Vec::new(),
+            messages: 0,
+            chunks: 0,
+            bounds: None,
+            metadata_count: 0,
+        })
+    }
+
+    /// The output thread's error, once it stopped.
+    fn failed(&mut self) -> io::Error {
+        self.jobs = None;
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => e,
+            Some(Err(_)) => io::Error::other("the MCAP output thread panicked"),
+            _ => io::Error::other("the MCAP output thread stopped"),
+        }
+    }
+
+    fn send(&mut self, job: Job) -> io::Result<()> {
+        let sent = self.jobs.as_ref().is_some_and(|j| j.send(job).is_ok());
+        if sent { Ok(()) } else { Err(self.failed()) }
+    }
+
+    /// Adds a schema; returns its id. Its record goes into the current chunk and the summary.
+    pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
+        self.schema_count = self
+            .schema_count
+            .checked_add(1)
+            .ok_or_else(|| io::Error::other("more than 65535 schemas"))?;
+        let id = self.schema_count;
+        schema_record(&mut self.chunk.records, id, name, encoding, data);
+        schema_record(&mut self.schemas, id, name, encoding, data);
+        Ok(id)
+    }
+
+    /// Adds a channel on `topic` with `schema` (no metadata); returns its id.
+    pub fn add_channel(&mut self, schema: u16, topic: &str, encoding: &str) -> io::Result<u16> {
+        self.channel_count = self
+            .channel_count
+            .checked_add(1)
+            .ok_or_else(|| io::Error::other("more than 65535 channels"))?;
+        let id = self.channel_count;
+        channel_record(&mut self.chunk.records, id, schema, topic, encoding);
+        channel_record(&mut self.channels, id, schema, topic, encoding);
+        self.counts.resize(usize::from(id) + 1, 0);
+        Ok(id)
+    }
+
+    /// Writes one message on `channel` (an id [`McapOut::add_channel`] returned) whose data
+    /// `write` appends to the buffer it is given; log and publish time `time_ns` [ns].
+    pub fn message(
+        &mut self,
+        channel: u16,
+        sequence: u32,
+        time_ns: u64,
+        write: impl FnOnce(&mut Vec<u8>),
+    ) -> io::Result<()> {
+        let c = &mut self.chunk;
+        let offset = c.records.len() as u64;
+        let content = begin_record(&mut c.records, op::MESSAGE);
+        put_u16(&mut c.records, channel);
+        put_u32(&mut c.records, sequence);
+        put_u64(&mut c.records, time_ns);
+        put_u64(&mut c.records, time_ns);
+        write(&mut c.records);
+        end_record(&mut c.records, content);
+        let ch = usize::from(channel);
+        if c.index.len() <= ch {
+            c.index.resize_with(ch + 1, Vec::new);
+        }
+        if c.index[ch].is_empty() {
+            c.channels.push(channel);
+        }
+        c.index[ch].push((time_ns, offset));
+        c.bounds = Some(c.bounds.map_or((time_ns, time_ns), |(a, b)| {
+            (a.min(time_ns), b.max(time_ns))
+        }));
+        self.bounds = Some(self.bounds.map_or((time_ns, time_ns), |(a, b)| {
+            (a.min(time_ns), b.max(time_ns))
+        }));
+        if let Some(n) = self.counts.get_mut(ch) {
+            *n += 1;
+        }
+        self.messages += 1;
+        if c.records.len() >= self.chunk_bytes {
+            self.ship()?;
+        }
+        Ok(())
+    }
+
+    /// Sends the current chunk (if it holds a message) to the output thread.
+    fn ship(&mut self) -> io::Result<()> {
+        if self.chunk.bounds.is_none() {
+            return Ok(());
+        }
+        // A returned buffer, or a new one while the first chunks are in flight.
+        let next = match self.back.recv() {
+            Ok(c) => c,
+            Err(_) => return Err(self.failed()),
+        };
+        let full = std::mem::replace(&mut self.chunk, next);
+        self.chunks += 1;
+        self.send(Job::Chunk(full))
+    }
+
+    /// Writes a metadata record `name` (after the chunks so far).
+    pub fn metadata(&mut self, name: &str, metadata: &BTreeMap<String, String>) -> io::Result<()> {
+        self.ship()?;
+        let mut b = Vec::new();
+        let rc = begin_record(&mut b, op::METADATA);
+        put_str(&mut b, name);
+        put_map(&mut b, metadata);
+        end_record(&mut b, rc);
+        self.metadata_count += 1;
+        self.send(Job::Metadata(b, name.into()))
+    }
+
+    /// Writes the last chunk, the data end, the summary and the footer; returns the output.
+    pub fn finish(mut self) -> io::Result<W> {
+        self.ship()?;
+        // Schema and channel records not yet in a chunk (no message used them) still belong
+        // to the data section: they are in the summary only, which readers accept.
+        let mut stats = Vec::new();
+        let rc = begin_record(&mut stats, op::STATISTICS);
+        put_u64(&mut stats, self.messages);
+        put_u16(&mut stats, self.schema_count);
+        put_u32(&mut stats, u32::from(self.channel_count));
+        put_u32(&mut stats, 0);
+        put_u32(&mut stats, self.metadata_count);
+        put_u32(&mut stats, self.chunks);
+        let (start, end) = self.bounds.unwrap_or((0, 0));
+        put_u64(&mut stats, start);
+        put_u64(&mut stats, end);
+        let used: Vec<(u16, u64)> = (1..=self.channel_count)
+            .map(|id| (id, self.counts[usize::from(id)]))
+            .collect();
+        put_u32(&mut stats, (used.len() * 10) as u32);
+        for (id, n) in used {
+            put_u16(&mut stats, id);
+            put_u64(&mut stats, n);
+        }
+        end_record(&mut stats, rc);
+        let schemas = std::mem::take(&mut self.schemas);
+        let channels = std::mem::take(&mut self.channels);
+        self.send(Job::Finish(schemas, channels, stats))?;
+        self.jobs = None;
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(io::Error::other("the MCAP output thread panicked")),
+            None => Err(io::Error::other("the MCAP output thread stopped")),
+        }
+    }
+}

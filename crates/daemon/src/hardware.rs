@@ -1016,6 +1016,7 @@ fn taps_summary(
     forwarder: Option<&crate::gcs::GcsForwarder>,
 ) -> (serde_json::Map<String, serde_json::Value>, String) {
     use serde_json::json;
+    use std::fmt::Write as _;
     let mut m = serde_json::Map::new();
     let mut human = String::new();
     match taps.tlog {
@@ -1031,8 +1032,9 @@ fn taps_summary(
                     "error": null,
                 }),
             );
-            human += &format!(
-                "  tlog            {}: {} frames received, {} sent ({:.1} kB)\n",
+            let _ = writeln!(
+                human,
+                "  tlog            {}: {} frames received, {} sent ({:.1} kB)",
                 path.display(),
                 t.frames_rx,
                 t.frames_tx,
@@ -1045,7 +1047,11 @@ fn taps_summary(
                 "tlog".into(),
                 json!({"path": path.display().to_string(), "error": e.to_string()}),
             );
-            human += &format!("  tlog            {}: incomplete: {e}\n", path.display());
+            let _ = writeln!(
+                human,
+                "  tlog            {}: incomplete: {e}",
+                path.display()
+            );
         }
         None => {}
     }
@@ -1065,9 +1071,10 @@ fn taps_summary(
                 "forward_errors": g.forward_errors,
             }),
         );
-        human += &format!(
+        let _ = writeln!(
+            human,
             "  gcs             {} messages sent, {} vehicle frames forwarded, {} dropped, {} \
-             errors\n",
+             errors",
             g.sent,
             g.forwarded,
             g.dropped + g.forward_dropped,

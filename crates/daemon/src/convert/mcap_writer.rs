@@ -479,9 +479,8 @@ impl<W: Write + Send + 'static> McapOut<W> {
             return Ok(());
         }
         // A returned buffer, or a new one while the first chunks are in flight.
-        let next = match self.back.recv() {
-            Ok(c) => c,
-            Err(_) => return Err(self.failed()),
+        let Ok(next) = self.back.recv() else {
+            return Err(self.failed());
         };
         let full = std::mem::replace(&mut self.chunk, next);
         self.chunks += 1;

@@ -71,11 +71,11 @@ def test_monte_carlo_figures_mark_what_they_plot(tmp_path: Path) -> None:
         plt.Figure.savefig = real_savefig
     by_name = dict(calls)
     scatter = by_name["mc_touchdown_scatter.png"].axes[0]
-    # The scatter's points are the touchdowns (east, north) of the runs that met the mission.
+    # The scatter's points are the touchdowns (east, north) [cm] of the runs that met the mission.
     offsets = np.vstack([c.get_offsets() for c in scatter.collections if len(c.get_offsets())])
     ok = cols["success"].astype(bool)
-    np.testing.assert_allclose(np.sort(offsets[:, 0]), np.sort(cols["touchdown_y"][ok]))
-    np.testing.assert_allclose(np.sort(offsets[:, 1]), np.sort(cols["touchdown_x"][ok]))
+    np.testing.assert_allclose(np.sort(offsets[:, 0]), np.sort(100 * cols["touchdown_y"][ok]))
+    np.testing.assert_allclose(np.sort(offsets[:, 1]), np.sort(100 * cols["touchdown_x"][ok]))
     hist = by_name["mc_touchdown_error_hist.png"].axes[0]
     assert sum(p.get_height() for p in hist.patches) == np.isfinite(cols["touchdown_error_m"]).sum()
 

@@ -195,16 +195,14 @@ def landing(out: Path, seed: int = 3) -> Trace:
     return tr
 
 
-# The landing pad as drawn in the top-down figures [m, marker-centred NED]: the large marker
-# (0.32 m, centred 0.30 m north) and the small one the vehicle lands on (0.08 m).
-_LARGE_MARKER = (0.30, 0.32)
+# Side of the small marker the vehicle lands on [m] (centred on the pad's origin).
 _SMALL_MARKER = 0.08
 
 
 def monte_carlo_figures(out: Path, n: int = 50, seed: int = 0) -> dict[str, np.ndarray]:
     """Monte Carlo of ``n`` landings from ``seed``: touchdown scatter and error histogram.
 
-    Writes ``mc_touchdown_scatter.png`` (touchdown x north / y east [m] relative to the pad,
+    Writes ``mc_touchdown_scatter.png`` (touchdown x north / y east relative to the pad [cm],
     coloured by touchdown speed [m/s]; runs that did not meet the mission marked ×) and
     ``mc_touchdown_error_hist.png`` (touchdown error [cm] with its median and 95th percentile).
     Returns the per-run columns plotted (``touchdown_x``, ``touchdown_y``,
@@ -217,26 +215,26 @@ def monte_carlo_figures(out: Path, n: int = 50, seed: int = 0) -> dict[str, np.n
     ok = cols["success"].astype(bool)
     seen = np.isfinite(x) & np.isfinite(y)
 
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    cx, size = _LARGE_MARKER
-    ax.add_patch(plt.Rectangle((-size / 2, cx - size / 2), size, size, fill=False, color="k", label="large marker"))
-    h = _SMALL_MARKER / 2
+    fig, ax = plt.subplots(figsize=(7, 6))
+    cm_x, cm_y = 100.0 * x, 100.0 * y
+    h = 100.0 * _SMALL_MARKER / 2
     ax.add_patch(plt.Rectangle((-h, -h), 2 * h, 2 * h, fill=False, color="r", label="small marker (landing point)"))
     good = seen & ok
-    sc = ax.scatter(y[good], x[good], c=speed[good], cmap="viridis", s=18, label=f"touchdown ({good.sum()} met the mission)")
+    sc = ax.scatter(cm_y[good], cm_x[good], c=speed[good], cmap="viridis", s=18, label=f"touchdown ({good.sum()} met the mission)")
     if (seen & ~ok).any():
-        ax.plot(y[seen & ~ok], x[seen & ~ok], "rx", ms=7, label=f"touchdown, mission not met ({(seen & ~ok).sum()})")
-    fig.colorbar(sc, ax=ax, label="touchdown speed [m/s]")
+        ax.plot(cm_y[seen & ~ok], cm_x[seen & ~ok], "rx", ms=7, label=f"touchdown, mission not met ({(seen & ~ok).sum()})")
+    fig.colorbar(sc, ax=ax, label="touchdown speed [m/s]", shrink=0.8)
     ax.set_aspect("equal")
-    lim = max(0.1, 1.15 * float(np.nanmax(np.abs(np.concatenate([x[seen], y[seen]])))) if seen.any() else 0.1)
+    reach = float(np.max(np.abs(np.concatenate([cm_x[seen], cm_y[seen]])))) if seen.any() else 0.0
+    lim = max(1.5 * h, 1.15 * reach)
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
-    ax.set_xlabel("east y [m]")
-    ax.set_ylabel("north x [m]")
+    ax.set_xlabel("east y [cm]")
+    ax.set_ylabel("north x [cm]")
     ax.grid(True)
-    ax.set_title(f"Monte Carlo landing: {n} runs from seed {seed}, {n - seen.sum()} without touchdown")
+    ax.set_title(f"Monte Carlo landing: {n} runs from seed {seed}\n{n - seen.sum()} without touchdown")
     fig.tight_layout()
-    points = np.column_stack([y[seen], x[seen]]) if seen.any() else np.zeros((0, 2))
+    points = np.column_stack([cm_y[seen], cm_x[seen]]) if seen.any() else np.zeros((0, 2))
     place_legend(ax, points, fontsize=7)
     fig.savefig(out / "mc_touchdown_scatter.png", dpi=110)
     plt.close(fig)
@@ -251,6 +249,9 @@ def monte_carlo_figures(out: Path, n: int = 50, seed: int = 0) -> dict[str, np.n
         ax.legend()
     ax.set_xlabel("touchdown error |(x, y)| [cm]")
     ax.set_ylabel("runs")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_title(f"Touchdown error over {e.size} landings")
     ax.grid(True)
     fig.tight_layout()

@@ -209,33 +209,50 @@ enum Probe {
 }
 
 /// CRC-16/MCRF4XX (X.25 without the final inversion: reflected polynomial 0x8408, initial
-/// 0xFFFF), one byte at a time.
-const CRC_TABLE: [u16; 256] = {
-    let mut t = [0u16; 256];
+/// 0xFFFF) tables for slicing by 4: `CRC_TABLES[k][i]` is the CRC register after byte `i`
+/// followed by `k` zero bytes, from a zero register.
+const CRC_TABLES: [[u16; 256]; 4] = {
+    let mut t = [[0u16; 256]; 4];
     let mut i = 0;
     while i < 256 {
         let mut c = i as u16;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 {
-                (c >> 1) ^ 0x8408
-            } else {
-                c >> 1
-            };
+            c = if c & 1 != 0 { (c >> 1) ^ 0x8408 } else { c >> 1 };
             k += 1;
         }
-        t[i] = c;
+        t[0][i] = c;
         i += 1;
+    }
+    let mut k = 1;
+    while k < 4 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+            i += 1;
+        }
+        k += 1;
     }
     t
 };
 
 /// The MAVLink checksum of `data` (header after the marker, and payload) with the message's
-/// `extra` CRC byte: what `mavlink::calculate_crc` computes, table-driven (that one was a
-/// tenth of the conversion's time).
+/// `extra` CRC byte: what `mavlink::calculate_crc` computes, four bytes per step (that one,
+/// bit by bit, was a tenth of the conversion's time).
 fn mavlink_crc(data: &[u8], extra: u8) -> u16 {
-    let step = |crc: u16, b: u8| (crc >> 8) ^ CRC_TABLE[usize::from((crc as u8) ^ b)];
-    let crc = data.iter().fold(0xFFFF, |c, &b| step(c, b));
+    let t = &CRC_TABLES;
+    let step = |crc: u16, b: u8| (crc >> 8) ^ t[0][usize::from((crc as u8) ^ b)];
+    let mut crc = 0xFFFF_u16;
+    let mut words = data.chunks_exact(4);
+    for w in &mut words {
+        let x = crc ^ u16::from_le_bytes([w[0], w[1]]);
+        crc = t[3][usize::from(x as u8)]
+            ^ t[2][usize::from(x >> 8)]
+            ^ t[1][usize::from(w[2])]
+            ^ t[0][usize::from(w[3])];
+    }
+    let crc = words.remainder().iter().fold(crc, |c, &b| step(c, b));
     step(crc, extra)
 }
 

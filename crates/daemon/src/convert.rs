@@ -28,7 +28,8 @@
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
 //! A progress line ([`crate::progress`]) is drawn on stderr when stderr is a terminal.
 //!
-//! **Throughput** (one thread; zstd level 1 without worker threads): measured with
+//! **Throughput.** Decoding and JSON run on the calling thread; zstd (level 1, one call per
+//! 4 MiB chunk) and the file output on a second one ([`mcap_writer`]). Measured with
 //!
 //! ```text
 //! .venv/bin/python tests/e2e/tlog_check.py write /tmp/a.tlog           # 57 kB, pymavlink
@@ -36,10 +37,12 @@
 //! /usr/bin/time target/release/quadd convert /tmp/big.tlog -o /tmp/big.mcap   # 100 MB
 //! ```
 //!
-//! ≈ 2.7 s of CPU for 100 MB (2.1 M records) on this project's 2-core machine, i.e. ≈ 37 MB/s
-//! per core — below the 100 MB/s goal. The time is spread over checksum, JSON formatting
-//! (≈ 200 B per message, 4–5× the binary size) and the MCAP writer's per-record zstd stream
-//! calls; the next step would be writing chunks with one compressor call each.
+//! on this project's 2-core machine while two other builds ran (load average 5–10), runs of
+//! the old and the new binary interleaved: median 37 MB/s wall (was 17 MB/s with
+//! `mcap::Writer`), 1.9 s of CPU for the 100 MB (was 3.3 s). The 100 MB/s goal was not
+//! reached on a loaded machine. What the CPU does now: float formatting and the JSON
+//! around it (≈ 40 %: the JSON is 4–5× the binary size), zstd (≈ 20 %, off the main thread),
+//! the checksum (≈ 8 %, `mavlink_crc`, four bytes per step).
 
 pub mod dialect;
 pub mod mcap_writer;
@@ -218,7 +221,11 @@ const CRC_TABLES: [[u16; 256]; 4] = {
         let mut c = i as u16;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0x8408 } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0x8408
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         t[0][i] = c;

@@ -535,3 +535,127 @@ impl<W: Write + Send + 'static> McapOut<W> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::borrow::Cow;
+
+    /// An output that fails once it has taken `limit` bytes.
+    #[derive(Debug)]
+    struct Failing {
+        taken: usize,
+        limit: usize,
+    }
+
+    impl Write for Failing {
+        fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+            if self.taken + b.len() > self.limit {
+                return Err(io::Error::other("disk full"));
+            }
+            self.taken += b.len();
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn many_chunks_read_back_whole_through_the_summary_and_the_indexes() {
+        // GIVEN 3 channels and 5000 messages (≈ 40 B each) in chunks of ≈ 2 kB
+        let mut w = McapOut::new(Vec::new(), "", "test", 2048, 1).unwrap();
+        let s1 = w.add_schema("a", "jsonschema", b"{}").unwrap();
+        let s2 = w
+            .add_schema("b", "jsonschema", b"{\"type\":\"object\"}")
+            .unwrap();
+        let chans = [
+            w.add_channel(s1, "/a", "json").unwrap(),
+            w.add_channel(s2, "/b", "json").unwrap(),
+            w.add_channel(s2, "/c", "json").unwrap(),
+        ];
+        for i in 0..5000u64 {
+            let ch = chans[(i % 7 % 3) as usize];
+            w.message(ch, i as u32, 1_000 + i * 10, |b| {
+                b.extend_from_slice(format!("{{\"i\":{i}}}").as_bytes());
+            })
+            .unwrap();
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("k".to_string(), "v".to_string());
+        w.metadata("quadd.convert", &meta).unwrap();
+        let bytes = w.finish().unwrap();
+        // THEN the strict linear reader gets every message in order, with its channel,
+        let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .collect();
+        assert_eq!(msgs.len(), 5000);
+        for (i, m) in msgs.iter().enumerate() {
+            let i = i as u64;
+            assert_eq!(m.log_time, 1_000 + i * 10);
+            assert_eq!(m.sequence, i as u32);
+            assert_eq!(m.data, Cow::from(format!("{{\"i\":{i}}}").into_bytes()));
+            let topic = ["/a", "/b", "/c"][(i % 7 % 3) as usize];
+            assert_eq!(m.channel.topic, topic);
+        }
+        // ... the summary has the statistics, a chunk index per chunk and the metadata index,
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let st = summary.stats.clone().unwrap();
+        assert_eq!(
+            (st.message_count, st.channel_count, st.schema_count),
+            (5000, 3, 2)
+        );
+        assert_eq!(st.chunk_count as usize, summary.chunk_indexes.len());
+        assert!(
+            summary.chunk_indexes.len() > 50,
+            "{}",
+            summary.chunk_indexes.len()
+        );
+        assert_eq!(st.channel_message_counts.values().sum::<u64>(), 5000);
+        assert_eq!(
+            (st.message_start_time, st.message_end_time),
+            (1_000, 1_000 + 49_990)
+        );
+        assert_eq!(summary.metadata_indexes.len(), 1);
+        let md = summary.metadata_indexes[0].clone();
+        let rec = mcap::read::metadata(&bytes, &md).unwrap();
+        assert_eq!(rec.metadata, meta);
+        // ... and every message index entry seeks to its message.
+        let mut seen = 0;
+        for ci in &summary.chunk_indexes {
+            for (ch, entries) in summary.read_message_indexes(&bytes, ci).unwrap() {
+                for e in entries {
+                    let m = summary.seek_message(&bytes, ci, &e).unwrap();
+                    assert_eq!(m.channel.id, ch.id);
+                    assert_eq!(m.log_time, e.log_time);
+                    seen += 1;
+                }
+            }
+        }
+        assert_eq!(seen, 5000);
+    }
+
+    #[test]
+    fn a_failing_output_is_an_error_not_a_hang() {
+        let out = Failing {
+            taken: 0,
+            limit: 10_000,
+        };
+        let mut w = McapOut::new(out, "", "test", 1024, 1).unwrap();
+        let s = w.add_schema("a", "jsonschema", b"{}").unwrap();
+        let c = w.add_channel(s, "/a", "json").unwrap();
+        let mut err = None;
+        for i in 0..100_000u32 {
+            if let Err(e) = w.message(c, i, u64::from(i), |b| b.extend_from_slice(&[b'x'; 100])) {
+                err = Some(e);
+                break;
+            }
+        }
+        let e = match err {
+            Some(e) => e,
+            None => w.finish().unwrap_err(),
+        };
+        assert!(e.to_string().contains("disk full"), "{e}");
+    }
+}

@@ -334,11 +334,13 @@ impl World for ReplayWorld<'_> {
 struct Comparer {
     recorded: Rc<RefCell<Recorded>>,
     tally: Tally,
+    progress: crate::progress::Progress,
 }
 
 impl Observer for Comparer {
     fn on_tick(&mut self, tick: &Tick<'_>) -> Flow {
         let t = tick.sensors.t;
+        self.progress.update(t);
         let rec = std::mem::take(&mut *self.recorded.borrow_mut());
         let Some(rec_cmd) = rec.command else {
             self.tally.report.unpaired += 1;
@@ -412,6 +414,7 @@ fn replay_vision(
                 truncated,
             },
         },
+        progress: progress(bytes),
     };
     let result = session.run(&mut comparer);
     let mut report = comparer.tally.report;
@@ -432,6 +435,16 @@ fn replay_vision(
             Ok(tally.report)
         }
     }
+}
+
+/// The progress line of a replay of the log `bytes` (its length: the summary's last log time).
+fn progress(bytes: &[u8]) -> crate::progress::Progress {
+    let end_s = mcap::Summary::read(bytes)
+        .ok()
+        .flatten()
+        .and_then(|s| s.stats)
+        .map(|st| st.message_end_time as f64 * 1e-9);
+    crate::progress::Progress::new("replay", crate::progress::Unit::LogSeconds, end_s)
 }
 
 /// Largest log replay reads [B] (4 GiB: about 40 minutes of a landing with images).
@@ -558,6 +571,7 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
 struct PaperComparer {
     recorded: Rc<RefCell<Option<CommandJson>>>,
     tally: Tally,
+    progress: crate::progress::Progress,
 }
 
 impl Observer<StateFeedback> for PaperComparer {
@@ -565,6 +579,7 @@ impl Observer<StateFeedback> for PaperComparer {
         let Some(recorded) = self.recorded.borrow_mut().take() else {
             return Flow::Continue;
         };
+        self.progress.update(recorded.t);
         let replayed = CommandJson::from_sample(&crate::observer::paper_command_sample(tick.out));
         self.tally.book(recorded.t, compare(&recorded, &replayed));
         Flow::Continue
@@ -599,6 +614,7 @@ fn replay_paper(
     };
     let mut session = Session::with_onboard(world, onboard, None);
     let mut comparer = PaperComparer {
+        progress: progress(bytes),
         recorded: Rc::clone(&recorded),
         tally: Tally {
             report: ReplayReport {

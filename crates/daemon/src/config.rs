@@ -285,10 +285,13 @@ impl Default for LinkSection {
     }
 }
 
-/// The landing mission's defaults (`quadd_controller::mission::MissionConfig`): the `[mission]`
-/// keys of the landing default to them, so the file and the mission cannot disagree.
-const LANDING: quadd_controller::mission::MissionConfig =
-    quadd_controller::mission::MissionConfig::DEFAULT;
+/// The landing mission's defaults: the flight stack's (`quadd_flight::FlightConfig`'s mission,
+/// the mission crate's defaults with the flight profile's gear height, climb and search
+/// height). The `[mission]` keys of the landing default to them, so the file and the stack
+/// cannot disagree.
+fn landing_defaults() -> quadd_controller::mission::MissionConfig {
+    quadd_flight::FlightConfig::default().mission
+}
 
 /// `[mission]`: the vision mission (§6.3) and the paper's examples (§6.2, pinned defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -338,21 +341,22 @@ pub struct MissionSection {
 
 impl Default for MissionSection {
     fn default() -> Self {
+        let landing = landing_defaults();
         Self {
-            hover_height_m: LANDING.hover_height_m,
-            climb_rate_m_s: LANDING.climb_rate_m_s,
-            acquire_timeout_s: LANDING.acquire_timeout_s,
-            search_height_m: LANDING.search_height_m,
-            search_yaw_rate_rad_s: LANDING.search_yaw_rate_rad_s,
-            search_timeout_s: LANDING.search_timeout_s,
-            centred_tolerance_m: LANDING.centred_tolerance_m,
-            hover_hold_s: LANDING.hover_hold_s,
-            descent_rate_m_s: LANDING.descent_rate_m_s,
-            final_descent_rate_m_s: LANDING.final_descent_rate_m_s,
-            slow_height_m: LANDING.slow_height_m,
-            descent_max_error_m: LANDING.descent_max_error_m,
-            marker_lost_after_s: LANDING.marker_lost_after_s,
-            land_in_place_after_s: LANDING.land_in_place_after_s,
+            hover_height_m: landing.hover_height_m,
+            climb_rate_m_s: landing.climb_rate_m_s,
+            acquire_timeout_s: landing.acquire_timeout_s,
+            search_height_m: landing.search_height_m,
+            search_yaw_rate_rad_s: landing.search_yaw_rate_rad_s,
+            search_timeout_s: landing.search_timeout_s,
+            centred_tolerance_m: landing.centred_tolerance_m,
+            hover_hold_s: landing.hover_hold_s,
+            descent_rate_m_s: landing.descent_rate_m_s,
+            final_descent_rate_m_s: landing.final_descent_rate_m_s,
+            slow_height_m: landing.slow_height_m,
+            descent_max_error_m: landing.descent_max_error_m,
+            marker_lost_after_s: landing.marker_lost_after_s,
+            land_in_place_after_s: landing.land_in_place_after_s,
             example1_attitude_rad: [FRAC_PI_6, -FRAC_PI_6, 0.0],
             example1_z_m: -10.0,
             example2_torque_nm: [2.0, 2.0, 0.0],
@@ -1154,7 +1158,7 @@ impl Config {
             ));
         }
         if let Err(quadd_controller::ControllerError::Invalid { what, why }) =
-            self.landing_mission(LANDING).validate()
+            self.landing_mission(landing_defaults()).validate()
         {
             return Err(invalid(what, why));
         }
@@ -1492,7 +1496,7 @@ mod tests {
     fn the_landing_missions_keys_default_to_the_mission_and_reach_it() {
         // GIVEN no [mission] keys THEN the landing mission is the mission crate's default
         let c = Config::default();
-        let base = quadd_controller::mission::MissionConfig::DEFAULT;
+        let base = quadd_flight::FlightConfig::default().mission;
         assert_eq!(c.landing_mission(base), base);
         // GIVEN some keys THEN they are the mission's, and the rest stays default
         let c = Config::from_toml_str(
@@ -1500,11 +1504,11 @@ mod tests {
             "m.toml",
         )
         .unwrap();
-        let m = c.landing_mission(quadd_controller::mission::MissionConfig::DEFAULT);
+        let m = c.landing_mission(quadd_flight::FlightConfig::default().mission);
         assert_eq!((m.search_height_m, m.descent_rate_m_s), (4.0, 0.25));
         assert_eq!(
-            m.final_descent_rate_m_s,
-            quadd_controller::mission::MissionConfig::DEFAULT.final_descent_rate_m_s
+            m.climb_rate_m_s, 0.8,
+            "the flight stack's climb, not the mission's 0.5"
         );
         // GIVEN a bad value THEN the error names the file, line and key
         let e = Config::from_toml_str("[mission]\n\nhover_hold_s = -1.0\n", "m.toml").unwrap_err();

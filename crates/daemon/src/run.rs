@@ -412,6 +412,9 @@ fn sim(
                 )),
                 other => DaemonError::Tick(other),
             })?;
+            // The success rule of the paper examples (Python's `success` too), reported; the
+            // exit code is the run's: a shortened example is a valid run that need not have
+            // converged yet.
             let met = run.scenario.regulated(&outcome.final_state);
             let mut json = serde_json::Map::new();
             json.insert("regulated".into(), json!(met));
@@ -427,7 +430,7 @@ fn sim(
                     ", and x, y within 1 cm after mode 2"
                 }
             );
-            (outcome, rec_stats, Some((json, human)), met)
+            (outcome, rec_stats, Some((json, human)), true)
         }
         (None, Some(v)) => {
             publishers.enable_camera(instance)?;

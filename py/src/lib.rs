@@ -100,6 +100,8 @@ fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(lqr, m)?)?;
     m.add_class::<scenario::MonteCarloJob>()?;
+    m.add_function(wrap_pyfunction!(scenario::_failed_runs, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario::_check_scenario, m)?)?;
     m.add_class::<control::AttitudeLaw>()?;
     m.add_class::<control::AltitudeLaw>()?;
     m.add_class::<control::Mixer>()?;

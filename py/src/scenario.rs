@@ -1,8 +1,11 @@
 //! `run_scenario` and `monte_carlo`: the paper's examples from Python, single and in parallel.
 //!
 //! Monte Carlo runs are independent and seeded per run (`Rng::stream(seed, run_index)`), so the
-//! results do not depend on how many workers share them. The job runs on Rust threads with the
-//! GIL released; Python polls its progress (for a progress bar) and joins it.
+//! results do not depend on how many workers share them, nor on which process runs them: a job
+//! covers run indices `[first, first + n)` of a campaign, so a campaign split into chunks (one
+//! job per chunk, on any executor) gives the rows of one job over all its runs. The job runs on
+//! Rust threads with the GIL released; Python polls its progress (for a progress bar) and joins
+//! it.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -622,7 +625,7 @@ fn vision_metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'
 }
 
 /// The metrics of one Monte Carlo run.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Metrics {
     /// Final x, y, z [m] (NED).
     pub final_position: [f64; 3],
@@ -649,12 +652,14 @@ pub struct Metrics {
     pub hover_std_m: [f64; 3],
     /// The seed this run used (vision runs: pass it to `run_scenario` to replay the run).
     pub seed: u64,
+    /// Why the run failed (`completed = false`); empty for a completed run.
+    pub reason: String,
 }
 
 impl Metrics {
     /// A run that failed (numerical error, bad configuration): every figure NaN, never a
     /// plausible 0.0.
-    fn failed(seed: u64) -> Self {
+    fn failed(seed: u64, reason: String) -> Self {
         let nan = f64::NAN;
         Self {
             final_position: [nan; 3],
@@ -669,13 +674,14 @@ impl Metrics {
             touchdown_t_s: nan,
             hover_std_m: [nan; 3],
             seed,
+            reason,
         }
     }
 }
 
 fn vision_metrics(scenario: VisionScenario, tr: &VisionTrace) -> Metrics {
     let Some(m) = &tr.metrics else {
-        return Metrics::failed(0);
+        return Metrics::failed(0, "the run recorded no metrics".into());
     };
     let nan = f64::NAN;
     let td = m.touchdown;
@@ -692,6 +698,7 @@ fn vision_metrics(scenario: VisionScenario, tr: &VisionTrace) -> Metrics {
         touchdown_t_s: td.map_or(nan, |t| t.t),
         hover_std_m: m.hover_std_m.unwrap_or([nan; 3]),
         seed: 0,
+        reason: String::new(),
     }
 }
 
@@ -700,7 +707,7 @@ fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
     let sp = sc.setpoint.position_ned_m;
     let has_switch = !matches!(sc.controller.supervisor.policy, SwitchPolicy::Never);
     let Some(last) = tr.final_state() else {
-        return Metrics::failed(spec.seed);
+        return Metrics::failed(spec.seed, "the run recorded no state".into());
     };
     let pos = Vector3::new(last[state::X], last[state::Y], last[state::Z]);
     let err = pos - sp;
@@ -729,6 +736,7 @@ fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
         touchdown_t_s: f64::NAN,
         hover_std_m: [f64::NAN; 3],
         seed: spec.seed,
+        reason: String::new(),
     }
 }
 
@@ -761,9 +769,11 @@ struct Shared {
     results: Mutex<Vec<Option<Metrics>>>,
 }
 
-/// A Monte Carlo job running on Rust threads (`quadrs.monte_carlo` drives it).
+/// A Monte Carlo job running on Rust threads (`quadrs.monte_carlo` drives it): runs
+/// `[first, first + n)` of a campaign, run `i` drawn from `(seed, i)` alone.
 #[pyclass(module = "quadrs._quadrs")]
 pub struct MonteCarloJob {
+    first: u64,
     n: usize,
     workers: usize,
     vision: bool,
@@ -773,18 +783,26 @@ pub struct MonteCarloJob {
 
 #[pymethods]
 impl MonteCarloJob {
-    /// Starts `n` runs of `name` on `workers` threads (default: all cores).
+    /// Starts runs `first .. first + n` of `name` on `workers` threads (default: all cores).
     #[new]
-    #[pyo3(signature = (name, n, seed=None, workers=None, config=None, **perturbations))]
+    #[pyo3(signature = (name, n, seed=None, workers=None, config=None, first=None, **perturbations))]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the Python constructor's keyword arguments"
+    )]
     fn new(
         name: &str,
         n: &Bound<'_, PyAny>,
         seed: Option<&Bound<'_, PyAny>>,
         workers: Option<&Bound<'_, PyAny>>,
         config: Option<&Bound<'_, PyAny>>,
+        first: Option<&Bound<'_, PyAny>>,
         perturbations: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let n = bounded_int("n", n, 1, MAX_RUNS as i128)? as usize;
+        let first = first.filter(|f| !f.is_none()).map_or(Ok(0), |f| {
+            bounded_int("first", f, 0, i128::from(u64::MAX) - MAX_RUNS as i128)
+        })? as u64;
         let seed = seed
             .filter(|s| !s.is_none())
             .map_or(Ok(0), |s| bounded_int("seed", s, 0, i128::from(u64::MAX)))?
@@ -833,7 +851,7 @@ impl MonteCarloJob {
                                 if i >= n {
                                     break;
                                 }
-                                let m = run_any(&spec, i as u64);
+                                let m = run_any(&spec, first + i as u64);
                                 if let Ok(mut r) = sh.results.lock() {
                                     r[i] = Some(m);
                                 }
@@ -845,6 +863,7 @@ impl MonteCarloJob {
             })
             .map_err(|e| QuadrsError::new_err(format!("could not start worker threads: {e}")))?;
         Ok(Self {
+            first,
             n,
             workers,
             vision: is_vision,
@@ -864,6 +883,12 @@ impl MonteCarloJob {
         self.n
     }
 
+    /// The index of the first run.
+    #[getter]
+    fn first(&self) -> u64 {
+        self.first
+    }
+
     /// Worker threads used.
     #[getter]
     fn workers(&self) -> usize {
@@ -881,8 +906,11 @@ impl MonteCarloJob {
         self.shared.cancel.load(Ordering::Relaxed)
     }
 
-    /// Waits for the job (GIL released) and returns the metrics as numpy arrays.
-    fn join<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    /// Waits for the job (GIL released) and returns its rows as a dict of columns, one row per
+    /// run in run order. A cancelled job raises, unless `partial`: then the rows of the runs
+    /// that finished.
+    #[pyo3(signature = (partial=false))]
+    fn join<'py>(&mut self, py: Python<'py>, partial: bool) -> PyResult<Bound<'py, PyDict>> {
         if let Some(h) = self.handle.take() {
             // Wait in short slices with the GIL released, so Ctrl-C (KeyboardInterrupt) stops
             // the job: the workers are cancelled and the error propagates.
@@ -902,43 +930,15 @@ impl MonteCarloJob {
             .results
             .lock()
             .map_err(|_| QuadrsError::new_err("Monte Carlo results are poisoned"))?;
-        if results.iter().any(Option::is_none) {
+        if !partial && results.iter().any(Option::is_none) {
             return Err(QuadrsError::new_err("the Monte Carlo job was cancelled"));
         }
-        let ms: Vec<Metrics> = results.iter().map(|m| m.unwrap_or_default()).collect();
-        let d = PyDict::new(py);
-        let col = |f: &dyn Fn(&Metrics) -> f64| -> Vec<f64> { ms.iter().map(f).collect() };
-        d.set_item("run", (0..self.n).map(|i| i as f64).collect::<Vec<_>>())?;
-        if self.vision {
-            d.set_item("touchdown_x", col(&|m| m.touchdown[0]))?;
-            d.set_item("touchdown_y", col(&|m| m.touchdown[1]))?;
-            d.set_item("touchdown_error_m", col(&|m| m.final_position_error_m))?;
-            d.set_item("touchdown_speed", col(&|m| m.touchdown_speed_m_s))?;
-            d.set_item("time", col(&|m| m.touchdown_t_s))?;
-            d.set_item("hover_std_x", col(&|m| m.hover_std_m[0]))?;
-            d.set_item("hover_std_y", col(&|m| m.hover_std_m[1]))?;
-            d.set_item("hover_std_z", col(&|m| m.hover_std_m[2]))?;
-            d.set_item("success", ms.iter().map(|m| m.success).collect::<Vec<_>>())?;
-            d.set_item(
-                "completed",
-                ms.iter().map(|m| m.completed).collect::<Vec<_>>(),
-            )?;
-            d.set_item("seed", ms.iter().map(|m| m.seed).collect::<Vec<_>>())?;
-            return Ok(d);
-        }
-        d.set_item("final_x", col(&|m| m.final_position[0]))?;
-        d.set_item("final_y", col(&|m| m.final_position[1]))?;
-        d.set_item("final_z", col(&|m| m.final_position[2]))?;
-        d.set_item("final_position_error_m", col(&|m| m.final_position_error_m))?;
-        d.set_item("final_attitude_rad", col(&|m| m.final_attitude_rad))?;
-        d.set_item("max_tilt_rad", col(&|m| m.max_tilt_rad))?;
-        d.set_item("max_horizontal_error_m", col(&|m| m.max_horizontal_error_m))?;
-        d.set_item("success", ms.iter().map(|m| m.success).collect::<Vec<_>>())?;
-        d.set_item(
-            "completed",
-            ms.iter().map(|m| m.completed).collect::<Vec<_>>(),
-        )?;
-        Ok(d)
+        let rows: Vec<(u64, &Metrics)> = results
+            .iter()
+            .zip(self.first..)
+            .filter_map(|(m, i)| m.as_ref().map(|m| (i, m)))
+            .collect();
+        rows_dict(py, self.vision, &rows)
     }
 }
 
@@ -956,20 +956,127 @@ impl Drop for MonteCarloJob {
 /// `(seed, i)`; a failed run reports `completed = false`.
 fn run_any(spec: &AnySpec, i: u64) -> Metrics {
     match spec {
-        AnySpec::Paper(p) => {
-            run_spec(p, i, None).map_or_else(|_| Metrics::failed(p.seed), |tr| metrics(p, &tr))
-        }
+        AnySpec::Paper(p) => run_spec(p, i, None).map_or_else(
+            |e| Metrics::failed(p.seed, e.to_string()),
+            |tr| metrics(p, &tr),
+        ),
         AnySpec::Vision(v) => {
             let mut o = v.clone();
-            o.seed = Rng::stream(v.seed, i).next_u64();
+            o.seed = vision_run_seed(v.seed, i);
             let mut m = vision::run(&o).map_or_else(
-                |_| Metrics::failed(o.seed),
+                |e| Metrics::failed(o.seed, e.to_string()),
                 |tr| vision_metrics(o.scenario, &tr),
             );
             m.seed = o.seed;
             m
         }
     }
+}
+
+/// The seed of run `i` of a vision campaign seeded `seed`.
+fn vision_run_seed(seed: u64, i: u64) -> u64 {
+    Rng::stream(seed, i).next_u64()
+}
+
+/// The rows of runs `(index, metrics)` as a dict of columns (lists), the columns of a paper
+/// example or of a vision scenario. Every row has a `reason`, empty unless the run failed.
+fn rows_dict<'py>(
+    py: Python<'py>,
+    vision: bool,
+    rows: &[(u64, &Metrics)],
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let col =
+        |f: &dyn Fn(&Metrics) -> f64| -> Vec<f64> { rows.iter().map(|(_, m)| f(m)).collect() };
+    let flag =
+        |f: &dyn Fn(&Metrics) -> bool| -> Vec<bool> { rows.iter().map(|(_, m)| f(m)).collect() };
+    d.set_item("run", rows.iter().map(|(i, _)| *i).collect::<Vec<_>>())?;
+    if vision {
+        d.set_item("touchdown_x", col(&|m| m.touchdown[0]))?;
+        d.set_item("touchdown_y", col(&|m| m.touchdown[1]))?;
+        d.set_item("touchdown_error_m", col(&|m| m.final_position_error_m))?;
+        d.set_item("touchdown_speed", col(&|m| m.touchdown_speed_m_s))?;
+        d.set_item("time", col(&|m| m.touchdown_t_s))?;
+        d.set_item("hover_std_x", col(&|m| m.hover_std_m[0]))?;
+        d.set_item("hover_std_y", col(&|m| m.hover_std_m[1]))?;
+        d.set_item("hover_std_z", col(&|m| m.hover_std_m[2]))?;
+    } else {
+        d.set_item("final_x", col(&|m| m.final_position[0]))?;
+        d.set_item("final_y", col(&|m| m.final_position[1]))?;
+        d.set_item("final_z", col(&|m| m.final_position[2]))?;
+        d.set_item("final_position_error_m", col(&|m| m.final_position_error_m))?;
+        d.set_item("final_attitude_rad", col(&|m| m.final_attitude_rad))?;
+        d.set_item("max_tilt_rad", col(&|m| m.max_tilt_rad))?;
+        d.set_item("max_horizontal_error_m", col(&|m| m.max_horizontal_error_m))?;
+    }
+    d.set_item("success", flag(&|m| m.success))?;
+    d.set_item("completed", flag(&|m| m.completed))?;
+    if vision {
+        d.set_item("seed", rows.iter().map(|(_, m)| m.seed).collect::<Vec<_>>())?;
+    }
+    d.set_item(
+        "reason",
+        rows.iter()
+            .map(|(_, m)| m.reason.as_str())
+            .collect::<Vec<_>>(),
+    )?;
+    Ok(d)
+}
+
+/// The rows of runs `[first, first + n)` of a campaign of `name` seeded `seed` that could not
+/// run (their chunk's worker failed): NaN metrics, `completed` false, `reason` given; the same
+/// columns (and, for vision scenarios, the same per-run seeds) as a job's.
+#[pyfunction]
+#[pyo3(signature = (name, first, n, seed, reason))]
+pub fn _failed_runs<'py>(
+    py: Python<'py>,
+    name: &str,
+    first: &Bound<'py, PyAny>,
+    n: &Bound<'py, PyAny>,
+    seed: &Bound<'py, PyAny>,
+    reason: &str,
+) -> PyResult<Bound<'py, PyDict>> {
+    let Some(scenario) = ScenarioName::parse(name) else {
+        return Err(ParameterError::new_err(format!(
+            "unknown scenario {name:?}; valid: {ALL_NAMES}"
+        )));
+    };
+    let first = bounded_int("first", first, 0, i128::from(u64::MAX))? as u64;
+    let n = bounded_int("n", n, 0, MAX_RUNS as i128)? as u64;
+    let seed = bounded_int("seed", seed, 0, i128::from(u64::MAX))? as u64;
+    let vision = scenario.vision().is_some();
+    let ms: Vec<(u64, Metrics)> = (first..first.saturating_add(n))
+        .map(|i| {
+            let s = if vision {
+                vision_run_seed(seed, i)
+            } else {
+                seed
+            };
+            (i, Metrics::failed(s, reason.to_owned()))
+        })
+        .collect();
+    let rows: Vec<(u64, &Metrics)> = ms.iter().map(|(i, m)| (*i, m)).collect();
+    rows_dict(py, vision, &rows)
+}
+
+/// Checks a scenario, its configuration and its overrides as a campaign would parse them
+/// (raising `ParameterError` naming the problem); returns whether it is a vision scenario.
+#[pyfunction]
+#[pyo3(signature = (name, config=None, **overrides))]
+pub fn _check_scenario(
+    name: &str,
+    config: Option<&Bound<'_, PyAny>>,
+    overrides: Option<&Bound<'_, PyDict>>,
+) -> PyResult<bool> {
+    if overrides.is_some_and(|p| p.contains("seed").unwrap_or(false)) {
+        return Err(ParameterError::new_err(
+            "pass seed as the campaign's own argument, not as an override",
+        ));
+    }
+    Ok(matches!(
+        parse_any(name, config, overrides)?,
+        AnySpec::Vision(_)
+    ))
 }
 
 /// The scenario names `run_scenario` accepts.

@@ -34,7 +34,8 @@ from ._quadrs import (
 )
 from ._quadrs import SCENARIO_NAMES
 from .logs import LogError, read_log
-from .scenarios import Trace, monte_carlo, run_scenario
+from .campaigns import Chunk, RayExecutor, monte_carlo, ray_executor, run_chunk, sweep
+from .scenarios import Trace, run_scenario
 
 __all__ = [
     "AltitudeLaw",
@@ -48,6 +49,11 @@ __all__ = [
     "SCENARIO_NAMES",
     "Trace",
     "monte_carlo",
+    "sweep",
+    "ray_executor",
+    "RayExecutor",
+    "Chunk",
+    "run_chunk",
     "run_scenario",
     "LogError",
     "read_log",

@@ -1,9 +1,7 @@
-"""Scenario runs (``run_scenario``) and parallel Monte Carlo (``monte_carlo``)."""
+"""Scenario runs (``run_scenario``); campaigns of them are in :mod:`quadrs.campaigns`."""
 
 from __future__ import annotations
 
-import sys
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -97,70 +95,3 @@ def run_scenario(name: str, config: Any = None, **overrides: Any) -> Trace:
         phase_names=list(d.get("phase_names", [])),
         metrics=d.get("metrics", {}),
     )
-
-
-def _want_progress(progress: bool | None) -> bool:
-    if progress is not None:
-        return progress
-    return sys.stderr.isatty()
-
-
-def monte_carlo(
-    scenario: str,
-    n: int,
-    seed: int = 0,
-    workers: int | None = None,
-    progress: bool | None = None,
-    config: Any = None,
-    **perturbations: Any,
-) -> Any:
-    """Runs ``n`` seeded, perturbed copies of ``scenario`` in parallel in Rust.
-
-    Run ``i`` draws its perturbations from ``(seed, i)`` alone, so the results are the same for
-    any ``workers`` (default: all cores). ``perturbations`` are those of :func:`run_scenario`.
-    Returns per-run metrics as a pandas DataFrame when pandas is installed, else a dict of numpy
-    arrays. Paper examples: ``final_x``, ``final_y``, ``final_z`` [m],
-    ``final_position_error_m``, ``final_attitude_rad``, ``max_tilt_rad``,
-    ``max_horizontal_error_m``, ``success``, ``completed``. Vision scenarios (run ``i`` seeded
-    from ``(seed, i)``): ``touchdown_x``, ``touchdown_y`` [m, marker-relative],
-    ``touchdown_error_m``, ``touchdown_speed`` [m/s], ``time`` [s], ``hover_std_x/y/z`` [m],
-    ``success`` (landed, or held the hover), ``completed``. A progress bar (tqdm, if installed) shows when ``progress`` is true, or by
-    default when stderr is a terminal. ``config`` is :func:`run_scenario`'s (run ``i`` still
-    draws its seed from ``(seed, i)``). A run that fails has ``completed`` false and NaN
-    figures. Ctrl-C cancels the job and raises ``KeyboardInterrupt``.
-    """
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise _quadrs.ParameterError(f"n must be a positive integer, got {n!r}")
-    job = _quadrs.MonteCarloJob(scenario, n, seed=seed, workers=workers, config=config, **perturbations)
-    bar = None
-    if _want_progress(progress):
-        try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=n, desc=f"monte_carlo({scenario})", unit="run")
-        except ImportError:
-            bar = None
-    try:
-        if bar is not None:
-            shown = 0
-            while shown < n:
-                done = job.done()
-                if done > shown:
-                    bar.update(done - shown)
-                    shown = done
-                if shown < n:
-                    time.sleep(0.05)
-        out = job.join()
-    except KeyboardInterrupt:
-        job.cancel()
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    arrays = {k: np.asarray(v, dtype=np.uint64 if k == "seed" else None) for k, v in out.items()}
-    arrays["run"] = arrays["run"].astype(np.int64)
-    try:
-        import pandas as pd
-    except ImportError:
-        return arrays
-    return pd.DataFrame(arrays)

@@ -285,7 +285,8 @@ def _campaign(
 ) -> tuple[dict[str, np.ndarray], np.ndarray, _Outcome]:
     """Runs ``n`` runs at each point (overrides); returns the rows in (point, run) order, the
     point index of each row, and the outcome."""
-    _check_int("n", n, 1, 1_000_000)
+    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 1_000_000:
+        raise _quadrs.ParameterError(f"n must be a positive integer (at most 1 000 000), got {n!r}")
     _check_int("seed", seed, 0, 2**64 - 1)
     _check_executor(executor)
     if workers is not None:

@@ -5,6 +5,8 @@
 * Fig. 5 — Example 3: the two-mode controller; mode 2 from t = 8 s returns x, y to the origin.
 * Landing — the §6.3 application in simulation: top-down path onto the marker, altitude, mode
   and mission phase, and the estimator's error against truth with its reported 3σ.
+* Wind (``--only wind``, not drawn by default: it is a landing sweep) — touchdown-error p50/p95
+  and success rate against the gust peak [m/s], from ``quadrs.sweep``.
 
 Each ``figN`` function returns the Trace it plotted, so the data behind a figure can be checked.
 """
@@ -17,6 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from typing import Any
+
+from .campaigns import sweep
 from .scenarios import Trace, run_scenario
 
 
@@ -190,19 +195,118 @@ def landing(out: Path, seed: int = 3) -> Trace:
     return tr
 
 
+def wind_stats(df: Any, by: str = "gust_peak") -> Any:
+    """Per value of ``by`` in a landing sweep's DataFrame: ``runs``, ``touchdowns`` (runs that
+    touched down), ``success_rate`` (landed on the marker, over all runs), and the touchdown
+    error's ``p50_m`` and ``p95_m`` [m] over the runs that touched down (NaN if none did)."""
+    import pandas as pd
+
+    rows = []
+    for value, g in df.groupby(by, sort=True):
+        err = g["touchdown_error_m"].to_numpy(dtype=float)
+        err = err[np.isfinite(err)]
+        rows.append(
+            {
+                by: value,
+                "runs": len(g),
+                "touchdowns": len(err),
+                "success_rate": float(g["success"].mean()),
+                "p50_m": float(np.percentile(err, 50)) if len(err) else float("nan"),
+                "p95_m": float(np.percentile(err, 95)) if len(err) else float("nan"),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def wind_figure(stats: Any, n: int, seed: int):
+    """Touchdown error p50/p95 [cm] and success rate [%] against the gust peak [m/s], from
+    :func:`wind_stats`: a matplotlib Figure."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    g = stats["gust_peak"].to_numpy(dtype=float)
+    a1.plot(g, 100.0 * stats["p50_m"], "o-", label="p50")
+    a1.plot(g, 100.0 * stats["p95_m"], "s--", label="p95")
+    a1.set_ylabel("touchdown error [cm]")
+    a1.set_title(f"Vision landing against wind: {n} seeded runs per gust peak (seed {seed})")
+    a1.legend()
+    a1.grid(True)
+    a2.plot(g, 100.0 * stats["success_rate"], "o-", color="k")
+    a2.set_ylabel("success rate [%]")
+    a2.set_ylim(-5, 105)
+    a2.set_xlabel("gust peak [m/s]")
+    a2.grid(True)
+    fig.tight_layout()
+    return fig
+
+
+def wind(
+    out: Path,
+    n: int = 20,
+    seed: int = 0,
+    gust_peaks: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0),
+    executor: Any = None,
+    **overrides: Any,
+) -> Any:
+    """The wind figure: a ``landing`` sweep over ``gust_peaks`` [m/s], ``n`` runs each (run
+    ``i`` seeded from ``(seed, i)`` at every peak); writes ``wind.png`` and returns
+    :func:`wind_stats` of the sweep (its DataFrame in ``.attrs["sweep"]``)."""
+    plt = _plt()
+    df = sweep("landing", {"gust_peak": list(gust_peaks)}, n=n, seed=seed, executor=executor, **overrides)
+    stats = wind_stats(df)
+    stats.attrs["sweep"] = df
+    fig = wind_figure(stats, n, seed)
+    fig.savefig(out / "wind.png", dpi=110)
+    plt.close(fig)
+    return stats
+
+
 FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "landing": landing}
+#: Figures drawn only when asked for with ``--only`` (they run campaigns).
+CAMPAIGN_FIGURES = {"wind": wind}
 
 
-def main(argv: list[str] | None = None) -> dict[str, Trace]:
+def _wind_main(out: Path, n: int, seed: int, peaks: tuple[float, ...], dask_workers: int) -> Any:
+    """``--only wind``: the sweep (on a local Dask cluster if asked) and its table on stdout."""
+    if dask_workers > 0:
+        from dask.distributed import Client, LocalCluster
+
+        with LocalCluster(n_workers=dask_workers, processes=True, threads_per_worker=1, dashboard_address=":0") as cluster:
+            with Client(cluster) as client:
+                stats = wind(out, n=n, seed=seed, gust_peaks=peaks, executor=client)
+    else:
+        stats = wind(out, n=n, seed=seed, gust_peaks=peaks)
+    print(f"wind: landing, n = {n} per gust peak, seed {seed}")
+    print(stats.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    return stats
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(prog="python -m quadrs.figures", description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="directory for the PNG files (created if missing)")
-    ap.add_argument("--only", choices=sorted(FIGURES), action="append", help="draw only these figures")
+    ap.add_argument(
+        "--only", choices=sorted(FIGURES) + sorted(CAMPAIGN_FIGURES), action="append", help="draw only these figures"
+    )
+    ap.add_argument("--n", type=int, default=20, help="wind: runs per gust peak (default 20)")
+    ap.add_argument("--seed", type=int, default=0, help="wind: campaign seed (default 0)")
+    ap.add_argument(
+        "--gust-peaks", default="0,1,2,3,4", help="wind: comma-separated gust peaks [m/s] (default 0,1,2,3,4)"
+    )
+    ap.add_argument(
+        "--dask-workers",
+        type=int,
+        default=0,
+        help="wind: run the sweep on a local Dask cluster of this many worker processes (default: in process)",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
     os.makedirs(out, exist_ok=True)
-    traces = {}
+    traces: dict[str, Any] = {}
     for name in args.only or sorted(FIGURES):
-        traces[name] = FIGURES[name](out)
+        if name in CAMPAIGN_FIGURES:
+            peaks = tuple(float(g) for g in args.gust_peaks.split(","))
+            traces[name] = _wind_main(out, args.n, args.seed, peaks, args.dask_workers)
+        else:
+            traces[name] = FIGURES[name](out)
     for p in sorted(out.glob("*.png")):
         print(p)
     summary = traces.get("fig3")

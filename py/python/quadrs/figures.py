@@ -330,7 +330,6 @@ def wind(
     return stats
 
 
-FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "landing": landing}
 #: Figures drawn only when asked for with ``--only`` (they run campaigns).
 CAMPAIGN_FIGURES = {"wind": wind}
 

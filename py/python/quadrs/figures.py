@@ -265,6 +265,7 @@ def monte_carlo_figures(out: Path, n: int = 50, seed: int = 0) -> dict[str, np.n
 
 FIGURES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "landing": landing, "montecarlo": monte_carlo_figures}
 
+
 def wind_stats(df: Any, by: str = "gust_peak") -> Any:
     """Per value of ``by`` in a landing sweep's DataFrame: ``runs``, ``touchdowns`` (runs that
     touched down), ``success_rate`` (landed on the marker, over all runs), and the touchdown

@@ -206,6 +206,21 @@ struct Tally {
 }
 
 impl Tally {
+    /// An empty tally of the replay of `path`, a log of `scenario`.
+    fn new(path: &Path, scenario: String, truncated: bool) -> Self {
+        Self {
+            report: ReplayReport {
+                path: path.to_path_buf(),
+                scenario,
+                compared: 0,
+                mismatches: 0,
+                first: None,
+                unpaired: 0,
+                truncated,
+            },
+        }
+    }
+
     /// Books compared tick `tick` at `t` with its first difference, if any.
     fn book(&mut self, t: f64, diff: Option<(&'static str, f64, f64)>) {
         let tick = self.report.compared;
@@ -403,17 +418,7 @@ fn replay_vision(
     );
     let mut comparer = Comparer {
         recorded: Rc::clone(&recorded),
-        tally: Tally {
-            report: ReplayReport {
-                path: path.to_path_buf(),
-                scenario: scenario_name,
-                compared: 0,
-                mismatches: 0,
-                first: None,
-                unpaired: 0,
-                truncated,
-            },
-        },
+        tally: Tally::new(path, scenario_name, truncated),
         progress: progress(bytes),
     };
     let result = session.run(&mut comparer);
@@ -616,17 +621,7 @@ fn replay_paper(
     let mut comparer = PaperComparer {
         progress: progress(bytes),
         recorded: Rc::clone(&recorded),
-        tally: Tally {
-            report: ReplayReport {
-                path: path.to_path_buf(),
-                scenario: scenario_name,
-                compared: 0,
-                mismatches: 0,
-                first: None,
-                unpaired: 0,
-                truncated,
-            },
-        },
+        tally: Tally::new(path, scenario_name, truncated),
     };
     let result = session.run(&mut comparer);
     let mut report = comparer.tally.report;

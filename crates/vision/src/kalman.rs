@@ -2,15 +2,23 @@
 //! "A Kalman filter is then implemented in order to improve the estimation of the speed and
 //! position of the marker").
 //!
-//! State `x = [p, v]` (6), p the vehicle position relative to the pad origin in NED \[m\], v its
-//! velocity [m/s]. Input: the acceleration a = R̂ f_b + g e₃ [m/s², NED] from the IMU specific
-//! force rotated by the attitude estimate, held constant over a step of length dt:
+//! State `x = [p, v, w]` (8): p the vehicle position relative to the pad origin in NED \[m\],
+//! v the vehicle's velocity over the ground (NED) [m/s], and w = [w_N, w_E] the pad's horizontal
+//! velocity over the ground [m/s] — the target-motion model of a moving pad (constant velocity
+//! plus a white acceleration of PSD q_w). Input: the vehicle's acceleration a = R̂ f_b + g e₃
+//! [m/s², NED] from the IMU specific force rotated by the attitude estimate, held constant over
+//! a step of length dt (E = [e_N e_E], the pad moves on the ground):
 //!
 //! ```text
-//! p⁺ = p + v dt + ½ a dt²,   v⁺ = v + a dt
-//! Q  = σ_a² B Bᵀ + q_c [[dt³/3, dt²/2], [dt²/2, dt]] ⊗ I₃,   B = [½dt² I; dt I]
+//! p⁺ = p + (v − E w) dt + ½ a dt²,   v⁺ = v + a dt,   w⁺ = w
+//! Q  = σ_a² B Bᵀ + q_c [[dt³/3, dt²/2], [dt²/2, dt]] ⊗ I₃   (on p, v)
+//!    + q_w [[dt³/3, −dt²/2], [−dt²/2, dt]] ⊗ I₂             (on p_NE, w)
+//! B  = [½dt² I; dt I]
 //! ```
 //!
+//! Only the pad-relative velocity v − E w is observed by the vision fixes; v alone is known
+//! from the ground alignment (at rest) and the integrated acceleration, so w is estimated with
+//! the uncertainty that leaves. With a still pad w stays near zero within its covariance.
 //! σ_a is the per-sample noise of the acceleration input (accelerometer noise plus g times the
 //! attitude error), q_c a small continuous acceleration PSD for unmodelled effects.
 //! Measurements: barometer (z = −h + pad altitude), vision position (z = p + noise). Both are
@@ -26,10 +34,19 @@
 //! re-applying the stored barometer and vision updates — up to now. Measurements older than the
 //! buffer are rejected and counted. No step allocates.
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, VisionError};
+
+/// Number of filter states: position (3), vehicle velocity (3), pad velocity (2).
+pub const STATES: usize = 8;
+/// The state vector `[p, v, w]`.
+pub type StateVector = SVector<f64, STATES>;
+/// A covariance of the state.
+pub type StateMatrix = SMatrix<f64, STATES, STATES>;
+/// Index of the pad velocity's north component in the state.
+const W: usize = 6;
 
 /// Filter tuning.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -57,6 +74,11 @@ pub struct KalmanConfig {
     pub initial_velocity_std_m_s: f64,
     /// Longest accepted prediction step \[s\].
     pub max_step_s: f64,
+    /// Prior 1σ of the pad's horizontal velocity per axis [m/s] (the pad may move this fast).
+    pub initial_pad_velocity_std_m_s: f64,
+    /// Continuous acceleration PSD of the pad's velocity random walk q_w [m²/s³] (a pad that
+    /// drives, turns or changes speed).
+    pub pad_accel_psd: f64,
 }
 
 impl Default for KalmanConfig {
@@ -72,6 +94,8 @@ impl Default for KalmanConfig {
             initial_position_std_m: 10.0,
             initial_velocity_std_m_s: 1.0,
             max_step_s: 0.5,
+            initial_pad_velocity_std_m_s: 1.0,
+            pad_accel_psd: 0.005,
         }
     }
 }
@@ -90,8 +114,9 @@ impl KalmanConfig {
             self.initial_position_std_m,
             self.initial_velocity_std_m_s,
             self.max_step_s,
+            self.initial_pad_velocity_std_m_s,
         ];
-        let nonneg = [self.accel_noise_std, self.accel_psd];
+        let nonneg = [self.accel_noise_std, self.accel_psd, self.pad_accel_psd];
         if pos.iter().any(|v| !(v.is_finite() && *v > 0.0))
             || nonneg.iter().any(|v| !(v.is_finite() && *v >= 0.0))
             || !self.pad_altitude_m.is_finite()
@@ -108,6 +133,18 @@ impl KalmanConfig {
         }
         Ok(())
     }
+}
+
+/// The map H_r (3 × 8) from the state to the vehicle's velocity relative to the pad, v − E w.
+fn relative_velocity_map() -> SMatrix<f64, 3, STATES> {
+    let mut h = SMatrix::<f64, 3, STATES>::zeros();
+    for i in 0..3 {
+        h[(i, i + 3)] = 1.0;
+    }
+    for i in 0..2 {
+        h[(i, W + i)] = -1.0;
+    }
+    h
 }
 
 /// Outcome of a measurement update.
@@ -157,8 +194,8 @@ struct VisionMeas {
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     t: f64,
-    x: Vector6<f64>,
-    p: Matrix6<f64>,
+    x: StateVector,
+    p: StateMatrix,
     u: Vector3<f64>,
     dt: f64,
     baro: Option<(f64, f64)>,
@@ -170,11 +207,11 @@ struct Slot {
 pub struct KalmanFilter {
     cfg: KalmanConfig,
     t: f64,
-    x: Vector6<f64>,
-    p: Matrix6<f64>,
+    x: StateVector,
+    p: StateMatrix,
     /// Prior at `t` (before the measurements applied at `t`).
-    x_prior: Vector6<f64>,
-    p_prior: Matrix6<f64>,
+    x_prior: StateVector,
+    p_prior: StateMatrix,
     now_baro: Option<(f64, f64)>,
     now_vision: Option<VisionMeas>,
     ring: Vec<Slot>,
@@ -192,15 +229,18 @@ impl KalmanFilter {
         if !t0.is_finite() {
             return Err(VisionError::NonFinite("kalman: start time"));
         }
-        let mut p = Matrix6::zeros();
+        let mut p = StateMatrix::zeros();
         let (sp, sv) = (cfg.initial_position_std_m, cfg.initial_velocity_std_m_s);
         for i in 0..3 {
             p[(i, i)] = sp * sp;
             p[(i + 3, i + 3)] = sv * sv;
         }
+        for i in 0..2 {
+            p[(W + i, W + i)] = cfg.initial_pad_velocity_std_m_s.powi(2);
+        }
         let empty = Slot {
             t: t0,
-            x: Vector6::zeros(),
+            x: StateVector::zeros(),
             p,
             u: Vector3::zeros(),
             dt: 0.0,
@@ -210,9 +250,9 @@ impl KalmanFilter {
         Ok(Self {
             cfg,
             t: t0,
-            x: Vector6::zeros(),
+            x: StateVector::zeros(),
             p,
-            x_prior: Vector6::zeros(),
+            x_prior: StateVector::zeros(),
             p_prior: p,
             now_baro: None,
             now_vision: None,
@@ -223,8 +263,9 @@ impl KalmanFilter {
         })
     }
 
-    /// Resets the state at time `t` to `position` and `velocity` with 1σ uncertainties
-    /// `position_std` \[m\] and `velocity_std` [m/s] per axis, and clears the history.
+    /// Resets the state at time `t` to `position` and vehicle `velocity` with 1σ uncertainties
+    /// `position_std` \[m\] and `velocity_std` [m/s] per axis, the pad velocity to its prior
+    /// (zero, [`KalmanConfig::initial_pad_velocity_std_m_s`]), and clears the history.
     pub fn reset(
         &mut self,
         t: f64,
@@ -234,12 +275,16 @@ impl KalmanFilter {
         velocity_std: f64,
     ) {
         self.t = t;
+        self.x = StateVector::zeros();
         self.x.fixed_rows_mut::<3>(0).copy_from(position);
         self.x.fixed_rows_mut::<3>(3).copy_from(velocity);
-        self.p = Matrix6::zeros();
+        self.p = StateMatrix::zeros();
         for i in 0..3 {
             self.p[(i, i)] = position_std * position_std;
             self.p[(i + 3, i + 3)] = velocity_std * velocity_std;
+        }
+        for i in 0..2 {
+            self.p[(W + i, W + i)] = self.cfg.initial_pad_velocity_std_m_s.powi(2);
         }
         self.x_prior = self.x;
         self.p_prior = self.p;
@@ -259,14 +304,40 @@ impl KalmanFilter {
         self.x.fixed_rows::<3>(0).into_owned()
     }
 
-    /// Velocity, NED [m/s].
+    /// The vehicle's velocity over the ground, NED [m/s].
     pub fn velocity(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(3).into_owned()
     }
 
-    /// Full covariance of [p, v].
-    pub fn covariance(&self) -> Matrix6<f64> {
+    /// The pad's velocity over the ground [m/s] (north, east).
+    pub fn pad_velocity(&self) -> Vector2<f64> {
+        self.x.fixed_rows::<2>(W).into_owned()
+    }
+
+    /// The vehicle's velocity relative to the pad, v − E w, NED [m/s].
+    pub fn relative_velocity(&self) -> Vector3<f64> {
+        relative_velocity_map() * self.x
+    }
+
+    /// Covariance of the relative velocity v − E w [m²/s²].
+    pub fn relative_velocity_cov(&self) -> Matrix3<f64> {
+        let h = relative_velocity_map();
+        h * self.p * h.transpose()
+    }
+
+    /// Covariance of the pad velocity [m²/s²].
+    pub fn pad_velocity_cov(&self) -> nalgebra::Matrix2<f64> {
+        self.p.fixed_view::<2, 2>(W, W).into_owned()
+    }
+
+    /// Full covariance of [p, v, w].
+    pub fn covariance(&self) -> StateMatrix {
         self.p
+    }
+
+    /// The state [p, v, w].
+    pub fn state(&self) -> StateVector {
+        self.x
     }
 
     /// Position covariance \[m²\].
@@ -286,8 +357,8 @@ impl KalmanFilter {
 
     fn propagate(
         cfg: &KalmanConfig,
-        x: &mut Vector6<f64>,
-        p: &mut Matrix6<f64>,
+        x: &mut StateVector,
+        p: &mut StateMatrix,
         u: &Vector3<f64>,
         dt: f64,
     ) {
@@ -295,42 +366,48 @@ impl KalmanFilter {
             return;
         }
         let dt2 = dt * dt;
-        let (pos, vel) = (
-            x.fixed_rows::<3>(0).into_owned(),
-            x.fixed_rows::<3>(3).into_owned(),
-        );
+        let rel = relative_velocity_map() * *x;
+        let pos = x.fixed_rows::<3>(0).into_owned();
+        let vel = x.fixed_rows::<3>(3).into_owned();
         x.fixed_rows_mut::<3>(0)
-            .copy_from(&(pos + vel * dt + u * (0.5 * dt2)));
+            .copy_from(&(pos + rel * dt + u * (0.5 * dt2)));
         x.fixed_rows_mut::<3>(3).copy_from(&(vel + u * dt));
-        // P⁺ = F P Fᵀ + Q by 3×3 blocks (F = [[I, dt I], [0, I]]).
-        let ppp = p.fixed_view::<3, 3>(0, 0).into_owned();
-        let ppv = p.fixed_view::<3, 3>(0, 3).into_owned();
-        let pvv = p.fixed_view::<3, 3>(3, 3).into_owned();
+        // P⁺ = F P Fᵀ + Q, F = I + dt (∂p/∂v = I, ∂p/∂w = −E).
+        let mut f = StateMatrix::identity();
+        for i in 0..3 {
+            f[(i, i + 3)] = dt;
+        }
+        for i in 0..2 {
+            f[(i, W + i)] = -dt;
+        }
+        let mut np = f * *p * f.transpose();
         let s2 = cfg.accel_noise_std * cfg.accel_noise_std;
         let q = cfg.accel_psd;
         let qpp = s2 * dt2 * dt2 / 4.0 + q * dt2 * dt / 3.0;
         let qpv = s2 * dt2 * dt / 2.0 + q * dt2 / 2.0;
         let qvv = s2 * dt2 + q * dt;
-        let mut npp = ppp + (ppv + ppv.transpose()) * dt + pvv * dt2;
-        let mut npv = ppv + pvv * dt;
-        let mut nvv = pvv;
+        let qw = cfg.pad_accel_psd;
         for i in 0..3 {
-            npp[(i, i)] += qpp;
-            npv[(i, i)] += qpv;
-            nvv[(i, i)] += qvv;
+            np[(i, i)] += qpp;
+            np[(i, i + 3)] += qpv;
+            np[(i + 3, i)] += qpv;
+            np[(i + 3, i + 3)] += qvv;
         }
-        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&npp);
-        p.fixed_view_mut::<3, 3>(0, 3).copy_from(&npv);
-        p.fixed_view_mut::<3, 3>(3, 0).copy_from(&npv.transpose());
-        p.fixed_view_mut::<3, 3>(3, 3).copy_from(&nvv);
+        for i in 0..2 {
+            np[(i, i)] += qw * dt2 * dt / 3.0;
+            np[(i, W + i)] -= qw * dt2 / 2.0;
+            np[(W + i, i)] -= qw * dt2 / 2.0;
+            np[(W + i, W + i)] += qw * dt;
+        }
+        *p = np;
     }
 
     /// Vision update of (x, P) with position measurement z, variance `var` per axis; returns d²
     /// and whether it was applied.
     fn vision_update(
         gate: f64,
-        x: &mut Vector6<f64>,
-        p: &mut Matrix6<f64>,
+        x: &mut StateVector,
+        p: &mut StateMatrix,
         z: &Vector3<f64>,
         var: f64,
     ) -> (f64, bool) {
@@ -347,13 +424,13 @@ impl KalmanFilter {
         if !(d2 <= gate) {
             return (d2, false);
         }
-        // K = P Hᵀ S⁻¹ (6×3), with P Hᵀ = first three columns of P.
-        let pht: SMatrix<f64, 6, 3> = p.fixed_view::<6, 3>(0, 0).into_owned();
+        // K = P Hᵀ S⁻¹ (8×3), with P Hᵀ = first three columns of P.
+        let pht: SMatrix<f64, STATES, 3> = p.fixed_view::<STATES, 3>(0, 0).into_owned();
         let k = pht * chol.inverse();
         *x += k * y;
         // Joseph form: (I − KH) P (I − KH)ᵀ + K R Kᵀ.
-        let mut ikh = Matrix6::identity();
-        let mut block = ikh.fixed_view_mut::<6, 3>(0, 0);
+        let mut ikh = StateMatrix::identity();
+        let mut block = ikh.fixed_view_mut::<STATES, 3>(0, 0);
         block -= &k;
         *p = ikh * *p * ikh.transpose() + k * k.transpose() * var;
         (d2, true)
@@ -362,8 +439,8 @@ impl KalmanFilter {
     /// Scalar update of z_down with measurement `zd` and variance `var`.
     fn baro_update(
         gate: f64,
-        x: &mut Vector6<f64>,
-        p: &mut Matrix6<f64>,
+        x: &mut StateVector,
+        p: &mut StateMatrix,
         zd: f64,
         var: f64,
     ) -> (f64, bool) {
@@ -376,9 +453,9 @@ impl KalmanFilter {
         if !(d2 <= gate) {
             return (d2, false);
         }
-        let k: Vector6<f64> = p.column(2) / s;
+        let k: StateVector = p.column(2) / s;
         *x += k * y;
-        let mut ikh = Matrix6::identity();
+        let mut ikh = StateMatrix::identity();
         let mut col = ikh.column_mut(2);
         col -= &k;
         *p = ikh * *p * ikh.transpose() + k * k.transpose() * var;
@@ -568,7 +645,7 @@ impl KalmanFilter {
     }
 
     /// Re-applies one stored step (its measurements, then its propagation) to (x, P).
-    fn replay_slot(cfg: &KalmanConfig, x: &mut Vector6<f64>, p: &mut Matrix6<f64>, s: &Slot) {
+    fn replay_slot(cfg: &KalmanConfig, x: &mut StateVector, p: &mut StateMatrix, s: &Slot) {
         if let Some((zd, bv)) = s.baro {
             Self::baro_update(f64::INFINITY, x, p, zd, bv);
         }
@@ -593,16 +670,20 @@ mod tests {
         k * (1.0 - a + z * a.sqrt()).powi(3)
     }
 
-    /// Truth driven by a random piecewise-constant acceleration; the filter gets that
-    /// acceleration plus white noise of the configured σ, vision at 30 Hz and baro at 50 Hz.
+    /// Truth driven by a random piecewise-constant acceleration over a pad moving at a constant
+    /// velocity drawn from the filter's prior; the filter gets that acceleration plus white
+    /// noise of the configured σ, vision (pad-relative position) at 30 Hz and baro at 50 Hz.
+    /// The NEES of all eight states, averaged over the runs, must sit in its 95 % band.
     #[test]
     fn nees_is_consistent() {
         let cfg = KalmanConfig {
             accel_noise_std: 0.3,
             accel_psd: 0.0,
+            pad_accel_psd: 0.0,
             baro_std_m: 0.08,
             initial_position_std_m: 0.5,
             initial_velocity_std_m_s: 0.3,
+            initial_pad_velocity_std_m_s: 0.5,
             vision_gate_chi2: f64::INFINITY,
             baro_gate_chi2: f64::INFINITY,
             ..KalmanConfig::default()
@@ -611,12 +692,15 @@ mod tests {
         let steps = 2000; // 10 s at 200 Hz
         let dt = 0.005;
         let vision_std = 0.02;
+        let n = STATES as f64;
         let mut nees_sum = vec![0.0; steps];
         for run in 0..runs {
             let mut rng = Rng::stream(1234, run);
             let mut kf = KalmanFilter::new(cfg, 0.0).expect("filter");
             let mut p = Vector3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()) * 0.5;
             let mut v = Vector3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()) * 0.3;
+            let w = Vector2::new(rng.gaussian(), rng.gaussian()) * 0.5;
+            let w3 = Vector3::new(w.x, w.y, 0.0);
             let mut a = Vector3::zeros();
             for (k, nees_k) in nees_sum.iter_mut().enumerate() {
                 if k % 100 == 0 {
@@ -625,7 +709,7 @@ mod tests {
                 let t1 = (k + 1) as f64 * dt;
                 let meas_a = a + rng.gaussian3(cfg.accel_noise_std);
                 kf.predict(t1, &meas_a).expect("predict");
-                p += v * dt + a * (0.5 * dt * dt);
+                p += (v - w3) * dt + a * (0.5 * dt * dt);
                 v += a * dt;
                 if (k + 1) % 4 == 0 {
                     let h = -p.z + cfg.baro_std_m * rng.gaussian();
@@ -635,16 +719,17 @@ mod tests {
                     let z = p + rng.gaussian3(vision_std);
                     kf.update_position(t1, &z, vision_std).expect("vision");
                 }
-                let mut e = Vector6::zeros();
+                let mut e = StateVector::zeros();
                 e.fixed_rows_mut::<3>(0).copy_from(&(p - kf.position()));
                 e.fixed_rows_mut::<3>(3).copy_from(&(v - kf.velocity()));
+                e.fixed_rows_mut::<2>(W).copy_from(&(w - kf.pad_velocity()));
                 let pinv = kf.covariance().try_inverse().expect("P invertible");
                 *nees_k += (e.transpose() * pinv * e)[(0, 0)];
             }
         }
         let m = runs as f64;
-        let lo = chi2_quantile(6.0 * m, -1.96) / m;
-        let hi = chi2_quantile(6.0 * m, 1.96) / m;
+        let lo = chi2_quantile(n * m, -1.96) / m;
+        let hi = chi2_quantile(n * m, 1.96) / m;
         let inside = nees_sum
             .iter()
             .filter(|&&s| (lo..=hi).contains(&(s / m)))
@@ -661,9 +746,41 @@ mod tests {
             100.0 * frac
         );
         assert!(
-            (mean - 6.0).abs() < 0.4,
-            "time-averaged NEES {mean:.2} (expected 6)"
+            (mean - n).abs() < 0.5,
+            "time-averaged NEES {mean:.2} (expected {n})"
         );
+    }
+
+    /// A pad driving at 0.5 m/s north under a hovering vehicle: the relative velocity and the
+    /// pad velocity are found from the vision fixes alone (the vehicle's own velocity is
+    /// known to be zero from the start).
+    #[test]
+    fn a_moving_pad_is_tracked_and_its_velocity_estimated() {
+        let cfg = KalmanConfig::default();
+        let mut kf = KalmanFilter::new(cfg, 0.0).expect("filter");
+        kf.reset(0.0, &Vector3::new(0.5, 0.0, -1.5), &Vector3::zeros(), 1.0, 0.02);
+        let mut rng = Rng::new(7);
+        let dt = 0.005;
+        for k in 0..1200 {
+            let t1 = f64::from(k + 1) * dt;
+            kf.predict(t1, &rng.gaussian3(0.05)).expect("predict");
+            if (k + 1) % 7 == 0 {
+                // Vehicle at rest; pad at 0.5 t north: relative position (0.5 − 0.5 t, 0, −1.5).
+                let z = Vector3::new(0.5 - 0.5 * t1, 0.0, -1.5) + rng.gaussian3(0.005);
+                kf.update_position(t1, &z, 0.005).expect("vision");
+            }
+        }
+        let w = kf.pad_velocity();
+        let rel = kf.relative_velocity();
+        let s = kf.relative_velocity_cov();
+        let sw = kf.pad_velocity_cov();
+        // Within 3σ of the truth, and σ small enough to land on.
+        assert!((rel.x + 0.5).abs() < 3.0 * s[(0, 0)].sqrt(), "relative {rel}, {s}");
+        assert!(rel.y.abs() < 3.0 * s[(1, 1)].sqrt(), "relative {rel}, {s}");
+        assert!((w.x - 0.5).abs() < 3.0 * sw[(0, 0)].sqrt(), "pad {w}, {sw}");
+        assert!(w.y.abs() < 3.0 * sw[(1, 1)].sqrt(), "pad {w}, {sw}");
+        assert!((w.x - 0.5).abs() < 0.1, "pad velocity {w}");
+        assert!(s[(0, 0)].sqrt() < 0.08, "relative velocity σ {}", s[(0, 0)].sqrt());
     }
 
     /// Constant-velocity flight; vision frames captured every 33 ms but delivered 100 ms late.

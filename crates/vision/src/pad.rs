@@ -2,9 +2,13 @@
 //!
 //! # Pad and marker frames
 //!
-//! The pad lies on the ground plane z = 0 of NED, its origin (the touchdown point) at the NED
-//! origin. Marker positions are given in the pad's own north/east axes, which are NED's rotated
-//! by [`PadConfig::yaw_rad`] about the down axis (0 = pad "north" is NED north).
+//! The pad lies on the ground plane z = 0 of NED. Its layout ([`PadConfig`]) is given in the
+//! pad's own frame: origin at the touchdown point, axes pad north / pad east / down. Where the
+//! pad is and which way it faces is not part of the layout: in simulation the world owns the
+//! pad's true pose over time ([`PadPose`], `quadd_sim::world::PadMotion`), and on board the
+//! estimator measures the pad's heading from the marker pose ([`pad_heading_ned`]). The
+//! methods [`PadConfig::r_ned_marker`] and [`PadConfig::marker_center_ned`] therefore give the
+//! marker frames in the pad's axes (a pad at the origin with heading 0).
 //!
 //! Each marker's object frame is the one ArUco/`solvePnP` use: origin at the marker centre,
 //! x to the right of the printed marker, y up the printed marker, z out of the marker (towards
@@ -19,6 +23,8 @@
 //! the small one fits in the field of view, and it stays in view down to touchdown.
 
 use nalgebra::{Matrix3, Vector3};
+use quadd_dynamics::kinematics::wrap_angle;
+use quadd_dynamics::state::{self, State};
 use opencv::aruco::{self, Dictionary, PREDEFINED_DICTIONARY_NAME};
 use opencv::core::Ptr;
 use serde::{Deserialize, Serialize};
@@ -48,8 +54,6 @@ pub struct PadConfig {
     pub dictionary: String,
     /// The markers; ids must be distinct.
     pub markers: Vec<PadMarker>,
-    /// Heading of the pad's north axis in NED \[rad\] (rotation about down).
-    pub yaw_rad: f64,
 }
 
 impl Default for PadConfig {
@@ -70,7 +74,6 @@ impl Default for PadConfig {
                     center_east_m: 0.0,
                 },
             ],
-            yaw_rad: 0.0,
         }
     }
 }
@@ -94,11 +97,6 @@ impl PadConfig {
         let n = dictionary_size(&self.dictionary)?;
         if self.markers.is_empty() {
             return Err(VisionError::InvalidConfig("pad has no markers".into()));
-        }
-        if !self.yaw_rad.is_finite() {
-            return Err(VisionError::InvalidConfig(
-                "pad yaw_rad must be finite".into(),
-            ));
         }
         for (i, m) in self.markers.iter().enumerate() {
             if !(m.size_m.is_finite() && m.size_m > 0.0) {
@@ -134,20 +132,21 @@ impl PadConfig {
         self.markers.iter().find(|m| m.id == id)
     }
 
-    /// Rotation from pad north/east/down axes to NED (about down by `yaw_rad`).
+    /// Rotation from pad north/east/down axes to the pad frame's own axes: the identity (the
+    /// layout carries no heading; see [`PadPose::r_ned_pad`] for the pad's pose in NED).
     pub fn r_ned_pad(&self) -> Matrix3<f64> {
-        let (s, c) = self.yaw_rad.sin_cos();
-        Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+        Matrix3::identity()
     }
 
-    /// Rotation from a marker's object frame (x = pad east, y = pad north, z = up) to NED.
+    /// Rotation from a marker's object frame (x = pad east, y = pad north, z = up) to the pad's
+    /// north/east/down axes ([`R_PAD_MARKER`]).
     pub fn r_ned_marker(&self) -> Matrix3<f64> {
-        self.r_ned_pad() * Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0)
+        R_PAD_MARKER
     }
 
-    /// The centre of `m` in NED \[m\] (z = 0).
+    /// The centre of `m` in the pad's north/east/down axes \[m\] (z = 0).
     pub fn marker_center_ned(&self, m: &PadMarker) -> Vector3<f64> {
-        self.r_ned_pad() * Vector3::new(m.center_north_m, m.center_east_m, 0.0)
+        Vector3::new(m.center_north_m, m.center_east_m, 0.0)
     }
 
     /// The OpenCV dictionary object.
@@ -156,6 +155,82 @@ impl PadConfig {
             &self.dictionary,
         )?)?)
     }
+}
+
+/// Rotation from a marker's object frame (x = pad east, y = pad north, z = up) to the pad's
+/// north/east/down axes. It is its own inverse.
+pub const R_PAD_MARKER: Matrix3<f64> =
+    Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
+
+/// Rotation about the down axis by `yaw` \[rad\]: a vector in axes turned by `yaw` to NED.
+pub fn rot_z(yaw: f64) -> Matrix3<f64> {
+    let (s, c) = yaw.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Where the pad is at one instant, in NED: the position of its origin (the touchdown point)
+/// on the ground plane and the heading of its north axis.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PadPose {
+    /// Pad origin, north \[m\] (NED).
+    pub north_m: f64,
+    /// Pad origin, east \[m\] (NED).
+    pub east_m: f64,
+    /// Heading of the pad's north axis, rotation about down from NED north \[rad\].
+    pub yaw_rad: f64,
+}
+
+impl PadPose {
+    /// Rotation from pad north/east/down axes to NED.
+    pub fn r_ned_pad(&self) -> Matrix3<f64> {
+        rot_z(self.yaw_rad)
+    }
+
+    /// The pad origin in NED \[m\] (z = 0).
+    pub fn origin_ned(&self) -> Vector3<f64> {
+        Vector3::new(self.north_m, self.east_m, 0.0)
+    }
+
+    /// A vehicle state (pinned order, NED/FRD) expressed in the pad's frame: position
+    /// `R_npᵀ (p − o)`, velocity `R_npᵀ v` (relative to the ground, not to a moving pad), yaw
+    /// `ψ − ψ_pad` (eq. 6's ZYX Euler angles: turning the frame about down shifts only ψ),
+    /// roll, pitch and body rates unchanged. Seen from this state a pad at the origin with
+    /// heading 0 looks exactly as the pad at this pose looks from `x`.
+    pub fn vehicle_in_pad_frame(&self, x: &State) -> State {
+        let r_pn = self.r_ned_pad().transpose();
+        let p = r_pn * (state::position(x) - self.origin_ned());
+        let v = r_pn * Vector3::new(x[state::VX], x[state::VY], x[state::VZ]);
+        let mut out = *x;
+        for i in 0..3 {
+            out[state::X + i] = p[i];
+            out[state::VX + i] = v[i];
+        }
+        out[state::PSI] = wrap_angle(x[state::PSI] - self.yaw_rad);
+        out
+    }
+}
+
+/// The heading of the pad's north axis in NED \[rad\], measured from the rotation `r_cam_pad`
+/// of a pad marker's object frame (x = pad east, y = pad north, z = up; `solvePnP`'s
+/// `p_cam = R p_marker + t`) into the camera, the camera mount `r_body_camera` (`R_bc`) and the
+/// attitude estimate `r_ned_body` (eq. 6) at the frame's capture time:
+///
+/// ```text
+/// n = R_nb R_bc R_cm e_y   (pad north in NED),   ψ_pad = atan2(n_E, n_N)
+/// ```
+///
+/// It works for one marker's `MarkerPose::r_cam_marker` and for a fused board pose alike (any
+/// rotation whose object y axis is pad north). `None` when pad north is within 0.1 rad of
+/// vertical in NED (the heading is undefined; a marker seen that steeply is a bad pose).
+pub fn pad_heading_ned(
+    r_ned_body: &Matrix3<f64>,
+    r_body_camera: &Matrix3<f64>,
+    r_cam_pad: &Matrix3<f64>,
+) -> Option<f64> {
+    let n = r_ned_body * r_body_camera * r_cam_pad * Vector3::y();
+    let horiz = n.x.hypot(n.y);
+    let ok = n.iter().all(|v| v.is_finite()) && horiz > 0.1f64.sin() * n.norm();
+    ok.then(|| n.y.atan2(n.x))
 }
 
 const DICTIONARIES: [(&str, PREDEFINED_DICTIONARY_NAME, i32); 17] = [
@@ -216,6 +291,63 @@ mod tests {
         assert!((r * Vector3::x() - Vector3::y()).norm() < 1e-15);
         assert!((r * Vector3::y() - Vector3::x()).norm() < 1e-15);
         assert!((r * Vector3::z() + Vector3::z()).norm() < 1e-15);
+    }
+
+    /// Independent check of the heading extraction: build the camera's view of a pad turned by
+    /// a known heading from a vehicle with a known attitude (the rotation chain written out
+    /// from the frames' definitions), then read the heading back.
+    #[test]
+    fn pad_heading_is_recovered_from_the_marker_rotation_for_any_attitude() {
+        use quadd_dynamics::kinematics::rotation_matrix;
+        let r_bc = crate::camera::downward_rotation();
+        for &(psi_pad, phi, theta, psi) in &[
+            (0.7, 0.0, 0.0, 0.0),
+            (-2.9, 0.1, -0.05, 1.2),
+            (3.1, -0.2, 0.15, -3.0),
+            (0.0, 0.05, 0.05, 0.4),
+        ] {
+            let r_nb = rotation_matrix(phi, theta, psi);
+            // p_ned = R_np R_pm p_marker; p_cam = R_bcᵀ R_nbᵀ p_ned (+ translation).
+            let r_cm = r_bc.transpose() * r_nb.transpose() * rot_z(psi_pad) * R_PAD_MARKER;
+            let got = pad_heading_ned(&r_nb, &r_bc, &r_cm).expect("defined");
+            assert!(
+                wrap_angle(got - psi_pad).abs() < 1e-12,
+                "{got} vs {psi_pad} at attitude {phi} {theta} {psi}"
+            );
+        }
+        // A marker rotation whose y axis points down: undefined.
+        let r_bad = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+        let r_nb: Matrix3<f64> = Matrix3::identity();
+        let n: Vector3<f64> = r_nb * r_bc * r_bad * Vector3::y();
+        assert!(n.x.hypot(n.y) < 1e-12, "test rotation: pad north vertical");
+        assert_eq!(pad_heading_ned(&r_nb, &r_bc, &r_bad), None);
+    }
+
+    #[test]
+    fn the_vehicle_in_the_pad_frame_sees_the_pad_points_where_they_are() {
+        use quadd_dynamics::kinematics::rotation_matrix;
+        let pose = PadPose {
+            north_m: 1.5,
+            east_m: -0.7,
+            yaw_rad: 0.9,
+        };
+        let mut x = State::zeros();
+        x[state::X] = 2.0;
+        x[state::Y] = 0.3;
+        x[state::Z] = -1.2;
+        x[state::PHI] = 0.1;
+        x[state::THETA] = -0.2;
+        x[state::PSI] = -2.8;
+        let rel = pose.vehicle_in_pad_frame(&x);
+        // A pad point q (pad axes) seen in body axes, both ways.
+        let q = Vector3::new(0.3, -0.1, 0.0);
+        let body_truth = rotation_matrix(x[state::PHI], x[state::THETA], x[state::PSI])
+            .transpose()
+            * (pose.origin_ned() + pose.r_ned_pad() * q - state::position(&x));
+        let body_rel = rotation_matrix(rel[state::PHI], rel[state::THETA], rel[state::PSI])
+            .transpose()
+            * (q - state::position(&rel));
+        assert!((body_truth - body_rel).norm() < 1e-12, "{body_truth} vs {body_rel}");
     }
 
     #[test]

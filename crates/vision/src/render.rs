@@ -33,7 +33,7 @@ use quadd_dynamics::state::State;
 
 use crate::camera::{CameraConfig, Extrinsics, Intrinsics};
 use crate::error::{Result, VisionError};
-use crate::pad::PadConfig;
+use crate::pad::{PadConfig, PadPose};
 
 /// Rendering options.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -263,6 +263,15 @@ impl SyntheticCamera {
         m.set_column(1, &(r_cn * r_np.column(1)));
         m.set_column(2, &(-(r_cn * c)));
         Some(m * self.levels[level].1)
+    }
+
+    /// Renders the frame seen from vehicle state `x` (NED/FRD) with the pad at `pad` (its true
+    /// pose at the frame's capture time): the scene is rendered from the vehicle's pose in the
+    /// pad's frame ([`PadPose::vehicle_in_pad_frame`]), which images the pad exactly as the pad
+    /// at `pad` images from `x`.
+    pub fn render_with_pad(&mut self, x: &State, pad: &PadPose) -> Result<&Mat> {
+        let rel = pad.vehicle_in_pad_frame(x);
+        self.render(&rel)
     }
 
     /// Renders the frame seen from vehicle state `x` (pinned order, NED/FRD) into the internal

@@ -19,7 +19,13 @@
 //! marker is seen; searching, it climbs level in mode 1 to widen the camera's footprint and
 //! turns its heading to sweep the footprint round (which also averages out the drift from the
 //! attitude-estimate bias), and after losing the marker it holds level in mode 1 while it
-//! climbs. The heading where the marker was found is kept for the rest of the flight.
+//! climbs. The heading where the marker was found is kept until the vehicle is over the pad;
+//! with [`MissionConfig::align_yaw`] (default) the heading setpoint then turns to the pad's
+//! measured heading ([`MissionInput::pad_heading_rad`]) during the slide, hover and descent —
+//! the shortest way, at most [`MissionConfig::align_yaw_rate_rad_s`] — and the descent starts
+//! only once the vehicle's heading is within [`MissionConfig::align_yaw_tolerance_rad`] of it,
+//! so it touches down on the pad's heading. The frame is the pad's (see [`MissionInput`]): for
+//! a moving pad the estimate is pad-relative, so every setpoint moves with the pad.
 //!
 //! From any airborne phase, an estimator failure ([`MissionInput::estimate_valid`] false)
 //! latches `FailsafeDescent`: mode 1, level, descending on the fallback altitude to
@@ -221,6 +227,12 @@ pub struct MissionConfig {
     pub land_in_place_after_s: f64,
     /// Descent rate of the estimator failsafe [m/s].
     pub failsafe_descent_rate_m_s: f64,
+    /// Turn to the pad's heading over the pad and touch down on it.
+    pub align_yaw: bool,
+    /// Largest rate of the heading setpoint while turning to the pad's heading [rad/s].
+    pub align_yaw_rate_rad_s: f64,
+    /// Heading error to the pad within which the descent may start [rad].
+    pub align_yaw_tolerance_rad: f64,
 }
 
 impl MissionConfig {
@@ -261,6 +273,9 @@ impl MissionConfig {
         blind_steer_s: 3.0,
         land_in_place_after_s: 5.0,
         failsafe_descent_rate_m_s: 0.3,
+        align_yaw: true,
+        align_yaw_rate_rad_s: 0.6,
+        align_yaw_tolerance_rad: 0.03,
     };
 }
 
@@ -273,7 +288,12 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive: [(&'static str, f64); 20] = [
+        let positive: [(&'static str, f64); 22] = [
+            ("mission.align_yaw_rate_rad_s", self.align_yaw_rate_rad_s),
+            (
+                "mission.align_yaw_tolerance_rad",
+                self.align_yaw_tolerance_rad,
+            ),
             ("mission.hover_height_m", self.hover_height_m),
             ("mission.climb_rate_m_s", self.climb_rate_m_s),
             ("mission.takeoff_height_m", self.takeoff_height_m),
@@ -379,6 +399,8 @@ pub struct MissionInput {
     /// filter, altitude and climb rate from the barometer alone, no horizontal information.
     /// While airborne this latches [`Phase::FailsafeDescent`].
     pub estimate_valid: bool,
+    /// The pad's heading measured on board (its north axis in NED, rad), once known.
+    pub pad_heading_rad: Option<f64>,
 }
 
 /// A transition, reported once.
@@ -419,8 +441,9 @@ pub struct Mission {
     z_d: f64,
     /// Horizontal setpoint [m].
     xy_d: [f64; 2],
-    /// Heading setpoint ψ_d [rad]: 0 (the pad's north) until a search turns it; kept from
-    /// then on (mode 2 regulates in the heading frame, see `mode2::LinearFeedback::error`).
+    /// Heading setpoint ψ_d [rad]: 0 until a search turns it; kept from then on, turned to the
+    /// pad's heading over the pad with `align_yaw` (mode 2 regulates in the heading frame, see
+    /// `mode2::LinearFeedback::error`).
     yaw_d: f64,
     /// Where the search or the lost hold began (dead-reckoned) [m].
     anchor: [f64; 2],
@@ -627,6 +650,7 @@ impl Mission {
             }
             Phase::Slide => {
                 self.xy_d = [0.0, 0.0];
+                self.turn_to_pad(input, dt);
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if self.held(
@@ -642,18 +666,20 @@ impl Mission {
             Phase::Hover => {
                 // Centred: go to the hover height (mode 2 keeps centring), then hold there.
                 self.xy_d = [0.0, 0.0];
+                let aligned = self.turn_to_pad(input, dt);
                 if (self.z_d - hover_z).abs() > 1e-9 {
                     self.ramp(hover_z, c.climb_rate_m_s.min(c.descent_rate_m_s), dt);
                     self.since = t;
                 }
                 if lost {
                     tr = Some(self.lose(t, pos));
-                } else if c.land && t - self.since >= c.hover_hold_s {
+                } else if c.land && t - self.since >= c.hover_hold_s && aligned {
                     tr = Some(self.go(t, Phase::Descend));
                 }
             }
             Phase::Descend => {
                 self.xy_d = [0.0, 0.0];
+                self.turn_to_pad(input, dt);
                 if lost && gear > c.touchdown_height_m * 2.0 && self.land_requested {
                     tr = Some(self.go(t, Phase::LandInPlace));
                 } else if lost && gear > c.touchdown_height_m * 2.0 {
@@ -738,6 +764,21 @@ impl Mission {
         })
     }
 
+    /// With `align_yaw` and a known pad heading: moves ψ_d towards it the shortest way at most
+    /// `align_yaw_rate_rad_s`. Returns whether the vehicle's heading estimate is within
+    /// `align_yaw_tolerance_rad` of the pad's (true when there is nothing to align to).
+    fn turn_to_pad(&mut self, input: &MissionInput, dt: f64) -> bool {
+        let c = self.config;
+        let Some(target) = input.pad_heading_rad.filter(|h| c.align_yaw && h.is_finite()) else {
+            return true;
+        };
+        let step = c.align_yaw_rate_rad_s * dt;
+        self.yaw_d = wrap_angle(self.yaw_d + wrap_angle(target - self.yaw_d).clamp(-step, step));
+        let psi = input.estimate[state::PSI];
+        (wrap_angle(target - self.yaw_d)).abs() < 1e-9
+            && wrap_angle(target - psi).abs() < c.align_yaw_tolerance_rad
+    }
+
     fn lose(&mut self, t: f64, pos: Vector3<f64>) -> PhaseTransition {
         self.resume = match self.phase {
             Phase::Descend | Phase::Hover => Phase::Hover,
@@ -782,6 +823,7 @@ mod tests {
             time_since_fix_s: if visible { 0.0 } else { f64::INFINITY },
             in_mode2: true,
             estimate_valid: true,
+            pad_heading_rad: None,
         }
     }
 
@@ -805,6 +847,73 @@ mod tests {
             t += dt;
         }
         t
+    }
+
+    /// GIVEN a pad turned to `pad` rad seen from the start, an ideal vehicle whose heading
+    /// follows ψ_d; WHEN flown to the hover; THEN ψ_d turns the shortest way at the rate
+    /// limit, the descent waits until the heading is aligned, and touchdown is on the pad's
+    /// heading.
+    fn align_to(pad: f64, yaw0: f64) -> (f64, f64, f64, f64) {
+        let cfg = MissionConfig::default();
+        let mut m = Mission::new(cfg).unwrap();
+        m.yaw_d = yaw0;
+        m.arm(0.0);
+        let dt = 0.005;
+        let (mut t, mut z, mut psi) = (0.0, 0.0, yaw0);
+        let mut max_step: f64 = 0.0;
+        let mut turned = 0.0;
+        let mut descent_at = None;
+        while t < 30.0 && m.phase() != Phase::Disarmed {
+            let mut i = input(t, -z, true);
+            i.estimate[state::PSI] = psi;
+            i.pad_heading_rad = Some(pad);
+            let out = m.update(&i).unwrap();
+            if out.transition.is_some_and(|tr| tr.to == Phase::Descend) {
+                descent_at = Some(wrap_angle(psi - pad));
+            }
+            max_step = max_step.max(wrap_angle(out.setpoint.yaw_rad - psi).abs());
+            turned += wrap_angle(out.setpoint.yaw_rad - psi).abs();
+            psi = out.setpoint.yaw_rad;
+            z = (-out.setpoint.position_ned_m.z).max(0.0);
+            t += dt;
+        }
+        assert_eq!(m.phase(), Phase::Disarmed);
+        (wrap_angle(psi - pad), max_step, descent_at.unwrap(), turned)
+    }
+
+    #[test]
+    fn with_align_yaw_the_heading_turns_the_shortest_way_rate_limited_and_lands_on_the_pad() {
+        let rate_step = MissionConfig::DEFAULT.align_yaw_rate_rad_s * 0.005;
+        for (pad, yaw0) in [(0.7, 0.0), (-3.0, 3.0), (3.1, -2.9)] {
+            let (err, step, at_descent, turned) = align_to(pad, yaw0);
+            let shortest = wrap_angle(pad - yaw0).abs();
+            assert!(turned < shortest + 1e-6, "turned {turned} rad, shortest {shortest}");
+            assert!(err.abs() < 1e-9, "touchdown heading error {err}");
+            assert!(
+                at_descent.abs() < MissionConfig::DEFAULT.align_yaw_tolerance_rad,
+                "descent began {at_descent} rad off"
+            );
+            // Never more than one rate-limited step per tick, across ±π too.
+            assert!(step <= rate_step + 1e-12, "{step} > {rate_step}");
+        }
+    }
+
+    #[test]
+    fn without_align_yaw_the_heading_is_kept() {
+        let mut m = Mission::new(MissionConfig {
+            align_yaw: false,
+            ..MissionConfig::default()
+        })
+        .unwrap();
+        m.arm(0.0);
+        let mut t = 0.0;
+        while t < 30.0 && m.phase() != Phase::Disarmed {
+            let mut i = input(t, 1.0, true);
+            i.pad_heading_rad = Some(0.7);
+            let out = m.update(&i).unwrap();
+            assert_eq!(out.setpoint.yaw_rad, 0.0);
+            t += 0.005;
+        }
     }
 
     #[test]

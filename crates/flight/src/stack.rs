@@ -179,6 +179,10 @@ pub struct FlightStack {
     last_control_t: Option<f64>,
     idle_rad_s: f64,
     small_marker_id: Option<i32>,
+    /// Ids of the pad's markers (heading fixes come from these only).
+    pad_ids: Vec<i32>,
+    /// Camera mount: camera axes to body axes.
+    r_body_camera: Matrix3<f64>,
     health: EstimatorMonitor,
     gravity: f64,
     /// Raw detector output of the last processed frame; `raw_ok` is false when it failed.
@@ -213,6 +217,8 @@ impl FlightStack {
             last_control_t: None,
             idle_rad_s: nominal.rotor_speed_min_rad_s,
             small_marker_id,
+            pad_ids: cfg.pad.markers.iter().map(|m| m.id).collect(),
+            r_body_camera: cfg.camera.extrinsics().r_body_camera,
             health: EstimatorMonitor::new(cfg.health, cfg.estimator.kalman.pad_altitude_m)?,
             gravity: cfg.estimator.mahony.gravity,
             raw: Vec::with_capacity(cfg.pad.markers.len().max(4)),
@@ -349,6 +355,7 @@ impl FlightStack {
             self.stats.vision_errors += 1;
             return report;
         };
+        self.pad_heading_fix(&det, t_capture);
         let small = self
             .small_marker_id
             .filter(|_| prefer_small)
@@ -370,6 +377,25 @@ impl FlightStack {
         report.relative_ned_m = pose.position_ned_m(&r);
         report.reprojection_error_px = pose.reprojection_error_px;
         report
+    }
+
+    /// The pad's heading from this frame, into the estimator before the position fix (which
+    /// turns the layout's marker offsets into NED with it): from the rotation of the pad marker
+    /// seen largest in the image (the best-conditioned rotation). A rejected fix is counted.
+    fn pad_heading_fix(&mut self, det: &FrameDetections, t_capture: f64) {
+        let on_pad = det
+            .markers
+            .iter()
+            .filter(|m| self.pad_ids.contains(&m.id))
+            .max_by(|a, b| a.perimeter_px.total_cmp(&b.perimeter_px));
+        if let Some(m) = on_pad
+            && self
+                .estimator
+                .update_pad_heading(t_capture, &m.r_cam_marker, &self.r_body_camera)
+                .is_err()
+        {
+            self.stats.estimator_errors += 1;
+        }
     }
 
     /// Stage 3: the estimate at `t`.
@@ -404,6 +430,7 @@ impl FlightStack {
             time_since_fix_s: estimate.time_since_fix_s,
             in_mode2: self.controller.mode() == Mode::LinearPosition,
             estimate_valid: self.health.fault().is_none(),
+            pad_heading_rad: estimate.pad_heading_rad,
         })?;
         if mission
             .transition

@@ -20,9 +20,11 @@ pub struct RunMetrics {
     pub duration_s: f64,
     /// Start offset (north, east) from the pad [m] (zero where the world does not know it).
     pub start_ne_m: [f64; 2],
-    /// The first touchdown after take-off (truth).
+    /// The last touchdown (truth): position and velocity relative to the pad at the time of
+    /// contact once [`RunMetrics::relative_to_pad`] was applied (what every front end reports),
+    /// over the ground before.
     pub touchdown: Option<Touchdown>,
-    /// Horizontal touchdown error from the marker centre [m].
+    /// Horizontal touchdown error from the pad's origin [m].
     pub touchdown_error_m: Option<f64>,
     /// Landed ([`landed`]).
     pub landed: bool,
@@ -47,9 +49,41 @@ pub struct RunMetrics {
     pub detections: u64,
     /// The estimator failsafe: when the estimate was declared invalid [s], and why.
     pub estimator_fault: Option<(f64, EstimatorFault)>,
+    /// Heading error at touchdown, vehicle heading minus the pad's, wrapped to [−π, π] [rad]
+    /// (the vehicle's true heading at rest at the end of the run; the pad's at contact).
+    pub touchdown_yaw_error_rad: Option<f64>,
+    /// The vehicle's true heading at the end of the run [rad] (None without truth).
+    pub final_yaw_rad: Option<f64>,
+    /// The vehicle rests on the ground at the end of the run (truth; false without truth).
+    pub rests_on_ground: bool,
 }
 
 impl RunMetrics {
+    /// Expresses the touchdown relative to the pad at the time of contact — position in NED
+    /// axes from the pad's origin, velocity and speed relative to the pad's — the heading
+    /// error against the pad's heading, and re-judges [`landed`] on the pad-relative speed
+    /// (a pad that moves carries its deck). For a still pad at the origin with heading 0 it
+    /// changes nothing but adding the heading error.
+    pub fn relative_to_pad(&mut self, pad: &crate::world::PadMotion) {
+        let Some(td) = self.touchdown.as_mut() else {
+            return;
+        };
+        let pose = pad.pose_at(td.t);
+        let w = pad.velocity_at(td.t);
+        td.position_ned[0] -= pose.north_m;
+        td.position_ned[1] -= pose.east_m;
+        td.velocity_ned[0] -= w[0];
+        td.velocity_ned[1] -= w[1];
+        td.speed = td.velocity_ned.iter().map(|v| v * v).sum::<f64>().sqrt();
+        self.touchdown_error_m = Some(td.position_ned[0].hypot(td.position_ned[1]));
+        self.touchdown_yaw_error_rad = self
+            .final_yaw_rad
+            .map(|psi| quadd_dynamics::kinematics::wrap_angle(psi - pose.yaw_rad));
+        self.landed = matches!(self.final_phase, Phase::Touchdown | Phase::Disarmed)
+            && self.rests_on_ground
+            && td.speed < 1.0;
+    }
+
     /// Whether the run met its mission — the one success rule of every front end (daemon exit
     /// code, Python `success`, Monte Carlo): a landing lands on the marker (a failsafe landing,
     /// in place or on a failed estimator, is safe but not the mission); a hover holds.
@@ -215,6 +249,9 @@ impl RunMetricsAccumulator {
             frames: stats.frames,
             detections: stats.detections,
             estimator_fault: stack.estimator_fault(),
+            touchdown_yaw_error_rad: None,
+            final_yaw_rad: truth.map(|s| s.x[state::PSI]),
+            rests_on_ground: truth.is_some_and(|s| s.contact.on_ground),
         }
     }
 }

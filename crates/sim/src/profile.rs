@@ -16,7 +16,7 @@
 //! | attitude filter | Mahony k_P = 0.5 /s, k_I = 0.05 /s² | see below |
 //! | barometer | 0.05 m noise, 0.10 m quantization, 50 Hz | MS5611 at OSR 4096 |
 //! | camera | 640×480, 62.7° HFOV, 30 fps, 50 ms latency, 2 DN noise | §5 (30 fps) |
-//! | pad | 0.32 m ArUco 4X4_50 id 0 + 0.08 m id 1 at the landing point | |
+//! | pad | 0.32 m ArUco 4X4_50 id 0 + 0.08 m id 1 at the landing point; still, heading 0 | `pad_*` keys move and turn it |
 //!
 //! The Mahony gains are lower than a bench AHRS would use: on a multirotor the accelerometer
 //! reads the thrust direction (≈ body −z) whatever the tilt while the vehicle accelerates, so a
@@ -35,6 +35,7 @@ use quadd_flight::config::DEFAULT_GEAR_HEIGHT_M;
 use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
+use crate::world::PadMotion;
 
 /// Everything that defines the simulated loop: the truth side, and the onboard software's
 /// configuration ([`FlightConfig`], which flies unchanged on hardware).
@@ -63,8 +64,21 @@ pub struct SimConfig {
     /// Gust duration [s].
     pub gust_duration_s: f64,
     /// The onboard software (loop rate, camera calibration, pad layout, estimator, controller
-    /// design, mission, health monitor). The simulated camera and pad are the calibrated ones.
+    /// design, mission, health monitor). The simulated camera and pad layout are the
+    /// calibrated ones; the pad's pose and motion are the world's ([`PadMotion`]) and never
+    /// reach the stack.
     pub stack: FlightConfig,
+    /// The pad's true heading at t = 0: its north axis, rotated about down from NED north [rad].
+    pub pad_yaw_rad: f64,
+    /// The pad's true velocity over the ground at t = 0, (north, east) [m/s]; constant unless
+    /// `pad_yaw_rate_rad_s` turns it with the pad.
+    pub pad_velocity_m_s: [f64; 2],
+    /// The pad's true turn rate about down [rad/s]: the heading and the velocity turn together
+    /// (a vehicle driving a circle).
+    pub pad_yaw_rate_rad_s: f64,
+    /// Time at which a moving pad's origin passes the NED origin (the vehicle starts within
+    /// `start_offset_max_m` of it) [s].
+    pub pad_pass_time_s: f64,
 }
 
 impl Default for SimConfig {
@@ -90,6 +104,10 @@ impl Default for SimConfig {
             gust_peak_m_s: 1.0,
             gust_duration_s: 1.5,
             stack: FlightConfig::default(),
+            pad_yaw_rad: 0.0,
+            pad_velocity_m_s: [0.0; 2],
+            pad_yaw_rate_rad_s: 0.0,
+            pad_pass_time_s: 6.0,
         }
     }
 }
@@ -98,6 +116,16 @@ impl SimConfig {
     /// Control period [s].
     pub fn tick_s(&self) -> f64 {
         self.stack.tick_s()
+    }
+
+    /// The pad's true motion.
+    pub fn pad_motion(&self) -> PadMotion {
+        PadMotion {
+            yaw0_rad: self.pad_yaw_rad,
+            velocity0_ne_m_s: self.pad_velocity_m_s,
+            yaw_rate_rad_s: self.pad_yaw_rate_rad_s,
+            pass_time_s: self.pad_pass_time_s,
+        }
     }
 
     /// Physics steps per control tick.
@@ -126,6 +154,27 @@ impl SimConfig {
         }
         if !(self.gust_peak_m_s.is_finite() && self.gust_peak_m_s >= 0.0) {
             return Err(SimError::Config("gust_peak_m_s must be >= 0".into()));
+        }
+        for (k, v) in [
+            ("pad_yaw_rad", self.pad_yaw_rad),
+            ("pad_velocity_m_s[0]", self.pad_velocity_m_s[0]),
+            ("pad_velocity_m_s[1]", self.pad_velocity_m_s[1]),
+            ("pad_yaw_rate_rad_s", self.pad_yaw_rate_rad_s),
+            ("pad_pass_time_s", self.pad_pass_time_s),
+        ] {
+            if !v.is_finite() {
+                return Err(SimError::Config(format!("{k} must be finite, got {v}")));
+            }
+        }
+        if self.pad_velocity_m_s[0].hypot(self.pad_velocity_m_s[1]) > 5.0 {
+            return Err(SimError::Config(
+                "pad_velocity_m_s: at most 5 m/s (the vehicle cannot follow faster)".into(),
+            ));
+        }
+        if self.pad_yaw_rate_rad_s.abs() > 1.0 {
+            return Err(SimError::Config(
+                "pad_yaw_rate_rad_s: at most 1 rad/s in magnitude".into(),
+            ));
         }
         self.stack.validate()?;
         let ratio = self.tick_s() / self.physics_step_s;

@@ -8,6 +8,11 @@
 //! [`VisionWorld::set_accel_fault`] injects a sensor failure: an offset on the accelerometer's
 //! reading (as a damaged or clipping accelerometer gives), the way PX4's `failure` command
 //! injects faults in simulation.
+//!
+//! The pad is part of the truth: [`PadMotion::pose_at`] is the one function that says where it
+//! is and which way it faces at a time (constant velocity, optionally turning); frames are
+//! rendered with the pad at its pose at their capture time, and the metrics measure the
+//! touchdown relative to the pad at touchdown. The onboard stack is never told any of it.
 
 use nalgebra::Vector3;
 use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
@@ -15,10 +20,67 @@ use quadd_dynamics::environment::{Environment, Gust, Wind};
 use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo};
 use quadd_dynamics::sensors::{Barometer, Imu, Rng};
 use quadd_flight::stack::{CameraInput, SensorFrame, StackOutput};
+use quadd_vision::pad::PadPose;
 use quadd_vision::render::SyntheticCamera;
 
 use crate::SimError;
 use crate::profile::SimConfig;
+
+/// The pad's true motion over the ground: heading ψ(t) = ψ₀ + ω t, velocity turning with it,
+/// w(t) = R_z(ω t) w₀, and the position the integral of w, offset so that the pad's origin is
+/// at the NED origin at `pass_time_s` (a still pad sits at the origin).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PadMotion {
+    /// Heading at t = 0 [rad].
+    pub yaw0_rad: f64,
+    /// Velocity at t = 0, (north, east) [m/s].
+    pub velocity0_ne_m_s: [f64; 2],
+    /// Turn rate ω about down [rad/s].
+    pub yaw_rate_rad_s: f64,
+    /// Time the pad's origin passes the NED origin [s].
+    pub pass_time_s: f64,
+}
+
+impl PadMotion {
+    /// ∫₀ᵗ R_z(ω s) ds w₀ (closed form; the straight-line limit for ω → 0).
+    fn travelled(&self, t: f64) -> [f64; 2] {
+        let [wn, we] = self.velocity0_ne_m_s;
+        let w = self.yaw_rate_rad_s;
+        let (a, b) = if (w * t).abs() < 1e-6 {
+            // sin(ωt)/ω ≈ t, (1 − cos ωt)/ω ≈ ω t²/2.
+            (t, 0.5 * w * t * t)
+        } else {
+            ((w * t).sin() / w, (1.0 - (w * t).cos()) / w)
+        };
+        [a * wn - b * we, b * wn + a * we]
+    }
+
+    /// The pad's true pose at time `t` [s]: the one definition the renderer, the metrics and
+    /// the projected camera use.
+    pub fn pose_at(&self, t: f64) -> PadPose {
+        let p = self.travelled(t);
+        let p0 = self.travelled(self.pass_time_s);
+        PadPose {
+            north_m: p[0] - p0[0],
+            east_m: p[1] - p0[1],
+            yaw_rad: quadd_dynamics::kinematics::wrap_angle(
+                self.yaw0_rad + self.yaw_rate_rad_s * t,
+            ),
+        }
+    }
+
+    /// The pad's true velocity over the ground at `t` [s], (north, east) [m/s].
+    pub fn velocity_at(&self, t: f64) -> [f64; 2] {
+        let (s, c) = (self.yaw_rate_rad_s * t).sin_cos();
+        let [wn, we] = self.velocity0_ne_m_s;
+        [c * wn - s * we, s * wn + c * we]
+    }
+
+    /// Whether the pad stands still.
+    pub fn is_still(&self) -> bool {
+        self.velocity0_ne_m_s == [0.0; 2] && self.yaw_rate_rad_s == 0.0
+    }
+}
 
 /// Frames in flight between capture and delivery (latency / frame period, rounded up, + 1).
 const FRAME_RING: usize = 8;
@@ -30,6 +92,7 @@ pub struct VisionWorld {
     imu: Imu,
     baro: Barometer,
     camera: SyntheticCamera,
+    pad: PadMotion,
     ring: Vec<(f64, Mat)>,
     ring_head: usize,
     ring_len: usize,
@@ -109,6 +172,7 @@ impl VisionWorld {
             imu: Imu::new(cfg.imu, seed),
             baro: Barometer::new(cfg.baro, seed),
             camera,
+            pad: cfg.pad_motion(),
             ring,
             ring_head: 0,
             ring_len: 0,
@@ -151,6 +215,16 @@ impl VisionWorld {
     /// [`PlantState::contact`] of [`Self::truth`].
     pub fn last_step(&self) -> &StepInfo {
         &self.last_step
+    }
+
+    /// The pad's true motion.
+    pub fn pad_motion(&self) -> &PadMotion {
+        &self.pad
+    }
+
+    /// The pad's true pose at time `t` [s] ([`PadMotion::pose_at`]).
+    pub fn pad_pose_at(&self, t: f64) -> PadPose {
+        self.pad.pose_at(t)
     }
 
     /// Covers or uncovers the marker.
@@ -226,7 +300,7 @@ impl VisionWorld {
         let x = self.state.x;
         let ok = if self.occluded {
             false
-        } else if let Ok(img) = self.camera.render(&x) {
+        } else if let Ok(img) = self.camera.render_with_pad(&x, &self.pad.pose_at(t)) {
             img.copy_to(&mut self.ring[slot].1)
                 .map_err(quadd_vision::VisionError::from)?;
             true

@@ -2,10 +2,17 @@
 //! filter ([`crate::kalman`]) → the pinned 12-state `[x, y, z, vx, vy, vz, phi, theta, psi, p,
 //! q, r]` (docs/README.md) the two-mode controller consumes.
 //!
-//! Frames: position and velocity are the vehicle's in a NED frame whose origin is the landing
-//! pad's origin (so x, y, z = vehicle position relative to the pad, and the controller's
-//! set-point for landing is x = y = 0); Euler angles are the Mahony estimate in the eq. (6)
-//! convention; body rates are the bias-corrected gyro (FRD).
+//! Frames: position and velocity are the vehicle's relative to the landing pad, in NED axes
+//! with the origin at the pad's origin — x, y, z = vehicle position relative to the pad, vx,
+//! vy, vz = its velocity relative to the (possibly moving) pad, so the controller's set-point
+//! for landing is x = y = 0 with zero velocity, and the set-point moves with the pad (for a
+//! linear law this is the velocity feed-forward of the estimated pad velocity). Euler angles
+//! are the Mahony estimate in the eq. (6) convention; body rates are the bias-corrected gyro
+//! (FRD). The pad's own velocity over the ground and its heading in NED are estimated too
+//! ([`Estimate::pad_velocity_ne_m_s`], [`Estimate::pad_heading_rad`]): the heading by a scalar
+//! Kalman filter on the heading fixes of [`crate::pad::pad_heading_ned`] (a random walk of PSD
+//! [`EstimatorConfig::pad_heading_rate_psd`] for a turning pad), which also turns the pad
+//! layout's marker offsets into NED before the marker fixes enter the position filter.
 //!
 //! Data flow per IMU sample (typically 200 Hz): Mahony step → a = R̂ f + g e₃ → Kalman predict.
 //! Barometer samples update the altitude. Marker observations carry their capture time; the
@@ -21,6 +28,8 @@ use quadd_dynamics::state::{self, State};
 use crate::error::{Result, VisionError};
 use crate::kalman::{KalmanConfig, KalmanFilter, UpdateOutcome};
 use crate::mahony::{Mahony, MahonyConfig};
+use crate::pad::{pad_heading_ned, rot_z};
+use quadd_dynamics::kinematics::wrap_angle;
 
 /// IMU gap after which the attitude clock is restarted instead of integrating \[s\].
 pub const MAX_IMU_GAP_S: f64 = 0.5;
@@ -35,7 +44,8 @@ pub struct MarkerObservation {
     pub id: i32,
     /// Marker centre relative to the vehicle (body origin), body frame FRD \[m\].
     pub marker_body_m: Vector3<f64>,
-    /// Marker centre relative to the pad origin, NED \[m\].
+    /// Marker centre relative to the pad origin in the pad's north/east/down axes \[m\] (the
+    /// layout; the estimator turns it into NED with the estimated pad heading).
     pub marker_offset_ned_m: Vector3<f64>,
     /// 1σ position noise per axis \[m\].
     pub std_m: f64,
@@ -61,6 +71,12 @@ pub struct EstimatorConfig {
     /// Attitude history length in IMU samples (bounds the camera latency handled: 128 samples
     /// at 200 Hz = 0.64 s).
     pub attitude_history_len: usize,
+    /// 1σ noise of one pad-heading fix from a marker's rotation \[rad\].
+    pub pad_heading_std_rad: f64,
+    /// PSD of the pad heading's random walk \[rad²/s\] (a pad that turns).
+    pub pad_heading_rate_psd: f64,
+    /// χ² gate of the pad-heading fixes (1 degree of freedom; 10.83 = 99.9 %).
+    pub pad_heading_gate_chi2: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -72,6 +88,9 @@ impl Default for EstimatorConfig {
             attitude_std_rad: 0.01,
             init_from_first_sample: true,
             attitude_history_len: 128,
+            pad_heading_std_rad: 0.03,
+            pad_heading_rate_psd: 1e-3,
+            pad_heading_gate_chi2: 10.83,
         }
     }
 }
@@ -89,6 +108,16 @@ impl EstimatorConfig {
         if !(self.attitude_std_rad.is_finite() && self.attitude_std_rad >= 0.0) {
             return Err(VisionError::InvalidConfig(
                 "estimator: attitude_std_rad must be ≥ 0".into(),
+            ));
+        }
+        if !(self.pad_heading_std_rad.is_finite() && self.pad_heading_std_rad > 0.0)
+            || !(self.pad_heading_rate_psd.is_finite() && self.pad_heading_rate_psd >= 0.0)
+            || !(self.pad_heading_gate_chi2 > 0.0)
+        {
+            return Err(VisionError::InvalidConfig(
+                "estimator: pad_heading_std_rad and pad_heading_gate_chi2 must be > 0, \
+                 pad_heading_rate_psd >= 0"
+                    .into(),
             ));
         }
         if self.attitude_history_len < 2 || self.attitude_history_len > 100_000 {
@@ -119,6 +148,10 @@ pub struct EstimatorStats {
     pub marker_gated: u64,
     /// Marker observations too old (or malformed).
     pub marker_rejected: u64,
+    /// Pad-heading fixes applied.
+    pub heading_applied: u64,
+    /// Pad-heading fixes rejected by the gate.
+    pub heading_gated: u64,
 }
 
 /// The estimate at one time.
@@ -126,13 +159,19 @@ pub struct EstimatorStats {
 pub struct Estimate {
     /// Time the estimate is valid for \[s\].
     pub t: f64,
-    /// The pinned 12-state (position relative to the pad, NED; velocity NED; Euler eq. 6; body
-    /// rates FRD).
+    /// The pinned 12-state (position relative to the pad, NED; velocity relative to the pad,
+    /// NED; Euler eq. 6; body rates FRD).
     pub state: State,
     /// Position covariance \[m²\], NED.
     pub position_cov: Matrix3<f64>,
-    /// Velocity covariance [m²/s²], NED.
+    /// Covariance of the pad-relative velocity [m²/s²], NED.
     pub velocity_cov: Matrix3<f64>,
+    /// The pad's velocity over the ground (north, east) [m/s].
+    pub pad_velocity_ne_m_s: [f64; 2],
+    /// Heading of the pad's north axis in NED \[rad\], once a heading fix was taken.
+    pub pad_heading_rad: Option<f64>,
+    /// 1σ of the pad heading \[rad\] (∞ before the first fix).
+    pub pad_heading_std_rad: f64,
     /// A marker fix was accepted within [`EstimatorConfig::fix_timeout_s`].
     pub marker_visible: bool,
     /// Time since the capture of the last accepted marker fix \[s\] (∞ if none yet).
@@ -168,6 +207,8 @@ pub struct Estimator {
     hist_len: usize,
     last_fix_t: Option<f64>,
     last_id: Option<i32>,
+    /// Pad heading filter: (time [s], heading [rad], variance [rad²]) once initialized.
+    heading: Option<(f64, f64, f64)>,
     stats: EstimatorStats,
 }
 
@@ -192,6 +233,7 @@ impl Estimator {
             hist_len: 0,
             last_fix_t: None,
             last_id: None,
+            heading: None,
             stats: EstimatorStats::default(),
             cfg,
         })
@@ -362,10 +404,17 @@ impl Estimator {
             self.stats.marker_rejected += 1;
             return Ok(UpdateOutcome::TooOld);
         };
-        // Vehicle position relative to the pad origin: −(R m_b − offset).
-        let z = -(r * obs.marker_body_m - obs.marker_offset_ned_m);
+        // Vehicle position relative to the pad origin: −(R m_b − R_np offset), the layout's
+        // offset turned into NED by the estimated pad heading (its uncertainty adds
+        // (|offset| σ_ψ)² to the variance).
+        let (psi_pad, var_psi) = self.heading.map_or((0.0, 0.0), |(_, h, v)| (h, v));
+        let offset = rot_z(psi_pad) * obs.marker_offset_ned_m;
+        let z = -(r * obs.marker_body_m - offset);
         let range = obs.marker_body_m.norm();
-        let std = (obs.std_m * obs.std_m + (range * self.cfg.attitude_std_rad).powi(2)).sqrt();
+        let std = (obs.std_m * obs.std_m
+            + (range * self.cfg.attitude_std_rad).powi(2)
+            + obs.marker_offset_ned_m.norm_squared() * var_psi)
+            .sqrt();
         let out = kf.update_position(obs.t.min(kf.time()), &z, std)?;
         match out {
             UpdateOutcome::Applied { .. } => {
@@ -381,6 +430,54 @@ impl Estimator {
         Ok(out)
     }
 
+    /// Feeds one pad-heading fix: `r_cam_pad`, the rotation of the pad's marker frame (x = pad
+    /// east, y = pad north, z = up) into the camera for a frame captured at `t_capture` \[s\]
+    /// (one marker's `r_cam_marker` or a fused board pose), and the camera mount
+    /// `r_body_camera`. The heading is [`pad_heading_ned`] with the attitude at capture time;
+    /// the scalar filter predicts its random walk to the capture time (fixes arrive in capture
+    /// order) and applies the wrapped innovation, gated.
+    pub fn update_pad_heading(
+        &mut self,
+        t_capture: f64,
+        r_cam_pad: &Matrix3<f64>,
+        r_body_camera: &Matrix3<f64>,
+    ) -> Result<UpdateOutcome> {
+        if !(t_capture.is_finite() && r_cam_pad.iter().all(|v| v.is_finite())) {
+            return Err(VisionError::NonFinite("estimator: pad heading fix"));
+        }
+        let Some(r_nb) = self.attitude_at(t_capture) else {
+            return Ok(UpdateOutcome::TooOld);
+        };
+        let Some(z) = pad_heading_ned(&r_nb, r_body_camera, r_cam_pad) else {
+            return Ok(UpdateOutcome::TooOld);
+        };
+        let r = self.cfg.pad_heading_std_rad.powi(2);
+        let Some((t0, h, v)) = self.heading else {
+            self.heading = Some((t_capture, z, r));
+            self.stats.heading_applied += 1;
+            return Ok(UpdateOutcome::Applied {
+                mahalanobis2: 0.0,
+                replayed_steps: 0,
+            });
+        };
+        let v = v + self.cfg.pad_heading_rate_psd * (t_capture - t0).max(0.0);
+        let y = wrap_angle(z - h);
+        let s = v + r;
+        let d2 = y * y / s;
+        if !(d2 <= self.cfg.pad_heading_gate_chi2) {
+            self.stats.heading_gated += 1;
+            self.heading = Some((t_capture.max(t0), h, v));
+            return Ok(UpdateOutcome::Gated { mahalanobis2: d2 });
+        }
+        let k = v / s;
+        self.heading = Some((t_capture.max(t0), wrap_angle(h + k * y), (1.0 - k) * v));
+        self.stats.heading_applied += 1;
+        Ok(UpdateOutcome::Applied {
+            mahalanobis2: d2,
+            replayed_steps: 0,
+        })
+    }
+
     /// Counters.
     pub fn stats(&self) -> EstimatorStats {
         self.stats
@@ -391,24 +488,27 @@ impl Estimator {
     /// returns the filter state as is (stamped with the filter time). Before the first IMU
     /// sample the state is zero with the initial covariance.
     pub fn estimate(&self, t: f64) -> Estimate {
-        let (t_f, mut p, mut v, pc, vc) = if let Some(kf) = &self.kf {
-            let c = kf.covariance();
+        let (t_f, mut p, mut v, pc, vc, w) = if let Some(kf) = &self.kf {
+            let w = kf.pad_velocity();
             (
                 kf.time(),
                 kf.position(),
-                kf.velocity(),
-                c.fixed_view::<3, 3>(0, 0).into_owned(),
-                c.fixed_view::<3, 3>(3, 3).into_owned(),
+                kf.relative_velocity(),
+                kf.position_cov(),
+                kf.relative_velocity_cov(),
+                [w.x, w.y],
             )
         } else {
             let sp = self.cfg.kalman.initial_position_std_m.powi(2);
-            let sv = self.cfg.kalman.initial_velocity_std_m_s.powi(2);
+            let sv = self.cfg.kalman.initial_velocity_std_m_s.powi(2)
+                + self.cfg.kalman.initial_pad_velocity_std_m_s.powi(2);
             (
                 if t.is_finite() { t } else { 0.0 },
                 Vector3::zeros(),
                 Vector3::zeros(),
                 Matrix3::identity() * sp,
                 Matrix3::identity() * sv,
+                [0.0; 2],
             )
         };
         let dt = if t.is_finite() {
@@ -430,6 +530,13 @@ impl Estimator {
             state,
             position_cov: pc,
             velocity_cov: vc,
+            pad_velocity_ne_m_s: w,
+            pad_heading_rad: self.heading.map(|(_, h, _)| h),
+            pad_heading_std_rad: self.heading.map_or(f64::INFINITY, |(th, _, var)| {
+                (var + self.cfg.pad_heading_rate_psd * (te - th).max(0.0))
+                    .max(0.0)
+                    .sqrt()
+            }),
             marker_visible: since <= self.cfg.fix_timeout_s,
             time_since_fix_s: since,
             last_marker_id: self.last_id,

@@ -649,8 +649,9 @@ impl Mission {
                 }
             }
             Phase::Slide => {
+                // No heading turn yet: the supervisor enters mode 2 only on a settled heading
+                // (its convergence region includes |ψ − ψ_d|).
                 self.xy_d = [0.0, 0.0];
-                self.turn_to_pad(input, dt);
                 if lost {
                     tr = Some(self.lose(t, pos));
                 } else if self.held(

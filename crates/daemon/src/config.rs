@@ -184,6 +184,17 @@ pub struct SimSection {
     pub start_offset_max_m: f64,
     /// hover: time after entering the hover phase before the statistics window opens [s].
     pub hover_settle_s: f64,
+    /// hover/landing: the pad's true heading at t = 0 (its north axis from NED north, about
+    /// down) [rad]. Truth only: the flight stack measures it from the marker.
+    pub pad_yaw_rad: f64,
+    /// hover/landing: the pad's true velocity over the ground, [north, east] [m/s] (a moving
+    /// platform; 0 = still).
+    pub pad_velocity_m_s: [f64; 2],
+    /// hover/landing: the pad's true turn rate about down [rad/s]; its velocity turns with it.
+    pub pad_yaw_rate_rad_s: f64,
+    /// hover/landing: time at which a moving pad passes the NED origin (where the vehicle
+    /// starts, within `start_offset_max_m`) [s].
+    pub pad_pass_time_s: f64,
 }
 
 impl Default for SimSection {
@@ -218,6 +229,10 @@ impl Default for SimSection {
             occlusion_after_descent_s: 0.0,
             start_offset_max_m: 1.0,
             hover_settle_s: 3.0,
+            pad_yaw_rad: paper_like.pad_yaw_rad,
+            pad_velocity_m_s: paper_like.pad_velocity_m_s,
+            pad_yaw_rate_rad_s: paper_like.pad_yaw_rate_rad_s,
+            pad_pass_time_s: paper_like.pad_pass_time_s,
         }
     }
 }
@@ -337,6 +352,11 @@ pub struct MissionSection {
     pub example2_torque_start_s: f64,
     /// Examples 2–3 disturbance end (exclusive) [s] (pinned: 7).
     pub example2_torque_end_s: f64,
+    /// hover/landing and `--hardware`: turn to the pad's measured heading over the pad and
+    /// touch down on it.
+    pub align_yaw: bool,
+    /// Largest heading-setpoint rate while turning to the pad's heading [rad/s].
+    pub align_yaw_rate_rad_s: f64,
 }
 
 impl Default for MissionSection {
@@ -362,6 +382,8 @@ impl Default for MissionSection {
             example2_torque_nm: [2.0, 2.0, 0.0],
             example2_torque_start_s: 5.0,
             example2_torque_end_s: 7.0,
+            align_yaw: landing.align_yaw,
+            align_yaw_rate_rad_s: landing.align_yaw_rate_rad_s,
         }
     }
 }
@@ -708,6 +730,26 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "hover: time after entering the hover before the statistics window opens [s]",
     ),
     (
+        "sim",
+        "pad_yaw_rad",
+        "hover/landing: the pad's true heading at t = 0 [rad] (truth; the stack measures it)",
+    ),
+    (
+        "sim",
+        "pad_velocity_m_s",
+        "hover/landing: the pad's true velocity [north, east] [m/s] (0 = still)",
+    ),
+    (
+        "sim",
+        "pad_yaw_rate_rad_s",
+        "hover/landing: the pad's true turn rate [rad/s] (its velocity turns with it)",
+    ),
+    (
+        "sim",
+        "pad_pass_time_s",
+        "hover/landing: time a moving pad passes the NED origin, where the vehicle starts [s]",
+    ),
+    (
         "vision",
         "camera_rate_hz",
         "camera frame rate [Hz]; /vision/marker is written per frame",
@@ -827,6 +869,16 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "mission",
         "example2_torque_end_s",
         "Examples 2-3 disturbance end, exclusive [s]",
+    ),
+    (
+        "mission",
+        "align_yaw",
+        "turn to the pad's measured heading over the pad and touch down on it",
+    ),
+    (
+        "mission",
+        "align_yaw_rate_rad_s",
+        "largest heading-setpoint rate turning to the pad's heading [rad/s]",
     ),
     (
         "failsafe",
@@ -1100,6 +1152,23 @@ impl Config {
         non_negative("sim.occlusion_after_descent_s", s.occlusion_after_descent_s)?;
         non_negative("sim.start_offset_max_m", s.start_offset_max_m)?;
         non_negative("sim.hover_settle_s", s.hover_settle_s)?;
+        finite_all(
+            "sim.pad_yaw_rad",
+            &[s.pad_yaw_rad, s.pad_yaw_rate_rad_s, s.pad_pass_time_s],
+        )?;
+        finite_all("sim.pad_velocity_m_s", &s.pad_velocity_m_s)?;
+        if s.pad_velocity_m_s[0].hypot(s.pad_velocity_m_s[1]) > 5.0 {
+            return Err(invalid(
+                "sim.pad_velocity_m_s",
+                format!("{:?}: at most 5 m/s", s.pad_velocity_m_s),
+            ));
+        }
+        if s.pad_yaw_rate_rad_s.abs() > 1.0 {
+            return Err(invalid(
+                "sim.pad_yaw_rate_rad_s",
+                format!("{}: must be in [-1, 1] rad/s", s.pad_yaw_rate_rad_s),
+            ));
+        }
         if !(s.rtol > 0.0 && s.rtol <= 1e-2) {
             return Err(invalid(
                 "sim.rtol",
@@ -1255,6 +1324,8 @@ impl Config {
             descent_max_error_m: m.descent_max_error_m,
             marker_lost_after_s: m.marker_lost_after_s,
             land_in_place_after_s: m.land_in_place_after_s,
+            align_yaw: m.align_yaw,
+            align_yaw_rate_rad_s: m.align_yaw_rate_rad_s,
             ..base
         }
     }

@@ -55,8 +55,11 @@ pub struct VisionRunError(#[from] pub quadd_sim::SimError);
 pub struct VisionResult {
     /// Start offset (north, east) from the marker [m].
     pub start_ne_m: [f64; 2],
-    /// Touchdown position relative to the marker (x, y) [m] and speed [m/s].
+    /// Touchdown position relative to the pad at touchdown (x, y) [m] and speed relative to
+    /// the pad [m/s].
     pub touchdown: Option<(f64, f64, f64)>,
+    /// Touchdown heading error, vehicle minus pad, wrapped to [−π, π] [rad].
+    pub touchdown_yaw_error_rad: Option<f64>,
     /// The mission reached touchdown and the vehicle rests on the ground after touching down
     /// at under 1 m/s.
     pub landed: bool,
@@ -84,6 +87,7 @@ impl VisionResult {
             touchdown: m
                 .touchdown
                 .map(|td| (td.position_ned[0], td.position_ned[1], td.speed)),
+            touchdown_yaw_error_rad: m.touchdown_yaw_error_rad,
             landed: m.landed,
             hover_std_m: m.hover_std_m,
             final_phase: m.final_phase.name(),
@@ -123,7 +127,8 @@ impl VisionResult {
                     self.touchdown.map_or(
                         serde_json::Value::Null,
                         |(x, y, speed)| {
-                            json!({"x": x, "y": y, "speed": speed, "error_m": x.hypot(y)})
+                            json!({"x": x, "y": y, "speed": speed, "error_m": x.hypot(y),
+                                   "yaw_error_rad": self.touchdown_yaw_error_rad})
                         },
                     ),
                 );
@@ -159,7 +164,8 @@ impl VisionResult {
             VisionScenario::Landing => match self.touchdown {
                 Some((x, y, v)) => format!(
                     "  landing         {} (start offset [{:+.2}, {:+.2}] m): touchdown {:.1} cm \
-                     from the marker ([{:+.3}, {:+.3}] m) at {:.2} m/s, final phase {}\n",
+                     from the pad ([{:+.3}, {:+.3}] m) at {:.2} m/s, heading {:+.2} deg off \
+                     the pad's, final phase {}\n",
                     if self.landed { "LANDED" } else { "NOT LANDED" },
                     self.start_ne_m[0],
                     self.start_ne_m[1],
@@ -167,6 +173,7 @@ impl VisionResult {
                     x,
                     y,
                     v,
+                    self.touchdown_yaw_error_rad.unwrap_or(f64::NAN).to_degrees(),
                     self.final_phase
                 ),
                 // A vehicle world has no truth: the mission's own verdict (touchdown detected,
@@ -200,7 +207,8 @@ impl VisionResult {
 
 /// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
 /// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
-/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and `sim.gust*` keys,
+/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*`, `sim.gust*` and `sim.pad_*`
+/// keys (the pad's true pose and motion),
 /// `vision.camera_rate_hz`, the landing mission's `[mission]` keys
 /// ([`Config::landing_mission`]) and `failsafe.imu_timeout_s`.
 pub fn sim_config(config: &Config) -> SimConfig {
@@ -212,6 +220,10 @@ pub fn sim_config(config: &Config) -> SimConfig {
         gust_interval_s: s.gust_interval_s,
         gust_peak_m_s: s.gust_peak_m_s,
         gust_duration_s: s.gust_duration_s,
+        pad_yaw_rad: s.pad_yaw_rad,
+        pad_velocity_m_s: s.pad_velocity_m_s,
+        pad_yaw_rate_rad_s: s.pad_yaw_rate_rad_s,
+        pad_pass_time_s: s.pad_pass_time_s,
         ..SimConfig::default()
     };
     cfg.baro.noise_std_m = s.baro_noise_std_m;
@@ -342,6 +354,7 @@ pub fn run<C: Clock>(
         )));
     };
     metrics.start_ne_m = opts.start();
+    metrics.relative_to_pad(&opts.config.pad_motion());
     let mut result = VisionResult::from_metrics(scenario, &metrics);
     result.gcs = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);

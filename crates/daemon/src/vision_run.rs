@@ -354,7 +354,7 @@ pub fn run<C: Clock>(
         )));
     };
     metrics.start_ne_m = opts.start();
-    metrics.relative_to_pad(&opts.config.pad_motion());
+    metrics.relative_to_pad(session.world());
     let mut result = VisionResult::from_metrics(scenario, &metrics);
     result.gcs = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);

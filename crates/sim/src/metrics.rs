@@ -20,9 +20,9 @@ pub struct RunMetrics {
     pub duration_s: f64,
     /// Start offset (north, east) from the pad [m] (zero where the world does not know it).
     pub start_ne_m: [f64; 2],
-    /// The last touchdown (truth): position and velocity relative to the pad at the time of
-    /// contact once [`RunMetrics::relative_to_pad`] was applied (what every front end reports),
-    /// over the ground before.
+    /// The touchdown (truth): the first after lift-off relative to the pad at the time of
+    /// contact once [`RunMetrics::relative_to_pad`] was applied (what every front end reports);
+    /// before, the plant's last touchdown over the ground.
     pub touchdown: Option<Touchdown>,
     /// Horizontal touchdown error from the pad's origin [m].
     pub touchdown_error_m: Option<f64>,
@@ -49,25 +49,28 @@ pub struct RunMetrics {
     pub detections: u64,
     /// The estimator failsafe: when the estimate was declared invalid [s], and why.
     pub estimator_fault: Option<(f64, EstimatorFault)>,
-    /// Heading error at touchdown, vehicle heading minus the pad's, wrapped to [−π, π] [rad]
-    /// (the vehicle's true heading at rest at the end of the run; the pad's at contact).
+    /// Heading error at touchdown, the vehicle's true heading minus the pad's at contact,
+    /// wrapped to [−π, π] [rad] (set by [`RunMetrics::relative_to_pad`]).
     pub touchdown_yaw_error_rad: Option<f64>,
-    /// The vehicle's true heading at the end of the run [rad] (None without truth).
-    pub final_yaw_rad: Option<f64>,
     /// The vehicle rests on the ground at the end of the run (truth; false without truth).
     pub rests_on_ground: bool,
 }
 
 impl RunMetrics {
-    /// Expresses the touchdown relative to the pad at the time of contact — position in NED
-    /// axes from the pad's origin, velocity and speed relative to the pad's — the heading
-    /// error against the pad's heading, and re-judges [`landed`] on the pad-relative speed
-    /// (a pad that moves carries its deck). For a still pad at the origin with heading 0 it
-    /// changes nothing but adding the heading error.
-    pub fn relative_to_pad(&mut self, pad: &crate::world::PadMotion) {
-        let Some(td) = self.touchdown.as_mut() else {
+    /// Expresses the touchdown relative to the pad at the time of contact, from the world's
+    /// truth: the first touchdown after lift-off ([`VisionWorld::first_touchdown`]; the
+    /// simulated ground is still, so after contact a vehicle that landed on a moving pad no
+    /// longer moves with it) with its position in NED axes from the pad's origin, velocity and
+    /// speed relative to the pad's, the heading error against the pad's heading, and
+    /// [`landed`] re-judged on the pad-relative speed (the pad carries its deck). For a still
+    /// pad at the origin with heading 0 the position and speed are the plant's own.
+    ///
+    /// [`VisionWorld::first_touchdown`]: crate::world::VisionWorld::first_touchdown
+    pub fn relative_to_pad(&mut self, world: &crate::world::VisionWorld) {
+        let Some((mut td, psi)) = world.first_touchdown() else {
             return;
         };
+        let pad = world.pad_motion();
         let pose = pad.pose_at(td.t);
         let w = pad.velocity_at(td.t);
         td.position_ned[0] -= pose.north_m;
@@ -75,10 +78,11 @@ impl RunMetrics {
         td.velocity_ned[0] -= w[0];
         td.velocity_ned[1] -= w[1];
         td.speed = td.velocity_ned.iter().map(|v| v * v).sum::<f64>().sqrt();
+        self.touchdown = Some(td);
         self.touchdown_error_m = Some(td.position_ned[0].hypot(td.position_ned[1]));
-        self.touchdown_yaw_error_rad = self
-            .final_yaw_rad
-            .map(|psi| quadd_dynamics::kinematics::wrap_angle(psi - pose.yaw_rad));
+        self.touchdown_yaw_error_rad = Some(quadd_dynamics::kinematics::wrap_angle(
+            psi - pose.yaw_rad,
+        ));
         self.landed = matches!(self.final_phase, Phase::Touchdown | Phase::Disarmed)
             && self.rests_on_ground
             && td.speed < 1.0;
@@ -250,7 +254,6 @@ impl RunMetricsAccumulator {
             detections: stats.detections,
             estimator_fault: stack.estimator_fault(),
             touchdown_yaw_error_rad: None,
-            final_yaw_rad: truth.map(|s| s.x[state::PSI]),
             rests_on_ground: truth.is_some_and(|s| s.contact.on_ground),
         }
     }

@@ -384,7 +384,7 @@ pub fn run_until(
         return Err(SimError::Config("a vision session without metrics".into()));
     };
     metrics.start_ne_m = opts.start();
-    metrics.relative_to_pad(&opts.config.pad_motion());
+    metrics.relative_to_pad(session.world());
     trace.metrics = Some(metrics);
     Ok(trace)
 }

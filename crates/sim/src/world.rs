@@ -17,7 +17,7 @@
 use nalgebra::Vector3;
 use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
 use quadd_dynamics::environment::{Environment, Gust, Wind};
-use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo};
+use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo, Touchdown};
 use quadd_dynamics::sensors::{Barometer, Imu, Rng};
 use quadd_flight::stack::{CameraInput, SensorFrame, StackOutput};
 use quadd_vision::pad::PadPose;
@@ -113,6 +113,10 @@ pub struct VisionWorld {
     render_failures: u64,
     last_step: StepInfo,
     frame_delivered: bool,
+    /// The vehicle has left the ground since the start.
+    lifted_off: bool,
+    /// The first touchdown after lift-off and the vehicle's true heading then [rad].
+    first_touchdown: Option<(Touchdown, f64)>,
 }
 
 impl VisionWorld {
@@ -193,6 +197,8 @@ impl VisionWorld {
             render_failures: 0,
             last_step: StepInfo::default(),
             frame_delivered: false,
+            lifted_off: false,
+            first_touchdown: None,
         })
     }
 
@@ -225,6 +231,12 @@ impl VisionWorld {
     /// The pad's true pose at time `t` [s] ([`PadMotion::pose_at`]).
     pub fn pad_pose_at(&self, t: f64) -> PadPose {
         self.pad.pose_at(t)
+    }
+
+    /// The first touchdown after lift-off (truth) and the vehicle's true heading at it [rad]:
+    /// where it landed, before the (still) ground plane carried it apart from a moving pad.
+    pub fn first_touchdown(&self) -> Option<(Touchdown, f64)> {
+        self.first_touchdown
     }
 
     /// Covers or uncovers the marker.
@@ -341,6 +353,14 @@ impl VisionWorld {
                 self.physics_step_s
             };
             self.last_step = self.plant.step(&mut self.state, actuation, dt)?;
+            let c = &self.state.contact;
+            if !c.on_ground {
+                self.lifted_off = true;
+            } else if self.lifted_off && self.first_touchdown.is_none() {
+                self.first_touchdown = c
+                    .last_touchdown
+                    .map(|td| (td, self.state.x[quadd_dynamics::state::PSI]));
+            }
             on_step(&self.state);
         }
         self.specific_force_ned = self.last_step.specific_force_ned;

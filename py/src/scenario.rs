@@ -225,8 +225,10 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 /// give the daemon's run exactly), else the paper-like defaults with seed 0; then the
 /// overrides: duration, seed, gusts, gust_peak (m/s; > 0 turns gusts on), start_offset_max,
 /// start (north, east), occlusion_after_descent, occlusion_duration, hover_settle,
-/// accel_fault (body FRD offset of the accelerometer, m/s²) and accel_fault_after_hover (s,
-/// default 1).
+/// accel_fault (body FRD offset of the accelerometer, m/s²), accel_fault_after_hover (s,
+/// default 1), and the pad's true pose and motion: pad_yaw (rad), pad_velocity ([vn, ve] m/s)
+/// and pad_yaw_rate (rad/s) — the `[sim]` keys `pad_yaw_rad`, `pad_velocity_m_s`,
+/// `pad_yaw_rate_rad_s`.
 pub fn parse_vision(
     scenario: VisionScenario,
     config: Option<&Config>,
@@ -295,6 +297,21 @@ pub fn parse_vision(
                     }
                     fault = Some(f);
                 }
+                "pad_yaw" => o.config.pad_yaw_rad = number("pad_yaw [rad]", &v)?,
+                "pad_velocity" => {
+                    let w: [f64; 2] = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "pad_velocity must be [vn, ve] in m/s, got {v}"
+                        ))
+                    })?;
+                    if !w.iter().all(|x| x.is_finite()) {
+                        return Err(ParameterError::new_err("pad_velocity must be finite"));
+                    }
+                    o.config.pad_velocity_m_s = w;
+                }
+                "pad_yaw_rate" => {
+                    o.config.pad_yaw_rate_rad_s = number("pad_yaw_rate [rad/s]", &v)?;
+                }
                 "accel_fault_after_hover" => {
                     let a = number("accel_fault_after_hover [s]", &v)?;
                     if a < 0.0 {
@@ -308,7 +325,8 @@ pub fn parse_vision(
                     return Err(ParameterError::new_err(format!(
                         "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
                          gust_peak, start_offset_max, start, occlusion_after_descent, occlusion_duration, \
-                         hover_settle, accel_fault, accel_fault_after_hover",
+                         hover_settle, accel_fault, accel_fault_after_hover, pad_yaw, pad_velocity, \
+                         pad_yaw_rate",
                         scenario.name()
                     )));
                 }
@@ -590,6 +608,10 @@ fn vision_metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'
         t.set_item("y", td.position_ned[1])?;
         t.set_item("speed", td.speed)?;
         t.set_item("error_m", td.position_ned[0].hypot(td.position_ned[1]))?;
+        t.set_item(
+            "yaw_error_rad",
+            m.touchdown_yaw_error_rad.unwrap_or(f64::NAN),
+        )?;
         d.set_item("touchdown", t)?;
     } else {
         d.set_item("touchdown", py.None())?;
@@ -642,7 +664,7 @@ pub struct Metrics {
     pub success: bool,
     /// The run completed without a numerical error (a failed run has success = false).
     pub completed: bool,
-    /// Landing: touchdown position north, east relative to the marker [m] (NaN if none).
+    /// Landing: touchdown position north, east relative to the pad at touchdown [m] (NaN if none).
     pub touchdown: [f64; 2],
     /// Landing: touchdown speed [m/s] (NaN if none).
     pub touchdown_speed_m_s: f64,
@@ -650,6 +672,8 @@ pub struct Metrics {
     pub touchdown_t_s: f64,
     /// Hover: position-error standard deviations [m] (NaN if none).
     pub hover_std_m: [f64; 3],
+    /// Landing: heading error at touchdown, vehicle minus pad, in [−π, π] [rad] (NaN if none).
+    pub touchdown_yaw_error_rad: f64,
     /// The seed this run used (vision runs: pass it to `run_scenario` to replay the run).
     pub seed: u64,
     /// Why the run failed (`completed = false`); empty for a completed run.
@@ -673,6 +697,7 @@ impl Metrics {
             touchdown_speed_m_s: nan,
             touchdown_t_s: nan,
             hover_std_m: [nan; 3],
+            touchdown_yaw_error_rad: nan,
             seed,
             reason,
         }
@@ -697,6 +722,7 @@ fn vision_metrics(scenario: VisionScenario, tr: &VisionTrace) -> Metrics {
         touchdown_speed_m_s: td.map_or(nan, |t| t.speed),
         touchdown_t_s: td.map_or(nan, |t| t.t),
         hover_std_m: m.hover_std_m.unwrap_or([nan; 3]),
+        touchdown_yaw_error_rad: m.touchdown_yaw_error_rad.unwrap_or(nan),
         seed: 0,
         reason: String::new(),
     }
@@ -731,6 +757,7 @@ fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
         touchdown_speed_m_s: f64::NAN,
         touchdown_t_s: f64::NAN,
         hover_std_m: [f64::NAN; 3],
+        touchdown_yaw_error_rad: f64::NAN,
         seed: spec.seed,
         reason: String::new(),
     }
@@ -996,6 +1023,10 @@ fn rows_dict<'py>(
         d.set_item("hover_std_x", col(&|m| m.hover_std_m[0]))?;
         d.set_item("hover_std_y", col(&|m| m.hover_std_m[1]))?;
         d.set_item("hover_std_z", col(&|m| m.hover_std_m[2]))?;
+        d.set_item(
+            "touchdown_yaw_error_rad",
+            col(&|m| m.touchdown_yaw_error_rad),
+        )?;
     } else {
         d.set_item("final_x", col(&|m| m.final_position[0]))?;
         d.set_item("final_y", col(&|m| m.final_position[1]))?;

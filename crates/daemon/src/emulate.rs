@@ -53,9 +53,10 @@ use std::time::{Duration, Instant};
 use opencv::core::{Mat, Scalar, Vector, VectorToVec as _};
 use opencv::imgcodecs;
 use quadd_dynamics::State;
-use quadd_link::{Emulator, EmulatorConfig, EmulatorStatus};
+use quadd_link::{Emulator, EmulatorConfig, EmulatorStatus, TouchdownRecord};
 use quadd_sim::profile::SimConfig;
 use quadd_sim::scenario::start_offset;
+use quadd_sim::world::PadMotion;
 use quadd_vision::render::SyntheticCamera;
 use serde_json::json;
 
@@ -107,23 +108,32 @@ pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2])
 }
 
 /// The `--summary` of an emulator run from its final `status`: `seed`, `start_offset_m`
-/// (north, east) [m], `landed` (on the ground after a touchdown under 1 m/s), `touchdown`
-/// (`x`, `y` [m] relative to the pad, NED; `speed` [m/s]; `t` [s] plant time; `null` if it
-/// never touched down), and the counters.
+/// (north, east) [m], `landed` (on the ground after a touchdown under 1 m/s relative to the
+/// pad), `touchdown` (`x`, `y` [m] relative to the pad at touchdown, NED axes; `speed` [m/s]
+/// relative to the pad; `error_m`; `yaw_error_rad`, the vehicle's final heading minus the pad's
+/// at touchdown in [−π, π]; `t` [s] plant time; `null` if it never touched down), and the
+/// counters. `pad` is the world's pad (`sim.pad_*`).
 pub fn summary_json(
     seed: u64,
     start_ne_m: [f64; 2],
     status: &EmulatorStatus,
     camera: Option<&CameraStats>,
+    pad: &PadMotion,
 ) -> serde_json::Value {
-    let landed = landed(status);
+    let landed = landed(status, pad);
     let td = status.last_touchdown.map(|td| {
+        let (x, y, v) = relative_touchdown(&td, pad);
+        let yaw = quadd_dynamics::kinematics::wrap_angle(
+            status.state[quadd_dynamics::state::PSI] - pad.pose_at(td.t_s).yaw_rad,
+        );
         json!({
-            "x": td.position_ned_m[0],
-            "y": td.position_ned_m[1],
-            "speed": td.speed_m_s,
+            "x": x,
+            "y": y,
+            "speed": v.iter().map(|c| c * c).sum::<f64>().sqrt(),
+            "error_m": x.hypot(y),
+            "yaw_error_rad": yaw,
             "t": td.t_s,
-            "velocity_ned": td.velocity_ned_m_s,
+            "velocity_ned": v,
         })
     });
     let names = [
@@ -158,12 +168,29 @@ pub fn summary_json(
     })
 }
 
-/// Landed: resting on the ground after a touchdown under 1 m/s (the simulation's rule on the
-/// truth side, `quadd_sim::scenario::landed`, without the mission phase the emulator cannot see).
-pub fn landed(status: &EmulatorStatus) -> bool {
+/// A touchdown relative to the pad at its time: position (north, east) [m] and velocity
+/// (NED) [m/s].
+pub fn relative_touchdown(td: &TouchdownRecord, pad: &PadMotion) -> (f64, f64, [f64; 3]) {
+    let pose = pad.pose_at(td.t_s);
+    let w = pad.velocity_at(td.t_s);
+    let v = td.velocity_ned_m_s;
+    (
+        td.position_ned_m[0] - pose.north_m,
+        td.position_ned_m[1] - pose.east_m,
+        [v[0] - w[0], v[1] - w[1], v[2]],
+    )
+}
+
+/// Landed: resting on the ground after a touchdown under 1 m/s relative to the pad (the
+/// simulation's rule on the truth side, `quadd_sim::metrics::landed`, without the mission
+/// phase the emulator cannot see).
+pub fn landed(status: &EmulatorStatus, pad: &PadMotion) -> bool {
     status.on_ground
         && status.touchdowns > 0
-        && status.last_touchdown.is_some_and(|td| td.speed_m_s < 1.0)
+        && status.last_touchdown.is_some_and(|td| {
+            let (_, _, v) = relative_touchdown(&td, pad);
+            v.iter().map(|c| c * c).sum::<f64>().sqrt() < 1.0
+        })
 }
 
 /// `quadd emulate`.
@@ -212,7 +239,10 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
                 &sim,
                 seed,
                 srv.publisher(),
-                Box::new(move || em.status().state),
+                Box::new(move || {
+                    let s = em.status();
+                    (s.t_s, s.state)
+                }),
             )?)
         }
         None => None,
@@ -280,17 +310,17 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
     if let Some(p) = &opts.summary {
         write_summary(
             p,
-            &summary_json(seed, start, &status, camera_stats.as_ref()),
+            &summary_json(seed, start, &status, camera_stats.as_ref(), &sim.pad_motion()),
         )?;
     }
     println!(
         "quadd emulate: stopped at t {:.1} s: {}",
         status.t_s,
         match status.last_touchdown {
-            Some(td) if landed(&status) => format!(
-                "landed at ({:.3}, {:.3}) m from the pad at {:.2} m/s",
-                td.position_ned_m[0], td.position_ned_m[1], td.speed_m_s
-            ),
+            Some(td) if landed(&status, &sim.pad_motion()) => {
+                let (x, y, _) = relative_touchdown(&td, &sim.pad_motion());
+                format!("landed at ({x:.3}, {y:.3}) m from the pad")
+            }
             Some(td) => format!(
                 "not landed (last touchdown at {:.2} m/s, on ground {})",
                 td.speed_m_s, status.on_ground
@@ -331,8 +361,9 @@ pub struct CameraRenderer {
     thread: Option<JoinHandle<CameraStats>>,
 }
 
-/// The vehicle's true state in the pinned order, NED/FRD, sampled when a frame is rendered.
-pub type StateSource = Box<dyn Fn() -> [f64; 12] + Send>;
+/// The vehicle's plant time [s] and true state in the pinned order, NED/FRD, sampled when a
+/// frame is rendered (the time places the pad: [`quadd_sim::world::PadMotion::pose_at`]).
+pub type StateSource = Box<dyn Fn() -> (f64, [f64; 12]) + Send>;
 
 impl CameraRenderer {
     /// Starts rendering `sim`'s camera, pad and render settings (noise seeded by `seed`) from
@@ -357,11 +388,12 @@ impl CameraRenderer {
         )
         .map_err(|e| DaemonError::Usage(format!("emulator camera: {}", e.message)))?;
         let period_ns = (1e9 / sim.stack.camera.frame_rate_hz).round() as u64;
+        let pad = sim.pad_motion();
         let quit = Arc::new(AtomicBool::new(false));
         let q = Arc::clone(&quit);
         let thread = std::thread::Builder::new()
             .name("quadd-emu-camera".into())
-            .spawn(move || render_loop(camera, &ground, period_ns, &out, &state, &q))
+            .spawn(move || render_loop(camera, pad, &ground, period_ns, &out, &state, &q))
             .map_err(|source| DaemonError::Io {
                 what: "starting the emulator camera thread".into(),
                 source,
@@ -393,6 +425,7 @@ impl Drop for CameraRenderer {
 
 fn render_loop(
     mut camera: SyntheticCamera,
+    pad: PadMotion,
     ground: &Mat,
     period_ns: u64,
     out: &FramePublisher,
@@ -415,8 +448,9 @@ fn render_loop(
         let behind = (now - release) / period_ns;
         stats.late_frames += behind;
         k += behind + 1;
-        let x = State::from_row_slice(&state());
-        let encoded = if let Ok(img) = camera.render(&x) {
+        let (t, x) = state();
+        let x = State::from_row_slice(&x);
+        let encoded = if let Ok(img) = camera.render_with_pad(&x, &pad.pose_at(t)) {
             imgcodecs::imencode(".jpg", img, &mut buf, &params)
         } else {
             stats.ground_frames += 1;
@@ -911,7 +945,8 @@ mod tests {
             let srv = MjpegServer::bind(0).unwrap();
             let mut x = [0.0; 12];
             x[2] = z;
-            let r = CameraRenderer::start(&sim, 1, srv.publisher(), Box::new(move || x)).unwrap();
+            let r =
+                CameraRenderer::start(&sim, 1, srv.publisher(), Box::new(move || (0.0, x))).unwrap();
             let img = first_frame(&srv);
             let st = r.stop();
             assert_eq!((img.cols(), img.rows()), (640, 480));

@@ -359,8 +359,9 @@ def monte_carlo(
     ``run``; paper examples ``final_x``, ``final_y``, ``final_z`` [m],
     ``final_position_error_m``, ``final_attitude_rad``, ``max_tilt_rad``,
     ``max_horizontal_error_m``; vision scenarios ``touchdown_x``, ``touchdown_y`` [m,
-    marker-relative], ``touchdown_error_m``, ``touchdown_speed`` [m/s], ``time`` [s],
-    ``hover_std_x/y/z`` [m], ``seed`` (the run's own seed: ``run_scenario(name, seed=...)``
+    relative to the pad at touchdown], ``touchdown_error_m``, ``touchdown_speed`` [m/s,
+    relative to the pad], ``time`` [s], ``hover_std_x/y/z`` [m], ``touchdown_yaw_error_rad``
+    [rad, vehicle minus pad heading in [-pi, pi]], ``seed`` (the run's own seed: ``run_scenario(name, seed=...)``
     replays it); then ``success``, ``completed`` and ``reason`` (empty unless the run failed).
 
     ``progress``: a tqdm bar when true (default: when stderr is a terminal), or a callable

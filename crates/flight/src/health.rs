@@ -386,6 +386,7 @@ mod tests {
             state: State::zeros(),
             position_cov: nalgebra::Matrix3::identity() * 1e-4,
             velocity_cov: nalgebra::Matrix3::identity() * 1e-4,
+            relative_cov: nalgebra::Matrix6::identity() * 1e-4,
             pad_velocity_ne_m_s: [0.0; 2],
             pad_heading_rad: None,
             pad_heading_std_rad: f64::INFINITY,

@@ -19,7 +19,7 @@
 //! estimator rotates the body-frame marker vector with the attitude *at capture time* (kept in
 //! a fixed ring buffer), and the Kalman filter applies it at that time and re-propagates to now.
 
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
@@ -166,6 +166,9 @@ pub struct Estimate {
     pub position_cov: Matrix3<f64>,
     /// Covariance of the pad-relative velocity [m²/s²], NED.
     pub velocity_cov: Matrix3<f64>,
+    /// Joint covariance of the pad-relative position and velocity (state order x y z vx vy
+    /// vz) [m², m²/s, m²/s²].
+    pub relative_cov: Matrix6<f64>,
     /// The pad's velocity over the ground (north, east) [m/s].
     pub pad_velocity_ne_m_s: [f64; 2],
     /// Heading of the pad's north axis in NED \[rad\], once a heading fix was taken.
@@ -488,7 +491,7 @@ impl Estimator {
     /// returns the filter state as is (stamped with the filter time). Before the first IMU
     /// sample the state is zero with the initial covariance.
     pub fn estimate(&self, t: f64) -> Estimate {
-        let (t_f, mut p, mut v, pc, vc, w) = if let Some(kf) = &self.kf {
+        let (t_f, mut p, mut v, pc, vc, w, jc) = if let Some(kf) = &self.kf {
             let w = kf.pad_velocity();
             (
                 kf.time(),
@@ -497,6 +500,7 @@ impl Estimator {
                 kf.position_cov(),
                 kf.relative_velocity_cov(),
                 [w.x, w.y],
+                kf.relative_cov(),
             )
         } else {
             let sp = self.cfg.kalman.initial_position_std_m.powi(2);
@@ -509,6 +513,7 @@ impl Estimator {
                 Matrix3::identity() * sp,
                 Matrix3::identity() * sv,
                 [0.0; 2],
+                Matrix6::from_diagonal(&nalgebra::Vector6::new(sp, sp, sp, sv, sv, sv)),
             )
         };
         let dt = if t.is_finite() {
@@ -530,6 +535,7 @@ impl Estimator {
             state,
             position_cov: pc,
             velocity_cov: vc,
+            relative_cov: jc,
             pad_velocity_ne_m_s: w,
             pad_heading_rad: self.heading.map(|(_, h, _)| h),
             pad_heading_std_rad: self.heading.map_or(f64::INFINITY, |(th, _, var)| {

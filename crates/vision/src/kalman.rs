@@ -325,6 +325,17 @@ impl KalmanFilter {
         h * self.p * h.transpose()
     }
 
+    /// Joint covariance of the pad-relative position and velocity [p, v − E w] (6 × 6).
+    pub fn relative_cov(&self) -> nalgebra::Matrix6<f64> {
+        let mut h = SMatrix::<f64, 6, STATES>::zeros();
+        for i in 0..3 {
+            h[(i, i)] = 1.0;
+        }
+        h.fixed_view_mut::<3, STATES>(3, 0)
+            .copy_from(&relative_velocity_map());
+        h * self.p * h.transpose()
+    }
+
     /// Covariance of the pad velocity [m²/s²].
     pub fn pad_velocity_cov(&self) -> nalgebra::Matrix2<f64> {
         self.p.fixed_view::<2, 2>(W, W).into_owned()

@@ -770,7 +770,10 @@ impl Mission {
     /// `align_yaw_tolerance_rad` of the pad's (true when there is nothing to align to).
     fn turn_to_pad(&mut self, input: &MissionInput, dt: f64) -> bool {
         let c = self.config;
-        let Some(target) = input.pad_heading_rad.filter(|h| c.align_yaw && h.is_finite()) else {
+        let Some(target) = input
+            .pad_heading_rad
+            .filter(|h| c.align_yaw && h.is_finite())
+        else {
             return true;
         };
         let step = c.align_yaw_rate_rad_s * dt;
@@ -888,7 +891,10 @@ mod tests {
         for (pad, yaw0) in [(0.7, 0.0), (-3.0, 3.0), (3.1, -2.9)] {
             let (err, step, at_descent, turned) = align_to(pad, yaw0);
             let shortest = wrap_angle(pad - yaw0).abs();
-            assert!(turned < shortest + 1e-6, "turned {turned} rad, shortest {shortest}");
+            assert!(
+                turned < shortest + 1e-6,
+                "turned {turned} rad, shortest {shortest}"
+            );
             assert!(err.abs() < 1e-9, "touchdown heading error {err}");
             assert!(
                 at_descent.abs() < MissionConfig::DEFAULT.align_yaw_tolerance_rad,

@@ -310,7 +310,13 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
     if let Some(p) = &opts.summary {
         write_summary(
             p,
-            &summary_json(seed, start, &status, camera_stats.as_ref(), &sim.pad_motion()),
+            &summary_json(
+                seed,
+                start,
+                &status,
+                camera_stats.as_ref(),
+                &sim.pad_motion(),
+            ),
         )?;
     }
     println!(
@@ -945,8 +951,8 @@ mod tests {
             let srv = MjpegServer::bind(0).unwrap();
             let mut x = [0.0; 12];
             x[2] = z;
-            let r =
-                CameraRenderer::start(&sim, 1, srv.publisher(), Box::new(move || (0.0, x))).unwrap();
+            let r = CameraRenderer::start(&sim, 1, srv.publisher(), Box::new(move || (0.0, x)))
+                .unwrap();
             let img = first_frame(&srv);
             let st = r.stop();
             assert_eq!((img.cols(), img.rows()), (640, 480));

@@ -124,13 +124,11 @@ impl VisionResult {
             VisionScenario::Landing => {
                 m.insert(
                     "touchdown".into(),
-                    self.touchdown.map_or(
-                        serde_json::Value::Null,
-                        |(x, y, speed)| {
+                    self.touchdown
+                        .map_or(serde_json::Value::Null, |(x, y, speed)| {
                             json!({"x": x, "y": y, "speed": speed, "error_m": x.hypot(y),
                                    "yaw_error_rad": self.touchdown_yaw_error_rad})
-                        },
-                    ),
+                        }),
                 );
                 m.insert("landed".into(), json!(self.landed));
             }
@@ -173,7 +171,9 @@ impl VisionResult {
                     x,
                     y,
                     v,
-                    self.touchdown_yaw_error_rad.unwrap_or(f64::NAN).to_degrees(),
+                    self.touchdown_yaw_error_rad
+                        .unwrap_or(f64::NAN)
+                        .to_degrees(),
                     self.final_phase
                 ),
                 // A vehicle world has no truth: the mission's own verdict (touchdown detected,

@@ -2,7 +2,10 @@
 use quadd_sim::scenario::{self, VisionOptions, VisionScenario};
 
 fn main() {
-    let a: Vec<f64> = std::env::args().skip(1).map(|s| s.parse().unwrap()).collect();
+    let a: Vec<f64> = std::env::args()
+        .skip(1)
+        .map(|s| s.parse().unwrap())
+        .collect();
     let mut o = VisionOptions::new(VisionScenario::Landing);
     o.config.pad_yaw_rad = a[0];
     o.config.pad_velocity_m_s = [a[1], a[2]];
@@ -13,8 +16,13 @@ fn main() {
     let m = tr.metrics.unwrap();
     println!(
         "landed {} err {:?} yaw_err {:?} td {:?} phase {:?} detections {}/{}",
-        m.landed, m.touchdown_error_m, m.touchdown_yaw_error_rad, m.touchdown.map(|t| (t.t, t.speed)),
-        m.final_phase, m.detections, m.frames
+        m.landed,
+        m.touchdown_error_m,
+        m.touchdown_yaw_error_rad,
+        m.touchdown.map(|t| (t.t, t.speed)),
+        m.final_phase,
+        m.detections,
+        m.frames
     );
     for t in &m.transitions {
         print!("{:.1}:{} ", t.t, t.to.name());

@@ -80,9 +80,8 @@ impl RunMetrics {
         td.speed = td.velocity_ned.iter().map(|v| v * v).sum::<f64>().sqrt();
         self.touchdown = Some(td);
         self.touchdown_error_m = Some(td.position_ned[0].hypot(td.position_ned[1]));
-        self.touchdown_yaw_error_rad = Some(quadd_dynamics::kinematics::wrap_angle(
-            psi - pose.yaw_rad,
-        ));
+        self.touchdown_yaw_error_rad =
+            Some(quadd_dynamics::kinematics::wrap_angle(psi - pose.yaw_rad));
         self.landed = matches!(self.final_phase, Phase::Touchdown | Phase::Disarmed)
             && self.rests_on_ground
             && td.speed < 1.0;

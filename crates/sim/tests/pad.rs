@@ -24,7 +24,10 @@ fn given_a_pad_turned_0_7_rad_then_it_lands_on_it_within_5_cm_and_2_degrees() {
         let mut o = landing(seed);
         o.config.pad_yaw_rad = 0.7;
         let m = scenario::run(&o).unwrap().metrics.unwrap();
-        assert!(m.mission_met(VisionScenario::Landing), "seed {seed}: {m:#?}");
+        assert!(
+            m.mission_met(VisionScenario::Landing),
+            "seed {seed}: {m:#?}"
+        );
         let err = m.touchdown_error_m.unwrap();
         let yaw = m.touchdown_yaw_error_rad.unwrap();
         assert!(err <= 0.05, "seed {seed}: touchdown error {err} m");
@@ -55,7 +58,10 @@ fn given_a_pad_moving_at_0_5_m_s_then_it_lands_on_it_within_10_cm() {
         let mut o = landing(seed);
         o.config.pad_velocity_m_s = [0.5, 0.0];
         let m = scenario::run(&o).unwrap().metrics.unwrap();
-        assert!(m.mission_met(VisionScenario::Landing), "seed {seed}: {m:#?}");
+        assert!(
+            m.mission_met(VisionScenario::Landing),
+            "seed {seed}: {m:#?}"
+        );
         let err = m.touchdown_error_m.unwrap();
         assert!(err <= 0.10, "seed {seed}: touchdown error {err} m");
         // It really chased the pad: the touchdown is metres from where the vehicle started.
@@ -129,12 +135,26 @@ fn on_a_pad_moving_at_0_5_m_s_the_filter_nees_stays_in_its_95_percent_band() {
     assert!(n > 1000, "{n} samples");
     // χ²(6) two-sided 95 % band.
     let (lo, hi) = (1.237, 14.449);
-    let inside = obs.samples.iter().filter(|s| (lo..=hi).contains(*s)).count();
+    let inside = obs
+        .samples
+        .iter()
+        .filter(|s| (lo..=hi).contains(*s))
+        .count();
     let frac = inside as f64 / n as f64;
     let mean = obs.samples.iter().sum::<f64>() / n as f64;
-    eprintln!("NEES: {:.1} % of {n} samples in [{lo}, {hi}], mean {mean:.2}", 100.0 * frac);
-    assert!(frac >= 0.85, "only {:.1} % inside the 95 % band (mean {mean:.2})", 100.0 * frac);
-    assert!((2.0..=10.0).contains(&mean), "time-averaged NEES {mean:.2} (6 expected)");
+    eprintln!(
+        "NEES: {:.1} % of {n} samples in [{lo}, {hi}], mean {mean:.2}",
+        100.0 * frac
+    );
+    assert!(
+        frac >= 0.85,
+        "only {:.1} % inside the 95 % band (mean {mean:.2})",
+        100.0 * frac
+    );
+    assert!(
+        (2.0..=10.0).contains(&mean),
+        "time-averaged NEES {mean:.2} (6 expected)"
+    );
 }
 
 #[test]
@@ -154,7 +174,10 @@ fn the_pad_motion_is_a_constant_speed_turn_through_the_origin_at_the_pass_time()
         let v = pad.velocity_at(t);
         assert!(((a.north_m - b.north_m) / (2.0 * h) - v[0]).abs() < 1e-8);
         assert!(((a.east_m - b.east_m) / (2.0 * h) - v[1]).abs() < 1e-8);
-        assert!((v[0].hypot(v[1]) - 0.5f64.hypot(0.2)).abs() < 1e-12, "constant speed");
+        assert!(
+            (v[0].hypot(v[1]) - 0.5f64.hypot(0.2)).abs() < 1e-12,
+            "constant speed"
+        );
     }
     // … the heading turns at the rate, and a full turn closes the circle of radius |w|/ω.
     let turn = std::f64::consts::TAU / 0.1;

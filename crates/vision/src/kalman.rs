@@ -769,7 +769,13 @@ mod tests {
     fn a_moving_pad_is_tracked_and_its_velocity_estimated() {
         let cfg = KalmanConfig::default();
         let mut kf = KalmanFilter::new(cfg, 0.0).expect("filter");
-        kf.reset(0.0, &Vector3::new(0.5, 0.0, -1.5), &Vector3::zeros(), 1.0, 0.02);
+        kf.reset(
+            0.0,
+            &Vector3::new(0.5, 0.0, -1.5),
+            &Vector3::zeros(),
+            1.0,
+            0.02,
+        );
         let mut rng = Rng::new(7);
         let dt = 0.005;
         for k in 0..1200 {
@@ -786,12 +792,19 @@ mod tests {
         let s = kf.relative_velocity_cov();
         let sw = kf.pad_velocity_cov();
         // Within 3σ of the truth, and σ small enough to land on.
-        assert!((rel.x + 0.5).abs() < 3.0 * s[(0, 0)].sqrt(), "relative {rel}, {s}");
+        assert!(
+            (rel.x + 0.5).abs() < 3.0 * s[(0, 0)].sqrt(),
+            "relative {rel}, {s}"
+        );
         assert!(rel.y.abs() < 3.0 * s[(1, 1)].sqrt(), "relative {rel}, {s}");
         assert!((w.x - 0.5).abs() < 3.0 * sw[(0, 0)].sqrt(), "pad {w}, {sw}");
         assert!(w.y.abs() < 3.0 * sw[(1, 1)].sqrt(), "pad {w}, {sw}");
         assert!((w.x - 0.5).abs() < 0.1, "pad velocity {w}");
-        assert!(s[(0, 0)].sqrt() < 0.08, "relative velocity σ {}", s[(0, 0)].sqrt());
+        assert!(
+            s[(0, 0)].sqrt() < 0.08,
+            "relative velocity σ {}",
+            s[(0, 0)].sqrt()
+        );
     }
 
     /// Constant-velocity flight; vision frames captured every 33 ms but delivered 100 ms late.

@@ -23,10 +23,10 @@
 //! the small one fits in the field of view, and it stays in view down to touchdown.
 
 use nalgebra::{Matrix3, Vector3};
-use quadd_dynamics::kinematics::wrap_angle;
-use quadd_dynamics::state::{self, State};
 use opencv::aruco::{self, Dictionary, PREDEFINED_DICTIONARY_NAME};
 use opencv::core::Ptr;
+use quadd_dynamics::kinematics::wrap_angle;
+use quadd_dynamics::state::{self, State};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, VisionError};
@@ -159,8 +159,7 @@ impl PadConfig {
 
 /// Rotation from a marker's object frame (x = pad east, y = pad north, z = up) to the pad's
 /// north/east/down axes. It is its own inverse.
-pub const R_PAD_MARKER: Matrix3<f64> =
-    Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
+pub const R_PAD_MARKER: Matrix3<f64> = Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
 
 /// Rotation about the down axis by `yaw` \[rad\]: a vector in axes turned by `yaw` to NED.
 pub fn rot_z(yaw: f64) -> Matrix3<f64> {
@@ -341,13 +340,15 @@ mod tests {
         let rel = pose.vehicle_in_pad_frame(&x);
         // A pad point q (pad axes) seen in body axes, both ways.
         let q = Vector3::new(0.3, -0.1, 0.0);
-        let body_truth = rotation_matrix(x[state::PHI], x[state::THETA], x[state::PSI])
-            .transpose()
+        let body_truth = rotation_matrix(x[state::PHI], x[state::THETA], x[state::PSI]).transpose()
             * (pose.origin_ned() + pose.r_ned_pad() * q - state::position(&x));
         let body_rel = rotation_matrix(rel[state::PHI], rel[state::THETA], rel[state::PSI])
             .transpose()
             * (q - state::position(&rel));
-        assert!((body_truth - body_rel).norm() < 1e-12, "{body_truth} vs {body_rel}");
+        assert!(
+            (body_truth - body_rel).norm() < 1e-12,
+            "{body_truth} vs {body_rel}"
+        );
     }
 
     #[test]

@@ -110,9 +110,12 @@ impl EstimatorConfig {
                 "estimator: attitude_std_rad must be ≥ 0".into(),
             ));
         }
-        if !(self.pad_heading_std_rad.is_finite() && self.pad_heading_std_rad > 0.0)
-            || !(self.pad_heading_rate_psd.is_finite() && self.pad_heading_rate_psd >= 0.0)
-            || !(self.pad_heading_gate_chi2 > 0.0)
+        let heading_ok = self.pad_heading_std_rad.is_finite()
+            && self.pad_heading_std_rad > 0.0
+            && self.pad_heading_rate_psd.is_finite()
+            && self.pad_heading_rate_psd >= 0.0
+            && self.pad_heading_gate_chi2 > 0.0;
+        if !heading_ok
         {
             return Err(VisionError::InvalidConfig(
                 "estimator: pad_heading_std_rad and pad_heading_gate_chi2 must be > 0, \

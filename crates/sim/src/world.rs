@@ -78,7 +78,7 @@ impl PadMotion {
 
     /// Whether the pad stands still.
     pub fn is_still(&self) -> bool {
-        self.velocity0_ne_m_s == [0.0; 2] && self.yaw_rate_rad_s == 0.0
+        self.velocity0_ne_m_s.iter().all(|v| v.abs() < 1e-12) && self.yaw_rate_rad_s.abs() < 1e-12
     }
 }
 

@@ -115,8 +115,7 @@ impl EstimatorConfig {
             && self.pad_heading_rate_psd.is_finite()
             && self.pad_heading_rate_psd >= 0.0
             && self.pad_heading_gate_chi2 > 0.0;
-        if !heading_ok
-        {
+        if !heading_ok {
             return Err(VisionError::InvalidConfig(
                 "estimator: pad_heading_std_rad and pad_heading_gate_chi2 must be > 0, \
                  pad_heading_rate_psd >= 0"

@@ -184,6 +184,11 @@ pub struct SimSection {
     pub start_offset_max_m: f64,
     /// hover: time after entering the hover phase before the statistics window opens [s].
     pub hover_settle_s: f64,
+    /// hover/landing: the simulated camera, "rendered" (frames rendered and searched by ArUco;
+    /// the default and the reference) or "projected" (the pad's marker corners projected
+    /// through the calibrated camera with noise and dropout fitted to the rendered pipeline,
+    /// fed to the same pose stage; docs/projected-camera.md).
+    pub camera: quadd_sim::CameraModel,
 }
 
 impl Default for SimSection {
@@ -218,6 +223,7 @@ impl Default for SimSection {
             occlusion_after_descent_s: 0.0,
             start_offset_max_m: 1.0,
             hover_settle_s: 3.0,
+            camera: paper_like.camera,
         }
     }
 }
@@ -706,6 +712,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "sim",
         "hover_settle_s",
         "hover: time after entering the hover before the statistics window opens [s]",
+    ),
+    (
+        "sim",
+        "camera",
+        "hover/landing: simulated camera, \"rendered\" (ArUco on rendered frames, the reference) or \"projected\" (fitted corner model, docs/projected-camera.md)",
     ),
     (
         "vision",

@@ -200,7 +200,7 @@ impl VisionResult {
 
 /// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
 /// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
-/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*` and `sim.gust*` keys,
+/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*`, `sim.gust*` and `sim.camera` keys,
 /// `vision.camera_rate_hz`, the landing mission's `[mission]` keys
 /// ([`Config::landing_mission`]) and `failsafe.imu_timeout_s`.
 pub fn sim_config(config: &Config) -> SimConfig {
@@ -212,6 +212,7 @@ pub fn sim_config(config: &Config) -> SimConfig {
         gust_interval_s: s.gust_interval_s,
         gust_peak_m_s: s.gust_peak_m_s,
         gust_duration_s: s.gust_duration_s,
+        camera: s.camera,
         ..SimConfig::default()
     };
     cfg.baro.noise_std_m = s.baro_noise_std_m;

@@ -15,16 +15,20 @@
 //! * [`paper`] — the paper profile (Examples 1–3): the continuous-law world
 //!   [`paper::PaperWorld`] flown by the paper's state-feedback controller on the same stepper.
 //! * [`profile`] — the documented "paper-like" sensor profile and every default.
+//! * [`projected`] — the projected camera: marker corners through the calibrated camera model
+//!   with noise and dropout fitted to the rendered pipeline (`sim.camera = "projected"`).
 
 pub mod faults;
 pub mod metrics;
 pub mod paper;
 pub mod profile;
+pub mod projected;
 pub mod scenario;
 pub mod session;
 pub mod world;
 
 pub use profile::SimConfig;
+pub use projected::CameraModel;
 pub use scenario::{ScenarioName, VisionOptions, VisionScenario, VisionTrace};
 
 /// Errors of the simulated loop.

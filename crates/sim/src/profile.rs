@@ -35,6 +35,7 @@ use quadd_flight::config::DEFAULT_GEAR_HEIGHT_M;
 use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
+use crate::projected::CameraModel;
 
 /// Everything that defines the simulated loop: the truth side, and the onboard software's
 /// configuration ([`FlightConfig`], which flies unchanged on hardware).
@@ -65,6 +66,9 @@ pub struct SimConfig {
     /// The onboard software (loop rate, camera calibration, pad layout, estimator, controller
     /// design, mission, health monitor). The simulated camera and pad are the calibrated ones.
     pub stack: FlightConfig,
+    /// The simulated camera: rendered frames (the default, the reference) or projected marker
+    /// corners ([`crate::projected`]).
+    pub camera: CameraModel,
 }
 
 impl Default for SimConfig {
@@ -90,6 +94,7 @@ impl Default for SimConfig {
             gust_peak_m_s: 1.0,
             gust_duration_s: 1.5,
             stack: FlightConfig::default(),
+            camera: CameraModel::Rendered,
         }
     }
 }

@@ -2,8 +2,11 @@
 //!
 //! One [`VisionWorld::sense`] per control tick samples the sensors at the current time; one
 //! [`VisionWorld::actuate`] holds the rotor command for the tick's physics steps (zero-order
-//! hold). Camera frames are rendered at their capture time into a small pre-allocated ring and
-//! handed out `latency_s` later, as a real camera pipeline delivers them. While
+//! hold). Camera frames are captured at the frame rate into a small pre-allocated ring and
+//! handed out `latency_s` later, as a real camera pipeline delivers them: rendered images
+//! (`sim.camera = "rendered"`, the default, for ArUco in the stack) or the projected marker
+//! corners of [`crate::projected`] (`"projected"`, for the stack's pose stage), on the same
+//! frame clock. While
 //! [`VisionWorld::set_occluded`] is on, frames show bare ground (the marker is covered).
 //! [`VisionWorld::set_accel_fault`] injects a sensor failure: an offset on the accelerometer's
 //! reading (as a damaged or clipping accelerometer gives), the way PX4's `failure` command
@@ -14,14 +17,33 @@ use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
 use quadd_dynamics::environment::{Environment, Gust, Wind};
 use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo};
 use quadd_dynamics::sensors::{Barometer, Imu, Rng};
-use quadd_flight::stack::{CameraInput, SensorFrame, StackOutput};
+use quadd_flight::stack::{CameraInput, RecordedCorners, SensorFrame, StackOutput};
+use quadd_vision::detect::RawMarker;
 use quadd_vision::render::SyntheticCamera;
 
 use crate::SimError;
 use crate::profile::SimConfig;
+use crate::projected::{CameraModel, PadPose, ProjectedCamera, ProjectedMarker, ProjectedModel};
 
 /// Frames in flight between capture and delivery (latency / frame period, rounded up, + 1).
 const FRAME_RING: usize = 8;
+
+/// The camera of the world and its frames in flight (one slot per ring entry).
+enum Camera {
+    /// Rendered images.
+    Rendered {
+        camera: SyntheticCamera,
+        ring: Vec<Mat>,
+        delivered: Mat,
+    },
+    /// Projected marker corners (detector output).
+    Projected {
+        camera: ProjectedCamera,
+        ring: Vec<Vec<RawMarker>>,
+        scratch: Vec<ProjectedMarker>,
+        delivered: RecordedCorners,
+    },
+}
 
 /// The simulated world (truth).
 pub struct VisionWorld {
@@ -29,11 +51,12 @@ pub struct VisionWorld {
     state: PlantState,
     imu: Imu,
     baro: Barometer,
-    camera: SyntheticCamera,
-    ring: Vec<(f64, Mat)>,
+    camera: Camera,
+    /// Capture time of each ring slot [s].
+    ring_t: [f64; FRAME_RING],
     ring_head: usize,
     ring_len: usize,
-    delivered: Mat,
+    pad_yaw_rad: f64,
     frame_period_s: f64,
     latency_s: f64,
     frame_index: u64,
@@ -90,29 +113,53 @@ impl VisionWorld {
             start_ne_m[0],
             start_ne_m[1],
         );
-        let camera = SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
-        let (w, h) = (
-            cfg.stack.camera.intrinsics.width,
-            cfg.stack.camera.intrinsics.height,
-        );
-        let blank = || Mat::new_rows_cols_with_default(h, w, CV_8UC1, Scalar::all(0.0));
-        let mut ring = Vec::with_capacity(FRAME_RING);
-        for _ in 0..FRAME_RING {
-            ring.push((
-                f64::NEG_INFINITY,
-                blank().map_err(quadd_vision::VisionError::from)?,
-            ));
-        }
+        let camera = match cfg.camera {
+            CameraModel::Rendered => {
+                let camera =
+                    SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
+                let (w, h) = (
+                    cfg.stack.camera.intrinsics.width,
+                    cfg.stack.camera.intrinsics.height,
+                );
+                let blank = || {
+                    Mat::new_rows_cols_with_default(h, w, CV_8UC1, Scalar::all(0.0))
+                        .map_err(quadd_vision::VisionError::from)
+                };
+                let mut ring = Vec::with_capacity(FRAME_RING);
+                for _ in 0..FRAME_RING {
+                    ring.push(blank()?);
+                }
+                Camera::Rendered {
+                    camera,
+                    ring,
+                    delivered: blank()?,
+                }
+            }
+            CameraModel::Projected => {
+                let n = cfg.stack.pad.markers.len();
+                Camera::Projected {
+                    camera: ProjectedCamera::new(
+                        &cfg.stack.camera,
+                        &cfg.stack.pad,
+                        ProjectedModel::default(),
+                        seed,
+                    )?,
+                    ring: (0..FRAME_RING).map(|_| Vec::with_capacity(n)).collect(),
+                    scratch: Vec::with_capacity(n),
+                    delivered: RecordedCorners::default(),
+                }
+            }
+        };
         Ok(Self {
             plant,
             state,
             imu: Imu::new(cfg.imu, seed),
             baro: Barometer::new(cfg.baro, seed),
             camera,
-            ring,
+            ring_t: [f64::NEG_INFINITY; FRAME_RING],
             ring_head: 0,
             ring_len: 0,
-            delivered: blank().map_err(quadd_vision::VisionError::from)?,
+            pad_yaw_rad: cfg.stack.pad.yaw_rad,
             frame_period_s: 1.0 / cfg.stack.camera.frame_rate_hz,
             latency_s: cfg.stack.camera.latency_s,
             frame_index: 0,
@@ -164,14 +211,27 @@ impl VisionWorld {
         self.accel_fault_m_s2 = offset_m_s2;
     }
 
-    /// Frames that could not be rendered (camera at or below the ground).
+    /// Frames that could not be rendered or projected (camera at or below the ground).
     pub fn render_failures(&self) -> u64 {
         self.render_failures
     }
 
-    /// The image delivered by the last [`Self::sense`] that reported a frame.
-    pub fn frame_image(&self) -> &Mat {
-        &self.delivered
+    /// The image delivered by the last [`Self::sense`] that reported a frame (`None` for the
+    /// projected camera, which has no images).
+    pub fn frame_image(&self) -> Option<&Mat> {
+        match &self.camera {
+            Camera::Rendered { delivered, .. } => Some(delivered),
+            Camera::Projected { .. } => None,
+        }
+    }
+
+    /// The pad's true pose at time `t` [s] (the pad lies still at the NED origin, turned by
+    /// the pad's configured heading).
+    pub fn pad_pose_at(&self, _t: f64) -> PadPose {
+        PadPose {
+            origin_ned_m: Vector3::zeros(),
+            yaw_rad: self.pad_yaw_rad,
+        }
     }
 
     /// Samples the sensors at the current time: IMU always, barometer and camera when due.
@@ -196,12 +256,18 @@ impl VisionWorld {
         // Deliver the oldest frame whose latency has elapsed (newer ones wait for later ticks).
         let mut frame_capture_t = None;
         if self.ring_len > 0 {
-            let (tc, _) = &self.ring[self.ring_head];
+            let tc = self.ring_t[self.ring_head];
             if t + eps >= tc + self.latency_s {
-                let tc = *tc;
-                let (_, img) = &self.ring[self.ring_head];
-                img.copy_to(&mut self.delivered)
-                    .map_err(quadd_vision::VisionError::from)?;
+                match &mut self.camera {
+                    Camera::Rendered {
+                        ring, delivered, ..
+                    } => ring[self.ring_head]
+                        .copy_to(delivered)
+                        .map_err(quadd_vision::VisionError::from)?,
+                    Camera::Projected {
+                        ring, delivered, ..
+                    } => delivered.set(Some(ring[self.ring_head].iter().copied())),
+                }
                 self.ring_head = (self.ring_head + 1) % FRAME_RING;
                 self.ring_len -= 1;
                 frame_capture_t = Some(tc);
@@ -224,24 +290,42 @@ impl VisionWorld {
         }
         let slot = (self.ring_head + self.ring_len) % FRAME_RING;
         let x = self.state.x;
-        let ok = if self.occluded {
-            false
-        } else if let Ok(img) = self.camera.render(&x) {
-            img.copy_to(&mut self.ring[slot].1)
-                .map_err(quadd_vision::VisionError::from)?;
-            true
-        } else {
-            // The camera is at or below the pad plane (on the ground): nothing to see.
-            self.render_failures += 1;
-            false
-        };
-        if !ok {
-            self.ring[slot]
-                .1
-                .set_to_def(&Scalar::all(self.ground_dn))
-                .map_err(quadd_vision::VisionError::from)?;
+        let pad = self.pad_pose_at(t);
+        match &mut self.camera {
+            Camera::Rendered { camera, ring, .. } => {
+                let ok = if self.occluded {
+                    false
+                } else if let Ok(img) = camera.render(&x) {
+                    img.copy_to(&mut ring[slot])
+                        .map_err(quadd_vision::VisionError::from)?;
+                    true
+                } else {
+                    // The camera is at or below the pad plane (on the ground): nothing to see.
+                    self.render_failures += 1;
+                    false
+                };
+                if !ok {
+                    ring[slot]
+                        .set_to_def(&Scalar::all(self.ground_dn))
+                        .map_err(quadd_vision::VisionError::from)?;
+                }
+            }
+            Camera::Projected {
+                camera,
+                ring,
+                scratch,
+                ..
+            } => {
+                // Covered, or the camera at or below the pad plane: a frame without markers
+                // (what ArUco finds in the rendered camera's bare-ground frame).
+                if self.occluded {
+                    ring[slot].clear();
+                } else if !camera.capture(&x, &pad, scratch, &mut ring[slot]) {
+                    self.render_failures += 1;
+                }
+            }
         }
-        self.ring[slot].0 = t;
+        self.ring_t[slot] = t;
         self.ring_len += 1;
         Ok(())
     }
@@ -280,10 +364,12 @@ impl crate::session::World for VisionWorld {
     }
 
     fn camera(&self) -> CameraInput<'_> {
-        if self.frame_delivered {
-            CameraInput::Image(&self.delivered)
-        } else {
-            CameraInput::None
+        if !self.frame_delivered {
+            return CameraInput::None;
+        }
+        match &self.camera {
+            Camera::Rendered { delivered, .. } => CameraInput::Image(delivered),
+            Camera::Projected { delivered, .. } => delivered.input(),
         }
     }
 

@@ -79,6 +79,30 @@ def test_vision_rows_identical_in_process_on_a_process_pool_and_on_dask(
     same(ref, quadrs.monte_carlo("hover", 2, seed=5, executor=dask_client, chunk_size=2, progress=False, **kw))
 
 
+def test_projected_camera_rows_identical_in_process_on_a_process_pool_and_on_dask(
+    pool: ProcessPoolExecutor, dask_client: Any
+) -> None:
+    kw = {"camera": "projected"}
+    ref = quadrs.monte_carlo("landing", 4, seed=11, workers=1, progress=False, **kw)
+    assert ref["completed"].all() and ref["success"].sum() >= 3
+    # Every run is its own seeded landing (identical rows across executors mean something).
+    assert ref["touchdown_error_m"].nunique() == 4
+    same(ref, quadrs.monte_carlo("landing", 4, seed=11, executor=pool, chunk_size=1, progress=False, **kw))
+    same(ref, quadrs.monte_carlo("landing", 4, seed=11, executor=dask_client, chunk_size=2, progress=False, **kw))
+    # The config key sim.camera and the override are one option.
+    by_config = quadrs.monte_carlo(
+        "landing", 4, seed=11, config={"sim": {"camera": "projected"}}, executor=dask_client, progress=False
+    )
+    same(ref, by_config)
+
+
+def test_a_bad_camera_name_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="camera must be one of rendered, projected"):
+        quadrs.run_scenario("landing", camera="pinhole")
+    with pytest.raises(ValueError, match="camera"):
+        quadrs.run_scenario("landing", config={"sim": {"camera": "pinhole"}})
+
+
 def test_a_chunk_gives_the_campaigns_rows_for_its_runs(paper_reference: Any) -> None:
     # Runs [3, 5) alone, in this process, are rows 3 and 4 of the whole campaign: a run draws
     # from (seed, i) alone, not from its chunk or from the runs before it.

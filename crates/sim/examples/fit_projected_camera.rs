@@ -141,7 +141,10 @@ fn stats(samples: &[Sample]) -> Stats {
             2.0 * bin_in / n.max(1.0),
         ));
     }
-    Stats { bias_px: bias, bins }
+    Stats {
+        bias_px: bias,
+        bins,
+    }
 }
 
 /// Least squares σ = σ₀ + σ₁·(100/s) on the bins with ≥ 20 detections whose markers the
@@ -199,7 +202,10 @@ fn fit_detection(samples: &[Sample]) -> (f64, f64) {
 }
 
 fn print_stats(name: &str, st: &Stats) {
-    println!("{name}: inward corner bias (side >= 24 px) = {:.3} px", st.bias_px);
+    println!(
+        "{name}: inward corner bias (side >= 24 px) = {:.3} px",
+        st.bias_px
+    );
     println!("  side px       visible  detected  rate    sigma px  bias px");
     for (w, &(_, _, nv, nd, rate, sigma, b)) in BINS.windows(2).zip(&st.bins) {
         println!(

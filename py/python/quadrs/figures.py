@@ -289,16 +289,17 @@ def wind_stats(df: Any, by: str = "gust_peak") -> Any:
     return pd.DataFrame(rows)
 
 
-def wind_figure(stats: Any, n: int, seed: int):
+def wind_figure(stats: Any, n: int, seed: int, camera: str = "rendered"):
     """Touchdown error p50/p95 [cm] and success rate [%] against the gust peak [m/s], from
-    :func:`wind_stats`: a matplotlib Figure."""
+    :func:`wind_stats`: a matplotlib Figure (``camera`` names the simulated camera in the
+    title)."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     g = stats["gust_peak"].to_numpy(dtype=float)
     a1.plot(g, 100.0 * stats["p50_m"], "o-", label="p50")
     a1.plot(g, 100.0 * stats["p95_m"], "s--", label="p95")
     a1.set_ylabel("touchdown error [cm]")
-    a1.set_title(f"Vision landing against wind: {n} seeded runs per gust peak (seed {seed})")
+    a1.set_title(f"Vision landing against wind: {n} seeded runs per gust peak (seed {seed}, {camera} camera)")
     a1.legend()
     a1.grid(True)
     a2.plot(g, 100.0 * stats["success_rate"], "o-", color="k")
@@ -325,7 +326,7 @@ def wind(
     df = sweep("landing", {"gust_peak": list(gust_peaks)}, n=n, seed=seed, executor=executor, **overrides)
     stats = wind_stats(df)
     stats.attrs["sweep"] = df
-    fig = wind_figure(stats, n, seed)
+    fig = wind_figure(stats, n, seed, overrides.get("camera", "rendered"))
     fig.savefig(out / "wind.png", dpi=110)
     plt.close(fig)
     return stats
@@ -335,17 +336,19 @@ def wind(
 CAMPAIGN_FIGURES = {"wind": wind}
 
 
-def _wind_main(out: Path, n: int, seed: int, peaks: tuple[float, ...], dask_workers: int) -> Any:
+def _wind_main(
+    out: Path, n: int, seed: int, peaks: tuple[float, ...], dask_workers: int, camera: str = "rendered"
+) -> Any:
     """``--only wind``: the sweep (on a local Dask cluster if asked) and its table on stdout."""
     if dask_workers > 0:
         from dask.distributed import Client, LocalCluster
 
         with LocalCluster(n_workers=dask_workers, processes=True, threads_per_worker=1, dashboard_address=":0") as cluster:
             with Client(cluster) as client:
-                stats = wind(out, n=n, seed=seed, gust_peaks=peaks, executor=client)
+                stats = wind(out, n=n, seed=seed, gust_peaks=peaks, executor=client, camera=camera)
     else:
-        stats = wind(out, n=n, seed=seed, gust_peaks=peaks)
-    print(f"wind: landing, n = {n} per gust peak, seed {seed}")
+        stats = wind(out, n=n, seed=seed, gust_peaks=peaks, camera=camera)
+    print(f"wind: landing, n = {n} per gust peak, seed {seed}, {camera} camera")
     print(stats.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     return stats
 
@@ -369,6 +372,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         default=0,
         help="wind: run the sweep on a local Dask cluster of this many worker processes (default: in process)",
     )
+    ap.add_argument(
+        "--camera",
+        choices=("rendered", "projected"),
+        default="rendered",
+        help="wind: the simulated camera (default rendered; projected is the fitted corner model, ~30x cheaper)",
+    )
     args = ap.parse_args(argv)
     if args.mc_n < 1:
         ap.error("--mc-n must be >= 1")
@@ -378,7 +387,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for name in args.only or sorted(FIGURES):
         if name in CAMPAIGN_FIGURES:
             peaks = tuple(float(g) for g in args.gust_peaks.split(","))
-            traces[name] = _wind_main(out, args.n, args.seed, peaks, args.dask_workers)
+            traces[name] = _wind_main(out, args.n, args.seed, peaks, args.dask_workers, args.camera)
         elif name == "montecarlo":
             traces[name] = monte_carlo_figures(out, n=args.mc_n, seed=args.mc_seed)
         else:

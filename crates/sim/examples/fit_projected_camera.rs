@@ -23,6 +23,7 @@
     reason = "a measurement script: a panic is the error report, counts are small"
 )]
 
+use std::fmt::Write as _;
 use std::time::Instant;
 
 use nalgebra::{Vector2, Vector3};
@@ -44,7 +45,7 @@ struct Collect {
 
 impl Observer for Collect {
     fn on_tick(&mut self, tick: &Tick<'_, FlightStack>) -> Flow {
-        if tick.k % 7 == 0
+        if tick.k.is_multiple_of(7)
             && let Some(x) = tick.truth
         {
             self.states.push(*x);
@@ -82,7 +83,7 @@ fn corner_errors(s: &Sample) -> Option<[(f64, f64); 4]> {
     let centre = e.iter().sum::<Vector2<f64>>() / 4.0;
     let mut out = [(0.0, 0.0); 4];
     for k in 0..4 {
-        let inward = (centre - e[k]).normalize();
+        let inward = (centre - e[k]).try_normalize(1e-12)?;
         let perp = Vector2::new(-inward.y, inward.x);
         let d = f[k] - e[k];
         out[k] = (d.dot(&inward), d.dot(&perp));
@@ -324,7 +325,8 @@ fn main() {
                 })
                 .collect();
             let det = sel.iter().filter(|q| q.found.is_some()).count();
-            line += &format!(
+            let _ = write!(
+                line,
                 "  [{lo}, {hi})° {det}/{} = {:.3}",
                 sel.len(),
                 det as f64 / sel.len().max(1) as f64

@@ -293,7 +293,8 @@ impl ProjectedCamera {
     ) -> bool {
         raw.clear();
         let (_, c) = self.extr.camera_pose_ned(x);
-        if !(c.z < pose.origin_ned_m.z - 1e-3) || !x.iter().all(|v| v.is_finite()) {
+        let above_ground = c.z < pose.origin_ned_m.z - 1e-3;
+        if !above_ground || !x.iter().all(|v| v.is_finite()) {
             return false;
         }
         self.project(x, pose, scratch);
@@ -454,10 +455,10 @@ mod tests {
             assert_eq!(raw.len(), 1);
             let e = &exact[0].corners_px;
             let centre = e.iter().sum::<Vector2<f64>>() / 4.0;
-            for k in 0..4 {
-                let inward = (centre - e[k]).normalize();
+            for (ek, rk) in e.iter().zip(&raw[0].corners_px) {
+                let inward = (centre - ek).try_normalize(1e-12).unwrap();
                 let perp = Vector2::new(-inward.y, inward.x);
-                let d = raw[0].corners_px[k] - e[k];
+                let d = rk - ek;
                 sum_in += d.dot(&inward);
                 sum_sq_perp += d.dot(&perp).powi(2);
                 n += 1.0;

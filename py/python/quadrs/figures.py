@@ -376,7 +376,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "--camera",
         choices=("rendered", "projected"),
         default="rendered",
-        help="wind: the simulated camera (default rendered; projected is the fitted corner model, ~30x cheaper)",
+        help="wind: the simulated camera (default rendered; projected is the fitted corner model, ~40-55x cheaper per landing)",
     )
     args = ap.parse_args(argv)
     if args.mc_n < 1:

@@ -1445,6 +1445,24 @@ mod tests {
     }
 
     #[test]
+    fn the_sim_camera_key_selects_the_simulated_camera_and_a_bad_name_is_located() {
+        let c = Config::from_toml_str("[sim]\ncamera = \"projected\"\n", "p.toml").unwrap();
+        assert_eq!(c.sim.camera, quadd_sim::CameraModel::Projected);
+        assert_eq!(
+            crate::vision_run::sim_config(&c).camera,
+            quadd_sim::CameraModel::Projected
+        );
+        assert_eq!(
+            Config::default().sim.camera,
+            quadd_sim::CameraModel::Rendered
+        );
+        let e =
+            Config::from_toml_str("[sim]\nseed = 2\ncamera = \"pinhole\"\n", "q.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(3), "sim.camera"), "{e}");
+        assert!(e.to_string().contains("projected"), "{e}");
+    }
+
+    #[test]
     fn out_of_range_names_line_and_key() {
         let text = "[sim]\nseed = 3\n\n[vehicle]\n  m = -1.0\n";
         let e = Config::from_toml_str(text, "c.toml").unwrap_err();

@@ -56,8 +56,8 @@ fn projected_landings_match_rendered_ones_on_a_seeded_batch() {
         projected.iter().filter(|m| ok(m)).count(),
     );
     assert_eq!(nr, np, "successes: rendered {nr}, projected {np}");
-    // AND the touchdown error's p50 and p95 agree within 1 cm (both are ≈ 0.5–1 cm; a corner
-    // model off by a pixel of bias moves them by several cm)
+    // AND the touchdown error's p50 and p95 agree within 2 mm (both are ≈ 0.5–0.9 cm and
+    // agreed to 0.1 mm when this was written; the figure's goal is 1 cm on 100 seeds)
     let errs = |v: &[RunMetrics]| -> Vec<f64> {
         v.iter()
             .filter(|m| ok(m))
@@ -69,13 +69,13 @@ fn projected_landings_match_rendered_ones_on_a_seeded_batch() {
         let (r, p) = (percentile(&mut er, q), percentile(&mut ep, q));
         eprintln!("p{:.0}: rendered {r:.4} m, projected {p:.4} m", 100.0 * q);
         assert!(
-            (r - p).abs() <= 0.01,
+            (r - p).abs() <= 0.002,
             "p{:.0}: rendered {r:.4} m, projected {p:.4} m",
             100.0 * q
         );
     }
-    // AND the pose stage accepts a marker in the same share of frames (±5 points): dropout
-    // and noise are neither missing nor overdone
+    // AND the pose stage accepts a marker in the same share of frames (±2 points; 0.659 and
+    // 0.660 when this was written): dropout and noise are neither missing nor overdone
     let rate = |v: &[RunMetrics]| {
         let (d, f) = v
             .iter()
@@ -85,7 +85,7 @@ fn projected_landings_match_rendered_ones_on_a_seeded_batch() {
     let (rr, rp) = (rate(&rendered), rate(&projected));
     eprintln!("successes {nr}/{np}; accepted frames: rendered {rr:.3}, projected {rp:.3}");
     assert!(
-        (rr - rp).abs() <= 0.05,
+        (rr - rp).abs() <= 0.02,
         "accepted frames: rendered {rr:.3}, projected {rp:.3}"
     );
 }

@@ -5,9 +5,8 @@ Run: python py/bench/bench_batch.py [--n 4096] [--repeats 21] [--json out.json]
 At n vehicles, one RK4 step of eq. (13) (1 ms, u and M held) for every vehicle per call:
 
 * ``quadrs.BatchSimulator`` on one thread and with ``threads=None`` (all cores; one thread per
-  1024 vehicles at most), the Python call included (input copies, the new (n, 12) array), both
-  exact (libm sin/cos: rows bit for bit ``Simulator``'s) and with ``exact=False`` (vectorized
-  sin/cos, ~1e-16 relative);
+  1024 vehicles at most), the Python call included (input copies, the new (n, 12) array); rows
+  are bit for bit ``Simulator``'s;
 * a vectorized numpy RK4 of the same model (the same eq. (13), whole-array operations);
 * ``quadrs.Simulator`` stepped once per vehicle from Python (for scale).
 
@@ -94,8 +93,6 @@ def main() -> None:
 
     one = quadrs.BatchSimulator(n, params=p, dt=dt, threads=1)
     many = quadrs.BatchSimulator(n, params=p, dt=dt, threads=None)
-    fast_one = quadrs.BatchSimulator(n, params=p, dt=dt, threads=1, exact=False)
-    fast_many = quadrs.BatchSimulator(n, params=p, dt=dt, threads=None, exact=False)
 
     def numpy_run() -> None:
         x = x0
@@ -113,8 +110,6 @@ def main() -> None:
     runs = {
         "batch_1_thread": (batch_run(one), n * batch_steps),
         "batch_all_threads": (batch_run(many), n * batch_steps),
-        "batch_fast_1_thread": (batch_run(fast_one), n * batch_steps),
-        "batch_fast_all_threads": (batch_run(fast_many), n * batch_steps),
         "numpy": (numpy_run, n * numpy_steps),
         "simulator": (scalar_run, scalar_vehicles),
     }
@@ -148,8 +143,6 @@ def main() -> None:
         "median_vehicle_steps_per_cpu_s": med_cpu,
         "ratio_batch_1_thread_over_numpy": med["batch_1_thread"] / med["numpy"],
         "ratio_batch_all_threads_over_numpy": med["batch_all_threads"] / med["numpy"],
-        "ratio_batch_fast_1_thread_over_numpy": med["batch_fast_1_thread"] / med["numpy"],
-        "ratio_batch_fast_all_threads_over_numpy": med["batch_fast_all_threads"] / med["numpy"],
         "ratio_batch_1_thread_over_simulator": med["batch_1_thread"] / med["simulator"],
         "max_abs_diff_batch_vs_numpy_after_50_steps": max_diff,
     }
@@ -157,14 +150,10 @@ def main() -> None:
     print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second):")
     print(f"  BatchSimulator, 1 thread        {med['batch_1_thread'] / 1e6:8.2f} M/s  ({med_cpu['batch_1_thread'] / 1e6:.2f})")
     print(f"  BatchSimulator, {many.threads} threads       {med['batch_all_threads'] / 1e6:8.2f} M/s  ({med_cpu['batch_all_threads'] / 1e6:.2f})")
-    print(f"  BatchSimulator exact=False, 1 thread   {med['batch_fast_1_thread'] / 1e6:8.2f} M/s  ({med_cpu['batch_fast_1_thread'] / 1e6:.2f})")
-    print(f"  BatchSimulator exact=False, {many.threads} threads  {med['batch_fast_all_threads'] / 1e6:8.2f} M/s  ({med_cpu['batch_fast_all_threads'] / 1e6:.2f})")
     print(f"  numpy RK4 (vectorized)          {med['numpy'] / 1e6:8.2f} M/s  ({med_cpu['numpy'] / 1e6:.2f})")
     print(f"  Simulator, one call per vehicle {med['simulator'] / 1e6:8.2f} M/s  ({med_cpu['simulator'] / 1e6:.2f})")
     print(f"  ratio batch (1 thread) / numpy: {result['ratio_batch_1_thread_over_numpy']:.1f}x")
     print(f"  ratio batch (all) / numpy:      {result['ratio_batch_all_threads_over_numpy']:.1f}x")
-    print(f"  ratio batch exact=False (1 thread) / numpy: {result['ratio_batch_fast_1_thread_over_numpy']:.1f}x")
-    print(f"  ratio batch exact=False (all) / numpy:      {result['ratio_batch_fast_all_threads_over_numpy']:.1f}x")
     print(f"  max |batch - numpy| after 50 steps: {max_diff:.2e}")
     if args.json:
         with open(args.json, "w") as f:

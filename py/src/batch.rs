@@ -7,18 +7,16 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use quadd_dynamics::DynamicsError;
-use quadd_dynamics::batch::{BatchError, BatchSim, MAX_VEHICLES, Trig};
+use quadd_dynamics::batch::{BatchError, BatchSim, MAX_VEHICLES};
 
 use crate::errors::{NonFiniteError, ParameterError, ShapeError, SingularityError, SolverError};
 use crate::params::{PyParams, params_or_default};
 
 /// A batch of `n` vehicles of eq. (13) with one parameter set: `BatchSimulator(n, params=None,
-/// dt=1e-3, threads=1, exact=True)`; `reset(states (n, 12))`, `step(u (n,), moments (n, 3))
-/// -> (n, 12)`, attributes `state` (n, 12), `t` [s], `n`, `dt` [s], `threads`, `exact`.
+/// dt=1e-3, threads=1)`; `reset(states (n, 12))`, `step(u (n,), moments (n, 3)) -> (n, 12)`,
+/// attributes `state` (n, 12), `t` [s], `n`, `dt` [s], `threads`.
 ///
-/// With `exact=True` (the default) row i of every step is bit for bit
-/// `Simulator.step(u[i], moments[i])` from state row i. `exact=False` evaluates sines and
-/// cosines vectorized (about 1 ulp from libm): rows agree to ~1e-16 relative, several times faster.
+/// Row i of every step is bit for bit `Simulator.step(u[i], moments[i])` from state row i.
 #[pyclass(module = "quadrs._quadrs")]
 pub struct BatchSimulator {
     sim: BatchSim,
@@ -30,13 +28,12 @@ pub struct BatchSimulator {
 #[pymethods]
 impl BatchSimulator {
     #[new]
-    #[pyo3(signature = (n, params=None, dt=1e-3, threads=1, exact=true))]
+    #[pyo3(signature = (n, params=None, dt=1e-3, threads=1))]
     fn new(
         n: &Bound<'_, PyAny>,
         params: Option<PyRef<'_, PyParams>>,
         dt: f64,
         threads: Option<usize>,
-        exact: bool,
     ) -> PyResult<Self> {
         let size_err = || {
             ParameterError::new_err(format!(
@@ -61,7 +58,6 @@ impl BatchSimulator {
             None => std::thread::available_parallelism().unwrap_or(NonZeroUsize::MIN),
         };
         sim.set_threads(threads);
-        sim.set_trig(if exact { Trig::Libm } else { Trig::Vectorized });
         Ok(Self {
             sim,
             u: vec![0.0; n],
@@ -159,12 +155,6 @@ impl BatchSimulator {
     #[getter]
     fn threads(&self) -> usize {
         self.sim.threads()
-    }
-
-    /// Whether rows are bit for bit `Simulator`'s step (libm trigonometry).
-    #[getter]
-    fn exact(&self) -> bool {
-        self.sim.trig() == Trig::Libm
     }
 
     fn __len__(&self) -> usize {

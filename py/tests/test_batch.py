@@ -99,22 +99,6 @@ def test_rows_equal_simulator_bit_for_bit_at_signed_zeros_and_large_angles(rng: 
         assert np.array_equal(bits(out[i]), bits(s.step(u[i], m[i]))), f"row {i}"
 
 
-def test_vectorized_trig_agrees_with_simulator_to_1e_15(rng: np.random.Generator) -> None:
-    x0 = random_states(rng, N)
-    fast = quadrs.BatchSimulator(N, exact=False)
-    exact = quadrs.BatchSimulator(N)
-    assert (fast.exact, exact.exact) == (False, True)
-    fast.reset(x0)
-    exact.reset(x0)
-    worst = 0.0
-    for _ in range(100):
-        u, m = random_inputs(rng, N)
-        want = exact.step(u, m)
-        got = fast.step(u, m)
-        worst = max(worst, float(np.max(np.abs(got - want) / np.maximum(np.abs(want), 1.0))))
-    assert 0.0 < worst <= 1e-15
-
-
 def test_thread_count_does_not_change_any_bit(rng: np.random.Generator) -> None:
     n = 3000
     x0 = random_states(rng, n)
@@ -157,7 +141,7 @@ def test_properties_and_defaults() -> None:
     batch = quadrs.BatchSimulator(5, dt=2e-3)
     assert (batch.n, batch.dt, batch.t, len(batch)) == (5, 2e-3, 0.0, 5)
     assert batch.state.shape == (5, 12) and not batch.state.any()
-    assert batch.threads == 1 and batch.exact
+    assert batch.threads == 1
     assert quadrs.BatchSimulator(5, threads=None).threads >= 1
     with pytest.raises(quadrs.ParameterError, match="threads must be >= 1"):
         quadrs.BatchSimulator(5, threads=0)

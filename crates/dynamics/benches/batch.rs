@@ -1,7 +1,6 @@
 //! The batched plant against a loop of scalar RK4 steps, in one run: n = 4096 vehicles of
 //! eq. (13), one RK4 step of 1 ms each, reported as vehicle-steps per second (criterion's
-//! element throughput). The batch runs exact (libm sin/cos, rows bit for bit the scalar step)
-//! and with vectorized trigonometry, on 1 and 2 threads.
+//! element throughput). The batch (rows bit for bit the scalar step) runs on 1 and 2 threads.
 //!
 //! Run: `cargo bench --locked -p quadd-dynamics --bench batch`
 
@@ -10,7 +9,7 @@ use std::num::NonZeroUsize;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector3;
-use quadd_dynamics::batch::{BatchSim, Trig};
+use quadd_dynamics::batch::BatchSim;
 use quadd_dynamics::integrate::rk4_step;
 use quadd_dynamics::model::deriv;
 use quadd_dynamics::sensors::Rng;
@@ -64,20 +63,17 @@ fn benches(c: &mut Criterion) {
         });
     });
 
-    for (trig, name) in [(Trig::Libm, "exact"), (Trig::Vectorized, "vectorized_trig")] {
-        for threads in [1, 2] {
-            let mut batch = BatchSim::new(N, p, DT).expect("a valid batch");
-            batch.set_threads(NonZeroUsize::new(threads).expect("threads > 0"));
-            batch.set_trig(trig);
-            batch.set_rows(&flat).expect("n x 12 rows");
-            group.bench_function(format!("batch_{name}_threads_{threads}"), |b| {
-                b.iter(|| {
-                    batch
-                        .step(black_box(&u), [&m[0], &m[1], &m[2]])
-                        .expect("states inside the envelope");
-                });
+    for threads in [1, 2] {
+        let mut batch = BatchSim::new(N, p, DT).expect("a valid batch");
+        batch.set_threads(NonZeroUsize::new(threads).expect("threads > 0"));
+        batch.set_rows(&flat).expect("n x 12 rows");
+        group.bench_function(format!("batch_threads_{threads}"), |b| {
+            b.iter(|| {
+                batch
+                    .step(black_box(&u), [&m[0], &m[1], &m[2]])
+                    .expect("states inside the envelope");
             });
-        }
+        });
     }
     group.finish();
 }

@@ -12,15 +12,10 @@
 //! of `quadrs.Simulator`: the lane code performs the same IEEE-754 operations in the same order
 //! as the scalar code (Rust never contracts `a * b + c` into a fused multiply-add, and SIMD lanes
 //! round exactly like scalar instructions), including the terms nalgebra's matrix–vector product
-//! and the zero external force contribute (`0·p`, `+ 0·(1/m)`, which matter for signed zeros),
-//! and it calls the same `f64::sin_cos` per lane. The trigonometric calls are the part that stays
-//! scalar: vectorized sines would round differently from the libm that the scalar path calls.
-//!
-//! Those libm calls cost about 20 ns per angle here, twelve per RK4 step, so the exact mode is
-//! bound by them. [`Trig::Vectorized`] replaces them with a vectorized Cody–Waite reduction and
-//! the fdlibm sine/cosine polynomials (error about 1 ulp, so each row agrees with the scalar step
-//! to ~1e-16 relative instead of bit for bit) and is several times faster; [`Trig::Libm`], the
-//! default, is the exact one.
+//! and the zero external force contribute (`0·p`, `+ 0·(1/m)`, which matter for signed zeros).
+//! The sines and cosines are the crate's own ([`crate::trig`]): the scalar model calls
+//! [`crate::trig::sin_cos`] and the lanes run the same code vectorized, so nothing in a step
+//! stays scalar.
 //!
 //! Errors are the scalar step's: a lane whose stage input is not finite, too large to be summed
 //! safely, or at the Euler singularity is flagged by a cheap conservative test, and the flagged row
@@ -43,6 +38,7 @@ use nalgebra::Vector3;
 
 use crate::kinematics::SINGULARITY_MARGIN;
 use crate::state::{self, State};
+use crate::trig::sin_cos_lanes;
 use crate::{DynamicsError, Params};
 
 /// Vehicles per chunk: the lane width of the kernel (two AVX2 registers of four `f64` each).
@@ -98,23 +94,6 @@ pub enum BatchError {
     },
 }
 
-/// How a batch evaluates the sines and cosines of eq. (6) and (8).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Trig {
-    /// `f64::sin_cos` per lane, the libm call of the scalar path: every row is bit for bit
-    /// the scalar RK4 step. The default.
-    #[default]
-    Libm,
-    /// Vectorized sin/cos (Cody–Waite reduction by π/2 in three parts, fdlibm's minimax kernels;
-    /// |angle| above [`VECTOR_TRIG_LIMIT`] falls back to libm per lane). About 1 ulp from libm,
-    /// so rows agree with the scalar step to ~1e-16 relative, not bit for bit.
-    Vectorized,
-}
-
-/// |angle| [rad] up to which [`Trig::Vectorized`] reduces by π/2 itself (the quotient then has at
-/// most 20 bits, so n·(π/2)₁ is exact); larger angles go to libm.
-pub const VECTOR_TRIG_LIMIT: f64 = 1.0e6;
-
 /// `n` vehicles of eq. (13) with one parameter set, stored structure-of-arrays.
 ///
 /// `x[c][i]` is entry `c` of the pinned state order of vehicle `i`. The time `t` [s] is shared.
@@ -125,7 +104,6 @@ pub struct BatchSim {
     t: f64,
     n: usize,
     threads: usize,
-    trig: Trig,
     /// The state, one slice per state entry.
     x: [Vec<f64>; 12],
     /// Scratch for the next state: a failed step must leave `x` untouched.
@@ -185,7 +163,6 @@ impl BatchSim {
             t: 0.0,
             n,
             threads: 1,
-            trig: Trig::Libm,
             x: zeros(),
             next: zeros(),
         })
@@ -217,16 +194,6 @@ impl BatchSim {
     /// (which allocates). Results do not depend on the thread count.
     pub fn set_threads(&mut self, threads: NonZeroUsize) {
         self.threads = threads.get();
-    }
-
-    /// Chooses how sines and cosines are evaluated ([`Trig::Libm`], bit-exact, by default).
-    pub fn set_trig(&mut self, trig: Trig) {
-        self.trig = trig;
-    }
-
-    /// The trigonometry mode.
-    pub fn trig(&self) -> Trig {
-        self.trig
     }
 
     /// The configured thread limit.
@@ -308,7 +275,7 @@ impl BatchSim {
         let workers = self.threads.min(n / MIN_VEHICLES_PER_THREAD).max(1);
         let mut out: [&mut [f64]; 12] = self.next.each_mut().map(Vec::as_mut_slice);
         if workers == 1 {
-            step_range(&self.params, &c, self.trig, &input, 0, &mut out)?;
+            step_range(&self.params, &c, &input, 0, &mut out)?;
         } else {
             // Contiguous ranges, each a whole number of chunks except the last.
             let per = n.div_ceil(workers).div_ceil(LANES) * LANES;
@@ -329,13 +296,12 @@ impl BatchSim {
                 start += len;
             }
             let params = &self.params;
-            let trig = self.trig;
             let input = &input;
             let results: Vec<Result<(), BatchError>> = thread::scope(|scope| {
                 let handles: Vec<_> = parts
                     .into_iter()
                     .map(|(start, mut part)| {
-                        scope.spawn(move || step_range(params, &c, trig, input, start, &mut part))
+                        scope.spawn(move || step_range(params, &c, input, start, &mut part))
                     })
                     .collect();
                 handles
@@ -363,7 +329,6 @@ struct Input<'a> {
 fn step_range(
     params: &Params,
     c: &Consts,
-    trig: Trig,
     input: &Input<'_>,
     start: usize,
     out: &mut [&mut [f64]; 12],
@@ -373,47 +338,29 @@ fn step_range(
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of a
             // `#[target_feature(enable = "avx2")]` function.
-            return unsafe {
-                match trig {
-                    Trig::Libm => step_range_avx2::<false>(params, c, input, start, out),
-                    Trig::Vectorized => step_range_avx2::<true>(params, c, input, start, out),
-                }
-            };
+            return unsafe { step_range_avx2(params, c, input, start, out) };
         }
     }
-    match trig {
-        Trig::Libm => step_range_generic::<false>(params, c, input, start, out),
-        Trig::Vectorized => step_range_generic::<true>(params, c, input, start, out),
-    }
+    step_range_body(params, c, input, start, out)
 }
 
-/// [`step_range_generic`] compiled for AVX2 (4 `f64` lanes per instruction instead of SSE2's 2).
+/// [`step_range_body`] compiled for AVX2 (4 `f64` lanes per instruction instead of SSE2's 2).
 /// Same operations, same rounding: only the instruction width differs.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn step_range_avx2<const VTRIG: bool>(
+fn step_range_avx2(
     params: &Params,
     c: &Consts,
     input: &Input<'_>,
     start: usize,
     out: &mut [&mut [f64]; 12],
 ) -> Result<(), BatchError> {
-    step_range_body::<VTRIG>(params, c, input, start, out)
+    step_range_body(params, c, input, start, out)
 }
 
-fn step_range_generic<const VTRIG: bool>(
-    params: &Params,
-    c: &Consts,
-    input: &Input<'_>,
-    start: usize,
-    out: &mut [&mut [f64]; 12],
-) -> Result<(), BatchError> {
-    step_range_body::<VTRIG>(params, c, input, start, out)
-}
-
-/// The chunk loop; `VTRIG` selects [`Trig::Vectorized`].
+/// The chunk loop.
 #[inline(always)]
-fn step_range_body<const VTRIG: bool>(
+fn step_range_body(
     params: &Params,
     c: &Consts,
     input: &Input<'_>,
@@ -438,7 +385,7 @@ fn step_range_body<const VTRIG: bool>(
             m[k][..lanes].copy_from_slice(&input.m[k][row0..row0 + lanes]);
         }
         let mut next: Block = [[0.0; LANES]; 12];
-        let flagged = rk4_lanes::<VTRIG>(c, &x, &u, &m, &mut next);
+        let flagged = rk4_lanes(c, &x, &u, &m, &mut next);
         for k in 0..12 {
             out[k][base..base + lanes].copy_from_slice(&next[k][..lanes]);
         }
@@ -480,7 +427,7 @@ fn scalar_step(
 /// RK4 of eq. (13) on one chunk, in the operation order of [`crate::integrate::rk4_step`].
 /// Returns a bit mask of lanes whose stage inputs need the scalar step's checks.
 #[inline(always)]
-fn rk4_lanes<const VTRIG: bool>(
+fn rk4_lanes(
     c: &Consts,
     x: &Block,
     u: &[f64; LANES],
@@ -500,13 +447,13 @@ fn rk4_lanes<const VTRIG: bool>(
     let mut k4: Block = [[0.0; LANES]; 12];
     let mut s: Block = [[0.0; LANES]; 12];
 
-    deriv_lanes::<VTRIG>(c, x, u, m, &mut k1, &mut ok);
+    deriv_lanes(c, x, u, m, &mut k1, &mut ok);
     axpy(x, &k1, c.h2, &mut s);
-    deriv_lanes::<VTRIG>(c, &s, u, m, &mut k2, &mut ok);
+    deriv_lanes(c, &s, u, m, &mut k2, &mut ok);
     axpy(x, &k2, c.h2, &mut s);
-    deriv_lanes::<VTRIG>(c, &s, u, m, &mut k3, &mut ok);
+    deriv_lanes(c, &s, u, m, &mut k3, &mut ok);
     axpy(x, &k3, c.dt, &mut s);
-    deriv_lanes::<VTRIG>(c, &s, u, m, &mut k4, &mut ok);
+    deriv_lanes(c, &s, u, m, &mut k4, &mut ok);
     // x + (k1 + (k2 + k3)·2 + k4)·(dt/6), as nalgebra evaluates it element by element.
     for k in 0..12 {
         for i in 0..LANES {
@@ -535,7 +482,7 @@ fn axpy(x: &Block, k: &Block, h: f64, out: &mut Block) {
 /// eq. (13) on one chunk: `d = ζ̇(x, u, M)`, in the operation order of
 /// [`crate::model::deriv`]. Clears `ok` for lanes that [`crate::model::deriv`] might reject.
 #[inline(always)]
-fn deriv_lanes<const VTRIG: bool>(
+fn deriv_lanes(
     c: &Consts,
     x: &Block,
     u: &[f64; LANES],
@@ -557,18 +504,9 @@ fn deriv_lanes<const VTRIG: bool>(
     let mut ct = [0.0; LANES];
     let mut sp = [0.0; LANES];
     let mut cp = [0.0; LANES];
-    if VTRIG {
-        sin_cos_lanes(&x[state::PHI], &mut sf, &mut cf);
-        sin_cos_lanes(&x[state::THETA], &mut st, &mut ct);
-        sin_cos_lanes(&x[state::PSI], &mut sp, &mut cp);
-    } else {
-        // The one scalar part: the same libm calls as the scalar path.
-        for i in 0..LANES {
-            (sf[i], cf[i]) = x[state::PHI][i].sin_cos();
-            (st[i], ct[i]) = x[state::THETA][i].sin_cos();
-            (sp[i], cp[i]) = x[state::PSI][i].sin_cos();
-        }
-    }
+    sin_cos_lanes(&x[state::PHI], &mut sf, &mut cf);
+    sin_cos_lanes(&x[state::THETA], &mut st, &mut ct);
+    sin_cos_lanes(&x[state::PSI], &mut sp, &mut cp);
     for i in 0..LANES {
         let (sf, cf, st, ct, sp, cp) = (sf[i], cf[i], st[i], ct[i], sp[i], cp[i]);
         // Translational part: third column of R (eq. 6) times −u/m, plus g e₃ (eq. 13).
@@ -596,76 +534,6 @@ fn deriv_lanes<const VTRIG: bool>(
         d[state::P][i] = (gx + m[0][i]) / c.jx;
         d[state::Q][i] = (gy + m[1][i]) / c.jy;
         d[state::R][i] = (gz + m[2][i]) / c.jz;
-    }
-}
-
-// fdlibm's π/2 in three 33-bit parts (e_rem_pio2.c): n·P1 and n·P2 are exact for |n| < 2²⁰.
-const PIO2_1: f64 = 1.570_796_326_734_125_6;
-const PIO2_2: f64 = 6.077_100_506_303_966e-11;
-const PIO2_2T: f64 = 2.022_266_248_795_950_6e-21;
-// fdlibm's minimax coefficients on [−π/4, π/4] (k_sin.c, k_cos.c), written with the shortest
-// decimals that round to fdlibm's bit patterns (checked by `fdlibm_constants_are_bit_exact`).
-const S1: f64 = -0.166_666_666_666_666_32;
-const S2: f64 = 0.008_333_333_333_322_49;
-const S3: f64 = -0.000_198_412_698_298_579_5;
-const S4: f64 = 2.755_731_370_707_006_8e-6;
-const S5: f64 = -2.505_076_025_340_686_3e-8;
-const S6: f64 = 1.589_690_995_211_55e-10;
-const C1: f64 = 0.041_666_666_666_666_6;
-const C2: f64 = -0.001_388_888_888_887_411;
-const C3: f64 = 2.480_158_728_947_673e-5;
-const C4: f64 = -2.755_731_435_139_066_3e-7;
-const C5: f64 = 2.087_572_321_298_175e-9;
-const C6: f64 = -1.135_964_755_778_819_5e-11;
-/// 1.5·2⁵²: adding it rounds a float of magnitude < 2⁵¹ to an integer in the low mantissa bits.
-const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
-
-/// sin and cos of every lane for [`Trig::Vectorized`]: y = x − n·π/2 with n = round(2x/π)
-/// (Cody–Waite, head and tail), the fdlibm kernels on y (< 1 ulp), and the quadrant n mod 4 applied by swapping and
-/// sign flips. Lanes with |x| > [`VECTOR_TRIG_LIMIT`] (or not finite) use libm.
-#[inline(always)]
-fn sin_cos_lanes(x: &[f64; LANES], s: &mut [f64; LANES], c: &mut [f64; LANES]) {
-    let mut far = false;
-    for i in 0..LANES {
-        let xi = x[i];
-        let near = xi.abs() <= VECTOR_TRIG_LIMIT;
-        far |= !near;
-        let t = xi * std::f64::consts::FRAC_2_PI + ROUND_MAGIC;
-        let q = t.to_bits();
-        let n = t - ROUND_MAGIC;
-        // y = hi + lo = x − n·π/2 to about 2⁻¹⁰⁶ relative (e_rem_pio2.c's medium case):
-        // x − n·P1 is exact, and the rounding error of each later subtraction is kept in lo.
-        let r0 = xi - n * PIO2_1;
-        let w0 = n * PIO2_2;
-        let y0 = r0 - w0;
-        let lo0 = ((r0 - y0) - w0) - n * PIO2_2T;
-        let hi = y0 + lo0;
-        let lo = lo0 - (hi - y0);
-        // k_sin.c and k_cos.c with the tail lo.
-        let z = hi * hi;
-        let w = z * z;
-        let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
-        let v = z * hi;
-        let sin_y = hi - ((z * (0.5 * lo - v * r) - lo) - v * S1);
-        let rc = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
-        let hz = 0.5 * z;
-        let one_minus = 1.0 - hz;
-        let cos_y = one_minus + (((1.0 - one_minus) - hz) + (z * rc - hi * lo));
-        // Quadrant q = n mod 4: (sin, cos) = (s, c), (c, −s), (−s, −c), (−c, s).
-        let odd = q & 1 == 1;
-        let (a, b) = if odd { (cos_y, sin_y) } else { (sin_y, cos_y) };
-        let sin_sign = (q & 2) << 62;
-        let cos_sign = (q.wrapping_add(1) & 2) << 62;
-        s[i] = f64::from_bits(a.to_bits() ^ sin_sign);
-        c[i] = f64::from_bits(b.to_bits() ^ cos_sign);
-    }
-    if far {
-        for i in 0..LANES {
-            let near = x[i].abs() <= VECTOR_TRIG_LIMIT;
-            if !near {
-                (s[i], c[i]) = x[i].sin_cos();
-            }
-        }
     }
 }
 
@@ -828,128 +696,6 @@ mod tests {
     }
 
     /// Distance in units in the last place (same sign assumed; a sign change counts as far).
-    fn ulps(a: f64, b: f64) -> u64 {
-        if a.is_sign_negative() == b.is_sign_negative() {
-            a.to_bits().abs_diff(b.to_bits())
-        } else {
-            a.to_bits().wrapping_add(b.to_bits()) & !(1 << 63)
-        }
-    }
-
-    #[test]
-    fn fdlibm_constants_are_bit_exact() {
-        let bits = [
-            (PIO2_1, 0x3FF9_21FB_5440_0000_u64),
-            (PIO2_2, 0x3DD0_B461_1A60_0000),
-            (PIO2_2T, 0x3BA3_198A_2E03_7073),
-            (S1, 0xBFC5_5555_5555_5549),
-            (S2, 0x3F81_1111_1110_F8A6),
-            (S3, 0xBF2A_01A0_19C1_61D5),
-            (S4, 0x3EC7_1DE3_57B1_FE7D),
-            (S5, 0xBE5A_E5E6_8A2B_9CEB),
-            (S6, 0x3DE5_D93A_5ACF_D57C),
-            (C1, 0x3FA5_5555_5555_554C),
-            (C2, 0xBF56_C16C_16C1_5177),
-            (C3, 0x3EFA_01A0_19CB_1590),
-            (C4, 0xBE92_7E4F_809C_52AD),
-            (C5, 0x3E21_EE9E_BDB4_B1C4),
-            (C6, 0xBDA8_FAE9_BE88_38D4),
-        ];
-        for (i, (v, b)) in bits.iter().enumerate() {
-            assert_eq!(v.to_bits(), *b, "constant {i}");
-        }
-    }
-
-    #[test]
-    fn vectorized_sin_cos_is_within_one_ulp_of_libm() {
-        let mut rng = Rng::new(11);
-        let mut worst = 0;
-        let mut xs: Vec<f64> = Vec::new();
-        for scale in [1e-3, 0.8, 3.0, 40.0, 1e4, 9e5] {
-            xs.extend((0..20_000).map(|_| rng.uniform_range(-scale, scale)));
-        }
-        // Next to multiples of π/2, where the reduction cancels most digits.
-        for k in -2000..2000 {
-            let m = f64::from(k) * std::f64::consts::FRAC_PI_2;
-            xs.extend([m, m.next_up(), m.next_down()]);
-        }
-        // Beyond the reduction limit libm is used: exact there.
-        xs.extend([2e6, -3.5e7, 1e300, f64::MAX]);
-        for chunk in xs.chunks(LANES) {
-            let mut x = [0.0; LANES];
-            x[..chunk.len()].copy_from_slice(chunk);
-            let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
-            sin_cos_lanes(&x, &mut s, &mut c);
-            for i in 0..LANES {
-                let (ls, lc) = x[i].sin_cos();
-                if x[i].abs() > VECTOR_TRIG_LIMIT {
-                    assert_eq!(
-                        (s[i].to_bits(), c[i].to_bits()),
-                        (ls.to_bits(), lc.to_bits())
-                    );
-                }
-                // Below 1e-300 ulps are meaningless (and sin(±0) may lose its sign).
-                if ls.abs() > 1e-300 {
-                    worst = worst.max(ulps(s[i], ls));
-                    assert!(
-                        ulps(s[i], ls) <= 1,
-                        "sin({:e}) = {:e}, libm {:e}",
-                        x[i],
-                        s[i],
-                        ls
-                    );
-                }
-                if lc.abs() > 1e-300 {
-                    worst = worst.max(ulps(c[i], lc));
-                    assert!(
-                        ulps(c[i], lc) <= 1,
-                        "cos({:e}) = {:e}, libm {:e}",
-                        x[i],
-                        c[i],
-                        lc
-                    );
-                }
-            }
-        }
-        assert!(worst <= 1);
-    }
-
-    #[test]
-    fn vectorized_trig_rows_agree_with_the_scalar_step_to_1e_15() {
-        let p = Params::default();
-        let mut rng = Rng::new(12);
-        let n = 203;
-        let mut rows: Vec<State> = (0..n).map(|_| mild_state(&mut rng)).collect();
-        let mut b = batch_of(p, &rows);
-        b.set_trig(Trig::Vectorized);
-        let mut u = vec![0.0; n];
-        let mut m = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-        let mut worst: f64 = 0.0;
-        for _ in 0..200 {
-            for i in 0..n {
-                u[i] = rng.uniform_range(0.0, 25.0);
-                for axis in &mut m {
-                    axis[i] = rng.uniform_range(-0.05, 0.05);
-                }
-                let mi = Vector3::new(m[0][i], m[1][i], m[2][i]);
-                rows[i] = scalar(&p, &rows[i], u[i], &mi).unwrap();
-            }
-            b.step(&u, [&m[0], &m[1], &m[2]]).unwrap();
-            for (i, want) in rows.iter().enumerate() {
-                let got = b.row(i);
-                for k in 0..12 {
-                    worst = worst.max((got[k] - want[k]).abs() / want[k].abs().max(1.0));
-                }
-            }
-        }
-        assert!(worst <= 1e-15, "worst relative difference {worst:e}");
-        // And it is not secretly the exact path: some bits differ.
-        assert_eq!(b.trig(), Trig::Vectorized);
-        assert!(
-            worst > 0.0,
-            "vectorized trig matched libm bit for bit over 200 steps"
-        );
-    }
 
     #[test]
     fn lane_derivative_equals_model_deriv_bit_for_bit_at_signed_zeros() {
@@ -990,7 +736,7 @@ mod tests {
             }
             let mut d: Block = [[0.0; LANES]; 12];
             let mut ok = [true; LANES];
-            deriv_lanes::<false>(&c, &x, &u, &m, &mut d, &mut ok);
+            deriv_lanes(&c, &x, &u, &m, &mut d, &mut ok);
             for (i, (s, ui, mi)) in chunk.iter().enumerate() {
                 let want = crate::model::deriv(&p, s, *ui, mi).unwrap();
                 for k in 0..12 {

@@ -35,6 +35,7 @@ pub mod params;
 pub mod plant;
 pub mod sensors;
 pub mod state;
+pub mod trig;
 
 pub use params::{Params, ParamsError};
 pub use state::State;

@@ -14,6 +14,7 @@ use nalgebra::Vector3;
 
 use crate::kinematics::{check_pitch, euler_rate_matrix_from_trig};
 use crate::state::{self, State};
+use crate::trig::sin_cos;
 use crate::{DynamicsError, Params};
 
 /// The state derivative ζ̇ of eq. (13) for total thrust `u` [N] (along −z_b) and body moments
@@ -82,9 +83,11 @@ pub(crate) fn deriv_unchecked(
     moments: &Vector3<f64>,
     force_ned: &Vector3<f64>,
 ) -> State {
-    let (sf, cf) = x[state::PHI].sin_cos();
-    let (st, ct) = x[state::THETA].sin_cos();
-    let (sp, cp) = x[state::PSI].sin_cos();
+    // The crate's own sin/cos (not libm): the batched plant evaluates the same operations per
+    // SIMD lane, and trajectories do not depend on the platform's libm.
+    let (sf, cf) = sin_cos(x[state::PHI]);
+    let (st, ct) = sin_cos(x[state::THETA]);
+    let (sp, cp) = sin_cos(x[state::PSI]);
     let inv_m = 1.0 / params.m;
     // Third column of R (eq. 6) times −u/m, i.e. the first bracket of eq. (13).
     let thrust_acc = -u * inv_m;

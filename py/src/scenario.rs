@@ -225,8 +225,8 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 /// give the daemon's run exactly), else the paper-like defaults with seed 0; then the
 /// overrides: duration, seed, gusts, gust_peak (m/s; > 0 turns gusts on), start_offset_max,
 /// start (north, east), occlusion_after_descent, occlusion_duration, hover_settle,
-/// accel_fault (body FRD offset of the accelerometer, m/s²) and accel_fault_after_hover (s,
-/// default 1).
+/// accel_fault (body FRD offset of the accelerometer, m/s²), accel_fault_after_hover (s,
+/// default 1) and hidden_markers (ids of pad markers covered for the whole run).
 pub fn parse_vision(
     scenario: VisionScenario,
     config: Option<&Config>,
@@ -284,6 +284,22 @@ pub fn parse_vision(
                 "occlusion_after_descent" => occl_after = Some(number(&key, &v)?),
                 "occlusion_duration" => occl_dur = Some(number(&key, &v)?),
                 "hover_settle" => o.hover_settle_s = number("hover_settle [s]", &v)?,
+                "hidden_markers" => {
+                    let ids: Vec<i32> = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "hidden_markers must be a list of pad marker ids, got {v}"
+                        ))
+                    })?;
+                    if let Some(id) = ids
+                        .iter()
+                        .find(|&&id| o.config.stack.pad.marker(id).is_none())
+                    {
+                        return Err(ParameterError::new_err(format!(
+                            "hidden_markers: {id} is not a marker of the pad"
+                        )));
+                    }
+                    o.config.hidden_marker_ids = ids;
+                }
                 "accel_fault" => {
                     let f: [f64; 3] = v.extract().map_err(|_| {
                         ParameterError::new_err(format!(
@@ -308,7 +324,7 @@ pub fn parse_vision(
                     return Err(ParameterError::new_err(format!(
                         "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
                          gust_peak, start_offset_max, start, occlusion_after_descent, occlusion_duration, \
-                         hover_settle, accel_fault, accel_fault_after_hover",
+                         hover_settle, accel_fault, accel_fault_after_hover, hidden_markers",
                         scenario.name()
                     )));
                 }

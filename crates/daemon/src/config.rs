@@ -184,6 +184,9 @@ pub struct SimSection {
     pub start_offset_max_m: f64,
     /// hover: time after entering the hover phase before the statistics window opens [s].
     pub hover_settle_s: f64,
+    /// hover/landing partial occlusion: ids of pad markers covered for the whole run (the
+    /// synthetic camera does not draw them; the stack keeps the full pad layout).
+    pub hidden_marker_ids: Vec<i32>,
 }
 
 impl Default for SimSection {
@@ -218,6 +221,7 @@ impl Default for SimSection {
             occlusion_after_descent_s: 0.0,
             start_offset_max_m: 1.0,
             hover_settle_s: 3.0,
+            hidden_marker_ids: Vec::new(),
         }
     }
 }
@@ -708,6 +712,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "hover: time after entering the hover before the statistics window opens [s]",
     ),
     (
+        "sim",
+        "hidden_marker_ids",
+        "hover/landing partial occlusion: ids of pad markers covered the whole run (e.g. [1])",
+    ),
+    (
         "vision",
         "camera_rate_hz",
         "camera frame rate [Hz]; /vision/marker is written per frame",
@@ -1100,6 +1109,18 @@ impl Config {
         non_negative("sim.occlusion_after_descent_s", s.occlusion_after_descent_s)?;
         non_negative("sim.start_offset_max_m", s.start_offset_max_m)?;
         non_negative("sim.hover_settle_s", s.hover_settle_s)?;
+        let pad = quadd_sim::SimConfig::default().stack.pad;
+        if let Some(id) = s
+            .hidden_marker_ids
+            .iter()
+            .find(|&&id| pad.marker(id).is_none())
+        {
+            let ids: Vec<i32> = pad.markers.iter().map(|m| m.id).collect();
+            return Err(invalid(
+                "sim.hidden_marker_ids",
+                format!("{id}: not a marker of the pad (ids {ids:?})"),
+            ));
+        }
         if !(s.rtol > 0.0 && s.rtol <= 1e-2) {
             return Err(invalid(
                 "sim.rtol",

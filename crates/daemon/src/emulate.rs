@@ -343,7 +343,10 @@ impl CameraRenderer {
         out: FramePublisher,
         state: StateSource,
     ) -> Result<Self, DaemonError> {
-        let camera = SyntheticCamera::new(&sim.stack.camera, &sim.stack.pad, sim.render, seed)
+        let mut camera = SyntheticCamera::new(&sim.stack.camera, &sim.stack.pad, sim.render, seed)
+            .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
+        camera
+            .set_hidden_markers(&sim.hidden_marker_ids)
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
         let (w, h) = (
             sim.stack.camera.intrinsics.width,

@@ -349,14 +349,27 @@ impl FlightStack {
             self.stats.vision_errors += 1;
             return report;
         };
-        let small = self
-            .small_marker_id
-            .filter(|_| prefer_small)
-            .and_then(|id| det.markers.iter().find(|m| m.id == id));
-        let Some(pose) = small.or_else(|| det.best_marker()) else {
-            return report;
+        // The fused pad pose (every consistent pad marker in one solve, so the pad stays found
+        // while any one marker is; reported at its anchor, for one marker that marker's
+        // centre); without it (a joint solve failed its checks) one marker:
+        // the small one near the ground, else the best.
+        let r = r_nb.unwrap_or_else(Matrix3::identity);
+        let fix = if let Some(pad) = &det.pad {
+            self.detector
+                .pad_observation(pad, t_capture)
+                .map(|obs| (obs, r * pad.anchor_body_m, pad.reprojection_error_px))
+        } else {
+            let small = self
+                .small_marker_id
+                .filter(|_| prefer_small)
+                .and_then(|id| det.markers.iter().find(|m| m.id == id));
+            small.or_else(|| det.best_marker()).and_then(|pose| {
+                self.detector
+                    .observation(pose, t_capture)
+                    .map(|obs| (obs, pose.position_ned_m(&r), pose.reprojection_error_px))
+            })
         };
-        let Some(obs) = self.detector.observation(pose, t_capture) else {
+        let Some((obs, relative_ned_m, reprojection_error_px)) = fix else {
             return report;
         };
         if self.estimator.update_marker(&obs).is_err() {
@@ -364,11 +377,10 @@ impl FlightStack {
             return report;
         }
         self.stats.detections += 1;
-        let r = r_nb.unwrap_or_else(Matrix3::identity);
-        report.id = pose.id;
+        report.id = obs.id;
         report.visible = true;
-        report.relative_ned_m = pose.position_ned_m(&r);
-        report.reprojection_error_px = pose.reprojection_error_px;
+        report.relative_ned_m = relative_ned_m;
+        report.reprojection_error_px = reprojection_error_px;
         report
     }
 

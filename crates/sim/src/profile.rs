@@ -65,6 +65,9 @@ pub struct SimConfig {
     /// The onboard software (loop rate, camera calibration, pad layout, estimator, controller
     /// design, mission, health monitor). The simulated camera and pad are the calibrated ones.
     pub stack: FlightConfig,
+    /// Partial occlusion: ids of pad markers covered for the whole run (the synthetic camera
+    /// draws plain pad surface there; the flight stack still knows the full layout).
+    pub hidden_marker_ids: Vec<i32>,
 }
 
 impl Default for SimConfig {
@@ -90,6 +93,7 @@ impl Default for SimConfig {
             gust_peak_m_s: 1.0,
             gust_duration_s: 1.5,
             stack: FlightConfig::default(),
+            hidden_marker_ids: Vec::new(),
         }
     }
 }
@@ -128,6 +132,15 @@ impl SimConfig {
             return Err(SimError::Config("gust_peak_m_s must be >= 0".into()));
         }
         self.stack.validate()?;
+        if let Some(id) = self
+            .hidden_marker_ids
+            .iter()
+            .find(|&&id| self.stack.pad.marker(id).is_none())
+        {
+            return Err(SimError::Config(format!(
+                "hidden_marker_ids: {id} is not a marker of the pad"
+            )));
+        }
         let ratio = self.tick_s() / self.physics_step_s;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
             return Err(SimError::Config(format!(

@@ -90,7 +90,8 @@ impl VisionWorld {
             start_ne_m[0],
             start_ne_m[1],
         );
-        let camera = SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
+        let mut camera = SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
+        camera.set_hidden_markers(&cfg.hidden_marker_ids)?;
         let (w, h) = (
             cfg.stack.camera.intrinsics.width,
             cfg.stack.camera.intrinsics.height,

@@ -24,7 +24,9 @@
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use opencv::aruco::{self, DetectorParameters, Dictionary};
 use opencv::calib3d;
-use opencv::core::{self as cvcore, Mat, Point2f, Point3f, Ptr, Rect, ToInputArray, Vector};
+use opencv::core::{
+    self as cvcore, Mat, Point2d, Point2f, Point3d, Point3f, Ptr, Rect, ToInputArray, Vector,
+};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -100,6 +102,11 @@ pub struct DetectorConfig {
     pub position_std_base_m: f64,
     /// See `position_std_base_m` (dimensionless).
     pub position_std_range_k: f64,
+    /// Board fusion: a marker joins the pad solve when its own pose puts the pad origin within
+    /// this fraction of the range (+ 2 cm) of the best marker's (dimensionless).
+    pub fusion_gate_frac: f64,
+    /// Board fusion: Levenberg–Marquardt iterations (`solvePnPRefineLM`).
+    pub fusion_lm_iterations: i32,
 }
 
 impl Default for DetectorConfig {
@@ -122,6 +129,8 @@ impl Default for DetectorConfig {
             use_aruco3: false,
             position_std_base_m: 0.004,
             position_std_range_k: 1e-3,
+            fusion_gate_frac: 0.05,
+            fusion_lm_iterations: 20,
         }
     }
 }
@@ -157,6 +166,11 @@ impl DetectorConfig {
         }
         if !(self.position_std_base_m > 0.0 && self.position_std_range_k >= 0.0) {
             return bad("position_std_base_m must be > 0 and position_std_range_k ≥ 0");
+        }
+        if !(self.fusion_gate_frac.is_finite() && self.fusion_gate_frac >= 0.0)
+            || self.fusion_lm_iterations < 1
+        {
+            return bad("fusion_gate_frac must be ≥ 0 and fusion_lm_iterations ≥ 1");
         }
         Ok(())
     }
@@ -229,6 +243,61 @@ pub struct RawMarker {
     pub corners_px: [Vector2<f64>; 4],
 }
 
+/// The pad's pose from all its accepted markers at once (board fusion): one Perspective-n-Point
+/// problem over the corners of every marker consistent with the best one, each corner's object
+/// point taken from the pad layout ([`PadConfig`]), solved by Levenberg–Marquardt
+/// (`solvePnPRefineLM`) from the best marker's IPPE pose. More corners spread over a larger
+/// area constrain depth and tilt better than one marker, and the pad stays found while any
+/// one of its markers is.
+///
+/// The pad object frame has the marker frame's axes (x = pad east, y = pad north, z = up, see
+/// [`crate::pad`]) and its origin at the pad origin (the touchdown point).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PadPose {
+    /// Ids of the markers whose corners were used (in [`FrameDetections::markers`] order).
+    pub ids: Vec<i32>,
+    /// Id of the marker whose pose seeded the solve (the best marker).
+    pub seed_id: i32,
+    /// Rotation pad object frame → camera (`p_cam = R p_pad + t`).
+    pub r_cam_pad: Matrix3<f64>,
+    /// Pad origin in the camera frame \[m\] (OpenCV axes: x right, y down, z optical axis).
+    pub position_cam_m: Vector3<f64>,
+    /// Pad origin relative to the vehicle (body origin) in the body frame FRD \[m\].
+    pub position_body_m: Vector3<f64>,
+    /// The anchor: the area-weighted mean of the used markers' centres, in the pad object
+    /// frame \[m\]. The solution's translation is best determined there; the pad origin is
+    /// `anchor_cam_m − r_cam_pad · anchor_pad_m`, which adds the rotation error times the lever
+    /// arm. The estimator takes the anchor with the IMU attitude instead
+    /// ([`MarkerDetector::pad_observation`]).
+    pub anchor_pad_m: Vector3<f64>,
+    /// The anchor relative to the pad origin in NED \[m\] (through the pad's configured yaw).
+    pub anchor_ned_offset_m: Vector3<f64>,
+    /// The anchor in the camera frame \[m\].
+    pub anchor_cam_m: Vector3<f64>,
+    /// The anchor relative to the vehicle in the body frame FRD \[m\].
+    pub anchor_body_m: Vector3<f64>,
+    /// RMS reprojection error over all corners used \[px\].
+    pub reprojection_error_px: f64,
+    /// Angle between the pad normal and vertical \[rad\] (NaN without an attitude).
+    pub normal_error_rad: f64,
+    /// Side of the largest marker used \[m\] (for the noise model).
+    pub largest_size_m: f64,
+}
+
+impl PadPose {
+    /// Distance from the camera to the pad origin \[m\].
+    pub fn range_m(&self) -> f64 {
+        self.position_cam_m.norm()
+    }
+
+    /// Pad origin relative to the vehicle in NED \[m\] from the anchor and the attitude
+    /// `r_nb` (body → NED, eq. 6): `R_nb · anchor_body − anchor_ned_offset` — the estimator's
+    /// measurement (paper §5: the target's position from the camera with the IMU's orientation).
+    pub fn position_ned_m(&self, r_nb: &Matrix3<f64>) -> Vector3<f64> {
+        r_nb * self.anchor_body_m - self.anchor_ned_offset_m
+    }
+}
+
 /// The result of one frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameDetections {
@@ -236,6 +305,10 @@ pub struct FrameDetections {
     pub markers: Vec<MarkerPose>,
     /// Index into `markers` of the one to use (largest in the image, unambiguous).
     pub best: Option<usize>,
+    /// The fused pad pose from all consistent accepted markers ([`PadPose`]); `None` without
+    /// a best marker, for [`MarkerDetector::any_id`] detectors, or when the joint solution fails
+    /// the reprojection or normal checks.
+    pub pad: Option<PadPose>,
     /// Detections rejected by the reprojection, normal or ambiguity checks in this frame.
     pub rejected: u32,
     /// How the frame was searched.
@@ -296,6 +369,10 @@ pub struct MarkerDetector {
     rvecs: Vector<Mat>,
     tvecs: Vector<Mat>,
     reproj: Mat,
+    /// Board fusion: object points (pad frame) \[m\], image points and their projections \[px\].
+    fuse_obj: Vector<Point3d>,
+    fuse_img: Vector<Point2d>,
+    fuse_proj: Vector<Point2d>,
     /// Bounding box of the markers accepted in the last frame \[px\], if tracking.
     track: Option<Rect>,
     /// Id of the tracked marker.
@@ -371,6 +448,9 @@ impl MarkerDetector {
             rvecs: Vector::new(),
             tvecs: Vector::new(),
             reproj: Mat::default(),
+            fuse_obj: Vector::new(),
+            fuse_img: Vector::new(),
+            fuse_proj: Vector::new(),
             track: None,
             track_id: None,
             track_cell_px: None,
@@ -444,6 +524,7 @@ impl MarkerDetector {
         let mut out = FrameDetections {
             markers: Vec::new(),
             best: None,
+            pad: None,
             rejected: 0,
             search: SearchMode::FullFrame,
             raw: Vec::new(),
@@ -506,6 +587,7 @@ impl MarkerDetector {
         let mut out = FrameDetections {
             markers: Vec::new(),
             best: None,
+            pad: None,
             rejected: 0,
             search: SearchMode::Recorded,
             raw: raw.to_vec(),
@@ -687,7 +769,148 @@ impl MarkerDetector {
             .filter(|(_, m)| !m.ambiguous)
             .max_by(|a, b| a.1.perimeter_px.total_cmp(&b.1.perimeter_px))
             .map(|(i, _)| i);
+        out.pad = match out.best {
+            Some(best) => self.fuse_pad(&out.markers, best, r_nb)?,
+            None => None,
+        };
         Ok(())
+    }
+
+    /// Board fusion ([`PadPose`]): the markers whose own pose puts the pad origin within
+    /// [`DetectorConfig::fusion_gate_frac`] of the range (+ 2 cm) of the seed's (the best
+    /// marker) contribute their four corners, with object points from the pad layout; the
+    /// pad pose minimises the sum of squared reprojection errors over all of them
+    /// (Levenberg–Marquardt, `solvePnPRefineLM`, from the seed's IPPE pose). The result passes
+    /// the same reprojection, depth and normal checks as a single marker. Deterministic in its
+    /// inputs, so recorded corners reproduce it exactly.
+    fn fuse_pad(
+        &mut self,
+        markers: &[MarkerPose],
+        best: usize,
+        r_nb: Option<&Matrix3<f64>>,
+    ) -> Result<Option<PadPose>> {
+        let Targets::Pad(pad) = &self.targets else {
+            return Ok(None);
+        };
+        let Some(seed) = markers.get(best) else {
+            return Ok(None);
+        };
+        // Marker centre in the pad object frame (x = pad east, y = pad north, z = up).
+        let centre = |id: i32| {
+            pad.marker(id)
+                .map(|m| Vector3::new(m.center_east_m, m.center_north_m, 0.0))
+        };
+        let Some(c_seed) = centre(seed.id) else {
+            return Ok(None);
+        };
+        let origin_seed = seed.position_cam_m - seed.r_cam_marker * c_seed;
+        let gate = self.cfg.fusion_gate_frac * origin_seed.norm() + 0.02;
+        // The markers that join, and the anchor: their centres' mean weighted by area (where
+        // the solution's translation is best determined; the pad origin lies a lever arm away).
+        let mut used: Vec<(&MarkerPose, Vector3<f64>)> = Vec::with_capacity(markers.len());
+        for m in markers {
+            let Some(c) = centre(m.id) else {
+                continue;
+            };
+            let origin = m.position_cam_m - m.r_cam_marker * c;
+            if m.id == seed.id || (origin - origin_seed).norm() <= gate {
+                used.push((m, c));
+            }
+        }
+        let area: f64 = used.iter().map(|(m, _)| m.size_m * m.size_m).sum();
+        let anchor = used
+            .iter()
+            .map(|(m, c)| c * (m.size_m * m.size_m))
+            .sum::<Vector3<f64>>()
+            / area;
+        self.fuse_obj.clear();
+        self.fuse_img.clear();
+        let mut ids = Vec::with_capacity(used.len());
+        let mut largest_size_m: f64 = 0.0;
+        for (m, c) in &used {
+            let h = 0.5 * m.size_m;
+            let c = c - anchor;
+            for ((a, b), px) in [(-h, h), (h, h), (h, -h), (-h, -h)]
+                .into_iter()
+                .zip(m.corners_px.iter())
+            {
+                self.fuse_obj.push(Point3d::new(c.x + a, c.y + b, c.z));
+                self.fuse_img.push(Point2d::new(px.x, px.y));
+            }
+            ids.push(m.id);
+            largest_size_m = largest_size_m.max(m.size_m);
+        }
+        let anchor_seed = origin_seed + seed.r_cam_marker * anchor;
+        let rv0 = Rotation3::from_matrix_unchecked(seed.r_cam_marker).scaled_axis();
+        let mut rvec = Mat::from_slice(rv0.as_slice())?.try_clone()?;
+        let mut tvec = Mat::from_slice(anchor_seed.as_slice())?.try_clone()?;
+        calib3d::solve_pnp_refine_lm(
+            &self.fuse_obj,
+            &self.fuse_img,
+            &self.k,
+            &self.dist,
+            &mut rvec,
+            &mut tvec,
+            cvcore::TermCriteria::new(
+                cvcore::TermCriteria_COUNT + cvcore::TermCriteria_EPS,
+                self.cfg.fusion_lm_iterations,
+                f64::EPSILON,
+            )?,
+        )?;
+        let rv = mat_f64(&rvec)?;
+        let tv = mat_f64(&tvec)?;
+        if rv.len() < 3 || tv.len() < 3 {
+            return Ok(None);
+        }
+        let r_cp = Rotation3::from_scaled_axis(Vector3::new(rv[0], rv[1], rv[2])).into_inner();
+        let anchor_cam = Vector3::new(tv[0], tv[1], tv[2]);
+        let t = anchor_cam - r_cp * anchor;
+        if !(t.iter().all(|v| v.is_finite()) && anchor_cam.z > 0.0) {
+            return Ok(None);
+        }
+        calib3d::project_points(
+            &self.fuse_obj,
+            &rvec,
+            &tvec,
+            &self.k,
+            &self.dist,
+            &mut self.fuse_proj,
+            &mut cvcore::no_array(),
+            0.0,
+        )?;
+        let mut sq = 0.0;
+        for (p, q) in self.fuse_proj.iter().zip(self.fuse_img.iter()) {
+            sq += (p.x - q.x).powi(2) + (p.y - q.y).powi(2);
+        }
+        let n = self.fuse_img.len().max(1) as f64;
+        let err = (sq / n).sqrt();
+        if !(err <= self.cfg.max_reprojection_error_px) {
+            return Ok(None);
+        }
+        let normal_error_rad = match r_nb {
+            Some(r_nb) => {
+                let n = r_nb * self.extr.r_body_camera * r_cp.column(2);
+                (-n.z).clamp(-1.0, 1.0).acos()
+            }
+            None => f64::NAN,
+        };
+        if normal_error_rad > self.cfg.max_normal_error_deg.to_radians() {
+            return Ok(None);
+        }
+        Ok(Some(PadPose {
+            ids,
+            seed_id: seed.id,
+            r_cam_pad: r_cp,
+            position_cam_m: t,
+            position_body_m: self.extr.camera_point_to_body(&t),
+            anchor_pad_m: anchor,
+            anchor_ned_offset_m: pad.r_ned_marker() * anchor,
+            anchor_cam_m: anchor_cam,
+            anchor_body_m: self.extr.camera_point_to_body(&anchor_cam),
+            reprojection_error_px: err,
+            normal_error_rad,
+            largest_size_m,
+        }))
     }
 
     /// IPPE-square pose of one marker, with the checks of the module docs.
@@ -816,6 +1039,29 @@ impl MarkerDetector {
             marker_offset_ned_m: pad.marker_center_ned(m),
             std_m: self.cfg.position_std_base_m
                 + self.cfg.position_std_range_k * range * range / m.size_m,
+            reprojection_error_px: pose.reprojection_error_px,
+        })
+    }
+}
+
+impl MarkerDetector {
+    /// The estimator measurement for the fused pad pose, captured at `t_capture` \[s\]: the
+    /// anchor ([`PadPose::anchor_pad_m`]) in body axes and its offset from the pad origin (for
+    /// a single marker, that marker's centre, as [`Self::observation`]), with the range noise
+    /// model of [`DetectorConfig::position_std_base_m`] for the largest marker used. `id` is
+    /// the seed marker's. `None` for [`MarkerDetector::any_id`] detectors.
+    pub fn pad_observation(&self, pose: &PadPose, t_capture: f64) -> Option<MarkerObservation> {
+        let Targets::Pad(_) = &self.targets else {
+            return None;
+        };
+        let range = pose.anchor_cam_m.norm();
+        Some(MarkerObservation {
+            t: t_capture,
+            id: pose.seed_id,
+            marker_body_m: pose.anchor_body_m,
+            marker_offset_ned_m: pose.anchor_ned_offset_m,
+            std_m: self.cfg.position_std_base_m
+                + self.cfg.position_std_range_k * range * range / pose.largest_size_m,
             reprojection_error_px: pose.reprojection_error_px,
         })
     }

@@ -138,6 +138,9 @@ pub struct SyntheticCamera {
     noise: Vec<i16>,
     rng: Rng,
     frames: u64,
+    /// Ids of pad markers covered (drawn as plain pad surface), see
+    /// [`SyntheticCamera::set_hidden_markers`].
+    hidden: Vec<i32>,
 }
 
 /// Fixed-point scale of the noise table and gain LUT (1/16 DN).
@@ -155,7 +158,7 @@ impl SyntheticCamera {
         pad.validate()?;
         render.validate()?;
         let intr = camera.intrinsics;
-        let levels = build_texture(pad, &render)?;
+        let levels = build_texture(pad, &render, &[])?;
         let (w, h) = (intr.width, intr.height);
         let use_dist = render.apply_distortion && intr.has_distortion();
         let mut undist_norm = Vec::new();
@@ -205,7 +208,29 @@ impl SyntheticCamera {
             noise,
             rng,
             frames: 0,
+            hidden: Vec::new(),
         })
+    }
+
+    /// Covers the pad markers with ids `ids` (partial occlusion: each is drawn as plain white
+    /// pad surface, the pad's extent unchanged), replacing any earlier set; `&[]` shows all.
+    /// An id that is not on the pad is an error and changes nothing.
+    pub fn set_hidden_markers(&mut self, ids: &[i32]) -> Result<()> {
+        if let Some(id) = ids.iter().find(|&&id| self.pad.marker(id).is_none()) {
+            return Err(VisionError::InvalidConfig(format!(
+                "render: hidden marker id {id} is not on the pad"
+            )));
+        }
+        if ids != self.hidden.as_slice() {
+            self.levels = build_texture(&self.pad, &self.cfg, ids)?;
+            self.hidden = ids.to_vec();
+        }
+        Ok(())
+    }
+
+    /// Ids of the covered pad markers.
+    pub fn hidden_markers(&self) -> &[i32] {
+        &self.hidden
     }
 
     /// The pre-rendered pad texture (mip level 0, 8-bit gray; the top row is the pad's
@@ -477,8 +502,13 @@ impl SyntheticCamera {
 /// Mip levels built (texel sizes r, 2r, …, 32r).
 const MIP_LEVELS: usize = 6;
 
-/// Draws the pad texture and its mip pyramid, each with its texel → pad (north, east) map.
-fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<Vec<(Mat, Matrix3<f64>)>> {
+/// Draws the pad texture and its mip pyramid, each with its texel → pad (north, east) map. The
+/// markers with ids in `hidden` are left out (white pad surface); the extent is the full pad's.
+fn build_texture(
+    pad: &PadConfig,
+    cfg: &RenderConfig,
+    hidden: &[i32],
+) -> Result<Vec<(Mat, Matrix3<f64>)>> {
     let r = cfg.texture_resolution_m;
     let m = cfg.pad_margin_m;
     let (mut n_min, mut n_max, mut e_min, mut e_max) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -513,6 +543,9 @@ fn build_texture(pad: &PadConfig, cfg: &RenderConfig) -> Result<Vec<(Mat, Matrix
                 "render: marker {} is {side} texels wide, needs at least {min_side}",
                 mk.id
             )));
+        }
+        if hidden.contains(&mk.id) {
+            continue;
         }
         let col0 = ((mk.center_east_m - 0.5 * mk.size_m - e_min) / r).round() as i32;
         let row0 = ((n_max - (mk.center_north_m + 0.5 * mk.size_m)) / r).round() as i32;

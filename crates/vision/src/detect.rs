@@ -254,7 +254,7 @@ pub struct RawMarker {
 /// [`crate::pad`]) and its origin at the pad origin (the touchdown point).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PadPose {
-    /// Ids of the markers whose corners were used (in [`FrameDetections::markers`] order).
+    /// Ids of the markers whose corners were used, ascending.
     pub ids: Vec<i32>,
     /// Id of the marker whose pose seeded the solve (the best marker).
     pub seed_id: i32,
@@ -840,10 +840,11 @@ impl MarkerDetector {
             ids.push(m.id);
             largest_size_m = largest_size_m.max(m.size_m);
         }
+        ids.sort_unstable();
         let anchor_seed = origin_seed + seed.r_cam_marker * anchor;
         let rv0 = Rotation3::from_matrix_unchecked(seed.r_cam_marker).scaled_axis();
-        let mut rvec = Mat::from_slice(rv0.as_slice())?.try_clone()?;
-        let mut tvec = Mat::from_slice(anchor_seed.as_slice())?.try_clone()?;
+        let mut rvec = Mat::from_slice(rv0.as_slice())?.reshape(1, 3)?.try_clone()?;
+        let mut tvec = Mat::from_slice(anchor_seed.as_slice())?.reshape(1, 3)?.try_clone()?;
         calib3d::solve_pnp_refine_lm(
             &self.fuse_obj,
             &self.fuse_img,

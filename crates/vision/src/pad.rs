@@ -44,7 +44,8 @@ pub struct PadMarker {
 #[serde(deny_unknown_fields, default)]
 pub struct PadConfig {
     /// ArUco dictionary name, e.g. `"4X4_50"` (default), `"5X5_100"`, `"6X6_250"`,
-    /// `"ARUCO_ORIGINAL"` (with or without a `DICT_` prefix).
+    /// `"4X4_1000"`, `"ARUCO_ORIGINAL"` (1024 ids), `"APRILTAG_36h11"` (587 ids), with or
+    /// without a `DICT_` prefix, case-insensitive. Ids are `i32` end to end (detector, logs).
     pub dictionary: String,
     /// The markers; ids must be distinct.
     pub markers: Vec<PadMarker>,
@@ -158,7 +159,7 @@ impl PadConfig {
     }
 }
 
-const DICTIONARIES: [(&str, PREDEFINED_DICTIONARY_NAME, i32); 17] = [
+const DICTIONARIES: [(&str, PREDEFINED_DICTIONARY_NAME, i32); 21] = [
     ("4X4_50", PREDEFINED_DICTIONARY_NAME::DICT_4X4_50, 50),
     ("4X4_100", PREDEFINED_DICTIONARY_NAME::DICT_4X4_100, 100),
     ("4X4_250", PREDEFINED_DICTIONARY_NAME::DICT_4X4_250, 250),
@@ -180,6 +181,10 @@ const DICTIONARIES: [(&str, PREDEFINED_DICTIONARY_NAME, i32); 17] = [
         PREDEFINED_DICTIONARY_NAME::DICT_ARUCO_ORIGINAL,
         1024,
     ),
+    ("APRILTAG_16H5", PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_16h5, 30),
+    ("APRILTAG_25H9", PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_25h9, 35),
+    ("APRILTAG_36H10", PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h10, 2320),
+    ("APRILTAG_36H11", PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h11, 587),
 ];
 
 fn lookup(name: &str) -> Result<(PREDEFINED_DICTIONARY_NAME, i32)> {
@@ -234,5 +239,19 @@ mod tests {
         pad.validate().expect("valid");
         pad.markers.push(pad.markers[0]);
         assert!(pad.validate().is_err(), "duplicate id");
+        // Dictionaries with ids beyond 255.
+        for (name, n) in [
+            ("DICT_4X4_1000", 1000),
+            ("aruco_original", 1024),
+            ("APRILTAG_36h11", 587),
+            ("apriltag_36h10", 2320),
+        ] {
+            assert_eq!(dictionary_size(name).expect("known"), n, "{name}");
+            let mut pad = PadConfig::single(n - 1, 0.1);
+            pad.dictionary = name.into();
+            pad.validate().expect("last id is valid");
+            pad.markers[0].id = n;
+            assert!(pad.validate().is_err(), "{name}: id {n} is outside");
+        }
     }
 }

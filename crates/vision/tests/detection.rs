@@ -497,6 +497,7 @@ fn the_pose_stage_on_recorded_corners_reproduces_detect_exactly() {
     let mut live = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("live");
     let mut replayed = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("replay");
     let (mut roi, mut roi_miss, mut full, mut with_marker) = (0, 0, 0, 0);
+    let mut fused = 0;
     for k in 0..240u32 {
         let t = f64::from(k) / 30.0;
         let north = -1.0 + 2.0 * f64::from(k) / 240.0;
@@ -523,6 +524,8 @@ fn the_pose_stage_on_recorded_corners_reproduces_detect_exactly() {
             "frame {k}"
         );
         assert_eq!(a.best, b.best, "frame {k}");
+        assert_eq!(format!("{:?}", a.pad), format!("{:?}", b.pad), "frame {k}");
+        fused += usize::from(a.pad.as_ref().is_some_and(|p| p.ids.len() > 1));
         assert_eq!(a.raw, b.raw, "frame {k}");
         assert_eq!(live.track(), replayed.track(), "frame {k}");
         assert!(matches!(b.search, SearchMode::Recorded));
@@ -536,6 +539,9 @@ fn the_pose_stage_on_recorded_corners_reproduces_detect_exactly() {
         }
         with_marker += usize::from(a.best.is_some());
     }
-    eprintln!("roi {roi}, roi miss {roi_miss}, full {full}, with marker {with_marker}");
+    eprintln!(
+        "roi {roi}, roi miss {roi_miss}, full {full}, with marker {with_marker}, fused {fused}"
+    );
+    assert!(fused > 20, "board fusion of both markers in {fused} frames");
     assert!(roi > 50 && roi_miss > 0 && full > 0 && with_marker > 80);
 }

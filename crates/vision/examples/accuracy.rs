@@ -89,15 +89,22 @@ fn main() {
     let render = RenderConfig::default();
     let mut renderer = SyntheticCamera::new(&cam, &pad, render, seed).expect("renderer");
     renderer.set_hidden_markers(&hidden).expect("hidden ids");
+    // `QV_WINDOW_PX` overrides the sub-pixel refinement half-window (for the window study).
+    let window = std::env::var("QV_WINDOW_PX")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(DetectorConfig::default().refinement_window_px);
     let mut det = MarkerDetector::new(
         &cam,
         &pad,
         DetectorConfig {
             roi_tracking: false,
+            refinement_window_px: window,
             ..DetectorConfig::default()
         },
     )
     .expect("detector");
+    println!("refinement half-window {window} px");
     let ranges = [0.4, 0.55, 0.7, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5];
     let tilts = [0.0, 7.5, 15.0];
     println!("seed {seed}, hidden markers {hidden:?}");

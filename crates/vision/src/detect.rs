@@ -23,11 +23,11 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use opencv::aruco::{self, DetectorParameters, Dictionary};
-use opencv::calib3d;
 use opencv::core::{
     self as cvcore, Mat, Point2d, Point2f, Point3d, Point3f, Ptr, Rect, ToInputArray, Vector,
 };
 use opencv::prelude::*;
+use opencv::{calib3d, imgproc};
 use serde::{Deserialize, Serialize};
 
 use quadd_dynamics::state::State;
@@ -59,8 +59,16 @@ pub enum CornerRefinement {
 pub struct DetectorConfig {
     /// Sub-pixel corner refinement method.
     pub refinement: CornerRefinement,
-    /// Half-size of the `Subpixel` refinement window \[px\].
+    /// Half-size of the `Subpixel` refinement window \[px\] when `refinement_window_cells` is 0.
     pub refinement_window_px: i32,
+    /// `Subpixel` with a window per marker: half-size = this × the marker's cell (bit) size in
+    /// the image, within 2..=`refinement_window_max_px` (0: one fixed `refinement_window_px`
+    /// for all). A blurred square's corner is rounded over about the blur radius, which pulls a
+    /// small window's `cornerSubPix` solution inside the marker (a range bias); a window near
+    /// one cell sees mostly the straight border edges and stays clear of the inner bits.
+    pub refinement_window_cells: f64,
+    /// Largest per-marker refinement half-window \[px\].
+    pub refinement_window_max_px: i32,
     /// Reject a pose whose RMS corner reprojection error exceeds this \[px\].
     pub max_reprojection_error_px: f64,
     /// With an attitude: reject a pose whose marker normal is further than this from vertical
@@ -114,6 +122,8 @@ impl Default for DetectorConfig {
         Self {
             refinement: CornerRefinement::Subpixel,
             refinement_window_px: 5,
+            refinement_window_cells: 0.7,
+            refinement_window_max_px: 12,
             max_reprojection_error_px: 1.5,
             max_normal_error_deg: 30.0,
             ambiguity_ratio: 1.2,
@@ -163,6 +173,11 @@ impl DetectorConfig {
         }
         if self.refinement_window_px < 1 {
             return bad("refinement_window_px must be ≥ 1");
+        }
+        if !(self.refinement_window_cells.is_finite() && self.refinement_window_cells >= 0.0)
+            || self.refinement_window_max_px < 2
+        {
+            return bad("refinement_window_cells must be ≥ 0 and refinement_window_max_px ≥ 2");
         }
         if !(self.position_std_base_m > 0.0 && self.position_std_range_k >= 0.0) {
             return bad("position_std_base_m must be > 0 and position_std_range_k ≥ 0");
@@ -375,8 +390,6 @@ pub struct MarkerDetector {
     fuse_proj: Vector<Point2d>,
     /// Bounding box of the markers accepted in the last frame \[px\], if tracking.
     track: Option<Rect>,
-    /// Id of the tracked marker.
-    track_id: Option<i32>,
     /// Cell size of the tracked marker in the image \[px\].
     track_cell_px: Option<f64>,
     stats: DetectorStats,
@@ -418,6 +431,10 @@ impl MarkerDetector {
         let mut params = DetectorParameters::create()?;
         params.set_corner_refinement_method(match cfg.refinement {
             CornerRefinement::None => aruco::CORNER_REFINE_NONE,
+            // Per-marker windows: refined in `find_corners`, after ArUco.
+            CornerRefinement::Subpixel if cfg.refinement_window_cells > 0.0 => {
+                aruco::CORNER_REFINE_NONE
+            }
             CornerRefinement::Subpixel => aruco::CORNER_REFINE_SUBPIX,
             CornerRefinement::Contour => aruco::CORNER_REFINE_CONTOUR,
         });
@@ -452,7 +469,6 @@ impl MarkerDetector {
             fuse_img: Vector::new(),
             fuse_proj: Vector::new(),
             track: None,
-            track_id: None,
             track_cell_px: None,
             stats: DetectorStats::default(),
         })
@@ -476,7 +492,6 @@ impl MarkerDetector {
     /// Forgets the track: the next frame is searched in full.
     pub fn reset_tracking(&mut self) {
         self.track = None;
-        self.track_id = None;
         self.track_cell_px = None;
     }
 
@@ -542,6 +557,7 @@ impl MarkerDetector {
             }
             let searched = self.find_corners(
                 &sub,
+                image,
                 Vector2::new(f64::from(rect.x), f64::from(rect.y)),
                 &mut out.raw,
             );
@@ -559,13 +575,13 @@ impl MarkerDetector {
             } else {
                 out.markers.clear();
                 out.raw.clear();
-                self.find_corners(image, Vector2::zeros(), &mut out.raw)?;
+                self.find_corners(image, image, Vector2::zeros(), &mut out.raw)?;
                 self.add_poses(r_nb, &mut out)?;
                 out.search = SearchMode::RoiThenFullFrame(rect);
                 self.stats.roi_misses += 1;
             }
         } else {
-            self.find_corners(image, Vector2::zeros(), &mut out.raw)?;
+            self.find_corners(image, image, Vector2::zeros(), &mut out.raw)?;
             self.add_poses(r_nb, &mut out)?;
             self.stats.full_frame += 1;
         }
@@ -602,9 +618,12 @@ impl MarkerDetector {
         self.stats.rejected += u64::from(out.rejected);
         if out.best.is_some() {
             self.stats.with_marker += 1;
-            // Track the marker in use only: the smallest ROI that keeps the fix.
-            self.track = bounding_box(out.best_marker().into_iter());
-            self.track_id = out.best_marker().map(|m| m.id);
+            // Track the markers in use (the fused pad's, else the best one): the smallest ROI
+            // that keeps the fix and the board fusion.
+            self.track = match &out.pad {
+                Some(p) => bounding_box(out.markers.iter().filter(|m| p.ids.contains(&m.id))),
+                None => bounding_box(out.best_marker().into_iter()),
+            };
             let cells = f64::from(self.dict.marker_size() + 2);
             self.track_cell_px = out.best_marker().map(|m| 0.25 * m.perimeter_px / cells);
         } else {
@@ -612,10 +631,10 @@ impl MarkerDetector {
         }
     }
 
-    /// The ROI. With a prediction: the predicted image box of the pad marker expected to be
-    /// largest and fully in view (united with the last detection's box if it is the same
-    /// marker and the two agree). Without one: the last detection's box. Then grown by the
-    /// margin and clamped to the image.
+    /// The ROI. With a prediction: the predicted image box of every pad marker expected fully
+    /// in view with its shortest side ≥ `min_side_px` (united with the last detection's box
+    /// when the two agree), so the board fusion sees all of them. Without one: the last
+    /// detection's box. Then grown by the margin and clamped to the image.
     fn roi_for(&self, predicted: Option<&State>) -> Option<Rect> {
         let last = self.track?;
         let mut bbox = last;
@@ -627,7 +646,9 @@ impl MarkerDetector {
                 f64::from(self.intr.width) - 1.0,
                 f64::from(self.intr.height) - 1.0,
             );
-            let mut best: Option<(f64, i32, Rect)> = None;
+            // Every pad marker expected fully in view and large enough: the board fusion
+            // wants them all in the ROI.
+            let mut predicted_box: Option<Rect> = None;
             for m in &pad.markers {
                 let hs = 0.5 * m.size_m;
                 let centre = pad.marker_center_ned(m);
@@ -648,23 +669,22 @@ impl MarkerDetector {
                 if !ok {
                     continue;
                 }
-                let sides = (0..4).map(|k| (pts[(k + 1) % 4] - pts[k]).norm());
-                let min_side = sides.clone().fold(f64::INFINITY, f64::min);
-                let perimeter: f64 = sides.sum();
+                let min_side = (0..4)
+                    .map(|k| (pts[(k + 1) % 4] - pts[k]).norm())
+                    .fold(f64::INFINITY, f64::min);
                 let margin = (self.cfg.min_border_margin_frac * min_side).max(2.0);
                 let inside = pts.iter().all(|p| {
                     p.x >= margin && p.y >= margin && p.x <= w - margin && p.y <= h - margin
                 });
                 if inside
                     && min_side >= self.cfg.min_side_px
-                    && best.is_none_or(|b| perimeter > b.0)
                     && let Some(r) = rect_of(pts.iter())
                 {
-                    best = Some((perimeter, m.id, r));
+                    predicted_box = Some(predicted_box.map_or(r, |b| union(&b, &r)));
                 }
             }
-            if let Some((_, id, p)) = best {
-                bbox = if Some(id) == self.track_id && overlaps(&p, &expand(&last, 1.0)) {
+            if let Some(p) = predicted_box {
+                bbox = if overlaps(&p, &expand(&last, 1.0)) {
                     union(&last, &p)
                 } else {
                     p
@@ -704,10 +724,13 @@ impl MarkerDetector {
     }
 
     /// Runs ArUco on `img` (a full frame or ROI whose top-left is at `offset` px) and appends
-    /// the corners of every target id to `raw`.
+    /// the corners of every target id to `raw` (refined on the full frame `full` with a
+    /// per-marker window when [`DetectorConfig::refinement_window_cells`] is set, so an ROI
+    /// search and a full-frame search give the same corners).
     fn find_corners(
         &mut self,
         img: &impl ToInputArray,
+        full: &Mat,
         offset: Vector2<f64>,
         raw: &mut Vec<RawMarker>,
     ) -> Result<()> {
@@ -724,14 +747,48 @@ impl MarkerDetector {
             if self.target_size_m(id).is_none() {
                 continue;
             }
-            let c = self.corners.get(i)?;
+            let mut c = self.corners.get(i)?;
             if c.len() != 4 {
                 continue;
             }
+            let mut full_frame_coords = false;
+            if self.cfg.refinement == CornerRefinement::Subpixel
+                && self.cfg.refinement_window_cells > 0.0
+            {
+                let mut perimeter = 0.0f32;
+                for k in 0..4 {
+                    let (a, b) = (c.get(k)?, c.get((k + 1) % 4)?);
+                    perimeter += (a.x - b.x).hypot(a.y - b.y);
+                }
+                let cell = f64::from(perimeter) / 4.0 / f64::from(self.dict.marker_size() + 2);
+                let half = ((self.cfg.refinement_window_cells * cell).round() as i32)
+                    .clamp(2, self.cfg.refinement_window_max_px);
+                let off = Point2f::new(offset.x as f32, offset.y as f32);
+                for k in 0..4 {
+                    c.set(k, c.get(k)? + off)?;
+                }
+                imgproc::corner_sub_pix(
+                    full,
+                    &mut c,
+                    cvcore::Size::new(half, half),
+                    cvcore::Size::new(-1, -1),
+                    cvcore::TermCriteria::new(
+                        cvcore::TermCriteria_COUNT + cvcore::TermCriteria_EPS,
+                        30,
+                        0.01,
+                    )?,
+                )?;
+                full_frame_coords = true;
+            }
+            let add = if full_frame_coords {
+                Vector2::zeros()
+            } else {
+                offset
+            };
             let mut corners_px = [Vector2::zeros(); 4];
             for (k, dst) in corners_px.iter_mut().enumerate() {
                 let p = c.get(k)?;
-                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + offset;
+                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + add;
             }
             raw.push(RawMarker { id, corners_px });
         }
@@ -843,8 +900,12 @@ impl MarkerDetector {
         ids.sort_unstable();
         let anchor_seed = origin_seed + seed.r_cam_marker * anchor;
         let rv0 = Rotation3::from_matrix_unchecked(seed.r_cam_marker).scaled_axis();
-        let mut rvec = Mat::from_slice(rv0.as_slice())?.reshape(1, 3)?.try_clone()?;
-        let mut tvec = Mat::from_slice(anchor_seed.as_slice())?.reshape(1, 3)?.try_clone()?;
+        let mut rvec = Mat::from_slice(rv0.as_slice())?
+            .reshape(1, 3)?
+            .try_clone()?;
+        let mut tvec = Mat::from_slice(anchor_seed.as_slice())?
+            .reshape(1, 3)?
+            .try_clone()?;
         calib3d::solve_pnp_refine_lm(
             &self.fuse_obj,
             &self.fuse_img,

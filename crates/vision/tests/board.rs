@@ -141,7 +141,8 @@ fn the_fused_pad_pose_uses_every_marker_and_survives_one_hidden() {
         for &range in &[0.95, 1.2, 1.5] {
             for (phi, theta) in tilts() {
                 let x = vehicle_at(&cam, &mid, range, phi, theta, 2.2);
-                let label = format!("hidden {hidden:?}, range {range}, tilt ({phi:.3}, {theta:.3})");
+                let label =
+                    format!("hidden {hidden:?}, range {range}, tilt ({phi:.3}, {theta:.3})");
                 let (frame, _) = check_frame(&cam, &pad, &mut renderer, &mut det, &x, &label);
                 let p = frame.pad.expect("checked");
                 assert_eq!(p.ids, expect_ids, "{label}");

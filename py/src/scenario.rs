@@ -226,7 +226,8 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 /// overrides: duration, seed, gusts, gust_peak (m/s; > 0 turns gusts on), start_offset_max,
 /// start (north, east), occlusion_after_descent, occlusion_duration, hover_settle,
 /// accel_fault (body FRD offset of the accelerometer, m/s²), accel_fault_after_hover (s,
-/// default 1) and hidden_markers (ids of pad markers covered for the whole run).
+/// default 1), hidden_markers (ids of pad markers covered) and hidden_markers_below (m: cover
+/// them only while the camera is below this height; 0, the default, for the whole run).
 pub fn parse_vision(
     scenario: VisionScenario,
     config: Option<&Config>,
@@ -300,6 +301,15 @@ pub fn parse_vision(
                     }
                     o.config.hidden_marker_ids = ids;
                 }
+                "hidden_markers_below" => {
+                    let h = number("hidden_markers_below [m]", &v)?;
+                    if h < 0.0 {
+                        return Err(ParameterError::new_err(
+                            "hidden_markers_below must be >= 0 m (0: the whole run)",
+                        ));
+                    }
+                    o.config.hidden_marker_below_m = h;
+                }
                 "accel_fault" => {
                     let f: [f64; 3] = v.extract().map_err(|_| {
                         ParameterError::new_err(format!(
@@ -324,7 +334,8 @@ pub fn parse_vision(
                     return Err(ParameterError::new_err(format!(
                         "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
                          gust_peak, start_offset_max, start, occlusion_after_descent, occlusion_duration, \
-                         hover_settle, accel_fault, accel_fault_after_hover, hidden_markers",
+                         hover_settle, accel_fault, accel_fault_after_hover, hidden_markers, \
+                         hidden_markers_below",
                         scenario.name()
                     )));
                 }

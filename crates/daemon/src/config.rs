@@ -187,6 +187,9 @@ pub struct SimSection {
     /// hover/landing partial occlusion: ids of pad markers covered for the whole run (the
     /// synthetic camera does not draw them; the stack keeps the full pad layout).
     pub hidden_marker_ids: Vec<i32>,
+    /// hover/landing partial occlusion: cover `hidden_marker_ids` only while the camera is
+    /// below this height [m] (e.g. 1.6: through the descent); 0 = the whole run.
+    pub hidden_marker_below_m: f64,
 }
 
 impl Default for SimSection {
@@ -222,6 +225,7 @@ impl Default for SimSection {
             start_offset_max_m: 1.0,
             hover_settle_s: 3.0,
             hidden_marker_ids: Vec::new(),
+            hidden_marker_below_m: 0.0,
         }
     }
 }
@@ -714,7 +718,12 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "sim",
         "hidden_marker_ids",
-        "hover/landing partial occlusion: ids of pad markers covered the whole run (e.g. [1])",
+        "hover/landing partial occlusion: ids of pad markers covered (e.g. [0])",
+    ),
+    (
+        "sim",
+        "hidden_marker_below_m",
+        "hover/landing partial occlusion: cover them only below this camera height [m] (0 = whole run)",
     ),
     (
         "vision",
@@ -1109,6 +1118,7 @@ impl Config {
         non_negative("sim.occlusion_after_descent_s", s.occlusion_after_descent_s)?;
         non_negative("sim.start_offset_max_m", s.start_offset_max_m)?;
         non_negative("sim.hover_settle_s", s.hover_settle_s)?;
+        non_negative("sim.hidden_marker_below_m", s.hidden_marker_below_m)?;
         let pad = quadd_sim::SimConfig::default().stack.pad;
         if let Some(id) = s
             .hidden_marker_ids

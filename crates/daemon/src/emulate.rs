@@ -345,8 +345,15 @@ impl CameraRenderer {
     ) -> Result<Self, DaemonError> {
         let mut camera = SyntheticCamera::new(&sim.stack.camera, &sim.stack.pad, sim.render, seed)
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
-        camera
-            .set_hidden_markers(&sim.hidden_marker_ids)
+        // Partial occlusion as in the simulated world (quadd_sim::world): the whole run, or
+        // below `hidden_marker_below_m` of camera height.
+        let hidden = HiddenMarkers {
+            ids: sim.hidden_marker_ids.clone(),
+            below_m: sim.hidden_marker_below_m,
+            extrinsics: sim.stack.camera.extrinsics(),
+        };
+        hidden
+            .apply(&mut camera, None)
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
         let (w, h) = (
             sim.stack.camera.intrinsics.width,
@@ -364,7 +371,7 @@ impl CameraRenderer {
         let q = Arc::clone(&quit);
         let thread = std::thread::Builder::new()
             .name("quadd-emu-camera".into())
-            .spawn(move || render_loop(camera, &ground, period_ns, &out, &state, &q))
+            .spawn(move || render_loop(camera, &hidden, &ground, period_ns, &out, &state, &q))
             .map_err(|source| DaemonError::Io {
                 what: "starting the emulator camera thread".into(),
                 source,
@@ -394,8 +401,35 @@ impl Drop for CameraRenderer {
     }
 }
 
+/// Pad markers the emulator camera covers (`below_m` > 0: only while the camera is lower).
+struct HiddenMarkers {
+    ids: Vec<i32>,
+    below_m: f64,
+    extrinsics: quadd_vision::camera::Extrinsics,
+}
+
+impl HiddenMarkers {
+    /// Sets the camera's covered markers for vehicle state `x` (`None`: at start).
+    fn apply(
+        &self,
+        camera: &mut SyntheticCamera,
+        x: Option<&State>,
+    ) -> Result<(), quadd_vision::VisionError> {
+        if self.ids.is_empty() {
+            return Ok(());
+        }
+        let hide = match x {
+            _ if self.below_m <= 0.0 => true,
+            Some(x) => -self.extrinsics.camera_pose_ned(x).1.z < self.below_m,
+            None => false,
+        };
+        camera.set_hidden_markers(if hide { &self.ids } else { &[] })
+    }
+}
+
 fn render_loop(
     mut camera: SyntheticCamera,
+    hidden: &HiddenMarkers,
     ground: &Mat,
     period_ns: u64,
     out: &FramePublisher,
@@ -419,6 +453,8 @@ fn render_loop(
         stats.late_frames += behind;
         k += behind + 1;
         let x = State::from_row_slice(&state());
+        // The ids were checked at start, so this cannot fail.
+        let _ = hidden.apply(&mut camera, Some(&x));
         let encoded = if let Ok(img) = camera.render(&x) {
             imgcodecs::imencode(".jpg", img, &mut buf, &params)
         } else {

@@ -213,6 +213,7 @@ pub fn sim_config(config: &Config) -> SimConfig {
         gust_peak_m_s: s.gust_peak_m_s,
         gust_duration_s: s.gust_duration_s,
         hidden_marker_ids: s.hidden_marker_ids.clone(),
+        hidden_marker_below_m: s.hidden_marker_below_m,
         ..SimConfig::default()
     };
     cfg.baro.noise_std_m = s.baro_noise_std_m;

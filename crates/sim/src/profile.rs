@@ -68,6 +68,10 @@ pub struct SimConfig {
     /// Partial occlusion: ids of pad markers covered for the whole run (the synthetic camera
     /// draws plain pad surface there; the flight stack still knows the full layout).
     pub hidden_marker_ids: Vec<i32>,
+    /// The markers of `hidden_marker_ids` are covered only while the camera is below this
+    /// height above the pad \[m\] (e.g. the hover height: hidden through the descent); 0 = the
+    /// whole run.
+    pub hidden_marker_below_m: f64,
 }
 
 impl Default for SimConfig {
@@ -94,6 +98,7 @@ impl Default for SimConfig {
             gust_duration_s: 1.5,
             stack: FlightConfig::default(),
             hidden_marker_ids: Vec::new(),
+            hidden_marker_below_m: 0.0,
         }
     }
 }
@@ -140,6 +145,11 @@ impl SimConfig {
             return Err(SimError::Config(format!(
                 "hidden_marker_ids: {id} is not a marker of the pad"
             )));
+        }
+        if !(self.hidden_marker_below_m.is_finite() && self.hidden_marker_below_m >= 0.0) {
+            return Err(SimError::Config(
+                "hidden_marker_below_m must be finite and >= 0".into(),
+            ));
         }
         let ratio = self.tick_s() / self.physics_step_s;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {

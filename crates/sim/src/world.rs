@@ -45,6 +45,10 @@ pub struct VisionWorld {
     tick: u64,
     specific_force_ned: Vector3<f64>,
     occluded: bool,
+    /// Pad markers covered, and below which camera height \[m\] (0: always).
+    hidden_marker_ids: Vec<i32>,
+    hidden_marker_below_m: f64,
+    extrinsics: quadd_vision::camera::Extrinsics,
     accel_fault_m_s2: Vector3<f64>,
     ground_dn: f64,
     render_failures: u64,
@@ -91,7 +95,10 @@ impl VisionWorld {
             start_ne_m[1],
         );
         let mut camera = SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
-        camera.set_hidden_markers(&cfg.hidden_marker_ids)?;
+        if cfg.hidden_marker_below_m <= 0.0 {
+            camera.set_hidden_markers(&cfg.hidden_marker_ids)?;
+        }
+        let extrinsics = cfg.stack.camera.extrinsics();
         let (w, h) = (
             cfg.stack.camera.intrinsics.width,
             cfg.stack.camera.intrinsics.height,
@@ -125,6 +132,9 @@ impl VisionWorld {
             tick: 0,
             specific_force_ned: Vector3::new(0.0, 0.0, -cfg.params.g),
             occluded: false,
+            hidden_marker_ids: cfg.hidden_marker_ids.clone(),
+            hidden_marker_below_m: cfg.hidden_marker_below_m,
+            extrinsics,
             accel_fault_m_s2: Vector3::zeros(),
             ground_dn: cfg.render.ground_dn,
             render_failures: 0,
@@ -225,6 +235,16 @@ impl VisionWorld {
         }
         let slot = (self.ring_head + self.ring_len) % FRAME_RING;
         let x = self.state.x;
+        if self.hidden_marker_below_m > 0.0 && !self.hidden_marker_ids.is_empty() {
+            // Partial occlusion below a height: the texture is rebuilt only when it changes.
+            let (_, c) = self.extrinsics.camera_pose_ned(&x);
+            let ids: &[i32] = if -c.z < self.hidden_marker_below_m {
+                &self.hidden_marker_ids
+            } else {
+                &[]
+            };
+            self.camera.set_hidden_markers(ids)?;
+        }
         let ok = if self.occluded {
             false
         } else if let Ok(img) = self.camera.render(&x) {

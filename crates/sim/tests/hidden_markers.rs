@@ -31,13 +31,11 @@ fn seeded_landings_with_the_large_marker_hidden_through_the_descent_land_on_the_
 fn a_seeded_landing_with_the_large_marker_hidden_the_whole_run_lands_on_the_pad() {
     // Found from the climb when the start is near enough for the small marker (8 cm) to be
     // seen (≥ 24 px: below ≈ 1.75 m); seed 12 starts 0.7 m off.
-    for seed in [12] {
-        let tr = scenario::run(&landing_hiding(seed, &[0], 0.0)).unwrap();
-        let m = tr.metrics.as_ref().unwrap();
-        assert!(m.landed && !m.landed_in_place, "seed {seed}: {m:#?}");
-        let err = m.touchdown_error_m.unwrap();
-        assert!(err <= 0.05, "seed {seed}: touchdown error {err} m");
-    }
+    let tr = scenario::run(&landing_hiding(12, &[0], 0.0)).unwrap();
+    let m = tr.metrics.as_ref().unwrap();
+    assert!(m.landed && !m.landed_in_place, "{m:#?}");
+    let err = m.touchdown_error_m.unwrap();
+    assert!(err <= 0.05, "touchdown error {err} m");
 }
 
 #[test]

@@ -189,6 +189,12 @@ pub struct SimSection {
     /// through the calibrated camera with noise and dropout fitted to the rendered pipeline,
     /// fed to the same pose stage; docs/projected-camera.md).
     pub camera: quadd_sim::CameraModel,
+    /// hover/landing partial occlusion: ids of pad markers covered for the whole run (the
+    /// synthetic camera does not draw them; the stack keeps the full pad layout).
+    pub hidden_marker_ids: Vec<i32>,
+    /// hover/landing partial occlusion: cover `hidden_marker_ids` only while the camera is
+    /// below this height [m] (e.g. 1.6: through the descent); 0 = the whole run.
+    pub hidden_marker_below_m: f64,
 }
 
 impl Default for SimSection {
@@ -224,6 +230,8 @@ impl Default for SimSection {
             start_offset_max_m: 1.0,
             hover_settle_s: 3.0,
             camera: paper_like.camera,
+            hidden_marker_ids: Vec::new(),
+            hidden_marker_below_m: 0.0,
         }
     }
 }
@@ -719,6 +727,16 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "hover/landing: simulated camera, \"rendered\" (ArUco on rendered frames, the reference) or \"projected\" (fitted corner model, docs/projected-camera.md)",
     ),
     (
+        "sim",
+        "hidden_marker_ids",
+        "hover/landing partial occlusion: ids of pad markers covered (e.g. [0])",
+    ),
+    (
+        "sim",
+        "hidden_marker_below_m",
+        "hover/landing partial occlusion: cover them only below this camera height [m] (0 = whole run)",
+    ),
+    (
         "vision",
         "camera_rate_hz",
         "camera frame rate [Hz]; /vision/marker is written per frame",
@@ -1111,6 +1129,19 @@ impl Config {
         non_negative("sim.occlusion_after_descent_s", s.occlusion_after_descent_s)?;
         non_negative("sim.start_offset_max_m", s.start_offset_max_m)?;
         non_negative("sim.hover_settle_s", s.hover_settle_s)?;
+        non_negative("sim.hidden_marker_below_m", s.hidden_marker_below_m)?;
+        let pad = quadd_sim::SimConfig::default().stack.pad;
+        if let Some(id) = s
+            .hidden_marker_ids
+            .iter()
+            .find(|&&id| pad.marker(id).is_none())
+        {
+            let ids: Vec<i32> = pad.markers.iter().map(|m| m.id).collect();
+            return Err(invalid(
+                "sim.hidden_marker_ids",
+                format!("{id}: not a marker of the pad (ids {ids:?})"),
+            ));
+        }
         if !(s.rtol > 0.0 && s.rtol <= 1e-2) {
             return Err(invalid(
                 "sim.rtol",

@@ -68,6 +68,10 @@ pub struct VisionWorld {
     tick: u64,
     specific_force_ned: Vector3<f64>,
     occluded: bool,
+    /// Pad markers covered, and below which camera height \[m\] (0: always).
+    hidden_marker_ids: Vec<i32>,
+    hidden_marker_below_m: f64,
+    extrinsics: quadd_vision::camera::Extrinsics,
     accel_fault_m_s2: Vector3<f64>,
     ground_dn: f64,
     render_failures: u64,
@@ -115,8 +119,11 @@ impl VisionWorld {
         );
         let camera = match cfg.camera {
             CameraModel::Rendered => {
-                let camera =
+                let mut camera =
                     SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
+                if cfg.hidden_marker_below_m <= 0.0 {
+                    camera.set_hidden_markers(&cfg.hidden_marker_ids)?;
+                }
                 let (w, h) = (
                     cfg.stack.camera.intrinsics.width,
                     cfg.stack.camera.intrinsics.height,
@@ -150,6 +157,7 @@ impl VisionWorld {
                 }
             }
         };
+        let extrinsics = cfg.stack.camera.extrinsics();
         Ok(Self {
             plant,
             state,
@@ -171,6 +179,9 @@ impl VisionWorld {
             tick: 0,
             specific_force_ned: Vector3::new(0.0, 0.0, -cfg.params.g),
             occluded: false,
+            hidden_marker_ids: cfg.hidden_marker_ids.clone(),
+            hidden_marker_below_m: cfg.hidden_marker_below_m,
+            extrinsics,
             accel_fault_m_s2: Vector3::zeros(),
             ground_dn: cfg.render.ground_dn,
             render_failures: 0,
@@ -291,8 +302,21 @@ impl VisionWorld {
         let slot = (self.ring_head + self.ring_len) % FRAME_RING;
         let x = self.state.x;
         let pad = self.pad_pose_at(t);
+        let hidden_now = !self.hidden_marker_ids.is_empty()
+            && (self.hidden_marker_below_m <= 0.0
+                || -self.extrinsics.camera_pose_ned(&x).1.z < self.hidden_marker_below_m);
         match &mut self.camera {
             Camera::Rendered { camera, ring, .. } => {
+                if self.hidden_marker_below_m > 0.0 && !self.hidden_marker_ids.is_empty() {
+                    // Partial occlusion below a height: the texture is rebuilt only when it
+                    // changes.
+                    let ids: &[i32] = if hidden_now {
+                        &self.hidden_marker_ids
+                    } else {
+                        &[]
+                    };
+                    camera.set_hidden_markers(ids)?;
+                }
                 let ok = if self.occluded {
                     false
                 } else if let Ok(img) = camera.render(&x) {
@@ -322,6 +346,10 @@ impl VisionWorld {
                     ring[slot].clear();
                 } else if !camera.capture(&x, &pad, scratch, &mut ring[slot]) {
                     self.render_failures += 1;
+                } else if hidden_now {
+                    // Covered markers are simply not there, as in the rendered frame.
+                    let hidden = &self.hidden_marker_ids;
+                    ring[slot].retain(|m| !hidden.contains(&m.id));
                 }
             }
         }

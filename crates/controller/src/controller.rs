@@ -1,7 +1,7 @@
 //! The full controller: supervisor + the active law + bumpless blend + allocation, as one pure
 //! core with explicit state (PX4 style). No I/O, no clock (time is an argument), no allocation.
 
-use nalgebra::{Vector3, Vector4};
+use nalgebra::{Vector2, Vector3, Vector4};
 use quadd_dynamics::Params;
 use quadd_dynamics::state::State;
 
@@ -19,6 +19,9 @@ pub struct Setpoint {
     pub position_ned_m: Vector3<f64>,
     /// Desired yaw ψ_d \[rad\].
     pub yaw_rad: f64,
+    /// Horizontal acceleration feed-forward [m/s², NED x y] for mode 2
+    /// ([`crate::mode2::LinearFeedback::error`]); zero in the paper's law and in mode 1.
+    pub acceleration_ned_m_s2: Vector2<f64>,
 }
 
 impl Setpoint {
@@ -27,6 +30,7 @@ impl Setpoint {
         Self {
             position_ned_m: Vector3::new(x, y, z),
             yaw_rad: 0.0,
+            acceleration_ned_m_s2: Vector2::zeros(),
         }
     }
 }
@@ -118,7 +122,11 @@ impl Controller {
         x: &State,
         setpoint: &Setpoint,
     ) -> Result<Vector4<f64>, ControllerError> {
-        if !(setpoint.position_ned_m.sum() + setpoint.yaw_rad).is_finite() {
+        if !(setpoint.position_ned_m.sum()
+            + setpoint.yaw_rad
+            + setpoint.acceleration_ned_m_s2.sum())
+        .is_finite()
+        {
             return Err(ControllerError::NonFinite { what: "setpoint" });
         }
         match mode {
@@ -130,9 +138,12 @@ impl Controller {
                 Ok(pack(u, &m))
             }
             Mode::LinearPosition => {
-                let (u, m) = self
-                    .mode2
-                    .update(x, &setpoint.position_ned_m, setpoint.yaw_rad)?;
+                let (u, m) = self.mode2.update(
+                    x,
+                    &setpoint.position_ned_m,
+                    setpoint.yaw_rad,
+                    &setpoint.acceleration_ned_m_s2,
+                )?;
                 Ok(pack(u, &m))
             }
         }

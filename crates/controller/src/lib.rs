@@ -19,6 +19,7 @@ pub mod allocation;
 pub mod altitude;
 pub mod attitude;
 pub mod controller;
+pub mod disturbance;
 mod error;
 pub mod linalg;
 pub mod lqr;

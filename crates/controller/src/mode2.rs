@@ -19,7 +19,7 @@
 //! [`place_chains`] places each chain's poles with Ackermann's formula, so "smooth convergence"
 //! (the paper's conclusion) can be asked for directly, e.g. all x/y poles real.
 
-use nalgebra::{Complex, DMatrix, DVector, SMatrix, Vector3, Vector4};
+use nalgebra::{Complex, DMatrix, DVector, SMatrix, Vector2, Vector3, Vector4};
 use quadd_dynamics::Params;
 use quadd_dynamics::kinematics::wrap_angle;
 use quadd_dynamics::linearize::{InputMatrix, StateMatrix, hover_linearization};
@@ -91,8 +91,21 @@ impl LinearFeedback {
     /// angles tilt about the heading frame's axes). So those four errors are rotated into it
     /// before K is applied, and the clamp acts there. At ψ_d = 0 the rotation is exactly the
     /// identity (sin 0 = 0, cos 0 = 1), so the paper's examples are unchanged bit for bit.
+    ///
+    /// **Acceleration feed-forward.** `accel_ff` [m/s², NED x y] is a horizontal acceleration
+    /// the law produces on top of its feedback (the disturbance observer's cancellation,
+    /// [`crate::disturbance`]): in the heading frame ẍ′ = −g θ and ÿ′ = g φ, so the attitude
+    /// reference becomes θ_d = −a′_x / g, φ_d = a′_y / g and the loop holds x_d while the
+    /// vehicle tilts against the disturbance. With zero feed-forward θ − 0 = θ exactly, so the
+    /// paper's law is unchanged bit for bit.
     #[inline]
-    pub fn error(&self, x: &State, position_d: &Vector3<f64>, psi_d: f64) -> State {
+    pub fn error(
+        &self,
+        x: &State,
+        position_d: &Vector3<f64>,
+        psi_d: f64,
+        accel_ff: &Vector2<f64>,
+    ) -> State {
         let mut e = *x;
         let lim = self.max_position_error_m;
         let (s, c) = psi_d.sin_cos();
@@ -104,13 +117,25 @@ impl LinearFeedback {
         e[state::VY] = -s * vx + c * vy;
         e[state::Z] = x[state::Z] - position_d.z;
         e[state::PSI] = wrap_angle(x[state::PSI] - psi_d);
+        let (ax, ay) = (
+            c * accel_ff.x + s * accel_ff.y,
+            -s * accel_ff.x + c * accel_ff.y,
+        );
+        e[state::THETA] = x[state::THETA] - (-ax / self.g);
+        e[state::PHI] = x[state::PHI] - ay / self.g;
         e
     }
 
     /// μ = −K (ζ − ζ_d).
     #[inline]
-    pub fn mu(&self, x: &State, position_d: &Vector3<f64>, psi_d: f64) -> Vector4<f64> {
-        -(self.k * self.error(x, position_d, psi_d))
+    pub fn mu(
+        &self,
+        x: &State,
+        position_d: &Vector3<f64>,
+        psi_d: f64,
+        accel_ff: &Vector2<f64>,
+    ) -> Vector4<f64> {
+        -(self.k * self.error(x, position_d, psi_d, accel_ff))
     }
 
     /// Thrust u \[N\] and body moments M_b [N·m]: u = m (g − u₁) clamped to the thrust bounds.
@@ -120,8 +145,9 @@ impl LinearFeedback {
         x: &State,
         position_d: &Vector3<f64>,
         psi_d: f64,
+        accel_ff: &Vector2<f64>,
     ) -> Result<(f64, Vector3<f64>), ControllerError> {
-        let mu = self.mu(x, position_d, psi_d);
+        let mu = self.mu(x, position_d, psi_d, accel_ff);
         let u = self.mass * (self.g - mu[0]);
         if !(u.is_finite() && mu.iter().all(|v| v.is_finite())) {
             return Err(ControllerError::NonFinite {
@@ -386,7 +412,7 @@ mod tests {
         let law = LinearFeedback::new(k, &p, &AltitudeGuards::paper(&p), f64::INFINITY).unwrap();
         let mut x = State::zeros();
         x[state::Z] = 1.0;
-        let mu = law.mu(&x, &Vector3::zeros(), 0.0);
+        let mu = law.mu(&x, &Vector3::zeros(), 0.0, &Vector2::zeros());
         assert!(mu[0] < 0.0);
         let (u, m) = law.update(&x, &Vector3::zeros(), 0.0).unwrap();
         assert!(u > p.m * p.g);
@@ -398,8 +424,8 @@ mod tests {
         let mut near = State::zeros();
         near[state::X] = 2.0;
         assert_eq!(
-            law2.mu(&far, &Vector3::zeros(), 0.0),
-            law2.mu(&near, &Vector3::zeros(), 0.0)
+            law2.mu(&far, &Vector3::zeros(), 0.0, &Vector2::zeros()),
+            law2.mu(&near, &Vector3::zeros(), 0.0, &Vector2::zeros())
         );
     }
 

@@ -59,10 +59,17 @@ pub struct ControllerSection {
     pub mode2_switch_time_s: f64,
     /// Bumpless-transfer blend after a mode switch [s] (0: the paper's hard switch).
     pub blend_s: f64,
+    /// Vision flight: low-pass time constant of the mode-2 gust feed-forward's disturbance
+    /// observer [s] (`quadd_controller::disturbance`; not part of the paper's law).
+    pub gust_feedforward_time_constant_s: f64,
+    /// Vision flight: largest horizontal disturbance acceleration the gust feed-forward
+    /// cancels [m/s²] (0 turns it off).
+    pub gust_feedforward_limit_m_s2: f64,
 }
 
 impl Default for ControllerSection {
     fn default() -> Self {
+        let flight = quadd_flight::FlightConfig::default();
         Self {
             attitude_k_nm_per_rad: [180.0; 3],
             attitude_b_nm_s_per_rad: [240.0; 3],
@@ -72,6 +79,8 @@ impl Default for ControllerSection {
             lqr_r_diag: [1.0; 4],
             mode2_switch_time_s: 8.0,
             blend_s: 0.0,
+            gust_feedforward_time_constant_s: flight.disturbance_time_constant_s,
+            gust_feedforward_limit_m_s2: flight.disturbance_limit_m_s2,
         }
     }
 }
@@ -562,6 +571,16 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "blend_s",
         "bumpless blend after a mode switch [s] (0: hard switch)",
     ),
+    (
+        "controller",
+        "gust_feedforward_time_constant_s",
+        "vision flight: gust feed-forward observer time constant [s]",
+    ),
+    (
+        "controller",
+        "gust_feedforward_limit_m_s2",
+        "vision flight: largest disturbance the gust feed-forward cancels [m/s²] (0: off)",
+    ),
     ("loop", "rate_hz", "tick rate [Hz]"),
     (
         "loop",
@@ -1002,6 +1021,14 @@ impl Config {
         positive_all("controller.lqr_r_diag", &c.lqr_r_diag)?;
         non_negative("controller.mode2_switch_time_s", c.mode2_switch_time_s)?;
         non_negative("controller.blend_s", c.blend_s)?;
+        positive_all(
+            "controller.gust_feedforward_time_constant_s",
+            &[c.gust_feedforward_time_constant_s],
+        )?;
+        non_negative(
+            "controller.gust_feedforward_limit_m_s2",
+            c.gust_feedforward_limit_m_s2,
+        )?;
 
         let l = &self.loop_;
         if !(10..=2000).contains(&l.rate_hz) {

@@ -39,6 +39,12 @@ pub struct FlightConfig {
     pub trim_ki_per_s: f64,
     /// Largest trim [m].
     pub trim_limit_m: f64,
+    /// Low-pass time constant of the mode-2 disturbance observer [s]
+    /// (`quadd_controller::disturbance`).
+    pub disturbance_time_constant_s: f64,
+    /// Largest disturbance acceleration the observer cancels [m/s²]; 0 turns the gust
+    /// feed-forward off.
+    pub disturbance_limit_m_s2: f64,
 }
 
 /// Height of the centre of mass above the ground when resting on the landing gear [m], as the
@@ -86,6 +92,8 @@ impl Default for FlightConfig {
             health: HealthConfig::default(),
             trim_ki_per_s: 0.3,
             trim_limit_m: 0.3,
+            disturbance_time_constant_s: 0.1,
+            disturbance_limit_m_s2: 3.0,
         }
     }
 }
@@ -115,12 +123,20 @@ impl FlightConfig {
         for (k, v) in [
             ("trim_ki_per_s", self.trim_ki_per_s),
             ("trim_limit_m", self.trim_limit_m),
+            ("disturbance_limit_m_s2", self.disturbance_limit_m_s2),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(FlightError::Config(format!(
                     "{k} must be finite and >= 0, got {v}"
                 )));
             }
+        }
+        if !(self.disturbance_time_constant_s.is_finite() && self.disturbance_time_constant_s > 0.0)
+        {
+            return Err(FlightError::Config(format!(
+                "disturbance_time_constant_s must be finite and > 0 s, got {}",
+                self.disturbance_time_constant_s
+            )));
         }
         self.camera.validate()?;
         self.pad.validate()?;

@@ -12,6 +12,7 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
+use quadd_controller::disturbance::DisturbanceObserver;
 use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
 use quadd_controller::profile;
 use quadd_controller::trim::SetpointTrim;
@@ -175,6 +176,14 @@ pub struct FlightStack {
     controller: Controller,
     mission: Mission,
     trim: SetpointTrim,
+    /// Horizontal disturbance observer (gust feed-forward), run while mode 2 flies.
+    disturbance: DisturbanceObserver,
+    /// Time of the last IMU sample the observer took [s].
+    disturbance_t: Option<f64>,
+    /// Thrust of the last command [N] (what the rotors were asked for), for the observer.
+    last_thrust_n: Option<f64>,
+    /// The nominal mass the controller is designed for [kg].
+    mass_kg: f64,
     alignment: GroundAlignment,
     last_control_t: Option<f64>,
     idle_rad_s: f64,
@@ -209,6 +218,13 @@ impl FlightStack {
             controller: Controller::new(&config, &nominal)?,
             mission: Mission::new(cfg.mission)?,
             trim: SetpointTrim::new(cfg.trim_ki_per_s, cfg.trim_limit_m)?,
+            disturbance: DisturbanceObserver::new(
+                cfg.disturbance_time_constant_s,
+                cfg.disturbance_limit_m_s2,
+            )?,
+            disturbance_t: None,
+            last_thrust_n: None,
+            mass_kg: nominal.m,
             alignment: GroundAlignment::default(),
             last_control_t: None,
             idle_rad_s: nominal.rotor_speed_min_rad_s,
@@ -277,6 +293,7 @@ impl FlightStack {
                 .attitude_at(imu.t)
                 .map_or(f64::NAN, |r| -(r * imu.accel).z - self.gravity);
             self.health.imu_accepted(imu.t, a_up);
+            self.observe_disturbance(imu);
             if matches!(self.mission.phase(), Phase::Idle | Phase::Arming) {
                 let a = &mut self.alignment;
                 a.n += 1;
@@ -285,6 +302,30 @@ impl FlightStack {
                 a.mag += imu.mag;
             }
         }
+    }
+
+    /// The disturbance observer's sample: while mode 2 flies the vehicle over the pad, the
+    /// accelerometer's horizontal external acceleration (`quadd_controller::disturbance`);
+    /// anywhere else (on the ground, climbing, searching) the estimate is forgotten.
+    fn observe_disturbance(&mut self, imu: &ImuSample) {
+        let flying_mode2 = self.controller.mode() == Mode::LinearPosition
+            && matches!(
+                self.mission.phase(),
+                Phase::Slide | Phase::Hover | Phase::Descend
+            );
+        let (Some(u), Some(r), true) = (
+            self.last_thrust_n,
+            self.estimator.attitude_at(imu.t),
+            flying_mode2,
+        ) else {
+            self.disturbance.reset();
+            self.disturbance_t = None;
+            return;
+        };
+        let raw = DisturbanceObserver::measure(&imu.accel, &r, u, self.mass_kg);
+        let dt = self.disturbance_t.map_or(0.0, |t0| imu.t - t0);
+        self.disturbance.update(dt, &raw);
+        self.disturbance_t = Some(imu.t);
     }
 
     /// Stage 2: one camera frame captured at `t_capture` through the detector, and its marker
@@ -431,7 +472,10 @@ impl FlightStack {
         let mut setpoint = mission.setpoint;
         setpoint.position_ned_m.x += off.x;
         setpoint.position_ned_m.y += off.y;
+        // Cancel the observed horizontal disturbance (zero unless mode 2 is flying).
+        setpoint.acceleration_ned_m_s2 -= self.disturbance.estimate();
         let command = self.controller.step(t, &estimate.state, &setpoint)?;
+        self.last_thrust_n = Some(command.allocation.u);
         let flying = mission.armed && mission.phase.airborne();
         let rotors = if flying {
             command.allocation.omega_rad_s

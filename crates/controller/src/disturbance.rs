@@ -17,9 +17,12 @@
 //! acceleration feedback of incremental (INDI) multirotor control, reduced to its horizontal
 //! part; the paper's profile never uses it (its setpoints carry zero).
 //!
-//! An accelerometer bias b shows up as a constant â = b: its feed-forward tilts the vehicle by
-//! b/g and offsets the position by a constant, which the integral trim ([`crate::trim`])
-//! removes as it removes any constant offset.
+//! What is fed forward is â shrunk by a dead band d₀ (soft threshold: â (1 − d₀/|â|) when
+//! |â| > d₀, else 0). Below it lie the accelerometer's bias and filtered noise and the drag of
+//! the vehicle's own slow motion, which the feedback handles better: fed forward, they would
+//! tilt the vehicle by their own error and undo the drag's damping (measured: calm landings'
+//! touchdown error doubled without the band). A 3 m/s gust's push, ≈ 0.5 m/s² through the
+//! airframe's drag, lies well above it.
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
@@ -29,18 +32,30 @@ use crate::ControllerError;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DisturbanceObserver {
     time_constant_s: f64,
+    deadband_m_s2: f64,
     limit_m_s2: f64,
     estimate: Vector2<f64>,
 }
 
 impl DisturbanceObserver {
-    /// An observer with low-pass time constant `time_constant_s` [s] (> 0) whose estimate is
-    /// limited to `limit_m_s2` [m/s²] in magnitude (≥ 0; 0 disables it).
-    pub fn new(time_constant_s: f64, limit_m_s2: f64) -> Result<Self, ControllerError> {
+    /// An observer with low-pass time constant `time_constant_s` [s] (> 0), feed-forward dead
+    /// band `deadband_m_s2` [m/s²] (≥ 0) and its estimate limited to `limit_m_s2` [m/s²] in
+    /// magnitude (≥ 0; 0 disables it).
+    pub fn new(
+        time_constant_s: f64,
+        deadband_m_s2: f64,
+        limit_m_s2: f64,
+    ) -> Result<Self, ControllerError> {
         if !(time_constant_s.is_finite() && time_constant_s > 0.0) {
             return Err(ControllerError::Invalid {
                 what: "disturbance observer time constant",
                 why: "must be finite and > 0 s",
+            });
+        }
+        if !(deadband_m_s2.is_finite() && deadband_m_s2 >= 0.0) {
+            return Err(ControllerError::Invalid {
+                what: "disturbance observer dead band",
+                why: "must be finite and >= 0 m/s²",
             });
         }
         if !(limit_m_s2.is_finite() && limit_m_s2 >= 0.0) {
@@ -51,6 +66,7 @@ impl DisturbanceObserver {
         }
         Ok(Self {
             time_constant_s,
+            deadband_m_s2,
             limit_m_s2,
             estimate: Vector2::zeros(),
         })
@@ -92,6 +108,16 @@ impl DisturbanceObserver {
     pub fn estimate(&self) -> Vector2<f64> {
         self.estimate
     }
+
+    /// The disturbance to cancel [m/s², NED x y]: the estimate shrunk by the dead band.
+    pub fn feedforward(&self) -> Vector2<f64> {
+        let n = self.estimate.norm();
+        if n > self.deadband_m_s2 {
+            self.estimate * (1.0 - self.deadband_m_s2 / n)
+        } else {
+            Vector2::zeros()
+        }
+    }
 }
 
 #[cfg(test)]
@@ -126,7 +152,7 @@ mod tests {
 
     #[test]
     fn the_filter_is_first_order_with_its_time_constant_and_limit() {
-        let mut o = DisturbanceObserver::new(0.1, 10.0).unwrap();
+        let mut o = DisturbanceObserver::new(0.1, 0.0, 10.0).unwrap();
         let step = Vector2::new(1.0, -2.0);
         // 100 steps of 1 ms on a 0.1 s filter: 1 − (1 − 0.01)¹⁰⁰ of the step.
         for _ in 0..100 {
@@ -139,12 +165,22 @@ mod tests {
         o.update(1e-3, &Vector2::new(f64::NAN, 0.0));
         o.update(f64::NAN, &step);
         assert_eq!(o.estimate(), before);
-        let mut capped = DisturbanceObserver::new(0.1, 0.5).unwrap();
+        let mut capped = DisturbanceObserver::new(0.1, 0.0, 0.5).unwrap();
         capped.update(1.0, &Vector2::new(3.0, 4.0));
         assert!((capped.estimate() - Vector2::new(0.3, 0.4)).norm() < 1e-15);
         capped.reset();
         assert_eq!(capped.estimate(), Vector2::zeros());
-        assert!(DisturbanceObserver::new(0.0, 1.0).is_err());
-        assert!(DisturbanceObserver::new(0.1, f64::NAN).is_err());
+        assert!(DisturbanceObserver::new(0.0, 0.0, 1.0).is_err());
+        assert!(DisturbanceObserver::new(0.1, -0.1, 1.0).is_err());
+        assert!(DisturbanceObserver::new(0.1, 0.0, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn the_dead_band_shrinks_the_feed_forward_and_hides_what_is_below_it() {
+        let mut o = DisturbanceObserver::new(0.1, 0.15, 3.0).unwrap();
+        o.update(1.0, &Vector2::new(0.06, -0.08)); // |â| = 0.1 < 0.15
+        assert_eq!(o.feedforward(), Vector2::zeros());
+        o.update(1.0, &Vector2::new(0.3, -0.4)); // |â| = 0.5: 0.35 left, same direction
+        assert!((o.feedforward() - Vector2::new(0.21, -0.28)).norm() < 1e-15);
     }
 }

@@ -62,6 +62,9 @@ pub struct ControllerSection {
     /// Vision flight: low-pass time constant of the mode-2 gust feed-forward's disturbance
     /// observer [s] (`quadd_controller::disturbance`; not part of the paper's law).
     pub gust_feedforward_time_constant_s: f64,
+    /// Vision flight: dead band of the gust feed-forward [m/s²] (the observed disturbance is
+    /// shrunk by it: bias, noise and the drag of slow motion stay with the feedback).
+    pub gust_feedforward_deadband_m_s2: f64,
     /// Vision flight: largest horizontal disturbance acceleration the gust feed-forward
     /// cancels [m/s²] (0 turns it off).
     pub gust_feedforward_limit_m_s2: f64,
@@ -80,6 +83,7 @@ impl Default for ControllerSection {
             mode2_switch_time_s: 8.0,
             blend_s: 0.0,
             gust_feedforward_time_constant_s: flight.disturbance_time_constant_s,
+            gust_feedforward_deadband_m_s2: flight.disturbance_deadband_m_s2,
             gust_feedforward_limit_m_s2: flight.disturbance_limit_m_s2,
         }
     }
@@ -578,6 +582,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     ),
     (
         "controller",
+        "gust_feedforward_deadband_m_s2",
+        "vision flight: gust feed-forward dead band [m/s²]",
+    ),
+    (
+        "controller",
         "gust_feedforward_limit_m_s2",
         "vision flight: largest disturbance the gust feed-forward cancels [m/s²] (0: off)",
     ),
@@ -1024,6 +1033,10 @@ impl Config {
         positive_all(
             "controller.gust_feedforward_time_constant_s",
             &[c.gust_feedforward_time_constant_s],
+        )?;
+        non_negative(
+            "controller.gust_feedforward_deadband_m_s2",
+            c.gust_feedforward_deadband_m_s2,
         )?;
         non_negative(
             "controller.gust_feedforward_limit_m_s2",

@@ -221,6 +221,7 @@ pub fn sim_config(config: &Config) -> SimConfig {
     cfg.stack.mission = config.landing_mission(cfg.stack.mission);
     cfg.stack.health.imu_timeout_s = config.failsafe.imu_timeout_s;
     cfg.stack.disturbance_time_constant_s = config.controller.gust_feedforward_time_constant_s;
+    cfg.stack.disturbance_deadband_m_s2 = config.controller.gust_feedforward_deadband_m_s2;
     cfg.stack.disturbance_limit_m_s2 = config.controller.gust_feedforward_limit_m_s2;
     cfg
 }

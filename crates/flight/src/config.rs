@@ -42,6 +42,8 @@ pub struct FlightConfig {
     /// Low-pass time constant of the mode-2 disturbance observer [s]
     /// (`quadd_controller::disturbance`).
     pub disturbance_time_constant_s: f64,
+    /// Dead band of the gust feed-forward [m/s²]: the observed disturbance is shrunk by it.
+    pub disturbance_deadband_m_s2: f64,
     /// Largest disturbance acceleration the observer cancels [m/s²]; 0 turns the gust
     /// feed-forward off.
     pub disturbance_limit_m_s2: f64,
@@ -93,6 +95,7 @@ impl Default for FlightConfig {
             trim_ki_per_s: 0.3,
             trim_limit_m: 0.3,
             disturbance_time_constant_s: 0.1,
+            disturbance_deadband_m_s2: 0.15,
             disturbance_limit_m_s2: 3.0,
         }
     }
@@ -124,6 +127,7 @@ impl FlightConfig {
             ("trim_ki_per_s", self.trim_ki_per_s),
             ("trim_limit_m", self.trim_limit_m),
             ("disturbance_limit_m_s2", self.disturbance_limit_m_s2),
+            ("disturbance_deadband_m_s2", self.disturbance_deadband_m_s2),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(FlightError::Config(format!(

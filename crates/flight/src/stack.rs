@@ -220,6 +220,7 @@ impl FlightStack {
             trim: SetpointTrim::new(cfg.trim_ki_per_s, cfg.trim_limit_m)?,
             disturbance: DisturbanceObserver::new(
                 cfg.disturbance_time_constant_s,
+                cfg.disturbance_deadband_m_s2,
                 cfg.disturbance_limit_m_s2,
             )?,
             disturbance_t: None,
@@ -473,7 +474,7 @@ impl FlightStack {
         setpoint.position_ned_m.x += off.x;
         setpoint.position_ned_m.y += off.y;
         // Cancel the observed horizontal disturbance (zero unless mode 2 is flying).
-        setpoint.acceleration_ned_m_s2 -= self.disturbance.estimate();
+        setpoint.acceleration_ned_m_s2 -= self.disturbance.feedforward();
         let command = self.controller.step(t, &estimate.state, &setpoint)?;
         self.last_thrust_n = Some(command.allocation.u);
         let flying = mission.armed && mission.phase.airborne();

@@ -901,7 +901,7 @@ pub const SECTIONS: [&str; 9] = [
 
 /// A configuration that failed to load. Displays as `file:line:column: key: message`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}{}: `{key}`: {message}", location(*.line, *.column))]
+#[error("{file}{}: `{}`: {}", location(*.line, *.column), clip(key), clip(message))]
 pub struct ConfigError {
     /// The file (or `<defaults>` / `<command line>`).
     pub file: String,
@@ -913,6 +913,41 @@ pub struct ConfigError {
     pub key: String,
     /// What is wrong.
     pub message: String,
+}
+
+/// The largest configuration file [`Config::load`] reads [bytes]: 1 MiB, a hundred times the
+/// documented default configuration.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// The longest key or message text a [`ConfigError`] shows [chars]; longer ones (a 50 MB string
+/// value echoed by the TOML parser) are cut, saying how long they were.
+const MAX_SHOWN_CHARS: usize = 200;
+
+/// `text` cut to [`MAX_SHOWN_CHARS`] characters, with its full length when cut.
+fn clip(text: &str) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(MAX_SHOWN_CHARS) {
+        None => text.into(),
+        Some((end, _)) => format!("{}… ({} bytes in all)", &text[..end], text.len()).into(),
+    }
+}
+
+/// What a non-regular file is, for the refusal message.
+fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    use std::os::unix::fs::FileTypeExt as _;
+    let t = meta.file_type();
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a file"
+    }
 }
 
 fn location(line: Option<usize>, column: Option<usize>) -> String {
@@ -957,15 +992,51 @@ impl Config {
     }
 
     /// Reads, parses and validates the file at `path`.
+    ///
+    /// Only a regular file of at most [`MAX_CONFIG_BYTES`] is read: a FIFO, a device
+    /// (`/dev/zero`), a directory or a larger file is refused before anything is read into
+    /// memory, with a message naming the file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        use std::io::Read as _;
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let fail = |message: String| ConfigError {
             file: file.clone(),
             line: None,
             column: None,
             key: String::new(),
-            message: format!("cannot read: {e}"),
-        })?;
+            message,
+        };
+        let handle = std::fs::File::open(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+        // The type and size of the file that was opened (fstat), not of whatever the path
+        // names a moment later.
+        let meta = handle
+            .metadata()
+            .map_err(|e| fail(format!("cannot read: {e}")))?;
+        if !meta.is_file() {
+            return Err(fail(format!(
+                "not a regular file ({}): a configuration is a TOML file",
+                file_kind(&meta)
+            )));
+        }
+        if meta.len() > MAX_CONFIG_BYTES {
+            return Err(fail(format!(
+                "{} bytes: a configuration file is at most {MAX_CONFIG_BYTES} bytes (1 MiB)",
+                meta.len()
+            )));
+        }
+        // The file may grow between fstat and read: never read more than the bound + 1.
+        let mut bytes = Vec::new();
+        handle
+            .take(MAX_CONFIG_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| fail(format!("cannot read: {e}")))?;
+        if bytes.len() as u64 > MAX_CONFIG_BYTES {
+            return Err(fail(format!(
+                "more than {MAX_CONFIG_BYTES} bytes (1 MiB): a configuration file is at most that"
+            )));
+        }
+        let text = String::from_utf8(bytes)
+            .map_err(|e| fail(format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to())))?;
         Self::from_toml_str(&text, &file)
     }
 
@@ -1384,6 +1455,68 @@ fn locate(text: &str, section: &str, key: &str) -> Option<(usize, usize)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A fresh directory under the system temp dir for one test.
+    fn scratch(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("quadd-config-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn load_refuses_non_regular_files_before_reading_them() {
+        let dir = scratch("nonregular");
+        for (path, kind) in [
+            (std::path::PathBuf::from("/dev/zero"), "character device"),
+            (std::path::PathBuf::from("/dev/null"), "character device"),
+            (dir.clone(), "directory"),
+        ] {
+            let e = Config::load(&path).unwrap_err();
+            assert_eq!(e.file, path.display().to_string());
+            assert!(e.message.contains("not a regular file"), "{path:?}: {e}");
+            assert!(e.message.contains(kind), "{path:?}: {e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn load_bounds_the_file_size_and_accepts_the_bound() {
+        let dir = scratch("size");
+        // A comment-only file of exactly MAX_CONFIG_BYTES bytes loads (the defaults) ...
+        let at = dir.join("at.toml");
+        let mut text = "#".repeat(MAX_CONFIG_BYTES as usize - 1);
+        text.push('\n');
+        std::fs::write(&at, &text).unwrap();
+        assert_eq!(Config::load(&at).unwrap(), Config::default());
+        // ... one byte more is refused, naming the file and the bound.
+        let over = dir.join("over.toml");
+        text.push('\n');
+        std::fs::write(&over, &text).unwrap();
+        let e = Config::load(&over).unwrap_err();
+        assert_eq!(e.file, over.display().to_string());
+        assert!(e.message.contains(&MAX_CONFIG_BYTES.to_string()), "{e}");
+        assert!(e.message.contains("1 MiB"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_huge_string_value_is_not_echoed_in_full() {
+        // 5 MB as a wrong-typed value (TOML's message echoes strings) and as an unknown key.
+        let big = "A".repeat(5_000_000);
+        for text in [
+            format!("[loop]\nrate_hz = \"{big}\"\n"),
+            format!("[loop]\n{big} = 1\n"),
+        ] {
+            let e = Config::from_toml_str(&text, "big.toml").unwrap_err();
+            let shown = e.to_string();
+            assert!(shown.starts_with("big.toml:2:"), "{}", &shown[..200]);
+            assert!(shown.len() < 1_000, "{} bytes shown", shown.len());
+        }
+        assert_eq!(clip("short"), "short");
+        let cut = clip(&big);
+        assert!(cut.ends_with("… (5000000 bytes in all)"), "{cut}");
+    }
 
     #[test]
     fn defaults_are_valid_and_print_config_round_trips() {

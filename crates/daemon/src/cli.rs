@@ -95,8 +95,9 @@ pub struct RunArgs {
     /// Scenario of --sim. Default: `sim.scenario` of the configuration, `landing`.
     #[arg(long, value_enum, value_name = "NAME")]
     pub scenario: Option<ScenarioArg>,
-    /// Simulated duration [s] (default: the scenario's: 10, 20, 30 or 60 s).
-    #[arg(long, value_name = "S")]
+    /// Simulated duration [s], > 0 and at most 86400 (one day; default: the scenario's: 10,
+    /// 20, 30 or 60 s).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Seed of every random stream (sensor noise).
     #[arg(long, value_name = "N")]

@@ -597,7 +597,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "sim",
         "duration_s",
-        "simulated duration [s]; 0 = the scenario's own (10, 20, 30 or 60 s)",
+        "simulated duration [s], at most 86400 (one day); 0 = the scenario's own (10, 20, 30 or 60 s)",
     ),
     (
         "sim",
@@ -915,6 +915,10 @@ pub struct ConfigError {
     pub message: String,
 }
 
+/// The longest simulated run [s] (`sim.duration_s`, `--duration`): one day, 17.3 million ticks
+/// at 200 Hz.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
 /// The largest configuration file [`Config::load`] reads [bytes]: 1 MiB, a hundred times the
 /// documented default configuration.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
@@ -1035,8 +1039,12 @@ impl Config {
                 "more than {MAX_CONFIG_BYTES} bytes (1 MiB): a configuration file is at most that"
             )));
         }
-        let text = String::from_utf8(bytes)
-            .map_err(|e| fail(format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to())))?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            fail(format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ))
+        })?;
         Self::from_toml_str(&text, &file)
     }
 
@@ -1139,6 +1147,12 @@ impl Config {
             ));
         }
         non_negative("sim.duration_s", s.duration_s)?;
+        if s.duration_s > MAX_DURATION_S {
+            return Err(invalid(
+                "sim.duration_s",
+                format!("{}: at most {MAX_DURATION_S} s (one day)", s.duration_s),
+            ));
+        }
         positive_all("sim.rtol", &[s.rtol])?;
         positive_all("sim.atol", &[s.atol])?;
         positive_all("sim.h_max_s", &[s.h_max_s])?;

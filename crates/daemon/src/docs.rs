@@ -433,7 +433,7 @@ fn log_topics_page() -> String {
 }
 
 /// Every event kind, in the order of [`event_doc`]'s indices.
-const EVENT_KINDS: [EventKind; 10] = [
+const EVENT_KINDS: [EventKind; 11] = [
     EventKind::ModeSwitch,
     EventKind::Phase,
     EventKind::TiltLimit,
@@ -444,6 +444,7 @@ const EVENT_KINDS: [EventKind; 10] = [
     EventKind::LinkLost,
     EventKind::Armed,
     EventKind::CameraStopped,
+    EventKind::LandTimeout,
 ];
 
 /// (index in [`EVENT_KINDS`], what an event of `kind` means and what its `value` is). The
@@ -492,6 +493,11 @@ fn event_doc(kind: EventKind) -> (usize, &'static str) {
         EventKind::CameraStopped => (
             9,
             "`--camera`: the capture stopped (end of file, device gone); value: frames delivered",
+        ),
+        EventKind::LandTimeout => (
+            10,
+            "failsafe (`--hardware`): no disarm within 30 s of the land request (first \
+             SIGINT/SIGTERM), forced disarm, exit 1; value: the time-out [s]",
         ),
     }
 }

@@ -57,8 +57,9 @@
 //! (`quadd_sim::metrics::RunMetrics::mission_met`). `hover` holds over the marker until
 //! Ctrl-C. The **first SIGINT/SIGTERM** asks the mission to land
 //! (`FlightStack::request_land`: land in place, level; a descent over the marker goes on); a
-//! hover that reached its hold and landed on that request exits 0. The **second** stops at
-//! once: zero thrust and a forced disarm, exit 1. Without `--camera` the mission never sees
+//! hover that reached its hold and landed on that request exits 0; a vehicle that has not
+//! disarmed [`LAND_TIMEOUT_S`] after that request is force-disarmed (`failsafe_land_timeout`,
+//! exit 1). The **second** stops at once: zero thrust and a forced disarm, exit 1. Without `--camera` the mission never sees
 //! the marker: it searches, then lands in place (exit 1, the failsafe landing) — or lands on
 //! Ctrl-C. **Link lost** (no telemetry for `failsafe.link_lost_after_s`): commanding stops
 //! (the vehicle's own command timeout takes over), `failsafe_link_lost`, exit 1. The tilt and
@@ -124,6 +125,11 @@ pub const REST_ACCEL_TOLERANCE_M_S2: f64 = 1.0;
 pub const REST_RATE_MAX_RAD_S: f64 = 0.1;
 /// Plausible absolute pressures [Pa] (the ISA troposphere from −500 m to 9 km).
 pub const PLAUSIBLE_PRESSURE_PA: std::ops::RangeInclusive<f64> = 30_000.0..=110_000.0;
+/// Longest time from the first SIGINT/SIGTERM (the land request) to the disarm [s]: a vehicle
+/// that does not come down within it (a stuck estimate, a vehicle ignoring the setpoints) is
+/// made safe — zero thrust, forced disarm — and the run fails (`failsafe_land_timeout`,
+/// exit 1). From 10 m at the mission's descent rate the landing takes well under half of it.
+pub const LAND_TIMEOUT_S: f64 = 30.0;
 /// Longest wait for the vehicle's answer to ARM [s] (the link retries meanwhile).
 const ARM_TIMEOUT_S: f64 = 3.0;
 
@@ -289,6 +295,10 @@ pub struct HardwareWorld<'a> {
     /// The camera input of the last sense (the camera thread's corners).
     corners: RecordedCorners,
     land: bool,
+    /// Tick time of the land request (the first signal) [s].
+    land_since_t: Option<f64>,
+    /// The disarm did not come within [`LAND_TIMEOUT_S`] of the land request.
+    land_timed_out: bool,
     link_lost: bool,
     /// The link state as of the last `sense` (for the status line).
     link_state: &'static str,
@@ -318,6 +328,8 @@ impl<'a> HardwareWorld<'a> {
             camera_offset_s,
             corners: RecordedCorners::default(),
             land: false,
+            land_since_t: None,
+            land_timed_out: false,
             link_lost: false,
             link_state: "connecting",
             disarm_sent: false,
@@ -328,6 +340,12 @@ impl<'a> HardwareWorld<'a> {
     /// The link was lost (the world ended because of it).
     pub fn link_lost(&self) -> bool {
         self.link_lost
+    }
+
+    /// Whether the landing asked for by a signal did not end in a disarm within
+    /// [`LAND_TIMEOUT_S`].
+    pub fn land_timed_out(&self) -> bool {
+        self.land_timed_out
     }
 
     /// The run's counters.
@@ -358,6 +376,13 @@ impl World for HardwareWorld<'_> {
     fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
         if crate::signals::count() >= 1 {
             self.land = true;
+            self.land_since_t.get_or_insert(self.t);
+        }
+        if let Some(t0) = self.land_since_t
+            && self.t - t0 > LAND_TIMEOUT_S
+        {
+            self.land_timed_out = true;
+            return Ok(None);
         }
         let state = self.link.state();
         self.link_state = match state {
@@ -735,7 +760,18 @@ pub fn hardware(
         None => None,
     };
 
-    // 2. The link, the topics, the log.
+    // 2. The link, the topics, the log. The device is opened once here, so a path that is
+    // not a serial device (missing, a directory, a regular file, /dev/null) is reported at
+    // once (exit 2) instead of as "no telemetry" after the heartbeat wait; the link's I/O
+    // thread then opens it for good (and reopens it after a drop-out).
+    quadd_link::serial::open(Path::new(&config.link.device), config.link.baud, false).map_err(
+        |e| {
+            DaemonError::Usage(format!(
+                "--hardware {}: cannot open the serial device: {e}",
+                config.link.device
+            ))
+        },
+    )?;
     let mut link_config = LinkConfig {
         device: config.link.device.clone().into(),
         baud: config.link.baud,
@@ -767,10 +803,9 @@ pub fn hardware(
     };
     let path = crate::run::log_path(config, "hardware");
     let tlog_file = tlog_path(&path);
-    let tlog = TlogWriter::create(&tlog_file).map_err(|e| DaemonError::Io {
-        what: format!("creating {}", tlog_file.display()),
-        source: std::io::Error::other(e.to_string()),
-    })?;
+    // Known at start-up, so a bad argument (exit 2), like the log.
+    let tlog = TlogWriter::create(&tlog_file)
+        .map_err(|e| DaemonError::Usage(format!("creating {}: {e}", tlog_file.display())))?;
     let taps = Taps {
         tlog: Some(tlog),
         forward: forwarder.clone().map(|f| {
@@ -816,7 +851,8 @@ pub fn hardware(
         queue_capacity: config.log.queue_capacity_ticks as usize,
         drop_when_full: true,
         metadata,
-    })?;
+    })
+    .map_err(crate::run::log_start_error)?;
     let l = &config.loop_;
     let report = realtime_setup(l.realtime_priority, l.lock_memory, l.cpu);
     if !report.refused.is_empty() {
@@ -914,6 +950,19 @@ pub fn hardware(
             });
             observer.set_stop(StopReason::Failsafe(EventKind::LinkLost));
         }
+        Ok(End::WorldEnded) if session.world().land_timed_out() => {
+            session.world_mut().make_safe();
+            eprintln!(
+                "quadd: the vehicle did not land within {LAND_TIMEOUT_S} s of the land request; \
+                 forced disarm"
+            );
+            observer.event(Event {
+                t: t_end,
+                kind: EventKind::LandTimeout,
+                value: LAND_TIMEOUT_S,
+            });
+            observer.set_stop(StopReason::Failsafe(EventKind::LandTimeout));
+        }
         Ok(End::Disarmed) => {}
         // A second signal, a failsafe of the observer, or an error: safe at once.
         _ => session.world_mut().make_safe(),
@@ -992,7 +1041,9 @@ pub fn hardware(
     let (m, h) = taps_summary(&tlog_file, taps, gcs_stats, forwarder.as_ref());
     extra.extend(m);
     human += &h;
-    let rec = recorder.finish()?;
+    let (rec, rec_error) = recorder.finish_partial();
+    let mut extra = Some((extra, human));
+    crate::run::note_log_error(&mut extra, rec_error.as_ref());
     crate::run::report_run(
         "hardware",
         0.0,
@@ -1002,8 +1053,11 @@ pub fn hardware(
         &outcome,
         rec,
         summary_path,
-        Some((extra, human)),
+        extra,
     )?;
+    if let Some(e) = rec_error {
+        return Err(DaemonError::Recorder(e));
+    }
     Ok(if met {
         Outcome::Success
     } else {

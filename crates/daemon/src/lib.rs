@@ -28,6 +28,8 @@
 //! * [`progress`] — the progress line of `quadd convert` and `quadd replay` on a terminal.
 //! * [`run`] — what each command line does, and the run summary.
 //! * [`output`] — terminal output that never panics (closed or full stdout/stderr).
+//! * [`paths`] — the files of an invocation checked at start-up (no output over an input or
+//!   another output, no log over a non-MCAP file).
 //! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
 //! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (`--sim --realtime`, `--hardware`).
 //! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
@@ -56,6 +58,7 @@ pub mod hardware;
 pub mod ipc;
 pub mod observer;
 pub mod output;
+pub mod paths;
 pub mod progress;
 pub mod recorder;
 pub mod replay;

@@ -4,12 +4,30 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use quadd_daemon::cli::Cli;
+use quadd_daemon::cli::{Cli, Command};
 use quadd_daemon::{Outcome, run};
 
 fn main() -> ExitCode {
+    // First of all: a SIGINT/SIGTERM/SIGHUP during the start-up must reach the loop, which
+    // then finishes the log (quadd_daemon::signals).
+    let installed = quadd_daemon::signals::install();
     // clap exits with code 2 on a usage error.
     let cli = Cli::parse();
+    let polls_signals = match &cli.command {
+        None => !cli.mode.print_config,
+        Some(c) => matches!(c, Command::Emulate(_)),
+    };
+    let armed = if polls_signals {
+        installed
+    } else {
+        quadd_daemon::signals::release()
+    };
+    if let Err(e) = armed {
+        quadd_daemon::output::warn(&format!(
+            "quadd: error: setting the SIGINT/SIGTERM/SIGHUP handlers: {e}"
+        ));
+        return ExitCode::from(1);
+    }
     match run(&cli) {
         Ok(Outcome::Success) => ExitCode::SUCCESS,
         Ok(Outcome::MissionFailed) => ExitCode::from(1),

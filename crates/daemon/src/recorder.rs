@@ -79,6 +79,21 @@ pub enum RecorderError {
     Panicked,
 }
 
+/// An MCAP writer error on `path`; an I/O error underneath (`No space left on device`) is shown
+/// as itself, not as the writer's generic "I/O error from writing".
+fn mcap_error(path: &Path, source: mcap::McapError) -> RecorderError {
+    match source {
+        mcap::McapError::Io(source) => RecorderError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        source => RecorderError::Mcap {
+            path: path.to_path_buf(),
+            source,
+        },
+    }
+}
+
 /// Recorder settings.
 #[derive(Debug, Clone)]
 pub struct RecorderConfig {
@@ -183,7 +198,7 @@ pub struct Recorder {
     drop_when_full: bool,
     dropped: Arc<AtomicU64>,
     images: Option<ImagePool>,
-    thread: Option<JoinHandle<Result<RecorderStats, RecorderError>>>,
+    thread: Option<JoinHandle<(RecorderStats, Option<RecorderError>)>>,
     path: PathBuf,
 }
 
@@ -204,7 +219,9 @@ impl Recorder {
             path: path.clone(),
             source,
         })?;
-        let mut writer = Writer::new(BufWriter::with_capacity(256 * 1024, file), config)?;
+        let out = BufWriter::with_capacity(256 * 1024, file);
+        let writer_config = config.clone();
+        let mut encoder = None;
         let pool = images.map(|cfg| {
             let len = cfg.width as usize * cfg.height as usize;
             let (free_tx, free_rx) = sync_channel(IMAGE_POOL_FRAMES);
@@ -212,7 +229,7 @@ impl Recorder {
                 // Cannot fail: the channel holds exactly the pool.
                 let _ = free_tx.try_send(vec![0u8; len].into_boxed_slice());
             }
-            writer.images = Some(ImageEncoder::new(cfg, free_tx));
+            encoder = Some(ImageEncoder::new(cfg, free_tx));
             ImagePool {
                 free: free_rx,
                 spare: Cell::new(None),
@@ -229,12 +246,26 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("quadd-recorder".into())
             .spawn(move || {
-                let mut stats = writer.run(&rx)?;
+                // The header, metadata, schemas and channels are written here, on the
+                // recorder thread: a full disk is a recording failure reported with the
+                // run's summary (exit 1), while a file that cannot be created at all was
+                // refused above (exit 2).
+                let (mut stats, error) = match Writer::new(out, &writer_config) {
+                    Ok(mut writer) => {
+                        writer.images = encoder;
+                        writer.run(&rx)
+                    }
+                    Err(e) => {
+                        drop(rx);
+                        crate::output::warn(&format!("quadd: error: {e}; recording stopped"));
+                        (RecorderStats::default(), Some(e))
+                    }
+                };
                 stats.dropped = dropped_thread.load(Ordering::Relaxed);
                 if let Some(d) = images_dropped_thread {
                     stats.images_dropped += d.load(Ordering::Relaxed);
                 }
-                Ok(stats)
+                (stats, error)
             })
             .map_err(|source| RecorderError::Io {
                 path: path.clone(),
@@ -364,11 +395,23 @@ impl Recorder {
     }
 
     /// Closes the queue, lets the writer drain it and finish the file.
-    pub fn finish(mut self) -> Result<RecorderStats, RecorderError> {
+    pub fn finish(self) -> Result<RecorderStats, RecorderError> {
+        match self.finish_partial() {
+            (stats, None) => Ok(stats),
+            (_, Some(e)) => Err(e),
+        }
+    }
+
+    /// As [`Self::finish`], keeping what was recorded when the writer failed (a full disk):
+    /// the counts up to the failure and the error. The file then holds the chunks written
+    /// before it (a readable prefix), without its summary section.
+    pub fn finish_partial(mut self) -> (RecorderStats, Option<RecorderError>) {
         self.tx = None;
         match self.thread.take() {
-            Some(t) => t.join().map_err(|_| RecorderError::Panicked)?,
-            None => Ok(RecorderStats::default()),
+            Some(t) => t
+                .join()
+                .unwrap_or((RecorderStats::default(), Some(RecorderError::Panicked))),
+            None => (RecorderStats::default(), None),
         }
     }
 }
@@ -900,10 +943,7 @@ fn ns(t: f64) -> u64 {
 impl Writer {
     fn new(out: BufWriter<File>, config: &RecorderConfig) -> Result<Self, RecorderError> {
         let path = config.path.clone();
-        let mcap_err = |source| RecorderError::Mcap {
-            path: path.clone(),
-            source,
-        };
+        let mcap_err = |source| mcap_error(&path, source);
         let mut mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(config.zstd_level)
@@ -940,8 +980,9 @@ impl Writer {
             detection: ids[9],
             image: ids[10],
         };
-        // Schemas, channels and metadata reach the file before any message.
-        mcap.flush().map_err(mcap_err)?;
+        // Schemas, channels and metadata reach the file before any message: flushed by the
+        // writer thread first thing (`run`), so a full disk is a recording failure reported
+        // with the run's summary, not a start-up error.
         Ok(Self {
             mcap,
             path,
@@ -957,10 +998,7 @@ impl Writer {
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> RecorderError {
-        RecorderError::Mcap {
-            path: self.path.clone(),
-            source,
-        }
+        mcap_error(&self.path, source)
     }
 
     fn write<T: Serialize>(
@@ -1121,7 +1159,34 @@ impl Writer {
         Ok(())
     }
 
-    fn run(mut self, rx: &Receiver<Record>) -> Result<RecorderStats, RecorderError> {
+    /// Writes every queued record until the queue closes, then finishes the file. A write
+    /// error (a full disk) stops the recording at once: it is reported on stderr as it
+    /// happens (a real-time run goes on, but not silently), the queue is closed (later
+    /// records are dropped by the senders) and the error comes back with the counts so far.
+    fn run(mut self, rx: &Receiver<Record>) -> (RecorderStats, Option<RecorderError>) {
+        let failed = |stats: RecorderStats, e: RecorderError| {
+            crate::output::warn(&format!("quadd: error: {e}; recording stopped"));
+            (stats, Some(e))
+        };
+        if let Err(e) = self.drain(rx) {
+            return failed(self.stats, e);
+        }
+        let stats = self.stats;
+        let path = self.path.clone();
+        if let Err(e) = self.mcap.finish() {
+            return failed(stats, mcap_error(&path, e));
+        }
+        self.stats.chunks += 1;
+        let stats = self.stats;
+        let mut file = self.mcap.into_inner();
+        if let Err(source) = file.flush() {
+            return failed(stats, RecorderError::Io { path, source });
+        }
+        (stats, None)
+    }
+
+    fn drain(&mut self, rx: &Receiver<Record>) -> Result<(), RecorderError> {
+        self.mcap.flush().map_err(|e| self.mcap_err(e))?;
         while let Ok(r) = rx.recv() {
             match r {
                 Record::Tick(t) => self.write_tick(&t)?,
@@ -1145,15 +1210,7 @@ impl Writer {
             }
             self.maybe_flush()?;
         }
-        let res = self.mcap.finish();
-        res.map_err(|e| self.mcap_err(e))?;
-        self.stats.chunks += 1;
-        let mut file = self.mcap.into_inner();
-        file.flush().map_err(|source| RecorderError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
-        Ok(self.stats)
+        Ok(())
     }
 }
 

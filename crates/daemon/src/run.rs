@@ -13,6 +13,7 @@ use crate::clock::{RealtimeClock, SimClock, realtime_setup};
 use crate::config::{Config, ConfigError};
 use crate::executor::{RunOutcome, StopReason};
 use crate::ipc::{self, IpcError, Publishers};
+use crate::paths::{NamedPath, Role};
 use crate::recorder::{Recorder, RecorderConfig, RecorderError, RecorderStats};
 use crate::replay::{self, ReplayError};
 use crate::scenario::{ScenarioError, ScenarioName, paper_run, paper_scenario};
@@ -100,7 +101,22 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
     crate::status::allow(!cli.quiet);
     if let Some(cmd) = &cli.command {
         return match cmd {
-            Command::Replay { log, summary } => replay_command(log, summary.as_deref()),
+            Command::Replay { log, summary } => {
+                let mut paths = vec![NamedPath {
+                    option: "FILE.mcap",
+                    path: log,
+                    role: Role::Input,
+                }];
+                if let Some(s) = summary {
+                    paths.push(NamedPath {
+                        option: "--summary",
+                        path: s,
+                        role: Role::Output,
+                    });
+                }
+                crate::paths::check(&paths)?;
+                replay_command(log, summary.as_deref())
+            }
             Command::Emulate(args) => crate::emulate::emulate(&crate::emulate::EmulateOptions {
                 pty: args.pty,
                 camera_port: args.camera_port,
@@ -145,6 +161,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
         return Ok(Outcome::Success);
     }
     let config = resolve_config(&cli.run, cli.mode.hardware.as_deref())?;
+    check_run_paths(&cli.run, &config, cli.mode.hardware.is_some())?;
     if cli.mode.hardware.is_some() {
         let scenario = match cli.run.scenario {
             None => None,
@@ -166,6 +183,70 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
         );
     }
     sim(&config, cli.run.summary.as_deref(), cli.run.gcs.as_deref())
+}
+
+/// The files of a `--sim` or `--hardware` run, checked before anything starts
+/// ([`crate::paths`]): `--config` and the calibration are inputs; the log, the hardware
+/// run's `.tlog` and `--summary` are outputs.
+fn check_run_paths(args: &RunArgs, config: &Config, hardware: bool) -> Result<(), DaemonError> {
+    let log = log_path(
+        config,
+        if hardware {
+            "hardware"
+        } else {
+            config.sim.scenario.as_str()
+        },
+    );
+    let tlog = quadd_link::tlog::tlog_path(&log);
+    let calibration = PathBuf::from(&config.vision.calibration_file);
+    let mut paths = Vec::new();
+    if let Some(c) = &args.config {
+        paths.push(NamedPath {
+            option: "--config",
+            path: c,
+            role: Role::Input,
+        });
+    }
+    if !config.vision.calibration_file.is_empty() {
+        paths.push(NamedPath {
+            option: "vision.calibration_file",
+            path: &calibration,
+            role: Role::Input,
+        });
+    }
+    paths.push(NamedPath {
+        option: if args.log.is_some() {
+            "--log"
+        } else {
+            "log.path"
+        },
+        path: &log,
+        role: Role::Log,
+    });
+    if hardware {
+        paths.push(NamedPath {
+            option: "the log's .tlog",
+            path: &tlog,
+            role: Role::Output,
+        });
+    }
+    if let Some(s) = &args.summary {
+        paths.push(NamedPath {
+            option: "--summary",
+            path: s,
+            role: Role::Output,
+        });
+    }
+    crate::paths::check(&paths)
+}
+
+/// A log that cannot be created at start-up (a missing folder, no permission, ...) is a bad
+/// `--log` (exit 2); failures while recording stay exit 1.
+pub fn log_start_error(e: RecorderError) -> DaemonError {
+    match e {
+        RecorderError::Io { .. } | RecorderError::Mcap { .. } => DaemonError::Usage(e.to_string()),
+        RecorderError::Panicked => DaemonError::Recorder(e),
+    }
 }
 
 /// Writes `bytes` to stdout (`quadd completions`, `quadd man`).
@@ -238,9 +319,10 @@ pub fn resolve_config(args: &RunArgs, hardware: Option<&str>) -> Result<Config, 
     }
     if let Some(d) = args.duration {
         config.sim.duration_s = d;
-        if !(d.is_finite() && d > 0.0) {
+        if !(d.is_finite() && d > 0.0 && d <= crate::config::MAX_DURATION_S) {
             return Err(DaemonError::Usage(format!(
-                "--duration {d}: must be a finite number of seconds > 0"
+                "--duration {d}: must be a number of seconds > 0 and at most {} (one day)",
+                crate::config::MAX_DURATION_S
             )));
         }
     }
@@ -368,7 +450,8 @@ fn sim(
             metadata,
         },
         images,
-    )?;
+    )
+    .map_err(log_start_error)?;
 
     let realtime = config.loop_.realtime;
     let period_ns = (period_s * 1e9).round() as u64;
@@ -382,7 +465,7 @@ fn sim(
             ));
         }
     }
-    let (outcome, rec_stats, extra, met) = match (paper, vision) {
+    let (outcome, (rec_stats, rec_error), mut extra, met) = match (paper, vision) {
         (Some(scenario), _) => {
             let run = paper_run(scenario, config, Some(duration_s));
             let result = if realtime {
@@ -404,7 +487,7 @@ fn sim(
             };
             // Finish the log whatever happened, then report.
             drop(publishers);
-            let rec_stats = recorder.finish()?;
+            let (rec_stats, rec_error) = recorder.finish_partial();
             let outcome = result.map_err(|e| match e {
                 quadd_sim::SimError::Config(m) => DaemonError::Usage(format!(
                     "configuration of the {} scenario: {m}",
@@ -430,7 +513,7 @@ fn sim(
                     ", and x, y within 1 cm after mode 2"
                 }
             );
-            (outcome, rec_stats, Some((json, human)), true)
+            (outcome, (rec_stats, rec_error), Some((json, human)), true)
         }
         (None, Some(v)) => {
             publishers.enable_camera(instance)?;
@@ -458,7 +541,7 @@ fn sim(
                 )
             };
             drop(publishers);
-            let rec_stats = recorder.finish()?;
+            let (rec_stats, rec_error) = recorder.finish_partial();
             let (outcome, vr) = result.map_err(|e| match e.0 {
                 quadd_sim::SimError::Config(m)
                 | quadd_sim::SimError::Flight(quadd_flight::FlightError::Config(m)) => {
@@ -467,10 +550,16 @@ fn sim(
                 other => DaemonError::VisionRun(crate::vision_run::VisionRunError(other)),
             })?;
             let met = vr.mission_met;
-            (outcome, rec_stats, Some((vr.json(v), vr.human(v))), met)
+            (
+                outcome,
+                (rec_stats, rec_error),
+                Some((vr.json(v), vr.human(v))),
+                met,
+            )
         }
         (None, None) => return Err(DaemonError::Usage("no scenario".into())),
     };
+    note_log_error(&mut extra, rec_error.as_ref());
     report_run(
         name.as_str(),
         duration_s,
@@ -482,11 +571,29 @@ fn sim(
         summary_path,
         extra,
     )?;
+    // The summary is out; a log that could not be written completely fails the run (exit 1).
+    if let Some(e) = rec_error {
+        return Err(DaemonError::Recorder(e));
+    }
     Ok(match outcome.stop {
         StopReason::Completed if met => Outcome::Success,
         StopReason::Signal(_) => Outcome::Success,
         StopReason::Completed | StopReason::Failsafe(_) => Outcome::MissionFailed,
     })
+}
+
+/// Adds a recorder failure (a full disk) to the summary: the key `log_error` and a human line.
+pub fn note_log_error(
+    extra: &mut Option<(serde_json::Map<String, serde_json::Value>, String)>,
+    error: Option<&RecorderError>,
+) {
+    let Some(e) = error else { return };
+    let (json, human) = extra.get_or_insert_with(Default::default);
+    json.insert("log_error".into(), json!(e.to_string()));
+    let _ = writeln!(
+        human,
+        "  LOG INCOMPLETE  {e}: recording stopped there (the chunks before it are readable)"
+    );
 }
 
 /// Prints the human summary of a run and writes its JSON summary to `summary_path`.

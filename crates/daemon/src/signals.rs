@@ -1,31 +1,63 @@
-//! SIGINT / SIGTERM: the handler only stores the signal number in an atomic; the executor
-//! polls it once per tick and stops cleanly, so the recorder can finish the MCAP file. The
-//! handler also counts the signals: on a real vehicle the first one lands, the second one
+//! SIGINT / SIGTERM / SIGHUP: the handler only stores the signal number in an atomic; the
+//! executor polls it once per tick and stops cleanly, so the recorder can finish the MCAP file.
+//! The handler also counts the signals: on a real vehicle the first one lands, the second one
 //! stops at once ([`count`]).
+//!
+//! `main` installs the handler before anything else ([`install`]), so a signal during the
+//! start-up (iceoryx2, the recorder, the camera) is held until the loop sees it at its first
+//! tick, and the log is finished. SIGHUP (the terminal closed) is handled like SIGTERM.
+//! Commands that never poll (`replay`, `report`, `convert`, ...) give the default action back
+//! ([`release`]): Ctrl-C ends them at once, as for any other tool. What no handler can cover is
+//! the dynamic loader's work before `main` (tens of ms, the shared libraries of OpenCV).
 
 use std::sync::atomic::{AtomicI32, AtomicU32, Ordering};
 
 static STOP: AtomicI32 = AtomicI32::new(0);
 static COUNT: AtomicU32 = AtomicU32::new(0);
 
+/// The signals that stop a run.
+pub const STOP_SIGNALS: [libc::c_int; 3] = [libc::SIGINT, libc::SIGTERM, libc::SIGHUP];
+
 extern "C" fn on_signal(sig: libc::c_int) {
     STOP.store(sig, Ordering::SeqCst);
     COUNT.fetch_add(1, Ordering::SeqCst);
 }
 
-/// Installs the handler for SIGINT and SIGTERM (async-signal-safe: lock-free atomics only).
+fn set_action(sig: libc::c_int, handler: libc::sighandler_t) -> std::io::Result<()> {
+    // SAFETY: a zeroed sigaction with a valid handler (ours, which only performs atomic
+    // operations, or SIG_DFL) and an empty mask is well formed.
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = handler;
+        libc::sigemptyset(&raw mut action.sa_mask);
+        action.sa_flags = 0;
+        if libc::sigaction(sig, &raw const action, std::ptr::null_mut()) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+/// Installs the handler for SIGINT, SIGTERM and SIGHUP (async-signal-safe: lock-free atomics
+/// only). Idempotent.
 pub fn install() -> std::io::Result<()> {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: a zeroed sigaction with a valid handler and an empty mask is well formed;
-        // the handler only performs an atomic store.
+    for sig in STOP_SIGNALS {
+        set_action(sig, on_signal as *const () as libc::sighandler_t)?;
+    }
+    Ok(())
+}
+
+/// Gives SIGINT, SIGTERM and SIGHUP their default action back (commands that never poll
+/// [`stop_requested`]); a signal that arrived while the handler was installed is raised again,
+/// so it ends the process as it would have.
+pub fn release() -> std::io::Result<()> {
+    for sig in STOP_SIGNALS {
+        set_action(sig, libc::SIG_DFL)?;
+    }
+    if let Some(sig) = stop_requested() {
+        // SAFETY: raise(3) with a valid signal number.
         unsafe {
-            let mut action: libc::sigaction = std::mem::zeroed();
-            action.sa_sigaction = on_signal as *const () as libc::sighandler_t;
-            libc::sigemptyset(&raw mut action.sa_mask);
-            action.sa_flags = 0;
-            if libc::sigaction(sig, &raw const action, std::ptr::null_mut()) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
+            libc::raise(sig);
         }
     }
     Ok(())
@@ -39,7 +71,7 @@ pub fn stop_requested() -> Option<i32> {
     }
 }
 
-/// How many SIGINT/SIGTERM arrived since the handler was installed.
+/// How many SIGINT/SIGTERM/SIGHUP arrived since the handler was installed.
 pub fn count() -> u32 {
     COUNT.load(Ordering::Relaxed)
 }

@@ -311,6 +311,9 @@ pub enum EventKind {
     /// `value` is the number of frames delivered. The loop carries on; the mission's
     /// marker-lost rules take over.
     CameraStopped,
+    /// Failsafe (`--hardware`): no disarm within `hardware::LAND_TIMEOUT_S` of the land request
+    /// (the first SIGINT/SIGTERM); the vehicle is force-disarmed, exit 1; `value` the time-out [s].
+    LandTimeout,
 }
 
 impl EventKind {
@@ -327,6 +330,7 @@ impl EventKind {
             EventKind::Armed => "armed",
             EventKind::Phase => "mission_phase",
             EventKind::CameraStopped => "camera_stopped",
+            EventKind::LandTimeout => "failsafe_land_timeout",
         }
     }
 }

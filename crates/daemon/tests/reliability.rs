@@ -1,0 +1,340 @@
+//! Issue 13 (reliability), through the real `quadd` binary: output-path collisions, the
+//! `--hardware` device opened at once, signals at start-up and SIGHUP, a full disk and
+//! `--duration` values. Each test names the defect it guards against.
+
+#![allow(clippy::unwrap_used, reason = "tests")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+fn quadd() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_quadd"))
+}
+
+/// A fresh folder for one test.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(tag: &str) -> Self {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let p = std::env::temp_dir().join(format!("quadd-rel-{tag}-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        Self(p)
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn instance(tag: &str) -> String {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    format!("rel_{tag}_{}_{n}", std::process::id())
+}
+
+fn run_in(dir: &Path, args: &[&str]) -> Output {
+    quadd().current_dir(dir).args(args).output().unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A short paper example: the fastest complete run.
+fn short_sim<'a>(inst: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "--sim",
+        "--scenario",
+        "example1",
+        "--duration",
+        "0.2",
+        "--instance",
+        inst,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+/// Whether `path` is a finished MCAP file (the strict reader needs the summary and end magic)
+/// and how many `/estimate/state` messages it holds.
+fn finished_estimates(path: &Path) -> Result<usize, String> {
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    let mut n = 0;
+    for m in mcap::MessageStream::new(&bytes).map_err(|e| e.to_string())? {
+        let m = m.map_err(|e| e.to_string())?;
+        n += usize::from(m.channel.topic == "/estimate/state");
+    }
+    Ok(n)
+}
+
+#[test]
+fn an_output_equal_to_another_output_or_an_input_is_refused_before_anything_is_written() {
+    let d = Scratch::new("collide");
+    std::fs::write(d.path("cfg.toml"), "[sim]\nseed = 3\n").unwrap();
+    std::fs::write(d.path("notes.txt"), "precious").unwrap();
+    let inst = instance("collide");
+    for (args, expect) in [
+        (vec!["--log", "X", "--summary", "X"], "are the same file"),
+        (vec!["--log", "X", "--summary", "./X"], "are the same file"),
+        (
+            vec!["--log", "cfg.toml", "--config", "cfg.toml"],
+            "an output would overwrite an input",
+        ),
+        (
+            vec!["--config", "cfg.toml", "--summary", "cfg.toml"],
+            "an output would overwrite an input",
+        ),
+        (vec!["--log", "notes.txt"], "not an MCAP file"),
+        (vec!["--log", "missing/x.mcap"], "missing"),
+        (vec!["--summary", "missing/x.json"], "missing"),
+        (vec!["--log", "."], "is a directory"),
+    ] {
+        let out = run_in(&d.0, &short_sim(&inst, &args));
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(expect), "{args:?}: {}", stderr(&out));
+        // Nothing was created or overwritten.
+        assert!(!d.path("X").exists(), "{args:?}");
+        assert_eq!(std::fs::read(d.path("notes.txt")).unwrap(), b"precious");
+        assert_eq!(
+            std::fs::read(d.path("cfg.toml")).unwrap(),
+            b"[sim]\nseed = 3\n"
+        );
+    }
+    // `quadd replay LOG --summary LOG` would overwrite the log with JSON.
+    let ok = run_in(&d.0, &short_sim(&inst, &["--log", "run.mcap"]));
+    assert_eq!(ok.status.code(), Some(0), "{}", stderr(&ok));
+    let before = std::fs::read(d.path("run.mcap")).unwrap();
+    let out = run_in(&d.0, &["replay", "run.mcap", "--summary", "run.mcap"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert_eq!(std::fs::read(d.path("run.mcap")).unwrap(), before);
+    // A log replaces an earlier log.
+    let again = run_in(&d.0, &short_sim(&inst, &["--log", "run.mcap"]));
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+}
+
+#[test]
+fn hardware_reports_a_device_that_cannot_be_opened_at_once() {
+    let d = Scratch::new("device");
+    std::fs::write(d.path("plain.txt"), "not a tty").unwrap();
+    for device in [
+        d.path("nonexistent").display().to_string(),
+        d.0.display().to_string(),
+        d.path("plain.txt").display().to_string(),
+        "/dev/null".to_string(),
+    ] {
+        let t0 = Instant::now();
+        let out = run_in(
+            &d.0,
+            &[
+                "--hardware",
+                &device,
+                "--log",
+                "h.mcap",
+                "--instance",
+                &instance("device"),
+            ],
+        );
+        let took = t0.elapsed();
+        assert_eq!(out.status.code(), Some(2), "{device}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(
+            err.contains("cannot open the serial device"),
+            "{device}: {err}"
+        );
+        assert!(!err.contains("telemetry"), "{device}: {err}");
+        // The heartbeat wait is 10 s; an open error is reported without waiting.
+        assert!(took < Duration::from_secs(5), "{device}: {took:?}");
+    }
+}
+
+/// Whether process `pid` has a handler for signal `sig` (the `SigCgt` mask of /proc).
+fn catches(pid: u32, sig: i32) -> bool {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigCgt:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+        .is_some_and(|mask| mask & (1 << (sig - 1)) != 0)
+}
+
+#[test]
+fn a_signal_at_the_first_instant_of_start_up_still_gives_a_finished_log() {
+    // Before the fix the handlers were installed after iceoryx2 was set up: SIGINT or SIGTERM
+    // in the first ~0.2 s killed quadd with no log; SIGHUP killed it at any time.
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+        let d = Scratch::new("early");
+        let child = quadd()
+            .current_dir(&d.0)
+            .args([
+                "--sim",
+                "--realtime",
+                "--scenario",
+                "example1",
+                "--log",
+                "early.mcap",
+                "--summary",
+                "early.json",
+                "--instance",
+                &instance("early"),
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The earliest moment a handler can exist: as soon as main has installed it (the
+        // dynamic loader's work before main cannot be covered by any handler).
+        let t0 = Instant::now();
+        while !catches(child.id(), sig) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "no handler for {sig}"
+            );
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        // SAFETY: plain kill(2) on our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(0), "signal {sig}: {}", stderr(&out));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            stdout.contains(&format!("stopped by signal {sig}")),
+            "{sig}: {stdout}"
+        );
+        finished_estimates(&d.path("early.mcap")).unwrap_or_else(|e| panic!("{sig}: {e}"));
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path("early.json")).unwrap()).unwrap();
+        assert_eq!(summary["stop"], format!("signal {sig}"));
+    }
+}
+
+#[test]
+fn sighup_mid_run_finishes_the_log_like_sigterm() {
+    let d = Scratch::new("hup");
+    let child = quadd()
+        .current_dir(&d.0)
+        .args([
+            "--sim",
+            "--realtime",
+            "--scenario",
+            "example1",
+            "--log",
+            "hup.mcap",
+            "--instance",
+            &instance("hup"),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::fs::metadata(d.path("hup.mcap")).map_or(0, |m| m.len()) < 1 {
+        assert!(t0.elapsed() < Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGHUP) }, 0);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    // About 1.5 s of a 200 Hz run, and the file finished (the last second is not lost).
+    let n = finished_estimates(&d.path("hup.mcap")).unwrap();
+    assert!(n >= 100, "{n} estimates");
+}
+
+#[test]
+fn a_full_disk_names_the_cause_and_the_path_and_still_writes_the_summary() {
+    let d = Scratch::new("full");
+    for realtime in [false, true] {
+        let inst = instance("full");
+        let mut args = short_sim(&inst, &["--log", "/dev/full", "--summary", "s.json"]);
+        if realtime {
+            args.push("--realtime");
+        }
+        let out = run_in(&d.0, &args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains("/dev/full: No space left on device"),
+            "realtime {realtime}: {err}"
+        );
+        // Reported as it happened, not only at the end.
+        assert!(err.contains("recording stopped"), "{err}");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains("LOG INCOMPLETE"), "{stdout}");
+        let s: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path("s.json")).unwrap()).unwrap();
+        assert!(
+            s["log_error"]
+                .as_str()
+                .unwrap()
+                .contains("No space left on device"),
+            "{s}"
+        );
+        // The run itself went on to its end.
+        assert!(s["ticks"].as_u64().unwrap() >= 40, "{s}");
+        std::fs::remove_file(d.path("s.json")).unwrap();
+    }
+}
+
+#[test]
+fn duration_values_parse_and_are_refused_with_their_bound() {
+    let d = Scratch::new("duration");
+    for v in ["-1", "-0.5", "0", "nan", "inf", "86400.5", "1e9"] {
+        let out = run_in(
+            &d.0,
+            &[
+                "--sim",
+                "--scenario",
+                "example1",
+                "--duration",
+                v,
+                "--log",
+                "d.mcap",
+            ],
+        );
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{v}: {err}");
+        assert!(err.contains("--duration"), "{v}: {err}");
+        assert!(err.contains("at most 86400"), "{v}: {err}");
+        assert!(!err.contains("unexpected argument"), "{v}: {err}");
+        assert!(!d.path("d.mcap").exists());
+    }
+    // The bound in a configuration file too, naming the key.
+    std::fs::write(d.path("long.toml"), "[sim]\nduration_s = 1e7\n").unwrap();
+    let out = run_in(&d.0, &["--sim", "--config", "long.toml", "--log", "d.mcap"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("long.toml:2:1: `sim.duration_s`"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn a_config_that_is_a_device_or_too_large_is_refused_naming_the_file() {
+    let d = Scratch::new("bigcfg");
+    // 2 MiB of comments, over the 1 MiB bound.
+    std::fs::write(d.path("big.toml"), "#".repeat(2 << 20)).unwrap();
+    for (cfg, expect) in [
+        ("/dev/zero", "not a regular file"),
+        ("big.toml", "at most 1048576 bytes"),
+        (".", "not a regular file"),
+    ] {
+        let t0 = Instant::now();
+        let out = run_in(&d.0, &["--sim", "--config", cfg, "--log", "c.mcap"]);
+        assert_eq!(out.status.code(), Some(2), "{cfg}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(err.contains(cfg) && err.contains(expect), "{cfg}: {err}");
+        assert!(t0.elapsed() < Duration::from_secs(10), "{cfg}");
+    }
+}

@@ -95,7 +95,9 @@ pub struct ReplayReport {
     pub mismatches: u64,
     /// The first one.
     pub first: Option<Mismatch>,
-    /// Commands without a matching estimate (dropped records).
+    /// Recorded ticks that could not be paired and checked: an estimate without its command
+    /// (or, in vision scenarios, without its `/imu`), a command without its estimate, or a
+    /// tick whose time does not follow the previous one. Any makes the replay fail.
     pub unpaired: u64,
     /// The log ended without its summary (killed run); replay stopped at the last readable
     /// message.
@@ -117,6 +119,15 @@ impl ReplayReport {
             }
         );
         match &self.first {
+            None if self.unpaired > 0 => {
+                let _ = writeln!(
+                    s,
+                    "  result          FAILED: {} recorded ticks unpaired (an estimate without \
+                     its command or input, a command without its estimate, or a time out of \
+                     order): not every tick was checked",
+                    self.unpaired
+                );
+            }
             None if self.compared > 0 => s += "  result          identical: 0 mismatches\n",
             None => s += "  result          FAILED: nothing to compare\n",
             Some(m) => {
@@ -128,12 +139,8 @@ impl ReplayReport {
                 );
             }
         }
-        if self.unpaired > 0 {
-            let _ = writeln!(
-                s,
-                "  unpaired        {} commands without an estimate",
-                self.unpaired
-            );
+        if self.unpaired > 0 && self.first.is_some() {
+            let _ = writeln!(s, "  unpaired        {} recorded ticks", self.unpaired);
         }
         s
     }
@@ -259,6 +266,11 @@ struct ReplayWorld<'a> {
     t: f64,
     period_s: f64,
     truncated: bool,
+    /// Recorded estimates and commands that belong to no replayed tick (their `/imu` is
+    /// missing, or their time is not the tick's), and ticks out of time order.
+    unpaired: u64,
+    /// Time of the previous replayed tick [s].
+    last_t: Option<f64>,
 }
 
 impl World for ReplayWorld<'_> {
@@ -285,9 +297,11 @@ impl World for ReplayWorld<'_> {
                 }
                 detection = Some(d);
             } else if topic == topics::ESTIMATE_STATE.log {
-                estimate = Some(serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?);
+                let e = serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?;
+                self.unpaired += u64::from(estimate.replace(e).is_some());
             } else if topic == topics::CONTROL_COMMAND.log {
-                command = Some(serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?);
+                let c = serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?;
+                self.unpaired += u64::from(command.replace(c).is_some());
             } else if topic == topics::IMU.log {
                 // The tick is complete: its inputs came before its `/imu`.
                 let i: ImuJson = serde_json::from_slice(&message.data).map_err(bad)?;
@@ -303,9 +317,20 @@ impl World for ReplayWorld<'_> {
                         })
                     })),
                 }
+                // A recorded estimate or command of another time belongs to no tick: counted
+                // here (the comparer counts the tick without it).
+                let estimate = estimate.take();
+                let command = command.take();
+                self.unpaired += u64::from(estimate.is_some_and(|e| !same(e.t, t)))
+                    + u64::from(command.is_some_and(|c| !same(c.t, t)));
+                // Ticks follow each other in time (a negated or shuffled time is not a tick).
+                if self.last_t.is_some_and(|last| !(t > last)) {
+                    self.unpaired += 1;
+                }
+                self.last_t = Some(t);
                 *self.recorded.borrow_mut() = Recorded {
-                    estimate: estimate.take().filter(|e: &StateJson| same(e.t, t)),
-                    command: command.take().filter(|c: &CommandJson| same(c.t, t)),
+                    estimate: estimate.filter(|e: &StateJson| same(e.t, t)),
+                    command: command.filter(|c: &CommandJson| same(c.t, t)),
                 };
                 self.t = t;
                 return Ok(Some(SensorFrame {
@@ -324,6 +349,7 @@ impl World for ReplayWorld<'_> {
                 }));
             }
         }
+        self.unpaired += u64::from(estimate.is_some()) + u64::from(command.is_some());
         Ok(None)
     }
 
@@ -405,6 +431,8 @@ fn replay_vision(
         t: 0.0,
         period_s: cfg.tick_s(),
         truncated: false,
+        unpaired: 0,
+        last_t: None,
     };
     let mut session = Session::new(
         world,
@@ -424,6 +452,7 @@ fn replay_vision(
     let result = session.run(&mut comparer);
     let mut report = comparer.tally.report;
     report.truncated |= session.world().truncated;
+    report.unpaired += session.world().unpaired;
     match result {
         Ok(_) => Ok(report),
         Err(SimError::Input(why)) => Err(fmt(why)),
@@ -523,6 +552,8 @@ struct PaperReplayWorld<'a> {
     unpaired: u64,
     t: f64,
     truncated: bool,
+    /// Time of the previous replayed tick [s].
+    last_t: Option<f64>,
 }
 
 impl World<StateFeedback> for PaperReplayWorld<'_> {
@@ -537,7 +568,8 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
             let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
             if topic == topics::ESTIMATE_STATE.log {
                 let s: StateJson = serde_json::from_slice(&message.data).map_err(bad)?;
-                estimate = Some(s.to_sample());
+                // An estimate whose command never came: a tick that cannot be checked.
+                self.unpaired += u64::from(estimate.replace(s.to_sample()).is_some());
             } else if topic == topics::CONTROL_COMMAND.log {
                 let recorded: CommandJson = serde_json::from_slice(&message.data).map_err(bad)?;
                 let Some(est) = estimate
@@ -547,6 +579,10 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
                     self.unpaired += 1;
                     continue;
                 };
+                if self.last_t.is_some_and(|last| !(est.t > last)) {
+                    self.unpaired += 1;
+                }
+                self.last_t = Some(est.t);
                 *self.recorded.borrow_mut() = Some(recorded);
                 self.t = est.t;
                 return Ok(Some(StateInput {
@@ -556,6 +592,7 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
                 }));
             }
         }
+        self.unpaired += u64::from(estimate.is_some());
         Ok(None)
     }
 
@@ -616,6 +653,7 @@ fn replay_paper(
         unpaired: 0,
         t: 0.0,
         truncated: false,
+        last_t: None,
     };
     let mut session = Session::with_onboard(world, onboard, None);
     let mut comparer = PaperComparer {

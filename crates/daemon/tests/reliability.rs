@@ -338,3 +338,116 @@ fn a_config_that_is_a_device_or_too_large_is_refused_naming_the_file() {
         assert!(t0.elapsed() < Duration::from_secs(10), "{cfg}");
     }
 }
+
+/// Copies the MCAP log `src` to `dst` (metadata, schemas and channels kept), passing every
+/// message's JSON through `edit`, which may change it or drop it (false).
+fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&str, usize, &mut serde_json::Value) -> bool) {
+    let bytes = std::fs::read(src).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .create(std::io::BufWriter::new(std::fs::File::create(dst).unwrap()))
+        .unwrap();
+    for r in mcap::read::LinearReader::new(&bytes).unwrap() {
+        if let mcap::records::Record::Metadata(m) = r.unwrap() {
+            w.write_metadata(&m).unwrap();
+        }
+    }
+    let mut channels = std::collections::BTreeMap::new();
+    let mut seen = std::collections::BTreeMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let topic = m.channel.topic.clone();
+        let id = *channels.entry(topic.clone()).or_insert_with(|| {
+            let s = m.channel.schema.as_ref().unwrap();
+            let sid = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
+            w.add_channel(sid, &topic, "json", &std::collections::BTreeMap::new())
+                .unwrap()
+        });
+        let k = seen.entry(topic.clone()).or_default();
+        let mut v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let keep = edit(&topic, *k, &mut v);
+        *k += 1;
+        if keep {
+            let data = serde_json::to_vec(&v).unwrap();
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: id,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                },
+                &data,
+            )
+            .unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+fn replay_of(dir: &Path, log: &str) -> (Option<i32>, String, serde_json::Value) {
+    let out = run_in(dir, &["replay", log, "--summary", "replay.json"]);
+    let s = serde_json::from_slice(&std::fs::read(dir.join("replay.json")).unwrap()).unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out),
+        s,
+    )
+}
+
+#[test]
+fn replay_fails_unless_every_tick_is_paired() {
+    // Before the fix, deleting 30 % of /control/command or negating the times still said
+    // "identical", exit 0.
+    let d = Scratch::new("pairing");
+    for (scenario, duration) in [("example3", "2"), ("hover", "2")] {
+        let inst = instance("pairing");
+        let out = run_in(
+            &d.0,
+            &[
+                "--sim", "--scenario", scenario, "--duration", duration, "--log", "run.mcap",
+                "--instance", &inst,
+            ],
+        );
+        // A 2 s hover does not complete its mission (exit 1); its log is what matters.
+        assert!(matches!(out.status.code(), Some(0 | 1)), "{}", stderr(&out));
+        // The untouched copy is identical (the rewrite itself changes nothing).
+        rewrite(&d.path("run.mcap"), &d.path("copy.mcap"), |_, _, _| true);
+        let (code, text, s) = replay_of(&d.0, "copy.mcap");
+        assert_eq!(code, Some(0), "{scenario}: {text}");
+        assert_eq!(s["unpaired"], 0);
+        let ticks = s["compared"].as_u64().unwrap();
+        assert_eq!(ticks, 400, "{scenario}");
+        // 30 % of the commands deleted: every third-ish (k % 10 < 3).
+        rewrite(&d.path("run.mcap"), &d.path("cut.mcap"), |topic, k, _| {
+            topic != "/control/command" || k % 10 >= 3
+        });
+        let (code, text, s) = replay_of(&d.0, "cut.mcap");
+        assert_eq!(code, Some(1), "{scenario}: {text}");
+        assert_eq!(s["unpaired"].as_u64().unwrap(), 120, "{scenario}: {s}");
+        assert!(text.contains("120 recorded ticks unpaired"), "{text}");
+        // Negated times on the commands only: none pairs.
+        rewrite(&d.path("run.mcap"), &d.path("neg.mcap"), |topic, _, v| {
+            if topic == "/control/command" {
+                let t = v["t"].as_f64().unwrap();
+                v["t"] = serde_json::json!(-t - 1.0);
+            }
+            true
+        });
+        let (code, text, s) = replay_of(&d.0, "neg.mcap");
+        assert_eq!(code, Some(1), "{scenario}: {text}");
+        assert!(s["unpaired"].as_u64().unwrap() >= 400, "{scenario}: {s}");
+        // Negated times on every topic: pairs, but the ticks run backwards.
+        rewrite(&d.path("run.mcap"), &d.path("back.mcap"), |_, _, v| {
+            if let Some(t) = v.get("t").and_then(serde_json::Value::as_f64) {
+                v["t"] = serde_json::json!(-t - 1.0);
+            }
+            true
+        });
+        let (code, text, s) = replay_of(&d.0, "back.mcap");
+        assert_eq!(code, Some(1), "{scenario}: {text}");
+        assert!(
+            s["unpaired"].as_u64().unwrap() + s["mismatches"].as_u64().unwrap() > 0,
+            "{scenario}: {s}"
+        );
+    }
+}

@@ -762,7 +762,10 @@ struct Shared {
     done: AtomicUsize,
     next: AtomicUsize,
     cancel: AtomicBool,
-    results: Mutex<Vec<Option<Metrics>>>,
+    /// (index in the job, metrics) of the runs finished so far, in the order they finished:
+    /// memory grows with the runs done, never `n` rows up front (n = 10⁶ is about 200 MB of
+    /// rows).
+    results: Mutex<Vec<(usize, Metrics)>>,
 }
 
 /// A Monte Carlo job running on Rust threads (`quadrs.monte_carlo` drives it): runs
@@ -830,7 +833,7 @@ impl MonteCarloJob {
             done: AtomicUsize::new(0),
             next: AtomicUsize::new(0),
             cancel: AtomicBool::new(false),
-            results: Mutex::new(vec![None; n]),
+            results: Mutex::new(Vec::new()),
         });
         let sh = Arc::clone(&shared);
         let handle = std::thread::Builder::new()
@@ -849,7 +852,7 @@ impl MonteCarloJob {
                                 }
                                 let m = run_any(&spec, first + i as u64);
                                 if let Ok(mut r) = sh.results.lock() {
-                                    r[i] = Some(m);
+                                    r.push((i, m));
                                 }
                                 sh.done.fetch_add(1, Ordering::Relaxed);
                             }
@@ -921,18 +924,19 @@ impl MonteCarloJob {
             h.join()
                 .map_err(|_| QuadrsError::new_err("a Monte Carlo worker panicked"))?;
         }
-        let results = self
+        let mut results = self
             .shared
             .results
             .lock()
             .map_err(|_| QuadrsError::new_err("Monte Carlo results are poisoned"))?;
-        if !partial && results.iter().any(Option::is_none) {
+        if !partial && results.len() < self.n {
             return Err(QuadrsError::new_err("the Monte Carlo job was cancelled"));
         }
+        // Run order, whatever order the workers finished in.
+        results.sort_unstable_by_key(|(i, _)| *i);
         let rows: Vec<(u64, &Metrics)> = results
             .iter()
-            .zip(self.first..)
-            .filter_map(|(m, i)| m.as_ref().map(|m| (i, m)))
+            .map(|(i, m)| (self.first + *i as u64, m))
             .collect();
         rows_dict(py, self.vision, &rows)
     }

@@ -22,7 +22,8 @@
 //! `/estimate/state` (fields `estimate.x` …) and then mode, u, M and Ω with `/control/command`.
 //! The truth, the plant and the seed play no part: the stack never saw them.
 //!
-//! A log cut short (SIGKILL) replays up to its last complete chunk.
+//! A log cut short (SIGKILL) replays up to its last complete chunk and says so; a damaged one
+//! (a chunk whose CRC or compression fails: one flipped byte) is refused as corrupted (exit 2).
 
 use std::cell::RefCell;
 use std::fmt::Write as _;
@@ -278,9 +279,15 @@ impl World for ReplayWorld<'_> {
         let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
         let (mut baro, mut detection, mut estimate, mut command) = (None, None, None, None);
         for message in self.stream.by_ref() {
-            let Ok(message) = message else {
-                self.truncated = true;
-                return Ok(None);
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    // The file ends inside a record: cut short (SIGKILL), replay the prefix.
+                    // Anything else (a chunk CRC, a decompression or parse error) is damage.
+                    corrupted(e)?;
+                    self.truncated = true;
+                    return Ok(None);
+                }
             };
             let topic = message.channel.topic.as_str();
             let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
@@ -421,8 +428,12 @@ fn replay_vision(
     let opts = crate::vision_run::vision_options(scenario, config, 0.0);
     let cfg = opts.sim_config();
     let stack = FlightStack::new(&cfg.stack).map_err(|e| fmt(format!("flight stack: {e}")))?;
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let stream = mcap::MessageStream::new_with_options(
+        bytes,
+        // A missing end (a killed run) is allowed; every chunk's CRC is checked.
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
     let recorded = Rc::new(RefCell::new(Recorded::default()));
     let world = ReplayWorld {
         stream,
@@ -481,6 +492,70 @@ fn progress(bytes: &[u8]) -> crate::progress::Progress {
     crate::progress::Progress::new("replay", crate::progress::Unit::LogSeconds, end_s)
 }
 
+/// Largest uncompressed chunk replay accepts [B] (the recorder closes chunks at
+/// `log.chunk_size_bytes`, 1 MiB by default).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// Checks every complete chunk of `bytes` before anything is decoded from it: its uncompressed
+/// size is bounded ([`MAX_CHUNK_BYTES`]: a flipped size byte would otherwise make the reader
+/// allocate exabytes and abort) and its records' CRC (`uncompressed_crc`, over the zstd-
+/// decompressed records — the streaming reader checks only uncompressed chunks) matches. A
+/// file that ends inside a record is cut short, not damaged: the check stops there.
+fn check_chunks(bytes: &[u8]) -> Result<(), String> {
+    let Ok(reader) =
+        mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+    else {
+        return Ok(()); // not MCAP at all: reported by the caller
+    };
+    for (k, record) in reader.enumerate() {
+        let record = match record {
+            Ok(r) => r,
+            Err(mcap::McapError::UnexpectedEof) => return Ok(()),
+            Err(e) => return Err(format!("the log is corrupted (not merely cut short): {e}")),
+        };
+        let mcap::records::Record::Chunk { header, data } = record else {
+            continue;
+        };
+        let bad = |why: String| format!("the log is corrupted: chunk {k}: {why}");
+        if header.uncompressed_size > MAX_CHUNK_BYTES {
+            return Err(bad(format!(
+                "claims {} uncompressed bytes (at most {MAX_CHUNK_BYTES})",
+                header.uncompressed_size
+            )));
+        }
+        let plain = match header.compression.as_str() {
+            "" => std::borrow::Cow::Borrowed(&data[..]),
+            "zstd" => std::borrow::Cow::Owned(
+                zstd::bulk::decompress(&data, header.uncompressed_size as usize)
+                    .map_err(|e| bad(format!("zstd: {e}")))?,
+            ),
+            other => return Err(bad(format!("unsupported compression `{other}`"))),
+        };
+        if plain.len() as u64 != header.uncompressed_size {
+            return Err(bad(format!(
+                "{} bytes decompressed, {} recorded",
+                plain.len(),
+                header.uncompressed_size
+            )));
+        }
+        if header.uncompressed_crc != 0 && crc32fast::hash(&plain) != header.uncompressed_crc {
+            return Err(bad("CRC mismatch".into()));
+        }
+    }
+    Ok(())
+}
+
+/// `Ok` when `e` means the log was cut short (it ends in the middle of a record); an input
+/// error naming the damage otherwise (a flipped byte fails its chunk's CRC or decompression).
+fn corrupted(e: mcap::McapError) -> Result<(), SimError> {
+    match e {
+        mcap::McapError::UnexpectedEof => Ok(()),
+        e => Err(SimError::Input(format!(
+            "the log is corrupted (not merely cut short): {e}"
+        ))),
+    }
+}
+
 /// Largest log replay reads [B] (4 GiB: about 40 minutes of a landing with images).
 pub const MAX_LOG_BYTES: u64 = 4 << 30;
 
@@ -507,6 +582,7 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     }
     let bytes = std::fs::read(path).map_err(io)?;
     let truncated = !bytes.ends_with(mcap::MAGIC);
+    check_chunks(&bytes).map_err(fmt)?;
     // The configuration, from the metadata written before any message.
     let mut meta = None;
     let reader = mcap::read::LinearReader::new_with_options(&bytes, Options::IgnoreEndMagic.into())
@@ -560,9 +636,15 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
     fn sense(&mut self) -> Result<Option<StateInput>, SimError> {
         let mut estimate: Option<topics::StateSample> = None;
         for message in self.stream.by_ref() {
-            let Ok(message) = message else {
-                self.truncated = true;
-                return Ok(None);
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    // The file ends inside a record: cut short (SIGKILL), replay the prefix.
+                    // Anything else (a chunk CRC, a decompression or parse error) is damage.
+                    corrupted(e)?;
+                    self.truncated = true;
+                    return Ok(None);
+                }
             };
             let topic = message.channel.topic.as_str();
             let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
@@ -644,8 +726,12 @@ fn replay_paper(
     };
     let onboard = StateFeedback::new(&scenario.controller, &config.vehicle, scenario.setpoint)
         .map_err(|e| fmt(format!("controller: {e}")))?;
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let stream = mcap::MessageStream::new_with_options(
+        bytes,
+        // A missing end (a killed run) is allowed; every chunk's CRC is checked.
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
     let recorded = Rc::new(RefCell::new(None));
     let world = PaperReplayWorld {
         stream,

@@ -875,9 +875,11 @@ fn replay_command(log: &Path, summary: Option<&Path>) -> Result<Outcome, DaemonE
         })?;
     }
     crate::output::say(&report.human());
-    Ok(if report.mismatches == 0 && report.compared > 0 && report.unpaired == 0 {
-        Outcome::Success
-    } else {
-        Outcome::MissionFailed
-    })
+    Ok(
+        if report.mismatches == 0 && report.compared > 0 && report.unpaired == 0 {
+            Outcome::Success
+        } else {
+            Outcome::MissionFailed
+        },
+    )
 }

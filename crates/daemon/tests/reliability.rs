@@ -341,7 +341,11 @@ fn a_config_that_is_a_device_or_too_large_is_refused_naming_the_file() {
 
 /// Copies the MCAP log `src` to `dst` (metadata, schemas and channels kept), passing every
 /// message's JSON through `edit`, which may change it or drop it (false).
-fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&str, usize, &mut serde_json::Value) -> bool) {
+fn rewrite(
+    src: &Path,
+    dst: &Path,
+    mut edit: impl FnMut(&str, usize, &mut serde_json::Value) -> bool,
+) {
     let bytes = std::fs::read(src).unwrap();
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
@@ -404,8 +408,15 @@ fn replay_fails_unless_every_tick_is_paired() {
         let out = run_in(
             &d.0,
             &[
-                "--sim", "--scenario", scenario, "--duration", duration, "--log", "run.mcap",
-                "--instance", &inst,
+                "--sim",
+                "--scenario",
+                scenario,
+                "--duration",
+                duration,
+                "--log",
+                "run.mcap",
+                "--instance",
+                &inst,
             ],
         );
         // A 2 s hover does not complete its mission (exit 1); its log is what matters.
@@ -450,4 +461,53 @@ fn replay_fails_unless_every_tick_is_paired() {
             "{scenario}: {s}"
         );
     }
+}
+
+#[test]
+fn a_flipped_byte_is_corruption_and_a_cut_log_is_truncation() {
+    // Before the fix chunk CRCs were not checked: one flipped byte mid-file replayed as
+    // "log truncated ... identical", exit 0.
+    let d = Scratch::new("crc");
+    let inst = instance("crc");
+    let out = run_in(
+        &d.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example3",
+            "--duration",
+            "3",
+            "--log",
+            "run.mcap",
+            "--instance",
+            &inst,
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let bytes = std::fs::read(d.path("run.mcap")).unwrap();
+    // One bit in the middle of the first chunk's compressed records.
+    let mid = mcap::read::LinearReader::new(&bytes)
+        .unwrap()
+        .find_map(|r| match r.unwrap() {
+            mcap::records::Record::Chunk { data, .. } => bytes
+                .windows(32)
+                .position(|w| w == &data[..32])
+                .map(|start| start + data.len() / 2),
+            _ => None,
+        })
+        .unwrap();
+    let mut flipped = bytes.clone();
+    flipped[mid] ^= 0x01;
+    std::fs::write(d.path("flipped.mcap"), &flipped).unwrap();
+    let out = run_in(&d.0, &["replay", "flipped.mcap"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{text}");
+    assert!(text.contains("corrupted"), "{text}");
+    assert!(!text.contains("identical"), "{text}");
+    // Cut at 60 %: the prefix replays, and says it was truncated.
+    std::fs::write(d.path("cut.mcap"), &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let out = run_in(&d.0, &["replay", "cut.mcap"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    assert!(text.contains("log truncated"), "{text}");
 }

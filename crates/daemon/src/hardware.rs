@@ -281,6 +281,10 @@ pub struct HardwareStats {
 
 /// The vehicle as a [`World`]: link telemetry and camera frames in, link commands out (see
 /// the [module docs](self)). It has no truth.
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "independent flags of one flight: land requested, land timed out, link lost, disarm sent"
+)]
 pub struct HardwareWorld<'a> {
     link: &'a Link,
     camera: Option<&'a Camera>,

@@ -331,7 +331,10 @@ impl World for ReplayWorld<'_> {
                 self.unpaired += u64::from(estimate.is_some_and(|e| !same(e.t, t)))
                     + u64::from(command.is_some_and(|c| !same(c.t, t)));
                 // Ticks follow each other in time (a negated or shuffled time is not a tick).
-                if self.last_t.is_some_and(|last| !(t > last)) {
+                if self
+                    .last_t
+                    .is_some_and(|last| t.partial_cmp(&last) != Some(std::cmp::Ordering::Greater))
+                {
                     self.unpaired += 1;
                 }
                 self.last_t = Some(t);
@@ -661,7 +664,9 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
                     self.unpaired += 1;
                     continue;
                 };
-                if self.last_t.is_some_and(|last| !(est.t > last)) {
+                if self.last_t.is_some_and(|last| {
+                    est.t.partial_cmp(&last) != Some(std::cmp::Ordering::Greater)
+                }) {
                     self.unpaired += 1;
                 }
                 self.last_t = Some(est.t);

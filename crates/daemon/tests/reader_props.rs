@@ -3,6 +3,8 @@
 //! are read: 1 MiB of TOML, 4 GiB of log); a real log with bytes flipped, cut or spliced is
 //! replayed or refused, never a panic.
 
+#![allow(clippy::unwrap_used, reason = "tests")]
+
 use std::path::PathBuf;
 use std::sync::OnceLock;
 

@@ -238,7 +238,7 @@ fn sighup_mid_run_finishes_the_log_like_sigterm() {
         .unwrap();
     let t0 = Instant::now();
     while std::fs::metadata(d.path("hup.mcap")).map_or(0, |m| m.len()) < 1 {
-        assert!(t0.elapsed() < Duration::from_secs(60));
+        assert!(t0.elapsed() < Duration::from_mins(1));
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(1500));

@@ -2,6 +2,8 @@
 //! absurd (1e308) and non-finite values, times that jump or run backwards — without panicking;
 //! its command stays finite, and a non-finite or absurd input never reaches the estimate.
 
+#![allow(clippy::unwrap_used, reason = "tests")]
+
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
@@ -26,14 +28,16 @@ fn vec3() -> impl Strategy<Value = Vector3<f64>> {
     (wild(), wild(), wild()).prop_map(|(a, b, c)| Vector3::new(a, b, c))
 }
 
-fn frame() -> impl Strategy<
-    Value = (
-        f64,
-        Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>)>,
-        Option<f64>,
-        Option<f64>,
-    ),
-> {
+/// One generated frame: time step or wild time, IMU (gyro, accel, mag), barometer altitude,
+/// camera capture time.
+type Generated = (
+    f64,
+    Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>)>,
+    Option<f64>,
+    Option<f64>,
+);
+
+fn frame() -> impl Strategy<Value = Generated> {
     (
         prop_oneof![8 => 0.0f64..0.01, 1 => wild()],
         prop::option::weighted(0.9, (vec3(), vec3(), vec3())),

@@ -2,6 +2,8 @@
 //! without panicking, without growing its buffer beyond one frame, and without losing a valid
 //! frame that follows the garbage.
 
+#![allow(clippy::unwrap_used, reason = "tests")]
+
 use proptest::prelude::*;
 use quadd_link::dialect::{self, MavMessage};
 use quadd_link::{Decoder, Encoder};

@@ -505,6 +505,9 @@ pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 /// decompressed records — the streaming reader checks only uncompressed chunks) matches. A
 /// file that ends inside a record is cut short, not damaged: the check stops there.
 fn check_chunks(bytes: &[u8]) -> Result<(), String> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Ok(()); // not MCAP at all: reported by the caller
+    }
     let Ok(reader) =
         mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
     else {

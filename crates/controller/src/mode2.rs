@@ -414,7 +414,9 @@ mod tests {
         x[state::Z] = 1.0;
         let mu = law.mu(&x, &Vector3::zeros(), 0.0, &Vector2::zeros());
         assert!(mu[0] < 0.0);
-        let (u, m) = law.update(&x, &Vector3::zeros(), 0.0).unwrap();
+        let (u, m) = law
+            .update(&x, &Vector3::zeros(), 0.0, &Vector2::zeros())
+            .unwrap();
         assert!(u > p.m * p.g);
         assert!(m.norm() < 1e-9);
         // Clamp: a 100 m error acts as a 2 m one.
@@ -429,11 +431,53 @@ mod tests {
         );
     }
 
+    /// A constant horizontal push F on the nonlinear model (eq. 13 plus F): the proportional law
+    /// settles off the setpoint; fed the push's acceleration as `accel_ff = −F/m` (what the
+    /// disturbance observer estimates), it tilts against it and holds the setpoint to within
+    /// the small-angle error.
+    #[test]
+    fn acceleration_feed_forward_cancels_a_constant_push_at_any_heading() {
+        let p = Params::default();
+        let (k, _) = lqr_gain(&p, &SMatrix::identity(), &SMatrix::identity()).unwrap();
+        let law = LinearFeedback::new(k, &p, &AltitudeGuards::paper(&p), f64::INFINITY).unwrap();
+        let force = Vector3::new(0.6, -0.3, 0.0);
+        let sp = Vector3::new(0.0, 0.0, -1.5);
+        for psi_d in [0.0, 0.9, -2.5] {
+            let settle = |ff: Vector2<f64>| {
+                let mut x = State::zeros();
+                x[state::Z] = -1.5;
+                x[state::PSI] = psi_d;
+                for k in 0..20_000 {
+                    let (u, m) = law.update(&x, &sp, psi_d, &ff).unwrap();
+                    x = quadd_dynamics::integrate::rk4_step(
+                        |_, s| quadd_dynamics::model::deriv_with_force(&p, s, u, &m, &force),
+                        f64::from(k) * 1e-3,
+                        &x,
+                        1e-3,
+                    )
+                    .unwrap();
+                }
+                (x[state::X] - sp.x).hypot(x[state::Y] - sp.y)
+            };
+            let without = settle(Vector2::zeros());
+            let with = settle(-Vector2::new(force.x, force.y) / p.m);
+            assert!(
+                without > 0.05,
+                "ψ_d {psi_d}: the push moves the plain law {without} m"
+            );
+            // What is left is the small-angle model's: θ_d = −a/g, where sin θ would be exact.
+            assert!(
+                with < 0.05 * without,
+                "ψ_d {psi_d}: with feed-forward {with} m off, without {without} m"
+            );
+        }
+    }
+
     /// Closed loop of the nonlinear model (eq. 13) under the mode-2 law, RK4 at 1 ms for `t_s`.
     fn fly(law: &LinearFeedback, p: &Params, x0: State, sp: &Vector3<f64>, psi_d: f64) -> State {
         let mut x = x0;
         for k in 0..4000 {
-            let (u, m) = law.update(&x, sp, psi_d).unwrap();
+            let (u, m) = law.update(&x, sp, psi_d, &Vector2::zeros()).unwrap();
             x = quadd_dynamics::integrate::rk4_step(
                 |_, s| quadd_dynamics::model::deriv(p, s, u, &m),
                 f64::from(k) * 1e-3,

@@ -109,7 +109,13 @@ fn check_output(p: &NamedPath<'_>) -> Result<(), DaemonError> {
         }
         // A device (/dev/null, /dev/full) or FIFO: written as it is.
         Ok(_) => {}
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+        // Not there yet (or a path through a file, ENOTDIR): judge by its folder.
+        Err(e)
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+            ) =>
+        {
             let parent = match p.path.parent() {
                 Some(d) if !d.as_os_str().is_empty() => d,
                 _ => Path::new("."),

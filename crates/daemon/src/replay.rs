@@ -516,7 +516,7 @@ fn check_chunks(bytes: &[u8]) -> Result<(), String> {
     for (k, record) in reader.enumerate() {
         let record = match record {
             Ok(r) => r,
-            Err(mcap::McapError::UnexpectedEof) => return Ok(()),
+            Err(e) if cut_short(&e) => return Ok(()),
             Err(e) => return Err(format!("the log is corrupted (not merely cut short): {e}")),
         };
         let mcap::records::Record::Chunk { header, data } = record else {
@@ -551,14 +551,29 @@ fn check_chunks(bytes: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
-/// `Ok` when `e` means the log was cut short (it ends in the middle of a record); an input
-/// error naming the damage otherwise (a flipped byte fails its chunk's CRC or decompression).
+/// Whether `e` means the log was cut short: it ends in the middle of a record, or in the chunk
+/// the writer was filling when it died (the mcap writer leaves that record's length at its
+/// placeholder, `u64::MAX`, until the chunk is closed; read anyway, it ends mid-record). Every
+/// complete chunk has passed [`check_chunks`]' size and CRC checks before messages are decoded,
+/// so damage inside one is reported there, not mistaken for a cut here.
+fn cut_short(e: &mcap::McapError) -> bool {
+    matches!(
+        e,
+        mcap::McapError::UnexpectedEof
+            | mcap::McapError::UnexpectedEoc
+            | mcap::McapError::RecordTooLarge { len: u64::MAX, .. }
+    )
+}
+
+/// `Ok` when `e` means the log was cut short ([`cut_short`]); an input error naming the damage
+/// otherwise (a flipped byte fails its chunk's CRC or decompression).
 fn corrupted(e: mcap::McapError) -> Result<(), SimError> {
-    match e {
-        mcap::McapError::UnexpectedEof => Ok(()),
-        e => Err(SimError::Input(format!(
+    if cut_short(&e) {
+        Ok(())
+    } else {
+        Err(SimError::Input(format!(
             "the log is corrupted (not merely cut short): {e}"
-        ))),
+        )))
     }
 }
 

@@ -284,7 +284,7 @@ impl World for ReplayWorld<'_> {
                 Err(e) => {
                     // The file ends inside a record: cut short (SIGKILL), replay the prefix.
                     // Anything else (a chunk CRC, a decompression or parse error) is damage.
-                    corrupted(e)?;
+                    corrupted(&e)?;
                     self.truncated = true;
                     return Ok(None);
                 }
@@ -567,8 +567,8 @@ fn cut_short(e: &mcap::McapError) -> bool {
 
 /// `Ok` when `e` means the log was cut short ([`cut_short`]); an input error naming the damage
 /// otherwise (a flipped byte fails its chunk's CRC or decompression).
-fn corrupted(e: mcap::McapError) -> Result<(), SimError> {
-    if cut_short(&e) {
+fn corrupted(e: &mcap::McapError) -> Result<(), SimError> {
+    if cut_short(e) {
         Ok(())
     } else {
         Err(SimError::Input(format!(
@@ -662,7 +662,7 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
                 Err(e) => {
                     // The file ends inside a record: cut short (SIGKILL), replay the prefix.
                     // Anything else (a chunk CRC, a decompression or parse error) is damage.
-                    corrupted(e)?;
+                    corrupted(&e)?;
                     self.truncated = true;
                     return Ok(None);
                 }

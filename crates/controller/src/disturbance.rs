@@ -93,7 +93,8 @@ impl DisturbanceObserver {
             self.estimate += (raw - self.estimate) * alpha;
             let n = self.estimate.norm();
             if n > self.limit_m_s2 {
-                self.estimate *= if n > 0.0 { self.limit_m_s2 / n } else { 0.0 };
+                // n > limit ≥ 0, so n > 0.
+                self.estimate *= self.limit_m_s2 / n;
             }
         }
         self.estimate

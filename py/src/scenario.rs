@@ -226,9 +226,11 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 /// overrides: duration, seed, gusts, gust_peak (m/s; > 0 turns gusts on), start_offset_max,
 /// start (north, east), occlusion_after_descent, occlusion_duration, hover_settle,
 /// accel_fault (body FRD offset of the accelerometer, m/s²), accel_fault_after_hover (s,
-/// default 1), and the pad's true pose and motion: pad_yaw (rad), pad_velocity ([vn, ve] m/s)
-/// and pad_yaw_rate (rad/s) — the `[sim]` keys `pad_yaw_rad`, `pad_velocity_m_s`,
-/// `pad_yaw_rate_rad_s`.
+/// default 1), camera ("rendered" | "projected"), hidden_markers (ids of pad markers covered),
+/// hidden_markers_below (m: cover them only while the camera is below this height; 0, the
+/// default, for the whole run), and the pad's true pose and motion: pad_yaw (rad),
+/// pad_velocity ([vn, ve] m/s) and pad_yaw_rate (rad/s) — the `[sim]` keys `pad_yaw_rad`,
+/// `pad_velocity_m_s`, `pad_yaw_rate_rad_s`.
 pub fn parse_vision(
     scenario: VisionScenario,
     config: Option<&Config>,
@@ -286,6 +288,45 @@ pub fn parse_vision(
                 "occlusion_after_descent" => occl_after = Some(number(&key, &v)?),
                 "occlusion_duration" => occl_dur = Some(number(&key, &v)?),
                 "hover_settle" => o.hover_settle_s = number("hover_settle [s]", &v)?,
+                "camera" => {
+                    let name: String = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "camera must be one of {}, got {v}",
+                            quadd_sim::CameraModel::ALL_NAMES
+                        ))
+                    })?;
+                    o.config.camera = quadd_sim::CameraModel::parse(&name).ok_or_else(|| {
+                        ParameterError::new_err(format!(
+                            "camera must be one of {}, got {name:?}",
+                            quadd_sim::CameraModel::ALL_NAMES
+                        ))
+                    })?;
+                }
+                "hidden_markers" => {
+                    let ids: Vec<i32> = v.extract().map_err(|_| {
+                        ParameterError::new_err(format!(
+                            "hidden_markers must be a list of pad marker ids, got {v}"
+                        ))
+                    })?;
+                    if let Some(id) = ids
+                        .iter()
+                        .find(|&&id| o.config.stack.pad.marker(id).is_none())
+                    {
+                        return Err(ParameterError::new_err(format!(
+                            "hidden_markers: {id} is not a marker of the pad"
+                        )));
+                    }
+                    o.config.hidden_marker_ids = ids;
+                }
+                "hidden_markers_below" => {
+                    let h = number("hidden_markers_below [m]", &v)?;
+                    if h < 0.0 {
+                        return Err(ParameterError::new_err(
+                            "hidden_markers_below must be >= 0 m (0: the whole run)",
+                        ));
+                    }
+                    o.config.hidden_marker_below_m = h;
+                }
                 "accel_fault" => {
                     let f: [f64; 3] = v.extract().map_err(|_| {
                         ParameterError::new_err(format!(
@@ -325,8 +366,8 @@ pub fn parse_vision(
                     return Err(ParameterError::new_err(format!(
                         "unknown option {other:?} for scenario {:?}; valid: duration, seed, gusts, \
                          gust_peak, start_offset_max, start, occlusion_after_descent, occlusion_duration, \
-                         hover_settle, accel_fault, accel_fault_after_hover, pad_yaw, pad_velocity, \
-                         pad_yaw_rate",
+                         hover_settle, accel_fault, accel_fault_after_hover, camera, hidden_markers, \
+                         hidden_markers_below, pad_yaw, pad_velocity, pad_yaw_rate",
                         scenario.name()
                     )));
                 }
@@ -789,7 +830,10 @@ struct Shared {
     done: AtomicUsize,
     next: AtomicUsize,
     cancel: AtomicBool,
-    results: Mutex<Vec<Option<Metrics>>>,
+    /// (index in the job, metrics) of the runs finished so far, in the order they finished:
+    /// memory grows with the runs done, never `n` rows up front (n = 10⁶ is about 200 MB of
+    /// rows).
+    results: Mutex<Vec<(usize, Metrics)>>,
 }
 
 /// A Monte Carlo job running on Rust threads (`quadrs.monte_carlo` drives it): runs
@@ -857,7 +901,7 @@ impl MonteCarloJob {
             done: AtomicUsize::new(0),
             next: AtomicUsize::new(0),
             cancel: AtomicBool::new(false),
-            results: Mutex::new(vec![None; n]),
+            results: Mutex::new(Vec::new()),
         });
         let sh = Arc::clone(&shared);
         let handle = std::thread::Builder::new()
@@ -876,7 +920,7 @@ impl MonteCarloJob {
                                 }
                                 let m = run_any(&spec, first + i as u64);
                                 if let Ok(mut r) = sh.results.lock() {
-                                    r[i] = Some(m);
+                                    r.push((i, m));
                                 }
                                 sh.done.fetch_add(1, Ordering::Relaxed);
                             }
@@ -948,18 +992,19 @@ impl MonteCarloJob {
             h.join()
                 .map_err(|_| QuadrsError::new_err("a Monte Carlo worker panicked"))?;
         }
-        let results = self
+        let mut results = self
             .shared
             .results
             .lock()
             .map_err(|_| QuadrsError::new_err("Monte Carlo results are poisoned"))?;
-        if !partial && results.iter().any(Option::is_none) {
+        if !partial && results.len() < self.n {
             return Err(QuadrsError::new_err("the Monte Carlo job was cancelled"));
         }
+        // Run order, whatever order the workers finished in.
+        results.sort_unstable_by_key(|(i, _)| *i);
         let rows: Vec<(u64, &Metrics)> = results
             .iter()
-            .zip(self.first..)
-            .filter_map(|(m, i)| m.as_ref().map(|m| (i, m)))
+            .map(|(i, m)| (self.first + *i as u64, m))
             .collect();
         rows_dict(py, self.vision, &rows)
     }

@@ -59,10 +59,20 @@ pub struct ControllerSection {
     pub mode2_switch_time_s: f64,
     /// Bumpless-transfer blend after a mode switch [s] (0: the paper's hard switch).
     pub blend_s: f64,
+    /// Vision flight: low-pass time constant of the mode-2 gust feed-forward's disturbance
+    /// observer [s] (`quadd_controller::disturbance`; not part of the paper's law).
+    pub gust_feedforward_time_constant_s: f64,
+    /// Vision flight: dead band of the gust feed-forward [m/s²] (the observed disturbance is
+    /// shrunk by it: bias, noise and the drag of slow motion stay with the feedback).
+    pub gust_feedforward_deadband_m_s2: f64,
+    /// Vision flight: largest horizontal disturbance acceleration the gust feed-forward
+    /// cancels [m/s²] (0 turns it off).
+    pub gust_feedforward_limit_m_s2: f64,
 }
 
 impl Default for ControllerSection {
     fn default() -> Self {
+        let flight = quadd_flight::FlightConfig::default();
         Self {
             attitude_k_nm_per_rad: [180.0; 3],
             attitude_b_nm_s_per_rad: [240.0; 3],
@@ -72,6 +82,9 @@ impl Default for ControllerSection {
             lqr_r_diag: [1.0; 4],
             mode2_switch_time_s: 8.0,
             blend_s: 0.0,
+            gust_feedforward_time_constant_s: flight.disturbance_time_constant_s,
+            gust_feedforward_deadband_m_s2: flight.disturbance_deadband_m_s2,
+            gust_feedforward_limit_m_s2: flight.disturbance_limit_m_s2,
         }
     }
 }
@@ -195,6 +208,17 @@ pub struct SimSection {
     /// hover/landing: time at which a moving pad passes the NED origin (where the vehicle
     /// starts, within `start_offset_max_m`) [s].
     pub pad_pass_time_s: f64,
+    /// hover/landing: the simulated camera, "rendered" (frames rendered and searched by ArUco;
+    /// the default and the reference) or "projected" (the pad's marker corners projected
+    /// through the calibrated camera with noise and dropout fitted to the rendered pipeline,
+    /// fed to the same pose stage; docs/projected-camera.md).
+    pub camera: quadd_sim::CameraModel,
+    /// hover/landing partial occlusion: ids of pad markers covered for the whole run (the
+    /// synthetic camera does not draw them; the stack keeps the full pad layout).
+    pub hidden_marker_ids: Vec<i32>,
+    /// hover/landing partial occlusion: cover `hidden_marker_ids` only while the camera is
+    /// below this height [m] (e.g. 1.6: through the descent); 0 = the whole run.
+    pub hidden_marker_below_m: f64,
 }
 
 impl Default for SimSection {
@@ -233,6 +257,9 @@ impl Default for SimSection {
             pad_velocity_m_s: paper_like.pad_velocity_m_s,
             pad_yaw_rate_rad_s: paper_like.pad_yaw_rate_rad_s,
             pad_pass_time_s: paper_like.pad_pass_time_s,
+            camera: paper_like.camera,
+            hidden_marker_ids: Vec::new(),
+            hidden_marker_below_m: 0.0,
         }
     }
 }
@@ -584,6 +611,21 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "blend_s",
         "bumpless blend after a mode switch [s] (0: hard switch)",
     ),
+    (
+        "controller",
+        "gust_feedforward_time_constant_s",
+        "vision flight: gust feed-forward observer time constant [s]",
+    ),
+    (
+        "controller",
+        "gust_feedforward_deadband_m_s2",
+        "vision flight: gust feed-forward dead band [m/s²]",
+    ),
+    (
+        "controller",
+        "gust_feedforward_limit_m_s2",
+        "vision flight: largest disturbance the gust feed-forward cancels [m/s²] (0: off)",
+    ),
     ("loop", "rate_hz", "tick rate [Hz]"),
     (
         "loop",
@@ -619,7 +661,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "sim",
         "duration_s",
-        "simulated duration [s]; 0 = the scenario's own (10, 20, 30 or 60 s)",
+        "simulated duration [s], at most 86400 (one day); 0 = the scenario's own (10, 20, 30 or 60 s)",
     ),
     (
         "sim",
@@ -748,6 +790,21 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "sim",
         "pad_pass_time_s",
         "hover/landing: time a moving pad passes the NED origin, where the vehicle starts [s]",
+    ),
+    (
+        "sim",
+        "camera",
+        "hover/landing: simulated camera, \"rendered\" (ArUco on rendered frames, the reference) or \"projected\" (fitted corner model, docs/projected-camera.md)",
+    ),
+    (
+        "sim",
+        "hidden_marker_ids",
+        "hover/landing partial occlusion: ids of pad markers covered (e.g. [0])",
+    ),
+    (
+        "sim",
+        "hidden_marker_below_m",
+        "hover/landing partial occlusion: cover them only below this camera height [m] (0 = whole run)",
     ),
     (
         "vision",
@@ -953,7 +1010,7 @@ pub const SECTIONS: [&str; 9] = [
 
 /// A configuration that failed to load. Displays as `file:line:column: key: message`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}{}: `{key}`: {message}", location(*.line, *.column))]
+#[error("{file}{}: `{}`: {}", location(*.line, *.column), clip(key), clip(message))]
 pub struct ConfigError {
     /// The file (or `<defaults>` / `<command line>`).
     pub file: String,
@@ -965,6 +1022,45 @@ pub struct ConfigError {
     pub key: String,
     /// What is wrong.
     pub message: String,
+}
+
+/// The longest simulated run [s] (`sim.duration_s`, `--duration`): one day, 17.3 million ticks
+/// at 200 Hz.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
+/// The largest configuration file [`Config::load`] reads [bytes]: 1 MiB, a hundred times the
+/// documented default configuration.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// The longest key or message text a [`ConfigError`] shows [chars]; longer ones (a 50 MB string
+/// value echoed by the TOML parser) are cut, saying how long they were.
+const MAX_SHOWN_CHARS: usize = 200;
+
+/// `text` cut to [`MAX_SHOWN_CHARS`] characters, with its full length when cut.
+fn clip(text: &str) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(MAX_SHOWN_CHARS) {
+        None => text.into(),
+        Some((end, _)) => format!("{}… ({} bytes in all)", &text[..end], text.len()).into(),
+    }
+}
+
+/// What a non-regular file is, for the refusal message.
+fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    use std::os::unix::fs::FileTypeExt as _;
+    let t = meta.file_type();
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a file"
+    }
 }
 
 fn location(line: Option<usize>, column: Option<usize>) -> String {
@@ -1009,14 +1105,54 @@ impl Config {
     }
 
     /// Reads, parses and validates the file at `path`.
+    ///
+    /// Only a regular file of at most [`MAX_CONFIG_BYTES`] is read: a FIFO, a device
+    /// (`/dev/zero`), a directory or a larger file is refused before anything is read into
+    /// memory, with a message naming the file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        use std::io::Read as _;
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let fail = |message: String| ConfigError {
             file: file.clone(),
             line: None,
             column: None,
             key: String::new(),
-            message: format!("cannot read: {e}"),
+            message,
+        };
+        let handle = std::fs::File::open(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+        // The type and size of the file that was opened (fstat), not of whatever the path
+        // names a moment later.
+        let meta = handle
+            .metadata()
+            .map_err(|e| fail(format!("cannot read: {e}")))?;
+        if !meta.is_file() {
+            return Err(fail(format!(
+                "not a regular file ({}): a configuration is a TOML file",
+                file_kind(&meta)
+            )));
+        }
+        if meta.len() > MAX_CONFIG_BYTES {
+            return Err(fail(format!(
+                "{} bytes: a configuration file is at most {MAX_CONFIG_BYTES} bytes (1 MiB)",
+                meta.len()
+            )));
+        }
+        // The file may grow between fstat and read: never read more than the bound + 1.
+        let mut bytes = Vec::new();
+        handle
+            .take(MAX_CONFIG_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| fail(format!("cannot read: {e}")))?;
+        if bytes.len() as u64 > MAX_CONFIG_BYTES {
+            return Err(fail(format!(
+                "more than {MAX_CONFIG_BYTES} bytes (1 MiB): a configuration file is at most that"
+            )));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            fail(format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ))
         })?;
         Self::from_toml_str(&text, &file)
     }
@@ -1054,6 +1190,18 @@ impl Config {
         positive_all("controller.lqr_r_diag", &c.lqr_r_diag)?;
         non_negative("controller.mode2_switch_time_s", c.mode2_switch_time_s)?;
         non_negative("controller.blend_s", c.blend_s)?;
+        positive_all(
+            "controller.gust_feedforward_time_constant_s",
+            &[c.gust_feedforward_time_constant_s],
+        )?;
+        non_negative(
+            "controller.gust_feedforward_deadband_m_s2",
+            c.gust_feedforward_deadband_m_s2,
+        )?;
+        non_negative(
+            "controller.gust_feedforward_limit_m_s2",
+            c.gust_feedforward_limit_m_s2,
+        )?;
 
         let l = &self.loop_;
         if !(10..=2000).contains(&l.rate_hz) {
@@ -1120,6 +1268,12 @@ impl Config {
             ));
         }
         non_negative("sim.duration_s", s.duration_s)?;
+        if s.duration_s > MAX_DURATION_S {
+            return Err(invalid(
+                "sim.duration_s",
+                format!("{}: at most {MAX_DURATION_S} s (one day)", s.duration_s),
+            ));
+        }
         positive_all("sim.rtol", &[s.rtol])?;
         positive_all("sim.atol", &[s.atol])?;
         positive_all("sim.h_max_s", &[s.h_max_s])?;
@@ -1167,6 +1321,19 @@ impl Config {
             return Err(invalid(
                 "sim.pad_yaw_rate_rad_s",
                 format!("{}: must be in [-1, 1] rad/s", s.pad_yaw_rate_rad_s),
+            ));
+        }
+        non_negative("sim.hidden_marker_below_m", s.hidden_marker_below_m)?;
+        let pad = quadd_sim::SimConfig::default().stack.pad;
+        if let Some(id) = s
+            .hidden_marker_ids
+            .iter()
+            .find(|&&id| pad.marker(id).is_none())
+        {
+            let ids: Vec<i32> = pad.markers.iter().map(|m| m.id).collect();
+            return Err(invalid(
+                "sim.hidden_marker_ids",
+                format!("{id}: not a marker of the pad (ids {ids:?})"),
             ));
         }
         if !(s.rtol > 0.0 && s.rtol <= 1e-2) {
@@ -1456,6 +1623,68 @@ fn locate(text: &str, section: &str, key: &str) -> Option<(usize, usize)> {
 mod tests {
     use super::*;
 
+    /// A fresh directory under the system temp dir for one test.
+    fn scratch(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("quadd-config-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn load_refuses_non_regular_files_before_reading_them() {
+        let dir = scratch("nonregular");
+        for (path, kind) in [
+            (std::path::PathBuf::from("/dev/zero"), "character device"),
+            (std::path::PathBuf::from("/dev/null"), "character device"),
+            (dir.clone(), "directory"),
+        ] {
+            let e = Config::load(&path).unwrap_err();
+            assert_eq!(e.file, path.display().to_string());
+            assert!(e.message.contains("not a regular file"), "{path:?}: {e}");
+            assert!(e.message.contains(kind), "{path:?}: {e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn load_bounds_the_file_size_and_accepts_the_bound() {
+        let dir = scratch("size");
+        // A comment-only file of exactly MAX_CONFIG_BYTES bytes loads (the defaults) ...
+        let at = dir.join("at.toml");
+        let mut text = "#".repeat(MAX_CONFIG_BYTES as usize - 1);
+        text.push('\n');
+        std::fs::write(&at, &text).unwrap();
+        assert_eq!(Config::load(&at).unwrap(), Config::default());
+        // ... one byte more is refused, naming the file and the bound.
+        let over = dir.join("over.toml");
+        text.push('\n');
+        std::fs::write(&over, &text).unwrap();
+        let e = Config::load(&over).unwrap_err();
+        assert_eq!(e.file, over.display().to_string());
+        assert!(e.message.contains(&MAX_CONFIG_BYTES.to_string()), "{e}");
+        assert!(e.message.contains("1 MiB"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_huge_string_value_is_not_echoed_in_full() {
+        // 5 MB as a wrong-typed value (TOML's message echoes strings) and as an unknown key.
+        let big = "A".repeat(5_000_000);
+        for text in [
+            format!("[loop]\nrate_hz = \"{big}\"\n"),
+            format!("[loop]\n{big} = 1\n"),
+        ] {
+            let e = Config::from_toml_str(&text, "big.toml").unwrap_err();
+            let shown = e.to_string();
+            assert!(shown.starts_with("big.toml:2:"), "{}", &shown[..200]);
+            assert!(shown.len() < 1_000, "{} bytes shown", shown.len());
+        }
+        assert_eq!(clip("short"), "short");
+        let cut = clip(&big);
+        assert!(cut.ends_with("… (5000000 bytes in all)"), "{cut}");
+    }
+
     #[test]
     fn defaults_are_valid_and_print_config_round_trips() {
         let c = Config::default();
@@ -1502,6 +1731,24 @@ mod tests {
         let text = "# c\n[vehicle]\nm = \"heavy\"\n";
         let e = Config::from_toml_str(text, "b.toml").unwrap_err();
         assert_eq!((e.line, e.key.as_str()), (Some(3), "vehicle.m"), "{e}");
+    }
+
+    #[test]
+    fn the_sim_camera_key_selects_the_simulated_camera_and_a_bad_name_is_located() {
+        let c = Config::from_toml_str("[sim]\ncamera = \"projected\"\n", "p.toml").unwrap();
+        assert_eq!(c.sim.camera, quadd_sim::CameraModel::Projected);
+        assert_eq!(
+            crate::vision_run::sim_config(&c).camera,
+            quadd_sim::CameraModel::Projected
+        );
+        assert_eq!(
+            Config::default().sim.camera,
+            quadd_sim::CameraModel::Rendered
+        );
+        let e =
+            Config::from_toml_str("[sim]\nseed = 2\ncamera = \"pinhole\"\n", "q.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(3), "sim.camera"), "{e}");
+        assert!(e.to_string().contains("projected"), "{e}");
     }
 
     #[test]

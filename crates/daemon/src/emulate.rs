@@ -380,7 +380,17 @@ impl CameraRenderer {
         out: FramePublisher,
         state: StateSource,
     ) -> Result<Self, DaemonError> {
-        let camera = SyntheticCamera::new(&sim.stack.camera, &sim.stack.pad, sim.render, seed)
+        let mut camera = SyntheticCamera::new(&sim.stack.camera, &sim.stack.pad, sim.render, seed)
+            .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
+        // Partial occlusion as in the simulated world (quadd_sim::world): the whole run, or
+        // below `hidden_marker_below_m` of camera height.
+        let hidden = HiddenMarkers {
+            ids: sim.hidden_marker_ids.clone(),
+            below_m: sim.hidden_marker_below_m,
+            extrinsics: sim.stack.camera.extrinsics(),
+        };
+        hidden
+            .apply(&mut camera, None)
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
         let (w, h) = (
             sim.stack.camera.intrinsics.width,
@@ -399,7 +409,10 @@ impl CameraRenderer {
         let q = Arc::clone(&quit);
         let thread = std::thread::Builder::new()
             .name("quadd-emu-camera".into())
-            .spawn(move || render_loop(camera, pad, &ground, period_ns, &out, &state, &q))
+            .spawn(move || {
+                let scene = Scene { pad, hidden };
+                render_loop(camera, &scene, &ground, period_ns, &out, &state, &q)
+            })
             .map_err(|source| DaemonError::Io {
                 what: "starting the emulator camera thread".into(),
                 source,
@@ -429,9 +442,42 @@ impl Drop for CameraRenderer {
     }
 }
 
+/// What the emulator camera sees besides the vehicle's pose: the pad's true motion and the
+/// markers covered on it.
+struct Scene {
+    pad: PadMotion,
+    hidden: HiddenMarkers,
+}
+
+/// Pad markers the emulator camera covers (`below_m` > 0: only while the camera is lower).
+struct HiddenMarkers {
+    ids: Vec<i32>,
+    below_m: f64,
+    extrinsics: quadd_vision::camera::Extrinsics,
+}
+
+impl HiddenMarkers {
+    /// Sets the camera's covered markers for vehicle state `x` (`None`: at start).
+    fn apply(
+        &self,
+        camera: &mut SyntheticCamera,
+        x: Option<&State>,
+    ) -> Result<(), quadd_vision::VisionError> {
+        if self.ids.is_empty() {
+            return Ok(());
+        }
+        let hide = match x {
+            _ if self.below_m <= 0.0 => true,
+            Some(x) => -self.extrinsics.camera_pose_ned(x).1.z < self.below_m,
+            None => false,
+        };
+        camera.set_hidden_markers(if hide { &self.ids } else { &[] })
+    }
+}
+
 fn render_loop(
     mut camera: SyntheticCamera,
-    pad: PadMotion,
+    scene: &Scene,
     ground: &Mat,
     period_ns: u64,
     out: &FramePublisher,
@@ -456,7 +502,9 @@ fn render_loop(
         k += behind + 1;
         let (t, x) = state();
         let x = State::from_row_slice(&x);
-        let encoded = if let Ok(img) = camera.render_with_pad(&x, &pad.pose_at(t)) {
+        // The ids were checked at start, so this cannot fail.
+        let _ = scene.hidden.apply(&mut camera, Some(&x));
+        let encoded = if let Ok(img) = camera.render_with_pad(&x, &scene.pad.pose_at(t)) {
             imgcodecs::imencode(".jpg", img, &mut buf, &params)
         } else {
             stats.ground_frames += 1;

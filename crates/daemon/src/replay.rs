@@ -22,7 +22,8 @@
 //! `/estimate/state` (fields `estimate.x` …) and then mode, u, M and Ω with `/control/command`.
 //! The truth, the plant and the seed play no part: the stack never saw them.
 //!
-//! A log cut short (SIGKILL) replays up to its last complete chunk.
+//! A log cut short (SIGKILL) replays up to its last complete chunk and says so; a damaged one
+//! (a chunk whose CRC or compression fails: one flipped byte) is refused as corrupted (exit 2).
 
 use std::cell::RefCell;
 use std::fmt::Write as _;
@@ -95,7 +96,9 @@ pub struct ReplayReport {
     pub mismatches: u64,
     /// The first one.
     pub first: Option<Mismatch>,
-    /// Commands without a matching estimate (dropped records).
+    /// Recorded ticks that could not be paired and checked: an estimate without its command
+    /// (or, in vision scenarios, without its `/imu`), a command without its estimate, or a
+    /// tick whose time does not follow the previous one. Any makes the replay fail.
     pub unpaired: u64,
     /// The log ended without its summary (killed run); replay stopped at the last readable
     /// message.
@@ -117,6 +120,15 @@ impl ReplayReport {
             }
         );
         match &self.first {
+            None if self.unpaired > 0 => {
+                let _ = writeln!(
+                    s,
+                    "  result          FAILED: {} recorded ticks unpaired (an estimate without \
+                     its command or input, a command without its estimate, or a time out of \
+                     order): not every tick was checked",
+                    self.unpaired
+                );
+            }
             None if self.compared > 0 => s += "  result          identical: 0 mismatches\n",
             None => s += "  result          FAILED: nothing to compare\n",
             Some(m) => {
@@ -128,12 +140,8 @@ impl ReplayReport {
                 );
             }
         }
-        if self.unpaired > 0 {
-            let _ = writeln!(
-                s,
-                "  unpaired        {} commands without an estimate",
-                self.unpaired
-            );
+        if self.unpaired > 0 && self.first.is_some() {
+            let _ = writeln!(s, "  unpaired        {} recorded ticks", self.unpaired);
         }
         s
     }
@@ -259,6 +267,11 @@ struct ReplayWorld<'a> {
     t: f64,
     period_s: f64,
     truncated: bool,
+    /// Recorded estimates and commands that belong to no replayed tick (their `/imu` is
+    /// missing, or their time is not the tick's), and ticks out of time order.
+    unpaired: u64,
+    /// Time of the previous replayed tick [s].
+    last_t: Option<f64>,
 }
 
 impl World for ReplayWorld<'_> {
@@ -266,9 +279,15 @@ impl World for ReplayWorld<'_> {
         let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
         let (mut baro, mut detection, mut estimate, mut command) = (None, None, None, None);
         for message in self.stream.by_ref() {
-            let Ok(message) = message else {
-                self.truncated = true;
-                return Ok(None);
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    // The file ends inside a record: cut short (SIGKILL), replay the prefix.
+                    // Anything else (a chunk CRC, a decompression or parse error) is damage.
+                    corrupted(&e)?;
+                    self.truncated = true;
+                    return Ok(None);
+                }
             };
             let topic = message.channel.topic.as_str();
             let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
@@ -285,9 +304,11 @@ impl World for ReplayWorld<'_> {
                 }
                 detection = Some(d);
             } else if topic == topics::ESTIMATE_STATE.log {
-                estimate = Some(serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?);
+                let e = serde_json::from_slice::<StateJson>(&message.data).map_err(bad)?;
+                self.unpaired += u64::from(estimate.replace(e).is_some());
             } else if topic == topics::CONTROL_COMMAND.log {
-                command = Some(serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?);
+                let c = serde_json::from_slice::<CommandJson>(&message.data).map_err(bad)?;
+                self.unpaired += u64::from(command.replace(c).is_some());
             } else if topic == topics::IMU.log {
                 // The tick is complete: its inputs came before its `/imu`.
                 let i: ImuJson = serde_json::from_slice(&message.data).map_err(bad)?;
@@ -303,9 +324,23 @@ impl World for ReplayWorld<'_> {
                         })
                     })),
                 }
+                // A recorded estimate or command of another time belongs to no tick: counted
+                // here (the comparer counts the tick without it).
+                let estimate = estimate.take();
+                let command = command.take();
+                self.unpaired += u64::from(estimate.is_some_and(|e| !same(e.t, t)))
+                    + u64::from(command.is_some_and(|c| !same(c.t, t)));
+                // Ticks follow each other in time (a negated or shuffled time is not a tick).
+                if self
+                    .last_t
+                    .is_some_and(|last| t.partial_cmp(&last) != Some(std::cmp::Ordering::Greater))
+                {
+                    self.unpaired += 1;
+                }
+                self.last_t = Some(t);
                 *self.recorded.borrow_mut() = Recorded {
-                    estimate: estimate.take().filter(|e: &StateJson| same(e.t, t)),
-                    command: command.take().filter(|c: &CommandJson| same(c.t, t)),
+                    estimate: estimate.filter(|e: &StateJson| same(e.t, t)),
+                    command: command.filter(|c: &CommandJson| same(c.t, t)),
                 };
                 self.t = t;
                 return Ok(Some(SensorFrame {
@@ -324,6 +359,7 @@ impl World for ReplayWorld<'_> {
                 }));
             }
         }
+        self.unpaired += u64::from(estimate.is_some()) + u64::from(command.is_some());
         Ok(None)
     }
 
@@ -395,8 +431,12 @@ fn replay_vision(
     let opts = crate::vision_run::vision_options(scenario, config, 0.0);
     let cfg = opts.sim_config();
     let stack = FlightStack::new(&cfg.stack).map_err(|e| fmt(format!("flight stack: {e}")))?;
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let stream = mcap::MessageStream::new_with_options(
+        bytes,
+        // A missing end (a killed run) is allowed; every chunk's CRC is checked.
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
     let recorded = Rc::new(RefCell::new(Recorded::default()));
     let world = ReplayWorld {
         stream,
@@ -405,6 +445,8 @@ fn replay_vision(
         t: 0.0,
         period_s: cfg.tick_s(),
         truncated: false,
+        unpaired: 0,
+        last_t: None,
     };
     let mut session = Session::new(
         world,
@@ -424,6 +466,7 @@ fn replay_vision(
     let result = session.run(&mut comparer);
     let mut report = comparer.tally.report;
     report.truncated |= session.world().truncated;
+    report.unpaired += session.world().unpaired;
     match result {
         Ok(_) => Ok(report),
         Err(SimError::Input(why)) => Err(fmt(why)),
@@ -452,6 +495,88 @@ fn progress(bytes: &[u8]) -> crate::progress::Progress {
     crate::progress::Progress::new("replay", crate::progress::Unit::LogSeconds, end_s)
 }
 
+/// Largest uncompressed chunk replay accepts [B] (the recorder closes chunks at
+/// `log.chunk_size_bytes`, 1 MiB by default).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// Checks every complete chunk of `bytes` before anything is decoded from it: its uncompressed
+/// size is bounded ([`MAX_CHUNK_BYTES`]: a flipped size byte would otherwise make the reader
+/// allocate exabytes and abort) and its records' CRC (`uncompressed_crc`, over the zstd-
+/// decompressed records — the streaming reader checks only uncompressed chunks) matches. A
+/// file that ends inside a record is cut short, not damaged: the check stops there.
+fn check_chunks(bytes: &[u8]) -> Result<(), String> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Ok(()); // not MCAP at all: reported by the caller
+    }
+    let Ok(reader) =
+        mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+    else {
+        return Ok(()); // not MCAP at all: reported by the caller
+    };
+    for (k, record) in reader.enumerate() {
+        let record = match record {
+            Ok(r) => r,
+            Err(e) if cut_short(&e) => return Ok(()),
+            Err(e) => return Err(format!("the log is corrupted (not merely cut short): {e}")),
+        };
+        let mcap::records::Record::Chunk { header, data } = record else {
+            continue;
+        };
+        let bad = |why: String| format!("the log is corrupted: chunk {k}: {why}");
+        if header.uncompressed_size > MAX_CHUNK_BYTES {
+            return Err(bad(format!(
+                "claims {} uncompressed bytes (at most {MAX_CHUNK_BYTES})",
+                header.uncompressed_size
+            )));
+        }
+        let plain = match header.compression.as_str() {
+            "" => std::borrow::Cow::Borrowed(&data[..]),
+            "zstd" => std::borrow::Cow::Owned(
+                zstd::bulk::decompress(&data, header.uncompressed_size as usize)
+                    .map_err(|e| bad(format!("zstd: {e}")))?,
+            ),
+            other => return Err(bad(format!("unsupported compression `{other}`"))),
+        };
+        if plain.len() as u64 != header.uncompressed_size {
+            return Err(bad(format!(
+                "{} bytes decompressed, {} recorded",
+                plain.len(),
+                header.uncompressed_size
+            )));
+        }
+        if header.uncompressed_crc != 0 && crc32fast::hash(&plain) != header.uncompressed_crc {
+            return Err(bad("CRC mismatch".into()));
+        }
+    }
+    Ok(())
+}
+
+/// Whether `e` means the log was cut short: it ends in the middle of a record, or in the chunk
+/// the writer was filling when it died (the mcap writer leaves that record's length at its
+/// placeholder, `u64::MAX`, until the chunk is closed; read anyway, it ends mid-record). Every
+/// complete chunk has passed [`check_chunks`]' size and CRC checks before messages are decoded,
+/// so damage inside one is reported there, not mistaken for a cut here.
+fn cut_short(e: &mcap::McapError) -> bool {
+    matches!(
+        e,
+        mcap::McapError::UnexpectedEof
+            | mcap::McapError::UnexpectedEoc
+            | mcap::McapError::RecordTooLarge { len: u64::MAX, .. }
+    )
+}
+
+/// `Ok` when `e` means the log was cut short ([`cut_short`]); an input error naming the damage
+/// otherwise (a flipped byte fails its chunk's CRC or decompression).
+fn corrupted(e: &mcap::McapError) -> Result<(), SimError> {
+    if cut_short(e) {
+        Ok(())
+    } else {
+        Err(SimError::Input(format!(
+            "the log is corrupted (not merely cut short): {e}"
+        )))
+    }
+}
+
 /// Largest log replay reads [B] (4 GiB: about 40 minutes of a landing with images).
 pub const MAX_LOG_BYTES: u64 = 4 << 30;
 
@@ -478,6 +603,7 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     }
     let bytes = std::fs::read(path).map_err(io)?;
     let truncated = !bytes.ends_with(mcap::MAGIC);
+    check_chunks(&bytes).map_err(fmt)?;
     // The configuration, from the metadata written before any message.
     let mut meta = None;
     let reader = mcap::read::LinearReader::new_with_options(&bytes, Options::IgnoreEndMagic.into())
@@ -523,21 +649,30 @@ struct PaperReplayWorld<'a> {
     unpaired: u64,
     t: f64,
     truncated: bool,
+    /// Time of the previous replayed tick [s].
+    last_t: Option<f64>,
 }
 
 impl World<StateFeedback> for PaperReplayWorld<'_> {
     fn sense(&mut self) -> Result<Option<StateInput>, SimError> {
         let mut estimate: Option<topics::StateSample> = None;
         for message in self.stream.by_ref() {
-            let Ok(message) = message else {
-                self.truncated = true;
-                return Ok(None);
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    // The file ends inside a record: cut short (SIGKILL), replay the prefix.
+                    // Anything else (a chunk CRC, a decompression or parse error) is damage.
+                    corrupted(&e)?;
+                    self.truncated = true;
+                    return Ok(None);
+                }
             };
             let topic = message.channel.topic.as_str();
             let bad = |e: serde_json::Error| SimError::Input(format!("bad {topic} message: {e}"));
             if topic == topics::ESTIMATE_STATE.log {
                 let s: StateJson = serde_json::from_slice(&message.data).map_err(bad)?;
-                estimate = Some(s.to_sample());
+                // An estimate whose command never came: a tick that cannot be checked.
+                self.unpaired += u64::from(estimate.replace(s.to_sample()).is_some());
             } else if topic == topics::CONTROL_COMMAND.log {
                 let recorded: CommandJson = serde_json::from_slice(&message.data).map_err(bad)?;
                 let Some(est) = estimate
@@ -547,6 +682,12 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
                     self.unpaired += 1;
                     continue;
                 };
+                if self.last_t.is_some_and(|last| {
+                    est.t.partial_cmp(&last) != Some(std::cmp::Ordering::Greater)
+                }) {
+                    self.unpaired += 1;
+                }
+                self.last_t = Some(est.t);
                 *self.recorded.borrow_mut() = Some(recorded);
                 self.t = est.t;
                 return Ok(Some(StateInput {
@@ -556,6 +697,7 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
                 }));
             }
         }
+        self.unpaired += u64::from(estimate.is_some());
         Ok(None)
     }
 
@@ -607,8 +749,12 @@ fn replay_paper(
     };
     let onboard = StateFeedback::new(&scenario.controller, &config.vehicle, scenario.setpoint)
         .map_err(|e| fmt(format!("controller: {e}")))?;
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
+    let stream = mcap::MessageStream::new_with_options(
+        bytes,
+        // A missing end (a killed run) is allowed; every chunk's CRC is checked.
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .map_err(|e| fmt(format!("not an MCAP file: {e}")))?;
     let recorded = Rc::new(RefCell::new(None));
     let world = PaperReplayWorld {
         stream,
@@ -616,6 +762,7 @@ fn replay_paper(
         unpaired: 0,
         t: 0.0,
         truncated: false,
+        last_t: None,
     };
     let mut session = Session::with_onboard(world, onboard, None);
     let mut comparer = PaperComparer {

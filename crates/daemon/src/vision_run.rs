@@ -207,8 +207,8 @@ impl VisionResult {
 
 /// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
 /// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
-/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*`, `sim.gust*` and `sim.pad_*`
-/// keys (the pad's true pose and motion),
+/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*`, `sim.gust*`, `sim.camera`,
+/// `sim.hidden_marker_*` and `sim.pad_*` keys (the pad's true pose and motion),
 /// `vision.camera_rate_hz`, the landing mission's `[mission]` keys
 /// ([`Config::landing_mission`]) and `failsafe.imu_timeout_s`.
 pub fn sim_config(config: &Config) -> SimConfig {
@@ -224,6 +224,9 @@ pub fn sim_config(config: &Config) -> SimConfig {
         pad_velocity_m_s: s.pad_velocity_m_s,
         pad_yaw_rate_rad_s: s.pad_yaw_rate_rad_s,
         pad_pass_time_s: s.pad_pass_time_s,
+        camera: s.camera,
+        hidden_marker_ids: s.hidden_marker_ids.clone(),
+        hidden_marker_below_m: s.hidden_marker_below_m,
         ..SimConfig::default()
     };
     cfg.baro.noise_std_m = s.baro_noise_std_m;
@@ -232,6 +235,9 @@ pub fn sim_config(config: &Config) -> SimConfig {
     cfg.stack.camera.frame_rate_hz = config.vision.camera_rate_hz;
     cfg.stack.mission = config.landing_mission(cfg.stack.mission);
     cfg.stack.health.imu_timeout_s = config.failsafe.imu_timeout_s;
+    cfg.stack.disturbance_time_constant_s = config.controller.gust_feedforward_time_constant_s;
+    cfg.stack.disturbance_deadband_m_s2 = config.controller.gust_feedforward_deadband_m_s2;
+    cfg.stack.disturbance_limit_m_s2 = config.controller.gust_feedforward_limit_m_s2;
     cfg
 }
 

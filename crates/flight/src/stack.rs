@@ -12,6 +12,7 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
+use quadd_controller::disturbance::DisturbanceObserver;
 use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
 use quadd_controller::profile;
 use quadd_controller::trim::SetpointTrim;
@@ -21,6 +22,7 @@ use quadd_dynamics::sensors::{BaroSample, ImuSample};
 use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
 use quadd_vision::kalman::UpdateOutcome;
+use quadd_vision::pad::PadPose;
 
 use crate::FlightError;
 use crate::config::FlightConfig;
@@ -175,6 +177,14 @@ pub struct FlightStack {
     controller: Controller,
     mission: Mission,
     trim: SetpointTrim,
+    /// Horizontal disturbance observer (gust feed-forward), run while mode 2 flies.
+    disturbance: DisturbanceObserver,
+    /// Time of the last IMU sample the observer took [s].
+    disturbance_t: Option<f64>,
+    /// Thrust of the last command [N] (what the rotors were asked for), for the observer.
+    last_thrust_n: Option<f64>,
+    /// The nominal mass the controller is designed for [kg].
+    mass_kg: f64,
     alignment: GroundAlignment,
     last_control_t: Option<f64>,
     idle_rad_s: f64,
@@ -213,6 +223,14 @@ impl FlightStack {
             controller: Controller::new(&config, &nominal)?,
             mission: Mission::new(cfg.mission)?,
             trim: SetpointTrim::new(cfg.trim_ki_per_s, cfg.trim_limit_m)?,
+            disturbance: DisturbanceObserver::new(
+                cfg.disturbance_time_constant_s,
+                cfg.disturbance_deadband_m_s2,
+                cfg.disturbance_limit_m_s2,
+            )?,
+            disturbance_t: None,
+            last_thrust_n: None,
+            mass_kg: nominal.m,
             alignment: GroundAlignment::default(),
             last_control_t: None,
             idle_rad_s: nominal.rotor_speed_min_rad_s,
@@ -283,6 +301,7 @@ impl FlightStack {
                 .attitude_at(imu.t)
                 .map_or(f64::NAN, |r| -(r * imu.accel).z - self.gravity);
             self.health.imu_accepted(imu.t, a_up);
+            self.observe_disturbance(imu);
             if matches!(self.mission.phase(), Phase::Idle | Phase::Arming) {
                 let a = &mut self.alignment;
                 a.n += 1;
@@ -293,11 +312,43 @@ impl FlightStack {
         }
     }
 
+    /// The disturbance observer's sample: while mode 2 flies the vehicle over the pad, the
+    /// accelerometer's horizontal external acceleration (`quadd_controller::disturbance`);
+    /// anywhere else (on the ground, climbing, searching) the estimate is forgotten.
+    fn observe_disturbance(&mut self, imu: &ImuSample) {
+        let flying_mode2 = self.controller.mode() == Mode::LinearPosition
+            && matches!(
+                self.mission.phase(),
+                Phase::Slide | Phase::Hover | Phase::Descend
+            );
+        let (Some(u), Some(r), true) = (
+            self.last_thrust_n,
+            self.estimator.attitude_at(imu.t),
+            flying_mode2,
+        ) else {
+            self.disturbance.reset();
+            self.disturbance_t = None;
+            return;
+        };
+        let raw = DisturbanceObserver::measure(&imu.accel, &r, u, self.mass_kg);
+        let dt = self.disturbance_t.map_or(0.0, |t0| imu.t - t0);
+        self.disturbance.update(dt, &raw);
+        self.disturbance_t = Some(imu.t);
+    }
+
     /// Stage 2: one camera frame captured at `t_capture` through the detector, and its marker
     /// fix into the estimator (latency-compensated there).
     pub fn vision(&mut self, image: &Mat, t_capture: f64, prefer_small: bool) -> MarkerReport {
         let r_nb: Option<Matrix3<f64>> = self.estimator.attitude_at(t_capture);
-        let predicted = self.estimator.estimate(t_capture).state;
+        // The detector predicts where the pad's markers are from the vehicle's state in the
+        // pad's own axes (the layout's frame): the estimate is pad-relative in NED axes, so it
+        // is turned by the estimated pad heading.
+        let estimate = self.estimator.estimate(t_capture);
+        let heading = PadPose {
+            yaw_rad: estimate.pad_heading_rad.unwrap_or(0.0),
+            ..PadPose::default()
+        };
+        let predicted = heading.vehicle_in_pad_frame(&estimate.state);
         let det = self.detector.detect(image, r_nb.as_ref(), Some(&predicted));
         self.raw.clear();
         self.raw_ok = false;
@@ -356,14 +407,27 @@ impl FlightStack {
             return report;
         };
         self.pad_heading_fix(&det, t_capture);
-        let small = self
-            .small_marker_id
-            .filter(|_| prefer_small)
-            .and_then(|id| det.markers.iter().find(|m| m.id == id));
-        let Some(pose) = small.or_else(|| det.best_marker()) else {
-            return report;
+        // The fused pad pose (every consistent pad marker in one solve, so the pad stays found
+        // while any one marker is; reported at its anchor, for one marker that marker's
+        // centre); without it (a joint solve failed its checks) one marker:
+        // the small one near the ground, else the best.
+        let r = r_nb.unwrap_or_else(Matrix3::identity);
+        let fix = if let Some(pad) = &det.pad {
+            self.detector
+                .pad_observation(pad, t_capture)
+                .map(|obs| (obs, r * pad.anchor_body_m, pad.reprojection_error_px))
+        } else {
+            let small = self
+                .small_marker_id
+                .filter(|_| prefer_small)
+                .and_then(|id| det.markers.iter().find(|m| m.id == id));
+            small.or_else(|| det.best_marker()).and_then(|pose| {
+                self.detector
+                    .observation(pose, t_capture)
+                    .map(|obs| (obs, pose.position_ned_m(&r), pose.reprojection_error_px))
+            })
         };
-        let Some(obs) = self.detector.observation(pose, t_capture) else {
+        let Some((obs, relative_ned_m, reprojection_error_px)) = fix else {
             return report;
         };
         if self.estimator.update_marker(&obs).is_err() {
@@ -371,27 +435,30 @@ impl FlightStack {
             return report;
         }
         self.stats.detections += 1;
-        let r = r_nb.unwrap_or_else(Matrix3::identity);
-        report.id = pose.id;
+        report.id = obs.id;
         report.visible = true;
-        report.relative_ned_m = pose.position_ned_m(&r);
-        report.reprojection_error_px = pose.reprojection_error_px;
+        report.relative_ned_m = relative_ned_m;
+        report.reprojection_error_px = reprojection_error_px;
         report
     }
 
     /// The pad's heading from this frame, into the estimator before the position fix (which
-    /// turns the layout's marker offsets into NED with it): from the rotation of the pad marker
-    /// seen largest in the image (the best-conditioned rotation). A rejected fix is counted.
+    /// turns the layout's marker offsets into NED with it): from the fused pad pose's rotation
+    /// when the joint solve passed its checks (every marker's corners in one rotation), else
+    /// from the pad marker seen largest in the image (the best-conditioned single rotation).
+    /// A rejected fix is counted.
     fn pad_heading_fix(&mut self, det: &FrameDetections, t_capture: f64) {
-        let on_pad = det
-            .markers
-            .iter()
-            .filter(|m| self.pad_ids.contains(&m.id))
-            .max_by(|a, b| a.perimeter_px.total_cmp(&b.perimeter_px));
-        if let Some(m) = on_pad
+        let r_cam_pad = det.pad.as_ref().map(|p| &p.r_cam_pad).or_else(|| {
+            det.markers
+                .iter()
+                .filter(|m| self.pad_ids.contains(&m.id))
+                .max_by(|a, b| a.perimeter_px.total_cmp(&b.perimeter_px))
+                .map(|m| &m.r_cam_marker)
+        });
+        if let Some(r_cam_pad) = r_cam_pad
             && self
                 .estimator
-                .update_pad_heading(t_capture, &m.r_cam_marker, &self.r_body_camera)
+                .update_pad_heading(t_capture, r_cam_pad, &self.r_body_camera)
                 .is_err()
         {
             self.stats.estimator_errors += 1;
@@ -458,7 +525,10 @@ impl FlightStack {
         let mut setpoint = mission.setpoint;
         setpoint.position_ned_m.x += off.x;
         setpoint.position_ned_m.y += off.y;
+        // Cancel the observed horizontal disturbance (zero unless mode 2 is flying).
+        setpoint.acceleration_ned_m_s2 -= self.disturbance.feedforward();
         let command = self.controller.step(t, &estimate.state, &setpoint)?;
+        self.last_thrust_n = Some(command.allocation.u);
         let flying = mission.armed && mission.phase.airborne();
         let rotors = if flying {
             command.allocation.omega_rad_s

@@ -36,6 +36,7 @@ use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
 use crate::world::PadMotion;
+use crate::projected::CameraModel;
 
 /// Everything that defines the simulated loop: the truth side, and the onboard software's
 /// configuration ([`FlightConfig`], which flies unchanged on hardware).
@@ -79,6 +80,16 @@ pub struct SimConfig {
     /// Time at which a moving pad's origin passes the NED origin (the vehicle starts within
     /// `start_offset_max_m` of it) [s].
     pub pad_pass_time_s: f64,
+    /// The simulated camera: rendered frames (the default, the reference) or projected marker
+    /// corners ([`crate::projected`]).
+    pub camera: CameraModel,
+    /// Partial occlusion: ids of pad markers covered for the whole run (the synthetic camera
+    /// draws plain pad surface there; the flight stack still knows the full layout).
+    pub hidden_marker_ids: Vec<i32>,
+    /// The markers of `hidden_marker_ids` are covered only while the camera is below this
+    /// height above the pad \[m\] (e.g. the hover height: hidden through the descent); 0 = the
+    /// whole run.
+    pub hidden_marker_below_m: f64,
 }
 
 impl Default for SimConfig {
@@ -108,6 +119,9 @@ impl Default for SimConfig {
             pad_velocity_m_s: [0.0; 2],
             pad_yaw_rate_rad_s: 0.0,
             pad_pass_time_s: 6.0,
+            camera: CameraModel::Rendered,
+            hidden_marker_ids: Vec::new(),
+            hidden_marker_below_m: 0.0,
         }
     }
 }
@@ -177,6 +191,20 @@ impl SimConfig {
             ));
         }
         self.stack.validate()?;
+        if let Some(id) = self
+            .hidden_marker_ids
+            .iter()
+            .find(|&&id| self.stack.pad.marker(id).is_none())
+        {
+            return Err(SimError::Config(format!(
+                "hidden_marker_ids: {id} is not a marker of the pad"
+            )));
+        }
+        if !(self.hidden_marker_below_m.is_finite() && self.hidden_marker_below_m >= 0.0) {
+            return Err(SimError::Config(
+                "hidden_marker_below_m must be finite and >= 0".into(),
+            ));
+        }
         let ratio = self.tick_s() / self.physics_step_s;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
             return Err(SimError::Config(format!(

@@ -69,13 +69,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1600)
     ap.add_argument("--json")
     ap.add_argument("--only", help="comma-separated case names")
+    ap.add_argument("--camera", default="rendered", help='"rendered" (the reference) or "projected"')
     args = ap.parse_args()
     out = {}
     for name, over, bound, seed in CASES:
         if args.only and name not in args.only.split(","):
             continue
         t0 = time.perf_counter()
-        r = arrays(quadrs.monte_carlo("landing", args.n, seed=args.seed if seed is None else seed, **over))
+        r = arrays(quadrs.monte_carlo("landing", args.n, seed=args.seed if seed is None else seed, camera=args.camera, **over))
         s = stats(r, bound)
         s["wall_s"] = time.perf_counter() - t0
         s["overrides"] = over

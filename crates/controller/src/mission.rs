@@ -640,7 +640,14 @@ impl Mission {
             Phase::Align => {
                 // Hold the altitude the marker was found at: descending now would shrink the
                 // camera's footprint before mode 2 has centred the vehicle, and a moving z_d
-                // keeps the supervisor from seeing convergence.
+                // keeps the supervisor from seeing convergence. Found while climbing (the
+                // search climb, the climb to the hover height): brake first, as PX4's position
+                // hold does on entry — the set-point follows the vehicle until its climb rate
+                // is below `settled_speed_m_s`, so the altitude loop damps the climb to a stop
+                // instead of overshooting a set-point left behind and flying back to it.
+                if vel.z.abs() > c.settled_speed_m_s {
+                    self.z_d = pos.z;
+                }
                 self.xy_d = [0.0, 0.0];
                 if lost {
                     tr = Some(self.lose(t, pos));
@@ -750,8 +757,11 @@ impl Mission {
         // Mode 2 needs a position fix over the marker. Without one (Search, LandInPlace, and
         // LostHold after `blind_steer_s`) the vehicle stays level in mode 1 rather than chase
         // a dead-reckoned position that drifts with the attitude-estimate bias.
-        let mode2_allowed = matches!(phase, Phase::Slide | Phase::Hover | Phase::Descend)
-            || (phase == Phase::LostHold && input.time_since_fix_s < c.blind_steer_s);
+        let mode2_allowed = matches!(
+            phase,
+            Phase::Align | Phase::Slide | Phase::Hover | Phase::Descend
+        ) || (phase == Phase::LostHold
+            && input.time_since_fix_s < c.blind_steer_s);
         Ok(MissionOutput {
             phase,
             setpoint: Setpoint {

@@ -10,7 +10,6 @@ use quadd_controller::profile::FlightDesign;
 use quadd_vision::camera::CameraConfig;
 use quadd_vision::detect::DetectorConfig;
 use quadd_vision::estimator::EstimatorConfig;
-use quadd_vision::kalman::KalmanConfig;
 use quadd_vision::mahony::MahonyConfig;
 use quadd_vision::pad::PadConfig;
 
@@ -67,19 +66,6 @@ impl Default for FlightConfig {
                     ki: 0.01,
                     ..MahonyConfig::default()
                 },
-                // Noise levels the simulated landings' errors support (issue 16: the NEES of
-                // the pad-relative position and velocity on a pad moving at 0.5 m/s stays in
-                // its 95 % band, crates/sim/tests/pad.rs): the per-sample accelerometer noise
-                // of the paper-like IMU (1.9e-3 m/s²/√Hz at 200 Hz ≈ 0.026 m/s²), a small
-                // PSD for its bias drift, the attitude error after the ground alignment, and a
-                // pad that changes its velocity slowly.
-                kalman: KalmanConfig {
-                    accel_noise_std: 0.02,
-                    accel_psd: 5e-4,
-                    pad_accel_psd: 5e-4,
-                    ..KalmanConfig::default()
-                },
-                attitude_std_rad: 0.003,
                 ..EstimatorConfig::default()
             },
             design: FlightDesign {

@@ -30,11 +30,11 @@ use nalgebra::Vector2;
 use quadd_dynamics::kinematics::rotation_matrix;
 use quadd_dynamics::state::State;
 use quadd_flight::stack::FlightStack;
-use quadd_vision::pad::PadPose;
 use quadd_sim::projected::{ProjectedCamera, ProjectedMarker, ProjectedModel};
 use quadd_sim::session::{Flow, Observer, Tick};
 use quadd_sim::{CameraModel, VisionOptions, VisionScenario};
 use quadd_vision::detect::{DetectorConfig, MarkerDetector, RawMarker};
+use quadd_vision::pad::PadPose;
 use quadd_vision::render::SyntheticCamera;
 
 /// Keeps the true state every 7th tick and each frame's delivery delay.

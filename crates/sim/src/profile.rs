@@ -35,8 +35,8 @@ use quadd_flight::config::DEFAULT_GEAR_HEIGHT_M;
 use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
-use crate::world::PadMotion;
 use crate::projected::CameraModel;
+use crate::world::PadMotion;
 
 /// Everything that defines the simulated loop: the truth side, and the onboard software's
 /// configuration ([`FlightConfig`], which flies unchanged on hardware).

@@ -375,20 +375,16 @@ mod tests {
         let mut pc = ProjectedCamera::new(&cam, &pad, ProjectedModel::default(), 1).unwrap();
         let mut at_origin = Vec::new();
         let mut moved = Vec::new();
-        pc.project(
-            &x,
-            &PadPose::default(),
-            &mut at_origin,
-        );
+        pc.project(&x, &PadPose::default(), &mut at_origin);
         // WHEN the pad moves 0.1 m east: THEN the small marker's image moves +x by f·0.1/h px
         // (camera x = body right = east for a level, north-facing vehicle)
         pc.project(
             &x,
             &PadPose {
-            north_m: 0.0,
-            east_m: 0.1,
-            yaw_rad: 0.0,
-        },
+                north_m: 0.0,
+                east_m: 0.1,
+                yaw_rad: 0.0,
+            },
             &mut moved,
         );
         let small = |v: &Vec<ProjectedMarker>| v.iter().find(|m| m.id == 1).unwrap().corners_px;
@@ -400,9 +396,9 @@ mod tests {
         pc.project(
             &x,
             &PadPose {
-            yaw_rad: std::f64::consts::FRAC_PI_2,
-            ..PadPose::default()
-        },
+                yaw_rad: std::f64::consts::FRAC_PI_2,
+                ..PadPose::default()
+            },
             &mut turned,
         );
         let big = turned.iter().find(|m| m.id == 0).unwrap();

@@ -3,7 +3,7 @@
 //! two-mode strategy), hold, descend on marker-relative feedback, detect touchdown, disarm.
 //!
 //! ```text
-//! Idle ─arm→ Arming ─→ TakeOff ─→ Climb ─→ Acquire ─(marker)→ Align ─(mode 2 allowed)→ Slide
+//! Idle ─arm→ Arming ─→ TakeOff ─→ Climb ─→ Acquire ─(marker)→ Align ─(align_time_s)─→ Slide
 //!                                            │ (not seen: climb higher)                  │
 //!                                            └→ Search ─(marker)→ Align           (centred)
 //!                                                                                         ↓
@@ -64,7 +64,9 @@ pub enum Phase {
     Acquire,
     /// Marker not in view: climbing, level, to widen the camera's footprint.
     Search,
-    /// Marker seen: mode 1 levels attitude at altitude before mode 2 is allowed.
+    /// Marker seen: the climb is braked and the altitude held; mode 2 is allowed, and the
+    /// supervisor takes it once attitude, rates and altitude are in its entry region (a moving
+    /// pad does not wait: in mode 1 it would drive out of the camera's view).
     Align,
     /// Mode 2 slides the vehicle over the marker.
     Slide,
@@ -171,7 +173,8 @@ pub struct MissionConfig {
     /// Gear height during the climb above which a visible marker starts the alignment at
     /// once, without waiting for the hover height [m].
     pub early_acquire_height_m: f64,
-    /// Time in Align before mode 2 may take over [s] (mode 1 levels the attitude first).
+    /// Time in Align before the slide (the centring check) starts [s]; mode 2 may take over
+    /// earlier, as soon as the supervisor sees convergence.
     pub align_time_s: f64,
     /// Horizontal error within which the vehicle counts as over the marker [m].
     pub centred_tolerance_m: f64,
@@ -958,7 +961,7 @@ mod tests {
     }
 
     #[test]
-    fn mode2_is_forbidden_until_the_marker_is_seen_and_aligned() {
+    fn mode2_is_forbidden_until_the_marker_is_seen() {
         let mut m = Mission::new(MissionConfig::default()).unwrap();
         m.arm(0.0);
         let mut t = 0.0;
@@ -969,11 +972,12 @@ mod tests {
         }
         let out = m.update(&input(t, m.z_d, true)).unwrap();
         assert_eq!(out.phase, Phase::Align);
-        assert!(!out.mode2_allowed);
+        // From the first fix on, mode 2 may take over (the supervisor decides when).
+        assert!(out.mode2_allowed);
         let t_align = t;
         while m.phase() == Phase::Align {
             t += 0.005;
-            m.update(&input(t, m.z_d, true)).unwrap();
+            assert!(m.update(&input(t, m.z_d, true)).unwrap().mode2_allowed);
         }
         assert!(
             (t - t_align - 1.0).abs() < 0.01,

@@ -678,8 +678,12 @@ impl Mission {
                 // Centred: go to the hover height (mode 2 keeps centring), then hold there.
                 self.xy_d = [0.0, 0.0];
                 let aligned = self.turn_to_pad(input, dt);
-                if (self.z_d - hover_z).abs() > 1e-9 {
-                    self.ramp(hover_z, c.climb_rate_m_s.min(c.descent_rate_m_s), dt);
+                // The hold counts from the end of the climb to the hover height and of the
+                // turn to the pad's heading: the descent starts settled after both.
+                if (self.z_d - hover_z).abs() > 1e-9 || !aligned {
+                    if (self.z_d - hover_z).abs() > 1e-9 {
+                        self.ramp(hover_z, c.climb_rate_m_s.min(c.descent_rate_m_s), dt);
+                    }
                     self.since = t;
                 }
                 if lost {

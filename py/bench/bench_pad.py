@@ -8,7 +8,8 @@ Run: nice .venv/bin/python py/bench/bench_pad.py [--n 100] [--seed 1600] [--json
   also measured here at seed 0);
 * pad turned 0.7 rad (pad_yaw=0.7): target 100 % land, heading error <= 2 deg, p95 <= 5 cm;
 * pad moving at 0.5 m/s (pad_velocity=[0.5, 0]): target >= 95 % land on it, p95 <= 10 cm;
-* pad moving at 1 m/s (reported).
+* pad moving at 1 m/s (reported);
+* the board's large marker hidden through the descent: target 100 % land.
 
 "Landed on it" = the mission's success rule (landed on the pad, no land-in-place, no estimator
 failsafe) and the touchdown within the case's bound of the pad's origin at touchdown.
@@ -60,6 +61,8 @@ CASES = [
     ("pad_yaw_0.7", {"pad_yaw": 0.7}, 0.05, None),
     ("pad_velocity_0.5", {"pad_velocity": [0.5, 0.0]}, 0.10, None),
     ("pad_velocity_1.0", {"pad_velocity": [1.0, 0.0]}, 0.10, None),
+    # The board's large marker covered through the descent (below 1.6 m of camera height).
+    ("hidden_large_marker", {"hidden_markers": [0], "hidden_markers_below": 1.6}, 0.05, None),
 ]
 
 

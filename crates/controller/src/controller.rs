@@ -19,8 +19,9 @@ pub struct Setpoint {
     pub position_ned_m: Vector3<f64>,
     /// Desired yaw ψ_d \[rad\].
     pub yaw_rad: f64,
-    /// Horizontal acceleration feed-forward [m/s², NED x y] for mode 2
-    /// ([`crate::mode2::LinearFeedback::error`]); zero in the paper's law and in mode 1.
+    /// Horizontal acceleration feed-forward [m/s², NED x y]: mode 2 takes it in its error
+    /// ([`crate::mode2::LinearFeedback::error`]); mode 1 tilts to produce it (the attitude
+    /// set-point of [`Controller::law`]). Zero in the paper's laws.
     pub acceleration_ned_m_s2: Vector2<f64>,
 }
 
@@ -80,6 +81,8 @@ pub struct Controller {
     mode2: LinearFeedback,
     supervisor: Supervisor,
     allocator: Allocator,
+    /// Gravity [m/s²] (mode 1's tilt for an acceleration feed-forward).
+    gravity: f64,
 }
 
 impl Controller {
@@ -91,6 +94,7 @@ impl Controller {
             mode2: config.mode2,
             supervisor: Supervisor::new(config.supervisor)?,
             allocator: Allocator::new(params),
+            gravity: params.g,
         })
     }
 
@@ -131,9 +135,18 @@ impl Controller {
         }
         match mode {
             Mode::AttitudeAltitude => {
-                let m = self
-                    .attitude
-                    .update(x, &Vector3::new(0.0, 0.0, setpoint.yaw_rad))?;
+                // Eq. (15) about ξ_d = [φ_d, θ_d, ψ_d]: level (the paper's law) unless an
+                // acceleration feed-forward asks for a tilt. With the thrust ≈ m g, eq. (6)'s
+                // thrust direction gives a_N ≈ −g (θ cos ψ + φ sin ψ), a_E ≈ −g (θ sin ψ −
+                // φ cos ψ), so θ_d = −(a_N cos ψ + a_E sin ψ)/g, φ_d = (a_E cos ψ − a_N sin ψ)/g.
+                let a = setpoint.acceleration_ned_m_s2;
+                let (s, c) = setpoint.yaw_rad.sin_cos();
+                let xi_d = Vector3::new(
+                    (a.y * c - a.x * s) / self.gravity,
+                    -(a.x * c + a.y * s) / self.gravity,
+                    setpoint.yaw_rad,
+                );
+                let m = self.attitude.update(x, &xi_d)?;
                 let u = self.altitude.update(x, setpoint.position_ned_m.z)?;
                 Ok(pack(u, &m))
             }
@@ -289,6 +302,52 @@ mod tests {
                     c.supervisor_mut().force_mode(Mode::LinearPosition);
                 }
             }
+        }
+    }
+
+    /// Mode 1 with an acceleration feed-forward against a constant horizontal push (a steady
+    /// wind) on the nonlinear model (eq. 13): without it the level law lets the push
+    /// accelerate the vehicle away; with `a_ff = −F/m` it tilts into the push and the
+    /// horizontal velocity stays near zero, at any heading. (The flight profile's mode 1: the
+    /// paper's attitude gains are too stiff for a 1 ms explicit step without the motors' lag.)
+    #[test]
+    fn mode1_tilts_against_a_constant_push_with_the_acceleration_feed_forward() {
+        let p = Params::default();
+        let [_, flight] = controllers();
+        let force = Vector3::new(0.5, -0.35, 0.0);
+        for psi_d in [0.0, 0.9, -2.5] {
+            let drift = |ff: Vector2<f64>| {
+                let mut x = State::zeros();
+                x[state::Z] = -1.5;
+                x[state::PSI] = psi_d;
+                let sp = Setpoint {
+                    position_ned_m: Vector3::new(0.0, 0.0, -1.5),
+                    yaw_rad: psi_d,
+                    acceleration_ned_m_s2: ff,
+                };
+                for k in 0..3000 {
+                    let w = flight.law(Mode::AttitudeAltitude, &x, &sp).unwrap();
+                    let m = Vector3::new(w[1], w[2], w[3]);
+                    x = quadd_dynamics::integrate::rk4_step(
+                        |_, s| quadd_dynamics::model::deriv_with_force(&p, s, w[0], &m, &force),
+                        f64::from(k) * 1e-3,
+                        &x,
+                        1e-3,
+                    )
+                    .unwrap_or_else(|e| panic!("ψ_d {psi_d} ff {ff:?} t {k} ms: {e} at {x:?}"));
+                }
+                x[state::VX].hypot(x[state::VY])
+            };
+            let without = drift(Vector2::zeros());
+            let with = drift(-Vector2::new(force.x, force.y) / p.m);
+            assert!(
+                without > 1.0,
+                "ψ_d {psi_d}: the push accelerates the level law to {without} m/s"
+            );
+            assert!(
+                with < 0.05 * without,
+                "ψ_d {psi_d}: {with} m/s with the feed-forward, {without} m/s without"
+            );
         }
     }
 }

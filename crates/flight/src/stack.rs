@@ -312,19 +312,29 @@ impl FlightStack {
         }
     }
 
-    /// The disturbance observer's sample: while mode 2 flies the vehicle over the pad, the
-    /// accelerometer's horizontal external acceleration (`quadd_controller::disturbance`);
-    /// anywhere else (on the ground, climbing, searching) the estimate is forgotten.
+    /// The disturbance observer's sample: while flying clear of the ground, the
+    /// accelerometer's horizontal external acceleration (`quadd_controller::disturbance`).
+    /// Mode 2 cancels it in its error; mode 1 (climbing, searching, holding after a loss)
+    /// tilts against it, so a gust does not carry the vehicle away while it has no fix.
+    /// On the ground, in the take-off and touchdown, and in the estimator failsafe (whose
+    /// accelerometer may be the failed sensor) the estimate is forgotten.
     fn observe_disturbance(&mut self, imu: &ImuSample) {
-        let flying_mode2 = self.controller.mode() == Mode::LinearPosition
-            && matches!(
-                self.mission.phase(),
-                Phase::Slide | Phase::Hover | Phase::Descend
+        let phase = self.mission.phase();
+        let observing = (self.controller.mode() == Mode::LinearPosition
+            && matches!(phase, Phase::Slide | Phase::Hover | Phase::Descend))
+            || matches!(
+                phase,
+                Phase::Climb
+                    | Phase::Acquire
+                    | Phase::Search
+                    | Phase::Align
+                    | Phase::LostHold
+                    | Phase::LandInPlace
             );
         let (Some(u), Some(r), true) = (
             self.last_thrust_n,
             self.estimator.attitude_at(imu.t),
-            flying_mode2,
+            observing,
         ) else {
             self.disturbance.reset();
             self.disturbance_t = None;
@@ -525,7 +535,7 @@ impl FlightStack {
         let mut setpoint = mission.setpoint;
         setpoint.position_ned_m.x += off.x;
         setpoint.position_ned_m.y += off.y;
-        // Cancel the observed horizontal disturbance (zero unless mode 2 is flying).
+        // Cancel the observed horizontal disturbance (zero on the ground and in the failsafe).
         setpoint.acceleration_ned_m_s2 -= self.disturbance.feedforward();
         let command = self.controller.step(t, &estimate.state, &setpoint)?;
         self.last_thrust_n = Some(command.allocation.u);

@@ -1,4 +1,5 @@
-//! Horizontal disturbance-acceleration observer for mode 2 (an extension of the paper's law).
+//! Horizontal disturbance-acceleration observer for both modes (an extension of the paper's
+//! laws).
 //!
 //! Mode 2's state feedback (eq. 24–26) is proportional: a horizontal force it does not model —
 //! a gust pushing through the airframe's drag — is rejected only after it has displaced the
@@ -15,7 +16,10 @@
 //! the feed-forward acceleration −k·â ([`crate::controller::Setpoint::acceleration_ned_m_s2`]),
 //! which [`crate::mode2::LinearFeedback`] turns into an attitude offset. This is the
 //! acceleration feedback of incremental (INDI) multirotor control, reduced to its horizontal
-//! part; the paper's profile never uses it (its setpoints carry zero).
+//! part; the paper's profile never uses it (its setpoints carry zero). Mode 1, which has no
+//! position feedback, takes the same feed-forward as a tilt set-point
+//! ([`crate::controller::Controller::law`]): the flight stack uses that while it climbs,
+//! searches or holds without a fix, so a gust does not carry the vehicle away from the pad.
 //!
 //! What is fed forward is â shrunk by a dead band d₀ (soft threshold: â (1 − d₀/|â|) when
 //! |â| > d₀, else 0). Below it lie the accelerometer's bias and filtered noise and the drag of

@@ -1,6 +1,8 @@
 //! The batched plant against a loop of scalar RK4 steps, in one run: n = 4096 vehicles of
-//! eq. (13), one RK4 step of 1 ms each, reported as vehicle-steps per second (criterion's
-//! element throughput). The batch (rows bit for bit the scalar step) runs on 1 and 2 threads.
+//! eq. (13), RK4 steps of 1 ms, reported as vehicle-steps per second (criterion's element
+//! throughput). The batch (rows bit for bit the scalar step) runs on 1 and 2 threads, one step
+//! per call (`step`) and five steps per call with the inputs held (`step_n`, a 200 Hz control
+//! tick over the 1 kHz plant).
 //!
 //! Run: `cargo bench --locked -p quadd-dynamics --bench batch`
 
@@ -18,9 +20,9 @@ use quadd_dynamics::{Params, State};
 const N: usize = 4096;
 const DT: f64 = 1e-3;
 
-/// Random states near hover with slow body rates (|ω| ≤ 0.05 rad/s) and zero moments, so that
-/// stepping on in place for the whole measurement (≈ 10⁴ steps, 10 s simulated) stays far from
-/// the Euler singularity: torque-free, |ω| is conserved and θ moves by at most 0.5 rad.
+/// Random states near hover with slow body rates (|ω| ≤ 0.009 rad/s) and zero moments, so that
+/// stepping on in place for a whole measurement (≤ 5·10⁴ steps, 50 s simulated) stays far from
+/// the Euler singularity: torque-free, |ω| is conserved and θ moves by at most 0.45 rad.
 fn fleet() -> (Vec<State>, Vec<f64>, [Vec<f64>; 3]) {
     let mut rng = Rng::new(4096);
     let states = (0..N)
@@ -30,7 +32,7 @@ fn fleet() -> (Vec<State>, Vec<f64>, [Vec<f64>; 3]) {
                 s[k] = rng.uniform_range(-0.5, 0.5);
             }
             for k in 9..12 {
-                s[k] = rng.uniform_range(-0.03, 0.03);
+                s[k] = rng.uniform_range(-0.005, 0.005);
             }
             s
         })
@@ -64,16 +66,20 @@ fn benches(c: &mut Criterion) {
     });
 
     for threads in [1, 2] {
-        let mut batch = BatchSim::new(N, p, DT).expect("a valid batch");
-        batch.set_threads(NonZeroUsize::new(threads).expect("threads > 0"));
-        batch.set_rows(&flat).expect("n x 12 rows");
-        group.bench_function(format!("batch_threads_{threads}"), |b| {
-            b.iter(|| {
-                batch
-                    .step(black_box(&u), [&m[0], &m[1], &m[2]])
-                    .expect("states inside the envelope");
+        for steps in [1, 5] {
+            let mut batch = BatchSim::new(N, p, DT).expect("a valid batch");
+            batch.set_threads(NonZeroUsize::new(threads).expect("threads > 0"));
+            batch.set_rows(&flat).expect("n x 12 rows");
+            let k = NonZeroUsize::new(steps).expect("steps > 0");
+            group.throughput(Throughput::Elements((N * steps) as u64));
+            group.bench_function(format!("batch_threads_{threads}_steps_{steps}"), |b| {
+                b.iter(|| {
+                    batch
+                        .step_n(black_box(&u), [&m[0], &m[1], &m[2]], k)
+                        .expect("states inside the envelope");
+                });
             });
-        });
+        }
     }
     group.finish();
 }

@@ -6,7 +6,15 @@
 //! Euler angles [rad], body rates [rad/s] in FRD). A step walks the vehicles in chunks of
 //! [`LANES`], loads each chunk into fixed-size lane arrays and evaluates eq. (13) with plain loops
 //! over those lanes, which the compiler turns into SIMD arithmetic (AVX2 when the CPU has it,
-//! chosen at run time). Nothing is allocated per step on one thread.
+//! chosen at run time). [`BatchSim::step_n`] takes several steps with the inputs held (a
+//! zero-order hold, e.g. 5 plant steps of 1 ms per 200 Hz control tick): each chunk stays in the
+//! L1 cache for all of them, so memory is touched once per call, not once per step. Nothing is
+//! allocated per step on one thread.
+//!
+//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges, one
+//! per thread: the calling thread takes the first and a pool of worker threads, started once per
+//! batch and parked between calls, the others. The pool is shut down (its threads joined) when
+//! the batch is dropped.
 //!
 //! **Each row is bit for bit [`crate::integrate::rk4_step`] of [`crate::model::deriv`]**, the step
 //! of `quadrs.Simulator`: the lane code performs the same IEEE-754 operations in the same order
@@ -18,9 +26,10 @@
 //! stays scalar.
 //!
 //! Errors are the scalar step's: a lane whose stage input is not finite, too large to be summed
-//! safely, or at the Euler singularity is flagged by a cheap conservative test, and the flagged row
-//! is recomputed by the scalar step itself, so the error (or, for a false alarm, the result) is
-//! exactly the scalar one, tagged with the row index. A failed step leaves the batch unchanged.
+//! safely, or at the Euler singularity is flagged by a cheap conservative test (branch-free lane
+//! masks), and the flagged row is recomputed by the scalar step itself, so the error (or, for a
+//! false alarm, the result) is exactly the scalar one, tagged with the row index. A failed call
+//! leaves the batch unchanged.
 
 #![allow(
     clippy::needless_range_loop,
@@ -32,7 +41,6 @@
 )]
 
 use std::num::NonZeroUsize;
-use std::thread;
 
 use nalgebra::Vector3;
 
@@ -41,14 +49,18 @@ use crate::state::{self, State};
 use crate::trig::sin_cos_lanes;
 use crate::{DynamicsError, Params};
 
+mod pool;
+
+use pool::Pool;
+
 /// Vehicles per chunk: the lane width of the kernel (two AVX2 registers of four `f64` each).
 pub const LANES: usize = 8;
 
 /// The largest batch [`BatchSim::new`] accepts: 10⁸ vehicles (about 10 GB of state and scratch).
 pub const MAX_VEHICLES: usize = 100_000_000;
 
-/// Below this many vehicles per thread a step stays on the calling thread: spawning a scoped
-/// thread costs tens of µs, about the time of 500 vehicle-steps.
+/// A step uses at most one thread per this many vehicles: waking a parked worker and waiting
+/// for it costs several µs, the time of a few hundred vehicle-steps.
 pub const MIN_VEHICLES_PER_THREAD: usize = 1024;
 
 /// |θ| must stay below this [rad]: the bound of [`crate::kinematics::check_pitch`].
@@ -61,12 +73,16 @@ const MAGNITUDE_LIMIT: f64 = 1e300;
 /// A batch step that failed: which vehicle, and the scalar step's error for it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BatchError {
-    /// Vehicle `row` could not be stepped; `source` is exactly what the scalar RK4 step of
-    /// eq. (13) returns for that row. The lowest failing row is reported.
-    #[error("row {row}: {source}")]
+    /// Vehicle `row` could not be stepped in sub-step `sub_step` of the call (0-based; always 0
+    /// for [`BatchSim::step`]); `source` is exactly what the scalar RK4 step of eq. (13) returns
+    /// for that row's state at that sub-step. The error reported is the one a sequence of
+    /// single steps would meet first: the earliest failing sub-step, and in it the lowest row.
+    #[error("row {row}{}: {source}", sub_step_note(*.sub_step))]
     Row {
         /// Index of the vehicle (0-based).
         row: usize,
+        /// Index of the failing step within the call (0-based).
+        sub_step: usize,
         /// The scalar step's error.
         source: DynamicsError,
     },
@@ -94,10 +110,51 @@ pub enum BatchError {
     },
 }
 
+/// `""` for the first sub-step (so a single step's message is the plain `row i: …`), else
+/// `" at sub-step k of the call"` (1-based).
+fn sub_step_note(sub_step: usize) -> String {
+    if sub_step == 0 {
+        String::new()
+    } else {
+        format!(" at sub-step {} of the call", sub_step + 1)
+    }
+}
+
+/// A row's failure inside one call: ordered by (sub-step, row), the order in which a sequence of
+/// single steps would meet it.
+#[derive(Debug, Clone, PartialEq)]
+struct RowFailure {
+    sub_step: usize,
+    row: usize,
+    source: DynamicsError,
+}
+
+impl RowFailure {
+    /// The failure met first of `a` and `b`.
+    fn earliest(a: Option<Self>, b: Option<Self>) -> Option<Self> {
+        match (a, b) {
+            (Some(a), Some(b)) => Some(if (b.sub_step, b.row) < (a.sub_step, a.row) {
+                b
+            } else {
+                a
+            }),
+            (a, b) => a.or(b),
+        }
+    }
+
+    fn into_error(self) -> BatchError {
+        BatchError::Row {
+            row: self.row,
+            sub_step: self.sub_step,
+            source: self.source,
+        }
+    }
+}
+
 /// `n` vehicles of eq. (13) with one parameter set, stored structure-of-arrays.
 ///
 /// `x[c][i]` is entry `c` of the pinned state order of vehicle `i`. The time `t` [s] is shared.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct BatchSim {
     params: Params,
     dt: f64,
@@ -108,6 +165,26 @@ pub struct BatchSim {
     x: [Vec<f64>; 12],
     /// Scratch for the next state: a failed step must leave `x` untouched.
     next: [Vec<f64>; 12],
+    /// Worker threads for ranges 1.. (`threads − 1` of them), started on the first step that
+    /// uses them. `None` on one thread, or if the OS refused to start a thread (the step then
+    /// runs on the calling thread alone).
+    pool: Option<Pool>,
+}
+
+impl Clone for BatchSim {
+    /// A copy of the state and settings; the copy starts its own workers when it needs them.
+    fn clone(&self) -> Self {
+        Self {
+            params: self.params,
+            dt: self.dt,
+            t: self.t,
+            n: self.n,
+            threads: self.threads,
+            x: self.x.clone(),
+            next: self.next.clone(),
+            pool: None,
+        }
+    }
 }
 
 /// The constants of eq. (13) and RK4 that every lane shares.
@@ -165,6 +242,7 @@ impl BatchSim {
             threads: 1,
             x: zeros(),
             next: zeros(),
+            pool: None,
         })
     }
 
@@ -190,9 +268,14 @@ impl BatchSim {
     }
 
     /// The most threads a step may use (1 by default). A step uses at most one thread per
-    /// [`MIN_VEHICLES_PER_THREAD`] vehicles; more than one thread spawns scoped threads per step
-    /// (which allocates). Results do not depend on the thread count.
+    /// [`MIN_VEHICLES_PER_THREAD`] vehicles. The `threads − 1` worker threads are started by the
+    /// first step that needs them and parked between steps. Results do not depend on the thread
+    /// count.
     pub fn set_threads(&mut self, threads: NonZeroUsize) {
+        if threads.get() != self.threads {
+            // Joins the old workers, if any.
+            self.pool = None;
+        }
         self.threads = threads.get();
     }
 
@@ -261,61 +344,112 @@ impl BatchSim {
     /// bit for bit. On error (the lowest failing row, with the scalar step's error) nothing
     /// changes.
     pub fn step(&mut self, u: &[f64], moments: [&[f64]; 3]) -> Result<(), BatchError> {
+        self.step_n(u, moments, NonZeroUsize::MIN)
+    }
+
+    /// `steps` RK4 steps of eq. (13) for every vehicle with the same thrust `u` [N] and moments
+    /// M [N·m] held over all of them (a zero-order hold: a controller at 1/(steps·dt) Hz over
+    /// the plant at 1/dt Hz); the time advances by `dt` per step, summed step by step.
+    ///
+    /// The result is bit for bit `steps` calls of [`BatchSim::step`] with these inputs, and so
+    /// every row is the scalar step repeated. On error nothing changes (not even the steps
+    /// before the failing one); the error is the one those single steps would meet first: the
+    /// earliest failing sub-step and, in it, the lowest failing row.
+    pub fn step_n(
+        &mut self,
+        u: &[f64],
+        moments: [&[f64]; 3],
+        steps: NonZeroUsize,
+    ) -> Result<(), BatchError> {
         let n = self.n;
         Self::check_len("u", u.len(), n)?;
         Self::check_len("moments[0]", moments[0].len(), n)?;
         Self::check_len("moments[1]", moments[1].len(), n)?;
         Self::check_len("moments[2]", moments[2].len(), n)?;
+        let steps = steps.get();
         let c = Consts::new(&self.params, self.dt);
         let input = Input {
             x: std::array::from_fn(|k| self.x[k].as_slice()),
             u,
             m: moments,
         };
-        let workers = self.threads.min(n / MIN_VEHICLES_PER_THREAD).max(1);
-        let mut out: [&mut [f64]; 12] = self.next.each_mut().map(Vec::as_mut_slice);
-        if workers == 1 {
-            step_range(&self.params, &c, &input, 0, &mut out)?;
-        } else {
-            // Contiguous ranges, each a whole number of chunks except the last.
-            let per = n.div_ceil(workers).div_ceil(LANES) * LANES;
-            let mut parts: Vec<(usize, [&mut [f64]; 12])> = Vec::with_capacity(workers);
-            let mut rest = out;
-            let mut start = 0;
-            while start < n {
-                let len = per.min(n - start);
-                let mut head: [&mut [f64]; 12] = std::array::from_fn(|_| <&mut [f64]>::default());
-                let mut tail: [&mut [f64]; 12] = std::array::from_fn(|_| <&mut [f64]>::default());
-                for (k, s) in rest.into_iter().enumerate() {
-                    let (a, b) = s.split_at_mut(len);
-                    head[k] = a;
-                    tail[k] = b;
-                }
-                parts.push((start, head));
-                rest = tail;
-                start += len;
+        let mut parts = self.threads.min(n / MIN_VEHICLES_PER_THREAD).max(1);
+        if parts > 1 && self.pool.is_none() {
+            self.pool = Pool::new(self.threads - 1);
+        }
+        let pool = match &self.pool {
+            Some(pool) if parts > 1 => Some(pool),
+            _ => {
+                parts = 1;
+                None
             }
-            let params = &self.params;
-            let input = &input;
-            let results: Vec<Result<(), BatchError>> = thread::scope(|scope| {
-                let handles: Vec<_> = parts
+        };
+        let mut out: [&mut [f64]; 12] = self.next.each_mut().map(Vec::as_mut_slice);
+        let failure = match pool {
+            None => step_range(&self.params, &c, &input, 0, &mut out, steps),
+            Some(pool) => {
+                // Contiguous ranges, each a whole number of chunks except the last.
+                let per = n.div_ceil(parts).div_ceil(LANES) * LANES;
+                let mut ranges: Vec<std::sync::Mutex<Range<'_>>> = Vec::with_capacity(parts);
+                let mut rest = out;
+                let mut start = 0;
+                while start < n {
+                    let len = per.min(n - start);
+                    let mut head: [&mut [f64]; 12] = Default::default();
+                    let mut tail: [&mut [f64]; 12] = Default::default();
+                    for (k, s) in rest.into_iter().enumerate() {
+                        let (a, b) = s.split_at_mut(len);
+                        head[k] = a;
+                        tail[k] = b;
+                    }
+                    ranges.push(std::sync::Mutex::new(Range {
+                        start,
+                        out: head,
+                        failure: None,
+                    }));
+                    rest = tail;
+                    start += len;
+                }
+                let params = &self.params;
+                let input = &input;
+                // Part `i` of the job: range `i`, if there is one (a pool may have more workers
+                // than this step has ranges). Each range's lock is taken by one thread only.
+                let job = |i: usize| {
+                    if let Some(range) = ranges.get(i) {
+                        let mut r = range
+                            .lock()
+                            .unwrap_or_else(std::sync::PoisonError::into_inner);
+                        let start = r.start;
+                        r.failure = step_range(params, &c, input, start, &mut r.out, steps);
+                    }
+                };
+                pool.run(&job);
+                ranges
                     .into_iter()
-                    .map(|(start, mut part)| {
-                        scope.spawn(move || step_range(params, &c, input, start, &mut part))
+                    .map(|r| {
+                        r.into_inner()
+                            .unwrap_or_else(std::sync::PoisonError::into_inner)
+                            .failure
                     })
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-                    .collect()
-            });
-            // Ranges are in row order, so the first error is the lowest failing row.
-            results.into_iter().collect::<Result<(), _>>()?;
+                    .fold(None, RowFailure::earliest)
+            }
+        };
+        if let Some(f) = failure {
+            return Err(f.into_error());
         }
         std::mem::swap(&mut self.x, &mut self.next);
-        self.t += self.dt;
+        for _ in 0..steps {
+            self.t += self.dt;
+        }
         Ok(())
     }
+}
+
+/// One thread's share of a step: rows `start .. start + out[0].len()` and what became of them.
+struct Range<'a> {
+    start: usize,
+    out: [&'a mut [f64]; 12],
+    failure: Option<RowFailure>,
 }
 
 /// The inputs of one step, borrowed structure-of-arrays.
@@ -325,23 +459,25 @@ struct Input<'a> {
     m: [&'a [f64]; 3],
 }
 
-/// Steps rows `start .. start + out[0].len()` into `out` (indexed from 0 at `start`).
+/// Steps rows `start .. start + out[0].len()` `steps` times into `out` (indexed from 0 at
+/// `start`). Returns the range's earliest failure; `out` is then partly written.
 fn step_range(
     params: &Params,
     c: &Consts,
     input: &Input<'_>,
     start: usize,
     out: &mut [&mut [f64]; 12],
-) -> Result<(), BatchError> {
+    steps: usize,
+) -> Option<RowFailure> {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of a
             // `#[target_feature(enable = "avx2")]` function.
-            return unsafe { step_range_avx2(params, c, input, start, out) };
+            return unsafe { step_range_avx2(params, c, input, start, out, steps) };
         }
     }
-    step_range_body(params, c, input, start, out)
+    step_range_body(params, c, input, start, out, steps)
 }
 
 /// [`step_range_body`] compiled for AVX2 (4 `f64` lanes per instruction instead of SSE2's 2).
@@ -354,11 +490,12 @@ fn step_range_avx2(
     input: &Input<'_>,
     start: usize,
     out: &mut [&mut [f64]; 12],
-) -> Result<(), BatchError> {
-    step_range_body(params, c, input, start, out)
+    steps: usize,
+) -> Option<RowFailure> {
+    step_range_body(params, c, input, start, out, steps)
 }
 
-/// The chunk loop.
+/// The chunk loop: each chunk is loaded once, stepped `steps` times in lane arrays and stored.
 #[inline(always)]
 fn step_range_body(
     params: &Params,
@@ -366,81 +503,143 @@ fn step_range_body(
     input: &Input<'_>,
     start: usize,
     out: &mut [&mut [f64]; 12],
-) -> Result<(), BatchError> {
+    steps: usize,
+) -> Option<RowFailure> {
     let len = out[0].len();
+    let mut failure: Option<RowFailure> = None;
     let mut base = 0;
     while base < len {
-        let lanes = LANES.min(len - base);
+        // After a failure at sub-step j in a lower chunk, only a failure before j can come
+        // first, so later chunks are stepped no further than that (and not stored).
+        let limit = failure.as_ref().map_or(steps, |f| f.sub_step);
+        if limit == 0 {
+            break;
+        }
         let row0 = start + base;
-        // Load the chunk; a partial last chunk is padded with the zero state and zero input,
-        // which is finite and far from the singularity, so padding never raises a flag.
+        let lanes = LANES.min(len - base);
         let mut x: Block = [[0.0; LANES]; 12];
         let mut u = [0.0; LANES];
         let mut m = [[0.0; LANES]; 3];
-        for k in 0..12 {
-            x[k][..lanes].copy_from_slice(&input.x[k][row0..row0 + lanes]);
+        if lanes == LANES {
+            // Fixed-length copies: a few vector loads, no call.
+            for k in 0..12 {
+                x[k] = lane_array(&input.x[k][row0..]);
+            }
+            u = lane_array(&input.u[row0..]);
+            for k in 0..3 {
+                m[k] = lane_array(&input.m[k][row0..]);
+            }
+        } else {
+            // A partial last chunk is padded with the zero state and zero input, which stays
+            // finite and far from the singularity for any number of steps (it only falls).
+            for k in 0..12 {
+                x[k][..lanes].copy_from_slice(&input.x[k][row0..row0 + lanes]);
+            }
+            u[..lanes].copy_from_slice(&input.u[row0..row0 + lanes]);
+            for k in 0..3 {
+                m[k][..lanes].copy_from_slice(&input.m[k][row0..row0 + lanes]);
+            }
         }
-        u[..lanes].copy_from_slice(&input.u[row0..row0 + lanes]);
-        for k in 0..3 {
-            m[k][..lanes].copy_from_slice(&input.m[k][row0..row0 + lanes]);
-        }
-        let mut next: Block = [[0.0; LANES]; 12];
-        let flagged = rk4_lanes(c, &x, &u, &m, &mut next);
-        for k in 0..12 {
-            out[k][base..base + lanes].copy_from_slice(&next[k][..lanes]);
-        }
-        if flagged != 0 {
-            for lane in 0..lanes {
-                if flagged & (1 << lane) != 0 {
-                    let row = row0 + lane;
-                    let s = scalar_step(params, c.dt, &input_row(input, row))
-                        .map_err(|source| BatchError::Row { row, source })?;
-                    for k in 0..12 {
-                        out[k][base + lane] = s[k];
+        let inputs_ok = inputs_in_range(&u, &m);
+        let mut failed = None;
+        for sub_step in 0..limit {
+            let mut next: Block = [[0.0; LANES]; 12];
+            let flagged = rk4_lanes(c, &x, &u, &m, inputs_ok, &mut next);
+            if flagged != 0 {
+                // Rare: recompute the flagged lanes with the scalar step (in lane order, so the
+                // first error is the chunk's lowest failing row at this sub-step).
+                for lane in 0..lanes {
+                    if flagged & (1 << lane) == 0 {
+                        continue;
                     }
+                    let row = row0 + lane;
+                    let s = State::from_fn(|k, _| x[k][lane]);
+                    let mi = Vector3::new(m[0][lane], m[1][lane], m[2][lane]);
+                    match scalar_step(params, c.dt, &s, u[lane], &mi) {
+                        Ok(s) => {
+                            for k in 0..12 {
+                                next[k][lane] = s[k];
+                            }
+                        }
+                        Err(source) => {
+                            failed = Some(RowFailure {
+                                sub_step,
+                                row,
+                                source,
+                            });
+                            break;
+                        }
+                    }
+                }
+                if failed.is_some() {
+                    break;
+                }
+            }
+            x = next;
+        }
+        if failed.is_some() {
+            failure = RowFailure::earliest(failure, failed);
+        } else if failure.is_none() {
+            let o = base;
+            if lanes == LANES {
+                for k in 0..12 {
+                    out[k][o..o + LANES].copy_from_slice(&x[k]);
+                }
+            } else {
+                for k in 0..12 {
+                    out[k][o..o + lanes].copy_from_slice(&x[k][..lanes]);
                 }
             }
         }
         base += lanes;
     }
-    Ok(())
+    failure
 }
 
-/// Row `i` of the inputs.
-fn input_row(input: &Input<'_>, i: usize) -> (State, f64, Vector3<f64>) {
-    (
-        State::from_fn(|k, _| input.x[k][i]),
-        input.u[i],
-        Vector3::new(input.m[0][i], input.m[1][i], input.m[2][i]),
-    )
+/// The first [`LANES`] entries of `s` as an array.
+#[inline(always)]
+fn lane_array(s: &[f64]) -> [f64; LANES] {
+    let mut a = [0.0; LANES];
+    a.copy_from_slice(&s[..LANES]);
+    a
+}
+
+/// Lanes whose inputs u and M are small enough for the lane kernel (see [`MAGNITUDE_LIMIT`]).
+#[inline(always)]
+fn inputs_in_range(u: &[f64; LANES], m: &[[f64; LANES]; 3]) -> [bool; LANES] {
+    let mut ok = [false; LANES];
+    for i in 0..LANES {
+        ok[i] = (u[i].abs() <= MAGNITUDE_LIMIT)
+            & (m[0][i].abs() <= MAGNITUDE_LIMIT)
+            & (m[1][i].abs() <= MAGNITUDE_LIMIT)
+            & (m[2][i].abs() <= MAGNITUDE_LIMIT);
+    }
+    ok
 }
 
 /// The scalar step that `quadrs.Simulator` takes (the reference each row must equal).
 fn scalar_step(
     params: &Params,
     dt: f64,
-    (x, u, m): &(State, f64, Vector3<f64>),
+    x: &State,
+    u: f64,
+    m: &Vector3<f64>,
 ) -> Result<State, DynamicsError> {
-    crate::integrate::rk4_step(|_t, s| crate::model::deriv(params, s, *u, m), 0.0, x, dt)
+    crate::integrate::rk4_step(|_t, s| crate::model::deriv(params, s, u, m), 0.0, x, dt)
 }
 
 /// RK4 of eq. (13) on one chunk, in the operation order of [`crate::integrate::rk4_step`].
-/// Returns a bit mask of lanes whose stage inputs need the scalar step's checks.
+/// `ok` marks the lanes whose inputs are in range. Returns a bit mask of lanes whose stage
+/// inputs need the scalar step's checks.
 #[inline(always)]
 fn rk4_lanes(
     c: &Consts,
     x: &Block,
     u: &[f64; LANES],
     m: &[[f64; LANES]; 3],
+    mut ok: [bool; LANES],
     next: &mut Block,
 ) -> u32 {
-    let mut ok = [true; LANES];
-    for i in 0..LANES {
-        ok[i] = u[i].abs() <= MAGNITUDE_LIMIT
-            && m[0][i].abs() <= MAGNITUDE_LIMIT
-            && m[1][i].abs() <= MAGNITUDE_LIMIT
-            && m[2][i].abs() <= MAGNITUDE_LIMIT;
-    }
     let mut k1: Block = [[0.0; LANES]; 12];
     let mut k2: Block = [[0.0; LANES]; 12];
     let mut k3: Block = [[0.0; LANES]; 12];
@@ -462,9 +661,7 @@ fn rk4_lanes(
     }
     let mut mask = 0u32;
     for (i, o) in ok.iter().enumerate() {
-        if !o {
-            mask |= 1 << i;
-        }
+        mask |= u32::from(!o) << i;
     }
     mask
 }
@@ -478,7 +675,6 @@ fn axpy(x: &Block, k: &Block, h: f64, out: &mut Block) {
         }
     }
 }
-
 /// eq. (13) on one chunk: `d = ζ̇(x, u, M)`, in the operation order of
 /// [`crate::model::deriv`]. Clears `ok` for lanes that [`crate::model::deriv`] might reject.
 #[inline(always)]
@@ -629,6 +825,140 @@ mod tests {
         compare_over_steps(3 * MIN_VEHICLES_PER_THREAD + 5, 20, 3, 2);
     }
 
+    /// `calls` calls of `step_n(steps)` with random inputs against the scalar step repeated
+    /// `steps` times per call with the same (held) input, and against `steps` single steps.
+    fn compare_held_steps(n: usize, calls: usize, steps: usize, threads: usize, seed: u64) {
+        let p = Params::default();
+        let mut rng = Rng::new(seed);
+        let mut rows: Vec<State> = (0..n).map(|_| mild_state(&mut rng)).collect();
+        let mut held = batch_of(p, &rows);
+        held.set_threads(NonZeroUsize::new(threads).unwrap());
+        let mut single = held.clone();
+        let mut u = vec![0.0; n];
+        let mut m = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let k = NonZeroUsize::new(steps).unwrap();
+        for call in 0..calls {
+            for i in 0..n {
+                u[i] = rng.uniform_range(0.0, 25.0);
+                for axis in &mut m {
+                    axis[i] = rng.uniform_range(-0.05, 0.05);
+                }
+                let mi = Vector3::new(m[0][i], m[1][i], m[2][i]);
+                for _ in 0..steps {
+                    rows[i] = scalar(&p, &rows[i], u[i], &mi).unwrap();
+                }
+            }
+            held.step_n(&u, [&m[0], &m[1], &m[2]], k).unwrap();
+            for _ in 0..steps {
+                single.step(&u, [&m[0], &m[1], &m[2]]).unwrap();
+            }
+            assert_rows_bitwise(&held, &rows, call);
+            assert_eq!(held.t().to_bits(), single.t().to_bits());
+        }
+        let t = (0..calls * steps).fold(0.0, |t, _| t + 1e-3f64);
+        assert_eq!(held.t().to_bits(), t.to_bits());
+    }
+
+    #[test]
+    fn held_steps_equal_the_scalar_step_repeated_bit_for_bit() {
+        // 37: a padded partial chunk stepped many times over.
+        for steps in [1, 2, 5, 7] {
+            compare_held_steps(37, 6, steps, 1, 20 + steps as u64);
+        }
+    }
+
+    #[test]
+    fn held_steps_equal_the_scalar_step_repeated_on_several_threads() {
+        // Ranges of unequal length (the last one short and ending in a partial chunk), and a
+        // pool reused over several calls.
+        compare_held_steps(3 * MIN_VEHICLES_PER_THREAD + 5, 3, 5, 3, 30);
+        compare_held_steps(2 * MIN_VEHICLES_PER_THREAD + 1, 2, 3, 2, 31);
+    }
+
+    /// A state that steps into the Euler singularity in exactly sub-step `j` (0-based) of
+    /// 1 ms steps: θ climbs at q = 10 rad/s (φ = p = r = 0 keeps q constant) and the k4 stage of
+    /// step `j` is the first to cross the limit.
+    fn fails_in_step(j: usize) -> State {
+        let mut s = State::zeros();
+        let q = 10.0;
+        s[state::Q] = q;
+        s[state::THETA] = PITCH_LIMIT - q * 1e-3 * (j as f64 + 0.5);
+        s
+    }
+
+    #[test]
+    fn held_step_error_is_the_first_a_sequence_of_steps_meets_and_changes_nothing() {
+        let p = Params::default();
+        let n = 2 * MIN_VEHICLES_PER_THREAD + 3;
+        let mut rng = Rng::new(40);
+        let mut rows: Vec<State> = (0..n)
+            .map(|_| {
+                let mut s = mild_state(&mut rng);
+                s[state::THETA] *= 0.3;
+                s
+            })
+            .collect();
+        // In chunk 0: row 2 fails in sub-step 4, row 5 (higher) earlier, in sub-step 3. In the
+        // last range (with two threads): row 2000 fails in sub-step 1, before both.
+        rows[2] = fails_in_step(4);
+        rows[5] = fails_in_step(3);
+        rows[2000] = fails_in_step(1);
+        let zero = vec![0.0; n];
+        let u = vec![0.0; n];
+        let k = NonZeroUsize::new(6).unwrap();
+        for (rows, want_row, want_sub_step) in [
+            (rows.clone(), 2000, 1),
+            (
+                {
+                    let mut r = rows.clone();
+                    r[2000] = State::zeros();
+                    r
+                },
+                5,
+                3,
+            ),
+        ] {
+            for threads in [1, 2] {
+                let mut b = batch_of(p, &rows);
+                b.set_threads(NonZeroUsize::new(threads).unwrap());
+                // The reference: single steps until the first error.
+                let mut seq = b.clone();
+                let mut seq_err = None;
+                for j in 0..6 {
+                    if let Err(BatchError::Row { row, source, .. }) =
+                        seq.step(&u, [&zero, &zero, &zero])
+                    {
+                        seq_err = Some((j, row, source));
+                        break;
+                    }
+                }
+                let (j, row, source) = seq_err.expect("a row fails within 6 steps");
+                assert_eq!((row, j), (want_row, want_sub_step));
+                let err = b.step_n(&u, [&zero, &zero, &zero], k).unwrap_err();
+                assert_eq!(
+                    err,
+                    BatchError::Row {
+                        row,
+                        sub_step: j,
+                        source
+                    }
+                );
+                assert!(
+                    err.to_string().starts_with(&format!(
+                        "row {row} at sub-step {} of the call: Euler singularity",
+                        j + 1
+                    )),
+                    "{err}"
+                );
+                // Nothing changed, not even the sub-steps before the failing one.
+                assert_eq!(b.t(), 0.0);
+                for (i, r) in rows.iter().enumerate() {
+                    assert_eq!(&b.row(i), r, "row {i}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn rows_equal_scalar_rk4_bit_for_bit_across_the_envelope() {
         // One step from many states spread over the whole valid envelope: large angles (argument
@@ -680,6 +1010,7 @@ mod tests {
             all.step(&u, [&m[0], &m[1], &m[2]]),
             Err(BatchError::Row {
                 row: first_bad,
+                sub_step: 0,
                 source: expected[first_bad].unwrap_err()
             })
         );
@@ -787,6 +1118,7 @@ mod tests {
                 err,
                 BatchError::Row {
                     row: 1500,
+                    sub_step: 0,
                     source: DynamicsError::EulerSingularity {
                         theta: -std::f64::consts::FRAC_PI_2
                     }
@@ -821,6 +1153,7 @@ mod tests {
             err,
             BatchError::Row {
                 row: 6,
+                sub_step: 0,
                 source: expected
             }
         );
@@ -838,6 +1171,7 @@ mod tests {
             b.step(&u, [&zero, &zero, &zero]),
             Err(BatchError::Row {
                 row: 10,
+                sub_step: 0,
                 source: DynamicsError::NonFinite { what: "thrust u" }
             })
         );
@@ -848,6 +1182,7 @@ mod tests {
             b.step(&u, [&zero, &my, &zero]),
             Err(BatchError::Row {
                 row: 3,
+                sub_step: 0,
                 source: DynamicsError::NonFinite { what: "moments M" }
             })
         );
@@ -858,6 +1193,7 @@ mod tests {
             b.step(&u, [&zero, &zero, &zero]),
             Err(BatchError::Row {
                 row: 7,
+                sub_step: 0,
                 source: DynamicsError::NonFinite { what: "state" }
             })
         );
@@ -886,6 +1222,7 @@ mod tests {
             b.step(&zero, [&zero, &zero, &zero]),
             Err(BatchError::Row {
                 row: 4,
+                sub_step: 0,
                 source: scalar(&p, &rows[4], 0.0, &Vector3::zeros()).unwrap_err()
             })
         );

@@ -1,0 +1,269 @@
+//! The worker threads of a multi-threaded [`super::BatchSim`]: started once, parked on a condition
+//! variable between calls, woken per call, joined on drop. std only.
+//!
+//! A call ([`Pool::run`]) publishes one job, a `Fn(part)` borrowed from the caller's stack; the
+//! calling thread runs part 0 and worker `w` part `w + 1`, and `run` returns only when every worker
+//! has finished its part — also if the caller's own part panics (a guard waits in its `Drop`), so
+//! the borrow never outlives the call. A panic in a worker is caught there (the worker lives on)
+//! and re-raised on the calling thread, as `std::thread::scope` does. Nothing here waits without a
+//! matching wake-up: a worker only waits for a new job or shutdown, the caller only for workers
+//! that were handed a job, and every worker hands its part back whether it returned or panicked.
+
+use std::any::Any;
+use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+
+/// A job: part index → work. The lifetime is erased while it is published (see [`Pool::run`]).
+type Job<'a> = dyn Fn(usize) + Sync + 'a;
+
+/// Worker threads that run the parts `1..=workers` of each job.
+pub(super) struct Pool {
+    shared: Arc<Shared>,
+    handles: Vec<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Pool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pool")
+            .field("workers", &self.handles.len())
+            .finish_non_exhaustive()
+    }
+}
+
+struct Shared {
+    state: Mutex<State>,
+    /// Signalled when a job is published or on shutdown.
+    wake: Condvar,
+    /// Signalled when the last worker hands its part back.
+    done: Condvar,
+}
+
+struct State {
+    /// Incremented per published job; each worker runs a job once.
+    generation: u64,
+    /// The current job, valid until `pending` drops to 0.
+    job: Option<JobPtr>,
+    /// Workers that have not yet handed back their part of the current job.
+    pending: usize,
+    /// The first panic of a worker in the current job.
+    panic: Option<Box<dyn Any + Send>>,
+    shutdown: bool,
+}
+
+/// A published job: a pointer to the caller's closure with its lifetime erased.
+#[derive(Clone, Copy)]
+struct JobPtr(*const Job<'static>);
+
+// SAFETY: the pointee is `Sync` (so `&Job` may be shared with other threads), and `Pool::run`
+// keeps it alive until every worker has stopped using it.
+unsafe impl Send for JobPtr {}
+
+fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
+    // No code panics while holding the lock; should that change, the state stays consistent
+    // (every update is a single assignment), so poisoning is ignored rather than propagated.
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+impl Pool {
+    /// Starts `workers` threads; `None` if `workers` is 0 or the OS refuses a thread (any
+    /// started ones are shut down again).
+    pub(super) fn new(workers: usize) -> Option<Self> {
+        if workers == 0 {
+            return None;
+        }
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State {
+                generation: 0,
+                job: None,
+                pending: 0,
+                panic: None,
+                shutdown: false,
+            }),
+            wake: Condvar::new(),
+            done: Condvar::new(),
+        });
+        let mut pool = Self {
+            shared,
+            handles: Vec::with_capacity(workers),
+        };
+        for w in 0..workers {
+            let shared = Arc::clone(&pool.shared);
+            let spawned = std::thread::Builder::new()
+                .name(format!("quadd-batch-{}", w + 1))
+                .spawn(move || worker(&shared, w + 1));
+            match spawned {
+                Ok(h) => pool.handles.push(h),
+                // Dropping `pool` joins the workers started so far.
+                Err(_) => return None,
+            }
+        }
+        Some(pool)
+    }
+
+    /// Number of worker threads (parts per job: this plus the caller's).
+    #[cfg(test)]
+    pub(super) fn workers(&self) -> usize {
+        self.handles.len()
+    }
+
+    /// Runs `job(0)` on the calling thread and `job(1)` … `job(workers)` on the workers, and
+    /// returns when all have finished. A panic in any part is re-raised here after all parts
+    /// have finished.
+    pub(super) fn run(&self, job: &Job<'_>) {
+        // SAFETY: only the lifetime is changed. The pointer is published below and read by the
+        // workers only until each has decremented `pending`; `Finish` (also run when the caller's
+        // part unwinds) waits for `pending == 0` and withdraws the job before `run` returns, so
+        // no worker touches `job` after its borrow ends.
+        let ptr = JobPtr(unsafe { std::mem::transmute::<&Job<'_>, &'static Job<'static>>(job) });
+        {
+            let mut s = lock(&self.shared.state);
+            s.generation = s.generation.wrapping_add(1);
+            s.job = Some(ptr);
+            s.pending = self.handles.len();
+            s.panic = None;
+        }
+        self.shared.wake.notify_all();
+        let finish = Finish(&self.shared);
+        job(0);
+        let panic = finish.wait();
+        if let Some(p) = panic {
+            resume_unwind(p);
+        }
+    }
+}
+
+/// Waits for the workers of the current job (in `Drop` too, so an unwinding caller waits).
+struct Finish<'a>(&'a Shared);
+
+impl Finish<'_> {
+    fn wait(self) -> Option<Box<dyn Any + Send>> {
+        let panic = wait_all(self.0);
+        std::mem::forget(self);
+        panic
+    }
+}
+
+impl Drop for Finish<'_> {
+    fn drop(&mut self) {
+        // The caller's part panicked: let the workers finish before the job's borrow ends.
+        let _ = wait_all(self.0);
+    }
+}
+
+fn wait_all(shared: &Shared) -> Option<Box<dyn Any + Send>> {
+    let mut s = lock(&shared.state);
+    while s.pending > 0 {
+        s = shared.done.wait(s).unwrap_or_else(PoisonError::into_inner);
+    }
+    s.job = None;
+    s.panic.take()
+}
+
+fn worker(shared: &Shared, part: usize) {
+    let mut seen = 0u64;
+    loop {
+        let job = {
+            let mut s = lock(&shared.state);
+            while s.generation == seen && !s.shutdown {
+                s = shared.wake.wait(s).unwrap_or_else(PoisonError::into_inner);
+            }
+            if s.shutdown {
+                return;
+            }
+            seen = s.generation;
+            s.job
+        };
+        let result = match job {
+            // SAFETY: the job stays alive until this worker decrements `pending` below
+            // (see `Pool::run`).
+            Some(JobPtr(f)) => catch_unwind(AssertUnwindSafe(|| unsafe { (*f)(part) })),
+            None => Ok(()),
+        };
+        let mut s = lock(&shared.state);
+        if let Err(p) = result {
+            s.panic.get_or_insert(p);
+        }
+        s.pending -= 1;
+        if s.pending == 0 {
+            shared.done.notify_all();
+        }
+    }
+}
+
+impl Drop for Pool {
+    fn drop(&mut self) {
+        lock(&self.shared.state).shutdown = true;
+        self.shared.wake.notify_all();
+        for h in self.handles.drain(..) {
+            // A worker never panics outside `catch_unwind`; there is nothing to report.
+            let _ = h.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    #[test]
+    fn every_part_runs_once_per_call_over_many_calls() {
+        let pool = Pool::new(3).expect("threads");
+        assert_eq!(pool.workers(), 3);
+        let counts: Vec<AtomicUsize> = (0..4).map(|_| AtomicUsize::new(0)).collect();
+        for _ in 0..2000 {
+            pool.run(&|i| {
+                counts[i].fetch_add(1, Ordering::Relaxed);
+            });
+        }
+        for (i, c) in counts.iter().enumerate() {
+            assert_eq!(c.load(Ordering::Relaxed), 2000, "part {i}");
+        }
+    }
+
+    #[test]
+    fn a_worker_panic_reaches_the_caller_and_the_pool_lives_on() {
+        let pool = Pool::new(1).expect("threads");
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            pool.run(&|i| assert!(i != 1, "part {i} fails"));
+        }));
+        let msg = r.expect_err("the panic is re-raised");
+        assert_eq!(
+            msg.downcast_ref::<String>().map(String::as_str),
+            Some("part 1 fails")
+        );
+        // The worker caught its panic and takes the next job.
+        let hits = AtomicUsize::new(0);
+        pool.run(&|_| {
+            hits.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(hits.load(Ordering::Relaxed), 2);
+    }
+
+    #[test]
+    fn a_caller_panic_waits_for_the_workers_first() {
+        let pool = Pool::new(2).expect("threads");
+        let finished = AtomicUsize::new(0);
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            pool.run(&|i| {
+                assert!(i != 0, "caller part");
+                std::thread::sleep(std::time::Duration::from_millis(20));
+                finished.fetch_add(1, Ordering::SeqCst);
+            });
+        }));
+        assert!(r.is_err());
+        // Both workers were done before the unwinding left `run`.
+        assert_eq!(finished.load(Ordering::SeqCst), 2);
+    }
+
+    #[test]
+    fn drop_joins_the_workers() {
+        let pool = Pool::new(2).expect("threads");
+        let shared = Arc::clone(&pool.shared);
+        pool.run(&|_| {});
+        drop(pool);
+        // Only this handle is left: every worker has exited and dropped its clone.
+        assert_eq!(Arc::strong_count(&shared), 1);
+    }
+}

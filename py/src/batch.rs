@@ -4,7 +4,7 @@
 use std::num::NonZeroUsize;
 
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use quadd_dynamics::DynamicsError;
 use quadd_dynamics::batch::{BatchError, BatchSim, MAX_VEHICLES};
@@ -13,15 +13,17 @@ use crate::errors::{NonFiniteError, ParameterError, ShapeError, SingularityError
 use crate::params::{PyParams, params_or_default};
 
 /// A batch of `n` vehicles of eq. (13) with one parameter set: `BatchSimulator(n, params=None,
-/// dt=1e-3, threads=1)`; `reset(states (n, 12))`, `step(u (n,), moments (n, 3)) -> (n, 12)`,
-/// attributes `state` (n, 12), `t` [s], `n`, `dt` [s], `threads`.
+/// dt=1e-3, threads=1)`; `reset(states (n, 12))`, `step(u (n,), moments (n, 3), steps=1) ->
+/// (n, 12)`, attributes `state` (n, 12), `t` [s], `n`, `dt` [s], `threads`.
 ///
-/// Row i of every step is bit for bit `Simulator.step(u[i], moments[i])` from state row i.
+/// Row i of every step is bit for bit `Simulator.step(u[i], moments[i])` from state row i;
+/// `steps=k` is k such steps with the inputs held (a zero-order hold), in one call.
 #[pyclass(module = "quadrs._quadrs")]
 pub struct BatchSimulator {
     sim: BatchSim,
-    /// Inputs copied out of numpy under the GIL (structure-of-arrays), reused every step.
+    /// `u` copied out of numpy when it is not a contiguous float64 array (else read in place).
     u: Vec<f64>,
+    /// The moments (n, 3) de-interleaved into structure-of-arrays, reused every step.
     m: [Vec<f64>; 3],
 }
 
@@ -83,41 +85,81 @@ impl BatchSimulator {
         self.sim.set_rows(&flat).map_err(batch_err)
     }
 
-    /// One RK4 step of `dt` for every vehicle with thrust `u` (n,) [N] and moments (n, 3) [N m]
-    /// held over the step; returns the new states (n, 12). The GIL is released while stepping.
-    /// On error (naming the lowest failing row) nothing changes.
+    /// `steps` RK4 steps of `dt` (default 1) for every vehicle with thrust `u` (n,) [N] and
+    /// moments (n, 3) [N m] held over all of them (a zero-order hold: `steps=5` is a 200 Hz
+    /// control tick over the 1 kHz plant); returns the new states (n, 12). The result is bit for
+    /// bit `steps` calls with `steps=1`; the time advances by `dt` per step. The GIL is released
+    /// while stepping. On error (the earliest failing sub-step, and in it the lowest failing row)
+    /// nothing changes, not even the sub-steps before the failing one.
+    #[pyo3(signature = (u, moments, steps=None), text_signature = "(self, u, moments, steps=1)")]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
         moments: &Bound<'py, PyAny>,
+        steps: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        // None (the default) is 1 step.
+        let steps = steps.map_or(Ok(NonZeroUsize::MIN), read_steps)?;
         let n = self.sim.n();
-        {
-            let u_arr = read_1d(u, "u", n)?;
-            for (i, (dst, v)) in self.u.iter_mut().zip(u_arr.as_array().iter()).enumerate() {
-                if !v.is_finite() {
-                    return Err(NonFiniteError::new_err(format!(
-                        "u[{i}] must be finite, got {v}"
-                    )));
-                }
+        let u_arr = read_1d(u, "u", n)?;
+        // A contiguous float64 `u` is read in place; anything else is copied once.
+        let u_in_place = u_arr.as_slice().ok();
+        if u_in_place.is_none() {
+            for (dst, v) in self.u.iter_mut().zip(u_arr.as_array().iter()) {
                 *dst = *v;
             }
+        }
+        let u_slice: &[f64] = u_in_place.unwrap_or(self.u.as_slice());
+        if let Some(i) = u_slice.iter().position(|v| !v.is_finite()) {
+            return Err(NonFiniteError::new_err(format!(
+                "u[{i}] must be finite, got {}",
+                u_slice[i]
+            )));
+        }
+        {
             let m_arr = read_2d(moments, "moments", n, 3)?;
-            for (i, row) in m_arr.as_array().rows().into_iter().enumerate() {
-                if !row.iter().all(|v| v.is_finite()) {
-                    return Err(NonFiniteError::new_err(format!(
-                        "moments row {i} contains NaN or infinity: {:?}",
-                        row.to_vec()
-                    )));
+            let [m0, m1, m2] = &mut self.m;
+            let mut bad_row = None;
+            // `as_slice` also accepts a Fortran-ordered array (columns first): check the order.
+            let c_order = if m_arr.is_c_contiguous() {
+                m_arr.as_slice().ok()
+            } else {
+                None
+            };
+            if let Some(flat) = c_order {
+                // C-contiguous (n, 3): de-interleave straight from the buffer.
+                for (i, row) in flat.chunks_exact(3).enumerate() {
+                    let (a, b, c) = (row[0], row[1], row[2]);
+                    if !(a.is_finite() && b.is_finite() && c.is_finite()) {
+                        bad_row = Some(i);
+                        break;
+                    }
+                    m0[i] = a;
+                    m1[i] = b;
+                    m2[i] = c;
                 }
-                for (axis, v) in row.iter().enumerate() {
-                    self.m[axis][i] = *v;
+            } else {
+                for (i, row) in m_arr.as_array().rows().into_iter().enumerate() {
+                    let (a, b, c) = (row[0], row[1], row[2]);
+                    if !(a.is_finite() && b.is_finite() && c.is_finite()) {
+                        bad_row = Some(i);
+                        break;
+                    }
+                    m0[i] = a;
+                    m1[i] = b;
+                    m2[i] = c;
                 }
             }
+            if let Some(i) = bad_row {
+                return Err(NonFiniteError::new_err(format!(
+                    "moments row {i} contains NaN or infinity: {:?}",
+                    m_arr.as_array().row(i).to_vec()
+                )));
+            }
         }
-        let (sim, u, m) = (&mut self.sim, &self.u, &self.m);
-        py.detach(|| sim.step(u, [&m[0], &m[1], &m[2]]))
+        let (sim, m) = (&mut self.sim, &self.m);
+        py.detach(|| sim.step_n(u_slice, [&m[0], &m[1], &m[2]], steps))
             .map_err(batch_err)?;
         Ok(self.state(py))
     }
@@ -160,6 +202,23 @@ impl BatchSimulator {
     fn __len__(&self) -> usize {
         self.sim.n()
     }
+}
+
+/// `steps` as a positive integer (bools and non-integers are rejected).
+fn read_steps(steps: &Bound<'_, PyAny>) -> PyResult<NonZeroUsize> {
+    let bad = || {
+        ParameterError::new_err(format!(
+            "steps must be an integer >= 1 (plant steps per call, inputs held), got {}",
+            steps
+                .repr()
+                .map_or_else(|_| "?".to_string(), |r| r.to_string())
+        ))
+    };
+    if steps.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(bad());
+    }
+    let k: usize = steps.extract().map_err(|_| bad())?;
+    NonZeroUsize::new(k).ok_or_else(bad)
 }
 
 /// Maps a batch error to the exception class its cause has in `quadrs.Simulator`.

@@ -215,3 +215,93 @@ def test_singularity_names_the_row_as_the_scalar_simulator_fails() -> None:
     # A failed step changes nothing.
     assert batch.t == 0.0
     assert np.array_equal(bits(batch.state), bits(states))
+
+
+# ---- step(..., steps=k): k plant steps per call with the inputs held (zero-order hold) ----
+
+
+@pytest.mark.parametrize(("n", "threads"), [(N, 1), (3000, 2)])
+def test_held_steps_equal_single_steps_and_simulator_bit_for_bit(rng: np.random.Generator, n: int, threads: int) -> None:
+    p = quadrs.Params(m=1.3, jx=0.011, jy=0.013, jz=0.029)
+    x0 = random_states(rng, n)
+    held = quadrs.BatchSimulator(n, params=p, threads=threads)
+    single = quadrs.BatchSimulator(n, params=p, threads=threads)
+    held.reset(x0)
+    single.reset(x0)
+    check = range(0, n, max(1, n // 40))  # the scalar Simulator on a spread of rows
+    sims = {}
+    for i in check:
+        sims[i] = quadrs.Simulator(params=p)
+        sims[i].reset(x0[i])
+    for steps in (5, 1, 3):
+        u, m = random_inputs(rng, n)
+        out = held.step(u, m, steps=steps)
+        for _ in range(steps):
+            want = single.step(u, m)
+        assert np.array_equal(bits(out), bits(want))
+        assert np.array_equal(bits(held.state), bits(want))
+        for i, s in sims.items():
+            for _ in range(steps):
+                row = s.step(u[i], m[i])
+            assert np.array_equal(bits(out[i]), bits(row)), f"row {i}"
+    assert held.t == single.t == sims[0].t  # 9 steps of dt, summed one by one
+
+
+def test_held_steps_read_strided_and_fortran_ordered_inputs_alike(rng: np.random.Generator) -> None:
+    x0 = random_states(rng, N)
+    u, m = random_inputs(rng, N)
+    u_strided = np.repeat(u, 2)[::2]  # a non-contiguous view with the same values
+    m_fortran = np.asfortranarray(m)
+    assert not u_strided.flags.c_contiguous and not m_fortran.flags.c_contiguous
+    a = quadrs.BatchSimulator(N)
+    b = quadrs.BatchSimulator(N)
+    a.reset(x0)
+    b.reset(x0)
+    assert np.array_equal(bits(a.step(u, m, steps=4)), bits(b.step(u_strided, m_fortran, steps=4)))
+    u_strided[7] = np.nan
+    with pytest.raises(quadrs.NonFiniteError, match=r"u\[7\] must be finite"):
+        b.step(u_strided, m, steps=2)
+    m_fortran[11, 1] = np.inf
+    with pytest.raises(quadrs.NonFiniteError, match="moments row 11 contains NaN or infinity"):
+        b.step(u, m_fortran, steps=2)
+
+
+def fails_in_step(j: int) -> np.ndarray:
+    """A state that steps into the Euler singularity in exactly step j (0-based) of 1 ms: theta
+    climbs at q = 10 rad/s (phi = p = r = 0 keep q constant), and the last RK4 stage of step j is
+    the first beyond the limit pi/2 - 1e-4."""
+    s = np.zeros(12)
+    s[10] = 10.0
+    s[7] = (np.pi / 2 - 1e-4) - 10.0 * 1e-3 * (j + 0.5)
+    return s
+
+
+def test_held_step_error_is_the_one_single_steps_meet_first_and_changes_nothing() -> None:
+    states = np.zeros((N, 12))
+    states[3] = fails_in_step(3)  # lower row, later sub-step
+    states[20] = fails_in_step(1)  # higher row, earlier: single steps meet this one first
+    batch = quadrs.BatchSimulator(N)
+    batch.reset(states)
+    scalar = quadrs.Simulator()
+    scalar.reset(states[20])
+    scalar.step(0.0, np.zeros(3))
+    with pytest.raises(quadrs.SingularityError) as scalar_err:
+        scalar.step(0.0, np.zeros(3))
+    with pytest.raises(quadrs.SingularityError) as err:
+        batch.step(np.zeros(N), np.zeros((N, 3)), steps=6)
+    assert str(err.value) == f"row 20 at sub-step 2 of the call: {scalar_err.value}"
+    assert batch.t == 0.0
+    assert np.array_equal(bits(batch.state), bits(states))
+    # The same inputs one step at a time: the first step succeeds, the second names row 20.
+    batch.step(np.zeros(N), np.zeros((N, 3)))
+    with pytest.raises(quadrs.SingularityError, match=r"^row 20: Euler singularity"):
+        batch.step(np.zeros(N), np.zeros((N, 3)))
+
+
+@pytest.mark.parametrize("steps", [0, -1, 2.5, True, "3", 10**30])
+def test_bad_step_counts_are_value_errors(steps: object) -> None:
+    batch = quadrs.BatchSimulator(N)
+    with pytest.raises(quadrs.ParameterError, match=r"steps must be an integer >= 1") as err:
+        batch.step(np.zeros(N), np.zeros((N, 3)), steps=steps)  # type: ignore[arg-type]
+    assert isinstance(err.value, ValueError)
+    assert batch.t == 0.0

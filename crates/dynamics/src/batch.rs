@@ -331,10 +331,10 @@ impl BatchSim {
 
     /// Writes every state into `rows`, row-major (n × 12, pinned order).
     pub fn write_rows(&self, rows: &mut [f64]) -> Result<(), BatchError> {
-        Self::check_len("output rows", rows.len(), 12 * self.n)?;
         // Transposed in blocks of 8 rows with fixed-size arrays (no bounds checks in the loop):
-        // about 3× faster than entry by entry, which matters next to a fast step.
+        // about 2× faster than entry by entry, which matters next to a fast step.
         const ROWS: usize = 8;
+        Self::check_len("output rows", rows.len(), 12 * self.n)?;
         let mut blocks = rows.chunks_exact_mut(12 * ROWS);
         let mut i0 = 0;
         for block in &mut blocks {

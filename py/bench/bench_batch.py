@@ -2,17 +2,19 @@
 
 Run: python py/bench/bench_batch.py [--n 4096] [--repeats 21] [--json out.json]
 
-At n vehicles, one RK4 step of eq. (13) (1 ms, u and M held) for every vehicle per call:
+At n vehicles, RK4 steps of eq. (13) (1 ms, u and M held) for every vehicle:
 
 * ``quadrs.BatchSimulator`` on one thread and with ``threads=None`` (all cores; one thread per
-  1024 vehicles at most), the Python call included (input copies, the new (n, 12) array); rows
-  are bit for bit ``Simulator``'s;
+  1024 vehicles at most), with ``steps=1`` (one plant step per call) and ``steps=5`` (five held
+  plant steps per call: a 200 Hz control tick over the 1 kHz plant), the Python call included
+  (input checks, the new (n, 12) array); rows are bit for bit ``Simulator``'s;
 * a vectorized numpy RK4 of the same model (the same eq. (13), whole-array operations);
 * ``quadrs.Simulator`` stepped once per vehicle from Python (for scale).
 
 Each figure is the median over ``--repeats`` samples of vehicle-steps per second; all are
-measured in the same run, so the ratios compare like with like on a shared, noisy machine.
-Target: >= 20 M vehicle-steps/s for BatchSimulator at n = 4096.
+measured in the same run, interleaved, so the ratios compare like with like on a shared, noisy
+machine. The load average is printed: on a 2-core machine any other load halves the 2-thread
+figures. Target: >= 20 M vehicle-steps/s for BatchSimulator at n = 4096.
 """
 
 from __future__ import annotations
@@ -83,11 +85,11 @@ def main() -> None:
 
     batch_steps, numpy_steps, scalar_vehicles = 50, 5, 256
 
-    def batch_run(sim: quadrs.BatchSimulator):
+    def batch_run(sim: quadrs.BatchSimulator, steps_per_call: int):
         def run() -> None:
             sim.reset(x0)
-            for _ in range(batch_steps):
-                sim.step(u, m)
+            for _ in range(batch_steps // steps_per_call):
+                sim.step(u, m, steps=steps_per_call)
 
         return run
 
@@ -108,8 +110,10 @@ def main() -> None:
 
     # Interleave the figures so that load from other processes hits all of them alike.
     runs = {
-        "batch_1_thread": (batch_run(one), n * batch_steps),
-        "batch_all_threads": (batch_run(many), n * batch_steps),
+        "batch_1_thread": (batch_run(one, 1), n * batch_steps),
+        "batch_all_threads": (batch_run(many, 1), n * batch_steps),
+        "batch_1_thread_steps_5": (batch_run(one, 5), n * batch_steps),
+        "batch_all_threads_steps_5": (batch_run(many, 5), n * batch_steps),
         "numpy": (numpy_run, n * numpy_steps),
         "simulator": (scalar_run, scalar_vehicles),
     }
@@ -117,6 +121,7 @@ def main() -> None:
     cpu_samples: dict[str, list[float]] = {name: [] for name in runs}
     for fn, _ in runs.values():
         fn()  # warm-up
+    load_before = os.getloadavg()[0]
     for _ in range(args.repeats):
         for name, (fn, work) in runs.items():
             wall, cpu = rate(fn, work)
@@ -125,36 +130,47 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in samples.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu_samples.items()}
 
-    # The same model: after 50 steps from the same start the two agree to rounding.
+    # The same model: after 50 steps from the same start the two agree to rounding, and five
+    # held steps per call are bit for bit five single calls.
     one.reset(x0)
+    many.reset(x0)
     x = x0
-    for _ in range(50):
-        x = numpy_rk4(x, u, m, p, dt)
-        one.step(u, m)
+    for _ in range(10):
+        for _ in range(5):
+            x = numpy_rk4(x, u, m, p, dt)
+            one.step(u, m)
+        many.step(u, m, steps=5)
     max_diff = float(np.max(np.abs(one.state - x)))
+    held_bit_exact = bool(np.array_equal(one.state.view(np.uint64), many.state.view(np.uint64)))
 
+    load_after = os.getloadavg()[0]
     result = {
         "n": n,
         "repeats": args.repeats,
         "cpus": os.cpu_count(),
         "threads_all": many.threads,
-        "load_average_1min": os.getloadavg()[0],
+        "load_average_1min_before": load_before,
+        "load_average_1min_after": load_after,
         "median_vehicle_steps_per_s": med,
         "median_vehicle_steps_per_cpu_s": med_cpu,
-        "ratio_batch_1_thread_over_numpy": med["batch_1_thread"] / med["numpy"],
-        "ratio_batch_all_threads_over_numpy": med["batch_all_threads"] / med["numpy"],
-        "ratio_batch_1_thread_over_simulator": med["batch_1_thread"] / med["simulator"],
+        "ratio_over_numpy": {k: v / med["numpy"] for k, v in med.items() if k.startswith("batch")},
+        "ratio_over_simulator": {k: v / med["simulator"] for k, v in med.items() if k.startswith("batch")},
         "max_abs_diff_batch_vs_numpy_after_50_steps": max_diff,
+        "steps_5_bit_exact_to_5_single_steps": held_bit_exact,
     }
-    print(f"n = {n}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second):")
-    print(f"  BatchSimulator, 1 thread        {med['batch_1_thread'] / 1e6:8.2f} M/s  ({med_cpu['batch_1_thread'] / 1e6:.2f})")
-    print(f"  BatchSimulator, {many.threads} threads       {med['batch_all_threads'] / 1e6:8.2f} M/s  ({med_cpu['batch_all_threads'] / 1e6:.2f})")
-    print(f"  numpy RK4 (vectorized)          {med['numpy'] / 1e6:8.2f} M/s  ({med_cpu['numpy'] / 1e6:.2f})")
-    print(f"  Simulator, one call per vehicle {med['simulator'] / 1e6:8.2f} M/s  ({med_cpu['simulator'] / 1e6:.2f})")
-    print(f"  ratio batch (1 thread) / numpy: {result['ratio_batch_1_thread_over_numpy']:.1f}x")
-    print(f"  ratio batch (all) / numpy:      {result['ratio_batch_all_threads_over_numpy']:.1f}x")
-    print(f"  max |batch - numpy| after 50 steps: {max_diff:.2e}")
+    print(f"n = {n}, load average {load_before:.2f} before / {load_after:.2f} after, {os.cpu_count()} CPUs")
+    print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second), ratio to numpy:")
+    labels = {
+        "batch_1_thread": "BatchSimulator, 1 thread, steps=1",
+        "batch_all_threads": f"BatchSimulator, {many.threads} threads, steps=1",
+        "batch_1_thread_steps_5": "BatchSimulator, 1 thread, steps=5",
+        "batch_all_threads_steps_5": f"BatchSimulator, {many.threads} threads, steps=5",
+        "numpy": "numpy RK4 (vectorized)",
+        "simulator": "Simulator, one call per vehicle",
+    }
+    for k, label in labels.items():
+        print(f"  {label:38s} {med[k] / 1e6:8.2f} M/s  ({med_cpu[k] / 1e6:6.2f})  {med[k] / med['numpy']:7.1f}x")
+    print(f"  max |batch - numpy| after 50 steps: {max_diff:.2e}; steps=5 bit-exact to 5 x steps=1: {held_bit_exact}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

@@ -11,10 +11,11 @@
 //! L1 cache for all of them, so memory is touched once per call, not once per step. Nothing is
 //! allocated per step on one thread.
 //!
-//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges, one
-//! per thread: the calling thread takes the first and a pool of worker threads, started once per
-//! batch and parked between calls, the others. The pool is shut down (its threads joined) when
-//! the batch is dropped.
+//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges of
+//! [`SHARE_ROWS`], which the calling thread and a pool of worker threads (started once per batch,
+//! parked between calls) take in turn until none is left, so a thread the OS delays on a busy
+//! machine does less work instead of holding up the others. The pool is shut down (its threads
+//! joined) when the batch is dropped.
 //!
 //! **Each row is bit for bit [`crate::integrate::rk4_step`] of [`crate::model::deriv`]**, the step
 //! of `quadrs.Simulator`: the lane code performs the same IEEE-754 operations in the same order
@@ -41,6 +42,7 @@
 )]
 
 use std::num::NonZeroUsize;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Vector3;
 
@@ -66,6 +68,11 @@ pub const MAX_VEHICLES: usize = 100_000_000;
 /// A step uses at most one thread per this many vehicles: waking a parked worker and waiting
 /// for it costs several µs, the time of a few hundred vehicle-steps.
 pub const MIN_VEHICLES_PER_THREAD: usize = 1024;
+
+/// Rows per unit of work on several threads (16 chunks): small enough that a delayed thread
+/// costs little, large enough that taking a unit (an atomic increment, an uncontended lock, the
+/// stage buffers) is noise next to stepping it (≥ 15 µs).
+const SHARE_ROWS: usize = 16 * LANES;
 
 /// |θ| must stay below this [rad]: the bound of [`crate::kinematics::check_pitch`].
 const PITCH_LIMIT: f64 = std::f64::consts::FRAC_PI_2 - SINGULARITY_MARGIN;
@@ -421,13 +428,15 @@ impl BatchSim {
         let failure = match pool {
             None => step_range(&self.params, &c, &input, 0, &mut out, steps),
             Some(pool) => {
-                // Contiguous ranges, each a whole number of chunks except the last.
-                let per = n.div_ceil(parts).div_ceil(LANES) * LANES;
-                let mut ranges: Vec<std::sync::Mutex<Range<'_>>> = Vec::with_capacity(parts);
+                // Contiguous ranges of SHARE_ROWS rows (whole chunks but the last), handed out
+                // in row order to whichever thread asks next: a thread the OS delays does less,
+                // instead of the others waiting for it.
+                let mut ranges: Vec<std::sync::Mutex<Range<'_>>> =
+                    Vec::with_capacity(n.div_ceil(SHARE_ROWS));
                 let mut rest = out;
                 let mut start = 0;
                 while start < n {
-                    let len = per.min(n - start);
+                    let len = SHARE_ROWS.min(n - start);
                     let mut head: [&mut [f64]; 12] = Default::default();
                     let mut tail: [&mut [f64]; 12] = Default::default();
                     for (k, s) in rest.into_iter().enumerate() {
@@ -445,10 +454,15 @@ impl BatchSim {
                 }
                 let params = &self.params;
                 let input = &input;
-                // Part `i` of the job: range `i`, if there is one (a pool may have more workers
-                // than this step has ranges). Each range's lock is taken by one thread only.
-                let job = |i: usize| {
-                    if let Some(range) = ranges.get(i) {
+                let next_range = AtomicUsize::new(0);
+                // Part `i` of the job (the pool may have more workers than this step uses
+                // threads): take ranges until none is left. Each range is taken once, so its
+                // lock is never contended.
+                let job = |part: usize| {
+                    if part >= parts {
+                        return;
+                    }
+                    while let Some(range) = ranges.get(next_range.fetch_add(1, Ordering::Relaxed)) {
                         let mut r = range
                             .lock()
                             .unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -478,7 +492,7 @@ impl BatchSim {
     }
 }
 
-/// One thread's share of a step: rows `start .. start + out[0].len()` and what became of them.
+/// A unit of work of a multi-threaded step: rows `start .. start + out[0].len()` and what became of them.
 struct Range<'a> {
     start: usize,
     out: [&'a mut [f64]; 12],

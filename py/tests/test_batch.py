@@ -305,3 +305,35 @@ def test_bad_step_counts_are_value_errors(steps: object) -> None:
         batch.step(np.zeros(N), np.zeros((N, 3)), steps=steps)  # type: ignore[arg-type]
     assert isinstance(err.value, ValueError)
     assert batch.t == 0.0
+
+
+def _step_in_child(batch: quadrs.BatchSimulator, u: np.ndarray, m: np.ndarray, conn) -> None:
+    conn.send(batch.step(u, m, steps=3))
+    conn.close()
+
+
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+def test_a_forked_child_steps_a_multithreaded_batch_without_hanging(rng: np.random.Generator) -> None:
+    # A fork copies the batch but not its parked worker threads: the child must start its own
+    # instead of waiting for workers that do not exist there.
+    import multiprocessing
+
+    n = 3000
+    x0 = random_states(rng, n)
+    u, m = random_inputs(rng, n)
+    batch = quadrs.BatchSimulator(n, threads=2)
+    batch.reset(x0)
+    batch.step(u, m)  # starts the worker
+    ctx = multiprocessing.get_context("fork")
+    parent_end, child_end = ctx.Pipe()
+    child = ctx.Process(target=_step_in_child, args=(batch, u, m, child_end))
+    child.start()
+    try:
+        assert parent_end.poll(60.0), "the forked child did not answer within 60 s"
+        got = parent_end.recv()
+    finally:
+        child.join(5.0)
+        if child.is_alive():
+            child.kill()
+    want = batch.step(u, m, steps=3)
+    assert np.array_equal(bits(got), bits(want))

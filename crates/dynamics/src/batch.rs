@@ -414,6 +414,10 @@ impl BatchSim {
             m: moments,
         };
         let mut parts = self.threads.min(n / MIN_VEHICLES_PER_THREAD).max(1);
+        if self.pool.as_ref().is_some_and(Pool::is_stale) {
+            // This process is a fork of the one that started the workers: start our own.
+            self.pool = None;
+        }
         if parts > 1 && self.pool.is_none() {
             self.pool = Pool::new(self.threads - 1);
         }

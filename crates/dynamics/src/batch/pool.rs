@@ -21,6 +21,9 @@ type Job<'a> = dyn Fn(usize) + Sync + 'a;
 pub(super) struct Pool {
     shared: Arc<Shared>,
     handles: Vec<JoinHandle<()>>,
+    /// The process that started the workers. A `fork` copies the pool but not its threads: in
+    /// the child the pool is stale, must not be run (nobody would answer) nor joined.
+    pid: u32,
 }
 
 impl std::fmt::Debug for Pool {
@@ -86,6 +89,7 @@ impl Pool {
         let mut pool = Self {
             shared,
             handles: Vec::with_capacity(workers),
+            pid: std::process::id(),
         };
         for w in 0..workers {
             let shared = Arc::clone(&pool.shared);
@@ -99,6 +103,11 @@ impl Pool {
             }
         }
         Some(pool)
+    }
+
+    /// Whether this pool's threads live in another process (this one is a `fork` child).
+    pub(super) fn is_stale(&self) -> bool {
+        self.pid != std::process::id()
     }
 
     /// Number of worker threads (parts per job: this plus the caller's).
@@ -193,6 +202,14 @@ fn worker(shared: &Shared, part: usize) {
 
 impl Drop for Pool {
     fn drop(&mut self) {
+        if self.is_stale() {
+            // A fork child: the threads exist only in the parent. Leak their handles rather than
+            // join (or detach) threads that are not here; the shared state is never locked again.
+            for h in self.handles.drain(..) {
+                std::mem::forget(h);
+            }
+            return;
+        }
         lock(&self.shared.state).shutdown = true;
         self.shared.wake.notify_all();
         for h in self.handles.drain(..) {

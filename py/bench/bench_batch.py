@@ -62,6 +62,17 @@ def numpy_rk4(x: np.ndarray, u: np.ndarray, m: np.ndarray, p: quadrs.Params, dt:
     return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
+def busy_cpu_seconds() -> float | None:
+    """CPU seconds all processes of the machine have spent busy (Linux /proc/stat), or None."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+    return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
 def rate(fn, vehicle_steps: int) -> tuple[float, float]:
     """Vehicle-steps per second of one call of `fn`: per wall-clock second and per CPU second of
     this process (on a shared machine the second shows what a core does while it runs us)."""
@@ -122,11 +133,15 @@ def main() -> None:
     for fn, _ in runs.values():
         fn()  # warm-up
     load_before = os.getloadavg()[0]
+    busy0, own0, wall0 = busy_cpu_seconds(), time.process_time(), time.perf_counter()
     for _ in range(args.repeats):
         for name, (fn, work) in runs.items():
             wall, cpu = rate(fn, work)
             samples[name].append(wall)
             cpu_samples[name].append(cpu)
+    busy1, own1, wall1 = busy_cpu_seconds(), time.process_time(), time.perf_counter()
+    # What the rest of the machine used while we measured, in cores on average.
+    others_cores = None if busy0 is None or busy1 is None else max(0.0, (busy1 - busy0) - (own1 - own0)) / (wall1 - wall0)
     med = {k: statistics.median(v) for k, v in samples.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu_samples.items()}
 
@@ -151,6 +166,8 @@ def main() -> None:
         "threads_all": many.threads,
         "load_average_1min_before": load_before,
         "load_average_1min_after": load_after,
+        "other_processes_cores_during_measurement": others_cores,
+        "measurement_wall_s": wall1 - wall0,
         "median_vehicle_steps_per_s": med,
         "median_vehicle_steps_per_cpu_s": med_cpu,
         "ratio_over_numpy": {k: v / med["numpy"] for k, v in med.items() if k.startswith("batch")},
@@ -159,6 +176,8 @@ def main() -> None:
         "steps_5_bit_exact_to_5_single_steps": held_bit_exact,
     }
     print(f"n = {n}, load average {load_before:.2f} before / {load_after:.2f} after, {os.cpu_count()} CPUs")
+    if others_cores is not None:
+        print(f"other processes used {others_cores:.2f} of {os.cpu_count()} cores on average during the {wall1 - wall0:.1f} s of measurement")
     print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second), ratio to numpy:")
     labels = {
         "batch_1_thread": "BatchSimulator, 1 thread, steps=1",

@@ -159,9 +159,14 @@ impl BatchSimulator {
             }
         }
         let (sim, m) = (&mut self.sim, &self.m);
-        py.detach(|| sim.step_n(u_slice, [&m[0], &m[1], &m[2]], steps))
+        // The new states are written row-major chunk by chunk during the step (on every thread
+        // of it), straight into the buffer of the returned array.
+        let mut rows = vec![0.0; 12 * n];
+        py.detach(|| sim.step_n_rows(u_slice, [&m[0], &m[1], &m[2]], steps, &mut rows))
             .map_err(batch_err)?;
-        Ok(self.state(py))
+        let out = Array2::from_shape_vec((n, 12), rows)
+            .map_err(|e| ShapeError::new_err(format!("internal: state rows: {e}")))?;
+        Ok(out.into_pyarray(py))
     }
 
     /// The current states (a copy), shape (n, 12).

@@ -401,6 +401,31 @@ impl BatchSim {
         moments: [&[f64]; 3],
         steps: NonZeroUsize,
     ) -> Result<(), BatchError> {
+        self.advance(u, moments, steps, None)
+    }
+
+    /// [`BatchSim::step_n`], also writing the new states into `rows`, row-major (n × 12, pinned
+    /// order), as [`BatchSim::write_rows`] would after the step — but chunk by chunk while the
+    /// chunk is in cache and on every thread of the step, instead of in a second pass over the
+    /// whole state. On error the state is unchanged and `rows` partly written.
+    pub fn step_n_rows(
+        &mut self,
+        u: &[f64],
+        moments: [&[f64]; 3],
+        steps: NonZeroUsize,
+        rows: &mut [f64],
+    ) -> Result<(), BatchError> {
+        Self::check_len("output rows", rows.len(), 12 * self.n)?;
+        self.advance(u, moments, steps, Some(rows))
+    }
+
+    fn advance(
+        &mut self,
+        u: &[f64],
+        moments: [&[f64]; 3],
+        steps: NonZeroUsize,
+        rows: Option<&mut [f64]>,
+    ) -> Result<(), BatchError> {
         let n = self.n;
         Self::check_len("u", u.len(), n)?;
         Self::check_len("moments[0]", moments[0].len(), n)?;
@@ -428,7 +453,10 @@ impl BatchSim {
                 None
             }
         };
-        let mut out: [&mut [f64]; 12] = self.next.each_mut().map(Vec::as_mut_slice);
+        let mut out = Out {
+            soa: self.next.each_mut().map(Vec::as_mut_slice),
+            rows,
+        };
         let failure = match pool {
             None => step_range(&self.params, &c, &input, 0, &mut out, steps),
             Some(pool) => {
@@ -441,13 +469,7 @@ impl BatchSim {
                 let mut start = 0;
                 while start < n {
                     let len = SHARE_ROWS.min(n - start);
-                    let mut head: [&mut [f64]; 12] = Default::default();
-                    let mut tail: [&mut [f64]; 12] = Default::default();
-                    for (k, s) in rest.into_iter().enumerate() {
-                        let (a, b) = s.split_at_mut(len);
-                        head[k] = a;
-                        tail[k] = b;
-                    }
+                    let (head, tail) = rest.split_at(len);
                     ranges.push(std::sync::Mutex::new(Range {
                         start,
                         out: head,
@@ -496,11 +518,54 @@ impl BatchSim {
     }
 }
 
-/// A unit of work of a multi-threaded step: rows `start .. start + out[0].len()` and what became of them.
+/// A unit of work of a multi-threaded step: rows `start .. start + out.len()` and what became
+/// of them.
 struct Range<'a> {
     start: usize,
-    out: [&'a mut [f64]; 12],
+    out: Out<'a>,
     failure: Option<RowFailure>,
+}
+
+/// Where a range's new states go: structure-of-arrays (the next state) and, optionally, also
+/// row-major (12 entries per row).
+struct Out<'a> {
+    soa: [&'a mut [f64]; 12],
+    rows: Option<&'a mut [f64]>,
+}
+
+impl Out<'_> {
+    /// Rows of this output.
+    fn len(&self) -> usize {
+        self.soa[0].len()
+    }
+
+    /// The first `len` rows, and the rest.
+    fn split_at(self, len: usize) -> (Self, Self) {
+        let mut head: [&mut [f64]; 12] = Default::default();
+        let mut tail: [&mut [f64]; 12] = Default::default();
+        for (k, s) in self.soa.into_iter().enumerate() {
+            let (a, b) = s.split_at_mut(len);
+            head[k] = a;
+            tail[k] = b;
+        }
+        let (rows_head, rows_tail) = match self.rows {
+            Some(r) => {
+                let (a, b) = r.split_at_mut(12 * len);
+                (Some(a), Some(b))
+            }
+            None => (None, None),
+        };
+        (
+            Self {
+                soa: head,
+                rows: rows_head,
+            },
+            Self {
+                soa: tail,
+                rows: rows_tail,
+            },
+        )
+    }
 }
 
 /// The inputs of one step, borrowed structure-of-arrays.
@@ -510,14 +575,14 @@ struct Input<'a> {
     m: [&'a [f64]; 3],
 }
 
-/// Steps rows `start .. start + out[0].len()` `steps` times into `out` (indexed from 0 at
+/// Steps rows `start .. start + out.len()` `steps` times into `out` (indexed from 0 at
 /// `start`). Returns the range's earliest failure; `out` is then partly written.
 fn step_range(
     params: &Params,
     c: &Consts,
     input: &Input<'_>,
     start: usize,
-    out: &mut [&mut [f64]; 12],
+    out: &mut Out<'_>,
     steps: usize,
 ) -> Option<RowFailure> {
     #[cfg(target_arch = "x86_64")]
@@ -540,7 +605,7 @@ fn step_range_avx2(
     c: &Consts,
     input: &Input<'_>,
     start: usize,
-    out: &mut [&mut [f64]; 12],
+    out: &mut Out<'_>,
     steps: usize,
 ) -> Option<RowFailure> {
     step_range_body(params, c, input, start, out, steps)
@@ -553,10 +618,10 @@ fn step_range_body(
     c: &Consts,
     input: &Input<'_>,
     start: usize,
-    out: &mut [&mut [f64]; 12],
+    out: &mut Out<'_>,
     steps: usize,
 ) -> Option<RowFailure> {
-    let len = out[0].len();
+    let len = out.len();
     let mut failure: Option<RowFailure> = None;
     let mut stages = Stages {
         k1: [[0.0; LANES]; 12],
@@ -650,11 +715,22 @@ fn step_range_body(
             let o = base;
             if lanes == LANES {
                 for k in 0..12 {
-                    out[k][o..o + LANES].copy_from_slice(&x[k]);
+                    out.soa[k][o..o + LANES].copy_from_slice(&x[k]);
                 }
             } else {
                 for k in 0..12 {
-                    out[k][o..o + lanes].copy_from_slice(&x[k][..lanes]);
+                    out.soa[k][o..o + lanes].copy_from_slice(&x[k][..lanes]);
+                }
+            }
+            if let Some(rows) = out.rows.as_deref_mut() {
+                // Row-major while the chunk is in L1.
+                for (r, row) in rows[12 * o..12 * (o + lanes)]
+                    .chunks_exact_mut(12)
+                    .enumerate()
+                {
+                    for k in 0..12 {
+                        row[k] = x[k][r];
+                    }
                 }
             }
         }
@@ -936,6 +1012,42 @@ mod tests {
         // pool reused over several calls.
         compare_held_steps(3 * MIN_VEHICLES_PER_THREAD + 5, 3, 5, 3, 30);
         compare_held_steps(2 * MIN_VEHICLES_PER_THREAD + 1, 2, 3, 2, 31);
+    }
+
+    #[test]
+    fn rows_written_during_the_step_equal_write_rows_after_it() {
+        let p = Params::default();
+        for (n, threads) in [(37, 1), (3 * MIN_VEHICLES_PER_THREAD + 5, 3)] {
+            let mut rng = Rng::new(50 + n as u64);
+            let rows: Vec<State> = (0..n).map(|_| mild_state(&mut rng)).collect();
+            let mut a = batch_of(p, &rows);
+            a.set_threads(NonZeroUsize::new(threads).unwrap());
+            let mut b = a.clone();
+            let u: Vec<f64> = (0..n).map(|_| rng.uniform_range(0.0, 25.0)).collect();
+            let m: [Vec<f64>; 3] =
+                std::array::from_fn(|_| (0..n).map(|_| rng.uniform_range(-0.05, 0.05)).collect());
+            let k = NonZeroUsize::new(3).unwrap();
+            let mut during = vec![f64::NAN; 12 * n];
+            a.step_n_rows(&u, [&m[0], &m[1], &m[2]], k, &mut during)
+                .unwrap();
+            b.step_n(&u, [&m[0], &m[1], &m[2]], k).unwrap();
+            let mut after = vec![0.0; 12 * n];
+            b.write_rows(&mut after).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+            assert_eq!(bits(&during), bits(&after), "n = {n}");
+            a.write_rows(&mut after).unwrap();
+            assert_eq!(bits(&during), bits(&after), "n = {n}: the state itself");
+        }
+        let mut b = BatchSim::new(3, p, 1e-3).unwrap();
+        assert_eq!(
+            b.step_n_rows(&[0.0; 3], [&[0.0; 3]; 3], NonZeroUsize::MIN, &mut [0.0; 35]),
+            Err(BatchError::Length {
+                what: "output rows",
+                expected: 36,
+                got: 35
+            })
+        );
+        assert_eq!(b.t(), 0.0);
     }
 
     /// A state that steps into the Euler singularity in exactly sub-step `j` (0-based) of

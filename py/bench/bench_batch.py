@@ -2,17 +2,19 @@
 
 Run: python py/bench/bench_batch.py [--n 4096] [--repeats 21] [--json out.json]
 
-At n vehicles, one RK4 step of eq. (13) (1 ms, u and M held) for every vehicle per call:
+At n vehicles, RK4 steps of eq. (13) (1 ms, u and M held) for every vehicle:
 
 * ``quadrs.BatchSimulator`` on one thread and with ``threads=None`` (all cores; one thread per
-  1024 vehicles at most), the Python call included (input copies, the new (n, 12) array); rows
-  are bit for bit ``Simulator``'s;
+  1024 vehicles at most), with ``steps=1`` (one plant step per call) and ``steps=5`` (five held
+  plant steps per call: a 200 Hz control tick over the 1 kHz plant), the Python call included
+  (input checks, the new (n, 12) array); rows are bit for bit ``Simulator``'s;
 * a vectorized numpy RK4 of the same model (the same eq. (13), whole-array operations);
 * ``quadrs.Simulator`` stepped once per vehicle from Python (for scale).
 
 Each figure is the median over ``--repeats`` samples of vehicle-steps per second; all are
-measured in the same run, so the ratios compare like with like on a shared, noisy machine.
-Target: >= 20 M vehicle-steps/s for BatchSimulator at n = 4096.
+measured in the same run, interleaved, so the ratios compare like with like on a shared, noisy
+machine. The load average is printed: on a 2-core machine any other load halves the 2-thread
+figures. Target: >= 20 M vehicle-steps/s for BatchSimulator at n = 4096.
 """
 
 from __future__ import annotations
@@ -60,6 +62,17 @@ def numpy_rk4(x: np.ndarray, u: np.ndarray, m: np.ndarray, p: quadrs.Params, dt:
     return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
+def busy_cpu_seconds() -> float | None:
+    """CPU seconds all processes of the machine have spent busy (Linux /proc/stat), or None."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+    return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
 def rate(fn, vehicle_steps: int) -> tuple[float, float]:
     """Vehicle-steps per second of one call of `fn`: per wall-clock second and per CPU second of
     this process (on a shared machine the second shows what a core does while it runs us)."""
@@ -83,11 +96,11 @@ def main() -> None:
 
     batch_steps, numpy_steps, scalar_vehicles = 50, 5, 256
 
-    def batch_run(sim: quadrs.BatchSimulator):
+    def batch_run(sim: quadrs.BatchSimulator, steps_per_call: int):
         def run() -> None:
             sim.reset(x0)
-            for _ in range(batch_steps):
-                sim.step(u, m)
+            for _ in range(batch_steps // steps_per_call):
+                sim.step(u, m, steps=steps_per_call)
 
         return run
 
@@ -108,8 +121,10 @@ def main() -> None:
 
     # Interleave the figures so that load from other processes hits all of them alike.
     runs = {
-        "batch_1_thread": (batch_run(one), n * batch_steps),
-        "batch_all_threads": (batch_run(many), n * batch_steps),
+        "batch_1_thread": (batch_run(one, 1), n * batch_steps),
+        "batch_all_threads": (batch_run(many, 1), n * batch_steps),
+        "batch_1_thread_steps_5": (batch_run(one, 5), n * batch_steps),
+        "batch_all_threads_steps_5": (batch_run(many, 5), n * batch_steps),
         "numpy": (numpy_run, n * numpy_steps),
         "simulator": (scalar_run, scalar_vehicles),
     }
@@ -117,44 +132,64 @@ def main() -> None:
     cpu_samples: dict[str, list[float]] = {name: [] for name in runs}
     for fn, _ in runs.values():
         fn()  # warm-up
+    load_before = os.getloadavg()[0]
+    busy0, own0, wall0 = busy_cpu_seconds(), time.process_time(), time.perf_counter()
     for _ in range(args.repeats):
         for name, (fn, work) in runs.items():
             wall, cpu = rate(fn, work)
             samples[name].append(wall)
             cpu_samples[name].append(cpu)
+    busy1, own1, wall1 = busy_cpu_seconds(), time.process_time(), time.perf_counter()
+    # What the rest of the machine used while we measured, in cores on average.
+    others_cores = None if busy0 is None or busy1 is None else max(0.0, (busy1 - busy0) - (own1 - own0)) / (wall1 - wall0)
     med = {k: statistics.median(v) for k, v in samples.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu_samples.items()}
 
-    # The same model: after 50 steps from the same start the two agree to rounding.
+    # The same model: after 50 steps from the same start the two agree to rounding, and five
+    # held steps per call are bit for bit five single calls.
     one.reset(x0)
+    many.reset(x0)
     x = x0
-    for _ in range(50):
-        x = numpy_rk4(x, u, m, p, dt)
-        one.step(u, m)
+    for _ in range(10):
+        for _ in range(5):
+            x = numpy_rk4(x, u, m, p, dt)
+            one.step(u, m)
+        many.step(u, m, steps=5)
     max_diff = float(np.max(np.abs(one.state - x)))
+    held_bit_exact = bool(np.array_equal(one.state.view(np.uint64), many.state.view(np.uint64)))
 
+    load_after = os.getloadavg()[0]
     result = {
         "n": n,
         "repeats": args.repeats,
         "cpus": os.cpu_count(),
         "threads_all": many.threads,
-        "load_average_1min": os.getloadavg()[0],
+        "load_average_1min_before": load_before,
+        "load_average_1min_after": load_after,
+        "other_processes_cores_during_measurement": others_cores,
+        "measurement_wall_s": wall1 - wall0,
         "median_vehicle_steps_per_s": med,
         "median_vehicle_steps_per_cpu_s": med_cpu,
-        "ratio_batch_1_thread_over_numpy": med["batch_1_thread"] / med["numpy"],
-        "ratio_batch_all_threads_over_numpy": med["batch_all_threads"] / med["numpy"],
-        "ratio_batch_1_thread_over_simulator": med["batch_1_thread"] / med["simulator"],
+        "ratio_over_numpy": {k: v / med["numpy"] for k, v in med.items() if k.startswith("batch")},
+        "ratio_over_simulator": {k: v / med["simulator"] for k, v in med.items() if k.startswith("batch")},
         "max_abs_diff_batch_vs_numpy_after_50_steps": max_diff,
+        "steps_5_bit_exact_to_5_single_steps": held_bit_exact,
     }
-    print(f"n = {n}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second):")
-    print(f"  BatchSimulator, 1 thread        {med['batch_1_thread'] / 1e6:8.2f} M/s  ({med_cpu['batch_1_thread'] / 1e6:.2f})")
-    print(f"  BatchSimulator, {many.threads} threads       {med['batch_all_threads'] / 1e6:8.2f} M/s  ({med_cpu['batch_all_threads'] / 1e6:.2f})")
-    print(f"  numpy RK4 (vectorized)          {med['numpy'] / 1e6:8.2f} M/s  ({med_cpu['numpy'] / 1e6:.2f})")
-    print(f"  Simulator, one call per vehicle {med['simulator'] / 1e6:8.2f} M/s  ({med_cpu['simulator'] / 1e6:.2f})")
-    print(f"  ratio batch (1 thread) / numpy: {result['ratio_batch_1_thread_over_numpy']:.1f}x")
-    print(f"  ratio batch (all) / numpy:      {result['ratio_batch_all_threads_over_numpy']:.1f}x")
-    print(f"  max |batch - numpy| after 50 steps: {max_diff:.2e}")
+    print(f"n = {n}, load average {load_before:.2f} before / {load_after:.2f} after, {os.cpu_count()} CPUs")
+    if others_cores is not None:
+        print(f"other processes used {others_cores:.2f} of {os.cpu_count()} cores on average during the {wall1 - wall0:.1f} s of measurement")
+    print(f"medians of {args.repeats} samples, vehicle-steps per wall second (per CPU second), ratio to numpy:")
+    labels = {
+        "batch_1_thread": "BatchSimulator, 1 thread, steps=1",
+        "batch_all_threads": f"BatchSimulator, {many.threads} threads, steps=1",
+        "batch_1_thread_steps_5": "BatchSimulator, 1 thread, steps=5",
+        "batch_all_threads_steps_5": f"BatchSimulator, {many.threads} threads, steps=5",
+        "numpy": "numpy RK4 (vectorized)",
+        "simulator": "Simulator, one call per vehicle",
+    }
+    for k, label in labels.items():
+        print(f"  {label:38s} {med[k] / 1e6:8.2f} M/s  ({med_cpu[k] / 1e6:6.2f})  {med[k] / med['numpy']:7.1f}x")
+    print(f"  max |batch - numpy| after 50 steps: {max_diff:.2e}; steps=5 bit-exact to 5 x steps=1: {held_bit_exact}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

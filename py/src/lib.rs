@@ -89,6 +89,22 @@ fn lqr<'py>(
     Ok(to_py2(py, &sol.k))
 }
 
+/// The integrity check every quadd log reader runs first (`quadd_daemon::log_integrity::check`,
+/// the one `quadd replay` and `quadd report` run) on the bytes of a log: `(kind, valid_len,
+/// message)`, `kind` one of `"complete"`, `"truncated"` (cut short: the first `valid_len` bytes
+/// are the magic and whole, checked records), `"corrupted"` or `"not_mcap"` (`message` says
+/// what is wrong; `valid_len` is 0). `quadrs.read_log` turns these into its result and errors.
+#[pyfunction]
+fn _check_log(py: Python<'_>, data: &[u8]) -> (&'static str, usize, String) {
+    use quadd_daemon::log_integrity::{LogCheckError, check};
+    match py.detach(|| check(data)) {
+        Ok(c) if c.complete => ("complete", c.valid_len, String::new()),
+        Ok(c) => ("truncated", c.valid_len, String::new()),
+        Err(e @ LogCheckError::NotMcap) => ("not_mcap", 0, e.to_string()),
+        Err(e) => ("corrupted", 0, e.to_string()),
+    }
+}
+
 /// The native module.
 #[pymodule]
 fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -110,6 +126,7 @@ fn _quadrs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(vision::detect_markers, m)?)?;
     m.add_function(wrap_pyfunction!(vision::render_camera, m)?)?;
     m.add_function(wrap_pyfunction!(scenario::_run_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(_check_log, m)?)?;
     m.add("SCENARIO_NAMES", scenario::scenario_names())?;
     m.add("STATE_NAMES", quadd_dynamics::state::NAMES.to_vec())?;
     Ok(())

@@ -1136,6 +1136,7 @@ impl Config {
         positive_all("controller.altitude_beta_per_s", &[c.altitude_beta_per_s])?;
         positive_all("controller.lqr_q_diag", &c.lqr_q_diag)?;
         positive_all("controller.lqr_r_diag", &c.lqr_r_diag)?;
+        lqr_weights_solve(&self.vehicle, &c.lqr_q_diag, &c.lqr_r_diag)?;
         non_negative("controller.mode2_switch_time_s", c.mode2_switch_time_s)?;
         non_negative("controller.blend_s", c.blend_s)?;
         positive_all(
@@ -1455,6 +1456,44 @@ fn positive_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
     }
 }
 
+/// The mode-2 LQR weights are checked by designing the gain they give (the continuous Riccati
+/// equation of `paper_controller`, on the configured vehicle's hover linearization), so weights
+/// that are positive but break the solver (1e-300, 1e300: an ill-conditioned Hamiltonian, a
+/// residual over the tolerance) are a configuration error naming the key, not a solver error
+/// at start. The culprit is found by solving again with one side at its default (I).
+fn lqr_weights_solve(vehicle: &Params, q: &[f64; 12], r: &[f64; 4]) -> Result<(), Invalid> {
+    use nalgebra::{SMatrix, SVector};
+    use quadd_controller::mode2::lqr_gain;
+    let solve = |q: &[f64; 12], r: &[f64; 4]| {
+        lqr_gain(
+            vehicle,
+            &SMatrix::from_diagonal(&SVector::<f64, 12>::from(*q)),
+            &SMatrix::from_diagonal(&SVector::<f64, 4>::from(*r)),
+        )
+        .map(|_| ())
+    };
+    let Err(e) = solve(q, r) else {
+        return Ok(());
+    };
+    let (key, values) = if solve(&[1.0; 12], r).is_err() {
+        ("controller.lqr_r_diag", format!("{r:?}"))
+    } else if solve(q, &[1.0; 4]).is_err() {
+        ("controller.lqr_q_diag", format!("{q:?}"))
+    } else {
+        (
+            "controller.lqr_r_diag",
+            format!("{r:?} with lqr_q_diag = {q:?}"),
+        )
+    };
+    Err(invalid(
+        key,
+        format!(
+            "{values}: the mode-2 LQR cannot be designed with these weights ({e}); keep the \
+             weights within a few orders of magnitude of 1"
+        ),
+    ))
+}
+
 fn finite_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
     match values.iter().find(|v| !v.is_finite()) {
         Some(v) => Err(invalid(key, format!("{v}: must be finite"))),
@@ -1763,6 +1802,55 @@ mod tests {
             (e.line, e.key.as_str()),
             (Some(3), "mission.hover_hold_s"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn lqr_weights_that_break_the_riccati_solver_name_the_key_and_line() {
+        // Positive and finite, so they pass the sign checks, but the mode-2 design fails on
+        // each (measured on main: `controller configuration: CARE: relative residual inf …`,
+        // `Hamiltonian sign iteration did not converge …` at start, no key).
+        for (text, key) in [
+            (
+                "[controller]\nlqr_r_diag = [1e-300, 1, 1, 1]\n",
+                "controller.lqr_r_diag",
+            ),
+            (
+                "[controller]\nlqr_r_diag = [1e300, 1, 1, 1]\n",
+                "controller.lqr_r_diag",
+            ),
+            (
+                "[controller]\nlqr_r_diag = [1e30, 1e30, 1e30, 1e30]\n",
+                "controller.lqr_r_diag",
+            ),
+            (
+                "[controller]\nlqr_q_diag = [1e300, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n",
+                "controller.lqr_q_diag",
+            ),
+            (
+                "[controller]\nlqr_q_diag = [1e-300, 1e-300, 1e-300, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n",
+                "controller.lqr_q_diag",
+            ),
+        ] {
+            let e = Config::from_toml_str(text, "w.toml").unwrap_err();
+            assert_eq!(e.key, key, "{text}: {e}");
+            assert_eq!(e.line, Some(2), "{text}: {e}");
+            assert!(e.to_string().starts_with(&format!("w.toml:2:")), "{e}");
+            assert!(e.message.contains("cannot be designed"), "{e}");
+        }
+        // Weights far from 1 that the solver handles are accepted, and the gain they give is
+        // the one the scenario flies.
+        let ok = Config::from_toml_str(
+            "[controller]\nlqr_q_diag = [1e6, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\nlqr_r_diag = [1e-3, 10, 10, 10]\n",
+            "ok.toml",
+        )
+        .unwrap();
+        assert!(
+            crate::scenario::paper_controller(
+                &ok,
+                quadd_controller::supervisor::SwitchPolicy::Never
+            )
+            .is_ok()
         );
     }
 }

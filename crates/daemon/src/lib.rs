@@ -15,6 +15,8 @@
 //! * [`topics`] — every message payload (`#[repr(C)]`, zero-copy) and topic name, once.
 //! * [`ipc`] — iceoryx2 services `quadd/<instance>/<topic>`, stale-node cleanup.
 //! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
+//! * [`log_integrity`] — the check every log reader runs first: cut short (readable prefix)
+//!   or corrupted (an error).
 //! * [`replay`] — re-running logged inputs through the controller and checking the commands.
 //! * [`vision_run`] — the `hover` and `landing` scenarios (quadd-sim's world and flight stack).
 //! * [`hardware`] — `quadd --hardware`: the flight stack on a vehicle world (link telemetry
@@ -56,6 +58,7 @@ pub mod executor;
 pub mod gcs;
 pub mod hardware;
 pub mod ipc;
+pub mod log_integrity;
 pub mod observer;
 pub mod output;
 pub mod paths;

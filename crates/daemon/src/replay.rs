@@ -495,66 +495,10 @@ fn progress(bytes: &[u8]) -> crate::progress::Progress {
     crate::progress::Progress::new("replay", crate::progress::Unit::LogSeconds, end_s)
 }
 
-/// Largest uncompressed chunk replay accepts [B] (the recorder closes chunks at
-/// `log.chunk_size_bytes`, 1 MiB by default).
-pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
-
-/// Checks every complete chunk of `bytes` before anything is decoded from it: its uncompressed
-/// size is bounded ([`MAX_CHUNK_BYTES`]: a flipped size byte would otherwise make the reader
-/// allocate exabytes and abort) and its records' CRC (`uncompressed_crc`, over the zstd-
-/// decompressed records — the streaming reader checks only uncompressed chunks) matches. A
-/// file that ends inside a record is cut short, not damaged: the check stops there.
-fn check_chunks(bytes: &[u8]) -> Result<(), String> {
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Ok(()); // not MCAP at all: reported by the caller
-    }
-    let Ok(reader) =
-        mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
-    else {
-        return Ok(()); // not MCAP at all: reported by the caller
-    };
-    for (k, record) in reader.enumerate() {
-        let record = match record {
-            Ok(r) => r,
-            Err(e) if cut_short(&e) => return Ok(()),
-            Err(e) => return Err(format!("the log is corrupted (not merely cut short): {e}")),
-        };
-        let mcap::records::Record::Chunk { header, data } = record else {
-            continue;
-        };
-        let bad = |why: String| format!("the log is corrupted: chunk {k}: {why}");
-        if header.uncompressed_size > MAX_CHUNK_BYTES {
-            return Err(bad(format!(
-                "claims {} uncompressed bytes (at most {MAX_CHUNK_BYTES})",
-                header.uncompressed_size
-            )));
-        }
-        let plain = match header.compression.as_str() {
-            "" => std::borrow::Cow::Borrowed(&data[..]),
-            "zstd" => std::borrow::Cow::Owned(
-                zstd::bulk::decompress(&data, header.uncompressed_size as usize)
-                    .map_err(|e| bad(format!("zstd: {e}")))?,
-            ),
-            other => return Err(bad(format!("unsupported compression `{other}`"))),
-        };
-        if plain.len() as u64 != header.uncompressed_size {
-            return Err(bad(format!(
-                "{} bytes decompressed, {} recorded",
-                plain.len(),
-                header.uncompressed_size
-            )));
-        }
-        if header.uncompressed_crc != 0 && crc32fast::hash(&plain) != header.uncompressed_crc {
-            return Err(bad("CRC mismatch".into()));
-        }
-    }
-    Ok(())
-}
-
 /// Whether `e` means the log was cut short: it ends in the middle of a record, or in the chunk
 /// the writer was filling when it died (the mcap writer leaves that record's length at its
 /// placeholder, `u64::MAX`, until the chunk is closed; read anyway, it ends mid-record). Every
-/// complete chunk has passed [`check_chunks`]' size and CRC checks before messages are decoded,
+/// complete chunk has passed [`crate::log_integrity::check`]'s size and CRC checks before messages are decoded,
 /// so damage inside one is reported there, not mistaken for a cut here.
 fn cut_short(e: &mcap::McapError) -> bool {
     matches!(
@@ -601,9 +545,18 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
             meta.len()
         )));
     }
-    let bytes = std::fs::read(path).map_err(io)?;
-    let truncated = !bytes.ends_with(mcap::MAGIC);
-    check_chunks(&bytes).map_err(fmt)?;
+    let mut bytes = std::fs::read(path).map_err(io)?;
+    // Only the whole, checked records are decoded: a cut log replays its prefix and says so; a
+    // corrupted one is refused (exit 2) before anything is decoded.
+    let checked = match crate::log_integrity::check(&bytes) {
+        Ok(c) => c,
+        Err(crate::log_integrity::LogCheckError::NotMcap) => {
+            return Err(fmt("not an MCAP file: no MCAP magic at the start".into()));
+        }
+        Err(e) => return Err(fmt(e.to_string())),
+    };
+    let truncated = checked.truncated();
+    bytes.truncate(checked.valid_len);
     // The configuration, from the metadata written before any message.
     let mut meta = None;
     let reader = mcap::read::LinearReader::new_with_options(&bytes, Options::IgnoreEndMagic.into())

@@ -20,7 +20,10 @@
 //!   topics when a log has them, and link events), and the **event list**.
 //!
 //! Plots are inline SVG written by [`plot`] (why: see there), decimated so a 60 s 200 Hz log
-//! gives a page well under 3 MB. A file that is not MCAP is a usage error (exit 2).
+//! gives a page well under 3 MB. A file that is not MCAP is a usage error (exit 2). The log is
+//! checked first ([`crate::log_integrity`], as replay and `quadrs.read_log` do): a corrupted
+//! log (a damaged chunk: one flipped byte) is an error (exit 2); a log cut short (SIGKILL, disk
+//! full) is drawn from its whole records, and both stderr and the page's header say so.
 
 pub mod plot;
 
@@ -35,9 +38,6 @@ use crate::recorder::{CommandJson, StateJson};
 use crate::run::{DaemonError, Outcome};
 use crate::topics;
 use plot::{Band, HLine, PALETTE, Series, Shading, TimePlot, esc};
-
-/// MCAP magic bytes at the start of every MCAP file.
-const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
 /// A report failure.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +58,15 @@ pub enum ReportError {
         /// Why.
         reason: String,
     },
+    /// The input is a corrupted MCAP file: a complete record is damaged (exit 2). A log that
+    /// is merely cut short is read up to its last whole record instead.
+    #[error("{path}: {reason}")]
+    Corrupted {
+        /// The file.
+        path: PathBuf,
+        /// What is damaged.
+        reason: String,
+    },
     /// The page cannot be written (exit 1).
     #[error("{path}: {source}")]
     Output {
@@ -71,9 +80,9 @@ pub enum ReportError {
 impl From<ReportError> for DaemonError {
     fn from(e: ReportError) -> Self {
         match e {
-            ReportError::Input { .. } | ReportError::NotMcap { .. } => {
-                DaemonError::Usage(e.to_string())
-            }
+            ReportError::Input { .. }
+            | ReportError::NotMcap { .. }
+            | ReportError::Corrupted { .. } => DaemonError::Usage(e.to_string()),
             ReportError::Output { path, source } => DaemonError::Io {
                 what: format!("writing {}", path.display()),
                 source,
@@ -172,19 +181,40 @@ pub fn read_log(path: &Path) -> Result<LogData, ReportError> {
         path: path.to_path_buf(),
         source,
     })?;
-    if !bytes.starts_with(MCAP_MAGIC) {
-        return Err(ReportError::NotMcap {
-            path: path.to_path_buf(),
-            reason: "no MCAP magic at the start".into(),
-        });
-    }
+    // The integrity check replay and Python run too: a corrupted log is an error, a cut one is
+    // read up to its last whole record and the page says so.
+    let checked = match crate::log_integrity::check(&bytes) {
+        Ok(c) => c,
+        Err(crate::log_integrity::LogCheckError::NotMcap) => {
+            return Err(ReportError::NotMcap {
+                path: path.to_path_buf(),
+                reason: "no MCAP magic at the start".into(),
+            });
+        }
+        Err(e) => {
+            return Err(ReportError::Corrupted {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            });
+        }
+    };
     let mut d = LogData::default();
+    if checked.truncated() {
+        d.truncated = Some(format!(
+            "the log was cut short (the writer was killed or the disk filled): its first {} of {} \
+             bytes, the whole records, are shown",
+            checked.valid_len,
+            bytes.len()
+        ));
+    }
+    let bytes = &bytes[..checked.valid_len];
+    let opts = mcap::read::Options::IgnoreEndMagic.into();
     let not_mcap = |e: mcap::McapError| ReportError::NotMcap {
         path: path.to_path_buf(),
         reason: e.to_string(),
     };
     // Metadata records (linear scan: works on logs without a summary section too).
-    for rec in mcap::read::LinearReader::new(&bytes).map_err(not_mcap)? {
+    for rec in mcap::read::LinearReader::new_with_options(bytes, opts).map_err(not_mcap)? {
         match rec {
             Ok(mcap::records::Record::Metadata(m)) if m.name == "quadd" => d.meta = m.metadata,
             Ok(_) => {}
@@ -193,12 +223,16 @@ pub fn read_log(path: &Path) -> Result<LogData, ReportError> {
     }
     let mut truth = States::default();
     let mut estimate = States::default();
-    for m in mcap::MessageStream::new(&bytes).map_err(not_mcap)? {
+    for m in mcap::MessageStream::new_with_options(bytes, opts).map_err(not_mcap)? {
         let m = match m {
             Ok(m) => m,
+            // The prefix holds only whole, checked records: an error here is damage the chunk
+            // checks cannot see (a record that does not parse inside a chunk whose CRC is 0).
             Err(e) => {
-                d.truncated = Some(e.to_string());
-                break;
+                return Err(ReportError::Corrupted {
+                    path: path.to_path_buf(),
+                    reason: format!("the log is corrupted: {e}"),
+                });
             }
         };
         let topic = m.channel.topic.as_str();
@@ -515,10 +549,7 @@ pub fn render(d: &LogData, source: &str) -> String {
         rows.push(("device", v.clone()));
     }
     if let Some(t) = &d.truncated {
-        rows.push((
-            "log",
-            format!("cut short (read until: {t}); everything before is shown"),
-        ));
+        rows.push(("log", t.clone()));
     }
     body.push_str("<table class=\"hdr\">");
     for (k, v) in &rows {
@@ -1039,6 +1070,9 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
         || input.display().to_string(),
         |n| n.to_string_lossy().into(),
     );
+    if let Some(t) = &d.truncated {
+        crate::output::warn(&format!("quadd report: {}: {t}", input.display()));
+    }
     let html = render(&d, &name);
     std::fs::write(&output, &html).map_err(|source| ReportError::Output {
         path: output.clone(),

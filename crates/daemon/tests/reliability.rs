@@ -511,3 +511,69 @@ fn a_flipped_byte_is_corruption_and_a_cut_log_is_truncation() {
     assert_eq!(out.status.code(), Some(0), "{text}");
     assert!(text.contains("log truncated"), "{text}");
 }
+
+#[test]
+fn report_refuses_a_corrupted_log_and_draws_a_cut_one_saying_so() {
+    // Before the fix `quadd report` ran no chunk check: a flipped byte mid-file drew the page
+    // from whatever decoded ("cut short"), exit 0, and nothing on the terminal said so.
+    let d = Scratch::new("reportcrc");
+    let inst = instance("reportcrc");
+    let out = run_in(
+        &d.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example3",
+            "--duration",
+            "3",
+            "--log",
+            "run.mcap",
+            "--instance",
+            &inst,
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let bytes = std::fs::read(d.path("run.mcap")).unwrap();
+    // One bit in the middle of the second chunk's compressed records.
+    let mid = mcap::read::LinearReader::new(&bytes)
+        .unwrap()
+        .filter_map(|r| match r.unwrap() {
+            mcap::records::Record::Chunk { data, .. } => bytes
+                .windows(32)
+                .position(|w| w == &data[..32])
+                .map(|start| start + data.len() / 2),
+            _ => None,
+        })
+        .nth(1)
+        .unwrap();
+    let mut flipped = bytes.clone();
+    flipped[mid] ^= 0x01;
+    std::fs::write(d.path("flipped.mcap"), &flipped).unwrap();
+    let out = run_in(&d.0, &["report", "flipped.mcap", "-o", "flipped.html"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{text}");
+    assert!(text.contains("corrupted"), "{text}");
+    assert!(!text.contains("was cut short"), "{text}");
+    assert!(
+        !d.path("flipped.html").exists(),
+        "no page for a corrupted log"
+    );
+    // Cut at 60 %: the page is drawn from the whole records, and both stderr and the page say
+    // the log was cut short.
+    std::fs::write(d.path("cut.mcap"), &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let out = run_in(&d.0, &["report", "cut.mcap", "-o", "cut.html"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    assert!(stderr(&out).contains("was cut short"), "{text}");
+    let page = std::fs::read_to_string(d.path("cut.html")).unwrap();
+    assert!(page.contains("was cut short"), "the page says so");
+    // The complete log's page says nothing of the kind.
+    let out = run_in(&d.0, &["report", "run.mcap", "-o", "run.html"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("was cut short"));
+    assert!(
+        !std::fs::read_to_string(d.path("run.html"))
+            .unwrap()
+            .contains("was cut short")
+    );
+}

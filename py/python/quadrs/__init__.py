@@ -33,7 +33,7 @@ from ._quadrs import (
     lqr,
 )
 from ._quadrs import SCENARIO_NAMES
-from .logs import LogError, read_log
+from .logs import LogCorruptedError, LogData, LogError, read_log
 from .campaigns import Chunk, RayExecutor, monte_carlo, ray_executor, run_chunk, sweep
 from .scenarios import Trace, run_scenario
 
@@ -56,6 +56,8 @@ __all__ = [
     "run_chunk",
     "run_scenario",
     "LogError",
+    "LogCorruptedError",
+    "LogData",
     "read_log",
     "STATE_NAMES",
     "NonFiniteError",

@@ -637,3 +637,93 @@ fn a_hardware_flight_writes_its_tlog_both_ways_and_streams_to_a_ground_station()
         forwarded
     );
 }
+
+#[test]
+fn a_vehicle_that_has_not_disarmed_by_the_land_timeout_is_force_disarmed_and_the_run_fails() {
+    // GIVEN the emulated vehicle and a land time-out of 2 s (`failsafe.land_timeout_s`; the
+    // default 30 s would make the test slow): from 1 m at the final descent rate (0.15 m/s)
+    // the landing takes ~7 s, so the vehicle is still in the air and armed when it expires.
+    let emu = Arc::new(Emulator::spawn_pty(EmulatorConfig::default()).unwrap());
+    let device = emu.device_path().unwrap().display().to_string();
+    let truth = TruthLog::start(&emu);
+    let dir = TempDir::new("hw-landtimeout");
+    std::fs::write(
+        dir.path("c.toml"),
+        "[failsafe]\nimu_timeout_s = 0.5\nland_timeout_s = 2.0\n",
+    )
+    .unwrap();
+    let hw = quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--hardware",
+            &device,
+            "--config",
+            "c.toml",
+            "--scenario",
+            "hover",
+            "--log",
+            "hw.mcap",
+            "--summary",
+            "s.json",
+            "--instance",
+            &instance("hwlandtimeout"),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // WHEN the vehicle has climbed to 1 m and one SIGINT (land) arrives
+    truth.wait_for(1.0, Duration::from_secs(40));
+    sigint(&hw);
+    let t_sig = Instant::now();
+    let (out, _) = wait_with_limit(hw, Duration::from_secs(15));
+    let stopped_after = t_sig.elapsed();
+    let t = text(&out);
+    // THEN quadd gives up 2 s after the request (not 30 s, not never): exit 1, saying why ...
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(
+        stopped_after > Duration::from_millis(1900) && stopped_after < Duration::from_secs(8),
+        "{stopped_after:?}\n{t}"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("did not land within 2 s") && err.contains("forced disarm"),
+        "{t}"
+    );
+    // ... the vehicle, still in the air, was force-disarmed ...
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(!emu.status().armed, "not disarmed");
+    assert!(
+        truth.at(t_sig + Duration::from_secs(2)) > 0.5,
+        "it had landed already"
+    );
+    // ... and the log has the land request and, 2 s of tick time later, the failsafe event
+    // with the time-out as its value; the summary says the land was requested and not met.
+    let log = read_mcap(&dir.path("hw.mcap"));
+    let events = json_of(&log, "/events");
+    let stop = events
+        .iter()
+        .find(|e| e["kind"] == "stop_requested")
+        .expect("stop_requested")["t"]
+        .as_f64()
+        .unwrap();
+    let timeout = events
+        .iter()
+        .find(|e| e["kind"] == "failsafe_land_timeout")
+        .unwrap_or_else(|| panic!("no failsafe_land_timeout in {events:?}"));
+    assert_eq!(timeout["value"], 2.0);
+    let dt = timeout["t"].as_f64().unwrap() - stop;
+    assert!(
+        (2.0..2.02).contains(&dt),
+        "time-out {dt} s after the request"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["land_requested"], true, "{s}");
+    assert_eq!(s["mission_met"], false, "{s}");
+    drop(truth);
+    let Ok(e) = Arc::try_unwrap(emu) else {
+        panic!("emulator still shared")
+    };
+    e.stop();
+}

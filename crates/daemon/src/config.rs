@@ -410,6 +410,10 @@ pub struct FailsafeSection {
     pub max_consecutive_deadline_misses: u32,
     /// Abort the run (exit 1) when that happens, instead of only reporting.
     pub abort_on_deadline_misses: bool,
+    /// `--hardware`: after the first Ctrl-C (SIGINT/SIGTERM/SIGHUP) the vehicle lands in place;
+    /// if it has not disarmed this long after that request, quadd forces the disarm (event
+    /// `failsafe_land_timeout`) and exits 1 [s], in (0, 3600].
+    pub land_timeout_s: f64,
 }
 
 impl Default for FailsafeSection {
@@ -420,6 +424,7 @@ impl Default for FailsafeSection {
             imu_timeout_s: 0.1,
             max_consecutive_deadline_misses: 20,
             abort_on_deadline_misses: false,
+            land_timeout_s: 30.0,
         }
     }
 }
@@ -911,6 +916,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "abort (exit 1) instead of only reporting",
     ),
     (
+        "failsafe",
+        "land_timeout_s",
+        "--hardware: no disarm this long after the first Ctrl-C = forced disarm, exit 1 [s]",
+    ),
+    (
         "log",
         "path",
         "MCAP file (--log sets it); empty = quadd-<scenario>.mcap",
@@ -1364,6 +1374,12 @@ impl Config {
             return Err(invalid(
                 "failsafe.link_lost_after_s",
                 format!("{}: must be finite and > 0", f.link_lost_after_s),
+            ));
+        }
+        if !(f.land_timeout_s > 0.0 && f.land_timeout_s <= 3600.0) {
+            return Err(invalid(
+                "failsafe.land_timeout_s",
+                format!("{}: must be in (0, 3600] s", f.land_timeout_s),
             ));
         }
         if f.max_consecutive_deadline_misses == 0 {

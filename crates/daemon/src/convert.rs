@@ -21,9 +21,13 @@
 //!
 //! **Nothing dropped.** Every record whose checksum verifies becomes one message; per-name
 //! counts in and out are reported and equal. Bytes that do not belong to a valid record
-//! (line noise in the file, a truncated tail, a damaged record) are skipped and counted: the
-//! reader re-synchronises byte by byte on the next position where an 8-byte timestamp is
-//! followed by a frame with a valid checksum.
+//! (line noise in the file, a damaged record) are skipped and counted as corrupt: the reader
+//! re-synchronises byte by byte on the next position where an 8-byte timestamp is followed by
+//! a frame with a valid checksum. A tlog has no chunks: each record carries its own MAVLink
+//! checksum, so damage costs only the records it touches and the rest is kept. A file cut
+//! short inside its last record (the writer was killed, the disk filled) is truncation, not
+//! damage: that record's bytes are reported apart (`truncated_bytes`, "truncated" in the
+//! summary), and everything before it is converted.
 //!
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
 //! A progress line ([`crate::progress`]) is drawn on stderr when stderr is a terminal.
@@ -145,6 +149,9 @@ pub struct ConvertStats {
     pub corrupt_bytes: u64,
     /// Runs of skipped bytes (each a place where the reader lost and regained sync).
     pub corrupt_runs: u64,
+    /// Bytes of an incomplete last record: the file was cut short (the writer was killed, the
+    /// disk filled) inside it. Not counted in `corrupt_bytes`: everything before it converted.
+    pub truncated_bytes: u64,
     /// MAVLink 1 records.
     pub mavlink1: u64,
     /// MAVLink 2 records.
@@ -167,6 +174,7 @@ impl ConvertStats {
             "messages_out": self.messages_out,
             "corrupt_bytes": self.corrupt_bytes,
             "corrupt_runs": self.corrupt_runs,
+            "truncated_bytes": self.truncated_bytes,
             "mavlink1": self.mavlink1,
             "mavlink2": self.mavlink2,
             "signed": self.signed,
@@ -733,6 +741,10 @@ fn convert_stream(
     let mut consumed = 0u64;
     let mut eof = false;
     let mut in_corrupt_run = false;
+    // The run of skipped bytes going on: its length, and whether it starts like a record (a
+    // timestamp, then a MAVLink 1 or 2 start byte, or too short to tell).
+    let mut run_len = 0u64;
+    let mut run_starts_like_a_record = false;
     let mut read_bytes = 0u64;
     let mut block = vec![0u8; READ_BLOCK];
     loop {
@@ -805,8 +817,13 @@ fn convert_stream(
                 if !in_corrupt_run {
                     stats.corrupt_runs += 1;
                     in_corrupt_run = true;
+                    run_len = 0;
+                    run_starts_like_a_record = buf
+                        .get(p + TS_LEN)
+                        .is_none_or(|b| *b == STX_V1 || *b == STX_V2);
                 }
                 stats.corrupt_bytes += 1;
+                run_len += 1;
                 p += 1;
             }
         }
@@ -818,8 +835,19 @@ fn convert_stream(
             if !buf.is_empty() {
                 if !in_corrupt_run {
                     stats.corrupt_runs += 1;
+                    in_corrupt_run = true;
+                    run_len = 0;
+                    run_starts_like_a_record = true;
                 }
                 stats.corrupt_bytes += buf.len() as u64;
+                run_len += buf.len() as u64;
+            }
+            // A last run that starts like a record and is shorter than one is that record cut
+            // short by the end of the file: truncation, not damage.
+            if in_corrupt_run && run_starts_like_a_record && run_len < MAX_RECORD as u64 {
+                stats.corrupt_bytes -= run_len;
+                stats.corrupt_runs -= 1;
+                stats.truncated_bytes = run_len;
             }
             break;
         }
@@ -913,6 +941,14 @@ fn human(s: &ConvertStats, input: &Path, output: &Path, wall_s: f64) -> String {
         "  corrupt         {} bytes skipped in {} run(s)",
         s.corrupt_bytes, s.corrupt_runs
     );
+    if s.truncated_bytes > 0 {
+        let _ = writeln!(
+            o,
+            "  truncated       the file was cut short inside its last record ({} bytes, not \
+             converted); every record before it was",
+            s.truncated_bytes
+        );
+    }
     if let Some((a, b)) = s.time_range_us {
         let _ = writeln!(o, "  time span       {:.3} s", (b - a) as f64 * 1e-6);
     }
@@ -1021,12 +1057,15 @@ mod tests {
         std::fs::write(&input, &tlog).unwrap();
         // WHEN it is converted
         let stats = convert(&input, &output).unwrap();
-        // THEN every intact record is a message, the garbage and the torn tail are counted
+        // THEN every intact record is a message, the garbage and the torn tail are counted apart
         assert_eq!(stats.messages_in["ATTITUDE"], 100);
         assert_eq!(stats.messages_in["LOCAL_POSITION_NED"], 100);
         assert_eq!(stats.messages_in["HEARTBEAT"], 10);
-        assert_eq!(stats.corrupt_bytes, 37 + (last.len() as u64 - 3));
-        assert_eq!(stats.corrupt_runs, 2);
+        // (the garbage is damage, skipped and counted; the torn last record is truncation)
+        assert_eq!(stats.corrupt_bytes, 37);
+        assert_eq!(stats.corrupt_runs, 1);
+        assert_eq!(stats.truncated_bytes, last.len() as u64 - 3);
+        assert!(human(&stats, &input, &output, 1.0).contains("cut short"));
         let msgs = read(&output);
         let count = |topic: &str| msgs.iter().filter(|m| m.0 == topic).count() as u64;
         assert_eq!(count("/mavlink/ATTITUDE"), 100);

@@ -496,7 +496,7 @@ fn event_doc(kind: EventKind) -> (usize, &'static str) {
         ),
         EventKind::LandTimeout => (
             10,
-            "failsafe (`--hardware`): no disarm within 30 s of the land request (first \
+            "failsafe (`--hardware`): no disarm within `failsafe.land_timeout_s` (30 s) of the land request (first \
              SIGINT/SIGTERM), forced disarm, exit 1; value: the time-out [s]",
         ),
     }

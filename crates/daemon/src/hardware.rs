@@ -58,7 +58,8 @@
 //! Ctrl-C. The **first SIGINT/SIGTERM** asks the mission to land
 //! (`FlightStack::request_land`: land in place, level; a descent over the marker goes on); a
 //! hover that reached its hold and landed on that request exits 0; a vehicle that has not
-//! disarmed [`LAND_TIMEOUT_S`] after that request is force-disarmed (`failsafe_land_timeout`,
+//! disarmed `failsafe.land_timeout_s` (default [`LAND_TIMEOUT_S`]) after that request is
+//! force-disarmed (`failsafe_land_timeout`,
 //! exit 1). The **second** stops at once: zero thrust and a forced disarm, exit 1. Without `--camera` the mission never sees
 //! the marker: it searches, then lands in place (exit 1, the failsafe landing) — or lands on
 //! Ctrl-C. **Link lost** (no telemetry for `failsafe.link_lost_after_s`): commanding stops
@@ -125,7 +126,8 @@ pub const REST_ACCEL_TOLERANCE_M_S2: f64 = 1.0;
 pub const REST_RATE_MAX_RAD_S: f64 = 0.1;
 /// Plausible absolute pressures [Pa] (the ISA troposphere from −500 m to 9 km).
 pub const PLAUSIBLE_PRESSURE_PA: std::ops::RangeInclusive<f64> = 30_000.0..=110_000.0;
-/// Longest time from the first SIGINT/SIGTERM (the land request) to the disarm [s]: a vehicle
+/// Default of `failsafe.land_timeout_s`, the longest time from the first SIGINT/SIGTERM (the
+/// land request) to the disarm [s]: a vehicle
 /// that does not come down within it (a stuck estimate, a vehicle ignoring the setpoints) is
 /// made safe — zero thrust, forced disarm — and the run fails (`failsafe_land_timeout`,
 /// exit 1). From 10 m at the mission's descent rate the landing takes well under half of it.
@@ -301,7 +303,9 @@ pub struct HardwareWorld<'a> {
     land: bool,
     /// Tick time of the land request (the first signal) [s].
     land_since_t: Option<f64>,
-    /// The disarm did not come within [`LAND_TIMEOUT_S`] of the land request.
+    /// Longest time from the land request to the disarm [s] (`failsafe.land_timeout_s`).
+    land_timeout_s: f64,
+    /// The disarm did not come within `land_timeout_s` of the land request.
     land_timed_out: bool,
     link_lost: bool,
     /// The link state as of the last `sense` (for the status line).
@@ -320,6 +324,7 @@ impl<'a> HardwareWorld<'a> {
         prearm: &PreArm,
         period_s: f64,
         camera_offset_s: f64,
+        land_timeout_s: f64,
     ) -> Self {
         Self {
             link,
@@ -333,6 +338,7 @@ impl<'a> HardwareWorld<'a> {
             corners: RecordedCorners::default(),
             land: false,
             land_since_t: None,
+            land_timeout_s,
             land_timed_out: false,
             link_lost: false,
             link_state: "connecting",
@@ -347,7 +353,7 @@ impl<'a> HardwareWorld<'a> {
     }
 
     /// Whether the landing asked for by a signal did not end in a disarm within
-    /// [`LAND_TIMEOUT_S`].
+    /// `failsafe.land_timeout_s`.
     pub fn land_timed_out(&self) -> bool {
         self.land_timed_out
     }
@@ -383,7 +389,7 @@ impl World for HardwareWorld<'_> {
             self.land_since_t.get_or_insert(self.t);
         }
         if let Some(t0) = self.land_since_t
-            && self.t - t0 > LAND_TIMEOUT_S
+            && self.t - t0 > self.land_timeout_s
         {
             self.land_timed_out = true;
             return Ok(None);
@@ -916,7 +922,14 @@ pub fn hardware(
     let period_s = config.loop_.period_s();
     let mut clock = RealtimeClock::new((period_s * 1e9).round() as u64);
     let camera_offset_s = (camera_epoch_ns as f64 - clock.release_ns(0) as f64) * 1e-9;
-    let world = HardwareWorld::new(&link, camera.as_ref(), &pre, period_s, camera_offset_s);
+    let world = HardwareWorld::new(
+        &link,
+        camera.as_ref(),
+        &pre,
+        period_s,
+        camera_offset_s,
+        config.failsafe.land_timeout_s,
+    );
     let mut session = Session::new(
         world,
         stack,
@@ -956,14 +969,15 @@ pub fn hardware(
         }
         Ok(End::WorldEnded) if session.world().land_timed_out() => {
             session.world_mut().make_safe();
+            let timeout_s = config.failsafe.land_timeout_s;
             eprintln!(
-                "quadd: the vehicle did not land within {LAND_TIMEOUT_S} s of the land request; \
-                 forced disarm"
+                "quadd: the vehicle did not land within {timeout_s} s of the land request \
+                 (failsafe.land_timeout_s); forced disarm"
             );
             observer.event(Event {
                 t: t_end,
                 kind: EventKind::LandTimeout,
-                value: LAND_TIMEOUT_S,
+                value: timeout_s,
             });
             observer.set_stop(StopReason::Failsafe(EventKind::LandTimeout));
         }

@@ -551,7 +551,9 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let checked = match crate::log_integrity::check(&bytes) {
         Ok(c) => c,
         Err(crate::log_integrity::LogCheckError::NotMcap) => {
-            return Err(fmt("not an MCAP file: no MCAP magic at the start".into()));
+            return Err(fmt(
+                "not a quadd log: not an MCAP file (no MCAP magic at the start)".into(),
+            ));
         }
         Err(e) => return Err(fmt(e.to_string())),
     };

@@ -311,7 +311,7 @@ pub enum EventKind {
     /// `value` is the number of frames delivered. The loop carries on; the mission's
     /// marker-lost rules take over.
     CameraStopped,
-    /// Failsafe (`--hardware`): no disarm within `hardware::LAND_TIMEOUT_S` of the land request
+    /// Failsafe (`--hardware`): no disarm within `failsafe.land_timeout_s` of the land request
     /// (the first SIGINT/SIGTERM); the vehicle is force-disarmed, exit 1; `value` the time-out [s].
     LandTimeout,
 }

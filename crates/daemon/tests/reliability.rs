@@ -577,3 +577,47 @@ fn report_refuses_a_corrupted_log_and_draws_a_cut_one_saying_so() {
             .contains("was cut short")
     );
 }
+
+#[test]
+fn calibrate_on_tiny_or_garbage_images_names_the_file_and_exits_2() {
+    // Before the fix six 1x1 images gave OpenCV's raw `(-215:Assertion failed) blockSize % 2
+    // == 1 && blockSize > 1 in function 'adaptiveThreshold'`, exit 1, naming no file.
+    let pgm = |w: usize, h: usize| {
+        let mut b = format!("P5\n{w} {h}\n255\n").into_bytes();
+        b.extend((0..w * h).map(|k| (k * 37 % 251) as u8));
+        b
+    };
+    for (case, bad, bytes) in [
+        ("1x1", "a.pgm", pgm(1, 1)),
+        ("10x10", "a.pgm", pgm(10, 10)),
+        ("29x21", "a.pgm", pgm(29, 21)),
+        ("garbage", "a.png", b"\x89PNG\r\n\x1a\n garbage".to_vec()),
+        ("empty", "a.png", Vec::new()),
+    ] {
+        let d = Scratch::new("calib");
+        std::fs::create_dir_all(d.path("images")).unwrap();
+        std::fs::write(d.path("images").join(bad), &bytes).unwrap();
+        for k in 0..5 {
+            std::fs::write(d.path("images").join(format!("b{k}.pgm")), pgm(640, 480)).unwrap();
+        }
+        let out = run_in(
+            &d.0,
+            &[
+                "calibrate",
+                "--images",
+                "images",
+                "--board",
+                "9x6",
+                "--square",
+                "0.03",
+                "--out",
+                "cam.yaml",
+            ],
+        );
+        let text = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{case}: {text}");
+        assert!(text.contains(bad), "{case}: names the file: {text}");
+        assert!(!text.contains("Assertion"), "{case}: {text}");
+        assert!(!d.path("cam.yaml").exists(), "{case}");
+    }
+}

@@ -21,7 +21,10 @@
 //!   LANDING_TARGET is counted.
 //! * COMMAND_LONG: arm, disarm (denied in the air unless forced), set mode — answered with
 //!   COMMAND_ACK (or silently ignored when `ack_commands` is false, to test retries).
-//!   TIMESYNC requests are answered with the vehicle clock (plant time).
+//!   TIMESYNC requests are answered with the vehicle clock (plant time), at most
+//!   [`TIMESYNC_MAX_REPLY_HZ`] (10) replies per second of vehicle time: requests that come
+//!   sooner after the last reply are counted and dropped, so a flood of requests cannot fill
+//!   the link with replies (PX4 answers every one; a host needs ~1 Hz for its offset).
 //! * Failsafe: when armed and no setpoint arrives for `command_timeout_s` (0.5 s), the motors
 //!   go to idle (Ω_min) until setpoints resume. Disarmed motors idle too.
 
@@ -56,6 +59,11 @@ use crate::signing::{Signing, SigningError, SigningSettings};
 
 /// Plant step [s] (1 kHz).
 pub const PLANT_DT_S: f64 = 1e-3;
+
+/// Most TIMESYNC replies per second of vehicle time [Hz]: a request less than
+/// 1 / `TIMESYNC_MAX_REPLY_HZ` s after the last reply is dropped (and counted in
+/// [`EmulatorStatus::timesync_requests_dropped`]). quadd's host asks at 1 Hz.
+pub const TIMESYNC_MAX_REPLY_HZ: f64 = 10.0;
 
 /// Telemetry stream rates [Hz] (0 disables a stream), each rounded to a whole number of 1 ms
 /// plant ticks (30 Hz runs every 33 ticks, 30.3 Hz). Defaults fit a 115200-baud line with
@@ -294,6 +302,13 @@ pub struct EmulatorStatus {
     pub touchdowns: u32,
     /// The most recent touchdown (truth).
     pub last_touchdown: Option<TouchdownRecord>,
+    /// TIMESYNC requests received (`tc1 = 0`).
+    #[serde(default)]
+    pub timesync_requests_received: u64,
+    /// TIMESYNC requests not answered because they came within 1 / [`TIMESYNC_MAX_REPLY_HZ`]
+    /// of the last reply.
+    #[serde(default)]
+    pub timesync_requests_dropped: u64,
 }
 
 enum Port {
@@ -447,6 +462,8 @@ impl Emulator {
             on_ground: ps.contact.on_ground,
             touchdowns: ps.contact.touchdowns,
             last_touchdown: ps.contact.last_touchdown.map(TouchdownRecord::from),
+            timesync_requests_received: 0,
+            timesync_requests_dropped: 0,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let seed = config.seed;
@@ -462,6 +479,7 @@ impl Emulator {
             custom_mode: 0,
             command: Command::None,
             last_setpoint_t: f64::NEG_INFINITY,
+            last_timesync_reply_t: f64::NEG_INFINITY,
             specific_force_ned: Vector3::new(0.0, 0.0, -config.params.g),
             last_gyro: Vector3::zeros(),
             energy_used_j: 0.0,
@@ -540,6 +558,8 @@ struct Vehicle {
     custom_mode: u32,
     command: Command,
     last_setpoint_t: f64,
+    /// Vehicle time of the last TIMESYNC reply [s] (−∞ before the first).
+    last_timesync_reply_t: f64,
     specific_force_ned: Vector3<f64>,
     last_gyro: Vector3<f64>,
     energy_used_j: f64,
@@ -687,6 +707,12 @@ impl Vehicle {
                 }));
             }
             MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
+                self.snapshot.timesync_requests_received += 1;
+                if t - self.last_timesync_reply_t < 1.0 / TIMESYNC_MAX_REPLY_HZ {
+                    self.snapshot.timesync_requests_dropped += 1;
+                    return;
+                }
+                self.last_timesync_reply_t = t;
                 self.send(&MavMessage::TIMESYNC(TIMESYNC_DATA {
                     tc1: ((t * 1e9) as i64).max(1),
                     ts1: ts.ts1,

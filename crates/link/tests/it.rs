@@ -1028,3 +1028,64 @@ fn local_position_is_relative_to_the_start_point_as_an_autopilots_is() {
             .any(|t| matches!(t, Telemetry::Altitude(a) if a.local_m.abs() < 1e-6))
     );
 }
+
+#[test]
+fn a_timesync_flood_gets_at_most_ten_replies_per_second_of_vehicle_time() {
+    use quadd_link::dialect::TIMESYNC_DATA;
+    use quadd_link::emulator::TIMESYNC_MAX_REPLY_HZ;
+    // Before the limit the emulator answered every request: 400 requests, 400 replies.
+    let mut peer = Peer::new(1);
+    let emu = Emulator::spawn_device(EmulatorConfig::default(), &peer.path()).unwrap();
+    peer.encoder = Encoder::new(255, 190, None);
+    let mut frames = peer.pump(Duration::from_millis(50));
+    let t0 = emu.status().t_s;
+    let n = 400u64;
+    for i in 0..n {
+        peer.send(&MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1: 0,
+            ts1: 1_000 + i as i64,
+            ..Default::default()
+        }));
+        frames.extend(peer.pump(Duration::from_millis(2)));
+    }
+    frames.extend(peer.pump(Duration::from_millis(200)));
+    let status = emu.status();
+    let span_s = status.t_s - t0;
+    let replies: Vec<(i64, i64)> = frames
+        .iter()
+        .filter_map(|(_, f)| match &f.message {
+            MavMessage::TIMESYNC(ts) if ts.tc1 != 0 => Some((ts.tc1, ts.ts1)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(status.timesync_requests_received, n, "{status:?}");
+    // At most one reply per 0.1 s of vehicle time over the span the flood lasted, and at
+    // least one per 0.1 s that had a request in it: the limit, not silence.
+    let bound = (span_s * TIMESYNC_MAX_REPLY_HZ).floor() as usize + 1;
+    assert!(
+        replies.len() <= bound,
+        "{} replies in {span_s:.3} s",
+        replies.len()
+    );
+    assert!(
+        replies.len() as f64 >= (span_s * TIMESYNC_MAX_REPLY_HZ * 0.5).max(2.0),
+        "{} replies in {span_s:.3} s",
+        replies.len()
+    );
+    assert_eq!(
+        status.timesync_requests_dropped,
+        n - replies.len() as u64,
+        "every request is answered or counted as dropped"
+    );
+    // Each reply answers one of the requests (ts1 echoed) and they are >= 0.1 s apart in
+    // vehicle time (tc1 [ns]).
+    for w in replies.windows(2) {
+        assert!(w[1].0 - w[0].0 >= 100_000_000 - 1_000_000, "{w:?}");
+        assert!(w[1].1 > w[0].1, "{w:?}");
+    }
+    assert!(
+        replies
+            .iter()
+            .all(|r| (1_000..1_000 + n as i64).contains(&r.1))
+    );
+}

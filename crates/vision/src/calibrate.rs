@@ -122,10 +122,44 @@ fn criteria(max_count: i32, eps: f64) -> Result<TermCriteria> {
     )?)
 }
 
+/// Fewest pixels per chessboard square an image must allow [px] (board and image sides
+/// matched smallest to smallest).
+pub const MIN_SQUARE_PX: i32 = 3;
+
+/// Smallest image side [px] the chessboard search takes: OpenCV's `findChessboardCorners`
+/// thresholds with a block of 0.1 × the smaller side, rounded and made odd, and asserts that
+/// block is > 1 (a raw `adaptiveThreshold` assertion on, e.g., a 1×1 image).
+pub const MIN_IMAGE_SIDE_PX: i32 = 16;
+
+/// Why a `width` × `height` image cannot hold `board`, if it cannot: smaller than
+/// [`MIN_IMAGE_SIDE_PX`], or too small for (cols + 1) × (rows + 1) squares of
+/// [`MIN_SQUARE_PX`] each.
+pub fn too_small_for(width: i32, height: i32, board: &Chessboard) -> Option<String> {
+    let (small, large) = (width.min(height), width.max(height));
+    let squares = (
+        board.cols.min(board.rows) + 1,
+        board.cols.max(board.rows) + 1,
+    );
+    let need = (
+        (squares.0 * MIN_SQUARE_PX).max(MIN_IMAGE_SIDE_PX),
+        (squares.1 * MIN_SQUARE_PX).max(MIN_IMAGE_SIDE_PX),
+    );
+    (small < need.0 || large < need.1).then(|| {
+        format!(
+            "{width}x{height} px is too small for a {}x{} board: the chessboard search needs \
+             at least {}x{} px ({MIN_SQUARE_PX} px per square, {MIN_IMAGE_SIDE_PX} px per side)",
+            board.cols, board.rows, need.1, need.0
+        )
+    })
+}
+
 /// Finds the chessboard's inner corners in a gray image, refined to sub-pixel accuracy.
 pub fn find_corners(gray: &Mat, board: &Chessboard) -> Result<Option<Vector<Point2f>>> {
     if gray.empty() {
         return Err(VisionError::EmptyImage);
+    }
+    if let Some(why) = too_small_for(gray.cols(), gray.rows(), board) {
+        return Err(VisionError::Calibration(why));
     }
     if gray.typ() != cvcore::CV_8UC1 {
         return Err(VisionError::NotGray {
@@ -182,6 +216,9 @@ fn calibrate_named(
     let mut image_points = Vector::<Vector<Point2f>>::new();
     let mut rejected = Vec::new();
     for (name, img) in images {
+        if let Some(why) = too_small_for(img.cols(), img.rows(), board) {
+            return Err(VisionError::Calibration(format!("{name}: {why}")));
+        }
         if img.size()? != size {
             return Err(VisionError::Calibration(format!(
                 "{name} is {}x{} px, the first image is {}x{} px",
@@ -286,6 +323,12 @@ pub fn calibrate_from_images(
             return Err(VisionError::Io {
                 path: p.clone(),
                 reason: "not a readable image".into(),
+            });
+        }
+        if let Some(reason) = too_small_for(img.cols(), img.rows(), board) {
+            return Err(VisionError::Io {
+                path: p.clone(),
+                reason,
             });
         }
         mats.push((p.display().to_string(), img));

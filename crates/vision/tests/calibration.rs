@@ -104,3 +104,36 @@ fn calibration_input_errors_are_clear() {
         Err(VisionError::NotGray { .. })
     ));
 }
+
+#[test]
+fn images_too_small_for_the_board_are_refused_before_opencv_sees_them() {
+    use quadd_vision::calibrate::too_small_for;
+    let board = Chessboard::parse("9x6", 0.03).expect("board");
+    // 10 x 7 squares of 3 px: 30 x 21 px, in either orientation.
+    assert_eq!(too_small_for(30, 21, &board), None);
+    assert_eq!(too_small_for(21, 30, &board), None);
+    for (w, h) in [(29, 21), (30, 20), (1, 1), (0, 0), (20, 30)] {
+        let why = too_small_for(w, h, &board).unwrap_or_else(|| panic!("{w}x{h} accepted"));
+        assert!(
+            why.contains(&format!("{w}x{h} px")) && why.contains("30x21"),
+            "{why}"
+        );
+    }
+    // A small board still needs 16 px per side (OpenCV's threshold block is 0.1 x the side).
+    let small = Chessboard::parse("2x2", 0.03).expect("board");
+    assert_eq!(too_small_for(16, 16, &small), None);
+    assert!(too_small_for(15, 16, &small).is_some());
+    // Before the check, 1x1 images reached findChessboardCorners: OpenCV's raw
+    // `(-215:Assertion failed) blockSize % 2 == 1 && blockSize > 1 in function 'adaptiveThreshold'`.
+    let tiny: Vec<Mat> = (0..6)
+        .map(|_| {
+            Mat::new_rows_cols_with_default(1, 1, cvcore::CV_8UC1, Scalar::all(128.0)).expect("mat")
+        })
+        .collect();
+    let err = calibrate_from_mats(&tiny, &board, &CalibrationOptions::default()).expect_err("tiny");
+    assert!(matches!(err, VisionError::Calibration(_)), "{err}");
+    assert!(
+        err.to_string().contains("image 0: 1x1 px is too small"),
+        "{err}"
+    );
+}

@@ -621,3 +621,73 @@ fn calibrate_on_tiny_or_garbage_images_names_the_file_and_exits_2() {
         assert!(!d.path("cam.yaml").exists(), "{case}");
     }
 }
+
+#[test]
+fn a_log_write_that_fails_mid_run_stops_recording_cleanly_and_the_prefix_replays() {
+    // The disk cannot be filled unprivileged, so the file-size limit stands in for it:
+    // RLIMIT_FSIZE = 1 MiB in the child (SIGXFSZ ignored, so the write fails instead of the
+    // process dying) makes the log's write fail mid-run with EFBIG ("File too large") — the
+    // same failing write(2) as ENOSPC, with another errno. The /dev/full test above covers
+    // ENOSPC's own message. 1 MiB is above what the paper example's iceoryx2 segments need
+    // (they are files in /dev/shm, under the same limit) and 40 % of its 2.5 MB log.
+    use std::os::unix::process::CommandExt as _;
+    let d = Scratch::new("fsize");
+    let inst = instance("fsize");
+    std::fs::write(d.path("c.toml"), "[log]\nchunk_size_bytes = 4096\n").unwrap();
+    let mut cmd = quadd();
+    cmd.current_dir(&d.0).args([
+        "--sim",
+        "--scenario",
+        "example2",
+        "--config",
+        "c.toml",
+        "--log",
+        "run.mcap",
+        "--summary",
+        "s.json",
+        "--instance",
+        &inst,
+    ]);
+    // SAFETY: only async-signal-safe calls (signal, setrlimit) between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let lim = libc::rlimit {
+                rlim_cur: 1 << 20,
+                rlim_max: 1 << 20,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &raw const lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let err = stderr(&out);
+    // The run failed (exit 1) and said so as it happened, naming the file and the cause ...
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("run.mcap: File too large"), "{err}");
+    assert!(err.contains("recording stopped"), "{err}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("LOG INCOMPLETE"), "{stdout}");
+    // ... flew to its end (20 s at 200 Hz) and still wrote the summary with the log error ...
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path("s.json")).unwrap()).unwrap();
+    assert!(
+        s["log_error"].as_str().unwrap().contains("File too large"),
+        "{s}"
+    );
+    assert_eq!(s["ticks"].as_u64(), Some(4000), "{s}");
+    // ... and the log stops at the limit as a cut, not a damaged, file: its prefix replays
+    // identically and says it was truncated.
+    assert_eq!(
+        std::fs::metadata(d.path("run.mcap")).unwrap().len(),
+        1 << 20
+    );
+    let (code, text, r) = replay_of(&d.0, "run.mcap");
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("log truncated"), "{text}");
+    assert_eq!(r["mismatches"], 0, "{r}");
+    assert!(r["compared"].as_u64().unwrap() > 1000, "{r}");
+    assert_eq!(r["unpaired"], 0, "{r}");
+}

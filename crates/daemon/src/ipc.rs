@@ -45,6 +45,9 @@ pub struct CleanupReport {
     pub removed: usize,
     /// Dead `quadd` nodes that could not be removed (permissions, or being cleaned elsewhere).
     pub failed: usize,
+    /// Services of this instance that a `quadd` killed while creating them left unfinished
+    /// (removed; see [`remove_unfinished_services`]).
+    pub unfinished_services: usize,
 }
 
 /// Sets iceoryx2's own logging to errors only (its default warns that no config file exists,
@@ -93,7 +96,65 @@ pub fn cleanup_and_check(instance: &str) -> Result<(CleanupReport, bool), IpcErr
         CallbackProgression::Continue
     })
     .map_err(|e| ipc_err("listing nodes", e))?;
+    if !alive {
+        report.unfinished_services = remove_unfinished_services(instance);
+    }
     Ok((report, alive))
+}
+
+/// Removes the static configurations of `quadd/<instance>/…` services that a process killed
+/// while creating them left unfinished, and returns how many.
+///
+/// iceoryx2 0.10 writes a service's static configuration (a file `<prefix><hash>.service` in
+/// `<root>/services/`) with owner read-write permissions and makes it read-only once it is
+/// complete (`iceoryx2-cal` `static_storage::file`, `INIT_PERMISSIONS` → `FINAL_PERMISSIONS`).
+/// A creator SIGKILLed in between leaves the file at 0600 forever, no node owns it, and every
+/// later open of the service fails with `HangsInCreation`: before this cleanup, one SIGKILL at
+/// the wrong moment of start-up made the instance name unusable until the file was deleted by
+/// hand (the soak script's "runs killed before any log"). Only called when no live `quadd`
+/// node of `instance` exists, so no `quadd` of this instance is creating them; a file younger
+/// than iceoryx2's creation time-out is left alone all the same.
+fn remove_unfinished_services(instance: &str) -> usize {
+    use std::os::unix::fs::PermissionsExt as _;
+    const UNFINISHED_MODE: u32 = 0o600;
+    let global = &Config::global_config().global;
+    let dir = std::path::Path::new(&global.root_path().to_string())
+        .join(global.service.directory.to_string());
+    let prefix = global.prefix.to_string();
+    let suffix = global.service.static_config_storage_suffix.to_string();
+    let own = format!("service_name = \"{}/", node_name(instance));
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with(&prefix) && name.ends_with(&suffix)) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else {
+            continue;
+        };
+        if !meta.is_file() || meta.permissions().mode() & 0o777 != UNFINISHED_MODE {
+            continue;
+        }
+        let old = meta
+            .modified()
+            .ok()
+            .and_then(|m| m.elapsed().ok())
+            .is_some_and(|age| age > global.creation_timeout);
+        if !old {
+            continue;
+        }
+        let Ok(text) = std::fs::read_to_string(entry.path()) else {
+            continue;
+        };
+        if text.lines().any(|l| l.starts_with(&own)) && std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
 }
 
 /// Creates the node of `instance` (no iceoryx2 signal handling: `quadd` handles SIGINT and

@@ -411,6 +411,13 @@ fn sim(
             "a quadd with instance `{instance}` is already running; pick another with --instance"
         )));
     }
+    if cleanup.unfinished_services > 0 {
+        crate::output::warn(&format!(
+            "quadd: removed {} iceoryx2 service(s) of instance `{instance}` left unfinished by a \
+             quadd killed while creating them",
+            cleanup.unfinished_services
+        ));
+    }
     if cleanup.removed + cleanup.failed > 0 {
         crate::output::warn(&format!(
             "quadd: removed stale iceoryx2 resources of {} dead quadd node(s){}",

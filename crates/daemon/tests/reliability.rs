@@ -691,3 +691,77 @@ fn a_log_write_that_fails_mid_run_stops_recording_cleanly_and_the_prefix_replays
     assert!(r["compared"].as_u64().unwrap() > 1000, "{r}");
     assert_eq!(r["unpaired"], 0, "{r}");
 }
+
+#[test]
+fn a_service_left_unfinished_by_a_killed_quadd_does_not_block_the_instance() {
+    // A quadd SIGKILLed while iceoryx2 was creating one of its services leaves that service's
+    // static configuration at its creation permissions (0600) forever; before the fix every
+    // later run of the instance failed at start, exit 1 and no log:
+    // `iceoryx2: opening service quadd/<instance>/control/command: …(HangsInCreation)` (the
+    // soak script's unexplained "runs killed before any log"). The state is made exactly: the
+    // finished configuration of a live run's service, put back after the run at 0600.
+    use std::os::unix::fs::PermissionsExt as _;
+    let d = Scratch::new("unfinished");
+    let inst = instance("unfinished");
+    let services = Path::new("/tmp/iceoryx2/services");
+    let own = format!("service_name = \"quadd/{inst}/control/command\"");
+    let find = || {
+        std::fs::read_dir(services).ok()?.flatten().find_map(|e| {
+            let text = std::fs::read_to_string(e.path()).ok()?;
+            text.lines().any(|l| l == own).then(|| (e.path(), text))
+        })
+    };
+    let mut child = quadd()
+        .current_dir(&d.0)
+        .args([
+            "--sim",
+            "--realtime",
+            "--quiet",
+            "--scenario",
+            "example1",
+            "--log",
+            "a.mcap",
+        ])
+        .args(["--instance", &inst])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let (path, text) = loop {
+        if let Some(found) = find() {
+            break found;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the service never appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert!(child.wait().unwrap().success() || find().is_none());
+    assert!(find().is_none(), "a finished run removes its services");
+    std::fs::write(&path, &text).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let an_hour_ago = std::time::SystemTime::now() - Duration::from_secs(3600);
+    std::fs::File::options()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_modified(an_hour_ago)
+        .unwrap();
+    // The next run of the instance removes it, says so, and flies.
+    let out = run_in(
+        &d.0,
+        &short_sim(&inst, &["--log", "b.mcap", "--summary", "s.json"]),
+    );
+    let err = stderr(&out);
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("removed 1 iceoryx2 service(s) of instance"),
+        "{err}"
+    );
+    assert!(finished_estimates(&d.path("b.mcap")).unwrap() > 0);
+}

@@ -1851,7 +1851,7 @@ mod tests {
             let e = Config::from_toml_str(text, "w.toml").unwrap_err();
             assert_eq!(e.key, key, "{text}: {e}");
             assert_eq!(e.line, Some(2), "{text}: {e}");
-            assert!(e.to_string().starts_with(&format!("w.toml:2:")), "{e}");
+            assert!(e.to_string().starts_with("w.toml:2:"), "{e}");
             assert!(e.message.contains("cannot be designed"), "{e}");
         }
         // Weights far from 1 that the solver handles are accepted, and the gain they give is

@@ -744,7 +744,7 @@ fn a_service_left_unfinished_by_a_killed_quadd_does_not_block_the_instance() {
     assert!(find().is_none(), "a finished run removes its services");
     std::fs::write(&path, &text).unwrap();
     std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
-    let an_hour_ago = std::time::SystemTime::now() - Duration::from_secs(3600);
+    let an_hour_ago = std::time::SystemTime::now() - Duration::from_hours(1);
     std::fs::File::options()
         .write(true)
         .open(&path)

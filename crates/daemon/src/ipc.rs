@@ -112,11 +112,10 @@ pub fn cleanup_and_check(instance: &str) -> Result<(CleanupReport, bool), IpcErr
 /// later open of the service fails with `HangsInCreation`: before this cleanup, one SIGKILL at
 /// the wrong moment of start-up made the instance name unusable until the file was deleted by
 /// hand (the soak script's "runs killed before any log"). Only called when no live `quadd`
-/// node of `instance` exists, so no `quadd` of this instance is creating them; a file younger
-/// than iceoryx2's creation time-out is left alone all the same.
+/// node of `instance` exists, so no `quadd` of this instance is creating them. A file younger
+/// than iceoryx2's creation time-out (1 s) is waited for until it is that old — iceoryx2's own
+/// open declares a service hung after the same time — and removed if it is still unfinished.
 fn remove_unfinished_services(instance: &str) -> usize {
-    use std::os::unix::fs::PermissionsExt as _;
-    const UNFINISHED_MODE: u32 = 0o600;
     let global = &Config::global_config().global;
     let dir = std::path::Path::new(&global.root_path().to_string())
         .join(global.service.directory.to_string());
@@ -126,35 +125,49 @@ fn remove_unfinished_services(instance: &str) -> usize {
     let Ok(entries) = std::fs::read_dir(&dir) else {
         return 0;
     };
-    let mut removed = 0;
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        if !(name.starts_with(&prefix) && name.ends_with(&suffix)) {
-            continue;
-        }
-        let Ok(meta) = entry.metadata() else {
-            continue;
-        };
-        if !meta.is_file() || meta.permissions().mode() & 0o777 != UNFINISHED_MODE {
-            continue;
-        }
-        let old = meta
-            .modified()
-            .ok()
-            .and_then(|m| m.elapsed().ok())
-            .is_some_and(|age| age > global.creation_timeout);
-        if !old {
-            continue;
-        }
-        let Ok(text) = std::fs::read_to_string(entry.path()) else {
-            continue;
-        };
-        if text.lines().any(|l| l.starts_with(&own)) && std::fs::remove_file(entry.path()).is_ok() {
-            removed += 1;
-        }
+    let candidates: Vec<std::path::PathBuf> = entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(&prefix) && name.ends_with(&suffix)
+        })
+        .map(|e| e.path())
+        .filter(|p| unfinished_age(p).is_some())
+        .filter(|p| {
+            std::fs::read_to_string(p).is_ok_and(|text| text.lines().any(|l| l.starts_with(&own)))
+        })
+        .collect();
+    let timeout = global.creation_timeout;
+    // The longest a candidate still has to wait to be `timeout` old (bounded by `timeout`).
+    let wait = candidates
+        .iter()
+        .filter_map(|p| unfinished_age(p))
+        .map(|age| timeout.saturating_sub(age))
+        .max()
+        .unwrap_or_default()
+        .min(timeout);
+    if !wait.is_zero() {
+        std::thread::sleep(wait);
     }
-    removed
+    candidates
+        .iter()
+        .filter(|p| unfinished_age(p).is_some_and(|age| age >= timeout))
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count()
+}
+
+/// The age of `path` if it is an unfinished iceoryx2 static configuration (a regular file at
+/// the creation permissions 0600).
+fn unfinished_age(path: &std::path::Path) -> Option<std::time::Duration> {
+    use std::os::unix::fs::PermissionsExt as _;
+    const UNFINISHED_MODE: u32 = 0o600;
+    let meta = std::fs::metadata(path).ok()?;
+    if !meta.is_file() || meta.permissions().mode() & 0o777 != UNFINISHED_MODE {
+        return None;
+    }
+    // A modification time in the future (clock steps) counts as new.
+    Some(meta.modified().ok()?.elapsed().unwrap_or_default())
 }
 
 /// Creates the node of `instance` (no iceoryx2 signal handling: `quadd` handles SIGINT and

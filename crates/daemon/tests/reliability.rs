@@ -744,14 +744,9 @@ fn a_service_left_unfinished_by_a_killed_quadd_does_not_block_the_instance() {
     assert!(find().is_none(), "a finished run removes its services");
     std::fs::write(&path, &text).unwrap();
     std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
-    let an_hour_ago = std::time::SystemTime::now() - Duration::from_hours(1);
-    std::fs::File::options()
-        .write(true)
-        .open(&path)
-        .unwrap()
-        .set_modified(an_hour_ago)
-        .unwrap();
-    // The next run of the instance removes it, says so, and flies.
+    // The next run of the instance, started at once (as the soak script restarts a killed
+    // run: the file is younger than iceoryx2's 1 s creation time-out, which the cleanup
+    // waits out), removes it, says so, and flies.
     let out = run_in(
         &d.0,
         &short_sim(&inst, &["--log", "b.mcap", "--summary", "s.json"]),

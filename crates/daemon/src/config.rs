@@ -432,6 +432,10 @@ pub struct FailsafeSection {
     pub max_consecutive_deadline_misses: u32,
     /// Abort the run (exit 1) when that happens, instead of only reporting.
     pub abort_on_deadline_misses: bool,
+    /// `--hardware`: after the first Ctrl-C (SIGINT/SIGTERM/SIGHUP) the vehicle lands in place;
+    /// if it has not disarmed this long after that request, quadd forces the disarm (event
+    /// `failsafe_land_timeout`) and exits 1 [s], in (0, 3600].
+    pub land_timeout_s: f64,
 }
 
 impl Default for FailsafeSection {
@@ -442,6 +446,7 @@ impl Default for FailsafeSection {
             imu_timeout_s: 0.1,
             max_consecutive_deadline_misses: 20,
             abort_on_deadline_misses: false,
+            land_timeout_s: 30.0,
         }
     }
 }
@@ -963,6 +968,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "abort (exit 1) instead of only reporting",
     ),
     (
+        "failsafe",
+        "land_timeout_s",
+        "--hardware: no disarm this long after the first Ctrl-C = forced disarm, exit 1 [s]",
+    ),
+    (
         "log",
         "path",
         "MCAP file (--log sets it); empty = quadd-<scenario>.mcap",
@@ -1188,6 +1198,7 @@ impl Config {
         positive_all("controller.altitude_beta_per_s", &[c.altitude_beta_per_s])?;
         positive_all("controller.lqr_q_diag", &c.lqr_q_diag)?;
         positive_all("controller.lqr_r_diag", &c.lqr_r_diag)?;
+        lqr_weights_solve(&self.vehicle, &c.lqr_q_diag, &c.lqr_r_diag)?;
         non_negative("controller.mode2_switch_time_s", c.mode2_switch_time_s)?;
         non_negative("controller.blend_s", c.blend_s)?;
         positive_all(
@@ -1434,6 +1445,12 @@ impl Config {
                 format!("{}: must be finite and > 0", f.link_lost_after_s),
             ));
         }
+        if !(f.land_timeout_s > 0.0 && f.land_timeout_s <= 3600.0) {
+            return Err(invalid(
+                "failsafe.land_timeout_s",
+                format!("{}: must be in (0, 3600] s", f.land_timeout_s),
+            ));
+        }
         if f.max_consecutive_deadline_misses == 0 {
             return Err(invalid(
                 "failsafe.max_consecutive_deadline_misses",
@@ -1524,6 +1541,44 @@ fn positive_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
         Some(v) => Err(invalid(key, format!("{v}: must be finite and > 0"))),
         None => Ok(()),
     }
+}
+
+/// The mode-2 LQR weights are checked by designing the gain they give (the continuous Riccati
+/// equation of `paper_controller`, on the configured vehicle's hover linearization), so weights
+/// that are positive but break the solver (1e-300, 1e300: an ill-conditioned Hamiltonian, a
+/// residual over the tolerance) are a configuration error naming the key, not a solver error
+/// at start. The culprit is found by solving again with one side at its default (I).
+fn lqr_weights_solve(vehicle: &Params, q: &[f64; 12], r: &[f64; 4]) -> Result<(), Invalid> {
+    use nalgebra::{SMatrix, SVector};
+    use quadd_controller::mode2::lqr_gain;
+    let solve = |q: &[f64; 12], r: &[f64; 4]| {
+        lqr_gain(
+            vehicle,
+            &SMatrix::from_diagonal(&SVector::<f64, 12>::from(*q)),
+            &SMatrix::from_diagonal(&SVector::<f64, 4>::from(*r)),
+        )
+        .map(|_| ())
+    };
+    let Err(e) = solve(q, r) else {
+        return Ok(());
+    };
+    let (key, values) = if solve(&[1.0; 12], r).is_err() {
+        ("controller.lqr_r_diag", format!("{r:?}"))
+    } else if solve(q, &[1.0; 4]).is_err() {
+        ("controller.lqr_q_diag", format!("{q:?}"))
+    } else {
+        (
+            "controller.lqr_r_diag",
+            format!("{r:?} with lqr_q_diag = {q:?}"),
+        )
+    };
+    Err(invalid(
+        key,
+        format!(
+            "{values}: the mode-2 LQR cannot be designed with these weights ({e}); keep the \
+             weights within a few orders of magnitude of 1"
+        ),
+    ))
 }
 
 fn finite_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
@@ -1834,6 +1889,55 @@ mod tests {
             (e.line, e.key.as_str()),
             (Some(3), "mission.hover_hold_s"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn lqr_weights_that_break_the_riccati_solver_name_the_key_and_line() {
+        // Positive and finite, so they pass the sign checks, but the mode-2 design fails on
+        // each (measured on main: `controller configuration: CARE: relative residual inf …`,
+        // `Hamiltonian sign iteration did not converge …` at start, no key).
+        for (text, key) in [
+            (
+                "[controller]\nlqr_r_diag = [1e-300, 1, 1, 1]\n",
+                "controller.lqr_r_diag",
+            ),
+            (
+                "[controller]\nlqr_r_diag = [1e300, 1, 1, 1]\n",
+                "controller.lqr_r_diag",
+            ),
+            (
+                "[controller]\nlqr_r_diag = [1e30, 1e30, 1e30, 1e30]\n",
+                "controller.lqr_r_diag",
+            ),
+            (
+                "[controller]\nlqr_q_diag = [1e300, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n",
+                "controller.lqr_q_diag",
+            ),
+            (
+                "[controller]\nlqr_q_diag = [1e-300, 1e-300, 1e-300, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n",
+                "controller.lqr_q_diag",
+            ),
+        ] {
+            let e = Config::from_toml_str(text, "w.toml").unwrap_err();
+            assert_eq!(e.key, key, "{text}: {e}");
+            assert_eq!(e.line, Some(2), "{text}: {e}");
+            assert!(e.to_string().starts_with("w.toml:2:"), "{e}");
+            assert!(e.message.contains("cannot be designed"), "{e}");
+        }
+        // Weights far from 1 that the solver handles are accepted, and the gain they give is
+        // the one the scenario flies.
+        let ok = Config::from_toml_str(
+            "[controller]\nlqr_q_diag = [1e6, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\nlqr_r_diag = [1e-3, 10, 10, 10]\n",
+            "ok.toml",
+        )
+        .unwrap();
+        assert!(
+            crate::scenario::paper_controller(
+                &ok,
+                quadd_controller::supervisor::SwitchPolicy::Never
+            )
+            .is_ok()
         );
     }
 }

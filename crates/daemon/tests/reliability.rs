@@ -511,3 +511,252 @@ fn a_flipped_byte_is_corruption_and_a_cut_log_is_truncation() {
     assert_eq!(out.status.code(), Some(0), "{text}");
     assert!(text.contains("log truncated"), "{text}");
 }
+
+#[test]
+fn report_refuses_a_corrupted_log_and_draws_a_cut_one_saying_so() {
+    // Before the fix `quadd report` ran no chunk check: a flipped byte mid-file drew the page
+    // from whatever decoded ("cut short"), exit 0, and nothing on the terminal said so.
+    let d = Scratch::new("reportcrc");
+    let inst = instance("reportcrc");
+    let out = run_in(
+        &d.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example3",
+            "--duration",
+            "3",
+            "--log",
+            "run.mcap",
+            "--instance",
+            &inst,
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let bytes = std::fs::read(d.path("run.mcap")).unwrap();
+    // One bit in the middle of the second chunk's compressed records.
+    let mid = mcap::read::LinearReader::new(&bytes)
+        .unwrap()
+        .filter_map(|r| match r.unwrap() {
+            mcap::records::Record::Chunk { data, .. } => bytes
+                .windows(32)
+                .position(|w| w == &data[..32])
+                .map(|start| start + data.len() / 2),
+            _ => None,
+        })
+        .nth(1)
+        .unwrap();
+    let mut flipped = bytes.clone();
+    flipped[mid] ^= 0x01;
+    std::fs::write(d.path("flipped.mcap"), &flipped).unwrap();
+    let out = run_in(&d.0, &["report", "flipped.mcap", "-o", "flipped.html"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{text}");
+    assert!(text.contains("corrupted"), "{text}");
+    assert!(!text.contains("was cut short"), "{text}");
+    assert!(
+        !d.path("flipped.html").exists(),
+        "no page for a corrupted log"
+    );
+    // Cut at 60 %: the page is drawn from the whole records, and both stderr and the page say
+    // the log was cut short.
+    std::fs::write(d.path("cut.mcap"), &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let out = run_in(&d.0, &["report", "cut.mcap", "-o", "cut.html"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    assert!(stderr(&out).contains("was cut short"), "{text}");
+    let page = std::fs::read_to_string(d.path("cut.html")).unwrap();
+    assert!(page.contains("was cut short"), "the page says so");
+    // The complete log's page says nothing of the kind.
+    let out = run_in(&d.0, &["report", "run.mcap", "-o", "run.html"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("was cut short"));
+    assert!(
+        !std::fs::read_to_string(d.path("run.html"))
+            .unwrap()
+            .contains("was cut short")
+    );
+}
+
+#[test]
+fn calibrate_on_tiny_or_garbage_images_names_the_file_and_exits_2() {
+    // Before the fix six 1x1 images gave OpenCV's raw `(-215:Assertion failed) blockSize % 2
+    // == 1 && blockSize > 1 in function 'adaptiveThreshold'`, exit 1, naming no file.
+    let pgm = |w: usize, h: usize| {
+        let mut b = format!("P5\n{w} {h}\n255\n").into_bytes();
+        b.extend((0..w * h).map(|k| (k * 37 % 251) as u8));
+        b
+    };
+    for (case, bad, bytes) in [
+        ("1x1", "a.pgm", pgm(1, 1)),
+        ("10x10", "a.pgm", pgm(10, 10)),
+        ("29x21", "a.pgm", pgm(29, 21)),
+        ("garbage", "a.png", b"\x89PNG\r\n\x1a\n garbage".to_vec()),
+        ("empty", "a.png", Vec::new()),
+    ] {
+        let d = Scratch::new("calib");
+        std::fs::create_dir_all(d.path("images")).unwrap();
+        std::fs::write(d.path("images").join(bad), &bytes).unwrap();
+        for k in 0..5 {
+            std::fs::write(d.path("images").join(format!("b{k}.pgm")), pgm(640, 480)).unwrap();
+        }
+        let out = run_in(
+            &d.0,
+            &[
+                "calibrate",
+                "--images",
+                "images",
+                "--board",
+                "9x6",
+                "--square",
+                "0.03",
+                "--out",
+                "cam.yaml",
+            ],
+        );
+        let text = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{case}: {text}");
+        assert!(text.contains(bad), "{case}: names the file: {text}");
+        assert!(!text.contains("Assertion"), "{case}: {text}");
+        assert!(!d.path("cam.yaml").exists(), "{case}");
+    }
+}
+
+#[test]
+fn a_log_write_that_fails_mid_run_stops_recording_cleanly_and_the_prefix_replays() {
+    // The disk cannot be filled unprivileged, so the file-size limit stands in for it:
+    // RLIMIT_FSIZE = 1 MiB in the child (SIGXFSZ ignored, so the write fails instead of the
+    // process dying) makes the log's write fail mid-run with EFBIG ("File too large") — the
+    // same failing write(2) as ENOSPC, with another errno. The /dev/full test above covers
+    // ENOSPC's own message. 1 MiB is above what the paper example's iceoryx2 segments need
+    // (they are files in /dev/shm, under the same limit) and 40 % of its 2.5 MB log.
+    use std::os::unix::process::CommandExt as _;
+    let d = Scratch::new("fsize");
+    let inst = instance("fsize");
+    std::fs::write(d.path("c.toml"), "[log]\nchunk_size_bytes = 4096\n").unwrap();
+    let mut cmd = quadd();
+    cmd.current_dir(&d.0).args([
+        "--sim",
+        "--scenario",
+        "example2",
+        "--config",
+        "c.toml",
+        "--log",
+        "run.mcap",
+        "--summary",
+        "s.json",
+        "--instance",
+        &inst,
+    ]);
+    // SAFETY: only async-signal-safe calls (signal, setrlimit) between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let lim = libc::rlimit {
+                rlim_cur: 1 << 20,
+                rlim_max: 1 << 20,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &raw const lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let err = stderr(&out);
+    // The run failed (exit 1) and said so as it happened, naming the file and the cause ...
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("run.mcap: File too large"), "{err}");
+    assert!(err.contains("recording stopped"), "{err}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("LOG INCOMPLETE"), "{stdout}");
+    // ... flew to its end (20 s at 200 Hz) and still wrote the summary with the log error ...
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path("s.json")).unwrap()).unwrap();
+    assert!(
+        s["log_error"].as_str().unwrap().contains("File too large"),
+        "{s}"
+    );
+    assert_eq!(s["ticks"].as_u64(), Some(4000), "{s}");
+    // ... and the log stops at the limit as a cut, not a damaged, file: its prefix replays
+    // identically and says it was truncated.
+    assert_eq!(
+        std::fs::metadata(d.path("run.mcap")).unwrap().len(),
+        1 << 20
+    );
+    let (code, text, r) = replay_of(&d.0, "run.mcap");
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("log truncated"), "{text}");
+    assert_eq!(r["mismatches"], 0, "{r}");
+    assert!(r["compared"].as_u64().unwrap() > 1000, "{r}");
+    assert_eq!(r["unpaired"], 0, "{r}");
+}
+
+#[test]
+fn a_service_left_unfinished_by_a_killed_quadd_does_not_block_the_instance() {
+    // A quadd SIGKILLed while iceoryx2 was creating one of its services leaves that service's
+    // static configuration at its creation permissions (0600) forever; before the fix every
+    // later run of the instance failed at start, exit 1 and no log:
+    // `iceoryx2: opening service quadd/<instance>/control/command: …(HangsInCreation)` (the
+    // soak script's unexplained "runs killed before any log"). The state is made exactly: the
+    // finished configuration of a live run's service, put back after the run at 0600.
+    use std::os::unix::fs::PermissionsExt as _;
+    let d = Scratch::new("unfinished");
+    let inst = instance("unfinished");
+    let services = Path::new("/tmp/iceoryx2/services");
+    let own = format!("service_name = \"quadd/{inst}/control/command\"");
+    let find = || {
+        std::fs::read_dir(services).ok()?.flatten().find_map(|e| {
+            let text = std::fs::read_to_string(e.path()).ok()?;
+            text.lines().any(|l| l == own).then(|| (e.path(), text))
+        })
+    };
+    let mut child = quadd()
+        .current_dir(&d.0)
+        .args([
+            "--sim",
+            "--realtime",
+            "--quiet",
+            "--scenario",
+            "example1",
+            "--log",
+            "a.mcap",
+        ])
+        .args(["--instance", &inst])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let (path, text) = loop {
+        if let Some(found) = find() {
+            break found;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the service never appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert!(child.wait().unwrap().success() || find().is_none());
+    assert!(find().is_none(), "a finished run removes its services");
+    std::fs::write(&path, &text).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    // The next run of the instance, started at once (as the soak script restarts a killed
+    // run: the file is younger than iceoryx2's 1 s creation time-out, which the cleanup
+    // waits out), removes it, says so, and flies.
+    let out = run_in(
+        &d.0,
+        &short_sim(&inst, &["--log", "b.mcap", "--summary", "s.json"]),
+    );
+    let err = stderr(&out);
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("removed 1 iceoryx2 service(s) of instance"),
+        "{err}"
+    );
+    assert!(finished_estimates(&d.path("b.mcap")).unwrap() > 0);
+}

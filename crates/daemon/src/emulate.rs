@@ -56,7 +56,7 @@ use quadd_dynamics::State;
 use quadd_link::{Emulator, EmulatorConfig, EmulatorStatus, TouchdownRecord};
 use quadd_sim::profile::SimConfig;
 use quadd_sim::scenario::start_offset;
-use quadd_sim::world::PadMotion;
+use quadd_sim::world::{HiddenMarkers, PadMotion};
 use quadd_vision::render::SyntheticCamera;
 use serde_json::json;
 
@@ -384,13 +384,9 @@ impl CameraRenderer {
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
         // Partial occlusion as in the simulated world (quadd_sim::world): the whole run, or
         // below `hidden_marker_below_m` of camera height.
-        let hidden = HiddenMarkers {
-            ids: sim.hidden_marker_ids.clone(),
-            below_m: sim.hidden_marker_below_m,
-            extrinsics: sim.stack.camera.extrinsics(),
-        };
-        hidden
-            .apply(&mut camera, None)
+        let hidden = HiddenMarkers::new(sim);
+        camera
+            .set_hidden_markers(hidden.covered(None))
             .map_err(|e| DaemonError::Usage(format!("emulator camera: {e}")))?;
         let (w, h) = (
             sim.stack.camera.intrinsics.width,
@@ -449,32 +445,6 @@ struct Scene {
     hidden: HiddenMarkers,
 }
 
-/// Pad markers the emulator camera covers (`below_m` > 0: only while the camera is lower).
-struct HiddenMarkers {
-    ids: Vec<i32>,
-    below_m: f64,
-    extrinsics: quadd_vision::camera::Extrinsics,
-}
-
-impl HiddenMarkers {
-    /// Sets the camera's covered markers for vehicle state `x` (`None`: at start).
-    fn apply(
-        &self,
-        camera: &mut SyntheticCamera,
-        x: Option<&State>,
-    ) -> Result<(), quadd_vision::VisionError> {
-        if self.ids.is_empty() {
-            return Ok(());
-        }
-        let hide = match x {
-            _ if self.below_m <= 0.0 => true,
-            Some(x) => -self.extrinsics.camera_pose_ned(x).1.z < self.below_m,
-            None => false,
-        };
-        camera.set_hidden_markers(if hide { &self.ids } else { &[] })
-    }
-}
-
 fn render_loop(
     mut camera: SyntheticCamera,
     scene: &Scene,
@@ -503,7 +473,7 @@ fn render_loop(
         let (t, x) = state();
         let x = State::from_row_slice(&x);
         // The ids were checked at start, so this cannot fail.
-        let _ = scene.hidden.apply(&mut camera, Some(&x));
+        let _ = camera.set_hidden_markers(scene.hidden.covered(Some(&x)));
         let encoded = if let Ok(img) = camera.render_with_pad(&x, &scene.pad.pose_at(t)) {
             imgcodecs::imencode(".jpg", img, &mut buf, &params)
         } else {

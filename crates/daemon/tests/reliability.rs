@@ -463,12 +463,10 @@ fn replay_fails_unless_every_tick_is_paired() {
     }
 }
 
-#[test]
-fn a_flipped_byte_is_corruption_and_a_cut_log_is_truncation() {
-    // Before the fix chunk CRCs were not checked: one flipped byte mid-file replayed as
-    // "log truncated ... identical", exit 0.
-    let d = Scratch::new("crc");
-    let inst = instance("crc");
+/// Flies `example3` for 3 s into `run.mcap` in `d` (instance named after `tag`) and returns
+/// the log's bytes.
+fn example3_log(d: &Scratch, tag: &str) -> Vec<u8> {
+    let inst = instance(tag);
     let out = run_in(
         &d.0,
         &[
@@ -484,18 +482,31 @@ fn a_flipped_byte_is_corruption_and_a_cut_log_is_truncation() {
         ],
     );
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let bytes = std::fs::read(d.path("run.mcap")).unwrap();
-    // One bit in the middle of the first chunk's compressed records.
-    let mid = mcap::read::LinearReader::new(&bytes)
+    std::fs::read(d.path("run.mcap")).unwrap()
+}
+
+/// The file offset of the middle of each chunk's compressed records, in file order.
+fn chunk_middles(bytes: &[u8]) -> Vec<usize> {
+    mcap::read::LinearReader::new(bytes)
         .unwrap()
-        .find_map(|r| match r.unwrap() {
+        .filter_map(|r| match r.unwrap() {
             mcap::records::Record::Chunk { data, .. } => bytes
                 .windows(32)
                 .position(|w| w == &data[..32])
                 .map(|start| start + data.len() / 2),
             _ => None,
         })
-        .unwrap();
+        .collect()
+}
+
+#[test]
+fn a_flipped_byte_is_corruption_and_a_cut_log_is_truncation() {
+    // Before the fix chunk CRCs were not checked: one flipped byte mid-file replayed as
+    // "log truncated ... identical", exit 0.
+    let d = Scratch::new("crc");
+    let bytes = example3_log(&d, "crc");
+    // One bit in the middle of the first chunk's compressed records.
+    let mid = chunk_middles(&bytes)[0];
     let mut flipped = bytes.clone();
     flipped[mid] ^= 0x01;
     std::fs::write(d.path("flipped.mcap"), &flipped).unwrap();
@@ -517,35 +528,9 @@ fn report_refuses_a_corrupted_log_and_draws_a_cut_one_saying_so() {
     // Before the fix `quadd report` ran no chunk check: a flipped byte mid-file drew the page
     // from whatever decoded ("cut short"), exit 0, and nothing on the terminal said so.
     let d = Scratch::new("reportcrc");
-    let inst = instance("reportcrc");
-    let out = run_in(
-        &d.0,
-        &[
-            "--sim",
-            "--scenario",
-            "example3",
-            "--duration",
-            "3",
-            "--log",
-            "run.mcap",
-            "--instance",
-            &inst,
-        ],
-    );
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let bytes = std::fs::read(d.path("run.mcap")).unwrap();
+    let bytes = example3_log(&d, "reportcrc");
     // One bit in the middle of the second chunk's compressed records.
-    let mid = mcap::read::LinearReader::new(&bytes)
-        .unwrap()
-        .filter_map(|r| match r.unwrap() {
-            mcap::records::Record::Chunk { data, .. } => bytes
-                .windows(32)
-                .position(|w| w == &data[..32])
-                .map(|start| start + data.len() / 2),
-            _ => None,
-        })
-        .nth(1)
-        .unwrap();
+    let mid = chunk_middles(&bytes)[1];
     let mut flipped = bytes.clone();
     flipped[mid] ^= 0x01;
     std::fs::write(d.path("flipped.mcap"), &flipped).unwrap();

@@ -177,7 +177,8 @@ pub struct FlightStack {
     controller: Controller,
     mission: Mission,
     trim: SetpointTrim,
-    /// Horizontal disturbance observer (gust feed-forward), run while mode 2 flies.
+    /// Horizontal disturbance observer (gust feed-forward), run while airborne clear of the
+    /// ground ([`Self::observe_disturbance`]).
     disturbance: DisturbanceObserver,
     /// Time of the last IMU sample the observer took [s].
     disturbance_t: Option<f64>,

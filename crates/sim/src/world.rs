@@ -22,6 +22,7 @@ use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
 use quadd_dynamics::environment::{Environment, Gust, Wind};
 use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo, Touchdown};
 use quadd_dynamics::sensors::{Barometer, Imu, Rng};
+use quadd_dynamics::state::State;
 use quadd_flight::stack::{CameraInput, RecordedCorners, SensorFrame, StackOutput};
 use quadd_vision::detect::RawMarker;
 use quadd_vision::pad::PadPose;
@@ -87,6 +88,39 @@ impl PadMotion {
     }
 }
 
+/// Partial occlusion of the pad ([`SimConfig::hidden_marker_ids`],
+/// [`SimConfig::hidden_marker_below_m`]): which pad markers the camera cannot see, for the
+/// whole run or only while the camera is below a height above the ground. The one rule the
+/// simulated world and the HIL emulator's camera both apply.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HiddenMarkers {
+    ids: Vec<i32>,
+    below_m: f64,
+    extrinsics: quadd_vision::camera::Extrinsics,
+}
+
+impl HiddenMarkers {
+    /// The covered markers of `cfg`.
+    pub fn new(cfg: &SimConfig) -> Self {
+        Self {
+            ids: cfg.hidden_marker_ids.clone(),
+            below_m: cfg.hidden_marker_below_m,
+            extrinsics: cfg.stack.camera.extrinsics(),
+        }
+    }
+
+    /// The ids covered with the vehicle at `x` (pinned order; `None`: before the first frame,
+    /// when only a whole-run cover applies); empty when none is.
+    pub fn covered(&self, x: Option<&State>) -> &[i32] {
+        let hide = match x {
+            _ if self.below_m <= 0.0 => true,
+            Some(x) => -self.extrinsics.camera_pose_ned(x).1.z < self.below_m,
+            None => false,
+        };
+        if hide { &self.ids } else { &[] }
+    }
+}
+
 /// Frames in flight between capture and delivery (latency / frame period, rounded up, + 1).
 const FRAME_RING: usize = 8;
 
@@ -131,9 +165,7 @@ pub struct VisionWorld {
     specific_force_ned: Vector3<f64>,
     occluded: bool,
     /// Pad markers covered, and below which camera height \[m\] (0: always).
-    hidden_marker_ids: Vec<i32>,
-    hidden_marker_below_m: f64,
-    extrinsics: quadd_vision::camera::Extrinsics,
+    hidden: HiddenMarkers,
     accel_fault_m_s2: Vector3<f64>,
     ground_dn: f64,
     render_failures: u64,
@@ -187,9 +219,7 @@ impl VisionWorld {
             CameraModel::Rendered => {
                 let mut camera =
                     SyntheticCamera::new(&cfg.stack.camera, &cfg.stack.pad, cfg.render, seed)?;
-                if cfg.hidden_marker_below_m <= 0.0 {
-                    camera.set_hidden_markers(&cfg.hidden_marker_ids)?;
-                }
+                camera.set_hidden_markers(HiddenMarkers::new(cfg).covered(None))?;
                 let (w, h) = (
                     cfg.stack.camera.intrinsics.width,
                     cfg.stack.camera.intrinsics.height,
@@ -223,7 +253,6 @@ impl VisionWorld {
                 }
             }
         };
-        let extrinsics = cfg.stack.camera.extrinsics();
         Ok(Self {
             plant,
             state,
@@ -245,9 +274,7 @@ impl VisionWorld {
             tick: 0,
             specific_force_ned: Vector3::new(0.0, 0.0, -cfg.params.g),
             occluded: false,
-            hidden_marker_ids: cfg.hidden_marker_ids.clone(),
-            hidden_marker_below_m: cfg.hidden_marker_below_m,
-            extrinsics,
+            hidden: HiddenMarkers::new(cfg),
             accel_fault_m_s2: Vector3::zeros(),
             ground_dn: cfg.render.ground_dn,
             render_failures: 0,
@@ -377,21 +404,11 @@ impl VisionWorld {
         let slot = (self.ring_head + self.ring_len) % FRAME_RING;
         let x = self.state.x;
         let pad = self.pad_pose_at(t);
-        let hidden_now = !self.hidden_marker_ids.is_empty()
-            && (self.hidden_marker_below_m <= 0.0
-                || -self.extrinsics.camera_pose_ned(&x).1.z < self.hidden_marker_below_m);
+        let covered = self.hidden.covered(Some(&x));
         match &mut self.camera {
             Camera::Rendered { camera, ring, .. } => {
-                if self.hidden_marker_below_m > 0.0 && !self.hidden_marker_ids.is_empty() {
-                    // Partial occlusion below a height: the texture is rebuilt only when it
-                    // changes.
-                    let ids: &[i32] = if hidden_now {
-                        &self.hidden_marker_ids
-                    } else {
-                        &[]
-                    };
-                    camera.set_hidden_markers(ids)?;
-                }
+                // The texture is rebuilt only when the covered set changes.
+                camera.set_hidden_markers(covered)?;
                 let ok = if self.occluded {
                     false
                 } else if let Ok(img) = camera.render_with_pad(&x, &pad) {
@@ -421,10 +438,9 @@ impl VisionWorld {
                     ring[slot].clear();
                 } else if !camera.capture(&x, &pad, scratch, &mut ring[slot]) {
                     self.render_failures += 1;
-                } else if hidden_now {
+                } else if !covered.is_empty() {
                     // Covered markers are simply not there, as in the rendered frame.
-                    let hidden = &self.hidden_marker_ids;
-                    ring[slot].retain(|m| !hidden.contains(&m.id));
+                    ring[slot].retain(|m| !covered.contains(&m.id));
                 }
             }
         }
@@ -503,5 +519,32 @@ impl crate::session::World for VisionWorld {
     fn inject(&mut self, faults: &crate::faults::ActiveFaults) {
         self.occluded = faults.occluded;
         self.accel_fault_m_s2 = faults.accel_offset_body_m_s2.into();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cover applies by the camera's height above the ground, and a whole-run cover from
+    /// the start.
+    #[test]
+    fn hidden_markers_are_covered_below_their_height_only() {
+        let mut cfg = SimConfig::default();
+        cfg.hidden_marker_ids = vec![0];
+        cfg.hidden_marker_below_m = 1.0;
+        let h = HiddenMarkers::new(&cfg);
+        let at = |height: f64| {
+            let mut x = State::zeros();
+            x[quadd_dynamics::state::Z] = -height;
+            x
+        };
+        assert_eq!(h.covered(None), &[] as &[i32]);
+        assert_eq!(h.covered(Some(&at(2.0))), &[] as &[i32]);
+        assert_eq!(h.covered(Some(&at(0.5))), &[0]);
+        cfg.hidden_marker_below_m = 0.0;
+        let whole = HiddenMarkers::new(&cfg);
+        assert_eq!(whole.covered(None), &[0]);
+        assert_eq!(whole.covered(Some(&at(2.0))), &[0]);
     }
 }

@@ -530,9 +530,11 @@ mod tests {
     /// the start.
     #[test]
     fn hidden_markers_are_covered_below_their_height_only() {
-        let mut cfg = SimConfig::default();
-        cfg.hidden_marker_ids = vec![0];
-        cfg.hidden_marker_below_m = 1.0;
+        let mut cfg = SimConfig {
+            hidden_marker_ids: vec![0],
+            hidden_marker_below_m: 1.0,
+            ..SimConfig::default()
+        };
         let h = HiddenMarkers::new(&cfg);
         let at = |height: f64| {
             let mut x = State::zeros();

@@ -115,6 +115,8 @@ impl PyParams {
             linear_drag_n_s_per_m: self.linear_drag_n_s_per_m,
             ground_effect: self.ground_effect,
             rotor_radius_m: self.rotor_radius_m,
+            // Not settable from Python yet: the paper's plus frame.
+            frame: quadd_dynamics::Frame::Plus,
         };
         p.validate()
             .map_err(|e| ParameterError::new_err(e.to_string()))?;

@@ -577,6 +577,11 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "rotor radius for the ground effect [m]",
     ),
     (
+        "vehicle",
+        "frame",
+        "rotor layout: \"plus\" (eq. 12 as printed: rotor 1 left, 2 back, 3 right, 4 front) or \"x\" (rotors at 45 deg, arm l: 1 front-right, 2 back-right, 3 back-left, 4 front-left)",
+    ),
+    (
         "controller",
         "attitude_k_nm_per_rad",
         "Lemma 1 gain K = diag(..) [N m/rad] (eq. 15)",

@@ -37,7 +37,7 @@ pub mod sensors;
 pub mod state;
 pub mod trig;
 
-pub use params::{Params, ParamsError};
+pub use params::{Frame, Params, ParamsError, UnknownFrame};
 pub use state::State;
 
 /// Errors of the plant model.

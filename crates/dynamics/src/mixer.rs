@@ -1,17 +1,51 @@
-//! The mixer H of eq. (12): `[u, Mα, Mβ, Mγ]ᵀ = H [Ω₁², Ω₂², Ω₃², Ω₄²]ᵀ`, its inverse, and
-//! saturation of the rotor speeds to [Ω_min, Ω_max].
+//! The mixer H of eq. (12): `[u, Mα, Mβ, Mγ]ᵀ = H [Ω₁², Ω₂², Ω₃², Ω₄²]ᵀ`, its closed-form
+//! inverse, and saturation of the rotor speeds to [Ω_min, Ω_max], for both rotor layouts of
+//! [`Frame`] (`vehicle.frame`).
 //!
+//! # Moments from rotor positions
+//! Rotor i sits at r_i = (x_i, y_i, 0) in the body frame FRD and pushes T_i = bΩ_i² along −z_b
+//! (eq. 11), so its moment about the centre of mass is r_i × (0, 0, −T_i) = (−y_i T_i, x_i T_i, 0):
+//! a rotor on the left (y < 0) rolls right-wing-down (+Mα), a rotor in front (x > 0) pitches
+//! nose-up (+Mβ). Its drag torque ±dΩ_i² acts about z_b; rotors 1 and 3 give +d, 2 and 4 −d
+//! (eq. 11) in both frames. The thrust row is b(1, 1, 1, 1) in both.
+//!
+//! # `plus`: eq. (12) as printed (pinned)
 //! ```text
-//!     | b    b    b    b  |
-//! H = | lb   0   −lb   0  |      det H = 8 b³ d l²
-//!     | 0   −lb   0    lb |
-//!     | d   −d    d   −d  |
+//!     | b    b    b    b  |              | 1/4b   1/2lb    0     1/4d |
+//! H = | lb   0   −lb   0  |      H⁻¹ =   | 1/4b    0    −1/2lb  −1/4d |      det H = 8 b³ d l²
+//!     | 0   −lb   0    lb |              | 1/4b  −1/2lb    0     1/4d |
+//!     | d   −d    d   −d  |              | 1/4b    0     1/2lb  −1/4d |
 //! ```
-//! Rotor order 1..4 as in Fig. 2: rotors 1 and 3 on the body α (x) axis, 2 and 4 on β (y).
+//! Mα = lb(Ω₁² − Ω₃²) and Mβ = lb(Ω₄² − Ω₂²) are, by the r × F rule above, the moments of
+//! rotor 1 on the **left** (0, −l), 2 at the **back** (−l, 0), 3 on the **right** (0, l) and 4 at
+//! the **front** (l, 0): rotors 1 and 3 lie on the β (y) axis, 2 and 4 on the α (x) axis, and the
+//! numbering runs counter-clockwise seen from above. That is *not* "1 front, 2 right, 3 back,
+//! 4 left": with rotor 1 at (l, 0), 2 at (0, l), … r × F gives Mα = lb(Ω₄² − Ω₂²) and
+//! Mβ = lb(Ω₁² − Ω₃²), eq. (12) with its Mα and Mβ rows swapped (det −8 b³ d l²), a mirror image
+//! that no yaw rotation of the vehicle turns into eq. (12). The matrix is pinned and stays as
+//! printed; a physical plus vehicle flown with it numbers its rotors left, back, right, front.
+//!
+//! # `x`: rotors at ±45°
+//! Rotor 1 front-right (s, s), 2 back-right (−s, s), 3 back-left (−s, −s), 4 front-left (s, −s),
+//! s = l/√2 [m], arm l from the centre (clockwise seen from above); 1 and 3 (one diagonal) spin
+//! the same way. With r × F:
+//! ```text
+//!     |  b    b    b    b  |              | 1/4b  −1/4bs   1/4bs   1/4d |
+//! H = | −bs  −bs   bs   bs |      H⁻¹ =   | 1/4b  −1/4bs  −1/4bs  −1/4d |      det H = −8 b³ d l²
+//!     |  bs  −bs  −bs   bs |              | 1/4b   1/4bs  −1/4bs   1/4d |
+//!     |  d   −d    d   −d  |              | 1/4b   1/4bs   1/4bs  −1/4d |
+//! ```
+//! i.e. Mα = bs(−Ω₁² − Ω₂² + Ω₃² + Ω₄²), Mβ = bs(Ω₁² − Ω₂² − Ω₃² + Ω₄²),
+//! Mγ = d(Ω₁² − Ω₂² + Ω₃² − Ω₄²), u = bΣΩᵢ². The rows of H are orthogonal (H = D W with
+//! D = diag(b, bs, bs, d) and W a ±1 Hadamard matrix, W Wᵀ = 4 I), so H⁻¹ = Wᵀ D⁻¹ / 4. The sign
+//! of det H only says that the layout runs clockwise (the opposite of eq. 12's); |det H| and
+//! invertibility are the same for b, d, l > 0.
+//!
+//! Rotor order 1..4 everywhere (logs, Ω commands): as listed above for the configured frame.
 
 use nalgebra::{Matrix4, Vector3, Vector4};
 
-use crate::Params;
+use crate::{Frame, Params};
 
 /// Which limits bound when mapping (u, M) to rotor speeds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -29,9 +63,11 @@ impl Saturation {
     }
 }
 
-/// The mixing matrix H of eq. (12), its inverse, and the rotor limits.
+/// The mixing matrix H (eq. 12 for [`Frame::Plus`], its X counterpart for [`Frame::X`]), its
+/// inverse, and the rotor limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mixer {
+    frame: Frame,
     h: Matrix4<f64>,
     h_inv: Matrix4<f64>,
     omega_sq_min: f64,
@@ -39,25 +75,15 @@ pub struct Mixer {
 }
 
 impl Mixer {
-    /// Builds H from b, d, l (eq. 12) and the rotor limits of `params`.
+    /// Builds H and its closed-form inverse from b, d, l and `params.frame` (module docs), and
+    /// the rotor limits of `params`. H is nonsingular for b, d, l > 0 (|det H| = 8 b³ d l²).
     pub fn new(params: &Params) -> Self {
-        let (b, d, l) = (params.b, params.d, params.l);
-        let lb = l * b;
-        let h = Matrix4::new(
-            b, b, b, b, //
-            lb, 0.0, -lb, 0.0, //
-            0.0, -lb, 0.0, lb, //
-            d, -d, d, -d,
-        );
-        // Closed-form inverse (H is nonsingular for b, d, l > 0, eq. 12).
-        let (qb, hlb, qd) = (0.25 / b, 0.5 / lb, 0.25 / d);
-        let h_inv = Matrix4::new(
-            qb, hlb, 0.0, qd, //
-            qb, 0.0, -hlb, -qd, //
-            qb, -hlb, 0.0, qd, //
-            qb, 0.0, hlb, -qd,
-        );
+        let (h, h_inv) = match params.frame {
+            Frame::Plus => plus_h(params.b, params.d, params.l),
+            Frame::X => x_h(params.b, params.d, params.l),
+        };
         Self {
+            frame: params.frame,
             h,
             h_inv,
             omega_sq_min: params.rotor_speed_min_rad_s * params.rotor_speed_min_rad_s,
@@ -65,7 +91,12 @@ impl Mixer {
         }
     }
 
-    /// H of eq. (12).
+    /// The rotor layout H was built for.
+    pub fn frame(&self) -> Frame {
+        self.frame
+    }
+
+    /// H: eq. (12) for the plus frame, the X matrix of the module docs for the X frame.
     pub fn h(&self) -> &Matrix4<f64> {
         &self.h
     }
@@ -138,6 +169,45 @@ impl Mixer {
     }
 }
 
+/// H and H⁻¹ of eq. (12) as printed (the plus frame; module docs).
+fn plus_h(b: f64, d: f64, l: f64) -> (Matrix4<f64>, Matrix4<f64>) {
+    let lb = l * b;
+    let h = Matrix4::new(
+        b, b, b, b, //
+        lb, 0.0, -lb, 0.0, //
+        0.0, -lb, 0.0, lb, //
+        d, -d, d, -d,
+    );
+    let (qb, hlb, qd) = (0.25 / b, 0.5 / lb, 0.25 / d);
+    let h_inv = Matrix4::new(
+        qb, hlb, 0.0, qd, //
+        qb, 0.0, -hlb, -qd, //
+        qb, -hlb, 0.0, qd, //
+        qb, 0.0, hlb, -qd,
+    );
+    (h, h_inv)
+}
+
+/// H and H⁻¹ of the X frame (module docs): rows u, Mα = bs(−1, −1, 1, 1), Mβ = bs(1, −1, −1, 1),
+/// Mγ = d(1, −1, 1, −1) with s = l/√2; H⁻¹ = Wᵀ D⁻¹ / 4.
+fn x_h(b: f64, d: f64, l: f64) -> (Matrix4<f64>, Matrix4<f64>) {
+    let bs = b * l * std::f64::consts::FRAC_1_SQRT_2;
+    let h = Matrix4::new(
+        b, b, b, b, //
+        -bs, -bs, bs, bs, //
+        bs, -bs, -bs, bs, //
+        d, -d, d, -d,
+    );
+    let (qb, k, qd) = (0.25 / b, 0.25 / bs, 0.25 / d);
+    let h_inv = Matrix4::new(
+        qb, -k, k, qd, //
+        qb, -k, -k, -qd, //
+        qb, k, -k, qd, //
+        qb, k, k, -qd,
+    );
+    (h, h_inv)
+}
+
 /// Rotor speeds Ω = √Ω² [rad/s] (negative inputs give 0).
 #[inline]
 pub fn speeds_from_squares(omega_sq: &Vector4<f64>) -> [f64; 4] {
@@ -153,22 +223,175 @@ pub fn speeds_from_squares(omega_sq: &Vector4<f64>) -> [f64; 4] {
 mod tests {
     use super::*;
 
-    #[test]
-    fn h_times_h_inverse_is_identity() {
-        let m = Mixer::new(&Params::default());
-        let err = (m.h() * m.h_inv() - Matrix4::identity()).abs().max();
-        assert!(err < 1e-12, "{err}");
-        let err = (m.h_inv() * m.h() - Matrix4::identity()).abs().max();
-        assert!(err < 1e-12, "{err}");
+    /// A vehicle unlike Table 1 (so no entry of H coincides by accident) in the given frame.
+    fn odd_vehicle(frame: Frame) -> Params {
+        Params {
+            l: 0.31,
+            b: 3.1e-7,
+            d: 9.7e-9,
+            frame,
+            ..Params::default()
+        }
+    }
+
+    /// Rotor positions (x, y) in FRD [m] and yaw signs, written down from the layouts of the
+    /// module docs (independently of `plus_h` / `x_h`).
+    fn layout(frame: Frame, l: f64) -> ([(f64, f64); 4], [f64; 4]) {
+        let s = l / 2.0f64.sqrt();
+        let pos = match frame {
+            // Eq. (12) read physically: left, back, right, front.
+            Frame::Plus => [(0.0, -l), (-l, 0.0), (0.0, l), (l, 0.0)],
+            // Front-right, back-right, back-left, front-left.
+            Frame::X => [(s, s), (-s, s), (-s, -s), (s, -s)],
+        };
+        (pos, [1.0, -1.0, 1.0, -1.0])
+    }
+
+    /// H built column by column from Σ r_i × F_i, F_i = (0, 0, −bΩ_i²) (eq. 11), and the drag
+    /// torques ±dΩ_i².
+    fn h_from_positions(pos: &[(f64, f64); 4], yaw: &[f64; 4], b: f64, d: f64) -> Matrix4<f64> {
+        let mut h = Matrix4::zeros();
+        for i in 0..4 {
+            let r = Vector3::new(pos[i].0, pos[i].1, 0.0);
+            let f = Vector3::new(0.0, 0.0, -b);
+            let m = r.cross(&f);
+            h[(0, i)] = b;
+            h[(1, i)] = m.x;
+            h[(2, i)] = m.y;
+            h[(3, i)] = yaw[i] * d;
+        }
+        h
     }
 
     #[test]
-    fn determinant_is_8_b3_d_l2() {
-        let p = Params::default();
-        let m = Mixer::new(&p);
-        let expected = 8.0 * p.b.powi(3) * p.d * p.l * p.l;
-        let det = m.h().determinant();
-        assert!((det / expected - 1.0).abs() < 1e-9, "{det} vs {expected}");
+    fn h_times_h_inverse_is_identity_for_both_frames() {
+        for p in [
+            Params::default(),
+            odd_vehicle(Frame::Plus),
+            odd_vehicle(Frame::X),
+            Params {
+                frame: Frame::X,
+                ..Params::default()
+            },
+        ] {
+            let m = Mixer::new(&p);
+            let err = (m.h() * m.h_inv() - Matrix4::identity()).abs().max();
+            assert!(err < 1e-12, "{:?}: {err}", p.frame);
+            let err = (m.h_inv() * m.h() - Matrix4::identity()).abs().max();
+            assert!(err < 1e-12, "{:?}: {err}", p.frame);
+        }
+    }
+
+    #[test]
+    fn determinant_is_plus_8_b3_d_l2_for_plus_and_minus_for_x() {
+        for (frame, sign) in [(Frame::Plus, 1.0), (Frame::X, -1.0)] {
+            let p = odd_vehicle(frame);
+            let m = Mixer::new(&p);
+            let expected = sign * 8.0 * p.b.powi(3) * p.d * p.l * p.l;
+            let det = m.h().determinant();
+            assert!(
+                (det / expected - 1.0).abs() < 1e-9,
+                "{frame:?}: {det} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn h_is_r_cross_f_of_the_documented_rotor_positions() {
+        for frame in Frame::ALL {
+            let p = odd_vehicle(frame);
+            let m = Mixer::new(&p);
+            assert_eq!(m.frame(), frame);
+            let (pos, yaw) = layout(frame, p.l);
+            let expected = h_from_positions(&pos, &yaw, p.b, p.d);
+            let err = (m.h() - expected).abs().max() / (p.l * p.b);
+            assert!(err < 1e-12, "{frame:?}: H = {} vs r × F {expected}", m.h());
+            // The same through `wrench`: a sum over the rotors at unequal speeds.
+            let w = [2.1e6, 3.3e6, 1.7e6, 4.05e6];
+            let (u, mo) = m.wrench(&Vector4::from(w));
+            let mut sum = Vector3::zeros();
+            for i in 0..4 {
+                let f = Vector3::new(0.0, 0.0, -p.b * w[i]);
+                sum += Vector3::new(pos[i].0, pos[i].1, 0.0).cross(&f);
+                sum.z += yaw[i] * p.d * w[i];
+            }
+            assert!((u - p.b * w.iter().sum::<f64>()).abs() < 1e-12);
+            assert!((mo - sum).norm() < 1e-12, "{frame:?}: {mo} vs {sum}");
+        }
+    }
+
+    /// Eq. (12) is not the r × F of rotors numbered front, right, back, left: that layout gives
+    /// eq. (12) with the Mα and Mβ rows swapped (module docs). Guards the documented finding.
+    #[test]
+    fn eq_12_is_not_front_right_back_left() {
+        let p = odd_vehicle(Frame::Plus);
+        let l = p.l;
+        let frbl = [(l, 0.0), (0.0, l), (-l, 0.0), (0.0, -l)];
+        let h_frbl = h_from_positions(&frbl, &[1.0, -1.0, 1.0, -1.0], p.b, p.d);
+        let h = *Mixer::new(&p).h();
+        assert!((h_frbl - h).abs().max() > 0.5 * l * p.b);
+        let mut swapped = h;
+        swapped.swap_rows(1, 2);
+        assert!((h_frbl - swapped).abs().max() < 1e-12 * l * p.b);
+    }
+
+    #[test]
+    fn hover_gives_zero_moments_in_both_frames() {
+        for frame in Frame::ALL {
+            let p = odd_vehicle(frame);
+            let m = Mixer::new(&p);
+            let w = p.hover_rotor_speed();
+            let (u, mo) = m.wrench_from_speeds(&[w; 4]);
+            assert!((u / p.hover_thrust() - 1.0).abs() < 1e-12, "{frame:?}: {u}");
+            assert!(mo.norm() < 1e-15, "{frame:?}: {mo}");
+            // And the other way: hover thrust, no moment → four equal speeds.
+            let sq = m.omega_sq_unconstrained(p.hover_thrust(), &Vector3::zeros());
+            assert!(
+                sq.iter().all(|&v| (v / (w * w) - 1.0).abs() < 1e-12),
+                "{sq}"
+            );
+        }
+    }
+
+    #[test]
+    fn pure_moments_allocate_the_expected_patterns() {
+        let mo = 0.04;
+        for frame in Frame::ALL {
+            let p = odd_vehicle(frame);
+            let m = Mixer::new(&p);
+            let hover = p.hover_rotor_speed().powi(2);
+            // Hand-computed Ω² − Ω_h² per rotor for Mα, Mβ, Mγ = 0.04 N·m alone.
+            let (roll, pitch) = match frame {
+                // Mα = lb(Ω1² − Ω3²), Mβ = lb(Ω4² − Ω2²).
+                Frame::Plus => {
+                    let k = mo / (2.0 * p.l * p.b);
+                    ([k, 0.0, -k, 0.0], [0.0, -k, 0.0, k])
+                }
+                // Mα = (l/√2) b (−Ω1² − Ω2² + Ω3² + Ω4²): δ = Mα / (2√2 l b) on each rotor.
+                Frame::X => {
+                    let k = mo / (2.0 * 2.0f64.sqrt() * p.l * p.b);
+                    ([-k, -k, k, k], [k, -k, -k, k])
+                }
+            };
+            let yk = mo / (4.0 * p.d);
+            let yaw = [yk, -yk, yk, -yk];
+            for (moments, pattern) in [
+                (Vector3::new(mo, 0.0, 0.0), roll),
+                (Vector3::new(0.0, mo, 0.0), pitch),
+                (Vector3::new(0.0, 0.0, mo), yaw),
+            ] {
+                let sq = m.omega_sq_unconstrained(p.hover_thrust(), &moments);
+                for i in 0..4 {
+                    let got = sq[i] - hover;
+                    assert!(
+                        (got - pattern[i]).abs() < 1e-9 * hover,
+                        "{frame:?} {moments:?} rotor {}: {got} vs {}",
+                        i + 1,
+                        pattern[i]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

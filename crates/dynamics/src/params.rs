@@ -3,6 +3,91 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The rotor layout of the airframe: where the four rotors sit in the body frame FRD, and so the
+/// mixer H that maps squared rotor speeds to thrust and body moments ([`crate::mixer`]).
+///
+/// Both frames keep the paper's rotor numbering convention for yaw: rotors 1 and 3 spin the same
+/// way, 2 and 4 the other, so the yaw row of H is d·(1, −1, 1, −1) in both (eq. 11–12).
+/// TOML `vehicle.frame = "plus" | "x"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Frame {
+    /// `"plus"`: the paper's H of eq. (12), exactly as printed. Rotors on the body axes at
+    /// distance `l` from the centre. Read with the moment r × F of a thrust along −z_b in FRD,
+    /// eq. (12) places rotor 1 on the left (0, −l), 2 at the back (−l, 0), 3 on the right
+    /// (0, l) and 4 at the front (l, 0); see [`crate::mixer`].
+    #[default]
+    Plus,
+    /// `"x"`: rotors at ±45° to the body axes, arm `l` from the centre: 1 front-right
+    /// (s, s), 2 back-right (−s, s), 3 back-left (−s, −s), 4 front-left (s, −s) with
+    /// s = l/√2 [m] in FRD; rotors 1 and 3 (one diagonal) spin the same way.
+    X,
+}
+
+impl Frame {
+    /// The TOML / Python name: `"plus"` or `"x"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Plus => "plus",
+            Self::X => "x",
+        }
+    }
+
+    /// Every frame, in the order of their names in [`Frame::NAMES`].
+    pub const ALL: [Self; 2] = [Self::Plus, Self::X];
+
+    /// The accepted names, for error messages.
+    pub const NAMES: [&'static str; 2] = ["plus", "x"];
+}
+
+impl std::fmt::Display for Frame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Reads the names of [`Frame::NAMES`]; any other value (another string, a number, a table) is
+/// an error that names the accepted values (the derived enum reader would say "wanted string or
+/// table" for a number).
+impl<'de> Deserialize<'de> for Frame {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Name;
+        impl serde::de::Visitor<'_> for Name {
+            type Value = Frame;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("\"plus\" or \"x\"")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Frame, E> {
+                v.parse()
+                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Str(v), &self))
+            }
+        }
+        deserializer.deserialize_str(Name)
+    }
+}
+
+/// A frame name that is neither `"plus"` nor `"x"`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown frame {given:?}: expected \"plus\" or \"x\"")]
+pub struct UnknownFrame {
+    /// The name that was given.
+    pub given: String,
+}
+
+impl std::str::FromStr for Frame {
+    type Err = UnknownFrame;
+
+    /// Parses `"plus"` or `"x"` (exactly the TOML names).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|f| f.as_str() == s)
+            .ok_or_else(|| UnknownFrame {
+                given: s.to_string(),
+            })
+    }
+}
+
 /// Physical parameters of the quadrotor. Defaults are Table 1 (md4-200, MKS units) and, for what
 /// Table 1 does not give, documented figures for a vehicle of that class.
 ///
@@ -45,6 +130,9 @@ pub struct Params {
     pub ground_effect: bool,
     /// Rotor radius R [m], used by the ground-effect model. Default 0.12 m (md4-200 props).
     pub rotor_radius_m: f64,
+    /// Rotor layout ([`Frame`]): `"plus"` (default, eq. 12 as printed) or `"x"`. Selects the
+    /// mixer H ([`crate::mixer::Mixer::new`]).
+    pub frame: Frame,
 }
 
 impl Default for Params {
@@ -64,6 +152,7 @@ impl Default for Params {
             linear_drag_n_s_per_m: [0.0; 3],
             ground_effect: false,
             rotor_radius_m: 0.12,
+            frame: Frame::Plus,
         }
     }
 }
@@ -218,6 +307,37 @@ mod tests {
         let p = Params::from_toml_str("m = 1.0\n").unwrap();
         assert_eq!(p.m, 1.0);
         assert_eq!(p.l, 0.27);
+        assert_eq!(p.frame, Frame::Plus);
+    }
+
+    #[test]
+    fn frame_names_parse_serialize_and_reject_others() {
+        assert_eq!(
+            Params::from_toml_str("frame = \"x\"").unwrap().frame,
+            Frame::X
+        );
+        assert_eq!(
+            Params::from_toml_str("frame = \"plus\"").unwrap().frame,
+            Frame::Plus
+        );
+        let x = Params {
+            frame: Frame::X,
+            ..Params::default()
+        };
+        assert!(x.to_toml_string().contains("frame = \"x\""));
+        assert_eq!(Params::from_toml_str(&x.to_toml_string()).unwrap(), x);
+        for bad in ["\"X\"", "\"cross\"", "1"] {
+            let err = Params::from_toml_str(&format!("frame = {bad}"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("expected \"plus\" or \"x\""), "{bad}: {err}");
+        }
+        for (name, f) in Frame::NAMES.iter().zip(Frame::ALL) {
+            assert_eq!(name.parse::<Frame>().unwrap(), f);
+            assert_eq!(f.to_string(), *name);
+        }
+        let err = "X".parse::<Frame>().unwrap_err().to_string();
+        assert!(err.contains("\"plus\" or \"x\""), "{err}");
     }
 
     #[test]

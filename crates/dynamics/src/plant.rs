@@ -532,6 +532,51 @@ mod tests {
         assert!((s.x[state::P] - 2.0 / p.jx * 1e-3).abs() < 1e-3 * 2.0 / p.jx * 1e-2);
     }
 
+    /// GIVEN an X-frame vehicle at rest, WHEN its left rotors (3 back-left, 4 front-left) spin
+    /// faster than its right ones by δ in Ω², THEN the rotors give Mα = (l/√2) b · 4δ > 0 (roll
+    /// right wing down, r × F) and no other moment, one derivative evaluation gives
+    /// ṗ = Mα / Jx (eq. 13 at ω = 0), and one step of the plant gives p = Mα / Jx · dt.
+    #[test]
+    fn x_frame_roll_moment_gives_p_dot_m_over_jx() {
+        let p = Params {
+            frame: crate::Frame::X,
+            ..Params::default()
+        };
+        let plant = Plant::new(p, Environment::default());
+        let hover_sq = p.hover_rotor_speed().powi(2);
+        let delta = 2.0e5;
+        let (slow, fast) = ((hover_sq - delta).sqrt(), (hover_sq + delta).sqrt());
+        let omega = [slow, slow, fast, fast];
+        let m_alpha = 2.0 * 2.0f64.sqrt() * p.l * p.b * delta;
+        assert!(m_alpha > 0.0);
+
+        let (u, m) = plant.rotor_wrench(&omega, 0.0);
+        assert!((u / p.hover_thrust() - 1.0).abs() < 1e-12);
+        assert!((m.x / m_alpha - 1.0).abs() < 1e-9, "{m} vs {m_alpha}");
+        assert!(m.y.abs() < 1e-12 && m.z.abs() < 1e-12, "{m}");
+
+        let d = plant.body_deriv(0.0, &State::zeros(), u, &m).unwrap();
+        let p_dot = m_alpha / p.jx;
+        assert!(
+            (d[state::P] / p_dot - 1.0).abs() < 1e-9,
+            "{} vs {p_dot}",
+            d[state::P]
+        );
+        assert!(d[state::Q].abs() < 1e-9 && d[state::R].abs() < 1e-9);
+
+        let mut s = PlantState::new(&p, State::zeros());
+        s.rotor_speed_rad_s = omega;
+        let dt = 1e-4;
+        plant
+            .step(&mut s, &Actuation::RotorSpeeds(omega), dt)
+            .unwrap();
+        assert!(
+            (s.x[state::P] / (p_dot * dt) - 1.0).abs() < 1e-9,
+            "{}",
+            s.x[state::P]
+        );
+    }
+
     #[test]
     fn drag_gives_terminal_velocity() {
         let c = 0.5;

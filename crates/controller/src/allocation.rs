@@ -1,8 +1,11 @@
-//! Control allocation: (u, M) → rotor speeds through H⁻¹ of eq. (12), with priority saturation.
+//! Control allocation: (u, M) → rotor speeds through H⁻¹ of eq. (12) (or of the X frame,
+//! `quadd_dynamics::mixer`), with priority saturation.
 //!
-//! H⁻¹ [u, Mα, Mβ, Mγ]ᵀ splits into a collective part (u / 4b on every rotor), a roll/pitch
-//! differential (±Mα / 2lb on rotors 1, 3; ∓Mβ / 2lb on rotors 2, 4) and a yaw pattern
-//! (±Mγ / 4d, + on rotors 1, 3). Within Ω² ∈ [Ω_min², Ω_max²] the allocator keeps, in order:
+//! H⁻¹ [u, Mα, Mβ, Mγ]ᵀ splits into a collective part (u / 4b on every rotor, in both frames), a
+//! roll/pitch differential (plus frame: ±Mα / 2lb on rotors 1, 3, ∓Mβ / 2lb on rotors 2, 4;
+//! X frame: ±Mα / 2√2lb and ±Mβ / 2√2lb on all four) and a yaw pattern (±Mγ / 4d, + on rotors
+//! 1, 3, in both frames). The allocator uses only the columns of H⁻¹, so it is the same for
+//! either frame. Within Ω² ∈ [Ω_min², Ω_max²] it keeps, in order:
 //!
 //! 1. **Thrust**, clamped to [4bΩ_min², 4bΩ_max²].
 //! 2. **Roll/pitch**, at the cost of thrust: if the differential does not fit around the
@@ -64,7 +67,7 @@ pub struct Allocator {
 }
 
 impl Allocator {
-    /// An allocator for `params` (b, d, l and the rotor limits).
+    /// An allocator for `params` (b, d, l, the frame and the rotor limits).
     pub fn new(params: &Params) -> Self {
         let mixer = Mixer::new(params);
         Self {
@@ -75,7 +78,7 @@ impl Allocator {
         }
     }
 
-    /// The mixer (H of eq. 12).
+    /// The mixer (H of eq. 12, or the X frame's).
     pub fn mixer(&self) -> &Mixer {
         &self.mixer
     }
@@ -157,6 +160,7 @@ impl Allocator {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    use quadd_dynamics::Frame;
 
     #[test]
     fn feasible_requests_are_met_exactly() {
@@ -206,14 +210,56 @@ mod tests {
         assert!(a.allocate(f64::NAN, &Vector3::zeros()).is_err());
     }
 
+    /// The plus vehicle and the X vehicle of the same Table 1 figures.
+    fn both_frames() -> [Params; 2] {
+        [
+            Params::default(),
+            Params {
+                frame: Frame::X,
+                ..Params::default()
+            },
+        ]
+    }
+
+    #[test]
+    fn feasible_requests_are_met_exactly_by_the_x_frame() {
+        let p = both_frames()[1];
+        let a = Allocator::new(&p);
+        assert_eq!(a.mixer().frame(), Frame::X);
+        let m = Vector3::new(0.2, -0.1, 0.02);
+        let out = a.allocate(p.hover_thrust(), &m).unwrap();
+        assert!((out.u - p.hover_thrust()).abs() < 1e-9);
+        assert!((out.moments - m).norm() < 1e-12);
+        assert!(!out.saturation.any(), "{:?}", out.saturation);
+        // The rotor speeds are the X pattern (hand-computed, not through H⁻¹): rotor i gets
+        // Ω_h² + (sα Mα + sβ Mβ) / (2√2 l b) + sγ Mγ / 4d.
+        let hover = p.hover_rotor_speed().powi(2);
+        let k = 1.0 / (2.0 * 2.0f64.sqrt() * p.l * p.b);
+        let signs = [
+            (-1.0, 1.0, 1.0),
+            (-1.0, -1.0, -1.0),
+            (1.0, -1.0, 1.0),
+            (1.0, 1.0, -1.0),
+        ];
+        for (i, (sa, sb, sg)) in signs.into_iter().enumerate() {
+            let want = hover + k * (sa * m.x + sb * m.y) + sg * m.z / (4.0 * p.d);
+            assert!(
+                (out.omega_sq[i] - want).abs() < 1e-9 * hover,
+                "rotor {}",
+                i + 1
+            );
+        }
+    }
+
     proptest! {
         /// Whatever is asked, the rotors stay in their limits, the achieved wrench is what H Ω²
-        /// says, and roll/pitch are never scaled while yaw is kept.
+        /// says, and roll/pitch are never scaled while yaw is kept; in both frames.
         #[test]
         fn rotors_always_within_limits(
+            x_frame in any::<bool>(),
             u in -5.0f64..40.0, mx in -3.0f64..3.0, my in -3.0f64..3.0, mz in -1.0f64..1.0
         ) {
-            let p = Params::default();
+            let p = both_frames()[usize::from(x_frame)];
             let a = Allocator::new(&p);
             let out = a.allocate(u, &Vector3::new(mx, my, mz)).unwrap();
             let mixer = Mixer::new(&p);
@@ -224,6 +270,45 @@ mod tests {
             let (uu, mm) = mixer.wrench(&out.omega_sq);
             prop_assert!((uu - out.u).abs() < 1e-9 && (mm - out.moments).norm() < 1e-12);
             prop_assert!(!(out.saturation.roll_pitch_scale < 1.0 && out.saturation.yaw_scale > 1e-9 && mz.abs() > 1e-9));
+        }
+
+        /// A wrench that rotor speeds well inside the limits produce is realized exactly, with
+        /// the same rotor speeds and nothing given up, in both frames. The request is built from
+        /// the rotor speeds by Σ r_i × F_i over the frame's rotor positions (module docs of
+        /// `quadd_dynamics::mixer`), not by the mixer. "Well inside": every Ω² within a quarter
+        /// of the range of the middle, so that no priority stage binds (the roll/pitch
+        /// differential alone, fitted before yaw, then deviates from the middle by at most half
+        /// the range). Nearer the limits the priorities may trade an attainable wrench's yaw.
+        #[test]
+        fn realizable_wrenches_are_met_exactly(
+            x_frame in any::<bool>(),
+            f in prop::array::uniform4(-1.0f64..1.0),
+        ) {
+            let p = both_frames()[usize::from(x_frame)];
+            let a = Allocator::new(&p);
+            let (lo, hi) = (a.mixer().omega_sq_min(), a.mixer().omega_sq_max());
+            let sq: [f64; 4] = f.map(|f| 0.5 * (lo + hi) + 0.25 * f * (hi - lo));
+            let (l, s) = (p.l, p.l / 2.0f64.sqrt());
+            let pos = if x_frame {
+                [(s, s), (-s, s), (-s, -s), (s, -s)]
+            } else {
+                [(0.0, -l), (-l, 0.0), (0.0, l), (l, 0.0)]
+            };
+            let mut u = 0.0;
+            let mut m = Vector3::zeros();
+            for i in 0..4 {
+                let t = p.b * sq[i];
+                u += t;
+                m += Vector3::new(pos[i].0, pos[i].1, 0.0).cross(&Vector3::new(0.0, 0.0, -t));
+                m.z += if i % 2 == 0 { p.d } else { -p.d } * sq[i];
+            }
+            let out = a.allocate(u, &m).unwrap();
+            prop_assert!(!out.saturation.any(), "{:?}", out.saturation);
+            prop_assert!((out.u - u).abs() < 1e-9 * u.max(1.0));
+            prop_assert!((out.moments - m).norm() < 1e-9, "{} vs {m}", out.moments);
+            for (i, (got, want)) in out.omega_sq.iter().zip(sq).enumerate() {
+                prop_assert!((got - want).abs() < 1e-6 * hi, "rotor {}", i + 1);
+            }
         }
     }
 }

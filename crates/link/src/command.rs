@@ -3,7 +3,7 @@
 //! ranges as configuration.
 
 use nalgebra::Vector3;
-use quadd_dynamics::Params;
+use quadd_dynamics::{Frame, Params};
 use serde::{Deserialize, Serialize};
 
 use crate::MavMessage;
@@ -40,11 +40,24 @@ pub struct Normalization {
 }
 
 impl Normalization {
-    /// The ranges a vehicle with `params` can produce: thrust 4bΩ_max², roll and pitch
-    /// l·b·(Ω_max² − Ω_min²), yaw 2d·(Ω_max² − Ω_min²) (eq. 12 with two rotors at each limit).
+    /// The ranges a vehicle with `params` can produce (the pinned defaults of
+    /// `link.thrust_max_n` and `link.moment_max_nm`). With S = Ω_max² − Ω_min² [rad²/s²]:
+    ///
+    /// * thrust_max_n = 4bΩ_max² [N] (all rotors at Ω_max),
+    /// * plus frame (eq. 12): moment_max_nm = [l b S, l b S, 2 d S] [N·m] — roll or pitch with
+    ///   the two rotors of one arm pair at opposite limits (Mα = lb(Ω₁² − Ω₃²)),
+    /// * X frame: moment_max_nm = [√2 l b S, √2 l b S, 2 d S] [N·m] — all four rotors at the
+    ///   limits, each with lever l/√2 (Mα = (l/√2) b (−Ω₁² − Ω₂² + Ω₃² + Ω₄²)),
+    ///
+    /// and yaw 2dS in both (Mγ = d(Ω₁² − Ω₂² + Ω₃² − Ω₄²), two rotors at each limit). H is that
+    /// of `quadd_dynamics::mixer` for `params.frame`.
     pub fn from_params(params: &Params) -> Self {
         let span = params.rotor_speed_max_rad_s.powi(2) - params.rotor_speed_min_rad_s.powi(2);
-        let rp = params.l * params.b * span;
+        let lever = match params.frame {
+            Frame::Plus => params.l,
+            Frame::X => std::f64::consts::SQRT_2 * params.l,
+        };
+        let rp = lever * params.b * span;
         Self {
             thrust_max_n: params.max_thrust(),
             moment_max_nm: [rp, rp, 2.0 * params.d * span],
@@ -381,6 +394,66 @@ mod tests {
         let k = n.normalize(1e3, &Vector3::new(1e3, f64::NAN, -1e3));
         assert!(k.saturated);
         assert_eq!((k.throttle, k.moments), (1.0, [1.0, 0.0, -1.0]));
+    }
+
+    /// The pinned defaults against numbers worked out by hand for Table 1 (b = 2.88e-7,
+    /// d = 8.64e-9, l = 0.27, Ω = 800…3690 rad/s): S = 3690² − 800² = 12 976 100 rad²/s².
+    #[test]
+    fn normalization_defaults_follow_the_frame() {
+        let s: f64 = 12_976_100.0;
+        let thrust: f64 = 4.0 * 2.88e-7 * 3690.0 * 3690.0; // 15.685 747 2 N
+        let plus_rp = 0.27 * 2.88e-7 * s; // 1.009 021 536 N·m
+        let x_rp = 2.0f64.sqrt() * plus_rp; // 1.426 971 941 N·m
+        let yaw = 2.0 * 8.64e-9 * s; // 0.224 227 008 N·m
+        assert!((thrust - 15.685_747_2).abs() < 1e-9);
+        assert!((plus_rp - 1.009_021_536).abs() < 1e-9);
+        assert!((x_rp - 1.426_971_941).abs() < 1e-9);
+        assert!((yaw - 0.224_227_008).abs() < 1e-12);
+        let close = |a: f64, b: f64| (a / b - 1.0).abs() < 1e-12;
+        for (frame, rp) in [(Frame::Plus, plus_rp), (Frame::X, x_rp)] {
+            let n = Normalization::from_params(&Params {
+                frame,
+                ..Params::default()
+            });
+            assert!(close(n.thrust_max_n, thrust), "{frame:?}: {n:?}");
+            assert!(close(n.moment_max_nm[0], rp), "{frame:?}: {n:?}");
+            assert!(close(n.moment_max_nm[1], rp), "{frame:?}: {n:?}");
+            assert!(close(n.moment_max_nm[2], yaw), "{frame:?}: {n:?}");
+        }
+    }
+
+    /// The moment ranges are what the mixer really produces with rotors at the limits.
+    #[test]
+    fn normalization_moments_are_reached_by_rotors_at_the_limits() {
+        let (lo, hi) = (800.0, 3690.0);
+        // Roll and pitch at their largest: the rotors that raise the moment at Ω_max, those
+        // that lower it at Ω_min (plus: rotors 2, 4 do not roll, 1, 3 do not pitch).
+        for (frame, roll, pitch) in [
+            (Frame::Plus, [hi, lo, lo, lo], [lo, lo, lo, hi]),
+            (Frame::X, [lo, lo, hi, hi], [hi, lo, lo, hi]),
+        ] {
+            let p = Params {
+                frame,
+                ..Params::default()
+            };
+            let n = Normalization::from_params(&p);
+            let mixer = quadd_dynamics::mixer::Mixer::new(&p);
+            let (_, m) = mixer.wrench_from_speeds(&roll);
+            assert!(
+                (m.x / n.moment_max_nm[0] - 1.0).abs() < 1e-12,
+                "{frame:?} {m}"
+            );
+            let (_, m) = mixer.wrench_from_speeds(&pitch);
+            assert!(
+                (m.y / n.moment_max_nm[1] - 1.0).abs() < 1e-12,
+                "{frame:?} {m}"
+            );
+            let (_, m) = mixer.wrench_from_speeds(&[hi, lo, hi, lo]);
+            assert!(
+                (m.z / n.moment_max_nm[2] - 1.0).abs() < 1e-12,
+                "{frame:?} {m}"
+            );
+        }
     }
 
     #[test]

@@ -10,7 +10,8 @@ use crate::errors::ParameterError;
 /// `Params(**overrides)`, e.g. `Params(m=1.0, ground_effect=True)`. Attributes: `m` [kg], `l` [m],
 /// `jx jy jz` [kg m²], `b` [N s²], `d` [N m s²], `g` [m/s²], `rotor_speed_min_rad_s`,
 /// `rotor_speed_max_rad_s`, `motor_time_constant_s`, `linear_drag_n_s_per_m` (3 floats),
-/// `ground_effect` (bool), `rotor_radius_m`. Validated on construction and on use.
+/// `ground_effect` (bool), `rotor_radius_m`, `frame` (`"plus"`, eq. 12, or `"x"`, rotors at
+/// ±45°; `quadd_dynamics::Frame`). Validated on construction and on use.
 #[pyclass(module = "quadrs._quadrs", name = "Params", eq, from_py_object)]
 #[derive(Debug, Clone, PartialEq)]
 pub struct PyParams {
@@ -56,10 +57,12 @@ pub struct PyParams {
     /// Rotor radius [m].
     #[pyo3(get, set)]
     pub rotor_radius_m: f64,
+    /// Rotor layout; Python sees its name (`"plus"` or `"x"`) through the `frame` property.
+    pub frame: quadd_dynamics::Frame,
 }
 
 /// The attribute names, in the order `repr` and `to_dict` use.
-pub const FIELDS: [&str; 14] = [
+pub const FIELDS: [&str; 15] = [
     "m",
     "l",
     "jx",
@@ -74,6 +77,7 @@ pub const FIELDS: [&str; 14] = [
     "linear_drag_n_s_per_m",
     "ground_effect",
     "rotor_radius_m",
+    "frame",
 ];
 
 impl From<quadd_dynamics::Params> for PyParams {
@@ -93,6 +97,7 @@ impl From<quadd_dynamics::Params> for PyParams {
             linear_drag_n_s_per_m: p.linear_drag_n_s_per_m,
             ground_effect: p.ground_effect,
             rotor_radius_m: p.rotor_radius_m,
+            frame: p.frame,
         }
     }
 }
@@ -115,8 +120,7 @@ impl PyParams {
             linear_drag_n_s_per_m: self.linear_drag_n_s_per_m,
             ground_effect: self.ground_effect,
             rotor_radius_m: self.rotor_radius_m,
-            // Not settable from Python yet: the paper's plus frame.
-            frame: quadd_dynamics::Frame::Plus,
+            frame: self.frame,
         };
         p.validate()
             .map_err(|e| ParameterError::new_err(e.to_string()))?;
@@ -150,6 +154,7 @@ impl PyParams {
             }
             "ground_effect" => self.ground_effect = value.extract().map_err(bad)?,
             "rotor_radius_m" => self.rotor_radius_m = value.extract().map_err(bad)?,
+            "frame" => self.frame = frame_from_py(value)?,
             _ => {
                 return Err(ParameterError::new_err(format!(
                     "Params has no parameter {key:?}; valid names: {}",
@@ -199,6 +204,7 @@ impl PyParams {
         d.set_item("linear_drag_n_s_per_m", self.linear_drag_n_s_per_m.to_vec())?;
         d.set_item("ground_effect", self.ground_effect)?;
         d.set_item("rotor_radius_m", self.rotor_radius_m)?;
+        d.set_item("frame", self.frame.as_str())?;
         Ok(d)
     }
 
@@ -209,6 +215,19 @@ impl PyParams {
         p.apply(overrides)?;
         p.to_rust()?;
         Ok(p)
+    }
+
+    /// Rotor layout: `"plus"` (eq. 12) or `"x"` (rotors at ±45°: 1 front-right, 2 back-right,
+    /// 3 back-left, 4 front-left).
+    #[getter]
+    fn frame(&self) -> &'static str {
+        self.frame.as_str()
+    }
+
+    #[setter(frame)]
+    fn set_frame(&mut self, value: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.frame = frame_from_py(value)?;
+        Ok(())
     }
 
     /// Hover thrust m g [N].
@@ -238,7 +257,7 @@ impl PyParams {
         format!(
             "Params(m={}, l={}, jx={}, jy={}, jz={}, b={:e}, d={:e}, g={}, rotor_speed_min_rad_s={}, \
              rotor_speed_max_rad_s={}, motor_time_constant_s={}, linear_drag_n_s_per_m={:?}, \
-             ground_effect={}, rotor_radius_m={})",
+             ground_effect={}, rotor_radius_m={}, frame='{}')",
             self.m,
             self.l,
             self.jx,
@@ -252,9 +271,25 @@ impl PyParams {
             self.motor_time_constant_s,
             self.linear_drag_n_s_per_m,
             if self.ground_effect { "True" } else { "False" },
-            self.rotor_radius_m
+            self.rotor_radius_m,
+            self.frame.as_str()
         )
     }
+}
+
+/// `"plus"` or `"x"` as a [`quadd_dynamics::Frame`]; anything else is a ParameterError naming
+/// the accepted values.
+fn frame_from_py(value: &Bound<'_, PyAny>) -> PyResult<quadd_dynamics::Frame> {
+    let expected = || {
+        ParameterError::new_err(format!(
+            "Params.frame: expected one of {}, got {value}",
+            quadd_dynamics::Frame::NAMES
+                .map(|n| format!("{n:?}"))
+                .join(", ")
+        ))
+    };
+    let name: String = value.extract().map_err(|_| expected())?;
+    name.parse().map_err(|_| expected())
 }
 
 /// The Rust parameters of an optional `params=` argument (Table 1 when `None`).

@@ -46,6 +46,26 @@ def test_params_errors_name_the_field(kwargs: dict, needle: str) -> None:
         quadrs.Params(**kwargs)
 
 
+def test_params_frame_defaults_to_plus_and_accepts_x() -> None:
+    assert quadrs.Params().frame == "plus"
+    p = quadrs.Params(frame="x")
+    assert p.frame == "x" and p.to_dict()["frame"] == "x"
+    q = pickle.loads(pickle.dumps(p))
+    assert q == p and q.frame == "x"
+    assert p.replace(frame="plus").frame == "plus" and p != quadrs.Params()
+    p.frame = "plus"
+    assert p == quadrs.Params()
+
+
+@pytest.mark.parametrize("bad", ["X", "cross", "", 1, None])
+def test_params_frame_rejects_other_values_naming_the_accepted_ones(bad: object) -> None:
+    with pytest.raises(quadrs.ParameterError, match=r'Params\.frame: expected one of "plus", "x"'):
+        quadrs.Params(frame=bad)
+    p = quadrs.Params()
+    with pytest.raises(quadrs.ParameterError, match='"plus", "x"'):
+        p.frame = bad  # type: ignore[assignment]
+
+
 def test_deriv_matches_independent_numpy_model(rng: np.random.Generator) -> None:
     p = quadrs.Params()
     for _ in range(200):

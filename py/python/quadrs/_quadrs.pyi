@@ -1,6 +1,6 @@
 """Type stubs of the native module quadrs._quadrs."""
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -32,6 +32,9 @@ class Params:
     linear_drag_n_s_per_m: list[float]
     ground_effect: bool
     rotor_radius_m: float
+    frame: Literal["plus", "x"]
+    """Rotor layout: "plus" (eq. 12) or "x" (rotors at +-45 deg: 1 front-right, 2 back-right,
+    3 back-left, 4 front-left). Any other value raises ParameterError."""
     def __init__(self, **overrides: Any) -> None: ...
     def to_dict(self) -> dict[str, Any]: ...
     def replace(self, **overrides: Any) -> Params: ...

@@ -359,7 +359,7 @@ impl Controller {
                 &Setpoint {
                     position_ned_m: sp,
                     yaw_rad: yaw,
-                    acceleration_ned_m_s2: nalgebra::Vector2::zeros(),
+                    acceleration_ned_m_s2: nalgebra::Vector3::zeros(),
                 },
             )
             .map_err(ctrl_err)?;

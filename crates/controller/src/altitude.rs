@@ -163,20 +163,37 @@ impl AltitudeLaw {
         self.update_report(x, z_d).map(|c| c.u)
     }
 
+    /// As [`Self::update`] with a vertical acceleration feed-forward `a_z` [m/s², NED down]:
+    /// u = m (g − a_z + α e_z + β ż) / (cos θ cos φ), so the closed loop is
+    /// z̈ = a_z − α e_z − β ż about the setpoint (`a_z` = 0: eq. 19 exactly).
+    #[inline]
+    pub fn update_with_feedforward(
+        &self,
+        x: &State,
+        z_d: f64,
+        a_z: f64,
+    ) -> Result<f64, ControllerError> {
+        let c = x[state::THETA].cos() * x[state::PHI].cos();
+        self.thrust_from_cos(c, x[state::Z] - z_d, x[state::VZ], a_z)
+            .map(|c| c.u)
+    }
+
     /// As [`Self::update`], also reporting which guards bound.
     #[inline]
     pub fn update_report(&self, x: &State, z_d: f64) -> Result<ThrustCommand, ControllerError> {
         let c = x[state::THETA].cos() * x[state::PHI].cos();
-        self.thrust_from_cos(c, x[state::Z] - z_d, x[state::VZ])
+        self.thrust_from_cos(c, x[state::Z] - z_d, x[state::VZ], 0.0)
     }
 
-    /// eq. (19) from c = cos θ cos φ, the altitude error `ez` = z − z_d \[m\] and ż [m/s].
+    /// eq. (19) from c = cos θ cos φ, the altitude error `ez` = z − z_d \[m\], ż [m/s] and a
+    /// vertical acceleration feed-forward `a_z` [m/s², down].
     #[inline]
     pub(crate) fn thrust_from_cos(
         &self,
         c: f64,
         ez: f64,
         vz: f64,
+        a_z: f64,
     ) -> Result<ThrustCommand, ControllerError> {
         let tilt_limited = c.is_nan() || c < self.guards.min_cos_tilt;
         let c = if tilt_limited {
@@ -184,7 +201,8 @@ impl AltitudeLaw {
         } else {
             c
         };
-        let raw = self.mass * (self.g + self.alpha * ez + self.beta * vz) / c;
+        // a_z = 0 leaves eq. (19) bit for bit (g − 0 = g).
+        let raw = self.mass * (self.g - a_z + self.alpha * ez + self.beta * vz) / c;
         if !raw.is_finite() {
             return Err(ControllerError::NonFinite {
                 what: "altitude state or setpoint",

@@ -1,7 +1,7 @@
 //! The full controller: supervisor + the active law + bumpless blend + allocation, as one pure
 //! core with explicit state (PX4 style). No I/O, no clock (time is an argument), no allocation.
 
-use nalgebra::{Vector2, Vector3, Vector4};
+use nalgebra::{Vector3, Vector4};
 use quadd_dynamics::Params;
 use quadd_dynamics::state::State;
 
@@ -19,10 +19,12 @@ pub struct Setpoint {
     pub position_ned_m: Vector3<f64>,
     /// Desired yaw ψ_d \[rad\].
     pub yaw_rad: f64,
-    /// Horizontal acceleration feed-forward [m/s², NED x y]: mode 2 takes it in its error
+    /// Acceleration feed-forward [m/s², NED]: the acceleration the law produces on top of its
+    /// feedback. Horizontal: mode 2 takes it in its error
     /// ([`crate::mode2::LinearFeedback::error`]); mode 1 tilts to produce it (the attitude
-    /// set-point of [`Controller::law`]). Zero in the paper's laws.
-    pub acceleration_ned_m_s2: Vector2<f64>,
+    /// set-point of [`Controller::law`]). Vertical (down): both laws add −m·a_z to the thrust
+    /// (eq. 19's g becomes g − a_z; mode 2's u = m (g − u₁ − a_z)). Zero in the paper's laws.
+    pub acceleration_ned_m_s2: Vector3<f64>,
 }
 
 impl Setpoint {
@@ -31,7 +33,7 @@ impl Setpoint {
         Self {
             position_ned_m: Vector3::new(x, y, z),
             yaw_rad: 0.0,
-            acceleration_ned_m_s2: Vector2::zeros(),
+            acceleration_ned_m_s2: Vector3::zeros(),
         }
     }
 }
@@ -147,7 +149,9 @@ impl Controller {
                     setpoint.yaw_rad,
                 );
                 let m = self.attitude.update(x, &xi_d)?;
-                let u = self.altitude.update(x, setpoint.position_ned_m.z)?;
+                let u = self
+                    .altitude
+                    .update_with_feedforward(x, setpoint.position_ned_m.z, a.z)?;
                 Ok(pack(u, &m))
             }
             Mode::LinearPosition => {
@@ -224,6 +228,7 @@ mod tests {
     use super::*;
     use crate::profile::{self, FlightDesign};
     use crate::supervisor::SwitchPolicy;
+    use nalgebra::Vector2;
     use proptest::prelude::*;
     use quadd_dynamics::state;
 
@@ -323,7 +328,7 @@ mod tests {
                 let sp = Setpoint {
                     position_ned_m: Vector3::new(0.0, 0.0, -1.5),
                     yaw_rad: psi_d,
-                    acceleration_ned_m_s2: ff,
+                    acceleration_ned_m_s2: Vector3::new(ff.x, ff.y, 0.0),
                 };
                 for k in 0..3000 {
                     let w = flight.law(Mode::AttitudeAltitude, &x, &sp).unwrap();

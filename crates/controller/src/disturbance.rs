@@ -125,6 +125,114 @@ impl DisturbanceObserver {
     }
 }
 
+/// Vertical disturbance-acceleration observer: the thrust the model does not predict.
+///
+/// The same measurement as [`DisturbanceObserver`], its vertical part: a_z = (R f_b + (u/m) R
+/// e₃)_z [m/s², NED down] — positive when the vehicle is heavier or its rotors weaker than the
+/// design assumes, or a down-draught pushes it. The altitude laws (eq. 19, and mode 2's u = m(g −
+/// u₁)) are proportional: a thrust deficit of a is held at an altitude error of a/α below the
+/// setpoint (≈ 0.7 m for a 20 % heavier vehicle with 15 % weaker rotors, enough to stop the
+/// climb short of the hover height). Fed forward (the setpoint's vertical acceleration −â,
+/// [`crate::controller::Setpoint::acceleration_ned_m_s2`]), the estimate cancels it: at the
+/// fixed point the thrust is exactly what the truth needs.
+///
+/// Unlike the horizontal observer it feeds its estimate forward whole, not shrunk: a residual
+/// of the dead band would be an altitude error. Instead a hysteresis switch keeps it out of a
+/// vehicle the design describes well: it engages when |â| exceeds `engage_m_s2` and lets go
+/// when |â| falls below half of it, so accelerometer bias, noise and the drag of the climb
+/// (all well below it) never reach the thrust. The flight stack holds the estimate (neither
+/// updates nor forgets it) close to the ground, where the ground effect and the contact are
+/// external forces of their own, and forgets it on the ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VerticalDisturbanceObserver {
+    time_constant_s: f64,
+    engage_m_s2: f64,
+    limit_m_s2: f64,
+    estimate: f64,
+    engaged: bool,
+}
+
+impl VerticalDisturbanceObserver {
+    /// An observer with low-pass time constant `time_constant_s` [s] (> 0), engaging above
+    /// `engage_m_s2` [m/s²] (≥ 0), its estimate limited to `limit_m_s2` [m/s²] in magnitude
+    /// (≥ 0; 0 disables it).
+    pub fn new(
+        time_constant_s: f64,
+        engage_m_s2: f64,
+        limit_m_s2: f64,
+    ) -> Result<Self, ControllerError> {
+        if !(time_constant_s.is_finite() && time_constant_s > 0.0) {
+            return Err(ControllerError::Invalid {
+                what: "vertical disturbance observer time constant",
+                why: "must be finite and > 0 s",
+            });
+        }
+        if !(engage_m_s2.is_finite() && engage_m_s2 >= 0.0) {
+            return Err(ControllerError::Invalid {
+                what: "vertical disturbance observer threshold",
+                why: "must be finite and >= 0 m/s²",
+            });
+        }
+        if !(limit_m_s2.is_finite() && limit_m_s2 >= 0.0) {
+            return Err(ControllerError::Invalid {
+                what: "vertical disturbance observer limit",
+                why: "must be finite and >= 0 m/s²",
+            });
+        }
+        Ok(Self {
+            time_constant_s,
+            engage_m_s2,
+            limit_m_s2,
+            estimate: 0.0,
+            engaged: false,
+        })
+    }
+
+    /// The raw vertical external acceleration [m/s², NED down] of one accelerometer sample
+    /// (arguments as [`DisturbanceObserver::measure`]).
+    pub fn measure(
+        accel_body_m_s2: &Vector3<f64>,
+        r_nb: &Matrix3<f64>,
+        thrust_n: f64,
+        mass_kg: f64,
+    ) -> f64 {
+        (r_nb.row(2) * accel_body_m_s2)[0] + r_nb[(2, 2)] * (thrust_n / mass_kg)
+    }
+
+    /// Filters one raw measurement taken `dt` [s] after the previous one and returns the
+    /// estimate. A non-finite input or `dt` leaves it unchanged.
+    pub fn update(&mut self, dt: f64, raw: f64) -> f64 {
+        if dt.is_finite() && dt > 0.0 && raw.is_finite() {
+            let alpha = (dt / self.time_constant_s).min(1.0);
+            self.estimate += (raw - self.estimate) * alpha;
+            self.estimate = self.estimate.clamp(-self.limit_m_s2, self.limit_m_s2);
+            let n = self.estimate.abs();
+            if n > self.engage_m_s2 && self.limit_m_s2 > 0.0 {
+                self.engaged = true;
+            } else if n < 0.5 * self.engage_m_s2 {
+                self.engaged = false;
+            }
+        }
+        self.estimate
+    }
+
+    /// Forgets the estimate (on the ground).
+    pub fn reset(&mut self) {
+        self.estimate = 0.0;
+        self.engaged = false;
+    }
+
+    /// The current estimate [m/s², down].
+    pub fn estimate(&self) -> f64 {
+        self.estimate
+    }
+
+    /// The disturbance to cancel [m/s², down]: the estimate while engaged, else 0.
+    pub fn feedforward(&self) -> f64 {
+        if self.engaged { self.estimate } else { 0.0 }
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, reason = "tests: a panic is the failure report")]
 mod tests {
@@ -178,6 +286,48 @@ mod tests {
         assert!(DisturbanceObserver::new(0.0, 0.0, 1.0).is_err());
         assert!(DisturbanceObserver::new(0.1, -0.1, 1.0).is_err());
         assert!(DisturbanceObserver::new(0.1, 0.0, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn a_heavier_vehicle_with_weaker_rotors_is_measured_as_its_thrust_deficit() {
+        // GIVEN a design of 0.8 kg commanding u, a truth 20 % heavier whose rotors give 85 %
+        // of it, tilted and turned
+        let (m, u) = (0.8, 11.0);
+        let r = rotation_matrix(0.1, -0.05, 0.7);
+        let f = Vector3::new(0.0, 0.0, -0.85 * u / (1.2 * m));
+        let a = VerticalDisturbanceObserver::measure(&f, &r, u, m);
+        // THEN a_z = (u/m) cos φ cos θ (1 − 0.85/1.2): what the thrust falls short by, down
+        let want = u / m * r[(2, 2)] * (1.0 - 0.85 / 1.2);
+        assert!((a - want).abs() < 1e-12, "{a} vs {want}");
+        // AND a vehicle the design describes exactly measures nothing.
+        let exact = Vector3::new(0.0, 0.0, -u / m);
+        assert!(VerticalDisturbanceObserver::measure(&exact, &r, u, m).abs() < 1e-14);
+    }
+
+    #[test]
+    fn the_vertical_observer_engages_above_its_threshold_with_hysteresis() {
+        let mut o = VerticalDisturbanceObserver::new(0.1, 0.3, 5.0).unwrap();
+        o.update(1.0, 0.25);
+        assert_eq!(o.feedforward(), 0.0, "below the threshold: nothing");
+        o.update(1.0, 2.0);
+        assert_eq!(o.feedforward(), 2.0, "engaged: the whole estimate");
+        o.update(1.0, 0.2);
+        assert_eq!(
+            o.feedforward(),
+            0.2,
+            "between half and the threshold: still engaged"
+        );
+        o.update(1.0, 0.1);
+        assert_eq!(o.feedforward(), 0.0, "below half: released");
+        o.update(1.0, -9.0);
+        assert_eq!(o.estimate(), -5.0, "limited");
+        o.reset();
+        assert_eq!((o.estimate(), o.feedforward()), (0.0, 0.0));
+        assert!(VerticalDisturbanceObserver::new(0.0, 0.3, 5.0).is_err());
+        assert!(VerticalDisturbanceObserver::new(0.1, -0.3, 5.0).is_err());
+        let mut off = VerticalDisturbanceObserver::new(0.1, 0.0, 0.0).unwrap();
+        off.update(1.0, 3.0);
+        assert_eq!(off.feedforward(), 0.0, "limit 0 disables it");
     }
 
     #[test]

@@ -774,7 +774,7 @@ impl Mission {
             setpoint: Setpoint {
                 position_ned_m: Vector3::new(self.xy_d[0], self.xy_d[1], self.z_d),
                 yaw_rad: self.yaw_d,
-                acceleration_ned_m_s2: nalgebra::Vector2::zeros(),
+                acceleration_ned_m_s2: Vector3::zeros(),
             },
             armed: !matches!(phase, Phase::Idle | Phase::Disarmed),
             mode2_allowed,

@@ -138,17 +138,20 @@ impl LinearFeedback {
         -(self.k * self.error(x, position_d, psi_d, accel_ff))
     }
 
-    /// Thrust u \[N\] and body moments M_b [N·m]: u = m (g − u₁) clamped to the thrust bounds.
+    /// Thrust u \[N\] and body moments M_b [N·m]: u = m (g − u₁ − a_z) clamped to the thrust
+    /// bounds, with `accel_ff` [m/s², NED] the acceleration feed-forward: its horizontal part
+    /// enters the error ([`Self::error`]), its vertical part a_z the thrust (zero: the paper's
+    /// law bit for bit).
     #[inline]
     pub fn update(
         &self,
         x: &State,
         position_d: &Vector3<f64>,
         psi_d: f64,
-        accel_ff: &Vector2<f64>,
+        accel_ff: &Vector3<f64>,
     ) -> Result<(f64, Vector3<f64>), ControllerError> {
-        let mu = self.mu(x, position_d, psi_d, accel_ff);
-        let u = self.mass * (self.g - mu[0]);
+        let mu = self.mu(x, position_d, psi_d, &Vector2::new(accel_ff.x, accel_ff.y));
+        let u = self.mass * (self.g - mu[0] - accel_ff.z);
         if !(u.is_finite() && mu.iter().all(|v| v.is_finite())) {
             return Err(ControllerError::NonFinite {
                 what: "mode-2 state or setpoint",
@@ -415,7 +418,7 @@ mod tests {
         let mu = law.mu(&x, &Vector3::zeros(), 0.0, &Vector2::zeros());
         assert!(mu[0] < 0.0);
         let (u, m) = law
-            .update(&x, &Vector3::zeros(), 0.0, &Vector2::zeros())
+            .update(&x, &Vector3::zeros(), 0.0, &Vector3::zeros())
             .unwrap();
         assert!(u > p.m * p.g);
         assert!(m.norm() < 1e-9);
@@ -448,7 +451,9 @@ mod tests {
                 x[state::Z] = -1.5;
                 x[state::PSI] = psi_d;
                 for k in 0..20_000 {
-                    let (u, m) = law.update(&x, &sp, psi_d, &ff).unwrap();
+                    let (u, m) = law
+                        .update(&x, &sp, psi_d, &Vector3::new(ff.x, ff.y, 0.0))
+                        .unwrap();
                     x = quadd_dynamics::integrate::rk4_step(
                         |_, s| quadd_dynamics::model::deriv_with_force(&p, s, u, &m, &force),
                         f64::from(k) * 1e-3,
@@ -477,7 +482,7 @@ mod tests {
     fn fly(law: &LinearFeedback, p: &Params, x0: State, sp: &Vector3<f64>, psi_d: f64) -> State {
         let mut x = x0;
         for k in 0..4000 {
-            let (u, m) = law.update(&x, sp, psi_d, &Vector2::zeros()).unwrap();
+            let (u, m) = law.update(&x, sp, psi_d, &Vector3::zeros()).unwrap();
             x = quadd_dynamics::integrate::rk4_step(
                 |_, s| quadd_dynamics::model::deriv(p, s, u, &m),
                 f64::from(k) * 1e-3,

@@ -6,7 +6,9 @@
 //! (the discrete LQR and the verification of the sampled closed loop use `1 / loop_rate_hz`).
 
 use quadd_controller::mission::MissionConfig;
-use quadd_controller::profile::FlightDesign;
+use quadd_controller::profile::{self, FlightAnalysis, FlightDesign};
+use quadd_dynamics::Params;
+use quadd_dynamics::mixer::Mixer;
 use quadd_vision::camera::CameraConfig;
 use quadd_vision::detect::DetectorConfig;
 use quadd_vision::estimator::EstimatorConfig;
@@ -19,6 +21,11 @@ use crate::health::HealthConfig;
 /// The onboard software's configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FlightConfig {
+    /// The vehicle the controller is designed for (`[vehicle]`): mass, arm, inertia, rotor
+    /// constants and limits, motor lag, frame. The design does not model its drag or ground
+    /// effect (the linearization of eq. 24–26 has neither); the allocation uses its mixer and
+    /// rotor limits.
+    pub vehicle: Params,
     /// Control loop rate [Hz]; also the controller design's sample rate.
     pub loop_rate_hz: f64,
     /// The camera as calibrated (intrinsics, distortion, mount, frame rate, latency).
@@ -47,15 +54,116 @@ pub struct FlightConfig {
     /// Largest disturbance acceleration the observer cancels [m/s²]; 0 turns the gust
     /// feed-forward off.
     pub disturbance_limit_m_s2: f64,
+    /// Low-pass time constant of the vertical disturbance observer [s]
+    /// (`quadd_controller::disturbance::VerticalDisturbanceObserver`).
+    pub vertical_disturbance_time_constant_s: f64,
+    /// The vertical observer feeds its estimate forward once |â_z| exceeds this [m/s²]
+    /// (released below half of it): a vehicle the design describes within ≈ 4 % of its
+    /// thrust flies the proportional laws alone.
+    pub vertical_disturbance_engage_m_s2: f64,
+    /// Largest vertical disturbance cancelled [m/s²]; 0 turns the vertical feed-forward off.
+    pub vertical_disturbance_limit_m_s2: f64,
+    /// Height above the landing gear's resting height below which the vertical observer holds
+    /// its estimate [m].
+    pub vertical_disturbance_clearance_m: f64,
 }
 
 /// Height of the centre of mass above the ground when resting on the landing gear [m], as the
 /// mission's default `landed_height_m` assumes (md4-200 class legs).
 pub const DEFAULT_GEAR_HEIGHT_M: f64 = 0.15;
 
+/// The default vehicle of the flight profile: Table 1's md4-200 (mass, arm, inertia, b, d) with
+/// its rotor limits, a 20 ms motor lag (small brushless motors with ESCs), 0.2 N·s/m linear drag
+/// per axis and the Cheeseman–Bennett ground effect with 0.12 m rotors. `[vehicle]` defaults to
+/// it; the paper profile flies only its rigid body ([`Params`] with ideal actuators).
+pub fn flight_vehicle() -> Params {
+    Params {
+        motor_time_constant_s: 0.02,
+        ground_effect: true,
+        linear_drag_n_s_per_m: [0.2; 3],
+        ..Params::default()
+    }
+}
+
+/// Smallest thrust-to-weight ratio 4bΩ_max²/(mg) the flight design accepts: below it the
+/// altitude law and the attitude law cannot both be served at full tilt authority.
+pub const MIN_THRUST_TO_WEIGHT: f64 = 1.3;
+
+/// The roll/pitch attitude error [rad] whose Lemma 1 response (M = K e, eq. 15) the rotors
+/// must deliver at hover without losing thrust: the mode-2 design's attitude bound.
+pub const AUTHORITY_ROLL_PITCH_ERROR_RAD: f64 = 0.15;
+
+/// The yaw error [rad] whose Lemma 1 response the rotors must deliver at hover (yaw has the
+/// lowest priority in the allocation, so less is asked of it).
+pub const AUTHORITY_YAW_ERROR_RAD: f64 = 0.1;
+
+/// Why the flight design refuses a vehicle: each names the `[vehicle]` keys that decide it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VehicleError {
+    /// The rotors cannot lift the vehicle with margin.
+    #[error(
+        "thrust-to-weight ratio 4 b Omega_max^2 / (m g) = {ratio:.3} is below {MIN_THRUST_TO_WEIGHT}: \
+         the vehicle cannot climb and steer with margin (vehicle.b, vehicle.rotor_speed_max_rad_s, vehicle.m)"
+    )]
+    ThrustToWeight {
+        /// 4bΩ_max²/(mg).
+        ratio: f64,
+    },
+    /// The vehicle cannot hover inside its rotor limits.
+    #[error(
+        "the hover rotor speed {hover_rad_s:.0} rad/s is outside the rotor limits [{min_rad_s}, {max_rad_s}] rad/s \
+         (vehicle.rotor_speed_min_rad_s, vehicle.rotor_speed_max_rad_s, vehicle.b, vehicle.m)"
+    )]
+    Hover {
+        /// √(mg / 4b) [rad/s].
+        hover_rad_s: f64,
+        /// Ω_min [rad/s].
+        min_rad_s: f64,
+        /// Ω_max [rad/s].
+        max_rad_s: f64,
+    },
+    /// The rotors cannot deliver the attitude law's moments at hover.
+    #[error(
+        "{axis} authority at hover is {available_nm:.4} N m, below the {needed_nm:.4} N m the attitude law asks for a \
+         {error_rad} rad error (vehicle.{keys})"
+    )]
+    Authority {
+        /// "roll", "pitch" or "yaw".
+        axis: &'static str,
+        /// Largest moment at hover thrust [N·m].
+        available_nm: f64,
+        /// K·e of eq. (15) for the reference error [N·m].
+        needed_nm: f64,
+        /// The reference error [rad].
+        error_rad: f64,
+        /// The keys that decide it.
+        keys: &'static str,
+    },
+    /// The sampled closed loop of the design is not stable for this vehicle.
+    #[error(
+        "the flight design is not stable for this vehicle ({0}): check vehicle.m, vehicle.jx, vehicle.jy, \
+         vehicle.jz, vehicle.motor_time_constant_s and loop.rate_hz"
+    )]
+    Design(String),
+}
+
+/// What the design check found for a vehicle it can fly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleReport {
+    /// 4bΩ_max²/(mg).
+    pub thrust_to_weight: f64,
+    /// Hover rotor speed √(mg/4b) [rad/s].
+    pub hover_rotor_speed_rad_s: f64,
+    /// Largest roll, pitch, yaw moments at hover thrust [N·m].
+    pub authority_nm: [f64; 3],
+    /// The sampled closed loops' spectra.
+    pub analysis: FlightAnalysis,
+}
+
 impl Default for FlightConfig {
     fn default() -> Self {
         Self {
+            vehicle: flight_vehicle(),
             loop_rate_hz: 200.0,
             camera: CameraConfig::default(),
             pad: PadConfig::default(),
@@ -97,6 +205,10 @@ impl Default for FlightConfig {
             disturbance_time_constant_s: 0.1,
             disturbance_deadband_m_s2: 0.15,
             disturbance_limit_m_s2: 3.0,
+            vertical_disturbance_time_constant_s: 0.3,
+            vertical_disturbance_engage_m_s2: 0.4,
+            vertical_disturbance_limit_m_s2: 5.0,
+            vertical_disturbance_clearance_m: 0.35,
         }
     }
 }
@@ -107,16 +219,107 @@ impl FlightConfig {
         1.0 / self.loop_rate_hz
     }
 
-    /// The controller design with the loop's sample period.
+    /// The controller design for [`Self::vehicle`] at the loop's sample period: the vehicle's
+    /// motor lag, and the Bryson moment bounds (given for Table 1's inertia) scaled with the
+    /// vehicle's inertia per axis, so the mode-2 LQR asks the same angular accelerations of
+    /// any vehicle (for Table 1's inertia the bounds are unchanged).
     pub fn design(&self) -> FlightDesign {
+        let table1 = Params::default();
+        let mut input_bounds = self.design.input_bounds;
+        for (bound, ratio) in input_bounds[1..].iter_mut().zip([
+            self.vehicle.jx / table1.jx,
+            self.vehicle.jy / table1.jy,
+            self.vehicle.jz / table1.jz,
+        ]) {
+            *bound *= ratio;
+        }
         FlightDesign {
             sample_period_s: self.tick_s(),
+            motor_time_constant_s: self.vehicle.motor_time_constant_s,
+            input_bounds,
             ..self.design
         }
     }
 
+    /// Checks that the flight design can fly [`Self::vehicle`]: thrust-to-weight at least
+    /// [`MIN_THRUST_TO_WEIGHT`], a hover inside the rotor limits, roll/pitch/yaw authority at
+    /// hover for the attitude law's response to [`AUTHORITY_ROLL_PITCH_ERROR_RAD`] /
+    /// [`AUTHORITY_YAW_ERROR_RAD`], and the sampled closed loops of both modes stable
+    /// ([`profile::flight_config`]).
+    pub fn check_vehicle(&self) -> Result<VehicleReport, VehicleError> {
+        let v = &self.vehicle;
+        let design = self.design();
+        let weight = v.m * v.g;
+        let thrust_to_weight = 4.0 * v.b * v.rotor_speed_max_rad_s.powi(2) / weight;
+        if !(thrust_to_weight >= MIN_THRUST_TO_WEIGHT) {
+            return Err(VehicleError::ThrustToWeight {
+                ratio: thrust_to_weight,
+            });
+        }
+        let hover_sq = weight / (4.0 * v.b);
+        let hover = hover_sq.sqrt();
+        if !(hover > v.rotor_speed_min_rad_s && hover < v.rotor_speed_max_rad_s) {
+            return Err(VehicleError::Hover {
+                hover_rad_s: hover,
+                min_rad_s: v.rotor_speed_min_rad_s,
+                max_rad_s: v.rotor_speed_max_rad_s,
+            });
+        }
+        // Each axis's largest moment with the hover thrust kept: the mixer's column pattern
+        // for that axis, scaled so no rotor leaves [Ω_min², Ω_max²].
+        let mixer = Mixer::new(v);
+        let room = (mixer.omega_sq_max() - hover_sq).min(hover_sq - mixer.omega_sq_min());
+        let h_inv = mixer.h_inv();
+        let mut authority_nm = [0.0; 3];
+        for (axis, a) in authority_nm.iter_mut().enumerate() {
+            // Ω² = Ω_h² + M H⁻¹ e_axis: the largest M keeps every |ΔΩ²| ≤ room.
+            let worst = (0..4)
+                .map(|i| h_inv[(i, axis + 1)].abs())
+                .fold(0.0, f64::max);
+            *a = room / worst;
+        }
+        let (config, analysis) =
+            profile::flight_config(v, &design).map_err(|e| VehicleError::Design(e.to_string()))?;
+        let k = config.attitude.k();
+        for (axis, name, keys, error_rad) in [
+            (
+                0,
+                "roll",
+                "l, vehicle.b, vehicle.jx",
+                AUTHORITY_ROLL_PITCH_ERROR_RAD,
+            ),
+            (
+                1,
+                "pitch",
+                "l, vehicle.b, vehicle.jy",
+                AUTHORITY_ROLL_PITCH_ERROR_RAD,
+            ),
+            (2, "yaw", "d, vehicle.jz", AUTHORITY_YAW_ERROR_RAD),
+        ] {
+            let needed_nm = k[(axis, axis)] * error_rad;
+            if !(authority_nm[axis] >= needed_nm) {
+                return Err(VehicleError::Authority {
+                    axis: name,
+                    available_nm: authority_nm[axis],
+                    needed_nm,
+                    error_rad,
+                    keys,
+                });
+            }
+        }
+        Ok(VehicleReport {
+            thrust_to_weight,
+            hover_rotor_speed_rad_s: hover,
+            authority_nm,
+            analysis,
+        })
+    }
+
     /// Checks every part.
     pub fn validate(&self) -> Result<(), FlightError> {
+        self.vehicle
+            .validate()
+            .map_err(|e| FlightError::Config(format!("vehicle: {e}")))?;
         if !(self.loop_rate_hz.is_finite() && (10.0..=2000.0).contains(&self.loop_rate_hz)) {
             return Err(FlightError::Config(format!(
                 "loop_rate_hz must be in [10, 2000] Hz, got {}",

@@ -12,12 +12,11 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
-use quadd_controller::disturbance::DisturbanceObserver;
+use quadd_controller::disturbance::{DisturbanceObserver, VerticalDisturbanceObserver};
 use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
 use quadd_controller::profile;
 use quadd_controller::trim::SetpointTrim;
 use quadd_controller::{Command, Controller, Mode};
-use quadd_dynamics::Params;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
 use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
@@ -161,6 +160,18 @@ pub struct StackOutput {
     pub rotor_speeds_rad_s: [f64; 4],
 }
 
+/// What the vertical disturbance observer does with the IMU samples until the next control
+/// tick ([`FlightStack::observe_vertical`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum VerticalGate {
+    /// Flying clear of the ground: measure and filter.
+    Observe,
+    /// In flight close to the ground, or touching down: keep the estimate.
+    Hold,
+    /// On the ground, disarmed, or in the estimator failsafe: forget it.
+    Reset,
+}
+
 /// Sums of the IMU samples taken while the vehicle stands on the ground before take-off.
 #[derive(Debug, Clone, Copy, Default)]
 struct GroundAlignment {
@@ -182,6 +193,15 @@ pub struct FlightStack {
     disturbance: DisturbanceObserver,
     /// Time of the last IMU sample the observer took [s].
     disturbance_t: Option<f64>,
+    /// Vertical disturbance observer (the thrust the design does not predict: a heavier
+    /// vehicle, weaker rotors), fed forward while flying clear of the ground.
+    vertical: VerticalDisturbanceObserver,
+    /// Time of the last IMU sample the vertical observer took [s].
+    vertical_t: Option<f64>,
+    /// What the vertical observer does with the next IMU samples, from the last control tick.
+    vertical_gate: VerticalGate,
+    /// Height above the pad below which the vertical observer holds its estimate [m].
+    vertical_hold_below_m: f64,
     /// Thrust of the last command [N] (what the rotors were asked for), for the observer.
     last_thrust_n: Option<f64>,
     /// The nominal mass the controller is designed for [kg].
@@ -204,12 +224,12 @@ pub struct FlightStack {
 
 impl FlightStack {
     /// Builds the stack: the flight-profile controller is designed (and its sampled closed loop
-    /// verified) for the nominal Table-1 vehicle with the design's motor lag — the controller
-    /// does not know the truth's drag or ground effect.
+    /// verified) for the configured vehicle ([`FlightConfig::vehicle`], its motor lag included)
+    /// — the controller does not model drag or ground effect.
     pub fn new(cfg: &FlightConfig) -> Result<Self, FlightError> {
         cfg.validate()?;
         let design = cfg.design();
-        let nominal = profile::flight_params(&Params::default(), &design);
+        let nominal = profile::flight_params(&cfg.vehicle, &design);
         let (config, _analysis) = profile::flight_config(&nominal, &design)?;
         let small_marker_id = cfg
             .pad
@@ -230,6 +250,15 @@ impl FlightStack {
                 cfg.disturbance_limit_m_s2,
             )?,
             disturbance_t: None,
+            vertical: VerticalDisturbanceObserver::new(
+                cfg.vertical_disturbance_time_constant_s,
+                cfg.vertical_disturbance_engage_m_s2,
+                cfg.vertical_disturbance_limit_m_s2,
+            )?,
+            vertical_t: None,
+            vertical_gate: VerticalGate::Reset,
+            vertical_hold_below_m: cfg.mission.landed_height_m
+                + cfg.vertical_disturbance_clearance_m,
             last_thrust_n: None,
             mass_kg: nominal.m,
             alignment: GroundAlignment::default(),
@@ -303,6 +332,7 @@ impl FlightStack {
                 .map_or(f64::NAN, |r| -(r * imu.accel).z - self.gravity);
             self.health.imu_accepted(imu.t, a_up);
             self.observe_disturbance(imu);
+            self.observe_vertical(imu);
             if matches!(self.mission.phase(), Phase::Idle | Phase::Arming) {
                 let a = &mut self.alignment;
                 a.n += 1;
@@ -345,6 +375,31 @@ impl FlightStack {
         let dt = self.disturbance_t.map_or(0.0, |t0| imu.t - t0);
         self.disturbance.update(dt, &raw);
         self.disturbance_t = Some(imu.t);
+    }
+
+    /// The vertical observer's sample ([`VerticalDisturbanceObserver`]), as the last control
+    /// tick's [`VerticalGate`] says: observed while flying clear of the ground, held close to
+    /// it (the ground effect and the contact push of their own; the thrust deficit does not
+    /// go away in the last centimetres), forgotten on the ground and in the estimator
+    /// failsafe.
+    fn observe_vertical(&mut self, imu: &ImuSample) {
+        match self.vertical_gate {
+            VerticalGate::Reset => {
+                self.vertical.reset();
+                self.vertical_t = None;
+            }
+            VerticalGate::Hold => self.vertical_t = None,
+            VerticalGate::Observe => {
+                let (Some(u), Some(r)) = (self.last_thrust_n, self.estimator.attitude_at(imu.t))
+                else {
+                    return;
+                };
+                let raw = VerticalDisturbanceObserver::measure(&imu.accel, &r, u, self.mass_kg);
+                let dt = self.vertical_t.map_or(0.0, |t0| imu.t - t0);
+                self.vertical.update(dt, raw);
+                self.vertical_t = Some(imu.t);
+            }
+        }
     }
 
     /// Stage 2: one camera frame captured at `t_capture` through the detector, and its marker
@@ -536,8 +591,33 @@ impl FlightStack {
         let mut setpoint = mission.setpoint;
         setpoint.position_ned_m.x += off.x;
         setpoint.position_ned_m.y += off.y;
-        // Cancel the observed horizontal disturbance (zero on the ground and in the failsafe).
-        setpoint.acceleration_ned_m_s2 -= self.disturbance.feedforward();
+        // Cancel the observed horizontal disturbance (zero on the ground and in the failsafe),
+        // and the thrust the design does not predict.
+        let ff = self.disturbance.feedforward();
+        setpoint.acceleration_ned_m_s2 -= Vector3::new(ff.x, ff.y, self.vertical.feedforward());
+        self.vertical_gate = match mission.phase {
+            Phase::Climb
+            | Phase::Acquire
+            | Phase::Search
+            | Phase::Align
+            | Phase::Slide
+            | Phase::Hover
+            | Phase::Descend
+            | Phase::LostHold
+            | Phase::LandInPlace
+            | Phase::Touchdown
+                if self.health.fault().is_none() =>
+            {
+                if -estimate.state[quadd_dynamics::state::Z] >= self.vertical_hold_below_m
+                    && mission.phase != Phase::Touchdown
+                {
+                    VerticalGate::Observe
+                } else {
+                    VerticalGate::Hold
+                }
+            }
+            _ => VerticalGate::Reset,
+        };
         let command = self.controller.step(t, &estimate.state, &setpoint)?;
         self.last_thrust_n = Some(command.allocation.u);
         let flying = mission.armed && mission.phase.airborne();

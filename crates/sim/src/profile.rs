@@ -43,7 +43,12 @@ use crate::world::PadMotion;
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     /// Vehicle parameters of the truth plant (flight profile: motor lag, ground effect, drag).
+    /// The flight stack is designed for `stack.vehicle`; the two are the same unless the
+    /// configuration's `[truth]` section says otherwise (a model error to fly against).
     pub params: Params,
+    /// The true camera latency [s] where it differs from the one the stack compensates
+    /// (`stack.camera.latency_s`); `None` = the same.
+    pub camera_latency_s: Option<f64>,
     /// Height of the centre of mass above the ground when resting on the gear [m].
     pub gear_height_m: f64,
     /// Physics step [s] (an integer number per control period).
@@ -95,12 +100,8 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
-            params: Params {
-                motor_time_constant_s: 0.02,
-                ground_effect: true,
-                linear_drag_n_s_per_m: [0.2; 3],
-                ..Params::default()
-            },
+            params: quadd_flight::config::flight_vehicle(),
+            camera_latency_s: None,
             gear_height_m: DEFAULT_GEAR_HEIGHT_M,
             physics_step_s: 1e-3,
             imu: ImuConfig {
@@ -130,6 +131,11 @@ impl SimConfig {
     /// Control period [s].
     pub fn tick_s(&self) -> f64 {
         self.stack.tick_s()
+    }
+
+    /// The simulated camera's true capture-to-delivery latency [s].
+    pub fn true_camera_latency_s(&self) -> f64 {
+        self.camera_latency_s.unwrap_or(self.stack.camera.latency_s)
     }
 
     /// The pad's true motion.
@@ -165,6 +171,25 @@ impl SimConfig {
                     "{k} must be finite and > 0, got {v}"
                 )));
             }
+        }
+        if let Some(l) = self.camera_latency_s
+            && !(l.is_finite() && l >= 0.0)
+        {
+            return Err(SimError::Config(format!(
+                "camera_latency_s must be finite and >= 0 s, got {l}"
+            )));
+        }
+        // The world keeps the frames in flight in a ring of FRAME_RING slots.
+        let in_flight = self.true_camera_latency_s() * self.stack.camera.frame_rate_hz + 2.0;
+        if in_flight > crate::world::FRAME_RING as f64 {
+            return Err(SimError::Config(format!(
+                "camera latency {} s at {} Hz keeps {in_flight:.0} frames in flight; the simulated \
+                 camera holds {}: at most {:.3} s at this rate",
+                self.true_camera_latency_s(),
+                self.stack.camera.frame_rate_hz,
+                crate::world::FRAME_RING,
+                (crate::world::FRAME_RING as f64 - 2.0) / self.stack.camera.frame_rate_hz
+            )));
         }
         if !(self.gust_peak_m_s.is_finite() && self.gust_peak_m_s >= 0.0) {
             return Err(SimError::Config("gust_peak_m_s must be >= 0".into()));

@@ -122,7 +122,7 @@ impl HiddenMarkers {
 }
 
 /// Frames in flight between capture and delivery (latency / frame period, rounded up, + 1).
-const FRAME_RING: usize = 8;
+pub(crate) const FRAME_RING: usize = 8;
 
 /// The camera of the world and its frames in flight (one slot per ring entry).
 enum Camera {
@@ -264,7 +264,7 @@ impl VisionWorld {
             ring_head: 0,
             ring_len: 0,
             frame_period_s: 1.0 / cfg.stack.camera.frame_rate_hz,
-            latency_s: cfg.stack.camera.latency_s,
+            latency_s: cfg.true_camera_latency_s(),
             frame_index: 0,
             baro_period_s: 1.0 / cfg.baro_rate_hz,
             baro_index: 0,

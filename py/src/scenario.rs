@@ -168,6 +168,50 @@ pub fn parse_config(config: &Bound<'_, PyAny>) -> PyResult<Config> {
     Config::load(&path).map_err(|e| ParameterError::new_err(e.to_string()))
 }
 
+/// The overrides whose names are dotted configuration keys (`"truth.m"`, `"camera.fx_px"`,
+/// `"sim.gust_peak_m_s"`) set those keys on the configuration (the daemon's defaults when no
+/// `config` is given) and are checked by the configuration's own validation (file
+/// `<overrides>`, the key named); the other overrides are returned for the scenario.
+fn apply_dotted<'py>(
+    config: Option<Config>,
+    overrides: Option<&Bound<'py, PyDict>>,
+) -> PyResult<(Option<Config>, Option<Bound<'py, PyDict>>)> {
+    let Some(kw) = overrides else {
+        return Ok((config, None));
+    };
+    let rest = PyDict::new(kw.py());
+    let mut dotted = Vec::new();
+    for (k, v) in kw.iter() {
+        let key: String = k.extract()?;
+        match key.split_once('.') {
+            Some((section, name)) if !section.is_empty() && !name.is_empty() => {
+                dotted.push((section.to_string(), name.to_string(), toml_value(&key, &v)?));
+            }
+            _ => rest.set_item(k, v)?,
+        }
+    }
+    if dotted.is_empty() {
+        return Ok((config, Some(rest)));
+    }
+    let base = config.unwrap_or_default();
+    let mut table = toml::Table::try_from(&base)
+        .map_err(|e| ParameterError::new_err(format!("config: {e}")))?;
+    for (section, name, value) in dotted {
+        let Some(toml::Value::Table(t)) = table.get_mut(&section) else {
+            return Err(ParameterError::new_err(format!(
+                "{section}.{name}: no configuration section [{section}]; sections: {}",
+                quadd_daemon::config::SECTIONS.join(", ")
+            )));
+        };
+        t.insert(name, value);
+    }
+    let text = toml::to_string(&table)
+        .map_err(|e| ParameterError::new_err(format!("config overrides: {e}")))?;
+    let config = Config::from_toml_str(&text, "<overrides>")
+        .map_err(|e| ParameterError::new_err(e.to_string()))?;
+    Ok((Some(config), Some(rest)))
+}
+
 /// Parses any scenario name, its configuration and its overrides.
 pub fn parse_any(
     name: &str,
@@ -178,6 +222,8 @@ pub fn parse_any(
         .filter(|c| !c.is_none())
         .map(parse_config)
         .transpose()?;
+    let (config, rest) = apply_dotted(config, overrides)?;
+    let overrides = rest.as_ref();
     let Some(scenario) = ScenarioName::parse(name) else {
         return Err(ParameterError::new_err(format!(
             "unknown scenario {name:?}; valid: {ALL_NAMES}"

@@ -261,14 +261,14 @@ fn hardware_camera_refusals_name_the_problem_and_exit_2() {
     );
     let e = run(&["--camera", "clip.avi", "--calibration", "nope.yaml"]);
     assert!(
-        e.contains("vision.calibration_file") && e.contains("nope.yaml"),
+        e.contains("camera.calibration_file") && e.contains("nope.yaml"),
         "{e}"
     );
     let e = run(&["--camera", "clip.avi", "--calibration", "small.yaml"]);
     assert!(
         e.contains("640x480")
             && e.contains("320x240")
-            && e.contains("vision.calibration_file")
+            && e.contains("camera.calibration_file")
             && e.contains("small.yaml"),
         "{e}"
     );

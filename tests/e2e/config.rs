@@ -103,3 +103,65 @@ fn options_of_the_wrong_mode_are_usage_errors() {
         expect_code(&run_in(&dir.0, args), 2);
     }
 }
+
+#[test]
+fn a_vehicle_the_design_cannot_fly_and_a_moved_key_exit_2_naming_the_keys() {
+    let dir = TempDir::new("vehicle");
+    // Thrust-to-weight 4 b Omega_max^2 / (m g) = 1.05 with the default rotors.
+    let m = 4.0 * 2.88e-7 * 3690.0_f64.powi(2) / (1.05 * 9.81);
+    let e = error_of(&dir, "weak.toml", &format!("# heavy\n[vehicle]\nm = {m}\n"));
+    assert!(e.contains("weak.toml") && e.contains("`vehicle.b`"), "{e}");
+    assert!(
+        e.contains("1.050") && e.contains("vehicle.rotor_speed_max_rad_s"),
+        "{e}"
+    );
+    let e = error_of(&dir, "old.toml", "[vision]\nmarker_id = 7\n");
+    assert!(e.contains("old.toml:2:1: `vision.marker_id`"), "{e}");
+    assert!(e.contains("[[pad.markers]]"), "{e}");
+    let e = error_of(&dir, "rate.toml", "[vision]\ncamera_rate_hz = 15\n");
+    assert!(e.contains("`camera.rate_hz`"), "{e}");
+}
+
+#[test]
+fn the_configured_vehicle_reaches_the_landing() {
+    // GIVEN the default landing and the same landing of a heavier X-frame vehicle
+    let dir = TempDir::new("xveh");
+    std::fs::write(
+        dir.path("x.toml"),
+        "[vehicle]\nm = 1.4\nl = 0.22\njx = 0.015\njy = 0.016\njz = 0.028\nb = 5.5e-7\n\
+         d = 1.1e-8\nrotor_speed_min_rad_s = 900.0\nrotor_speed_max_rad_s = 3300.0\n\
+         motor_time_constant_s = 0.03\nframe = \"x\"\n",
+    )
+    .unwrap();
+    let fly = |extra: &[&str], tag: &str| {
+        let summary = format!("{tag}.json");
+        let log = format!("{tag}.mcap");
+        let inst = instance(tag);
+        let mut args = vec![
+            "--sim",
+            "--seed",
+            "3",
+            "--summary",
+            &summary,
+            "--log",
+            &log,
+            "--instance",
+            &inst,
+        ];
+        args.extend_from_slice(extra);
+        let out = run_in(&dir.0, &args);
+        expect_code(&out, 0);
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path(&summary)).unwrap()).unwrap();
+        s
+    };
+    let default = fly(&[], "def");
+    let heavy = fly(&["--config", "x.toml"], "heavy");
+    // THEN both land on the pad, and the touchdowns differ: the vehicle is not ignored.
+    for s in [&default, &heavy] {
+        assert_eq!(s["landed"], true, "{s}");
+        assert!(s["touchdown"]["error_m"].as_f64().unwrap() < 0.05, "{s}");
+    }
+    assert_ne!(default["touchdown"], heavy["touchdown"]);
+    assert_ne!(default["final_state"], heavy["final_state"]);
+}

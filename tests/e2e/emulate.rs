@@ -86,11 +86,9 @@ fn camera_options() -> CameraOptions {
     let sim = SimConfig::default();
     CameraOptions {
         intrinsics: sim.stack.camera.intrinsics,
-        calibration_file: String::new(),
-        marker_id: 0,
-        marker_size_m: 0.32,
+        intrinsics_source: "the default camera".into(),
         fallback_rate_hz: 30.0,
-        pad: None,
+        pad: sim.stack.pad.clone(),
     }
 }
 

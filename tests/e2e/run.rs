@@ -324,7 +324,7 @@ fn the_configuration_reaches_the_vision_scenarios() {
     let dir = TempDir::new("hovercfg");
     std::fs::write(
         dir.path("c.toml"),
-        "[mission]\nhover_height_m = 1.0\n\n[vision]\ncamera_rate_hz = 15.0\n",
+        "[mission]\nhover_height_m = 1.0\n\n[camera]\nrate_hz = 15.0\n",
     )
     .unwrap();
     let out = run_in(

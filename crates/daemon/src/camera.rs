@@ -9,7 +9,7 @@
 //!   newest exposure, not a stale one). Frames arrive at the device's own rate.
 //! * A **video file** (anything FFmpeg reads; `CAP_FFMPEG`, then `CAP_ANY`): played in real
 //!   time as a camera would deliver it — frame k is grabbed at `start + k / fps`, with the
-//!   file's `CAP_PROP_FPS` (or `vision.camera_rate_hz` when the file has none).
+//!   file's `CAP_PROP_FPS` (or `camera.rate_hz` when the file has none).
 //! * A **network stream** (`scheme://...`: `http://`, `https://`, `rtsp://`, ... — an IP
 //!   camera, or `quadd emulate --camera-port`'s MJPEG): opened with `CAP_FFMPEG` (then
 //!   `CAP_ANY`) with an open timeout of [`STREAM_OPEN_TIMEOUT_MS`] and a read timeout of
@@ -302,8 +302,8 @@ pub enum CameraError {
     },
     /// The frames do not have the calibrated size.
     #[error(
-        "--camera {camera}: frames are {width}x{height} px but the calibration \
-         (`vision.calibration_file` {calibration}) is for {cal_width}x{cal_height} px"
+        "--camera {camera}: frames are {width}x{height} px but {calibration} is for \
+         {cal_width}x{cal_height} px"
     )]
     Size {
         /// The `--camera` argument.
@@ -342,18 +342,13 @@ pub enum CameraError {
 pub struct CameraOptions {
     /// Calibrated intrinsics (their size must match the frames).
     pub intrinsics: Intrinsics,
-    /// The calibration file they came from (named in errors).
-    pub calibration_file: String,
-    /// ArUco id of the landing marker (DICT_4X4_50).
-    pub marker_id: i32,
-    /// Side of the marker's black square [m].
-    pub marker_size_m: f64,
+    /// Where they came from, for messages (`camera.calibration_file` or the `[camera]` keys).
+    pub intrinsics_source: String,
     /// Frame rate to play a file at when it does not state one [Hz].
     pub fallback_rate_hz: f64,
-    /// The landing pad whose markers the detector looks for (`None`: the single marker
-    /// `marker_id` of side `marker_size_m`). The flight stack's pad, so that the raw corners
-    /// of [`ProcessedFrame::raw`] are the ones its pose stage expects.
-    pub pad: Option<PadConfig>,
+    /// The landing pad whose markers the detector looks for (`[pad]`): the flight stack's, so
+    /// that the raw corners of [`ProcessedFrame::raw`] are the ones its pose stage expects.
+    pub pad: PadConfig,
 }
 
 /// What was opened.
@@ -731,7 +726,7 @@ fn capture_thread(
             camera: name,
             width: gray.cols(),
             height: gray.rows(),
-            calibration: opts.calibration_file.clone(),
+            calibration: opts.intrinsics_source.clone(),
             cal_width: intr.width,
             cal_height: intr.height,
         }));
@@ -741,11 +736,7 @@ fn capture_thread(
         intrinsics: intr,
         ..CameraConfig::default()
     };
-    let pad = opts
-        .pad
-        .clone()
-        .unwrap_or_else(|| PadConfig::single(opts.marker_id, opts.marker_size_m));
-    let mut detector = match MarkerDetector::new(&camera, &pad, DetectorConfig::default()) {
+    let mut detector = match MarkerDetector::new(&camera, &opts.pad, DetectorConfig::default()) {
         Ok(d) => d,
         Err(e) => {
             let _ = open_tx.send(Err(CameraError::Detector {

@@ -123,13 +123,13 @@ pub struct RunArgs {
     pub baud: Option<u32>,
     /// Camera of --hardware: a V4L2 device (/dev/videoN), a video file (played in real
     /// time) or a stream URL (http://, https://, rtsp://, ...: an IP camera, or the camera of
-    /// `quadd emulate --camera-port`). Its calibration is `vision.calibration_file` (or
+    /// `quadd emulate --camera-port`). Its calibration is `camera.calibration_file` (or
     /// --calibration), else the default camera (the emulator's synthetic one); the frames
     /// must have its size.
     #[arg(long, value_name = "DEVICE|FILE|URL")]
     pub camera: Option<String>,
     /// Camera calibration of --camera (OpenCV YAML as written by `quadd calibrate`);
-    /// overrides `vision.calibration_file`.
+    /// overrides `camera.calibration_file`.
     #[arg(long, value_name = "FILE.yaml")]
     pub calibration: Option<PathBuf>,
     /// Stream MAVLink to a ground station (QGroundControl, MAVProxy, pymavlink) over UDP:
@@ -154,7 +154,7 @@ pub struct EmulateArgs {
     /// Seed of the start offset and of the sensor and camera noise (default: `sim.seed`).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Configuration file (TOML; its `sim.*` sensor keys and `vision.camera_rate_hz` apply).
+    /// Configuration file (TOML; its `sim.*` sensor keys and `[vehicle]`, `[truth]`, `[camera]` and `[pad]` apply).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Write the true touchdown (relative to the pad) as JSON on SIGINT/SIGTERM.

@@ -1,5 +1,6 @@
-//! The configuration: one TOML file with the sections `vehicle`, `controller`, `loop`, `sim`,
-//! `vision`, `link`, `mission`, `failsafe` and `log` (docs/configuration.md). Every key has a
+//! The configuration: one TOML file with the sections `vehicle`, `truth`, `camera`, `pad`,
+//! `controller`, `loop`, `sim`, `link`, `mission`, `failsafe` and `log`
+//! (docs/configuration.md, docs/vehicle.md). Every key has a
 //! default and its unit in its name or in its documentation ([`KEYS`], which
 //! `quadd --print-config` prints as comments). Unknown keys, wrong types and out-of-range values
 //! are errors that name the file, the line and the key ("parse, don't validate": a [`Config`]
@@ -12,14 +13,27 @@ use std::path::Path;
 
 use quadd_dynamics::Params;
 use quadd_dynamics::sensors::ImuConfig;
+use quadd_vision::camera::{CameraConfig, ExtrinsicsConfig, Intrinsics};
+use quadd_vision::pad::PadConfig;
 use serde::{Deserialize, Serialize};
 
 /// The whole configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
-    /// Vehicle parameters (Table 1 and rotor/motor figures), `quadd_dynamics::Params`.
+    /// The vehicle (`quadd_dynamics::Params`): the simulated truth (unless `[truth]` says
+    /// otherwise), the flight stack's design, the HIL emulator's plant and the torque profile's
+    /// normalization. Default: the flight profile's md4-200 ([`quadd_flight::config::flight_vehicle`]).
+    /// The paper profile (Examples 1–3) flies its rigid body with ideal actuators
+    /// ([`Config::paper_vehicle`]).
     pub vehicle: Params,
+    /// Simulation only: the simulated vehicle's `[vehicle]` keys where it differs from the one
+    /// the controller is designed for, and `camera_latency_s` ([`Config::truth_vehicle`]).
+    pub truth: toml::Table,
+    /// The camera: intrinsics, distortion, mount, rate, latency.
+    pub camera: CameraSection,
+    /// The landing pad: dictionary and markers (`quadd_vision::pad::PadConfig`).
+    pub pad: PadConfig,
     /// Controller gains and mode switching.
     pub controller: ControllerSection,
     /// The control loop.
@@ -27,8 +41,6 @@ pub struct Config {
     pub loop_: LoopSection,
     /// Simulation.
     pub sim: SimSection,
-    /// Vision.
-    pub vision: VisionSection,
     /// Vehicle link.
     pub link: LinkSection,
     /// Scenario definitions.
@@ -37,6 +49,148 @@ pub struct Config {
     pub failsafe: FailsafeSection,
     /// Logging.
     pub log: LogSection,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            vehicle: quadd_flight::config::flight_vehicle(),
+            truth: toml::Table::new(),
+            camera: CameraSection::default(),
+            pad: PadConfig::default(),
+            controller: ControllerSection::default(),
+            loop_: LoopSection::default(),
+            sim: SimSection::default(),
+            link: LinkSection::default(),
+            mission: MissionSection::default(),
+            failsafe: FailsafeSection::default(),
+            log: LogSection::default(),
+        }
+    }
+}
+
+/// The key of `[truth]` that is not a `[vehicle]` key.
+pub const TRUTH_CAMERA_LATENCY: &str = "camera_latency_s";
+
+/// `[camera]`: the camera the simulation renders and projects with, the HIL emulator streams
+/// and `--hardware` detects with. Frames: the camera looks along its optical axis z, image x
+/// right, image y down (OpenCV); the mount is `R_bc = R(mount_rpy_rad) · R_down` with
+/// `R_down = [[0,−1,0],[1,0,0],[0,0,1]]` (camera x = body right, camera y = body backward:
+/// the image top towards the nose) and `v_body = R_bc v_cam + mount_position_m` (docs/vehicle.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraSection {
+    /// Image width [px].
+    pub width_px: i32,
+    /// Image height [px].
+    pub height_px: i32,
+    /// Focal length along image x [px].
+    pub fx_px: f64,
+    /// Focal length along image y [px].
+    pub fy_px: f64,
+    /// Principal point x [px].
+    pub cx_px: f64,
+    /// Principal point y [px].
+    pub cy_px: f64,
+    /// OpenCV distortion [k1, k2, p1, p2, k3] (the rendered camera distorts with it).
+    pub distortion: [f64; 5],
+    /// OpenCV calibration YAML (`quadd calibrate`; `--calibration` sets it); its intrinsics
+    /// and size replace the six keys above and `distortion`. "" = none. Relative to the current
+    /// directory.
+    pub calibration_file: String,
+    /// Optical centre in the body frame FRD [m].
+    pub mount_position_m: [f64; 3],
+    /// Rotation of the camera from the nominal downward mount, roll/pitch/yaw about the body
+    /// axes (eq. 6 ZYX) [rad].
+    pub mount_rpy_rad: [f64; 3],
+    /// Frame rate [Hz]; `/vision/marker` is written once per frame.
+    pub rate_hz: f64,
+    /// Capture-to-delivery latency the estimator compensates [s].
+    pub latency_s: f64,
+    /// The intrinsics read from `calibration_file` when the configuration was loaded or
+    /// checked ([`Config::check`]); not a key.
+    #[serde(skip)]
+    pub calibrated: Option<Intrinsics>,
+}
+
+impl Default for CameraSection {
+    fn default() -> Self {
+        let c = CameraConfig::default();
+        let i = c.intrinsics;
+        Self {
+            width_px: i.width,
+            height_px: i.height,
+            fx_px: i.fx,
+            fy_px: i.fy,
+            cx_px: i.cx,
+            cy_px: i.cy,
+            distortion: i.distortion,
+            calibration_file: String::new(),
+            mount_position_m: c.extrinsics.offset_body_m,
+            mount_rpy_rad: c.extrinsics.mount_rpy_rad,
+            rate_hz: c.frame_rate_hz,
+            latency_s: c.latency_s,
+            calibrated: None,
+        }
+    }
+}
+
+impl CameraSection {
+    /// The camera from the keys alone (no calibration file read).
+    pub fn from_keys(&self) -> CameraConfig {
+        CameraConfig {
+            intrinsics: Intrinsics {
+                fx: self.fx_px,
+                fy: self.fy_px,
+                cx: self.cx_px,
+                cy: self.cy_px,
+                distortion: self.distortion,
+                width: self.width_px,
+                height: self.height_px,
+            },
+            extrinsics: ExtrinsicsConfig {
+                mount_rpy_rad: self.mount_rpy_rad,
+                offset_body_m: self.mount_position_m,
+            },
+            frame_rate_hz: self.rate_hz,
+            latency_s: self.latency_s,
+        }
+    }
+
+    /// The camera: [`Self::from_keys`] with the intrinsics of `calibration_file` when set
+    /// (read when the configuration was loaded or checked).
+    pub fn camera_config(&self) -> CameraConfig {
+        let mut c = self.from_keys();
+        if let Some(i) = self.calibrated {
+            c.intrinsics = i;
+        }
+        c
+    }
+
+    /// Reads `calibration_file` (if set) into [`Self::calibrated`].
+    fn read_calibration(&mut self) -> Result<(), Invalid> {
+        self.calibrated = if self.calibration_file.is_empty() {
+            None
+        } else {
+            Some(
+                Intrinsics::load_yaml(&self.calibration_file)
+                    .map_err(|e| invalid("camera.calibration_file", e.to_string()))?,
+            )
+        };
+        Ok(())
+    }
+
+    /// Where the intrinsics come from, for messages.
+    pub fn intrinsics_source(&self) -> String {
+        if self.calibration_file.is_empty() {
+            format!(
+                "the configured intrinsics (`camera.width_px` x `camera.height_px` = {} x {})",
+                self.width_px, self.height_px
+            )
+        } else {
+            format!("`camera.calibration_file` {}", self.calibration_file)
+        }
+    }
 }
 
 /// `[controller]`: the paper profile's laws (Lemma 1, Lemma 2, mode-2 LQR) and the switch.
@@ -280,34 +434,6 @@ impl SimSection {
     }
 }
 
-/// `[vision]`: the camera.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct VisionSection {
-    /// Camera frame rate [Hz] (synthetic camera of hover/landing); `/vision/marker` is written
-    /// once per frame.
-    pub camera_rate_hz: f64,
-    /// ArUco id of the landing marker [-] (DICT_4X4_50).
-    pub marker_id: i32,
-    /// `--hardware --camera`: OpenCV calibration YAML of the camera (as written by `quadd
-    /// calibrate`; `--calibration` overrides); its image size must match the frames. Empty =
-    /// none, which `--camera` refuses. A relative path is relative to the current directory.
-    pub calibration_file: String,
-    /// `--hardware --camera`: side of the landing marker's black square [m].
-    pub marker_size_m: f64,
-}
-
-impl Default for VisionSection {
-    fn default() -> Self {
-        Self {
-            camera_rate_hz: 30.0,
-            marker_id: 0,
-            calibration_file: String::new(),
-            marker_size_m: 0.32,
-        }
-    }
-}
-
 /// `[link]`: the MAVLink link of `--hardware`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -316,6 +442,13 @@ pub struct LinkSection {
     pub device: String,
     /// Baud rate [bit/s] (`--baud` overrides).
     pub baud: u32,
+    /// Torque profile: the thrust that is throttle 1 [N]; unset = 4bΩ_max² of `[vehicle]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub thrust_max_n: Option<f64>,
+    /// Torque profile: the moments that are controls ±1, body FRD [N·m]; unset = from
+    /// `[vehicle]` with S = Ω_max² − Ω_min²: plus [l b S, l b S, 2 d S], x [√2 l b S, √2 l b S, 2 d S].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub moment_max_nm: Option<[f64; 3]>,
 }
 
 impl Default for LinkSection {
@@ -323,6 +456,8 @@ impl Default for LinkSection {
         Self {
             device: String::new(),
             baud: 115_200,
+            thrust_max_n: None,
+            moment_max_nm: None,
         }
     }
 }
@@ -582,6 +717,62 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "rotor layout: \"plus\" (eq. 12 as printed: rotor 1 left, 2 back, 3 right, 4 front) or \"x\" (rotors at 45 deg, arm l: 1 front-right, 2 back-right, 3 back-left, 4 front-left)",
     ),
     (
+        "truth",
+        "<vehicle key>",
+        "sim only: any [vehicle] key, for the simulated vehicle where it differs from the designed-for one",
+    ),
+    (
+        "truth",
+        TRUTH_CAMERA_LATENCY,
+        "sim only: the true camera latency [s] where it differs from camera.latency_s",
+    ),
+    ("camera", "width_px", "image width [px]"),
+    ("camera", "height_px", "image height [px]"),
+    ("camera", "fx_px", "focal length along image x [px]"),
+    ("camera", "fy_px", "focal length along image y [px]"),
+    ("camera", "cx_px", "principal point x [px]"),
+    ("camera", "cy_px", "principal point y [px]"),
+    (
+        "camera",
+        "distortion",
+        "OpenCV distortion [k1, k2, p1, p2, k3]",
+    ),
+    (
+        "camera",
+        "calibration_file",
+        "OpenCV calibration YAML (quadd calibrate; --calibration sets it), replaces the intrinsics; \"\" = none",
+    ),
+    (
+        "camera",
+        "mount_position_m",
+        "optical centre in the body frame FRD [m]",
+    ),
+    (
+        "camera",
+        "mount_rpy_rad",
+        "R_bc = R(rpy) R_down about the body axes [rad]; 0 = straight down, image top to the nose",
+    ),
+    (
+        "camera",
+        "rate_hz",
+        "frame rate [Hz]; /vision/marker per frame",
+    ),
+    (
+        "camera",
+        "latency_s",
+        "capture-to-delivery latency the estimator compensates [s]",
+    ),
+    (
+        "pad",
+        "dictionary",
+        "OpenCV predefined ArUco/AprilTag dictionary, e.g. \"DICT_4X4_50\", \"DICT_APRILTAG_36h11\"",
+    ),
+    (
+        "pad",
+        "markers",
+        "[[pad.markers]] id, size_m (black square side [m]), north_m, east_m (centre from the touchdown point, pad frame [m])",
+    ),
+    (
         "controller",
         "attitude_k_nm_per_rad",
         "Lemma 1 gain K = diag(..) [N m/rad] (eq. 15)",
@@ -817,31 +1008,21 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "hover/landing partial occlusion: cover them only below this camera height [m] (0 = whole run)",
     ),
     (
-        "vision",
-        "camera_rate_hz",
-        "camera frame rate [Hz]; /vision/marker is written per frame",
-    ),
-    (
-        "vision",
-        "marker_id",
-        "ArUco id of the landing marker (DICT_4X4_50)",
-    ),
-    (
-        "vision",
-        "calibration_file",
-        "--camera: OpenCV calibration YAML (quadd calibrate; --calibration sets it); \"\" = none",
-    ),
-    (
-        "vision",
-        "marker_size_m",
-        "--camera: side of the marker's black square [m]",
-    ),
-    (
         "link",
         "device",
         "serial device of --hardware (--hardware sets it)",
     ),
     ("link", "baud", "baud rate [bit/s] (--baud sets it)"),
+    (
+        "link",
+        "thrust_max_n",
+        "torque profile: thrust at throttle 1 [N]; unset = 4 b Omega_max^2",
+    ),
+    (
+        "link",
+        "moment_max_nm",
+        "torque profile: moments at controls +-1 [N m]; unset = from [vehicle] (docs/vehicle.md)",
+    ),
     (
         "mission",
         "hover_height_m",
@@ -1011,12 +1192,14 @@ pub const KEYS: &[(&str, &str, &str)] = &[
 ];
 
 /// The section order of the file.
-pub const SECTIONS: [&str; 9] = [
+pub const SECTIONS: [&str; 11] = [
     "vehicle",
+    "truth",
+    "camera",
+    "pad",
     "controller",
     "loop",
     "sim",
-    "vision",
     "link",
     "mission",
     "failsafe",
@@ -1103,19 +1286,38 @@ fn invalid(key: &str, message: impl Into<String>) -> Invalid {
 impl Config {
     /// Parses and validates TOML `text`; `file` names it in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
-        config.validate().map_err(|inv| {
-            let (section, key) = inv.key.split_once('.').unwrap_or(("", inv.key.as_str()));
-            let key = key.split('[').next().unwrap_or(key);
-            let (line, column) = locate(text, section, key).unzip();
-            ConfigError {
-                file: file.into(),
-                line,
-                column,
-                key: inv.key.clone(),
-                message: inv.message,
-            }
-        })?;
+        if let Ok(table) = text.parse::<toml::Table>() {
+            moved_keys(&table).map_err(|inv| {
+                let (section, key) = inv.key.split_once('.').unwrap_or(("", inv.key.as_str()));
+                let (line, column) = locate(text, section, key).unzip();
+                ConfigError {
+                    file: file.into(),
+                    line,
+                    column,
+                    key: inv.key.clone(),
+                    message: inv.message,
+                }
+            })?;
+        }
+        let mut config: Config = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
+        config
+            .validate()
+            .and_then(|()| config.camera.read_calibration())
+            .map_err(|inv| {
+                let (section, key) = inv.key.split_once('.').unwrap_or(("", inv.key.as_str()));
+                let key = key.split('[').next().unwrap_or(key);
+                // A key the file does not write (a check of several keys) points at its section.
+                let (line, column) = locate(text, section, key)
+                    .or_else(|| locate_section(text, section))
+                    .unzip();
+                ConfigError {
+                    file: file.into(),
+                    line,
+                    column,
+                    key: inv.key.clone(),
+                    message: inv.message,
+                }
+            })?;
         Ok(config)
     }
 
@@ -1173,14 +1375,17 @@ impl Config {
     }
 
     /// Validates a configuration built in code or changed by command-line overrides.
-    pub fn check(&self, origin: &str) -> Result<(), ConfigError> {
-        self.validate().map_err(|inv| ConfigError {
-            file: origin.into(),
-            line: None,
-            column: None,
-            key: inv.key,
-            message: inv.message,
-        })
+    /// Reads the calibration file again (`--calibration` may have set it).
+    pub fn check(&mut self, origin: &str) -> Result<(), ConfigError> {
+        self.validate()
+            .and_then(|()| self.camera.read_calibration())
+            .map_err(|inv| ConfigError {
+                file: origin.into(),
+                line: None,
+                column: None,
+                key: inv.key,
+                message: inv.message,
+            })
     }
 
     fn validate(&self) -> Result<(), Invalid> {
@@ -1340,7 +1545,7 @@ impl Config {
             ));
         }
         non_negative("sim.hidden_marker_below_m", s.hidden_marker_below_m)?;
-        let pad = quadd_sim::SimConfig::default().stack.pad;
+        let pad = &self.pad;
         if let Some(id) = s
             .hidden_marker_ids
             .iter()
@@ -1376,27 +1581,64 @@ impl Config {
             ));
         }
 
-        let v = &self.vision;
-        if !(v.camera_rate_hz.is_finite()
-            && v.camera_rate_hz > 0.0
-            && v.camera_rate_hz <= f64::from(l.rate_hz))
-        {
+        let cam = &self.camera;
+        if !(cam.rate_hz.is_finite() && cam.rate_hz > 0.0 && cam.rate_hz <= f64::from(l.rate_hz)) {
             return Err(invalid(
-                "vision.camera_rate_hz",
-                format!("{}: must be in (0, loop.rate_hz]", v.camera_rate_hz),
+                "camera.rate_hz",
+                format!("{}: must be in (0, loop.rate_hz]", cam.rate_hz),
             ));
         }
-        if !(0..50).contains(&v.marker_id) {
+        for (key, v) in [
+            ("camera.width_px", cam.width_px),
+            ("camera.height_px", cam.height_px),
+        ] {
+            if !(16..=8192).contains(&v) {
+                return Err(invalid(key, format!("{v}: must be in 16..=8192 px")));
+            }
+        }
+        positive_all("camera.fx_px", &[cam.fx_px])?;
+        positive_all("camera.fy_px", &[cam.fy_px])?;
+        finite_all("camera.cx_px", &[cam.cx_px])?;
+        finite_all("camera.cy_px", &[cam.cy_px])?;
+        finite_all("camera.distortion", &cam.distortion)?;
+        finite_all("camera.mount_position_m", &cam.mount_position_m)?;
+        if cam.mount_position_m.iter().any(|v| v.abs() > 2.0) {
             return Err(invalid(
-                "vision.marker_id",
-                format!("{}: DICT_4X4_50 ids are 0..=49", v.marker_id),
+                "camera.mount_position_m",
+                format!(
+                    "{:?}: at most 2 m from the centre of mass",
+                    cam.mount_position_m
+                ),
             ));
         }
-        if !(v.marker_size_m.is_finite() && v.marker_size_m > 0.0 && v.marker_size_m <= 5.0) {
+        finite_all("camera.mount_rpy_rad", &cam.mount_rpy_rad)?;
+        if cam.mount_rpy_rad[1].abs() >= 1.5 {
             return Err(invalid(
-                "vision.marker_size_m",
-                format!("{}: must be in (0, 5]", v.marker_size_m),
+                "camera.mount_rpy_rad",
+                "pitch must stay clear of the Euler singularity (|pitch| < 1.5 rad)",
             ));
+        }
+        non_negative("camera.latency_s", cam.latency_s)?;
+        if let Err(e) = self.camera.from_keys().intrinsics.validate() {
+            return Err(invalid("camera.fx_px", e.to_string()));
+        }
+        self.pad.validate().map_err(|e| {
+            let key = if e.to_string().contains("dictionary") {
+                "pad.dictionary"
+            } else {
+                "pad.markers"
+            };
+            invalid(key, e.to_string())
+        })?;
+        if let Some(t) = self.link.thrust_max_n {
+            positive_all("link.thrust_max_n", &[t])?;
+        }
+        if let Some(m) = &self.link.moment_max_nm {
+            positive_all("link.moment_max_nm", m)?;
+        }
+        self.checked_truth_vehicle()?;
+        if let Some(lat) = self.checked_truth_camera_latency_s()? {
+            non_negative("truth.camera_latency_s", lat)?;
         }
         if self.link.baud == 0 {
             return Err(invalid("link.baud", "0: must be > 0"));
@@ -1488,7 +1730,128 @@ impl Config {
                 format!("{}: must be in 1..=100", g.image_jpeg_quality),
             ));
         }
-        Ok(())
+        self.check_flight_design()
+    }
+
+    /// The flight design's check of `[vehicle]` at this loop rate
+    /// ([`quadd_flight::FlightConfig::check_vehicle`]): a vehicle it cannot fly is refused here,
+    /// naming the keys, never found out in the air.
+    fn check_flight_design(&self) -> Result<(), Invalid> {
+        use quadd_flight::config::VehicleError;
+        let flight = quadd_flight::FlightConfig {
+            vehicle: self.vehicle,
+            loop_rate_hz: f64::from(self.loop_.rate_hz),
+            ..quadd_flight::FlightConfig::default()
+        };
+        flight.check_vehicle().map(|_| ()).map_err(|e| {
+            let key = match &e {
+                VehicleError::ThrustToWeight { .. } => "vehicle.b",
+                VehicleError::Hover { .. } => "vehicle.rotor_speed_min_rad_s",
+                VehicleError::Authority { axis: "yaw", .. } => "vehicle.d",
+                VehicleError::Authority { .. } => "vehicle.l",
+                VehicleError::Design(_) => "vehicle.m",
+            };
+            invalid(key, e.to_string())
+        })
+    }
+
+    /// The torque profile's command normalization: `link.thrust_max_n` / `link.moment_max_nm`
+    /// where set, else derived from `[vehicle]` (docs/vehicle.md,
+    /// `quadd_link::command::Normalization::from_params`).
+    pub fn torque_normalization(&self) -> quadd_link::command::Normalization {
+        let derived = quadd_link::command::Normalization::from_params(&self.vehicle);
+        quadd_link::command::Normalization {
+            thrust_max_n: self.link.thrust_max_n.unwrap_or(derived.thrust_max_n),
+            moment_max_nm: self.link.moment_max_nm.unwrap_or(derived.moment_max_nm),
+        }
+    }
+
+    /// The vehicle the paper profile (Examples 1–3) flies: `[vehicle]`'s rigid body (m, l, J,
+    /// b, d, g, rotor limits, frame) with ideal actuators — no motor lag, drag or ground
+    /// effect, as the paper's model (§2) and the paper profile (docs/paper.md) define it.
+    pub fn paper_vehicle(&self) -> Params {
+        Params {
+            motor_time_constant_s: 0.0,
+            linear_drag_n_s_per_m: [0.0; 3],
+            ground_effect: false,
+            ..self.vehicle
+        }
+    }
+
+    /// The simulated vehicle: `[vehicle]` with the `[truth]` section's vehicle keys on top
+    /// (`[truth]` absent: the vehicle itself). Errors name the `truth.` key.
+    ///
+    /// A loaded [`Config`] has been checked; one changed in code since falls back to
+    /// `[vehicle]` where `[truth]` no longer fits it ([`Config::check`] reports why).
+    pub fn truth_vehicle(&self) -> Params {
+        self.checked_truth_vehicle().unwrap_or(self.vehicle)
+    }
+
+    fn checked_truth_vehicle(&self) -> Result<Params, Invalid> {
+        let overrides: Vec<(&String, &toml::Value)> = self
+            .truth
+            .iter()
+            .filter(|(k, _)| k.as_str() != TRUTH_CAMERA_LATENCY)
+            .collect();
+        if overrides.is_empty() {
+            return Ok(self.vehicle);
+        }
+        let mut table = toml::Table::try_from(self.vehicle)
+            .map_err(|e| invalid("truth", format!("cannot serialize [vehicle]: {e}")))?;
+        for (k, v) in &overrides {
+            if !table.contains_key(k.as_str()) {
+                return Err(invalid(
+                    &format!("truth.{k}"),
+                    format!(
+                        "unknown key: [truth] takes the [vehicle] keys ({}) and {TRUTH_CAMERA_LATENCY}",
+                        table
+                            .keys()
+                            .map(String::as_str)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+            table.insert((*k).clone(), (*v).clone());
+        }
+        let params: Params =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| {
+                    let key = overrides
+                        .first()
+                        .map_or("truth".to_string(), |(k, _)| format!("truth.{k}"));
+                    invalid(&key, e.message().trim().to_string())
+                })?;
+        params.validate().map_err(|e| match e {
+            quadd_dynamics::ParamsError::Invalid { field, value, why } => {
+                invalid(&format!("truth.{field}"), format!("{value}: {why}"))
+            }
+            quadd_dynamics::ParamsError::Toml(m) => invalid("truth", m),
+        })?;
+        Ok(params)
+    }
+
+    /// `truth.camera_latency_s`, if set [s] (a checked configuration's: a non-number is
+    /// refused at load).
+    pub fn truth_camera_latency_s(&self) -> Option<f64> {
+        self.checked_truth_camera_latency_s().ok().flatten()
+    }
+
+    fn checked_truth_camera_latency_s(&self) -> Result<Option<f64>, Invalid> {
+        match self.truth.get(TRUTH_CAMERA_LATENCY) {
+            None => Ok(None),
+            Some(v) => v
+                .as_float()
+                .or_else(|| v.as_integer().map(|i| i as f64))
+                .map(Some)
+                .ok_or_else(|| {
+                    invalid(
+                        "truth.camera_latency_s",
+                        format!("{v}: must be a number [s]"),
+                    )
+                }),
+        }
     }
 
     /// The landing mission of `hover`, `landing` and `--hardware` under this configuration:
@@ -1532,13 +1895,56 @@ impl Config {
                 if *s != section {
                     continue;
                 }
-                if let Some(v) = values.and_then(|t| t.get(*key)) {
-                    let _ = write!(out, "# {doc}\n{key} = {v}\n");
+                match values.and_then(|t| t.get(*key)) {
+                    Some(v) => {
+                        let _ = write!(out, "# {doc}\n{key} = {v}\n");
+                    }
+                    None => {
+                        let _ = write!(out, "# {doc}\n# {key} = (unset)\n");
+                    }
+                }
+            }
+            if section == "truth" {
+                for (key, v) in self
+                    .truth
+                    .iter()
+                    .filter(|(k, _)| *k != TRUTH_CAMERA_LATENCY)
+                {
+                    let _ = writeln!(out, "{key} = {v}");
                 }
             }
         }
         out
     }
+}
+
+/// Keys that moved to another section: a file that still has one is refused, naming the new
+/// key (the `[vision]` section became `[camera]` and `[pad]`).
+fn moved_keys(table: &toml::Table) -> Result<(), Invalid> {
+    let Some(vision) = table.get("vision") else {
+        return Ok(());
+    };
+    let pad = "the pad is `[pad]`: `dictionary` and `[[pad.markers]]` with `id`, `size_m`, \
+               `north_m`, `east_m` (docs/vehicle.md)";
+    let Some(keys) = vision.as_table() else {
+        return Err(invalid(
+            "vision",
+            "the section moved: the camera is `[camera]`, the pad `[pad]`",
+        ));
+    };
+    let Some(key) = keys.keys().next() else {
+        return Err(invalid(
+            "vision",
+            "the section moved: the camera is `[camera]`, the pad `[pad]`",
+        ));
+    };
+    let message = match key.as_str() {
+        "marker_id" | "marker_size_m" => format!("moved: {pad}"),
+        "calibration_file" => "moved: now `camera.calibration_file`".into(),
+        "camera_rate_hz" => "moved: now `camera.rate_hz`".into(),
+        _ => "the section moved: the camera is `[camera]`, the pad `[pad]`".into(),
+    };
+    Err(invalid(&format!("vision.{key}"), message))
 }
 
 fn positive_all(key: &str, values: &[f64]) -> Result<(), Invalid> {
@@ -1652,6 +2058,15 @@ fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
     }
 }
 
+/// 1-based (line, column) of the `[section]` header in `text`, if there is one.
+fn locate_section(text: &str, section: &str) -> Option<(usize, usize)> {
+    text.lines().enumerate().find_map(|(i, raw)| {
+        let l = raw.trim();
+        (l.starts_with('[') && l.trim_matches(|c| c == '[' || c == ']').trim() == section)
+            .then(|| (i + 1, raw.len() - raw.trim_start().len() + 1))
+    })
+}
+
 /// 1-based (line, column) of `key` in `[section]` of `text`, if written there.
 fn locate(text: &str, section: &str, key: &str) -> Option<(usize, usize)> {
     let mut current = String::new();
@@ -1747,7 +2162,7 @@ mod tests {
 
     #[test]
     fn defaults_are_valid_and_print_config_round_trips() {
-        let c = Config::default();
+        let mut c = Config::default();
         c.check("<defaults>").unwrap();
         let text = c.to_documented_toml();
         let back = Config::from_toml_str(&text, "<printed>").unwrap();
@@ -1771,7 +2186,21 @@ mod tests {
                 "{s}.{k} has no documentation"
             );
         }
-        assert_eq!(serialized.len(), KEYS.len());
+        // The keys without a fixed default (unset unless a file sets them).
+        let optional = [
+            ("truth", "<vehicle key>"),
+            ("truth", TRUTH_CAMERA_LATENCY),
+            ("link", "thrust_max_n"),
+            ("link", "moment_max_nm"),
+        ];
+        for (s, k, _) in KEYS {
+            assert!(
+                serialized.iter().any(|(ss, sk)| ss == s && sk == k)
+                    || optional.contains(&(*s, *k)),
+                "{s}.{k} is documented but no key"
+            );
+        }
+        assert_eq!(serialized.len() + optional.len(), KEYS.len());
     }
 
     #[test]
@@ -1858,16 +2287,143 @@ mod tests {
 
     #[test]
     fn camera_keys_are_range_checked_with_file_line_and_key() {
-        let text = "[vision]\nmarker_size_m = 0.0\n";
+        let text = "[camera]\nfx_px = 0.0\n";
         let e = Config::from_toml_str(text, "v.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(2), "camera.fx_px"), "{e}");
+        let e = Config::from_toml_str(
+            "[camera]\ncalibration_file = \"/nonexistent/cam.yaml\"\n",
+            "c.toml",
+        )
+        .unwrap_err();
         assert_eq!(
             (e.line, e.key.as_str()),
-            (Some(2), "vision.marker_size_m"),
+            (Some(2), "camera.calibration_file"),
             "{e}"
         );
-        let c = Config::from_toml_str("[vision]\ncalibration_file = \"cam.yaml\"\n", "ok.toml")
-            .unwrap();
-        assert_eq!(c.vision.calibration_file, "cam.yaml");
+        assert!(e.message.contains("/nonexistent/cam.yaml"), "{e}");
+    }
+
+    #[test]
+    fn the_vision_section_is_refused_naming_the_new_keys() {
+        for (text, key, new) in [
+            (
+                "[vision]\nmarker_id = 7\n",
+                "vision.marker_id",
+                "[[pad.markers]]",
+            ),
+            (
+                "[vision]\nmarker_size_m = 0.5\n",
+                "vision.marker_size_m",
+                "[[pad.markers]]",
+            ),
+            (
+                "# x\n[vision]\ncalibration_file = \"c.yaml\"\n",
+                "vision.calibration_file",
+                "camera.calibration_file",
+            ),
+            (
+                "[vision]\ncamera_rate_hz = 15.0\n",
+                "vision.camera_rate_hz",
+                "camera.rate_hz",
+            ),
+        ] {
+            let e = Config::from_toml_str(text, "old.toml").unwrap_err();
+            assert_eq!(e.key, key, "{e}");
+            assert_eq!(e.line, Some(text.lines().count()), "{e}");
+            assert!(e.message.contains(new), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_camera_pad_and_vehicle_reach_the_simulation_and_the_stack() {
+        let text = "[truth]\nm = 1.5\ncamera_latency_s = 0.08\n\n\
+                    [camera]\nfx_px = 600.0\nfy_px = 600.0\ndistortion = [-0.1, 0.0, 0.0, 0.0, 0.0]\n\
+                    mount_position_m = [0.1, 0.0, 0.05]\nmount_rpy_rad = [0.0, 0.0, 1.5707963267948966]\n\
+                    rate_hz = 20.0\n\n[pad]\ndictionary = \"DICT_5X5_100\"\n\
+                    [[pad.markers]]\nid = 3\nsize_m = 0.3\nnorth_m = 0.2\neast_m = -0.1\n";
+        let c = Config::from_toml_str(&format!("{X_VEHICLE}\n{text}"), "v.toml").unwrap();
+        let sim = crate::vision_run::sim_config(&c);
+        assert_eq!(sim.stack.vehicle.m, 1.4);
+        assert_eq!(sim.stack.vehicle.frame, quadd_dynamics::params::Frame::X);
+        assert_eq!(sim.params.m, 1.5, "[truth] is the simulated vehicle");
+        assert_eq!(
+            sim.params.frame,
+            quadd_dynamics::params::Frame::X,
+            "the rest is [vehicle]'s"
+        );
+        assert_eq!(sim.true_camera_latency_s(), 0.08);
+        assert_eq!(sim.stack.camera.latency_s, 0.05);
+        assert_eq!(sim.stack.camera.intrinsics.fx, 600.0);
+        assert_eq!(sim.stack.camera.intrinsics.distortion[0], -0.1);
+        assert_eq!(sim.stack.camera.frame_rate_hz, 20.0);
+        assert_eq!(sim.stack.camera.extrinsics.offset_body_m, [0.1, 0.0, 0.05]);
+        assert_eq!(sim.stack.pad.dictionary, "DICT_5X5_100");
+        assert_eq!(
+            sim.stack.pad.markers,
+            vec![quadd_vision::pad::PadMarker {
+                id: 3,
+                size_m: 0.3,
+                center_north_m: 0.2,
+                center_east_m: -0.1
+            }]
+        );
+        // The paper profile flies the rigid body with ideal actuators.
+        let paper = c.paper_vehicle();
+        assert_eq!(
+            (paper.m, paper.motor_time_constant_s, paper.ground_effect),
+            (1.4, 0.0, false)
+        );
+        // And it round-trips through --print-config.
+        let back = Config::from_toml_str(&c.to_documented_toml(), "printed").unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn a_truth_key_that_is_no_vehicle_key_is_located() {
+        let e = Config::from_toml_str("[truth]\nmass = 1.0\n", "t.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(2), "truth.mass"), "{e}");
+        let e = Config::from_toml_str("[truth]\nb = -1.0\n", "t.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(2), "truth.b"), "{e}");
+    }
+
+    #[test]
+    fn a_vehicle_the_design_cannot_fly_is_refused_naming_the_keys() {
+        // GIVEN thrust-to-weight 4 b Omega_max^2 / (m g) = 1.05
+        let m = 4.0 * 2.88e-7 * 3690.0_f64.powi(2) / (1.05 * 9.81);
+        let e = Config::from_toml_str(&format!("[vehicle]\nm = {m}\n"), "w.toml").unwrap_err();
+        assert_eq!(e.key, "vehicle.b", "{e}");
+        assert!(
+            e.message.contains("1.050") && e.message.contains("vehicle.rotor_speed_max_rad_s"),
+            "{e}"
+        );
+        // GIVEN a yaw drag factor too small to turn the vehicle
+        let e = Config::from_toml_str("[vehicle]\nd = 1e-10\n", "d.toml").unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(2), "vehicle.d"), "{e}");
+        assert!(e.message.contains("yaw authority"), "{e}");
+        // The issue's heavier X-frame vehicle flies.
+        Config::from_toml_str(X_VEHICLE, "x.toml").unwrap();
+    }
+
+    /// The heavier X-frame vehicle of docs/vehicle.md.
+    const X_VEHICLE: &str = "[vehicle]\nm = 1.4\nl = 0.22\njx = 0.015\njy = 0.016\njz = 0.028\n\
+                             b = 5.5e-7\nd = 1.1e-8\nrotor_speed_min_rad_s = 900.0\n\
+                             rotor_speed_max_rad_s = 3300.0\nmotor_time_constant_s = 0.03\nframe = \"x\"\n";
+
+    #[test]
+    fn the_torque_normalization_defaults_from_the_vehicle_and_the_link_keys_override_it() {
+        let c = Config::from_toml_str(X_VEHICLE, "x.toml").unwrap();
+        let n = c.torque_normalization();
+        let s = 3300.0_f64.powi(2) - 900.0_f64.powi(2);
+        assert!((n.thrust_max_n - 4.0 * 5.5e-7 * 3300.0_f64.powi(2)).abs() < 1e-12);
+        assert!((n.moment_max_nm[0] - 2.0_f64.sqrt() * 0.22 * 5.5e-7 * s).abs() < 1e-12);
+        assert!((n.moment_max_nm[2] - 2.0 * 1.1e-8 * s).abs() < 1e-12);
+        let c = Config::from_toml_str(
+            "[link]\nthrust_max_n = 20.0\nmoment_max_nm = [1.0, 1.0, 0.2]\n",
+            "l.toml",
+        )
+        .unwrap();
+        let n = c.torque_normalization();
+        assert_eq!((n.thrust_max_n, n.moment_max_nm), (20.0, [1.0, 1.0, 0.2]));
     }
 
     #[test]

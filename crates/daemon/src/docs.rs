@@ -331,6 +331,15 @@ fn configuration_page() -> String {
                 continue;
             }
             let Some(v) = values.and_then(|t| t.get(*key)) else {
+                // Keys without a fixed default: `[truth]`'s (unset = `[vehicle]`'s) and the
+                // link's normalization (unset = derived from the vehicle).
+                let unit = bracketed_unit(doc).unwrap_or("1");
+                let _ = writeln!(
+                    s,
+                    "| `{section}.{key}` | unset | {} | {} |",
+                    cell(unit),
+                    cell(doc)
+                );
                 continue;
             };
             let _ = writeln!(
@@ -947,8 +956,11 @@ mod tests {
                 .find(|l| l.starts_with(&format!("| `{section}.{key}` |")))
                 .unwrap_or_else(|| panic!("{section}.{key} missing"));
             let cells: Vec<&str> = row.split(" | ").collect();
-            let v = &table[*section][*key];
-            assert_eq!(cells[2], cell(&config_unit(key, doc, v)), "{row}");
+            if let Some(v) = table[*section].get(*key) {
+                assert_eq!(cells[2], cell(&config_unit(key, doc, v)), "{row}");
+            } else {
+                assert_eq!(cells[1], "unset", "{row}");
+            }
             assert!(!cells[2].trim().is_empty(), "{row}");
         }
     }

@@ -19,7 +19,7 @@
 //! A renderer thread draws the synthetic downward camera
 //! ([`quadd_vision::render::SyntheticCamera`] with `SimConfig`'s camera, pad and render
 //! settings — the camera the `landing` simulation flies with, 640×480, so `--hardware --camera`
-//! needs no calibration file) from the emulator's **true** state at `vision.camera_rate_hz`
+//! needs no calibration file) from the emulator's **true** state at `camera.rate_hz`
 //! (30 Hz, absolute deadlines; a late frame is skipped, not bunched), JPEG-encodes it (OpenCV
 //! `imencode`, quality [`JPEG_QUALITY`]) and hands it to an [`MjpegServer`] on 127.0.0.1, which
 //! serves it as MJPEG over HTTP: `GET /stream.mjpg` (or `/`) answers `multipart/x-mixed-replace;
@@ -96,7 +96,7 @@ pub struct EmulateOptions {
 pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2]) {
     let sim = crate::vision_run::sim_config(config);
     let start = start_offset(seed, config.sim.start_offset_max_m);
-    let emu = EmulatorConfig::landing_vehicle(
+    let mut emu = EmulatorConfig::landing_vehicle(
         sim.params,
         sim.imu,
         sim.baro,
@@ -104,6 +104,9 @@ pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2])
         start,
         seed,
     );
+    // The emulated autopilot reads the torque setpoints with the link's normalization (the
+    // one `--hardware` sends with); the plant behind it is the simulated truth.
+    emu.normalization = config.torque_normalization();
     (emu, start)
 }
 

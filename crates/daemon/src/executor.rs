@@ -4,7 +4,7 @@
 //!
 //! 1. **sensors in** — the world advances to the tick time (lockstep, `loop.physics_step_s`
 //!    sub-steps) and its sensors are sampled;
-//! 2. **vision** — a marker observation when a camera frame is due (`vision.camera_rate_hz`);
+//! 2. **vision** — a marker observation when a camera frame is due (`camera.rate_hz`);
 //! 3. **estimator** — the state the controller will use (the truth in the paper profile, as in
 //!    the paper);
 //! 4. **supervisor / controller** — mission setpoint, mode decision and the law's wrench;

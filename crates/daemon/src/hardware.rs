@@ -27,7 +27,7 @@
 //!   ([`crate::camera`]: capture and ArUco search off the tick, newest-wins mailbox) as the
 //!   detector's raw corners, `CameraInput::Recorded`, with its capture time on the tick's
 //!   time base; the stack's pose stage (`FlightStack::vision_recorded`) with the stack's
-//!   camera calibration (`vision.calibration_file`, else the default camera — the emulator's
+//!   camera (`[camera]`, with `camera.calibration_file` when set — the default is — the emulator's
 //!   synthetic one) turns them into the marker fix.
 //! * **actuate** — the stack's realizable wrench (u, M after allocation) as a torque setpoint
 //!   (SET_ACTUATOR_CONTROL_TARGET, queued without blocking); zero thrust (motors at idle)
@@ -92,7 +92,7 @@ use quadd_flight::stack::{
 use quadd_link::telemetry::{ImuSource, Telemetry};
 use quadd_link::tlog::{TlogWriter, tlog_path};
 use quadd_link::{CommandOutcome, VehicleCommand};
-use quadd_link::{Link, LinkConfig, LinkState, Normalization, Taps, TapsReport};
+use quadd_link::{Link, LinkConfig, LinkState, Taps, TapsReport};
 use quadd_sim::SimError;
 use quadd_sim::faults::FaultSchedule;
 use quadd_sim::scenario::VisionScenario;
@@ -733,12 +733,7 @@ pub fn hardware(
     // 1. Refuse bad configuration before touching anything.
     let scenario = hardware_scenario(scenario, camera_arg.is_some())?;
     let opts = vision_options(scenario, config, 0.0);
-    let mut stack_cfg = opts.sim_config().stack;
-    let calibration = &config.vision.calibration_file;
-    if !calibration.is_empty() {
-        stack_cfg.camera.intrinsics = quadd_vision::camera::Intrinsics::load_yaml(calibration)
-            .map_err(|e| DaemonError::Usage(format!("`vision.calibration_file`: {e}")))?;
-    }
+    let stack_cfg = opts.sim_config().stack;
     let stack = FlightStack::new(&stack_cfg)
         .map_err(|e| DaemonError::Usage(format!("flight stack configuration: {e}")))?;
     let instance = config.loop_.instance.as_str();
@@ -756,15 +751,9 @@ pub fn hardware(
             &CameraSource::parse(arg)?,
             &CameraOptions {
                 intrinsics: stack_cfg.camera.intrinsics,
-                calibration_file: if calibration.is_empty() {
-                    "the default camera (no `vision.calibration_file`)".into()
-                } else {
-                    calibration.clone()
-                },
-                marker_id: config.vision.marker_id,
-                marker_size_m: config.vision.marker_size_m,
+                intrinsics_source: config.camera.intrinsics_source(),
                 fallback_rate_hz: stack_cfg.camera.frame_rate_hz,
-                pad: Some(stack_cfg.pad.clone()),
+                pad: stack_cfg.pad.clone(),
             },
         )?),
         None => None,
@@ -786,7 +775,7 @@ pub fn hardware(
         device: config.link.device.clone().into(),
         baud: config.link.baud,
         command_rate_hz: f64::from(config.loop_.rate_hz),
-        normalization: Normalization::from_params(&config.vehicle),
+        normalization: config.torque_normalization(),
         ..LinkConfig::default()
     };
     link_config.health.lost_after_s = config.failsafe.link_lost_after_s;

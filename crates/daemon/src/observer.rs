@@ -186,8 +186,7 @@ impl Logged for StateFeedback {
         let t = input.t;
         // A camera frame is due when the camera's frame counter advances.
         let frame = |k: u64| {
-            (k as f64 * config.vision.camera_rate_hz / f64::from(config.loop_.rate_hz)).floor()
-                as u64
+            (k as f64 * config.camera.rate_hz / f64::from(config.loop_.rate_hz)).floor() as u64
         };
         let frame_due = k == 0 || frame(k) != frame(k - 1);
         TickView {
@@ -197,7 +196,7 @@ impl Logged for StateFeedback {
                 t,
                 position_ned_m: [0.0; 3],
                 reproj_err_px: 0.0,
-                id: config.vision.marker_id,
+                id: config.pad.markers.first().map_or(0, |m| m.id),
                 visible: 0,
             }),
             imu: input.imu.map(|i| ImuPayload {

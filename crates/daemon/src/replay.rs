@@ -702,8 +702,12 @@ fn replay_paper(
         path: path.to_path_buf(),
         why,
     };
-    let onboard = StateFeedback::new(&scenario.controller, &config.vehicle, scenario.setpoint)
-        .map_err(|e| fmt(format!("controller: {e}")))?;
+    let onboard = StateFeedback::new(
+        &scenario.controller,
+        &config.paper_vehicle(),
+        scenario.setpoint,
+    )
+    .map_err(|e| fmt(format!("controller: {e}")))?;
     let stream = mcap::MessageStream::new_with_options(
         bytes,
         // A missing end (a killed run) is allowed; every chunk's CRC is checked.

@@ -9,7 +9,7 @@
 //!   height after take-off, error from the pad at the origin, speed the last descent rate
 //!   before it), duration, and the wall time (real time runs: the flown time; lockstep runs
 //!   do not record it).
-//! * **Path**: an oblique 3-D view and the top view with the pad (`vision.marker_size_m`).
+//! * **Path**: an oblique 3-D view and the top view with the pad (the logged `[pad]`'s extent).
 //! * **Time plots**, each shaded by mission phase (`/events` `mission_phase`) with the control
 //!   mode (`/control/command` `mode`) as a strip on top: altitude and vertical speed, attitude
 //!   and rates (estimate, and truth in sim; the log has no attitude setpoint, which the page
@@ -430,6 +430,19 @@ fn mode_band(t0: f64, t1: f64, m: f64) -> Band {
     }
 }
 
+/// Half the side of the square about the touchdown point that holds every marker of the
+/// logged `[pad]` [m] (the default pad without a configuration in the log).
+fn pad_half_extent_m(cfg: Option<&toml::Table>) -> f64 {
+    let pad: quadd_vision::pad::PadConfig = cfg
+        .and_then(|c| c.get("pad"))
+        .and_then(|p| p.clone().try_into().ok())
+        .unwrap_or_default();
+    pad.markers
+        .iter()
+        .map(|m| m.center_north_m.abs().max(m.center_east_m.abs()) + m.size_m / 2.0)
+        .fold(0.0, f64::max)
+}
+
 fn cfg_f64(cfg: Option<&toml::Table>, section: &str, key: &str) -> Option<f64> {
     let v = cfg?.get(section)?.get(key)?;
     v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
@@ -583,7 +596,7 @@ pub fn render(d: &LogData, source: &str) -> String {
         body.push_str("</p>\n");
     }
 
-    let pad_half = cfg_f64(cfg, "vision", "marker_size_m").unwrap_or(0.32) / 2.0;
+    let pad_half = pad_half_extent_m(cfg);
     let tp = |id: &str, title: &str, y: &str, series: Vec<Series>, hl: Vec<HLine>| {
         plot::time_plot(
             &TimePlot {

@@ -198,7 +198,7 @@ fn check_run_paths(args: &RunArgs, config: &Config, hardware: bool) -> Result<()
         },
     );
     let tlog = quadd_link::tlog::tlog_path(&log);
-    let calibration = PathBuf::from(&config.vision.calibration_file);
+    let calibration = PathBuf::from(&config.camera.calibration_file);
     let mut paths = Vec::new();
     if let Some(c) = &args.config {
         paths.push(NamedPath {
@@ -207,9 +207,9 @@ fn check_run_paths(args: &RunArgs, config: &Config, hardware: bool) -> Result<()
             role: Role::Input,
         });
     }
-    if !config.vision.calibration_file.is_empty() {
+    if !config.camera.calibration_file.is_empty() {
         paths.push(NamedPath {
-            option: "vision.calibration_file",
+            option: "camera.calibration_file",
             path: &calibration,
             role: Role::Input,
         });
@@ -346,7 +346,7 @@ pub fn resolve_config(args: &RunArgs, hardware: Option<&str>) -> Result<Config, 
         config.link.baud = b;
     }
     if let Some(c) = &args.calibration {
-        config.vision.calibration_file = c.display().to_string();
+        config.camera.calibration_file = c.display().to_string();
     }
     config.check("<command line>")?;
     Ok(config)

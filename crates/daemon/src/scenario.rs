@@ -88,14 +88,15 @@ pub fn paper_scenario(name: ScenarioName, config: &Config) -> Result<PaperScenar
     })
 }
 
-/// The paper run of `scenario` under `config`: its vehicle, the `sim.rtol`, `sim.atol` and
+/// The paper run of `scenario` under `config`: its vehicle's rigid body with ideal actuators
+/// ([`Config::paper_vehicle`]), the `sim.rtol`, `sim.atol` and
 /// `sim.h_max_s` integrator settings, the `sim.imu_*` IMU with seed `sim.seed`, and the tick of
 /// `loop.rate_hz` with `loop.physics_step_s` sub-steps; length `duration_s` (`None`: the
 /// scenario's own).
 pub fn paper_run(scenario: PaperScenario, config: &Config, duration_s: Option<f64>) -> PaperRun {
     PaperRun {
         scenario,
-        params: config.vehicle,
+        params: config.paper_vehicle(),
         integrator: AdaptiveConfig {
             rtol: config.sim.rtol,
             atol: config.sim.atol,
@@ -118,7 +119,7 @@ pub fn paper_controller(
     policy: SwitchPolicy,
 ) -> Result<ControllerConfig, ControllerError> {
     let c = &config.controller;
-    let params = &config.vehicle;
+    let params = &config.paper_vehicle();
     let guards = AltitudeGuards::paper(params);
     let q = SMatrix::<f64, 12, 12>::from_diagonal(&SMatrix::<f64, 12, 1>::from(c.lqr_q_diag));
     let r = SMatrix::<f64, 4, 4>::from_diagonal(&SMatrix::<f64, 4, 1>::from(c.lqr_r_diag));
@@ -187,7 +188,8 @@ mod tests {
     fn default_gains_equal_the_controller_crates_paper_profile() {
         let config = Config::default();
         let ours = paper_controller(&config, SwitchPolicy::AtTime { t_s: 8.0 }).unwrap();
-        let theirs = paper_config(&config.vehicle, SwitchPolicy::AtTime { t_s: 8.0 }).unwrap();
+        let theirs =
+            paper_config(&config.paper_vehicle(), SwitchPolicy::AtTime { t_s: 8.0 }).unwrap();
         assert_eq!(ours, theirs);
     }
 

@@ -22,7 +22,7 @@
 //! run reports `failsafe_deadline_misses`, stops image logging (`image_logging_stopped`: the
 //! optional work is dropped) and, with `failsafe.abort_on_deadline_misses`, aborts.
 //! The loop settings are `quadd_sim::SimConfig`'s documented "paper-like" defaults, with the
-//! daemon's `loop.rate_hz`, `loop.physics_step_s`, `vision.camera_rate_hz`,
+//! daemon's `loop.rate_hz`, `loop.physics_step_s`, `camera.rate_hz`,
 //! `mission.hover_height_m`, `sim.seed`, `sim.duration_s` and `failsafe.max_tilt_rad`
 //! ([`sim_config`]).
 
@@ -206,14 +206,17 @@ impl VisionResult {
 }
 
 /// The simulated loop under `config`: `quadd_sim::SimConfig`'s defaults (the "paper-like"
-/// profile) with the daemon's `loop.rate_hz` (the tick and the controller design's sample
-/// period), `loop.physics_step_s`, the `sim.imu_*`, `sim.baro_*`, `sim.gust*`, `sim.camera`,
-/// `sim.hidden_marker_*` and `sim.pad_*` keys (the pad's true pose and motion),
-/// `vision.camera_rate_hz`, the landing mission's `[mission]` keys
+/// profile) with the configured vehicle (the stack's design: `[vehicle]`; the simulated truth:
+/// `[vehicle]` under `[truth]`), the `[camera]` and `[pad]`, the daemon's `loop.rate_hz` (the
+/// tick and the controller design's sample period), `loop.physics_step_s`, the `sim.imu_*`,
+/// `sim.baro_*`, `sim.gust*`, `sim.camera`, `sim.hidden_marker_*` and `sim.pad_*` keys (the
+/// pad's true pose and motion), the landing mission's `[mission]` keys
 /// ([`Config::landing_mission`]) and `failsafe.imu_timeout_s`.
 pub fn sim_config(config: &Config) -> SimConfig {
     let s = &config.sim;
     let mut cfg = SimConfig {
+        params: config.truth_vehicle(),
+        camera_latency_s: config.truth_camera_latency_s(),
         physics_step_s: config.loop_.physics_step_s,
         imu: s.imu(),
         gusts: s.gusts,
@@ -231,8 +234,10 @@ pub fn sim_config(config: &Config) -> SimConfig {
     };
     cfg.baro.noise_std_m = s.baro_noise_std_m;
     cfg.baro.resolution_m = s.baro_resolution_m;
+    cfg.stack.vehicle = config.vehicle;
     cfg.stack.loop_rate_hz = f64::from(config.loop_.rate_hz);
-    cfg.stack.camera.frame_rate_hz = config.vision.camera_rate_hz;
+    cfg.stack.camera = config.camera.camera_config();
+    cfg.stack.pad = config.pad.clone();
     cfg.stack.mission = config.landing_mission(cfg.stack.mission);
     cfg.stack.health.imu_timeout_s = config.failsafe.imu_timeout_s;
     cfg.stack.disturbance_time_constant_s = config.controller.gust_feedforward_time_constant_s;

@@ -99,7 +99,7 @@ proptest! {
     fn the_config_loader_takes_arbitrary_text(text in tomlish()) {
         match Config::from_toml_str(&text, "p.toml") {
             // Whatever loads is valid.
-            Ok(c) => prop_assert!(c.check("p.toml").is_ok()),
+            Ok(mut c) => prop_assert!(c.check("p.toml").is_ok()),
             Err(e) => prop_assert!(e.to_string().starts_with("p.toml"), "{e}"),
         }
     }

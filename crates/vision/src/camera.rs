@@ -495,6 +495,46 @@ mod tests {
     }
 
     #[test]
+    fn a_turned_offset_mount_projects_a_known_point_and_back() {
+        // GIVEN a camera 10 cm ahead of the centre of mass and 5 cm below it, turned +90° about
+        // its optical axis (mount yaw: R_bc = Rz(π/2) · R_down), on a vehicle 2 m up heading
+        // east (ψ = π/2)
+        let e = Extrinsics::from_config(&ExtrinsicsConfig {
+            mount_rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_2],
+            offset_body_m: [0.1, 0.0, 0.05],
+        });
+        let mut x = State::zeros();
+        x[state::Z] = -2.0;
+        x[state::PSI] = std::f64::consts::FRAC_PI_2;
+        // By hand: camera x = Rz(π/2)·(0, 1, 0) = body −x (backward), camera y =
+        // Rz(π/2)·(−1, 0, 0) = body −y (left); the camera centre is 0.1 m east, 1.95 m up.
+        let (r_nc, c) = e.camera_pose_ned(&x);
+        assert!((c - Vector3::new(0.0, 0.1, -1.95)).norm() < 1e-15, "{c}");
+        // A ground point 0.3 m further east (ahead of the nose) and 0.2 m north (to the
+        // vehicle's left) is, in the camera, x = −0.3 (ahead is backward), y = +0.2 (left),
+        // z = 1.95.
+        let p_ned = Vector3::new(0.2, 0.4, 0.0);
+        let p_cam = r_nc.transpose() * (p_ned - c);
+        assert!(
+            (p_cam - Vector3::new(-0.3, 0.2, 1.95)).norm() < 1e-12,
+            "{p_cam}"
+        );
+        let intr = Intrinsics::default();
+        let uv = intr.project(&p_cam).expect("in front");
+        assert!((uv.x - (intr.cx - 525.0 * 0.3 / 1.95)).abs() < 1e-9, "{uv}");
+        assert!((uv.y - (intr.cy + 525.0 * 0.2 / 1.95)).abs() < 1e-9, "{uv}");
+        // AND back: the pixel's ray through the mount meets the ground at the point.
+        let ray_cam = Vector3::new((uv.x - intr.cx) / 525.0, (uv.y - intr.cy) / 525.0, 1.0);
+        let ray_ned = r_nc * ray_cam;
+        let back = c + ray_ned * (-c.z / ray_ned.z);
+        assert!((back - p_ned).norm() < 1e-12, "{back}");
+        // AND the body-frame round trip is exact.
+        let p_body = Vector3::new(0.3, -0.7, 1.1);
+        let rt = e.camera_point_to_body(&e.body_point_to_camera(&p_body));
+        assert!((rt - p_body).norm() < 1e-15);
+    }
+
+    #[test]
     fn undistort_inverts_distort() {
         let intr = Intrinsics {
             distortion: [-0.2, 0.05, 0.001, -0.0005, 0.0],

@@ -39,9 +39,11 @@ pub struct PadMarker {
     pub id: i32,
     /// Side length of the black square, border included \[m\].
     pub size_m: f64,
-    /// Centre, pad-north coordinate \[m\].
+    /// Centre, pad-north coordinate \[m\] (TOML `north_m`).
+    #[serde(rename = "north_m")]
     pub center_north_m: f64,
-    /// Centre, pad-east coordinate \[m\].
+    /// Centre, pad-east coordinate \[m\] (TOML `east_m`).
+    #[serde(rename = "east_m")]
     pub center_east_m: f64,
 }
 
@@ -49,7 +51,7 @@ pub struct PadMarker {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PadConfig {
-    /// ArUco dictionary name, e.g. `"4X4_50"` (default), `"5X5_100"`, `"6X6_250"`,
+    /// ArUco dictionary name, e.g. `"DICT_4X4_50"` (default), `"5X5_100"`, `"6X6_250"`,
     /// `"4X4_1000"`, `"ARUCO_ORIGINAL"` (1024 ids), `"APRILTAG_36h11"` (587 ids), with or
     /// without a `DICT_` prefix, case-insensitive. Ids are `i32` end to end (detector, logs).
     pub dictionary: String,
@@ -60,7 +62,7 @@ pub struct PadConfig {
 impl Default for PadConfig {
     fn default() -> Self {
         Self {
-            dictionary: "4X4_50".into(),
+            dictionary: "DICT_4X4_50".into(),
             markers: vec![
                 PadMarker {
                     id: 0,

@@ -43,24 +43,78 @@ def _commands(log: Path) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in cols.items()}
 
 
-@pytest.mark.parametrize("rate_hz", [100, 200, 400])
-def test_daemon_python_and_replay_fly_identical_commands(tmp_path: Path, rate_hz: int) -> None:
-    # GIVEN one configuration: a gusty landing from a 2 m hover at `rate_hz`,
+# A vehicle, camera and pad described only by docs/vehicle.md: the heavier X frame, a camera
+# 10 cm ahead turned 90 degrees about its axis with its own intrinsics, a DICT_5X5_100 pad, and a
+# truth 10 % heavier than the design.
+USER_VEHICLE = """
+[vehicle]
+m = 1.4
+l = 0.22
+jx = 0.015
+jy = 0.016
+jz = 0.028
+b = 5.5e-7
+d = 1.1e-8
+rotor_speed_min_rad_s = 900.0
+rotor_speed_max_rad_s = 3300.0
+motor_time_constant_s = 0.03
+frame = "x"
+
+[truth]
+m = 1.54
+
+[camera]
+fx_px = 600.0
+fy_px = 600.0
+distortion = [-0.1, 0.0, 0.0, 0.0, 0.0]
+mount_position_m = [0.1, 0.0, 0.05]
+mount_rpy_rad = [0.0, 0.0, 1.5707963267948966]
+
+[pad]
+dictionary = "DICT_5X5_100"
+
+[[pad.markers]]
+id = 42
+size_m = 0.3
+north_m = 0.0
+east_m = 0.3
+
+[[pad.markers]]
+id = 7
+size_m = 0.08
+north_m = 0.0
+east_m = 0.0
+"""
+
+
+@pytest.mark.parametrize("rate_hz", [100, 200, 400, "user_vehicle"])
+def test_daemon_python_and_replay_fly_identical_commands(tmp_path: Path, rate_hz: int | str) -> None:
+    # GIVEN one configuration: a gusty landing from a 2 m hover at `rate_hz` (or the user's
+    # own vehicle, camera and pad at 200 Hz),
+    user = rate_hz == "user_vehicle"
+    if user:
+        rate_hz = 200
     physics_step = 0.0005 if rate_hz == 400 else 0.001
     config = tmp_path / "quadd.toml"
     config.write_text(
         f"[loop]\nrate_hz = {rate_hz}\nphysics_step_s = {physics_step}\n"
         "[sim]\nseed = 7\ngusts = true\n[mission]\nhover_height_m = 2.0\n"
+        + (USER_VEHICLE if user else "")
     )
     log, summary = tmp_path / "run.mcap", tmp_path / "run.json"
     # WHEN the daemon flies it,
     run = subprocess.run(
         [str(_quadd()), "--sim", "--config", str(config), "--log", str(log), "--summary", str(summary),
-         "--instance", f"pyeq{rate_hz}"],
+         "--instance", f"pyeq{rate_hz}{'u' if user else ''}"],
         capture_output=True, text=True, timeout=600,
     )
     assert run.returncode == 0, run.stderr
     daemon = json.loads(summary.read_text())
+    if user:
+        # (the user's vehicle really flew: the daemon's design differs from the default's)
+        default = quadrs.run_scenario("landing", config={"sim": {"seed": 7, "gusts": True},
+                                                         "mission": {"hover_height_m": 2.0}})
+        assert default.metrics["touchdown"]["x"] != daemon["touchdown"]["x"]
     # AND Python flies the same configuration,
     tr = quadrs.run_scenario("landing", config=config)
     # THEN both land, at the same touchdown, bit for bit,

@@ -305,3 +305,84 @@ fn mjpeg_stream_delivers_published_frames_in_order_through_videocapture() {
         q(1.0)
     );
 }
+
+/// A vehicle, camera and pad described only by docs/vehicle.md: the heavier X frame, a camera
+/// 10 cm ahead turned 90° about its optical axis with its own intrinsics, a DICT_5X5_100 pad.
+const USER_VEHICLE_TOML: &str = "[vehicle]\nm = 1.4\nl = 0.22\njx = 0.015\njy = 0.016\n\
+    jz = 0.028\nb = 5.5e-7\nd = 1.1e-8\nrotor_speed_min_rad_s = 900.0\n\
+    rotor_speed_max_rad_s = 3300.0\nmotor_time_constant_s = 0.03\nframe = \"x\"\n\n\
+    [camera]\nfx_px = 600.0\nfy_px = 600.0\ndistortion = [-0.1, 0.0, 0.0, 0.0, 0.0]\n\
+    mount_position_m = [0.1, 0.0, 0.05]\nmount_rpy_rad = [0.0, 0.0, 1.5707963267948966]\n\n\
+    [pad]\ndictionary = \"DICT_5X5_100\"\n\n[[pad.markers]]\nid = 42\nsize_m = 0.3\n\
+    north_m = 0.0\neast_m = 0.3\n\n[[pad.markers]]\nid = 7\nsize_m = 0.08\nnorth_m = 0.0\n\
+    east_m = 0.0\n";
+
+#[test]
+fn hil_the_users_vehicle_camera_and_pad_land_through_the_emulator() {
+    // GIVEN one TOML file describing the vehicle, the camera and the pad, given to the emulator
+    // (its plant, mixer, rendered camera and pad) and to `quadd --hardware` (its design,
+    // detector, pose stage and torque scaling),
+    let dir = TempDir::new("hiluser");
+    let cfg = dir.path("mine.toml");
+    std::fs::write(&cfg, USER_VEHICLE_TOML).unwrap();
+    let summary = dir.path("emu.json");
+    let (emu, device, url) = emulator_with_camera(&[
+        "--seed",
+        "9",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
+        "--no-local-position",
+    ]);
+    // WHEN `quadd --hardware` flies its landing through the pty and the MJPEG stream,
+    let hw = quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--hardware",
+            &device,
+            "--camera",
+            &url,
+            "--config",
+            cfg.to_str().unwrap(),
+            "--log",
+            "hw.mcap",
+            "--summary",
+            "hw.json",
+            "--instance",
+            &instance("hiluser"),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let hw_out = hw.wait_with_output().unwrap();
+    sigterm(&emu);
+    let out = emu.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    // THEN it lands on the configured pad (its markers found: ids 42 and 7 of DICT_5X5_100),
+    assert_eq!(
+        hw_out.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&hw_out.stdout),
+        String::from_utf8_lossy(&hw_out.stderr)
+    );
+    let h: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("hw.json")).unwrap()).unwrap();
+    assert_eq!(h["landed"], true, "{h}");
+    assert!(h["marker_detections"].as_u64().unwrap() > 30, "{h}");
+    // AND the emulator's truth agrees: one gentle touchdown within 10 cm of the pad.
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["landed"], true, "{s}");
+    let (x, y) = (
+        s["touchdown"]["x"].as_f64().unwrap(),
+        s["touchdown"]["y"].as_f64().unwrap(),
+    );
+    println!(
+        "HIL landing of the user's vehicle: touchdown {:.1} cm from the pad",
+        100.0 * x.hypot(y)
+    );
+    assert!(x.hypot(y) < 0.10, "touchdown ({x}, {y}) m from the pad");
+}

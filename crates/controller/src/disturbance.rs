@@ -312,9 +312,8 @@ mod tests {
         o.update(1.0, 2.0);
         assert_eq!(o.feedforward(), 2.0, "engaged: the whole estimate");
         o.update(1.0, 0.2);
-        assert_eq!(
-            o.feedforward(),
-            0.2,
+        assert!(
+            (o.feedforward() - 0.2).abs() < 1e-12,
             "between half and the threshold: still engaged"
         );
         o.update(1.0, 0.1);

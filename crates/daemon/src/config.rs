@@ -719,7 +719,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "truth",
         "<vehicle key>",
-        "sim only: any [vehicle] key, for the simulated vehicle where it differs from the designed-for one",
+        "sim only: any vehicle key, for the simulated vehicle where it differs from the designed-for one [as the vehicle key]",
     ),
     (
         "truth",
@@ -770,7 +770,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "pad",
         "markers",
-        "[[pad.markers]] id, size_m (black square side [m]), north_m, east_m (centre from the touchdown point, pad frame [m])",
+        "array of tables: id, size_m (the black square's side), north_m, east_m (its centre from the touchdown point, pad frame) [m]",
     ),
     (
         "controller",

@@ -1,0 +1,50 @@
+"""The configured vehicle, camera and pad from Python: dotted configuration keys as overrides
+(``run_scenario(..., **{"truth.m": 0.96})``), sweeps over them, and their errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import quadrs
+
+
+def test_a_dotted_truth_key_changes_the_simulated_vehicle_not_the_design() -> None:
+    # GIVEN the same seeded landing with the default truth and with a 20 % heavier truth
+    base = quadrs.run_scenario("landing", seed=31, camera="projected", duration=14.0)
+    heavy = quadrs.run_scenario("landing", seed=31, camera="projected", duration=14.0, **{"truth.m": 0.96})
+    # THEN the flights differ, and the heavier truth needs about 20 % more thrust in the hover
+    # (the vertical disturbance observer finds it; the design still thinks 0.8 kg).
+    assert not np.array_equal(base.state, heavy.state)
+    hover = (base.t > 11.0) & (base.t < 14.0)
+    ratio = heavy.u[hover].mean() / base.u[hover].mean()
+    assert 1.12 < ratio < 1.28, ratio
+    # AND the same key in a config dict is the same run, bit for bit.
+    again = quadrs.run_scenario("landing", config={"truth": {"m": 0.96}}, seed=31, camera="projected", duration=14.0)
+    np.testing.assert_array_equal(again.state, heavy.state)
+
+
+def test_sweep_over_truth_keys_gives_one_row_per_run_and_point() -> None:
+    df = quadrs.sweep("landing", {"truth.m": [0.8, 0.96], "truth.b": [2.88e-7, 2.448e-7]}, 2, seed=40,
+                      camera="projected", duration=30.0)
+    assert len(df) == 8
+    assert set(df["truth.m"]) == {0.8, 0.96} and set(df["truth.b"]) == {2.88e-7, 2.448e-7}
+    # Common random numbers: run i of every point draws from the same seed ...
+    seeds = df.groupby(["truth.m", "truth.b"])["seed"].apply(tuple)
+    assert len(set(seeds)) == 1
+    # ... and the truth changes the touchdowns (the key does what it says).
+    td = df.groupby(["truth.m", "truth.b"])["touchdown_error_m"].apply(tuple)
+    assert len(set(td)) == 4
+    assert df["success"].all(), df[["truth.m", "truth.b", "success", "touchdown_error_m"]]
+
+
+def test_bad_dotted_keys_name_the_key() -> None:
+    with pytest.raises(quadrs.ParameterError, match=r"truth\.mass"):
+        quadrs.run_scenario("landing", **{"truth.mass": 1.0})
+    with pytest.raises(quadrs.ParameterError, match=r"no configuration section \[nope\]"):
+        quadrs.run_scenario("landing", **{"nope.m": 1.0})
+    with pytest.raises(quadrs.ParameterError, match=r"camera\.fx_px"):
+        quadrs.run_scenario("hover", **{"camera.fx_px": -3.0})
+    # A vehicle the design cannot fly is refused before anything flies.
+    with pytest.raises(quadrs.ParameterError, match=r"vehicle\.b.*thrust-to-weight"):
+        quadrs.run_scenario("landing", **{"vehicle.m": 1.5})

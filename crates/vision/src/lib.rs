@@ -10,6 +10,7 @@
 //! * [`calibration_views`] — synthetic chessboard views with known intrinsics, to test a
 //!   calibration end to end.
 //! * [`pad`] — the landing pad: ArUco dictionary, marker ids, sizes and positions.
+//! * [`pad_print`] — the pad as a printable 1:1 sheet (SVG, PDF, PNG) for `quadd pad`.
 //! * [`render`] — synthetic camera: the pad as seen from a vehicle pose (homography warp), with
 //!   noise, blur, exposure and lens distortion, deterministic per seed.
 //! * [`detect`] — ArUco detection with sub-pixel corners, IPPE-square pose, ambiguity and
@@ -40,6 +41,7 @@ pub mod estimator;
 pub mod kalman;
 pub mod mahony;
 pub mod pad;
+pub mod pad_print;
 pub mod render;
 
 pub use error::{Result, VisionError};

@@ -525,7 +525,8 @@ pub fn encode(pad: &PadConfig, format: PrintFormat, dpi: u32) -> Result<Vec<u8>>
 /// Writes `pad` to `path` in the format its extension names, at `dpi` for PNG (default
 /// [`DPI_DEFAULT`]; giving a dpi for SVG or PDF is an error, they are resolution-free). The
 /// bytes go to a temporary file beside `path`, renamed over it when complete: an interrupted
-/// or failed write leaves the earlier file or none.
+/// or failed write leaves the earlier file or none. A symbolic link is written through (the
+/// file it names is replaced, the link kept); a device or FIFO is written directly.
 pub fn write(pad: &PadConfig, path: &Path, dpi: Option<u32>) -> Result<PrintFormat> {
     let format = PrintFormat::from_path(path)?;
     if let Some(d) = dpi {
@@ -548,8 +549,25 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         path: path.to_path_buf(),
         reason,
     };
-    if path.is_dir() {
-        return Err(io("is a directory".into()));
+    // Through a symbolic link to the file it names (the link stays a link).
+    let is_link = std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
+    let real = if is_link {
+        std::fs::canonicalize(path).map_err(|e| io(e.to_string()))?
+    } else {
+        path.to_path_buf()
+    };
+    let path = real.as_path();
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() => return Err(io("is a directory".into())),
+        // A device or FIFO (/dev/stdout, a pipe): written as it is, never replaced.
+        Ok(m) if !m.is_file() => {
+            return std::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .and_then(|mut f| f.write_all(bytes))
+                .map_err(|e| io(e.to_string()));
+        }
+        _ => {}
     }
     let name = path
         .file_name()

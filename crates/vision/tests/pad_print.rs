@@ -444,6 +444,46 @@ fn files_are_written_whole_in_the_extensions_format() {
 }
 
 #[test]
+fn links_are_written_through_and_fifos_directly() {
+    let dir = tmpdir("links");
+    let pad = pad_5x5();
+    let target = dir.join("real.svg");
+    std::fs::write(&target, "old").expect("old");
+    let link = dir.join("link.svg");
+    std::os::unix::fs::symlink(&target, &link).expect("symlink");
+    pad_print::write(&pad, &link, None).expect("through the link");
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .expect("link")
+            .file_type()
+            .is_symlink()
+    );
+    let svg = pad_print::svg(&pad).expect("svg");
+    assert_eq!(std::fs::read_to_string(&target).expect("target"), svg);
+    // A FIFO stays a FIFO and its reader gets the whole document.
+    let fifo = dir.join("pipe.svg");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo");
+    assert!(made.success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(fifo).expect("read fifo"))
+    };
+    pad_print::write(&pad, &fifo, None).expect("into the fifo");
+    assert_eq!(reader.join().expect("reader"), svg);
+    use std::os::unix::fs::FileTypeExt as _;
+    assert!(
+        std::fs::metadata(&fifo)
+            .expect("fifo")
+            .file_type()
+            .is_fifo()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_pads_are_refused() {
     let mut pad = pad_5x5();
     pad.markers[1] = marker(17, 0.04, 0.05, -0.02); // overlaps id 3

@@ -31,7 +31,7 @@ pub struct Cli {
     /// Options of a run.
     #[command(flatten)]
     pub run: RunArgs,
-    /// Subcommands (replay, emulate, calibrate, completions, man).
+    /// Subcommands (replay, emulate, calibrate, pad, completions, man).
     #[command(subcommand)]
     pub command: Option<Command>,
     /// No live status line: --realtime and --hardware otherwise refresh one line on stderr
@@ -224,6 +224,24 @@ pub enum Command {
         #[arg(long, value_name = "FILE.yaml", default_value = "camera.yaml")]
         out: PathBuf,
     },
+    /// The configured landing pad as a sheet to print at 1:1 (SVG, PDF or PNG).
+    ///
+    /// Every marker of `[pad]` (dictionary, ids, sizes, positions) with OpenCV's own bits, its
+    /// black square exactly `size_m`, pad north up, a white quiet zone, the touchdown cross, a
+    /// 10 cm scale bar and a caption. Print at 100 % (no fit to page) and check the bar. Exits
+    /// 2 on a bad configuration, extension or dpi.
+    Pad {
+        /// Configuration file (TOML; its `[pad]` section, else the default pad).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Output file; the extension chooses the format: .svg and .pdf in millimetres, .png
+        /// at --dpi. Written to a temporary name and renamed when whole.
+        #[arg(long, value_name = "FILE.svg|FILE.pdf|FILE.png")]
+        out: PathBuf,
+        /// Resolution of a .png output [dots per inch], 72 to 2400 (default 300).
+        #[arg(long, value_name = "N")]
+        dpi: Option<u32>,
+    },
     /// Print a shell completion script for quadd on stdout.
     ///
     /// bash: `quadd completions bash > ~/.local/share/bash-completion/completions/quadd`;
@@ -325,6 +343,10 @@ mod tests {
             &["quadd", "completions", "fish"],
             &["quadd", "man"],
             &["quadd", "docs", "--out", "d"],
+            &["quadd", "pad", "--out", "p.svg"],
+            &[
+                "quadd", "pad", "--config", "c.toml", "--out", "p.png", "--dpi", "600",
+            ],
             &[
                 "quadd",
                 "calibrate",
@@ -349,6 +371,8 @@ mod tests {
             &["quadd", "emulate", "--pty", "--camera-port", "70000"],
             &["quadd", "emulate", "--pty", "--camera-port", "http"],
             &["quadd", "completions", "tcsh"],
+            &["quadd", "pad"],
+            &["quadd", "pad", "--out", "p.png", "--dpi", "-1"],
         ] {
             assert!(Cli::try_parse_from(args).is_err(), "{args:?}");
         }

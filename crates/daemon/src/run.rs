@@ -131,6 +131,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 square,
                 out,
             } => calibrate(images, board, *square, out),
+            Command::Pad { config, out, dpi } => pad_command(config.as_deref(), out, *dpi),
             Command::Completions { shell } => write_stdout(&crate::docs::completions(*shell)),
             Command::Man => {
                 write_stdout(&crate::docs::man_page().map_err(|source| DaemonError::Io {
@@ -867,6 +868,70 @@ fn calibrate(
         k.cx,
         k.cy,
         result.rms_px,
+        out.display()
+    ));
+    Ok(Outcome::Success)
+}
+
+/// `quadd pad`: the configuration's `[pad]` as a sheet to print at 1:1
+/// ([`quadd_vision::pad_print`]). A bad path, extension, dpi or pad is exit 2; a failed write
+/// exit 1 (the target is left as it was).
+fn pad_command(
+    config_path: Option<&Path>,
+    out: &Path,
+    dpi: Option<u32>,
+) -> Result<Outcome, DaemonError> {
+    use quadd_vision::VisionError;
+    use quadd_vision::pad_print::{self, PrintFormat};
+    let mut paths = vec![NamedPath {
+        option: "--out",
+        path: out,
+        role: Role::Output,
+    }];
+    if let Some(c) = config_path {
+        paths.push(NamedPath {
+            option: "--config",
+            path: c,
+            role: Role::Input,
+        });
+    }
+    crate::paths::check(&paths)?;
+    let usage = |e: VisionError| match e {
+        VisionError::InvalidConfig(m) => DaemonError::Usage(format!("quadd pad: {m}")),
+        VisionError::UnknownDictionary(_) => DaemonError::Usage(format!("quadd pad: pad.{e}")),
+        other => DaemonError::Io {
+            what: format!("writing {}", out.display()),
+            source: std::io::Error::other(other.to_string()),
+        },
+    };
+    // The arguments before the configuration: a wrong extension or dpi is reported as such.
+    let format = PrintFormat::from_path(out).map_err(usage)?;
+    if let Some(d) = dpi {
+        pad_print::check_dpi(d).map_err(usage)?;
+    }
+    let config = match config_path {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    let pad = &config.pad;
+    let sheet = pad_print::sheet(pad).map_err(usage)?;
+    pad_print::write(pad, out, dpi).map_err(usage)?;
+    let (w_mm, h_mm) = (sheet.width_m * 1000.0, sheet.height_m * 1000.0);
+    let size = if format == PrintFormat::Png {
+        let d = dpi.unwrap_or(pad_print::DPI_DEFAULT);
+        let (w, h) = sheet.png_size_px(d);
+        format!("{w_mm:.1} x {h_mm:.1} mm ({w} x {h} px at {d} dpi)")
+    } else {
+        format!("{w_mm:.1} x {h_mm:.1} mm")
+    };
+    crate::output::say(&format!(
+        "quadd pad: {} marker(s) of {}, sheet {size}, touchdown point {:.1} mm from the left \
+         and {:.1} mm from the top edge\n  written to {}; print at 100 % (actual size) and check \
+         the 100 mm bar\n",
+        pad.markers.len(),
+        pad.dictionary,
+        sheet.origin_x_m * 1000.0,
+        sheet.origin_y_m * 1000.0,
         out.display()
     ));
     Ok(Outcome::Success)

@@ -12,6 +12,7 @@ use quadd_vision::pad::{PadConfig, PadMarker};
 use quadd_vision::pad_print::{
     self, DPI_DEFAULT, PrintFormat, Sheet, marker_bits, px_per_m, sheet,
 };
+use std::os::unix::fs::FileTypeExt as _;
 
 fn marker(id: i32, size_m: f64, north: f64, east: f64) -> PadMarker {
     PadMarker {
@@ -473,7 +474,6 @@ fn links_are_written_through_and_fifos_directly() {
     };
     pad_print::write(&pad, &fifo, None).expect("into the fifo");
     assert_eq!(reader.join().expect("reader"), svg);
-    use std::os::unix::fs::FileTypeExt as _;
     assert!(
         std::fs::metadata(&fifo)
             .expect("fifo")

@@ -305,6 +305,10 @@ mod tests {
     }
 
     #[test]
+    #[allow(
+        clippy::float_cmp,
+        reason = "disengaged the feed-forward is exactly 0, engaged exactly the estimate"
+    )]
     fn the_vertical_observer_engages_above_its_threshold_with_hysteresis() {
         let mut o = VerticalDisturbanceObserver::new(0.1, 0.3, 5.0).unwrap();
         o.update(1.0, 0.25);

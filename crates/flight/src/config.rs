@@ -251,7 +251,7 @@ impl FlightConfig {
         let design = self.design();
         let weight = v.m * v.g;
         let thrust_to_weight = 4.0 * v.b * v.rotor_speed_max_rad_s.powi(2) / weight;
-        if !(thrust_to_weight >= MIN_THRUST_TO_WEIGHT) {
+        if thrust_to_weight.is_nan() || thrust_to_weight < MIN_THRUST_TO_WEIGHT {
             return Err(VehicleError::ThrustToWeight {
                 ratio: thrust_to_weight,
             });
@@ -297,7 +297,7 @@ impl FlightConfig {
             (2, "yaw", "d, vehicle.jz", AUTHORITY_YAW_ERROR_RAD),
         ] {
             let needed_nm = k[(axis, axis)] * error_rad;
-            if !(authority_nm[axis] >= needed_nm) {
+            if authority_nm[axis].is_nan() || authority_nm[axis] < needed_nm {
                 return Err(VehicleError::Authority {
                     axis: name,
                     available_nm: authority_nm[axis],

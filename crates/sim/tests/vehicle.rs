@@ -2,6 +2,7 @@
 //! simulated truth and the flight stack's design both take them (docs/vehicle.md).
 
 #![allow(missing_docs, reason = "test binary")]
+#![allow(clippy::unwrap_used, reason = "tests: a panic is the failure report")]
 
 use quadd_dynamics::Params;
 use quadd_dynamics::params::Frame;

@@ -169,12 +169,13 @@ pub fn parse_config(config: &Bound<'_, PyAny>) -> PyResult<Config> {
 }
 
 /// The overrides whose names are dotted configuration keys (`"truth.m"`, `"camera.fx_px"`,
-/// `"sim.gust_peak_m_s"`) set those keys on the configuration (the daemon's defaults when no
-/// `config` is given) and are checked by the configuration's own validation (file
+/// `"sim.gust_peak_m_s"`) set those keys on the configuration (without `config`: the
+/// defaults the scenario flies without one, so a dotted key changes only itself) and are checked by the configuration's own validation (file
 /// `<overrides>`, the key named); the other overrides are returned for the scenario.
 fn apply_dotted<'py>(
     config: Option<Config>,
     overrides: Option<&Bound<'py, PyDict>>,
+    vision: bool,
 ) -> PyResult<(Option<Config>, Option<Bound<'py, PyDict>>)> {
     let Some(kw) = overrides else {
         return Ok((config, None));
@@ -193,7 +194,15 @@ fn apply_dotted<'py>(
     if dotted.is_empty() {
         return Ok((config, Some(rest)));
     }
-    let base = config.unwrap_or_default();
+    // Without `config` a vision scenario flies Python's defaults (seed 0, docs/python.md): the
+    // dotted keys change only themselves.
+    let base = config.unwrap_or_else(|| {
+        let mut c = Config::default();
+        if vision {
+            c.sim.seed = VisionOptions::new(VisionScenario::Landing).seed;
+        }
+        c
+    });
     let mut table = toml::Table::try_from(&base)
         .map_err(|e| ParameterError::new_err(format!("config: {e}")))?;
     for (section, name, value) in dotted {
@@ -222,13 +231,13 @@ pub fn parse_any(
         .filter(|c| !c.is_none())
         .map(parse_config)
         .transpose()?;
-    let (config, rest) = apply_dotted(config, overrides)?;
-    let overrides = rest.as_ref();
     let Some(scenario) = ScenarioName::parse(name) else {
         return Err(ParameterError::new_err(format!(
             "unknown scenario {name:?}; valid: {ALL_NAMES}"
         )));
     };
+    let (config, rest) = apply_dotted(config, overrides, scenario.vision().is_some())?;
+    let overrides = rest.as_ref();
     match scenario.vision() {
         Some(v) => parse_vision(v, config.as_ref(), overrides).map(AnySpec::Vision),
         None => parse_spec(scenario, config, overrides).map(AnySpec::Paper),

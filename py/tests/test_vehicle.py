@@ -26,7 +26,7 @@ def test_a_dotted_truth_key_changes_the_simulated_vehicle_not_the_design() -> No
 
 def test_sweep_over_truth_keys_gives_one_row_per_run_and_point() -> None:
     df = quadrs.sweep("landing", {"truth.m": [0.8, 0.96], "truth.b": [2.88e-7, 2.448e-7]}, 2, seed=40,
-                      camera="projected", duration=30.0)
+                      camera="projected")
     assert len(df) == 8
     assert set(df["truth.m"]) == {0.8, 0.96} and set(df["truth.b"]) == {2.88e-7, 2.448e-7}
     # Common random numbers: run i of every point draws from the same seed ...
@@ -36,6 +36,13 @@ def test_sweep_over_truth_keys_gives_one_row_per_run_and_point() -> None:
     td = df.groupby(["truth.m", "truth.b"])["touchdown_error_m"].apply(tuple)
     assert len(set(td)) == 4
     assert df["success"].all(), df[["truth.m", "truth.b", "success", "touchdown_error_m"]]
+
+
+def test_a_dotted_key_at_its_default_is_the_run_without_it() -> None:
+    a = quadrs.run_scenario("landing", camera="projected", duration=6.0)
+    b = quadrs.run_scenario("landing", camera="projected", duration=6.0, **{"truth.m": 0.8, "sim.gusts": False})
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.u, b.u)
 
 
 def test_bad_dotted_keys_name_the_key() -> None:

@@ -222,6 +222,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_zero_vertical_feed_forward_is_eq_19_bit_for_bit_and_a_nonzero_one_shifts_the_thrust() {
+        let p = Params::default();
+        let law = AltitudeLaw::paper(&p);
+        let mut x = State::zeros();
+        x[state::Z] = -9.7;
+        x[state::VZ] = 0.3;
+        x[state::PHI] = 0.2;
+        x[state::THETA] = -0.1;
+        let eq19 = law.update(&x, -10.0).unwrap();
+        let ff0 = law.update_with_feedforward(&x, -10.0, 0.0).unwrap();
+        assert_eq!(eq19.to_bits(), ff0.to_bits());
+        // z̈ = g − u c / m = a_z − α e − β ż: the thrust drops by m a_z / c for a downward a_z.
+        let c = 0.2f64.cos() * 0.1f64.cos();
+        let a_z = 1.5;
+        let ff = law.update_with_feedforward(&x, -10.0, a_z).unwrap();
+        assert!((eq19 - ff - p.m * a_z / c).abs() < 1e-12, "{eq19} {ff}");
+        let zdd = p.g - ff * c / p.m;
+        assert!(
+            (zdd - (a_z - law.alpha() * 0.3 - law.beta() * 0.3)).abs() < 1e-12,
+            "{zdd}"
+        );
+    }
+
+    #[test]
     fn hover_gives_mg_and_tilt_boosts_by_one_over_cos() {
         let p = Params::default();
         let law = AltitudeLaw::paper(&p);

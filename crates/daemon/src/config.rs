@@ -1289,7 +1289,12 @@ impl Config {
         if let Ok(table) = text.parse::<toml::Table>() {
             moved_keys(&table).map_err(|inv| {
                 let (section, key) = inv.key.split_once('.').unwrap_or(("", inv.key.as_str()));
-                let (line, column) = locate(text, section, key).unzip();
+                // An empty `[vision]` points at its header.
+                let (line, column) = locate(text, section, key)
+                    .or_else(|| {
+                        locate_section(text, if section.is_empty() { key } else { section })
+                    })
+                    .unzip();
                 ConfigError {
                     file: file.into(),
                     line,
@@ -1882,6 +1887,21 @@ impl Config {
         }
     }
 
+    /// The configuration as a log records it: the calibration file's intrinsics written into
+    /// the `[camera]` keys (and `calibration_file` emptied), so that a replay of the log needs
+    /// no file outside it and flies the intrinsics the run flew.
+    pub fn resolved(&self) -> Config {
+        let mut c = self.clone();
+        if let Some(i) = self.camera.calibrated {
+            let cam = &mut c.camera;
+            (cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px) = (i.fx, i.fy, i.cx, i.cy);
+            (cam.width_px, cam.height_px, cam.distortion) = (i.width, i.height, i.distortion);
+            cam.calibration_file.clear();
+            cam.calibrated = None;
+        }
+        c
+    }
+
     /// The full configuration as TOML, every key preceded by its documentation.
     pub fn to_documented_toml(&self) -> String {
         let table = toml::Table::try_from(self).unwrap_or_default();
@@ -2376,6 +2396,23 @@ mod tests {
         // And it round-trips through --print-config.
         let back = Config::from_toml_str(&c.to_documented_toml(), "printed").unwrap();
         assert_eq!(back, c);
+        // A calibration file's intrinsics are what a log records, so a replay needs no file.
+        let dir = scratch("resolved");
+        let yaml = dir.join("cam.yaml");
+        let cal = Intrinsics {
+            fx: 611.0,
+            cx: 330.25,
+            distortion: [-0.05, 0.01, 0.0, 0.0, 0.0],
+            ..Intrinsics::default()
+        };
+        cal.save_yaml(&yaml, None).unwrap();
+        let text = format!("[camera]\ncalibration_file = \"{}\"\n", yaml.display());
+        let c = Config::from_toml_str(&text, "cal.toml").unwrap();
+        assert_eq!(c.camera.camera_config().intrinsics, cal);
+        let logged = Config::from_toml_str(&c.resolved().to_documented_toml(), "log").unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(logged.camera.calibration_file, "");
+        assert_eq!(logged.camera.camera_config().intrinsics, cal);
     }
 
     #[test]

@@ -4,8 +4,10 @@
 //! # The vehicle
 //!
 //! The link crate's [`Emulator`] (1 kHz plant, MAVLink 2 on a new pty) built as the vehicle the
-//! `landing` simulation flies ([`emulator_config`]): `quadd_sim::SimConfig`'s parameters (rotor
-//! limits, 20 ms motor lag, ground effect, drag), its IMU and barometer models (with the
+//! `landing` simulation flies ([`emulator_config`]): the configured vehicle as the simulation's
+//! truth flies it (`[vehicle]` under `[truth]`: mass, inertia, frame, rotor limits, motor lag,
+//! ground effect, drag; docs/vehicle.md), reading the torque setpoints with the link's
+//! normalization ([`crate::config::Config::torque_normalization`]), its IMU and barometer models (with the
 //! configuration's `sim.imu_*` / `sim.baro_*` keys, as [`crate::vision_run::sim_config`] reads
 //! them), resting on its landing gear (`gear_height_m` = 0.15 m) on the ground plane z = 0 at
 //! the start offset `quadd_sim::scenario::start_offset(seed, sim.start_offset_max_m)` (1 m by
@@ -18,14 +20,16 @@
 //!
 //! A renderer thread draws the synthetic downward camera
 //! ([`quadd_vision::render::SyntheticCamera`] with `SimConfig`'s camera, pad and render
-//! settings — the camera the `landing` simulation flies with, 640×480, so `--hardware --camera`
-//! needs no calibration file) from the emulator's **true** state at `camera.rate_hz`
+//! settings — the configured `[camera]` and `[pad]` the `landing` simulation flies with, so
+//! `--hardware --camera` with the same configuration needs no calibration file) from the
+//! emulator's **true** state at `camera.rate_hz`
 //! (30 Hz, absolute deadlines; a late frame is skipped, not bunched), JPEG-encodes it (OpenCV
 //! `imencode`, quality [`JPEG_QUALITY`]) and hands it to an [`MjpegServer`] on 127.0.0.1, which
 //! serves it as MJPEG over HTTP: `GET /stream.mjpg` (or `/`) answers `multipart/x-mixed-replace;
 //! boundary=frame`, each part `Content-Type: image/jpeg` + `Content-Length`. The frame is what
 //! the camera sees at the moment it is rendered: no artificial latency is added (the stream's
-//! own is measured in [`crate::camera`]). With the camera at or below the pad plane the frame is
+//! own is measured in [`crate::camera`]; `truth.camera_latency_s` is the simulation's, not the
+//! emulator's). With the camera at or below the pad plane the frame is
 //! uniform ground (`render.ground_dn`), as `quadd_sim::world::VisionWorld` delivers it.
 //! `GET /state.json` answers the emulator's true state ([`quadd_link::EmulatorStatus`] as JSON),
 //! for tests.

@@ -842,7 +842,7 @@ pub fn hardware(
             ),
         );
     }
-    metadata.insert("config".into(), config.to_documented_toml());
+    metadata.insert("config".into(), config.resolved().to_documented_toml());
     let recorder = Recorder::start(&RecorderConfig {
         path: path.clone(),
         chunk_size_bytes: config.log.chunk_size_bytes,

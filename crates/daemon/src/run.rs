@@ -446,7 +446,7 @@ fn sim(
         "profile".into(),
         if vision.is_some() { "flight" } else { "paper" }.into(),
     );
-    metadata.insert("config".into(), config.to_documented_toml());
+    metadata.insert("config".into(), config.resolved().to_documented_toml());
     let images = vision.and_then(|_| crate::vision_run::image_log_config(config));
     let recorder = Recorder::start_with_images(
         &RecorderConfig {

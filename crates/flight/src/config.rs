@@ -338,6 +338,14 @@ impl FlightConfig {
                 )));
             }
         }
+        if !(self.vertical_disturbance_clearance_m.is_finite()
+            && self.vertical_disturbance_clearance_m >= 0.0)
+        {
+            return Err(FlightError::Config(format!(
+                "vertical_disturbance_clearance_m must be finite and >= 0 m, got {}",
+                self.vertical_disturbance_clearance_m
+            )));
+        }
         if !(self.disturbance_time_constant_s.is_finite() && self.disturbance_time_constant_s > 0.0)
         {
             return Err(FlightError::Config(format!(

@@ -166,9 +166,10 @@ pub struct StackOutput {
 enum VerticalGate {
     /// Flying clear of the ground: measure and filter.
     Observe,
-    /// In flight close to the ground, or touching down: keep the estimate.
+    /// In flight close to the ground, touching down, or in the estimator failsafe: keep the
+    /// estimate.
     Hold,
-    /// On the ground, disarmed, or in the estimator failsafe: forget it.
+    /// On the ground or disarmed: forget it.
     Reset,
 }
 
@@ -371,7 +372,13 @@ impl FlightStack {
             self.disturbance_t = None;
             return;
         };
-        let raw = DisturbanceObserver::measure(&imu.accel, &r, u, self.mass_kg);
+        // A thrust the design mispredicts (a heavier vehicle, weaker rotors) acts along body z:
+        // its horizontal part is the tilt times the vertical observer's thrust error, not a
+        // gust — fed forward it would ask for more tilt. The vertical feed-forward (0 unless
+        // engaged) removes it: â_z / R₂₂ along R e₃.
+        let thrust_error = self.vertical.feedforward() / r[(2, 2)].max(0.5);
+        let raw = DisturbanceObserver::measure(&imu.accel, &r, u, self.mass_kg)
+            - Vector2::new(r[(0, 2)], r[(1, 2)]) * thrust_error;
         let dt = self.disturbance_t.map_or(0.0, |t0| imu.t - t0);
         self.disturbance.update(dt, &raw);
         self.disturbance_t = Some(imu.t);
@@ -380,8 +387,8 @@ impl FlightStack {
     /// The vertical observer's sample ([`VerticalDisturbanceObserver`]), as the last control
     /// tick's [`VerticalGate`] says: observed while flying clear of the ground, held close to
     /// it (the ground effect and the contact push of their own; the thrust deficit does not
-    /// go away in the last centimetres), forgotten on the ground and in the estimator
-    /// failsafe.
+    /// go away in the last centimetres) and in the estimator failsafe (whose accelerometer may
+    /// be the failed sensor), forgotten on the ground.
     fn observe_vertical(&mut self, imu: &ImuSample) {
         match self.vertical_gate {
             VerticalGate::Reset => {
@@ -606,10 +613,12 @@ impl FlightStack {
             | Phase::LostHold
             | Phase::LandInPlace
             | Phase::Touchdown
-                if self.health.fault().is_none() =>
-            {
+            | Phase::FailsafeDescent => {
+                // In the estimator failsafe the accelerometer may be the failed sensor: the
+                // estimate is held (the thrust error it measured before is still there).
                 if -estimate.state[quadd_dynamics::state::Z] >= self.vertical_hold_below_m
-                    && mission.phase != Phase::Touchdown
+                    && !matches!(mission.phase, Phase::Touchdown | Phase::FailsafeDescent)
+                    && self.health.fault().is_none()
                 {
                     VerticalGate::Observe
                 } else {

@@ -66,13 +66,37 @@ fn a_model_error_flies_against_the_unchanged_design() {
     let mut o = landing(12);
     o.config.params.m *= 1.2;
     o.config.params.b *= 0.85;
+    // WHEN it flies without the vertical disturbance observer, the proportional altitude laws
+    // hold it a/α below the climb's set-point: it never reaches the hover height.
+    let mut without = o.clone();
+    without.config.stack.vertical_disturbance_limit_m_s2 = 0.0;
+    without.duration_s = Some(20.0);
+    let stalled = scenario::run(&without).unwrap();
+    assert!(!stalled.metrics.unwrap().landed);
+    // THEN with it, it lands, and at the end of the hover hold it is at the hover height
+    // within 5 cm on a thrust command of the truth's weight over the truth's rotor factor.
     let tr = lands(&o);
-    // THEN the stack's hover thrust command is what the truth needs, found by the altitude
-    // law's integral-free loop plus the mode-2 trim: more than the design's m g.
-    let m = tr.metrics.unwrap();
-    assert!(m.landed);
-    let i = tr.t.iter().position(|&t| t >= 12.0).unwrap();
-    assert!(tr.u[i] > 0.8 * 9.81 * 1.05, "u = {} N", tr.u[i]);
+    let hover = quadd_sim::scenario::PHASE_NAMES
+        .iter()
+        .position(|p| *p == "hover")
+        .unwrap();
+    let i = tr
+        .phase
+        .iter()
+        .rposition(|&p| usize::from(p) == hover)
+        .unwrap();
+    let need = 0.96 * 9.81 / 0.85;
+    assert!(
+        (tr.u[i] / need - 1.0).abs() < 0.05,
+        "u = {} N, need {need}",
+        tr.u[i]
+    );
+    let height = -tr.state[i][quadd_dynamics::state::Z];
+    assert!(
+        (height - 1.5).abs() < 0.05,
+        "height {height} m at t = {}",
+        tr.t[i]
+    );
 }
 
 #[test]

@@ -1286,8 +1286,9 @@ fn invalid(key: &str, message: impl Into<String>) -> Invalid {
 impl Config {
     /// Parses and validates TOML `text`; `file` names it in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        if let Ok(table) = text.parse::<toml::Table>() {
-            moved_keys(&table).map_err(|inv| {
+        let parsed = text.parse::<toml::Table>().ok();
+        if let Some(table) = &parsed {
+            moved_keys(table).map_err(|inv| {
                 let (section, key) = inv.key.split_once('.').unwrap_or(("", inv.key.as_str()));
                 // An empty `[vision]` points at its header.
                 let (line, column) = locate(text, section, key)
@@ -1305,6 +1306,18 @@ impl Config {
             })?;
         }
         let mut config: Config = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
+        // `Params` fills a `[vehicle]` section's missing keys from Table 1's paper vehicle; the
+        // keys the file leaves out are the default vehicle's (the flight profile's), as they
+        // are when the section is absent.
+        if let Some(toml::Value::Table(given)) = parsed.as_ref().and_then(|t| t.get("vehicle")) {
+            config.vehicle = vehicle_over_defaults(given).map_err(|message| ConfigError {
+                file: file.into(),
+                line: locate_section(text, "vehicle").map(|l| l.0),
+                column: None,
+                key: "vehicle".into(),
+                message,
+            })?;
+        }
         config
             .validate()
             .and_then(|()| config.camera.read_calibration())
@@ -1743,11 +1756,8 @@ impl Config {
     /// naming the keys, never found out in the air.
     fn check_flight_design(&self) -> Result<(), Invalid> {
         use quadd_flight::config::VehicleError;
-        let flight = quadd_flight::FlightConfig {
-            vehicle: self.vehicle,
-            loop_rate_hz: f64::from(self.loop_.rate_hz),
-            ..quadd_flight::FlightConfig::default()
-        };
+        // The stack that flies: the same FlightConfig every front end builds.
+        let flight = crate::vision_run::sim_config(self).stack;
         flight.check_vehicle().map(|_| ()).map_err(|e| {
             let key = match &e {
                 VehicleError::ThrustToWeight { .. } => "vehicle.b",
@@ -1936,6 +1946,18 @@ impl Config {
         }
         out
     }
+}
+
+/// The default vehicle ([`quadd_flight::config::flight_vehicle`]) with the keys `given`.
+fn vehicle_over_defaults(given: &toml::Table) -> Result<Params, String> {
+    let mut table = toml::Table::try_from(quadd_flight::config::flight_vehicle())
+        .map_err(|e| format!("cannot serialize the default vehicle: {e}"))?;
+    for (k, v) in given {
+        table.insert(k.clone(), v.clone());
+    }
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| e.message().trim().to_string())
 }
 
 /// Keys that moved to another section: a file that still has one is refused, naming the new
@@ -2413,6 +2435,21 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         assert_eq!(logged.camera.calibration_file, "");
         assert_eq!(logged.camera.camera_config().intrinsics, cal);
+    }
+
+    #[test]
+    fn a_vehicle_section_leaves_the_keys_it_omits_at_the_default_vehicles() {
+        // GIVEN a [vehicle] that sets only the mass
+        let c = Config::from_toml_str("[vehicle]\nm = 0.9\n", "v.toml").unwrap();
+        // THEN the rest is the default vehicle's (motor lag, drag, ground effect), not Table 1's
+        // ideal actuators, and the truth is the same vehicle.
+        let expected = Params {
+            m: 0.9,
+            ..quadd_flight::config::flight_vehicle()
+        };
+        assert_eq!(c.vehicle, expected);
+        assert_eq!(c.truth_vehicle(), expected);
+        assert_eq!(crate::vision_run::sim_config(&c).params, expected);
     }
 
     #[test]

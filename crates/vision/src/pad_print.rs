@@ -48,8 +48,7 @@
 //! ([`write`]); an unknown extension or a dpi outside [[`DPI_MIN`], [`DPI_MAX`]] is an error.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use opencv::core::{self as cvcore, Mat, Point, Rect, Scalar, Vector};
 use opencv::prelude::*;
@@ -545,54 +544,9 @@ pub fn write(pad: &PadConfig, path: &Path, dpi: Option<u32>) -> Result<PrintForm
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |reason: String| VisionError::Io {
+    quadd_files::write(path, bytes).map_err(|e| VisionError::Io {
         path: path.to_path_buf(),
-        reason,
-    };
-    // Through a symbolic link to the file it names (the link stays a link).
-    let is_link = std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
-    let real = if is_link {
-        std::fs::canonicalize(path).map_err(|e| io(e.to_string()))?
-    } else {
-        path.to_path_buf()
-    };
-    let path = real.as_path();
-    match std::fs::metadata(path) {
-        Ok(m) if m.is_dir() => return Err(io("is a directory".into())),
-        // A device or FIFO (/dev/stdout, a pipe): written as it is, never replaced.
-        Ok(m) if !m.is_file() => {
-            return std::fs::OpenOptions::new()
-                .write(true)
-                .open(path)
-                .and_then(|mut f| f.write_all(bytes))
-                .map_err(|e| io(e.to_string()));
-        }
-        _ => {}
-    }
-    let name = path
-        .file_name()
-        .ok_or_else(|| io("not a file name".into()))?;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".tmp{}", std::process::id()));
-    let tmp = dir.join(tmp_name);
-    let result = (|| -> std::io::Result<()> {
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)
-    })();
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e.to_string())
+        reason: e.to_string(),
     })
 }
 

@@ -12,7 +12,10 @@ use opencv::core::{Mat, MatTraitConst, Vector};
 use opencv::imgcodecs;
 use quadd_daemon::report::{read_log, touchdown};
 
-use crate::support::{TempDir, expect_code, instance, run_in};
+use crate::support::{
+    TempDir, expect_code, expect_refused, instance, mkfifo, names_in, run_in, run_in_within,
+    same_file_spellings, tiny_mcap,
+};
 
 const PROBE: &str = r"<script>
 const out = [];
@@ -219,4 +222,46 @@ fn report_of_a_paper_scenario_log_and_of_a_non_mcap_file() {
     let out = run_in(&dir.0, &["report", "bad.mcap"]);
     expect_code(&out, 2);
     assert!(!dir.path("bad.html").exists());
+}
+
+#[test]
+fn report_refuses_an_output_that_is_its_input_however_spelled() {
+    // GIVEN a valid MCAP log and every other spelling of it
+    let dir = TempDir::new("report-same");
+    tiny_mcap(&dir.path("s.mcap"));
+    let log = std::fs::read(dir.path("s.mcap")).unwrap();
+    // (the log is one a report is written of)
+    expect_code(&run_in(&dir.0, &["report", "s.mcap", "-o", "ok.html"]), 0);
+    std::fs::remove_file(dir.path("ok.html")).unwrap();
+    for o in same_file_spellings(&dir.0, "s.mcap", "mcap") {
+        let before = names_in(&dir.0);
+        // WHEN the page is written over the log
+        let out = run_in(&dir.0, &["report", "s.mcap", "-o", &o]);
+        // THEN exit 2 naming -o and the spelling, and the log is untouched
+        expect_refused(&out, &["-o", &o, "same file"]);
+        assert_eq!(std::fs::read(dir.path("s.mcap")).unwrap(), log, "-o {o}");
+        assert_eq!(names_in(&dir.0), before, "-o {o}");
+    }
+}
+
+#[test]
+fn report_refuses_non_regular_inputs_and_unwritable_outputs() {
+    let dir = TempDir::new("report-bad-io");
+    // A FIFO and a device as input: refused at once (never opened, never read whole).
+    mkfifo(&dir.path("pipe.mcap"));
+    let out = run_in_within(&dir.0, &["report", "pipe.mcap", "-o", "p.html"], 20);
+    expect_refused(&out, &["pipe.mcap", "not a regular file"]);
+    let out = run_in_within(&dir.0, &["report", "/dev/zero", "-o", "z.html"], 20);
+    expect_refused(&out, &["/dev/zero", "not a regular file"]);
+    assert_eq!(names_in(&dir.0), ["pipe.mcap"]);
+    // A folder, a full device and a missing folder as output: bad arguments, exit 2.
+    tiny_mcap(&dir.path("s.mcap"));
+    let log = std::fs::read(dir.path("s.mcap")).unwrap();
+    std::fs::create_dir(dir.path("folder")).unwrap();
+    for o in ["folder", "/dev/full", "missing/x.html"] {
+        let out = run_in_within(&dir.0, &["report", "s.mcap", "-o", o], 20);
+        expect_refused(&out, &["-o", o]);
+        assert_eq!(std::fs::read(dir.path("s.mcap")).unwrap(), log, "-o {o}");
+    }
+    assert_eq!(names_in(&dir.0), ["folder", "pipe.mcap", "s.mcap"]);
 }

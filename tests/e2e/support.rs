@@ -106,3 +106,111 @@ pub fn state_of(v: &serde_json::Value) -> [f64; 12] {
     }
     s
 }
+
+/// Runs `quadd` with `args` in `dir`, killed (and the test failed) after `secs` seconds: for
+/// commands that must refuse at once what an older build read or waited on forever.
+pub fn run_in_within(dir: &Path, args: &[&str], secs: u64) -> Output {
+    let mut child = quadd()
+        .current_dir(dir)
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed().as_secs() >= secs {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "quadd {args:?} still running after {secs} s\nstderr:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// Panics unless `out` exited 2 with a message on stderr naming every one of `needles`.
+pub fn expect_refused(out: &Output, needles: &[&str]) {
+    expect_code(out, 2);
+    let err = String::from_utf8_lossy(&out.stderr);
+    for n in needles {
+        assert!(err.contains(n), "stderr does not name {n:?}:\n{err}");
+    }
+}
+
+/// A small valid MCAP file (one JSON channel, three messages) that `quadd report` reads.
+pub fn tiny_mcap(path: &Path) {
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(path).unwrap(),
+    ))
+    .unwrap();
+    let ch = w
+        .add_channel(0, "/notes", "json", &BTreeMap::new())
+        .unwrap();
+    for i in 0..3u32 {
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i,
+                log_time: u64::from(i) * 1_000_000,
+                publish_time: u64::from(i) * 1_000_000,
+            },
+            format!("{{\"i\":{i}}}").as_bytes(),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// A valid tlog of `n` HEARTBEAT records, 10 ms apart.
+pub fn tiny_tlog(n: usize) -> Vec<u8> {
+    let mut enc = quadd_link::Encoder::new(1, 1, None);
+    let mut out = Vec::new();
+    for i in 0..n {
+        let t = 1_700_000_000_000_000u64 + i as u64 * 10_000;
+        out.extend_from_slice(&t.to_be_bytes());
+        out.extend_from_slice(enc.encode(&quadd_link::MavMessage::HEARTBEAT(
+            quadd_link::dialect::HEARTBEAT_DATA::default(),
+        )));
+    }
+    out
+}
+
+/// The names in `dir`, sorted.
+pub fn names_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Makes a FIFO at `path`.
+pub fn mkfifo(path: &Path) {
+    use std::os::unix::ffi::OsStrExt as _;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+}
+
+/// The spellings of `dir/name` a command must see as that one file: `./name` (run in `dir`),
+/// the absolute path, `../DIR/name`, a symbolic link and a hard link (both made in `dir`).
+pub fn same_file_spellings(dir: &Path, name: &str, ext: &str) -> Vec<String> {
+    let link = format!("link.{ext}");
+    let hard = format!("hard.{ext}");
+    std::os::unix::fs::symlink(name, dir.join(&link)).unwrap();
+    std::fs::hard_link(dir.join(name), dir.join(&hard)).unwrap();
+    let folder = dir.file_name().unwrap().to_string_lossy().into_owned();
+    vec![
+        format!("./{name}"),
+        dir.join(name).display().to_string(),
+        format!("../{folder}/{name}"),
+        link,
+        hard,
+    ]
+}

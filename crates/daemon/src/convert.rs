@@ -53,9 +53,11 @@ pub mod mcap_writer;
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Read, Write as _};
+use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+use quadd_files::AtomicFile;
 
 use serde_json::ser::{CompactFormatter, Formatter};
 use serde_json::{Value, json};
@@ -110,13 +112,24 @@ pub enum ConvertError {
         /// Its size [B].
         bytes: u64,
     },
-    /// The output cannot be written (exit 1).
+    /// The output cannot be written (exit 1; exit 2 when it is a device that refuses the
+    /// bytes, `/dev/full`: the argument is wrong, not the run).
     #[error("{path}: {source}")]
     Output {
         /// The file.
         path: PathBuf,
         /// The cause.
         source: std::io::Error,
+    },
+    /// SIGINT/SIGTERM/SIGHUP stopped the conversion; the output was left as it was.
+    #[error(
+        "{path}: stopped by signal {signal} before the conversion was complete; left as it was"
+    )]
+    Stopped {
+        /// The output.
+        path: PathBuf,
+        /// The signal number.
+        signal: i32,
     },
 }
 
@@ -126,10 +139,8 @@ impl From<ConvertError> for DaemonError {
             ConvertError::Input { .. } | ConvertError::NotTlog { .. } => {
                 DaemonError::Usage(e.to_string())
             }
-            ConvertError::Output { path, source } => DaemonError::Io {
-                what: format!("writing {}", path.display()),
-                source,
-            },
+            ConvertError::Output { path, source } => crate::paths::output_error(&path, source),
+            ConvertError::Stopped { .. } => DaemonError::Usage(e.to_string()),
         }
     }
 }
@@ -470,7 +481,7 @@ struct PoseState {
 
 /// The MCAP side of a conversion.
 struct Output {
-    mcap: mcap_writer::McapOut<BufWriter<File>>,
+    mcap: mcap_writer::McapOut<BufWriter<AtomicFile>>,
     path: PathBuf,
     /// Channel id per dialect message index (0: not yet created).
     channels: Vec<u16>,
@@ -671,7 +682,9 @@ impl Output {
     }
 }
 
-/// Converts `input` (a tlog) into the MCAP file `output`. On error no output file is left.
+/// Converts `input` (a tlog, a regular file) into the MCAP file `output`, written to a
+/// temporary name beside it and renamed when complete: on error, or when a stop signal is
+/// seen ([`crate::signals::stop_requested`]), `output` is left as it was (or absent).
 pub fn convert(input: &Path, output: &Path) -> Result<ConvertStats, ConvertError> {
     let in_err = |source| ConvertError::Input {
         path: input.to_path_buf(),
@@ -682,12 +695,13 @@ pub fn convert(input: &Path, output: &Path) -> Result<ConvertStats, ConvertError
     if meta.is_dir() {
         return Err(in_err(std::io::Error::other("is a directory")));
     }
-    let total = meta.len();
-    let result = convert_stream(&mut file, total, input, output);
-    if result.is_err() {
-        let _ = std::fs::remove_file(output);
+    if !meta.is_file() {
+        return Err(in_err(std::io::Error::other(
+            "not a regular file (a device, FIFO or socket)",
+        )));
     }
-    result
+    let total = meta.len();
+    convert_stream(&mut file, total, input, output)
 }
 
 fn convert_stream(
@@ -696,7 +710,7 @@ fn convert_stream(
     input: &Path,
     output: &Path,
 ) -> Result<ConvertStats, ConvertError> {
-    let out_file = File::create(output).map_err(|source| ConvertError::Output {
+    let out_file = AtomicFile::create(output).map_err(|source| ConvertError::Output {
         path: output.to_path_buf(),
         source,
     })?;
@@ -748,6 +762,12 @@ fn convert_stream(
     let mut read_bytes = 0u64;
     let mut block = vec![0u8; READ_BLOCK];
     loop {
+        if let Some(signal) = crate::signals::stop_requested() {
+            return Err(ConvertError::Stopped {
+                path: output.to_path_buf(),
+                signal,
+            });
+        }
         // Refill: keep the unconsumed tail, append a block.
         if !eof {
             let mut got = 0;
@@ -893,7 +913,8 @@ fn convert_stream(
     res.map_err(|e| out.err(e))?;
     let Output { mcap, path, .. } = out;
     mcap.finish()
-        .and_then(|mut w| w.flush())
+        .and_then(|w| w.into_inner().map_err(std::io::IntoInnerError::into_error))
+        .and_then(AtomicFile::commit)
         .map_err(|source| ConvertError::Output { path, source })?;
     Ok(stats)
 }
@@ -906,15 +927,28 @@ pub fn default_output(input: &Path) -> PathBuf {
 /// `quadd convert`: converts, prints the summary (counts in and out per message, corrupt
 /// bytes, throughput).
 pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonError> {
+    let option = if output.is_some() {
+        "-o"
+    } else {
+        "the default output (give -o FILE.mcap)"
+    };
     let output = output.map_or_else(|| default_output(input), Path::to_path_buf);
-    if output == input {
-        return Err(DaemonError::Usage(format!(
-            "{}: the output would overwrite the input; give -o FILE.mcap",
-            input.display()
-        )));
-    }
+    // Before anything is written: not the input however spelled, a regular input, a
+    // creatable output (exit 2).
+    crate::paths::check_input_output(input, option, &output)?;
     let t0 = Instant::now();
-    let stats = convert(input, &output)?;
+    let stats = match convert(input, &output) {
+        Err(e @ ConvertError::Stopped { .. }) => {
+            // The temporary file is gone; end as the signal would have (130/143).
+            crate::output::warn(&format!("quadd convert: {e}"));
+            crate::signals::release().map_err(|source| DaemonError::Io {
+                what: "restoring the default signal action".into(),
+                source,
+            })?;
+            return Err(e.into());
+        }
+        r => r?,
+    };
     let wall = t0.elapsed().as_secs_f64();
     print!("{}", human(&stats, input, &output, wall));
     Ok(Outcome::Success)

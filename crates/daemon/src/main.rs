@@ -15,7 +15,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let polls_signals = match &cli.command {
         None => !cli.mode.print_config,
-        Some(c) => matches!(c, Command::Emulate(_)),
+        // convert and report poll it too: a stop leaves the earlier output, not a part.
+        Some(c) => matches!(
+            c,
+            Command::Emulate(_) | Command::Convert { .. } | Command::Report { .. }
+        ),
     };
     let armed = if polls_signals {
         installed

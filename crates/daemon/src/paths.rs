@@ -88,6 +88,59 @@ pub fn check(paths: &[NamedPath<'_>]) -> Result<(), DaemonError> {
     Ok(())
 }
 
+/// An input must be a regular file: a device (`/dev/zero`), FIFO or folder would be read
+/// forever, block or fail late (exit 2, at once, before any output is touched).
+pub fn check_regular_input(option: &str, path: &Path) -> Result<(), DaemonError> {
+    let refuse = |why: String| DaemonError::Usage(format!("{option} {}: {why}", path.display()));
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => Ok(()),
+        Ok(m) if m.is_dir() => Err(refuse("is a directory, not a file".into())),
+        Ok(_) => Err(refuse(
+            "not a regular file (a device, FIFO or socket); give a log file".into(),
+        )),
+        Err(e) => Err(refuse(e.to_string())),
+    }
+}
+
+/// The checks of a one-input, one-output command (`report`, `convert`): the input is a regular
+/// file, the output is not the input however spelled, and the output can be created.
+pub fn check_input_output(
+    input: &Path,
+    output_option: &str,
+    output: &Path,
+) -> Result<(), DaemonError> {
+    check_regular_input("input", input)?;
+    check(&[
+        NamedPath {
+            option: "input",
+            path: input,
+            role: Role::Input,
+        },
+        NamedPath {
+            option: output_option,
+            path: output,
+            role: Role::Output,
+        },
+    ])
+}
+
+/// A failure writing the output `path`: exit 1 for a file (the disk filled up, the run went
+/// wrong), exit 2 for a device or FIFO that refuses the bytes (`-o /dev/full`: the argument is
+/// wrong).
+pub fn output_error(path: &Path, source: std::io::Error) -> DaemonError {
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
+        DaemonError::Usage(format!(
+            "-o {}: cannot be written ({source}); give a file",
+            path.display()
+        ))
+    } else {
+        DaemonError::Io {
+            what: format!("writing {}", path.display()),
+            source,
+        }
+    }
+}
+
 /// An output must be creatable: its folder exists and is writable, it is not a folder, and a
 /// log replaces only an MCAP file (a finished or cut-short log), an empty file or a device.
 fn check_output(p: &NamedPath<'_>) -> Result<(), DaemonError> {

@@ -83,10 +83,7 @@ impl From<ReportError> for DaemonError {
             ReportError::Input { .. }
             | ReportError::NotMcap { .. }
             | ReportError::Corrupted { .. } => DaemonError::Usage(e.to_string()),
-            ReportError::Output { path, source } => DaemonError::Io {
-                what: format!("writing {}", path.display()),
-                source,
-            },
+            ReportError::Output { path, source } => crate::paths::output_error(&path, source),
         }
     }
 }
@@ -177,10 +174,18 @@ pub struct LogData {
 
 /// Reads `path` into [`LogData`].
 pub fn read_log(path: &Path) -> Result<LogData, ReportError> {
-    let bytes = std::fs::read(path).map_err(|source| ReportError::Input {
+    let in_err = |source| ReportError::Input {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    // Only regular files: `/dev/zero` or a FIFO would be read forever (or block).
+    let meta = std::fs::metadata(path).map_err(in_err)?;
+    if !meta.is_file() {
+        return Err(in_err(std::io::Error::other(
+            "not a regular file (a device, FIFO, socket or folder): report reads MCAP log files",
+        )));
+    }
+    let bytes = std::fs::read(path).map_err(in_err)?;
     // The integrity check replay and Python run too: a corrupted log is an error, a cut one is
     // read up to its last whole record and the page says so.
     let checked = match crate::log_integrity::check(&bytes) {
@@ -1070,13 +1075,15 @@ pub fn default_output(input: &Path) -> PathBuf {
 
 /// `quadd report`: reads the log, writes the page, prints where and how big.
 pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonError> {
+    let option = if output.is_some() {
+        "-o"
+    } else {
+        "the default output (give -o FILE.html)"
+    };
     let output = output.map_or_else(|| default_output(input), Path::to_path_buf);
-    if output == input {
-        return Err(DaemonError::Usage(format!(
-            "{}: the output would overwrite the input; give -o FILE.html",
-            input.display()
-        )));
-    }
+    // Before anything is read or written: not the input however spelled, a regular input, a
+    // creatable output (exit 2).
+    crate::paths::check_input_output(input, option, &output)?;
     let t0 = Instant::now();
     let d = read_log(input)?;
     let name = input.file_name().map_or_else(
@@ -1087,10 +1094,28 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
         crate::output::warn(&format!("quadd report: {}: {t}", input.display()));
     }
     let html = render(&d, &name);
-    std::fs::write(&output, &html).map_err(|source| ReportError::Output {
+    // Whole or not at all: a temporary file beside the page, renamed when complete; a stop
+    // signal before the rename leaves the earlier page (or none).
+    let out_err = |source| ReportError::Output {
         path: output.clone(),
         source,
-    })?;
+    };
+    let mut page = quadd_files::AtomicFile::create(&output).map_err(out_err)?;
+    std::io::Write::write_all(&mut page, html.as_bytes()).map_err(out_err)?;
+    if let Some(signal) = crate::signals::stop_requested() {
+        drop(page);
+        crate::output::warn(&format!(
+            "quadd report: stopped by signal {signal}; {} left as it was",
+            output.display()
+        ));
+        crate::signals::release().map_err(|source| DaemonError::Io {
+            what: "restoring the default signal action".into(),
+            source,
+        })?;
+        // Not reached: release() raised the signal again.
+        return Err(DaemonError::Usage(format!("stopped by signal {signal}")));
+    }
+    page.commit().map_err(out_err)?;
     println!(
         "quadd report: {} -> {} ({:.2} MB, {} figures) in {:.3} s",
         input.display(),

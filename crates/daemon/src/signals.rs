@@ -6,8 +6,10 @@
 //! `main` installs the handler before anything else ([`install`]), so a signal during the
 //! start-up (iceoryx2, the recorder, the camera) is held until the loop sees it at its first
 //! tick, and the log is finished. SIGHUP (the terminal closed) is handled like SIGTERM.
-//! Commands that never poll (`replay`, `report`, `convert`, ...) give the default action back
-//! ([`release`]): Ctrl-C ends them at once, as for any other tool. What no handler can cover is
+//! `convert` and `report` poll it too: a stop drops their temporary output (the earlier file
+//! stays) and then [`release`] ends them as the signal would have. Commands that never poll
+//! (`replay`, ...) give the default action back ([`release`]): Ctrl-C ends them at once, as
+//! for any other tool. What no handler can cover is
 //! the dynamic loader's work before `main` (tens of ms, the shared libraries of OpenCV).
 
 use std::sync::atomic::{AtomicI32, AtomicU32, Ordering};

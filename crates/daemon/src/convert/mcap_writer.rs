@@ -334,6 +334,17 @@ impl<W: Write + Send + 'static> std::fmt::Debug for McapOut<W> {
     }
 }
 
+/// Dropped unfinished (an error, a stop signal): the output thread is told to stop and joined,
+/// so the writer `W` (a temporary file that removes itself) is gone when the `McapOut` is.
+impl<W: Write + Send + 'static> Drop for McapOut<W> {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 impl<W: Write + Send + 'static> McapOut<W> {
     /// Starts the file in `out`: magic and header (`profile`, `library`); chunks of about
     /// `chunk_bytes` uncompressed bytes, compressed at zstd `level`.

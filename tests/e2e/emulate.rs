@@ -20,7 +20,7 @@ use quadd_daemon::emulate::MjpegServer;
 use quadd_sim::profile::SimConfig;
 use quadd_sim::scenario::start_offset;
 
-use crate::support::{TempDir, instance, quadd};
+use crate::support::{TempDir, expect_refused, instance, quadd, run_in_within};
 
 /// Starts `quadd emulate --pty --camera-port 0` with `args`; returns the process, the pty path
 /// (stdout line 1) and the camera URL (line 2, `camera URL`).
@@ -385,4 +385,40 @@ fn hil_the_users_vehicle_camera_and_pad_land_through_the_emulator() {
         100.0 * x.hypot(y)
     );
     assert!(x.hypot(y) < 0.10, "touchdown ({x}, {y}) m from the pad");
+}
+
+#[test]
+fn emulate_checks_the_summary_path_at_start_up() {
+    // GIVEN a --summary in a folder that does not exist, and one that is the --config
+    let dir = TempDir::new("emulate-summary");
+    let cfg = "[sim]\nseed = 3\n";
+    std::fs::write(dir.path("cfg.toml"), cfg).unwrap();
+    for (args, needles) in [
+        (
+            vec!["emulate", "--pty", "--summary", "/nonexistent/x.json"],
+            vec!["--summary", "/nonexistent/x.json", "/nonexistent"],
+        ),
+        (
+            vec![
+                "emulate",
+                "--pty",
+                "--config",
+                "cfg.toml",
+                "--summary",
+                "./cfg.toml",
+            ],
+            vec!["--summary", "./cfg.toml", "same file"],
+        ),
+    ] {
+        // WHEN the emulator starts
+        let out = run_in_within(&dir.0, &args, 20);
+        // THEN it is refused at once (exit 2, naming --summary), before serving anything
+        expect_refused(&out, &needles);
+        assert!(
+            out.stdout.is_empty(),
+            "{}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        assert_eq!(std::fs::read_to_string(dir.path("cfg.toml")).unwrap(), cfg);
+    }
 }

@@ -203,6 +203,24 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
             "`quadd emulate` serves on a pseudo-terminal only: use `quadd emulate --pty`".into(),
         ));
     }
+    // Output paths at start-up, not at the stop (exit 2): the summary's folder exists and is
+    // writable, and it is not the configuration.
+    let mut paths = Vec::new();
+    if let Some(p) = &opts.config {
+        paths.push(crate::paths::NamedPath {
+            option: "--config",
+            path: p,
+            role: crate::paths::Role::Input,
+        });
+    }
+    if let Some(p) = &opts.summary {
+        paths.push(crate::paths::NamedPath {
+            option: "--summary",
+            path: p,
+            role: crate::paths::Role::Output,
+        });
+    }
+    crate::paths::check(&paths)?;
     let config = match &opts.config {
         Some(p) => Config::load(p)?,
         None => Config::default(),
@@ -342,7 +360,7 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
 
 fn write_summary(path: &Path, v: &serde_json::Value) -> Result<(), DaemonError> {
     let text = serde_json::to_string_pretty(v).unwrap_or_default();
-    std::fs::write(path, text + "\n").map_err(|source| DaemonError::Io {
+    quadd_files::write(path, (text + "\n").as_bytes()).map_err(|source| DaemonError::Io {
         what: format!("writing the summary {}", path.display()),
         source,
     })

@@ -45,7 +45,8 @@ def _commands(log: Path) -> dict[str, np.ndarray]:
 
 # A vehicle, camera and pad described only by docs/vehicle.md: the heavier X frame, a camera
 # 10 cm ahead turned 90 degrees about its axis with its own intrinsics, a DICT_5X5_100 pad, and a
-# truth 10 % heavier than the design.
+# truth 10 % heavier than the design; the pad's small marker sits at the camera's spot at
+# touchdown (pad north 0.1 m), so the end of the descent keeps a fix.
 USER_VEHICLE = """
 [vehicle]
 m = 1.4
@@ -82,7 +83,7 @@ east_m = 0.3
 [[pad.markers]]
 id = 7
 size_m = 0.08
-north_m = 0.0
+north_m = 0.1
 east_m = 0.0
 """
 

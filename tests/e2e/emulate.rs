@@ -307,14 +307,15 @@ fn mjpeg_stream_delivers_published_frames_in_order_through_videocapture() {
 }
 
 /// A vehicle, camera and pad described only by docs/vehicle.md: the heavier X frame, a camera
-/// 10 cm ahead turned 90° about its optical axis with its own intrinsics, a DICT_5X5_100 pad.
+/// 10 cm ahead turned 90° about its optical axis with its own intrinsics, a DICT_5X5_100 pad
+/// whose small marker sits at the camera's spot at touchdown.
 const USER_VEHICLE_TOML: &str = "[vehicle]\nm = 1.4\nl = 0.22\njx = 0.015\njy = 0.016\n\
     jz = 0.028\nb = 5.5e-7\nd = 1.1e-8\nrotor_speed_min_rad_s = 900.0\n\
     rotor_speed_max_rad_s = 3300.0\nmotor_time_constant_s = 0.03\nframe = \"x\"\n\n\
     [camera]\nfx_px = 600.0\nfy_px = 600.0\ndistortion = [-0.1, 0.0, 0.0, 0.0, 0.0]\n\
     mount_position_m = [0.1, 0.0, 0.05]\nmount_rpy_rad = [0.0, 0.0, 1.5707963267948966]\n\n\
     [pad]\ndictionary = \"DICT_5X5_100\"\n\n[[pad.markers]]\nid = 42\nsize_m = 0.3\n\
-    north_m = 0.0\neast_m = 0.3\n\n[[pad.markers]]\nid = 7\nsize_m = 0.08\nnorth_m = 0.0\n\
+    north_m = 0.0\neast_m = 0.3\n\n[[pad.markers]]\nid = 7\nsize_m = 0.08\nnorth_m = 0.1\n\
     east_m = 0.0\n";
 
 #[test]

@@ -1770,6 +1770,24 @@ impl Config {
         })
     }
 
+    /// A warning when no pad marker is whole in the camera's view at touchdown
+    /// ([`quadd_flight::FlightConfig::markers_in_view_at_touchdown`]): the last part of the
+    /// descent would be flown blind. `None` when one is.
+    pub fn touchdown_view_warning(&self) -> Option<String> {
+        let stack = crate::vision_run::sim_config(self).stack;
+        if !stack.markers_in_view_at_touchdown().is_empty() {
+            return None;
+        }
+        let [n, e, _] = self.camera.mount_position_m;
+        Some(format!(
+            "warning: no marker of the pad is whole in the camera's view at touchdown (the camera \
+             at `camera.mount_position_m` = {:?} looks past the `[[pad.markers]]`): the end of the \
+             descent is flown without a fix. Put a marker small enough to fit the view at the \
+             camera's spot, pad (north, east) = ({n:.3}, {e:.3}) m (docs/vehicle.md)",
+            self.camera.mount_position_m
+        ))
+    }
+
     /// The torque profile's command normalization: `link.thrust_max_n` / `link.moment_max_nm`
     /// where set, else derived from `[vehicle]` (docs/vehicle.md,
     /// `quadd_link::command::Normalization::from_params`).

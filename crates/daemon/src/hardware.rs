@@ -733,6 +733,9 @@ pub fn hardware(
     // 1. Refuse bad configuration before touching anything.
     let scenario = hardware_scenario(scenario, camera_arg.is_some())?;
     let opts = vision_options(scenario, config, 0.0);
+    if let Some(w) = config.touchdown_view_warning() {
+        crate::output::warn(&w);
+    }
     let stack_cfg = opts.sim_config().stack;
     let stack = FlightStack::new(&stack_cfg)
         .map_err(|e| DaemonError::Usage(format!("flight stack configuration: {e}")))?;

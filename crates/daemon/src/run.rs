@@ -371,6 +371,9 @@ fn sim(
     let name = ScenarioName::parse(&config.sim.scenario)
         .ok_or_else(|| DaemonError::Usage(format!("unknown scenario `{}`", config.sim.scenario)))?;
     let vision = name.vision();
+    if let Some(w) = vision.and_then(|_| config.touchdown_view_warning()) {
+        crate::output::warn(&w);
+    }
     let paper = match vision {
         None => Some(paper_scenario(name, config)?),
         Some(_) => None,

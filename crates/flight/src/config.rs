@@ -241,6 +241,39 @@ impl FlightConfig {
         }
     }
 
+    /// The ids of the pad's markers the camera sees whole from the touchdown pose: the centre
+    /// of mass `mission.landed_height_m` over the pad origin, level, heading pad north (the
+    /// mission turns to it, `mission.align_yaw`). Empty: the last part of the descent is flown
+    /// without a fix (a camera mounted away from the centre of mass looks past a marker at the
+    /// touchdown point) — a pad for this camera has a marker at the camera's spot,
+    /// (north, east) = `camera.mount_position_m`'s (x, y).
+    pub fn markers_in_view_at_touchdown(&self) -> Vec<i32> {
+        let mut x = quadd_dynamics::State::zeros();
+        x[quadd_dynamics::state::Z] = -self.mission.landed_height_m;
+        let (r_nc, c) = self.camera.extrinsics().camera_pose_ned(&x);
+        let i = &self.camera.intrinsics;
+        let inside = |n: f64, e: f64| {
+            let p_cam = r_nc.transpose() * (nalgebra::Vector3::new(n, e, 0.0) - c);
+            i.project(&p_cam).is_some_and(|uv| {
+                uv.x >= 1.0
+                    && uv.y >= 1.0
+                    && uv.x <= f64::from(i.width) - 2.0
+                    && uv.y <= f64::from(i.height) - 2.0
+            })
+        };
+        self.pad
+            .markers
+            .iter()
+            .filter(|m| {
+                let h = m.size_m / 2.0;
+                [(-h, -h), (-h, h), (h, h), (h, -h)]
+                    .iter()
+                    .all(|(dn, de)| inside(m.center_north_m + dn, m.center_east_m + de))
+            })
+            .map(|m| m.id)
+            .collect()
+    }
+
     /// Checks that the flight design can fly [`Self::vehicle`]: thrust-to-weight at least
     /// [`MIN_THRUST_TO_WEIGHT`], a hover inside the rotor limits, roll/pitch/yaw authority at
     /// hover for the attitude law's response to [`AUTHORITY_ROLL_PITCH_ERROR_RAD`] /
@@ -360,5 +393,50 @@ impl FlightConfig {
         self.mission.validate()?;
         self.health.validate()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, reason = "tests: a panic is the failure report")]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_small_marker_is_in_view_at_touchdown_unless_the_camera_looks_past_it() {
+        // GIVEN the default pad and camera: the 8 cm marker at the touchdown point is whole in
+        // the view 0.10 m above it (the camera 5 cm below the centre of mass on 0.15 m legs)
+        let c = FlightConfig::default();
+        assert_eq!(c.markers_in_view_at_touchdown(), vec![1]);
+        // WHEN the camera sits 10 cm ahead of the centre of mass, it looks past it,
+        let mut ahead = c.clone();
+        ahead.camera.extrinsics.offset_body_m = [0.10, 0.0, 0.05];
+        assert!(ahead.markers_in_view_at_touchdown().is_empty());
+        // AND a marker at the camera's spot (pad north 0.10 m) is in view again.
+        ahead.pad.markers[1].center_north_m = 0.10;
+        assert_eq!(ahead.markers_in_view_at_touchdown(), vec![1]);
+        // A 90° turn about the optical axis keeps the marker under the camera in view.
+        ahead.camera.extrinsics.mount_rpy_rad = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
+        assert_eq!(ahead.markers_in_view_at_touchdown(), vec![1]);
+    }
+
+    #[test]
+    fn check_vehicle_reports_the_default_vehicles_margins() {
+        let r = FlightConfig::default().check_vehicle().unwrap();
+        // 4 b Omega_max^2 / (m g) = 4 * 2.88e-7 * 3690^2 / (0.8 * 9.81)
+        assert!(
+            (r.thrust_to_weight - 4.0 * 2.88e-7 * 3690.0f64.powi(2) / (0.8 * 9.81)).abs() < 1e-12
+        );
+        assert!(
+            (r.hover_rotor_speed_rad_s - (0.8_f64 * 9.81 / (4.0 * 2.88e-7)).sqrt()).abs() < 1e-9
+        );
+        assert!(r.analysis.mode1_spectral_radius < 1.0 && r.analysis.mode2_spectral_radius < 1.0);
+        // Plus frame: roll authority 2 l b (Omega_max^2 - Omega_h^2) when that side binds.
+        let h2 = 0.8_f64 * 9.81 / (4.0 * 2.88e-7);
+        let room = (3690.0f64.powi(2) - h2).min(h2 - 800.0f64.powi(2));
+        assert!(
+            (r.authority_nm[0] - 2.0 * 0.27 * 2.88e-7 * room).abs() < 1e-9,
+            "{:?}",
+            r.authority_nm
+        );
     }
 }

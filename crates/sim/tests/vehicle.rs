@@ -110,6 +110,11 @@ fn a_turned_offset_camera_with_its_own_intrinsics_lands() {
     cam.intrinsics.fx = 600.0;
     cam.intrinsics.fy = 600.0;
     cam.intrinsics.distortion[0] = -0.1;
+    // AND the pad's small marker at the camera's spot at touchdown (pad north 0.10 m), so the
+    // end of the descent keeps a fix (docs/vehicle.md)
+    o.config.stack.pad.markers[1].center_north_m = 0.10;
+    o.config.stack.pad.markers[0].center_north_m = 0.40;
+    assert_eq!(o.config.stack.markers_in_view_at_touchdown(), vec![1]);
     lands(&o);
 }
 

@@ -204,7 +204,8 @@ def main() -> None:
                                         (axes[1], "p95_m", "touchdown error p95 [cm]", "{:.1f}")):
                 z = np.array([[g[key] * (100.0 if key == "p95_m" else 1.0) for g in grid
                                if g["m"] == m] for m in masses])
-                im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+                lim = {"vmin": 0.0, "vmax": 100.0} if key == "success_pct" else {}
+                im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis", **lim)
                 ax.set_xticks(range(len(thrusts)), [f"{b / NOMINAL['b']:.2f}" for b in thrusts])
                 ax.set_yticks(range(len(masses)), [f"{m / NOMINAL['m']:.2f}" for m in masses])
                 ax.set_xlabel("true thrust factor / design")

@@ -166,10 +166,9 @@ pub struct StackOutput {
 enum VerticalGate {
     /// Flying clear of the ground: measure and filter.
     Observe,
-    /// In flight close to the ground, touching down, or in the estimator failsafe: keep the
-    /// estimate.
+    /// In flight close to the ground, or touching down: keep the estimate.
     Hold,
-    /// On the ground or disarmed: forget it.
+    /// On the ground, disarmed, or in the estimator failsafe: forget it.
     Reset,
 }
 
@@ -387,8 +386,8 @@ impl FlightStack {
     /// The vertical observer's sample ([`VerticalDisturbanceObserver`]), as the last control
     /// tick's [`VerticalGate`] says: observed while flying clear of the ground, held close to
     /// it (the ground effect and the contact push of their own; the thrust deficit does not
-    /// go away in the last centimetres) and in the estimator failsafe (whose accelerometer may
-    /// be the failed sensor), forgotten on the ground.
+    /// go away in the last centimetres), forgotten on the ground and in the estimator failsafe
+    /// (its accelerometer may be the failed sensor, and what it measured then was the fault).
     fn observe_vertical(&mut self, imu: &ImuSample) {
         match self.vertical_gate {
             VerticalGate::Reset => {
@@ -613,12 +612,10 @@ impl FlightStack {
             | Phase::LostHold
             | Phase::LandInPlace
             | Phase::Touchdown
-            | Phase::FailsafeDescent => {
-                // In the estimator failsafe the accelerometer may be the failed sensor: the
-                // estimate is held (the thrust error it measured before is still there).
+                if self.health.fault().is_none() =>
+            {
                 if -estimate.state[quadd_dynamics::state::Z] >= self.vertical_hold_below_m
-                    && !matches!(mission.phase, Phase::Touchdown | Phase::FailsafeDescent)
-                    && self.health.fault().is_none()
+                    && mission.phase != Phase::Touchdown
                 {
                     VerticalGate::Observe
                 } else {

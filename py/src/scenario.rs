@@ -517,6 +517,9 @@ pub fn parse_spec(
             }
         }
     }
+    // The paper example is the scenario the configuration is checked for (its rigid body on
+    // ideal actuators: the flight design's vehicle check does not apply).
+    config.sim.scenario = scenario.as_str().to_string();
     config
         .check("<overrides>")
         .map_err(|e| ParameterError::new_err(e.to_string()))?;

@@ -1748,10 +1748,19 @@ impl Config {
                 format!("{}: must be in 1..=100", g.image_jpeg_quality),
             ));
         }
-        self.check_flight_design()
+        // The paper profile flies its rigid body on ideal actuators: the flight design's
+        // limits are not its own.
+        let paper = quadd_sim::ScenarioName::parse(&self.sim.scenario)
+            .is_some_and(|s| s.vision().is_none());
+        if paper {
+            Ok(())
+        } else {
+            self.check_flight_design()
+        }
     }
 
-    /// The flight design's check of `[vehicle]` at this loop rate
+    /// The flight design's check of `[vehicle]` at this loop rate, for every scenario but the
+    /// paper's examples (`sim.scenario`)
     /// ([`quadd_flight::FlightConfig::check_vehicle`]): a vehicle it cannot fly is refused here,
     /// naming the keys, never found out in the air.
     fn check_flight_design(&self) -> Result<(), Invalid> {
@@ -1918,6 +1927,7 @@ impl Config {
     /// The configuration as a log records it: the calibration file's intrinsics written into
     /// the `[camera]` keys (and `calibration_file` emptied), so that a replay of the log needs
     /// no file outside it and flies the intrinsics the run flew.
+    #[must_use]
     pub fn resolved(&self) -> Config {
         let mut c = self.clone();
         if let Some(i) = self.camera.calibrated {

@@ -38,6 +38,19 @@ def test_sweep_over_truth_keys_gives_one_row_per_run_and_point() -> None:
     assert df["success"].all(), df[["truth.m", "truth.b", "success", "touchdown_error_m"]]
 
 
+def test_the_true_camera_latency_delays_the_fixes_the_stack_compensates_for_less() -> None:
+    # GIVEN the same landing with the camera 70 ms slower than the estimator assumes
+    a = quadrs.run_scenario("landing", seed=33, camera="projected", duration=12.0)
+    b = quadrs.run_scenario("landing", seed=33, camera="projected", duration=12.0, **{"truth.camera_latency_s": 0.12})
+    # THEN the first marker fix arrives 70 ms later in the slower world (the frames are
+    # captured at the same instants, delivered after the true latency).
+    first = lambda tr: tr.t[np.argmax(tr.marker_visible)]
+    assert first(b) - first(a) == pytest.approx(0.07, abs=0.011)
+    # AND a latency the simulated camera cannot hold is refused, naming the key.
+    with pytest.raises(quadrs.ParameterError, match=r"camera latency"):
+        quadrs.run_scenario("landing", **{"truth.camera_latency_s": 1.0})
+
+
 def test_a_dotted_key_at_its_default_is_the_run_without_it() -> None:
     a = quadrs.run_scenario("landing", camera="projected", duration=6.0)
     b = quadrs.run_scenario("landing", camera="projected", duration=6.0, **{"truth.m": 0.8, "sim.gusts": False})

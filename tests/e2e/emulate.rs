@@ -102,6 +102,22 @@ fn gray(frame: &Mat) -> Mat {
     g
 }
 
+/// `quadd --hardware` exited 0 and its `hw.json` summary in `dir` says it landed, having found
+/// the marker in more than 30 frames.
+fn expect_landed_on_the_marker(hw_out: &std::process::Output, dir: &TempDir) {
+    assert_eq!(
+        hw_out.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&hw_out.stdout),
+        String::from_utf8_lossy(&hw_out.stderr)
+    );
+    let h: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("hw.json")).unwrap()).unwrap();
+    assert_eq!(h["landed"], true, "{h}");
+    assert!(h["marker_detections"].as_u64().unwrap() > 30, "{h}");
+}
+
 #[test]
 fn hil_quadd_hardware_lands_the_emulated_vehicle_on_the_marker_through_the_http_camera() {
     // GIVEN the emulated landing vehicle resting at a seeded offset from the pad (here 0.85 m,
@@ -148,17 +164,7 @@ fn hil_quadd_hardware_lands_the_emulated_vehicle_on_the_marker_through_the_http_
     let out = emu.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0));
     // THEN it lands and says so (exit 0), having found the marker with the camera,
-    assert_eq!(
-        hw_out.status.code(),
-        Some(0),
-        "{}{}",
-        String::from_utf8_lossy(&hw_out.stdout),
-        String::from_utf8_lossy(&hw_out.stderr)
-    );
-    let h: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path("hw.json")).unwrap()).unwrap();
-    assert_eq!(h["landed"], true, "{h}");
-    assert!(h["marker_detections"].as_u64().unwrap() > 30, "{h}");
+    expect_landed_on_the_marker(&hw_out, &dir);
     // AND the emulator's truth agrees: on the ground after one gentle touchdown within 10 cm
     // of the pad — the summary holds the emulator's own contact record.
     let s: serde_json::Value =
@@ -362,17 +368,7 @@ fn hil_the_users_vehicle_camera_and_pad_land_through_the_emulator() {
     let out = emu.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0));
     // THEN it lands on the configured pad (its markers found: ids 42 and 7 of DICT_5X5_100),
-    assert_eq!(
-        hw_out.status.code(),
-        Some(0),
-        "{}{}",
-        String::from_utf8_lossy(&hw_out.stdout),
-        String::from_utf8_lossy(&hw_out.stderr)
-    );
-    let h: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path("hw.json")).unwrap()).unwrap();
-    assert_eq!(h["landed"], true, "{h}");
-    assert!(h["marker_detections"].as_u64().unwrap() > 30, "{h}");
+    expect_landed_on_the_marker(&hw_out, &dir);
     // AND the emulator's truth agrees: one gentle touchdown within 10 cm of the pad.
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();

@@ -50,24 +50,16 @@ impl DisturbanceObserver {
         deadband_m_s2: f64,
         limit_m_s2: f64,
     ) -> Result<Self, ControllerError> {
-        if !(time_constant_s.is_finite() && time_constant_s > 0.0) {
-            return Err(ControllerError::Invalid {
-                what: "disturbance observer time constant",
-                why: "must be finite and > 0 s",
-            });
-        }
-        if !(deadband_m_s2.is_finite() && deadband_m_s2 >= 0.0) {
-            return Err(ControllerError::Invalid {
-                what: "disturbance observer dead band",
-                why: "must be finite and >= 0 m/s²",
-            });
-        }
-        if !(limit_m_s2.is_finite() && limit_m_s2 >= 0.0) {
-            return Err(ControllerError::Invalid {
-                what: "disturbance observer limit",
-                why: "must be finite and >= 0 m/s²",
-            });
-        }
+        check_observer(
+            [
+                "disturbance observer time constant",
+                "disturbance observer dead band",
+                "disturbance observer limit",
+            ],
+            time_constant_s,
+            deadband_m_s2,
+            limit_m_s2,
+        )?;
         Ok(Self {
             time_constant_s,
             deadband_m_s2,
@@ -125,6 +117,31 @@ impl DisturbanceObserver {
     }
 }
 
+/// The settings both observers share: a time constant > 0 s, a threshold (dead band or
+/// engage level) ≥ 0 m/s² and a limit ≥ 0 m/s², all finite; `what` names each.
+fn check_observer(
+    what: [&'static str; 3],
+    time_constant_s: f64,
+    threshold_m_s2: f64,
+    limit_m_s2: f64,
+) -> Result<(), ControllerError> {
+    if !(time_constant_s.is_finite() && time_constant_s > 0.0) {
+        return Err(ControllerError::Invalid {
+            what: what[0],
+            why: "must be finite and > 0 s",
+        });
+    }
+    for (what, v) in [(what[1], threshold_m_s2), (what[2], limit_m_s2)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(ControllerError::Invalid {
+                what,
+                why: "must be finite and >= 0 m/s²",
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Vertical disturbance-acceleration observer: the thrust the model does not predict.
 ///
 /// The same measurement as [`DisturbanceObserver`], its vertical part: a_z = (R f_b + (u/m) R
@@ -161,24 +178,16 @@ impl VerticalDisturbanceObserver {
         engage_m_s2: f64,
         limit_m_s2: f64,
     ) -> Result<Self, ControllerError> {
-        if !(time_constant_s.is_finite() && time_constant_s > 0.0) {
-            return Err(ControllerError::Invalid {
-                what: "vertical disturbance observer time constant",
-                why: "must be finite and > 0 s",
-            });
-        }
-        if !(engage_m_s2.is_finite() && engage_m_s2 >= 0.0) {
-            return Err(ControllerError::Invalid {
-                what: "vertical disturbance observer threshold",
-                why: "must be finite and >= 0 m/s²",
-            });
-        }
-        if !(limit_m_s2.is_finite() && limit_m_s2 >= 0.0) {
-            return Err(ControllerError::Invalid {
-                what: "vertical disturbance observer limit",
-                why: "must be finite and >= 0 m/s²",
-            });
-        }
+        check_observer(
+            [
+                "vertical disturbance observer time constant",
+                "vertical disturbance observer threshold",
+                "vertical disturbance observer limit",
+            ],
+            time_constant_s,
+            engage_m_s2,
+            limit_m_s2,
+        )?;
         Ok(Self {
             time_constant_s,
             engage_m_s2,

@@ -26,6 +26,7 @@
 
 pub mod batch;
 pub mod environment;
+pub mod inner_loop;
 pub mod integrate;
 pub mod kinematics;
 pub mod linearize;

@@ -10,6 +10,8 @@
 //!   in its docs.
 //! * [`command`] — setpoints of the three [`CommandProfile`]s (torque, attitude, landing
 //!   target), the configured [`Normalization`] of (u [N], M [N·m]), and [`VehicleCommand`]s.
+//! * [`autopilot`] — which [`Autopilot`] (PX4, ArduPilot, generic) and its flight modes:
+//!   HEARTBEAT `custom_mode` encoding, DO_SET_MODE commands, mode names.
 //! * [`ack`], [`health`] — pure state machines over injected time (ACK retries/timeouts; link
 //!   state, TIMESYNC offset), unit-tested with fake time.
 //! * [`budget`] — bytes per second a configuration needs against the baud rate (8N1: 10 bits
@@ -28,6 +30,7 @@
 //! everything else is pure and takes time as an argument.
 
 pub mod ack;
+pub mod autopilot;
 pub mod budget;
 pub mod codec;
 pub mod command;
@@ -45,6 +48,7 @@ pub use mavlink::dialects::ardupilotmega as dialect;
 pub type MavMessage = dialect::MavMessage;
 
 pub use ack::{AckConfig, CommandId, CommandOutcome};
+pub use autopilot::{Autopilot, FlightMode, in_mode, mode_name, set_mode_command};
 pub use budget::{BudgetVerdict, LinkBudget};
 pub use codec::{DecodeStats, Decoder, Encoder, Frame};
 pub use command::{CommandProfile, LandingTargetFrame, Normalization, Setpoint, VehicleCommand};

@@ -1,5 +1,5 @@
 //! Commands to the vehicle: setpoints of the selected [`CommandProfile`] and COMMAND_LONG
-//! vehicle commands (arm, disarm, mode), with the normalization of (u, M) to the autopilot's
+//! vehicle commands (arm, disarm, mode, take-off, land, message rates), with the normalization of (u, M) to the autopilot's
 //! ranges as configuration.
 
 use nalgebra::Vector3;
@@ -314,6 +314,27 @@ pub enum VehicleCommand {
         /// Autopilot-specific sub mode (0 if unused).
         custom_sub_mode: u32,
     },
+    /// MAV_CMD_NAV_TAKEOFF: climb to `altitude_m` (param7) where the vehicle is (param4 yaw,
+    /// param5/6 latitude/longitude NaN: current heading and position).
+    ///
+    /// The altitude is passed as given; its reference is the autopilot's: PX4 takes an
+    /// altitude above mean sea level (AMSL) [m], ArduCopter an altitude above home [m]. NaN
+    /// asks for the autopilot's default take-off altitude (PX4 `MIS_TAKEOFF_ALT`).
+    Takeoff {
+        /// Target altitude [m] (PX4: AMSL; ArduPilot: above home).
+        altitude_m: f32,
+    },
+    /// MAV_CMD_NAV_LAND: land where the vehicle is (param1–3 = 0, param4–7 NaN: current yaw,
+    /// position and ground altitude).
+    Land,
+    /// MAV_CMD_SET_MESSAGE_INTERVAL (511): send message `message_id` (param1) every
+    /// `interval_us` (param2) [µs]; −1 disables the stream, 0 restores its default rate.
+    SetMessageInterval {
+        /// MAVLink message id (e.g. 30 ATTITUDE, 105 HIGHRES_IMU).
+        message_id: u32,
+        /// Interval [µs]; −1 = off, 0 = the autopilot's default rate.
+        interval_us: f32,
+    },
 }
 
 impl VehicleCommand {
@@ -322,6 +343,9 @@ impl VehicleCommand {
         match self {
             Self::Arm | Self::Disarm | Self::ForceDisarm => MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
             Self::SetMode { .. } => MavCmd::MAV_CMD_DO_SET_MODE,
+            Self::Takeoff { .. } => MavCmd::MAV_CMD_NAV_TAKEOFF,
+            Self::Land => MavCmd::MAV_CMD_NAV_LAND,
+            Self::SetMessageInterval { .. } => MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
         }
     }
 
@@ -332,23 +356,38 @@ impl VehicleCommand {
         target_component: u8,
         confirmation: u8,
     ) -> COMMAND_LONG_DATA {
-        let (param1, param2, param3) = match *self {
-            Self::Arm => (1.0, 0.0, 0.0),
-            Self::Disarm => (0.0, 0.0, 0.0),
-            Self::ForceDisarm => (0.0, 21196.0, 0.0),
+        let nan = f32::NAN;
+        let [param1, param2, param3, param4, param5, param6, param7] = match *self {
+            Self::Arm => [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            Self::Disarm => [0.0; 7],
+            Self::ForceDisarm => [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             Self::SetMode {
                 custom_mode,
                 custom_sub_mode,
-            } => (1.0, custom_mode as f32, custom_sub_mode as f32),
+            } => [
+                1.0,
+                custom_mode as f32,
+                custom_sub_mode as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+            Self::Takeoff { altitude_m } => [0.0, 0.0, 0.0, nan, nan, nan, altitude_m],
+            Self::Land => [0.0, 0.0, 0.0, nan, nan, nan, nan],
+            Self::SetMessageInterval {
+                message_id,
+                interval_us,
+            } => [message_id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
         };
         COMMAND_LONG_DATA {
             param1,
             param2,
             param3,
-            param4: 0.0,
-            param5: 0.0,
-            param6: 0.0,
-            param7: 0.0,
+            param4,
+            param5,
+            param6,
+            param7,
             command: self.mav_cmd(),
             target_system,
             target_component,
@@ -370,6 +409,18 @@ impl VehicleCommand {
                 Some(Self::SetMode {
                     custom_mode: c.param2 as u32,
                     custom_sub_mode: c.param3 as u32,
+                })
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => Some(Self::Takeoff {
+                altitude_m: c.param7,
+            }),
+            MavCmd::MAV_CMD_NAV_LAND => Some(Self::Land),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                if c.param1.is_finite() && c.param1 >= 0.0 && !c.param2.is_nan() =>
+            {
+                Some(Self::SetMessageInterval {
+                    message_id: c.param1 as u32,
+                    interval_us: c.param2,
                 })
             }
             _ => None,
@@ -479,9 +530,61 @@ mod tests {
                 custom_mode: 20,
                 custom_sub_mode: 0,
             },
+            VehicleCommand::SetMode {
+                custom_mode: 4,
+                custom_sub_mode: 9,
+            },
+            VehicleCommand::Takeoff { altitude_m: 2.5 },
+            VehicleCommand::Takeoff { altitude_m: 488.25 },
+            VehicleCommand::Land,
+            VehicleCommand::SetMessageInterval {
+                message_id: 105,
+                interval_us: 20_000.0,
+            },
+            VehicleCommand::SetMessageInterval {
+                message_id: 30,
+                interval_us: -1.0,
+            },
+            VehicleCommand::SetMessageInterval {
+                message_id: 0,
+                interval_us: 0.0,
+            },
         ] {
             let m = c.to_command_long(1, 1, 0);
+            assert_eq!(m.command, c.mav_cmd());
             assert_eq!(VehicleCommand::from_command_long(&m), Some(c));
         }
+    }
+
+    /// The wire parameters of the new commands, as the MAVLink common.xml defines them.
+    #[test]
+    fn takeoff_land_and_message_interval_parameters() {
+        let c = VehicleCommand::Takeoff { altitude_m: 12.5 }.to_command_long(1, 1, 0);
+        assert_eq!(c.command as u32, 22);
+        assert_eq!(c.param7.to_bits(), 12.5f32.to_bits());
+        assert!(c.param4.is_nan() && c.param5.is_nan() && c.param6.is_nan());
+        let c = VehicleCommand::Land.to_command_long(1, 1, 0);
+        assert_eq!(c.command as u32, 21);
+        assert_eq!((c.param1, c.param2, c.param3), (0.0, 0.0, 0.0));
+        assert!(c.param4.is_nan() && c.param7.is_nan());
+        let c = VehicleCommand::SetMessageInterval {
+            message_id: 32,
+            interval_us: 50_000.0,
+        }
+        .to_command_long(1, 1, 0);
+        assert_eq!(c.command as u32, 511);
+        assert_eq!((c.param1, c.param2), (32.0, 50_000.0));
+        // A NaN take-off altitude (the autopilot's default) survives; a bad interval request
+        // is not a command.
+        let nan = VehicleCommand::Takeoff {
+            altitude_m: f32::NAN,
+        }
+        .to_command_long(1, 1, 0);
+        assert!(matches!(
+            VehicleCommand::from_command_long(&nan),
+            Some(VehicleCommand::Takeoff { altitude_m }) if altitude_m.is_nan()
+        ));
+        let bad = COMMAND_LONG_DATA { param1: -3.0, ..c };
+        assert_eq!(VehicleCommand::from_command_long(&bad), None);
     }
 }

@@ -695,7 +695,12 @@ impl Vehicle {
                         self.custom_mode = custom_mode;
                         MavResult::MAV_RESULT_ACCEPTED
                     }
-                    None => MavResult::MAV_RESULT_UNSUPPORTED,
+                    Some(
+                        VehicleCommand::Takeoff { .. }
+                        | VehicleCommand::Land
+                        | VehicleCommand::SetMessageInterval { .. },
+                    )
+                    | None => MavResult::MAV_RESULT_UNSUPPORTED,
                 };
                 self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                     command: c.command,

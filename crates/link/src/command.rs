@@ -150,12 +150,14 @@ pub enum Setpoint {
         /// Body moments M = [Mα, Mβ, Mγ] [N·m], body FRD.
         moments_nm: Vector3<f64>,
     },
-    /// Attitude and thrust ([`CommandProfile::Attitude`]).
+    /// Attitude and thrust field ([`CommandProfile::Attitude`]).
     Attitude {
-        /// Desired ξ = [φ, θ, ψ] [rad] (ZYX, NED → FRD).
+        /// Desired ξ = [φ, θ, ψ] [rad] (ZYX, NED → FRD). Non-finite: level (ξ = 0) is sent.
         euler_rad: Vector3<f64>,
-        /// Total thrust u [N].
-        u_n: f64,
+        /// SET_ATTITUDE_TARGET's `thrust` field in [0, 1], as sent (clamped; non-finite sends
+        /// 0). What it means is the autopilot's ([`ThrustField`]): collective thrust for PX4
+        /// and for ArduPilot with `GUID_OPTIONS` bit 3, a climb rate for ArduPilot otherwise.
+        thrust: f64,
     },
     /// Landing-target position ([`CommandProfile::LandingTarget`]).
     LandingTarget {
@@ -178,6 +180,145 @@ impl Setpoint {
             Self::Attitude { .. } => CommandProfile::Attitude,
             Self::LandingTarget { .. } => CommandProfile::LandingTarget,
         }
+    }
+}
+
+/// What SET_ATTITUDE_TARGET's `thrust` field f ∈ [0, 1] means to the autopilot, and the maps
+/// between it and the physical quantity (host side: `field_from_*`; vehicle side: the
+/// inverses). Each map answers `None` for the other kind of field.
+///
+/// * **Collective** (PX4 offboard attitude control; ArduCopter with `GUID_OPTIONS` bit 3
+///   "SetAttitudeTarget_ThrustAsThrust", value 8): normalized collective thrust, hovering at
+///   `hover_thrust` (PX4 `MPC_THR_HOVER`, ArduPilot `MOT_THST_HOVER`; configuration
+///   `link.hover_thrust`): f = u / hover_n · hover_thrust with hover_n = m g [N], the DESIGN
+///   row "attitude maps thrust u as u / (m g) · hover_thrust".
+/// * **ClimbRate** (ArduCopter GUIDED / GUIDED_NOGPS with `GUID_OPTIONS` bit 3 clear, its
+///   default; `GCS_MAVLINK_Copter::handle_message_set_attitude_target`): f clamped to [0, 1];
+///   f = 0.5 → climb rate 0; f > 0.5 → climb (f − 0.5) · 2 · `WPNAV_SPEED_UP`; f < 0.5 →
+///   descend (0.5 − f) · 2 · `WPNAV_SPEED_DN` (defaults 250 and 150 cm/s), flown by the
+///   autopilot's own vertical-velocity loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ThrustField {
+    /// Normalized collective thrust.
+    Collective {
+        /// The field value that hovers the vehicle, in (0, 1].
+        hover_thrust: f64,
+        /// The thrust that hovers the vehicle, m g [N].
+        hover_n: f64,
+    },
+    /// Climb rate.
+    ClimbRate {
+        /// Climb rate at f = 1 (ArduCopter `WPNAV_SPEED_UP` / 100) [m/s].
+        speed_up_m_s: f64,
+        /// Descent rate at f = 0 (ArduCopter `WPNAV_SPEED_DN` / 100) [m/s], > 0.
+        speed_down_m_s: f64,
+    },
+}
+
+impl ThrustField {
+    /// ArduCopter's defaults: `WPNAV_SPEED_UP` 250 cm/s, `WPNAV_SPEED_DN` 150 cm/s.
+    pub const ARDUCOPTER_DEFAULT_CLIMB_RATE: Self = Self::ClimbRate {
+        speed_up_m_s: 2.5,
+        speed_down_m_s: 1.5,
+    };
+
+    /// Checks that the hover values or speeds are finite and positive (hover_thrust ≤ 1).
+    pub fn validate(&self) -> Result<(), &'static str> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        match *self {
+            Self::Collective {
+                hover_thrust,
+                hover_n,
+            } => {
+                if !(ok(hover_thrust) && hover_thrust <= 1.0 && ok(hover_n)) {
+                    return Err("thrust field: need 0 < hover_thrust <= 1 and hover_n > 0");
+                }
+            }
+            Self::ClimbRate {
+                speed_up_m_s,
+                speed_down_m_s,
+            } => {
+                if !(ok(speed_up_m_s) && ok(speed_down_m_s)) {
+                    return Err("thrust field: climb and descent speeds must be > 0");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Host side, collective: the field for thrust `u_n` [N], u / hover_n · hover_thrust
+    /// clamped to [0, 1] (non-finite: 0). `None` for a climb-rate field.
+    pub fn field_from_thrust_n(&self, u_n: f64) -> Option<f64> {
+        match *self {
+            Self::Collective {
+                hover_thrust,
+                hover_n,
+            } => Some(unit(u_n / hover_n * hover_thrust, 0.0)),
+            Self::ClimbRate { .. } => None,
+        }
+    }
+
+    /// Host side, climb rate: the field for climb rate `v_up_m_s` [m/s, up positive = −v_z]:
+    /// 0.5 + v / (2 speed_up) when climbing, 0.5 − |v| / (2 speed_down) when descending,
+    /// clamped to [0, 1] (non-finite: 0.5, no climb). `None` for a collective field.
+    pub fn field_from_climb_rate(&self, v_up_m_s: f64) -> Option<f64> {
+        match *self {
+            Self::Collective { .. } => None,
+            Self::ClimbRate {
+                speed_up_m_s,
+                speed_down_m_s,
+            } => Some(if v_up_m_s >= 0.0 {
+                unit(0.5 + v_up_m_s / (2.0 * speed_up_m_s), 0.5)
+            } else {
+                unit(0.5 + v_up_m_s / (2.0 * speed_down_m_s), 0.5)
+            }),
+        }
+    }
+
+    /// Vehicle side, collective: thrust [N] for field `f` (clamped to [0, 1]; non-finite: 0),
+    /// f / hover_thrust · hover_n. `None` for a climb-rate field.
+    pub fn thrust_n_from_field(&self, f: f64) -> Option<f64> {
+        match *self {
+            Self::Collective {
+                hover_thrust,
+                hover_n,
+            } => Some(unit(f, 0.0) / hover_thrust * hover_n),
+            Self::ClimbRate { .. } => None,
+        }
+    }
+
+    /// Vehicle side, climb rate: the climb rate [m/s, up positive] ArduCopter flies for field
+    /// `f` (clamped to [0, 1]; non-finite reads 0.5 as ArduPilot's `constrain_float` does).
+    /// `None` for a collective field.
+    pub fn climb_rate_from_field(&self, f: f64) -> Option<f64> {
+        match *self {
+            Self::Collective { .. } => None,
+            Self::ClimbRate {
+                speed_up_m_s,
+                speed_down_m_s,
+            } => {
+                let f = unit(f, 0.5);
+                #[allow(clippy::float_cmp)] // Reason: ArduCopter's own test, is_zero(f − 0.5).
+                let v = if f == 0.5 {
+                    0.0
+                } else if f > 0.5 {
+                    (f - 0.5) * 2.0 * speed_up_m_s
+                } else {
+                    -(0.5 - f) * 2.0 * speed_down_m_s
+                };
+                Some(v)
+            }
+        }
+    }
+}
+
+/// `v` clamped to [0, 1], `nan_value` if not finite.
+fn unit(v: f64, nan_value: f64) -> f64 {
+    if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        nan_value
     }
 }
 
@@ -205,6 +346,8 @@ pub fn euler_from_quaternion(q: [f64; 4]) -> Vector3<f64> {
 
 /// Encodes a setpoint addressed to (`target_system`, `target_component`); `time_s` [s] is the
 /// host time the setpoint is valid for (sent as µs / ms since the link's epoch).
+/// `normalization` scales torque setpoints; an attitude setpoint's thrust field is sent as
+/// given (see [`ThrustField`]).
 pub fn encode_setpoint(
     setpoint: &Setpoint,
     normalization: &Normalization,
@@ -229,8 +372,12 @@ pub fn encode_setpoint(
                 target_component,
             })
         }
-        Setpoint::Attitude { euler_rad, u_n } => {
-            let n = normalization.normalize(u_n, &Vector3::zeros());
+        Setpoint::Attitude { euler_rad, thrust } => {
+            let thrust = if thrust.is_finite() {
+                thrust.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let q = if euler_rad.iter().all(|v| v.is_finite()) {
                 quaternion_from_euler(&euler_rad)
             } else {
@@ -242,7 +389,7 @@ pub fn encode_setpoint(
                 body_roll_rate: 0.0,
                 body_pitch_rate: 0.0,
                 body_yaw_rate: 0.0,
-                thrust: n.throttle as f32,
+                thrust: thrust as f32,
                 target_system,
                 target_component,
                 type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -505,6 +652,99 @@ mod tests {
                 "{frame:?} {m}"
             );
         }
+    }
+
+    /// ArduCopter's climb-rate reading with its defaults (250 / 150 cm/s), worked by hand:
+    /// 0.75 → (0.25)(2)(2.5) = 1.25 m/s up; 0.25 → (0.25)(2)(1.5) = 0.75 m/s down.
+    #[test]
+    fn climb_rate_field_is_arducopters() {
+        let f = ThrustField::ARDUCOPTER_DEFAULT_CLIMB_RATE;
+        f.validate().unwrap();
+        let v = |x: f64| f.climb_rate_from_field(x).unwrap();
+        assert_eq!(v(0.5).to_bits(), 0f64.to_bits());
+        assert!((v(0.75) - 1.25).abs() < 1e-12);
+        assert!((v(1.0) - 2.5).abs() < 1e-12);
+        assert!((v(0.25) + 0.75).abs() < 1e-12);
+        assert!((v(0.0) + 1.5).abs() < 1e-12);
+        assert!((v(7.0) - 2.5).abs() < 1e-12 && (v(-1.0) + 1.5).abs() < 1e-12);
+        assert_eq!(v(f64::NAN).to_bits(), 0f64.to_bits());
+        // Host side inverts it, clamping what the vehicle cannot fly.
+        for rate in [-1.5, -0.75, -0.1, 0.0, 0.3, 1.25, 2.5] {
+            let x = f.field_from_climb_rate(rate).unwrap();
+            assert!((v(x) - rate).abs() < 1e-12, "{rate} -> {x}");
+        }
+        assert!((f.field_from_climb_rate(1.25).unwrap() - 0.75).abs() < 1e-12);
+        assert_eq!(f.field_from_climb_rate(9.0), Some(1.0));
+        assert_eq!(f.field_from_climb_rate(-9.0), Some(0.0));
+        assert_eq!(f.field_from_climb_rate(f64::NAN), Some(0.5));
+        assert_eq!(f.field_from_thrust_n(7.848), None);
+        assert_eq!(f.thrust_n_from_field(0.5), None);
+    }
+
+    /// DESIGN `link.hover_thrust`: f = u / (m g) · hover_thrust. Table 1: m g = 7.848 N; with
+    /// hover thrust 0.4, 1.1 m g = 8.6328 N → 0.44.
+    #[test]
+    fn collective_field_hovers_at_hover_thrust() {
+        let f = ThrustField::Collective {
+            hover_thrust: 0.4,
+            hover_n: 7.848,
+        };
+        f.validate().unwrap();
+        assert!((f.field_from_thrust_n(7.848).unwrap() - 0.4).abs() < 1e-12);
+        assert!((f.field_from_thrust_n(8.6328).unwrap() - 0.44).abs() < 1e-12);
+        assert!((f.thrust_n_from_field(0.44).unwrap() - 8.6328).abs() < 1e-12);
+        assert_eq!(f.field_from_thrust_n(100.0), Some(1.0));
+        assert_eq!(f.field_from_thrust_n(-1.0), Some(0.0));
+        assert_eq!(f.field_from_thrust_n(f64::INFINITY), Some(0.0));
+        assert!((f.thrust_n_from_field(1.0).unwrap() - 19.62).abs() < 1e-12);
+        assert_eq!(f.field_from_climb_rate(0.0), None);
+        assert_eq!(f.climb_rate_from_field(0.5), None);
+        assert!(
+            ThrustField::Collective {
+                hover_thrust: 0.0,
+                hover_n: 7.848
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            ThrustField::ClimbRate {
+                speed_up_m_s: 2.5,
+                speed_down_m_s: f64::NAN
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    /// SET_ATTITUDE_TARGET carries the field as sent, clamped; non-finite input sends level and
+    /// zero thrust.
+    #[test]
+    fn attitude_setpoint_sends_the_field_as_given() {
+        let n = Normalization::from_params(&Params::default());
+        let enc = |euler_rad: Vector3<f64>, thrust: f64| match encode_setpoint(
+            &Setpoint::Attitude { euler_rad, thrust },
+            &n,
+            1,
+            1,
+            1.0,
+        ) {
+            MavMessage::SET_ATTITUDE_TARGET(m) => m,
+            other => panic!("{other:?}"),
+        };
+        let e = Vector3::new(0.1, -0.05, 0.3);
+        let m = enc(e, 0.625);
+        assert_eq!(m.thrust.to_bits(), 0.625f32.to_bits());
+        let back = euler_from_quaternion(m.q.map(f64::from));
+        assert!((back - e).norm() < 1e-6);
+        assert_eq!(enc(e, 1.5).thrust.to_bits(), 1f32.to_bits());
+        assert_eq!(enc(e, -0.5).thrust.to_bits(), 0f32.to_bits());
+        let m = enc(Vector3::new(f64::NAN, 0.0, 0.0), f64::NAN);
+        assert_eq!(m.thrust.to_bits(), 0f32.to_bits());
+        assert_eq!(
+            m.q.map(f32::to_bits),
+            [1f32, 0.0, 0.0, 0.0].map(f32::to_bits)
+        );
     }
 
     #[test]

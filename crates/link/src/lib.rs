@@ -51,7 +51,9 @@ pub use ack::{AckConfig, CommandId, CommandOutcome};
 pub use autopilot::{Autopilot, FlightMode, in_mode, mode_name, set_mode_command};
 pub use budget::{BudgetVerdict, LinkBudget};
 pub use codec::{DecodeStats, Decoder, Encoder, Frame};
-pub use command::{CommandProfile, LandingTargetFrame, Normalization, Setpoint, VehicleCommand};
+pub use command::{
+    CommandProfile, LandingTargetFrame, Normalization, Setpoint, ThrustField, VehicleCommand,
+};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorError, EmulatorStatus, TouchdownRecord};
 pub use health::{HealthConfig, LinkState};
 pub use link::{

@@ -51,7 +51,9 @@ pub struct UplinkLoad {
     pub heartbeat_rate_hz: f64,
     /// TIMESYNC request rate [Hz].
     pub timesync_rate_hz: f64,
-    /// COMMAND_LONG rate to reserve for (arm, mode, retries) [Hz].
+    /// COMMAND_LONG rate to reserve for (arm, mode, retries) [Hz]. The occasional parameter
+    /// request (PARAM_REQUEST_READ 32 bytes, PARAM_SET 35 bytes) is smaller than a
+    /// COMMAND_LONG (45 bytes) and shares this reserve.
     pub command_long_rate_hz: f64,
     /// Whether frames are signed (13 more bytes each).
     pub signed: bool,
@@ -134,6 +136,18 @@ mod tests {
         assert_eq!(setpoint_frame_len(CommandProfile::Torque, false), 55);
         assert_eq!(setpoint_frame_len(CommandProfile::Torque, true), 68);
         assert_eq!(frame_len::<HEARTBEAT_DATA>(false), 21);
+    }
+
+    /// Parameter requests fit in the COMMAND_LONG reserve, frame for frame.
+    #[test]
+    fn parameter_frames_are_smaller_than_a_command_long() {
+        use crate::dialect::{PARAM_REQUEST_READ_DATA, PARAM_SET_DATA};
+        for signed in [false, true] {
+            let cmd = frame_len::<COMMAND_LONG_DATA>(signed);
+            assert_eq!(cmd, if signed { 58 } else { 45 });
+            assert_eq!(frame_len::<PARAM_REQUEST_READ_DATA>(signed) + 13, cmd);
+            assert_eq!(frame_len::<PARAM_SET_DATA>(signed) + 10, cmd);
+        }
     }
 
     #[test]

@@ -35,7 +35,10 @@ use crate::ack::{AckConfig, AckTracker, CommandId, CommandOutcome};
 use crate::budget::{self, BudgetVerdict, LinkBudget, UplinkLoad};
 use crate::codec::{DecodeStats, Decoder, Encoder, Frame};
 use crate::command::{CommandProfile, Normalization, Setpoint, VehicleCommand, encode_setpoint};
-use crate::dialect::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType, TIMESYNC_DATA};
+use crate::dialect::{
+    HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavParamType, MavState, MavType,
+    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, TIMESYNC_DATA,
+};
 use crate::health::{HealthConfig, HealthMonitor, LinkState, TimeSync};
 use crate::serial;
 use crate::signing::{Signing, SigningError, SigningSettings};
@@ -225,6 +228,9 @@ pub enum SendError {
     /// The I/O thread has stopped.
     #[error("link closed")]
     Closed,
+    /// A parameter name must be 1 to 16 bytes of ASCII (MAVLink `param_id`).
+    #[error("parameter name must be 1 to 16 ASCII characters")]
+    ParamName,
 }
 
 /// A callback of the I/O thread that takes each valid frame received from the device (raw
@@ -418,6 +424,19 @@ enum Outgoing {
         id: CommandId,
         command: VehicleCommand,
     },
+    /// PARAM_REQUEST_READ (`value` None) or PARAM_SET of a parameter id.
+    Param { id: [u8; 16], value: Option<f32> },
+}
+
+/// The 16-byte `param_id` of `name` (NUL-padded; a 16-byte name has no NUL).
+fn param_id(name: &str) -> Result<[u8; 16], SendError> {
+    let b = name.as_bytes();
+    if b.is_empty() || b.len() > 16 || !name.is_ascii() || b.contains(&0) {
+        return Err(SendError::ParamName);
+    }
+    let mut id = [0u8; 16];
+    id[..b.len()].copy_from_slice(b);
+    Ok(id)
 }
 
 /// The daemon's handle on the vehicle link. Cheap, non-blocking calls; dropping it stops the
@@ -580,6 +599,26 @@ impl Link {
         let id = CommandId(self.next_command_id.fetch_add(1, Ordering::Relaxed));
         self.enqueue(Outgoing::Command { id, command })?;
         Ok(id)
+    }
+
+    /// Asks the vehicle for parameter `name` (PARAM_REQUEST_READ by name, param_index −1, to
+    /// the vehicle's system and component ids). The answer, if the vehicle has the parameter,
+    /// arrives as [`Telemetry::Param`]; an unknown name is not answered (ArduPilot, PX4), and
+    /// nothing is retried: ask again if no answer comes. Never blocks.
+    pub fn request_param(&self, name: &str) -> Result<(), SendError> {
+        let id = param_id(name)?;
+        self.enqueue(Outgoing::Param { id, value: None })
+    }
+
+    /// Sets parameter `name` to `value` (PARAM_SET, type MAV_PARAM_TYPE_REAL32; ArduPilot
+    /// takes integer parameters as their float value). The vehicle answers with PARAM_VALUE
+    /// ([`Telemetry::Param`]) carrying the value it now holds. Not retried. Never blocks.
+    pub fn set_param(&self, name: &str, value: f32) -> Result<(), SendError> {
+        let id = param_id(name)?;
+        self.enqueue(Outgoing::Param {
+            id,
+            value: Some(value),
+        })
     }
 
     /// The next telemetry sample, if any. Never blocks.
@@ -817,6 +856,28 @@ impl IoThread {
                         let _ = self.out_tx.try_send(o);
                     }
                     self.send(&MavMessage::COMMAND_LONG(first));
+                }
+                Ok(Outgoing::Param { id, value }) => {
+                    let (target_system, target_component) = (
+                        self.config.vehicle_system_id,
+                        self.config.vehicle_component_id,
+                    );
+                    let msg = match value {
+                        None => MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                            param_index: -1,
+                            target_system,
+                            target_component,
+                            param_id: id.into(),
+                        }),
+                        Some(param_value) => MavMessage::PARAM_SET(PARAM_SET_DATA {
+                            param_value,
+                            target_system,
+                            target_component,
+                            param_id: id.into(),
+                            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+                        }),
+                    };
+                    self.send(&msg);
                 }
                 Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
             }

@@ -13,6 +13,7 @@
 //! | ALTITUDE | all | m (up positive) | m (up positive) |
 //! | LOCAL_POSITION_NED | x y z, vx vy vz | m, m/s (NED) | m, m/s (NED) |
 //! | SYS_STATUS | voltage, current, remaining, load, drop rate | mV, cA, %, d%, c% | V, A, fraction, fraction, fraction |
+//! | PARAM_VALUE | param_id, param_value | 16 chars, float | `String` (to the first NUL), `f32` as sent |
 //!
 //! Accelerations are specific force in the body frame FRD (≈ [0, 0, −g] at rest, level), as
 //! the IMU measures them. g₀ = 9.80665 m/s² (the standard gravity MAVLink's "mG" refers to).
@@ -167,8 +168,28 @@ pub struct SysStatus {
     pub errors_comm: u16,
 }
 
+/// PARAM_VALUE: one of the vehicle's parameters, the answer to a PARAM_REQUEST_READ or
+/// PARAM_SET ([`crate::Link::request_param`], [`crate::Link::set_param`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamValue {
+    /// Receive time (PARAM_VALUE carries no vehicle timestamp).
+    pub stamp: Stamp,
+    /// The parameter id: the 16-byte `param_id` up to its first NUL (lossy UTF-8).
+    pub name: String,
+    /// The value as sent. ArduPilot sends integer parameters as their float value; PX4 puts an
+    /// integer's bytes in the float (decode with `value.to_bits()` when `param_type` is an
+    /// integer type).
+    pub value: f32,
+    /// MAV_PARAM_TYPE (6 INT32, 9 REAL32, ...).
+    pub param_type: u8,
+    /// Index of the parameter on the vehicle.
+    pub index: u16,
+    /// Number of parameters on the vehicle.
+    pub count: u16,
+}
+
 /// A decoded telemetry sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Telemetry {
     /// HEARTBEAT.
     Heartbeat(Heartbeat),
@@ -184,6 +205,8 @@ pub enum Telemetry {
     LocalPosition(LocalPosition),
     /// SYS_STATUS.
     SysStatus(SysStatus),
+    /// PARAM_VALUE.
+    Param(ParamValue),
 }
 
 impl Telemetry {
@@ -197,6 +220,7 @@ impl Telemetry {
             Self::Altitude(s) => &s.stamp,
             Self::LocalPosition(s) => &s.stamp,
             Self::SysStatus(s) => &s.stamp,
+            Self::Param(s) => &s.stamp,
         }
     }
 
@@ -209,6 +233,7 @@ impl Telemetry {
             Self::Altitude(s) => &mut s.stamp,
             Self::LocalPosition(s) => &mut s.stamp,
             Self::SysStatus(s) => &mut s.stamp,
+            Self::Param(s) => &mut s.stamp,
         }
     }
 
@@ -417,6 +442,20 @@ pub fn decode(message: &MavMessage, host_rx_s: f64, raw_scale: &RawImuScale) -> 
             drop_rate_comm: f64::from(m.drop_rate_comm) * 1e-4,
             errors_comm: m.errors_comm,
         }),
+        MavMessage::PARAM_VALUE(m) => Telemetry::Param(ParamValue {
+            stamp: stamp(host_rx_s, None),
+            name: param_name(&m.param_id),
+            value: m.param_value,
+            param_type: m.param_type as u8,
+            index: m.param_index,
+            count: m.param_count,
+        }),
         _ => return None,
     })
+}
+
+/// A 16-byte MAVLink `param_id` up to its first NUL, as text (invalid UTF-8 replaced).
+pub fn param_name(id: &[u8; 16]) -> String {
+    let end = id.iter().position(|&b| b == 0).unwrap_or(id.len());
+    String::from_utf8_lossy(&id[..end]).into_owned()
 }

@@ -15,8 +15,8 @@ use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::{Params, state};
 use quadd_link::dialect::{
     ALTITUDE_DATA, ATTITUDE_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
-    LOCAL_POSITION_NED_DATA, MavCmd, MavModeFlag, MavResult, RAW_IMU_DATA, SCALED_IMU_DATA,
-    SCALED_PRESSURE_DATA, SYS_STATUS_DATA,
+    LOCAL_POSITION_NED_DATA, MavCmd, MavModeFlag, MavParamType, MavResult, PARAM_VALUE_DATA,
+    RAW_IMU_DATA, SCALED_IMU_DATA, SCALED_PRESSURE_DATA, SYS_STATUS_DATA,
 };
 use quadd_link::serial::{self, Xfer};
 use quadd_link::signing::Signing;
@@ -286,6 +286,14 @@ fn telemetry_is_decoded_with_si_scaling() {
             drop_rate_comm: 150,
             ..Default::default()
         }),
+        // A 16-character id has no NUL: all of it is the name.
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: 8.0,
+            param_count: 1200,
+            param_index: 417,
+            param_id: "WPNAV_SPEED_UP_X".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_INT32,
+        }),
     ];
     for m in &msgs {
         peer.send(m);
@@ -346,6 +354,12 @@ fn telemetry_is_decoded_with_si_scaling() {
                 assert!(close(s.battery_remaining.unwrap(), 0.87));
                 assert!(close(s.load, 0.25));
                 assert!(close(s.drop_rate_comm, 0.015));
+            }
+            Telemetry::Param(p) => {
+                assert_eq!(p.name, "WPNAV_SPEED_UP_X");
+                assert_eq!(p.value.to_bits(), 8f32.to_bits());
+                assert_eq!((p.param_type, p.index, p.count), (6, 417, 1200));
+                assert_eq!(p.stamp.vehicle_s, None);
             }
         }
     }
@@ -776,6 +790,7 @@ fn emulator_telemetry_is_physical_at_rest() {
                 kinds.insert("heartbeat");
                 assert!(!h.armed);
             }
+            Telemetry::Param(p) => panic!("a parameter nobody asked for: {p:?}"),
         }
     }
     assert_eq!(kinds.len(), 7, "{kinds:?}");
@@ -984,6 +999,7 @@ fn a_landing_vehicle_without_a_position_fix_falls_onto_its_gear_and_records_the_
             Telemetry::LocalPosition(_) => "position",
             Telemetry::SysStatus(_) => "sys_status",
             Telemetry::Heartbeat(_) => "heartbeat",
+            Telemetry::Param(_) => "param",
         })
         .collect();
     assert!(!kinds.contains("position"), "{kinds:?}");
@@ -1088,4 +1104,62 @@ fn a_timesync_flood_gets_at_most_ten_replies_per_second_of_vehicle_time() {
             .iter()
             .all(|r| (1_000..1_000 + n as i64).contains(&r.1))
     );
+}
+
+/// GIVEN a link to a peer
+/// WHEN the host asks for a parameter and sets one
+/// THEN the peer sees PARAM_REQUEST_READ by name (index −1) and PARAM_SET (REAL32) addressed
+/// to the vehicle, and a bad name is refused without sending anything.
+#[test]
+fn parameter_requests_go_out_as_param_request_read_and_param_set() {
+    let mut peer = Peer::new(1);
+    let link = Link::open(
+        LinkConfig {
+            vehicle_component_id: 7,
+            ..config(&peer.path())
+        },
+        Instant::now(),
+    )
+    .unwrap();
+    assert!(wait_until(Duration::from_secs(2), || link
+        .health()
+        .device_open));
+    link.request_param("GUID_OPTIONS").unwrap();
+    link.set_param("WPNAV_SPEED_UP", 300.0).unwrap();
+    assert_eq!(
+        link.request_param("A_NAME_LONGER_THAN_16"),
+        Err(quadd_link::SendError::ParamName)
+    );
+    assert_eq!(
+        link.set_param("", 1.0),
+        Err(quadd_link::SendError::ParamName)
+    );
+    let frames = peer.pump(Duration::from_millis(300));
+    let reads: Vec<_> = frames
+        .iter()
+        .filter_map(|(_, f)| match &f.message {
+            MavMessage::PARAM_REQUEST_READ(r) => Some(r.clone()),
+            _ => None,
+        })
+        .collect();
+    let sets: Vec<_> = frames
+        .iter()
+        .filter_map(|(_, f)| match &f.message {
+            MavMessage::PARAM_SET(r) => Some(r.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(reads.len(), 1, "{frames:?}");
+    assert_eq!(sets.len(), 1, "{frames:?}");
+    let r = &reads[0];
+    assert_eq!(r.param_id.to_str().unwrap(), "GUID_OPTIONS");
+    assert_eq!(
+        (r.param_index, r.target_system, r.target_component),
+        (-1, 1, 7)
+    );
+    let w = &sets[0];
+    assert_eq!(w.param_id.to_str().unwrap(), "WPNAV_SPEED_UP");
+    assert_eq!(w.param_value.to_bits(), 300f32.to_bits());
+    assert_eq!(w.param_type, MavParamType::MAV_PARAM_TYPE_REAL32);
+    assert_eq!((w.target_system, w.target_component), (1, 7));
 }

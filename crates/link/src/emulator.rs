@@ -104,6 +104,9 @@ impl Default for TelemetryRates {
 /// Configuration of the [`Emulator`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+// Reason: each flag is an independent yes/no fact about the emulated vehicle (armed at start,
+// answers commands, has a position fix, has a barometer), set from configuration by name.
+#[allow(clippy::struct_excessive_bools)]
 pub struct EmulatorConfig {
     /// Vehicle parameters (Table 1 defaults).
     pub params: Params,
@@ -150,6 +153,11 @@ pub struct EmulatorConfig {
     /// as an autopilot's are: NED axes with the origin where the vehicle was at start (its
     /// power-on / home point), not the world origin of [`EmulatorStatus::state`].
     pub local_position: bool,
+    /// The vehicle has a barometer. Default true; false: no SCALED_PRESSURE is sent,
+    /// HIGHRES_IMU's `fields_updated` lacks the ABS_PRESSURE, DIFF_PRESSURE and PRESSURE_ALT
+    /// bits (and its pressure fields are 0), and SYS_STATUS does not list the sensor.
+    /// ALTITUDE (the autopilot's altitude estimate) is still sent.
+    pub barometer: bool,
 }
 
 impl Default for EmulatorConfig {
@@ -179,6 +187,7 @@ impl Default for EmulatorConfig {
             baud: 115_200,
             signing: None,
             local_position: true,
+            barometer: true,
         }
     }
 }
@@ -802,7 +811,20 @@ impl Vehicle {
             let s = self.imu.sample(t, &x, &self.specific_force_ned, imu_dt);
             self.last_gyro = s.gyro;
             if imu_due {
-                let baro = self.baro.sample(t, &x);
+                let (abs_pressure, pressure_alt, fields_updated) = if self.config.barometer {
+                    let baro = self.baro.sample(t, &x);
+                    (
+                        (isa_pressure_pa(baro.altitude_m) / 100.0) as f32,
+                        baro.altitude_m as f32,
+                        HighresImuUpdatedFlags::from_bits_truncate(0x1FFF),
+                    )
+                } else {
+                    (
+                        0.0,
+                        0.0,
+                        HighresImuUpdatedFlags::from_bits_truncate(0x1FFF & !0x0E00),
+                    )
+                };
                 self.send(&MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
                     time_usec,
                     xacc: s.accel.x as f32,
@@ -814,11 +836,11 @@ impl Vehicle {
                     xmag: s.mag.x as f32,
                     ymag: s.mag.y as f32,
                     zmag: s.mag.z as f32,
-                    abs_pressure: (isa_pressure_pa(baro.altitude_m) / 100.0) as f32,
+                    abs_pressure,
                     diff_pressure: 0.0,
-                    pressure_alt: baro.altitude_m as f32,
+                    pressure_alt,
                     temperature: 25.0,
-                    fields_updated: HighresImuUpdatedFlags::from_bits_truncate(0x1FFF),
+                    fields_updated,
                     id: 0,
                 }));
             }
@@ -851,7 +873,7 @@ impl Vehicle {
                 vz: v.z as f32,
             }));
         }
-        if due(tick, r.scaled_pressure_hz) {
+        if self.config.barometer && due(tick, r.scaled_pressure_hz) {
             let baro = self.baro.sample(t, &x);
             self.send(&MavMessage::SCALED_PRESSURE(SCALED_PRESSURE_DATA {
                 time_boot_ms,
@@ -892,10 +914,12 @@ impl Vehicle {
                 / 11.1
                 + 0.45;
             let voltage = (10.5 + 2.1 * remaining) * (1.0 - 0.004 * current_a);
-            let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
+            let mut sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
                 | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_MAG
-                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE;
+                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_MAG;
+            if self.config.barometer {
+                sensors |= MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE;
+            }
             self.send(&MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                 onboard_control_sensors_present: sensors,
                 onboard_control_sensors_enabled: sensors,

@@ -6,7 +6,7 @@
 //! | --- | --- | --- | --- |
 //! | ATTITUDE | roll, pitch, yaw / rates | rad, rad/s | rad, rad/s (ZYX Euler, NED→FRD) |
 //! | HIGHRES_IMU | acc / gyro / mag | m/s², rad/s, gauss | m/s², rad/s, gauss |
-//! | HIGHRES_IMU | abs_pressure, temperature | hPa, °C | Pa (×100), °C |
+//! | HIGHRES_IMU | abs_pressure, temperature | hPa, °C | Pa (×100), °C (each only when its `fields_updated` bit is set) |
 //! | SCALED_IMU(2,3) | acc / gyro / mag / temp | mG, mrad/s, mgauss, c°C | ×g₀/1000 m/s², ×1e-3 rad/s, ×1e-3 gauss, ×0.01 °C |
 //! | RAW_IMU | acc / gyro / mag | sensor counts | × [`RawImuScale`] (default: ArduPilot's mG, mrad/s, mgauss) |
 //! | SCALED_PRESSURE | press_abs, press_diff, temperature | hPa, hPa, c°C | Pa (×100), Pa (×100), °C (×0.01) |
@@ -24,7 +24,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::MavMessage;
-use crate::dialect::MavModeFlag;
+use crate::dialect::{HighresImuUpdatedFlags, MavModeFlag};
 
 /// Standard gravity g₀ [m/s²], the unit behind MAVLink's "mG".
 pub const STANDARD_GRAVITY: f64 = 9.806_65;
@@ -325,8 +325,19 @@ fn pressure(host_rx_s: f64, instance: u8, t: u32, abs: f32, diff: f32, temp: i16
     })
 }
 
+/// HIGHRES_IMU's accelerometer and gyro bits (x, y, z of each): a sample without all six is
+/// not an IMU sample.
+pub const HIGHRES_IMU_ACCEL_GYRO: HighresImuUpdatedFlags =
+    HighresImuUpdatedFlags::from_bits_truncate(0x3F);
+
 /// Decodes a telemetry message received at host time `host_rx_s` [s]; `None` for messages
 /// that are not telemetry (commands, acks, TIMESYNC, ...).
+///
+/// HIGHRES_IMU is read through its `fields_updated` bits (HIGHRES_IMU_UPDATED_FLAGS): a
+/// message without all six accelerometer and gyro bits gives `None` (it is not an IMU
+/// sample — e.g. a barometer-only update); `pressure_pa` is `None` unless ABS_PRESSURE (512)
+/// is set, `pressure_altitude_m` unless PRESSURE_ALT (2048), `temperature_c` unless
+/// TEMPERATURE (4096).
 pub fn decode(message: &MavMessage, host_rx_s: f64, raw_scale: &RawImuScale) -> Option<Telemetry> {
     Some(match message {
         MavMessage::HEARTBEAT(m) => Telemetry::Heartbeat(Heartbeat {
@@ -345,16 +356,25 @@ pub fn decode(message: &MavMessage, host_rx_s: f64, raw_scale: &RawImuScale) -> 
             euler_rad: v3f(m.roll, m.pitch, m.yaw),
             body_rate_rad_s: v3f(m.rollspeed, m.pitchspeed, m.yawspeed),
         }),
-        MavMessage::HIGHRES_IMU(m) => Telemetry::Imu(ImuSample {
-            stamp: stamp(host_rx_s, Some(us(m.time_usec))),
-            source: ImuSource::Highres(m.id),
-            gyro_rad_s: v3f(m.xgyro, m.ygyro, m.zgyro),
-            accel_m_s2: v3f(m.xacc, m.yacc, m.zacc),
-            mag_gauss: v3f(m.xmag, m.ymag, m.zmag),
-            temperature_c: Some(f64::from(m.temperature)),
-            pressure_pa: Some(f64::from(m.abs_pressure) * 100.0),
-            pressure_altitude_m: Some(f64::from(m.pressure_alt)),
-        }),
+        MavMessage::HIGHRES_IMU(m) => {
+            let has = |f: HighresImuUpdatedFlags| m.fields_updated.contains(f);
+            if !has(HIGHRES_IMU_ACCEL_GYRO) {
+                return None;
+            }
+            Telemetry::Imu(ImuSample {
+                stamp: stamp(host_rx_s, Some(us(m.time_usec))),
+                source: ImuSource::Highres(m.id),
+                gyro_rad_s: v3f(m.xgyro, m.ygyro, m.zgyro),
+                accel_m_s2: v3f(m.xacc, m.yacc, m.zacc),
+                mag_gauss: v3f(m.xmag, m.ymag, m.zmag),
+                temperature_c: has(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_TEMPERATURE)
+                    .then(|| f64::from(m.temperature)),
+                pressure_pa: has(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ABS_PRESSURE)
+                    .then(|| f64::from(m.abs_pressure) * 100.0),
+                pressure_altitude_m: has(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_PRESSURE_ALT)
+                    .then(|| f64::from(m.pressure_alt)),
+            })
+        }
         MavMessage::SCALED_IMU(m) => scaled_imu(
             host_rx_s,
             0,
@@ -458,4 +478,64 @@ pub fn decode(message: &MavMessage, host_rx_s: f64, raw_scale: &RawImuScale) -> 
 pub fn param_name(id: &[u8; 16]) -> String {
     let end = id.iter().position(|&b| b == 0).unwrap_or(id.len());
     String::from_utf8_lossy(&id[..end]).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dialect::HIGHRES_IMU_DATA;
+
+    fn highres(bits: u16) -> MavMessage {
+        MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+            time_usec: 2_000_000,
+            zacc: -9.81,
+            xgyro: 0.5,
+            abs_pressure: 1000.0,
+            pressure_alt: 110.0,
+            temperature: 31.0,
+            fields_updated: HighresImuUpdatedFlags::from_bits_truncate(bits),
+            ..Default::default()
+        })
+    }
+
+    fn imu(bits: u16) -> Option<ImuSample> {
+        match decode(&highres(bits), 1.0, &RawImuScale::default()) {
+            Some(Telemetry::Imu(i)) => Some(i),
+            None => None,
+            Some(other) => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn highres_imu_fields_follow_fields_updated() {
+        let all = imu(0x1FFF).unwrap();
+        assert_eq!(all.pressure_pa, Some(100_000.0));
+        assert_eq!(all.pressure_altitude_m, Some(110.0));
+        assert_eq!(all.temperature_c, Some(31.0));
+        // Accelerometer and gyro only (a vehicle without a barometer).
+        let bare = imu(0x3F).unwrap();
+        assert_eq!(
+            (
+                bare.pressure_pa,
+                bare.pressure_altitude_m,
+                bare.temperature_c
+            ),
+            (None, None, None)
+        );
+        assert!((bare.accel_m_s2.z + 9.81).abs() < 1e-6 && (bare.gyro_rad_s.x - 0.5).abs() < 1e-9);
+        // Pressure without the altitude bit, and the reverse.
+        let p = imu(0x3F | 0x200).unwrap();
+        assert_eq!(
+            (p.pressure_pa, p.pressure_altitude_m),
+            (Some(100_000.0), None)
+        );
+        let a = imu(0x3F | 0x800).unwrap();
+        assert_eq!((a.pressure_pa, a.pressure_altitude_m), (None, Some(110.0)));
+        // Missing any accelerometer or gyro axis: not an IMU sample.
+        for missing in [1, 2, 4, 8, 16, 32] {
+            assert!(imu(0x1FFF & !missing).is_none(), "bit {missing}");
+        }
+        assert!(imu(0).is_none());
+        assert!(imu(0x200 | 0x800).is_none());
+    }
 }

@@ -15,8 +15,8 @@ use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::{Params, state};
 use quadd_link::dialect::{
     ALTITUDE_DATA, ATTITUDE_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
-    LOCAL_POSITION_NED_DATA, MavCmd, MavModeFlag, MavParamType, MavResult, PARAM_VALUE_DATA,
-    RAW_IMU_DATA, SCALED_IMU_DATA, SCALED_PRESSURE_DATA, SYS_STATUS_DATA,
+    HighresImuUpdatedFlags, LOCAL_POSITION_NED_DATA, MavCmd, MavModeFlag, MavParamType, MavResult,
+    PARAM_VALUE_DATA, RAW_IMU_DATA, SCALED_IMU_DATA, SCALED_PRESSURE_DATA, SYS_STATUS_DATA,
 };
 use quadd_link::serial::{self, Xfer};
 use quadd_link::signing::Signing;
@@ -253,6 +253,7 @@ fn telemetry_is_decoded_with_si_scaling() {
             xmag: 0.3,
             abs_pressure: 1013.25,
             temperature: 30.0,
+            fields_updated: HighresImuUpdatedFlags::all(),
             ..Default::default()
         }),
         MavMessage::SCALED_PRESSURE(SCALED_PRESSURE_DATA {
@@ -1162,4 +1163,53 @@ fn parameter_requests_go_out_as_param_request_read_and_param_set() {
     assert_eq!(w.param_value.to_bits(), 300f32.to_bits());
     assert_eq!(w.param_type, MavParamType::MAV_PARAM_TYPE_REAL32);
     assert_eq!((w.target_system, w.target_component), (1, 7));
+}
+
+/// GIVEN an emulated vehicle without a barometer
+/// THEN its HIGHRES_IMU samples reach the host without pressure (the fields_updated bits say
+/// so), no SCALED_PRESSURE comes, and the IMU stream itself is intact; the same vehicle with
+/// its barometer reports ≈ 101 325 Pa at sea level.
+#[test]
+fn a_vehicle_without_a_barometer_reports_no_pressure() {
+    for barometer in [false, true] {
+        let emu = Emulator::spawn_pty(EmulatorConfig {
+            barometer,
+            ..EmulatorConfig::default()
+        })
+        .unwrap();
+        let link = Link::open(config(emu.device_path().unwrap()), Instant::now()).unwrap();
+        assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+        std::thread::sleep(Duration::from_millis(600));
+        let got = drain(&link);
+        let imus: Vec<_> = got
+            .iter()
+            .filter_map(|t| match t {
+                Telemetry::Imu(i) => Some(i),
+                _ => None,
+            })
+            .collect();
+        let pressures = got
+            .iter()
+            .filter(|t| matches!(t, Telemetry::Pressure(_)))
+            .count();
+        // 50 Hz for ≈ 0.6 s.
+        assert!(imus.len() >= 20, "{} IMU samples", imus.len());
+        if barometer {
+            assert!(pressures >= 3, "{pressures} SCALED_PRESSURE");
+            assert!(imus.iter().all(|i| {
+                i.pressure_pa.is_some_and(|p| (p - 101_325.0).abs() < 10.0)
+                    && i.pressure_altitude_m.is_some()
+            }));
+        } else {
+            assert_eq!(pressures, 0);
+            assert!(
+                imus.iter()
+                    .all(|i| i.pressure_pa.is_none() && i.pressure_altitude_m.is_none())
+            );
+        }
+        assert!(
+            imus.iter()
+                .all(|i| (i.accel_m_s2 - Vector3::new(0.0, 0.0, -9.81)).norm() < 0.4)
+        );
+    }
 }

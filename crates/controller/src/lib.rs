@@ -1,6 +1,9 @@
 //! Controllers of Zohar, Ailon & Guterman (`docs/paper.md`) as a pure library.
 //!
 //! * [`attitude`] — Lemma 1's torque law (eq. 15) and its Lyapunov function (eq. 16).
+//! * [`attitude_target`] — the `attitude` command profile's outer loop: position and altitude
+//!   to an attitude target (attitude + thrust + climb rate) for an autopilot's own attitude
+//!   loop, designed for that loop's lag (`link.inner_loop_time_constant_s`).
 //! * [`altitude`] — Lemma 2's thrust law (eq. 19) with guards.
 //! * [`mode2`] — mode-2 linear feedback (eq. 24–26), LQR/DLQR gains, pole placement per chain.
 //! * [`allocation`] — (u, M) → rotor speeds through H⁻¹ (eq. 12) with priority saturation.
@@ -18,6 +21,7 @@
 pub mod allocation;
 pub mod altitude;
 pub mod attitude;
+pub mod attitude_target;
 pub mod controller;
 pub mod disturbance;
 mod error;
@@ -31,6 +35,7 @@ pub mod trim;
 
 pub use altitude::{AltitudeGuards, AltitudeLaw, ThrustCommand};
 pub use attitude::AttitudeLaw;
+pub use attitude_target::{AttitudeTarget, AttitudeTargetDesign, AttitudeTargetLaw};
 pub use controller::{Command, Controller, ControllerConfig, Setpoint, Wrench};
 pub use error::ControllerError;
 pub use profile::Profile;

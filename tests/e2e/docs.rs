@@ -39,7 +39,8 @@ fn committed_docs_match_the_code() {
             "cli.md",
             "configuration.md",
             "log-topics.md",
-            "shared-memory.md"
+            "shared-memory.md",
+            "summary.md"
         ]
     );
     // THEN each equals the committed page.

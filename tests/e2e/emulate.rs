@@ -116,6 +116,15 @@ fn expect_landed_on_the_marker(hw_out: &std::process::Output, dir: &TempDir) {
         serde_json::from_str(&std::fs::read_to_string(dir.path("hw.json")).unwrap()).unwrap();
     assert_eq!(h["landed"], true, "{h}");
     assert!(h["marker_detections"].as_u64().unwrap() > 30, "{h}");
+    crate::support::assert_summary_declared(&h, quadd_daemon::summary::Runs::HARDWARE);
+    // No truth on a vehicle: the touchdown is the onboard estimate's, and nothing was drawn.
+    assert_eq!(h["touchdown_source"], "estimate", "{h}");
+    assert!(h["touchdown"]["error_m"].as_f64().unwrap() < 0.1, "{h}");
+    assert!(h["seed"].is_null() && h["start_offset_m"].is_null(), "{h}");
+    let cam = &h["camera"];
+    // The stream's nominal rate and what it delivered: the emulator renders at 30 Hz.
+    let measured = cam["measured_rate_hz"].as_f64().unwrap();
+    assert!((measured - 30.0).abs() < 6.0, "{cam}");
 }
 
 #[test]
@@ -169,6 +178,7 @@ fn hil_quadd_hardware_lands_the_emulated_vehicle_on_the_marker_through_the_http_
     // of the pad — the summary holds the emulator's own contact record.
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::EMULATE);
     assert_eq!(s["seed"], seed);
     assert_eq!(s["start_offset_m"][0].as_f64().unwrap(), start[0]);
     let td = before["last_touchdown"].clone();

@@ -137,13 +137,12 @@ impl Drop for HeartbeatOnlyVehicle {
     }
 }
 
-/// Whether the vehicle received a COMMAND_LONG (ARM).
+/// Whether the vehicle received an ARM (COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM).
 fn got_command(v: &HeartbeatOnlyVehicle) -> bool {
-    v.received
-        .lock()
-        .unwrap()
-        .iter()
-        .any(|m| matches!(m, MavMessage::COMMAND_LONG(_)))
+    v.received.lock().unwrap().iter().any(|m| {
+        matches!(m, MavMessage::COMMAND_LONG(c)
+            if c.command == quadd_link::dialect::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)
+    })
 }
 
 #[test]
@@ -163,6 +162,8 @@ fn a_vehicle_that_sends_only_heartbeats_is_refused_at_pre_arm_and_sigint_stops_t
                 &format!("{tag}.mcap"),
                 "--instance",
                 &instance(tag),
+                "--summary",
+                &format!("{tag}.json"),
             ])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -170,20 +171,41 @@ fn a_vehicle_that_sends_only_heartbeats_is_refused_at_pre_arm_and_sigint_stops_t
             .unwrap()
     };
     // WHEN quadd is asked to fly it
-    let (out, took) = wait_with_limit(hw("hb"), Duration::from_secs(30));
+    let (out, took) = wait_with_limit(hw("hb"), Duration::from_secs(40));
     // THEN the pre-arm checks refuse it, naming the missing IMU and barometer, exit 1, after
-    // the checks' 5 s (plus the heartbeat wait and the last window) ...
+    // the rate requests it does not answer (2 × 1.5 s), the checks' 5 s and the last window ...
     let t = text(&out);
     assert_eq!(out.status.code(), Some(1), "{t}");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("pre-arm checks failed")
             && err.contains("IMU telemetry")
-            && err.contains("barometer telemetry")
+            && err.contains("no barometer in the telemetry")
             && err.contains("not armed"),
         "{t}"
     );
-    assert!(took < Duration::from_secs(20), "{took:?}");
+    assert!(took < Duration::from_secs(25), "{took:?}");
+    // ... and still writes its summary: nothing flown, the reason, each failed check, with
+    // exactly the keys docs/summary.md declares for a run that did not fly.
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("hb.json")).unwrap()).unwrap();
+    assert_eq!(s["stop"], "prearm_failed", "{s}");
+    assert_eq!(s["landed"], false);
+    assert!(
+        s["reason"]
+            .as_str()
+            .unwrap()
+            .contains("pre-arm checks failed"),
+        "{s}"
+    );
+    let failures = s["prearm_failures"].as_array().unwrap();
+    assert!(
+        failures
+            .iter()
+            .any(|f| f.as_str().unwrap().contains("no barometer")),
+        "{s}"
+    );
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::NOT_FLOWN);
     // ... and never sends ARM (COMMAND_LONG).
     assert!(!got_command(&vehicle), "ARM was sent");
     // (the host's own heartbeats did arrive: the vehicle side really was listening)
@@ -349,6 +371,7 @@ fn hardware_hover_climbs_on_the_onboard_estimator_and_the_first_sigint_lands_the
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["land_requested"], true, "{t}");
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::HARDWARE);
     assert_eq!(s["mission_met"], false);
     assert_eq!(s["final_phase"], "land_in_place", "{s}");
     assert_eq!(s["telemetry"]["imu_source"], "HIGHRES_IMU (id 0)");
@@ -448,6 +471,13 @@ fn hardware_mode_fails_safe_when_the_link_is_lost() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["stop"], "failsafe_link_lost", "{t}");
+    // ... says so on stderr, naming what flies the vehicle now, and in the summary.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("lost") && err.contains("command timeout") || err.contains("own failsafe"),
+        "{t}"
+    );
+    assert!(s["autopilot"]["failsafe"].as_str().is_some(), "{s}");
     let log = read_mcap(&dir.path("hw.mcap"));
     let events = json_of(&log, "/events");
     assert!(events.iter().any(|e| e["kind"] == "failsafe_link_lost"));

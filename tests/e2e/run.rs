@@ -33,6 +33,7 @@ fn example3_run_logs_every_pinned_topic_at_its_rate_and_returns_to_the_origin() 
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["scenario"], "example3");
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::PAPER);
     assert_eq!(s["duration_s"].as_f64(), Some(20.0));
     // Ticks 0 … 3999 (the last at 19.995 s); the truth after it is at 20 s.
     assert_eq!(s["ticks"].as_u64(), Some(4000));
@@ -148,6 +149,8 @@ fn the_default_scenario_is_a_seeded_vision_landing_that_lands_on_the_marker() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
     assert_eq!(s["scenario"], "landing");
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::VISION);
+    assert_eq!(s["touchdown_source"], "truth");
     assert_eq!(s["landed"], true);
     let (x, y, v) = (
         s["touchdown"]["x"].as_f64().unwrap(),

@@ -214,3 +214,15 @@ pub fn same_file_spellings(dir: &Path, name: &str, ext: &str) -> Vec<String> {
         hard,
     ]
 }
+
+/// Fails unless `summary` has exactly the keys `docs/summary.md` declares for `runs`
+/// (`quadd_daemon::summary::FIELDS`): none undeclared, none of the required ones missing.
+pub fn assert_summary_declared(summary: &serde_json::Value, runs: quadd_daemon::summary::Runs) {
+    let (undeclared, missing) = quadd_daemon::summary::check(summary, runs);
+    assert!(
+        undeclared.is_empty() && missing.is_empty(),
+        "the summary and quadd_daemon::summary::FIELDS ({}) disagree: undeclared {undeclared:?}, \
+         missing {missing:?}\n{summary:#}",
+        runs.names()
+    );
+}

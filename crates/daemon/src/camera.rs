@@ -428,6 +428,18 @@ pub struct CaptureStats {
     pub process_us: Histogram,
     /// Detection alone, per frame [µs].
     pub detect_us: Histogram,
+    /// Capture time of the first and the last frame processed [s since the run epoch].
+    pub capture_span_s: Option<(f64, f64)>,
+}
+
+impl CaptureStats {
+    /// The frame rate the source really delivered [Hz]: frames after the first over the time
+    /// from the first capture to the last (`None` with fewer than two frames). A stream's
+    /// nominal rate ([`CameraInfo::rate_hz`]) can differ from it.
+    pub fn measured_rate_hz(&self) -> Option<f64> {
+        let (t0, t1) = self.capture_span_s?;
+        (self.frames >= 2 && t1 > t0).then(|| (self.frames - 1) as f64 / (t1 - t0))
+    }
 }
 
 /// A running camera: the capture thread and the tick's side of the hand-over.
@@ -880,6 +892,10 @@ fn capture_thread(
             is_file.then(|| cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN) * 1e-3);
         let process_us = (monotonic_ns() - grab_ns) as f64 * 1e-3;
         stats.frames += 1;
+        stats.capture_span_s = Some(match stats.capture_span_s {
+            Some((t0, _)) => (t0, t_capture),
+            None => (t_capture, t_capture),
+        });
         stats.with_marker += u64::from(marker.is_some());
         stats.detect_errors += u64::from(detect_error);
         stats.process_us.add(process_us);

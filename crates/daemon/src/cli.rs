@@ -163,6 +163,57 @@ pub struct EmulateArgs {
     /// Never send LOCAL_POSITION_NED (a vehicle without a position fix).
     #[arg(long)]
     pub no_local_position: bool,
+    /// The autopilot to behave as (default: `link.autopilot` of the configuration): its flight
+    /// modes and their rules (PX4 OFFBOARD only with a setpoint stream; ArduPilot GUIDED_NOGPS
+    /// with the thrust field a climb rate unless GUID_OPTIONS bit 3), its attitude loop, its own
+    /// take-off, land and precision landing (docs/hardware.md).
+    #[arg(long, value_enum, value_name = "AUTOPILOT")]
+    pub autopilot: Option<AutopilotArg>,
+    /// No barometer: the vehicle sends no SCALED_PRESSURE and HIGHRES_IMU without pressure.
+    #[arg(long)]
+    pub no_barometer: bool,
+}
+
+/// `--autopilot` of `quadd emulate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AutopilotArg {
+    /// PX4 (v1.14 and later).
+    Px4,
+    /// ArduPilot (ArduCopter).
+    Ardupilot,
+    /// No flight modes: every setpoint is flown as it comes.
+    Generic,
+}
+
+impl AutopilotArg {
+    /// The link crate's autopilot.
+    pub fn autopilot(self) -> quadd_link::Autopilot {
+        match self {
+            Self::Px4 => quadd_link::Autopilot::Px4,
+            Self::Ardupilot => quadd_link::Autopilot::ArduPilot,
+            Self::Generic => quadd_link::Autopilot::Generic,
+        }
+    }
+}
+
+/// Options of `quadd check`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct CheckArgs {
+    /// The vehicle's serial device, as for `quadd --hardware`.
+    #[arg(long, value_name = "DEVICE")]
+    pub hardware: String,
+    /// Baud rate [bit/s].
+    #[arg(long, value_name = "N")]
+    pub baud: Option<u32>,
+    /// The camera of the flight (device, file or URL), as for `quadd --hardware --camera`.
+    #[arg(long, value_name = "DEVICE|FILE|URL")]
+    pub camera: Option<String>,
+    /// Camera calibration (OpenCV YAML); overrides `camera.calibration_file`.
+    #[arg(long, value_name = "FILE.yaml")]
+    pub calibration: Option<PathBuf>,
+    /// Configuration file (TOML), as for the flight.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// Subcommands.
@@ -186,6 +237,13 @@ pub enum Command {
     /// from the true state as MJPEG over HTTP (stdout line 2: `camera URL`). SIGINT/SIGTERM
     /// stop it, writing --summary.
     Emulate(EmulateArgs),
+    /// Pre-flight check of a vehicle, never arms: link and ids, heartbeat, autopilot and mode,
+    /// each telemetry stream's rate against what the flight needs, the link budget, the camera's
+    /// frame rate and size against the calibration, the pad seen or not.
+    ///
+    /// Prints one table; exits 0 when ready, 1 when not (each failing check named), 2 on bad
+    /// arguments or configuration.
+    Check(CheckArgs),
     /// Flight review: one self-contained HTML page of plots from a quadd MCAP log.
     ///
     /// Exits 2 when FILE is unreadable or not an MCAP file.

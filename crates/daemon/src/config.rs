@@ -449,15 +449,63 @@ pub struct LinkSection {
     /// `[vehicle]` with S = Ω_max² − Ω_min²: plus [l b S, l b S, 2 d S], x [√2 l b S, √2 l b S, 2 d S].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub moment_max_nm: Option<[f64; 3]>,
+    /// What quadd sends the vehicle: `"torque"` (SET_ACTUATOR_CONTROL_TARGET: quadd is the
+    /// attitude controller), `"attitude"` (SET_ATTITUDE_TARGET: the autopilot's inner loop tracks
+    /// quadd's attitude and thrust) or `"landing-target"` (LANDING_TARGET: the autopilot lands
+    /// itself on quadd's marker fixes).
+    pub profile: quadd_link::CommandProfile,
+    /// The vehicle's autopilot: `"px4"`, `"ardupilot"` or `"generic"` (no flight modes: it
+    /// takes the setpoints as they come). It sets the mode changes, the command meanings and the
+    /// LANDING_TARGET frame (docs/hardware.md).
+    pub autopilot: quadd_link::Autopilot,
+    /// Our MAVLink system id.
+    pub system_id: u8,
+    /// Our MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER).
+    pub component_id: u8,
+    /// The vehicle's system id: frames from other systems are counted and ignored.
+    pub vehicle_system_id: u8,
+    /// The autopilot's component id: the target of every setpoint and command.
+    pub vehicle_component_id: u8,
+    /// Attitude profile: the normalized thrust that hovers the vehicle (PX4 MPC_THR_HOVER,
+    /// ArduPilot MOT_THST_HOVER); thrust u is sent as u / (m g) · hover_thrust. Unset = m g / (4 b
+    /// Ω_max²) of `[vehicle]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hover_thrust: Option<f64>,
+    /// Attitude profile: the time constant of the autopilot's roll/pitch attitude loop [s], the
+    /// lag the outer loop is designed for. Unset = that of the autopilot's default gains
+    /// (`quadd_dynamics::inner_loop`: PX4 1/MC_ROLL_P + 1/25 s = 0.194 s, ArduPilot
+    /// 1/ATC_ANG_RLL_P + 1/25 s = 0.262 s, generic 0.2 s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inner_loop_time_constant_s: Option<f64>,
+    /// At start-up, ask the vehicle for the telemetry the stack needs with
+    /// MAV_CMD_SET_MESSAGE_INTERVAL (`imu_rate_hz`, `baro_rate_hz`; LOCAL_POSITION_NED for the
+    /// landing-target profile), checked against the line's budget.
+    pub request_message_rates: bool,
+    /// IMU telemetry rate to ask for (HIGHRES_IMU) [Hz].
+    pub imu_rate_hz: f64,
+    /// Barometer telemetry rate to ask for (SCALED_PRESSURE) [Hz].
+    pub baro_rate_hz: f64,
 }
 
 impl Default for LinkSection {
     fn default() -> Self {
+        let ids = quadd_link::LinkConfig::default();
         Self {
             device: String::new(),
             baud: 115_200,
             thrust_max_n: None,
             moment_max_nm: None,
+            profile: quadd_link::CommandProfile::Torque,
+            autopilot: quadd_link::Autopilot::Generic,
+            system_id: ids.system_id,
+            component_id: ids.component_id,
+            vehicle_system_id: ids.vehicle_system_id,
+            vehicle_component_id: ids.vehicle_component_id,
+            hover_thrust: None,
+            inner_loop_time_constant_s: None,
+            request_message_rates: true,
+            imu_rate_hz: 50.0,
+            baro_rate_hz: 10.0,
         }
     }
 }
@@ -519,6 +567,13 @@ pub struct MissionSection {
     pub align_yaw: bool,
     /// Largest heading-setpoint rate while turning to the pad's heading [rad/s].
     pub align_yaw_rate_rad_s: f64,
+    /// The descent starts only with the heading within this of the pad's (with `align_yaw`)
+    /// [rad].
+    pub align_yaw_tolerance_rad: f64,
+    /// Height of the centre of mass above the ground when the vehicle rests on its landing gear
+    /// [m]: the altitude the barometer starts from, the touchdown height the mission detects,
+    /// and (simulation, emulator) the gear the vehicle stands on.
+    pub landed_height_m: f64,
 }
 
 impl Default for MissionSection {
@@ -546,6 +601,8 @@ impl Default for MissionSection {
             example2_torque_end_s: 7.0,
             align_yaw: landing.align_yaw,
             align_yaw_rate_rad_s: landing.align_yaw_rate_rad_s,
+            align_yaw_tolerance_rad: landing.align_yaw_tolerance_rad,
+            landed_height_m: landing.landed_height_m,
         }
     }
 }
@@ -1024,6 +1081,53 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "torque profile: moments at controls +-1 [N m]; unset = from [vehicle] (docs/vehicle.md)",
     ),
     (
+        "link",
+        "profile",
+        "what quadd sends: \"torque\" (SET_ACTUATOR_CONTROL_TARGET), \"attitude\" (SET_ATTITUDE_TARGET, the autopilot's inner loop) or \"landing-target\" (LANDING_TARGET, the autopilot's own precision landing) (docs/hardware.md)",
+    ),
+    (
+        "link",
+        "autopilot",
+        "the vehicle's autopilot: \"px4\", \"ardupilot\" or \"generic\" (modes, command meanings, LANDING_TARGET frame)",
+    ),
+    ("link", "system_id", "our MAVLink system id"),
+    (
+        "link",
+        "component_id",
+        "our MAVLink component id (191 = onboard computer)",
+    ),
+    (
+        "link",
+        "vehicle_system_id",
+        "the vehicle's system id (frames of other systems are ignored)",
+    ),
+    (
+        "link",
+        "vehicle_component_id",
+        "the autopilot's component id (the target of setpoints and commands)",
+    ),
+    (
+        "link",
+        "hover_thrust",
+        "attitude profile: normalized hover thrust (PX4 MPC_THR_HOVER, ArduPilot MOT_THST_HOVER); unset = m g / (4 b Omega_max^2)",
+    ),
+    (
+        "link",
+        "inner_loop_time_constant_s",
+        "attitude profile: the autopilot's roll/pitch attitude-loop time constant the outer loop is designed for [s]; unset = its default gains' (px4 0.194, ardupilot 0.262, generic 0.2)",
+    ),
+    (
+        "link",
+        "request_message_rates",
+        "ask the vehicle for the telemetry rates the stack needs (MAV_CMD_SET_MESSAGE_INTERVAL) at start-up",
+    ),
+    ("link", "imu_rate_hz", "HIGHRES_IMU rate to ask for [Hz]"),
+    (
+        "link",
+        "baro_rate_hz",
+        "SCALED_PRESSURE rate to ask for [Hz]",
+    ),
+    (
         "mission",
         "hover_height_m",
         "hover height [m]: above the marker (hover, landing), above the start (--hardware)",
@@ -1127,6 +1231,17 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "mission",
         "align_yaw_rate_rad_s",
         "largest heading-setpoint rate turning to the pad's heading [rad/s]",
+    ),
+    (
+        "mission",
+        "align_yaw_tolerance_rad",
+        "with align_yaw the descent starts only with the heading within this of the pad's [rad]",
+    ),
+    (
+        "mission",
+        "landed_height_m",
+        "centre of mass above the ground resting on the landing gear [m]: the barometer's start \
+         altitude, the touchdown height, the simulated gear",
     ),
     (
         "failsafe",
@@ -1661,6 +1776,88 @@ impl Config {
         if self.link.baud == 0 {
             return Err(invalid("link.baud", "0: must be > 0"));
         }
+        if let Some(h) = self.link.hover_thrust
+            && !(h.is_finite() && h > 0.0 && h < 1.0)
+        {
+            return Err(invalid(
+                "link.hover_thrust",
+                format!("{h}: must be in (0, 1) (a fraction of full thrust)"),
+            ));
+        }
+        if let Some(tau) = self.link.inner_loop_time_constant_s
+            && !(tau.is_finite() && tau > 0.045 && tau <= 2.0)
+        {
+            return Err(invalid(
+                "link.inner_loop_time_constant_s",
+                format!(
+                    "{tau}: must be in (0.045, 2] s (slower than the 25 rad/s rate loop it sits \
+                     on, and not so slow that no outer loop can ride on it)"
+                ),
+            ));
+        }
+        for (key, hz) in [
+            ("link.imu_rate_hz", self.link.imu_rate_hz),
+            ("link.baro_rate_hz", self.link.baro_rate_hz),
+        ] {
+            if !(hz.is_finite() && (1.0..=1000.0).contains(&hz)) {
+                return Err(invalid(key, format!("{hz}: must be in [1, 1000] Hz")));
+            }
+        }
+        {
+            use quadd_link::{Autopilot, CommandProfile};
+            match (self.link.profile, self.link.autopilot) {
+                (CommandProfile::Torque, a @ (Autopilot::Px4 | Autopilot::ArduPilot)) => {
+                    return Err(invalid(
+                        "link.profile",
+                        format!(
+                            "\"torque\" with link.autopilot = \"{}\": {} does not accept \
+                             SET_ACTUATOR_CONTROL_TARGET torque setpoints (PX4 dropped direct \
+                             actuator control from offboard mode in v1.14, ArduPilot never had \
+                             it); use profile = \"attitude\" or \"landing-target\"",
+                            a.as_str(),
+                            if a == Autopilot::Px4 {
+                                "PX4"
+                            } else {
+                                "ArduPilot"
+                            }
+                        ),
+                    ));
+                }
+                (CommandProfile::LandingTarget, Autopilot::Generic) => {
+                    return Err(invalid(
+                        "link.profile",
+                        "\"landing-target\" needs the autopilot's own precision landing: set \
+                         link.autopilot = \"px4\" or \"ardupilot\"",
+                    ));
+                }
+                _ => {}
+            }
+        }
+        if self.link.request_message_rates {
+            let need = crate::autopilot::downlink_bytes_per_s(self);
+            let have = f64::from(self.link.baud) / 10.0;
+            if need > 0.8 * have {
+                return Err(invalid(
+                    "link.imu_rate_hz",
+                    format!(
+                        "{} Hz IMU and {} Hz barometer telemetry need {need:.0} B/s, more than \
+                         80 % of the {have:.0} B/s link.baud = {} carries: lower the rates or \
+                         raise the baud rate",
+                        self.link.imu_rate_hz, self.link.baro_rate_hz, self.link.baud
+                    ),
+                ));
+            }
+        }
+        if self.link.system_id == 0 || self.link.vehicle_system_id == 0 {
+            return Err(invalid(
+                if self.link.system_id == 0 {
+                    "link.system_id"
+                } else {
+                    "link.vehicle_system_id"
+                },
+                "0: MAVLink system ids are 1..255 (0 is broadcast)",
+            ));
+        }
 
         let m = &self.mission;
         if !(m.hover_height_m.is_finite() && m.hover_height_m > 0.0 && m.hover_height_m <= 20.0) {
@@ -1808,6 +2005,30 @@ impl Config {
         }
     }
 
+    /// The attitude profile's normalized hover thrust: `link.hover_thrust`, else m g / (4 b
+    /// Ω_max²) of `[vehicle]` (the torque profile's throttle at hover).
+    pub fn hover_thrust(&self) -> f64 {
+        self.link
+            .hover_thrust
+            .unwrap_or_else(|| self.vehicle.hover_thrust() / self.vehicle.max_thrust())
+    }
+
+    /// The attitude profile's inner-loop time constant [s]: `link.inner_loop_time_constant_s`,
+    /// else that of the autopilot's default attitude gains.
+    pub fn inner_loop_time_constant_s(&self) -> f64 {
+        self.link
+            .inner_loop_time_constant_s
+            .unwrap_or_else(|| match self.link.autopilot {
+                quadd_link::Autopilot::Px4 => {
+                    quadd_dynamics::inner_loop::AttitudeLoop::px4().time_constant_s()
+                }
+                quadd_link::Autopilot::ArduPilot => {
+                    quadd_dynamics::inner_loop::AttitudeLoop::ardupilot().time_constant_s()
+                }
+                quadd_link::Autopilot::Generic => 0.2,
+            })
+    }
+
     /// The vehicle the paper profile (Examples 1–3) flies: `[vehicle]`'s rigid body (m, l, J,
     /// b, d, g, rotor limits, frame) with ideal actuators — no motor lag, drag or ground
     /// effect, as the paper's model (§2) and the paper profile (docs/paper.md) define it.
@@ -1920,6 +2141,8 @@ impl Config {
             land_in_place_after_s: m.land_in_place_after_s,
             align_yaw: m.align_yaw,
             align_yaw_rate_rad_s: m.align_yaw_rate_rad_s,
+            align_yaw_tolerance_rad: m.align_yaw_tolerance_rad,
+            landed_height_m: m.landed_height_m,
             ..base
         }
     }
@@ -2262,6 +2485,8 @@ mod tests {
             ("truth", TRUTH_CAMERA_LATENCY),
             ("link", "thrust_max_n"),
             ("link", "moment_max_nm"),
+            ("link", "hover_thrust"),
+            ("link", "inner_loop_time_constant_s"),
         ];
         for (s, k, _) in KEYS {
             assert!(

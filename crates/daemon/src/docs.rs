@@ -60,6 +60,7 @@ pub fn pages() -> Vec<(&'static str, String)> {
         ("configuration.md", configuration_page()),
         ("log-topics.md", log_topics_page()),
         ("shared-memory.md", shared_memory_page()),
+        ("summary.md", summary_page()),
     ]
 }
 
@@ -362,6 +363,42 @@ fn on_shared_memory(topic: &str) -> bool {
     topics::PUBLISHED.iter().any(|t| t.log == topic) || topic == topics::CAMERA_IMAGE.log
 }
 
+fn summary_page() -> String {
+    use crate::summary::{FIELDS, Runs};
+    let mut s = header("The run summary (`--summary FILE.json`)");
+    s += "Every run asked for `--summary FILE.json` writes one JSON object, whatever ends it \
+          (written to a temporary name beside the file and renamed when whole). The keys are \
+          declared once in the code (`quadd_daemon::summary::FIELDS`), this page is generated \
+          from that declaration, and the end-to-end tests compare the declaration with the \
+          summaries real runs write.\n\n\
+          Runs: **paper** — `quadd --sim --scenario example1|example2|example3`; **vision** — \
+          `quadd --sim --scenario hover|landing` (the default); **hardware** — `quadd --hardware` \
+          that armed and flew; **hardware, not flown** — `quadd --hardware` that ended before the \
+          take-off (no heartbeat, pre-arm checks failed, ARM refused, a signal); **emulate** — \
+          `quadd emulate`, written when it stops. Nested objects are written `parent.key`, the \
+          objects of an array `parent[].key`. Units are SI, frames NED (inertial) and FRD \
+          (body), as in the logs ([log-topics.md](log-topics.md)). *Sometimes* marks keys only \
+          some of those runs write (a scenario, `--camera`, `--gcs`).\n\n\
+          Python's `quadrs` results use these names ([python.md](python.md)).\n\n";
+    s += "| key | runs | meaning |\n| --- | --- | --- |\n";
+    for fd in FIELDS {
+        let runs = if fd.runs == Runs::RUN {
+            "every run of the stack".to_string()
+        } else {
+            fd.runs.names()
+        };
+        let _ = writeln!(
+            s,
+            "| `{}` | {}{} | {} |",
+            fd.key,
+            runs,
+            if fd.optional { " (sometimes)" } else { "" },
+            cell(fd.meaning)
+        );
+    }
+    s
+}
+
 fn log_topics_page() -> String {
     let mut s = header("Log topics (MCAP)");
     s += "Every run writes one MCAP file (`--log FILE.mcap`, default `quadd-<scenario>.mcap`) \
@@ -442,7 +479,7 @@ fn log_topics_page() -> String {
 }
 
 /// Every event kind, in the order of [`event_doc`]'s indices.
-const EVENT_KINDS: [EventKind; 11] = [
+const EVENT_KINDS: [EventKind; 13] = [
     EventKind::ModeSwitch,
     EventKind::Phase,
     EventKind::TiltLimit,
@@ -454,6 +491,8 @@ const EVENT_KINDS: [EventKind; 11] = [
     EventKind::Armed,
     EventKind::CameraStopped,
     EventKind::LandTimeout,
+    EventKind::VehicleMode,
+    EventKind::AutopilotTookOver,
 ];
 
 /// (index in [`EVENT_KINDS`], what an event of `kind` means and what its `value` is). The
@@ -507,6 +546,16 @@ fn event_doc(kind: EventKind) -> (usize, &'static str) {
             10,
             "failsafe (`--hardware`): no disarm within `failsafe.land_timeout_s` (30 s) of the land request (first \
              SIGINT/SIGTERM), forced disarm, exit 1; value: the time-out [s]",
+        ),
+        EventKind::VehicleMode => (
+            11,
+            "`--hardware`: the vehicle's HEARTBEAT showed a new flight mode; value: its \
+             `custom_mode` (the summary's `autopilot.modes` has the names)",
+        ),
+        EventKind::AutopilotTookOver => (
+            12,
+            "failsafe (`--hardware`): the vehicle left the profile's flight mode on its own (its \
+             failsafe, the pilot); quadd stops commanding, exit 1; value: the new custom mode",
         ),
     }
 }

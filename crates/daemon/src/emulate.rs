@@ -93,6 +93,10 @@ pub struct EmulateOptions {
     pub summary: Option<PathBuf>,
     /// `--no-local-position`: never send LOCAL_POSITION_NED.
     pub no_local_position: bool,
+    /// `--autopilot`: the autopilot to behave as (default: `link.autopilot`).
+    pub autopilot: Option<quadd_link::Autopilot>,
+    /// `--no-barometer`: the vehicle has no barometer.
+    pub no_barometer: bool,
 }
 
 /// The emulated vehicle of `config` and `seed`, and its start offset (north, east) [m] from the
@@ -111,6 +115,10 @@ pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2])
     // The emulated autopilot reads the torque setpoints with the link's normalization (the
     // one `--hardware` sends with); the plant behind it is the simulated truth.
     emu.normalization = config.torque_normalization();
+    // It is the configured autopilot, with the configured ids; its hover thrust is the true
+    // vehicle's (what PX4's MPC_THR_HOVER / ArduPilot's MOT_THST_HOVER learn in flight).
+    emu.system_id = config.link.vehicle_system_id;
+    emu.component_id = config.link.vehicle_component_id;
     (emu, start)
 }
 
@@ -230,8 +238,13 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
         None => Config::default(),
     };
     let seed = opts.seed.unwrap_or(config.sim.seed);
+    let mut config = config;
+    if let Some(a) = opts.autopilot {
+        config.link.autopilot = a;
+    }
     let (mut emu_cfg, start) = emulator_config(&config, seed);
     emu_cfg.local_position = !opts.no_local_position;
+    emu_cfg.barometer = !opts.no_barometer;
     let sim = crate::vision_run::sim_config(&config);
     // Bind first: a port in use is refused before anything starts.
     let server = opts

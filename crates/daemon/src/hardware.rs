@@ -83,7 +83,6 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use nalgebra::Vector3;
 use quadd_controller::mission::Phase;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
 use quadd_flight::stack::{
@@ -98,6 +97,7 @@ use quadd_sim::faults::FaultSchedule;
 use quadd_sim::scenario::VisionScenario;
 use quadd_sim::session::{End, Session, SessionSpec, World};
 
+use crate::autopilot::Commanding;
 use crate::camera::{Camera, CameraOptions, CameraSource};
 use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
 use crate::config::Config;
@@ -108,6 +108,7 @@ use crate::run::{DaemonError, Outcome};
 use crate::stats::{Histogram, Percentiles};
 use crate::topics::{Event, EventKind};
 use crate::vision_run::{DaemonObserver, VisionResult, vision_options};
+use quadd_link::autopilot::Autopilot;
 
 /// Longest wait for the vehicle's first HEARTBEAT [s].
 pub const HEARTBEAT_TIMEOUT_S: f64 = 10.0;
@@ -208,13 +209,33 @@ struct TelemetryIn {
     imu_samples: u64,
     pressure_samples: u64,
     ignored_position: u64,
+    /// The vehicle's last HEARTBEAT: armed flag, custom mode, MAV_AUTOPILOT.
+    vehicle: Option<(bool, u32, u8)>,
+    /// Each change of the vehicle's custom mode: (host receive time [s since the link's
+    /// epoch], the new custom mode). Reserved before the flight so a change does not allocate.
+    mode_changes: Vec<(f64, u32)>,
+    /// PARAM_VALUEs received, by name.
+    params: BTreeMap<String, f32>,
 }
 
 impl TelemetryIn {
     fn drain(&mut self, link: &Link) {
         while let Some(m) = link.try_recv() {
             match m {
-                Telemetry::Heartbeat(_) => self.heartbeats += 1,
+                Telemetry::Heartbeat(hb) => {
+                    self.heartbeats += 1;
+                    if self
+                        .vehicle
+                        .is_none_or(|(_, mode, _)| mode != hb.custom_mode)
+                        && self.mode_changes.len() < self.mode_changes.capacity()
+                    {
+                        self.mode_changes.push((hb.stamp.host_rx_s, hb.custom_mode));
+                    }
+                    self.vehicle = Some((hb.armed, hb.custom_mode, hb.autopilot));
+                }
+                Telemetry::Param(p) => {
+                    self.params.insert(p.name.clone(), p.value);
+                }
                 Telemetry::Imu(i) => {
                     let src = *self.imu_source.get_or_insert(i.source);
                     if i.source == src {
@@ -312,6 +333,34 @@ pub struct HardwareWorld<'a> {
     link_state: &'static str,
     disarm_sent: bool,
     stats: HardwareStats,
+    /// The onboard estimate when the mission declared the touchdown.
+    touchdown: Option<EstimatedTouchdown>,
+    /// What is sent and what it means on this autopilot.
+    commanding: Commanding,
+    /// The vehicle was handed to the autopilot's own LAND on the land request (tick time [s]).
+    handed_over_t: Option<f64>,
+    /// After the hand-over: the vehicle disarmed (the autopilot landed it).
+    autopilot_disarmed: bool,
+    /// The vehicle left the profile's flight mode on its own (its failsafe, the pilot): the
+    /// custom mode it showed.
+    mode_lost: Option<u32>,
+}
+
+/// The touchdown as the onboard estimate saw it (a vehicle world has no truth): taken on the
+/// tick the mission enters its touchdown phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatedTouchdown {
+    /// Tick time [s].
+    pub t_s: f64,
+    /// Estimated position relative to the pad (north, east) [m] (the estimate is pad-centred).
+    pub x_m: f64,
+    /// See `x_m`.
+    pub y_m: f64,
+    /// Estimated speed relative to the pad |v| [m/s].
+    pub speed_m_s: f64,
+    /// Estimated heading minus the pad's estimated heading, in [−π, π] [rad]; `None` before a
+    /// pad heading fix.
+    pub yaw_error_rad: Option<f64>,
 }
 
 impl<'a> HardwareWorld<'a> {
@@ -325,8 +374,13 @@ impl<'a> HardwareWorld<'a> {
         period_s: f64,
         camera_offset_s: f64,
         land_timeout_s: f64,
+        commanding: Commanding,
     ) -> Self {
         Self {
+            commanding,
+            handed_over_t: None,
+            autopilot_disarmed: false,
+            mode_lost: None,
             link,
             camera,
             tel: prearm.tel.clone(),
@@ -344,6 +398,7 @@ impl<'a> HardwareWorld<'a> {
             link_state: "connecting",
             disarm_sent: false,
             stats: HardwareStats::default(),
+            touchdown: None,
         }
     }
 
@@ -358,6 +413,11 @@ impl<'a> HardwareWorld<'a> {
         self.land_timed_out
     }
 
+    /// The touchdown as the estimate saw it, once the mission declared one.
+    pub fn touchdown(&self) -> Option<EstimatedTouchdown> {
+        self.touchdown
+    }
+
     /// The run's counters.
     pub fn stats(&self) -> &HardwareStats {
         &self.stats
@@ -365,16 +425,35 @@ impl<'a> HardwareWorld<'a> {
 
     /// Makes the vehicle safe at once: zero thrust, forced disarm (also in the air).
     fn make_safe(&mut self) {
-        let _ = self.link.send_setpoint(idle_setpoint(), self.link.now_s());
+        let _ = self
+            .link
+            .send_setpoint(self.commanding.idle(), self.link.now_s());
         let _ = self.link.send_command(VehicleCommand::ForceDisarm);
         self.disarm_sent = true;
     }
-}
 
-fn idle_setpoint() -> quadd_link::Setpoint {
-    quadd_link::Setpoint::Torque {
-        u_n: 0.0,
-        moments_nm: Vector3::zeros(),
+    /// When the vehicle was handed to the autopilot's own LAND [s], if it was.
+    pub fn handed_over_t(&self) -> Option<f64> {
+        self.handed_over_t
+    }
+
+    /// After the hand-over, the autopilot landed and disarmed the vehicle.
+    pub fn autopilot_disarmed(&self) -> bool {
+        self.autopilot_disarmed
+    }
+
+    /// The custom mode the vehicle left the profile's flight mode for, if it did.
+    pub fn mode_lost(&self) -> Option<u32> {
+        self.mode_lost
+    }
+
+    /// The vehicle's mode changes: (tick time [s], custom mode).
+    pub fn mode_changes(&self, link_to_tick_s: f64) -> Vec<(f64, u32)> {
+        self.tel
+            .mode_changes
+            .iter()
+            .map(|&(t, m)| (t + link_to_tick_s, m))
+            .collect()
     }
 }
 
@@ -387,6 +466,17 @@ impl World for HardwareWorld<'_> {
         if crate::signals::count() >= 1 {
             self.land = true;
             self.land_since_t.get_or_insert(self.t);
+            // An autopilot with modes lands itself: hand the vehicle to its LAND.
+            if self.handed_over_t.is_none()
+                && self.commanding.flight_mode().is_some()
+                && let Some(cmd) = quadd_link::autopilot::set_mode_command(
+                    self.commanding.autopilot,
+                    quadd_link::autopilot::FlightMode::Land,
+                )
+            {
+                let _ = self.link.send_command(cmd);
+                self.handed_over_t = Some(self.t);
+            }
         }
         if let Some(t0) = self.land_since_t
             && self.t - t0 > self.land_timeout_s
@@ -407,6 +497,22 @@ impl World for HardwareWorld<'_> {
         }
         let t = self.t;
         self.tel.drain(self.link);
+        if let Some((armed, cm, _)) = self.tel.vehicle {
+            if self.handed_over_t.is_some() && !armed {
+                // The autopilot landed it and disarmed: nothing more to fly.
+                self.autopilot_disarmed = true;
+                return Ok(None);
+            }
+            if self.handed_over_t.is_none()
+                && armed
+                && let Some(mode) = self.commanding.flight_mode()
+                && !quadd_link::autopilot::in_mode(self.commanding.autopilot, cm, mode)
+            {
+                // Its failsafe or the pilot took the vehicle: stop commanding it.
+                self.mode_lost = Some(cm);
+                return Ok(None);
+            }
+        }
         let imu = self.tel.take_imu().map(|s| ImuSample {
             t,
             gyro: s.gyro_rad_s,
@@ -447,23 +553,31 @@ impl World for HardwareWorld<'_> {
         _on_step: &mut dyn FnMut(&quadd_dynamics::plant::PlantState),
     ) -> Result<(), SimError> {
         let m = &out.mission;
-        let setpoint = if m.armed && m.phase.airborne() {
-            let a = &out.command.allocation;
-            quadd_link::Setpoint::Torque {
-                u_n: a.u,
-                moments_nm: a.moments,
-            }
-        } else {
-            idle_setpoint()
-        };
-        if self
-            .link
-            .send_setpoint(setpoint, self.link.now_s())
-            .is_err()
+        let handed_over = self.handed_over_t.is_some();
+        if m.phase == Phase::Touchdown && self.touchdown.is_none() {
+            use quadd_dynamics::state;
+            let x = &out.estimate.state;
+            self.touchdown = Some(EstimatedTouchdown {
+                t_s: self.t,
+                x_m: x[state::X],
+                y_m: x[state::Y],
+                speed_m_s: state::velocity(x).norm(),
+                yaw_error_rad: out
+                    .estimate
+                    .pad_heading_rad
+                    .map(|h| quadd_dynamics::kinematics::wrap_angle(x[state::PSI] - h)),
+            });
+        }
+        // After the hand-over the autopilot flies: quadd only watches.
+        if !handed_over
+            && self
+                .link
+                .send_setpoint(self.commanding.setpoint(out, None), self.link.now_s())
+                .is_err()
         {
             self.stats.setpoints_dropped += 1;
         }
-        if m.phase == Phase::Disarmed && !self.disarm_sent {
+        if m.phase == Phase::Disarmed && !self.disarm_sent && !handed_over {
             // On the ground (touchdown, or a take-off refused): an ordinary disarm.
             let _ = self.link.send_command(VehicleCommand::Disarm);
             self.disarm_sent = true;
@@ -504,6 +618,10 @@ pub enum PreArmError {
     Checks(Vec<String>),
     /// The vehicle refused or did not answer the ARM command.
     Arm(String),
+    /// The vehicle refused the profile's flight mode, or did not show it.
+    Mode(String),
+    /// The autopilot's settings could not be read, or do not fit the profile.
+    Autopilot(String),
 }
 
 /// What the pre-arm checks found.
@@ -516,8 +634,11 @@ struct PreArm {
     camera_hz: Option<f64>,
 }
 
-/// Sleeps `d` unless a signal arrived; returns the signal.
-fn pause(d: Duration) -> Result<(), PreArmError> {
+/// Sleeps `d` unless a signal arrived (returns it), calling `keep` first: the setpoint stream
+/// that must run before and through the arming in the attitude profile (PX4 refuses OFFBOARD
+/// without one and leaves it when it stops).
+fn pause(d: Duration, keep: &mut dyn FnMut()) -> Result<(), PreArmError> {
+    keep();
     std::thread::sleep(d);
     crate::signals::stop_requested().map_or(Ok(()), |s| Err(PreArmError::Signal(s)))
 }
@@ -527,16 +648,10 @@ fn prearm(
     link: &Link,
     camera: Option<&Camera>,
     start_height_m: f64,
+    tel: TelemetryIn,
+    keep: &mut dyn FnMut(),
 ) -> Result<PreArm, PreArmError> {
-    let mut tel = TelemetryIn::default();
-    let t0 = Instant::now();
-    while tel.heartbeats == 0 {
-        if t0.elapsed().as_secs_f64() > HEARTBEAT_TIMEOUT_S {
-            return Err(PreArmError::NoHeartbeat);
-        }
-        pause(Duration::from_millis(10))?;
-        tel.drain(link);
-    }
+    let mut tel = tel;
     let g = quadd_link::telemetry::STANDARD_GRAVITY;
     let t1 = Instant::now();
     loop {
@@ -548,7 +663,7 @@ fn prearm(
         let mut frames = 0u32;
         let mut last_imu_count = tel.imu_samples;
         while w0.elapsed() < Duration::from_secs(1) {
-            pause(Duration::from_millis(5))?;
+            pause(Duration::from_millis(5), keep)?;
             tel.drain(link);
             // Every sample of the window, not only the newest: count what arrived.
             if let Some(i) = tel.take_imu() {
@@ -624,7 +739,13 @@ fn prearm(
                 ));
             }
         }
-        if baro_hz < MIN_BARO_HZ {
+        if pressures.is_empty() {
+            failed.push(
+                "no barometer in the telemetry: no SCALED_PRESSURE(2,3), and no HIGHRES_IMU \
+                 whose fields_updated marks abs_pressure"
+                    .to_string(),
+            );
+        } else if baro_hz < MIN_BARO_HZ {
             failed.push(format!(
                 "barometer telemetry (SCALED_PRESSURE or HIGHRES_IMU abs_pressure): \
                  {baro_hz:.0} Hz, need at least {MIN_BARO_HZ:.0} Hz"
@@ -671,36 +792,219 @@ fn prearm(
     }
 }
 
-/// Sends ARM and waits for the vehicle's answer (the link retries without an ACK).
-fn arm(link: &Link) -> Result<f64, PreArmError> {
-    let id = link
-        .send_command(VehicleCommand::Arm)
-        .map_err(|e| PreArmError::Arm(format!("cannot send ARM: {e}")))?;
+/// Sends `command` and waits up to `timeout_s` for the vehicle's answer (the link retries
+/// without an ACK); the ACK's round trip [s], or why not.
+fn command_and_wait(
+    link: &Link,
+    command: VehicleCommand,
+    what: &str,
+    timeout_s: f64,
+    keep: &mut dyn FnMut(),
+) -> Result<Result<f64, String>, PreArmError> {
+    let id = match link.send_command(command) {
+        Ok(id) => id,
+        Err(e) => return Ok(Err(format!("cannot send {what}: {e}"))),
+    };
     let t0 = Instant::now();
     loop {
         while let Some(o) = link.try_recv_outcome() {
             if o.id() != id {
                 continue;
             }
-            return match o {
+            return Ok(match o {
                 CommandOutcome::Accepted { rtt_s, .. } => Ok(rtt_s),
-                CommandOutcome::Rejected { result, .. } => Err(PreArmError::Arm(format!(
-                    "the vehicle refused ARM (MAV_RESULT {result})"
-                ))),
-                CommandOutcome::TimedOut { attempts, .. } => Err(PreArmError::Arm(format!(
-                    "no answer to ARM after {attempts} transmissions"
-                ))),
-                CommandOutcome::Superseded { .. } => {
-                    Err(PreArmError::Arm("ARM was superseded".into()))
+                CommandOutcome::Rejected { result, .. } => {
+                    Err(format!("the vehicle refused {what} (MAV_RESULT {result})"))
                 }
-            };
+                CommandOutcome::TimedOut { attempts, .. } => Err(format!(
+                    "no answer to {what} after {attempts} transmissions"
+                )),
+                CommandOutcome::Superseded { .. } => Err(format!("{what} was superseded")),
+            });
         }
-        if t0.elapsed().as_secs_f64() > ARM_TIMEOUT_S {
-            return Err(PreArmError::Arm(format!(
-                "no answer to ARM within {ARM_TIMEOUT_S} s"
+        if t0.elapsed().as_secs_f64() > timeout_s {
+            return Ok(Err(format!("no answer to {what} within {timeout_s} s")));
+        }
+        pause(Duration::from_millis(5), keep)?;
+    }
+}
+
+/// Sends ARM and waits for the vehicle's answer.
+fn arm(link: &Link, keep: &mut dyn FnMut()) -> Result<f64, PreArmError> {
+    command_and_wait(link, VehicleCommand::Arm, "ARM", ARM_TIMEOUT_S, keep)?
+        .map_err(PreArmError::Arm)
+}
+
+/// Waits for the vehicle's first HEARTBEAT and checks that it is the configured autopilot.
+fn wait_heartbeat(
+    link: &Link,
+    autopilot: Autopilot,
+    keep: &mut dyn FnMut(),
+) -> Result<TelemetryIn, PreArmError> {
+    let mut tel = TelemetryIn {
+        mode_changes: Vec::with_capacity(64),
+        ..TelemetryIn::default()
+    };
+    let t0 = Instant::now();
+    while tel.heartbeats == 0 {
+        if t0.elapsed().as_secs_f64() > HEARTBEAT_TIMEOUT_S {
+            return Err(PreArmError::NoHeartbeat);
+        }
+        pause(Duration::from_millis(10), keep)?;
+        tel.drain(link);
+    }
+    if let Some((_, _, mav_autopilot)) = tel.vehicle {
+        let seen = Autopilot::from_mav_autopilot(mav_autopilot);
+        if autopilot != Autopilot::Generic && seen.is_some_and(|a| a != autopilot) {
+            return Err(PreArmError::Checks(vec![format!(
+                "link.autopilot = \"{}\" but the vehicle's HEARTBEAT says {} (MAV_AUTOPILOT {})",
+                autopilot.as_str(),
+                seen.map_or("another autopilot", Autopilot::as_str),
+                mav_autopilot
+            )]));
+        }
+    }
+    Ok(tel)
+}
+
+/// Asks the vehicle for the telemetry rates the stack needs (MAV_CMD_SET_MESSAGE_INTERVAL,
+/// `link.request_message_rates`); the streams it did not accept, as warnings.
+fn request_rates(
+    link: &Link,
+    config: &Config,
+    keep: &mut dyn FnMut(),
+) -> Result<Vec<String>, PreArmError> {
+    let mut warnings = Vec::new();
+    if !config.link.request_message_rates {
+        return Ok(warnings);
+    }
+    for (name, id, hz) in crate::autopilot::requested_rates(config) {
+        let interval_us = (1e6 / hz) as f32;
+        let command = VehicleCommand::SetMessageInterval {
+            message_id: id,
+            interval_us,
+        };
+        if let Err(why) = command_and_wait(link, command, &format!("{name} at {hz} Hz"), 1.5, keep)?
+        {
+            warnings.push(why);
+        }
+    }
+    Ok(warnings)
+}
+
+/// Reads `names` with the parameter protocol (each asked up to three times, 1 s apart).
+fn read_params(
+    link: &Link,
+    tel: &mut TelemetryIn,
+    names: &[&str],
+    keep: &mut dyn FnMut(),
+) -> Result<(), PreArmError> {
+    for name in names {
+        for _ in 0..3 {
+            if tel.params.contains_key(*name) {
+                break;
+            }
+            let _ = link.request_param(name);
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(1) && !tel.params.contains_key(*name) {
+                pause(Duration::from_millis(10), keep)?;
+                tel.drain(link);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Everything before the take-off (see the [module docs](self)): the vehicle's HEARTBEAT (and
+/// that it is the configured autopilot), the telemetry rates, the autopilot's settings the
+/// profile needs (ArduPilot's GUID_OPTIONS and climb speeds), the pre-arm checks, the profile's
+/// flight mode, ARM. In the attitude profile an idle setpoint (level, no thrust) streams at
+/// 50 Hz the whole time, so PX4 accepts OFFBOARD and the loop takes the stream over at once.
+fn bring_up(
+    link: &Link,
+    config: &Config,
+    camera: Option<&Camera>,
+    start_height_m: f64,
+) -> Result<(PreArm, f64, Commanding, Vec<String>), PreArmError> {
+    let profile = config.link.profile;
+    let autopilot = config.link.autopilot;
+    let collective = quadd_link::command::ThrustField::Collective {
+        hover_thrust: config.hover_thrust(),
+        hover_n: config.vehicle.hover_thrust(),
+    };
+    let mut commanding = Commanding {
+        profile,
+        autopilot,
+        thrust: collective,
+    };
+    let idle = commanding.idle();
+    let stream = commanding.streams_before_arming();
+    let mut last = None::<Instant>;
+    let mut keep = move || {
+        if stream && last.is_none_or(|l| l.elapsed() >= Duration::from_millis(20)) {
+            let _ = link.send_setpoint(idle, link.now_s());
+            last = Some(Instant::now());
+        }
+    };
+    let mut tel = wait_heartbeat(link, autopilot, &mut keep)?;
+    let warnings = request_rates(link, config, &mut keep)?;
+    if profile == quadd_link::CommandProfile::Attitude && autopilot == Autopilot::ArduPilot {
+        read_params(
+            link,
+            &mut tel,
+            &crate::autopilot::ARDUPILOT_PARAMS,
+            &mut keep,
+        )?;
+    }
+    if profile == quadd_link::CommandProfile::Attitude {
+        commanding.thrust = crate::autopilot::thrust_field(
+            autopilot,
+            config.hover_thrust(),
+            config.vehicle.hover_thrust(),
+            &tel.params,
+        )
+        .map_err(PreArmError::Autopilot)?;
+    }
+    let mut pre = prearm(link, camera, start_height_m, tel, &mut keep)?;
+    enter_mode(link, &mut pre.tel, &commanding, &mut keep)?;
+    let rtt = arm(link, &mut keep)?;
+    Ok((pre, rtt, commanding, warnings))
+}
+
+/// Asks for the profile's flight mode and waits until the vehicle's HEARTBEAT shows it.
+fn enter_mode(
+    link: &Link,
+    tel: &mut TelemetryIn,
+    commanding: &Commanding,
+    keep: &mut dyn FnMut(),
+) -> Result<(), PreArmError> {
+    let Some(mode) = commanding.flight_mode() else {
+        return Ok(());
+    };
+    let Some(command) = quadd_link::autopilot::set_mode_command(commanding.autopilot, mode) else {
+        return Ok(());
+    };
+    let name = crate::autopilot::mode_label(commanding.autopilot, mode);
+    command_and_wait(link, command, &format!("the mode {name}"), 3.0, keep)?
+        .map_err(PreArmError::Mode)?;
+    let t0 = Instant::now();
+    loop {
+        tel.drain(link);
+        if let Some((_, cm, _)) = tel.vehicle
+            && quadd_link::autopilot::in_mode(commanding.autopilot, cm, mode)
+        {
+            return Ok(());
+        }
+        if t0.elapsed().as_secs_f64() > 3.0 {
+            let now = tel.vehicle.map_or_else(
+                || "unknown".to_string(),
+                |(_, cm, _)| quadd_link::autopilot::mode_name(commanding.autopilot, cm),
+            );
+            return Err(PreArmError::Mode(format!(
+                "the vehicle accepted {name} but its HEARTBEAT still shows {now} after 3 s"
             )));
         }
-        pause(Duration::from_millis(5))?;
+        pause(Duration::from_millis(10), keep)?;
     }
 }
 
@@ -720,6 +1024,26 @@ pub fn hardware_scenario(
         (None, true) => Ok(VisionScenario::Landing),
         (None, false) => Ok(VisionScenario::Hover),
     }
+}
+
+/// The link of `--hardware` and `quadd check` under `config`: the device, baud rate, ids,
+/// profile, the torque normalization, the loop rate (for the budget) and the link-loss time.
+pub fn link_config(config: &Config) -> LinkConfig {
+    let l = &config.link;
+    let mut link_config = LinkConfig {
+        device: l.device.clone().into(),
+        baud: l.baud,
+        system_id: l.system_id,
+        component_id: l.component_id,
+        vehicle_system_id: l.vehicle_system_id,
+        vehicle_component_id: l.vehicle_component_id,
+        profile: l.profile,
+        command_rate_hz: f64::from(config.loop_.rate_hz),
+        normalization: config.torque_normalization(),
+        ..LinkConfig::default()
+    };
+    link_config.health.lost_after_s = config.failsafe.link_lost_after_s;
+    link_config
 }
 
 /// `quadd --hardware DEVICE` (see the [module docs](self)).
@@ -774,14 +1098,7 @@ pub fn hardware(
             ))
         },
     )?;
-    let mut link_config = LinkConfig {
-        device: config.link.device.clone().into(),
-        baud: config.link.baud,
-        command_rate_hz: f64::from(config.loop_.rate_hz),
-        normalization: config.torque_normalization(),
-        ..LinkConfig::default()
-    };
-    link_config.health.lost_after_s = config.failsafe.link_lost_after_s;
+    let link_config = link_config(config);
     let mut gcs = match gcs {
         Some(spec) => Some(
             crate::gcs::GcsStream::open(
@@ -869,9 +1186,13 @@ pub fn hardware(
     if let Some(c) = camera.as_mut() {
         c.start(camera_epoch_ns);
     }
-    let checked = prearm(&link, camera.as_ref(), stack_cfg.mission.landed_height_m)
-        .and_then(|p| arm(&link).map(|rtt| (p, rtt)));
-    let (pre, arm_rtt_s) = match checked {
+    let checked = bring_up(
+        &link,
+        config,
+        camera.as_ref(),
+        stack_cfg.mission.landed_height_m,
+    );
+    let (pre, arm_rtt_s, commanding, rate_warnings) = match checked {
         Ok(v) => v,
         Err(e) => {
             let _ = recorder.finish();
@@ -879,7 +1200,15 @@ pub fn hardware(
                 c.finish();
             }
             let device = &config.link.device;
-            return Err(DaemonError::PreArm(match e {
+            let (stop, failures) = match &e {
+                PreArmError::NoHeartbeat => ("no_heartbeat", Vec::new()),
+                PreArmError::Signal(_) => ("signal", Vec::new()),
+                PreArmError::Checks(f) => ("prearm_failed", f.clone()),
+                PreArmError::Arm(_) => ("arm_refused", Vec::new()),
+                PreArmError::Mode(_) => ("mode_refused", Vec::new()),
+                PreArmError::Autopilot(_) => ("autopilot_settings", Vec::new()),
+            };
+            let reason = match e {
                 PreArmError::NoHeartbeat => format!(
                     "no HEARTBEAT from the vehicle on {device} within {HEARTBEAT_TIMEOUT_S} s; \
                      not armed"
@@ -892,9 +1221,36 @@ pub fn hardware(
                     failed.join("; ")
                 ),
                 PreArmError::Arm(why) => format!("arming {device}: {why}"),
-            }));
+                PreArmError::Mode(why) => format!("flight mode on {device}: {why}; not armed"),
+                PreArmError::Autopilot(why) => {
+                    format!("the autopilot on {device}: {why}; not armed")
+                }
+            };
+            if let Some(p) = summary_path {
+                crate::run::write_summary(
+                    p,
+                    &not_flown_summary(scenario, device, stop, &reason, &failures),
+                )?;
+            }
+            return Err(DaemonError::PreArm(reason));
         }
     };
+    for w in &rate_warnings {
+        crate::output::warn(&format!("telemetry rate request: {w}"));
+    }
+    eprintln!(
+        "quadd: {} profile on {}{}",
+        commanding.profile_name(),
+        commanding.autopilot.as_str(),
+        if commanding.profile == quadd_link::CommandProfile::Attitude {
+            format!(
+                "; thrust field: {}",
+                crate::autopilot::describe(&commanding.thrust)
+            )
+        } else {
+            String::new()
+        }
+    );
     eprintln!(
         "quadd: pre-arm checks passed: IMU {} at {:.0} Hz, barometer {} at {:.0} Hz{}; armed \
          (ACK after {:.0} ms); flying `{}`",
@@ -921,6 +1277,7 @@ pub fn hardware(
         period_s,
         camera_offset_s,
         config.failsafe.land_timeout_s,
+        commanding,
     );
     let mut session = Session::new(
         world,
@@ -947,11 +1304,50 @@ pub fn hardware(
         kind: EventKind::Armed,
         value: 1.0,
     });
+    let link_t0_s = link.now_s();
     let end = session.run(&mut observer);
     let t_end = session.world().t();
+    let modes = session.world().mode_changes(-link_t0_s);
+    for &(t, cm) in &modes {
+        observer.event(Event {
+            t: t.max(0.0),
+            kind: EventKind::VehicleMode,
+            value: f64::from(cm),
+        });
+    }
     match &end {
+        Ok(End::WorldEnded) if session.world().autopilot_disarmed() => {
+            eprintln!(
+                "quadd: the autopilot landed the vehicle and disarmed (handed over at t = {:.2} s)",
+                session.world().handed_over_t().unwrap_or(t_end)
+            );
+        }
+        Ok(End::WorldEnded) if session.world().mode_lost().is_some() => {
+            let cm = session.world().mode_lost().unwrap_or_default();
+            crate::output::warn(&format!(
+                "the vehicle left {} for {} at t = {t_end:.2} s: its own failsafe (or the pilot) \
+                 flies it; quadd stopped commanding",
+                commanding.flight_mode().map_or_else(
+                    String::new,
+                    |m| crate::autopilot::mode_label(commanding.autopilot, m)
+                ),
+                quadd_link::autopilot::mode_name(commanding.autopilot, cm)
+            ));
+            observer.event(Event {
+                t: t_end,
+                kind: EventKind::AutopilotTookOver,
+                value: f64::from(cm),
+            });
+            observer.set_stop(StopReason::Failsafe(EventKind::AutopilotTookOver));
+        }
         Ok(End::WorldEnded) if session.world().link_lost() => {
             // Stop commanding: the vehicle's own command timeout takes over.
+            crate::output::warn(&format!(
+                "link to {} lost at t = {t_end:.2} s (no telemetry for {} s, \
+                 failsafe.link_lost_after_s): stopped commanding; the vehicle's own failsafe \
+                 flies it now",
+                config.link.device, config.failsafe.link_lost_after_s
+            ));
             observer.event(Event {
                 t: t_end,
                 kind: EventKind::LinkLost,
@@ -1000,23 +1396,34 @@ pub fn hardware(
         ))
     })?;
     let land_requested = session.stack().mission().land_requested();
+    let autopilot_landed = session.world().autopilot_disarmed();
+    let handed_over_t = session.world().handed_over_t();
+    let mode_lost = session.world().mode_lost();
+    let link_lost = session.world().link_lost();
     let refused_takeoff = metrics
         .transitions
         .iter()
         .any(|tr| tr.from == Phase::Arming && tr.to == Phase::Disarmed);
     let hw_stats = session.world().stats().clone();
+    let touchdown = session.world().touchdown();
     let ignored = session.world().tel.ignored_position;
     drop(session);
     // Give the last commands a moment to leave, then close the link.
     std::thread::sleep(Duration::from_millis(100));
     let taps = link.finish();
-    let result = VisionResult::from_metrics(scenario, &metrics);
+    let mut result = VisionResult::from_metrics(scenario, &metrics);
+    result.set_estimated_touchdown(
+        touchdown.map(|td| (td.x_m, td.y_m, td.speed_m_s)),
+        touchdown.and_then(|td| td.yaw_error_rad),
+    );
     let reached_hover = metrics.transitions.iter().any(|tr| tr.to == Phase::Hover);
     let safe_landing = result.landed && result.estimator_fault.is_none() && !result.landed_in_place;
     let met = !matches!(outcome.stop, StopReason::Failsafe(_))
         && match scenario {
             VisionScenario::Landing => result.mission_met && !land_requested,
-            VisionScenario::Hover => reached_hover && land_requested && safe_landing,
+            VisionScenario::Hover => {
+                reached_hover && land_requested && (safe_landing || autopilot_landed)
+            }
         };
     if refused_takeoff && !land_requested {
         eprintln!(
@@ -1027,6 +1434,34 @@ pub fn hardware(
     }
     let (mut extra, mut human) = (result.json(scenario), result.human(scenario));
     extra.insert("mode".into(), serde_json::json!("hardware"));
+    let ap = commanding.autopilot;
+    extra.insert(
+        "autopilot".into(),
+        serde_json::json!({
+            "name": ap.as_str(),
+            "profile": commanding.profile_name(),
+            "thrust_field": (commanding.profile == quadd_link::CommandProfile::Attitude)
+                .then(|| crate::autopilot::describe(&commanding.thrust)),
+            "modes": modes
+                .iter()
+                .map(|&(t, cm)| serde_json::json!({
+                    "t": t,
+                    "custom_mode": cm,
+                    "mode": quadd_link::autopilot::mode_name(ap, cm),
+                }))
+                .collect::<Vec<_>>(),
+            "handed_over_t": handed_over_t,
+            "landed_by_autopilot": autopilot_landed,
+            "took_over": mode_lost.map(|cm| quadd_link::autopilot::mode_name(ap, cm)),
+            "failsafe": (link_lost || mode_lost.is_some())
+                .then(|| commanding.link_loss_failsafe()),
+        }),
+    );
+    // No truth on a vehicle: the touchdown is the onboard estimate's, and there is no seeded
+    // start offset.
+    extra.insert("seed".into(), serde_json::Value::Null);
+    extra.insert("start_offset_m".into(), serde_json::Value::Null);
+
     extra.insert("mission".into(), serde_json::json!(scenario.name()));
     extra.insert("mission_met".into(), serde_json::json!(met));
     extra.insert("land_requested".into(), serde_json::json!(land_requested));
@@ -1072,6 +1507,40 @@ pub fn hardware(
         Outcome::Success
     } else {
         Outcome::MissionFailed
+    })
+}
+
+/// The `--summary` of a hardware run that ended before the take-off (no heartbeat, pre-arm
+/// checks failed, ARM refused, a signal): the pinned keys with nothing flown, `stop` naming
+/// the step that ended it, `reason` the message also printed on stderr, and
+/// `prearm_failures` each failed check.
+fn not_flown_summary(
+    scenario: VisionScenario,
+    device: &str,
+    stop: &str,
+    reason: &str,
+    failures: &[String],
+) -> serde_json::Value {
+    serde_json::json!({
+        "scenario": "hardware",
+        "mode": "hardware",
+        "mission": scenario.name(),
+        "device": device,
+        "duration_s": 0.0,
+        "ticks": 0,
+        "deadline_misses": 0,
+        "loop_period_us": null,
+        "final_state": null,
+        "seed": null,
+        "start_offset_m": null,
+        "stop": stop,
+        "reason": reason,
+        "prearm_failures": failures,
+        "armed": false,
+        "landed": false,
+        "mission_met": false,
+        "touchdown": null,
+        "touchdown_source": "estimate",
     })
 }
 
@@ -1175,6 +1644,7 @@ fn camera_summary(
             "width": info.width,
             "height": info.height,
             "rate_hz": info.rate_hz,
+            "measured_rate_hz": cs.measured_rate_hz(),
             "file_frames": info.frame_count,
             "frames": cs.frames,
             "frames_used": hw.frames_used,
@@ -1189,8 +1659,8 @@ fn camera_summary(
         }),
     );
     let human = format!(
-        "  camera          {} {} ({}, {}x{} px): {} frames, {} with the marker, {} used by the \
-         stack, {} dropped{}\n                  capture+detect p50 {:.0} us, p99 {:.0} us \
+        "  camera          {} {} ({}, {}x{} px): {} frames at {}, {} with the marker, {} used \
+         by the stack, {} dropped{}\n                  capture+detect p50 {:.0} us, p99 {:.0} us \
          (detect p50 {:.0} us); capture to tick p50 {:.0} us\n",
         info.source.kind(),
         info.source.path().display(),
@@ -1198,6 +1668,8 @@ fn camera_summary(
         info.width,
         info.height,
         cs.frames,
+        cs.measured_rate_hz()
+            .map_or_else(|| "? Hz".to_string(), |hz| format!("{hz:.1} Hz")),
         cs.with_marker,
         hw.frames_used,
         dropped,

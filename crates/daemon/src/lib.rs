@@ -47,7 +47,9 @@
     allow(clippy::float_cmp, reason = "tests assert exact values on purpose")
 )]
 
+pub mod autopilot;
 pub mod camera;
+pub mod check;
 pub mod cli;
 pub mod clock;
 pub mod config;
@@ -71,6 +73,7 @@ pub mod scenario;
 pub mod signals;
 pub mod stats;
 pub mod status;
+pub mod summary;
 pub mod topics;
 pub mod vision_run;
 

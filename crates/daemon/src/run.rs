@@ -124,7 +124,19 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 config: args.config.clone(),
                 summary: args.summary.clone(),
                 no_local_position: args.no_local_position,
+                autopilot: args.autopilot.map(crate::cli::AutopilotArg::autopilot),
+                no_barometer: args.no_barometer,
             }),
+            Command::Check(args) => {
+                let run = RunArgs {
+                    config: args.config.clone(),
+                    baud: args.baud,
+                    calibration: args.calibration.clone(),
+                    ..RunArgs::default()
+                };
+                let config = resolve_config(&run, Some(&args.hardware))?;
+                crate::check::check(&config, args.camera.as_deref())
+            }
             Command::Calibrate {
                 images,
                 board,
@@ -635,14 +647,20 @@ pub fn report_run(
     };
     // The summary file first: a closed terminal must not lose it.
     if let Some(p) = summary_path {
-        let text = serde_json::to_string_pretty(&report.json()).unwrap_or_default();
-        std::fs::write(p, text + "\n").map_err(|source| DaemonError::Io {
-            what: format!("writing {}", p.display()),
-            source,
-        })?;
+        write_summary(p, &report.json())?;
     }
     crate::output::say(&report.human());
     Ok(())
+}
+
+/// Writes a `--summary` JSON file whole or not at all (a temporary name beside it, renamed when
+/// complete: `quadd_files`).
+pub fn write_summary(path: &Path, summary: &serde_json::Value) -> Result<(), DaemonError> {
+    let text = serde_json::to_string_pretty(summary).unwrap_or_default() + "\n";
+    quadd_files::write(path, text.as_bytes()).map_err(|source| DaemonError::Io {
+        what: format!("writing the summary {}", path.display()),
+        source,
+    })
 }
 
 /// The report of a `--sim` run.

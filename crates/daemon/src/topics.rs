@@ -314,6 +314,13 @@ pub enum EventKind {
     /// Failsafe (`--hardware`): no disarm within `failsafe.land_timeout_s` of the land request
     /// (the first SIGINT/SIGTERM); the vehicle is force-disarmed, exit 1; `value` the time-out [s].
     LandTimeout,
+    /// `--hardware`: the vehicle's HEARTBEAT showed a new flight mode; `value` is its
+    /// `custom_mode` (decoded by `quadd_link::autopilot::mode_name`; the summary's
+    /// `autopilot.modes` has the names).
+    VehicleMode,
+    /// Failsafe (`--hardware`, a profile with a flight mode): the vehicle left it on its own
+    /// (its failsafe, the pilot); quadd stops commanding, exit 1; `value` the new custom mode.
+    AutopilotTookOver,
 }
 
 impl EventKind {
@@ -331,6 +338,8 @@ impl EventKind {
             EventKind::Phase => "mission_phase",
             EventKind::CameraStopped => "camera_stopped",
             EventKind::LandTimeout => "failsafe_land_timeout",
+            EventKind::VehicleMode => "vehicle_mode",
+            EventKind::AutopilotTookOver => "failsafe_autopilot_took_over",
         }
     }
 }

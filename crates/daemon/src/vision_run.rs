@@ -77,6 +77,9 @@ pub struct VisionResult {
     pub mission_met: bool,
     /// What `--gcs` sent, when it streamed.
     pub gcs: Option<crate::gcs::GcsStats>,
+    /// Where `touchdown` comes from: `"truth"` (a simulated world) or `"estimate"` (the onboard
+    /// estimate on a vehicle, which has no truth).
+    pub touchdown_source: &'static str,
 }
 
 impl VisionResult {
@@ -96,7 +99,20 @@ impl VisionResult {
             estimator_fault: m.estimator_fault.map(|(t, why)| (t, why.name())),
             mission_met: m.mission_met(scenario),
             gcs: None,
+            touchdown_source: "truth",
         }
+    }
+
+    /// On a vehicle: the touchdown is the onboard estimate's at the mission's touchdown
+    /// (position relative to the pad (x, y) [m], speed [m/s]; heading error [rad]).
+    pub fn set_estimated_touchdown(
+        &mut self,
+        touchdown: Option<(f64, f64, f64)>,
+        yaw_error_rad: Option<f64>,
+    ) {
+        self.touchdown = touchdown;
+        self.touchdown_yaw_error_rad = yaw_error_rad;
+        self.touchdown_source = "estimate";
     }
 
     /// The scenario-specific summary keys.
@@ -130,6 +146,7 @@ impl VisionResult {
                                    "yaw_error_rad": self.touchdown_yaw_error_rad})
                         }),
                 );
+                m.insert("touchdown_source".into(), json!(self.touchdown_source));
                 m.insert("landed".into(), json!(self.landed));
             }
             VisionScenario::Hover => {
@@ -161,12 +178,18 @@ impl VisionResult {
         out + &match scenario {
             VisionScenario::Landing => match self.touchdown {
                 Some((x, y, v)) => format!(
-                    "  landing         {} (start offset [{:+.2}, {:+.2}] m): touchdown {:.1} cm \
+                    "  landing         {}{}: touchdown {:.1} cm \
                      from the pad ([{:+.3}, {:+.3}] m) at {:.2} m/s, heading {:+.2} deg off \
                      the pad's, final phase {}\n",
                     if self.landed { "LANDED" } else { "NOT LANDED" },
-                    self.start_ne_m[0],
-                    self.start_ne_m[1],
+                    if self.touchdown_source == "estimate" {
+                        " (the onboard estimate's touchdown)".to_string()
+                    } else {
+                        format!(
+                            " (start offset [{:+.2}, {:+.2}] m)",
+                            self.start_ne_m[0], self.start_ne_m[1]
+                        )
+                    },
                     100.0 * x.hypot(y),
                     x,
                     y,
@@ -239,6 +262,8 @@ pub fn sim_config(config: &Config) -> SimConfig {
     cfg.stack.camera = config.camera.camera_config();
     cfg.stack.pad = config.pad.clone();
     cfg.stack.mission = config.landing_mission(cfg.stack.mission);
+    // The vehicle stands on the gear the mission expects.
+    cfg.gear_height_m = config.mission.landed_height_m;
     cfg.stack.health.imu_timeout_s = config.failsafe.imu_timeout_s;
     cfg.stack.disturbance_time_constant_s = config.controller.gust_feedforward_time_constant_s;
     cfg.stack.disturbance_deadband_m_s2 = config.controller.gust_feedforward_deadband_m_s2;

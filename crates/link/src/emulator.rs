@@ -46,16 +46,22 @@ use serde::{Deserialize, Serialize};
 use serialport::{SerialPort, TTYPort};
 
 use crate::MavMessage;
+use crate::autopilot::{self, Autopilot};
 use crate::codec::{DecodeStats, Decoder, Encoder};
 use crate::command::{Normalization, VehicleCommand, euler_from_quaternion};
 use crate::dialect::{
     ALTITUDE_DATA, ATTITUDE_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
     HighresImuUpdatedFlags, LOCAL_POSITION_NED_DATA, MavAutopilot, MavModeFlag, MavResult,
-    MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType, SCALED_PRESSURE_DATA,
-    SYS_STATUS_DATA, TIMESYNC_DATA,
+    MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType, PARAM_VALUE_DATA,
+    SCALED_PRESSURE_DATA, SYS_STATUS_DATA, TIMESYNC_DATA,
 };
 use crate::serial::{self, Xfer};
 use crate::signing::{Signing, SigningError, SigningSettings};
+use crate::telemetry::param_name;
+
+pub mod flight;
+
+use flight::{FlightCode, FlightSettings, ParamOut};
 
 /// Plant step [s] (1 kHz).
 pub const PLANT_DT_S: f64 = 1e-3;
@@ -158,6 +164,22 @@ pub struct EmulatorConfig {
     /// bits (and its pressure fields are 0), and SYS_STATUS does not list the sensor.
     /// ALTITUDE (the autopilot's altitude estimate) is still sent.
     pub barometer: bool,
+    /// The autopilot emulated. Default [`Autopilot::Generic`]: the vehicle flies whatever
+    /// setpoints it gets, with the command timeout, and has no modes of its own. PX4 and
+    /// ArduPilot run their own flight code ([`flight`], the crate README).
+    pub autopilot: Autopilot,
+    /// The SET_ATTITUDE_TARGET thrust field value that hovers the vehicle, when the field is
+    /// collective thrust (PX4 OFFBOARD, ArduCopter with `GUID_OPTIONS` bit 3; PX4
+    /// `MPC_THR_HOVER`, ArduPilot `MOT_THST_HOVER`): the vehicle's thrust is
+    /// f / hover_thrust · m g. Default `None`: m g / `normalization.thrust_max_n` (0.5 for
+    /// Table 1).
+    pub hover_thrust: Option<f64>,
+    /// PX4 `COM_OF_LOSS_T`: OFFBOARD without a setpoint this long fails safe into AUTO.LAND
+    /// [s]. Default 1.0.
+    pub offboard_loss_timeout_s: f64,
+    /// ArduCopter `GUID_OPTIONS` at start (bit 3, value 8: the attitude target's thrust field
+    /// is thrust, not a climb rate). Default 0. Settable over PARAM_SET.
+    pub guid_options: u32,
 }
 
 impl Default for EmulatorConfig {
@@ -188,11 +210,22 @@ impl Default for EmulatorConfig {
             signing: None,
             local_position: true,
             barometer: true,
+            autopilot: Autopilot::Generic,
+            hover_thrust: None,
+            offboard_loss_timeout_s: 1.0,
+            guid_options: 0,
         }
     }
 }
 
 impl EmulatorConfig {
+    /// The hover thrust field in use: [`EmulatorConfig::hover_thrust`] or its default
+    /// m g / `normalization.thrust_max_n`.
+    pub fn hover_thrust_field(&self) -> f64 {
+        self.hover_thrust
+            .unwrap_or(self.params.m * self.params.g / self.normalization.thrust_max_n)
+    }
+
     /// A vehicle with parameters `params` (rotor limits, motor lag, ground effect, drag), IMU
     /// `imu` and barometer `baro` (noise seeded by `seed`) resting on landing gear
     /// `gear_height_m` [m] tall (centre of mass that far above the ground) at horizontal
@@ -318,6 +351,27 @@ pub struct EmulatorStatus {
     /// of the last reply.
     #[serde(default)]
     pub timesync_requests_dropped: u64,
+    /// The autopilot emulated.
+    #[serde(default)]
+    pub autopilot: Autopilot,
+    /// The current mode's name ([`autopilot::mode_name`] of `custom_mode`).
+    #[serde(default)]
+    pub mode_name: String,
+    /// Setpoints the autopilot ignored (PX4 and ArduPilot: SET_ACTUATOR_CONTROL_TARGET;
+    /// ArduPilot: SET_ATTITUDE_TARGET outside GUIDED / GUIDED_NOGPS).
+    #[serde(default)]
+    pub unsupported_setpoints: u64,
+    /// LANDING_TARGETs a precision landing used.
+    #[serde(default)]
+    pub landing_targets_used: u64,
+    /// The last failsafe the autopilot took, e.g. `"offboard setpoints lost for 1.0 s:
+    /// AUTO.LAND"`.
+    #[serde(default)]
+    pub failsafe: Option<String>,
+    /// (vehicle time [s], mode name) at start and at each change, and the land detector's
+    /// disarm as `"<MODE> (landed: disarmed)"` (at most [`flight::MODE_LOG_CAP`] entries).
+    #[serde(default)]
+    pub mode_log: Vec<(f64, String)>,
 }
 
 enum Port {
@@ -438,6 +492,17 @@ impl Emulator {
         if !config.initial_state.iter().all(|v| v.is_finite()) {
             return Err(EmulatorError::Config("initial_state must be finite".into()));
         }
+        let hover_thrust = config.hover_thrust_field();
+        if !(hover_thrust.is_finite() && hover_thrust > 0.0 && hover_thrust <= 1.0) {
+            return Err(EmulatorError::Config(
+                "hover_thrust must be in (0, 1]".into(),
+            ));
+        }
+        if !(config.offboard_loss_timeout_s.is_finite() && config.offboard_loss_timeout_s > 0.0) {
+            return Err(EmulatorError::Config(
+                "offboard_loss_timeout_s must be finite and > 0".into(),
+            ));
+        }
         let signing = match &config.signing {
             Some(s) => Some(Arc::new(Signing::from_settings(s)?)),
             None => None,
@@ -473,7 +538,38 @@ impl Emulator {
             last_touchdown: ps.contact.last_touchdown.map(TouchdownRecord::from),
             timesync_requests_received: 0,
             timesync_requests_dropped: 0,
+            autopilot: config.autopilot,
+            mode_name: String::new(),
+            unsupported_setpoints: 0,
+            landing_targets_used: 0,
+            failsafe: None,
+            mode_log: Vec::new(),
         }));
+        let local_origin = state::position(&ps.x);
+        let flight = FlightCode::new(FlightSettings {
+            autopilot: config.autopilot,
+            params: config.params,
+            hover_thrust,
+            offboard_loss_timeout_s: config.offboard_loss_timeout_s,
+            guid_options: config.guid_options,
+            position_noise_std_m: config.position_noise_std_m,
+            velocity_noise_std_m_s: config.velocity_noise_std_m_s,
+            seed: config.seed,
+            local_origin,
+        });
+        let custom_mode = flight.as_ref().map_or(0, FlightCode::custom_mode);
+        {
+            let mut st = status.lock().unwrap_or_else(PoisonError::into_inner);
+            st.custom_mode = custom_mode;
+            st.mode_name = match &flight {
+                Some(f) => f.mode_name(),
+                None => autopilot::mode_name(Autopilot::Generic, 0),
+            };
+            st.mode_log = match &flight {
+                Some(f) => f.mode_log.clone(),
+                None => vec![(0.0, st.mode_name.clone())],
+            };
+        }
         let stop = Arc::new(AtomicBool::new(false));
         let seed = config.seed;
         let mut vehicle = Vehicle {
@@ -485,14 +581,16 @@ impl Emulator {
             plant,
             ps,
             armed: config.start_armed,
-            custom_mode: 0,
+            custom_mode,
+            flight,
+            rates: config.rates,
             command: Command::None,
             last_setpoint_t: f64::NEG_INFINITY,
             last_timesync_reply_t: f64::NEG_INFINITY,
             specific_force_ned: Vector3::new(0.0, 0.0, -config.params.g),
             last_gyro: Vector3::zeros(),
             energy_used_j: 0.0,
-            local_origin: state::position(&ps.x),
+            local_origin,
             port,
             status: Arc::clone(&status),
             stop: Arc::clone(&stop),
@@ -565,6 +663,10 @@ struct Vehicle {
     ps: PlantState,
     armed: bool,
     custom_mode: u32,
+    /// PX4's or ArduCopter's flight code; `None` for the generic vehicle.
+    flight: Option<FlightCode>,
+    /// Telemetry rates now (SET_MESSAGE_INTERVAL changes them).
+    rates: TelemetryRates,
     command: Command,
     last_setpoint_t: f64,
     /// Vehicle time of the last TIMESYNC reply [s] (−∞ before the first).
@@ -661,6 +763,12 @@ impl Vehicle {
             MavMessage::SET_ACTUATOR_CONTROL_TARGET(m)
                 if self.for_us(m.target_system) && m.group_mlx == 0 =>
             {
+                self.snapshot.setpoints_received += 1;
+                if self.flight.is_some() {
+                    // PX4 ≥ 1.14 and ArduPilot take no direct actuator control.
+                    self.snapshot.unsupported_setpoints += 1;
+                    return;
+                }
                 let c = m.controls;
                 let (u, moments) = self.config.normalization.denormalize(
                     f64::from(c[3]),
@@ -668,48 +776,98 @@ impl Vehicle {
                 );
                 self.command = Command::Wrench { u, m: moments };
                 self.last_setpoint_t = t;
-                self.snapshot.setpoints_received += 1;
                 self.snapshot.last_wrench = Some((u, [moments.x, moments.y, moments.z]));
             }
             MavMessage::SET_ATTITUDE_TARGET(m) if self.for_us(m.target_system) => {
+                self.snapshot.setpoints_received += 1;
                 let q = m.q.map(f64::from);
                 let euler = euler_from_quaternion(q);
+                if let Some(f) = self.flight.as_mut() {
+                    if !f.on_attitude_target(t, euler, f64::from(m.thrust)) {
+                        self.snapshot.unsupported_setpoints += 1;
+                    }
+                    return;
+                }
                 let (u, _) = self
                     .config
                     .normalization
                     .denormalize(f64::from(m.thrust), [0.0; 3]);
                 self.command = Command::Attitude { euler, u };
                 self.last_setpoint_t = t;
-                self.snapshot.setpoints_received += 1;
             }
-            MavMessage::LANDING_TARGET(_) => self.snapshot.landing_targets_received += 1,
+            MavMessage::LANDING_TARGET(m) => {
+                self.snapshot.landing_targets_received += 1;
+                if let Some(f) = self.flight.as_mut() {
+                    f.on_landing_target(t, m, &self.ps.x);
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(m) if self.for_us(m.target_system) => {
+                let name = param_name(&m.param_id);
+                if let Some(out) = self
+                    .flight
+                    .as_ref()
+                    .and_then(|f| f.param_read(&name, m.param_index))
+                {
+                    self.send_param(&out);
+                }
+            }
+            MavMessage::PARAM_SET(m) if self.for_us(m.target_system) => {
+                let name = param_name(&m.param_id);
+                if let Some(out) = self
+                    .flight
+                    .as_mut()
+                    .and_then(|f| f.param_set(&name, m.param_value))
+                {
+                    self.send_param(&out);
+                }
+            }
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system) => {
                 self.snapshot.command_longs_received += 1;
                 if !self.config.ack_commands {
                     return;
                 }
-                let result = match VehicleCommand::from_command_long(c) {
-                    Some(VehicleCommand::Arm) => {
+                let command = VehicleCommand::from_command_long(c);
+                let result = match (command, self.flight.as_mut()) {
+                    (
+                        Some(VehicleCommand::SetMessageInterval {
+                            message_id,
+                            interval_us,
+                        }),
+                        _,
+                    ) => self.set_message_interval(message_id, interval_us),
+                    (Some(cmd), Some(f)) => {
+                        let before = self.armed;
+                        let r = f.command(
+                            t,
+                            cmd,
+                            &self.ps.x,
+                            self.ps.contact.on_ground,
+                            &mut self.armed,
+                        );
+                        if self.armed && !before {
+                            self.last_setpoint_t = f64::NEG_INFINITY;
+                        }
+                        r
+                    }
+                    (Some(VehicleCommand::Arm), None) => {
                         self.armed = true;
                         MavResult::MAV_RESULT_ACCEPTED
                     }
-                    Some(VehicleCommand::Disarm) if !self.ps.contact.on_ground && self.armed => {
+                    (Some(VehicleCommand::Disarm), None)
+                        if !self.ps.contact.on_ground && self.armed =>
+                    {
                         MavResult::MAV_RESULT_DENIED
                     }
-                    Some(VehicleCommand::Disarm | VehicleCommand::ForceDisarm) => {
+                    (Some(VehicleCommand::Disarm | VehicleCommand::ForceDisarm), None) => {
                         self.armed = false;
                         MavResult::MAV_RESULT_ACCEPTED
                     }
-                    Some(VehicleCommand::SetMode { custom_mode, .. }) => {
+                    (Some(VehicleCommand::SetMode { custom_mode, .. }), None) => {
                         self.custom_mode = custom_mode;
                         MavResult::MAV_RESULT_ACCEPTED
                     }
-                    Some(
-                        VehicleCommand::Takeoff { .. }
-                        | VehicleCommand::Land
-                        | VehicleCommand::SetMessageInterval { .. },
-                    )
-                    | None => MavResult::MAV_RESULT_UNSUPPORTED,
+                    (Some(VehicleCommand::Takeoff { .. } | VehicleCommand::Land), None)
+                    | (None, _) => MavResult::MAV_RESULT_UNSUPPORTED,
                 };
                 self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                     command: c.command,
@@ -738,14 +896,71 @@ impl Vehicle {
         }
     }
 
+    fn send_param(&mut self, p: &ParamOut) {
+        self.send(&MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: p.value,
+            param_count: p.count,
+            param_index: p.index,
+            param_id: p.name.into(),
+            param_type: p.kind,
+        }));
+    }
+
+    /// MAV_CMD_SET_MESSAGE_INTERVAL: the rate of one of the streams sent (HEARTBEAT 0,
+    /// SYS_STATUS 1, SCALED_PRESSURE 29, ATTITUDE 30, LOCAL_POSITION_NED 32, HIGHRES_IMU 105,
+    /// ALTITUDE 141). −1 disables it, 0 restores the configured rate, > 0 is the interval
+    /// [µs] (at most one message per 1 ms plant tick). Other messages: UNSUPPORTED; other
+    /// negative intervals: DENIED.
+    fn set_message_interval(&mut self, message_id: u32, interval_us: f32) -> MavResult {
+        let default = self.config.rates;
+        let (rate, default_hz) = match message_id {
+            0 => (&mut self.rates.heartbeat_hz, default.heartbeat_hz),
+            1 => (&mut self.rates.sys_status_hz, default.sys_status_hz),
+            29 => (
+                &mut self.rates.scaled_pressure_hz,
+                default.scaled_pressure_hz,
+            ),
+            30 => (&mut self.rates.attitude_hz, default.attitude_hz),
+            32 => (&mut self.rates.local_position_hz, default.local_position_hz),
+            105 => (&mut self.rates.highres_imu_hz, default.highres_imu_hz),
+            141 => (&mut self.rates.altitude_hz, default.altitude_hz),
+            _ => return MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        let interval = f64::from(interval_us);
+        #[allow(clippy::float_cmp)] // Reason: −1 and 0 are exact protocol values.
+        let hz = if interval == -1.0 {
+            0.0
+        } else if interval == 0.0 {
+            default_hz
+        } else if interval > 0.0 && interval.is_finite() {
+            (1e6 / interval).min(1.0 / PLANT_DT_S)
+        } else {
+            return MavResult::MAV_RESULT_DENIED;
+        };
+        *rate = hz;
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
     fn actuation(&mut self) -> Actuation {
         let t = self.ps.t;
+        let idle = Actuation::RotorSpeeds([self.config.params.rotor_speed_min_rad_s; 4]);
+        if let Some(f) = self.flight.as_mut() {
+            let out = f.step(
+                t,
+                PLANT_DT_S,
+                &self.ps.x,
+                self.ps.contact.on_ground,
+                &mut self.armed,
+            );
+            let Some((u, m)) = out else { return idle };
+            let (sq, _) = self.plant.mixer().omega_sq_clipped(u, &m);
+            return Actuation::RotorSpeeds(speeds_from_squares(&sq));
+        }
         let timed_out = t - self.last_setpoint_t > self.config.command_timeout_s;
         if self.armed && timed_out && !self.snapshot.command_timed_out {
             self.snapshot.command_timeouts += 1;
         }
         self.snapshot.command_timed_out = self.armed && timed_out;
-        let idle = Actuation::RotorSpeeds([self.config.params.rotor_speed_min_rad_s; 4]);
         if !self.armed || timed_out {
             return idle;
         }
@@ -800,7 +1015,7 @@ impl Vehicle {
     }
 
     fn telemetry(&mut self, tick: u64) {
-        let r = self.config.rates;
+        let r = self.rates;
         let t = self.ps.t;
         let x = self.ps.x;
         let time_boot_ms = (t * 1e3).round() as u32;
@@ -944,10 +1159,16 @@ impl Vehicle {
             if self.armed {
                 base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
             }
+            let autopilot = match self.config.autopilot {
+                Autopilot::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
+                Autopilot::ArduPilot | Autopilot::Generic => {
+                    MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+                }
+            };
             self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                 custom_mode: self.custom_mode,
                 mavtype: MavType::MAV_TYPE_QUADROTOR,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                autopilot,
                 base_mode: base,
                 system_status: if self.armed {
                     MavState::MAV_STATE_ACTIVE
@@ -960,6 +1181,27 @@ impl Vehicle {
     }
 
     fn publish(&mut self) {
+        if let Some(f) = &self.flight {
+            self.custom_mode = f.custom_mode();
+            let s = &mut self.snapshot;
+            s.landing_targets_used = f.landing_targets_used;
+            if s.failsafe != f.failsafe {
+                s.failsafe.clone_from(&f.failsafe);
+            }
+            if s.mode_log.len() != f.mode_log.len() {
+                s.mode_log.clone_from(&f.mode_log);
+            }
+            if s.custom_mode != self.custom_mode {
+                s.mode_name = f.mode_name();
+            }
+        } else if self.snapshot.custom_mode != self.custom_mode {
+            let name = autopilot::mode_name(Autopilot::Generic, self.custom_mode);
+            let s = &mut self.snapshot;
+            if s.mode_log.len() < flight::MODE_LOG_CAP {
+                s.mode_log.push((self.ps.t, name.clone()));
+            }
+            s.mode_name = name;
+        }
         let s = &mut self.snapshot;
         s.t_s = self.ps.t;
         s.state.copy_from_slice(self.ps.x.as_slice());

@@ -770,8 +770,12 @@ impl FlightCode {
     /// The vertical-velocity loop: a_z [m/s², NED] for velocity setpoint `vz_sp` [m/s, NED].
     fn vertical_accel(&mut self, vz_sp: f64, vz: f64, dt: f64) -> f64 {
         let e = vz_sp - vz;
-        self.vz_integral = (self.vz_integral + self.gains.vel_z_i * e * dt).clamp(-3.0, 3.0);
-        (self.gains.vel_z * e + self.vz_integral).clamp(-MAX_ACCEL_Z_M_S2, MAX_ACCEL_Z_M_S2)
+        let a = self.gains.vel_z * e + self.vz_integral;
+        // Anti-windup: integrate only while the acceleration is not limited.
+        if a.abs() < MAX_ACCEL_Z_M_S2 {
+            self.vz_integral = (self.vz_integral + self.gains.vel_z_i * e * dt).clamp(-3.0, 3.0);
+        }
+        a.clamp(-MAX_ACCEL_Z_M_S2, MAX_ACCEL_Z_M_S2)
     }
 
     /// u = m (g − a_z) / (cos φ cos θ) at the actual attitude (cosines ≥ 0.5).
@@ -981,6 +985,266 @@ mod tests {
         assert!(
             f.fly_position(1e-3, &State::zeros(), true, Vertical::Descend(0.7))
                 .is_none()
+        );
+    }
+
+    /// A closed-loop bench: the flight code flying the plant (Table 1, ground at z = 0) in
+    /// simulated time, the way the emulator thread does, with `hook` called every step.
+    struct Bench {
+        f: FlightCode,
+        plant: quadd_dynamics::plant::Plant,
+        ps: quadd_dynamics::plant::PlantState,
+        armed: bool,
+    }
+
+    impl Bench {
+        fn new(s: FlightSettings) -> Self {
+            let p = s.params;
+            let plant = quadd_dynamics::plant::Plant::new(
+                p,
+                quadd_dynamics::environment::Environment {
+                    ground_z_m: Some(0.0),
+                    ..Default::default()
+                },
+            );
+            let ps = quadd_dynamics::plant::PlantState::on_ground(&p, 0.0, 0.0, 0.0);
+            Self {
+                f: FlightCode::new(s).unwrap(),
+                plant,
+                ps,
+                armed: false,
+            }
+        }
+
+        fn cmd(&mut self, c: VehicleCommand) -> MavResult {
+            let on_ground = self.ps.contact.on_ground;
+            self.f
+                .command(self.ps.t, c, &self.ps.x, on_ground, &mut self.armed)
+        }
+
+        fn run(&mut self, seconds: f64, mut hook: impl FnMut(&mut FlightCode, f64, &State)) {
+            let end = self.ps.t + seconds;
+            while self.ps.t < end {
+                hook(&mut self.f, self.ps.t, &self.ps.x);
+                let out = self.f.step(
+                    self.ps.t,
+                    1e-3,
+                    &self.ps.x,
+                    self.ps.contact.on_ground,
+                    &mut self.armed,
+                );
+                let act = match out {
+                    Some((u, m)) => {
+                        let (sq, _) = self.plant.mixer().omega_sq_clipped(u, &m);
+                        quadd_dynamics::plant::Actuation::RotorSpeeds(
+                            quadd_dynamics::mixer::speeds_from_squares(&sq),
+                        )
+                    }
+                    None => quadd_dynamics::plant::Actuation::RotorSpeeds(
+                        [self.plant.params().rotor_speed_min_rad_s; 4],
+                    ),
+                };
+                self.plant.step(&mut self.ps, &act, 1e-3).unwrap();
+            }
+        }
+    }
+
+    fn noisy(a: Autopilot) -> FlightSettings {
+        FlightSettings {
+            position_noise_std_m: 0.01,
+            velocity_noise_std_m_s: 0.01,
+            ..settings(a)
+        }
+    }
+
+    /// PX4: NAV_TAKEOFF to 2 m AMSL climbs at ≤ MPC_TKO_SPEED, loiters there; NAV_LAND comes
+    /// down at MPC_LAND_SPEED and the land detector disarms 1 s + COM_DISARM_LAND 2 s after
+    /// touchdown.
+    #[test]
+    fn px4_takes_off_loiters_lands_and_disarms() {
+        let mut b = Bench::new(noisy(Autopilot::Px4));
+        assert_eq!(b.cmd(VehicleCommand::Arm), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(
+            b.cmd(VehicleCommand::Takeoff { altitude_m: 2.0 }),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        let mut max_climb: f64 = 0.0;
+        b.run(5.0, |_, _, x| max_climb = max_climb.max(-x[state::VZ]));
+        assert!(max_climb <= 1.6 && max_climb > 1.3, "{max_climb}");
+        assert_eq!(b.f.mode_name(), "AUTO.LOITER");
+        assert!(
+            (b.ps.x[state::Z] + 2.0).abs() < 0.05,
+            "{}",
+            b.ps.x[state::Z]
+        );
+        assert!(b.ps.x[state::X].abs() < 0.05 && b.ps.x[state::Y].abs() < 0.05);
+        b.run(2.0, |_, _, _| {});
+        assert!(
+            (b.ps.x[state::Z] + 2.0).abs() < 0.05,
+            "{}",
+            b.ps.x[state::Z]
+        );
+        assert_eq!(b.cmd(VehicleCommand::Land), MavResult::MAV_RESULT_ACCEPTED);
+        let mut descent = Vec::new();
+        b.run(6.0, |_, _, x| {
+            if x[state::Z] < -0.3 && x[state::Z] > -1.5 {
+                descent.push(x[state::VZ]);
+            }
+        });
+        let mean = descent.iter().sum::<f64>() / descent.len() as f64;
+        assert!((mean - 0.7).abs() < 0.05, "descent {mean} m/s");
+        let td = b.ps.contact.last_touchdown.unwrap();
+        assert!(b.ps.contact.on_ground && !b.armed, "{:?}", b.f.mode_log);
+        let (t_disarm, what) = b.f.mode_log.last().unwrap().clone();
+        assert_eq!(what, "AUTO.LAND (landed: disarmed)");
+        let after = t_disarm - td.t;
+        assert!(
+            (3.0..3.1).contains(&after),
+            "disarmed {after} s after touchdown"
+        );
+    }
+
+    /// ArduCopter GUIDED_NOGPS: the thrust field is a climb rate (0.5 holds, 0.75 climbs at
+    /// 1.25 m/s); with GUID_OPTIONS = 8 it is thrust (0.55 of a 0.5 hover: a_up = 0.1 g).
+    #[test]
+    fn arducopter_guided_nogps_reads_the_field_as_guid_options_say() {
+        let mut b = Bench::new(noisy(Autopilot::ArduPilot));
+        assert_eq!(b.cmd(VehicleCommand::Arm), MavResult::MAV_RESULT_ACCEPTED);
+        let nogps = VehicleCommand::SetMode {
+            custom_mode: 20,
+            custom_sub_mode: 0,
+        };
+        assert_eq!(b.cmd(nogps), MavResult::MAV_RESULT_ACCEPTED);
+        let level = Vector3::zeros();
+        b.run(2.0, |f, t, _| {
+            f.on_attitude_target(t, level, 0.75);
+        });
+        assert!(
+            (b.ps.x[state::VZ] + 1.25).abs() < 0.05,
+            "{}",
+            b.ps.x[state::VZ]
+        );
+        b.run(2.0, |f, t, _| {
+            f.on_attitude_target(t, level, 0.5);
+        });
+        let z0 = b.ps.x[state::Z];
+        b.run(2.0, |f, t, _| {
+            f.on_attitude_target(t, level, 0.5);
+        });
+        assert!(
+            (b.ps.x[state::Z] - z0).abs() < 0.03,
+            "drift {}",
+            b.ps.x[state::Z] - z0
+        );
+        b.f.param_set("GUID_OPTIONS", 8.0).unwrap();
+        let v0 = b.ps.x[state::VZ];
+        b.run(1.0, |f, t, _| {
+            f.on_attitude_target(t, level, 0.55);
+        });
+        let a_up = -(b.ps.x[state::VZ] - v0) / 1.0;
+        assert!((a_up - 0.981).abs() < 0.03, "a_up {a_up}");
+    }
+
+    fn landing_target(frame: MavFrame, p: Vector3<f64>) -> LANDING_TARGET_DATA {
+        LANDING_TARGET_DATA {
+            frame,
+            x: p.x as f32,
+            y: p.y as f32,
+            z: p.z as f32,
+            position_valid: MavBool::MAV_BOOL_TRUE,
+            ..Default::default()
+        }
+    }
+
+    /// Both autopilots land within a few cm of a target 0.8 m from the start, given a 20 Hz
+    /// LANDING_TARGET stream from the truth (PX4: local NED; ArduCopter: body FRD).
+    #[test]
+    fn precision_landing_lands_on_the_target() {
+        let pad = Vector3::new(0.8 * 0.6, 0.8 * 0.8, 0.0);
+        for a in [Autopilot::Px4, Autopilot::ArduPilot] {
+            let mut b = Bench::new(noisy(a));
+            assert_eq!(b.cmd(VehicleCommand::Arm), MavResult::MAV_RESULT_ACCEPTED);
+            if a == Autopilot::ArduPilot {
+                let guided = VehicleCommand::SetMode {
+                    custom_mode: 4,
+                    custom_sub_mode: 0,
+                };
+                assert_eq!(b.cmd(guided), MavResult::MAV_RESULT_ACCEPTED);
+            }
+            assert_eq!(
+                b.cmd(VehicleCommand::Takeoff { altitude_m: 2.0 }),
+                MavResult::MAV_RESULT_ACCEPTED,
+                "{a}"
+            );
+            b.run(4.0, |_, _, _| {});
+            assert!(
+                (b.ps.x[state::Z] + 2.0).abs() < 0.1,
+                "{a}: {}",
+                b.ps.x[state::Z]
+            );
+            let mode = autopilot::set_mode_command(a, FlightMode::PrecisionLand).unwrap();
+            assert_eq!(b.cmd(mode), MavResult::MAV_RESULT_ACCEPTED);
+            let mut next = 0.0;
+            b.run(15.0, |f, t, x| {
+                if t >= next {
+                    next = t + 0.05;
+                    let m = if a == Autopilot::Px4 {
+                        landing_target(MavFrame::MAV_FRAME_LOCAL_NED, pad)
+                    } else {
+                        let r = quadd_dynamics::kinematics::rotation_matrix(
+                            x[state::PHI],
+                            x[state::THETA],
+                            x[state::PSI],
+                        );
+                        let rel = r.transpose() * (pad - state::position(x));
+                        landing_target(MavFrame::MAV_FRAME_BODY_FRD, rel)
+                    };
+                    assert!(f.on_landing_target(t, &m, x));
+                }
+            });
+            let td = b.ps.contact.last_touchdown.unwrap();
+            let miss = Vector3::new(td.position_ned[0] - pad.x, td.position_ned[1] - pad.y, 0.0);
+            assert!(miss.norm() < 0.05, "{a}: missed by {miss}");
+            assert!(!b.armed, "{a}: {:?}", b.f.mode_log);
+            assert!(b.f.landing_targets_used > 100);
+        }
+    }
+
+    /// PX4: OFFBOARD flies the attitude target (field as collective thrust), and when the
+    /// stream stops for COM_OF_LOSS_T it fails safe into AUTO.LAND.
+    #[test]
+    fn px4_offboard_loss_lands() {
+        let mut b = Bench::new(noisy(Autopilot::Px4));
+        b.cmd(VehicleCommand::Arm);
+        let offboard = VehicleCommand::SetMode {
+            custom_mode: 6,
+            custom_sub_mode: 0,
+        };
+        b.run(0.5, |f, t, _| {
+            f.on_attitude_target(t, Vector3::zeros(), 0.6);
+        });
+        assert_eq!(b.cmd(offboard), MavResult::MAV_RESULT_ACCEPTED);
+        // 0.6 of a 0.5 hover: a_up = 0.2 g for 1 s.
+        let v0 = b.ps.x[state::VZ];
+        b.run(1.0, |f, t, _| {
+            f.on_attitude_target(t, Vector3::zeros(), 0.6);
+        });
+        let a_up = -(b.ps.x[state::VZ] - v0);
+        assert!((a_up - 0.2 * 9.81).abs() < 0.05, "a_up {a_up}");
+        b.run(1.2, |_, _, _| {});
+        assert_eq!(b.f.mode_name(), "AUTO.LAND");
+        assert_eq!(
+            b.f.failsafe.as_deref(),
+            Some("offboard setpoints lost for 1.0 s: AUTO.LAND")
+        );
+        let h = -b.ps.x[state::Z];
+        // Still climbing at ≈ 3.9 m/s: ≈ 2 m more before the descent at 0.7 m/s.
+        b.run((h + 2.5) / 0.7 + 4.0, |_, _, _| {});
+        assert!(
+            b.ps.contact.on_ground && !b.armed,
+            "{h} m: {:?} {:?}",
+            b.f.mode_log,
+            b.ps.x.as_slice()
         );
     }
 }

@@ -945,13 +945,7 @@ impl Vehicle {
         let t = self.ps.t;
         let idle = Actuation::RotorSpeeds([self.config.params.rotor_speed_min_rad_s; 4]);
         if let Some(f) = self.flight.as_mut() {
-            let out = f.step(
-                t,
-                PLANT_DT_S,
-                &self.ps.x,
-                self.ps.contact.on_ground,
-                &mut self.armed,
-            );
+            let out = f.step(t, &self.ps.x, self.ps.contact.on_ground, &mut self.armed);
             let Some((u, m)) = out else { return idle };
             let (sq, _) = self.plant.mixer().omega_sq_clipped(u, &m);
             return Actuation::RotorSpeeds(speeds_from_squares(&sq));

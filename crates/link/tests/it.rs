@@ -1213,3 +1213,476 @@ fn a_vehicle_without_a_barometer_reports_no_pressure() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Emulated autopilots (EmulatorConfig::autopilot), flown through real pty pairs. Each flight
+// takes its flight time in real time; the tests use separate ptys and run in parallel.
+// ---------------------------------------------------------------------------------------------
+
+use quadd_link::{Autopilot, CommandProfile, FlightMode, LandingTargetFrame};
+
+/// A link with `profile` at `rate_hz` to a fresh emulated `autopilot`.
+fn autopilot_pair(
+    autopilot: Autopilot,
+    profile: CommandProfile,
+    rate_hz: f64,
+    tweak: impl FnOnce(&mut EmulatorConfig),
+) -> (Emulator, Link) {
+    let mut cfg = EmulatorConfig {
+        autopilot,
+        ..EmulatorConfig::default()
+    };
+    tweak(&mut cfg);
+    let emu = Emulator::spawn_pty(cfg).unwrap();
+    let link = Link::open(
+        LinkConfig {
+            profile,
+            command_rate_hz: rate_hz,
+            ..config(emu.device_path().unwrap())
+        },
+        Instant::now(),
+    )
+    .unwrap();
+    assert!(wait_until(Duration::from_secs(3), || link.state() == LinkState::Up));
+    (emu, link)
+}
+
+/// Sends `command` and waits for its outcome (other outcomes are dropped).
+fn command(link: &Link, command: VehicleCommand) -> CommandOutcome {
+    let id = link.send_command(command).unwrap();
+    let mut got = None;
+    assert!(
+        wait_until(Duration::from_secs(3), || {
+            while let Some(o) = link.try_recv_outcome() {
+                if o.id() == id {
+                    got = Some(o);
+                }
+            }
+            got.is_some()
+        }),
+        "no outcome for {command:?}"
+    );
+    got.unwrap()
+}
+
+fn accepted(o: &CommandOutcome) -> bool {
+    matches!(o, CommandOutcome::Accepted { .. })
+}
+
+/// Calls `f(elapsed_s)` at `rate_hz` for `seconds`, sending the setpoint it returns (and
+/// draining telemetry into `sink`).
+fn stream_for(
+    link: &Link,
+    seconds: f64,
+    rate_hz: f64,
+    sink: &mut Vec<Telemetry>,
+    mut f: impl FnMut(f64) -> Option<Setpoint>,
+) {
+    let start = Instant::now();
+    let mut k = 0u32;
+    while start.elapsed().as_secs_f64() < seconds {
+        if let Some(sp) = f(start.elapsed().as_secs_f64()) {
+            let _ = link.send_setpoint(sp, link.now_s());
+        }
+        sink.extend(drain(link));
+        k += 1;
+        let next = start + Duration::from_secs_f64(f64::from(k) / rate_hz);
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+}
+
+fn level(thrust: f64) -> Setpoint {
+    Setpoint::Attitude {
+        euler_rad: Vector3::zeros(),
+        thrust,
+    }
+}
+
+/// GIVEN an emulated PX4 (disarmed, AUTO.LOITER) and an attitude-profile link
+/// WHEN the host asks for OFFBOARD with no setpoint stream, then after 1.2 s of one at 20 Hz,
+/// arms, climbs on a 0.55 thrust field (hover 0.5) and stops sending
+/// THEN OFFBOARD is refused (TEMPORARILY_REJECTED) then accepted, the HEARTBEAT carries PX4's
+/// id and mode encoding, and 1 s after the last setpoint the vehicle fails safe into
+/// AUTO.LAND, comes down and disarms itself.
+#[test]
+fn px4_offboard_needs_a_stream_and_its_loss_lands_and_disarms() {
+    let (emu, link) = autopilot_pair(Autopilot::Px4, CommandProfile::Attitude, 50.0, |_| {});
+    // The heartbeat round trip: PX4's autopilot id and AUTO.LOITER = 4 << 16 | 3 << 24.
+    let mut seen = Vec::new();
+    assert!(wait_until(Duration::from_millis(2500), || {
+        seen.extend(drain(&link));
+        link.health().vehicle_custom_mode.is_some()
+    }));
+    seen.extend(drain(&link));
+    let hb = seen
+        .iter()
+        .find_map(|t| match t {
+            Telemetry::Heartbeat(h) => Some(*h),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(
+        Autopilot::from_mav_autopilot(hb.autopilot),
+        Some(Autopilot::Px4)
+    );
+    let cm = link.health().vehicle_custom_mode.unwrap();
+    assert_eq!(cm, 50_593_792);
+    assert_eq!(quadd_link::mode_name(Autopilot::Px4, cm), "AUTO.LOITER");
+    assert!(quadd_link::in_mode(Autopilot::Px4, cm, FlightMode::Hold));
+
+    let offboard = quadd_link::set_mode_command(Autopilot::Px4, FlightMode::Offboard).unwrap();
+    let o = command(&link, offboard);
+    assert!(
+        matches!(o, CommandOutcome::Rejected { result: 1, .. }),
+        "{o:?}"
+    );
+    assert_eq!(emu.status().mode_name, "AUTO.LOITER");
+    let mut sink = Vec::new();
+    stream_for(&link, 1.2, 20.0, &mut sink, |_| Some(level(0.0)));
+    let o = command(&link, offboard);
+    assert!(accepted(&o), "{o:?}");
+    assert!(wait_until(Duration::from_millis(2500), || {
+        link.health()
+            .vehicle_custom_mode
+            .is_some_and(|m| quadd_link::mode_name(Autopilot::Px4, m) == "OFFBOARD")
+    }));
+    assert!(accepted(&command(&link, VehicleCommand::Arm)));
+    stream_for(&link, 0.8, 20.0, &mut sink, |_| Some(level(0.55)));
+    let s = emu.status();
+    assert!(!s.on_ground && s.state[state::VZ] < -0.3, "{s:?}");
+    assert_eq!(s.mode_name, "OFFBOARD");
+    assert_eq!(s.failsafe, None);
+    // The stream stops.
+    assert!(wait_until(Duration::from_millis(1500), || emu
+        .status()
+        .mode_name
+        == "AUTO.LAND"));
+    let s = emu.status();
+    assert_eq!(
+        s.failsafe.as_deref(),
+        Some("offboard setpoints lost for 1.0 s: AUTO.LAND")
+    );
+    let (t_land, _) = s.mode_log.iter().find(|(_, m)| m == "AUTO.LAND").unwrap();
+    let (t_off, _) = s.mode_log.iter().find(|(_, m)| m == "OFFBOARD").unwrap();
+    assert!(t_land > t_off);
+    // Down at MPC_LAND_SPEED and disarmed 1 s + COM_DISARM_LAND 2 s after touchdown.
+    assert!(
+        wait_until(Duration::from_secs(12), || !emu.status().armed),
+        "{:?}",
+        emu.status()
+    );
+    let s = emu.status();
+    assert!(s.on_ground, "{s:?}");
+    let td = s.last_touchdown.unwrap();
+    assert!(td.speed_m_s < 0.9, "{td:?}");
+    let (t_disarm, what) = s.mode_log.last().unwrap();
+    assert_eq!(what, "AUTO.LAND (landed: disarmed)");
+    assert!(
+        (3.0..3.2).contains(&(t_disarm - td.t_s)),
+        "{:?}",
+        s.mode_log
+    );
+}
+
+/// GIVEN an emulated PX4, armed on the ground
+/// WHEN the host streams torque setpoints (SET_ACTUATOR_CONTROL_TARGET) asking for 1.5 m g
+/// THEN every one is counted as unsupported and the vehicle does not move.
+#[test]
+fn px4_ignores_actuator_control_setpoints() {
+    let (emu, link) = autopilot_pair(Autopilot::Px4, CommandProfile::Torque, 50.0, |_| {});
+    assert!(accepted(&command(&link, VehicleCommand::Arm)));
+    let p = Params::default();
+    let mut sink = Vec::new();
+    stream_for(&link, 1.0, 50.0, &mut sink, |_| {
+        Some(Setpoint::Torque {
+            u_n: 1.5 * p.hover_thrust(),
+            moments_nm: Vector3::zeros(),
+        })
+    });
+    std::thread::sleep(Duration::from_millis(50));
+    let s = emu.status();
+    assert!(s.setpoints_received >= 40, "{s:?}");
+    assert_eq!(s.unsupported_setpoints, s.setpoints_received);
+    assert_eq!(s.last_wrench, None);
+    assert!(s.armed && s.on_ground && s.touchdowns == 0, "{s:?}");
+    assert!(s.state[state::Z].abs() < 1e-9);
+    assert!(
+        s.rotor_speed_rad_s
+            .iter()
+            .all(|&w| (w - p.rotor_speed_min_rad_s).abs() < 1e-6)
+    );
+}
+
+/// GIVEN an emulated ArduCopter in GUIDED_NOGPS, armed, and an attitude-profile link
+/// WHEN the host reads GUID_OPTIONS, sends level attitude with thrust field 0.75, then 0.5,
+/// then sets GUID_OPTIONS = 8 and sends 0.55
+/// THEN GUID_OPTIONS reads 0 (INT32) through PARAM_VALUE; 0.75 climbs at (0.25)(2)(2.5 m/s)
+/// = 1.25 m/s ± 10 %; 0.5 holds the altitude within 3 cm over 2 s; with bit 3 the field is
+/// thrust: 0.55 of a 0.5 hover accelerates upward at 0.1 g ± 15 %.
+#[test]
+fn arducopter_guided_nogps_thrust_field_is_a_climb_rate_unless_guid_options_says_thrust() {
+    let (emu, link) = autopilot_pair(Autopilot::ArduPilot, CommandProfile::Attitude, 50.0, |_| {});
+    let mut sink = Vec::new();
+    // Parameter read round trip.
+    link.request_param("GUID_OPTIONS").unwrap();
+    link.request_param("NO_SUCH_PARAM").unwrap();
+    let mut param = None;
+    assert!(wait_until(Duration::from_secs(2), || {
+        for t in drain(&link) {
+            if let Telemetry::Param(p) = t {
+                param = Some(p);
+            } else {
+                sink.push(t);
+            }
+        }
+        param.is_some()
+    }));
+    let p = param.unwrap();
+    assert_eq!(p.name, "GUID_OPTIONS");
+    assert_eq!((p.value.to_bits(), p.param_type), (0f32.to_bits(), 6));
+    let hb = sink.iter().find_map(|t| match t {
+        Telemetry::Heartbeat(h) => Some(*h),
+        _ => None,
+    });
+    if let Some(hb) = hb {
+        assert_eq!(hb.autopilot, 3);
+        assert_eq!(
+            quadd_link::mode_name(Autopilot::ArduPilot, hb.custom_mode),
+            "STABILIZE"
+        );
+    }
+
+    let nogps = quadd_link::set_mode_command(Autopilot::ArduPilot, FlightMode::Offboard).unwrap();
+    assert!(accepted(&command(&link, nogps)));
+    assert!(accepted(&command(&link, VehicleCommand::Arm)));
+    assert_eq!(emu.status().mode_name, "GUIDED_NOGPS");
+    // Climb on 0.75; measure over the last 0.8 s.
+    stream_for(&link, 1.0, 50.0, &mut sink, |_| Some(level(0.75)));
+    let a = emu.status();
+    stream_for(&link, 0.8, 50.0, &mut sink, |_| Some(level(0.75)));
+    let b = emu.status();
+    let rate = -(b.state[state::Z] - a.state[state::Z]) / (b.t_s - a.t_s);
+    assert!((rate - 1.25).abs() < 0.125, "climb {rate} m/s");
+    // Hold on 0.5.
+    stream_for(&link, 0.8, 50.0, &mut sink, |_| Some(level(0.5)));
+    let a = emu.status();
+    stream_for(&link, 2.0, 50.0, &mut sink, |_| Some(level(0.5)));
+    let b = emu.status();
+    let drift = b.state[state::Z] - a.state[state::Z];
+    assert!(
+        drift.abs() < 0.03,
+        "drift {drift} m over {} s",
+        b.t_s - a.t_s
+    );
+    // GUID_OPTIONS = 8: the field is thrust.
+    link.set_param("GUID_OPTIONS", 8.0).unwrap();
+    let mut echoed = false;
+    stream_for(&link, 0.3, 50.0, &mut sink, |_| Some(level(0.5)));
+    for t in sink.drain(..) {
+        if let Telemetry::Param(p) = t {
+            echoed |= p.name == "GUID_OPTIONS" && p.value.to_bits() == 8f32.to_bits();
+        }
+    }
+    assert!(echoed, "no PARAM_VALUE echo of the PARAM_SET");
+    stream_for(&link, 0.2, 50.0, &mut sink, |_| Some(level(0.55)));
+    let a = emu.status();
+    stream_for(&link, 0.6, 50.0, &mut sink, |_| Some(level(0.55)));
+    let b = emu.status();
+    let acc = -(b.state[state::VZ] - a.state[state::VZ]) / (b.t_s - a.t_s);
+    let want = 0.1 * Params::default().g;
+    assert!(
+        (acc - want).abs() < 0.15 * want,
+        "a_up {acc} m/s² (want {want})"
+    );
+    assert_eq!(b.unsupported_setpoints, 0);
+}
+
+/// MAV_CMD_NAV_TAKEOFF to 1.5 m (PX4: AMSL, the emulator's barometer altitude; ArduCopter:
+/// above home) climbs there and holds; PX4 ends in AUTO.LOITER, ArduCopter stays GUIDED.
+fn takeoff_climbs_and_holds(autopilot: Autopilot) {
+    let (emu, link) = autopilot_pair(autopilot, CommandProfile::Torque, 50.0, |_| {});
+    if autopilot == Autopilot::ArduPilot {
+        let guided = quadd_link::set_mode_command(autopilot, FlightMode::Takeoff).unwrap();
+        assert!(accepted(&command(&link, guided)));
+        // ArduCopter takes off only armed.
+        let o = command(&link, VehicleCommand::Takeoff { altitude_m: 1.5 });
+        assert!(
+            matches!(o, CommandOutcome::Rejected { result: 4, .. }),
+            "{o:?}"
+        );
+    }
+    assert!(accepted(&command(&link, VehicleCommand::Arm)));
+    assert!(accepted(&command(
+        &link,
+        VehicleCommand::Takeoff { altitude_m: 1.5 }
+    )));
+    assert!(
+        wait_until(Duration::from_secs(5), || emu.status().state[state::Z]
+            < -1.45),
+        "{autopilot}: {:?}",
+        emu.status()
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let _ = drain(&link);
+    let mut zs = Vec::new();
+    let mut amsl = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(1) {
+        zs.push(emu.status().state[state::Z]);
+        for t in drain(&link) {
+            if let Telemetry::Altitude(a) = t {
+                amsl.push(a.amsl_m);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let s = emu.status();
+    assert!(
+        zs.iter().all(|z| (z + 1.5).abs() < 0.05),
+        "{autopilot}: {zs:?}"
+    );
+    let want = if autopilot == Autopilot::Px4 {
+        "AUTO.LOITER"
+    } else {
+        "GUIDED"
+    };
+    assert_eq!(s.mode_name, want, "{autopilot}: {:?}", s.mode_log);
+    if autopilot == Autopilot::Px4 {
+        assert!(
+            s.mode_log.iter().any(|(_, m)| m == "AUTO.TAKEOFF"),
+            "{:?}",
+            s.mode_log
+        );
+    }
+    // The reported AMSL altitude (the take-off reference) reads the altitude reached.
+    let mean = amsl.iter().sum::<f64>() / amsl.len() as f64;
+    assert!(amsl.len() >= 5 && (mean - 1.5).abs() < 0.1, "{amsl:?}");
+    assert!(s.state[state::X].abs() < 0.05 && s.state[state::Y].abs() < 0.05);
+}
+
+#[test]
+fn px4_nav_takeoff_climbs_to_the_amsl_altitude_and_loiters() {
+    takeoff_climbs_and_holds(Autopilot::Px4);
+}
+
+#[test]
+fn arducopter_nav_takeoff_climbs_above_home_and_holds() {
+    takeoff_climbs_and_holds(Autopilot::ArduPilot);
+}
+
+/// GIVEN an emulated autopilot hovering at 2 m after NAV_TAKEOFF and a pad 0.8 m from the start
+/// WHEN it is put in its precision-landing mode and the host streams LANDING_TARGET at 20 Hz
+/// from the truth (PX4: the pad in the local NED frame; ArduCopter: the pad from the vehicle in
+/// body FRD — what the companion's camera would measure)
+/// THEN it touches down within 5 cm of the pad and disarms, having used the targets.
+fn precision_landing(autopilot: Autopilot) {
+    let (emu, link) = autopilot_pair(autopilot, CommandProfile::LandingTarget, 20.0, |_| {});
+    let pad = Vector3::new(0.8 * 0.6, -0.8 * 0.8, 0.0);
+    if autopilot == Autopilot::ArduPilot {
+        let guided = quadd_link::set_mode_command(autopilot, FlightMode::Takeoff).unwrap();
+        assert!(accepted(&command(&link, guided)));
+    }
+    assert!(accepted(&command(&link, VehicleCommand::Arm)));
+    // Default config: start (the local origin) at the world origin, ground at z = 0.
+    assert!(accepted(&command(
+        &link,
+        VehicleCommand::Takeoff { altitude_m: 2.0 }
+    )));
+    assert!(wait_until(Duration::from_secs(6), || emu.status().state
+        [state::Z]
+        < -1.9));
+    let mode = quadd_link::set_mode_command(autopilot, FlightMode::PrecisionLand).unwrap();
+    assert!(accepted(&command(&link, mode)));
+    let mut sink = Vec::new();
+    let emu_ref = &emu;
+    stream_for(&link, 16.0, 20.0, &mut sink, |_| {
+        let s = emu_ref.status();
+        if !s.armed {
+            return None;
+        }
+        let x = quadd_dynamics::State::from_row_slice(&s.state);
+        let p = state::position(&x);
+        Some(if autopilot == Autopilot::Px4 {
+            Setpoint::LandingTarget {
+                position_m: pad,
+                frame: LandingTargetFrame::LocalNed,
+                target_num: 0,
+                valid: true,
+            }
+        } else {
+            let r = quadd_dynamics::kinematics::rotation_matrix(
+                x[state::PHI],
+                x[state::THETA],
+                x[state::PSI],
+            );
+            Setpoint::LandingTarget {
+                position_m: r.transpose() * (pad - p),
+                frame: LandingTargetFrame::BodyFrd,
+                target_num: 0,
+                valid: true,
+            }
+        })
+    });
+    let s = emu.status();
+    assert!(!s.armed && s.on_ground, "{autopilot}: {:?}", s.mode_log);
+    let td = s.last_touchdown.unwrap();
+    let miss =
+        ((td.position_ned_m[0] - pad.x).powi(2) + (td.position_ned_m[1] - pad.y).powi(2)).sqrt();
+    assert!(miss < 0.05, "{autopilot}: {miss} m from the pad: {td:?}");
+    assert!(s.landing_targets_used > 40, "{s:?}");
+    assert!(s.landing_targets_used <= s.landing_targets_received);
+}
+
+#[test]
+fn px4_precision_lands_on_a_local_ned_landing_target() {
+    precision_landing(Autopilot::Px4);
+}
+
+#[test]
+fn arducopter_precision_lands_on_a_body_frd_landing_target() {
+    precision_landing(Autopilot::ArduPilot);
+}
+
+/// SET_MESSAGE_INTERVAL changes the measured rate: ATTITUDE (100 Hz by default) at 20 Hz, then
+/// off, then back to its default with 0; an unknown stream is UNSUPPORTED.
+#[test]
+fn set_message_interval_changes_the_measured_rate() {
+    for autopilot in [Autopilot::Generic, Autopilot::Px4] {
+        let (_emu, link) = autopilot_pair(autopilot, CommandProfile::Torque, 50.0, |_| {});
+        let count = |link: &Link| {
+            let _ = drain(link);
+            std::thread::sleep(Duration::from_secs(1));
+            drain(link)
+                .iter()
+                .filter(|t| matches!(t, Telemetry::Attitude(_)))
+                .count()
+        };
+        let att = |interval_us| VehicleCommand::SetMessageInterval {
+            message_id: 30,
+            interval_us,
+        };
+        assert!(accepted(&command(&link, att(50_000.0))));
+        let n = count(&link);
+        assert!((17..=23).contains(&n), "{autopilot}: {n} ATTITUDE at 20 Hz");
+        assert!(accepted(&command(&link, att(-1.0))));
+        let n = count(&link);
+        assert!(n <= 1, "{autopilot}: {n} ATTITUDE after disabling");
+        assert!(accepted(&command(&link, att(0.0))));
+        let n = count(&link);
+        assert!(
+            (85..=110).contains(&n),
+            "{autopilot}: {n} ATTITUDE at the default"
+        );
+        let o = command(
+            &link,
+            VehicleCommand::SetMessageInterval {
+                message_id: 74,
+                interval_us: 1e5,
+            },
+        );
+        assert!(
+            matches!(o, CommandOutcome::Rejected { result: 3, .. }),
+            "{o:?}"
+        );
+    }
+}

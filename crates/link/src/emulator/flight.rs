@@ -11,15 +11,16 @@
 //! ```text
 //! v_sp,xy = sat(K_p,xy (p_sp − p̂), 1 m/s)         a_xy = sat(K_v,xy (v_sp − v̂), 3 m/s²)
 //! v_sp,z  = sat(K_p,z (z_sp − ẑ), climb/descent limits)  or the mode's descent rate
-//! a_z     = sat(K_v,z (v_sp,z − v̂_z) + ∫ K_i,z (v_sp,z − v̂_z) dt, ±4 m/s²)
+//! a_z     = sat(K_v,z (v_sp,z − v̂_z), ±4 m/s²)
 //! θ_d = atan2(−a_fwd, g − a_z),  φ_d = atan2(a_right cos θ_d, g − a_z)  (tilt ≤ 35°, yaw held)
 //! u   = m (g − a_z) / (cos φ cos θ)                                 (actual attitude)
 //! ```
 //!
 //! then the autopilot's attitude loop ([`AttitudeLoop::px4`] / [`AttitudeLoop::ardupilot`])
 //! gives the moments; the caller mixes (u, M) to rotor speeds. Gains: PX4 `MPC_XY_P` 0.95,
-//! `MPC_XY_VEL_P_ACC` 1.8, `MPC_Z_P` 1, `MPC_Z_VEL_P_ACC` 4, `MPC_Z_VEL_I_ACC` 2; ArduCopter
-//! `PSC_POSXY_P` 1, `PSC_VELXY_P` 2, `PSC_POSZ_P` 1, `PSC_VELZ_P` 5, vertical I 2.
+//! `MPC_XY_VEL_P_ACC` 1.8, `MPC_Z_P` 1, `MPC_Z_VEL_P_ACC` 4; ArduCopter `PSC_POSXY_P` 1,
+//! `PSC_VELXY_P` 2, `PSC_POSZ_P` 1, `PSC_VELZ_P` 5. The velocity loops have no integrator
+//! (see `vertical_accel`): the emulated vehicle's m and g are known exactly.
 //!
 //! On the ground, a mode that does not ask to climb (climb demand below 0.05 m/s) keeps the
 //! motors at idle, as both autopilots do while landed.
@@ -107,7 +108,6 @@ struct Gains {
     vel_xy: f64,
     pos_z: f64,
     vel_z: f64,
-    vel_z_i: f64,
 }
 
 /// One parameter an emulated ArduCopter serves.
@@ -164,7 +164,6 @@ pub(super) struct FlightCode {
     /// take-off).
     pos_sp: Vector3<f64>,
     yaw_sp: f64,
-    vz_integral: f64,
     /// Home (ArduCopter: where it armed), world NED [m].
     home: Vector3<f64>,
     /// The last usable landing target, world NED [m], and when it came [s].
@@ -198,7 +197,6 @@ impl FlightCode {
                     vel_xy: 1.8,
                     pos_z: 1.0,
                     vel_z: 4.0,
-                    vel_z_i: 2.0,
                 },
                 Mode::Hold,
             ),
@@ -209,7 +207,6 @@ impl FlightCode {
                     vel_xy: 2.0,
                     pos_z: 1.0,
                     vel_z: 5.0,
-                    vel_z_i: 2.0,
                 },
                 Mode::Stabilize,
             ),
@@ -246,7 +243,6 @@ impl FlightCode {
             arrivals: VecDeque::with_capacity(512),
             pos_sp: s.local_origin,
             yaw_sp: 0.0,
-            vz_integral: 0.0,
             home: s.local_origin,
             landing_target: None,
             precland_since: 0.0,
@@ -313,7 +309,6 @@ impl FlightCode {
         self.mode = mode;
         self.pos_sp = state::position(x);
         self.yaw_sp = x[state::PSI];
-        self.vz_integral = 0.0;
         self.landing_target = None;
         if mode == Mode::PrecisionLand {
             self.precland_since = t;
@@ -346,7 +341,6 @@ impl FlightCode {
             // ArduCopter GUIDED switches to its angle sub mode.
             (Autopilot::ArduPilot, Mode::Hold | Mode::Takeoff) => {
                 self.mode = Mode::GuidedAngle;
-                self.vz_integral = 0.0;
                 true
             }
             _ => false,
@@ -458,7 +452,6 @@ impl FlightCode {
                     self.home = state::position(x);
                     self.pos_sp = state::position(x);
                     self.yaw_sp = x[state::PSI];
-                    self.vz_integral = 0.0;
                     MAV_RESULT_ACCEPTED
                 }
             }
@@ -525,7 +518,6 @@ impl FlightCode {
                     self.mode = Mode::Takeoff;
                     self.pos_sp = state::position(x);
                     self.yaw_sp = x[state::PSI];
-                    self.vz_integral = 0.0;
                     self.pos_sp.z = self.home.z - altitude_m;
                     MAV_RESULT_ACCEPTED
                 }
@@ -540,20 +532,19 @@ impl FlightCode {
         }
     }
 
-    /// One control step at time `t` [s] (step `dt` [s]) with the vehicle at `x` (true state),
+    /// One control step at time `t` [s] with the vehicle at `x` (true state),
     /// `on_ground` the plant's contact. Returns the commanded (u [N], M [N·m]), or `None` for
     /// motors at idle. May disarm (land detector).
     pub fn step(
         &mut self,
         t: f64,
-        dt: f64,
         x: &State,
         on_ground: bool,
         armed: &mut bool,
     ) -> Option<(f64, Vector3<f64>)> {
         self.failsafes(t, x, *armed);
         let out = if *armed {
-            self.fly(t, dt, x, on_ground)
+            self.fly(t, x, on_ground)
         } else {
             None
         };
@@ -639,11 +630,11 @@ impl FlightCode {
         (p, v)
     }
 
-    fn fly(&mut self, t: f64, dt: f64, x: &State, on_ground: bool) -> Option<(f64, Vector3<f64>)> {
+    fn fly(&mut self, t: f64, x: &State, on_ground: bool) -> Option<(f64, Vector3<f64>)> {
         match self.mode {
             Mode::Stabilize => None,
-            Mode::Offboard | Mode::GuidedAngle => self.fly_attitude(t, dt, x, on_ground),
-            Mode::Hold => self.fly_position(dt, x, on_ground, Vertical::Hold),
+            Mode::Offboard | Mode::GuidedAngle => self.fly_attitude(t, x, on_ground),
+            Mode::Hold => self.fly_position(x, on_ground, Vertical::Hold),
             Mode::Takeoff => {
                 let speed = if self.px4() {
                     PX4_TAKEOFF_SPEED_M_S
@@ -659,9 +650,9 @@ impl FlightCode {
                         self.mode = Mode::Hold;
                     }
                     self.pos_sp.z = z;
-                    return self.fly_position(dt, x, on_ground, Vertical::Hold);
+                    return self.fly_position(x, on_ground, Vertical::Hold);
                 }
-                self.fly_position(dt, x, on_ground, Vertical::Climb(speed))
+                self.fly_position(x, on_ground, Vertical::Climb(speed))
             }
             Mode::Land => {
                 let speed = if self.px4() {
@@ -684,19 +675,14 @@ impl FlightCode {
                         None => {}
                     }
                 }
-                self.fly_position(dt, x, on_ground, Vertical::Descend(speed))
+                self.fly_position(x, on_ground, Vertical::Descend(speed))
             }
             Mode::PrecisionLand => {
                 if self.precland_fallback {
-                    return self.fly_position(
-                        dt,
-                        x,
-                        on_ground,
-                        Vertical::Descend(PX4_LAND_SPEED_M_S),
-                    );
+                    return self.fly_position(x, on_ground, Vertical::Descend(PX4_LAND_SPEED_M_S));
                 }
                 let Some((p, _)) = self.landing_target else {
-                    return self.fly_position(dt, x, on_ground, Vertical::Hold);
+                    return self.fly_position(x, on_ground, Vertical::Hold);
                 };
                 self.pos_sp.x = p.x;
                 self.pos_sp.y = p.y;
@@ -704,22 +690,16 @@ impl FlightCode {
                 if e <= PX4_PLD_HACC_RAD_M {
                     // Descend above the target; the altitude to hold if it drifts off again.
                     self.pos_sp.z = x[state::Z];
-                    self.fly_position(dt, x, on_ground, Vertical::Descend(PX4_LAND_SPEED_M_S))
+                    self.fly_position(x, on_ground, Vertical::Descend(PX4_LAND_SPEED_M_S))
                 } else {
-                    self.fly_position(dt, x, on_ground, Vertical::Hold)
+                    self.fly_position(x, on_ground, Vertical::Hold)
                 }
             }
         }
     }
 
     /// PX4 OFFBOARD / ArduCopter GUIDED_NOGPS (and GUIDED's angle sub mode).
-    fn fly_attitude(
-        &mut self,
-        t: f64,
-        dt: f64,
-        x: &State,
-        on_ground: bool,
-    ) -> Option<(f64, Vector3<f64>)> {
+    fn fly_attitude(&mut self, t: f64, x: &State, on_ground: bool) -> Option<(f64, Vector3<f64>)> {
         let hover = ThrustField::Collective {
             hover_thrust: self.s.hover_thrust,
             hover_n: self.hover_n(),
@@ -755,11 +735,10 @@ impl FlightCode {
                     None => (Vector3::new(0.0, 0.0, x[state::PSI]), 0.0),
                 };
                 if on_ground && climb < TAKEOFF_CLIMB_M_S {
-                    self.vz_integral = 0.0;
                     return None;
                 }
                 let (_, v) = self.estimate(x);
-                let a_z = self.vertical_accel(-climb, v.z, dt);
+                let a_z = self.vertical_accel(-climb, v.z);
                 let u = self.collective(x, a_z);
                 let m = self.attitude_loop.moments(&self.s.params, x, &euler);
                 Some((u, m))
@@ -767,15 +746,13 @@ impl FlightCode {
         }
     }
 
-    /// The vertical-velocity loop: a_z [m/s², NED] for velocity setpoint `vz_sp` [m/s, NED].
-    fn vertical_accel(&mut self, vz_sp: f64, vz: f64, dt: f64) -> f64 {
-        let e = vz_sp - vz;
-        let a = self.gains.vel_z * e + self.vz_integral;
-        // Anti-windup: integrate only while the acceleration is not limited.
-        if a.abs() < MAX_ACCEL_Z_M_S2 {
-            self.vz_integral = (self.vz_integral + self.gains.vel_z_i * e * dt).clamp(-3.0, 3.0);
-        }
-        a.clamp(-MAX_ACCEL_Z_M_S2, MAX_ACCEL_Z_M_S2)
+    /// The vertical-velocity loop: a_z [m/s², NED] for velocity setpoint `vz_sp` [m/s, NED],
+    /// proportional only: the collective's m g feedforward is exact for the emulated vehicle,
+    /// and an integrator's zero makes a climb-rate step creep for seconds (5 % of the step
+    /// after 2 s with PX4's `MPC_Z_VEL_I_ACC` = 2), which a held thrust field must not. With
+    /// drag c [N·s/m] a steady climb falls short by c v / (m K_v,z).
+    fn vertical_accel(&self, vz_sp: f64, vz: f64) -> f64 {
+        (self.gains.vel_z * (vz_sp - vz)).clamp(-MAX_ACCEL_Z_M_S2, MAX_ACCEL_Z_M_S2)
     }
 
     /// u = m (g − a_z) / (cos φ cos θ) at the actual attitude (cosines ≥ 0.5).
@@ -788,7 +765,6 @@ impl FlightCode {
     /// The position controller of the [module docs](self).
     fn fly_position(
         &mut self,
-        dt: f64,
         x: &State,
         on_ground: bool,
         vertical: Vertical,
@@ -802,7 +778,6 @@ impl FlightCode {
         };
         if on_ground && vz_sp > -TAKEOFF_CLIMB_M_S {
             // Landed and not asked to climb: motors at idle.
-            self.vz_integral = 0.0;
             return None;
         }
         // Horizontal: position → velocity → acceleration, each limited.
@@ -812,7 +787,7 @@ impl FlightCode {
             g.vel_xy * (v_sp - Vector3::new(v.x, v.y, 0.0)),
             MAX_ACCEL_XY_M_S2,
         );
-        let a_z = self.vertical_accel(vz_sp, v.z, dt);
+        let a_z = self.vertical_accel(vz_sp, v.z);
         let gz = self.s.params.g - a_z;
         let (sy, cy) = self.yaw_sp.sin_cos();
         let a_fwd = cy * a_xy.x + sy * a_xy.y;
@@ -973,17 +948,17 @@ mod tests {
         let mut x = State::zeros();
         x[state::Z] = -2.0;
         f.set_mode(0.0, Mode::Hold, &x);
-        let (u, m) = f.fly_position(1e-3, &x, false, Vertical::Hold).unwrap();
+        let (u, m) = f.fly_position(&x, false, Vertical::Hold).unwrap();
         let p = Params::default();
         assert!((u - p.m * p.g).abs() < 1e-12, "{u}");
         assert!(m.norm() < 1e-12, "{m}");
         // 1 m north of the setpoint: it pitches nose up (θ > 0 brakes / accelerates south).
         x[state::X] = 1.0;
-        let (_, m) = f.fly_position(1e-3, &x, false, Vertical::Hold).unwrap();
+        let (_, m) = f.fly_position(&x, false, Vertical::Hold).unwrap();
         assert!(m.y > 0.0, "{m}");
         // On the ground and not asked to climb: idle.
         assert!(
-            f.fly_position(1e-3, &State::zeros(), true, Vertical::Descend(0.7))
+            f.fly_position(&State::zeros(), true, Vertical::Descend(0.7))
                 .is_none()
         );
     }
@@ -1028,7 +1003,6 @@ mod tests {
                 hook(&mut self.f, self.ps.t, &self.ps.x);
                 let out = self.f.step(
                     self.ps.t,
-                    1e-3,
                     &self.ps.x,
                     self.ps.contact.on_ground,
                     &mut self.armed,
@@ -1086,7 +1060,7 @@ mod tests {
         );
         assert_eq!(b.cmd(VehicleCommand::Land), MavResult::MAV_RESULT_ACCEPTED);
         let mut descent = Vec::new();
-        b.run(6.0, |_, _, x| {
+        b.run(7.0, |_, _, x| {
             if x[state::Z] < -0.3 && x[state::Z] > -1.5 {
                 descent.push(x[state::VZ]);
             }

@@ -20,8 +20,8 @@ pub enum CommandProfile {
     /// quadd is the attitude controller (the paper's setting).
     #[default]
     Torque,
-    /// SET_ATTITUDE_TARGET: attitude quaternion and normalized thrust, for autopilots that keep
-    /// their own inner loop.
+    /// SET_ATTITUDE_TARGET: attitude quaternion and the thrust field ([`ThrustField`]), for
+    /// autopilots that keep their own inner loop.
     Attitude,
     /// LANDING_TARGET: the marker position, for autopilots that land themselves.
     LandingTarget,

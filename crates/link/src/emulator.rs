@@ -27,6 +27,22 @@
 //!   the link with replies (PX4 answers every one; a host needs ~1 Hz for its offset).
 //! * Failsafe: when armed and no setpoint arrives for `command_timeout_s` (0.5 s), the motors
 //!   go to idle (Ω_min) until setpoints resume. Disarmed motors idle too.
+//!
+//! The above is the generic vehicle ([`EmulatorConfig::autopilot`] = [`Autopilot::Generic`],
+//! the default). With [`Autopilot::Px4`] or [`Autopilot::ArduPilot`] the vehicle runs that
+//! autopilot's own flight code instead ([`flight`]): its modes, its reading of
+//! SET_ATTITUDE_TARGET, its take-off, landing and precision landing, its failsafes, land
+//! detector and (ArduCopter) parameters; SET_ACTUATOR_CONTROL_TARGET is ignored and counted
+//! ([`EmulatorStatus::unsupported_setpoints`]), and `command_timeout_s` does not apply.
+//! PX4's HEARTBEAT says MAV_AUTOPILOT_PX4 with PX4's `custom_mode` encoding; ArduPilot and
+//! the generic vehicle say MAV_AUTOPILOT_ARDUPILOTMEGA. Every autopilot answers
+//! MAV_CMD_SET_MESSAGE_INTERVAL for its streams.
+//!
+//! Frames and references: the world frame of [`EmulatorStatus::state`] is NED with the pad at
+//! the origin (for [`EmulatorConfig::landing_vehicle`]); LOCAL_POSITION_NED and PX4's
+//! LANDING_TARGET in MAV_FRAME_LOCAL_NED use the local frame, NED axes with the origin at the
+//! start point; the barometer, ALTITUDE's `altitude_amsl` and PX4's NAV_TAKEOFF altitude read
+//! h = −z of the world frame (the emulator's sea level is the world plane z = 0).
 
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};

@@ -18,7 +18,8 @@
 //!   per byte).
 //! * [`signing`] — MAVLink 2 signing with a key file that must not be world-accessible.
 //! * [`emulator`] — the vehicle side: the `quadd-dynamics` plant at 1 kHz behind the same
-//!   protocol, with sensor noise and a command timeout.
+//!   protocol, with sensor noise, as a generic vehicle (command timeout) or an emulated PX4 or
+//!   ArduCopter ([`emulator::flight`]: modes, position control, failsafes, parameters).
 //! * [`serial`] — the thin device layer (open raw 8N1, non-blocking read/write/poll).
 //! * [`tlog`] — a `.tlog` tee of the raw stream, both directions, which [`Link::open_with`]'s
 //!   I/O thread writes ([`Taps`]).

@@ -5,6 +5,9 @@
 //! is part of it: the flight-profile controller is designed for the loop's own sample period
 //! (the discrete LQR and the verification of the sampled closed loop use `1 / loop_rate_hz`).
 
+use quadd_controller::attitude_target::{
+    AttitudeTargetAnalysis, AttitudeTargetDesign, AttitudeTargetLaw, MAX_INNER_LOOP_TIME_CONSTANT_S,
+};
 use quadd_controller::mission::MissionConfig;
 use quadd_controller::profile::{self, FlightAnalysis, FlightDesign};
 use quadd_dynamics::Params;
@@ -17,6 +20,25 @@ use quadd_vision::pad::PadConfig;
 
 use crate::FlightError;
 use crate::health::HealthConfig;
+
+/// What the stack's command drives: the rotors themselves, or an autopilot's attitude loop.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Actuation {
+    /// Rotor speeds from the two-mode controller's allocation ([`crate::StackOutput::
+    /// rotor_speeds_rad_s`]; thrust and body moments on a link: the `torque` command profile).
+    /// The default.
+    #[default]
+    Rotors,
+    /// An attitude target (attitude + thrust + climb rate) for an autopilot's own attitude loop
+    /// ([`crate::StackOutput::attitude_target`]; the `attitude` command profile,
+    /// SET_ATTITUDE_TARGET), from `quadd_controller::attitude_target`, designed for that loop.
+    AttitudeTarget {
+        /// The autopilot's roll/pitch step-response time constant τ [s] the design models as a
+        /// first-order lag (`link.inner_loop_time_constant_s`; PX4's default gains ≈ 0.19 s,
+        /// ArduPilot's ≈ 0.26 s: `quadd_dynamics::inner_loop::AttitudeLoop::time_constant_s`).
+        inner_loop_time_constant_s: f64,
+    },
+}
 
 /// The onboard software's configuration.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +88,8 @@ pub struct FlightConfig {
     /// Height above the landing gear's resting height below which the vertical observer holds
     /// its estimate [m].
     pub vertical_disturbance_clearance_m: f64,
+    /// What the command drives (default [`Actuation::Rotors`]).
+    pub actuation: Actuation,
 }
 
 /// Height of the centre of mass above the ground when resting on the landing gear [m], as the
@@ -158,6 +182,8 @@ pub struct VehicleReport {
     pub authority_nm: [f64; 3],
     /// The sampled closed loops' spectra.
     pub analysis: FlightAnalysis,
+    /// The attitude-target law's gain and spectrum ([`Actuation::AttitudeTarget`] only).
+    pub attitude_target: Option<AttitudeTargetAnalysis>,
 }
 
 impl Default for FlightConfig {
@@ -209,6 +235,7 @@ impl Default for FlightConfig {
             vertical_disturbance_engage_m_s2: 0.4,
             vertical_disturbance_limit_m_s2: 5.0,
             vertical_disturbance_clearance_m: 0.35,
+            actuation: Actuation::Rotors,
         }
     }
 }
@@ -239,6 +266,37 @@ impl FlightConfig {
             input_bounds,
             ..self.design
         }
+    }
+
+    /// The attitude-target law's design for [`Actuation::AttitudeTarget`] (`None` for
+    /// [`Actuation::Rotors`]): the inner loop's τ, the loop's sample period, and the Bryson
+    /// bounds, position-error clamp and blend of the mode-2 design ([`Self::design`]) — the
+    /// same position, velocity and tilt bounds, the tilt bound as an acceleration g·θ_max —
+    /// with the climb-rate gain α/β of Lemma 2's closed loop.
+    pub fn attitude_target_design(&self) -> Option<AttitudeTargetDesign> {
+        use quadd_dynamics::state::{PHI, THETA, VX, VY, X, Y};
+        let Actuation::AttitudeTarget {
+            inner_loop_time_constant_s,
+        } = self.actuation
+        else {
+            return None;
+        };
+        let d = self.design();
+        let b = &d.state_bounds;
+        let g_tilt = self.vehicle.g * b[THETA].min(b[PHI]);
+        Some(AttitudeTargetDesign {
+            inner_loop_time_constant_s,
+            sample_period_s: self.tick_s(),
+            position_bound_m: b[X].min(b[Y]),
+            velocity_bound_m_s: b[VX].min(b[VY]),
+            acceleration_bound_m_s2: g_tilt,
+            command_bound_m_s2: g_tilt,
+            max_position_error_m: d.max_position_error_m,
+            climb_rate_gain_per_s: d.alpha / d.beta,
+            blend_s: profile::flight_supervisor().blend_s,
+            computation_delay: d.computation_delay,
+            ..AttitudeTargetDesign::default()
+        })
     }
 
     /// The ids of the pad's markers the camera sees whole from the touchdown pose: the centre
@@ -278,7 +336,9 @@ impl FlightConfig {
     /// [`MIN_THRUST_TO_WEIGHT`], a hover inside the rotor limits, roll/pitch/yaw authority at
     /// hover for the attitude law's response to [`AUTHORITY_ROLL_PITCH_ERROR_RAD`] /
     /// [`AUTHORITY_YAW_ERROR_RAD`], and the sampled closed loops of both modes stable
-    /// ([`profile::flight_config`]).
+    /// ([`profile::flight_config`]); with [`Actuation::AttitudeTarget`] also the attitude-target
+    /// law's (a [`VehicleError::Design`] whose message names
+    /// `link.inner_loop_time_constant_s`).
     pub fn check_vehicle(&self) -> Result<VehicleReport, VehicleError> {
         let v = &self.vehicle;
         let design = self.design();
@@ -340,11 +400,20 @@ impl FlightConfig {
                 });
             }
         }
+        let attitude_target = self
+            .attitude_target_design()
+            .map(|d| {
+                AttitudeTargetLaw::new(&d, config.altitude, v)
+                    .map(|(_, a)| a)
+                    .map_err(|e| VehicleError::Design(format!("the attitude-target design: {e}")))
+            })
+            .transpose()?;
         Ok(VehicleReport {
             thrust_to_weight,
             hover_rotor_speed_rad_s: hover,
             authority_nm,
             analysis,
+            attitude_target,
         })
     }
 
@@ -384,6 +453,17 @@ impl FlightConfig {
             return Err(FlightError::Config(format!(
                 "disturbance_time_constant_s must be finite and > 0 s, got {}",
                 self.disturbance_time_constant_s
+            )));
+        }
+        if let Actuation::AttitudeTarget {
+            inner_loop_time_constant_s: tau,
+        } = self.actuation
+            && !(tau.is_finite() && tau > 0.0 && tau <= MAX_INNER_LOOP_TIME_CONSTANT_S)
+        {
+            return Err(FlightError::Config(format!(
+                "link.inner_loop_time_constant_s must be finite, > 0 s and at most \
+                 {MAX_INNER_LOOP_TIME_CONSTANT_S} s (the autopilot's roll/pitch time constant), \
+                 got {tau}"
             )));
         }
         self.camera.validate()?;

@@ -27,7 +27,7 @@ pub mod health;
 pub mod paper;
 pub mod stack;
 
-pub use config::FlightConfig;
+pub use config::{Actuation, FlightConfig};
 pub use stack::{CameraInput, FlightStack, MarkerReport, SensorFrame, StackOutput, StackStats};
 
 /// Errors of the flight stack.

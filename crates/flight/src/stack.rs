@@ -12,6 +12,7 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
+use quadd_controller::attitude_target::{AttitudeTarget, AttitudeTargetLaw};
 use quadd_controller::disturbance::{DisturbanceObserver, VerticalDisturbanceObserver};
 use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
 use quadd_controller::profile;
@@ -156,8 +157,17 @@ pub struct StackOutput {
     pub mission: MissionOutput,
     /// The controller's command (law wrench and allocation).
     pub command: Command,
-    /// Rotor speed commands actually sent [rad/s] (idle while disarmed or on the ground).
+    /// Rotor speed commands of the stack's allocation [rad/s] (idle while disarmed or on the
+    /// ground): what flies in the [`crate::Actuation::Rotors`] actuation. In
+    /// [`crate::Actuation::AttitudeTarget`] they are still computed (and logged) but the attitude
+    /// target flies.
     pub rotor_speeds_rad_s: [f64; 4],
+    /// The attitude target for an autopilot's attitude loop, every tick in the
+    /// [`crate::Actuation::AttitudeTarget`] actuation (`None` in [`crate::Actuation::Rotors`]): the law's
+    /// target while armed and airborne; on the ground and disarmed a level target at the
+    /// setpoint's heading with zero thrust and climb rate ([`AttitudeTarget::idle`]: motors
+    /// idle), so a link can stream setpoints before and after the flight.
+    pub attitude_target: Option<AttitudeTarget>,
 }
 
 /// What the vertical disturbance observer does with the IMU samples until the next control
@@ -187,6 +197,8 @@ pub struct FlightStack {
     estimator: Estimator,
     controller: Controller,
     mission: Mission,
+    /// The attitude-target law ([`crate::Actuation::AttitudeTarget`] only).
+    attitude_law: Option<AttitudeTargetLaw>,
     trim: SetpointTrim,
     /// Horizontal disturbance observer (gust feed-forward), run while airborne clear of the
     /// ground ([`Self::observe_disturbance`]).
@@ -202,7 +214,8 @@ pub struct FlightStack {
     vertical_gate: VerticalGate,
     /// Height above the pad below which the vertical observer holds its estimate [m].
     vertical_hold_below_m: f64,
-    /// Thrust of the last command [N] (what the rotors were asked for), for the observer.
+    /// Thrust of the last command [N] (what the rotors, or the autopilot, were asked for), for
+    /// the observers.
     last_thrust_n: Option<f64>,
     /// The nominal mass the controller is designed for [kg].
     mass_kg: f64,
@@ -225,12 +238,18 @@ pub struct FlightStack {
 impl FlightStack {
     /// Builds the stack: the flight-profile controller is designed (and its sampled closed loop
     /// verified) for the configured vehicle ([`FlightConfig::vehicle`], its motor lag included)
-    /// — the controller does not model drag or ground effect.
+    /// — the controller does not model drag or ground effect — and, for
+    /// [`crate::Actuation::AttitudeTarget`], the attitude-target law for the autopilot's inner loop
+    /// ([`FlightConfig::attitude_target_design`]).
     pub fn new(cfg: &FlightConfig) -> Result<Self, FlightError> {
         cfg.validate()?;
         let design = cfg.design();
         let nominal = profile::flight_params(&cfg.vehicle, &design);
         let (config, _analysis) = profile::flight_config(&nominal, &design)?;
+        let attitude_law = cfg
+            .attitude_target_design()
+            .map(|d| AttitudeTargetLaw::new(&d, config.altitude, &nominal).map(|(law, _)| law))
+            .transpose()?;
         let small_marker_id = cfg
             .pad
             .markers
@@ -243,6 +262,7 @@ impl FlightStack {
             estimator: Estimator::new(cfg.estimator)?,
             controller: Controller::new(&config, &nominal)?,
             mission: Mission::new(cfg.mission)?,
+            attitude_law,
             trim: SetpointTrim::new(cfg.trim_ki_per_s, cfg.trim_limit_m)?,
             disturbance: DisturbanceObserver::new(
                 cfg.disturbance_time_constant_s,
@@ -556,12 +576,15 @@ impl FlightStack {
         self.health.fault()
     }
 
-    /// Stages 4–5: mission, supervisor, law and allocation on the estimate.
+    /// Stages 4–5: mission, supervisor, law and allocation on the estimate; with
+    /// [`crate::Actuation::AttitudeTarget`] also the attitude target (see
+    /// [`StackOutput::attitude_target`]) on the same setpoint, trims and feed-forwards, with the
+    /// supervisor's mode in force.
     pub fn control(
         &mut self,
         t: f64,
         estimate: &Estimate,
-    ) -> Result<(MissionOutput, Command, [f64; 4]), FlightError> {
+    ) -> Result<(MissionOutput, Command, [f64; 4], Option<AttitudeTarget>), FlightError> {
         let mission = self.mission.update(&MissionInput {
             t,
             estimate: estimate.state,
@@ -625,14 +648,23 @@ impl FlightStack {
             _ => VerticalGate::Reset,
         };
         let command = self.controller.step(t, &estimate.state, &setpoint)?;
-        self.last_thrust_n = Some(command.allocation.u);
         let flying = mission.armed && mission.phase.airborne();
+        let attitude_target = match &mut self.attitude_law {
+            None => None,
+            Some(law) if flying => Some(law.update(t, command.mode, &estimate.state, &setpoint)?),
+            Some(law) => {
+                law.reset();
+                Some(AttitudeTarget::idle(setpoint.yaw_rad))
+            }
+        };
+        // The observers compare the accelerometer with the thrust that was asked for.
+        self.last_thrust_n = Some(attitude_target.map_or(command.allocation.u, |a| a.thrust_n));
         let rotors = if flying {
             command.allocation.omega_rad_s
         } else {
             [self.idle_rad_s; 4]
         };
-        Ok((mission, command, rotors))
+        Ok((mission, command, rotors, attitude_target))
     }
 
     /// Ground alignment at take-off, as autopilots do before arming: the vehicle stood still,
@@ -695,13 +727,15 @@ impl FlightStack {
             _ => None,
         };
         let estimate = self.estimate(sensors.t);
-        let (mission, command, rotor_speeds_rad_s) = self.control(sensors.t, &estimate)?;
+        let (mission, command, rotor_speeds_rad_s, attitude_target) =
+            self.control(sensors.t, &estimate)?;
         Ok(StackOutput {
             estimate,
             marker,
             mission,
             command,
             rotor_speeds_rad_s,
+            attitude_target,
         })
     }
 
@@ -782,6 +816,55 @@ mod tests {
         assert!(
             t_fault >= due - 1e-9 && t_fault <= due + dt + 1e-9,
             "{t_fault} vs {due}"
+        );
+    }
+
+    #[test]
+    fn the_attitude_actuation_carries_a_target_every_tick_and_the_rotor_one_none() {
+        // GIVEN the stack in the default actuation and in the attitude actuation
+        let rotors = FlightConfig::default();
+        let attitude = FlightConfig {
+            actuation: crate::Actuation::AttitudeTarget {
+                inner_loop_time_constant_s: 0.2,
+            },
+            ..FlightConfig::default()
+        };
+        let mut a = FlightStack::new(&rotors).unwrap();
+        let mut b = FlightStack::new(&attitude).unwrap();
+        a.arm(0.0);
+        b.arm(0.0);
+        // WHEN they tick on the ground through the arming phase
+        for k in 0..100u64 {
+            let t = k as f64 * rotors.tick_s();
+            let oa = a.tick_with(&frame(t, true, k), CameraInput::None).unwrap();
+            let ob = b.tick_with(&frame(t, true, k), CameraInput::None).unwrap();
+            // THEN the rotor actuation has no target, the attitude one an idle target (level,
+            // zero thrust), and everything else is the same
+            assert_eq!(oa.attitude_target, None);
+            let target = ob.attitude_target.unwrap();
+            assert_eq!(target, AttitudeTarget::idle(ob.mission.setpoint.yaw_rad));
+            assert_eq!(oa.command, ob.command);
+            assert_eq!(oa.rotor_speeds_rad_s, ob.rotor_speeds_rad_s);
+        }
+        // AND an absurd inner-loop time constant is refused, naming its key
+        let bad = FlightConfig {
+            actuation: crate::Actuation::AttitudeTarget {
+                inner_loop_time_constant_s: 0.0,
+            },
+            ..FlightConfig::default()
+        };
+        let e = FlightStack::new(&bad).err().unwrap().to_string();
+        assert!(e.contains("link.inner_loop_time_constant_s"), "{e}");
+        // AND the vehicle check reports the law's verified spectrum
+        let report = attitude.check_vehicle().unwrap();
+        let at = report.attitude_target.unwrap();
+        assert!(at.spectral_radius < 1.0 && at.delayed_spectral_radius < 1.0);
+        assert!(
+            FlightConfig::default()
+                .check_vehicle()
+                .unwrap()
+                .attitude_target
+                .is_none()
         );
     }
 

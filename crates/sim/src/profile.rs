@@ -29,9 +29,10 @@
 //! light outdoor breeze; through the 0.2 N·s/m drag a 1 m/s gust pushes with 0.2 N.
 
 use quadd_dynamics::Params;
+use quadd_dynamics::inner_loop::AttitudeLoop;
 use quadd_dynamics::sensors::{BaroConfig, ImuConfig};
-use quadd_flight::FlightConfig;
 use quadd_flight::config::DEFAULT_GEAR_HEIGHT_M;
+use quadd_flight::{Actuation, FlightConfig};
 use quadd_vision::render::RenderConfig;
 
 use crate::SimError;
@@ -95,6 +96,12 @@ pub struct SimConfig {
     /// height above the pad \[m\] (e.g. the hover height: hidden through the descent); 0 = the
     /// whole run.
     pub hidden_marker_below_m: f64,
+    /// The simulated autopilot's own attitude loop, which flies the stack's attitude target
+    /// (`stack.actuation` = [`Actuation::AttitudeTarget`], the `attitude` command profile) at
+    /// every physics step on the true state, through the truth's mixer and rotor limits.
+    /// `None` (the default): the world flies the stack's rotor speeds. Set exactly when the
+    /// stack's actuation is the attitude target.
+    pub autopilot_inner_loop: Option<AttitudeLoop>,
 }
 
 impl Default for SimConfig {
@@ -123,6 +130,7 @@ impl Default for SimConfig {
             camera: CameraModel::Rendered,
             hidden_marker_ids: Vec::new(),
             hidden_marker_below_m: 0.0,
+            autopilot_inner_loop: None,
         }
     }
 }
@@ -244,6 +252,31 @@ impl SimConfig {
                  {MAX_SUBSTEPS_PER_TICK} are allowed",
                 self.physics_step_s
             )));
+        }
+        match (&self.stack.actuation, &self.autopilot_inner_loop) {
+            (Actuation::Rotors, None) | (Actuation::AttitudeTarget { .. }, Some(_)) => {}
+            (Actuation::Rotors, Some(_)) => {
+                return Err(SimError::Config(
+                    "autopilot_inner_loop is set but the stack commands rotor speeds \
+                     (stack.actuation = Rotors): the autopilot would have nothing to fly"
+                        .into(),
+                ));
+            }
+            (Actuation::AttitudeTarget { .. }, None) => {
+                return Err(SimError::Config(
+                    "the stack commands an attitude target (stack.actuation = AttitudeTarget) \
+                     but no autopilot_inner_loop flies it"
+                        .into(),
+                ));
+            }
+        }
+        if let Some(l) = &self.autopilot_inner_loop {
+            let ok = |v: &[f64; 3]| v.iter().all(|g| g.is_finite() && *g > 0.0);
+            if !(ok(&l.attitude_gain_per_s) && ok(&l.rate_gain_per_s) && ok(&l.max_rate_rad_s)) {
+                return Err(SimError::Config(
+                    "autopilot_inner_loop: gains and rate limits must be finite and > 0".into(),
+                ));
+            }
         }
         self.render.validate()?;
         Ok(())

@@ -2,7 +2,9 @@
 //!
 //! One [`VisionWorld::sense`] per control tick samples the sensors at the current time; one
 //! [`VisionWorld::actuate`] holds the rotor command for the tick's physics steps (zero-order
-//! hold). Camera frames are captured at the frame rate into a small pre-allocated ring and
+//! hold). With a simulated autopilot ([`SimConfig::autopilot_inner_loop`]) the stack's
+//! attitude target is held instead, and the autopilot's attitude loop turns it into rotor
+//! speeds at every physics step (its own fast loop, on its own attitude estimate: the truth). Camera frames are captured at the frame rate into a small pre-allocated ring and
 //! handed out `latency_s` later, as a real camera pipeline delivers them: rendered images
 //! (`sim.camera = "rendered"`, the default, for ArUco in the stack) or the projected marker
 //! corners of [`crate::projected`] (`"projected"`, for the stack's pose stage), on the same
@@ -19,7 +21,10 @@
 
 use nalgebra::Vector3;
 use opencv::core::{CV_8UC1, Mat, MatTrait, MatTraitConst, Scalar};
+use quadd_controller::attitude_target::AttitudeTarget;
 use quadd_dynamics::environment::{Environment, Gust, Wind};
+use quadd_dynamics::inner_loop::AttitudeLoop;
+use quadd_dynamics::mixer::speeds_from_squares;
 use quadd_dynamics::plant::{Actuation, Plant, PlantState, StepInfo, Touchdown};
 use quadd_dynamics::sensors::{Barometer, Imu, Rng};
 use quadd_dynamics::state::State;
@@ -175,6 +180,8 @@ pub struct VisionWorld {
     lifted_off: bool,
     /// The first touchdown after lift-off and the vehicle's true heading then [rad].
     first_touchdown: Option<(Touchdown, f64)>,
+    /// The simulated autopilot's attitude loop (flies the stack's attitude target).
+    autopilot: Option<AttitudeLoop>,
 }
 
 impl VisionWorld {
@@ -282,6 +289,7 @@ impl VisionWorld {
             frame_delivered: false,
             lifted_off: false,
             first_touchdown: None,
+            autopilot: cfg.autopilot_inner_loop,
         })
     }
 
@@ -458,6 +466,41 @@ impl VisionWorld {
     pub fn actuate_observed(
         &mut self,
         actuation: &Actuation,
+        on_step: impl FnMut(&PlantState),
+    ) -> Result<(), SimError> {
+        self.step_tick(|_, _| *actuation, on_step)
+    }
+
+    /// Holds the attitude `target` for one control tick, flown by the autopilot's attitude
+    /// loop `autopilot` at every physics step: moments M = `autopilot.moments` on the true
+    /// state (the autopilot's own attitude estimate), the target's collective thrust, rotor
+    /// speeds through the truth's mixer clipped to its rotor limits (as the link's vehicle
+    /// emulator does). A target without thrust is the motors' idle (`idle_rad_s`, [rad/s]).
+    pub fn actuate_attitude_target(
+        &mut self,
+        autopilot: &AttitudeLoop,
+        target: &AttitudeTarget,
+        idle_rad_s: [f64; 4],
+        on_step: impl FnMut(&PlantState),
+    ) -> Result<(), SimError> {
+        if target.thrust_n <= 0.0 {
+            return self.actuate_observed(&Actuation::RotorSpeeds(idle_rad_s), on_step);
+        }
+        self.step_tick(
+            |plant, s| {
+                let m = autopilot.moments(plant.params(), &s.x, &target.euler_rad);
+                let (sq, _) = plant.mixer().omega_sq_clipped(target.thrust_n, &m);
+                Actuation::RotorSpeeds(speeds_from_squares(&sq))
+            },
+            on_step,
+        )
+    }
+
+    /// One control tick of physics steps, each under `actuation(plant, state)` of the state
+    /// it starts from.
+    fn step_tick(
+        &mut self,
+        mut actuation: impl FnMut(&Plant, &PlantState) -> Actuation,
         mut on_step: impl FnMut(&PlantState),
     ) -> Result<(), SimError> {
         self.tick += 1;
@@ -469,7 +512,8 @@ impl VisionWorld {
             } else {
                 self.physics_step_s
             };
-            self.last_step = self.plant.step(&mut self.state, actuation, dt)?;
+            let act = actuation(&self.plant, &self.state);
+            self.last_step = self.plant.step(&mut self.state, &act, dt)?;
             let c = &self.state.contact;
             if !c.on_ground {
                 self.lifted_off = true;
@@ -505,7 +549,12 @@ impl crate::session::World for VisionWorld {
         out: &StackOutput,
         on_step: &mut dyn FnMut(&PlantState),
     ) -> Result<(), SimError> {
-        self.actuate_observed(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s), on_step)
+        match (self.autopilot, &out.attitude_target) {
+            (Some(autopilot), Some(target)) => {
+                self.actuate_attitude_target(&autopilot, target, out.rotor_speeds_rad_s, on_step)
+            }
+            _ => self.actuate_observed(&Actuation::RotorSpeeds(out.rotor_speeds_rad_s), on_step),
+        }
     }
 
     fn truth(&self) -> Option<&PlantState> {

@@ -31,8 +31,15 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The tests run one at a time: the counter is global, and a test's set-up would be counted in
+/// another's window.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn controller_step_does_not_allocate() {
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let p = Params::default();
     let paper = profile::paper_config(&p, SwitchPolicy::AtTime { t_s: 0.05 }).unwrap();
     let design = FlightDesign::default();
@@ -59,4 +66,38 @@ fn controller_step_does_not_allocate() {
     assert!(sum > 0.0);
     assert_eq!(after - before, 0, "Controller::step allocated");
     assert_eq!(ctrls[0].mode().number(), 2);
+}
+
+#[test]
+fn attitude_target_law_update_does_not_allocate() {
+    let _serial = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    use quadd_controller::attitude_target::{AttitudeTargetDesign, AttitudeTargetLaw};
+    use quadd_controller::supervisor::Mode;
+    let p = Params::default();
+    let design = FlightDesign::default();
+    let fp = profile::flight_params(&p, &design);
+    let (flight, _) = profile::flight_config(&fp, &design).unwrap();
+    let (mut law, _) =
+        AttitudeTargetLaw::new(&AttitudeTargetDesign::default(), flight.altitude, &fp).unwrap();
+    let mut x = State::zeros();
+    x[state::PHI] = 0.01;
+    x[state::Z] = -1.0;
+    let sp = Setpoint::at(0.5, 0.0, -1.0);
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let mut sum = 0.0;
+    for k in 0..200 {
+        // A mode change half way starts a blend.
+        let mode = if k < 100 {
+            Mode::AttitudeAltitude
+        } else {
+            Mode::LinearPosition
+        };
+        let t = law.update(f64::from(k) * 5e-3, mode, &x, &sp).unwrap();
+        sum += t.thrust_n + t.euler_rad.y;
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(sum > 0.0);
+    assert_eq!(after - before, 0, "AttitudeTargetLaw::update allocated");
 }

@@ -4,9 +4,10 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use quadd_controller::attitude_target::{AttitudeTargetDesign, AttitudeTargetLaw};
 use quadd_controller::controller::{Controller, Setpoint};
 use quadd_controller::profile::{self, FlightDesign};
-use quadd_controller::supervisor::SwitchPolicy;
+use quadd_controller::supervisor::{Mode, SwitchPolicy};
 use quadd_dynamics::Params;
 use quadd_dynamics::state::{self, State};
 
@@ -73,8 +74,6 @@ fn attitude_target_law_update_does_not_allocate() {
     let _serial = SERIAL
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    use quadd_controller::attitude_target::{AttitudeTargetDesign, AttitudeTargetLaw};
-    use quadd_controller::supervisor::Mode;
     let p = Params::default();
     let design = FlightDesign::default();
     let fp = profile::flight_params(&p, &design);

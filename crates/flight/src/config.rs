@@ -24,9 +24,9 @@ use crate::health::HealthConfig;
 /// What the stack's command drives: the rotors themselves, or an autopilot's attitude loop.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Actuation {
-    /// Rotor speeds from the two-mode controller's allocation ([`crate::StackOutput::
-    /// rotor_speeds_rad_s`]; thrust and body moments on a link: the `torque` command profile).
-    /// The default.
+    /// Rotor speeds from the two-mode controller's allocation
+    /// ([`crate::StackOutput::rotor_speeds_rad_s`]; thrust and body moments on a link: the
+    /// `torque` command profile). The default.
     #[default]
     Rotors,
     /// An attitude target (attitude + thrust + climb rate) for an autopilot's own attitude loop

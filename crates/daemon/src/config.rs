@@ -1970,6 +1970,11 @@ impl Config {
                 VehicleError::Hover { .. } => "vehicle.rotor_speed_min_rad_s",
                 VehicleError::Authority { axis: "yaw", .. } => "vehicle.d",
                 VehicleError::Authority { .. } => "vehicle.l",
+                VehicleError::Design(why)
+                    if why.contains(quadd_controller::attitude_target::INNER_LOOP_KEY) =>
+                {
+                    quadd_controller::attitude_target::INNER_LOOP_KEY
+                }
                 VehicleError::Design(_) => "vehicle.m",
             };
             invalid(key, e.to_string())

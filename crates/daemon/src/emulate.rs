@@ -117,8 +117,10 @@ pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2])
     emu.normalization = config.torque_normalization();
     // It is the configured autopilot, with the configured ids; its hover thrust is the true
     // vehicle's (what PX4's MPC_THR_HOVER / ArduPilot's MOT_THST_HOVER learn in flight).
+    emu.autopilot = config.link.autopilot;
     emu.system_id = config.link.vehicle_system_id;
     emu.component_id = config.link.vehicle_component_id;
+    emu.hover_thrust = Some(sim.params.hover_thrust() / emu.normalization.thrust_max_n);
     (emu, start)
 }
 

@@ -572,7 +572,10 @@ impl World for HardwareWorld<'_> {
         if !handed_over
             && self
                 .link
-                .send_setpoint(self.commanding.setpoint(out, None), self.link.now_s())
+                .send_setpoint(
+                    self.commanding.setpoint(out, out.attitude_target.as_ref()),
+                    self.link.now_s(),
+                )
                 .is_err()
         {
             self.stats.setpoints_dropped += 1;

@@ -268,7 +268,30 @@ pub fn sim_config(config: &Config) -> SimConfig {
     cfg.stack.disturbance_time_constant_s = config.controller.gust_feedforward_time_constant_s;
     cfg.stack.disturbance_deadband_m_s2 = config.controller.gust_feedforward_deadband_m_s2;
     cfg.stack.disturbance_limit_m_s2 = config.controller.gust_feedforward_limit_m_s2;
+    // The attitude profile: the stack flies an attitude target designed for the autopilot's
+    // inner loop, and the simulated vehicle has that autopilot's attitude loop.
+    if config.link.profile == quadd_link::CommandProfile::Attitude {
+        let tau = config.inner_loop_time_constant_s();
+        cfg.stack.actuation = quadd_flight::Actuation::AttitudeTarget {
+            inner_loop_time_constant_s: tau,
+        };
+        cfg.autopilot_inner_loop = Some(simulated_inner_loop(config.link.autopilot, tau));
+    }
     cfg
+}
+
+/// The attitude loop of the simulated autopilot: PX4's or ArduPilot's default gains
+/// (`quadd_dynamics::inner_loop`), a generic one with the configured time constant `tau_s`.
+pub fn simulated_inner_loop(
+    autopilot: quadd_link::Autopilot,
+    tau_s: f64,
+) -> quadd_dynamics::inner_loop::AttitudeLoop {
+    use quadd_dynamics::inner_loop::AttitudeLoop;
+    match autopilot {
+        quadd_link::Autopilot::Px4 => AttitudeLoop::px4(),
+        quadd_link::Autopilot::ArduPilot => AttitudeLoop::ardupilot(),
+        quadd_link::Autopilot::Generic => AttitudeLoop::with_time_constant(tau_s),
+    }
 }
 
 /// The one definition of a vision run under `config` — the daemon flies it, and

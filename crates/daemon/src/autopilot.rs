@@ -41,13 +41,41 @@ pub struct Commanding {
 
 impl Commanding {
     /// The flight mode quadd asks for before arming (`None`: the autopilot has no modes to
-    /// change, or the profile flies in the autopilot's own modes).
+    /// change, or it arms in the mode it is in): OFFBOARD / GUIDED_NOGPS for the attitude
+    /// profile; ArduPilot's GUIDED for the landing-target profile (it takes off from GUIDED;
+    /// PX4 takes off from AUTO.LOITER, where it boots).
     pub fn flight_mode(&self) -> Option<FlightMode> {
         match (self.profile, self.autopilot) {
             (CommandProfile::Attitude, Autopilot::Px4 | Autopilot::ArduPilot) => {
                 Some(FlightMode::Offboard)
             }
+            (CommandProfile::LandingTarget, Autopilot::ArduPilot) => Some(FlightMode::Takeoff),
             _ => None,
+        }
+    }
+
+    /// The mode quadd flies in and watches: leaving it in flight means the autopilot (its
+    /// failsafe, the pilot) took the vehicle (the attitude profile; the landing-target profile
+    /// changes modes by design).
+    pub fn watched_mode(&self) -> Option<FlightMode> {
+        match self.profile {
+            CommandProfile::Attitude => self.flight_mode(),
+            _ => None,
+        }
+    }
+
+    /// Whether a land request hands the vehicle to the autopilot's own LAND (an autopilot with
+    /// modes, in a profile where it flies the inner loop or everything).
+    pub fn hands_over(&self) -> bool {
+        self.profile != CommandProfile::Torque && self.autopilot != Autopilot::Generic
+    }
+
+    /// The LANDING_TARGET frame the autopilot reads: PX4 MAV_FRAME_LOCAL_NED (the target in its
+    /// local frame), ArduPilot MAV_FRAME_BODY_FRD (relative to the vehicle).
+    pub fn landing_target_frame(&self) -> quadd_link::LandingTargetFrame {
+        match self.autopilot {
+            Autopilot::Px4 => quadd_link::LandingTargetFrame::LocalNed,
+            _ => quadd_link::LandingTargetFrame::BodyFrd,
         }
     }
 
@@ -130,17 +158,35 @@ impl Commanding {
 /// The telemetry streams `--hardware` asks for with MAV_CMD_SET_MESSAGE_INTERVAL: (message
 /// name, id, rate [Hz]) — the IMU at `link.imu_rate_hz`, the barometer at `link.baro_rate_hz`.
 pub fn requested_rates(config: &crate::config::Config) -> Vec<(&'static str, u32, f64)> {
-    vec![
+    let mut v = vec![
         ("HIGHRES_IMU", 105, config.link.imu_rate_hz),
         ("SCALED_PRESSURE", 29, config.link.baro_rate_hz),
-    ]
+    ];
+    if landing_target_needs_local_position(config) {
+        v.push(("LOCAL_POSITION_NED", 32, LOCAL_POSITION_RATE_HZ));
+    }
+    v
+}
+
+/// The rate of LOCAL_POSITION_NED the landing-target profile on PX4 asks for [Hz] (its
+/// LANDING_TARGET is placed in the vehicle's local frame).
+pub const LOCAL_POSITION_RATE_HZ: f64 = 30.0;
+
+fn landing_target_needs_local_position(config: &crate::config::Config) -> bool {
+    config.link.profile == CommandProfile::LandingTarget && config.link.autopilot == Autopilot::Px4
 }
 
 /// Bytes per second the requested telemetry needs on the line (MAVLink 2 frames at their
 /// longest: HIGHRES_IMU 62-byte payload + 12, SCALED_PRESSURE 16 + 12, plus HEARTBEAT 9 + 12 at
-/// 1 Hz and ATTITUDE 28 + 12 at 50 Hz that autopilots stream anyway).
+/// 1 Hz and ATTITUDE 28 + 12 at 50 Hz that autopilots stream anyway; LOCAL_POSITION_NED 28 + 12
+/// for the landing-target profile on PX4).
 pub fn downlink_bytes_per_s(config: &crate::config::Config) -> f64 {
-    74.0 * config.link.imu_rate_hz + 28.0 * config.link.baro_rate_hz + 21.0 + 40.0 * 50.0
+    let local = if landing_target_needs_local_position(config) {
+        40.0 * LOCAL_POSITION_RATE_HZ
+    } else {
+        0.0
+    };
+    74.0 * config.link.imu_rate_hz + 28.0 * config.link.baro_rate_hz + 21.0 + 40.0 * 50.0 + local
 }
 
 /// The name of the mode `mode` is on `autopilot` (`OFFBOARD`, `GUIDED_NOGPS`, …).

@@ -216,6 +216,10 @@ struct TelemetryIn {
     mode_changes: Vec<(f64, u32)>,
     /// PARAM_VALUEs received, by name.
     params: BTreeMap<String, f32>,
+    /// The vehicle's newest LOCAL_POSITION_NED position, NED [m] (its own local frame).
+    local_position_m: Option<nalgebra::Vector3<f64>>,
+    /// The vehicle's newest ALTITUDE `altitude_amsl` [m].
+    altitude_amsl_m: Option<f64>,
 }
 
 impl TelemetryIn {
@@ -261,10 +265,13 @@ impl TelemetryIn {
                         }
                     }
                 }
-                Telemetry::LocalPosition(_) | Telemetry::Attitude(_) => {
+                Telemetry::LocalPosition(p) => {
                     self.ignored_position += 1;
+                    self.local_position_m = Some(p.position_ned_m);
                 }
-                Telemetry::Altitude(_) | Telemetry::SysStatus(_) => {}
+                Telemetry::Attitude(_) => self.ignored_position += 1,
+                Telemetry::Altitude(a) => self.altitude_amsl_m = Some(a.amsl_m),
+                Telemetry::SysStatus(_) => {}
             }
         }
     }
@@ -344,6 +351,34 @@ pub struct HardwareWorld<'a> {
     /// The vehicle left the profile's flight mode on its own (its failsafe, the pilot): the
     /// custom mode it showed.
     mode_lost: Option<u32>,
+    /// The landing-target profile's steps.
+    companion: Companion,
+    /// The take-off height above the ground [m] (`mission.hover_height_m` − the gear).
+    climb_m: f64,
+    /// The stack's mission settings the companion steps use: hold over the marker [s], give up
+    /// the search [s].
+    hold_s: f64,
+    search_timeout_s: f64,
+    /// LANDING_TARGETs queued for the vehicle.
+    landing_targets_sent: u64,
+    /// The estimate of the last tick (the touchdown when the autopilot lands the vehicle).
+    last_estimate: Option<EstimatedTouchdown>,
+}
+
+/// The landing-target profile's steps: quadd is the vision companion and the autopilot flies
+/// (see docs/hardware.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Companion {
+    /// Not this profile, or the estimator's ground alignment is not done yet.
+    Idle,
+    /// MAV_CMD_NAV_TAKEOFF sent at this tick time [s]; climbing.
+    TakingOff(f64),
+    /// At the hover height since [s]; waiting for the marker; the marker seen since [s].
+    Holding(f64, Option<f64>),
+    /// The autopilot's precision landing asked for at [s].
+    PrecisionLanding(f64),
+    /// Gave up (no height, no marker): the autopilot's LAND asked for at [s].
+    Aborted(f64),
 }
 
 /// The touchdown as the onboard estimate saw it (a vehicle world has no truth): taken on the
@@ -375,15 +410,27 @@ impl<'a> HardwareWorld<'a> {
         camera_offset_s: f64,
         land_timeout_s: f64,
         commanding: Commanding,
+        mission: &quadd_controller::mission::MissionConfig,
     ) -> Self {
+        let climb_m = mission.hover_height_m - mission.landed_height_m;
+        let mut tel = prearm.tel.clone();
+        // Room for the flight's mode changes (a clone keeps only the length).
+        tel.mode_changes.reserve(64);
+        let (hold_s, search_timeout_s) = (mission.hover_hold_s, mission.search_timeout_s);
         Self {
             commanding,
             handed_over_t: None,
             autopilot_disarmed: false,
             mode_lost: None,
+            companion: Companion::Idle,
+            climb_m,
+            hold_s,
+            search_timeout_s,
+            landing_targets_sent: 0,
+            last_estimate: None,
             link,
             camera,
-            tel: prearm.tel.clone(),
+            tel,
             baro: prearm.baro,
             period_s,
             k: 0,
@@ -432,6 +479,120 @@ impl<'a> HardwareWorld<'a> {
         self.disarm_sent = true;
     }
 
+    /// The landing-target profile's step of one tick (see [`Companion`]): take off once the
+    /// estimator's ground alignment is done, hold, ask for the precision landing once the marker
+    /// has been seen for `mission.hover_hold_s`, and send the pad on every new marker fix.
+    fn companion_step(&mut self, out: &StackOutput) {
+        use quadd_dynamics::state;
+        let t = self.t;
+        let est = &out.estimate;
+        let height = -est.state[state::Z];
+        let send = |w: &Self, cmd: VehicleCommand| {
+            let _ = w.link.send_command(cmd);
+        };
+        let land = quadd_link::autopilot::set_mode_command(
+            self.commanding.autopilot,
+            quadd_link::autopilot::FlightMode::Land,
+        );
+        self.companion = match self.companion {
+            Companion::Idle if out.mission.phase != Phase::Arming && out.mission.armed => {
+                let altitude_m = match self.commanding.autopilot {
+                    // PX4's NAV_TAKEOFF altitude is AMSL.
+                    Autopilot::Px4 => self
+                        .tel
+                        .altitude_amsl_m
+                        .map_or(f32::NAN, |a| (a + self.climb_m) as f32),
+                    _ => self.climb_m as f32,
+                };
+                send(self, VehicleCommand::Takeoff { altitude_m });
+                Companion::TakingOff(t)
+            }
+            Companion::TakingOff(since) if height >= self.climb_m - 0.25 => {
+                let _ = since;
+                Companion::Holding(t, None)
+            }
+            Companion::TakingOff(since) if t - since > 30.0 => {
+                if let Some(c) = land {
+                    send(self, c);
+                }
+                Companion::Aborted(t)
+            }
+            Companion::Holding(since, seen) => {
+                let seen = if est.marker_visible {
+                    seen.or(Some(t))
+                } else {
+                    None
+                };
+                match seen {
+                    Some(s) if t - s >= self.hold_s => {
+                        let precland = quadd_link::autopilot::set_mode_command(
+                            self.commanding.autopilot,
+                            quadd_link::autopilot::FlightMode::PrecisionLand,
+                        );
+                        if let Some(c) = precland {
+                            send(self, c);
+                        }
+                        Companion::PrecisionLanding(t)
+                    }
+                    _ if t - since > self.search_timeout_s => {
+                        if let Some(c) = land {
+                            send(self, c);
+                        }
+                        Companion::Aborted(t)
+                    }
+                    _ => Companion::Holding(since, seen),
+                }
+            }
+            other => other,
+        };
+        // The pad on every new marker fix, in the frame the autopilot reads.
+        let fresh = out.marker.is_some_and(|m| m.visible) && est.marker_visible;
+        if fresh && !matches!(self.companion, Companion::Idle) {
+            let rel_ned = -nalgebra::Vector3::new(
+                est.state[state::X],
+                est.state[state::Y],
+                est.state[state::Z],
+            );
+            let frame = self.commanding.landing_target_frame();
+            let position_m = match frame {
+                quadd_link::LandingTargetFrame::LocalNed => {
+                    self.tel.local_position_m.map(|p| p + rel_ned)
+                }
+                quadd_link::LandingTargetFrame::BodyFrd => {
+                    let r = quadd_dynamics::kinematics::rotation_matrix(
+                        est.state[state::PHI],
+                        est.state[state::THETA],
+                        est.state[state::PSI],
+                    );
+                    Some(r.transpose() * rel_ned)
+                }
+            };
+            if let Some(position_m) = position_m {
+                let target = quadd_link::Setpoint::LandingTarget {
+                    position_m,
+                    frame,
+                    target_num: u8::try_from(est.last_marker_id.unwrap_or(0)).unwrap_or(0),
+                    valid: true,
+                };
+                if self.link.send_setpoint(target, self.link.now_s()).is_ok() {
+                    self.landing_targets_sent += 1;
+                } else {
+                    self.stats.setpoints_dropped += 1;
+                }
+            }
+        }
+    }
+
+    /// The landing-target profile's last step.
+    pub fn companion(&self) -> Companion {
+        self.companion
+    }
+
+    /// LANDING_TARGETs sent.
+    pub fn landing_targets_sent(&self) -> u64 {
+        self.landing_targets_sent
+    }
+
     /// When the vehicle was handed to the autopilot's own LAND [s], if it was.
     pub fn handed_over_t(&self) -> Option<f64> {
         self.handed_over_t
@@ -468,7 +629,7 @@ impl World for HardwareWorld<'_> {
             self.land_since_t.get_or_insert(self.t);
             // An autopilot with modes lands itself: hand the vehicle to its LAND.
             if self.handed_over_t.is_none()
-                && self.commanding.flight_mode().is_some()
+                && self.commanding.hands_over()
                 && let Some(cmd) = quadd_link::autopilot::set_mode_command(
                     self.commanding.autopilot,
                     quadd_link::autopilot::FlightMode::Land,
@@ -498,14 +659,22 @@ impl World for HardwareWorld<'_> {
         let t = self.t;
         self.tel.drain(self.link);
         if let Some((armed, cm, _)) = self.tel.vehicle {
-            if self.handed_over_t.is_some() && !armed {
+            let autopilot_lands = self.handed_over_t.is_some()
+                || matches!(
+                    self.companion,
+                    Companion::PrecisionLanding(_) | Companion::Aborted(_)
+                );
+            if autopilot_lands && !armed {
                 // The autopilot landed it and disarmed: nothing more to fly.
                 self.autopilot_disarmed = true;
+                if self.touchdown.is_none() {
+                    self.touchdown = self.last_estimate;
+                }
                 return Ok(None);
             }
             if self.handed_over_t.is_none()
                 && armed
-                && let Some(mode) = self.commanding.flight_mode()
+                && let Some(mode) = self.commanding.watched_mode()
                 && !quadd_link::autopilot::in_mode(self.commanding.autopilot, cm, mode)
             {
                 // Its failsafe or the pilot took the vehicle: stop commanding it.
@@ -568,8 +737,27 @@ impl World for HardwareWorld<'_> {
                     .map(|h| quadd_dynamics::kinematics::wrap_angle(x[state::PSI] - h)),
             });
         }
-        // After the hand-over the autopilot flies: quadd only watches.
-        if !handed_over
+        // The estimate of the last tick with a marker fix: where the autopilot put the vehicle
+        // down, as far as quadd saw it (the camera loses the marker in the last centimetres).
+        if out.estimate.marker_visible {
+            use quadd_dynamics::state;
+            let x = &out.estimate.state;
+            self.last_estimate = Some(EstimatedTouchdown {
+                t_s: self.t,
+                x_m: x[state::X],
+                y_m: x[state::Y],
+                speed_m_s: state::velocity(x).norm(),
+                yaw_error_rad: out
+                    .estimate
+                    .pad_heading_rad
+                    .map(|h| quadd_dynamics::kinematics::wrap_angle(x[state::PSI] - h)),
+            });
+        }
+        if self.commanding.profile == quadd_link::CommandProfile::LandingTarget {
+            if !handed_over {
+                self.companion_step(out);
+            }
+        } else if !handed_over
             && self
                 .link
                 .send_setpoint(
@@ -1041,7 +1229,12 @@ pub fn link_config(config: &Config) -> LinkConfig {
         vehicle_system_id: l.vehicle_system_id,
         vehicle_component_id: l.vehicle_component_id,
         profile: l.profile,
-        command_rate_hz: f64::from(config.loop_.rate_hz),
+        // LANDING_TARGET goes out once per camera frame, the other setpoints every tick.
+        command_rate_hz: if l.profile == quadd_link::CommandProfile::LandingTarget {
+            config.camera.rate_hz
+        } else {
+            f64::from(config.loop_.rate_hz)
+        },
         normalization: config.torque_normalization(),
         ..LinkConfig::default()
     };
@@ -1281,6 +1474,7 @@ pub fn hardware(
         camera_offset_s,
         config.failsafe.land_timeout_s,
         commanding,
+        &stack_cfg.mission,
     );
     let mut session = Session::new(
         world,
@@ -1320,10 +1514,19 @@ pub fn hardware(
     }
     match &end {
         Ok(End::WorldEnded) if session.world().autopilot_disarmed() => {
-            eprintln!(
-                "quadd: the autopilot landed the vehicle and disarmed (handed over at t = {:.2} s)",
-                session.world().handed_over_t().unwrap_or(t_end)
-            );
+            match (session.world().handed_over_t(), session.world().companion()) {
+                (Some(t), _) => eprintln!(
+                    "quadd: the autopilot landed the vehicle and disarmed (handed over to its LAND \
+                     at t = {t:.2} s)"
+                ),
+                (None, Companion::PrecisionLanding(t)) => eprintln!(
+                    "quadd: the autopilot's precision landing (asked for at t = {t:.2} s) put the \
+                     vehicle down and disarmed at t = {t_end:.2} s"
+                ),
+                (None, _) => eprintln!(
+                    "quadd: the autopilot landed the vehicle and disarmed at t = {t_end:.2} s"
+                ),
+            }
         }
         Ok(End::WorldEnded) if session.world().mode_lost().is_some() => {
             let cm = session.world().mode_lost().unwrap_or_default();
@@ -1392,6 +1595,7 @@ pub fn hardware(
     }
     let gcs_stats = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
+    let end_kind = end.as_ref().ok().copied();
     end.map_err(|e| DaemonError::VisionRun(crate::vision_run::VisionRunError(e)))?;
     let metrics = session.metrics().ok_or_else(|| {
         DaemonError::VisionRun(crate::vision_run::VisionRunError(
@@ -1403,6 +1607,8 @@ pub fn hardware(
     let handed_over_t = session.world().handed_over_t();
     let mode_lost = session.world().mode_lost();
     let link_lost = session.world().link_lost();
+    let companion = session.world().companion();
+    let landing_targets_sent = session.world().landing_targets_sent();
     let refused_takeoff = metrics
         .transitions
         .iter()
@@ -1419,6 +1625,14 @@ pub fn hardware(
         touchdown.map(|td| (td.x_m, td.y_m, td.speed_m_s)),
         touchdown.and_then(|td| td.yaw_error_rad),
     );
+    // The landing-target profile: the autopilot's precision landing is the landing, and the
+    // vehicle's disarm after it the touchdown.
+    let precision_landed = matches!(companion, Companion::PrecisionLanding(_))
+        && (autopilot_landed || matches!(end_kind, Some(End::Disarmed)));
+    if commanding.profile == quadd_link::CommandProfile::LandingTarget {
+        result.landed = precision_landed;
+        result.mission_met = precision_landed;
+    }
     let reached_hover = metrics.transitions.iter().any(|tr| tr.to == Phase::Hover);
     let safe_landing = result.landed && result.estimator_fault.is_none() && !result.landed_in_place;
     let met = !matches!(outcome.stop, StopReason::Failsafe(_))
@@ -1456,6 +1670,14 @@ pub fn hardware(
             "handed_over_t": handed_over_t,
             "landed_by_autopilot": autopilot_landed,
             "took_over": mode_lost.map(|cm| quadd_link::autopilot::mode_name(ap, cm)),
+            "landing_targets_sent": landing_targets_sent,
+            "companion": match companion {
+                Companion::Idle => None,
+                Companion::TakingOff(_) => Some("taking_off"),
+                Companion::Holding(..) => Some("holding"),
+                Companion::PrecisionLanding(_) => Some("precision_landing"),
+                Companion::Aborted(_) => Some("aborted"),
+            },
             "failsafe": (link_lost || mode_lost.is_some())
                 .then(|| commanding.link_loss_failsafe()),
         }),

@@ -352,6 +352,79 @@ pub const FIELDS: &[Field] = &[
          and landed on the land request",
     ),
     f("land_requested", H, "a signal asked the vehicle to land"),
+    f(
+        "autopilot",
+        H,
+        "the autopilot and how quadd commanded it (docs/hardware.md)",
+    ),
+    f(
+        "autopilot.name",
+        H,
+        "`link.autopilot`: `px4`, `ardupilot` or `generic`",
+    ),
+    f(
+        "autopilot.profile",
+        H,
+        "`link.profile`: `torque`, `attitude` or `landing-target`",
+    ),
+    f(
+        "autopilot.thrust_field",
+        H,
+        "attitude profile: what SET_ATTITUDE_TARGET's thrust meant (collective thrust, or \
+         ArduPilot's climb rate with its speeds); null otherwise",
+    ),
+    f(
+        "autopilot.modes",
+        H,
+        "the vehicle's flight modes from its HEARTBEAT, in order (the first before the flight)",
+    ),
+    opt(
+        "autopilot.modes[].t",
+        H,
+        "when it was first seen, on the flight's clock (negative: before the take-off) [s]",
+    ),
+    opt(
+        "autopilot.modes[].custom_mode",
+        H,
+        "HEARTBEAT `custom_mode`",
+    ),
+    opt(
+        "autopilot.modes[].mode",
+        H,
+        "its name (`OFFBOARD`, `AUTO.LAND`, `GUIDED_NOGPS`, …)",
+    ),
+    f(
+        "autopilot.handed_over_t",
+        H,
+        "when the land request handed the vehicle to the autopilot's own LAND [s]; null if not",
+    ),
+    f(
+        "autopilot.landed_by_autopilot",
+        H,
+        "after the hand-over (or the landing-target profile's precision landing), the autopilot \
+         landed and disarmed the vehicle",
+    ),
+    f(
+        "autopilot.took_over",
+        H,
+        "the mode the vehicle left quadd's for on its own (its failsafe, the pilot); null if not",
+    ),
+    f(
+        "autopilot.landing_targets_sent",
+        H,
+        "LANDING_TARGET messages sent (the landing-target profile; 0 otherwise)",
+    ),
+    f(
+        "autopilot.companion",
+        H,
+        "the landing-target profile's last step: `taking_off`, `holding`, `precision_landing`, \
+         `aborted`; null in the other profiles",
+    ),
+    f(
+        "autopilot.failsafe",
+        H,
+        "after a lost link or a take-over: what flies the vehicle now; null otherwise",
+    ),
     f("telemetry", H, "the vehicle's telemetry streams"),
     f(
         "telemetry.imu_source",

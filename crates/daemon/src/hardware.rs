@@ -401,13 +401,13 @@ pub struct EstimatedTouchdown {
 impl<'a> HardwareWorld<'a> {
     /// A world at t = 0 on `link` (and `camera`, whose capture times plus `camera_offset_s`
     /// are tick times), ticking every `period_s`, with the barometer zero `baro` and the
-    /// telemetry sources chosen before arming.
+    /// telemetry sources chosen before arming, commanding as `commanding` says, the land
+    /// time-out `land_timeout_s` and the mission's heights and times from `mission`.
     fn new(
         link: &'a Link,
         camera: Option<&'a Camera>,
         prearm: &PreArm,
-        period_s: f64,
-        camera_offset_s: f64,
+        (period_s, camera_offset_s): (f64, f64),
         land_timeout_s: f64,
         commanding: Commanding,
         mission: &quadd_controller::mission::MissionConfig,
@@ -1470,8 +1470,7 @@ pub fn hardware(
         &link,
         camera.as_ref(),
         &pre,
-        period_s,
-        camera_offset_s,
+        (period_s, camera_offset_s),
         config.failsafe.land_timeout_s,
         commanding,
         &stack_cfg.mission,

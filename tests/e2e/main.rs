@@ -24,6 +24,7 @@ mod emulate;
 mod gcs;
 mod hardware;
 mod images;
+mod landing_target;
 mod pad;
 mod python;
 mod replay;

@@ -175,6 +175,14 @@ pub fn summary_json(
         "command_timeouts": status.command_timeouts,
         "overrun_steps": status.overrun_steps,
         "plant_error": status.plant_error,
+        "autopilot": {
+            "name": status.autopilot.as_str(),
+            "mode": status.mode_name,
+            "modes": status.mode_log.iter().map(|(t, m)| json!({"t": t, "mode": m})).collect::<Vec<_>>(),
+            "unsupported_setpoints": status.unsupported_setpoints,
+            "landing_targets_used": status.landing_targets_used,
+            "failsafe": status.failsafe,
+        },
         "camera": camera.map(|c| json!({
             "url": c.url,
             "frames": c.frames,

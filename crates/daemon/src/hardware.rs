@@ -412,7 +412,9 @@ impl<'a> HardwareWorld<'a> {
         commanding: Commanding,
         mission: &quadd_controller::mission::MissionConfig,
     ) -> Self {
-        let climb_m = mission.hover_height_m - mission.landed_height_m;
+        // The landing-target profile climbs to the search height: the autopilot holds where it
+        // took off, so the pad must be in view from there (a wider view than the hover's).
+        let climb_m = mission.hover_height_m.max(mission.search_height_m) - mission.landed_height_m;
         let mut tel = prearm.tel.clone();
         // Room for the flight's mode changes (a clone keeps only the length).
         tel.mode_changes.reserve(64);

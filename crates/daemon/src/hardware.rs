@@ -336,8 +336,12 @@ pub struct HardwareWorld<'a> {
     /// The disarm did not come within `land_timeout_s` of the land request.
     land_timed_out: bool,
     link_lost: bool,
-    /// The link state as of the last `sense` (for the status line).
+    /// The link state as of the last `sense`.
     link_state: &'static str,
+    /// What the status line's link field shows: the link state, and the vehicle's mode on an
+    /// autopilot with modes; with the (state, custom mode) it was built for.
+    status_text: &'static str,
+    status_key: (&'static str, Option<u32>),
     disarm_sent: bool,
     stats: HardwareStats,
     /// The onboard estimate when the mission declared the touchdown.
@@ -379,6 +383,23 @@ pub enum Companion {
     PrecisionLanding(f64),
     /// Gave up (no height, no marker): the autopilot's LAND asked for at [s].
     Aborted(f64),
+}
+
+/// `text` as a `&'static str`, each distinct text leaked once: the status line's link field takes
+/// static text, and a run sees a handful of (link state, vehicle mode) pairs.
+fn interned(text: String) -> &'static str {
+    use std::sync::{Mutex, OnceLock};
+    static TEXTS: OnceLock<Mutex<BTreeMap<String, &'static str>>> = OnceLock::new();
+    let mut texts = TEXTS
+        .get_or_init(|| Mutex::new(BTreeMap::new()))
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(s) = texts.get(&text) {
+        return s;
+    }
+    let leaked: &'static str = Box::leak(text.clone().into_boxed_str());
+    texts.insert(text, leaked);
+    leaked
 }
 
 /// The touchdown as the onboard estimate saw it (a vehicle world has no truth): taken on the
@@ -445,6 +466,8 @@ impl<'a> HardwareWorld<'a> {
             land_timed_out: false,
             link_lost: false,
             link_state: "connecting",
+            status_text: "connecting",
+            status_key: ("connecting", None),
             disarm_sent: false,
             stats: HardwareStats::default(),
             touchdown: None,
@@ -622,7 +645,7 @@ impl<'a> HardwareWorld<'a> {
 
 impl World for HardwareWorld<'_> {
     fn link_state(&self) -> Option<&'static str> {
-        Some(self.link_state)
+        Some(self.status_text)
     }
 
     fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
@@ -660,6 +683,19 @@ impl World for HardwareWorld<'_> {
         }
         let t = self.t;
         self.tel.drain(self.link);
+        // The status line's link field with the vehicle's mode (built only when either changes).
+        let mode = self.tel.vehicle.map(|(_, cm, _)| cm);
+        if (self.link_state, mode) != self.status_key {
+            self.status_key = (self.link_state, mode);
+            self.status_text = match mode {
+                Some(cm) if self.commanding.autopilot != Autopilot::Generic => interned(format!(
+                    "{} | vehicle {}",
+                    self.link_state,
+                    quadd_link::autopilot::mode_name(self.commanding.autopilot, cm)
+                )),
+                _ => self.link_state,
+            };
+        }
         if let Some((armed, cm, _)) = self.tel.vehicle {
             let autopilot_lands = self.handed_over_t.is_some()
                 || matches!(
@@ -1112,7 +1148,9 @@ fn read_params(
 /// that it is the configured autopilot), the telemetry rates, the autopilot's settings the
 /// profile needs (ArduPilot's GUID_OPTIONS and climb speeds), the pre-arm checks, the profile's
 /// flight mode, ARM. In the attitude profile an idle setpoint (level, no thrust) streams at
-/// 50 Hz the whole time, so PX4 accepts OFFBOARD and the loop takes the stream over at once.
+/// 50 Hz — on PX4 from the first HEARTBEAT on (it accepts OFFBOARD only with a stream), on
+/// ArduPilot once GUIDED_NOGPS shows (it reads attitude targets only there) — and the loop takes
+/// the stream over at once.
 fn bring_up(
     link: &Link,
     config: &Config,
@@ -1131,10 +1169,14 @@ fn bring_up(
         thrust: collective,
     };
     let idle = commanding.idle();
-    let stream = commanding.streams_before_arming();
+    // PX4 needs the stream before it accepts OFFBOARD; ArduPilot reads SET_ATTITUDE_TARGET only
+    // in GUIDED(_NOGPS), so its stream starts once the mode shows.
+    let streaming = std::cell::Cell::new(
+        commanding.streams_before_arming() && autopilot != Autopilot::ArduPilot,
+    );
     let mut last = None::<Instant>;
-    let mut keep = move || {
-        if stream && last.is_none_or(|l| l.elapsed() >= Duration::from_millis(20)) {
+    let mut keep = || {
+        if streaming.get() && last.is_none_or(|l| l.elapsed() >= Duration::from_millis(20)) {
             let _ = link.send_setpoint(idle, link.now_s());
             last = Some(Instant::now());
         }
@@ -1160,6 +1202,7 @@ fn bring_up(
     }
     let mut pre = prearm(link, camera, start_height_m, tel, &mut keep)?;
     enter_mode(link, &mut pre.tel, &commanding, &mut keep)?;
+    streaming.set(commanding.streams_before_arming());
     let rtt = arm(link, &mut keep)?;
     Ok((pre, rtt, commanding, warnings))
 }

@@ -26,7 +26,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use quadd_link::autopilot::{Autopilot, mode_name};
-use quadd_link::telemetry::Telemetry;
+use quadd_link::telemetry::{ImuSource, Telemetry};
 use quadd_link::{BudgetVerdict, Link, VehicleCommand};
 
 use crate::camera::{Camera, CameraOptions, CameraSource};
@@ -81,7 +81,7 @@ impl Counts {
                     self.vehicle = Some((hb.armed, hb.custom_mode, hb.autopilot));
                 }
                 Telemetry::Imu(i) => {
-                    *self.imu.entry(format!("{:?}", i.source)).or_default() += 1;
+                    *self.imu.entry(imu_source_name(i.source)).or_default() += 1;
                     self.highres_pressure += u32::from(i.pressure_pa.is_some());
                 }
                 Telemetry::Pressure(p) => self.scaled_pressure += u32::from(p.instance == 0),
@@ -93,6 +93,17 @@ impl Counts {
                 Telemetry::Altitude(_) | Telemetry::SysStatus(_) => {}
             }
         }
+    }
+}
+
+/// The IMU message's name as the `--hardware` summary spells it (`telemetry.imu_source`:
+/// `HIGHRES_IMU (id 0)`, `SCALED_IMU2`, …), not its Rust debug form (`Highres(0)`).
+fn imu_source_name(s: ImuSource) -> String {
+    match s {
+        ImuSource::Highres(i) => format!("HIGHRES_IMU (id {i})"),
+        ImuSource::Scaled(0) => "SCALED_IMU".into(),
+        ImuSource::Scaled(i) => format!("SCALED_IMU{}", u32::from(i) + 1),
+        ImuSource::Raw(i) => format!("RAW_IMU (id {i})"),
     }
 }
 
@@ -375,11 +386,20 @@ fn run_checks(config: &Config, camera_arg: Option<&str>) -> Result<Vec<Row>, Dae
     ));
     if let Some(c) = camera {
         let fps = hz(frames);
+        // A camera that stopped during the window delivers nothing from then on, whatever its
+        // average over the window: the rate check fails and says so.
+        let stopped = c.stopped().cloned();
         rows.push(row(
             "camera frame rate",
-            format!("{fps:.1} frames/s"),
+            match &stopped {
+                Some(st) => format!(
+                    "{fps:.1} frames/s over the window, then none (stopped after {} frames)",
+                    st.frames
+                ),
+                None => format!("{fps:.1} frames/s"),
+            },
             &format!(">= {MIN_CAMERA_HZ:.0} frames/s"),
-            fps >= MIN_CAMERA_HZ,
+            fps >= MIN_CAMERA_HZ && stopped.is_none(),
         ));
         let want = (
             vision.camera.intrinsics.width,
@@ -420,7 +440,7 @@ fn run_checks(config: &Config, camera_arg: Option<&str>) -> Result<Vec<Row>, Dae
                 true,
             ),
         });
-        if let Some(st) = c.stopped() {
+        if let Some(st) = stopped {
             rows.push(row(
                 "camera",
                 format!("stopped: {}", st.reason),

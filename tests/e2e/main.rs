@@ -25,6 +25,7 @@ mod gcs;
 mod hardware;
 mod images;
 mod pad;
+mod profiles;
 mod python;
 mod replay;
 mod report;

@@ -26,6 +26,7 @@ mod hardware;
 mod images;
 mod landing_target;
 mod pad;
+mod profiles;
 mod python;
 mod replay;
 mod report;

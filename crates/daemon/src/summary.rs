@@ -333,8 +333,9 @@ pub const FIELDS: &[Field] = &[
     ),
     opt(
         "hover_std_m",
-        V,
-        "`hover`: std of the true position error about the setpoint [m]",
+        VH,
+        "`hover`: std of the true position error about the setpoint [m]; null on hardware (no \
+         truth)",
     ),
     opt("hover_std_m.x", V, "north [m]"),
     opt("hover_std_m.y", V, "east [m]"),

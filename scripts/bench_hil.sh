@@ -5,6 +5,7 @@
 # given to both), so every combination is the integrator's setup of docs/hardware.md §10.
 #
 #   scripts/bench_hil.sh [--profiles "torque:generic attitude:px4 attitude:ardupilot"] [SEEDS...]
+#   scripts/bench_hil.sh --profiles "landing-target:px4 landing-target:ardupilot"
 #
 # Default profiles: the three above, torque:generic first (the original figure: the default
 # configuration); default seeds 1 2 3 4 5. The attitude profile gets `baud = 921600` (200 Hz
@@ -26,8 +27,9 @@ seeds="${*:-1 2 3 4 5}"
 for combo in $profiles; do
   case "$combo" in
     torque:generic | attitude:px4 | attitude:ardupilot | attitude:generic) ;;
+    landing-target:px4 | landing-target:ardupilot) ;;
     *) echo "bench_hil.sh: unknown profile:autopilot '$combo' (quadd refuses torque on px4 and" \
-         "ardupilot; landing-target is not benchmarked here)" >&2; exit 2 ;;
+         "ardupilot, and landing-target on generic)" >&2; exit 2 ;;
   esac
 done
 out=$(mktemp -d)

@@ -716,14 +716,44 @@ mod tests {
         }
     }
 
+    /// A summary with exactly the required keys of `runs`, built from the declaration.
+    fn required_summary(runs: Runs) -> serde_json::Value {
+        let mut v = serde_json::json!({});
+        // Leaves are 0; a key with keys below it is an object.
+        for fd in FIELDS
+            .iter()
+            .filter(|fd| fd.runs.contains(runs) && !fd.optional)
+        {
+            let parts: Vec<&str> = fd.key.split('.').collect();
+            let mut at = &mut v;
+            for (k, part) in parts.iter().enumerate() {
+                let map = at.as_object_mut().unwrap();
+                let e = map.entry(*part).or_insert(serde_json::json!(0));
+                if k + 1 < parts.len() && !e.is_object() {
+                    *e = serde_json::json!({});
+                }
+                at = e;
+            }
+        }
+        v
+    }
+
     #[test]
     fn check_names_the_undeclared_and_the_missing_keys() {
-        let v = serde_json::json!({
-            "seed": 3, "touchdowns": 0, "on_ground": true, "t_s": 1.0, "setpoints_received": 0,
-            "command_timeouts": 0, "overrun_steps": 0, "plant_error": null, "armed": false,
-            "start_offset_m": [0.1, 0.2], "landed": false, "touchdown": null, "camera": null,
-            "surprise": 1,
-        });
+        for runs in [
+            Runs::PAPER,
+            Runs::VISION,
+            Runs::HARDWARE,
+            Runs::NOT_FLOWN,
+            Runs::EMULATE,
+        ] {
+            let v = required_summary(runs);
+            assert_eq!(check(&v, runs), (vec![], vec![]), "{}: {v:#}", runs.names());
+        }
+        let mut v = required_summary(Runs::EMULATE);
+        v.as_object_mut()
+            .unwrap()
+            .insert("surprise".into(), serde_json::json!(1));
         let (undeclared, missing) = check(&v, Runs::EMULATE);
         assert_eq!(undeclared, vec!["surprise".to_string()]);
         assert!(missing.is_empty(), "{missing:?}");

@@ -757,7 +757,6 @@ mod tests {
         let (undeclared, missing) = check(&v, Runs::EMULATE);
         assert_eq!(undeclared, vec!["surprise".to_string()]);
         assert!(missing.is_empty(), "{missing:?}");
-        let mut v = v;
         v.as_object_mut().unwrap().remove("surprise");
         v.as_object_mut().unwrap().remove("t_s");
         assert_eq!(check(&v, Runs::EMULATE), (vec![], vec!["t_s".to_string()]));

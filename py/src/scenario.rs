@@ -293,6 +293,8 @@ pub fn parse_vision(
 ) -> PyResult<VisionOptions> {
     let mut o = match config {
         Some(c) => {
+            c.check_simulated_profile()
+                .map_err(ParameterError::new_err)?;
             let mut o = quadd_daemon::vision_run::vision_options(scenario, c, 0.0);
             o.record_trace = true;
             o

@@ -2010,6 +2010,22 @@ impl Config {
         }
     }
 
+    /// Refuses a configuration a simulated vision run cannot fly as it says: the
+    /// landing-target profile's landing is the autopilot's own precision landing, which only
+    /// the emulator (`quadd emulate --autopilot px4|ardupilot`) and a vehicle have.
+    pub fn check_simulated_profile(&self) -> Result<(), String> {
+        if self.link.profile == quadd_link::CommandProfile::LandingTarget {
+            return Err(
+                "`link.profile` = \"landing-target\" is flown by the autopilot's own precision \
+                 landing, which the simulation does not have: rehearse it with `quadd emulate \
+                 --pty --camera-port 0 --autopilot px4|ardupilot` and `quadd --hardware` \
+                 (docs/hardware.md), or simulate the torque or attitude profile"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
     /// The attitude profile's normalized hover thrust: `link.hover_thrust`, else m g / (4 b
     /// Ω_max²) of `[vehicle]` (the torque profile's throttle at hover).
     pub fn hover_thrust(&self) -> f64 {

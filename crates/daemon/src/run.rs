@@ -383,6 +383,11 @@ fn sim(
     let name = ScenarioName::parse(&config.sim.scenario)
         .ok_or_else(|| DaemonError::Usage(format!("unknown scenario `{}`", config.sim.scenario)))?;
     let vision = name.vision();
+    if vision.is_some() {
+        config
+            .check_simulated_profile()
+            .map_err(DaemonError::Usage)?;
+    }
     if let Some(w) = vision.and_then(|_| config.touchdown_view_warning()) {
         crate::output::warn(&w);
     }

@@ -121,21 +121,29 @@ struct Landing {
     log: BTreeMap<String, Vec<Msg>>,
 }
 
-fn fly_attitude_landing(autopilot: &str, seed: u64) -> Landing {
-    let tag = format!("prof-{autopilot}");
+fn fly_attitude_landing(
+    autopilot: &str,
+    seed: u64,
+    emulator_args: &[&str],
+    extra_toml: &str,
+) -> Landing {
+    let tag = format!("prof-{autopilot}-{seed}");
     let dir = TempDir::new(&tag);
     let cfg = dir.path("attitude.toml");
-    std::fs::write(&cfg, attitude_toml(autopilot)).unwrap();
+    std::fs::write(&cfg, attitude_toml(autopilot) + extra_toml).unwrap();
     let cfg = cfg.to_str().unwrap().to_string();
     let emu_json = dir.path("emu.json");
-    let (emu, device, url) = emulator_with_camera(&[
+    let seed_arg = seed.to_string();
+    let mut args = vec![
         "--seed",
-        &seed.to_string(),
+        &seed_arg,
         "--config",
         &cfg,
         "--summary",
         emu_json.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(emulator_args);
+    let (emu, device, url) = emulator_with_camera(&args);
     let mut emu = Reap(Some(emu));
     let at_rest = truth(&url);
     assert_eq!(at_rest["autopilot"], autopilot, "{at_rest}");
@@ -280,7 +288,7 @@ fn hil_profiles_attitude_on_px4_lands_on_the_pad_in_offboard() {
     // GIVEN the emulator as a PX4 vehicle at seed 41's offset from the pad, and quadd
     // configured for the attitude profile on PX4,
     // WHEN quadd flies its landing with SET_ATTITUDE_TARGET through PX4's attitude loop,
-    let l = fly_attitude_landing("px4", 41);
+    let l = fly_attitude_landing("px4", 41, &[], "");
     // THEN the thrust field is PX4's collective thrust, OFFBOARD was entered before the
     // flight, and the true touchdown is on the pad.
     let tf = l.hw["autopilot"]["thrust_field"]
@@ -294,7 +302,7 @@ fn hil_profiles_attitude_on_px4_lands_on_the_pad_in_offboard() {
 fn hil_profiles_attitude_on_ardupilot_lands_with_the_climb_rate_thrust_field_in_guided_nogps() {
     // GIVEN the emulator as an ArduCopter (GUID_OPTIONS 0: the thrust field is a climb rate)
     // at seed 42's offset, and quadd configured for the attitude profile on ArduPilot,
-    let l = fly_attitude_landing("ardupilot", 42);
+    let l = fly_attitude_landing("ardupilot", 42, &[], "");
     // THEN quadd read the climb-rate meaning from the vehicle (never a thrust into it: it
     // landed), entered GUIDED_NOGPS before the flight, and the true touchdown is on the pad.
     let tf = l.hw["autopilot"]["thrust_field"]
@@ -305,6 +313,27 @@ fn hil_profiles_attitude_on_ardupilot_lands_with_the_climb_rate_thrust_field_in_
         "WPNAV_SPEED_UP/DN 250/150 cm/s read: {tf}"
     );
     expect_attitude_landing(&l, Autopilot::ArduPilot, "GUIDED_NOGPS", 42);
+}
+
+#[test]
+fn hil_profiles_attitude_on_ardupilot_with_guid_options_bit_3_flies_the_field_as_thrust() {
+    // GIVEN an ArduCopter whose GUID_OPTIONS has bit 3 (8: "SetAttitudeTarget_ThrustAsThrust")
+    // set, at seed 45's offset — a 1.0 kg vehicle, so its hover thrust is 0.625 of full, not
+    // the climb-rate meaning's 0.5 "hold" (which Table 1's 0.5 hover would hide),
+    let l = fly_attitude_landing(
+        "ardupilot",
+        45,
+        &["--guid-options", "8"],
+        "\n[vehicle]\nm = 1.0\n",
+    );
+    // THEN quadd read that meaning from the vehicle and sent collective thrust (climb-rate
+    // fields would hold 0.5, 80 % of the hover thrust: the vehicle would not climb), and it
+    // landed.
+    let tf = l.hw["autopilot"]["thrust_field"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(tf.starts_with("collective thrust (hover at 0.625)"), "{tf}");
+    expect_attitude_landing(&l, Autopilot::ArduPilot, "GUIDED_NOGPS", 45);
 }
 
 #[test]

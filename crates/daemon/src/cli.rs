@@ -172,6 +172,10 @@ pub struct EmulateArgs {
     /// No barometer: the vehicle sends no SCALED_PRESSURE and HIGHRES_IMU without pressure.
     #[arg(long)]
     pub no_barometer: bool,
+    /// The emulated ArduCopter's GUID_OPTIONS (bit 3, value 8: SET_ATTITUDE_TARGET's thrust
+    /// field is thrust, not a climb rate). Default 0.
+    #[arg(long, value_name = "N")]
+    pub guid_options: Option<u32>,
 }
 
 /// `--autopilot` of `quadd emulate`.

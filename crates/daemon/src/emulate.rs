@@ -97,6 +97,8 @@ pub struct EmulateOptions {
     pub autopilot: Option<quadd_link::Autopilot>,
     /// `--no-barometer`: the vehicle has no barometer.
     pub no_barometer: bool,
+    /// `--guid-options N`: the emulated ArduCopter's GUID_OPTIONS.
+    pub guid_options: Option<u32>,
 }
 
 /// The emulated vehicle of `config` and `seed`, and its start offset (north, east) [m] from the
@@ -255,6 +257,9 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
     let (mut emu_cfg, start) = emulator_config(&config, seed);
     emu_cfg.local_position = !opts.no_local_position;
     emu_cfg.barometer = !opts.no_barometer;
+    if let Some(g) = opts.guid_options {
+        emu_cfg.guid_options = g;
+    }
     let sim = crate::vision_run::sim_config(&config);
     // Bind first: a port in use is refused before anything starts.
     let server = opts

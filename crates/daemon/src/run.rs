@@ -126,6 +126,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 no_local_position: args.no_local_position,
                 autopilot: args.autopilot.map(crate::cli::AutopilotArg::autopilot),
                 no_barometer: args.no_barometer,
+                guid_options: args.guid_options,
             }),
             Command::Check(args) => {
                 let run = RunArgs {

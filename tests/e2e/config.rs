@@ -165,3 +165,46 @@ fn the_configured_vehicle_reaches_the_landing() {
     assert_ne!(default["touchdown"], heavy["touchdown"]);
     assert_ne!(default["final_state"], heavy["final_state"]);
 }
+
+#[test]
+fn values_the_stack_cannot_use_exit_2_naming_their_own_key_and_line() {
+    let dir = TempDir::new("badvals");
+    // A pad velocity has two components (north, east): a third one used to be dropped.
+    let e = error_of(
+        &dir,
+        "v3.toml",
+        "[sim]\npad_velocity_m_s = [0.0, 0.0, 5.0]\n",
+    );
+    assert!(
+        e.contains("v3.toml:2:") && e.contains("`sim.pad_velocity_m_s`"),
+        "{e}"
+    );
+    assert!(e.contains("2 values") && e.contains("got 3"), "{e}");
+    // NaN in one key of the pad's motion is reported at that key and its line, not at
+    // `sim.pad_yaw_rad`.
+    for key in ["pad_pass_time_s", "pad_yaw_rate_rad_s", "pad_yaw_rad"] {
+        let e = error_of(&dir, "nan.toml", &format!("[sim]\nseed = 4\n{key} = nan\n"));
+        assert!(
+            e.contains(&format!("nan.toml:3:")) && e.contains(&format!("`sim.{key}`")),
+            "{key}: {e}"
+        );
+    }
+    // A 10 Hz loop the flight design cannot stabilise is a configuration error that names
+    // the loop rate, not the vehicle.
+    let e = error_of(
+        &dir,
+        "slow.toml",
+        "[loop]\nrate_hz = 10\n\n[camera]\nrate_hz = 10\n",
+    );
+    assert!(
+        e.contains("slow.toml:2:") && e.contains("`loop.rate_hz`"),
+        "{e}"
+    );
+    // A camera latency beyond what the estimator's histories compensate is refused.
+    let e = error_of(&dir, "late.toml", "[camera]\nlatency_s = 0.35\n");
+    assert!(
+        e.contains("late.toml:2:") && e.contains("`camera.latency_s`"),
+        "{e}"
+    );
+    assert!(e.contains("at most 0.3 s"), "{e}");
+}

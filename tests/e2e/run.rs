@@ -398,3 +398,42 @@ fn a_full_or_closed_stdout_loses_neither_the_summary_nor_the_exit_code() {
         assert!(read_mcap(&dir.path(&format!("{tag}.mcap")))["/control/command"].len() > 150);
     }
 }
+
+#[test]
+fn a_landing_at_the_fastest_loop_rate_the_stack_accepts_lands() {
+    // GIVEN a 2000 Hz loop (the top of loop.rate_hz's range) on a 0.5 ms physics step: the
+    // estimator's replay histories were a fixed number of steps (64 = 32 ms at 2000 Hz), less
+    // than the camera's 50 ms latency, so every fix was too old and the landing searched, then
+    // landed in place
+    let dir = TempDir::new("rate2000");
+    std::fs::write(
+        dir.path("c.toml"),
+        "[loop]\nrate_hz = 2000\nphysics_step_s = 0.0005\n",
+    )
+    .unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--config",
+            "c.toml",
+            "--summary",
+            "s.json",
+            "--log",
+            "l.mcap",
+            "--instance",
+            &instance("rate2000"),
+        ],
+    );
+    // THEN it lands on the pad like the 200 Hz loop (exit 0, within 5 cm)
+    expect_code(&out, 0);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["landed"], true, "{s}");
+    assert_eq!(s["loop_period_us"]["p50"], 500.0, "{}", s["loop_period_us"]);
+    let (x, y) = (
+        s["touchdown"]["x"].as_f64().unwrap(),
+        s["touchdown"]["y"].as_f64().unwrap(),
+    );
+    assert!(x.hypot(y) <= 0.05, "{}", s["touchdown"]);
+}

@@ -93,15 +93,18 @@ pub struct CameraSection {
     /// Principal point y [px].
     pub cy_px: f64,
     /// OpenCV distortion [k1, k2, p1, p2, k3] (the rendered camera distorts with it).
+    #[serde(deserialize_with = "exact_len::array")]
     pub distortion: [f64; 5],
     /// OpenCV calibration YAML (`quadd calibrate`; `--calibration` sets it); its intrinsics
     /// and size replace the six keys above and `distortion`. "" = none. Relative to the current
     /// directory.
     pub calibration_file: String,
     /// Optical centre in the body frame FRD [m].
+    #[serde(deserialize_with = "exact_len::array")]
     pub mount_position_m: [f64; 3],
     /// Rotation of the camera from the nominal downward mount, roll/pitch/yaw about the body
     /// axes (eq. 6 ZYX) [rad].
+    #[serde(deserialize_with = "exact_len::array")]
     pub mount_rpy_rad: [f64; 3],
     /// Frame rate [Hz]; `/vision/marker` is written once per frame.
     pub rate_hz: f64,
@@ -198,16 +201,20 @@ impl CameraSection {
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerSection {
     /// Lemma 1 gain K = diag(..) [N·m/rad] (eq. 15; Table 1: 180).
+    #[serde(deserialize_with = "exact_len::array")]
     pub attitude_k_nm_per_rad: [f64; 3],
     /// Lemma 1 gain B = diag(..) [N·m·s/rad] (eq. 15; Table 1: 240).
+    #[serde(deserialize_with = "exact_len::array")]
     pub attitude_b_nm_s_per_rad: [f64; 3],
     /// Lemma 2 gain α [1/s²] (eq. 19; Table 1: 4).
     pub altitude_alpha_per_s2: f64,
     /// Lemma 2 gain β [1/s] (eq. 19; Table 1: 4).
     pub altitude_beta_per_s: f64,
     /// Mode-2 LQR state weights Q = diag(..), pinned state order [1/unit²] (pinned default I₁₂).
+    #[serde(deserialize_with = "exact_len::array")]
     pub lqr_q_diag: [f64; 12],
     /// Mode-2 LQR input weights R = diag(..) for μ = [u₁, Mα, Mβ, Mγ] (pinned default I₄).
+    #[serde(deserialize_with = "exact_len::array")]
     pub lqr_r_diag: [f64; 4],
     /// Time of the switch to mode 2 in `example3` [s] (pinned default 8).
     pub mode2_switch_time_s: f64,
@@ -320,6 +327,7 @@ pub struct SimSection {
     /// IMU accelerometer initial bias standard deviation [m/s²].
     pub imu_accel_initial_bias_std: f64,
     /// Earth magnetic field, NED [gauss].
+    #[serde(deserialize_with = "exact_len::array")]
     pub imu_mag_field_ned_gauss: [f64; 3],
     /// Magnetometer white noise per sample [gauss].
     pub imu_mag_noise_std_gauss: f64,
@@ -338,6 +346,7 @@ pub struct SimSection {
     /// hover/landing fault injection: accelerometer offset, body FRD [m/s²], from
     /// `accel_fault_after_hover_s` into the hover hold (all zero: no fault). Exercises the
     /// estimator failsafe.
+    #[serde(deserialize_with = "exact_len::array")]
     pub accel_fault_body_m_s2: [f64; 3],
     /// hover/landing fault injection: delay after entering the hover hold [s].
     pub accel_fault_after_hover_s: f64,
@@ -356,6 +365,7 @@ pub struct SimSection {
     pub pad_yaw_rad: f64,
     /// hover/landing: the pad's true velocity over the ground, [north, east] [m/s] (a moving
     /// platform; 0 = still).
+    #[serde(deserialize_with = "exact_len::array")]
     pub pad_velocity_m_s: [f64; 2],
     /// hover/landing: the pad's true turn rate about down [rad/s]; its velocity turns with it.
     pub pad_yaw_rate_rad_s: f64,
@@ -448,6 +458,7 @@ pub struct LinkSection {
     /// Torque profile: the moments that are controls ±1, body FRD [N·m]; unset = from
     /// `[vehicle]` with S = Ω_max² − Ω_min²: plus [l b S, l b S, 2 d S], x [√2 l b S, √2 l b S, 2 d S].
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, deserialize_with = "exact_len::option_array")]
     pub moment_max_nm: Option<[f64; 3]>,
     /// What quadd sends the vehicle: `"torque"` (SET_ACTUATOR_CONTROL_TARGET: quadd is the
     /// attitude controller), `"attitude"` (SET_ATTITUDE_TARGET: the autopilot's inner loop tracks
@@ -553,10 +564,12 @@ pub struct MissionSection {
     /// Lost for this long lands in place (exit 1) [s].
     pub land_in_place_after_s: f64,
     /// Example 1 initial attitude ξ(0) = [φ, θ, ψ] [rad] (pinned: [π/6, −π/6, 0]).
+    #[serde(deserialize_with = "exact_len::array")]
     pub example1_attitude_rad: [f64; 3],
     /// Example 1 initial and desired z(0) = z_d, NED [m] (pinned: −10).
     pub example1_z_m: f64,
     /// Examples 2–3 disturbance torque, body FRD [N·m] (pinned: [2, 2, 0]).
+    #[serde(deserialize_with = "exact_len::array")]
     pub example2_torque_nm: [f64; 3],
     /// Examples 2–3 disturbance start [s] (pinned: 5).
     pub example2_torque_start_s: f64,
@@ -1660,10 +1673,9 @@ impl Config {
         non_negative("sim.occlusion_after_descent_s", s.occlusion_after_descent_s)?;
         non_negative("sim.start_offset_max_m", s.start_offset_max_m)?;
         non_negative("sim.hover_settle_s", s.hover_settle_s)?;
-        finite_all(
-            "sim.pad_yaw_rad",
-            &[s.pad_yaw_rad, s.pad_yaw_rate_rad_s, s.pad_pass_time_s],
-        )?;
+        finite_all("sim.pad_yaw_rad", &[s.pad_yaw_rad])?;
+        finite_all("sim.pad_yaw_rate_rad_s", &[s.pad_yaw_rate_rad_s])?;
+        finite_all("sim.pad_pass_time_s", &[s.pad_pass_time_s])?;
         finite_all("sim.pad_velocity_m_s", &s.pad_velocity_m_s)?;
         if s.pad_velocity_m_s[0].hypot(s.pad_velocity_m_s[1]) > 5.0 {
             return Err(invalid(
@@ -1752,6 +1764,16 @@ impl Config {
             ));
         }
         non_negative("camera.latency_s", cam.latency_s)?;
+        if cam.latency_s > quadd_flight::config::MAX_CAMERA_LATENCY_S {
+            return Err(invalid(
+                "camera.latency_s",
+                format!(
+                    "{} s: at most {} s (the longest delay the estimator's histories compensate)",
+                    cam.latency_s,
+                    quadd_flight::config::MAX_CAMERA_LATENCY_S
+                ),
+            ));
+        }
         if let Err(e) = self.camera.from_keys().intrinsics.validate() {
             return Err(invalid("camera.fx_px", e.to_string()));
         }
@@ -1975,7 +1997,25 @@ impl Config {
                 {
                     quadd_controller::attitude_target::INNER_LOOP_KEY
                 }
-                VehicleError::Design(_) => "vehicle.m",
+                VehicleError::Design(why) => {
+                    // The same vehicle at the default loop rate: if that design is stable,
+                    // the rate is what the design cannot fly, not the vehicle.
+                    let mut at_default = flight.clone();
+                    at_default.loop_rate_hz = f64::from(LoopSection::default().rate_hz);
+                    if at_default.loop_rate_hz != flight.loop_rate_hz
+                        && at_default.check_vehicle().is_ok()
+                    {
+                        return invalid(
+                            "loop.rate_hz",
+                            format!(
+                                "{} Hz: the flight design is not stable at this rate (it is at \
+                                 {} Hz): raise loop.rate_hz ({why})",
+                                flight.loop_rate_hz, at_default.loop_rate_hz
+                            ),
+                        );
+                    }
+                    "vehicle.m"
+                }
             };
             invalid(key, e.to_string())
         })
@@ -2406,6 +2446,33 @@ fn locate(text: &str, section: &str, key: &str) -> Option<(usize, usize)> {
         (l.split('=').next().unwrap_or("").trim() == dotted)
             .then(|| (i + 1, raw.len() - l.len() + 1))
     })
+}
+
+/// Fixed-length arrays that refuse any other length: serde's `[T; N]` reads the first `N`
+/// elements and ignores the rest, so `pad_velocity_m_s = [0, 0, 5]` would silently drop the 5.
+mod exact_len {
+    use serde::{Deserialize, Deserializer};
+
+    fn exact<'de, D: Deserializer<'de>, const N: usize>(v: Vec<f64>) -> Result<[f64; N], D::Error> {
+        let got = v.len();
+        <[f64; N]>::try_from(v).map_err(|_| {
+            serde::de::Error::custom(format!("expected an array of {N} values, got {got}"))
+        })
+    }
+
+    /// `[f64; N]` of exactly `N` values.
+    pub fn array<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[f64; N], D::Error> {
+        exact::<D, N>(Vec::<f64>::deserialize(d)?)
+    }
+
+    /// `Option<[f64; N]>` of exactly `N` values when present.
+    pub fn option_array<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<Option<[f64; N]>, D::Error> {
+        Option::<Vec<f64>>::deserialize(d)?
+            .map(exact::<D, N>)
+            .transpose()
+    }
 }
 
 #[cfg(test)]

@@ -109,6 +109,16 @@ pub fn flight_vehicle() -> Params {
     }
 }
 
+/// The longest camera latency (capture to delivery) the estimator compensates [s]: a fix
+/// older than its histories cannot be applied at its capture time ([`FlightConfig::estimator_config`]).
+pub const MAX_CAMERA_LATENCY_S: f64 = 0.3;
+
+/// The time the Kalman filter's replay history spans at any loop rate [s] (64 steps at 200 Hz).
+pub const KALMAN_HISTORY_S: f64 = 0.32;
+
+/// The time the attitude history spans at any loop rate [s] (128 samples at 200 Hz).
+pub const ATTITUDE_HISTORY_S: f64 = 0.64;
+
 /// Smallest thrust-to-weight ratio 4bΩ_max²/(mg) the flight design accepts: below it the
 /// altitude law and the attitude law cannot both be served at full tilt authority.
 pub const MIN_THRUST_TO_WEIGHT: f64 = 1.3;
@@ -417,6 +427,19 @@ impl FlightConfig {
         })
     }
 
+    /// The estimator's configuration with its histories long enough for the loop rate: the
+    /// Kalman replay ring spans at least [`KALMAN_HISTORY_S`] and the attitude history
+    /// [`ATTITUDE_HISTORY_S`] (the estimator steps once per tick), so a fix delayed by up to
+    /// [`MAX_CAMERA_LATENCY_S`] is applied at its capture time whatever the rate — a fixed
+    /// number of steps would span 32 ms at 2000 Hz, less than the camera's latency.
+    pub fn estimator_config(&self) -> EstimatorConfig {
+        let steps = |span_s: f64| (span_s * self.loop_rate_hz).ceil() as usize + 1;
+        let mut e = self.estimator;
+        e.kalman.history_len = e.kalman.history_len.max(steps(KALMAN_HISTORY_S));
+        e.attitude_history_len = e.attitude_history_len.max(steps(ATTITUDE_HISTORY_S));
+        e
+    }
+
     /// Checks every part.
     pub fn validate(&self) -> Result<(), FlightError> {
         self.vehicle
@@ -467,6 +490,13 @@ impl FlightConfig {
             )));
         }
         self.camera.validate()?;
+        if self.camera.latency_s > MAX_CAMERA_LATENCY_S {
+            return Err(FlightError::Config(format!(
+                "camera latency_s {} s: at most {MAX_CAMERA_LATENCY_S} s (the longest delay the \
+                 estimator's histories compensate)",
+                self.camera.latency_s
+            )));
+        }
         self.pad.validate()?;
         self.detector.validate()?;
         self.estimator.validate()?;

@@ -259,7 +259,7 @@ impl FlightStack {
             .map(|m| m.id);
         Ok(Self {
             detector: MarkerDetector::new(&cfg.camera, &cfg.pad, cfg.detector)?,
-            estimator: Estimator::new(cfg.estimator)?,
+            estimator: Estimator::new(cfg.estimator_config())?,
             controller: Controller::new(&config, &nominal)?,
             mission: Mission::new(cfg.mission)?,
             attitude_law,

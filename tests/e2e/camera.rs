@@ -24,10 +24,18 @@ const TRUTH_REL_NED: [f64; 3] = [0.15, 0.10, 1.5];
 /// Frames in the clip, and its rate [Hz]: a 10 s clip.
 const CLIP_FRAMES: usize = 300;
 const CLIP_FPS: f64 = 30.0;
+/// Clips that end after the pre-arm checks and before the take-off (see the test), shortest
+/// first.
+const CLIP_SHORT_FRAMES: [usize; 3] = [90, 150, 240];
 
 /// Writes a `CLIP_FRAMES`-frame MJPG/AVI of the level vehicle hovering at `-TRUTH_REL_NED`
 /// over marker 0 of side 0.32 m, rendered with the default camera; returns its intrinsics.
 fn write_clip(path: &std::path::Path) -> Intrinsics {
+    write_clip_of(path, CLIP_FRAMES)
+}
+
+/// [`write_clip`] with `frames` frames.
+fn write_clip_of(path: &std::path::Path, frames: usize) -> Intrinsics {
     let camera = CameraConfig::default();
     let pad = PadConfig::single(0, 0.32);
     let mut cam = SyntheticCamera::new(&camera, &pad, RenderConfig::default(), 7).unwrap();
@@ -47,9 +55,37 @@ fn write_clip(path: &std::path::Path) -> Intrinsics {
     .unwrap();
     assert!(w.is_opened().unwrap(), "OpenCV cannot write MJPG/AVI here");
     let mut bgr = Mat::default();
-    for _ in 0..CLIP_FRAMES {
+    for _ in 0..frames {
         let gray = cam.render(&x).unwrap();
         imgproc::cvt_color_def(gray, &mut bgr, imgproc::COLOR_GRAY2BGR).unwrap();
+        w.write(&bgr).unwrap();
+    }
+    w.release().unwrap();
+    i
+}
+
+/// Writes a `frames`-frame MJPG/AVI of plain grey ground (no marker) at the default camera's
+/// size; returns its intrinsics.
+fn write_blank_clip(path: &std::path::Path, frames: usize) -> Intrinsics {
+    let i = CameraConfig::default().intrinsics;
+    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut w = videoio::VideoWriter::new(
+        path.display().to_string(),
+        fourcc,
+        CLIP_FPS,
+        Size::new(i.width, i.height),
+        true,
+    )
+    .unwrap();
+    assert!(w.is_opened().unwrap(), "OpenCV cannot write MJPG/AVI here");
+    let bgr = Mat::new_rows_cols_with_default(
+        i.height,
+        i.width,
+        opencv::core::CV_8UC3,
+        opencv::core::Scalar::all(128.0),
+    )
+    .unwrap();
+    for _ in 0..frames {
         w.write(&bgr).unwrap();
     }
     w.release().unwrap();
@@ -282,4 +318,145 @@ fn hardware_camera_refusals_name_the_problem_and_exit_2() {
         .unwrap();
     expect_code(&out, 2);
     assert!(String::from_utf8_lossy(&out.stderr).contains("--calibration needs --hardware"));
+}
+
+/// A one-shot HTTP server on 127.0.0.1 that answers every request with `head` and then holds
+/// the connection open without a byte more; returns its URL.
+fn http_server(head: &'static str) -> String {
+    use std::io::{Read as _, Write as _};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/video.mjpg", listener.local_addr().unwrap());
+    std::thread::spawn(move || {
+        for mut conn in listener.incoming().flatten() {
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 4096];
+                let _ = conn.read(&mut buf);
+                let _ = conn.write_all(head.as_bytes());
+                std::thread::sleep(Duration::from_secs(30));
+            });
+        }
+    });
+    url
+}
+
+#[test]
+fn a_camera_url_that_answers_404_and_one_that_stalls_are_the_same_fault_with_the_http_status() {
+    // GIVEN an IP camera URL that answers 404, and one that answers 200 with an MJPEG
+    // header and then sends nothing
+    let not_found = http_server("HTTP/1.0 404 Not Found\r\nContent-Length: 0\r\n\r\n");
+    let stalled = http_server(
+        "HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=frame\r\n\r\n",
+    );
+    let dir = TempDir::new("camera-http");
+    let run = |url: &str| {
+        let inst = instance("camhttp");
+        let out = quadd()
+            .current_dir(&dir.0)
+            .args([
+                "--hardware",
+                "/nonexistent/tty",
+                "--instance",
+                &inst,
+                "--camera",
+                url,
+            ])
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    // THEN both are refused before the link opens with the same exit code (2: the camera
+    // cannot be used), and each says what the server answered
+    let (code, e) = run(&not_found);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(
+        e.contains(&not_found) && e.contains("HTTP 404 Not Found"),
+        "{e}"
+    );
+    let (code, e) = run(&stalled);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(
+        e.contains(&stalled) && e.contains("no first frame") && e.contains("HTTP 200 OK"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_camera_that_stops_before_the_take_off_keeps_the_vehicle_on_the_ground() {
+    // GIVEN a clip of the bare ground (no marker, so nothing contradicts the vehicle at rest)
+    // that ends during the ground alignment (after the pre-arm checks have seen it deliver,
+    // before the mission's take-off 2 s after arming), and a vehicle emulator on a pty. The
+    // clip plays from before the pre-arm checks, so on a machine slow enough that they
+    // outlast it (they refuse a stopped camera too) the next, longer clip is tried.
+    let dir = TempDir::new("camera-ends");
+    let fly = |frames: usize| {
+        let name = format!("short{frames}.avi");
+        let intr = write_blank_clip(&dir.path(&name), frames);
+        intr.save_yaml(dir.path("cam.yaml"), None).unwrap();
+        let (emu, device) = emulator();
+        let mut emu = Reap(Some(emu));
+        let hw = quadd()
+            .current_dir(&dir.0)
+            .args([
+                "--hardware",
+                &device,
+                "--camera",
+                &name,
+                "--calibration",
+                "cam.yaml",
+                "--log",
+                "hw.mcap",
+                "--summary",
+                "s.json",
+                "--instance",
+                &instance("camends"),
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let out = wait_with_limit(hw, Duration::from_secs(40));
+        let emu = emu.take();
+        sigint(&emu);
+        let _ = emu.wait_with_output();
+        out
+    };
+    // WHEN quadd is asked to land with it
+    let mut tried = Vec::new();
+    let out = CLIP_SHORT_FRAMES
+        .iter()
+        .map(|&frames| {
+            let out = fly(frames);
+            tried.push(frames);
+            out
+        })
+        .find(|out| !String::from_utf8_lossy(&out.stderr).contains("pre-arm checks failed"))
+        .unwrap_or_else(|| panic!("every clip ({tried:?} frames) ended within the pre-arm checks"));
+    let text = format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // THEN it does not take off: exit 1, the reason on stderr, the mission disarmed from the
+    // arming phase, the summary's stop is the camera's, and the vehicle never climbed (it
+    // used to fly on for ≈ 70 s without a camera)
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("camera stopped before the take-off"), "{text}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["stop"], "camera_stopped", "{s}");
+    assert_eq!(s["final_phase"], "disarmed", "{s}");
+    assert_eq!(s["mission_met"], false, "{s}");
+    let log = read_mcap(&dir.path("hw.mcap"));
+    let phases: Vec<f64> = json_of(&log, "/events")
+        .iter()
+        .filter(|e| e["kind"] == "mission_phase")
+        .map(|e| e["value"].as_f64().unwrap())
+        .collect();
+    // PHASE_NAMES: 1 arming, 2 takeoff, 13 disarmed.
+    assert!(!phases.contains(&2.0), "{phases:?}\n{text}");
+    assert!(phases.contains(&13.0), "{phases:?}\n{text}");
 }

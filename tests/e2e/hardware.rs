@@ -235,6 +235,12 @@ fn a_vehicle_that_sends_only_heartbeats_is_refused_at_pre_arm_and_sigint_stops_t
         "{t}"
     );
     assert!(!got_command(&vehicle));
+    // ... and writes the summary it was asked for: not flown, stopped by the signal.
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("hb-int.json")).unwrap()).unwrap();
+    assert_eq!(s["stop"], "signal", "{s}");
+    assert_eq!(s["armed"], false, "{s}");
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::NOT_FLOWN);
 }
 
 /// The emulator's true altitude above its start [m], sampled every 10 ms with the wall time.

@@ -437,3 +437,50 @@ fn a_landing_at_the_fastest_loop_rate_the_stack_accepts_lands() {
     );
     assert!(x.hypot(y) <= 0.05, "{}", s["touchdown"]);
 }
+
+#[test]
+fn a_control_law_failure_still_writes_the_log_and_the_summary_and_exits_1() {
+    // GIVEN Example 2 with a 1e5 N m disturbance torque: the attitude leaves the Euler chart
+    // at the pulse's start (t = 5 s)
+    let dir = TempDir::new("lawfail");
+    std::fs::write(
+        dir.path("c.toml"),
+        "[mission]\nexample2_torque_nm = [1e5, 1e5, 0.0]\n",
+    )
+    .unwrap();
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example2",
+            "--config",
+            "c.toml",
+            "--summary",
+            "s.json",
+            "--log",
+            "l.mcap",
+            "--instance",
+            &instance("lawfail"),
+        ],
+    );
+    // THEN exit 1 with the reason on stderr, and the summary says what ended the run and
+    // when (it used to be missing), with the declared keys; the example is not "regulated".
+    expect_code(&out, 1);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("Euler singularity") && err.contains("t = 5"),
+        "{err}"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("s.json")).unwrap()).unwrap();
+    assert_eq!(s["stop"], "failed", "{s}");
+    let reason = s["reason"].as_str().unwrap();
+    assert!(reason.contains("Euler singularity"), "{reason}");
+    assert_eq!(s["regulated"], false, "{s}");
+    assert_eq!(s["ticks"], 1000, "{s}");
+    crate::support::assert_summary_declared(&s, quadd_daemon::summary::Runs::PAPER);
+    // The log up to the failure is a finished MCAP.
+    let log = read_mcap(&dir.path("l.mcap"));
+    assert_eq!(log["/truth/state"].len(), 1000);
+}

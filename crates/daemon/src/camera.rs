@@ -327,7 +327,16 @@ pub enum CameraError {
         /// Why.
         reason: String,
     },
-    /// The capture thread could not be started or did not answer.
+    /// The source opened no stream and delivered no first frame in time (a stream that
+    /// stalls after its headers, a device that never answers).
+    #[error("--camera {camera}: {reason}")]
+    Silent {
+        /// The `--camera` argument.
+        camera: String,
+        /// What was waited for, and for how long.
+        reason: String,
+    },
+    /// The capture thread could not be started.
     #[error("--camera {camera}: capture thread: {reason}")]
     Thread {
         /// The `--camera` argument.
@@ -501,17 +510,19 @@ impl Camera {
             Ok(Ok(info)) => info,
             Ok(Err(e)) => {
                 let _ = thread.join();
-                return Err(e);
+                return Err(with_http_status(e, source));
             }
             Err(_) => {
                 quit.store(true, Ordering::Relaxed);
-                return Err(CameraError::Thread {
+                let e = CameraError::Silent {
                     camera: name,
                     reason: format!(
-                        "the source did not open within {} s",
+                        "no first frame within {} s (the source opened nothing, or stalled \
+                         before its first frame)",
                         OPEN_TIMEOUT.as_secs()
                     ),
-                });
+                };
+                return Err(with_http_status(e, source));
             }
         };
         Ok(Self {
@@ -586,6 +597,69 @@ impl Drop for Camera {
     fn drop(&mut self) {
         self.quit.store(true, Ordering::Relaxed);
     }
+}
+
+/// `e` with the HTTP status of an `http://` stream added to its reason: OpenCV's FFmpeg
+/// backend says only "not opened" for a 404 and nothing for a server that answered 200 and
+/// then sent no frame, so the camera's own answer is asked for with a plain GET
+/// ([`http_status`]). Other sources and errors are returned as they are.
+fn with_http_status(e: CameraError, source: &CameraSource) -> CameraError {
+    let CameraSource::Stream(url) = source else {
+        return e;
+    };
+    let Some(status) = http_status(url, Duration::from_secs(2)) else {
+        return e;
+    };
+    let add = |reason: String| format!("{reason}; the server answers {status}");
+    match e {
+        CameraError::Open { camera, reason } => CameraError::Open {
+            camera,
+            reason: add(reason),
+        },
+        CameraError::NoFrame { camera, reason } => CameraError::NoFrame {
+            camera,
+            reason: add(reason),
+        },
+        CameraError::Silent { camera, reason } => CameraError::Silent {
+            camera,
+            reason: add(reason),
+        },
+        other => other,
+    }
+}
+
+/// The status line of an `http://` URL (`"HTTP 404 Not Found"`), from a plain HTTP/1.0 GET
+/// with `timeout` for the connection and for the answer; `None` for other schemes (https
+/// needs TLS) or when the server does not answer with a status line in time.
+pub fn http_status(url: &str, timeout: Duration) -> Option<String> {
+    use std::io::{BufRead as _, Read as _, Write as _};
+    use std::net::ToSocketAddrs as _;
+    let rest = url.strip_prefix("http://")?;
+    let (authority, path) = rest.find('/').map_or((rest, "/"), |i| rest.split_at(i));
+    let authority = authority.rsplit('@').next()?;
+    let addr_text = if authority.contains(':') && !authority.ends_with(']') {
+        authority.to_string()
+    } else {
+        format!("{authority}:80")
+    };
+    let addr = addr_text.to_socket_addrs().ok()?.next()?;
+    let mut stream = std::net::TcpStream::connect_timeout(&addr, timeout).ok()?;
+    stream.set_read_timeout(Some(timeout)).ok()?;
+    stream.set_write_timeout(Some(timeout)).ok()?;
+    write!(stream, "GET {path} HTTP/1.0\r\nHost: {authority}\r\n\r\n").ok()?;
+    let mut line = String::new();
+    std::io::BufReader::new(stream.take(1024))
+        .read_line(&mut line)
+        .ok()?;
+    let mut parts = line.trim_end().splitn(3, ' ');
+    let version = parts.next()?;
+    let code = parts.next()?;
+    if !version.starts_with("HTTP/") || code.len() != 3 || !code.bytes().all(|b| b.is_ascii_digit())
+    {
+        return None;
+    }
+    let text = parts.next().unwrap_or("");
+    Some(format!("HTTP {code} {text}").trim_end().to_string())
 }
 
 /// The capture thread's handles on the shared state.

@@ -43,6 +43,10 @@ pub enum StopReason {
     Signal(i32),
     /// A failsafe aborted the run (mission failed).
     Failsafe(EventKind),
+    /// The control law or the simulation failed mid-run (the Euler singularity, a non-finite
+    /// state); [`RunOutcome::failure`] says how. The log and the summary are still written;
+    /// exit 1.
+    Failed,
 }
 
 /// Loop statistics of a run.
@@ -123,6 +127,16 @@ pub struct RunOutcome {
     pub wall_s: f64,
     /// iceoryx2 sends that failed.
     pub ipc_send_errors: u64,
+    /// How the run failed ([`StopReason::Failed`]).
+    pub failure: Option<String>,
+}
+
+impl RunOutcome {
+    /// Ends the outcome as [`StopReason::Failed`] with `why`.
+    pub fn failed(&mut self, why: impl std::fmt::Display) {
+        self.stop = StopReason::Failed;
+        self.failure = Some(why.to_string());
+    }
 }
 
 /// Transitions and events kept in memory for the summary (preallocated; more are only logged).
@@ -140,8 +154,23 @@ pub fn run_paper<C: Clock>(
     let mut session = run.session()?;
     let wall0 = monotonic_ns();
     let mut observer = DaemonObserver::new(clock, publishers, recorder, config, run.period_s);
-    session.run(&mut observer)?;
-    Ok(observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9))
+    let result = session.run(&mut observer);
+    let mut outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
+    match result {
+        Ok(_) => {}
+        // A configuration the session refuses is the caller's error (exit 2), not a run.
+        Err(e @ SimError::Config(_)) => return Err(e),
+        Err(e) => {
+            let t = outcome.final_t;
+            let why = e.to_string();
+            if why.contains("t = ") {
+                outcome.failed(why);
+            } else {
+                outcome.failed(format_args!("at t = {t} s: {why}"));
+            }
+        }
+    }
+    Ok(outcome)
 }
 
 #[cfg(test)]

@@ -367,6 +367,11 @@ pub struct HardwareWorld<'a> {
     landing_targets_sent: u64,
     /// The estimate of the last tick (the touchdown when the autopilot lands the vehicle).
     last_estimate: Option<EstimatedTouchdown>,
+    /// The mission has not taken off yet (idle or arming, as of the last tick).
+    before_takeoff: bool,
+    /// The camera stopped before the take-off (tick time [s]): no camera, no take-off — the
+    /// land request then disarms from the arming phase.
+    camera_lost_before_takeoff: Option<f64>,
 }
 
 /// The landing-target profile's steps: quadd is the vision companion and the autopilot flies
@@ -451,6 +456,8 @@ impl<'a> HardwareWorld<'a> {
             search_timeout_s,
             landing_targets_sent: 0,
             last_estimate: None,
+            before_takeoff: true,
+            camera_lost_before_takeoff: None,
             link,
             camera,
             tel,
@@ -633,6 +640,11 @@ impl<'a> HardwareWorld<'a> {
         self.mode_lost
     }
 
+    /// When the camera was found stopped before the take-off [s] (the take-off was refused).
+    pub fn camera_lost_before_takeoff(&self) -> Option<f64> {
+        self.camera_lost_before_takeoff
+    }
+
     /// The vehicle's mode changes: (tick time [s], custom mode).
     pub fn mode_changes(&self, link_to_tick_s: f64) -> Vec<(f64, u32)> {
         self.tel
@@ -742,6 +754,16 @@ impl World for HardwareWorld<'_> {
             self.stats.capture_to_tick_us.add((t - tc) * 1e6);
             frame_capture_t = Some(tc);
         }
+        // A camera that stopped before the take-off (end of a file, a stream that ended): the
+        // mission is asked to land, which from the arming phase is a disarm — the vehicle
+        // never leaves the ground without the camera the landing needs.
+        if self.before_takeoff
+            && self.camera_lost_before_takeoff.is_none()
+            && self.camera.and_then(Camera::stopped).is_some()
+        {
+            self.camera_lost_before_takeoff = Some(t);
+            self.land = true;
+        }
         Ok(Some(SensorFrame {
             t,
             imu,
@@ -760,6 +782,7 @@ impl World for HardwareWorld<'_> {
         _on_step: &mut dyn FnMut(&quadd_dynamics::plant::PlantState),
     ) -> Result<(), SimError> {
         let m = &out.mission;
+        self.before_takeoff = matches!(m.phase, Phase::Idle | Phase::Arming);
         let handed_over = self.handed_over_t.is_some();
         if m.phase == Phase::Touchdown && self.touchdown.is_none() {
             use quadd_dynamics::state;
@@ -1637,6 +1660,10 @@ pub fn hardware(
             value: st.frames as f64,
         });
     }
+    let camera_lost_before_takeoff = session.world().camera_lost_before_takeoff();
+    if camera_lost_before_takeoff.is_some() {
+        observer.set_stop(StopReason::Failsafe(EventKind::CameraStopped));
+    }
     let gcs_stats = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     let end_kind = end.as_ref().ok().copied();
@@ -1686,7 +1713,12 @@ pub fn hardware(
                 reached_hover && land_requested && (safe_landing || autopilot_landed)
             }
         };
-    if refused_takeoff && !land_requested {
+    if let Some(t) = camera_lost_before_takeoff {
+        eprintln!(
+            "quadd: take-off refused: the camera stopped before the take-off (seen at t = \
+             {t:.2} s); disarmed"
+        );
+    } else if refused_takeoff && !land_requested {
         eprintln!(
             "quadd: take-off refused: estimator unhealthy during the ground alignment ({}); \
              disarmed",

@@ -330,6 +330,7 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
             events: self.events,
             wall_s,
             ipc_send_errors: self.publishers.map_or(0, |p| p.send_errors),
+            failure: None,
         }
     }
 }

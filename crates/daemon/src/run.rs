@@ -75,6 +75,10 @@ impl DaemonError {
             | DaemonError::Usage(_)
             | DaemonError::Scenario(_)
             | DaemonError::Replay(ReplayError::Format { .. }) => 2,
+            // A `--camera` that cannot deliver its first frame — missing, not a video, a 404,
+            // a stream that stalls, a wrong frame size — is refused before anything flies,
+            // like a bad argument; only a thread the system would not start is not the
+            // camera's fault.
             DaemonError::Camera(e) => {
                 if matches!(e, crate::camera::CameraError::Thread { .. }) {
                     1
@@ -527,7 +531,8 @@ fn sim(
             // The success rule of the paper examples (Python's `success` too), reported; the
             // exit code is the run's: a shortened example is a valid run that need not have
             // converged yet.
-            let met = run.scenario.regulated(&outcome.final_state);
+            let met =
+                outcome.stop != StopReason::Failed && run.scenario.regulated(&outcome.final_state);
             let mut json = serde_json::Map::new();
             json.insert("regulated".into(), json!(met));
             let human = format!(
@@ -600,6 +605,9 @@ fn sim(
         summary_path,
         extra,
     )?;
+    if let Some(why) = &outcome.failure {
+        crate::output::warn(&format!("quadd: error: {why}"));
+    }
     // The summary is out; a log that could not be written completely fails the run (exit 1).
     if let Some(e) = rec_error {
         return Err(DaemonError::Recorder(e));
@@ -607,7 +615,9 @@ fn sim(
     Ok(match outcome.stop {
         StopReason::Completed if met => Outcome::Success,
         StopReason::Signal(_) => Outcome::Success,
-        StopReason::Completed | StopReason::Failsafe(_) => Outcome::MissionFailed,
+        StopReason::Completed | StopReason::Failsafe(_) | StopReason::Failed => {
+            Outcome::MissionFailed
+        }
     })
 }
 
@@ -717,6 +727,9 @@ impl SimReport<'_> {
             },
             "ipc_send_errors": o.ipc_send_errors,
         });
+        if let (Some(why), Some(map)) = (&o.failure, v.as_object_mut()) {
+            map.insert("reason".into(), json!(why));
+        }
         if let (Some((extra, _)), Some(map)) = (&self.extra, v.as_object_mut()) {
             for (k, val) in extra {
                 map.insert(k.clone(), val.clone());
@@ -759,6 +772,10 @@ impl SimReport<'_> {
                 StopReason::Completed => "completed".to_string(),
                 StopReason::Signal(sig) => format!("stopped by signal {sig} (log finished)"),
                 StopReason::Failsafe(k) => format!("FAILED: failsafe {}", k.name()),
+                StopReason::Failed => format!(
+                    "FAILED: {}",
+                    o.failure.as_deref().unwrap_or("the run failed")
+                ),
             }
         );
         let _ = writeln!(
@@ -847,6 +864,7 @@ fn stop_name(s: StopReason) -> String {
         StopReason::Completed => "completed".into(),
         StopReason::Signal(sig) => format!("signal {sig}"),
         StopReason::Failsafe(k) => k.name().into(),
+        StopReason::Failed => "failed".into(),
     }
 }
 

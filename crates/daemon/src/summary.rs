@@ -171,8 +171,9 @@ pub const FIELDS: &[Field] = &[
         "stop",
         Runs::RUN,
         "what ended the run: `completed`, `signal N`, a failsafe event's name (e.g. \
-         `failsafe_link_lost`); before the take-off `no_heartbeat`, `prearm_failed`, \
-         `arm_refused` or `signal`",
+         `failsafe_link_lost`), `failed` (the control law or the simulation failed mid-run: \
+         `reason`); before the take-off `no_heartbeat`, `prearm_failed`, `arm_refused` or \
+         `signal`",
     ),
     f("mode_switches", Runs::LOOP, "the controller's mode changes"),
     opt("mode_switches[].t", Runs::LOOP, "when [s]"),
@@ -560,6 +561,11 @@ pub const FIELDS: &[Field] = &[
         "reason",
         Runs::NOT_FLOWN,
         "why it did not fly (the message printed on stderr)",
+    ),
+    opt(
+        "reason",
+        Runs::LOOP,
+        "how the run failed when `stop` is `failed` (the control law or the simulation, and when)",
     ),
     f(
         "prearm_failures",

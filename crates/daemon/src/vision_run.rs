@@ -405,8 +405,17 @@ pub fn run<C: Clock>(
     let wall0 = monotonic_ns();
     let mut observer =
         DaemonObserver::new(clock, publishers, recorder, config, period_s).with_gcs(gcs);
-    let end = session.run(&mut observer)?;
-    debug_assert!(end != End::WorldEnded, "a simulated world never runs out");
+    let end = session.run(&mut observer);
+    let failure = match end {
+        Ok(end) => {
+            debug_assert!(end != End::WorldEnded, "a simulated world never runs out");
+            None
+        }
+        // A configuration the session refuses is the caller's error (exit 2), not a run.
+        Err(e @ quadd_sim::SimError::Config(_)) => return Err(VisionRunError(e)),
+        // Failed mid-run: the metrics and the log up to here are the run's record.
+        Err(e) => Some(e),
+    };
     let Some(mut metrics) = session.metrics() else {
         return Err(VisionRunError(quadd_sim::SimError::Config(
             "a vision session without metrics".into(),
@@ -416,6 +425,15 @@ pub fn run<C: Clock>(
     metrics.relative_to_pad(session.world());
     let mut result = VisionResult::from_metrics(scenario, &metrics);
     result.gcs = observer.gcs_stats();
-    let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
+    let mut outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
+    if let Some(e) = failure {
+        let t = outcome.final_t;
+        let why = e.to_string();
+        if why.contains("t = ") {
+            outcome.failed(why);
+        } else {
+            outcome.failed(format_args!("at t = {t} s: {why}"));
+        }
+    }
     Ok((outcome, result))
 }

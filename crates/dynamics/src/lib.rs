@@ -47,7 +47,8 @@ pub enum DynamicsError {
     /// θ is at or beyond the Euler singularity |θ| ≥ π/2 − [`kinematics::SINGULARITY_MARGIN`],
     /// where L_ib of eq. (8) is undefined.
     #[error(
-        "Euler singularity: |theta| = {theta} rad is within the margin of pi/2 (eq. 8 is undefined)"
+        "Euler singularity: theta = {theta} rad, |theta| is not below pi/2 minus the margin (eq. 8 \
+         is undefined there)"
     )]
     EulerSingularity {
         /// The pitch angle θ [rad] that was rejected.

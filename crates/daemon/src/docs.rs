@@ -407,7 +407,12 @@ fn log_topics_page() -> String {
           a JSON Schema (schema encoding `jsonschema`), reproduced below. Numbers are written \
           in shortest round-trip form, so every f64 reads back bit for bit. The effective \
           configuration (TOML), scenario, seed, profile and version are written first as the \
-          MCAP metadata record `quadd`.\n\n\
+          MCAP metadata record `quadd`. When the run ends, the last record before the summary \
+          is the metadata record `quadd.outcome`: how it ended (`stop`: `completed`, \
+          `mission_failed`, `signal`, `failsafe`, `control_law_failure`, `config_error`, or a \
+          hardware step before the take-off such as `prearm_failed`), its `exit_code` and a \
+          `reason`; `quadd report` states it, and says the outcome is unknown for a log without \
+          it (an older quadd, a run killed by SIGKILL).\n\n\
           Conventions: `t` is the time the data is valid for, in seconds since the start of \
           the run (simulated time in `--sim`, monotonic time on hardware); SI units; inertial \
           frame NED (x north, y east, z down; altitude h = −z), body frame FRD (x forward, y \

@@ -103,7 +103,7 @@ use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
 use crate::config::Config;
 use crate::executor::StopReason;
 use crate::ipc::{self, Publishers};
-use crate::recorder::{Recorder, RecorderConfig};
+use crate::recorder::{LogOutcome, Recorder, RecorderConfig};
 use crate::run::{DaemonError, Outcome};
 use crate::stats::{Histogram, Percentiles};
 use crate::topics::{Event, EventKind};
@@ -1436,7 +1436,6 @@ pub fn hardware(
     let (pre, arm_rtt_s, commanding, rate_warnings) = match checked {
         Ok(v) => v,
         Err(e) => {
-            let _ = recorder.finish();
             if let Some(c) = camera {
                 c.finish();
             }
@@ -1467,6 +1466,7 @@ pub fn hardware(
                     format!("the autopilot on {device}: {why}; not armed")
                 }
             };
+            let _ = recorder.finish_with(&LogOutcome::not_flown(stop, &reason));
             if let Some(p) = summary_path {
                 crate::run::write_summary(
                     p,
@@ -1640,7 +1640,10 @@ pub fn hardware(
     let gcs_stats = observer.gcs_stats();
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     let end_kind = end.as_ref().ok().copied();
-    end.map_err(|e| DaemonError::VisionRun(crate::vision_run::VisionRunError(e)))?;
+    if let Err(e) = end {
+        let _ = recorder.finish_with(&LogOutcome::of_error(&e));
+        return Err(DaemonError::VisionRun(crate::vision_run::VisionRunError(e)));
+    }
     let metrics = session.metrics().ok_or_else(|| {
         DaemonError::VisionRun(crate::vision_run::VisionRunError(
             quadd_sim::SimError::Config("a vision session without metrics".into()),
@@ -1755,7 +1758,7 @@ pub fn hardware(
     let (m, h) = taps_summary(&tlog_file, taps, gcs_stats, forwarder.as_ref());
     extra.extend(m);
     human += &h;
-    let (rec, rec_error) = recorder.finish_partial();
+    let (rec, rec_error) = recorder.finish_with(&LogOutcome::of_hardware(&outcome.stop, met));
     let mut extra = Some((extra, human));
     crate::run::note_log_error(&mut extra, rec_error.as_ref());
     crate::run::report_run(

@@ -165,6 +165,91 @@ enum Record {
     Baro(BaroPayload),
     Detection(DetectionSample),
     Image(ImageRecord),
+    /// How the run ended: the log's closing `quadd.outcome` metadata (once, at the end).
+    Outcome(Box<LogOutcome>),
+}
+
+/// Name of the MCAP metadata record that closes a quadd log: how its run ended
+/// ([`LogOutcome`]; keys `stop`, `exit_code`, `reason`). `quadd report` reads it; a log without
+/// it (older quadd, cut short, converted) has no recorded outcome.
+pub const OUTCOME_METADATA: &str = "quadd.outcome";
+
+/// How a run ended, as its log records it ([`OUTCOME_METADATA`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LogOutcome {
+    /// Why it ended: `completed` (mission met), `mission_failed`, `signal`, `failsafe`,
+    /// `control_law_failure`, `config_error`, `input_error`, or, on hardware before the
+    /// take-off, `no_heartbeat`, `prearm_failed`, `arm_refused`, `mode_refused`,
+    /// `autopilot_settings`.
+    pub stop: &'static str,
+    /// The exit code of the run (0 success, 1 mission failed, 2 bad configuration).
+    pub exit_code: u8,
+    /// A sentence on it (the failsafe, the error, the signal); may be empty.
+    pub reason: String,
+}
+
+impl LogOutcome {
+    /// The outcome of a `--sim` run that ended with `run` (its stop reason and whether its
+    /// mission was met, or the error that ended it), with `quadd --sim`'s exit codes: a
+    /// signal is a normal end (0), a failsafe or a mission not met 1, a configuration error 2.
+    pub fn of_sim(run: Result<(&crate::executor::StopReason, bool), &quadd_sim::SimError>) -> Self {
+        use crate::executor::StopReason;
+        match run {
+            Ok((StopReason::Completed, true)) => Self::new("completed", 0, String::new()),
+            Ok((StopReason::Completed, false)) => Self::new(
+                "mission_failed",
+                1,
+                "all ticks ran; the mission was not met".into(),
+            ),
+            Ok((StopReason::Signal(s), _)) => {
+                Self::new("signal", 0, format!("stopped by signal {s}"))
+            }
+            Ok((StopReason::Failsafe(k), _)) => Self::new("failsafe", 1, k.name().into()),
+            Err(e) => Self::of_error(e),
+        }
+    }
+
+    /// The outcome of a `--hardware` flight: exit 0 exactly when its mission was met.
+    pub fn of_hardware(stop: &crate::executor::StopReason, mission_met: bool) -> Self {
+        let mut o = Self::of_sim(Ok((stop, mission_met)));
+        o.exit_code = u8::from(!mission_met);
+        o
+    }
+
+    /// The outcome of a run ended by the error `e`.
+    pub fn of_error(e: &quadd_sim::SimError) -> Self {
+        use quadd_sim::SimError;
+        match e {
+            SimError::Config(_) | SimError::Flight(quadd_flight::FlightError::Config(_)) => {
+                Self::new("config_error", 2, e.to_string())
+            }
+            SimError::Input(_) => Self::new("input_error", 1, e.to_string()),
+            SimError::Interrupted => Self::new("signal", 0, e.to_string()),
+            _ => Self::new("control_law_failure", 1, e.to_string()),
+        }
+    }
+
+    /// A hardware run that ended before the take-off: `stop` names the step, exit 1.
+    pub fn not_flown(stop: &'static str, reason: &str) -> Self {
+        Self::new(stop, 1, reason.into())
+    }
+
+    fn new(stop: &'static str, exit_code: u8, reason: String) -> Self {
+        Self {
+            stop,
+            exit_code,
+            reason,
+        }
+    }
+
+    /// The metadata record's key-value map.
+    pub fn metadata(&self) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("stop".into(), self.stop.into()),
+            ("exit_code".into(), self.exit_code.to_string()),
+            ("reason".into(), self.reason.clone()),
+        ])
+    }
 }
 
 /// The tick's end of the image pool.
@@ -400,6 +485,17 @@ impl Recorder {
             (stats, None) => Ok(stats),
             (_, Some(e)) => Err(e),
         }
+    }
+
+    /// As [`Self::finish_partial`], closing the log with `outcome` (the `quadd.outcome`
+    /// metadata, [`OUTCOME_METADATA`]) after every queued record: how the run ended, for
+    /// `quadd report`. Waits for room in the queue (the run is over).
+    pub fn finish_with(self, outcome: &LogOutcome) -> (RecorderStats, Option<RecorderError>) {
+        if let Some(tx) = &self.tx {
+            // An error means the writer stopped (its error comes back below).
+            let _ = tx.send(Record::Outcome(Box::new(outcome.clone())));
+        }
+        self.finish_partial()
     }
 
     /// As [`Self::finish`], keeping what was recorded when the writer failed (a full disk):
@@ -1207,6 +1303,13 @@ impl Writer {
                 }
                 Record::Detection(d) => self.write_detection(&d)?,
                 Record::Image(img) => self.write_image(img)?,
+                Record::Outcome(o) => {
+                    let res = self.mcap.write_metadata(&mcap::records::Metadata {
+                        name: OUTCOME_METADATA.into(),
+                        metadata: o.metadata(),
+                    });
+                    res.map_err(|e| self.mcap_err(e))?;
+                }
             }
             self.maybe_flush()?;
         }

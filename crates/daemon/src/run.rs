@@ -14,7 +14,7 @@ use crate::config::{Config, ConfigError};
 use crate::executor::{RunOutcome, StopReason};
 use crate::ipc::{self, IpcError, Publishers};
 use crate::paths::{NamedPath, Role};
-use crate::recorder::{Recorder, RecorderConfig, RecorderError, RecorderStats};
+use crate::recorder::{LogOutcome, Recorder, RecorderConfig, RecorderError, RecorderStats};
 use crate::replay::{self, ReplayError};
 use crate::scenario::{ScenarioError, ScenarioName, paper_run, paper_scenario};
 use crate::stats::Percentiles;
@@ -516,7 +516,8 @@ fn sim(
             };
             // Finish the log whatever happened, then report.
             drop(publishers);
-            let (rec_stats, rec_error) = recorder.finish_partial();
+            let ended = LogOutcome::of_sim(result.as_ref().map(|o| (&o.stop, true)));
+            let (rec_stats, rec_error) = recorder.finish_with(&ended);
             let outcome = result.map_err(|e| match e {
                 quadd_sim::SimError::Config(m) => DaemonError::Usage(format!(
                     "configuration of the {} scenario: {m}",
@@ -570,7 +571,9 @@ fn sim(
                 )
             };
             drop(publishers);
-            let (rec_stats, rec_error) = recorder.finish_partial();
+            let ended = result.as_ref().map(|(o, vr)| (&o.stop, vr.mission_met));
+            let ended = LogOutcome::of_sim(ended.map_err(|e| &e.0));
+            let (rec_stats, rec_error) = recorder.finish_with(&ended);
             let (outcome, vr) = result.map_err(|e| match e.0 {
                 quadd_sim::SimError::Config(m)
                 | quadd_sim::SimError::Flight(quadd_flight::FlightError::Config(m)) => {

@@ -190,6 +190,19 @@ fn a_vehicle_that_sends_only_heartbeats_is_refused_at_pre_arm_and_sigint_stops_t
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("hb.json")).unwrap()).unwrap();
     assert_eq!(s["stop"], "prearm_failed", "{s}");
+    // The log says so too: its report states the run was not flown, and why.
+    let out = crate::support::run_in(&dir.0, &["report", "hb.mcap", "-o", "hb.html"]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page = std::fs::read_to_string(dir.path("hb.html")).unwrap();
+    assert!(
+        page.contains("not flown: prearm_failed (exit 1): pre-arm checks failed"),
+        "the report does not say the pre-arm checks failed"
+    );
     assert_eq!(s["landed"], false);
     assert!(
         s["reason"]

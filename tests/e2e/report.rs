@@ -10,7 +10,7 @@ use std::process::Command;
 
 use opencv::core::{Mat, MatTraitConst, Vector};
 use opencv::imgcodecs;
-use quadd_daemon::report::{read_log, touchdown};
+use quadd_daemon::report::read_log;
 
 use crate::support::{
     TempDir, expect_code, expect_refused, instance, mkfifo, names_in, run_in, run_in_within,
@@ -91,14 +91,10 @@ fn landing_report_renders_every_figure_offline_in_chromium() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path("land.json")).unwrap()).unwrap();
     let td = &summary["touchdown"];
-    let (_, err, ne, speed) = touchdown(
-        read_log(&dir.path("land.mcap"))
-            .unwrap()
-            .truth
-            .as_ref()
-            .unwrap(),
-    )
-    .expect("a touchdown in the log");
+    let (_, err, ne, speed) = read_log(&dir.path("land.mcap"))
+        .unwrap()
+        .touchdown
+        .expect("a touchdown in the log");
     assert!(
         (ne[0] - td["x"].as_f64().unwrap()).abs() < 2e-3,
         "{ne:?} vs {td}"
@@ -264,4 +260,336 @@ fn report_refuses_non_regular_inputs_and_unwritable_outputs() {
         assert_eq!(std::fs::read(dir.path("s.mcap")).unwrap(), log, "-o {o}");
     }
     assert_eq!(names_in(&dir.0), ["folder", "pipe.mcap", "s.mcap"]);
+}
+
+/// Runs `quadd report LOG -o LOG.html` in `dir`: (exit code, the page or "", stderr).
+fn report_of(dir: &TempDir, log: &str) -> (Option<i32>, String, String) {
+    let html = format!("{log}.html");
+    let out = run_in(&dir.0, &["report", log, "-o", &html]);
+    (
+        out.status.code(),
+        std::fs::read_to_string(dir.path(&html)).unwrap_or_default(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The text of the header row `name` of a report page.
+fn row<'a>(html: &'a str, name: &str) -> &'a str {
+    let key = format!("<tr><th>{name}</th><td>");
+    let start = html
+        .find(&key)
+        .unwrap_or_else(|| panic!("no row {name} in the page"))
+        + key.len();
+    &html[start..start + html[start..].find("</td>").unwrap()]
+}
+
+/// A finished MCAP of `messages` on `topic` (JSON text each), with `meta` as `quadd`
+/// metadata when given.
+fn mcap_of(path: &Path, topic: &str, messages: &[String], meta: Option<&[(&str, &str)]>) {
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(path).unwrap(),
+    ))
+    .unwrap();
+    if let Some(meta) = meta {
+        w.write_metadata(&mcap::records::Metadata {
+            name: "quadd".into(),
+            metadata: meta
+                .iter()
+                .map(|(k, v)| ((*k).to_string(), (*v).to_string()))
+                .collect(),
+        })
+        .unwrap();
+    }
+    if !messages.is_empty() {
+        let ch = w
+            .add_channel(0, topic, "json", &std::collections::BTreeMap::new())
+            .unwrap();
+        for (i, m) in messages.iter().enumerate() {
+            let t = i as u64 * 5_000_000;
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: i as u32,
+                    log_time: t,
+                    publish_time: t,
+                },
+                m.as_bytes(),
+            )
+            .unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn report_states_how_each_run_ended_and_never_says_completed_without_evidence() {
+    let dir = TempDir::new("report-outcome");
+    let sim = |log: &str, extra: &[&str]| {
+        let inst = instance("report-outcome");
+        let mut args = vec!["--sim", "--log", log, "--instance", &inst];
+        args.extend_from_slice(extra);
+        run_in(&dir.0, &args).status.code()
+    };
+    // GIVEN a completed run, a control-law failure (a 500 N·m pitch torque tumbles Example 2
+    // through θ = π/2 at once), a run stopped by SIGINT, and the first run's log without its
+    // closing outcome record (as older quadd wrote it)
+    assert_eq!(
+        sim("ok.mcap", &["--scenario", "example1", "--duration", "1"]),
+        Some(0)
+    );
+    std::fs::write(
+        dir.path("law.toml"),
+        "[mission]\nexample2_torque_nm = [0.0, 500.0, 0.0]\nexample2_torque_start_s = 0.5\n",
+    )
+    .unwrap();
+    let law = [
+        "--scenario",
+        "example2",
+        "--duration",
+        "3",
+        "--config",
+        "law.toml",
+    ];
+    assert_eq!(sim("law.mcap", &law), Some(1));
+    let inst = instance("report-sigint");
+    let child = crate::support::quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--sim",
+            "--realtime",
+            "--scenario",
+            "example1",
+            "--duration",
+            "120",
+        ])
+        .args(["--log", "int.mcap", "--instance", &inst])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(dir.path("int.mcap")).map_or(0, |m| m.len()) < 20_000 {
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the real-time run never logged"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // SAFETY: plain kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    {
+        let bytes = std::fs::read(dir.path("ok.mcap")).unwrap();
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(dir.path("old.mcap")).unwrap(),
+        ))
+        .unwrap();
+        for r in mcap::read::LinearReader::new(&bytes).unwrap() {
+            if let mcap::records::Record::Metadata(m) = r.unwrap()
+                && m.name == "quadd"
+            {
+                w.write_metadata(&m).unwrap();
+            }
+        }
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            w.write(&m.unwrap()).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    // WHEN each is reported THEN the outcome is the one the run had
+    let (code, html, _) = report_of(&dir, "ok.mcap");
+    assert_eq!(code, Some(0));
+    assert_eq!(row(&html, "outcome"), "completed: mission met (exit 0)");
+    let (code, html, _) = report_of(&dir, "law.mcap");
+    assert_eq!(code, Some(0));
+    let o = row(&html, "outcome");
+    assert!(
+        o.starts_with("FAILED: control-law failure (exit 1)") && o.contains("Euler singularity"),
+        "{o}"
+    );
+    let (code, html, _) = report_of(&dir, "int.mcap");
+    assert_eq!(code, Some(0));
+    let o = row(&html, "outcome");
+    assert!(
+        o.starts_with("stopped by a signal (exit 0)") && o.contains("signal 2"),
+        "{o}"
+    );
+    let (code, html, _) = report_of(&dir, "old.mcap");
+    assert_eq!(code, Some(0));
+    let o = row(&html, "outcome");
+    assert!(
+        o.starts_with("unknown: this log does not record how its run ended"),
+        "{o}"
+    );
+}
+
+#[test]
+fn report_of_a_converted_and_of_an_empty_log_invents_no_run() {
+    let dir = TempDir::new("report-conv");
+    // GIVEN a tlog of 50 heartbeats 10 ms apart converted to MCAP, and an MCAP with no message
+    std::fs::write(dir.path("hb.tlog"), crate::support::tiny_tlog(50)).unwrap();
+    expect_code(&run_in(&dir.0, &["convert", "hb.tlog", "-o", "hb.mcap"]), 0);
+    mcap_of(&dir.path("empty.mcap"), "/x", &[], None);
+    // WHEN they are reported
+    let (code, conv, _) = report_of(&dir, "hb.mcap");
+    assert_eq!(code, Some(0));
+    let (code, empty, err) = report_of(&dir, "empty.mcap");
+    assert_eq!(code, Some(0));
+    // THEN the converted log is one, with its real time span (49 × 10 ms), and neither page
+    // claims an outcome, a 1 s duration, a lockstep run or a negative zero
+    assert_eq!(
+        row(&conv, "outcome"),
+        "— (a converted MAVLink log: no quadd run, no outcome)"
+    );
+    let span = row(&conv, "duration");
+    assert!(
+        span.starts_with("0.49 s between the first and the last message (50 messages"),
+        "{span}"
+    );
+    assert!(span.contains("converted MAVLink log"), "{span}");
+    assert_eq!(row(&empty, "outcome"), "— (empty log: no messages)");
+    assert_eq!(row(&empty, "duration"), "— (empty log: no messages)");
+    assert!(err.contains("no messages"), "{err}");
+    for page in [&conv, &empty] {
+        assert!(!page.contains("completed"));
+        assert!(!page.contains("1.00 s"));
+        assert!(!page.contains("ockstep"));
+        assert!(!page.contains("-0.00") && !page.contains("−0.00"));
+    }
+}
+
+#[test]
+fn report_counts_undecodable_messages_and_refuses_a_log_where_none_decodes() {
+    let dir = TempDir::new("report-undec");
+    // GIVEN a log whose 200 /control/command messages are not quadd's format, and one where
+    // they sit beside 10 good events
+    let bad: Vec<String> = (0..200).map(|i| format!("{{\"i\":{i}}}")).collect();
+    let meta = [("scenario", "hover")];
+    mcap_of(&dir.path("bad.mcap"), "/control/command", &bad, Some(&meta));
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(dir.path("mixed.mcap")).unwrap(),
+    ))
+    .unwrap();
+    let cmd = w
+        .add_channel(
+            0,
+            "/control/command",
+            "json",
+            &std::collections::BTreeMap::new(),
+        )
+        .unwrap();
+    let ev = w
+        .add_channel(0, "/events", "json", &std::collections::BTreeMap::new())
+        .unwrap();
+    for i in 0..210u32 {
+        let (ch, data) = if i < 200 {
+            (cmd, bad[i as usize].clone())
+        } else {
+            (
+                ev,
+                format!("{{\"t\":{i},\"kind\":\"mode_switch\",\"value\":2}}"),
+            )
+        };
+        let t = u64::from(i) * 5_000_000;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i,
+                log_time: t,
+                publish_time: t,
+            },
+            data.as_bytes(),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    // WHEN they are reported
+    let (code, _, err) = report_of(&dir, "bad.mcap");
+    // THEN nothing decoding is a bad input (exit 2, no page), saying why
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("none of its 200 messages"), "{err}");
+    assert!(!dir.path("bad.mcap.html").exists());
+    // and the mixed log is drawn, counting the 200 apart on stderr and on the page
+    let (code, html, err) = report_of(&dir, "mixed.mcap");
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("200 messages did not decode"), "{err}");
+    assert!(
+        row(&html, "undecodable").contains("/control/command: 200 of 200"),
+        "{html}"
+    );
+    assert!(
+        html.contains("200 /control/command messages in this log, 200 of them undecodable"),
+        "the page says there are none"
+    );
+    assert!(!html.contains("No /control/command in this log"));
+}
+
+#[test]
+fn report_names_a_damaged_index_and_summary_and_reads_the_messages() {
+    let dir = TempDir::new("report-index");
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example1",
+            "--duration",
+            "2",
+            "--log",
+            "ok.mcap",
+            "--instance",
+            &instance("report-index"),
+        ],
+    );
+    expect_code(&out, 0);
+    let (damaged, _) = damage_index_and_summary(&dir.path("ok.mcap"), &dir.path("bad.mcap"));
+    assert!(damaged);
+    let (code, good, err) = report_of(&dir, "ok.mcap");
+    assert_eq!(code, Some(0), "{err}");
+    let (code, html, err) = report_of(&dir, "bad.mcap");
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("message index is damaged") && err.contains("not used"),
+        "{err}"
+    );
+    let d = row(&html, "log damage");
+    assert!(
+        d.contains("message index is damaged") && d.contains("summary section is damaged"),
+        "{d}"
+    );
+    // The messages were intact: the same plots.
+    let figs = |h: &str| h[h.find("<h2>Path").unwrap()..].to_string();
+    assert_eq!(figs(&html), figs(&good));
+}
+
+/// Copies the MCAP `src` to `dst` flipping one bit in the log time of its first message
+/// index entry and one in its summary's first schema record. Returns whether both were found,
+/// and the offset of the index flip.
+pub fn damage_index_and_summary(src: &Path, dst: &Path) -> (bool, usize) {
+    let mut b = std::fs::read(src).unwrap();
+    let (mut pos, mut index, mut schema, mut past_data) = (8usize, None, None, false);
+    while pos + 9 <= b.len() - 8 {
+        let op = b[pos];
+        let len = u64::from_le_bytes(b[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        match op {
+            0x07 if index.is_none() => index = Some(pos + 9 + 6),
+            0x0F => past_data = true,
+            0x03 if past_data && schema.is_none() => schema = Some(pos + 9 + len - 3),
+            _ => {}
+        }
+        pos += 9 + len;
+    }
+    let (Some(i), Some(s)) = (index, schema) else {
+        return (false, 0);
+    };
+    b[i] ^= 0x02;
+    b[s] ^= 0x10;
+    std::fs::write(dst, b).unwrap();
+    (true, i)
 }

@@ -4,8 +4,12 @@
 //!
 //! What it shows, from what the log carries (`docs/log-topics.md`, the `quadd` MCAP metadata):
 //! * **Header**: scenario, seed, profile, version, a digest of the configuration (FNV-1a 64 of
-//!   the TOML in the metadata), the outcome (the last mission phase and any failsafe event),
-//!   touchdown error and speed (sim: from `/truth/state` — the first return to the resting
+//!   the TOML in the metadata), the outcome — from the log's closing `quadd.outcome` record
+//!   ([`crate::recorder::LogOutcome`]: completed, mission failed, signal, failsafe,
+//!   control-law failure, not flown …); without one (an older quadd, SIGKILL) inferred from
+//!   the `/events` (a stop request, a failsafe) or stated as unknown, never "completed"
+//!   without evidence; a converted MAVLink log and an empty log say so —, the touchdown error
+//!   and speed (sim: from `/truth/state` — the first return to the resting
 //!   height after take-off, error from the pad at the origin, speed the last descent rate
 //!   before it), duration, and the wall time (real time runs: the flown time; lockstep runs
 //!   do not record it).
@@ -20,12 +24,25 @@
 //!   topics when a log has them, and link events), and the **event list**.
 //!
 //! Plots are inline SVG written by [`plot`] (why: see there), decimated so a 60 s 200 Hz log
-//! gives a page well under 3 MB. A file that is not MCAP is a usage error (exit 2). The log is
-//! checked first ([`crate::log_integrity`], as replay and `quadrs.read_log` do): a corrupted
-//! log (a damaged chunk: one flipped byte) is an error (exit 2); a log cut short (SIGKILL, disk
-//! full) is drawn from its whole records, and both stderr and the page's header say so.
+//! gives a page well under 3 MB; values no plot can hold (1e308) are clipped or left out,
+//! never drawn as NaN. A file that is not MCAP is a usage error (exit 2).
+//!
+//! **Memory.** The log is streamed chunk by chunk ([`crate::log_integrity::Scanner`]) and
+//! every series is reduced as it arrives ([`series`]: min/max buckets, thinned paths,
+//! histograms with merging bins), so the resident set does not grow with the log: measured
+//! with `/usr/bin/time -v` on a 596 MB `--sim --scenario hover --duration 120` log with PNG
+//! images, 661 MB max RSS before (the whole file read), 83 MB now — as for a 2 s log (78 MB,
+//! the binary and its libraries) — and 1.3 s instead of 2.9 s.
+//!
+//! **Integrity.** The log is checked as it is read ([`crate::log_integrity`], as replay and
+//! `quadrs.read_log` do): a corrupted log (a damaged chunk: one flipped byte) is an error (exit
+//! 2); a log cut short (SIGKILL, disk full) is drawn from its whole records; a damaged message
+//! index or summary (which the report does not use) is named; messages of quadd's topics that
+//! do not decode are counted per topic; when none decodes the report refuses the log (exit 2).
+//! stderr and the page's header say each of these.
 
 pub mod plot;
+pub mod series;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -34,10 +51,12 @@ use std::time::Instant;
 
 use serde::Deserialize;
 
-use crate::recorder::{CommandJson, StateJson};
+use crate::log_integrity::{Entry, LogCheckError, Scanner};
+use crate::recorder::{CommandJson, OUTCOME_METADATA, StateJson};
 use crate::run::{DaemonError, Outcome};
 use crate::topics;
 use plot::{Band, HLine, PALETTE, Series, Shading, TimePlot, esc};
+use series::{Decimated, Hist, Thinned};
 
 /// A report failure.
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +86,17 @@ pub enum ReportError {
         /// What is damaged.
         reason: String,
     },
+    /// Not one message of the topics the report draws decodes as quadd's format (exit 2).
+    #[error(
+        "{path}: none of its {messages} messages on quadd's topics decodes as quadd's format: \
+         nothing to report"
+    )]
+    Undecodable {
+        /// The file.
+        path: PathBuf,
+        /// The messages that did not decode.
+        messages: u64,
+    },
     /// The page cannot be written (exit 1).
     #[error("{path}: {source}")]
     Output {
@@ -82,28 +112,84 @@ impl From<ReportError> for DaemonError {
         match e {
             ReportError::Input { .. }
             | ReportError::NotMcap { .. }
-            | ReportError::Corrupted { .. } => DaemonError::Usage(e.to_string()),
+            | ReportError::Corrupted { .. }
+            | ReportError::Undecodable { .. } => DaemonError::Usage(e.to_string()),
             ReportError::Output { path, source } => crate::paths::output_error(&path, source),
         }
     }
 }
 
-/// Columns of a state topic, pinned order.
+/// Most events, mode changes and deadline-miss marks a report keeps (the rest are counted).
+pub const MAX_KEPT_EVENTS: usize = 10_000;
+
+/// Most `/link/*` topics, and fields per topic, a report draws.
+pub const MAX_LINK_SERIES: usize = 32;
+
+/// A state topic reduced for the plots: each of the 12 states (pinned order) as a
+/// [`Decimated`] time series, and the position as a [`Thinned`] path.
 #[derive(Debug, Default, Clone)]
 pub struct States {
-    /// Time [s].
-    pub t: Vec<f64>,
-    /// The 12 states, one column each.
-    pub x: [Vec<f64>; 12],
+    /// The 12 states against time [s].
+    pub x: [Decimated; 12],
+    /// North, east, down [m], thinned in time order.
+    pub path: Thinned<3>,
+    /// Time of the last sample [s].
+    pub last_t: Option<f64>,
 }
 
 impl States {
-    fn push(&mut self, s: &StateJson) {
-        self.t.push(s.t);
-        let v = s.to_sample().state;
+    fn push(&mut self, t: f64, v: &[f64; 12]) {
         for (c, v) in self.x.iter_mut().zip(v) {
-            c.push(v);
+            c.push(t, *v);
         }
+        self.path.push([v[0], v[1], v[2]]);
+        self.last_t = Some(t);
+    }
+
+    /// Samples read.
+    #[must_use]
+    pub fn len(&self) -> u64 {
+        self.path.len()
+    }
+
+    /// Whether none was read.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.path.is_empty()
+    }
+}
+
+/// The touchdown measured from the truth as it streams in: the first return to the resting
+/// height (within 2 mm of the first sample's z) after take-off (10 cm above it).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TouchdownFinder {
+    z0: Option<f64>,
+    airborne: bool,
+    prev_vz: f64,
+    found: Option<(f64, f64, [f64; 2], f64)>,
+}
+
+impl TouchdownFinder {
+    /// Takes the true state `x` at `t` [s].
+    pub fn push(&mut self, t: f64, x: &[f64; 12]) {
+        if self.found.is_some() {
+            return;
+        }
+        let z = x[2];
+        let z0 = *self.z0.get_or_insert(z);
+        if self.airborne && z >= z0 - 0.002 {
+            self.found = Some((t, x[0].hypot(x[1]), [x[0], x[1]], self.prev_vz.max(0.0)));
+        } else if !self.airborne && z < z0 - 0.1 {
+            self.airborne = true;
+        }
+        self.prev_vz = x[5];
+    }
+
+    /// (time [s], horizontal error from the pad [m], [north, east] [m], descent speed [m/s]
+    /// — the last before it), once found.
+    #[must_use]
+    pub fn touchdown(&self) -> Option<(f64, f64, [f64; 2], f64)> {
+        self.found
     }
 }
 
@@ -135,44 +221,257 @@ struct EventIn {
 #[derive(Deserialize)]
 struct DetectionIn {
     t: f64,
-    ok: bool,
     markers: Vec<serde::de::IgnoredAny>,
 }
 
-/// A `/link/*` topic: sample times [s] and numeric field columns (NaN where a sample lacks
-/// the field).
-pub type LinkTopic = (Vec<f64>, BTreeMap<String, Vec<f64>>);
+#[derive(Deserialize)]
+struct BaroIn {
+    t: f64,
+    altitude_m: f64,
+}
 
-/// Everything the report reads from a log.
+/// A `/link/*` topic: each numeric field against time [s].
+pub type LinkTopic = BTreeMap<String, Decimated>;
+
+/// Everything the report reads from a log, reduced to bounded size as it is read.
 #[derive(Debug, Default)]
 pub struct LogData {
     /// The `quadd` metadata (scenario, seed, config, ...).
     pub meta: BTreeMap<String, String>,
+    /// The `quadd.outcome` metadata: how the run ended (`stop`, `exit_code`, `reason`), when
+    /// the log records it.
+    pub outcome: Option<BTreeMap<String, String>>,
+    /// The `quadd.convert` metadata of a log `quadd convert` wrote from a MAVLink tlog.
+    pub converted: Option<BTreeMap<String, String>>,
     /// `/truth/state` (sim).
     pub truth: Option<States>,
     /// `/estimate/state`.
     pub estimate: Option<States>,
-    /// `/control/command`: t, mode, u, Ω₁..Ω₄.
-    pub command: Vec<[f64; 7]>,
-    /// `/vision/marker`: t, visible, x, y, z, reprojection error.
-    pub marker: Vec<[f64; 6]>,
-    /// `/vision/detection`: t, ok, markers found.
-    pub detection: Vec<[f64; 3]>,
-    /// `/loop/timing`: t, period [µs], compute [µs], miss.
-    pub timing: Vec<[f64; 4]>,
-    /// `/baro`: t, altitude [m].
-    pub baro: Vec<[f64; 2]>,
-    /// `/events`: t, kind, value.
+    /// Estimate − truth of the ticks that have both: position (3), velocity (3), attitude
+    /// (3, ψ wrapped to ±π).
+    pub error: Option<[Decimated; 9]>,
+    /// The touchdown measured from the truth.
+    pub touchdown: Option<(f64, f64, [f64; 2], f64)>,
+    /// `/control/command`: u [N] and Ω₁..Ω₄ [rad/s].
+    pub command: [Decimated; 5],
+    /// Time of the first and last command [s].
+    pub command_span: Option<(f64, f64)>,
+    /// Control mode changes (t [s], new mode), from the first command on.
+    pub modes: Vec<(f64, f64)>,
+    /// `/vision/marker`: visible (0/1), north, east, down [m], reprojection error [px].
+    pub marker: [Decimated; 5],
+    /// Frames with the marker visible.
+    pub marker_visible: u64,
+    /// `/vision/detection`: raw ArUco markers found per frame.
+    pub detection: Decimated,
+    /// `/loop/timing`: compute time [µs] against time.
+    pub compute: Decimated,
+    /// Tick periods [µs].
+    pub period_hist: Hist,
+    /// Tick compute times [µs].
+    pub compute_hist: Hist,
+    /// Tick compute time summed [s].
+    pub compute_total_s: f64,
+    /// Ticks with a deadline miss.
+    pub misses: u64,
+    /// Times of deadline misses [s] (thinned).
+    pub miss_marks: Thinned<1>,
+    /// `/baro`: altitude [m].
+    pub baro: Decimated,
+    /// `/events`: t, kind, value (the first [`MAX_KEPT_EVENTS`]).
     pub events: Vec<(f64, String, f64)>,
-    /// Numeric fields of `/link/*` topics: topic → (t, field → values).
+    /// Events beyond [`MAX_KEPT_EVENTS`], counted only.
+    pub events_dropped: u64,
+    /// Numeric fields of `/link/*` topics: topic → field → values.
     pub link: BTreeMap<String, LinkTopic>,
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
+    /// Messages of the topics the report draws that decoded.
+    pub decoded: u64,
+    /// Messages of a topic the report draws that did not decode (not quadd's format), per
+    /// topic: counted, not drawn.
+    pub undecodable: BTreeMap<String, u64>,
+    /// Log times of the first and last message [ns].
+    pub log_span_ns: Option<(u64, u64)>,
+    /// Chunks not read (a compression quadd does not write).
+    pub undecoded_chunks: u64,
     /// Set when the message stream ended in an error (a log cut by a crash): its text.
     pub truncated: Option<String>,
+    /// Set when the log's index or summary is damaged (and was not used): its text.
+    pub damage: Option<String>,
+    /// The last truth sample, for pairing with the estimate of its tick.
+    last_truth: Option<(f64, [f64; 12])>,
+    finder: TouchdownFinder,
 }
 
-/// Reads `path` into [`LogData`].
+impl LogData {
+    /// Messages read.
+    #[must_use]
+    pub fn messages(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    /// Messages that did not decode.
+    #[must_use]
+    pub fn undecoded(&self) -> u64 {
+        self.undecodable.values().sum()
+    }
+
+    fn event(&mut self, t: f64, kind: String, value: f64) {
+        if self.events.len() < MAX_KEPT_EVENTS {
+            self.events.push((t, kind, value));
+        } else {
+            self.events_dropped += 1;
+        }
+    }
+
+    /// Takes one message of `topic` logged at `log_time` [ns]; returns whether the topic is
+    /// one the report draws and the message decoded (`None`: a topic it does not draw).
+    fn message(&mut self, topic: &str, log_time: u64, data: &[u8]) -> Option<bool> {
+        let ok = match topic {
+            t if t == topics::TRUTH_STATE.log => {
+                let s = serde_json::from_slice::<StateJson>(data).ok();
+                if let Some(s) = &s {
+                    let v = s.to_sample().state;
+                    self.truth.get_or_insert_with(States::default).push(s.t, &v);
+                    self.finder.push(s.t, &v);
+                    self.last_truth = Some((s.t, v));
+                }
+                s.is_some()
+            }
+            t if t == topics::ESTIMATE_STATE.log => {
+                let s = serde_json::from_slice::<StateJson>(data).ok();
+                if let Some(s) = &s {
+                    let v = s.to_sample().state;
+                    self.estimate
+                        .get_or_insert_with(States::default)
+                        .push(s.t, &v);
+                    if let Some((tt, tv)) = self.last_truth.take()
+                        && tt.to_bits() == s.t.to_bits()
+                    {
+                        let err = self.error.get_or_insert_with(Default::default);
+                        for (k, c) in err.iter_mut().enumerate() {
+                            let mut d = v[k] - tv[k];
+                            if k == 8 {
+                                d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                                    - std::f64::consts::PI;
+                            }
+                            c.push(s.t, d);
+                        }
+                    }
+                }
+                s.is_some()
+            }
+            t if t == topics::CONTROL_COMMAND.log => {
+                let c = serde_json::from_slice::<CommandJson>(data).ok();
+                if let Some(c) = &c {
+                    let v = [c.u, c.omega[0], c.omega[1], c.omega[2], c.omega[3]];
+                    for (col, v) in self.command.iter_mut().zip(v) {
+                        col.push(c.t, v);
+                    }
+                    self.command_span = Some(self.command_span.map_or((c.t, c.t), |s| (s.0, c.t)));
+                    let mode = f64::from(c.mode);
+                    // Modes are small integers, exact in f64.
+                    if self.modes.last().is_none_or(|m| (m.1 - mode).abs() > 0.5)
+                        && self.modes.len() < MAX_KEPT_EVENTS
+                    {
+                        self.modes.push((c.t, mode));
+                    }
+                }
+                c.is_some()
+            }
+            t if t == topics::VISION_MARKER.log => {
+                let k = serde_json::from_slice::<MarkerIn>(data).ok();
+                if let Some(k) = &k {
+                    let vis = k.visible;
+                    let g = |v: Option<f64>| if vis { v.unwrap_or(f64::NAN) } else { f64::NAN };
+                    let v = [
+                        f64::from(u8::from(vis)),
+                        g(k.x),
+                        g(k.y),
+                        g(k.z),
+                        g(k.reproj_err_px),
+                    ];
+                    for (col, v) in self.marker.iter_mut().zip(v) {
+                        col.push(k.t, v);
+                    }
+                    self.marker_visible += u64::from(vis);
+                }
+                k.is_some()
+            }
+            t if t == topics::VISION_DETECTION.log => {
+                let k = serde_json::from_slice::<DetectionIn>(data).ok();
+                if let Some(k) = &k {
+                    self.detection.push(k.t, k.markers.len() as f64);
+                }
+                k.is_some()
+            }
+            t if t == topics::LOOP_TIMING.log => {
+                let k = serde_json::from_slice::<TimingIn>(data).ok();
+                if let Some(k) = &k {
+                    self.compute.push(k.t, k.compute_us);
+                    self.period_hist.push(k.period_us);
+                    self.compute_hist.push(k.compute_us);
+                    if k.compute_us.is_finite() {
+                        self.compute_total_s += k.compute_us * 1e-6;
+                    }
+                    if k.deadline_miss {
+                        self.misses += 1;
+                        self.miss_marks.push([k.t]);
+                    }
+                }
+                k.is_some()
+            }
+            t if t == topics::BARO.log => {
+                let b = serde_json::from_slice::<BaroIn>(data).ok();
+                if let Some(b) = &b {
+                    self.baro.push(b.t, b.altitude_m);
+                }
+                b.is_some()
+            }
+            t if t == topics::EVENTS.log => {
+                let e = serde_json::from_slice::<EventIn>(data).ok();
+                let ok = e.is_some();
+                if let Some(e) = e {
+                    self.event(e.t, e.kind, e.value.unwrap_or(f64::NAN));
+                }
+                ok
+            }
+            t if t.starts_with("/link/") => {
+                let Ok(serde_json::Value::Object(o)) = serde_json::from_slice(data) else {
+                    return Some(false);
+                };
+                if !self.link.contains_key(t) && self.link.len() >= MAX_LINK_SERIES {
+                    return Some(true);
+                }
+                let entry = self.link.entry(t.to_string()).or_default();
+                let time = o
+                    .get("t")
+                    .and_then(serde_json::Value::as_f64)
+                    .unwrap_or(log_time as f64 * 1e-9);
+                for (k, v) in &o {
+                    let x = match v {
+                        serde_json::Value::Number(x) => x.as_f64(),
+                        serde_json::Value::Bool(b) => Some(f64::from(u8::from(*b))),
+                        _ => None,
+                    };
+                    if k == "t" || (!entry.contains_key(k) && entry.len() >= MAX_LINK_SERIES) {
+                        continue;
+                    }
+                    if let Some(x) = x {
+                        entry.entry(k.clone()).or_default().push(time, x);
+                    }
+                }
+                true
+            }
+            _ => return None,
+        };
+        Some(ok)
+    }
+}
+
+/// Reads `path` into [`LogData`], streaming it record by record ([`Scanner`]): only the
+/// current chunk and the bounded reductions are held, whatever the log's size.
 pub fn read_log(path: &Path) -> Result<LogData, ReportError> {
     let in_err = |source| ReportError::Input {
         path: path.to_path_buf(),
@@ -185,156 +484,65 @@ pub fn read_log(path: &Path) -> Result<LogData, ReportError> {
             "not a regular file (a device, FIFO, socket or folder): report reads MCAP log files",
         )));
     }
-    let bytes = std::fs::read(path).map_err(in_err)?;
-    // The integrity check replay and Python run too: a corrupted log is an error, a cut one is
-    // read up to its last whole record and the page says so.
-    let checked = match crate::log_integrity::check(&bytes) {
-        Ok(c) => c,
-        Err(crate::log_integrity::LogCheckError::NotMcap) => {
-            return Err(ReportError::NotMcap {
-                path: path.to_path_buf(),
-                reason: "no MCAP magic at the start".into(),
-            });
-        }
-        Err(e) => {
-            return Err(ReportError::Corrupted {
-                path: path.to_path_buf(),
-                reason: e.to_string(),
-            });
-        }
+    let file = std::fs::File::open(path).map_err(in_err)?;
+    // The integrity check replay and Python run too, as the log is read: a corrupted log is
+    // an error, a cut one is read up to its last whole record and the page says so.
+    let check_err = |e: LogCheckError| match e {
+        LogCheckError::NotMcap => ReportError::NotMcap {
+            path: path.to_path_buf(),
+            reason: "no MCAP magic at the start".into(),
+        },
+        LogCheckError::Io(why) => in_err(std::io::Error::other(why)),
+        e @ LogCheckError::Corrupted { .. } => ReportError::Corrupted {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        },
     };
+    let mut scanner =
+        Scanner::new(std::io::BufReader::with_capacity(1 << 16, file)).map_err(check_err)?;
     let mut d = LogData::default();
+    let total = scanner.len();
+    let mut progress =
+        crate::progress::Progress::new("report", crate::progress::Unit::Bytes, Some(total as f64));
+    while let Some(entry) = scanner.next_entry().map_err(check_err)? {
+        match entry {
+            Entry::Metadata(m) => match m.name.as_str() {
+                "quadd" => d.meta = m.metadata,
+                OUTCOME_METADATA => d.outcome = Some(m.metadata),
+                "quadd.convert" => d.converted = Some(m.metadata),
+                _ => {}
+            },
+            Entry::Message {
+                topic,
+                log_time,
+                data,
+            } => {
+                let topic = topic.to_string();
+                *d.counts.entry(topic.clone()).or_default() += 1;
+                d.log_span_ns = Some(d.log_span_ns.map_or((log_time, log_time), |(a, b)| {
+                    (a.min(log_time), b.max(log_time))
+                }));
+                match d.message(&topic, log_time, data) {
+                    Some(true) => d.decoded += 1,
+                    Some(false) => *d.undecodable.entry(topic).or_default() += 1,
+                    None => {}
+                }
+            }
+            Entry::UndecodedChunk { .. } => d.undecoded_chunks += 1,
+        }
+        progress.update(scanner.position() as f64);
+    }
+    progress.finish();
+    let checked = scanner.finish().map_err(check_err)?;
     if checked.truncated() {
         d.truncated = Some(format!(
-            "the log was cut short (the writer was killed or the disk filled): its first {} of {} \
-             bytes, the whole records, are shown",
-            checked.valid_len,
-            bytes.len()
+            "the log was cut short (the writer was killed or the disk filled): its first {} of \
+             {total} bytes, the whole records, are shown",
+            checked.valid_len
         ));
     }
-    let bytes = &bytes[..checked.valid_len];
-    let opts = mcap::read::Options::IgnoreEndMagic.into();
-    let not_mcap = |e: mcap::McapError| ReportError::NotMcap {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    };
-    // Metadata records (linear scan: works on logs without a summary section too).
-    for rec in mcap::read::LinearReader::new_with_options(bytes, opts).map_err(not_mcap)? {
-        match rec {
-            Ok(mcap::records::Record::Metadata(m)) if m.name == "quadd" => d.meta = m.metadata,
-            Ok(_) => {}
-            Err(_) => break,
-        }
-    }
-    let mut truth = States::default();
-    let mut estimate = States::default();
-    for m in mcap::MessageStream::new_with_options(bytes, opts).map_err(not_mcap)? {
-        let m = match m {
-            Ok(m) => m,
-            // The prefix holds only whole, checked records: an error here is damage the chunk
-            // checks cannot see (a record that does not parse inside a chunk whose CRC is 0).
-            Err(e) => {
-                return Err(ReportError::Corrupted {
-                    path: path.to_path_buf(),
-                    reason: format!("the log is corrupted: {e}"),
-                });
-            }
-        };
-        let topic = m.channel.topic.as_str();
-        *d.counts.entry(topic.to_string()).or_default() += 1;
-        let data = &m.data[..];
-        match topic {
-            t if t == topics::TRUTH_STATE.log => {
-                if let Ok(s) = serde_json::from_slice::<StateJson>(data) {
-                    truth.push(&s);
-                }
-            }
-            t if t == topics::ESTIMATE_STATE.log => {
-                if let Ok(s) = serde_json::from_slice::<StateJson>(data) {
-                    estimate.push(&s);
-                }
-            }
-            t if t == topics::CONTROL_COMMAND.log => {
-                if let Ok(c) = serde_json::from_slice::<CommandJson>(data) {
-                    let o = c.omega;
-                    d.command
-                        .push([c.t, f64::from(c.mode), c.u, o[0], o[1], o[2], o[3]]);
-                }
-            }
-            t if t == topics::VISION_MARKER.log => {
-                if let Ok(k) = serde_json::from_slice::<MarkerIn>(data) {
-                    let nan = f64::NAN;
-                    let vis = k.visible;
-                    let g = |v: Option<f64>| if vis { v.unwrap_or(nan) } else { nan };
-                    d.marker.push([
-                        k.t,
-                        f64::from(u8::from(vis)),
-                        g(k.x),
-                        g(k.y),
-                        g(k.z),
-                        g(k.reproj_err_px),
-                    ]);
-                }
-            }
-            t if t == topics::VISION_DETECTION.log => {
-                if let Ok(k) = serde_json::from_slice::<DetectionIn>(data) {
-                    d.detection
-                        .push([k.t, f64::from(u8::from(k.ok)), k.markers.len() as f64]);
-                }
-            }
-            t if t == topics::LOOP_TIMING.log => {
-                if let Ok(k) = serde_json::from_slice::<TimingIn>(data) {
-                    d.timing.push([
-                        k.t,
-                        k.period_us,
-                        k.compute_us,
-                        f64::from(u8::from(k.deadline_miss)),
-                    ]);
-                }
-            }
-            t if t == topics::BARO.log => {
-                if let Ok(v) = serde_json::from_slice::<serde_json::Value>(data)
-                    && let (Some(t), Some(a)) = (v["t"].as_f64(), v["altitude_m"].as_f64())
-                {
-                    d.baro.push([t, a]);
-                }
-            }
-            t if t == topics::EVENTS.log => {
-                if let Ok(e) = serde_json::from_slice::<EventIn>(data) {
-                    d.events.push((e.t, e.kind, e.value.unwrap_or(f64::NAN)));
-                }
-            }
-            t if t.starts_with("/link/") => {
-                if let Ok(serde_json::Value::Object(o)) = serde_json::from_slice(data) {
-                    let entry = d.link.entry(t.to_string()).or_default();
-                    let time = o
-                        .get("t")
-                        .and_then(serde_json::Value::as_f64)
-                        .unwrap_or(m.log_time as f64 * 1e-9);
-                    entry.0.push(time);
-                    let n = entry.0.len();
-                    for (k, v) in &o {
-                        if k == "t" {
-                            continue;
-                        }
-                        let x = match v {
-                            serde_json::Value::Number(x) => x.as_f64(),
-                            serde_json::Value::Bool(b) => Some(f64::from(u8::from(*b))),
-                            _ => None,
-                        };
-                        if let Some(x) = x {
-                            let col = entry.1.entry(k.clone()).or_default();
-                            col.resize(n - 1, f64::NAN);
-                            col.push(x);
-                        }
-                    }
-                }
-            }
-            _ => {}
-        }
-    }
-    d.truth = (!truth.t.is_empty()).then_some(truth);
-    d.estimate = (!estimate.t.is_empty()).then_some(estimate);
+    d.damage = checked.damage();
+    d.touchdown = d.finder.touchdown();
     Ok(d)
 }
 
@@ -346,22 +554,6 @@ fn fnv1a(s: &str) -> u64 {
         h = h.wrapping_mul(0x0100_0000_01b3);
     }
     h
-}
-
-/// The touchdown measured from the truth: (time [s], horizontal error from the pad [m],
-/// [north, east] [m], descent speed [m/s]).
-pub fn touchdown(truth: &States) -> Option<(f64, f64, [f64; 2], f64)> {
-    let z = &truth.x[2];
-    let z0 = *z.first()?;
-    let airborne = z.iter().position(|v| *v < z0 - 0.1)?;
-    let i = (airborne..z.len()).find(|&i| z[i] >= z0 - 0.002)?;
-    let speed = truth.x[5][i.saturating_sub(1)].max(0.0);
-    let (n, e) = (truth.x[0][i], truth.x[1][i]);
-    Some((truth.t[i], n.hypot(e), [n, e], speed))
-}
-
-fn col<const N: usize>(rows: &[[f64; N]], k: usize) -> Vec<f64> {
-    rows.iter().map(|r| r[k]).collect()
 }
 
 /// Light fill colors of the mission phases (by phase index).
@@ -390,7 +582,7 @@ fn shading(d: &LogData, t_end: f64) -> Shading {
         .map(|e| (e.0, e.2))
         .collect();
     if !phases.is_empty() {
-        let t0 = d.command.first().map_or(0.0, |c| c[0]);
+        let t0 = d.command_span.map_or(0.0, |c| c.0);
         let mut list = vec![(t0, 0.0)];
         list.extend(phases);
         for (k, (t, p)) in list.iter().enumerate() {
@@ -408,20 +600,9 @@ fn shading(d: &LogData, t_end: f64) -> Shading {
             });
         }
     }
-    let mut start: Option<(f64, f64)> = None;
-    for c in &d.command {
-        match start {
-            // Modes are small integers, exact in f64.
-            Some((_, m)) if (m - c[1]).abs() < 0.5 => {}
-            Some((t, m)) => {
-                sh.modes.push(mode_band(t, c[0], m));
-                start = Some((c[0], c[1]));
-            }
-            None => start = Some((c[0], c[1])),
-        }
-    }
-    if let Some((t, m)) = start {
-        sh.modes.push(mode_band(t, t_end, m));
+    for (k, (t, m)) in d.modes.iter().enumerate() {
+        let t1 = d.modes.get(k + 1).map_or(t_end, |n| n.0);
+        sh.modes.push(mode_band(*t, t1, *m));
     }
     sh
 }
@@ -453,54 +634,106 @@ fn cfg_f64(cfg: Option<&toml::Table>, section: &str, key: &str) -> Option<f64> {
     v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
 }
 
-/// Renders the page of `d`; `source` names the log in the title.
-pub fn render(d: &LogData, source: &str) -> String {
-    let cfg_text = d.meta.get("config").cloned().unwrap_or_default();
-    let cfg: Option<toml::Table> = toml::from_str(&cfg_text).ok();
-    let cfg = cfg.as_ref();
-    let t_end = d
-        .command
-        .last()
-        .map(|c| c[0])
-        .or_else(|| d.estimate.as_ref().and_then(|e| e.t.last().copied()))
-        .unwrap_or(1.0);
-    let t_start = d.command.first().map_or(0.0, |c| c[0]);
-    let t_range = (t_start, t_end.max(t_start + 1e-3));
-    let sh = shading(d, t_end);
-    let mut body = String::new();
+/// Whether the log was flown in real time: its configuration says (`loop.realtime`), a
+/// hardware log always is; `None` when the log does not say (no configuration).
+fn realtime_of(cfg: Option<&toml::Table>, scenario: &str) -> Option<bool> {
+    cfg.and_then(|c| c.get("loop")?.get("realtime")?.as_bool())
+        .or_else(|| (scenario == "hardware").then_some(true))
+}
 
-    // ---- header
-    let scenario = d.meta.get("scenario").map_or("?", String::as_str);
-    let failsafes: Vec<&(f64, String, f64)> = d
-        .events
-        .iter()
-        .filter(|e| e.1.starts_with("failsafe"))
-        .collect();
+/// A span in seconds with no negative zero.
+fn secs(v: f64) -> String {
+    format!("{:.2}", v.max(0.0) + 0.0)
+}
+
+/// The outcome row: from the log's `quadd.outcome` record, else from its events, else
+/// "unknown" — never "completed" without a record that says so.
+fn outcome_text(d: &LogData, scenario: &str) -> String {
     let last_phase = d
         .events
         .iter()
         .rev()
         .find(|e| e.1 == "mission_phase")
         .map(|e| phase_name(e.2));
-    let td = d.truth.as_ref().and_then(touchdown);
-    let outcome = if let Some(f) = failsafes.first() {
-        format!("FAILED: {} at t = {:.2} s", f.1, f.0)
+    let phase = last_phase
+        .as_ref()
+        .map_or(String::new(), |p| format!("; last phase {p}"));
+    if let Some(o) = &d.outcome {
+        let stop = o.get("stop").map_or("?", String::as_str);
+        let code = o.get("exit_code").map_or("?", String::as_str);
+        let reason = o.get("reason").filter(|r| !r.is_empty());
+        let why = reason.map_or(String::new(), |r| format!(": {r}"));
+        return match stop {
+            "completed" if scenario == "landing" && last_phase.as_deref() == Some("disarmed") => {
+                format!("completed: landed, mission met (exit {code})")
+            }
+            "completed" => format!("completed: mission met (exit {code}{phase})"),
+            "mission_failed" => format!("FAILED: mission not met (exit {code}{phase}){why}"),
+            "signal" => format!("stopped by a signal (exit {code}{phase}){why}"),
+            "failsafe" => format!("FAILED: failsafe (exit {code}{phase}){why}"),
+            "control_law_failure" => format!("FAILED: control-law failure (exit {code}){why}"),
+            "config_error" => format!("FAILED: configuration error (exit {code}){why}"),
+            "prearm_failed" | "no_heartbeat" | "arm_refused" | "mode_refused"
+            | "autopilot_settings" => format!("not flown: {stop} (exit {code}){why}"),
+            other => format!("{other} (exit {code}){why}"),
+        };
+    }
+    if d.converted.is_some() {
+        return "— (a converted MAVLink log: no quadd run, no outcome)".into();
+    }
+    if d.messages() == 0 {
+        return "— (empty log: no messages)".into();
+    }
+    let unrecorded = if d.truncated.is_some() {
+        "the log was cut short before its run ended"
     } else {
-        match (&last_phase, scenario) {
-            (Some(p), "landing") if p == "disarmed" && td.is_some() => "landed".into(),
-            (Some(p), "landing") if p == "disarmed" => "landed (disarmed)".into(),
-            (Some(p), "landing") => format!("did not land (last phase {p})"),
-            (Some(p), _) => format!("completed (last phase {p})"),
-            (None, _) => "completed".into(),
-        }
+        "this log does not record how its run ended (written before quadd.outcome)"
     };
-    let realtime = cfg
-        .and_then(|c| c.get("loop")?.get("realtime")?.as_bool())
-        .unwrap_or(scenario == "hardware");
+    if let Some(f) = d.events.iter().find(|e| e.1.starts_with("failsafe")) {
+        return format!("failsafe {} at t = {:.2} s{phase} ({unrecorded})", f.1, f.0);
+    }
+    if let Some(s) = d.events.iter().find(|e| e.1 == "stop_requested") {
+        return format!(
+            "stopped by signal {} at t = {:.2} s{phase} ({unrecorded})",
+            s.2, s.0
+        );
+    }
+    format!("unknown: {unrecorded}{phase}")
+}
+
+/// Renders the page of `d`; `source` names the log in the title.
+pub fn render(d: &LogData, source: &str) -> String {
+    let cfg_text = d.meta.get("config").cloned().unwrap_or_default();
+    let cfg: Option<toml::Table> = toml::from_str(&cfg_text).ok();
+    let cfg = cfg.as_ref();
+    let log_span = d
+        .log_span_ns
+        .map(|(a, b)| (a as f64 * 1e-9, b as f64 * 1e-9));
+    let (t_start, t_end) = d
+        .command_span
+        .or_else(|| d.estimate.as_ref().and_then(|e| e.last_t).map(|t| (0.0, t)))
+        .or(log_span)
+        .unwrap_or((0.0, 1.0));
+    let t_range = (t_start, t_end.max(t_start + 1e-3));
+    let sh = shading(d, t_end);
+    let mut body = String::new();
+
+    // ---- header
+    let scenario = d.meta.get("scenario").map_or("?", String::as_str);
+    let td = d.touchdown;
+    let realtime = realtime_of(cfg, scenario);
     let duration = t_end - t_start;
-    let misses = d.timing.iter().filter(|r| r[3] > 0.0).count();
+    let misses = d.misses;
+    let ticks = d.compute.len();
     let mut rows: Vec<(&str, String)> = vec![
-        ("scenario", scenario.to_string()),
+        (
+            "scenario",
+            if d.converted.is_some() {
+                "— (a converted MAVLink log)".into()
+            } else {
+                scenario.to_string()
+            },
+        ),
         (
             "seed",
             d.meta.get("seed").cloned().unwrap_or_else(|| "—".into()),
@@ -517,7 +750,7 @@ pub fn render(d: &LogData, source: &str) -> String {
                 format!("{:016x} (FNV-1a 64 of the logged TOML)", fnv1a(&cfg_text))
             },
         ),
-        ("outcome", outcome),
+        ("outcome", outcome_text(d, scenario)),
     ];
     match td {
         Some((t, err, ne, speed)) => {
@@ -541,23 +774,43 @@ pub fn render(d: &LogData, source: &str) -> String {
             },
         )),
     }
+    let messages = d.messages();
     rows.push((
         "duration",
-        format!(
-            "{duration:.2} s, {} ticks, {misses} deadline misses",
-            d.timing.len()
-        ),
+        if messages == 0 {
+            "— (empty log: no messages)".into()
+        } else if d.converted.is_some() || d.command_span.is_none() {
+            let (a, b) = log_span.unwrap_or((0.0, 0.0));
+            format!(
+                "{} s between the first and the last message ({messages} messages{})",
+                secs(b - a),
+                if d.converted.is_some() {
+                    ", a converted MAVLink log: its tlog timestamps"
+                } else {
+                    ""
+                }
+            )
+        } else {
+            format!(
+                "{} s, {ticks} ticks, {misses} deadline misses",
+                secs(duration)
+            )
+        },
     ));
     rows.push((
         "wall time",
-        if realtime {
-            format!("{duration:.2} s (real time: ticks paced on the wall clock)")
-        } else {
-            let compute: f64 = d.timing.iter().map(|r| r[2]).sum::<f64>() * 1e-6;
-            format!(
-                "not recorded (lockstep run); tick compute alone took {compute:.2} s — the run \
-                 summary JSON has the wall time"
-            )
+        match realtime {
+            _ if ticks == 0 => "— (no /loop/timing in this log)".into(),
+            Some(true) => format!(
+                "{} s (real time: ticks paced on the wall clock)",
+                secs(duration)
+            ),
+            Some(false) => format!(
+                "not recorded (lockstep run); tick compute alone took {:.2} s — the run \
+                 summary JSON has the wall time",
+                d.compute_total_s
+            ),
+            None => "not recorded (the log has no configuration)".into(),
         },
     ));
     if let Some(v) = d.meta.get("version") {
@@ -566,8 +819,29 @@ pub fn render(d: &LogData, source: &str) -> String {
     if let Some(v) = d.meta.get("device") {
         rows.push(("device", v.clone()));
     }
+    if let Some(c) = &d.converted {
+        rows.push((
+            "converted from",
+            c.get("source").cloned().unwrap_or_else(|| "?".into()),
+        ));
+    }
     if let Some(t) = &d.truncated {
         rows.push(("log", t.clone()));
+    }
+    if let Some(t) = &d.damage {
+        rows.push(("log damage", t.clone()));
+    }
+    if let Some(u) = undecodable_text(d) {
+        rows.push(("undecodable", u));
+    }
+    if d.undecoded_chunks > 0 {
+        rows.push((
+            "chunks not read",
+            format!(
+                "{} (a compression quadd does not write)",
+                d.undecoded_chunks
+            ),
+        ));
     }
     body.push_str("<table class=\"hdr\">");
     for (k, v) in &rows {
@@ -616,24 +890,40 @@ pub fn render(d: &LogData, source: &str) -> String {
             &sh,
         )
     };
+    let line = |label: &str, s: &Decimated, color: &'static str| {
+        let (t, y) = s.points();
+        Series::line(label, t, y, color)
+    };
+    let neg = |label: &str, s: &Decimated, color: &'static str| {
+        let (t, y) = s.points();
+        Series::line(label, t, y.iter().map(|v| -v).collect(), color)
+    };
 
     // ---- path
     body.push_str("<h2>Path</h2><div class=\"row\">");
+    let truth_path = d
+        .truth
+        .as_ref()
+        .map(|tr| [tr.path.column(0), tr.path.column(1), tr.path.column(2)]);
+    let est_path = d
+        .estimate
+        .as_ref()
+        .map(|e| [e.path.column(0), e.path.column(1), e.path.column(2)]);
     let mut paths = Vec::new();
-    if let Some(tr) = &d.truth {
+    if let Some(p) = &truth_path {
         paths.push((
             "truth",
             PALETTE[1],
             false,
-            [&tr.x[0][..], &tr.x[1][..], &tr.x[2][..]],
+            [&p[0][..], &p[1][..], &p[2][..]],
         ));
     }
-    if let Some(e) = &d.estimate {
+    if let Some(p) = &est_path {
         paths.push((
             "estimate",
             PALETTE[0],
             d.truth.is_some(),
-            [&e.x[0][..], &e.x[1][..], &e.x[2][..]],
+            [&p[0][..], &p[1][..], &p[2][..]],
         ));
     }
     body.push_str(&plot::path_3d(
@@ -643,16 +933,16 @@ pub fn render(d: &LogData, source: &str) -> String {
         pad_half,
     ));
     let mut top = Vec::new();
-    if let Some(tr) = &d.truth {
+    if let Some(p) = &truth_path {
         top.push(Series::line(
             "truth",
-            tr.x[0].clone(),
-            tr.x[1].clone(),
+            p[0].clone(),
+            p[1].clone(),
             PALETTE[1],
         ));
     }
-    if let Some(e) = &d.estimate {
-        let s = Series::line("estimate", e.x[0].clone(), e.x[1].clone(), PALETTE[0]);
+    if let Some(p) = &est_path {
+        let s = Series::line("estimate", p[0].clone(), p[1].clone(), PALETTE[0]);
         top.push(if d.truth.is_some() { s.dashed() } else { s });
     }
     body.push_str(&plot::top_view(
@@ -665,35 +955,19 @@ pub fn render(d: &LogData, source: &str) -> String {
 
     // ---- altitude and vertical speed
     body.push_str("<h2>Altitude and vertical speed</h2>");
-    let neg = |v: &[f64]| v.iter().map(|x| -x).collect::<Vec<_>>();
     let mut alt = Vec::new();
     let mut vs = Vec::new();
     if !d.baro.is_empty() {
         // Drawn first, under the estimate and truth: it is the noisiest.
-        alt.push(Series::line(
-            "barometer",
-            col(&d.baro, 0),
-            col(&d.baro, 1),
-            "#9fd8a0",
-        ));
+        alt.push(line("barometer", &d.baro, "#9fd8a0"));
     }
     if let Some(e) = &d.estimate {
-        alt.push(Series::line(
-            "h estimate",
-            e.t.clone(),
-            neg(&e.x[2]),
-            PALETTE[0],
-        ));
-        vs.push(Series::line(
-            "climb rate estimate",
-            e.t.clone(),
-            neg(&e.x[5]),
-            PALETTE[0],
-        ));
+        alt.push(neg("h estimate", &e.x[2], PALETTE[0]));
+        vs.push(neg("climb rate estimate", &e.x[5], PALETTE[0]));
     }
     if let Some(tr) = &d.truth {
-        alt.push(Series::line("h truth", tr.t.clone(), neg(&tr.x[2]), PALETTE[1]).dashed());
-        vs.push(Series::line("climb rate truth", tr.t.clone(), neg(&tr.x[5]), PALETTE[1]).dashed());
+        alt.push(neg("h truth", &tr.x[2], PALETTE[1]).dashed());
+        vs.push(neg("climb rate truth", &tr.x[5], PALETTE[1]).dashed());
     }
     body.push_str(&tp("fig-alt", "Altitude h = −z", "h [m]", alt, vec![]));
     body.push_str(&tp(
@@ -722,19 +996,13 @@ pub fn render(d: &LogData, source: &str) -> String {
         for k in 0..3 {
             let i = 6 + group * 3 + k;
             if let Some(e) = &d.estimate {
-                s.push(Series::line(
-                    names[group * 3 + k],
-                    e.t.clone(),
-                    e.x[i].clone(),
-                    PALETTE[k],
-                ));
+                s.push(line(names[group * 3 + k], &e.x[i], PALETTE[k]));
             }
             if let Some(tr) = &d.truth {
                 s.push(
-                    Series::line(
+                    line(
                         &format!("{} truth", names[group * 3 + k]),
-                        tr.t.clone(),
-                        tr.x[i].clone(),
+                        &tr.x[i],
                         PALETTE[k],
                     )
                     .dashed(),
@@ -746,51 +1014,40 @@ pub fn render(d: &LogData, source: &str) -> String {
 
     // ---- estimator error
     body.push_str("<h2>Estimator error</h2>");
-    match (&d.estimate, &d.truth) {
-        (Some(e), Some(tr)) if e.t.len() == tr.t.len() => {
+    match &d.error {
+        Some(err) => {
             body.push_str(
                 "<p class=\"note\">Estimate − truth. This log carries no estimator covariance \
                  (no σ topic), so the ±3σ bounds cannot be drawn.</p>",
             );
-            let diff = |i: usize| -> Vec<f64> {
-                e.x[i].iter().zip(&tr.x[i]).map(|(a, b)| a - b).collect()
+            let group = |names: [&str; 3], first: usize| -> Vec<Series> {
+                (0..3)
+                    .map(|k| line(names[k], &err[first + k], PALETTE[k]))
+                    .collect()
             };
-            let pos = (0..3)
-                .map(|k| {
-                    Series::line(
-                        ["north x", "east y", "down z"][k],
-                        e.t.clone(),
-                        diff(k),
-                        PALETTE[k],
-                    )
-                })
-                .collect();
-            body.push_str(&tp("fig-err-pos", "Position error", "[m]", pos, vec![]));
-            let vel = (0..3)
-                .map(|k| Series::line(["vx", "vy", "vz"][k], e.t.clone(), diff(3 + k), PALETTE[k]))
-                .collect();
-            body.push_str(&tp("fig-err-vel", "Velocity error", "[m/s]", vel, vec![]));
-            let att = (0..3)
-                .map(|k| {
-                    let mut v = diff(6 + k);
-                    if k == 2 {
-                        for x in &mut v {
-                            *x = (*x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                                - std::f64::consts::PI;
-                        }
-                    }
-                    Series::line(["φ", "θ", "ψ"][k], e.t.clone(), v, PALETTE[k])
-                })
-                .collect();
+            body.push_str(&tp(
+                "fig-err-pos",
+                "Position error",
+                "[m]",
+                group(["north x", "east y", "down z"], 0),
+                vec![],
+            ));
+            body.push_str(&tp(
+                "fig-err-vel",
+                "Velocity error",
+                "[m/s]",
+                group(["vx", "vy", "vz"], 3),
+                vec![],
+            ));
             body.push_str(&tp(
                 "fig-err-att",
                 "Attitude error (ψ wrapped to ±π)",
                 "[rad]",
-                att,
+                group(["φ", "θ", "ψ"], 6),
                 vec![],
             ));
         }
-        _ => body.push_str(
+        None => body.push_str(
             "<p class=\"note\">No truth in this log (hardware), so the estimator error cannot \
              be shown; the log carries no estimator covariance either.</p>",
         ),
@@ -798,36 +1055,27 @@ pub fn render(d: &LogData, source: &str) -> String {
 
     // ---- vision
     body.push_str("<h2>Marker visibility and detections</h2>");
-    if d.marker.is_empty() && d.detection.is_empty() {
-        body.push_str("<p class=\"note\">No camera topics in this log.</p>");
-    } else {
-        let n_vis = d.marker.iter().filter(|m| m[1] > 0.0).count();
+    let frames = d.marker[0].len();
+    if frames == 0 && d.detection.is_empty() {
         let _ = write!(
             body,
-            "<p class=\"note\">{} camera frames, marker visible in {} ({:.0} %).</p>",
-            d.marker.len(),
-            n_vis,
-            100.0 * n_vis as f64 / d.marker.len().max(1) as f64
-        );
-        let mut s = vec![
-            Series::line(
-                "marker visible (0/1)",
-                col(&d.marker, 0),
-                col(&d.marker, 1),
-                PALETTE[2],
+            "<p class=\"note\">{}</p>",
+            missing(
+                d,
+                &[topics::VISION_MARKER.log, topics::VISION_DETECTION.log],
+                "camera topics"
             )
-            .step(),
-        ];
+        );
+    } else {
+        let _ = write!(
+            body,
+            "<p class=\"note\">{frames} camera frames, marker visible in {} ({:.0} %).</p>",
+            d.marker_visible,
+            100.0 * d.marker_visible as f64 / frames.max(1) as f64
+        );
+        let mut s = vec![line("marker visible (0/1)", &d.marker[0], PALETTE[2]).step()];
         if !d.detection.is_empty() {
-            s.push(
-                Series::line(
-                    "raw ArUco detections",
-                    col(&d.detection, 0),
-                    col(&d.detection, 2),
-                    PALETTE[3],
-                )
-                .step(),
-            );
+            s.push(line("raw ArUco detections", &d.detection, PALETTE[3]).step());
         }
         body.push_str(&tp(
             "fig-vis",
@@ -837,14 +1085,7 @@ pub fn render(d: &LogData, source: &str) -> String {
             vec![],
         ));
         let rel = (0..3)
-            .map(|k| {
-                Series::line(
-                    ["north", "east", "down"][k],
-                    col(&d.marker, 0),
-                    col(&d.marker, 2 + k),
-                    PALETTE[k],
-                )
-            })
+            .map(|k| line(["north", "east", "down"][k], &d.marker[1 + k], PALETTE[k]))
             .collect();
         body.push_str(&tp(
             "fig-marker",
@@ -857,38 +1098,33 @@ pub fn render(d: &LogData, source: &str) -> String {
             "fig-reproj",
             "Marker reprojection error (RMS of the corners)",
             "[px]",
-            vec![Series::line(
-                "reprojection error",
-                col(&d.marker, 0),
-                col(&d.marker, 5),
-                PALETTE[4],
-            )],
+            vec![line("reprojection error", &d.marker[4], PALETTE[4])],
             vec![],
         ));
     }
 
     // ---- actuators
     body.push_str("<h2>Thrust and rotor speeds</h2>");
-    if d.command.is_empty() {
-        body.push_str("<p class=\"note\">No /control/command in this log.</p>");
+    if d.command[0].is_empty() {
+        let _ = write!(
+            body,
+            "<p class=\"note\">{}</p>",
+            missing(
+                d,
+                &[topics::CONTROL_COMMAND.log],
+                topics::CONTROL_COMMAND.log
+            )
+        );
     } else {
-        let t = col(&d.command, 0);
         body.push_str(&tp(
             "fig-thrust",
             "Total thrust u",
             "[N]",
-            vec![Series::line("u", t.clone(), col(&d.command, 2), PALETTE[0])],
+            vec![line("u", &d.command[0], PALETTE[0])],
             vec![],
         ));
         let rotors = (0..4)
-            .map(|k| {
-                Series::line(
-                    &format!("Ω{}", k + 1),
-                    t.clone(),
-                    col(&d.command, 3 + k),
-                    PALETTE[k],
-                )
-            })
+            .map(|k| line(&format!("Ω{}", k + 1), &d.command[1 + k], PALETTE[k]))
             .collect();
         let mut hl = Vec::new();
         if let Some(v) = cfg_f64(cfg, "vehicle", "rotor_speed_max_rad_s") {
@@ -916,26 +1152,29 @@ pub fn render(d: &LogData, source: &str) -> String {
 
     // ---- timing
     body.push_str("<h2>Loop timing</h2>");
-    if d.timing.is_empty() {
-        body.push_str("<p class=\"note\">No /loop/timing in this log.</p>");
+    if ticks == 0 {
+        let _ = write!(
+            body,
+            "<p class=\"note\">{}</p>",
+            missing(d, &[topics::LOOP_TIMING.log], topics::LOOP_TIMING.log)
+        );
     } else {
         let rate = cfg_f64(cfg, "loop", "rate_hz").unwrap_or(200.0);
         let period = 1e6 / rate;
         let _ = write!(
             body,
-            "<p class=\"note\">{} ticks, {misses} deadline misses; nominal period {period:.0} µs.{}</p><div class=\"row\">",
-            d.timing.len(),
-            if realtime {
-                ""
-            } else {
+            "<p class=\"note\">{ticks} ticks, {misses} deadline misses; nominal period {period:.0} µs.{}</p><div class=\"row\">",
+            if realtime == Some(false) {
                 " Lockstep run: the period is simulated, the compute time is wall clock."
+            } else {
+                ""
             }
         );
         body.push_str(&plot::histogram(
             "fig-period",
             "Tick period",
             "period [µs]",
-            &col(&d.timing, 1),
+            &d.period_hist.weighted(),
             60,
             Some((period, "nominal")),
         ));
@@ -943,34 +1182,23 @@ pub fn render(d: &LogData, source: &str) -> String {
             "fig-compute",
             "Tick compute time",
             "compute [µs]",
-            &col(&d.timing, 2),
+            &d.compute_hist.weighted(),
             60,
             Some((period, "period")),
         ));
         body.push_str("</div>");
-        let marks = d
-            .timing
-            .iter()
-            .filter(|r| r[3] > 0.0)
-            .map(|r| r[0])
-            .collect();
         body.push_str(&plot::time_plot(
             &TimePlot {
                 id: "fig-misses",
                 title: "Compute time per tick; deadline misses as red ticks on the top edge",
                 y_label: "[µs]",
-                series: vec![Series::line(
-                    "compute",
-                    col(&d.timing, 0),
-                    col(&d.timing, 2),
-                    PALETTE[0],
-                )],
+                series: vec![line("compute", &d.compute, PALETTE[0])],
                 hlines: vec![HLine {
                     y: period,
                     label: "period".into(),
                     color: "#c0392b",
                 }],
-                marks,
+                marks: d.miss_marks.column(0),
                 t_range,
             },
             &sh,
@@ -979,11 +1207,11 @@ pub fn render(d: &LogData, source: &str) -> String {
 
     // ---- link
     body.push_str("<h2>Link health</h2>");
-    let link_events: Vec<_> = d
+    let link_events = d
         .events
         .iter()
         .filter(|e| e.1.contains("link") || e.1 == "armed")
-        .collect();
+        .count();
     if d.link.is_empty() {
         let _ = write!(
             body,
@@ -993,22 +1221,18 @@ pub fn render(d: &LogData, source: &str) -> String {
             } else {
                 "not a hardware run"
             },
-            if link_events.is_empty() {
+            if link_events == 0 {
                 String::new()
             } else {
-                format!(" Link events: {}.", link_events.len())
+                format!(" Link events: {link_events}.")
             }
         );
     } else {
-        for (i, (topic, (t, fields))) in d.link.iter().enumerate() {
+        for (i, (topic, fields)) in d.link.iter().enumerate() {
             let s = fields
                 .iter()
                 .enumerate()
-                .map(|(k, (name, v))| {
-                    let mut v = v.clone();
-                    v.resize(t.len(), f64::NAN);
-                    Series::line(name, t.clone(), v, PALETTE[k % PALETTE.len()])
-                })
+                .map(|(k, (name, v))| line(name, v, PALETTE[k % PALETTE.len()]))
                 .collect();
             body.push_str(&tp(&format!("fig-link-{i}"), topic, "[-]", s, vec![]));
         }
@@ -1036,14 +1260,32 @@ pub fn render(d: &LogData, source: &str) -> String {
             );
         }
         body.push_str("</table>");
+        if d.events_dropped > 0 {
+            let _ = write!(
+                body,
+                "<p class=\"note\">… and {} more events (the first {MAX_KEPT_EVENTS} are listed).</p>",
+                d.events_dropped
+            );
+        }
     }
 
     // ---- topics
-    body.push_str("<h2>Topics</h2><table class=\"ev\"><tr><th>topic</th><th>messages</th></tr>");
+    body.push_str(
+        "<h2>Topics</h2><table class=\"ev\"><tr><th>topic</th><th>messages</th>\
+         <th>undecodable</th></tr>",
+    );
     for (t, n) in &d.counts {
-        let _ = write!(body, "<tr><td>{}</td><td>{n}</td></tr>", esc(t));
+        let _ = write!(
+            body,
+            "<tr><td>{}</td><td>{n}</td><td>{}</td></tr>",
+            esc(t),
+            d.undecodable.get(t).copied().unwrap_or(0)
+        );
     }
     body.push_str("</table>");
+    if d.counts.is_empty() {
+        body.push_str("<p class=\"note\">The log holds no messages.</p>");
+    }
 
     format!(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
@@ -1055,6 +1297,33 @@ pub fn render(d: &LogData, source: &str) -> String {
         title = esc(source),
         version = env!("CARGO_PKG_VERSION"),
     )
+}
+
+/// The undecodable messages, per topic, when any.
+fn undecodable_text(d: &LogData) -> Option<String> {
+    let n = d.undecoded();
+    (n > 0).then(|| {
+        let per: Vec<String> = d
+            .undecodable
+            .iter()
+            .map(|(t, k)| format!("{t}: {k} of {}", d.counts.get(t).copied().unwrap_or(0)))
+            .collect();
+        format!(
+            "{n} messages did not decode as quadd's format ({}): counted, not drawn",
+            per.join(", ")
+        )
+    })
+}
+
+/// Why a section has nothing to draw: no message of `topics`, or messages that did not decode.
+fn missing(d: &LogData, topics: &[&str], what: &str) -> String {
+    let logged: u64 = topics.iter().filter_map(|t| d.counts.get(*t)).sum();
+    let bad: u64 = topics.iter().filter_map(|t| d.undecodable.get(*t)).sum();
+    if logged == 0 {
+        format!("No {what} in this log.")
+    } else {
+        format!("{logged} {what} messages in this log, {bad} of them undecodable: nothing to draw.")
+    }
 }
 
 const CSS: &str = "body{font:14px/1.4 system-ui,sans-serif;margin:16px 24px;color:#222;max-width:1000px}\
@@ -1090,8 +1359,25 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
         || input.display().to_string(),
         |n| n.to_string_lossy().into(),
     );
+    let warn = |t: &str| crate::output::warn(&format!("quadd report: {}: {t}", input.display()));
     if let Some(t) = &d.truncated {
-        crate::output::warn(&format!("quadd report: {}: {t}", input.display()));
+        warn(t);
+    }
+    if let Some(t) = &d.damage {
+        warn(&format!("the log is damaged: {t}"));
+    }
+    if let Some(t) = undecodable_text(&d) {
+        warn(&t);
+    }
+    if d.messages() == 0 {
+        warn("the log holds no messages: the page says so and draws nothing");
+    }
+    if d.undecoded() > 0 && d.decoded == 0 {
+        return Err(ReportError::Undecodable {
+            path: input.to_path_buf(),
+            messages: d.undecoded(),
+        }
+        .into());
     }
     let html = render(&d, &name);
     // Whole or not at all: a temporary file beside the page, renamed when complete; a stop
@@ -1131,20 +1417,17 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
 mod tests {
     use super::*;
 
-    fn states(z: &[f64], vz: &[f64], n: f64, e: f64) -> States {
-        let mut s = States::default();
+    fn touchdown_of(z: &[f64], vz: &[f64], n: f64, e: f64) -> Option<(f64, f64, [f64; 2], f64)> {
+        let mut f = TouchdownFinder::default();
         for (i, (z, vz)) in z.iter().zip(vz).enumerate() {
-            s.t.push(i as f64 * 0.1);
             let mut x = [0.0; 12];
             x[0] = n;
             x[1] = e;
             x[2] = *z;
             x[5] = *vz;
-            for (c, v) in s.x.iter_mut().zip(x) {
-                c.push(v);
-            }
+            f.push(i as f64 * 0.1, &x);
         }
-        s
+        f.touchdown()
     }
 
     #[test]
@@ -1152,15 +1435,14 @@ mod tests {
         // GIVEN a truth that rests at z = -0.15, climbs to -1.15 and comes down at 0.3 m/s
         let z = [-0.15, -0.15, -0.6, -1.15, -0.8, -0.45, -0.16, -0.15, -0.15];
         let vz = [0.0, 0.0, -1.0, 0.0, 0.3, 0.3, 0.3, 0.0, 0.0];
-        let tr = states(&z, &vz, 0.03, -0.04);
         // THEN touchdown is at the 8th sample, 5 cm from the pad, at the last descent rate.
-        let (t, err, ne, speed) = touchdown(&tr).unwrap();
+        let (t, err, ne, speed) = touchdown_of(&z, &vz, 0.03, -0.04).unwrap();
         assert!((t - 0.7).abs() < 1e-12);
         assert!((err - 0.05).abs() < 1e-12);
         assert_eq!(ne, [0.03, -0.04]);
         assert_eq!(speed, 0.3);
         // and a flight that never came down has none.
-        assert!(touchdown(&states(&z[..5], &vz[..5], 0.0, 0.0)).is_none());
+        assert!(touchdown_of(&z[..5], &vz[..5], 0.0, 0.0).is_none());
     }
 
     #[test]

@@ -177,7 +177,7 @@ pub fn decimate(y: &[f64], buckets: usize) -> Vec<usize> {
 /// Finite range of all series (and extra values), padded by 5 %.
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in vals.filter(|v| v.is_finite()) {
+    for v in vals.filter(|v| super::series::plottable(*v)) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
@@ -264,6 +264,12 @@ impl Frame {
                 continue;
             }
             let (px, py) = (self.px(x), self.py(y.clamp(self.yr.0, self.yr.1)));
+            // A time beyond the plot's range by hundreds of orders of magnitude: skipped, never
+            // drawn as NaN.
+            if !(px.is_finite() && py.is_finite()) {
+                pen = false;
+                continue;
+            }
             if !pen {
                 let _ = write!(d, "M{px:.1},{py:.1}");
             } else if ser.step {
@@ -503,17 +509,16 @@ impl Frame {
         let mut pen = false;
         for i in (0..n).step_by(stride).chain(n.checked_sub(1)) {
             let (x, y) = (ser.x[i], ser.y[i]);
-            if !(x.is_finite() && y.is_finite()) {
+            let (px, py) = (self.px(x), self.py(y));
+            if !(super::series::plottable(x)
+                && super::series::plottable(y)
+                && px.is_finite()
+                && py.is_finite())
+            {
                 pen = false;
                 continue;
             }
-            let _ = write!(
-                d,
-                "{}{:.1},{:.1}",
-                if pen { 'L' } else { 'M' },
-                self.px(x),
-                self.py(y)
-            );
+            let _ = write!(d, "{}{px:.1},{py:.1}", if pen { 'L' } else { 'M' });
             pen = true;
         }
         if !d.is_empty() {
@@ -555,7 +560,7 @@ pub fn path_3d(
     for (_, _, _, xyz) in paths {
         for ((n, e), z) in xyz[0].iter().zip(xyz[1]).zip(xyz[2]) {
             let v = [*n, *e, -z];
-            if v.iter().all(|c| c.is_finite()) {
+            if v.iter().all(|c| super::series::plottable(*c)) {
                 for k in 0..3 {
                     lo[k] = lo[k].min(v[k]);
                     hi[k] = hi[k].max(v[k]);
@@ -678,12 +683,15 @@ pub fn path_3d(
         let mut pen = false;
         for i in (0..n).step_by(stride).chain(n.checked_sub(1)) {
             let (a, b, c) = (xyz[0][i], xyz[1][i], -xyz[2][i]);
-            if !(a.is_finite() && b.is_finite() && c.is_finite()) {
+            let (x, y) = to_px(proj(a, b, c));
+            let (gx, gy) = to_px(proj(a, b, 0.0));
+            let plottable = super::series::plottable;
+            if !([a, b, c].into_iter().all(plottable)
+                && [x, y, gx, gy].iter().all(|v| v.is_finite()))
+            {
                 pen = false;
                 continue;
             }
-            let (x, y) = to_px(proj(a, b, c));
-            let (gx, gy) = to_px(proj(a, b, 0.0));
             let m = if pen { 'L' } else { 'M' };
             let _ = write!(d, "{m}{x:.1},{y:.1}");
             let _ = write!(shadow, "{m}{gx:.1},{gy:.1}");
@@ -705,22 +713,26 @@ pub fn path_3d(
     s
 }
 
-/// A histogram of `values` with `bins` bins; `mark` draws a vertical reference (e.g. the
-/// period) with its label.
+/// A histogram of `values` — (value, count) pairs, as [`super::series::Hist::weighted`] gives
+/// them — with `bins` bins; `mark` draws a vertical reference (e.g. the period) with its label.
 pub fn histogram(
     id: &str,
     title: &str,
     x_label: &str,
-    values: &[f64],
+    values: &[(f64, u64)],
     bins: usize,
     mark: Option<(f64, &str)>,
 ) -> String {
     let (w, h) = (460.0, 230.0);
     let mut s = String::new();
     open_svg(&mut s, w, h, id, title);
-    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    let (mut lo, mut hi) = range(finite.iter().copied().chain(mark.map(|m| m.0)));
-    if finite.iter().all(|v| *v >= 0.0) {
+    let finite: Vec<(f64, u64)> = values
+        .iter()
+        .copied()
+        .filter(|v| super::series::plottable(v.0))
+        .collect();
+    let (mut lo, mut hi) = range(finite.iter().map(|v| v.0).chain(mark.map(|m| m.0)));
+    if finite.iter().all(|v| v.0 >= 0.0) {
         lo = lo.max(0.0);
     }
     if hi <= lo {
@@ -728,9 +740,9 @@ pub fn histogram(
     }
     let bins = bins.max(1);
     let mut counts = vec![0u64; bins];
-    for v in &finite {
+    for (v, c) in &finite {
         let b = (((v - lo) / (hi - lo)) * bins as f64) as usize;
-        counts[b.min(bins - 1)] += 1;
+        counts[b.min(bins - 1)] += c;
     }
     // Log scale of counts: rare slow ticks stay visible next to thousands of nominal ones.
     let cmax = counts.iter().copied().max().unwrap_or(1).max(1);
@@ -802,5 +814,49 @@ mod tests {
     #[test]
     fn text_is_escaped() {
         assert_eq!(esc("a<b & \"c\">"), "a&lt;b &amp; &quot;c&quot;&gt;");
+    }
+
+    #[test]
+    fn values_of_1e308_are_clipped_never_drawn_as_nan() {
+        // GIVEN series of ±1e308 and a time of 1e308 beside ordinary values
+        let t: Vec<f64> = (0..100).map(f64::from).collect();
+        let mut y: Vec<f64> = t.iter().map(|v| v * 0.01).collect();
+        y[10] = 1e308;
+        y[20] = -1e308;
+        let mut tt = t.clone();
+        tt[50] = 1e308;
+        let huge = Series::line("huge", t.clone(), vec![1e308; 100], PALETTE[1]);
+        let p = TimePlot {
+            id: "f",
+            title: "t",
+            y_label: "y",
+            series: vec![
+                Series::line("y", t.clone(), y.clone(), PALETTE[0]),
+                Series::line("late", tt.clone(), y.clone(), PALETTE[2]),
+                huge,
+            ],
+            hlines: vec![],
+            marks: vec![],
+            t_range: (0.0, 99.0),
+        };
+        let svg = time_plot(&p, &Shading::default());
+        let top = top_view(
+            "g",
+            "t",
+            &[Series::line("p", y.clone(), tt.clone(), PALETTE[0])],
+            0.5,
+        );
+        let path = path_3d(
+            "h",
+            "t",
+            &[("p", PALETTE[0], false, [&y[..], &tt[..], &y[..]])],
+            0.5,
+        );
+        let hist = histogram("k", "t", "x", &[(1e308, 3), (1.0, 5)], 10, None);
+        // THEN no path holds NaN or inf, and the ordinary values are drawn on a sane scale.
+        for s in [&svg, &top, &path, &hist] {
+            assert!(!s.contains("NaN") && !s.contains("inf"), "{s}");
+        }
+        assert!(svg.matches("<path").count() >= 3, "{svg}");
     }
 }

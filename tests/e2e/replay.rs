@@ -225,3 +225,47 @@ fn replay_refuses_what_is_not_a_log_file_at_once() {
         assert!(err.contains(needle), "{arg}: {err}");
     }
 }
+
+#[test]
+fn replay_names_a_damaged_index_and_summary_that_it_did_not_use() {
+    // GIVEN a recorded run, and a copy with one bit flipped in a message index entry and one
+    // in the summary's first schema (the messages themselves intact)
+    let dir = TempDir::new("replayidx");
+    let out = run_in(
+        &dir.0,
+        &[
+            "--sim",
+            "--scenario",
+            "example1",
+            "--duration",
+            "2",
+            "--log",
+            "run.mcap",
+            "--instance",
+            &instance("replayidx"),
+        ],
+    );
+    expect_code(&out, 0);
+    let (found, at) =
+        crate::report::damage_index_and_summary(&dir.path("run.mcap"), &dir.path("bad.mcap"));
+    assert!(found);
+    // WHEN it is replayed
+    let (code, r, stdout) = replay_in(&dir, "bad.mcap");
+    // THEN every tick still replays identically, and the damage is named as not used
+    assert_eq!(code, Some(0), "{stdout}");
+    assert_eq!(r["compared"].as_u64(), Some(400));
+    assert_eq!(r["mismatches"].as_u64(), Some(0));
+    let d = r["log_damage"].as_str().unwrap_or_default();
+    assert!(
+        d.contains("message index is damaged") && d.contains(&format!("byte {}", at - 15)),
+        "{r}"
+    );
+    assert!(
+        d.contains("summary section is damaged") && d.contains("not used"),
+        "{r}"
+    );
+    assert!(stdout.contains("log damage"), "{stdout}");
+    // and the intact log has none.
+    let (_, r, _) = replay_in(&dir, "run.mcap");
+    assert!(r["log_damage"].is_null(), "{r}");
+}

@@ -103,6 +103,9 @@ pub struct ReplayReport {
     /// The log ended without its summary (killed run); replay stopped at the last readable
     /// message.
     pub truncated: bool,
+    /// Set when the log's message index or summary is damaged: what, and that replay did not
+    /// use it (the messages are read from their checked chunks).
+    pub damage: Option<String>,
 }
 
 impl ReplayReport {
@@ -143,6 +146,9 @@ impl ReplayReport {
         if self.unpaired > 0 && self.first.is_some() {
             let _ = writeln!(s, "  unpaired        {} recorded ticks", self.unpaired);
         }
+        if let Some(d) = &self.damage {
+            let _ = writeln!(s, "  log damage      {d}");
+        }
         s
     }
 
@@ -155,6 +161,7 @@ impl ReplayReport {
             "mismatches": self.mismatches,
             "unpaired": self.unpaired,
             "truncated": self.truncated,
+            "log_damage": self.damage,
             "first_mismatch": self.first.as_ref().map(|m| json!({
                 "t": m.t, "tick": m.tick, "field": m.field,
                 "recorded": m.recorded, "replayed": m.replayed,
@@ -225,6 +232,7 @@ impl Tally {
                 first: None,
                 unpaired: 0,
                 truncated,
+                damage: None,
             },
         }
     }
@@ -558,6 +566,13 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
         Err(e) => return Err(fmt(e.to_string())),
     };
     let truncated = checked.truncated();
+    let damage = checked.damage();
+    if let Some(d) = &damage {
+        crate::output::warn(&format!(
+            "quadd replay: {}: the log is damaged: {d}",
+            path.display()
+        ));
+    }
     bytes.truncate(checked.valid_len);
     // The configuration, from the metadata written before any message.
     let mut meta = None;
@@ -589,10 +604,16 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
         ))
     })?;
     if let Some(v) = name.vision() {
-        return replay_vision(path, &bytes, truncated, &config, scenario_name, v);
+        return replay_vision(path, &bytes, truncated, &config, scenario_name, v).map(|mut r| {
+            r.damage = damage;
+            r
+        });
     }
     let scenario = paper_scenario(name, &config).map_err(|e| fmt(e.to_string()))?;
-    replay_paper(path, &bytes, truncated, &config, scenario_name, &scenario)
+    replay_paper(path, &bytes, truncated, &config, scenario_name, &scenario).map(|mut r| {
+        r.damage = damage;
+        r
+    })
 }
 
 /// A world that plays a paper-profile log back: each tick's `/estimate/state` (the state

@@ -87,6 +87,10 @@ const READ_BLOCK: usize = 4 << 20;
 const CHUNK_BYTES: usize = 4 << 20;
 /// zstd level of the output (fast: convert is I/O- and JSON-bound).
 const ZSTD_LEVEL: i32 = 1;
+/// Latest tlog timestamp converted [µs since the epoch]: MCAP times are u64 nanoseconds, so a
+/// later one (2⁶³ µs, 2⁶⁴ − 1 µs: a damaged or uninitialised clock) has no MCAP time. Such
+/// records are counted (`bad_timestamps`) and not converted, never saturated.
+pub const MAX_TIMESTAMP_US: u64 = u64::MAX / 1000;
 /// Topic of frames with an id the dialect does not know.
 pub const UNKNOWN_TOPIC: &str = "/mavlink/UNKNOWN";
 
@@ -173,6 +177,9 @@ pub struct ConvertStats {
     pub poses: u64,
     /// First and last record timestamp [µs since the epoch].
     pub time_range_us: Option<(u64, u64)>,
+    /// Valid records whose timestamp is beyond [`MAX_TIMESTAMP_US`]: not converted (their
+    /// messages are in neither `messages_in` nor `messages_out`), counted here.
+    pub bad_timestamps: u64,
 }
 
 impl ConvertStats {
@@ -191,6 +198,7 @@ impl ConvertStats {
             "signed": self.signed,
             "poses": self.poses,
             "time_range_us": self.time_range_us.map(|(a, b)| [a, b]),
+            "bad_timestamps": self.bad_timestamps,
         })
     }
 }
@@ -814,7 +822,12 @@ fn convert_stream(
                 }
                 Probe::NeedMore | Probe::Invalid => None,
             };
-            if let Some(r) = found {
+            if let Some(r) = found.filter(|r| r.t_us > MAX_TIMESTAMP_US) {
+                // A whole record with a timestamp MCAP cannot hold: skipped and counted.
+                in_corrupt_run = false;
+                stats.bad_timestamps += 1;
+                p = r.frame + r.frame_len;
+            } else if let Some(r) = found {
                 in_corrupt_run = false;
                 stats.records += 1;
                 if r.v2 {
@@ -986,6 +999,14 @@ fn human(s: &ConvertStats, input: &Path, output: &Path, wall_s: f64) -> String {
     if let Some((a, b)) = s.time_range_us {
         let _ = writeln!(o, "  time span       {:.3} s", (b - a) as f64 * 1e-6);
     }
+    if s.bad_timestamps > 0 {
+        let _ = writeln!(
+            o,
+            "  bad timestamps  {} records with a timestamp after {MAX_TIMESTAMP_US} µs (MCAP's \
+             u64 nanoseconds end there, in 2554): not converted",
+            s.bad_timestamps
+        );
+    }
     let _ = writeln!(o, "  messages        in -> out");
     for (name, n_in) in &s.messages_in {
         let topic = if name == "UNKNOWN" {
@@ -1038,6 +1059,60 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    #[test]
+    fn records_with_timestamps_mcap_cannot_hold_are_counted_and_not_converted() {
+        // GIVEN 20 attitude + position pairs 10 ms apart, and two pairs stamped 2^63 µs and
+        // 2^64 - 1 µs in the middle (a clock gone wrong)
+        let mut enc = Encoder::new(1, 1, None);
+        let mut tlog = Vec::new();
+        let t0 = 1_700_000_000_000_000u64;
+        for i in 0..22u64 {
+            let t = match i {
+                7 => 1 << 63,
+                15 => u64::MAX,
+                _ => t0 + i * 10_000,
+            };
+            let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                roll: 0.1,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc.encode(&att));
+            let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                x: 1.0,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc.encode(&pos));
+        }
+        let input = tmp("ts.tlog");
+        let output = tmp("ts.mcap");
+        std::fs::write(&input, &tlog).unwrap();
+        let stats = convert(&input, &output).unwrap();
+        // THEN the four records are counted apart and not converted, the time span is the real
+        // one (210 ms), not saturated, and every /pose's t agrees with its timestamp
+        assert_eq!(stats.bad_timestamps, 4);
+        assert_eq!(stats.corrupt_bytes, 0);
+        assert_eq!(stats.messages_in["ATTITUDE"], 20);
+        assert_eq!(stats.messages_out["/mavlink/ATTITUDE"], 20);
+        assert_eq!(stats.time_range_us, Some((t0, t0 + 21 * 10_000)));
+        let text = human(&stats, &input, &output, 1.0);
+        assert!(text.contains("time span       0.210 s"), "{text}");
+        assert!(text.contains("bad timestamps  4 records"), "{text}");
+        let msgs = read(&output);
+        assert!(
+            msgs.iter()
+                .all(|m| m.1 >= t0 * 1000 && m.1 <= (t0 + 210_000) * 1000)
+        );
+        for p in msgs.iter().filter(|m| m.0 == "/pose") {
+            let stamp = &p.2["timestamp"];
+            let ns =
+                stamp["sec"].as_u64().unwrap() * 1_000_000_000 + stamp["nsec"].as_u64().unwrap();
+            let t = p.2["t"].as_f64().unwrap();
+            assert!((t - (ns - t0 * 1000) as f64 * 1e-9).abs() < 1e-6, "{}", p.2);
+        }
+        let _ = std::fs::remove_file(input);
+        let _ = std::fs::remove_file(output);
     }
 
     #[test]

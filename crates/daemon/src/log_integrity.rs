@@ -16,6 +16,21 @@
 //!   or a record that does not parse: [`LogCheckError::Corrupted`], which readers report as an
 //!   error (the CLI's exit 2), never as a truncation.
 //!
+//! * **Index or summary damaged**: a message index record disagrees with the messages of the
+//!   chunk before it (their log times and offsets), a chunk's recorded message time range with
+//!   its messages', or the summary section after the data (schemas, channels, chunk indexes,
+//!   statistics repeated) fails its CRC (`summary_crc` of the footer) or does not parse. The
+//!   messages are intact and quadd's readers do not use these records: [`Checked::damage`]
+//!   names the damage and readers print it. The data section's CRC (`data_section_crc` of the
+//!   data end record) must then match, or be explained by the index damage found: a mismatch
+//!   nothing explains is a damaged record outside the chunks (the metadata), corruption.
+//!
+//! A file that ends with its footer and the closing magic is whole: a record in it that runs
+//! past the end (a damaged length) is corruption, not truncation.
+//!
+//! [`Scanner`] does all this while reading the log record by record (a file of any size in
+//! bounded memory) and hands out its metadata and messages; [`check`] runs it over bytes.
+//!
 //! Chunks compressed otherwise than with zstd or not at all (lz4, which quadd never writes) get
 //! the size bound but not the CRC check.
 //!
@@ -172,6 +187,10 @@ struct LastChunk {
 /// Every message handed out comes from a whole record whose checks passed; a damaged record
 /// ends the scan with [`LogCheckError::Corrupted`]; the end of a cut log ends it as
 /// truncation. [`Scanner::finish`] then says what was found.
+#[expect(
+    clippy::struct_excessive_bools,
+    reason = "four independent facts of the scan: the file's shape, its section, the end, the verdict"
+)]
 pub struct Scanner<R> {
     src: R,
     len: u64,

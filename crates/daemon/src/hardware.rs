@@ -1790,7 +1790,7 @@ pub fn hardware(
     let (m, h) = taps_summary(&tlog_file, taps, gcs_stats, forwarder.as_ref());
     extra.extend(m);
     human += &h;
-    let (rec, rec_error) = recorder.finish_with(&LogOutcome::of_hardware(&outcome.stop, met));
+    let (rec, rec_error) = recorder.finish_with(&LogOutcome::of_hardware(&outcome, met));
     let mut extra = Some((extra, human));
     crate::run::note_log_error(&mut extra, rec_error.as_ref());
     crate::run::report_run(

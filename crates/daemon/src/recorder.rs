@@ -192,26 +192,29 @@ impl LogOutcome {
     /// The outcome of a `--sim` run that ended with `run` (its stop reason and whether its
     /// mission was met, or the error that ended it), with `quadd --sim`'s exit codes: a
     /// signal is a normal end (0), a failsafe or a mission not met 1, a configuration error 2.
-    pub fn of_sim(run: Result<(&crate::executor::StopReason, bool), &quadd_sim::SimError>) -> Self {
+    pub fn of_sim(run: Result<(&crate::executor::RunOutcome, bool), &quadd_sim::SimError>) -> Self {
         use crate::executor::StopReason;
-        match run {
-            Ok((StopReason::Completed, true)) => Self::new("completed", 0, String::new()),
-            Ok((StopReason::Completed, false)) => Self::new(
+        match run.map(|(o, met)| (&o.stop, met, o.failure.as_deref())) {
+            Ok((StopReason::Completed, true, _)) => Self::new("completed", 0, String::new()),
+            Ok((StopReason::Completed, false, _)) => Self::new(
                 "mission_failed",
                 1,
                 "all ticks ran; the mission was not met".into(),
             ),
-            Ok((StopReason::Signal(s), _)) => {
+            Ok((StopReason::Signal(s), _, _)) => {
                 Self::new("signal", 0, format!("stopped by signal {s}"))
             }
-            Ok((StopReason::Failsafe(k), _)) => Self::new("failsafe", 1, k.name().into()),
+            Ok((StopReason::Failsafe(k), _, _)) => Self::new("failsafe", 1, k.name().into()),
+            Ok((StopReason::Failed, _, why)) => {
+                Self::new("control_law_failure", 1, why.unwrap_or_default().into())
+            }
             Err(e) => Self::of_error(e),
         }
     }
 
     /// The outcome of a `--hardware` flight: exit 0 exactly when its mission was met.
-    pub fn of_hardware(stop: &crate::executor::StopReason, mission_met: bool) -> Self {
-        let mut o = Self::of_sim(Ok((stop, mission_met)));
+    pub fn of_hardware(run: &crate::executor::RunOutcome, mission_met: bool) -> Self {
+        let mut o = Self::of_sim(Ok((run, mission_met)));
         o.exit_code = u8::from(!mission_met);
         o
     }

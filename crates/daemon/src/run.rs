@@ -520,7 +520,7 @@ fn sim(
             };
             // Finish the log whatever happened, then report.
             drop(publishers);
-            let ended = LogOutcome::of_sim(result.as_ref().map(|o| (&o.stop, true)));
+            let ended = LogOutcome::of_sim(result.as_ref().map(|o| (o, true)));
             let (rec_stats, rec_error) = recorder.finish_with(&ended);
             let outcome = result.map_err(|e| match e {
                 quadd_sim::SimError::Config(m) => DaemonError::Usage(format!(
@@ -576,7 +576,7 @@ fn sim(
                 )
             };
             drop(publishers);
-            let ended = result.as_ref().map(|(o, vr)| (&o.stop, vr.mission_met));
+            let ended = result.as_ref().map(|(o, vr)| (o, vr.mission_met));
             let ended = LogOutcome::of_sim(ended.map_err(|e| &e.0));
             let (rec_stats, rec_error) = recorder.finish_with(&ended);
             let (outcome, vr) = result.map_err(|e| match e.0 {

@@ -19,7 +19,7 @@ RANDOM=${2:-1}
 work=$(mktemp -d)
 end=$(( $(date +%s) + DURATION ))
 runs=0; crashes=0; unreadable=0; killed=0; stopped=0; completed=0
-early=0; early_killed=0; nolog_killed=0; nolog_early=0; missing=0; ready_ms=()
+early=0; early_killed=0; nolog_killed=0; nolog_early=0; missing=0; nosummary=0; ready_ms=()
 emu_runs=0; emu_crashes=0; hw_runs=0; hw_crashes=0
 note() { echo "soak: $*" >&2; }
 crash_check() { # $1 exit code, $2 stderr file, $3 the signal that may kill it (number, or 0)
@@ -28,15 +28,18 @@ crash_check() { # $1 exit code, $2 stderr file, $3 the signal that may kill it (
   if [ "$rc" -gt 128 ]; then [ "$((rc - 128))" -eq "$sent" ] && return 0; return 1; fi
   [ "$rc" -le 2 ]
 }
-# Whether process $1 has its handlers for SIGHUP, SIGINT and SIGTERM installed: bits 0, 1 and
-# 14 of the SigCgt mask in /proc/PID/status (proc(5)). quadd installs them first thing in main;
-# until then (the dynamic loader maps ~248 shared libraries, mostly OpenCV's: 0.5-2.5 s under
-# load) SIGTERM and SIGHUP kill it, and SIGINT is ignored (bash starts background jobs of a
-# script with SIGINT ignored).
+# Whether process $1 holds or handles SIGHUP, SIGINT and SIGTERM: bits 0, 1 and 14 of its
+# SigBlk or SigCgt mask in /proc/PID/status (proc(5)). The `quadd` launcher blocks them with its
+# first instructions and execs quadd-main, which installs its handlers first thing in main (the
+# dynamic loader maps ~240 shared libraries, mostly OpenCV's, before that: 0.1-2.5 s under
+# load) and then unblocks them; a signal in between is held and handled. Before the launcher's
+# block (its own ~1 ms start) SIGTERM and SIGHUP kill it, and SIGINT is ignored (bash starts
+# background jobs of a script with SIGINT ignored).
 handlers_in() {
-  local m
-  m=$(awk '/^SigCgt:/ {print $2}' "/proc/$1/status" 2> /dev/null)
-  [ -n "$m" ] && [ $(( 0x$m & 0x4003 )) -eq $(( 0x4003 )) ]
+  local b c
+  b=$(awk '/^SigBlk:/ {print $2}' "/proc/$1/status" 2> /dev/null)
+  c=$(awk '/^SigCgt:/ {print $2}' "/proc/$1/status" 2> /dev/null)
+  [ -n "$b" ] && [ -n "$c" ] && { [ $(( 0x$b & 0x4003 )) -eq $(( 0x4003 )) ] || [ $(( 0x$c & 0x4003 )) -eq $(( 0x4003 )) ]; }
 }
 now_ms() { echo $(( $(date +%s%N) / 1000000 )); }
 i=0
@@ -104,6 +107,11 @@ while [ "$(date +%s)" -lt "$end" ]; do
     # quadd ran (or exited by itself) and left no log: a failure, whatever the exit code.
     missing=$((missing + 1)); note "run $i: no log (exit $rc): $(head -c 300 err.txt)"; cp -r "$d" "$work/nolog-$i"
   fi
+  # Every run asked for --summary writes one, whatever ends it, unless it was killed
+  # (SIGKILL, or a signal before the launcher's block).
+  if [ "$died" -eq 0 ] && [ ! -s s.json ]; then
+    nosummary=$((nosummary + 1)); note "run $i: no summary (exit $rc, signal $sig): $(head -c 300 err.txt)"; cp -r "$d" "$work/nosummary-$i"
+  fi
   # 2. every third iteration: the emulator fed garbage, then a short hardware flight
   if [ $((i % 3)) -eq 0 ]; then
     "$Q" emulate --pty --seed "$i" --summary emu.json > emu.out 2> emu.err &
@@ -129,6 +137,9 @@ while [ "$(date +%s)" -lt "$end" ]; do
       if ! crash_check "$hrc" hw.err 0; then
         hw_crashes=$((hw_crashes + 1)); note "run $i: --hardware crash (exit $hrc)"; cp -r "$d" "$work/hwcrash-$i"
       fi
+      if [ "$hrc" -le 2 ] && [ ! -s hw.json ]; then
+        nosummary=$((nosummary + 1)); note "run $i: --hardware wrote no summary (exit $hrc)"; cp -r "$d" "$work/hwnosummary-$i"
+      fi
     fi
     if ! kill -0 "$emu" 2> /dev/null; then
       emu_crashes=$((emu_crashes + 1)); note "run $i: the emulator died on garbage"
@@ -144,9 +155,9 @@ done
 if [ ${#ready_ms[@]} -gt 0 ]; then
   sorted=$(printf '%s\n' "${ready_ms[@]}" | sort -n)
   n=${#ready_ms[@]}
-  handlers="handlers in after $(echo "$sorted" | head -1)/$(echo "$sorted" | sed -n "$(( (n + 1) / 2 ))p")/$(echo "$sorted" | tail -1) ms (min/median/max of ${n}, 10 ms polling)"
+  handlers="signals held or handled after $(echo "$sorted" | head -1)/$(echo "$sorted" | sed -n "$(( (n + 1) / 2 ))p")/$(echo "$sorted" | tail -1) ms (min/median/max of ${n}, 10 ms polling)"
 else
   handlers="handlers never seen"
 fi
-echo "soak: ${DURATION} s, sim runs ${runs} (completed ${completed}, stopped by a handled signal ${stopped}, SIGKILLed ${killed}, killed by an early signal ${early_killed} of ${early} sent before the handlers), crashes ${crashes}, unreadable logs ${unreadable}, missing logs ${missing}; no log and expected: SIGKILLed before the first chunk ${nolog_killed}, killed early ${nolog_early}; ${handlers}; emulator runs ${emu_runs} fed garbage, emulator crashes ${emu_crashes}; hardware runs ${hw_runs}, hardware crashes or hangs ${hw_crashes}; kept: ${work}"
-[ "$crashes" -eq 0 ] && [ "$unreadable" -eq 0 ] && [ "$missing" -eq 0 ] && [ "$emu_crashes" -eq 0 ] && [ "$hw_crashes" -eq 0 ]
+echo "soak: ${DURATION} s, sim runs ${runs} (completed ${completed}, stopped by a handled signal ${stopped}, SIGKILLed ${killed}, killed by an early signal ${early_killed} of ${early} sent before the handlers), crashes ${crashes}, unreadable logs ${unreadable}, missing logs ${missing}, missing summaries ${nosummary}; no log and expected: SIGKILLed before the first chunk ${nolog_killed}, killed early ${nolog_early}; ${handlers}; emulator runs ${emu_runs} fed garbage, emulator crashes ${emu_crashes}; hardware runs ${hw_runs}, hardware crashes or hangs ${hw_crashes}; kept: ${work}"
+[ "$crashes" -eq 0 ] && [ "$unreadable" -eq 0 ] && [ "$missing" -eq 0 ] && [ "$nosummary" -eq 0 ] && [ "$emu_crashes" -eq 0 ] && [ "$hw_crashes" -eq 0 ]

@@ -233,3 +233,81 @@ fn a_second_quadd_with_a_live_instance_name_is_refused_and_another_name_runs_alo
     assert_eq!(out.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&out.stdout).contains("stopped by signal 15"));
 }
+
+/// The signal mask bits of SIGHUP, SIGINT and SIGTERM (signal n is bit n − 1, proc(5)).
+const STOP_BITS: u64 = (1 << 0) | (1 << 1) | (1 << 14);
+
+/// `field` (`SigBlk`, `SigCgt`) of /proc/`pid`/status as a mask; `None` once the process is
+/// gone.
+fn signal_mask(pid: u32, field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    u64::from_str_radix(line.split_whitespace().nth(1)?, 16).ok()
+}
+
+#[test]
+fn a_signal_during_the_start_up_stops_the_run_cleanly_with_its_log_and_summary() {
+    // GIVEN `quadd --sim` just started: the launcher has blocked the stop signals, and
+    // quadd-main's handlers are usually not in yet (the dynamic loader maps OpenCV's ~240
+    // libraries first, 0.1-0.3 s)
+    let dir = TempDir::new("early");
+    let mut early = 0;
+    for (k, sig) in [libc::SIGTERM, libc::SIGINT, libc::SIGHUP]
+        .into_iter()
+        .enumerate()
+    {
+        let log = format!("e{k}.mcap");
+        let summary = format!("e{k}.json");
+        let child = quadd()
+            .current_dir(&dir.0)
+            .args([
+                "--sim",
+                "--log",
+                &log,
+                "--summary",
+                &summary,
+                "--instance",
+                &instance("early"),
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let pid = child.id();
+        // Its first instructions block the signals (SigBlk), or the handlers are in (SigCgt).
+        let t0 = std::time::Instant::now();
+        loop {
+            let blk = signal_mask(pid, "SigBlk").unwrap_or(0);
+            let cgt = signal_mask(pid, "SigCgt").unwrap_or(0);
+            if blk & STOP_BITS == STOP_BITS || cgt & STOP_BITS == STOP_BITS {
+                early += usize::from(cgt & STOP_BITS != STOP_BITS);
+                break;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(30), "never blocked");
+            std::thread::yield_now();
+        }
+        // WHEN a stop signal arrives at once
+        // SAFETY: kill(2) on our own child's pid.
+        assert_eq!(unsafe { libc::kill(pid as i32, sig) }, 0);
+        let out = child.wait_with_output().unwrap();
+        // THEN it is held until the handler is in, and the run stops as a signal stops it:
+        // exit 0, the log finished, the summary written (it used to die with 128 + signal,
+        // no message, no log)
+        let text = format!(
+            "signal {sig}\nstdout:\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(out.status.code(), Some(0), "{text}");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains(&format!("stopped by signal {sig}")),
+            "{text}"
+        );
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path(&summary)).unwrap()).unwrap();
+        assert_eq!(s["stop"], format!("signal {sig}"), "{s}");
+        read_mcap(&dir.path(&log));
+    }
+    // (how many of the three arrived before the handlers: the window the launcher covers)
+    eprintln!("{early} of 3 signals arrived before quadd-main's handlers were installed");
+}

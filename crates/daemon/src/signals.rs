@@ -9,8 +9,10 @@
 //! `convert` and `report` poll it too: a stop drops their temporary output (the earlier file
 //! stays) and then [`release`] ends them as the signal would have. Commands that never poll
 //! (`replay`, ...) give the default action back ([`release`]): Ctrl-C ends them at once, as
-//! for any other tool. What no handler can cover is
-//! the dynamic loader's work before `main` (tens of ms, the shared libraries of OpenCV).
+//! for any other tool. The dynamic loader's work before `main` (0.1–0.3 s: OpenCV's shared
+//! libraries) is covered by the `quadd` launcher (src/launcher.rs), which execs this program
+//! with the three signals blocked: one that arrives then is held, and [`install`] unblocks it
+//! once the handler is in.
 
 use std::sync::atomic::{AtomicI32, AtomicU32, Ordering};
 
@@ -46,7 +48,27 @@ pub fn install() -> std::io::Result<()> {
     for sig in STOP_SIGNALS {
         set_action(sig, on_signal as *const () as libc::sighandler_t)?;
     }
-    Ok(())
+    unblock()
+}
+
+/// Unblocks SIGINT, SIGTERM and SIGHUP in the calling thread: the `quadd` launcher
+/// (src/launcher.rs) execs this program with them blocked, so one that arrived during the
+/// dynamic loading is pending and is delivered to the handler now.
+fn unblock() -> std::io::Result<()> {
+    // SAFETY: a sigset_t initialised by sigemptyset and filled with valid signal numbers.
+    let rc = unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&raw mut set);
+        for sig in STOP_SIGNALS {
+            libc::sigaddset(&raw mut set, sig);
+        }
+        libc::pthread_sigmask(libc::SIG_UNBLOCK, &raw const set, std::ptr::null_mut())
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::from_raw_os_error(rc))
+    }
 }
 
 /// Gives SIGINT, SIGTERM and SIGHUP their default action back (commands that never poll

@@ -192,3 +192,51 @@ fn pymavlink_receives_every_gcs_message_at_its_rate() {
     assert!((s["LANDING_TARGET"]["distance"].as_f64().unwrap() - 2.0).abs() < 1e-6);
     assert!((s["LANDING_TARGET"]["z"].as_f64().unwrap() + 1.0).abs() < 1e-6);
 }
+
+#[test]
+fn a_ground_station_that_is_not_there_is_said_on_stderr_and_port_0_is_refused() {
+    let dir = crate::support::TempDir::new("gcs-absent");
+    let run = |spec: &str| {
+        crate::support::quadd()
+            .current_dir(&dir.0)
+            .args([
+                "--sim",
+                "--realtime",
+                "--quiet",
+                "--scenario",
+                "hover",
+                "--duration",
+                "1",
+                "--gcs",
+                spec,
+                "--log",
+                "g.mcap",
+                "--summary",
+                "g.json",
+                "--instance",
+                &crate::support::instance("gcsabsent"),
+            ])
+            .output()
+            .unwrap()
+    };
+    // GIVEN --gcs at port 0 (no station's port: every send used to fail, said only in the
+    // summary) THEN it is refused at once as a bad argument
+    let out = run("udp:127.0.0.1:0");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("port 0 is not a destination"));
+    // GIVEN a port where nothing listens (UDP to a closed local port is refused) THEN the run
+    // flies and says on stderr how many messages were lost, as its summary counts them
+    let closed = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = closed.local_addr().unwrap().port();
+    drop(closed);
+    let out = run(&format!("udp:127.0.0.1:{port}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path("g.json")).unwrap()).unwrap();
+    let errors = s["gcs"]["errors"].as_u64().unwrap();
+    assert!(errors > 0, "{s}");
+    assert!(
+        err.contains("--gcs") && err.contains(&format!("{errors} of ")),
+        "{err}"
+    );
+}

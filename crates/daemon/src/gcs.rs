@@ -133,6 +133,25 @@ pub struct GcsStats {
     pub forward_errors: u64,
 }
 
+impl GcsStats {
+    /// A warning for stderr when messages to the ground station were lost (the summary's
+    /// `gcs` counts them too); `None` when every message went out.
+    pub fn warning(&self) -> Option<String> {
+        let lost = self.dropped + self.errors + self.forward_dropped + self.forward_errors;
+        (lost > 0).then(|| {
+            format!(
+                "quadd: warning: --gcs: {lost} message(s) to the ground station were not sent \
+                 ({} of {} stream messages failed, {} dropped on a full buffer; {} forwarded \
+                 vehicle frames lost): is a station listening?",
+                self.errors,
+                self.sent,
+                self.dropped,
+                self.forward_dropped + self.forward_errors
+            )
+        })
+    }
+}
+
 /// Counters of a [`GcsForwarder`], shared with its [`GcsStream`].
 #[derive(Debug, Default)]
 struct ForwardCounters {
@@ -197,7 +216,14 @@ pub fn parse_spec(spec: &str) -> Result<SocketAddr, GcsError> {
         spec: spec.into(),
         source,
     })?;
-    addrs.next().ok_or_else(|| GcsError::Spec(spec.into()))
+    let addr = addrs.next().ok_or_else(|| GcsError::Spec(spec.into()))?;
+    // Port 0 is no station's port: every send would fail.
+    if addr.port() == 0 {
+        return Err(GcsError::Spec(format!(
+            "{spec} (port 0 is not a destination)"
+        )));
+    }
+    Ok(addr)
 }
 
 /// The next due time of a schedule of `hz` after `t` [s].

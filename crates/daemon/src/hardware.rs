@@ -1665,6 +1665,9 @@ pub fn hardware(
         observer.set_stop(StopReason::Failsafe(EventKind::CameraStopped));
     }
     let gcs_stats = observer.gcs_stats();
+    if let Some(w) = gcs_stats.as_ref().and_then(crate::gcs::GcsStats::warning) {
+        crate::output::warn(&w);
+    }
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     let end_kind = end.as_ref().ok().copied();
     if let Err(e) = end {

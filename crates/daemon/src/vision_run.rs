@@ -425,6 +425,9 @@ pub fn run<C: Clock>(
     metrics.relative_to_pad(session.world());
     let mut result = VisionResult::from_metrics(scenario, &metrics);
     result.gcs = observer.gcs_stats();
+    if let Some(w) = result.gcs.as_ref().and_then(crate::gcs::GcsStats::warning) {
+        crate::output::warn(&w);
+    }
     let mut outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     if let Some(e) = failure {
         let t = outcome.final_t;

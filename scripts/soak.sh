@@ -11,9 +11,10 @@
 # 0/1/2, or "panicked" on stderr; an unreadable log is one `quadd replay` refuses (exit 2); a
 # missing log is a run that was not killed and left none (any exit code). docs/soak.md.
 # Usage (after `make build`): nice -n 19 scripts/soak.sh [DURATION_S=1800] [SEED=1]
+# (QUADD=PATH runs another copy of the `quadd` launcher, with its quadd-main beside it.)
 set -uo pipefail
 cd "$(dirname "$0")/.."
-Q="$PWD/target/release/quadd"
+Q="${QUADD:-$PWD/target/release/quadd}"   # QUADD: a copy, so a rebuild during the soak is not seen
 DURATION=${1:-1800}
 RANDOM=${2:-1}
 work=$(mktemp -d)

@@ -12,8 +12,10 @@ use quadd_sim::scenario::ScenarioName;
 /// log, or prints the default configuration. Every run publishes its topics on iceoryx2
 /// (`quadd/<instance>/<topic>`) and writes an MCAP log.
 ///
-/// Exit codes: 0 success; 1 the run failed its mission (failsafe, diverged, replay mismatch);
-/// 2 bad arguments or configuration.
+/// Exit codes: 0 success; 1 the run failed its mission (failsafe, a control-law failure, a
+/// vehicle that did not pass its pre-arm checks, replay mismatch); 2 bad arguments or
+/// configuration (a `--camera` that delivers no first frame included: missing, not a video, an
+/// HTTP error, a stream that stalls).
 #[derive(Debug, Clone, Parser)]
 #[command(
     name = "quadd",

@@ -830,7 +830,7 @@ pub const KEYS: &[(&str, &str, &str)] = &[
     (
         "camera",
         "latency_s",
-        "capture-to-delivery latency the estimator compensates [s]",
+        "capture-to-delivery latency the estimator compensates [s] (at most 0.3)",
     ),
     (
         "pad",

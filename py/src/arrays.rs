@@ -6,7 +6,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2}
 use pyo3::prelude::*;
 use pyo3::types::PyAnyMethods;
 
-use crate::errors::{NonFiniteError, ShapeError};
+use crate::errors::{NonFiniteError, ParameterError, ShapeError};
 
 /// Reads `obj` as a float64 vector of length `N` (any array-like; a float64 numpy array is read
 /// without a copy of the Python object).
@@ -58,6 +58,66 @@ pub fn scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
         Err(NonFiniteError::new_err(format!(
             "{name} must be finite, got {v}"
         )))
+    }
+}
+
+/// An integer argument in `[lo, hi]`, as a `ParameterError` (a `ValueError`) otherwise — also
+/// for bools, non-integers, negative values and Python ints beyond 64 bits (never an
+/// `OverflowError`).
+pub fn bounded_int(what: &str, v: &Bound<'_, PyAny>, lo: i128, hi: i128) -> PyResult<i128> {
+    let bad = || {
+        ParameterError::new_err(format!(
+            "{what} must be an integer in [{lo}, {hi}], got {}",
+            v.repr().map_or_else(|_| "?".to_string(), |r| r.to_string())
+        ))
+    };
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(bad());
+    }
+    let x: i128 = v.extract().map_err(|_| bad())?;
+    if (lo..=hi).contains(&x) {
+        Ok(x)
+    } else {
+        Err(bad())
+    }
+}
+
+/// A real-number argument (int, float, numpy scalar) as `f64`; anything else — a string, an
+/// int too large for a float — is a `ParameterError` naming `what` (never an `OverflowError`
+/// or a `TypeError`). Finiteness and range are the caller's checks.
+pub fn real(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<f64> {
+    obj.extract::<f64>().map_err(|_| {
+        ParameterError::new_err(format!(
+            "{what} must be a real number, got {}",
+            obj.repr()
+                .map_or_else(|_| "?".to_string(), |r| r.to_string())
+        ))
+    })
+}
+
+/// An argument read by hand (so that a bad value is a `ParameterError` naming it): `Unset`
+/// when the caller left it out, then the function's default applies.
+pub enum Given<'py> {
+    /// Not passed.
+    Unset,
+    /// Passed (possibly `None`).
+    Value(Bound<'py, PyAny>),
+}
+
+impl Given<'_> {
+    /// The value as a real number ([`real`]), or `default` when not passed.
+    pub fn real_or(&self, default: f64, what: &str) -> PyResult<f64> {
+        match self {
+            Self::Unset => Ok(default),
+            Self::Value(v) => real(v, what),
+        }
+    }
+}
+
+impl<'py> FromPyObject<'_, 'py> for Given<'py> {
+    type Error = PyErr;
+    fn extract(ob: Borrowed<'_, 'py, PyAny>) -> PyResult<Self> {
+        Ok(Self::Value(ob.to_owned()))
     }
 }
 

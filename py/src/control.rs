@@ -16,7 +16,7 @@ use quadd_controller::{
 use quadd_dynamics::State;
 use quadd_dynamics::linearize::{InputMatrix, StateMatrix};
 
-use crate::arrays::{matrix, scalar, to_py1, to_py2, vector};
+use crate::arrays::{Given, matrix, real, scalar, to_py1, to_py2, vector};
 use crate::errors::{ParameterError, ShapeError, SolverError};
 use crate::params::{PyParams, params_or_default};
 
@@ -103,13 +103,18 @@ pub struct AltitudeLaw {
 #[pymethods]
 impl AltitudeLaw {
     #[new]
-    #[pyo3(signature = (alpha=4.0, beta=4.0, params=None, guards="paper"))]
+    #[pyo3(
+        signature = (alpha=Given::Unset, beta=Given::Unset, params=None, guards="paper"),
+        text_signature = "(alpha=4.0, beta=4.0, params=None, guards=\"paper\")"
+    )]
     fn new(
-        alpha: f64,
-        beta: f64,
+        alpha: Given<'_>,
+        beta: Given<'_>,
         params: Option<PyRef<'_, PyParams>>,
         guards: &str,
     ) -> PyResult<Self> {
+        let alpha = alpha.real_or(4.0, "alpha [1/s^2]")?;
+        let beta = beta.real_or(4.0, "beta [1/s]")?;
         let p = params_or_default(params.as_deref())?;
         let g = match guards {
             "paper" => AltitudeGuards::paper(&p),
@@ -292,8 +297,11 @@ impl Controller {
     fn new(
         profile: &str,
         params: Option<PyRef<'_, PyParams>>,
-        switch_time: Option<f64>,
+        switch_time: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let switch_time = switch_time
+            .map(|t| real(t, "switch_time [s]"))
+            .transpose()?;
         let p = params_or_default(params.as_deref())?;
         let (config, name, analysis) = match profile {
             "paper" => {
@@ -335,15 +343,20 @@ impl Controller {
     }
 
     /// One control step at time `t` [s]: supervisor, law, bumpless blend, allocation.
-    #[pyo3(signature = (t, state, setpoint=None, yaw=0.0))]
+    #[pyo3(
+        signature = (t, state, setpoint=None, yaw=Given::Unset),
+        text_signature = "(self, t, state, setpoint=None, yaw=0.0)"
+    )]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        t: f64,
+        t: &Bound<'py, PyAny>,
         state: &Bound<'py, PyAny>,
         setpoint: Option<&Bound<'py, PyAny>>,
-        yaw: f64,
+        yaw: Given<'py>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let t = real(t, "t [s]")?;
+        let yaw = yaw.real_or(0.0, "yaw [rad]")?;
         if !t.is_finite() || !yaw.is_finite() {
             return Err(crate::errors::NonFiniteError::new_err(
                 "t and yaw must be finite",

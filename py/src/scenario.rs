@@ -8,8 +8,9 @@
 //! it.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 use numpy::PyArray1;
@@ -26,7 +27,7 @@ use quadd_sim::metrics::RunMetrics;
 use quadd_sim::paper::{PaperRun, PaperTrace};
 use quadd_sim::scenario::{self as vision, VisionOptions, VisionScenario, VisionTrace};
 
-use crate::arrays::to_py1;
+use crate::arrays::{bounded_int, real, to_py1};
 use crate::errors::{ParameterError, QuadrsError, SolverError};
 use crate::params::PyParams;
 
@@ -867,25 +868,6 @@ fn metrics(spec: &RunSpec, tr: &PaperTrace) -> Metrics {
 /// Most runs of one Monte Carlo job (their metrics are kept in memory, 128 B each).
 pub const MAX_RUNS: usize = 1_000_000;
 
-/// An integer argument in `[lo, hi]`, as a `ParameterError` (a `ValueError`) otherwise — also
-/// for negative values and Python ints beyond 64 bits.
-fn bounded_int(what: &str, v: &Bound<'_, PyAny>, lo: i128, hi: i128) -> PyResult<i128> {
-    let bad = || {
-        ParameterError::new_err(format!(
-            "{what} must be an integer in [{lo}, {hi}], got {v}"
-        ))
-    };
-    if v.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(bad());
-    }
-    let x: i128 = v.extract().map_err(|_| bad())?;
-    if (lo..=hi).contains(&x) {
-        Ok(x)
-    } else {
-        Err(bad())
-    }
-}
-
 struct Shared {
     done: AtomicUsize,
     next: AtomicUsize,
@@ -894,7 +876,40 @@ struct Shared {
     /// memory grows with the runs done, never `n` rows up front (n = 10⁶ is about 200 MB of
     /// rows).
     results: Mutex<Vec<(usize, Metrics)>>,
+    /// Whether the job's thread has ended (every worker returned, or panicked), and its
+    /// signal: waiting for the job wakes the moment it ends.
+    finished: Mutex<bool>,
+    ended: Condvar,
 }
+
+impl Shared {
+    /// Waits until the job's thread has ended or `limit` has passed; whether it has ended.
+    fn wait_finished(&self, limit: Duration) -> bool {
+        let Ok(finished) = self.finished.lock() else {
+            return true;
+        };
+        self.ended
+            .wait_timeout_while(finished, limit, |f| !*f)
+            .map_or(true, |(f, _)| *f)
+    }
+}
+
+/// Marks the job finished when dropped: at the end of the job's thread, also if a worker
+/// panicked (the scope then unwinds through it).
+struct FinishOnDrop(Arc<Shared>);
+
+impl Drop for FinishOnDrop {
+    fn drop(&mut self) {
+        if let Ok(mut f) = self.0.finished.lock() {
+            *f = true;
+        }
+        self.0.ended.notify_all();
+    }
+}
+
+/// How long a wait for a Monte Carlo job sleeps at most before it asks Python whether Ctrl-C
+/// is pending (the job's end wakes it at once).
+const SIGNAL_CHECK: Duration = Duration::from_millis(50);
 
 /// A Monte Carlo job running on Rust threads (`quadrs.monte_carlo` drives it): runs
 /// `[first, first + n)` of a campaign, run `i` drawn from `(seed, i)` alone.
@@ -962,11 +977,14 @@ impl MonteCarloJob {
             next: AtomicUsize::new(0),
             cancel: AtomicBool::new(false),
             results: Mutex::new(Vec::new()),
+            finished: Mutex::new(false),
+            ended: Condvar::new(),
         });
         let sh = Arc::clone(&shared);
         let handle = std::thread::Builder::new()
             .name("quadrs-monte-carlo".into())
             .spawn(move || {
+                let _finish = FinishOnDrop(Arc::clone(&sh));
                 std::thread::scope(|scope| {
                     for _ in 0..workers {
                         scope.spawn(|| {
@@ -1033,16 +1051,51 @@ impl MonteCarloJob {
         self.shared.cancel.load(Ordering::Relaxed)
     }
 
+    /// Waits (GIL released) until the job has ended or `timeout` [s] has passed (None: no
+    /// limit) and returns whether it has ended; it returns the moment the last run finishes.
+    /// Ctrl-C raises KeyboardInterrupt within 50 ms (the job goes on: `cancel()` stops it).
+    #[pyo3(signature = (timeout=None))]
+    fn wait(&self, py: Python<'_>, timeout: Option<&Bound<'_, PyAny>>) -> PyResult<bool> {
+        let limit = match timeout {
+            None => None,
+            Some(t) => {
+                let s = real(t, "timeout [s]")?;
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(ParameterError::new_err(format!(
+                        "timeout must be a finite number >= 0 [s] (or None: no limit), got {s}"
+                    )));
+                }
+                // Longer than a year is no limit.
+                Some(Duration::from_secs_f64(s.min(3.2e7)))
+            }
+        };
+        let start = Instant::now();
+        loop {
+            let slice = limit.map_or(SIGNAL_CHECK, |l| {
+                SIGNAL_CHECK.min(l.saturating_sub(start.elapsed()))
+            });
+            let shared = &self.shared;
+            if py.detach(|| shared.wait_finished(slice)) {
+                return Ok(true);
+            }
+            py.check_signals()?;
+            if limit.is_some_and(|l| start.elapsed() >= l) {
+                return Ok(false);
+            }
+        }
+    }
+
     /// Waits for the job (GIL released) and returns its rows as a dict of columns, one row per
     /// run in run order. A cancelled job raises, unless `partial`: then the rows of the runs
     /// that finished.
     #[pyo3(signature = (partial=false))]
     fn join<'py>(&mut self, py: Python<'py>, partial: bool) -> PyResult<Bound<'py, PyDict>> {
         if let Some(h) = self.handle.take() {
-            // Wait in short slices with the GIL released, so Ctrl-C (KeyboardInterrupt) stops
-            // the job: the workers are cancelled and the error propagates.
-            while !h.is_finished() {
-                py.detach(|| std::thread::sleep(std::time::Duration::from_millis(20)));
+            // Wait with the GIL released, waking when the job ends or every 50 ms, so Ctrl-C
+            // (KeyboardInterrupt) stops the job: the workers are cancelled and the error
+            // propagates.
+            let shared = &self.shared;
+            while !py.detach(|| shared.wait_finished(SIGNAL_CHECK)) {
                 if let Err(e) = py.check_signals() {
                     self.shared.cancel.store(true, Ordering::Relaxed);
                     self.handle = Some(h);

@@ -4,7 +4,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use quadd_dynamics::State;
 
-use crate::arrays::{scalar, to_py1, vector};
+use crate::arrays::{Given, scalar, to_py1, vector};
 use crate::errors::{ParameterError, dynamics_err};
 use crate::params::{PyParams, params_or_default};
 
@@ -21,8 +21,12 @@ pub struct Simulator {
 #[pymethods]
 impl Simulator {
     #[new]
-    #[pyo3(signature = (params=None, dt=1e-3))]
-    fn new(params: Option<PyRef<'_, PyParams>>, dt: f64) -> PyResult<Self> {
+    #[pyo3(
+        signature = (params=None, dt=Given::Unset),
+        text_signature = "(params=None, dt=1e-3)"
+    )]
+    fn new(params: Option<PyRef<'_, PyParams>>, dt: Given<'_>) -> PyResult<Self> {
+        let dt = dt.real_or(1e-3, "dt [s]")?;
         if !(dt.is_finite() && dt > 0.0) {
             return Err(ParameterError::new_err(format!(
                 "dt must be a finite number > 0 [s], got {dt}"

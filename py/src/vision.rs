@@ -8,7 +8,7 @@ use pyo3::types::{PyDict, PyList};
 use quadd_sim::SimConfig;
 use quadd_vision::render::SyntheticCamera;
 
-use crate::arrays::{to_py1, vector};
+use crate::arrays::{Given, bounded_int, real, to_py1, vector};
 use crate::errors::{ParameterError, QuadrsError, ShapeError};
 
 fn vision_err(e: &quadd_vision::VisionError) -> PyErr {
@@ -26,13 +26,18 @@ fn vision_err(e: &quadd_vision::VisionError) -> PyErr {
 pub fn detect_markers<'py>(
     py: Python<'py>,
     gray: &Bound<'py, PyAny>,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    marker_size: f64,
+    fx: &Bound<'py, PyAny>,
+    fy: &Bound<'py, PyAny>,
+    cx: &Bound<'py, PyAny>,
+    cy: &Bound<'py, PyAny>,
+    marker_size: &Bound<'py, PyAny>,
     dictionary: &str,
 ) -> PyResult<Bound<'py, PyList>> {
+    let fx = real(fx, "fx [px]")?;
+    let fy = real(fy, "fy [px]")?;
+    let cx = real(cx, "cx [px]")?;
+    let cy = real(cy, "cy [px]")?;
+    let marker_size = real(marker_size, "marker_size [m]")?;
     let arr = gray.extract::<PyReadonlyArray2<'_, u8>>().map_err(|_| {
         ShapeError::new_err(
             "gray must be a 2-D uint8 numpy array (H, W); convert colour images to gray first",
@@ -83,13 +88,21 @@ pub fn detect_markers<'py>(
 /// landing pad from vehicle `state` (12,), with `noise` (2 DN pixel noise) seeded by `seed`.
 /// Returns an 8-bit gray image (480, 640).
 #[pyfunction]
-#[pyo3(signature = (state, seed=0, noise=true))]
+#[pyo3(
+    signature = (state, seed=Given::Unset, noise=true),
+    text_signature = "(state, seed=0, noise=True)"
+)]
 pub fn render_camera<'py>(
     py: Python<'py>,
     state: &Bound<'py, PyAny>,
-    seed: u64,
+    seed: Given<'py>,
     noise: bool,
 ) -> PyResult<Bound<'py, PyArray2<u8>>> {
+    let seed = match seed {
+        Given::Unset => 0,
+        // In [0, u64::MAX], so the conversion is exact.
+        Given::Value(s) => bounded_int("seed", &s, 0, i128::from(u64::MAX))? as u64,
+    };
     let x = vector::<12>(state, "state")?;
     let cfg = SimConfig::default();
     let mut render = cfg.render;

@@ -1,6 +1,10 @@
-"""Shared fixtures and an independent numpy model of the paper's eq. (13)."""
+"""Shared fixtures (a seeded generator, SIGINT that raises) and an independent numpy model of
+the paper's eq. (13)."""
 
 from __future__ import annotations
+
+import signal
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -37,3 +41,19 @@ def paper_deriv(state: np.ndarray, u: float, moments: np.ndarray, p) -> np.ndarr
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)
+
+
+@pytest.fixture
+def sigint_raises() -> Iterator[None]:
+    """SIGINT raises KeyboardInterrupt during the test, whatever this process inherited.
+
+    A process started with SIGINT ignored (a background job of a non-interactive shell,
+    ``nohup``, some CI runners) keeps it ignored, and Python then installs no handler: a test
+    that interrupts itself with ``os.kill(os.getpid(), SIGINT)`` would wait for a
+    KeyboardInterrupt that never comes. The handler before the test is put back after it.
+    """
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)

@@ -143,7 +143,7 @@ def test_properties_and_defaults() -> None:
     assert batch.state.shape == (5, 12) and not batch.state.any()
     assert batch.threads == 1
     assert quadrs.BatchSimulator(5, threads=None).threads >= 1
-    with pytest.raises(quadrs.ParameterError, match="threads must be >= 1"):
+    with pytest.raises(quadrs.ParameterError, match=r"threads \(or None: all cores\) must be an integer in \[1, 4096\]"):
         quadrs.BatchSimulator(5, threads=0)
     batch.step(np.zeros(5), np.zeros((5, 3)))
     assert batch.t == 2e-3
@@ -298,7 +298,7 @@ def test_held_step_error_is_the_one_single_steps_meet_first_and_changes_nothing(
         batch.step(np.zeros(N), np.zeros((N, 3)))
 
 
-@pytest.mark.parametrize("steps", [0, -1, 2.5, True, "3", 10**30])
+@pytest.mark.parametrize("steps", [0, -1, 2.5, True, "3", 10**30, 10**12, 10**7 + 1])
 def test_bad_step_counts_are_value_errors(steps: object) -> None:
     batch = quadrs.BatchSimulator(N)
     with pytest.raises(quadrs.ParameterError, match=r"steps must be an integer >= 1") as err:
@@ -337,3 +337,139 @@ def test_a_forked_child_steps_a_multithreaded_batch_without_hanging(rng: np.rand
             child.kill()
     want = batch.step(u, m, steps=3)
     assert np.array_equal(bits(got), bits(want))
+
+
+# ---- bounded, interruptible calls ----------------------------------------------------------
+
+
+def test_a_step_count_above_the_cap_is_refused_naming_the_cap() -> None:
+    # 10**12 steps would be about 13 days of computing: refused at once, naming the cap.
+    assert quadrs.BatchSimulator.MAX_STEPS == 10_000_000
+    batch = quadrs.BatchSimulator(N)
+    with pytest.raises(quadrs.ParameterError, match=r"at most BatchSimulator\.MAX_STEPS = 10000000 .* got 1000000000000$"):
+        batch.step(np.zeros(N), np.zeros((N, 3)), steps=10**12)
+    assert batch.t == 0.0
+
+
+def test_a_long_call_equals_shorter_calls_bit_for_bit(rng: np.random.Generator) -> None:
+    # A call of many steps is stepped in blocks with Ctrl-C checks between them: the same
+    # sub-steps in the same order as calls of any length (here 4 calls of 5000, each one
+    # block, against one call of 20 000 = three blocks for 37 vehicles).
+    x0 = random_states(rng, N)
+    x0[:, 9:12] *= 0.01
+    long, short = quadrs.BatchSimulator(N), quadrs.BatchSimulator(N)
+    long.reset(x0)
+    short.reset(x0)
+    u, m = np.full(N, 9.0), np.zeros((N, 3))
+    out = long.step(u, m, steps=20_000)
+    for _ in range(4):
+        want = short.step(u, m, steps=5_000)
+    assert np.array_equal(bits(out), bits(want)) and np.array_equal(bits(long.state), bits(want))
+    assert long.t == short.t
+
+
+def test_a_failing_block_of_a_long_call_names_its_sub_step_and_changes_nothing() -> None:
+    # GIVEN row 20 pitching at 0.1 rad/s (theta reaches the singularity after ~15.7 s),
+    states = np.zeros((N, 12))
+    states[20, 10] = 0.1
+    u, m = np.zeros(N), np.zeros((N, 3))
+    # the sub-step where single steps meet it (found in calls of 1000, then one by one),
+    probe = quadrs.BatchSimulator(N)
+    probe.reset(states)
+    done = 0
+    while True:
+        before = probe.state
+        try:
+            probe.step(u, m, steps=1000)
+        except quadrs.SingularityError:
+            break
+        done += 1000
+    probe.reset(before)
+    while True:
+        try:
+            probe.step(u, m)
+        except quadrs.SingularityError as e:
+            scalar_message = str(e)
+            break
+        done += 1
+    assert 10_000 < done < 20_000
+    # WHEN one call of 20 000 steps (several blocks) meets it,
+    batch = quadrs.BatchSimulator(N)
+    batch.reset(states)
+    with pytest.raises(quadrs.SingularityError) as err:
+        batch.step(u, m, steps=20_000)
+    # THEN the error names that sub-step of the call, and nothing changed.
+    assert str(err.value) == scalar_message.replace("row 20:", f"row 20 at sub-step {done + 1} of the call:")
+    assert batch.t == 0.0
+    assert np.array_equal(bits(batch.state), bits(states))
+
+
+@pytest.mark.usefixtures("sigint_raises")
+def test_ctrl_c_interrupts_a_long_held_step_and_changes_nothing(rng: np.random.Generator) -> None:
+    import os
+    import signal
+    import threading
+
+    # GIVEN a call of hours (1000 vehicles x 10**7 steps) and Ctrl-C shortly after it starts,
+    n = 1000
+    x0 = random_states(rng, n)
+    x0[:, 9:12] *= 0.01
+    batch = quadrs.BatchSimulator(n)
+    batch.reset(x0)
+    u = np.full(n, 9.0)
+    stop = threading.Event()
+
+    def interrupt() -> None:
+        # Until the call is over: the first SIGINT may arrive before it has begun.
+        while not stop.wait(0.2):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    killer = threading.Thread(target=interrupt)
+    killer.start()
+    try:
+        # WHEN it runs, THEN KeyboardInterrupt ends it (between two blocks of steps),
+        with pytest.raises(KeyboardInterrupt):
+            while True:
+                batch.step(u, np.zeros((n, 3)), steps=10_000_000)
+    finally:
+        stop.set()
+        killer.join()
+    # and, as for an error, nothing changed (the loop's first call never returned).
+    assert batch.t == 0.0
+    assert np.array_equal(bits(batch.state), bits(x0))
+
+
+def test_one_batch_stepped_from_8_threads_steps_once_per_call(rng: np.random.Generator) -> None:
+    # GIVEN one batch and 8 threads stepping it with the same inputs (and reading it),
+    from concurrent.futures import ThreadPoolExecutor
+
+    n, calls = 3000, 25
+    x0 = random_states(rng, n)
+    x0[:, 9:12] *= 0.01
+    u, m = random_inputs(rng, n)
+    shared = quadrs.BatchSimulator(n, threads=2)
+    shared.reset(x0)
+
+    def work(_: int) -> int:
+        for _ in range(calls):
+            assert shared.step(u, m, steps=2).shape == (n, 12)
+            assert shared.state.shape == (n, 12) and shared.t > 0.0
+        return calls
+
+    # WHEN they all run, THEN no call fails ("Already borrowed" before) ...
+    with ThreadPoolExecutor(8) as pool:
+        assert sum(pool.map(work, range(8))) == 8 * calls
+    # ... and each call was one whole step of 2: the state is 8 x 25 such calls in one thread.
+    alone = quadrs.BatchSimulator(n)
+    alone.reset(x0)
+    for _ in range(8 * calls):
+        want = alone.step(u, m, steps=2)
+    assert np.array_equal(bits(shared.state), bits(want))
+    assert shared.t == alone.t
+
+
+@pytest.mark.parametrize("threads", [-1, 0, 2**40, 2**70, True, 1.5, "2"])
+def test_bad_thread_counts_are_parameter_errors(threads: object) -> None:
+    with pytest.raises(quadrs.ParameterError, match=r"^threads \(or None: all cores\) must be an integer in \[1, 4096\], got"):
+        quadrs.BatchSimulator(10, threads=threads)  # type: ignore[arg-type]
+    assert quadrs.BatchSimulator(10, threads=4096).threads == quadrs.BatchSimulator.MAX_THREADS

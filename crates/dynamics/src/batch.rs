@@ -336,6 +336,15 @@ impl BatchSim {
         Ok(())
     }
 
+    /// Sets every state from `rows` (as [`BatchSim::set_rows`]) and the time to `t` [s]: puts
+    /// back a snapshot taken with [`BatchSim::write_rows`] and [`BatchSim::t`] (Python's
+    /// `BatchSimulator` undoes the blocks of a long call when a later block fails).
+    pub fn restore(&mut self, rows: &[f64], t: f64) -> Result<(), BatchError> {
+        self.set_rows(rows)?;
+        self.t = t;
+        Ok(())
+    }
+
     /// Writes every state into `rows`, row-major (n × 12, pinned order).
     pub fn write_rows(&self, rows: &mut [f64]) -> Result<(), BatchError> {
         // Transposed in blocks of 8 rows with fixed-size arrays (no bounds checks in the loop):

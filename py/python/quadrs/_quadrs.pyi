@@ -53,13 +53,19 @@ class Simulator:
     def dt(self) -> float: ...
 
 class BatchSimulator:
-    """n vehicles of eq. (13); each row of a step is exactly Simulator's step."""
+    """n vehicles of eq. (13); each row of a step is exactly Simulator's step. Calls from
+    several threads are serialized, each whole."""
 
+    MAX_STEPS: int
+    """The most plant steps of one ``step`` call (10**7)."""
+    MAX_THREADS: int
+    """The most threads a batch may use (4096)."""
     def __init__(
         self, n: int, params: Params | None = None, dt: float = 1e-3, threads: int | None = 1
     ) -> None: ...
     def reset(self, states: ArrayLike) -> None: ...
-    def step(self, u: ArrayLike, moments: ArrayLike, steps: int = 1) -> FloatArray: ...
+    def step(self, u: ArrayLike, moments: ArrayLike, steps: int = 1) -> FloatArray:
+        """``steps`` in [1, MAX_STEPS] held steps; Ctrl-C interrupts a long call, changing nothing."""
     @property
     def state(self) -> FloatArray: ...
     @property
@@ -101,6 +107,9 @@ class MonteCarloJob:
     @property
     def workers(self) -> int: ...
     def cancel(self) -> None: ...
+    def wait(self, timeout: float | None = None) -> bool:
+        """Whether the job has ended, waiting at most ``timeout`` [s] (None: no limit); returns
+        the moment it ends, raises KeyboardInterrupt on Ctrl-C."""
     def join(self, partial: bool = False) -> dict[str, list[Any]]: ...
 
 def _failed_runs(name: str, first: int, n: int, seed: int, reason: str) -> dict[str, list[Any]]: ...

@@ -7,6 +7,7 @@ import concurrent.futures
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
@@ -271,6 +272,7 @@ def interrupt_on_first_progress() -> Callable[[int, int], None]:
     return progress
 
 
+@pytest.mark.usefixtures("sigint_raises")
 def test_ctrl_c_in_process_returns_the_finished_runs(paper_reference: Any) -> None:
     n = 400
     df = quadrs.monte_carlo(
@@ -301,6 +303,7 @@ class FirstChunksOnly:
         return f
 
 
+@pytest.mark.usefixtures("sigint_raises")
 def test_ctrl_c_on_an_executor_returns_the_finished_chunks_and_cancels_the_rest(paper_reference: Any) -> None:
     ex = FirstChunksOnly(upto=4)
     df = quadrs.monte_carlo(
@@ -311,6 +314,133 @@ def test_ctrl_c_on_an_executor_returns_the_finished_chunks_and_cancels_the_rest(
     assert set(df["run"]) <= {0, 1, 2, 3} and {0, 1} <= set(df["run"])
     same(df, paper_reference.iloc[: len(df)])
     assert ex.hanging and all(f.cancelled() for f in ex.hanging)
+
+
+def test_sigint_raises_even_when_this_process_was_started_ignoring_it(sigint_raises: None) -> None:
+    # The fixture's promise, which the Ctrl-C tests above rely on: with SIGINT ignored (as in
+    # a background job) they would wait for a KeyboardInterrupt that never comes.
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5.0)  # the handler raises at the latest when the sleep ends
+
+
+# --- waiting for the work -------------------------------------------------------------------
+
+
+def test_a_job_wait_returns_true_once_the_runs_are_done_and_false_on_timeout() -> None:
+    # GIVEN a job of two short runs, WHEN waited for without a limit, THEN it has ended.
+    job = quadrs._quadrs.MonteCarloJob("example2", 2, seed=3, workers=1, **PAPER)
+    assert job.wait() is True and job.done() == 2
+    assert job.wait(0.0) is True  # and stays ended
+    assert list(job.join()["run"]) == [0, 1]
+    # GIVEN an hour-long run, WHEN waited for 0 s, THEN it has not ended (and cancel ends it).
+    long = quadrs._quadrs.MonteCarloJob("hover", 1, duration=3600.0)
+    try:
+        assert long.wait(0.0) is False and long.done() == 0
+    finally:
+        long.cancel()
+    with pytest.raises(quadrs.ParameterError, match="timeout must be a finite number >= 0"):
+        long.wait(-1.0)
+    with pytest.raises(quadrs.ParameterError, match="timeout \\[s\\] must be a real number"):
+        long.wait("soon")
+
+
+class BareFuture:
+    """A future with only done(), result() and cancel() (no add_done_callback): polled."""
+
+    def __init__(self, inner: Future[Any]) -> None:
+        self.inner = inner
+
+    def done(self) -> bool:
+        return self.inner.done()
+
+    def result(self) -> Any:
+        return self.inner.result()
+
+    def cancel(self) -> bool:
+        return self.inner.cancel()
+
+
+class BareFutures:
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any) -> BareFuture:
+        return BareFuture(self.inner.submit(fn, *args))
+
+
+def test_futures_without_done_callbacks_are_polled(paper_reference: Any, pool: ProcessPoolExecutor) -> None:
+    df = quadrs.monte_carlo("example2", 6, seed=3, executor=BareFutures(pool), chunk_size=2, progress=False, **PAPER)
+    same(paper_reference, df)
+
+
+class Returning:
+    """An executor whose submit returns ``what`` instead of a future."""
+
+    def __init__(self, what: Any) -> None:
+        self.what = what
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any) -> Any:
+        return self.what
+
+    def __repr__(self) -> str:
+        return f"Returning({self.what!r})"
+
+
+@pytest.mark.parametrize("what", [None, 42])
+def test_an_executor_whose_submit_returns_no_future_is_a_parameter_error(what: Any) -> None:
+    with pytest.raises(quadrs.ParameterError, match=rf"executor Returning\({what}\): submit\(fn, \*args\) returned {what}, which is not a future"):
+        quadrs.monte_carlo("example2", 4, executor=Returning(what), chunk_size=2, progress=False)
+
+
+class ResultOf:
+    """An executor whose futures return ``what`` instead of the chunk's rows; it records the
+    futures it made."""
+
+    def __init__(self, what: Any) -> None:
+        self.what = what
+        self.futures: list[Future[Any]] = []
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any) -> Future[Any]:
+        f: Future[Any] = Future()
+        if not self.futures:
+            f.set_result(self.what)
+        self.futures.append(f)
+        return f
+
+    def __repr__(self) -> str:
+        return "ResultOf()"
+
+
+@pytest.mark.parametrize(
+    ("what", "message"),
+    [
+        (None, "returned a NoneType: None"),
+        ({}, "returned columns \\[\\], expected \\[.*'final_x'"),
+        ({"run": 1}, "returned columns \\['run'\\], expected"),
+        (42, "returned a int: 42"),
+    ],
+)
+def test_an_executor_whose_futures_return_no_rows_is_a_parameter_error(what: Any, message: str) -> None:
+    ex = ResultOf(what)
+    with pytest.raises(quadrs.ParameterError, match=rf"^executor ResultOf\(\): the future of runs \[0, 2\) {message}"):
+        quadrs.monte_carlo("example2", 6, executor=ex, chunk_size=2, progress=False)
+    # What was still pending is cancelled.
+    assert len(ex.futures) == 3 and all(f.cancelled() for f in ex.futures[1:])
+
+
+def test_an_executor_whose_futures_return_other_runs_is_a_parameter_error() -> None:
+    wrong = run_chunk(Chunk("example2", 4, 2, 3, None))
+
+    class OtherRuns:
+        def submit(self, fn: Callable[..., Any], /, *args: Any) -> Future[Any]:
+            f: Future[Any] = Future()
+            f.set_result(wrong)
+            return f
+
+    with pytest.raises(quadrs.ParameterError, match=r"the future of runs \[0, 2\) returned runs \[4, 5\], expected \[0, 2\)"):
+        quadrs.monte_carlo("example2", 2, seed=3, executor=OtherRuns(), chunk_size=2, progress=False)
 
 
 # --- sweeps ---------------------------------------------------------------------------------

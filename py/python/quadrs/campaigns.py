@@ -18,7 +18,7 @@ import itertools
 import math
 import os
 import sys
-import time
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol, Union
@@ -39,7 +39,9 @@ DEFAULT_CHUNKS = 64
 
 class SubmitExecutor(Protocol):
     """What ``executor=`` needs: concurrent.futures' ``submit`` returning a future with
-    ``done()``, ``result()`` and ``cancel()`` (concurrent.futures, Dask and Ray futures all do)."""
+    ``done()``, ``result()`` and ``cancel()`` (concurrent.futures, Dask and Ray futures all do),
+    whose result is what :func:`run_chunk` returned. A future with ``add_done_callback`` (all
+    three have it) is waited for without polling."""
 
     def submit(self, fn: Callable[..., Any], /, *args: Any) -> Any: ...
 
@@ -179,8 +181,15 @@ class _Outcome:
     failed_chunks: int = 0
 
 
+#: The longest a campaign waits before it reports progress (and, on an executor, before it
+#: checks futures that cannot call back) [s]; a finished job or future wakes it at once.
+PROGRESS_INTERVAL = 0.05
+
+
 def _run_in_process(chunks: Sequence[Chunk], reporter: _Reporter) -> _Outcome:
-    """One Rust job per chunk, one after the other, each on all its threads."""
+    """One Rust job per chunk, one after the other, each on all its threads. Each job is
+    waited for in Rust (GIL released), which returns the moment it ends, or every 50 ms to
+    report progress and let Ctrl-C through."""
     out = _Outcome()
     before = 0
     for c in chunks:
@@ -188,9 +197,8 @@ def _run_in_process(chunks: Sequence[Chunk], reporter: _Reporter) -> _Outcome:
             c.scenario, c.count, seed=c.seed, workers=c.threads, config=c.config, first=c.first, **c.overrides
         )
         try:
-            while job.done() < job.n:
+            while not job.wait(PROGRESS_INTERVAL):
                 reporter.update(before + job.done())
-                time.sleep(0.05)
             rows = job.join()
         except KeyboardInterrupt:
             job.cancel()
@@ -203,56 +211,145 @@ def _run_in_process(chunks: Sequence[Chunk], reporter: _Reporter) -> _Outcome:
     return out
 
 
+class _Wakeup:
+    """Wakes the collecting thread when a future finishes: each future gets a done-callback
+    that sets one event (concurrent.futures and Ray futures call it in the thread that
+    finishes them, Dask futures in the client's thread) — the waiting of
+    ``concurrent.futures.wait``, for any future that has ``add_done_callback``."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        #: Whether some future has no ``add_done_callback``: then the wait is a poll.
+        self.polls = False
+
+    def watch(self, future: Any) -> None:
+        add = getattr(future, "add_done_callback", None)
+        if not callable(add):
+            self.polls = True
+            return
+        try:
+            add(self._notify)
+        except Exception:  # noqa: BLE001 - a future that refuses callbacks is polled instead
+            self.polls = True
+
+    def _notify(self, _future: Any) -> None:
+        self._event.set()
+
+    def arm(self) -> None:
+        """Forget earlier wake-ups; call before looking at the futures, so that one finishing
+        after the look wakes the next :meth:`wait`."""
+        self._event.clear()
+
+    def wait(self) -> None:
+        """Until a future finishes, or the progress interval (a short poll for futures that
+        cannot call back) has passed; Ctrl-C interrupts it."""
+        self._event.wait(0.02 if self.polls else PROGRESS_INTERVAL)
+
+
+def _future_or_error(executor: SubmitExecutor, f: Any) -> Any:
+    """``f`` if it is a future (``done()``, ``result()``, ``cancel()``), else the executor is
+    not one ``monte_carlo`` can use: a ParameterError naming it."""
+    if all(callable(getattr(f, m, None)) for m in ("done", "result", "cancel")):
+        return f
+    raise _quadrs.ParameterError(
+        f"executor {executor!r}: submit(fn, *args) returned {f!r}, which is not a future "
+        "(it needs done(), result() and cancel(), as concurrent.futures.Future has)"
+    )
+
+
 def _submit(executor: SubmitExecutor, chunk: Chunk) -> Any:
     """``executor.submit(run_chunk, chunk)``; a submit that raises (a broken pool) becomes a
-    failed future, so it is retried or reported like a chunk whose worker died."""
+    failed future, so it is retried or reported like a chunk whose worker died. A submit that
+    returns something other than a future is a ParameterError."""
     try:
-        return executor.submit(run_chunk, chunk)
+        f = executor.submit(run_chunk, chunk)
     except Exception as e:  # noqa: BLE001 - any executor's failure is the chunk's failure
-        f: concurrent.futures.Future[Any] = concurrent.futures.Future()
-        f.set_exception(e)
-        return f
+        failed: concurrent.futures.Future[Any] = concurrent.futures.Future()
+        failed.set_exception(e)
+        return failed
+    return _future_or_error(executor, f)
+
+
+def _rows_or_error(executor: SubmitExecutor, c: Chunk, rows: Any, columns: frozenset[str]) -> dict[str, np.ndarray]:
+    """A future's result if it is what :func:`run_chunk` returns for ``c`` (its columns, each
+    an array of ``c.count`` rows, the runs of ``c``), else a ParameterError naming the
+    executor: it did not run ``fn(*args)`` as submitted."""
+    why = None
+    if not isinstance(rows, Mapping):
+        why = f"a {type(rows).__name__}: {rows!r:.80}"
+    elif set(rows) != columns:
+        why = f"columns {sorted(map(str, rows))}, expected {sorted(columns)}"
+    else:
+        bad = [k for k, v in rows.items() if not isinstance(v, np.ndarray) or v.shape != (c.count,)]
+        if bad:
+            why = f"columns {bad} that are not arrays of {c.count} rows"
+        elif not np.array_equal(rows["run"], np.arange(c.first, c.first + c.count)):
+            why = f"runs {[int(r) for r in rows['run'][:8]]}, expected [{c.first}, {c.first + c.count})"
+    if why is None:
+        return dict(rows)
+    raise _quadrs.ParameterError(
+        f"executor {executor!r}: the future of runs [{c.first}, {c.first + c.count}) returned {why}; "
+        "an executor's future must return what fn(*args) returned, for the fn and args given to submit()"
+    )
+
+
+def _cancel_all(pending: Mapping[Any, tuple[Any, Chunk]]) -> None:
+    for f, _ in pending.values():
+        try:
+            f.cancel()
+        except Exception:  # noqa: BLE001, S110 - best effort: the campaign ends anyway
+            pass
 
 
 def _run_on_executor(executor: SubmitExecutor, chunks: Sequence[Chunk], reporter: _Reporter) -> _Outcome:
-    """Submits every chunk, then collects them as they finish. A chunk whose future raises is
-    submitted once more; if that fails too its runs are reported failed with the reason.
-    Ctrl-C (KeyboardInterrupt, also from a progress callback) cancels what is pending and
-    returns what finished."""
+    """Submits every chunk, then collects them as they finish (woken by the futures'
+    done-callbacks). A chunk whose future raises is submitted once more; if that fails too
+    its runs are reported failed with the reason. Ctrl-C (KeyboardInterrupt, also from a
+    progress callback) cancels what is pending and returns what finished. An executor that
+    returns something other than futures of :func:`run_chunk`'s rows is a ParameterError
+    (what is pending is cancelled)."""
     out = _Outcome()
     pending: dict[tuple[int, int], tuple[Any, Chunk]] = {}
     done_runs = 0
+    wakeup = _Wakeup()
+    columns = frozenset(_quadrs._failed_runs(chunks[0].scenario, 0, 0, 0, "")) if chunks else frozenset()
     try:
         for c in chunks:
-            pending[(c.point, c.first)] = (_submit(executor, c), c)
+            f = _submit(executor, c)
+            pending[(c.point, c.first)] = (f, c)
+            wakeup.watch(f)
         while pending:
+            wakeup.arm()
             ready = [k for k, (f, _) in pending.items() if f.done()]
             if not ready:
-                time.sleep(0.02)
+                wakeup.wait()
                 continue
             for k in ready:
                 f, c = pending.pop(k)
                 try:
-                    rows = f.result()
+                    result = f.result()
                 except Exception as e:  # noqa: BLE001 - a worker's failure of any kind
                     if c.attempt == 0:
                         out.resubmitted += 1
                         retry = replace(c, attempt=1)
-                        pending[k] = (_submit(executor, retry), retry)
+                        f = _submit(executor, retry)
+                        pending[k] = (f, retry)
+                        wakeup.watch(f)
                         continue
                     out.failed_chunks += 1
                     why = f"runs [{c.first}, {c.first + c.count}) failed twice on the executor: {type(e).__name__}: {e}"
                     rows = _failed_chunk(c, why)
+                else:
+                    rows = _rows_or_error(executor, c, result, columns)
                 out.rows[k] = rows
                 done_runs += c.count
                 reporter.update(done_runs)
     except KeyboardInterrupt:
         out.interrupted = True
-        for f, _ in pending.values():
-            try:
-                f.cancel()
-            except Exception:  # noqa: BLE001, S110 - best effort: the result is returned anyway
-                pass
+        _cancel_all(pending)
+    except BaseException:
+        _cancel_all(pending)
+        raise
     return out
 
 
@@ -282,9 +379,11 @@ def _campaign(
     config: Any,
     progress: Progress,
     chunk_size: int | None,
+    points_checked: bool = False,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, _Outcome]:
     """Runs ``n`` runs at each point (overrides); returns the rows in (point, run) order, the
-    point index of each row, and the outcome."""
+    point index of each row, and the outcome. ``points_checked``: the caller has checked every
+    point with ``_check_scenario`` already (a sweep does, to name the bad point)."""
     if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 1_000_000:
         raise _quadrs.ParameterError(f"n must be a positive integer (at most 1 000 000), got {n!r}")
     _check_int("seed", seed, 0, 2**64 - 1)
@@ -293,8 +392,9 @@ def _campaign(
         _check_int("workers", workers, 1, 4096)
     if chunk_size is not None:
         _check_int("chunk_size", chunk_size, 1, 1_000_000)
-    for ov in points:
-        _quadrs._check_scenario(scenario, config=config, **ov)
+    if not points_checked:
+        for ov in points:
+            _quadrs._check_scenario(scenario, config=config, **ov)
     reporter = _Reporter(progress, n * len(points), f"monte_carlo({scenario})")
     try:
         if executor is None:
@@ -426,7 +526,9 @@ def sweep(
         except _quadrs.ParameterError as e:
             raise _quadrs.ParameterError(f"sweep grid point {p}: {e}") from None
     pts = [{**overrides, **p} for p in points]
-    columns, point_of_row, outcome = _campaign(scenario, pts, n, seed, workers, executor, config, progress, chunk_size)
+    columns, point_of_row, outcome = _campaign(
+        scenario, pts, n, seed, workers, executor, config, progress, chunk_size, points_checked=True
+    )
     clash = [k for k in keys if k in columns]
     if clash:
         raise _quadrs.ParameterError(f"grid keys {clash} clash with result columns")

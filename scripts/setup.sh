@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(libopencv-dev libopencv-contrib-dev clang libclang-dev libudev-dev pkg-config python3-venv chromium)
-PY_PACKAGES=(maturin numpy pytest mcap matplotlib scipy pymavlink jsonschema pandas "dask[distributed]" ray opencv-python-headless)
+PY_PACKAGES=(maturin numpy pytest pytest-timeout mcap matplotlib scipy pymavlink jsonschema pandas "dask[distributed]" ray opencv-python-headless)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -32,7 +32,7 @@ if [ ! -x .venv/bin/python ]; then
     echo "setup: creating the Python venv in .venv"
     python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import maturin, numpy, pytest, mcap, matplotlib, scipy, pymavlink, jsonschema, pandas, dask.distributed, ray, cv2" >/dev/null 2>&1; then
+if ! .venv/bin/python -c "import maturin, numpy, pytest, pytest_timeout, mcap, matplotlib, scipy, pymavlink, jsonschema, pandas, dask.distributed, ray, cv2" >/dev/null 2>&1; then
     echo "setup: installing Python packages: ${PY_PACKAGES[*]}"
     .venv/bin/python -m pip install -q --upgrade pip
     .venv/bin/python -m pip install -q "${PY_PACKAGES[@]}"

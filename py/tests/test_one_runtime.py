@@ -195,23 +195,32 @@ def test_ctrl_c_stops_a_long_vision_run(tmp_path: Path) -> None:
     import sys
     import time
 
-    # GIVEN an hour-long landing run in a child interpreter,
+    # GIVEN an hour-long landing run in a child interpreter (which makes SIGINT raise: a child
+    # inherits SIGINT ignored when this test runs in a background job, and Python then
+    # installs no handler),
     script = tmp_path / "long.py"
     script.write_text(
-        "import quadrs, sys\n"
-        "print('started', flush=True)\n"
+        "import signal, sys\n"
         "try:\n"
+        "    signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "    import quadrs\n"
+        "    print('started', flush=True)\n"
         "    quadrs.run_scenario('hover', duration=3600.0)\n"
         "except KeyboardInterrupt:\n"
         "    print('interrupted', flush=True)\n"
         "    sys.exit(3)\n"
     )
     child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
-    assert child.stdout is not None and child.stdout.readline().strip() == "started"
-    time.sleep(1.0)
-    # WHEN it gets SIGINT, THEN KeyboardInterrupt ends it long before the hour is simulated.
-    t0 = time.monotonic()
-    child.send_signal(signal.SIGINT)
-    out, _ = child.communicate(timeout=60)
-    assert child.returncode == 3 and "interrupted" in out
-    assert time.monotonic() - t0 < 30
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "started"
+        time.sleep(1.0)
+        # WHEN it gets SIGINT, THEN KeyboardInterrupt ends it long before the hour is simulated.
+        t0 = time.monotonic()
+        child.send_signal(signal.SIGINT)
+        out, _ = child.communicate(timeout=60)
+        assert child.returncode == 3 and "interrupted" in out
+        assert time.monotonic() - t0 < 30
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()

@@ -41,7 +41,7 @@ figures: python
 ## The generated reference pages of docs/ (cli, configuration, log topics, shared memory),
 ## from the code; a test fails when the committed pages differ.
 docs:
-	cargo run $(CARGO_FLAGS) -q -p quadd-daemon --bin quadd -- docs --out docs
+	cargo run $(CARGO_FLAGS) -q -p quadd-daemon --bin quadd-main -- docs --out docs
 
 fmt:
 	cargo fmt --all

@@ -185,7 +185,7 @@ fn values_the_stack_cannot_use_exit_2_naming_their_own_key_and_line() {
     for key in ["pad_pass_time_s", "pad_yaw_rate_rad_s", "pad_yaw_rad"] {
         let e = error_of(&dir, "nan.toml", &format!("[sim]\nseed = 4\n{key} = nan\n"));
         assert!(
-            e.contains(&format!("nan.toml:3:")) && e.contains(&format!("`sim.{key}`")),
+            e.contains("nan.toml:3:") && e.contains(&format!("`sim.{key}`")),
             "{key}: {e}"
         );
     }

@@ -2000,11 +2000,10 @@ impl Config {
                 VehicleError::Design(why) => {
                     // The same vehicle at the default loop rate: if that design is stable,
                     // the rate is what the design cannot fly, not the vehicle.
+                    let default_rate_hz = LoopSection::default().rate_hz;
                     let mut at_default = flight.clone();
-                    at_default.loop_rate_hz = f64::from(LoopSection::default().rate_hz);
-                    if at_default.loop_rate_hz != flight.loop_rate_hz
-                        && at_default.check_vehicle().is_ok()
-                    {
+                    at_default.loop_rate_hz = f64::from(default_rate_hz);
+                    if self.loop_.rate_hz != default_rate_hz && at_default.check_vehicle().is_ok() {
                         return invalid(
                             "loop.rate_hz",
                             format!(

@@ -4,12 +4,17 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CARGO_FLAGS := --release --locked
 
-.PHONY: setup build run test test-rust test-py lint fmt bench python figures docs clean
+.PHONY: setup setup-run build run test test-rust test-py lint fmt bench python figures docs clean
 
+## Everything `make test` and `make python` need (apt as root, chromium, the Python venv).
 setup:
 	@scripts/setup.sh
 
-build: setup
+## Only what the Rust build needs (OpenCV, clang, libudev): `make run` installs no Python.
+setup-run:
+	@scripts/setup.sh run
+
+build: setup-run
 	cargo build $(CARGO_FLAGS) -p quadd-daemon
 
 ## The main job: quadd --sim on its default scenario.

@@ -1,10 +1,25 @@
 #!/usr/bin/env bash
-# One-time (idempotent) set-up on Debian 12: system packages, the Python venv, and a release
-# build. Called by `make run` and `make test`; safe to run again.
+# One-time (idempotent) set-up on Debian 12. Safe to run again.
+#   scripts/setup.sh run   what `make run` needs: the Rust build's system packages (OpenCV,
+#                          clang for its bindings, libudev for serial ports) — no Python
+#   scripts/setup.sh       everything (`make test`, `make python`): also chromium (the report's
+#                          browser tests) and the Python venv with the test and campaign extras
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libopencv-dev libopencv-contrib-dev clang libclang-dev libudev-dev pkg-config python3-venv chromium)
+PROFILE=${1:-all}
+case "$PROFILE" in
+    run | all) ;;
+    *)
+        echo "setup: unknown profile '$PROFILE' (expected: run, or nothing for everything)" >&2
+        exit 2
+        ;;
+esac
+
+APT_PACKAGES=(libopencv-dev libopencv-contrib-dev clang libclang-dev libudev-dev pkg-config)
+if [ "$PROFILE" = all ]; then
+    APT_PACKAGES+=(python3-venv chromium)
+fi
 PY_PACKAGES=(maturin numpy pytest pytest-timeout mcap matplotlib scipy pymavlink jsonschema pandas "dask[distributed]" ray opencv-python-headless)
 
 missing=()
@@ -27,6 +42,8 @@ if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found. Install Rust (https://rustup.rs) and re-run." >&2
     exit 1
 fi
+
+[ "$PROFILE" = run ] && exit 0
 
 if [ ! -x .venv/bin/python ]; then
     echo "setup: creating the Python venv in .venv"

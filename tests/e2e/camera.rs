@@ -43,30 +43,35 @@ fn write_clip_of(path: &std::path::Path, frames: usize) -> Intrinsics {
     for i in 0..3 {
         x[i] = -TRUTH_REL_NED[i];
     }
-    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    let i = camera.intrinsics;
-    let mut w = videoio::VideoWriter::new(
-        path.display().to_string(),
-        fourcc,
-        CLIP_FPS,
-        Size::new(i.width, i.height),
-        true,
-    )
-    .unwrap();
-    assert!(w.is_opened().unwrap(), "OpenCV cannot write MJPG/AVI here");
     let mut bgr = Mat::default();
-    for _ in 0..frames {
+    write_frames(path, frames, || {
         let gray = cam.render(&x).unwrap();
         imgproc::cvt_color_def(gray, &mut bgr, imgproc::COLOR_GRAY2BGR).unwrap();
-        w.write(&bgr).unwrap();
-    }
-    w.release().unwrap();
-    i
+        bgr.clone()
+    })
 }
 
 /// Writes a `frames`-frame MJPG/AVI of plain grey ground (no marker) at the default camera's
 /// size; returns its intrinsics.
 fn write_blank_clip(path: &std::path::Path, frames: usize) -> Intrinsics {
+    let i = CameraConfig::default().intrinsics;
+    let grey = Mat::new_rows_cols_with_default(
+        i.height,
+        i.width,
+        opencv::core::CV_8UC3,
+        opencv::core::Scalar::all(128.0),
+    )
+    .unwrap();
+    write_frames(path, frames, || grey.clone())
+}
+
+/// Writes `frames` BGR frames of the default camera's size from `frame` as an MJPG/AVI at
+/// `CLIP_FPS`; returns the default camera's intrinsics.
+fn write_frames(
+    path: &std::path::Path,
+    frames: usize,
+    mut frame: impl FnMut() -> Mat,
+) -> Intrinsics {
     let i = CameraConfig::default().intrinsics;
     let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
     let mut w = videoio::VideoWriter::new(
@@ -78,18 +83,36 @@ fn write_blank_clip(path: &std::path::Path, frames: usize) -> Intrinsics {
     )
     .unwrap();
     assert!(w.is_opened().unwrap(), "OpenCV cannot write MJPG/AVI here");
-    let bgr = Mat::new_rows_cols_with_default(
-        i.height,
-        i.width,
-        opencv::core::CV_8UC3,
-        opencv::core::Scalar::all(128.0),
-    )
-    .unwrap();
     for _ in 0..frames {
-        w.write(&bgr).unwrap();
+        w.write(&frame()).unwrap();
     }
     w.release().unwrap();
     i
+}
+
+/// Starts `quadd --hardware DEVICE --camera CLIP --calibration cam.yaml` in `dir` (its
+/// default scenario, the landing), logging to `hw.mcap` and `s.json`, output piped.
+fn fly_hardware(dir: &TempDir, device: &str, clip: &str, tag: &str) -> Child {
+    quadd()
+        .current_dir(&dir.0)
+        .args([
+            "--hardware",
+            device,
+            "--camera",
+            clip,
+            "--calibration",
+            "cam.yaml",
+            "--log",
+            "hw.mcap",
+            "--summary",
+            "s.json",
+            "--instance",
+            &instance(tag),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 /// Kills and reaps a child when the test ends, whatever happens.
@@ -144,26 +167,7 @@ fn hardware_camera_corners_reach_the_stacks_pose_stage_and_a_contradicting_camer
     let (emu, device) = emulator();
     let mut emu = Reap(Some(emu));
     // WHEN quadd flies it with the clip as its camera (the default scenario: landing)
-    let hw = quadd()
-        .current_dir(&dir.0)
-        .args([
-            "--hardware",
-            &device,
-            "--camera",
-            "clip.avi",
-            "--calibration",
-            "cam.yaml",
-            "--log",
-            "hw.mcap",
-            "--summary",
-            "s.json",
-            "--instance",
-            &instance("cam"),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let hw = fly_hardware(&dir, &device, "clip.avi", "cam");
     let out = wait_with_limit(hw, Duration::from_secs(40));
     let emu = emu.take();
     sigint(&emu);
@@ -397,26 +401,7 @@ fn a_camera_that_stops_before_the_take_off_keeps_the_vehicle_on_the_ground() {
         intr.save_yaml(dir.path("cam.yaml"), None).unwrap();
         let (emu, device) = emulator();
         let mut emu = Reap(Some(emu));
-        let hw = quadd()
-            .current_dir(&dir.0)
-            .args([
-                "--hardware",
-                &device,
-                "--camera",
-                &name,
-                "--calibration",
-                "cam.yaml",
-                "--log",
-                "hw.mcap",
-                "--summary",
-                "s.json",
-                "--instance",
-                &instance("camends"),
-            ])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let hw = fly_hardware(&dir, &device, &name, "camends");
         let out = wait_with_limit(hw, Duration::from_secs(40));
         let emu = emu.take();
         sigint(&emu);

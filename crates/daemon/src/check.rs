@@ -22,14 +22,12 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use quadd_link::autopilot::{Autopilot, mode_name};
 use quadd_link::telemetry::{ImuSource, Telemetry};
 use quadd_link::{BudgetVerdict, Link, VehicleCommand};
 
-use crate::camera::{Camera, CameraOptions, CameraSource};
 use crate::config::Config;
 use crate::hardware::{HEARTBEAT_TIMEOUT_S, MIN_BARO_HZ, MIN_CAMERA_HZ, MIN_IMU_HZ};
 use crate::run::{DaemonError, Outcome};
@@ -177,26 +175,8 @@ fn run_checks(config: &Config, camera_arg: Option<&str>) -> Result<Vec<Row>, Dae
     let mut rows = Vec::new();
     // The camera is refused (exit 2) before the vehicle is touched, as --hardware does.
     let vision = crate::vision_run::sim_config(config).stack;
-    let mut camera = match camera_arg {
-        Some(arg) => Some(Camera::open(
-            &CameraSource::parse(arg)?,
-            &CameraOptions {
-                intrinsics: vision.camera.intrinsics,
-                intrinsics_source: config.camera.intrinsics_source(),
-                fallback_rate_hz: vision.camera.frame_rate_hz,
-                pad: vision.pad.clone(),
-            },
-        )?),
-        None => None,
-    };
-    quadd_link::serial::open(Path::new(&config.link.device), config.link.baud, false).map_err(
-        |e| {
-            DaemonError::Usage(format!(
-                "--hardware {}: cannot open the serial device: {e}",
-                config.link.device
-            ))
-        },
-    )?;
+    let mut camera = crate::hardware::open_camera(config, &vision, camera_arg)?;
+    crate::hardware::check_serial_device(config)?;
     let link_config = crate::hardware::link_config(config);
     let budget = link_config.budget();
     rows.push(row(

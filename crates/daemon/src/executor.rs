@@ -132,10 +132,16 @@ pub struct RunOutcome {
 }
 
 impl RunOutcome {
-    /// Ends the outcome as [`StopReason::Failed`] with `why`.
-    pub fn failed(&mut self, why: impl std::fmt::Display) {
+    /// Ends the outcome as [`StopReason::Failed`] by `e`, stamped with the last tick's time
+    /// unless the error already says when.
+    pub fn failed(&mut self, e: &SimError) {
+        let why = e.to_string();
         self.stop = StopReason::Failed;
-        self.failure = Some(why.to_string());
+        self.failure = Some(if why.contains("t = ") {
+            why
+        } else {
+            format!("at t = {} s: {why}", self.final_t)
+        });
     }
 }
 
@@ -160,15 +166,7 @@ pub fn run_paper<C: Clock>(
         Ok(_) => {}
         // A configuration the session refuses is the caller's error (exit 2), not a run.
         Err(e @ SimError::Config(_)) => return Err(e),
-        Err(e) => {
-            let t = outcome.final_t;
-            let why = e.to_string();
-            if why.contains("t = ") {
-                outcome.failed(why);
-            } else {
-                outcome.failed(format_args!("at t = {t} s: {why}"));
-            }
-        }
+        Err(e) => outcome.failed(&e),
     }
     Ok(outcome)
 }

@@ -1267,6 +1267,42 @@ fn enter_mode(
     }
 }
 
+/// Opens `--camera` `camera_arg` (if given) for the stack configured as `stack`: its
+/// intrinsics, pad and nominal rate. A camera that cannot deliver its first frame is refused
+/// here (exit 2), before the vehicle is touched (`--hardware` and `quadd check`).
+pub fn open_camera(
+    config: &Config,
+    stack: &quadd_flight::FlightConfig,
+    camera_arg: Option<&str>,
+) -> Result<Option<Camera>, DaemonError> {
+    let Some(arg) = camera_arg else {
+        return Ok(None);
+    };
+    Ok(Some(Camera::open(
+        &CameraSource::parse(arg)?,
+        &CameraOptions {
+            intrinsics: stack.camera.intrinsics,
+            intrinsics_source: config.camera.intrinsics_source(),
+            fallback_rate_hz: stack.camera.frame_rate_hz,
+            pad: stack.pad.clone(),
+        },
+    )?))
+}
+
+/// Opens `link.device` once, so a path that is not a serial device (missing, a directory, a
+/// regular file, /dev/null) is a bad argument (exit 2) at once instead of "no telemetry" after
+/// the heartbeat wait.
+pub fn check_serial_device(config: &Config) -> Result<(), DaemonError> {
+    quadd_link::serial::open(Path::new(&config.link.device), config.link.baud, false)
+        .map(|_| ())
+        .map_err(|e| {
+            DaemonError::Usage(format!(
+                "--hardware {}: cannot open the serial device: {e}",
+                config.link.device
+            ))
+        })
+}
+
 /// The scenario `--hardware` flies: `--scenario`, else `landing` with a camera and `hover`
 /// without; `landing` needs a camera.
 pub fn hardware_scenario(
@@ -1337,31 +1373,11 @@ pub fn hardware(
     }
     // The camera next: a bad camera is refused before the vehicle is touched, and its thread
     // is spawned before this thread asks for SCHED_FIFO and a CPU (threads inherit both).
-    let mut camera = match camera_arg {
-        Some(arg) => Some(Camera::open(
-            &CameraSource::parse(arg)?,
-            &CameraOptions {
-                intrinsics: stack_cfg.camera.intrinsics,
-                intrinsics_source: config.camera.intrinsics_source(),
-                fallback_rate_hz: stack_cfg.camera.frame_rate_hz,
-                pad: stack_cfg.pad.clone(),
-            },
-        )?),
-        None => None,
-    };
+    let mut camera = open_camera(config, &stack_cfg, camera_arg)?;
 
-    // 2. The link, the topics, the log. The device is opened once here, so a path that is
-    // not a serial device (missing, a directory, a regular file, /dev/null) is reported at
-    // once (exit 2) instead of as "no telemetry" after the heartbeat wait; the link's I/O
+    // 2. The link, the topics, the log. The device is checked once here; the link's I/O
     // thread then opens it for good (and reopens it after a drop-out).
-    quadd_link::serial::open(Path::new(&config.link.device), config.link.baud, false).map_err(
-        |e| {
-            DaemonError::Usage(format!(
-                "--hardware {}: cannot open the serial device: {e}",
-                config.link.device
-            ))
-        },
-    )?;
+    check_serial_device(config)?;
     let link_config = link_config(config);
     let mut gcs = match gcs {
         Some(spec) => Some(

@@ -430,13 +430,7 @@ pub fn run<C: Clock>(
     }
     let mut outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     if let Some(e) = failure {
-        let t = outcome.final_t;
-        let why = e.to_string();
-        if why.contains("t = ") {
-            outcome.failed(why);
-        } else {
-            outcome.failed(format_args!("at t = {t} s: {why}"));
-        }
+        outcome.failed(&e);
     }
     Ok((outcome, result))
 }

@@ -445,3 +445,51 @@ fn a_camera_that_stops_before_the_take_off_keeps_the_vehicle_on_the_ground() {
     assert!(!phases.contains(&2.0), "{phases:?}\n{text}");
     assert!(phases.contains(&13.0), "{phases:?}\n{text}");
 }
+
+/// The shared libraries `program` needs, by soname (`ldd`: the dynamic loader's own answer).
+fn needed_libraries(program: &str) -> Vec<String> {
+    let out = std::process::Command::new("ldd")
+        .arg(program)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "ldd {program}");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .collect()
+}
+
+/// Issue 27: every `quadd` start paid 0.1–0.3 s for OpenCV's videoio and imgcodecs (FFmpeg,
+/// GStreamer, GDAL, ...: ≈ 220 libraries). Only the capture process may link them.
+#[test]
+fn only_the_capture_process_links_videoio_and_imgcodecs() {
+    let main = std::path::Path::new(env!("CARGO_BIN_EXE_quadd")).with_file_name("quadd-main");
+    let main_libs = needed_libraries(main.to_str().unwrap());
+    let capture_libs = needed_libraries(env!("CARGO_BIN_EXE_quadd-capture"));
+    for lib in [
+        "libopencv_videoio",
+        "libopencv_imgcodecs",
+        "libavcodec",
+        "libgdal",
+    ] {
+        assert!(
+            !main_libs.iter().any(|l| l.starts_with(lib)),
+            "quadd-main loads {lib}: {main_libs:?}"
+        );
+    }
+    assert!(
+        main_libs.iter().any(|l| l.starts_with("libopencv_aruco")),
+        "{main_libs:?}"
+    );
+    assert!(
+        capture_libs
+            .iter()
+            .any(|l| l.starts_with("libopencv_videoio")),
+        "{capture_libs:?}"
+    );
+    assert!(
+        main_libs.len() < 40,
+        "{} libraries: {main_libs:?}",
+        main_libs.len()
+    );
+}

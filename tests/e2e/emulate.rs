@@ -6,15 +6,17 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
+use std::path::Path;
 use std::process::{Child, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use opencv::core::{Mat, MatTraitConst, Scalar, Vector};
+use opencv::core::{Mat, Scalar, Vector};
+use opencv::imgcodecs;
 use opencv::prelude::*;
-use opencv::{imgcodecs, imgproc};
-use quadd_daemon::camera::{CameraOptions, CameraSource, open_capture};
+use quadd_daemon::camera::{CameraOptions, CameraSource};
+use quadd_daemon::capture::{CaptureProcess, Grab};
 use quadd_daemon::clock::monotonic_ns;
 use quadd_daemon::emulate::MjpegServer;
 use quadd_sim::profile::SimConfig;
@@ -90,16 +92,6 @@ fn camera_options() -> CameraOptions {
         fallback_rate_hz: 30.0,
         pad: sim.stack.pad.clone(),
     }
-}
-
-fn gray(frame: &Mat) -> Mat {
-    let mut g = Mat::default();
-    if frame.channels() == 1 {
-        frame.copy_to(&mut g).unwrap();
-    } else {
-        imgproc::cvt_color_def(frame, &mut g, imgproc::COLOR_BGR2GRAY).unwrap();
-    }
-    g
 }
 
 /// `quadd --hardware` exited 0 and its `hw.json` summary in `dir` says it landed, having found
@@ -249,13 +241,11 @@ fn numbered_frame(n: u64) -> Vector<u8> {
     buf
 }
 
-fn frame_number(gray: &Mat) -> u64 {
-    let w = 640 / BANDS;
-    (0..BANDS)
-        .map(|b| {
-            let v = *gray.at_2d::<u8>(240, b * w + w / 2).unwrap();
-            u64::from(v > 128) << b
-        })
+/// The number of a 640×480 gray frame (row-major bytes) drawn by [`numbered_frame`].
+fn frame_number(gray: &[u8]) -> u64 {
+    let w = (640 / BANDS) as usize;
+    (0..BANDS as usize)
+        .map(|b| u64::from(gray[240 * 640 + b * w + w / 2] > 128) << b)
         .sum()
 }
 
@@ -287,15 +277,31 @@ fn mjpeg_stream_delivers_published_frames_in_order_through_videocapture() {
         }
     });
     let src = CameraSource::parse(&srv.url()).unwrap();
-    let mut cap = open_capture(&src, &camera_options()).unwrap();
-    let mut frame = Mat::default();
+    let i = camera_options().intrinsics;
+    let mut pixels = Vec::new();
+    let (mut cap, opened, _) = CaptureProcess::spawn(
+        Path::new(env!("CARGO_BIN_EXE_quadd-capture")),
+        src.kind_of_capture(),
+        &srv.url(),
+        (i.width, i.height),
+        &mut pixels,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(opened.backend, "FFMPEG");
     let mut last = None;
     let mut latency_ms = Vec::new();
     for _ in 0..150 {
-        assert!(cap.grab().unwrap());
-        let t_grab = monotonic_ns();
-        assert!(cap.retrieve_def(&mut frame).unwrap());
-        let n = frame_number(&gray(&frame));
+        let Grab::Frame {
+            grab_ns: t_grab,
+            width: 640,
+            height: 480,
+            ..
+        } = cap.grab(&mut pixels).unwrap()
+        else {
+            panic!("no 640x480 frame");
+        };
+        let n = frame_number(&pixels);
         let published = times.lock().unwrap().get(n as usize).copied();
         let tp = published.unwrap_or_else(|| panic!("frame {n} was never published"));
         if let Some(l) = last {

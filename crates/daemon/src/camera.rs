@@ -1,6 +1,7 @@
-//! Camera capture of `quadd --hardware DEVICE --camera DEVICE|FILE|URL`: OpenCV `videoio` on its
-//! own thread, ArUco detection beside it, and a non-blocking hand-over to the 200 Hz tick
-//! (the camera input of [`crate::hardware::HardwareWorld`]).
+//! Camera capture of `quadd --hardware DEVICE --camera DEVICE|FILE|URL`: OpenCV `videoio` in the
+//! capture process `quadd-capture` ([`crate::capture`]: why a process, and its pipe protocol),
+//! read by a capture thread here that runs ArUco detection, and a non-blocking hand-over to the
+//! 200 Hz tick (the camera input of [`crate::hardware::HardwareWorld`]).
 //!
 //! # Sources
 //!
@@ -43,12 +44,14 @@
 //!
 //! # Per frame (capture thread)
 //!
-//! grab → timestamp → retrieve (decode) → 8-bit gray (`cvtColor` from BGR/BGRA; gray passes
-//! through) → `quadd_vision::detect::MarkerDetector::detect` with the attitude (body → NED,
+//! (capture process) grab → timestamp → retrieve (decode) → 8-bit gray (`cvtColor` from
+//! BGR/BGRA; gray passes through) → the pipe → (capture thread) one copy into the detector's
+//! input → `quadd_vision::detect::MarkerDetector::detect` with the attitude (body → NED,
 //! eq. 6) nearest the capture time, taken from a [`SampleRing`] the tick fills → post a
 //! [`ProcessedFrame`] into the single-slot [`Mailbox`].
 //!
-//! **Timestamps.** `t_capture_s` is `CLOCK_MONOTONIC` read right after `grab()` returned,
+//! **Timestamps.** `t_capture_s` is `CLOCK_MONOTONIC` read right after `grab()` returned (in the
+//! capture process: the clock is the machine's, the same in every process),
 //! in seconds since the run's epoch (the release time of tick 0), i.e. the same time base as
 //! the tick's `t` (for streams see "Streams" above). For files `file_pos_s` is the frame's own position in the file
 //! (`CAP_PROP_POS_MSEC` / 1000).
@@ -72,8 +75,9 @@
 //!
 //! # Stopping
 //!
-//! End of file, or a device that stops delivering frames (three failed grabs in a row, or its
-//! node disappears), ends the capture thread: it records a [`CameraStop`] that the tick reads
+//! End of file, a device that stops delivering frames (three failed grabs in a row, or its
+//! node disappears), or a capture process that dies (its exit status is the reason) ends the
+//! capture thread: it records a [`CameraStop`] that the tick reads
 //! without blocking ([`Camera::stopped`]) and reports as the `camera_stopped` event. The loop
 //! carries on; the mission's marker-lost rules take over (see [`crate::hardware`]).
 //!
@@ -89,14 +93,14 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use nalgebra::{Matrix3, Vector3};
-use opencv::core::{self as cvcore, Mat};
+use opencv::core::Mat;
 use opencv::prelude::*;
-use opencv::{imgproc, videoio};
 use quadd_dynamics::kinematics::rotation_matrix;
 use quadd_vision::camera::{CameraConfig, Intrinsics};
 use quadd_vision::detect::{DetectorConfig, MarkerDetector, RawMarker};
 use quadd_vision::pad::PadConfig;
 
+use crate::capture::{self, CaptureProcess, SourceKind};
 use crate::clock::monotonic_ns;
 use crate::stats::Histogram;
 
@@ -260,6 +264,15 @@ impl CameraSource {
         match self {
             Self::Device(p) | Self::File(p) => p,
             Self::Stream(u) => Path::new(u),
+        }
+    }
+
+    /// The capture process's source kind.
+    pub fn kind_of_capture(&self) -> SourceKind {
+        match self {
+            Self::Device(_) => SourceKind::Device,
+            Self::File(_) => SourceKind::File,
+            Self::Stream(_) => SourceKind::Stream,
         }
     }
 
@@ -458,6 +471,7 @@ pub struct Camera {
     attitude: Arc<Mutex<SampleRing>>,
     stopped: Arc<OnceLock<CameraStop>>,
     quit: Arc<AtomicBool>,
+    child: Arc<Mutex<Option<u32>>>,
     start_tx: Option<Sender<u64>>,
     stats_rx: Receiver<CaptureStats>,
     thread: Option<JoinHandle<()>>,
@@ -489,6 +503,7 @@ impl Camera {
         let attitude = Arc::new(Mutex::new(SampleRing::default()));
         let stopped = Arc::new(OnceLock::new());
         let quit = Arc::new(AtomicBool::new(false));
+        let child = Arc::new(Mutex::new(None));
         let (open_tx, open_rx) = mpsc::channel::<Result<CameraInfo, CameraError>>();
         let (start_tx, start_rx) = mpsc::channel::<u64>();
         let (stats_tx, stats_rx) = mpsc::channel::<CaptureStats>();
@@ -497,6 +512,7 @@ impl Camera {
             attitude: Arc::clone(&attitude),
             stopped: Arc::clone(&stopped),
             quit: Arc::clone(&quit),
+            child: Arc::clone(&child),
         };
         let (src, o) = (source.clone(), opts.clone());
         let thread = std::thread::Builder::new()
@@ -514,6 +530,7 @@ impl Camera {
             }
             Err(_) => {
                 quit.store(true, Ordering::Relaxed);
+                kill_capture(&child);
                 let e = CameraError::Silent {
                     camera: name,
                     reason: format!(
@@ -531,6 +548,7 @@ impl Camera {
             attitude,
             stopped,
             quit,
+            child,
             start_tx: Some(start_tx),
             stats_rx,
             thread: Some(thread),
@@ -575,10 +593,12 @@ impl Camera {
         self.mailbox.dropped()
     }
 
-    /// Stops the capture thread and returns its statistics (waits up to 2 s for a thread
-    /// blocked in a device read, then leaves it).
+    /// Stops the capture thread and returns its statistics. A grab blocked in the capture
+    /// process is ended by killing the process (waits up to 2 s for the thread's last frame
+    /// to be processed).
     pub fn finish(mut self) -> CaptureStats {
         self.quit.store(true, Ordering::Relaxed);
+        kill_capture(&self.child);
         self.start_tx = None;
         let stats = self
             .stats_rx
@@ -596,6 +616,7 @@ impl Camera {
 impl Drop for Camera {
     fn drop(&mut self) {
         self.quit.store(true, Ordering::Relaxed);
+        kill_capture(&self.child);
     }
 }
 
@@ -668,93 +689,24 @@ struct Shared {
     attitude: Arc<Mutex<SampleRing>>,
     stopped: Arc<OnceLock<CameraStop>>,
     quit: Arc<AtomicBool>,
+    /// The capture process's id while it runs (see [`kill_capture`]).
+    child: Arc<Mutex<Option<u32>>>,
 }
 
-fn cv_msg(e: &opencv::Error) -> String {
-    e.message.clone()
-}
-
-/// Opens the capture: V4L2 for devices, FFmpeg then any backend for files and streams.
-/// Streams are opened with [`STREAM_OPEN_TIMEOUT_MS`] and [`STREAM_READ_TIMEOUT_MS`] (a grab
-/// on a stalled stream fails after that, so the capture thread notices a dead stream).
-pub fn open_capture(
-    source: &CameraSource,
-    opts: &CameraOptions,
-) -> Result<videoio::VideoCapture, CameraError> {
-    let name = source.path().display().to_string();
-    let path = source.path().to_string_lossy().into_owned();
-    let apis: &[(i32, &str)] = match source {
-        CameraSource::Device(_) => &[(videoio::CAP_V4L2, "V4L2")],
-        CameraSource::File(_) | CameraSource::Stream(_) => {
-            &[(videoio::CAP_FFMPEG, "FFMPEG"), (videoio::CAP_ANY, "any")]
-        }
-    };
-    let is_stream = matches!(source, CameraSource::Stream(_));
-    let params = cvcore::Vector::<i32>::from_slice(&[
-        videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
-        STREAM_OPEN_TIMEOUT_MS,
-        videoio::CAP_PROP_READ_TIMEOUT_MSEC,
-        STREAM_READ_TIMEOUT_MS,
-    ]);
-    let mut tried = Vec::new();
-    for (n, &(api, api_name)) in apis.iter().enumerate() {
-        // The fallback backends (GStreamer, image sequences) log their own failures loudly;
-        // the error returned names every backend tried instead.
-        let level = (n > 0)
-            .then(|| cvcore::set_log_level(cvcore::LogLevel::LOG_LEVEL_SILENT).ok())
-            .flatten();
-        let opened = if is_stream && api == videoio::CAP_FFMPEG {
-            videoio::VideoCapture::from_file_with_params(&path, api, &params)
-        } else {
-            videoio::VideoCapture::from_file(&path, api)
-        };
-        if let Some(l) = level {
-            let _ = cvcore::set_log_level(l);
-        }
-        match opened {
-            Ok(mut cap) if cap.is_opened().unwrap_or(false) => {
-                if matches!(source, CameraSource::Device(_)) {
-                    // Requests; a driver may refuse them (the size is checked on the frame).
-                    let i = opts.intrinsics;
-                    let _ = cap.set(videoio::CAP_PROP_FRAME_WIDTH, f64::from(i.width));
-                    let _ = cap.set(videoio::CAP_PROP_FRAME_HEIGHT, f64::from(i.height));
-                    let _ = cap.set(videoio::CAP_PROP_BUFFERSIZE, 1.0);
-                }
-                return Ok(cap);
-            }
-            Ok(_) if matches!(source, CameraSource::Device(_)) => {
-                tried.push(format!(
-                    "{api_name}: not opened; is it a video capture device?"
-                ));
-            }
-            Ok(_) => tried.push(format!("{api_name}: not opened")),
-            Err(e) => tried.push(format!("{api_name}: {}", cv_msg(&e))),
+/// Kills the capture process whose id `child` holds, if it still runs: a grab or an open
+/// blocked in a driver or a demuxer ends at once (the capture thread then sees its pipe
+/// close). The capture thread clears the id under the same lock before it reaps the process,
+/// so a reused process id is never signalled.
+fn kill_capture(child: &Mutex<Option<u32>>) {
+    let guard = child.lock().unwrap_or_else(PoisonError::into_inner);
+    if let Some(pid) = *guard
+        && let Ok(pid) = libc::pid_t::try_from(pid)
+    {
+        // SAFETY: kill(2) with a process id we spawned and have not reaped (see above).
+        unsafe {
+            libc::kill(pid, libc::SIGKILL);
         }
     }
-    Err(CameraError::Open {
-        camera: name,
-        reason: tried.join("; "),
-    })
-}
-
-/// Converts `frame` to 8-bit gray in `gray`.
-fn to_gray(frame: &Mat, gray: &mut Mat) -> Result<(), String> {
-    if frame.empty() {
-        return Err("empty frame".into());
-    }
-    if frame.depth() != cvcore::CV_8U {
-        return Err(format!(
-            "unsupported pixel depth (OpenCV type {}), expected 8-bit",
-            frame.typ()
-        ));
-    }
-    let code = match frame.channels() {
-        1 => return frame.copy_to(gray).map_err(|e| cv_msg(&e)),
-        3 => imgproc::COLOR_BGR2GRAY,
-        4 => imgproc::COLOR_BGRA2GRAY,
-        n => return Err(format!("unsupported channel count {n}")),
-    };
-    imgproc::cvt_color_def(frame, gray, code).map_err(|e| cv_msg(&e))
 }
 
 fn seconds_since(epoch_ns: u64, ns: u64) -> f64 {
@@ -772,8 +724,8 @@ fn sleep_until(ns: u64, quit: &AtomicBool) {
     }
 }
 
-/// The capture thread: open, report, wait for the start, then grab → gray → detect → post
-/// until the source ends or `quit`.
+/// The capture thread: start the capture process, report, wait for the start, then grab →
+/// detect → post until the source ends or `quit`.
 fn capture_thread(
     source: &CameraSource,
     opts: &CameraOptions,
@@ -783,35 +735,36 @@ fn capture_thread(
     stats_tx: &Sender<CaptureStats>,
 ) {
     let name = source.path().display().to_string();
-    let mut cap = match open_capture(source, opts) {
-        Ok(c) => c,
+    let mut pixels = Vec::new();
+    let spawned = capture::default_program()
+        .map_err(|e| capture::SpawnError::Start(e.to_string()))
+        .and_then(|program| {
+            CaptureProcess::spawn(
+                &program,
+                source.kind_of_capture(),
+                &source.path().to_string_lossy(),
+                (opts.intrinsics.width, opts.intrinsics.height),
+                &mut pixels,
+                |pid| *shared.child.lock().unwrap_or_else(PoisonError::into_inner) = Some(pid),
+            )
+        });
+    let (mut cap, opened, first) = match spawned {
+        Ok(s) => s,
         Err(e) => {
-            let _ = open_tx.send(Err(e));
+            let _ = open_tx.send(Err(spawn_error(&name, e)));
             return;
         }
     };
-    let is_file = matches!(source, CameraSource::File(_));
-    let is_stream = matches!(source, CameraSource::Stream(_));
-    let mut frame = Mat::default();
-    let mut gray = Mat::default();
-    let first = match cap.read(&mut frame) {
-        Ok(true) => to_gray(&frame, &mut gray),
-        Ok(false) => Err("the first read returned no frame".into()),
-        Err(e) => Err(cv_msg(&e)),
+    let (width, height) = match first {
+        capture::Grab::Frame { width, height, .. } => (width as i32, height as i32),
+        capture::Grab::Failed { .. } => (0, 0),
     };
-    if let Err(reason) = first {
-        let _ = open_tx.send(Err(CameraError::NoFrame {
-            camera: name,
-            reason,
-        }));
-        return;
-    }
     let intr = opts.intrinsics;
-    if gray.cols() != intr.width || gray.rows() != intr.height {
+    if width != intr.width || height != intr.height {
         let _ = open_tx.send(Err(CameraError::Size {
             camera: name,
-            width: gray.cols(),
-            height: gray.rows(),
+            width,
+            height,
             calibration: opts.intrinsics_source.clone(),
             cal_width: intr.width,
             cal_height: intr.height,
@@ -832,7 +785,9 @@ fn capture_thread(
             return;
         }
     };
-    let reported = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
+    let is_file = matches!(source, CameraSource::File(_));
+    let is_stream = matches!(source, CameraSource::Stream(_));
+    let reported = opened.rate_hz;
     let reported = if reported.is_finite() && reported > 0.0 && reported <= 1000.0 {
         reported
     } else {
@@ -843,12 +798,12 @@ fn capture_thread(
     } else {
         reported
     };
-    let count = cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
+    let count = opened.frame_count;
     let info = CameraInfo {
         source: source.clone(),
-        backend: cap.get_backend_name().unwrap_or_default(),
-        width: gray.cols(),
-        height: gray.rows(),
+        backend: opened.backend,
+        width,
+        height,
         rate_hz,
         frame_count: if is_file && count.is_finite() && count > 0.0 {
             count as u64
@@ -865,7 +820,27 @@ fn capture_thread(
         return;
     };
     // A file's first frame (already read) is frame 0, grabbed now; a device's is stale.
-    let mut pending_first = is_file;
+    let mut pending_first = match first {
+        capture::Grab::Frame { pos_ms, .. } if is_file => Some(pos_ms),
+        _ => None,
+    };
+    let mut gray = match Mat::new_rows_cols_with_default(
+        height,
+        width,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    ) {
+        Ok(m) => m,
+        Err(e) => {
+            let _ = stats_tx.send(stats);
+            let _ = shared.stopped.set(CameraStop {
+                t_s: 0.0,
+                frames: 0,
+                reason: format!("no frame buffer: {}", e.message),
+            });
+            return;
+        }
+    };
     let mut index: u64 = 0;
     let mut failed_grabs = 0u32;
     let stop = |t_ns: u64, frames: u64, reason: String| {
@@ -885,58 +860,83 @@ fn capture_thread(
                 break;
             }
         }
-        let grab_ns;
-        if pending_first {
-            pending_first = false;
-            grab_ns = monotonic_ns();
+        let (grab_ns, pos_ms) = if let Some(pos_ms) = pending_first.take() {
+            (monotonic_ns(), pos_ms)
         } else {
-            let grabbed = cap.grab();
-            grab_ns = monotonic_ns();
-            let ok = matches!(grabbed, Ok(true))
-                && matches!(cap.retrieve_def(&mut frame), Ok(true))
-                && to_gray(&frame, &mut gray).is_ok();
-            if !ok {
-                if is_file {
-                    stop(
-                        grab_ns,
-                        index,
-                        format!(
-                            "end of the video file after {index} frames ({:.2} s)",
-                            index as f64 / rate_hz
-                        ),
-                    );
-                    break;
+            match cap.grab(&mut pixels) {
+                Ok(capture::Grab::Frame {
+                    grab_ns,
+                    pos_ms,
+                    width: w,
+                    height: h,
+                }) if (w as i32, h as i32) == (width, height) => {
+                    failed_grabs = 0;
+                    (grab_ns, pos_ms)
                 }
-                failed_grabs += 1;
-                if is_stream {
-                    // FFmpeg gives up on a stream only at its end or after the read timeout.
-                    stop(
-                        grab_ns,
-                        index,
-                        format!(
-                            "the stream ended or delivered no frame within {STREAM_READ_TIMEOUT_MS} ms"
-                        ),
-                    );
-                    break;
-                }
-                let gone = !source.path().exists();
-                if gone || failed_grabs >= DEVICE_MAX_FAILED_GRABS {
-                    stop(
-                        grab_ns,
-                        index,
-                        if gone {
-                            format!("the device {name} disappeared")
-                        } else {
+                Ok(grab) => {
+                    let grab_ns = match grab {
+                        capture::Grab::Frame { grab_ns, .. }
+                        | capture::Grab::Failed { grab_ns } => grab_ns,
+                    };
+                    if is_file {
+                        stop(
+                            grab_ns,
+                            index,
                             format!(
-                                "the device delivered no frame in {failed_grabs} grabs in a row"
-                            )
-                        },
-                    );
+                                "end of the video file after {index} frames ({:.2} s)",
+                                index as f64 / rate_hz
+                            ),
+                        );
+                        break;
+                    }
+                    failed_grabs += 1;
+                    if is_stream {
+                        // FFmpeg gives up on a stream only at its end or after the read timeout.
+                        stop(
+                            grab_ns,
+                            index,
+                            format!(
+                                "the stream ended or delivered no frame within {STREAM_READ_TIMEOUT_MS} ms"
+                            ),
+                        );
+                        break;
+                    }
+                    let gone = !source.path().exists();
+                    if gone || failed_grabs >= DEVICE_MAX_FAILED_GRABS {
+                        stop(
+                            grab_ns,
+                            index,
+                            if gone {
+                                format!("the device {name} disappeared")
+                            } else {
+                                format!(
+                                    "the device delivered no frame in {failed_grabs} grabs in a row"
+                                )
+                            },
+                        );
+                        break;
+                    }
+                    continue;
+                }
+                Err(reason) => {
+                    if !shared.quit.load(Ordering::Relaxed) {
+                        stop(monotonic_ns(), index, reason);
+                    }
                     break;
                 }
-                continue;
             }
-            failed_grabs = 0;
+        };
+        // One copy (≈ 30 µs for 640×480) into the detector's input, allocated once.
+        let copied = gray
+            .data_bytes_mut()
+            .map(|d| d.copy_from_slice(&pixels[..d.len()]));
+        if copied.is_err() {
+            stop(
+                grab_ns,
+                index,
+                "a frame could not be copied for OpenCV".into(),
+            );
+            break;
         }
         let t_capture = seconds_since(epoch_ns, grab_ns);
         let euler = shared
@@ -962,8 +962,7 @@ fn capture_thread(
             Err(_) => (None, true),
         };
         let raw = detected.ok().map(|d| d.raw);
-        let file_pos_s =
-            is_file.then(|| cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN) * 1e-3);
+        let file_pos_s = is_file.then_some(pos_ms * 1e-3);
         let process_us = (monotonic_ns() - grab_ns) as f64 * 1e-3;
         stats.frames += 1;
         stats.capture_span_s = Some(match stats.capture_span_s {
@@ -985,8 +984,30 @@ fn capture_thread(
         });
         index += 1;
     }
-    let _ = cap.release();
+    // The process goes with `cap`; clear its id first, so no one signals a reused one.
+    shared
+        .child
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner)
+        .take();
+    drop(cap);
     let _ = stats_tx.send(stats);
+}
+
+/// The camera error of a capture process that did not deliver its first frame.
+fn spawn_error(camera: &str, e: capture::SpawnError) -> CameraError {
+    let camera = camera.to_string();
+    match e {
+        capture::SpawnError::Start(reason) => CameraError::Thread {
+            camera,
+            reason: format!("cannot start the capture process {reason}"),
+        },
+        capture::SpawnError::Refused(capture::Refusal::Open, reason) => {
+            CameraError::Open { camera, reason }
+        }
+        capture::SpawnError::Refused(capture::Refusal::FirstFrame, reason)
+        | capture::SpawnError::Broken(reason) => CameraError::NoFrame { camera, reason },
+    }
 }
 
 #[cfg(test)]

@@ -23,8 +23,8 @@
 //! settings — the configured `[camera]` and `[pad]` the `landing` simulation flies with, so
 //! `--hardware --camera` with the same configuration needs no calibration file) from the
 //! emulator's **true** state at `camera.rate_hz`
-//! (30 Hz, absolute deadlines; a late frame is skipped, not bunched), JPEG-encodes it (OpenCV
-//! `imencode`, quality [`JPEG_QUALITY`]) and hands it to an [`MjpegServer`] on 127.0.0.1, which
+//! (30 Hz, absolute deadlines; a late frame is skipped, not bunched), JPEG-encodes it
+//! ([`quadd_vision::image_io::encode_jpeg_gray`], quality [`JPEG_QUALITY`]) and hands it to an [`MjpegServer`] on 127.0.0.1, which
 //! serves it as MJPEG over HTTP: `GET /stream.mjpg` (or `/`) answers `multipart/x-mixed-replace;
 //! boundary=frame`, each part `Content-Type: image/jpeg` + `Content-Length`. The frame is what
 //! the camera sees at the moment it is rendered: no artificial latency is added (the stream's
@@ -54,13 +54,13 @@ use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use opencv::core::{Mat, Scalar, Vector, VectorToVec as _};
-use opencv::imgcodecs;
+use opencv::core::{Mat, Scalar};
 use quadd_dynamics::State;
 use quadd_link::{Emulator, EmulatorConfig, EmulatorStatus, TouchdownRecord};
 use quadd_sim::profile::SimConfig;
 use quadd_sim::scenario::start_offset;
 use quadd_sim::world::{HiddenMarkers, PadMotion};
+use quadd_vision::image_io;
 use quadd_vision::render::SyntheticCamera;
 use serde_json::json;
 
@@ -68,8 +68,8 @@ use crate::clock::monotonic_ns;
 use crate::config::Config;
 use crate::run::{DaemonError, Outcome};
 
-/// JPEG quality of the served frames (OpenCV `IMWRITE_JPEG_QUALITY`, 0–100).
-pub const JPEG_QUALITY: i32 = 90;
+/// JPEG quality of the served frames (the IJG scale, 1–100).
+pub const JPEG_QUALITY: u8 = 90;
 /// Most clients streaming at once; more are answered 503.
 pub const MAX_CLIENTS: usize = 8;
 /// Kernel send buffer per client [bytes]: about two frames, so a slow client sees the newest
@@ -508,8 +508,7 @@ fn render_loop(
     quit: &AtomicBool,
 ) -> CameraStats {
     let mut stats = CameraStats::default();
-    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, JPEG_QUALITY]);
-    let mut buf = Vector::<u8>::new();
+    let mut buf = Vec::new();
     let t0 = monotonic_ns();
     let mut k: u64 = 0;
     while !quit.load(Ordering::Relaxed) {
@@ -527,14 +526,16 @@ fn render_loop(
         let x = State::from_row_slice(&x);
         // The ids were checked at start, so this cannot fail.
         let _ = camera.set_hidden_markers(scene.hidden.covered(Some(&x)));
-        let encoded = if let Ok(img) = camera.render_with_pad(&x, &scene.pad.pose_at(t)) {
-            imgcodecs::imencode(".jpg", img, &mut buf, &params)
+        let img = if let Ok(img) = camera.render_with_pad(&x, &scene.pad.pose_at(t)) {
+            img
         } else {
             stats.ground_frames += 1;
-            imgcodecs::imencode(".jpg", ground, &mut buf, &params)
+            ground
         };
-        if matches!(encoded, Ok(true)) {
-            out.publish(buf.to_vec());
+        let encoded = image_io::gray_pixels(img)
+            .and_then(|(px, w, h)| image_io::encode_jpeg_gray(px, w, h, JPEG_QUALITY, &mut buf));
+        if encoded.is_ok() {
+            out.publish(buf.clone());
             stats.frames += 1;
         }
     }
@@ -875,7 +876,8 @@ fn stream_frames(mut stream: &TcpStream, ctx: &ClientCtx) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::MatTraitConst as _;
+    use opencv::core::{MatTraitConst as _, Vector};
+    use opencv::imgcodecs;
     use std::io::Read as _;
 
     fn get(addr: SocketAddr, path: &str) -> TcpStream {

@@ -2,14 +2,15 @@
 //! (execve(2), same process id) with `quadd-main` from its own directory, the program that does
 //! the work.
 //!
-//! Why: `quadd-main` links OpenCV's videoio and imgcodecs, whose dependencies (FFmpeg,
-//! GStreamer, GDAL, …: about 240 shared libraries) take the dynamic loader 0.1–0.3 s before
-//! `main` runs, longer under load. A signal in that window, before any handler exists, used
-//! to kill quadd with no message and no log. A blocked signal is held instead, and the
-//! signal mask and the pending signals survive execve: `quadd-main` installs its handlers
-//! first thing and then unblocks them ([`quadd_daemon::signals::install`]), so a Ctrl-C at
-//! any moment after this launcher's first instructions (≈ 1 ms after exec) stops the run
-//! cleanly. This program links nothing but the C library, so its own start is not that window.
+//! Why: `quadd-main` links OpenCV (26 shared libraries: ≈ 3 ms of dynamic loading before
+//! `main` runs on an idle machine, tens of ms under load; until the camera moved to the
+//! `quadd-capture` process it was ≈ 240 libraries and 0.1–0.3 s). A signal in that window,
+//! before any handler exists, would kill quadd with no message and no log. A blocked signal is
+//! held instead, and the signal mask and the pending signals survive execve: `quadd-main`
+//! installs its handlers first thing and then unblocks them
+//! ([`quadd_daemon::signals::install`]), so a Ctrl-C at any moment after this launcher's first
+//! instructions (≈ 1 ms after exec) stops the run cleanly. This program links nothing but the C
+//! library, so its own start is not that window.
 //!
 //! `std::process::Command::exec` resets the signal mask before exec (on purpose, for
 //! children); that is exactly what must not happen here, so this calls `execv` itself.

@@ -49,6 +49,7 @@
 
 pub mod autopilot;
 pub mod camera;
+pub mod capture;
 pub mod check;
 pub mod cli;
 pub mod clock;

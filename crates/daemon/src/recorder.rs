@@ -26,7 +26,7 @@
 //! `foxglove.CompressedImage` (`timestamp`, `frame_id` `camera`, `format` `jpeg` or `png`,
 //! `data` base64 as Foxglove's JSON schema has it, plus `t`, the capture time). The tick only
 //! copies the 8-bit gray frame into a free buffer of a small preallocated pool
-//! ([`IMAGE_POOL_FRAMES`]) and queues it; OpenCV's `imencode` runs in the recorder thread, which
+//! ([`IMAGE_POOL_FRAMES`]) and queues it; the PNG or JPEG encoder ([`quadd_vision::image_io`]) runs in the recorder thread, which
 //! then returns the buffer. In real time a frame finding no free buffer or a full queue is
 //! dropped and counted ([`RecorderStats::images_dropped`]); in lockstep the tick waits, as for
 //! ticks. [`Recorder::stop_images`] ends image logging for the rest of the run (the
@@ -45,8 +45,7 @@ use std::time::{Duration, Instant};
 use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
 
-use opencv::core::{Mat, Vector};
-use opencv::imgcodecs;
+use quadd_vision::image_io::{self, PngCompression};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -143,7 +142,7 @@ pub struct RecorderStats {
     pub images_dropped: u64,
     /// Encoded image bytes written (before base64) [B].
     pub image_bytes: u64,
-    /// Recorder-thread time spent encoding images (OpenCV `imencode` + base64), total [ns].
+    /// Recorder-thread time spent encoding images (PNG/JPEG encoder + base64), total [ns].
     pub image_encode_ns: u64,
     /// The longest single image encode [ns].
     pub image_encode_ns_max: u64,
@@ -543,42 +542,37 @@ struct Channels {
 /// The recorder thread's image encoder: settings, reused buffers, the pool's return path.
 struct ImageEncoder {
     cfg: ImageLogConfig,
-    ext: &'static str,
-    params: Vector<i32>,
-    encoded: Vector<u8>,
+    encoded: Vec<u8>,
     base64: String,
     free: SyncSender<Box<[u8]>>,
 }
 
 impl ImageEncoder {
     fn new(cfg: ImageLogConfig, free: SyncSender<Box<[u8]>>) -> Self {
-        let (ext, params) = match cfg.format {
-            ImageFormat::Jpeg => (
-                ".jpg",
-                [
-                    imgcodecs::IMWRITE_JPEG_QUALITY,
-                    i32::try_from(cfg.jpeg_quality).unwrap_or(90),
-                ],
-            ),
-            ImageFormat::Png => (".png", [imgcodecs::IMWRITE_PNG_COMPRESSION, 3]),
-        };
         Self {
             cfg,
-            ext,
-            params: Vector::from_slice(&params),
-            encoded: Vector::new(),
+            encoded: Vec::new(),
             base64: String::new(),
             free,
         }
     }
 
     /// Encodes `pixels` into `self.encoded` and its base64 into `self.base64`.
-    fn encode(&mut self, pixels: &[u8]) -> opencv::Result<()> {
-        let rows = i32::try_from(self.cfg.height).unwrap_or(0);
-        let cols = i32::try_from(self.cfg.width).unwrap_or(0);
-        let mat = Mat::new_rows_cols_with_data(rows, cols, pixels)?;
-        imgcodecs::imencode(self.ext, &mat, &mut self.encoded, &self.params)?;
-        base64_into(self.encoded.as_slice(), &mut self.base64);
+    fn encode(&mut self, pixels: &[u8]) -> Result<(), quadd_vision::VisionError> {
+        let (w, h) = (self.cfg.width, self.cfg.height);
+        match self.cfg.format {
+            ImageFormat::Jpeg => image_io::encode_jpeg_gray(
+                pixels,
+                w,
+                h,
+                u8::try_from(self.cfg.jpeg_quality.clamp(1, 100)).unwrap_or(90),
+                &mut self.encoded,
+            )?,
+            ImageFormat::Png => {
+                image_io::encode_png_gray(pixels, w, h, PngCompression::Fast, &mut self.encoded)?;
+            }
+        }
+        base64_into(&self.encoded, &mut self.base64);
         Ok(())
     }
 }
@@ -1323,7 +1317,8 @@ impl Writer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{MatTraitConst, MatTraitConstManual};
+    use opencv::core::{MatTraitConst, MatTraitConstManual, Vector};
+    use opencv::imgcodecs;
 
     #[test]
     fn base64_matches_rfc_4648_test_vectors() {

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use opencv::core::{self as cvcore, Mat, Point2f, Point3f, Size, TermCriteria, Vector};
 use opencv::prelude::*;
-use opencv::{calib3d, imgcodecs, imgproc};
+use opencv::{calib3d, imgproc};
 
 use crate::camera::Intrinsics;
 use crate::error::{Result, VisionError};
@@ -306,7 +306,8 @@ fn mat_to_vec(m: &Mat) -> Result<Vec<f64>> {
 /// Image file extensions read by [`calibrate_from_dir`].
 pub const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm"];
 
-/// Calibrates from image files (read as gray). Errors name the file that cannot be read.
+/// Calibrates from image files (read as gray by [`crate::image_io::read_gray`]). Errors name the file that
+/// cannot be read.
 pub fn calibrate_from_images(
     paths: &[PathBuf],
     board: &Chessboard,
@@ -314,17 +315,7 @@ pub fn calibrate_from_images(
 ) -> Result<CalibrationResult> {
     let mut mats = Vec::with_capacity(paths.len());
     for p in paths {
-        let img =
-            imgcodecs::imread(p, imgcodecs::IMREAD_GRAYSCALE).map_err(|e| VisionError::Io {
-                path: p.clone(),
-                reason: e.message,
-            })?;
-        if img.empty() {
-            return Err(VisionError::Io {
-                path: p.clone(),
-                reason: "not a readable image".into(),
-            });
-        }
+        let img = crate::image_io::read_gray(p)?;
         if let Some(reason) = too_small_for(img.cols(), img.rows(), board) {
             return Err(VisionError::Io {
                 path: p.clone(),

@@ -38,6 +38,7 @@ pub mod camera;
 pub mod detect;
 pub mod error;
 pub mod estimator;
+pub mod image_io;
 pub mod kalman;
 pub mod mahony;
 pub mod pad;

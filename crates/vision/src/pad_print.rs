@@ -34,8 +34,8 @@
 //!   `<rect>` inside `<g id="marker-N">`.
 //! * PDF 1.4, one page, MediaBox in points (mm · 72 / 25.4), filled rectangles and the base-14
 //!   Helvetica (no embedded font). Larger than 200 inches (the PDF 1.4 page limit) is refused.
-//! * PNG, 8-bit grey, through OpenCV's PNG encoder (`imencode`, so the bytes can be written to a
-//!   temporary name), with a `pHYs` chunk so image viewers print it at the right size. The
+//! * PNG, 8-bit grey, encoded in memory ([`crate::image_io::encode_png_gray`], so the bytes can
+//!   be written to a temporary name), with a `pHYs` chunk so image viewers print it at the right size. The
 //!   sheet is `round(size · dpi / 0.0254)` pixels. Rounding: each marker's top-left corner and
 //!   its side S are rounded to whole pixels on their own, and its cell edges sit at
 //!   `round(i · S / n)` for i = 0..n (n cells across, border included), so every cell is a
@@ -52,7 +52,7 @@ use std::path::Path;
 
 use opencv::core::{self as cvcore, Mat, Point, Rect, Scalar, Vector};
 use opencv::prelude::*;
-use opencv::{aruco, imgcodecs, imgproc};
+use opencv::{aruco, imgproc};
 
 use crate::error::{Result, VisionError};
 use crate::pad::{PadConfig, parse_dictionary};
@@ -509,14 +509,16 @@ pub fn encode(pad: &PadConfig, format: PrintFormat, dpi: u32) -> Result<Vec<u8>>
         PrintFormat::Pdf => pdf(pad),
         PrintFormat::Png => {
             let img = png(pad, dpi)?;
-            let mut buf = Vector::<u8>::new();
-            let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_PNG_COMPRESSION, 6]);
-            if !imgcodecs::imencode(".png", &img, &mut buf, &params)? {
-                return Err(VisionError::InvalidConfig(
-                    "OpenCV could not encode the PNG".into(),
-                ));
-            }
-            png_with_phys(&buf.to_vec(), dpi)
+            let (pixels, w, h) = crate::image_io::gray_pixels(&img)?;
+            let mut buf = Vec::new();
+            crate::image_io::encode_png_gray(
+                pixels,
+                w,
+                h,
+                crate::image_io::PngCompression::Best,
+                &mut buf,
+            )?;
+            png_with_phys(&buf, dpi)
         }
     }
 }
@@ -925,7 +927,7 @@ fn png_with_phys(png: &[u8], dpi: u32) -> Result<Vec<u8>> {
     const IHDR_END: usize = 8 + 25;
     if png.len() < IHDR_END || &png[12..16] != b"IHDR" {
         return Err(VisionError::InvalidConfig(
-            "OpenCV's PNG does not start with IHDR".into(),
+            "the encoded PNG does not start with IHDR".into(),
         ));
     }
     let ppm = px_per_m(dpi).round() as u32;

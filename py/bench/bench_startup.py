@@ -1,0 +1,93 @@
+"""Start-up cost of the quadd binary — a benchmark, not a test (issue 27).
+
+    python py/bench/bench_startup.py [--quadd DIR] [--baseline DIR] [--repeat 30]
+
+For each binary directory (``--quadd``, default ``target/release``; ``--baseline`` optional: an
+older build's directory holding its ``quadd`` and ``quadd-main``), interleaved run by run so a
+load change hits both alike, it measures the median wall time of:
+
+* ``quadd --print-config`` (the shortest command: start, parse the defaults, print, exit);
+* ``quadd --sim --scenario hover --duration 0.005`` (start-up, one tick, the log and the
+  summary finished: an upper bound of start-to-first-tick);
+* the dynamic loader's own start-up time (``LD_DEBUG=statistics``, converted from cycles with
+  the CPU clock in /proc/cpuinfo): the time from exec to ``main``, where quadd-main installs its
+  signal handlers first thing;
+* the number of shared libraries ``quadd-main`` loads (``ldd``).
+
+Goals: ``--print-config`` <= 30 ms, signal handlers <= 10 ms after exec. The load average is
+printed beside the figures: this machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import tempfile
+import time
+
+
+def cpu_hz() -> float:
+    with open("/proc/cpuinfo") as f:
+        mhz = [float(m) for m in re.findall(r"cpu MHz\s*:\s*([0-9.]+)", f.read())]
+    return 1e6 * statistics.median(mhz)
+
+
+def wall(cmd: list[str], cwd: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    return time.perf_counter() - t0
+
+
+def loader_s(main: str, hz: float) -> float:
+    env = dict(os.environ, LD_DEBUG="statistics")
+    p = subprocess.run([main, "--print-config"], env=env, capture_output=True, text=True, check=False)
+    m = re.search(r"total startup time in dynamic loader:\s*([0-9]+) cycles", p.stderr)
+    return int(m.group(1)) / hz if m else float("nan")
+
+
+def libraries(main: str) -> int:
+    out = subprocess.run(["ldd", main], capture_output=True, text=True, check=True).stdout
+    return sum(1 for line in out.splitlines() if line.strip())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quadd", default="target/release")
+    ap.add_argument("--baseline")
+    ap.add_argument("--repeat", type=int, default=30)
+    a = ap.parse_args()
+    builds = {"this build": os.path.abspath(a.quadd)}
+    if a.baseline:
+        builds["baseline"] = os.path.abspath(a.baseline)
+    hz = cpu_hz()
+    samples: dict[str, dict[str, list[float]]] = {
+        k: {"print": [], "sim": [], "loader": []} for k in builds
+    }
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(a.repeat):
+            for name, d in builds.items():
+                q = os.path.join(d, "quadd")
+                s = samples[name]
+                s["print"].append(wall([q, "--print-config"], tmp))
+                s["sim"].append(wall([q, "--sim", "--scenario", "hover", "--duration", "0.005",
+                                      "--log", "x.mcap"], tmp))
+                s["loader"].append(loader_s(os.path.join(d, "quadd-main"), hz))
+    load1 = os.getloadavg()
+    print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f}; {a.repeat} runs each, medians")
+    print(f"{'build':12} {'libs':>5} {'--print-config':>15} {'--sim 1 tick':>13} {'exec->main':>11}")
+    for name, d in builds.items():
+        s = samples[name]
+        print(f"{name:12} {libraries(os.path.join(d, 'quadd-main')):5d} "
+              f"{1e3 * statistics.median(s['print']):12.1f} ms {1e3 * statistics.median(s['sim']):10.1f} ms "
+              f"{1e3 * statistics.median(s['loader']):8.1f} ms")
+    if a.baseline:
+        r = statistics.median(samples["baseline"]["print"]) / statistics.median(samples["this build"]["print"])
+        print(f"--print-config: {r:.1f}x faster than the baseline")
+
+
+if __name__ == "__main__":
+    main()

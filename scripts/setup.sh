@@ -16,7 +16,7 @@ case "$PROFILE" in
         ;;
 esac
 
-APT_PACKAGES=(libopencv-dev libopencv-contrib-dev clang libclang-dev libudev-dev pkg-config)
+APT_PACKAGES=(libopencv-dev libopencv-contrib-dev clang libclang-dev libudev-dev libzstd-dev pkg-config)
 if [ "$PROFILE" = all ]; then
     APT_PACKAGES+=(python3-venv chromium)
 fi

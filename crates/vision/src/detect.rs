@@ -3,8 +3,9 @@
 //!
 //! Per frame: `aruco::detect_markers` (sub-pixel corner refinement) on a region of interest
 //! around the predicted marker location, falling back to the full frame, then for each pad
-//! marker `solvePnPGeneric` with `SOLVEPNP_IPPE_SQUARE` on the object points (−h, h), (h, h),
-//! (h, −h), (−h, −h) (see [`crate::pad`] for the marker frame). IPPE returns the two poses a
+//! marker IPPE for a square ([`crate::pnp::ippe_square`]: OpenCV's `solvePnPGeneric` with
+//! `SOLVEPNP_IPPE_SQUARE`, in nalgebra and without allocation) on the object points (−h, h),
+//! (h, h), (h, −h), (−h, −h) (see [`crate::pad`] for the marker frame). IPPE returns the two poses a
 //! planar square admits; the one whose marker normal agrees with the known attitude (the pad is
 //! level) is kept, and a detection is rejected when its RMS reprojection error is too large,
 //! when no solution has a plausible normal, or — without an attitude — when the two solutions
@@ -23,11 +24,9 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use opencv::aruco::{self, DetectorParameters, Dictionary};
-use opencv::core::{
-    self as cvcore, Mat, Point2d, Point2f, Point3d, Point3f, Ptr, Rect, ToInputArray, Vector,
-};
+use opencv::core::{self as cvcore, Mat, Point2f, Ptr, Rect, ToInputArray, Vector};
+use opencv::imgproc;
 use opencv::prelude::*;
-use opencv::{calib3d, imgproc};
 use serde::{Deserialize, Serialize};
 
 use quadd_dynamics::state::State;
@@ -36,6 +35,7 @@ use crate::camera::{CameraConfig, Extrinsics, Intrinsics};
 use crate::error::{Result, VisionError};
 use crate::estimator::MarkerObservation;
 use crate::pad::PadConfig;
+use crate::pnp;
 
 /// ArUco corner refinement (OpenCV `CornerRefineMethod`).
 ///
@@ -113,7 +113,7 @@ pub struct DetectorConfig {
     /// Board fusion: a marker joins the pad solve when its own pose puts the pad origin within
     /// this fraction of the range (+ 2 cm) of the best marker's (dimensionless).
     pub fusion_gate_frac: f64,
-    /// Board fusion: Levenberg–Marquardt iterations (`solvePnPRefineLM`).
+    /// Board fusion: Levenberg–Marquardt iterations ([`crate::pnp::refine_lm`]).
     pub fusion_lm_iterations: i32,
 }
 
@@ -261,9 +261,9 @@ pub struct RawMarker {
 /// The pad's pose from all its accepted markers at once (board fusion): one Perspective-n-Point
 /// problem over the corners of every marker consistent with the best one, each corner's object
 /// point taken from the pad layout ([`PadConfig`]), solved by Levenberg–Marquardt
-/// (`solvePnPRefineLM`) from the best marker's IPPE pose. More corners spread over a larger
-/// area constrain depth and tilt better than one marker, and the pad stays found while any
-/// one of its markers is.
+/// ([`crate::pnp::refine_lm`], OpenCV's `solvePnPRefineLM`) from the best marker's IPPE pose.
+/// More corners spread over a larger area constrain depth and tilt better than one marker, and
+/// the pad stays found while any one of its markers is.
 ///
 /// The pad object frame has the marker frame's axes (x = pad east, y = pad north, z = up, see
 /// [`crate::pad`]) and its origin at the pad origin (the touchdown point).
@@ -336,6 +336,19 @@ pub struct FrameDetections {
 }
 
 impl FrameDetections {
+    /// A frame with nothing in it (the start of [`MarkerDetector::poses_from_corners_into`]'s
+    /// buffers).
+    pub fn empty() -> Self {
+        Self {
+            markers: Vec::new(),
+            best: None,
+            pad: None,
+            rejected: 0,
+            search: SearchMode::Recorded,
+            raw: Vec::new(),
+        }
+    }
+
     /// The marker to use, if any.
     pub fn best_marker(&self) -> Option<&MarkerPose> {
         self.best.and_then(|i| self.markers.get(i))
@@ -374,20 +387,17 @@ pub struct MarkerDetector {
     cfg: DetectorConfig,
     dict: Ptr<Dictionary>,
     params: Ptr<DetectorParameters>,
-    k: Mat,
-    dist: Mat,
     corners: Vector<Vector<Point2f>>,
     ids: Vector<i32>,
     rejected: Vector<Vector<Point2f>>,
-    obj: Vector<Point3f>,
-    img_pts: Vector<Point2f>,
-    rvecs: Vector<Mat>,
-    tvecs: Vector<Mat>,
-    reproj: Mat,
-    /// Board fusion: object points (pad frame) \[m\], image points and their projections \[px\].
-    fuse_obj: Vector<Point3d>,
-    fuse_img: Vector<Point2d>,
-    fuse_proj: Vector<Point2d>,
+    /// Board fusion: the markers that join (index into the frame's markers, centre in the pad
+    /// frame \[m\]), their corners' object points (pad frame, relative to the anchor) \[m\]
+    /// and image points \[px\]; reused so a frame allocates nothing once they have grown.
+    fuse_used: Vec<(usize, Vector3<f64>)>,
+    fuse_obj: Vec<Vector3<f64>>,
+    fuse_img: Vec<Vector2<f64>>,
+    /// The last fused pose's id list, kept for the next one.
+    spare_ids: Vec<i32>,
     /// Bounding box of the markers accepted in the last frame \[px\], if tracking.
     track: Option<Rect>,
     /// Cell size of the tracked marker in the image \[px\].
@@ -449,8 +459,6 @@ impl MarkerDetector {
         params.set_use_aruco3_detection(cfg.use_aruco3);
         let intr = camera.intrinsics;
         Ok(Self {
-            k: intr.camera_matrix_mat()?,
-            dist: intr.distortion_mat()?,
             intr,
             extr: camera.extrinsics(),
             targets,
@@ -460,14 +468,10 @@ impl MarkerDetector {
             corners: Vector::new(),
             ids: Vector::new(),
             rejected: Vector::new(),
-            obj: Vector::with_capacity(4),
-            img_pts: Vector::with_capacity(4),
-            rvecs: Vector::new(),
-            tvecs: Vector::new(),
-            reproj: Mat::default(),
-            fuse_obj: Vector::new(),
-            fuse_img: Vector::new(),
-            fuse_proj: Vector::new(),
+            fuse_used: Vec::with_capacity(8),
+            fuse_obj: Vec::with_capacity(32),
+            fuse_img: Vec::with_capacity(32),
+            spare_ids: Vec::with_capacity(8),
             track: None,
             track_cell_px: None,
             stats: DetectorStats::default(),
@@ -568,7 +572,7 @@ impl MarkerDetector {
                 self.params.set_adaptive_thresh_win_size_step(step);
             }
             searched?;
-            self.add_poses(r_nb, &mut out)?;
+            self.add_poses(r_nb, &mut out);
             if out.best.is_some() {
                 out.search = SearchMode::Roi(rect);
                 self.stats.roi_hits += 1;
@@ -576,13 +580,13 @@ impl MarkerDetector {
                 out.markers.clear();
                 out.raw.clear();
                 self.find_corners(image, image, Vector2::zeros(), &mut out.raw)?;
-                self.add_poses(r_nb, &mut out)?;
+                self.add_poses(r_nb, &mut out);
                 out.search = SearchMode::RoiThenFullFrame(rect);
                 self.stats.roi_misses += 1;
             }
         } else {
             self.find_corners(image, image, Vector2::zeros(), &mut out.raw)?;
-            self.add_poses(r_nb, &mut out)?;
+            self.add_poses(r_nb, &mut out);
             self.stats.full_frame += 1;
         }
         self.finish_frame(&out);
@@ -599,18 +603,32 @@ impl MarkerDetector {
         raw: &[RawMarker],
         r_nb: Option<&Matrix3<f64>>,
     ) -> Result<FrameDetections> {
-        self.stats.frames += 1;
-        let mut out = FrameDetections {
-            markers: Vec::new(),
-            best: None,
-            pad: None,
-            rejected: 0,
-            search: SearchMode::Recorded,
-            raw: raw.to_vec(),
-        };
-        self.add_poses(r_nb, &mut out)?;
-        self.finish_frame(&out);
+        let mut out = FrameDetections::empty();
+        self.poses_from_corners_into(raw, r_nb, &mut out)?;
         Ok(out)
+    }
+
+    /// [`Self::poses_from_corners`] into `out`, reusing its buffers (its previous content is
+    /// replaced): once they have grown to a frame's size, a frame allocates nothing.
+    pub fn poses_from_corners_into(
+        &mut self,
+        raw: &[RawMarker],
+        r_nb: Option<&Matrix3<f64>>,
+        out: &mut FrameDetections,
+    ) -> Result<()> {
+        self.stats.frames += 1;
+        out.markers.clear();
+        out.best = None;
+        if let Some(p) = out.pad.take() {
+            self.spare_ids = p.ids;
+        }
+        out.rejected = 0;
+        out.search = SearchMode::Recorded;
+        out.raw.clear();
+        out.raw.extend_from_slice(raw);
+        self.add_poses(r_nb, out);
+        self.finish_frame(out);
+        Ok(())
     }
 
     /// Counters and the track after a frame's final search.
@@ -804,7 +822,7 @@ impl MarkerDetector {
     }
 
     /// Poses of `out.raw`, appended to `out.markers` (rejections counted), and the best one.
-    fn add_poses(&mut self, r_nb: Option<&Matrix3<f64>>, out: &mut FrameDetections) -> Result<()> {
+    fn add_poses(&mut self, r_nb: Option<&Matrix3<f64>>, out: &mut FrameDetections) {
         for i in 0..out.raw.len() {
             let RawMarker { id, corners_px } = out.raw[i];
             let Some(size_m) = self.target_size_m(id) else {
@@ -814,7 +832,7 @@ impl MarkerDetector {
                 // Duplicate id in one frame (a reflection or a second print): keep the first.
                 continue;
             }
-            match self.pose(id, size_m, corners_px, r_nb)? {
+            match self.pose(id, size_m, corners_px, r_nb) {
                 Some(p) => out.markers.push(p),
                 None => out.rejected += 1,
             }
@@ -827,17 +845,16 @@ impl MarkerDetector {
             .max_by(|a, b| a.1.perimeter_px.total_cmp(&b.1.perimeter_px))
             .map(|(i, _)| i);
         out.pad = match out.best {
-            Some(best) => self.fuse_pad(&out.markers, best, r_nb)?,
+            Some(best) => self.fuse_pad(&out.markers, best, r_nb),
             None => None,
         };
-        Ok(())
     }
 
     /// Board fusion ([`PadPose`]): the markers whose own pose puts the pad origin within
     /// [`DetectorConfig::fusion_gate_frac`] of the range (+ 2 cm) of the seed's (the best
     /// marker) contribute their four corners, with object points from the pad layout; the
     /// pad pose minimises the sum of squared reprojection errors over all of them
-    /// (Levenberg–Marquardt, `solvePnPRefineLM`, from the seed's IPPE pose). The result passes
+    /// (Levenberg–Marquardt, [`pnp::refine_lm`], from the seed's IPPE pose). The result passes
     /// the same reprojection, depth and normal checks as a single marker. Deterministic in its
     /// inputs, so recorded corners reproduce it exactly.
     fn fuse_pad(
@@ -845,109 +862,85 @@ impl MarkerDetector {
         markers: &[MarkerPose],
         best: usize,
         r_nb: Option<&Matrix3<f64>>,
-    ) -> Result<Option<PadPose>> {
+    ) -> Option<PadPose> {
         let Targets::Pad(pad) = &self.targets else {
-            return Ok(None);
+            return None;
         };
-        let Some(seed) = markers.get(best) else {
-            return Ok(None);
-        };
+        let seed = markers.get(best)?;
         // Marker centre in the pad object frame (x = pad east, y = pad north, z = up).
         let centre = |id: i32| {
             pad.marker(id)
                 .map(|m| Vector3::new(m.center_east_m, m.center_north_m, 0.0))
         };
-        let Some(c_seed) = centre(seed.id) else {
-            return Ok(None);
-        };
+        let c_seed = centre(seed.id)?;
         let origin_seed = seed.position_cam_m - seed.r_cam_marker * c_seed;
         let gate = self.cfg.fusion_gate_frac * origin_seed.norm() + 0.02;
         // The markers that join, and the anchor: their centres' mean weighted by area (where
         // the solution's translation is best determined; the pad origin lies a lever arm away).
-        let mut used: Vec<(&MarkerPose, Vector3<f64>)> = Vec::with_capacity(markers.len());
-        for m in markers {
+        self.fuse_used.clear();
+        for (i, m) in markers.iter().enumerate() {
             let Some(c) = centre(m.id) else {
                 continue;
             };
             let origin = m.position_cam_m - m.r_cam_marker * c;
             if m.id == seed.id || (origin - origin_seed).norm() <= gate {
-                used.push((m, c));
+                self.fuse_used.push((i, c));
             }
         }
-        let area: f64 = used.iter().map(|(m, _)| m.size_m * m.size_m).sum();
-        let anchor = used
+        let area: f64 = self
+            .fuse_used
             .iter()
-            .map(|(m, c)| c * (m.size_m * m.size_m))
+            .map(|&(i, _)| markers[i].size_m * markers[i].size_m)
+            .sum();
+        let anchor = self
+            .fuse_used
+            .iter()
+            .map(|&(i, c)| c * (markers[i].size_m * markers[i].size_m))
             .sum::<Vector3<f64>>()
             / area;
         self.fuse_obj.clear();
         self.fuse_img.clear();
-        let mut ids = Vec::with_capacity(used.len());
         let mut largest_size_m: f64 = 0.0;
-        for (m, c) in &used {
+        for &(i, c) in &self.fuse_used {
+            let m = &markers[i];
             let h = 0.5 * m.size_m;
             let c = c - anchor;
             for ((a, b), px) in [(-h, h), (h, h), (h, -h), (-h, -h)]
                 .into_iter()
                 .zip(m.corners_px.iter())
             {
-                self.fuse_obj.push(Point3d::new(c.x + a, c.y + b, c.z));
-                self.fuse_img.push(Point2d::new(px.x, px.y));
+                self.fuse_obj.push(Vector3::new(c.x + a, c.y + b, c.z));
+                self.fuse_img.push(*px);
             }
-            ids.push(m.id);
             largest_size_m = largest_size_m.max(m.size_m);
         }
-        ids.sort_unstable();
         let anchor_seed = origin_seed + seed.r_cam_marker * anchor;
         let rv0 = Rotation3::from_matrix_unchecked(seed.r_cam_marker).scaled_axis();
-        let mut rvec = Mat::from_slice(rv0.as_slice())?
-            .reshape(1, 3)?
-            .try_clone()?;
-        let mut tvec = Mat::from_slice(anchor_seed.as_slice())?
-            .reshape(1, 3)?
-            .try_clone()?;
-        calib3d::solve_pnp_refine_lm(
+        let (rv, anchor_cam) = pnp::refine_lm(
+            &self.intr,
             &self.fuse_obj,
             &self.fuse_img,
-            &self.k,
-            &self.dist,
-            &mut rvec,
-            &mut tvec,
-            cvcore::TermCriteria::new(
-                cvcore::TermCriteria_COUNT + cvcore::TermCriteria_EPS,
-                self.cfg.fusion_lm_iterations,
-                f64::EPSILON,
-            )?,
-        )?;
-        let rv = mat_f64(&rvec)?;
-        let tv = mat_f64(&tvec)?;
-        if rv.len() < 3 || tv.len() < 3 {
-            return Ok(None);
-        }
-        let r_cp = Rotation3::from_scaled_axis(Vector3::new(rv[0], rv[1], rv[2])).into_inner();
-        let anchor_cam = Vector3::new(tv[0], tv[1], tv[2]);
+            rv0,
+            anchor_seed,
+            usize::try_from(self.cfg.fusion_lm_iterations).unwrap_or(1),
+            f64::EPSILON,
+        );
+        let r_cp = pnp::rotation_from_rvec(&rv);
         let t = anchor_cam - r_cp * anchor;
         if !(t.iter().all(|v| v.is_finite()) && anchor_cam.z > 0.0) {
-            return Ok(None);
+            return None;
         }
-        calib3d::project_points(
-            &self.fuse_obj,
-            &rvec,
-            &tvec,
-            &self.k,
-            &self.dist,
-            &mut self.fuse_proj,
-            &mut cvcore::no_array(),
-            0.0,
-        )?;
-        let mut sq = 0.0;
-        for (p, q) in self.fuse_proj.iter().zip(self.fuse_img.iter()) {
-            sq += (p.x - q.x).powi(2) + (p.y - q.y).powi(2);
-        }
-        let n = self.fuse_img.len().max(1) as f64;
-        let err = (sq / n).sqrt();
+        let sq: f64 = self
+            .fuse_obj
+            .iter()
+            .zip(&self.fuse_img)
+            .map(|(p, u)| {
+                (pnp::project_point(&self.intr, &(r_cp * p + anchor_cam)) - u).norm_squared()
+            })
+            .sum();
+        let err = (sq / self.fuse_img.len().max(1) as f64).sqrt();
         if !(err <= self.cfg.max_reprojection_error_px) {
-            return Ok(None);
+            return None;
         }
         let normal_error_rad = match r_nb {
             Some(r_nb) => {
@@ -957,9 +950,13 @@ impl MarkerDetector {
             None => f64::NAN,
         };
         if normal_error_rad > self.cfg.max_normal_error_deg.to_radians() {
-            return Ok(None);
+            return None;
         }
-        Ok(Some(PadPose {
+        let mut ids = std::mem::take(&mut self.spare_ids);
+        ids.clear();
+        ids.extend(self.fuse_used.iter().map(|&(i, _)| markers[i].id));
+        ids.sort_unstable();
+        Some(PadPose {
             ids,
             seed_id: seed.id,
             r_cam_pad: r_cp,
@@ -972,7 +969,7 @@ impl MarkerDetector {
             reprojection_error_px: err,
             normal_error_rad,
             largest_size_m,
-        }))
+        })
     }
 
     /// IPPE-square pose of one marker, with the checks of the module docs.
@@ -982,7 +979,7 @@ impl MarkerDetector {
         size_m: f64,
         corners: [Vector2<f64>; 4],
         r_nb: Option<&Matrix3<f64>>,
-    ) -> Result<Option<MarkerPose>> {
+    ) -> Option<MarkerPose> {
         let sides = (0..4).map(|k| (corners[(k + 1) % 4] - corners[k]).norm());
         let min_side = sides.clone().fold(f64::INFINITY, f64::min);
         let perimeter_px: f64 = sides.sum();
@@ -995,49 +992,16 @@ impl MarkerDetector {
             .iter()
             .any(|c| c.x < margin || c.y < margin || c.x > w - margin || c.y > hgt - margin);
         if min_side < self.cfg.min_side_px || near_border {
-            return Ok(None);
+            return None;
         }
-        let h = (0.5 * size_m) as f32;
-        self.obj.clear();
-        for (a, b) in [(-h, h), (h, h), (h, -h), (-h, -h)] {
-            self.obj.push(Point3f::new(a, b, 0.0));
-        }
-        self.img_pts.clear();
-        for c in &corners {
-            self.img_pts.push(Point2f::new(c.x as f32, c.y as f32));
-        }
-        let n = calib3d::solve_pnp_generic(
-            &self.obj,
-            &self.img_pts,
-            &self.k,
-            &self.dist,
-            &mut self.rvecs,
-            &mut self.tvecs,
-            false,
-            calib3d::SolvePnPMethod::SOLVEPNP_IPPE_SQUARE,
-            &cvcore::no_array(),
-            &cvcore::no_array(),
-            &mut self.reproj,
-        )?;
-        if n < 1 {
-            return Ok(None);
-        }
-        let errs = mat_f64(&self.reproj)?;
-        let mut sols: [(Matrix3<f64>, Vector3<f64>, f64); 2] =
-            [(Matrix3::identity(), Vector3::zeros(), f64::INFINITY); 2];
-        for (k, sol) in sols.iter_mut().enumerate().take((n as usize).min(2)) {
-            let rv = mat_f64(&self.rvecs.get(k)?)?;
-            let tv = mat_f64(&self.tvecs.get(k)?)?;
-            if rv.len() < 3 || tv.len() < 3 {
-                return Ok(None);
-            }
-            let r = Rotation3::from_scaled_axis(Vector3::new(rv[0], rv[1], rv[2])).into_inner();
-            *sol = (
-                r,
-                Vector3::new(tv[0], tv[1], tv[2]),
-                errs.get(k).copied().unwrap_or(f64::INFINITY),
-            );
-        }
+        // The object and image points as the f32 values OpenCV's IPPE was given (the pose
+        // agrees with `solvePnPGeneric(SOLVEPNP_IPPE_SQUARE)` on them, `crate::pnp`).
+        let h = f64::from((0.5 * size_m) as f32);
+        let corners_f32 =
+            corners.map(|c| Vector2::new(f64::from(c.x as f32), f64::from(c.y as f32)));
+        let solutions = pnp::ippe_square(&self.intr, h, &corners_f32)?;
+        let sols: [(Matrix3<f64>, Vector3<f64>, f64); 2] =
+            solutions.map(|s| (s.r_cam_marker, s.t_cam_m, s.reprojection_error_px));
         let (chosen, other, normal_err, ambiguous) = if let Some(r_nb) = r_nb {
             // Marker normal (object z) in NED should point up: n_ned = R_nb R_bc R_cm e_z.
             let normal_error = |r_cm: &Matrix3<f64>| {
@@ -1065,12 +1029,12 @@ impl MarkerDetector {
             || !t.iter().all(|v| v.is_finite())
             || t.z <= 0.0
         {
-            return Ok(None);
+            return None;
         }
         if normal_err.is_finite() && normal_err > self.cfg.max_normal_error_deg.to_radians() {
-            return Ok(None);
+            return None;
         }
-        Ok(Some(MarkerPose {
+        Some(MarkerPose {
             id,
             size_m,
             corners_px: corners,
@@ -1082,7 +1046,7 @@ impl MarkerDetector {
             normal_error_rad: normal_err,
             ambiguous,
             perimeter_px,
-        }))
+        })
     }
 
     /// The estimator measurement for `pose`, captured at `t_capture` \[s\]: the marker centre in
@@ -1127,16 +1091,6 @@ impl MarkerDetector {
             reprojection_error_px: pose.reprojection_error_px,
         })
     }
-}
-
-fn mat_f64(m: &Mat) -> Result<Vec<f64>> {
-    if m.empty() {
-        return Ok(Vec::new());
-    }
-    let mut d = Mat::default();
-    m.convert_to_def(&mut d, cvcore::CV_64F)?;
-    let d = if d.is_continuous() { d } else { d.try_clone()? };
-    Ok(d.data_typed::<f64>()?.to_vec())
 }
 
 fn rect_of<'a>(pts: impl Iterator<Item = &'a Vector2<f64>>) -> Option<Rect> {

@@ -15,6 +15,8 @@
 //!   noise, blur, exposure and lens distortion, deterministic per seed.
 //! * [`detect`] — ArUco detection with sub-pixel corners, IPPE-square pose, ambiguity and
 //!   reprojection checks, ROI tracking.
+//! * [`pnp`] — IPPE-square pose and Levenberg–Marquardt refinement in nalgebra, without
+//!   allocation (agreeing with OpenCV 4.6 on the same corners).
 //! * [`mahony`] — explicit complementary filter on SO(3) with gyro-bias estimation.
 //! * [`kalman`] — marker-relative position/velocity Kalman filter with Mahalanobis gating and
 //!   latency compensation.
@@ -42,6 +44,7 @@ pub mod kalman;
 pub mod mahony;
 pub mod pad;
 pub mod pad_print;
+pub mod pnp;
 pub mod render;
 
 pub use error::{Result, VisionError};

@@ -109,6 +109,15 @@ pub struct RecordedCorners {
 }
 
 impl RecordedCorners {
+    /// An empty buffer with room for `markers` markers, so a frame of up to that many
+    /// allocates nothing.
+    pub fn with_capacity(markers: usize) -> Self {
+        Self {
+            raw: Vec::with_capacity(markers),
+            frame: None,
+        }
+    }
+
     /// No frame this tick.
     pub fn clear(&mut self) {
         self.frame = None;
@@ -232,6 +241,9 @@ pub struct FlightStack {
     /// Raw detector output of the last processed frame; `raw_ok` is false when it failed.
     raw: Vec<RawMarker>,
     raw_ok: bool,
+    /// The pose stage's output for recorded corners, reused from frame to frame (a frame
+    /// allocates nothing once its buffers have grown).
+    frame: FrameDetections,
     stats: StackStats,
 }
 
@@ -291,6 +303,7 @@ impl FlightStack {
             gravity: cfg.estimator.mahony.gravity,
             raw: Vec::with_capacity(cfg.pad.markers.len().max(4)),
             raw_ok: false,
+            frame: FrameDetections::with_capacity(cfg.pad.markers.len().max(4)),
             stats: StackStats::default(),
         })
     }
@@ -448,7 +461,7 @@ impl FlightStack {
             self.raw.extend_from_slice(&d.raw);
             self.raw_ok = true;
         }
-        self.marker_report(det.ok(), t_capture, r_nb, prefer_small)
+        self.marker_report(det.as_ref().ok(), t_capture, r_nb, prefer_small)
     }
 
     /// Stage 2 from a frame's recorded detector output (`None`: the detector failed on it):
@@ -463,11 +476,18 @@ impl FlightStack {
         let r_nb: Option<Matrix3<f64>> = self.estimator.attitude_at(t_capture);
         self.raw.clear();
         self.raw_ok = raw.is_some();
-        let det = raw.and_then(|raw| {
+        // The frame buffer is taken out while the report borrows the stack (an empty
+        // `FrameDetections` holds no allocation) and put back after.
+        let mut frame = std::mem::replace(&mut self.frame, FrameDetections::empty());
+        let ok = raw.is_some_and(|raw| {
             self.raw.extend_from_slice(raw);
-            self.detector.poses_from_corners(raw, r_nb.as_ref()).ok()
+            self.detector
+                .poses_from_corners_into(raw, r_nb.as_ref(), &mut frame)
+                .is_ok()
         });
-        self.marker_report(det, t_capture, r_nb, prefer_small)
+        let report = self.marker_report(ok.then_some(&frame), t_capture, r_nb, prefer_small);
+        self.frame = frame;
+        report
     }
 
     /// The raw ArUco corners of the last frame processed by [`Self::vision`] or
@@ -481,7 +501,7 @@ impl FlightStack {
     /// `None`: the detector failed, counted).
     fn marker_report(
         &mut self,
-        det: Option<FrameDetections>,
+        det: Option<&FrameDetections>,
         t_capture: f64,
         r_nb: Option<Matrix3<f64>>,
         prefer_small: bool,
@@ -498,7 +518,7 @@ impl FlightStack {
             self.stats.vision_errors += 1;
             return report;
         };
-        self.pad_heading_fix(&det, t_capture);
+        self.pad_heading_fix(det, t_capture);
         // The fused pad pose (every consistent pad marker in one solve, so the pad stays found
         // while any one marker is; reported at its anchor, for one marker that marker's
         // centre); without it (a joint solve failed its checks) one marker:

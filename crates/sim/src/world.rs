@@ -256,7 +256,7 @@ impl VisionWorld {
                     )?,
                     ring: (0..FRAME_RING).map(|_| Vec::with_capacity(n)).collect(),
                     scratch: Vec::with_capacity(n),
-                    delivered: RecordedCorners::default(),
+                    delivered: RecordedCorners::with_capacity(n),
                 }
             }
         };

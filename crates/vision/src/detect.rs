@@ -337,15 +337,20 @@ pub struct FrameDetections {
 
 impl FrameDetections {
     /// A frame with nothing in it (the start of [`MarkerDetector::poses_from_corners_into`]'s
-    /// buffers).
+    /// buffers); allocates nothing.
     pub fn empty() -> Self {
+        Self::with_capacity(0)
+    }
+
+    /// An empty frame with room for `markers` markers (and raw detections).
+    pub fn with_capacity(markers: usize) -> Self {
         Self {
-            markers: Vec::new(),
+            markers: Vec::with_capacity(markers),
             best: None,
             pad: None,
             rejected: 0,
             search: SearchMode::Recorded,
-            raw: Vec::new(),
+            raw: Vec::with_capacity(markers),
         }
     }
 

@@ -127,23 +127,29 @@ fn a_stack_in_the_attitude_actuation_needs_an_autopilot_in_the_world_and_vice_ve
 }
 
 /// The fingerprints of seed 3's landing (projected and rendered camera) recorded on the
-/// commit before the attitude actuation existed (b344e8f).
+/// commit before the attitude actuation existed (b344e8f), re-recorded when the marker pose
+/// moved from OpenCV to `quadd_vision::pnp` (#27): the pose agrees with OpenCV's to 1e-9 m,
+/// not bit for bit. Against the OpenCV pose, the same seed lands at the same tick (same
+/// sample count); projected camera: touchdown error 8.6e-10 m, speed 1.1e-8
+/// m/s apart, the truth at most 6.5e-8 m apart over the run; rendered camera, where a pose
+/// 1e-9 m away can flip a pixel's 8-bit rounding in a later frame: touchdown error 1.6e-6 m,
+/// the truth at most 1.1e-4 m apart.
 #[test]
 fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() {
     for (camera, fp, samples, err_bits, speed_bits) in [
         (
             CameraModel::Projected,
-            0xf22d_ca05_0f36_8f8c_u64,
+            0xdcfe_5134_42e2_fb72_u64,
             23141,
-            0x3f74_2776_db8a_cfff_u64,
-            0x3fc4_f3c6_f2ac_b856_u64,
+            0x3f74_2776_f34b_76d8_u64,
+            0x3fc4_f3c6_fe44_21e3_u64,
         ),
         (
             CameraModel::Rendered,
-            0x3516_ef49_dbc8_0405,
+            0x5d2c_599b_8f32_482d,
             23136,
-            0x3f74_32cb_cbe8_1c77,
-            0x3fc4_ebc9_03c9_8682,
+            0x3f74_3207_d39d_fa73,
+            0x3fc4_eb9f_2a00_17a8,
         ),
     ] {
         let tr = scenario::run(&landing(3, camera)).unwrap();

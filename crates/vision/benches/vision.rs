@@ -1,5 +1,6 @@
 //! Hot paths of the vision pipeline: render, full-frame and ROI-tracked detection + pose,
-//! Mahony update, Kalman predict + update.
+//! Mahony update, Kalman predict + update, and the pose from corners (nalgebra against
+//! OpenCV, per marker and fused).
 
 use std::hint::black_box;
 
@@ -199,5 +200,171 @@ fn bench_filters(c: &mut Criterion) {
     let _ = Matrix3::<f64>::identity();
 }
 
-criterion_group!(benches, bench_render, bench_detect, bench_filters);
+/// The pose from corners: IPPE-square for one marker and the fused pad refinement, in nalgebra
+/// (`quadd_vision::pnp`, what the detector runs) against OpenCV 4.6's `solvePnPGeneric` and
+/// `solvePnPRefineLM` on the same points (what it ran before), and the detector's whole pose
+/// stage on recorded corners (both markers, the checks, the fusion).
+fn bench_pose(c: &mut Criterion) {
+    use opencv::calib3d;
+    use opencv::core::{self as cvcore, Mat, Point2d, Point2f, Point3d, Point3f, Vector};
+    use quadd_vision::pnp;
+
+    let cam = CameraConfig::default();
+    let pad = PadConfig::default();
+    let intr = cam.intrinsics;
+    let mut r = SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 1).expect("renderer");
+    let x = hover();
+    let img = r.render(&x).expect("render").clone();
+    let r_nb =
+        quadd_dynamics::kinematics::rotation_matrix(x[state::PHI], x[state::THETA], x[state::PSI]);
+    let mut det = MarkerDetector::new(
+        &cam,
+        &pad,
+        DetectorConfig {
+            roi_tracking: false,
+            ..DetectorConfig::default()
+        },
+    )
+    .expect("detector");
+    let frame = det.detect(&img, Some(&r_nb), None).expect("detect");
+    assert!(
+        frame.raw.len() >= 2 && frame.pad.is_some(),
+        "both markers and a pad pose"
+    );
+    let big = frame
+        .raw
+        .iter()
+        .find(|m| m.id == pad.markers[0].id)
+        .expect("marker");
+    let half32 = (0.5 * pad.markers[0].size_m) as f32;
+    let corners = big.corners_px;
+
+    c.bench_function("pose_ippe_square_rust", |b| {
+        b.iter(|| pnp::ippe_square(black_box(&intr), f64::from(half32), black_box(&corners)));
+    });
+    let (k, dist) = (
+        intr.camera_matrix_mat().expect("K"),
+        intr.distortion_mat().expect("dist"),
+    );
+    let obj: Vector<Point3f> = [
+        (-half32, half32),
+        (half32, half32),
+        (half32, -half32),
+        (-half32, -half32),
+    ]
+    .iter()
+    .map(|&(a, b)| Point3f::new(a, b, 0.0))
+    .collect();
+    let img_pts: Vector<Point2f> = corners
+        .iter()
+        .map(|p| Point2f::new(p.x as f32, p.y as f32))
+        .collect();
+    let (mut rvecs, mut tvecs, mut reproj) =
+        (Vector::<Mat>::new(), Vector::<Mat>::new(), Mat::default());
+    c.bench_function("pose_ippe_square_opencv", |b| {
+        b.iter(|| {
+            calib3d::solve_pnp_generic(
+                black_box(&obj),
+                black_box(&img_pts),
+                &k,
+                &dist,
+                &mut rvecs,
+                &mut tvecs,
+                false,
+                calib3d::SolvePnPMethod::SOLVEPNP_IPPE_SQUARE,
+                &cvcore::no_array(),
+                &cvcore::no_array(),
+                &mut reproj,
+            )
+            .expect("ippe")
+        });
+    });
+
+    // The fused problem of this frame: every marker's corners, relative to the pad origin,
+    // seeded with the big marker's pose moved there.
+    let mut fobj = Vec::new();
+    let mut fimg = Vec::new();
+    for m in &frame.raw {
+        let pm = pad.marker(m.id).expect("pad marker");
+        let h = 0.5 * pm.size_m;
+        let c = Vector3::new(pm.center_east_m, pm.center_north_m, 0.0);
+        for (p, u) in pnp::square_corners(h).iter().zip(&m.corners_px) {
+            fobj.push(c + p);
+            fimg.push(*u);
+        }
+    }
+    let seed = frame.best_marker().expect("best");
+    let c0 = pad
+        .marker(seed.id)
+        .map(|m| Vector3::new(m.center_east_m, m.center_north_m, 0.0))
+        .expect("seed");
+    let t0 = seed.position_cam_m - seed.r_cam_marker * c0;
+    let rv0 = nalgebra::Rotation3::from_matrix_unchecked(seed.r_cam_marker).scaled_axis();
+    c.bench_function("pose_fused_refine_lm_rust", |b| {
+        b.iter(|| {
+            pnp::refine_lm(
+                black_box(&intr),
+                &fobj,
+                &fimg,
+                rv0,
+                t0,
+                20,
+                pnp::REFINE_STEP_TOLERANCE,
+            )
+        });
+    });
+    let o: Vector<Point3d> = fobj.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+    let i: Vector<Point2d> = fimg.iter().map(|p| Point2d::new(p.x, p.y)).collect();
+    let crit = cvcore::TermCriteria::new(
+        cvcore::TermCriteria_COUNT + cvcore::TermCriteria_EPS,
+        20,
+        f64::EPSILON,
+    )
+    .expect("criteria");
+    c.bench_function("pose_fused_refine_lm_opencv", |b| {
+        b.iter(|| {
+            let mut rvec = Mat::from_slice(rv0.as_slice())
+                .expect("r")
+                .reshape(1, 3)
+                .expect("r")
+                .try_clone()
+                .expect("r");
+            let mut tvec = Mat::from_slice(t0.as_slice())
+                .expect("t")
+                .reshape(1, 3)
+                .expect("t")
+                .try_clone()
+                .expect("t");
+            calib3d::solve_pnp_refine_lm(
+                black_box(&o),
+                black_box(&i),
+                &k,
+                &dist,
+                &mut rvec,
+                &mut tvec,
+                crit,
+            )
+            .expect("lm");
+            rvec
+        });
+    });
+
+    let raw = frame.raw.clone();
+    let mut out = quadd_vision::detect::FrameDetections::empty();
+    c.bench_function("pose_stage_recorded_corners", |b| {
+        b.iter(|| {
+            det.poses_from_corners_into(black_box(&raw), Some(&r_nb), &mut out)
+                .expect("poses");
+            out.pad.as_ref().map(|p| p.reprojection_error_px)
+        });
+    });
+}
+
+criterion_group!(
+    benches,
+    bench_render,
+    bench_detect,
+    bench_filters,
+    bench_pose
+);
 criterion_main!(benches);

@@ -928,7 +928,7 @@ impl MarkerDetector {
             rv0,
             anchor_seed,
             usize::try_from(self.cfg.fusion_lm_iterations).unwrap_or(1),
-            f64::EPSILON,
+            pnp::REFINE_STEP_TOLERANCE,
         );
         let r_cp = pnp::rotation_from_rvec(&rv);
         let t = anchor_cam - r_cp * anchor;

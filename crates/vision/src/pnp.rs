@@ -353,25 +353,37 @@ pub fn rotation_from_rvec(rvec: &Vector3<f64>) -> Matrix3<f64> {
     Rotation3::from_scaled_axis(*rvec).into_inner()
 }
 
-/// dR/drₖ · p for the three components of the rotation vector `rvec` with rotation `r`
-/// (Gallego & Yezzi 2015, eq. 9: ∂R/∂vₖ = (vₖ[v]ₓ + [v × (I − R) eₖ]ₓ) R / |v|²; at |v| → 0,
-/// [eₖ]ₓ).
-fn drot_times(rvec: &Vector3<f64>, r: &Matrix3<f64>, p: &Vector3<f64>) -> Matrix3<f64> {
+/// The generators of dR/drₖ for the three components of the rotation vector `rvec` with
+/// rotation `r` (Gallego & Yezzi 2015, eq. 9: ∂R/∂vₖ = [wₖ]ₓ R with
+/// wₖ = (vₖ v + v × (I − R) eₖ) / |v|²; at |v| → 0, wₖ = eₖ): `∂(R p)/∂vₖ = wₖ × (R p)`.
+fn drot_generators(rvec: &Vector3<f64>, r: &Matrix3<f64>) -> [Vector3<f64>; 3] {
     let th2 = rvec.norm_squared();
-    let rp = r * p;
-    let mut out = Matrix3::zeros();
-    for k in 0..3 {
+    let mut w = [Vector3::zeros(); 3];
+    for (k, wk) in w.iter_mut().enumerate() {
         let ek = Vector3::ith(k, 1.0);
-        let col = if th2 < f64::EPSILON {
-            ek.cross(&rp)
+        *wk = if th2 < f64::EPSILON {
+            ek
         } else {
-            let w = rvec * rvec[k] + rvec.cross(&(ek - r * ek));
-            w.cross(&rp) / th2
+            (rvec * rvec[k] + rvec.cross(&(ek - r * ek))) / th2
         };
-        out.set_column(k, &col);
     }
-    out
+    w
 }
+
+/// dR/drₖ · p as the columns of a matrix (see [`drot_generators`]).
+#[cfg(test)]
+fn drot_times(rvec: &Vector3<f64>, r: &Matrix3<f64>, p: &Vector3<f64>) -> Matrix3<f64> {
+    let rp = r * p;
+    let w = drot_generators(rvec, r);
+    Matrix3::from_columns(&[w[0].cross(&rp), w[1].cross(&rp), w[2].cross(&rp)])
+}
+
+/// The step tolerance the detector's board fusion gives [`refine_lm`] \[rad, m\]. OpenCV's
+/// call asked for `DBL_EPSILON`, which no step of a noisy problem reaches, so it always ran
+/// every iteration; a step this small leaves the pose converged (Gauss–Newton converges
+/// quadratically here, the next steps are smaller still), so the iterations after it change
+/// the result by less than 1e-12 m — far inside the 1e-9 m agreement — and are not run.
+pub const REFINE_STEP_TOLERANCE: f64 = 1e-12;
 
 /// Refines the pose (`rvec` \[rad\], `t` \[m\]) of the points `obj` \[m, object frame\] imaged at
 /// `img` \[px\] by Levenberg–Marquardt on the pixel residuals, as OpenCV 4.6's
@@ -395,17 +407,24 @@ pub fn refine_lm(
         let rv = Vector3::new(x[0], x[1], x[2]);
         let tv = Vector3::new(x[3], x[4], x[5]);
         let r = rotation_from_rvec(&rv);
+        let w = if with_jacobian {
+            drot_generators(&rv, &r)
+        } else {
+            [Vector3::zeros(); 3]
+        };
         let mut jtj = Matrix6::zeros();
         let mut jtr = Vector6::zeros();
         let (mut s, mut rmax) = (0.0, 0.0f64);
         for (p, u) in obj.iter().zip(img) {
-            let c = r * p + tv;
+            let rp = r * p;
+            let c = rp + tv;
             if with_jacobian {
                 let (uv, dp) = project_with_jacobian(intr, &c);
                 let res = uv - u;
+                let drot =
+                    Matrix3::from_columns(&[w[0].cross(&rp), w[1].cross(&rp), w[2].cross(&rp)]);
                 let mut jac = SMatrix::<f64, 2, 6>::zeros();
-                jac.fixed_view_mut::<2, 3>(0, 0)
-                    .copy_from(&(dp * drot_times(&rv, &r, p)));
+                jac.fixed_view_mut::<2, 3>(0, 0).copy_from(&(dp * drot));
                 jac.fixed_view_mut::<2, 3>(0, 3).copy_from(&dp);
                 jtj += jac.transpose() * jac;
                 jtr += jac.transpose() * res;

@@ -421,7 +421,17 @@ fn fused_pad_pose_equals_opencv_refine_lm() {
         let t0 = t_seed - r_seed * c0 + r_seed * anchor;
         let rv0 = Rotation3::from_matrix_unchecked(r_seed).scaled_axis();
         let (rv_cv, t_cv) = opencv_refine(&intr, &obj_rel, &img, &rv0, &t0, 20);
-        let (rv_rs, t_rs) = pnp::refine_lm(&intr, &obj_rel, &img, rv0, t0, 20, f64::EPSILON);
+        // OpenCV as the detector called it (ε = DBL_EPSILON: every iteration runs), the Rust
+        // solver as the detector calls it now (it stops at a converged step).
+        let (rv_rs, t_rs) = pnp::refine_lm(
+            &intr,
+            &obj_rel,
+            &img,
+            rv0,
+            t0,
+            20,
+            pnp::REFINE_STEP_TOLERANCE,
+        );
         let dt = (t_cv - t_rs).norm();
         let dr = angle_between(
             &pnp::rotation_from_rvec(&rv_cv),

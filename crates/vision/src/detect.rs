@@ -921,7 +921,11 @@ impl MarkerDetector {
         }
         let anchor_seed = origin_seed + seed.r_cam_marker * anchor;
         let rv0 = Rotation3::from_matrix_unchecked(seed.r_cam_marker).scaled_axis();
-        let (rv, anchor_cam) = pnp::refine_lm(
+        let pnp::Refined {
+            rvec: rv,
+            t: anchor_cam,
+            ..
+        } = pnp::refine_lm(
             &self.intr,
             &self.fuse_obj,
             &self.fuse_img,

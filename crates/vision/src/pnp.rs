@@ -393,7 +393,7 @@ pub const REFINE_STEP_TOLERANCE: f64 = 1e-12;
 /// 0.75 and dropped to 0 below the critical `λc` = 0.75, raised by ν ∈ [2, 10] when it is
 /// below 0.25, a step kept only when it lowers the sum of squares). It stops after
 /// `max_iterations` steps, or when a step's largest component or the largest residual falls
-/// below `eps`. Returns the refined (`rvec`, `t`); the start when the problem is degenerate.
+/// below `eps`. Returns the refined pose; the start when the problem is degenerate.
 pub fn refine_lm(
     intr: &Intrinsics,
     obj: &[Vector3<f64>],
@@ -402,7 +402,7 @@ pub fn refine_lm(
     t: Vector3<f64>,
     max_iterations: usize,
     eps: f64,
-) -> (Vector3<f64>, Vector3<f64>) {
+) -> Refined {
     let eval = |x: &Vector6<f64>, with_jacobian: bool| {
         let rv = Vector3::new(x[0], x[1], x[2]);
         let tv = Vector3::new(x[3], x[4], x[5]);
@@ -441,7 +441,11 @@ pub fn refine_lm(
     let mut x = Vector6::new(rvec.x, rvec.y, rvec.z, t.x, t.y, t.z);
     let (mut s, mut rmax, mut a, mut v) = eval(&x, true);
     if !s.is_finite() || max_iterations == 0 {
-        return (rvec, t);
+        return Refined {
+            rvec,
+            t,
+            iterations: 0,
+        };
     }
     let diag0 = a.diagonal();
     let (r_lo, r_hi) = (0.25, 0.75);
@@ -488,10 +492,22 @@ pub fn refine_lm(
             break;
         }
     }
-    (
-        Vector3::new(x[0], x[1], x[2]),
-        Vector3::new(x[3], x[4], x[5]),
-    )
+    Refined {
+        rvec: Vector3::new(x[0], x[1], x[2]),
+        t: Vector3::new(x[3], x[4], x[5]),
+        iterations: iter,
+    }
+}
+
+/// What [`refine_lm`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refined {
+    /// Rotation vector object → camera \[rad\] (Rodrigues, [`rotation_from_rvec`]).
+    pub rvec: Vector3<f64>,
+    /// Translation \[m\] (`p_cam = R p_obj + t`).
+    pub t: Vector3<f64>,
+    /// Iterations run (steps tried).
+    pub iterations: usize,
 }
 
 /// Solves the symmetric positive (semi)definite system `a d = b`: Cholesky, else LU.
@@ -596,7 +612,9 @@ mod tests {
             .map(|p| project_point(&intr, &(r * p + t)))
             .collect();
         let rv0 = r.scaled_axis() + Vector3::new(0.02, -0.01, 0.015);
-        let (rv, tv) = refine_lm(
+        let Refined {
+            rvec: rv, t: tv, ..
+        } = refine_lm(
             &intr,
             &obj,
             &img,

@@ -362,6 +362,7 @@ fn fused_pad_pose_equals_opencv_refine_lm() {
     let mut worst: f64 = 0.0;
     let mut worst_rel: f64 = 0.0;
     let mut beyond_1e9 = 0;
+    let mut iterations = Vec::new();
     for case in 0..1500 {
         let distorted = case % 2 == 0;
         let intr = random_camera(&mut rng, distorted);
@@ -423,7 +424,7 @@ fn fused_pad_pose_equals_opencv_refine_lm() {
         let (rv_cv, t_cv) = opencv_refine(&intr, &obj_rel, &img, &rv0, &t0, 20);
         // OpenCV as the detector called it (ε = DBL_EPSILON: every iteration runs), the Rust
         // solver as the detector calls it now (it stops at a converged step).
-        let (rv_rs, t_rs) = pnp::refine_lm(
+        let refined = pnp::refine_lm(
             &intr,
             &obj_rel,
             &img,
@@ -432,6 +433,8 @@ fn fused_pad_pose_equals_opencv_refine_lm() {
             20,
             pnp::REFINE_STEP_TOLERANCE,
         );
+        let (rv_rs, t_rs) = (refined.rvec, refined.t);
+        iterations.push(refined.iterations);
         let dt = (t_cv - t_rs).norm();
         let dr = angle_between(
             &pnp::rotation_from_rvec(&rv_cv),
@@ -479,8 +482,11 @@ fn fused_pad_pose_equals_opencv_refine_lm() {
         beyond_1e9 * 5 < cases,
         "{beyond_1e9} of {cases} beyond 1e-9 m"
     );
+    iterations.sort_unstable();
     eprintln!(
-        "{cases} fused cases, worst |Δt| {worst:e} m, {beyond_1e9} beyond 1e-9 m, worst |Δt|/resolution {worst_rel:.2}"
+        "{cases} fused cases, worst |Δt| {worst:e} m, {beyond_1e9} beyond 1e-9 m, worst |Δt|/resolution {worst_rel:.2}, LM iterations median {} max {}",
+        iterations[iterations.len() / 2],
+        iterations[iterations.len() - 1]
     );
 }
 
@@ -506,7 +512,11 @@ fn lm_steps_equal_opencv_when_stopped_early() {
     let t0 = t + Vector3::new(0.05, 0.03, -0.1);
     for iterations in 1..=6 {
         let (rv_cv, t_cv) = opencv_refine(&intr, &obj, &img, &rv0, &t0, iterations);
-        let (rv_rs, t_rs) = pnp::refine_lm(
+        let pnp::Refined {
+            rvec: rv_rs,
+            t: t_rs,
+            ..
+        } = pnp::refine_lm(
             &intr,
             &obj,
             &img,

@@ -10,14 +10,18 @@
 //! [`CameraInput::Recorded`] corners runs the same stages as given the image, so a log of the
 //! inputs reproduces the commands bit for bit.
 
+use std::cell::Cell;
+
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
+use quadd_controller::ControllerConfig;
 use quadd_controller::attitude_target::{AttitudeTarget, AttitudeTargetLaw};
 use quadd_controller::disturbance::{DisturbanceObserver, VerticalDisturbanceObserver};
 use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
 use quadd_controller::profile;
 use quadd_controller::trim::SetpointTrim;
 use quadd_controller::{Command, Controller, Mode};
+use quadd_dynamics::Params;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
 use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
@@ -96,6 +100,33 @@ pub enum CameraInput<'a> {
     /// A frame's recorded detector output ([`FlightStack::last_detection`] of the run), to run
     /// only the pose stage on; `None` when the detector failed on that frame.
     Recorded(Option<&'a [RawMarker]>),
+}
+
+thread_local! {
+    /// The last flight design made on this thread: the nominal vehicle and design inputs, and
+    /// the controller configuration [`profile::flight_config`] gave for them.
+    static LAST_DESIGN: Cell<Option<(Params, profile::FlightDesign, ControllerConfig)>> =
+        const { Cell::new(None) };
+}
+
+/// The flight profile's controller for `nominal` and `design` ([`profile::flight_config`]:
+/// the Lemma 1/2 gains, the mode-2 DLQR Riccati solve and the sampled closed-loop check, ≈ 4 %
+/// of a projected landing when done per run). It is a pure function of its inputs, so the
+/// last result on this thread is reused when they are equal — a campaign builds one stack per
+/// run for the same vehicle — and the stack is the same bit for bit.
+fn designed(
+    nominal: &Params,
+    design: &profile::FlightDesign,
+) -> Result<ControllerConfig, FlightError> {
+    if let Some((p, d, c)) = LAST_DESIGN.with(Cell::get)
+        && p == *nominal
+        && d == *design
+    {
+        return Ok(c);
+    }
+    let (config, _analysis) = profile::flight_config(nominal, design)?;
+    LAST_DESIGN.with(|l| l.set(Some((*nominal, *design, config))));
+    Ok(config)
 }
 
 /// The camera input of a world that hands the stack recorded detector output instead of
@@ -257,7 +288,7 @@ impl FlightStack {
         cfg.validate()?;
         let design = cfg.design();
         let nominal = profile::flight_params(&cfg.vehicle, &design);
-        let (config, _analysis) = profile::flight_config(&nominal, &design)?;
+        let config = designed(&nominal, &design)?;
         let attitude_law = cfg
             .attitude_target_design()
             .map(|d| AttitudeTargetLaw::new(&d, config.altitude, &nominal).map(|(law, _)| law))
@@ -778,6 +809,25 @@ mod tests {
     use super::*;
     use crate::config::DEFAULT_GEAR_HEIGHT_M;
     use crate::health::EstimatorFault;
+
+    #[test]
+    fn the_reused_flight_design_is_the_one_flight_config_gives() {
+        // GIVEN the default vehicle and a heavier one
+        let cfg = FlightConfig::default();
+        let design = cfg.design();
+        let nominal = profile::flight_params(&cfg.vehicle, &design);
+        let mut heavy = nominal;
+        heavy.m *= 1.3;
+        for p in [nominal, nominal, heavy, heavy, nominal] {
+            // WHEN designed (a miss or a hit of the last design) THEN it is flight_config's
+            let direct = profile::flight_config(&p, &design).unwrap().0;
+            assert_eq!(designed(&p, &design).unwrap(), direct);
+        }
+        assert_ne!(
+            designed(&heavy, &design).unwrap(),
+            designed(&nominal, &design).unwrap()
+        );
+    }
 
     /// A level vehicle at rest on its gear: the IMU reads −g along z and the field.
     fn at_rest(t: f64) -> ImuSample {

@@ -7,7 +7,9 @@ Each repeat runs ``quadrs.monte_carlo("landing", n, seed=seed, workers=workers,
 camera="projected")`` once per build, in that order, each in a fresh interpreter whose
 ``PYTHONPATH`` is the build's package directory (so the builds never share a process, and a load
 change on this shared machine hits all of them alike). It prints, per build, the median
-landings/s over the repeats (and each repeat's), the ratio to the first build, the load average
+landings/s over the repeats (and each repeat's), the ratio to the first build, the same from the
+campaign's CPU time (``n · workers / CPU s``: the rate on ``workers`` cores of its own, which a
+loaded machine inflates far less than the wall time), the load average
 before and after, and the campaign's statistics — landed (``success``) count, touchdown error
 p50/p95 over the successful runs — with whether the rows equal the first build's bit for bit,
 and if not, how many rows differ and by how much.
@@ -25,16 +27,19 @@ import tempfile
 from typing import Any
 
 CHILD = r"""
-import json, sys, time
+import json, resource, sys, time
 import numpy as np
 import quadrs
 n, seed, workers, out = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 quadrs.monte_carlo("landing", 2, seed=seed, workers=workers, progress=False, camera="projected")
-t0 = time.perf_counter()
+def cpu():
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+c0, t0 = cpu(), time.perf_counter()
 r = quadrs.monte_carlo("landing", n, seed=seed, workers=workers, progress=False, camera="projected")
-wall = time.perf_counter() - t0
+wall, cpu_s = time.perf_counter() - t0, cpu() - c0
 cols = {k: [v.item() if hasattr(v, "item") else v for v in np.asarray(r[k]).tolist()] for k in r}
-json.dump({"wall_s": wall, "module": quadrs.__file__, "rows": cols}, open(out, "w"))
+json.dump({"wall_s": wall, "cpu_s": cpu_s, "module": quadrs.__file__, "rows": cols}, open(out, "w"))
 """
 
 
@@ -100,12 +105,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     load_before = os.getloadavg()
     rates: dict[str, list[float]] = {name: [] for name, _ in builds}
+    cpu_rates: dict[str, list[float]] = {name: [] for name, _ in builds}
     rows: dict[str, dict[str, list[Any]]] = {}
     modules: dict[str, str] = {}
     for _ in range(args.repeats):
         for name, path in builds:
             res = run_build(path, args.n, args.seed, args.workers)
             rates[name].append(args.n / res["wall_s"])
+            # Landings per second of `workers` cores given to the campaign alone: CPU time is
+            # what a loaded, shared machine does not inflate (much).
+            cpu_rates[name].append(args.n * args.workers / res["cpu_s"])
             rows[name] = res["rows"]
             modules[name] = res["module"]
     load_after = os.getloadavg()
@@ -126,6 +135,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "landings_per_s_median": med,
             "landings_per_s": rates[name],
             "ratio_to_first": med / statistics.median(rates[first]),
+            "cpu_landings_per_s_median": statistics.median(cpu_rates[name]),
+            "cpu_landings_per_s": cpu_rates[name],
+            "cpu_ratio_to_first": statistics.median(cpu_rates[name]) / statistics.median(cpu_rates[first]),
             "stats": stats(rows[name]),
             "rows_vs_first": compare(rows[first], rows[name]),
         }
@@ -135,6 +147,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(
             f"{name:>8}: {b['landings_per_s_median']:7.1f} landings/s (median of "
             f"{', '.join(f'{r:.1f}' for r in b['landings_per_s'])}), x{b['ratio_to_first']:.2f}; "
+            f"CPU: {b['cpu_landings_per_s_median']:.1f} landings/s of {args.workers} cores (median of "
+            f"{', '.join(f'{r:.1f}' for r in b['cpu_landings_per_s'])}), x{b['cpu_ratio_to_first']:.2f}; "
             f"landed {s['landed']}/{s['runs']}, p50 {s['error_p50_m'] * 100:.2f} cm, "
             f"p95 {s['error_p95_m'] * 100:.2f} cm; rows vs {first}: {b['rows_vs_first']}"
         )

@@ -47,7 +47,8 @@ pub fn undistort_point(intr: &Intrinsics, uv: Vector2<f64>) -> Vector2<f64> {
         let r2 = x * x + y * y;
         let icdist = 1.0 / (1.0 + ((k3 * r2 + k2) * r2 + k1) * r2);
         if icdist < 0.0 {
-            // The model folds over here: OpenCV ≥ 4.5 returns the distorted point.
+            // The model folds over here: OpenCV (since its regression test 14583, so in 4.6)
+            // stops and returns the point without undistortion.
             return Vector2::new(x0, y0);
         }
         let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);

@@ -130,10 +130,10 @@ fn a_stack_in_the_attitude_actuation_needs_an_autopilot_in_the_world_and_vice_ve
 /// commit before the attitude actuation existed (b344e8f), re-recorded when the marker pose
 /// moved from OpenCV to `quadd_vision::pnp` (#27): the pose agrees with OpenCV's to 1e-9 m,
 /// not bit for bit. Against the OpenCV pose, the same seed lands at the same tick (same
-/// sample count); projected camera: touchdown error 8.6e-10 m, speed 1.1e-8
-/// m/s apart, the truth at most 6.5e-8 m apart over the run; rendered camera, where a pose
-/// 1e-9 m away can flip a pixel's 8-bit rounding in a later frame: touchdown error 1.6e-6 m,
-/// the truth at most 1.1e-4 m apart.
+/// sample count); projected camera: touchdown error 3.5e-10 m and speed 5.4e-9 m/s apart, the
+/// truth at most 6.5e-8 m apart over the run; rendered camera, where a pose 1e-9 m away can
+/// flip a pixel's 8-bit rounding in a later frame: touchdown error 7.3e-7 m apart, the truth
+/// at most 5.5e-5 m.
 #[test]
 fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() {
     for (camera, fp, samples, err_bits, speed_bits) in [

@@ -10,14 +10,18 @@
 //! [`CameraInput::Recorded`] corners runs the same stages as given the image, so a log of the
 //! inputs reproduces the commands bit for bit.
 
+use std::cell::Cell;
+
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::Mat;
+use quadd_controller::ControllerConfig;
 use quadd_controller::attitude_target::{AttitudeTarget, AttitudeTargetLaw};
 use quadd_controller::disturbance::{DisturbanceObserver, VerticalDisturbanceObserver};
 use quadd_controller::mission::{Mission, MissionInput, MissionOutput, Phase};
 use quadd_controller::profile;
 use quadd_controller::trim::SetpointTrim;
 use quadd_controller::{Command, Controller, Mode};
+use quadd_dynamics::Params;
 use quadd_dynamics::sensors::{BaroSample, ImuSample};
 use quadd_vision::detect::{FrameDetections, MarkerDetector, RawMarker};
 use quadd_vision::estimator::{Estimate, Estimator};
@@ -98,6 +102,33 @@ pub enum CameraInput<'a> {
     Recorded(Option<&'a [RawMarker]>),
 }
 
+thread_local! {
+    /// The last flight design made on this thread: the nominal vehicle and design inputs, and
+    /// the controller configuration [`profile::flight_config`] gave for them.
+    static LAST_DESIGN: Cell<Option<(Params, profile::FlightDesign, ControllerConfig)>> =
+        const { Cell::new(None) };
+}
+
+/// The flight profile's controller for `nominal` and `design` ([`profile::flight_config`]:
+/// the Lemma 1/2 gains, the mode-2 DLQR Riccati solve and the sampled closed-loop check, ≈ 4 %
+/// of a projected landing when done per run). It is a pure function of its inputs, so the
+/// last result on this thread is reused when they are equal — a campaign builds one stack per
+/// run for the same vehicle — and the stack is the same bit for bit.
+fn designed(
+    nominal: &Params,
+    design: &profile::FlightDesign,
+) -> Result<ControllerConfig, FlightError> {
+    if let Some((p, d, c)) = LAST_DESIGN.with(Cell::get)
+        && p == *nominal
+        && d == *design
+    {
+        return Ok(c);
+    }
+    let (config, _analysis) = profile::flight_config(nominal, design)?;
+    LAST_DESIGN.with(|l| l.set(Some((*nominal, *design, config))));
+    Ok(config)
+}
+
 /// The camera input of a world that hands the stack recorded detector output instead of
 /// images (replay of a log, a vehicle's camera thread): one frame's raw ArUco corners, kept in
 /// a buffer that is reused from frame to frame.
@@ -109,6 +140,15 @@ pub struct RecordedCorners {
 }
 
 impl RecordedCorners {
+    /// An empty buffer with room for `markers` markers, so a frame of up to that many
+    /// allocates nothing.
+    pub fn with_capacity(markers: usize) -> Self {
+        Self {
+            raw: Vec::with_capacity(markers),
+            frame: None,
+        }
+    }
+
     /// No frame this tick.
     pub fn clear(&mut self) {
         self.frame = None;
@@ -232,6 +272,9 @@ pub struct FlightStack {
     /// Raw detector output of the last processed frame; `raw_ok` is false when it failed.
     raw: Vec<RawMarker>,
     raw_ok: bool,
+    /// The pose stage's output for recorded corners, reused from frame to frame (a frame
+    /// allocates nothing once its buffers have grown).
+    frame: FrameDetections,
     stats: StackStats,
 }
 
@@ -245,7 +288,7 @@ impl FlightStack {
         cfg.validate()?;
         let design = cfg.design();
         let nominal = profile::flight_params(&cfg.vehicle, &design);
-        let (config, _analysis) = profile::flight_config(&nominal, &design)?;
+        let config = designed(&nominal, &design)?;
         let attitude_law = cfg
             .attitude_target_design()
             .map(|d| AttitudeTargetLaw::new(&d, config.altitude, &nominal).map(|(law, _)| law))
@@ -291,6 +334,7 @@ impl FlightStack {
             gravity: cfg.estimator.mahony.gravity,
             raw: Vec::with_capacity(cfg.pad.markers.len().max(4)),
             raw_ok: false,
+            frame: FrameDetections::with_capacity(cfg.pad.markers.len().max(4)),
             stats: StackStats::default(),
         })
     }
@@ -448,7 +492,7 @@ impl FlightStack {
             self.raw.extend_from_slice(&d.raw);
             self.raw_ok = true;
         }
-        self.marker_report(det.ok(), t_capture, r_nb, prefer_small)
+        self.marker_report(det.as_ref().ok(), t_capture, r_nb, prefer_small)
     }
 
     /// Stage 2 from a frame's recorded detector output (`None`: the detector failed on it):
@@ -463,11 +507,18 @@ impl FlightStack {
         let r_nb: Option<Matrix3<f64>> = self.estimator.attitude_at(t_capture);
         self.raw.clear();
         self.raw_ok = raw.is_some();
-        let det = raw.and_then(|raw| {
+        // The frame buffer is taken out while the report borrows the stack (an empty
+        // `FrameDetections` holds no allocation) and put back after.
+        let mut frame = std::mem::replace(&mut self.frame, FrameDetections::empty());
+        let ok = raw.is_some_and(|raw| {
             self.raw.extend_from_slice(raw);
-            self.detector.poses_from_corners(raw, r_nb.as_ref()).ok()
+            self.detector
+                .poses_from_corners_into(raw, r_nb.as_ref(), &mut frame)
+                .is_ok()
         });
-        self.marker_report(det, t_capture, r_nb, prefer_small)
+        let report = self.marker_report(ok.then_some(&frame), t_capture, r_nb, prefer_small);
+        self.frame = frame;
+        report
     }
 
     /// The raw ArUco corners of the last frame processed by [`Self::vision`] or
@@ -481,7 +532,7 @@ impl FlightStack {
     /// `None`: the detector failed, counted).
     fn marker_report(
         &mut self,
-        det: Option<FrameDetections>,
+        det: Option<&FrameDetections>,
         t_capture: f64,
         r_nb: Option<Matrix3<f64>>,
         prefer_small: bool,
@@ -498,7 +549,7 @@ impl FlightStack {
             self.stats.vision_errors += 1;
             return report;
         };
-        self.pad_heading_fix(&det, t_capture);
+        self.pad_heading_fix(det, t_capture);
         // The fused pad pose (every consistent pad marker in one solve, so the pad stays found
         // while any one marker is; reported at its anchor, for one marker that marker's
         // centre); without it (a joint solve failed its checks) one marker:
@@ -758,6 +809,25 @@ mod tests {
     use super::*;
     use crate::config::DEFAULT_GEAR_HEIGHT_M;
     use crate::health::EstimatorFault;
+
+    #[test]
+    fn the_reused_flight_design_is_the_one_flight_config_gives() {
+        // GIVEN the default vehicle and a heavier one
+        let cfg = FlightConfig::default();
+        let design = cfg.design();
+        let nominal = profile::flight_params(&cfg.vehicle, &design);
+        let mut heavy = nominal;
+        heavy.m *= 1.3;
+        for p in [nominal, nominal, heavy, heavy, nominal] {
+            // WHEN designed (a miss or a hit of the last design) THEN it is flight_config's
+            let direct = profile::flight_config(&p, &design).unwrap().0;
+            assert_eq!(designed(&p, &design).unwrap(), direct);
+        }
+        assert_ne!(
+            designed(&heavy, &design).unwrap(),
+            designed(&nominal, &design).unwrap()
+        );
+    }
 
     /// A level vehicle at rest on its gear: the IMU reads −g along z and the field.
     fn at_rest(t: f64) -> ImuSample {

@@ -308,7 +308,10 @@ pub struct SimSection {
     pub duration_s: f64,
     /// Seed of every random stream (sensor noise) [-].
     pub seed: u64,
-    /// Adaptive integrator (Dormand–Prince 5(4)) relative tolerance [-].
+    /// The paper profile's adaptive integrator: "radau5" (implicit Radau IIA of order 5, the
+    /// default: the Table-1 loop is stiff) or "dopri5" (explicit Dormand–Prince 5(4)).
+    pub integrator: quadd_dynamics::integrate::Method,
+    /// Adaptive integrator relative tolerance [-].
     pub rtol: f64,
     /// Adaptive integrator absolute tolerance [state units].
     pub atol: f64,
@@ -394,9 +397,10 @@ impl Default for SimSection {
             scenario: "landing".into(),
             duration_s: 0.0,
             seed: 1,
+            integrator: quadd_dynamics::integrate::Method::default(),
             rtol: 1e-9,
             atol: 1e-12,
-            h_max_s: 1e-3,
+            h_max_s: 0.1,
             imu_gyro_noise_density: imu.gyro_noise_density,
             imu_gyro_bias_random_walk: imu.gyro_bias_random_walk,
             imu_gyro_initial_bias_std: imu.gyro_initial_bias_std,
@@ -939,13 +943,26 @@ pub const KEYS: &[(&str, &str, &str)] = &[
         "seed",
         "seed of every random stream (--seed sets it)",
     ),
-    ("sim", "rtol", "Dormand-Prince 5(4) relative tolerance [-]"),
+    (
+        "sim",
+        "integrator",
+        "paper profile's integrator: radau5 (implicit Radau IIA, order 5; lands on the ticks, sub-steps from its collocation polynomial) or dopri5 (explicit Dormand-Prince 5(4); lands on every physics step)",
+    ),
+    (
+        "sim",
+        "rtol",
+        "paper profile's integrator: relative tolerance [-]",
+    ),
     (
         "sim",
         "atol",
-        "Dormand-Prince 5(4) absolute tolerance [state units]",
+        "paper profile's integrator: absolute tolerance [state units]",
     ),
-    ("sim", "h_max_s", "Dormand-Prince 5(4) largest step [s]"),
+    (
+        "sim",
+        "h_max_s",
+        "paper profile's integrator: largest step [s] (the landings on ticks or physics steps bound it too)",
+    ),
     (
         "sim",
         "imu_gyro_noise_density",

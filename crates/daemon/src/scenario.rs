@@ -89,8 +89,8 @@ pub fn paper_scenario(name: ScenarioName, config: &Config) -> Result<PaperScenar
 }
 
 /// The paper run of `scenario` under `config`: its vehicle's rigid body with ideal actuators
-/// ([`Config::paper_vehicle`]), the `sim.rtol`, `sim.atol` and
-/// `sim.h_max_s` integrator settings, the `sim.imu_*` IMU with seed `sim.seed`, and the tick of
+/// ([`Config::paper_vehicle`]), the `sim.integrator` with its `sim.rtol`, `sim.atol` and
+/// `sim.h_max_s` settings, the `sim.imu_*` IMU with seed `sim.seed`, and the tick of
 /// `loop.rate_hz` with `loop.physics_step_s` sub-steps; length `duration_s` (`None`: the
 /// scenario's own).
 pub fn paper_run(scenario: PaperScenario, config: &Config, duration_s: Option<f64>) -> PaperRun {
@@ -104,6 +104,7 @@ pub fn paper_run(scenario: PaperScenario, config: &Config, duration_s: Option<f6
             h_init: config.sim.h_max_s.min(1e-4),
             ..AdaptiveConfig::default()
         },
+        method: config.sim.integrator,
         imu: (config.sim.imu(), config.sim.seed),
         period_s: config.loop_.period_s(),
         substeps: config.loop_.substeps(),
@@ -151,6 +152,7 @@ mod tests {
     use quadd_controller::Controller;
     use quadd_controller::profile::paper_config;
     use quadd_dynamics::Params;
+    use quadd_dynamics::integrate::Method;
     use quadd_sim::paper::{PaperTrace, run_paper};
 
     /// Example `name` as `quadd --sim` flies it under the default configuration (200 Hz,
@@ -243,6 +245,36 @@ mod tests {
         assert!(attitude_norm(&last) < 1e-5, "{last:?}");
         assert!(last[state::Z].abs() < 1e-3, "{last:?}");
         assert!(tr.mode.iter().all(|&m| m == 1));
+    }
+
+    #[test]
+    fn sim_integrator_selects_the_paper_integrator_and_both_fly_example3_alike() {
+        // GIVEN the default configuration (Radau IIA) and one that selects Dormand–Prince
+        let dopri_config =
+            Config::from_toml_str("[sim]\nintegrator = \"dopri5\"\n", "test.toml").unwrap();
+        let radau_config = Config::default();
+        assert_eq!(radau_config.sim.integrator, Method::Radau5);
+        assert!(Config::from_toml_str("[sim]\nintegrator = \"euler\"\n", "t.toml").is_err());
+        let fly_with = |config: &Config| {
+            let scenario = paper_scenario(ScenarioName::Example3, config).unwrap();
+            let run = paper_run(scenario, config, None);
+            (run.method, run_paper(&run, None).unwrap())
+        };
+        let (radau_method, radau) = fly_with(&radau_config);
+        let (dopri_method, dopri) = fly_with(&dopri_config);
+        // THEN the key reaches the run and changes how it is integrated …
+        assert_eq!(
+            (radau_method, dopri_method),
+            (Method::Radau5, Method::Dopri5)
+        );
+        assert!(radau.stats.jacobians > 0 && dopri.stats.jacobians == 0);
+        assert_ne!(radau.state, dopri.state);
+        // … and not what is flown: the same trajectory to within the tolerance
+        for (a, b) in radau.state.iter().zip(&dopri.state) {
+            for i in 0..12 {
+                assert!((a[i] - b[i]).abs() < 1e-8, "{a:?} vs {b:?}");
+            }
+        }
     }
 
     #[test]

@@ -2,14 +2,21 @@
 //! with ideal actuators and the scenario's disturbances, flown by the paper's state-feedback
 //! controller ([`StateFeedback`]).
 //!
-//! **The world.** Dormand–Prince 5(4) integrates eq. (13) with the control law evaluated
-//! **continuously** inside the integrator (Table 1's gains are too stiff for any zero-order
-//! hold, docs/paper.md "Errata"). Each tick the session hands the world the law with its
-//! updated supervisor ([`StateFeedbackOutput::law`]); the world lands exactly on every
-//! physics sub-step (`physics_step_s`, 1 ms by default: five per 5 ms tick) and on the
-//! disturbance breakpoints, which are whole milliseconds in the pinned examples. The
-//! disturbances are piecewise constant: each integration segment uses the disturbance active
-//! in its interior, so no Runge–Kutta stage straddles a jump. No allocation per step.
+//! **The world.** An adaptive integrator integrates eq. (13) with the control law evaluated
+//! **continuously** inside it (Table 1's gains are too stiff for any zero-order hold,
+//! docs/paper.md "Errata"): by default the implicit Radau IIA of order 5
+//! ([`Method::Radau5`]), which the stiff attitude-rate pole B/J ≈ 3·10⁴ s⁻¹ does not hold to
+//! tiny steps, or the explicit Dormand–Prince 5(4) ([`Method::Dopri5`]), which it holds to
+//! ≈ 0.1 ms. Each tick the session hands the world the law with its
+//! updated supervisor ([`StateFeedbackOutput::law`]), so the integrator lands exactly on every
+//! tick and on the disturbance breakpoints, which are whole milliseconds in the pinned
+//! examples. Dormand–Prince also lands on every physics sub-step (`physics_step_s`, 1 ms by
+//! default: five per 5 ms tick); Radau takes steps up to the whole tick (its Newton matrices
+//! are then reused from tick to tick) and samples the sub-steps from its collocation
+//! polynomial over the step that covers them (stage order 3: ≈ 1e-11 m from scipy's Radau on
+//! Example 3, py/bench/bench_paper_scipy.py). The disturbances and the law are piecewise
+//! constant: each integration segment uses the disturbance and the law of its interior, so no
+//! Runge–Kutta stage straddles a jump. No allocation per step.
 //!
 //! **The sensors.** The full state at the tick time (the paper's state feedback) and an IMU
 //! sample of the true specific force, which the run logs; the law does not use it.
@@ -21,7 +28,7 @@
 use nalgebra::Vector3;
 use quadd_controller::{Controller, ControllerConfig, ControllerError, Setpoint, SwitchPolicy};
 use quadd_dynamics::environment::DisturbanceSchedule;
-use quadd_dynamics::integrate::{AdaptiveConfig, Dopri5, IntegratorStats};
+use quadd_dynamics::integrate::{Adaptive, AdaptiveConfig, IntegratorStats, Method};
 use quadd_dynamics::model::deriv_with_force;
 use quadd_dynamics::plant::PlantState;
 use quadd_dynamics::sensors::{Imu, ImuConfig, ImuSample};
@@ -74,6 +81,8 @@ pub struct PaperRun {
     pub params: Params,
     /// The adaptive integrator's tolerances and largest step.
     pub integrator: AdaptiveConfig,
+    /// Which adaptive integrator (Radau IIA by default: the loop is stiff).
+    pub method: Method,
     /// The IMU model and its seed.
     pub imu: (ImuConfig, u64),
     /// The tick period [s] (the supervisor's update period).
@@ -129,7 +138,7 @@ impl PaperRun {
         let world = PaperWorld::new(
             self.params,
             self.scenario.disturbances.clone(),
-            self.integrator,
+            (self.method, self.integrator),
             self.scenario.initial,
             (*onboard.controller(), self.scenario.setpoint),
             self.imu,
@@ -145,7 +154,7 @@ impl PaperRun {
 pub struct PaperWorld {
     params: Params,
     disturbances: DisturbanceSchedule,
-    integrator: Dopri5<12>,
+    integrator: Adaptive<12>,
     law: Controller,
     setpoint: Setpoint,
     imu: Imu,
@@ -166,7 +175,7 @@ impl PaperWorld {
     pub fn new(
         params: Params,
         disturbances: DisturbanceSchedule,
-        integrator: AdaptiveConfig,
+        (method, integrator): (Method, AdaptiveConfig),
         initial: State,
         (law, setpoint): (Controller, Setpoint),
         imu: (ImuConfig, u64),
@@ -179,7 +188,7 @@ impl PaperWorld {
             params,
             breakpoints: disturbances.breakpoints(),
             disturbances,
-            integrator: Dopri5::new(integrator, 0.0, initial),
+            integrator: Adaptive::new(method, integrator, 0.0, initial),
             law,
             setpoint,
             imu: Imu::new(imu.0, imu.1),
@@ -200,35 +209,36 @@ impl PaperWorld {
         self.integrator.stats()
     }
 
-    /// The time of physics step `i` [s], computed from the integer index so that tick times
-    /// are exact multiples of the step (i · 1 ms lands exactly on 8 s, 5 s, ...).
-    fn step_time(&self, i: u64) -> f64 {
-        let per_second = (1.0 / self.physics_step_s).round();
-        if (per_second * self.physics_step_s - 1.0).abs() < 1e-12 {
-            i as f64 / per_second
-        } else {
-            i as f64 * self.physics_step_s
-        }
-    }
-
     /// Integrates to `t_end` with the disturbance of time `t_dist` held.
-    fn advance_segment(&mut self, t_dist: f64, t_end: f64) -> Result<(), SimError> {
+    ///
+    /// Like the disturbance, the law is the one of the segment's interior: at the segment's
+    /// start it is evaluated just after it (one ulp). A law that has just switched at this tick
+    /// still reports the old command *at* the tick (the supervisor's offset holds for
+    /// t ≤ t_switch, [`quadd_controller::supervisor::Supervisor::offset_at`]); its value there
+    /// is no part of the integral over the segment, and an integrator that also uses
+    /// f(t_start) for its error estimate (Radau's) would see a jump that no step size removes.
+    fn advance_segment<G>(&mut self, t_dist: f64, t_end: f64, each_step: G) -> Result<(), SimError>
+    where
+        G: FnMut(f64, &dyn Fn(f64) -> Option<State>),
+    {
         let mut law_error = None;
         let (params, law, setpoint) = (&self.params, &self.law, &self.setpoint);
         let (force, torque) = self.disturbances.at(t_dist);
-        let res = self.integrator.advance_to(
+        let t_interior = self.integrator.t().next_up();
+        let res = self.integrator.advance_to_observed(
             |t, x| {
                 derivative(
                     params,
                     (&force, &torque),
                     law,
                     setpoint,
-                    t,
+                    t.max(t_interior),
                     x,
                     &mut law_error,
                 )
             },
             t_end,
+            each_step,
         );
         if let Some(source) = law_error {
             return Err(law_failed(self.integrator.t(), &source));
@@ -289,27 +299,59 @@ impl World<StateFeedback> for PaperWorld {
         self.law = out.law;
         self.setpoint = out.setpoint;
         self.truth.rotor_speed_rad_s = out.rotor_speeds_rad_s;
-        for _ in 0..self.substeps {
-            let next = self.step_index + 1;
-            let t_next = self.step_time(next);
+        let h = self.physics_step_s;
+        let last = self.step_index + u64::from(self.substeps);
+        // Dormand–Prince lands on every physics sub-step; Radau only on the tick (and the
+        // breakpoints), taking steps as long as the tick, and samples the sub-steps from its
+        // collocation polynomial.
+        let mut land = match self.integrator.method() {
+            Method::Dopri5 => self.step_index + 1,
+            Method::Radau5 => last,
+        };
+        let mut truth = self.truth;
+        let mut next = self.step_index + 1;
+        let mut unsampled = false;
+        loop {
+            let t_land = step_time(h, land);
             loop {
                 let t0 = self.integrator.t();
                 let seg_end = self
                     .breakpoints
                     .iter()
                     .copied()
-                    .find(|&b| b > t0 && b < t_next)
-                    .unwrap_or(t_next);
-                self.advance_segment(0.5 * (t0 + seg_end), seg_end)?;
-                if seg_end >= t_next {
+                    .find(|&b| b > t0 && b < t_land)
+                    .unwrap_or(t_land);
+                self.advance_segment(0.5 * (t0 + seg_end), seg_end, |t_reached, at| {
+                    while next <= last && step_time(h, next) <= t_reached {
+                        let t = step_time(h, next);
+                        let Some(x) = at(t) else {
+                            unsampled = true;
+                            return;
+                        };
+                        truth.t = t;
+                        truth.x = x;
+                        on_step(&truth);
+                        next += 1;
+                    }
+                })?;
+                if unsampled {
+                    return Err(SimError::Dynamics(DynamicsError::InvalidStep {
+                        what: "a physics sub-step fell outside the integrator's last step",
+                    }));
+                }
+                if seg_end >= t_land {
                     break;
                 }
             }
-            self.step_index = next;
-            self.truth.t = self.integrator.t();
-            self.truth.x = *self.integrator.state();
-            on_step(&self.truth);
+            if land == last {
+                break;
+            }
+            land += 1;
         }
+        self.step_index = last;
+        self.truth = truth;
+        self.truth.t = self.integrator.t();
+        self.truth.x = *self.integrator.state();
         Ok(())
     }
 
@@ -319,6 +361,18 @@ impl World<StateFeedback> for PaperWorld {
 
     fn t(&self) -> f64 {
         self.integrator.t()
+    }
+}
+
+/// The time of physics step `i` [s] for steps of `physics_step_s`, computed from the integer
+/// index so that tick times are exact multiples of the step (i · 1 ms lands exactly on 8 s,
+/// 5 s, ...).
+fn step_time(physics_step_s: f64, i: u64) -> f64 {
+    let per_second = (1.0 / physics_step_s).round();
+    if (per_second * physics_step_s - 1.0).abs() < 1e-12 {
+        i as f64 / per_second
+    } else {
+        i as f64 * physics_step_s
     }
 }
 

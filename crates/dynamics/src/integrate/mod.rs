@@ -1,5 +1,7 @@
-//! ODE integrators: fixed-step classical Runge–Kutta 4 and an adaptive Dormand–Prince 5(4)
-//! stepper with error control.
+//! ODE integrators: fixed-step classical Runge–Kutta 4, an adaptive Dormand–Prince 5(4)
+//! stepper with error control, and the stiff Radau IIA order-5 stepper [`Radau5`] (implicit,
+//! after Hairer & Wanner's RADAU5), with [`Adaptive`] choosing between the two adaptive ones by
+//! [`Method`].
 //!
 //! Both take the derivative as a closure `f(t, x) -> Result<ẋ, DynamicsError>`, so a control law
 //! can be evaluated *inside* the derivative (continuous-time control), which is how the paper's
@@ -9,8 +11,13 @@
 //! samples.
 
 use nalgebra::SVector;
+use serde::{Deserialize, Serialize};
 
 use crate::DynamicsError;
+
+mod radau;
+
+pub use radau::Radau5;
 
 /// One classical RK4 step of size `dt` from (t, x).
 #[inline]
@@ -68,8 +75,12 @@ pub struct IntegratorStats {
     pub accepted: usize,
     /// Rejected steps.
     pub rejected: usize,
-    /// Derivative evaluations.
+    /// Derivative evaluations (Jacobian columns included).
     pub evaluations: usize,
+    /// Jacobians formed (by forward differences; [`Radau5`] only).
+    pub jacobians: usize,
+    /// Factorisations of the Newton iteration matrices ([`Radau5`] only).
+    pub factorizations: usize,
 }
 
 // Dormand & Prince (1980) RK5(4)7M coefficients.
@@ -255,6 +266,131 @@ impl<const N: usize> Dopri5<N> {
                         h_min: cfg.h_min,
                     });
                 }
+            }
+        }
+    }
+}
+
+/// Which adaptive integrator integrates a continuous-time loop (config `sim.integrator`:
+/// `"radau5"` or `"dopri5"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// [`Radau5`]: implicit Radau IIA of order 5, for stiff loops (the default: the paper's
+    /// Table-1 loop is stiff).
+    #[default]
+    Radau5,
+    /// [`Dopri5`]: explicit Dormand–Prince 5(4), stability-limited on stiff loops.
+    Dopri5,
+}
+
+impl Method {
+    /// Every method, in the order of [`Method::as_str`]'s names.
+    pub const ALL: [Method; 2] = [Method::Radau5, Method::Dopri5];
+
+    /// The method's name in configuration files: `"radau5"` or `"dopri5"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Radau5 => "radau5",
+            Method::Dopri5 => "dopri5",
+        }
+    }
+
+    /// The method called `name` ([`Method::as_str`]), if any.
+    pub fn from_name(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.as_str() == name)
+    }
+}
+
+/// An adaptive stepper of either [`Method`], with the interface both share: land exactly on a
+/// requested time, keep the step-size estimate (and, for Radau, the Jacobian) across calls.
+#[derive(Debug, Clone)]
+pub enum Adaptive<const N: usize> {
+    /// The implicit stiff stepper.
+    Radau5(Radau5<N>),
+    /// The explicit stepper.
+    Dopri5(Dopri5<N>),
+}
+
+impl<const N: usize> Adaptive<N> {
+    /// A stepper of `method` at (t0, x0).
+    pub fn new(method: Method, config: AdaptiveConfig, t0: f64, x0: SVector<f64, N>) -> Self {
+        match method {
+            Method::Radau5 => Adaptive::Radau5(Radau5::new(config, t0, x0)),
+            Method::Dopri5 => Adaptive::Dopri5(Dopri5::new(config, t0, x0)),
+        }
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        match self {
+            Adaptive::Radau5(_) => Method::Radau5,
+            Adaptive::Dopri5(_) => Method::Dopri5,
+        }
+    }
+
+    /// Current time [s].
+    pub fn t(&self) -> f64 {
+        match self {
+            Adaptive::Radau5(s) => s.t(),
+            Adaptive::Dopri5(s) => s.t(),
+        }
+    }
+
+    /// Current state.
+    pub fn state(&self) -> &SVector<f64, N> {
+        match self {
+            Adaptive::Radau5(s) => s.state(),
+            Adaptive::Dopri5(s) => s.state(),
+        }
+    }
+
+    /// Counters since construction.
+    pub fn stats(&self) -> IntegratorStats {
+        match self {
+            Adaptive::Radau5(s) => s.stats(),
+            Adaptive::Dopri5(s) => s.stats(),
+        }
+    }
+
+    /// Integrates exactly to `t_target` ([`Radau5::advance_to`], [`Dopri5::advance_to`]).
+    pub fn advance_to<F>(&mut self, f: F, t_target: f64) -> Result<(), DynamicsError>
+    where
+        F: FnMut(f64, &SVector<f64, N>) -> Result<SVector<f64, N>, DynamicsError>,
+    {
+        match self {
+            Adaptive::Radau5(s) => s.advance_to(f, t_target),
+            Adaptive::Dopri5(s) => s.advance_to(f, t_target),
+        }
+    }
+
+    /// Integrates exactly to `t_target`, calling `each_step` with the time reached and the
+    /// stepper's interpolant after every accepted step of [`Radau5`] (its collocation
+    /// polynomial over that step, [`Radau5::interpolate`]), or once at `t_target` for
+    /// [`Dopri5`] (which has no dense output here: only the end point).
+    pub fn advance_to_observed<F, G>(
+        &mut self,
+        f: F,
+        t_target: f64,
+        mut each_step: G,
+    ) -> Result<(), DynamicsError>
+    where
+        F: FnMut(f64, &SVector<f64, N>) -> Result<SVector<f64, N>, DynamicsError>,
+        G: FnMut(f64, &dyn Fn(f64) -> Option<SVector<f64, N>>),
+    {
+        match self {
+            Adaptive::Radau5(s) => s.advance_to_observed(f, t_target, |r| {
+                each_step(r.t(), &|t| r.interpolate(t));
+            }),
+            #[expect(
+                clippy::float_cmp,
+                reason = "only the end point itself is known without dense output"
+            )]
+            Adaptive::Dopri5(s) => {
+                s.advance_to(f, t_target)?;
+                let (t_end, x) = (s.t(), *s.state());
+                each_step(t_end, &|t| (t == t_end).then_some(x));
+                Ok(())
             }
         }
     }

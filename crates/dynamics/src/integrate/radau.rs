@@ -66,8 +66,10 @@ const TI33: f64 = -0.596_039_204_828_224_9;
 
 /// Newton iterations per step before the step is retried with h/2.
 const NIT: usize = 7;
-/// The Jacobian is kept while Newton's contraction stays at or below this.
-const THET: f64 = 1e-3;
+/// The Jacobian is kept while Newton's contraction stays at or below this: RADAU5's advice
+/// for costly Jacobians (here N derivative evaluations and a new factorisation, against three
+/// evaluations per Newton iteration).
+const THET: f64 = 0.1;
 /// A factorisation is reused for a step within this ratio of the step it was made for.
 const REUSE_LO: f64 = 0.99;
 const REUSE_HI: f64 = 1.2;
@@ -513,7 +515,7 @@ impl<const N: usize> Radau5<N> {
         let scal = self
             .x
             .zip_map(&x_new, |a, b| cfg.atol + cfg.rtol * a.abs().max(b.abs()));
-        let f2 = (z[0] * DD1 + z[1] * DD2 + z[2] * DD3) / h;
+        let f2 = (z[0] * DD1 + z[1] * DD2 + z[2] * DD3) * h.recip();
         let mut e = f2 + y0;
         lu_solve(&self.lu_real, &self.perm_real, &mut e);
         let mut err = rms(&e, &scal);
@@ -537,10 +539,10 @@ impl<const N: usize> Radau5<N> {
     fn accept(&mut self, h: f64, z: &[SVector<f64, N>; 3]) {
         self.stats.accepted += 1;
         self.x += z[2];
-        let c0 = (z[1] - z[2]) / C2M1;
-        let ak = (z[0] - z[1]) / C1MC2;
-        let acont3 = (ak - z[0] / C1) / C2;
-        let c1 = (ak - c0) / C1M1;
+        let c0 = (z[1] - z[2]) * C2M1.recip();
+        let ak = (z[0] - z[1]) * C1MC2.recip();
+        let acont3 = (ak - z[0] * C1.recip()) * C2.recip();
+        let c1 = (ak - c0) * C1M1.recip();
         let c2 = c1 - acont3;
         self.cont = [c0, c1, c2];
         self.h_old = h;

@@ -10,7 +10,7 @@
 //!   solves one real and one complex N × N system instead of one 3N × 3N system;
 //! * the Jacobian ∂f/∂x is formed by **forward differences** (N evaluations) and **reused**
 //!   across steps — and across [`Radau5::advance_to`] calls — while Newton converges fast
-//!   (contraction θ ≤ 10⁻³); the two LU factorisations are reused while the step size is
+//!   (contraction θ ≤ 0.1); the two LU factorisations are reused while the step size is
 //!   unchanged (a caller landing on equally spaced sample times keeps one factorisation for
 //!   as long as the Jacobian lasts);
 //! * the embedded **error estimate** (E₁⁻¹ (f(x₀) + Σ eᵢ zᵢ / h), refined once after a rejection)

@@ -6,16 +6,18 @@
 //! ([`crate::vision_run`]); [`paper_scenario`] refuses them with
 //! [`ScenarioError::NotAvailable`] because they are not paper-profile scenarios.
 
+use std::cell::Cell;
+
 use nalgebra::SMatrix;
 use quadd_controller::altitude::{AltitudeGuards, AltitudeLaw};
 use quadd_controller::attitude::AttitudeLaw;
-use quadd_controller::mode2::{self, LinearFeedback};
+use quadd_controller::mode2::{self, Gain, LinearFeedback};
 use quadd_controller::profile::paper_supervisor;
 use quadd_controller::{ControllerConfig, ControllerError, Setpoint, SwitchPolicy};
-use quadd_dynamics::State;
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
 use quadd_dynamics::integrate::AdaptiveConfig;
 use quadd_dynamics::state;
+use quadd_dynamics::{Params, State};
 
 use crate::config::Config;
 
@@ -112,6 +114,36 @@ pub fn paper_run(scenario: PaperScenario, config: &Config, duration_s: Option<f6
     }
 }
 
+thread_local! {
+    /// The last mode-2 LQR design made on this thread: the vehicle, the diagonals of Q and R,
+    /// and the gain.
+    static LAST_LQR: Cell<Option<(Params, [f64; 12], [f64; 4], Gain)>> = const { Cell::new(None) };
+}
+
+/// The mode-2 LQR gain for `params` and the diagonal weights `q_diag`, `r_diag`
+/// ([`mode2::lqr_gain`]: the continuous Riccati solve, ≈ 1.8 ms, about a tenth of an Example 3
+/// run). A pure function of its inputs, so the last result on this thread is reused when they
+/// are equal (`run_scenario` and Monte Carlo fly the same vehicle run after run); the gain is
+/// the same bit for bit.
+fn lqr_gain_cached(
+    params: &Params,
+    q_diag: &[f64; 12],
+    r_diag: &[f64; 4],
+) -> Result<Gain, ControllerError> {
+    if let Some((p, q, r, k)) = LAST_LQR.with(Cell::get)
+        && p == *params
+        && q == *q_diag
+        && r == *r_diag
+    {
+        return Ok(k);
+    }
+    let q = SMatrix::<f64, 12, 12>::from_diagonal(&SMatrix::<f64, 12, 1>::from(*q_diag));
+    let r = SMatrix::<f64, 4, 4>::from_diagonal(&SMatrix::<f64, 4, 1>::from(*r_diag));
+    let (k, _) = mode2::lqr_gain(params, &q, &r)?;
+    LAST_LQR.with(|l| l.set(Some((*params, *q_diag, *r_diag, k))));
+    Ok(k)
+}
+
 /// The paper profile's controller with the gains of `[controller]`: Lemma 1 (K, B), Lemma 2
 /// (α, β) with the paper guards, mode-2 continuous LQR with Q = diag(q), R = diag(r) on the
 /// hover linearization, and the paper supervisor with `policy` and `blend_s`.
@@ -122,9 +154,7 @@ pub fn paper_controller(
     let c = &config.controller;
     let params = &config.paper_vehicle();
     let guards = AltitudeGuards::paper(params);
-    let q = SMatrix::<f64, 12, 12>::from_diagonal(&SMatrix::<f64, 12, 1>::from(c.lqr_q_diag));
-    let r = SMatrix::<f64, 4, 4>::from_diagonal(&SMatrix::<f64, 4, 1>::from(c.lqr_r_diag));
-    let (k, _) = mode2::lqr_gain(params, &q, &r)?;
+    let k = lqr_gain_cached(params, &c.lqr_q_diag, &c.lqr_r_diag)?;
     let mut supervisor = paper_supervisor(policy);
     supervisor.blend_s = c.blend_s;
     Ok(ControllerConfig {
@@ -148,6 +178,33 @@ pub fn paper_controller(
 )]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cached_lqr_gain_is_the_fresh_solve_and_follows_its_inputs() {
+        let params = Params::default();
+        let (q, r) = ([1.0; 12], [1.0; 4]);
+        let fresh = |p: &Params, q: &[f64; 12], r: &[f64; 4]| {
+            let qm = SMatrix::<f64, 12, 12>::from_diagonal(&SMatrix::<f64, 12, 1>::from(*q));
+            let rm = SMatrix::<f64, 4, 4>::from_diagonal(&SMatrix::<f64, 4, 1>::from(*r));
+            mode2::lqr_gain(p, &qm, &rm).unwrap().0
+        };
+        let k1 = lqr_gain_cached(&params, &q, &r).unwrap();
+        assert_eq!(k1, fresh(&params, &q, &r));
+        assert_eq!(lqr_gain_cached(&params, &q, &r).unwrap(), k1, "reused");
+        // Another weight, another vehicle: a new design, not the cached one.
+        let mut q2 = q;
+        q2[2] = 50.0;
+        let k2 = lqr_gain_cached(&params, &q2, &r).unwrap();
+        assert_eq!(k2, fresh(&params, &q2, &r));
+        assert_ne!(k2, k1);
+        let heavier = Params {
+            m: params.m * 1.5,
+            ..params
+        };
+        let k3 = lqr_gain_cached(&heavier, &q2, &r).unwrap();
+        assert_eq!(k3, fresh(&heavier, &q2, &r));
+        assert_ne!(k3, k2);
+    }
     use nalgebra::Vector4;
     use quadd_controller::Controller;
     use quadd_controller::profile::paper_config;

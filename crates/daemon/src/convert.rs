@@ -49,6 +49,7 @@
 //! the checksum (≈ 8 %, `mavlink_crc`, four bytes per step).
 
 pub mod dialect;
+mod json;
 pub mod mcap_writer;
 
 use std::collections::BTreeMap;
@@ -59,13 +60,13 @@ use std::time::Instant;
 
 use quadd_files::AtomicFile;
 
-use serde_json::ser::{CompactFormatter, Formatter};
 use serde_json::{Value, json};
 
 use crate::progress::{Progress, Unit};
 use crate::run::{DaemonError, Outcome};
 use crate::topics::PoseSample;
 use dialect::{CType, MessageDef};
+use json::Json;
 
 /// Start-of-frame marker of MAVLink 2.
 const STX_V2: u8 = 0xFD;
@@ -354,121 +355,128 @@ fn probe(b: &[u8], p: usize) -> Probe {
     }
 }
 
+/// Longest JSON [`write_message_json`] writes for `m` [bytes]: the header, then per field a
+/// comma, its key and the longest value of its type ([`json::MAX_NUMBER`] per number, the
+/// escaped string bound for `char[N]`).
+fn max_message_json(m: &MessageDef) -> usize {
+    let header = br#"{"_sysid":255,"_compid":255,"_seq":255,"_mavlink":2"#.len();
+    let fields: usize = m
+        .fields
+        .iter()
+        .map(|f| {
+            let value = if f.string {
+                json::max_string(f.count)
+            } else if f.array {
+                2 + f.count * (json::MAX_NUMBER + 1)
+            } else {
+                json::MAX_NUMBER
+            };
+            1 + f.key.len() + value
+        })
+        .sum();
+    header + fields + 1
+}
+
+/// Longest JSON [`write_pose_json`] writes [bytes]: its fixed text and eight numbers, two
+/// integers.
+const MAX_POSE_JSON: usize = 160 + 10 * json::MAX_NUMBER;
+
 /// Writes `m`'s payload `p` (zero-extended to the full length) as the JSON object of a
-/// converted message into `out`.
-fn write_message_json(out: &mut Vec<u8>, m: &MessageDef, r: &Record, p: &[u8]) {
-    let mut f = CompactFormatter;
-    out.extend_from_slice(b"{\"_sysid\":");
-    let _ = f.write_u8(out, r.sysid);
-    out.extend_from_slice(b",\"_compid\":");
-    let _ = f.write_u8(out, r.compid);
-    out.extend_from_slice(b",\"_seq\":");
-    let _ = f.write_u8(out, r.seq);
-    out.extend_from_slice(if r.v2 {
+/// converted message into `j` (at least [`max_message_json`] bytes long).
+fn write_message_json(j: &mut Json<'_>, m: &MessageDef, r: &Record, p: &[u8]) {
+    j.put(b"{\"_sysid\":");
+    j.int(r.sysid);
+    j.put(b",\"_compid\":");
+    j.int(r.compid);
+    j.put(b",\"_seq\":");
+    j.int(r.seq);
+    j.put(if r.v2 {
         b",\"_mavlink\":2"
     } else {
         b",\"_mavlink\":1"
     });
     for field in m.fields {
-        out.push(b',');
-        out.extend_from_slice(field.key.as_bytes());
+        j.byte(b',');
+        j.put(field.key.as_bytes());
         let bytes = p.get(field.offset..field.offset + field.ty.size() * field.count);
         let Some(bytes) = bytes else {
             // Cannot happen: `p` has the full length.
-            out.extend_from_slice(b"null");
+            j.put(b"null");
             continue;
         };
         if field.string {
             let end = bytes.iter().position(|&c| c == 0).unwrap_or(bytes.len());
-            let s = String::from_utf8_lossy(&bytes[..end]);
-            let _ = serde_json::to_writer(&mut *out, s.as_ref());
+            j.string(&String::from_utf8_lossy(&bytes[..end]));
         } else if field.array {
-            out.push(b'[');
+            j.byte(b'[');
             for (i, e) in bytes.chunks_exact(field.ty.size()).enumerate() {
                 if i > 0 {
-                    out.push(b',');
+                    j.byte(b',');
                 }
-                write_scalar(out, field.ty, e);
+                write_scalar(j, field.ty, e);
             }
-            out.push(b']');
+            j.byte(b']');
         } else {
-            write_scalar(out, field.ty, bytes);
+            write_scalar(j, field.ty, bytes);
         }
     }
-    out.push(b'}');
+    j.byte(b'}');
 }
 
 /// One little-endian scalar of type `ty` from `e` (exactly its size) as JSON.
-fn write_scalar(out: &mut Vec<u8>, ty: CType, e: &[u8]) {
+fn write_scalar(j: &mut Json<'_>, ty: CType, e: &[u8]) {
     // Fixed-size reads (a short slice, which cannot happen, reads as 0): no length-dependent
     // copy per field.
     fn le<const N: usize>(e: &[u8]) -> [u8; N] {
         e.first_chunk::<N>().copied().unwrap_or([0; N])
     }
-    let mut f = CompactFormatter;
-    let _ = match ty {
-        CType::U8 => f.write_u8(out, le::<1>(e)[0]),
-        CType::I8 => f.write_i8(out, i8::from_le_bytes(le(e))),
-        CType::U16 => f.write_u16(out, u16::from_le_bytes(le(e))),
-        CType::I16 => f.write_i16(out, i16::from_le_bytes(le(e))),
-        CType::U32 => f.write_u32(out, u32::from_le_bytes(le(e))),
-        CType::I32 => f.write_i32(out, i32::from_le_bytes(le(e))),
-        CType::U64 => f.write_u64(out, u64::from_le_bytes(le(e))),
-        CType::I64 => f.write_i64(out, i64::from_le_bytes(le(e))),
-        CType::F32 => {
-            let v = f32::from_le_bytes(le(e));
-            if v.is_finite() {
-                f.write_f32(out, v)
-            } else {
-                f.write_null(out)
-            }
-        }
-        CType::F64 => {
-            let v = f64::from_le_bytes(le(e));
-            if v.is_finite() {
-                f.write_f64(out, v)
-            } else {
-                f.write_null(out)
-            }
-        }
+    match ty {
+        CType::U8 => j.int(le::<1>(e)[0]),
+        CType::I8 => j.int(i8::from_le_bytes(le(e))),
+        CType::U16 => j.int(u16::from_le_bytes(le(e))),
+        CType::I16 => j.int(i16::from_le_bytes(le(e))),
+        CType::U32 => j.int(u32::from_le_bytes(le(e))),
+        CType::I32 => j.int(i32::from_le_bytes(le(e))),
+        CType::U64 => j.int(u64::from_le_bytes(le(e))),
+        CType::I64 => j.int(i64::from_le_bytes(le(e))),
+        CType::F32 => j.f32(f32::from_le_bytes(le(e))),
+        CType::F64 => j.f64(f64::from_le_bytes(le(e))),
         CType::Char => {
             // A lone `char` (not an array): a one-character string.
             let c = le::<1>(e);
             let end = usize::from(c[0] != 0);
-            serde_json::to_writer(&mut *out, String::from_utf8_lossy(&c[..end]).as_ref())
-                .map_err(std::io::Error::other)
+            j.string(&String::from_utf8_lossy(&c[..end]));
         }
-    };
+    }
 }
 
-/// Writes `/pose` as `foxglove.PoseInFrame` (plus quadd's `t` [s]) into `out`, as
-/// [`crate::recorder`] writes it: `timestamp` from `ns` [ns since the epoch], position NED
-/// [m], orientation `xyzw`. The bytes are those `serde_json` writes for the same object
-/// (test `pose_json_is_serde_json_s`), without its per-key escaping.
-fn write_pose_json(out: &mut Vec<u8>, t: f64, ns: u64, p: [f64; 3], q: [f64; 4]) {
-    let mut f = CompactFormatter;
-    let mut num = |out: &mut Vec<u8>, key: &[u8], v: f64| {
-        out.extend_from_slice(key);
-        let _ = if v.is_finite() {
-            f.write_f64(out, v)
-        } else {
-            f.write_null(out)
-        };
-    };
-    num(out, b"{\"t\":", t);
-    out.extend_from_slice(b",\"timestamp\":{\"sec\":");
-    let _ = CompactFormatter.write_u64(out, ns / 1_000_000_000);
-    out.extend_from_slice(b",\"nsec\":");
-    let _ = CompactFormatter.write_u32(out, (ns % 1_000_000_000) as u32);
-    out.extend_from_slice(b"},\"frame_id\":\"ned\",\"pose\":");
-    num(out, b"{\"position\":{\"x\":", p[0]);
-    num(out, b",\"y\":", p[1]);
-    num(out, b",\"z\":", p[2]);
-    num(out, b"},\"orientation\":{\"x\":", q[0]);
-    num(out, b",\"y\":", q[1]);
-    num(out, b",\"z\":", q[2]);
-    num(out, b",\"w\":", q[3]);
-    out.extend_from_slice(b"}}}");
+/// Writes `/pose` as `foxglove.PoseInFrame` (plus quadd's `t` [s]) into `j` (at least
+/// [`MAX_POSE_JSON`] bytes long), as [`crate::recorder`] writes it: `timestamp` from `ns` [ns
+/// since the epoch], position NED [m], orientation `xyzw`. The bytes are those `serde_json`
+/// writes for the same object (test `pose_json_is_serde_json_s`), without its per-key
+/// escaping.
+fn write_pose_json(j: &mut Json<'_>, t: f64, ns: u64, p: [f64; 3], q: [f64; 4]) {
+    j.put(b"{\"t\":");
+    j.f64(t);
+    j.put(b",\"timestamp\":{\"sec\":");
+    j.int(ns / 1_000_000_000);
+    j.put(b",\"nsec\":");
+    j.int((ns % 1_000_000_000) as u32);
+    j.put(b"},\"frame_id\":\"ned\",\"pose\":{\"position\":{\"x\":");
+    j.f64(p[0]);
+    j.put(b",\"y\":");
+    j.f64(p[1]);
+    j.put(b",\"z\":");
+    j.f64(p[2]);
+    j.put(b"},\"orientation\":{\"x\":");
+    j.f64(q[0]);
+    j.put(b",\"y\":");
+    j.f64(q[1]);
+    j.put(b",\"z\":");
+    j.f64(q[2]);
+    j.put(b",\"w\":");
+    j.f64(q[3]);
+    j.put(b"}}}");
 }
 
 /// Message id of ATTITUDE.
@@ -485,6 +493,21 @@ struct PoseState {
     position_seen: [bool; 256],
     /// LOCAL_POSITION_NED x, y, z [m] of the pose system.
     position: [f64; 3],
+    /// Payload offsets of LOCAL_POSITION_NED x, y, z and ATTITUDE roll, pitch, yaw (`f32`s),
+    /// from the dialect table.
+    position_at: [Option<usize>; 3],
+    attitude_at: [Option<usize>; 3],
+}
+
+/// The payload offsets of the `f32` fields `names` of message `id`.
+fn f32_offsets(id: u32, names: [&str; 3]) -> [Option<usize>; 3] {
+    names.map(|name| {
+        dialect::message(id)?
+            .fields
+            .iter()
+            .find(|f| f.name == name && f.ty == CType::F32 && f.count == 1)
+            .map(|f| f.offset)
+    })
 }
 
 /// The MCAP side of a conversion.
@@ -502,6 +525,10 @@ struct Output {
     t0_us: Option<u64>,
     pose: PoseState,
     poses: u64,
+    /// The JSON of the message being written (as long as the longest the dialect can need).
+    scratch: Vec<u8>,
+    /// The payload being decoded, zero-extended to its message's full length.
+    payload: [u8; 256],
 }
 
 impl Output {
@@ -541,6 +568,17 @@ impl Output {
         res.map_err(|e| self.err(e))
     }
 
+    /// Writes the first `n` bytes of `scratch` as one message on `channel` at `t_us` [µs].
+    fn write_scratch(&mut self, channel: u16, t_us: u64, n: usize) -> Result<(), ConvertError> {
+        self.sequence = self.sequence.wrapping_add(1);
+        let ns = t_us.saturating_mul(1000);
+        let json = &self.scratch[..n];
+        let res = self.mcap.message(channel, self.sequence, ns, |out| {
+            out.extend_from_slice(json);
+        });
+        res.map_err(|e| self.err(e))
+    }
+
     fn record(&mut self, b: &[u8], r: &Record) -> Result<(), ConvertError> {
         self.t0_us.get_or_insert(r.t_us);
         let idx = if r.known {
@@ -553,13 +591,15 @@ impl Output {
         };
         // The payload zero-extended to the full length (MAVLink 2 truncates trailing zeros).
         let n = r.payload_len.min(m.len);
-        let mut payload = [0u8; 256];
-        payload[..n].copy_from_slice(&b[r.payload..r.payload + n]);
-        let payload = &payload[..m.len];
+        self.payload[..n].copy_from_slice(&b[r.payload..r.payload + n]);
+        self.payload[n..m.len].fill(0);
         let ch = self.channel_for(idx, m)?;
-        self.write_msg(ch, r.t_us, |out| write_message_json(out, m, r, payload))?;
+        let mut j = Json::new(&mut self.scratch);
+        write_message_json(&mut j, m, r, &self.payload[..m.len]);
+        let len = j.len();
+        self.write_scratch(ch, r.t_us, len)?;
         self.counts[idx] += 1;
-        self.update_pose(m, r, payload)
+        self.update_pose(m, r)
     }
 
     fn unknown_channel(&mut self) -> Result<u16, ConvertError> {
@@ -622,16 +662,17 @@ impl Output {
         Ok(c)
     }
 
-    fn update_pose(&mut self, m: &MessageDef, r: &Record, p: &[u8]) -> Result<(), ConvertError> {
-        let f32_at = |name: &str| -> f64 {
-            m.fields
-                .iter()
-                .find(|f| f.name == name)
-                .and_then(|f| p.get(f.offset..f.offset + 4))
-                .map_or(f64::NAN, |b| {
-                    f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                })
+    /// Updates the pose state with message `m` (its payload in `self.payload`), and writes a
+    /// `/pose` for an ATTITUDE of the pose system once its position is known.
+    fn update_pose(&mut self, m: &MessageDef, r: &Record) -> Result<(), ConvertError> {
+        let p = &self.payload;
+        let f32_at = |at: Option<usize>| -> f64 {
+            at.and_then(|o| p.get(o..o + 4)).map_or(f64::NAN, |b| {
+                f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            })
         };
+        let [px, py, pz] = self.pose.position_at;
+        let [roll, pitch, yaw] = self.pose.attitude_at;
         let s = usize::from(r.sysid);
         match m.id {
             LOCAL_POSITION_NED_ID => {
@@ -640,7 +681,7 @@ impl Output {
                     self.pose.system = Some(r.sysid);
                 }
                 if self.pose.system == Some(r.sysid) {
-                    self.pose.position = [f32_at("x"), f32_at("y"), f32_at("z")];
+                    self.pose.position = [f32_at(px), f32_at(py), f32_at(pz)];
                 }
                 Ok(())
             }
@@ -663,9 +704,9 @@ impl Output {
                     0.0,
                     0.0,
                     0.0,
-                    f32_at("roll"),
-                    f32_at("pitch"),
-                    f32_at("yaw"),
+                    f32_at(roll),
+                    f32_at(pitch),
+                    f32_at(yaw),
                     0.0,
                     0.0,
                     0.0,
@@ -679,9 +720,10 @@ impl Output {
                 let ch = self.pose_channel()?;
                 let ns = r.t_us.saturating_mul(1000);
                 let q = pose.orientation_xyzw;
-                self.write_msg(ch, r.t_us, |out| {
-                    write_pose_json(out, t, ns, [x, y, z], q);
-                })?;
+                let mut j = Json::new(&mut self.scratch);
+                write_pose_json(&mut j, t, ns, [x, y, z], q);
+                let len = j.len();
+                self.write_scratch(ch, r.t_us, len)?;
                 self.poses += 1;
                 Ok(())
             }
@@ -749,8 +791,20 @@ fn convert_stream(
             attitude_seen: [false; 256],
             position_seen: [false; 256],
             position: [0.0; 3],
+            position_at: f32_offsets(LOCAL_POSITION_NED_ID, ["x", "y", "z"]),
+            attitude_at: f32_offsets(ATTITUDE_ID, ["roll", "pitch", "yaw"]),
         },
         poses: 0,
+        scratch: vec![
+            0;
+            dialect::MESSAGES
+                .iter()
+                .map(max_message_json)
+                .max()
+                .unwrap_or(0)
+                .max(MAX_POSE_JSON)
+        ],
+        payload: [0; 256],
     };
     let mut stats = ConvertStats {
         bytes: total,
@@ -1271,13 +1325,147 @@ mod tests {
                     },
                 },
             };
-            let mut ours = Vec::new();
+            let mut buf = vec![0u8; MAX_POSE_JSON];
+            let mut ours = Json::new(&mut buf);
             write_pose_json(&mut ours, t, ns, p, q);
+            let n = ours.len();
             assert_eq!(
-                String::from_utf8(ours).unwrap(),
+                String::from_utf8(buf[..n].to_vec()).unwrap(),
                 serde_json::to_string(&j).unwrap()
             );
         }
+    }
+
+    /// One element of a field, serialized by serde_json itself (non-finite floats as `null`).
+    enum Element {
+        Int(i128),
+        F32(f32),
+        F64(f64),
+    }
+
+    impl serde::Serialize for Element {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            match *self {
+                // Through the narrowest type serde_json would get, as today's writer does.
+                Element::Int(v) => match u64::try_from(v) {
+                    Ok(u) => s.serialize_u64(u),
+                    Err(_) => s.serialize_i64(v as i64),
+                },
+                Element::F32(v) => s.serialize_f32(v),
+                Element::F64(v) => s.serialize_f64(v),
+            }
+        }
+    }
+
+    fn element(ty: CType, e: &[u8]) -> Element {
+        let mut b = [0u8; 8];
+        b[..e.len()].copy_from_slice(e);
+        match ty {
+            CType::U8 | CType::Char => Element::Int(b[0].into()),
+            CType::I8 => Element::Int((b[0] as i8).into()),
+            CType::U16 => Element::Int(u16::from_le_bytes([b[0], b[1]]).into()),
+            CType::I16 => Element::Int(i16::from_le_bytes([b[0], b[1]]).into()),
+            CType::U32 => Element::Int(u32::from_le_bytes([b[0], b[1], b[2], b[3]]).into()),
+            CType::I32 => Element::Int(i32::from_le_bytes([b[0], b[1], b[2], b[3]]).into()),
+            CType::U64 => Element::Int(u64::from_le_bytes(b).into()),
+            CType::I64 => Element::Int(i64::from_le_bytes(b).into()),
+            CType::F32 => Element::F32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            CType::F64 => Element::F64(f64::from_le_bytes(b)),
+        }
+    }
+
+    /// The JSON of a converted message built with serde_json's own serializer: the
+    /// reference `write_message_json` must equal byte for byte.
+    fn reference_message_json(m: &MessageDef, r: &Record, p: &[u8]) -> String {
+        use serde::ser::{SerializeMap, Serializer};
+        let mut out = Vec::new();
+        let mut ser = serde_json::Serializer::new(&mut out);
+        let mut map = ser.serialize_map(None).unwrap();
+        map.serialize_entry("_sysid", &r.sysid).unwrap();
+        map.serialize_entry("_compid", &r.compid).unwrap();
+        map.serialize_entry("_seq", &r.seq).unwrap();
+        map.serialize_entry("_mavlink", &if r.v2 { 2 } else { 1 })
+            .unwrap();
+        for f in m.fields {
+            let b = &p[f.offset..f.offset + f.ty.size() * f.count];
+            if f.string {
+                let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+                map.serialize_entry(f.name, &*String::from_utf8_lossy(&b[..end]))
+                    .unwrap();
+            } else if f.array {
+                let v: Vec<Element> = b
+                    .chunks_exact(f.ty.size())
+                    .map(|e| element(f.ty, e))
+                    .collect();
+                map.serialize_entry(f.name, &v).unwrap();
+            } else {
+                map.serialize_entry(f.name, &element(f.ty, b)).unwrap();
+            }
+        }
+        SerializeMap::end(map).unwrap();
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn message_json_is_serde_json_s_for_every_message_of_the_dialect() {
+        // GIVEN every message of the dialect with 40 pseudo-random payloads each (every bit
+        // pattern: NaN and ±inf floats, negative integers, strings with invalid UTF-8, control
+        // characters and quotes), and payloads with the floats' most common byte patterns
+        let mut x = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut buf = vec![
+            0u8;
+            dialect::MESSAGES
+                .iter()
+                .map(max_message_json)
+                .max()
+                .unwrap()
+        ];
+        let mut checked = 0;
+        for m in dialect::MESSAGES {
+            for k in 0..40 {
+                let mut p = vec![0u8; m.len];
+                for b in &mut p {
+                    let r = next();
+                    *b = match k % 4 {
+                        // Plain random bytes.
+                        0 | 1 => r as u8,
+                        // Short ASCII, quotes, backslashes and control characters.
+                        2 => b"a\"\\\n\x01\x7f~ 0"[(r % 9) as usize],
+                        // Mostly small values: 0x00, 0x3f / 0x40 exponent bytes, 0xff.
+                        _ => [0x00, 0x3f, 0x40, 0xbf, 0xc0, 0xff, 0x80, 0x7f][(r % 8) as usize],
+                    };
+                }
+                let r = Record {
+                    t_us: 0,
+                    frame: 0,
+                    frame_len: 0,
+                    payload: 0,
+                    payload_len: m.len,
+                    msgid: m.id,
+                    sysid: next() as u8,
+                    compid: next() as u8,
+                    seq: next() as u8,
+                    v2: k % 3 != 0,
+                    signed: false,
+                    known: true,
+                };
+                let mut j = Json::new(&mut buf);
+                write_message_json(&mut j, m, &r, &p);
+                let n = j.len();
+                // THEN our bytes are serde_json's, and the text is within the bound
+                let ours = std::str::from_utf8(&buf[..n]).unwrap();
+                assert_eq!(ours, reference_message_json(m, &r, &p), "{}", m.name);
+                assert!(n <= max_message_json(m), "{}", m.name);
+                checked += 1;
+            }
+        }
+        assert!(checked > 10_000, "{checked}");
     }
 
     #[test]

@@ -419,9 +419,10 @@ impl VisionWorld {
                 camera.set_hidden_markers(covered)?;
                 let ok = if self.occluded {
                     false
-                } else if let Ok(img) = camera.render_with_pad(&x, &pad) {
-                    img.copy_to(&mut ring[slot])
-                        .map_err(quadd_vision::VisionError::from)?;
+                } else if camera
+                    .render_with_pad_into(&x, &pad, &mut ring[slot])
+                    .is_ok()
+                {
                     true
                 } else {
                     // The camera is at or below the pad plane (on the ground): nothing to see.

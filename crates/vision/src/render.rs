@@ -135,6 +135,11 @@ pub struct SyntheticCamera {
     warped: Mat,
     blurred: Mat,
     out: Mat,
+    /// The part of `warped` (and `blurred`) that may differ from the ground colour: the pad's
+    /// box of the last frame (grown by the blur kernel for `blurred`); the rest of both is
+    /// ground already, so a frame resets only this.
+    warped_dirty: Option<Rect>,
+    blurred_dirty: Option<Rect>,
     noise: Vec<i16>,
     rng: Rng,
     frames: u64,
@@ -205,6 +210,9 @@ impl SyntheticCamera {
             warped: zeros(cvcore::CV_8UC1)?,
             blurred: zeros(cvcore::CV_8UC1)?,
             out: zeros(cvcore::CV_8UC1)?,
+            // Both start all zeros, not ground: reset whole on the first frame.
+            warped_dirty: Some(Rect::new(0, 0, w, h)),
+            blurred_dirty: Some(Rect::new(0, 0, w, h)),
             noise,
             rng,
             frames: 0,
@@ -299,10 +307,48 @@ impl SyntheticCamera {
         self.render(&rel)
     }
 
+    /// [`SyntheticCamera::render_with_pad`] written into `out` (8-bit gray of the intrinsics'
+    /// size, reallocated only if it is not), the same bytes without the copy out of the
+    /// internal buffer. On an error `out` is left as it was.
+    pub fn render_with_pad_into(&mut self, x: &State, pad: &PadPose, out: &mut Mat) -> Result<()> {
+        let rel = pad.vehicle_in_pad_frame(x);
+        let blurred = self.resample(&rel)?;
+        let (w, h) = (self.intr.width, self.intr.height);
+        if out.rows() != h || out.cols() != w || out.typ() != cvcore::CV_8UC1 {
+            *out = Mat::new_rows_cols_with_default(h, w, cvcore::CV_8UC1, Scalar::all(0.0))?;
+        }
+        let lut = self.gain_lut();
+        let n = out.total();
+        let noise = match self.noise_offset(n) {
+            Some(off) => &self.noise[off..off + n],
+            None => &[],
+        };
+        let src: &Mat = if blurred { &self.blurred } else { &self.warped };
+        apply_gain_and_noise(&lut, src.data_bytes()?, noise, out.data_bytes_mut()?);
+        self.frames += 1;
+        Ok(())
+    }
+
     /// Renders the frame seen from vehicle state `x` (pinned order, NED/FRD) into the internal
     /// buffer and returns it (8-bit gray, intrinsics' size). Errors if the camera is not above
     /// the ground or the pose is not finite.
     pub fn render(&mut self, x: &State) -> Result<&Mat> {
+        let blurred = self.resample(x)?;
+        self.finish(blurred)
+    }
+
+    /// Resets `m`'s region `dirty` (if any) to the ground colour; afterwards all of `m` is.
+    fn reset_to_ground(m: &mut Mat, dirty: &mut Option<Rect>, ground: Scalar) -> Result<()> {
+        if let Some(r) = dirty.take() {
+            let mut part = Mat::roi_mut(m, r)?;
+            part.set_to_def(&ground)?;
+        }
+        Ok(())
+    }
+
+    /// The resampling (and blur) of a frame seen from `x` into `warped` (or `blurred`, then
+    /// `true`): everything before gain and noise.
+    fn resample(&mut self, x: &State) -> Result<bool> {
         if !x.iter().all(|v| v.is_finite()) {
             return Err(VisionError::NonFinite("render: vehicle state"));
         }
@@ -311,12 +357,14 @@ impl SyntheticCamera {
             VisionError::InvalidConfig("render: the camera must be above the ground (z < 0)".into())
         })?;
         let border = Scalar::all(self.cfg.ground_dn);
-        // Only the pad's image needs resampling; the rest of the frame is uniform ground.
-        self.warped.set_to_def(&border)?;
+        // Only the pad's image needs resampling; the rest of the frame is uniform ground
+        // (only last frame's pad box is reset: the rest still is).
+        Self::reset_to_ground(&mut self.warped, &mut self.warped_dirty, border)?;
         let Some(roi) = self.pad_bbox(&h_norm, level) else {
-            return self.finish(false);
+            return Ok(false);
         };
         let roi_rect = Rect::new(roi.0, roi.1, roi.2 - roi.0, roi.3 - roi.1);
+        self.warped_dirty = Some(roi_rect);
         let inv_norm = h_norm
             .try_inverse()
             .ok_or_else(|| VisionError::InvalidConfig("render: degenerate view".into()))?;
@@ -397,7 +445,8 @@ impl SyntheticCamera {
             let x1 = (roi.2 + r).min(self.intr.width);
             let y1 = (roi.3 + r).min(self.intr.height);
             let grown = Rect::new(x0, y0, x1 - x0, y1 - y0);
-            self.blurred.set_to_def(&border)?;
+            Self::reset_to_ground(&mut self.blurred, &mut self.blurred_dirty, border)?;
+            self.blurred_dirty = Some(grown);
             let src = Mat::roi(&self.warped, grown)?;
             let mut dst = Mat::roi_mut(&mut self.blurred, grown)?;
             imgproc::gaussian_blur(
@@ -408,9 +457,9 @@ impl SyntheticCamera {
                 self.cfg.blur_sigma_px,
                 cvcore::BORDER_REPLICATE,
             )?;
-            return self.finish(true);
+            return Ok(true);
         }
-        self.finish(false)
+        Ok(false)
     }
 
     /// Bounding box [x0, y0, x1, y1) (pixels) of the pad texture's image, from 16 samples per
@@ -468,32 +517,38 @@ impl SyntheticCamera {
         Some((bx0, by0, bx1, by1))
     }
 
-    /// Gain/offset, noise, rounding and saturation of the resampled (or blurred) buffer into
-    /// the output.
-    fn finish(&mut self, blurred: bool) -> Result<&Mat> {
-        let src: &Mat = if blurred { &self.blurred } else { &self.warped };
-        // Gain and offset as a LUT in 1/16 DN, then noise, rounding and saturation in one pass.
+    /// Gain and offset as a LUT in 1/16 DN ([`FP`]).
+    fn gain_lut(&self) -> [i32; 256] {
         let mut lut = [0i32; 256];
         for (i, l) in lut.iter_mut().enumerate() {
             *l = ((self.cfg.gain * i as f64 + self.cfg.offset_dn) * f64::from(FP))
                 .round()
                 .clamp(-1e6, 1e6) as i32;
         }
-        let input = src.data_bytes()?;
-        let out = self.out.data_bytes_mut()?;
+        lut
+    }
+
+    /// Where this frame's window of `n` pixels starts in the noise table (one draw of the
+    /// frame's random offset); `None` without noise (no draw).
+    fn noise_offset(&mut self, n: usize) -> Option<usize> {
         if self.noise.is_empty() {
-            for (o, &i) in out.iter_mut().zip(input) {
-                *o = ((lut[usize::from(i)] + FP / 2) / FP).clamp(0, 255) as u8;
-            }
-        } else {
-            let span = self.noise.len() - input.len();
-            let off = (self.rng.next_u64() % span as u64) as usize;
-            let noise = &self.noise[off..off + input.len()];
-            for ((o, &i), &n) in out.iter_mut().zip(input).zip(noise) {
-                let v = lut[usize::from(i)] + i32::from(n) + FP / 2;
-                *o = (v.div_euclid(FP)).clamp(0, 255) as u8;
-            }
+            return None;
         }
+        let span = self.noise.len() - n;
+        Some((self.rng.next_u64() % span as u64) as usize)
+    }
+
+    /// Gain/offset, noise, rounding and saturation of the resampled (or blurred) buffer into
+    /// the output.
+    fn finish(&mut self, blurred: bool) -> Result<&Mat> {
+        let lut = self.gain_lut();
+        let n = self.out.total();
+        let noise = match self.noise_offset(n) {
+            Some(off) => &self.noise[off..off + n],
+            None => &[],
+        };
+        let src: &Mat = if blurred { &self.blurred } else { &self.warped };
+        apply_gain_and_noise(&lut, src.data_bytes()?, noise, self.out.data_bytes_mut()?);
         self.frames += 1;
         Ok(&self.out)
     }
@@ -505,6 +560,42 @@ impl SyntheticCamera {
         let (r_nc, c) = self.extr.camera_pose_ned(x);
         let p_cam = r_nc.transpose() * (self.pad.marker_center_ned(m) - c);
         self.intr.project(&p_cam)
+    }
+}
+
+/// `out[i] = clamp(round((lut[input[i]] + noise[i]) / FP), 0, 255)` (`noise` empty: zero), in
+/// 1/[`FP`] DN fixed point with round-half-up, as a sensor quantizes. When the LUT is affine
+/// in whole 1/FP steps (`lut[i] = a·i + b`: the default gain 1 and offset 0, and any integer
+/// gain and 1/16-DN offset), it is applied as that formula, which vectorizes; the bytes are
+/// the same (test `gain_and_noise_fast_path_is_the_lut_s`).
+fn apply_gain_and_noise(lut: &[i32; 256], input: &[u8], noise: &[i16], out: &mut [u8]) {
+    // Floor division by FP = 16 is an arithmetic shift (`div_euclid` for a positive divisor).
+    const SHIFT: u32 = FP.trailing_zeros();
+    const _: () = assert!(FP == 1 << SHIFT);
+    let (a, b) = (lut[1] - lut[0], lut[0]);
+    let affine = (0..256).all(|i| lut[i] == a * i as i32 + b);
+    let q = |v: i32| (v >> SHIFT).clamp(0, 255) as u8;
+    match (affine, noise.is_empty()) {
+        (true, true) => {
+            for (o, &i) in out.iter_mut().zip(input) {
+                *o = q(a * i32::from(i) + b + FP / 2);
+            }
+        }
+        (true, false) => {
+            for ((o, &i), &n) in out.iter_mut().zip(input).zip(noise) {
+                *o = q(a * i32::from(i) + b + i32::from(n) + FP / 2);
+            }
+        }
+        (false, true) => {
+            for (o, &i) in out.iter_mut().zip(input) {
+                *o = q(lut[usize::from(i)] + FP / 2);
+            }
+        }
+        (false, false) => {
+            for ((o, &i), &n) in out.iter_mut().zip(input).zip(noise) {
+                *o = q(lut[usize::from(i)] + i32::from(n) + FP / 2);
+            }
+        }
     }
 }
 
@@ -747,6 +838,171 @@ mod tests {
                 max <= 3 && differing < a.len() / 200,
                 "h={h}: max diff {max}, {differing} px differ"
             );
+        }
+    }
+
+    /// The gain/noise pass as it was written before the affine fast path: the LUT per pixel.
+    fn finish_by_lut(cfg: &RenderConfig, input: &[u8], noise: &[i16]) -> Vec<u8> {
+        let mut lut = [0i32; 256];
+        for (i, l) in lut.iter_mut().enumerate() {
+            *l = ((cfg.gain * i as f64 + cfg.offset_dn) * f64::from(FP))
+                .round()
+                .clamp(-1e6, 1e6) as i32;
+        }
+        if noise.is_empty() {
+            input
+                .iter()
+                .map(|&i| ((lut[usize::from(i)] + FP / 2) / FP).clamp(0, 255) as u8)
+                .collect()
+        } else {
+            input
+                .iter()
+                .zip(noise)
+                .map(|(&i, &n)| {
+                    let v = lut[usize::from(i)] + i32::from(n) + FP / 2;
+                    (v.div_euclid(FP)).clamp(0, 255) as u8
+                })
+                .collect()
+        }
+    }
+
+    /// A descent over a pad that moves and turns, with attitude, leaving the frame and coming
+    /// back: the poses of a landing and its hard cases.
+    fn descent() -> Vec<(State, PadPose)> {
+        (0..60)
+            .map(|k| {
+                let s = f64::from(k) / 59.0;
+                let mut x = hover(-(3.2 - 2.95 * s));
+                x[state::X] = 0.4 * (7.0 * s).sin();
+                x[state::Y] = if (20..24).contains(&k) { 9.0 } else { -0.3 * s };
+                x[state::PHI] = 0.15 * (11.0 * s).cos();
+                x[state::THETA] = -0.1 * (5.0 * s).sin();
+                x[state::PSI] = 2.0 * s;
+                let pad = PadPose {
+                    north_m: 0.05 * s,
+                    east_m: -0.02 * s,
+                    yaw_rad: 0.3 * s,
+                };
+                (x, pad)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn frames_are_the_full_reset_and_lut_path_s_bit_for_bit() {
+        // GIVEN the default camera (and one with lens distortion), renderers with noise, blur,
+        // a non-affine gain and offset, and none of them
+        let mut dist_cam = CameraConfig::default();
+        dist_cam.intrinsics.distortion = [-0.12, 0.05, 0.001, -0.002, 0.0];
+        let configs = [
+            RenderConfig::default(),
+            RenderConfig {
+                blur_sigma_px: 1.3,
+                ..RenderConfig::default()
+            },
+            RenderConfig {
+                gain: 1.37,
+                offset_dn: -4.3,
+                ..RenderConfig::default()
+            },
+            RenderConfig {
+                noise_std_dn: 0.0,
+                gain: 2.0,
+                offset_dn: 0.5,
+                ..RenderConfig::default()
+            },
+            RenderConfig {
+                noise_std_dn: 0.0,
+                gain: 0.8,
+                ..RenderConfig::default()
+            },
+        ];
+        let pad = PadConfig::default();
+        let mut frames = 0;
+        for cam in [CameraConfig::default(), dist_cam] {
+            for cfg in configs {
+                let mut fast = SyntheticCamera::new(&cam, &pad, cfg, 9).expect("renderer");
+                let mut into = SyntheticCamera::new(&cam, &pad, cfg, 9).expect("renderer");
+                let mut reference = SyntheticCamera::new(&cam, &pad, cfg, 9).expect("renderer");
+                let mut out = Mat::default();
+                let full = Rect::new(0, 0, cam.intrinsics.width, cam.intrinsics.height);
+                for (x, pad_pose) in descent() {
+                    // WHEN one renders with the last box reset and the fast gain pass, one
+                    // into a caller's buffer, and the reference resets the whole frame (as
+                    // every frame did before) and applies the LUT per pixel
+                    let a = fast
+                        .render_with_pad(&x, &pad_pose)
+                        .expect("render")
+                        .data_bytes()
+                        .expect("bytes")
+                        .to_vec();
+                    into.render_with_pad_into(&x, &pad_pose, &mut out)
+                        .expect("render into");
+                    reference.warped_dirty = Some(full);
+                    reference.blurred_dirty = Some(full);
+                    let rel = pad_pose.vehicle_in_pad_frame(&x);
+                    let blurred = reference.resample(&rel).expect("resample");
+                    let n = reference.out.total();
+                    let noise = match reference.noise_offset(n) {
+                        Some(off) => &reference.noise[off..off + n],
+                        None => &[],
+                    };
+                    let src = if blurred {
+                        &reference.blurred
+                    } else {
+                        &reference.warped
+                    };
+                    let b = finish_by_lut(&cfg, src.data_bytes().expect("bytes"), noise);
+                    // THEN the three frames are the same bytes
+                    assert!(a == b, "{cfg:?} at {x:?}");
+                    assert!(out.data_bytes().expect("bytes") == &a[..], "{cfg:?} into");
+                    frames += 1;
+                }
+                assert_eq!(fast.frames(), into.frames());
+            }
+        }
+        assert_eq!(frames, 2 * 5 * 60);
+    }
+
+    #[test]
+    fn gain_and_noise_fast_path_is_the_lut_s() {
+        let mut rng = Rng::stream(3, 1);
+        let input: Vec<u8> = (0..4096).map(|k| (k % 256) as u8).collect();
+        let noise: Vec<i16> = (0..4096)
+            .map(|_| (rng.gaussian() * 300.0).round() as i16)
+            .collect();
+        for (gain, offset_dn) in [
+            (1.0, 0.0),
+            (2.0, 0.0),
+            (1.0, -3.0),
+            (3.0, 0.5),
+            (0.0, 0.0),
+            (1.0, -300.0),
+            (0.5, 0.0),
+            (1.1, 7.7),
+            (40.0, 0.0),
+            (1e5, 0.0),
+        ] {
+            let cfg = RenderConfig {
+                gain,
+                offset_dn,
+                ..RenderConfig::default()
+            };
+            let mut lut = [0i32; 256];
+            for (i, l) in lut.iter_mut().enumerate() {
+                *l = ((gain * i as f64 + offset_dn) * f64::from(FP))
+                    .round()
+                    .clamp(-1e6, 1e6) as i32;
+            }
+            for noise in [&noise[..], &[]] {
+                let mut out = vec![0u8; input.len()];
+                apply_gain_and_noise(&lut, &input, noise, &mut out);
+                assert_eq!(
+                    out,
+                    finish_by_lut(&cfg, &input, noise),
+                    "{gain} {offset_dn}"
+                );
+            }
         }
     }
 

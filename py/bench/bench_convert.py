@@ -7,12 +7,13 @@ three systems, strings, arrays, NaN, a run of garbage), repeated to the size ask
 throughput note in crates/daemon/src/convert.rs describes. Each run converts it with each binary
 in turn; MB/s is input bytes over wall time and over CPU time (user + system of the process and
 its threads, from wait4's rusage). Prints per-run figures and the medians, with the load average
-before and after (the machine is shared: read the figures beside it), and checks that both
-outputs are the same bytes (the same messages, JSON, times and chunking).
+before and after (the machine is shared: read the figures beside it), and checks with the `mcap`
+package's reader that both outputs hold the same messages in the same order: topic, schema,
+sequence, log and publish time and the JSON bytes of every one (the chunking may differ).
 """
 
 import argparse
-import filecmp
+import itertools
 import os
 import statistics
 import subprocess
@@ -68,8 +69,28 @@ def main():
             c = statistics.median(r[1] for r in res[name])
             print(f"median {name:4}  wall {w:6.3f} s  cpu {c:6.3f} s  "
                   f"{size / 1e6 / w:6.1f} MB/s wall  {size / 1e6 / c:6.1f} MB/s cpu")
-        same = filecmp.cmp(d / "base.mcap", d / "new.mcap", shallow=False)
-        print("outputs identical byte for byte" if same else "OUTPUTS DIFFER (compare their content)")
+        n = same_messages(d / "base.mcap", d / "new.mcap")
+        print(f"outputs hold the same {n} messages (topic, schema, sequence, times, JSON bytes)")
+
+
+def same_messages(a, b):
+    """Number of messages, after checking that `a` and `b` hold the same ones in file order."""
+    from mcap.reader import make_reader
+
+    with open(a, "rb") as fa, open(b, "rb") as fb:
+        ia = make_reader(fa).iter_messages(log_time_order=False)
+        ib = make_reader(fb).iter_messages(log_time_order=False)
+        n = 0
+        for x, y in itertools.zip_longest(ia, ib):
+            if x is None or y is None:
+                sys.exit(f"message {n}: one file ends early")
+            (sa, ca, ma), (sb, cb, mb) = x, y
+            key_a = (ca.topic, sa.name, sa.data, ma.sequence, ma.log_time, ma.publish_time, ma.data)
+            key_b = (cb.topic, sb.name, sb.data, mb.sequence, mb.log_time, mb.publish_time, mb.data)
+            if key_a != key_b:
+                sys.exit(f"message {n} differs: {key_a[:2]} {key_a[3:6]} vs {key_b[:2]} {key_b[3:6]}")
+            n += 1
+    return n
 
 
 if __name__ == "__main__":

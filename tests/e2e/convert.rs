@@ -61,6 +61,40 @@ fn pymavlink_tlog_converts_with_equal_counts_values_and_valid_schemas() {
 }
 
 #[test]
+fn pymavlink_tlog_of_many_chunks_converts_message_for_message() {
+    // GIVEN pymavlink's tlog repeated 30 times (≈ 37 000 messages, 1.7 MB: several MCAP
+    // chunks, JSON written and compressed by the parallel workers)
+    let Some(py) = python() else {
+        eprintln!("no Python venv (.venv or $QUADD_PYTHON): skipped");
+        return;
+    };
+    let dir = TempDir::new("convert-long");
+    let one = dir.path("one.tlog");
+    let out = Command::new(&py)
+        .arg(script())
+        .args(["write", one.to_str().unwrap()])
+        .output()
+        .unwrap();
+    expect_code(&out, 0);
+    let tlog = dir.path("long.tlog");
+    std::fs::write(&tlog, std::fs::read(&one).unwrap().repeat(30)).unwrap();
+    // WHEN it is converted
+    let out = run_in(&dir.0, &["convert", "long.tlog", "-o", "long.mcap"]);
+    expect_code(&out, 0);
+    // THEN pymavlink's decode of the tlog and the MCAP reader agree message for message
+    let out = Command::new(&py)
+        .arg(script())
+        .args(["check", tlog.to_str().unwrap()])
+        .arg(dir.path("long.mcap"))
+        .output()
+        .unwrap();
+    expect_code(&out, 0);
+    let counts: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(counts["ATTITUDE"], 30 * 400, "{counts}");
+    assert_eq!(counts["/pose"], 30 * 400 - 1, "{counts}");
+}
+
+#[test]
 fn convert_of_a_file_that_is_not_a_tlog_exits_2_and_writes_nothing() {
     let dir = TempDir::new("convert-bad");
     std::fs::write(dir.path("notes.tlog"), "not a tlog\n".repeat(1000)).unwrap();

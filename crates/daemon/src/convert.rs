@@ -84,8 +84,8 @@ const SIGNATURE_LEN: usize = 13;
 const MAX_RECORD: usize = TS_LEN + V2_HEADER + 255 + 2 + SIGNATURE_LEN;
 /// Bytes read from the file at a time.
 const READ_BLOCK: usize = 4 << 20;
-/// Uncompressed bytes per MCAP chunk.
-const CHUNK_BYTES: usize = 4 << 20;
+/// Messages per MCAP chunk (≈ 3–4 MiB of JSON for a flight log's mix).
+const CHUNK_MESSAGES: usize = 16_384;
 /// zstd level of the output (fast: convert is I/O- and JSON-bound).
 const ZSTD_LEVEL: i32 = 1;
 /// Latest tlog timestamp converted [µs since the epoch]: MCAP times are u64 nanoseconds, so a
@@ -225,6 +225,94 @@ struct Record {
     signed: bool,
     /// The dialect knows `msgid` (and the checksum verified).
     known: bool,
+}
+
+/// The frame header fields every converted message carries.
+#[derive(Debug, Clone, Copy)]
+struct FrameHeader {
+    sysid: u8,
+    compid: u8,
+    seq: u8,
+    /// MAVLink 2 (else 1).
+    v2: bool,
+}
+
+impl Record {
+    fn header(&self) -> FrameHeader {
+        FrameHeader {
+            sysid: self.sysid,
+            compid: self.compid,
+            seq: self.seq,
+            v2: self.v2,
+        }
+    }
+}
+
+/// A converted message as the decoding thread queues it for the JSON workers.
+#[derive(Debug, Clone, Copy)]
+enum Item {
+    /// Dialect message `MESSAGES[def]` from a frame with `header`; its wire payload (MAVLink 2
+    /// may have truncated trailing zeros) is the queued data.
+    Message { def: u16, header: FrameHeader },
+    /// A `/pose` ([`write_pose_json`]'s arguments).
+    Pose {
+        t: f64,
+        ns: u64,
+        p: [f64; 3],
+        q: [f64; 4],
+    },
+    /// Finished JSON, the queued data itself (`/mavlink/UNKNOWN`).
+    Json,
+}
+
+/// The JSON of [`Item`]s, on the MCAP writer's workers ([`mcap_writer::Encode`]).
+#[derive(Debug, Clone)]
+struct JsonEncoder {
+    /// The JSON of the message being written (as long as the longest the dialect can need).
+    scratch: Vec<u8>,
+    /// The payload being decoded, zero-extended to its message's full length.
+    payload: [u8; 256],
+}
+
+impl JsonEncoder {
+    fn new() -> Self {
+        let longest = dialect::MESSAGES
+            .iter()
+            .map(max_message_json)
+            .max()
+            .unwrap_or(0);
+        Self {
+            scratch: vec![0; longest.max(MAX_POSE_JSON)],
+            payload: [0; 256],
+        }
+    }
+}
+
+impl mcap_writer::Encode for JsonEncoder {
+    type Item = Item;
+
+    fn encode(&mut self, item: &Item, data: &[u8], out: &mut Vec<u8>) {
+        let mut j = Json::new(&mut self.scratch);
+        match *item {
+            Item::Message { def, header } => {
+                let Some(m) = dialect::MESSAGES.get(usize::from(def)) else {
+                    return;
+                };
+                // The payload zero-extended to the full length.
+                let n = data.len().min(m.len);
+                self.payload[..n].copy_from_slice(&data[..n]);
+                self.payload[n..m.len].fill(0);
+                write_message_json(&mut j, m, header, &self.payload[..m.len]);
+            }
+            Item::Pose { t, ns, p, q } => write_pose_json(&mut j, t, ns, p, q),
+            Item::Json => {
+                out.extend_from_slice(data);
+                return;
+            }
+        }
+        let n = j.len();
+        out.extend_from_slice(&self.scratch[..n]);
+    }
 }
 
 /// What is at a position of the buffer.
@@ -383,7 +471,7 @@ const MAX_POSE_JSON: usize = 160 + 10 * json::MAX_NUMBER;
 
 /// Writes `m`'s payload `p` (zero-extended to the full length) as the JSON object of a
 /// converted message into `j` (at least [`max_message_json`] bytes long).
-fn write_message_json(j: &mut Json<'_>, m: &MessageDef, r: &Record, p: &[u8]) {
+fn write_message_json(j: &mut Json<'_>, m: &MessageDef, r: FrameHeader, p: &[u8]) {
     j.put(b"{\"_sysid\":");
     j.int(r.sysid);
     j.put(b",\"_compid\":");
@@ -512,7 +600,7 @@ fn f32_offsets(id: u32, names: [&str; 3]) -> [Option<usize>; 3] {
 
 /// The MCAP side of a conversion.
 struct Output {
-    mcap: mcap_writer::McapOut<BufWriter<AtomicFile>>,
+    mcap: mcap_writer::McapOut<BufWriter<AtomicFile>, JsonEncoder>,
     path: PathBuf,
     /// Channel id per dialect message index (0: not yet created).
     channels: Vec<u16>,
@@ -525,9 +613,7 @@ struct Output {
     t0_us: Option<u64>,
     pose: PoseState,
     poses: u64,
-    /// The JSON of the message being written (as long as the longest the dialect can need).
-    scratch: Vec<u8>,
-    /// The payload being decoded, zero-extended to its message's full length.
+    /// The ATTITUDE or LOCAL_POSITION_NED payload being read for `/pose`, zero-extended.
     payload: [u8; 256],
 }
 
@@ -555,27 +641,17 @@ impl Output {
         Ok(ch)
     }
 
-    /// Writes one message on `channel` at `t_us` [µs] whose JSON `write` appends.
-    fn write_msg(
+    /// Queues one message `item` with `data` on `channel` at `t_us` [µs].
+    fn queue(
         &mut self,
         channel: u16,
         t_us: u64,
-        write: impl FnOnce(&mut Vec<u8>),
+        item: Item,
+        data: &[u8],
     ) -> Result<(), ConvertError> {
         self.sequence = self.sequence.wrapping_add(1);
         let ns = t_us.saturating_mul(1000);
-        let res = self.mcap.message(channel, self.sequence, ns, write);
-        res.map_err(|e| self.err(e))
-    }
-
-    /// Writes the first `n` bytes of `scratch` as one message on `channel` at `t_us` [µs].
-    fn write_scratch(&mut self, channel: u16, t_us: u64, n: usize) -> Result<(), ConvertError> {
-        self.sequence = self.sequence.wrapping_add(1);
-        let ns = t_us.saturating_mul(1000);
-        let json = &self.scratch[..n];
-        let res = self.mcap.message(channel, self.sequence, ns, |out| {
-            out.extend_from_slice(json);
-        });
+        let res = self.mcap.message(channel, self.sequence, ns, item, data);
         res.map_err(|e| self.err(e))
     }
 
@@ -589,17 +665,22 @@ impl Output {
         let Some((idx, m)) = idx.and_then(|i| dialect::MESSAGES.get(i).map(|m| (i, m))) else {
             return self.unknown(b, r);
         };
-        // The payload zero-extended to the full length (MAVLink 2 truncates trailing zeros).
         let n = r.payload_len.min(m.len);
-        self.payload[..n].copy_from_slice(&b[r.payload..r.payload + n]);
-        self.payload[n..m.len].fill(0);
+        let wire = &b[r.payload..r.payload + n];
         let ch = self.channel_for(idx, m)?;
-        let mut j = Json::new(&mut self.scratch);
-        write_message_json(&mut j, m, r, &self.payload[..m.len]);
-        let len = j.len();
-        self.write_scratch(ch, r.t_us, len)?;
+        let item = Item::Message {
+            def: idx as u16,
+            header: r.header(),
+        };
+        self.queue(ch, r.t_us, item, wire)?;
         self.counts[idx] += 1;
-        self.update_pose(m, r)
+        if m.id == ATTITUDE_ID || m.id == LOCAL_POSITION_NED_ID {
+            // The payload zero-extended to the full length (MAVLink 2 truncates trailing zeros).
+            self.payload[..n].copy_from_slice(wire);
+            self.payload[n..m.len].fill(0);
+            self.update_pose(m, r)?;
+        }
+        Ok(())
     }
 
     fn unknown_channel(&mut self) -> Result<u16, ConvertError> {
@@ -640,9 +721,8 @@ impl Output {
         }
         let v = json!({"_sysid": r.sysid, "_compid": r.compid, "_seq": r.seq,
                        "_mavlink": if r.v2 { 2 } else { 1 }, "msgid": r.msgid, "payload": hex});
-        self.write_msg(ch, r.t_us, |out| {
-            let _ = serde_json::to_writer(out, &v);
-        })?;
+        let text = serde_json::to_vec(&v).unwrap_or_default();
+        self.queue(ch, r.t_us, Item::Json, &text)?;
         self.unknown_count += 1;
         Ok(())
     }
@@ -719,17 +799,25 @@ impl Output {
                 let pose = PoseSample::from_state(t, &state);
                 let ch = self.pose_channel()?;
                 let ns = r.t_us.saturating_mul(1000);
-                let q = pose.orientation_xyzw;
-                let mut j = Json::new(&mut self.scratch);
-                write_pose_json(&mut j, t, ns, [x, y, z], q);
-                let len = j.len();
-                self.write_scratch(ch, r.t_us, len)?;
+                let item = Item::Pose {
+                    t,
+                    ns,
+                    p: [x, y, z],
+                    q: pose.orientation_xyzw,
+                };
+                self.queue(ch, r.t_us, item, &[])?;
                 self.poses += 1;
                 Ok(())
             }
             _ => Ok(()),
         }
     }
+}
+
+/// Threads writing JSON and compressing chunks: one per core, at least 2 (so decoding, JSON
+/// and compression overlap even on one core), at most 4. The output does not depend on it.
+fn json_workers() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get().clamp(2, 4))
 }
 
 /// Converts `input` (a tlog, a regular file) into the MCAP file `output`, written to a
@@ -768,7 +856,9 @@ fn convert_stream(
         BufWriter::with_capacity(1 << 20, out_file),
         "",
         concat!("quadd ", env!("CARGO_PKG_VERSION")),
-        CHUNK_BYTES,
+        &JsonEncoder::new(),
+        json_workers(),
+        CHUNK_MESSAGES,
         ZSTD_LEVEL,
     )
     .map_err(|source| ConvertError::Output {
@@ -795,15 +885,6 @@ fn convert_stream(
             attitude_at: f32_offsets(ATTITUDE_ID, ["roll", "pitch", "yaw"]),
         },
         poses: 0,
-        scratch: vec![
-            0;
-            dialect::MESSAGES
-                .iter()
-                .map(max_message_json)
-                .max()
-                .unwrap_or(0)
-                .max(MAX_POSE_JSON)
-        ],
         payload: [0; 256],
     };
     let mut stats = ConvertStats {
@@ -1170,6 +1251,98 @@ mod tests {
     }
 
     #[test]
+    fn a_long_log_converts_message_for_message_across_many_chunks() {
+        // GIVEN 40 000 attitudes (some NaN) and positions from system 1 and heartbeats from
+        // system 9, 1 ms apart: ≈ 5 chunks of JSON written by the parallel workers
+        let mut enc1 = Encoder::new(1, 1, None);
+        let mut enc9 = Encoder::new(9, 190, None);
+        let mut tlog = Vec::new();
+        let t0 = 1_700_000_000_000_000u64;
+        let mut sent = Vec::new();
+        for i in 0..40_000u32 {
+            let t = t0 + u64::from(i) * 1000;
+            let roll = (i as f32 * 0.37).sin();
+            let yaw = if i % 97 == 0 {
+                f32::NAN
+            } else {
+                i as f32 * 1e-4 - 2.0
+            };
+            let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: i,
+                roll,
+                yaw,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc1.encode(&att));
+            sent.push(("ATTITUDE", t, f64::from(roll)));
+            let z = -(i as f32) * 3.3e-5;
+            let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: i,
+                z,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc1.encode(&pos));
+            sent.push(("LOCAL_POSITION_NED", t, f64::from(z)));
+            if i % 10 == 0 {
+                let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: i,
+                    ..Default::default()
+                });
+                record(&mut tlog, t, enc9.encode(&hb));
+                sent.push(("HEARTBEAT", t, f64::from(i)));
+            }
+        }
+        let input = tmp("long.tlog");
+        let output = tmp("long.mcap");
+        std::fs::write(&input, &tlog).unwrap();
+        // WHEN it is converted
+        let stats = convert(&input, &output).unwrap();
+        // THEN the MCAP reader sees every record as one message in order, with its time, its
+        // values (to the f32) and the sequence numbers in file order; and one /pose per
+        // attitude with a finite yaw after the first position
+        let bytes = std::fs::read(&output).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(
+            summary.chunk_indexes.len() >= 5,
+            "{}",
+            summary.chunk_indexes.len()
+        );
+        let mut sent = sent.into_iter();
+        let mut poses = 0;
+        for (k, m) in mcap::MessageStream::new(&bytes).unwrap().enumerate() {
+            let m = m.unwrap();
+            assert_eq!(m.sequence as usize, k + 1);
+            let v: Value = serde_json::from_slice(&m.data).unwrap();
+            if m.channel.topic == "/pose" {
+                poses += 1;
+                continue;
+            }
+            let (name, t, value) = sent.next().unwrap();
+            assert_eq!(m.channel.topic, format!("/mavlink/{name}"));
+            assert_eq!(m.log_time, t * 1000);
+            let got = match name {
+                "ATTITUDE" => &v["roll"],
+                "LOCAL_POSITION_NED" => &v["z"],
+                _ => &v["custom_mode"],
+            };
+            assert_eq!(got.as_f64().unwrap() as f32, value as f32, "{k}: {v}");
+            if name == "ATTITUDE" {
+                assert_eq!(
+                    v["yaw"].is_null(),
+                    ((t - t0) / 1000).is_multiple_of(97),
+                    "{v}"
+                );
+            }
+        }
+        assert!(sent.next().is_none());
+        let nan_yaws = 40_000_usize.div_ceil(97);
+        assert_eq!(poses, 40_000 - 1 - (nan_yaws - 1));
+        assert_eq!(stats.poses, poses as u64);
+        let _ = std::fs::remove_file(input);
+        let _ = std::fs::remove_file(output);
+    }
+
+    #[test]
     fn records_convert_and_garbage_is_skipped_and_counted() {
         // GIVEN a tlog of heartbeats, attitudes and positions from two systems, with 37 bytes
         // of garbage between two records and a truncated record at the end
@@ -1376,7 +1549,7 @@ mod tests {
 
     /// The JSON of a converted message built with serde_json's own serializer: the
     /// reference `write_message_json` must equal byte for byte.
-    fn reference_message_json(m: &MessageDef, r: &Record, p: &[u8]) -> String {
+    fn reference_message_json(m: &MessageDef, r: FrameHeader, p: &[u8]) -> String {
         use serde::ser::{SerializeMap, Serializer};
         let mut out = Vec::new();
         let mut ser = serde_json::Serializer::new(&mut out);
@@ -1456,11 +1629,16 @@ mod tests {
                     known: true,
                 };
                 let mut j = Json::new(&mut buf);
-                write_message_json(&mut j, m, &r, &p);
+                write_message_json(&mut j, m, r.header(), &p);
                 let n = j.len();
                 // THEN our bytes are serde_json's, and the text is within the bound
                 let ours = std::str::from_utf8(&buf[..n]).unwrap();
-                assert_eq!(ours, reference_message_json(m, &r, &p), "{}", m.name);
+                assert_eq!(
+                    ours,
+                    reference_message_json(m, r.header(), &p),
+                    "{}",
+                    m.name
+                );
                 assert!(n <= max_message_json(m), "{}", m.name);
                 checked += 1;
             }

@@ -199,5 +199,41 @@ fn bench_filters(c: &mut Criterion) {
     let _ = Matrix3::<f64>::identity();
 }
 
+/// The rendered camera over a landing's descent (3 m to 0.25 m over a moving, turning pad,
+/// with attitude), written into a caller's frame as the simulated world does: one iteration
+/// is the 60 frames of the descent.
+fn bench_render_landing(c: &mut Criterion) {
+    use quadd_vision::pad::PadPose;
+    let cam = CameraConfig::default();
+    let pad = PadConfig::default();
+    let mut r = SyntheticCamera::new(&cam, &pad, RenderConfig::default(), 1).expect("renderer");
+    let frames: Vec<(State, PadPose)> = (0..60)
+        .map(|k| {
+            let s = f64::from(k) / 59.0;
+            let mut x = State::zeros();
+            x[state::Z] = -(3.0 - 2.75 * s);
+            x[state::X] = 0.3 * (7.0 * s).sin();
+            x[state::PHI] = 0.1 * (11.0 * s).cos();
+            x[state::PSI] = 1.5 * s;
+            let p = PadPose {
+                north_m: 0.05 * s,
+                east_m: 0.0,
+                yaw_rad: 0.2 * s,
+            };
+            (x, p)
+        })
+        .collect();
+    let mut out = opencv::core::Mat::default();
+    c.bench_function("render_into_landing_descent_60_frames", |b| {
+        b.iter(|| {
+            for (x, p) in &frames {
+                r.render_with_pad_into(black_box(x), p, &mut out)
+                    .expect("render");
+            }
+        });
+    });
+}
+
 criterion_group!(benches, bench_render, bench_detect, bench_filters);
-criterion_main!(benches);
+criterion_group!(render_landing, bench_render_landing);
+criterion_main!(benches, render_landing);

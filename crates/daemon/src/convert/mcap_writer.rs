@@ -5,13 +5,21 @@
 //! with their chunk CRC, message indexes after each chunk, a metadata record, the data-end
 //! record with the data-section CRC, a summary (schemas, channels, statistics, chunk indexes,
 //! metadata index) with summary offsets and its CRC, and the footer — but builds each chunk's
-//! records in one reused buffer (a message is one `memcpy` plus its JSON, written in place)
-//! and compresses a whole chunk with one zstd call, where `mcap::Writer` streams every field
-//! of every record through the compressor (≈ 7 stream calls per message, which were a quarter
-//! of the conversion's time). Compression and file output run on a second thread
-//! (`quadd-convert-out`), so they overlap the decoding of the next chunk; the chunk buffers go
-//! back and forth through bounded channels and are reused, so the writer allocates nothing per
-//! message and holds at most [`IN_FLIGHT`] chunks.
+//! records in one reused buffer and compresses a whole chunk with one zstd call, where
+//! `mcap::Writer` streams every field of every record through the compressor (≈ 7 stream calls
+//! per message, which were a quarter of the conversion's time).
+//!
+//! **Threads.** The producer (the decoding thread) only queues messages: an item and a byte
+//! string each ([`McapOut::message`]), in batches of one chunk's messages. Worker threads
+//! (`quadd-convert-K`) turn a batch into its chunk — each message's data from the item by the
+//! [`Encode`] implementation (for `quadd convert`, the JSON: the largest cost of a conversion),
+//! the records, the message index — and compress it; the output thread (`quadd-convert-out`)
+//! writes the chunks in batch order. So decoding, JSON and compression run on every core at
+//! once. A chunk holds a fixed number of messages, so the file is the same bytes for any
+//! number of workers and any timing (test `the_file_is_the_same_bytes_for_any_number_of_workers`).
+//! Batches and chunk buffers go back and forth through bounded channels and are reused, so the
+//! writer allocates nothing per message and holds a bounded number of chunks (per worker: one
+//! queued, one being built, one finished).
 //!
 //! Record layouts are the MCAP specification's (<https://mcap.dev/spec>): little-endian
 //! integers, `u32`-length-prefixed strings, byte arrays and maps, opcode + `u64` length
@@ -25,8 +33,8 @@ use std::thread::JoinHandle;
 /// The MCAP magic, at both ends of the file.
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
-/// Chunks queued for or being compressed at once.
-pub const IN_FLIGHT: usize = 2;
+/// Finished chunk buffers kept per worker for reuse.
+const IN_FLIGHT: usize = 2;
 
 mod op {
     pub const HEADER: u8 = 0x01;
@@ -103,7 +111,7 @@ fn channel_record(b: &mut Vec<u8>, id: u16, schema: u16, topic: &str, encoding: 
     end_record(b, c);
 }
 
-/// A chunk on its way to the output thread (and back, emptied, for reuse).
+/// A chunk being built on a worker (and back, emptied, for reuse).
 #[derive(Debug, Default)]
 struct Chunk {
     /// The uncompressed records.
@@ -114,6 +122,10 @@ struct Chunk {
     index: Vec<Vec<(u64, u64)>>,
     /// The channel ids with entries in `index`, in order of first use.
     channels: Vec<u16>,
+    /// `records` zstd-compressed.
+    compressed: Vec<u8>,
+    /// CRC-32 of `records`.
+    crc: u32,
 }
 
 impl Chunk {
@@ -124,12 +136,140 @@ impl Chunk {
             self.index[usize::from(c)].clear();
         }
         self.channels.clear();
+        self.compressed.clear();
+    }
+
+    /// Appends a message record whose data `write` appends.
+    fn message(
+        &mut self,
+        channel: u16,
+        sequence: u32,
+        time_ns: u64,
+        write: impl FnOnce(&mut Vec<u8>),
+    ) {
+        let offset = self.records.len() as u64;
+        let content = begin_record(&mut self.records, op::MESSAGE);
+        put_u16(&mut self.records, channel);
+        put_u32(&mut self.records, sequence);
+        put_u64(&mut self.records, time_ns);
+        put_u64(&mut self.records, time_ns);
+        write(&mut self.records);
+        end_record(&mut self.records, content);
+        let ch = usize::from(channel);
+        if self.index.len() <= ch {
+            self.index.resize_with(ch + 1, Vec::new);
+        }
+        if self.index[ch].is_empty() {
+            self.channels.push(channel);
+        }
+        self.index[ch].push((time_ns, offset));
+        self.bounds = Some(widen(self.bounds, time_ns));
     }
 }
 
-/// What the output thread is asked to do.
+/// `bounds` widened to include `t`.
+fn widen(bounds: Option<(u64, u64)>, t: u64) -> (u64, u64) {
+    bounds.map_or((t, t), |(a, b)| (a.min(t), b.max(t)))
+}
+
+/// Turns the messages queued with [`McapOut::message`] into their bytes, on the worker
+/// threads: each worker has its own clone (its own scratch buffers).
+pub trait Encode: Clone + Send + 'static {
+    /// What the producer queues per message (with a byte string, [`McapOut::message`]).
+    type Item: Send + 'static;
+    /// Appends the data of the message `item`, queued with the bytes `data`, to `out`.
+    fn encode(&mut self, item: &Self::Item, data: &[u8], out: &mut Vec<u8>);
+}
+
+/// One message queued in a [`Batch`].
+struct Queued<T> {
+    channel: u16,
+    sequence: u32,
+    time_ns: u64,
+    item: T,
+    /// Its bytes in [`Batch::data`].
+    data: (usize, usize),
+}
+
+/// The messages of one chunk, as the producer queued them, on their way to a worker (and
+/// back, emptied, for reuse).
+struct Batch<T> {
+    messages: Vec<Queued<T>>,
+    data: Vec<u8>,
+    /// Schema and channel records (serialized) ...
+    records: Vec<u8>,
+    /// ... each `(before message k, start, end)` in `records`: where it goes in the chunk.
+    records_at: Vec<(usize, usize, usize)>,
+}
+
+impl<T> Batch<T> {
+    fn new(capacity: usize) -> Self {
+        Self {
+            messages: Vec::with_capacity(capacity),
+            data: Vec::new(),
+            records: Vec::new(),
+            records_at: Vec::new(),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.messages.clear();
+        self.data.clear();
+        self.records.clear();
+        self.records_at.clear();
+    }
+}
+
+/// A worker: builds each batch's chunk (the encoder's bytes in message records, in order, with
+/// the schema and channel records where they were added), compresses it and hands it to the
+/// output thread; the emptied batch goes back to the producer.
+fn worker<E: Encode>(
+    mut encoder: E,
+    level: i32,
+    batches: &Receiver<Batch<E::Item>>,
+    spare_batches: &SyncSender<Batch<E::Item>>,
+    done: &SyncSender<io::Result<Chunk>>,
+    spare_chunks: &Receiver<Chunk>,
+) {
+    let mut compressor = match zstd::bulk::Compressor::new(level) {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = done.send(Err(e));
+            return;
+        }
+    };
+    for mut batch in batches {
+        let mut c = spare_chunks.try_recv().unwrap_or_default();
+        let mut raw = batch.records_at.iter().peekable();
+        for (k, m) in batch.messages.iter().enumerate() {
+            while let Some(&(_, a, b)) = raw.next_if(|r| r.0 == k) {
+                c.records.extend_from_slice(&batch.records[a..b]);
+            }
+            let data = &batch.data[m.data.0..m.data.1];
+            c.message(m.channel, m.sequence, m.time_ns, |out| {
+                encoder.encode(&m.item, data, out);
+            });
+        }
+        for &(_, a, b) in raw {
+            c.records.extend_from_slice(&batch.records[a..b]);
+        }
+        c.compressed
+            .reserve(zstd::zstd_safe::compress_bound(c.records.len()));
+        let res = compressor.compress_to_buffer(&c.records, &mut c.compressed);
+        c.crc = crc32fast::hash(&c.records);
+        batch.clear();
+        // The producer may have finished; then the buffer is not needed.
+        let _ = spare_batches.try_send(batch);
+        if done.send(res.map(|_| c)).is_err() {
+            return;
+        }
+    }
+}
+
+/// What the output thread is asked to do, in file order.
 enum Job {
-    Chunk(Chunk),
+    /// The next chunk is the next one worker `k` finishes.
+    Chunk(usize),
     /// A metadata record (serialized) and its name, for the metadata index.
     Metadata(Vec<u8>, String),
     /// The summary's schema, channel and statistics records (serialized): write the data end,
@@ -145,8 +285,6 @@ struct Sink<W: Write> {
     crc: crc32fast::Hasher,
     chunk_indexes: Vec<u8>,
     metadata_indexes: Vec<u8>,
-    compressor: zstd::bulk::Compressor<'static>,
-    compressed: Vec<u8>,
     scratch: Vec<u8>,
 }
 
@@ -158,15 +296,11 @@ impl<W: Write> Sink<W> {
         Ok(())
     }
 
+    /// Writes the compressed chunk `c`, its message indexes, and notes its chunk index.
     fn chunk(&mut self, c: &Chunk) -> io::Result<()> {
         let Some((start, end)) = c.bounds else {
             return Ok(());
         };
-        self.compressed.clear();
-        self.compressed
-            .reserve(zstd::zstd_safe::compress_bound(c.records.len()));
-        self.compressor
-            .compress_to_buffer(&c.records, &mut self.compressed)?;
         let chunk_start = self.pos;
         let mut h = std::mem::take(&mut self.scratch);
         h.clear();
@@ -174,16 +308,16 @@ impl<W: Write> Sink<W> {
         put_u64(&mut h, start);
         put_u64(&mut h, end);
         put_u64(&mut h, c.records.len() as u64);
-        put_u32(&mut h, crc32fast::hash(&c.records));
+        put_u32(&mut h, c.crc);
         put_str(&mut h, "zstd");
-        put_u64(&mut h, self.compressed.len() as u64);
-        let len = (h.len() - content + self.compressed.len()) as u64;
+        put_u64(&mut h, c.compressed.len() as u64);
+        let len = (h.len() - content + c.compressed.len()) as u64;
         h[content - 8..content].copy_from_slice(&len.to_le_bytes());
-        let res = self.write(&h);
-        let compressed = std::mem::take(&mut self.compressed);
-        let res = res.and_then(|()| self.write(&compressed));
-        self.compressed = compressed;
-        res?;
+        let res = self.write(&h).and_then(|()| self.write(&c.compressed));
+        if res.is_err() {
+            self.scratch = h;
+            return res;
+        }
         let chunk_length = self.pos - chunk_start;
         // Message indexes, one record per channel of the chunk.
         h.clear();
@@ -217,7 +351,7 @@ impl<W: Write> Sink<W> {
         }
         put_u64(b, self.pos - index_start);
         put_str(b, "zstd");
-        put_u64(b, self.compressed.len() as u64);
+        put_u64(b, c.compressed.len() as u64);
         put_u64(b, c.records.len() as u64);
         end_record(b, rc);
         Ok(())
@@ -283,15 +417,19 @@ impl<W: Write> Sink<W> {
 fn output_thread<W: Write>(
     mut sink: Sink<W>,
     jobs: &Receiver<Job>,
-    back: &SyncSender<Chunk>,
+    done: &[Receiver<io::Result<Chunk>>],
+    spare_chunks: &[SyncSender<Chunk>],
 ) -> io::Result<W> {
     for job in jobs {
         match job {
-            Job::Chunk(mut c) => {
+            Job::Chunk(k) => {
+                let Ok(c) = done[k].recv() else {
+                    return Err(io::Error::other("an MCAP chunk worker stopped"));
+                };
+                let mut c = c?;
                 sink.chunk(&c)?;
                 c.clear();
-                // The producer may have finished; then the buffer is not needed.
-                let _ = back.try_send(c);
+                let _ = spare_chunks[k].try_send(c);
             }
             Job::Metadata(record, name) => sink.metadata(&record, &name)?,
             Job::Finish(schemas, channels, statistics) => {
@@ -306,12 +444,18 @@ fn output_thread<W: Write>(
 }
 
 /// A chunked MCAP writer (see the [module docs](self)). Channel and schema ids are assigned
-/// from 1 in order of creation.
-pub struct McapOut<W: Write + Send + 'static> {
-    chunk: Chunk,
-    chunk_bytes: usize,
+/// from 1 in order of creation; a chunk holds `chunk_messages` messages (the last one fewer),
+/// so the file is the same bytes for any number of workers.
+pub struct McapOut<W: Write + Send + 'static, E: Encode> {
+    batch: Batch<E::Item>,
+    chunk_messages: usize,
+    /// Per worker: its batches.
+    batches: Vec<SyncSender<Batch<E::Item>>>,
+    spare_batches: Receiver<Batch<E::Item>>,
+    /// The worker the next batch goes to.
+    next_worker: usize,
     jobs: Option<SyncSender<Job>>,
-    back: Receiver<Chunk>,
+    workers: Vec<JoinHandle<()>>,
     thread: Option<JoinHandle<io::Result<W>>>,
     schemas: Vec<u8>,
     channels: Vec<u8>,
@@ -325,34 +469,36 @@ pub struct McapOut<W: Write + Send + 'static> {
     metadata_count: u32,
 }
 
-impl<W: Write + Send + 'static> std::fmt::Debug for McapOut<W> {
+impl<W: Write + Send + 'static, E: Encode> std::fmt::Debug for McapOut<W, E> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("McapOut")
             .field("messages", &self.messages)
             .field("chunks", &self.chunks)
+            .field("workers", &self.workers.len())
             .finish_non_exhaustive()
     }
 }
 
-/// Dropped unfinished (an error, a stop signal): the output thread is told to stop and joined,
-/// so the writer `W` (a temporary file that removes itself) is gone when the `McapOut` is.
-impl<W: Write + Send + 'static> Drop for McapOut<W> {
+/// Dropped unfinished (an error, a stop signal): the workers and the output thread are told
+/// to stop and joined, so the writer `W` (a temporary file that removes itself) is gone when
+/// the `McapOut` is.
+impl<W: Write + Send + 'static, E: Encode> Drop for McapOut<W, E> {
     fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        self.stop_threads();
     }
 }
 
-impl<W: Write + Send + 'static> McapOut<W> {
-    /// Starts the file in `out`: magic and header (`profile`, `library`); chunks of about
-    /// `chunk_bytes` uncompressed bytes, compressed at zstd `level`.
+impl<W: Write + Send + 'static, E: Encode> McapOut<W, E> {
+    /// Starts the file in `out`: magic and header (`profile`, `library`); chunks of
+    /// `chunk_messages` messages, encoded by clones of `encoder` on `workers` threads (at
+    /// least 1) and compressed at zstd `level` there.
     pub fn new(
         mut out: W,
         profile: &str,
         library: &str,
-        chunk_bytes: usize,
+        encoder: &E,
+        workers: usize,
+        chunk_messages: usize,
         level: i32,
     ) -> io::Result<Self> {
         let mut b = MAGIC.to_vec();
@@ -369,26 +515,42 @@ impl<W: Write + Send + 'static> McapOut<W> {
             crc,
             chunk_indexes: Vec::new(),
             metadata_indexes: Vec::new(),
-            compressor: zstd::bulk::Compressor::new(level)?,
-            compressed: Vec::new(),
             scratch: Vec::new(),
         };
-        let (jobs, jobs_rx) = sync_channel(IN_FLIGHT);
-        let (back_tx, back) = sync_channel(IN_FLIGHT + 1);
-        for _ in 0..IN_FLIGHT {
-            let _ = back_tx.try_send(Chunk::default());
+        let workers = workers.max(1);
+        let chunk_messages = chunk_messages.max(1);
+        let (spare_tx, spare_batches) = sync_channel(2 * workers + 1);
+        let mut batches = Vec::with_capacity(workers);
+        let mut done_rx = Vec::with_capacity(workers);
+        let mut spare_chunk_tx = Vec::with_capacity(workers);
+        let mut handles = Vec::with_capacity(workers);
+        for k in 0..workers {
+            let (batch_tx, batch_rx) = sync_channel::<Batch<E::Item>>(1);
+            let (done_tx, done) = sync_channel(1);
+            let (chunk_tx, chunk_rx) = sync_channel(IN_FLIGHT + 1);
+            let enc = encoder.clone();
+            let spare = spare_tx.clone();
+            let h = std::thread::Builder::new()
+                .name(format!("quadd-convert-{k}"))
+                .spawn(move || worker(enc, level, &batch_rx, &spare, &done_tx, &chunk_rx))?;
+            batches.push(batch_tx);
+            done_rx.push(done);
+            spare_chunk_tx.push(chunk_tx);
+            handles.push(h);
         }
+        // Every job is at most one chunk ahead of the workers' results.
+        let (jobs, jobs_rx) = sync_channel(4 * workers + 4);
         let thread = std::thread::Builder::new()
             .name("quadd-convert-out".into())
-            .spawn(move || output_thread(sink, &jobs_rx, &back_tx))?;
+            .spawn(move || output_thread(sink, &jobs_rx, &done_rx, &spare_chunk_tx))?;
         Ok(Self {
-            chunk: Chunk {
-                records: Vec::with_capacity(chunk_bytes + 4096),
-                ..Chunk::default()
-            },
-            chunk_bytes,
+            batch: Batch::new(chunk_messages),
+            chunk_messages,
+            batches,
+            spare_batches,
+            next_worker: 0,
             jobs: Some(jobs),
-            back,
+            workers: handles,
             thread: Some(thread),
             schemas: Vec::new(),
             channels: Vec::new(),
@@ -402,10 +564,25 @@ impl<W: Write + Send + 'static> McapOut<W> {
         })
     }
 
+    /// Tells the workers and the output thread to stop and joins them.
+    fn stop_threads(&mut self) {
+        self.batches.clear();
+        self.jobs = None;
+        for h in self.workers.drain(..) {
+            let _ = h.join();
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+
     /// The output thread's error, once it stopped.
     fn failed(&mut self) -> io::Error {
+        self.batches.clear();
         self.jobs = None;
-        match self.thread.take().map(JoinHandle::join) {
+        let res = self.thread.take().map(JoinHandle::join);
+        self.stop_threads();
+        match res {
             Some(Ok(Err(e))) => e,
             Some(Err(_)) => io::Error::other("the MCAP output thread panicked"),
             _ => io::Error::other("the MCAP output thread stopped"),
@@ -417,6 +594,15 @@ impl<W: Write + Send + 'static> McapOut<W> {
         if sent { Ok(()) } else { Err(self.failed()) }
     }
 
+    /// Places the serialized record `r` in the current chunk, before its next message.
+    fn chunk_record(&mut self, r: impl FnOnce(&mut Vec<u8>)) {
+        let b = &mut self.batch;
+        let start = b.records.len();
+        r(&mut b.records);
+        b.records_at
+            .push((b.messages.len(), start, b.records.len()));
+    }
+
     /// Adds a schema; returns its id. Its record goes into the current chunk and the summary.
     pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
         self.schema_count = self
@@ -424,7 +610,7 @@ impl<W: Write + Send + 'static> McapOut<W> {
             .checked_add(1)
             .ok_or_else(|| io::Error::other("more than 65535 schemas"))?;
         let id = self.schema_count;
-        schema_record(&mut self.chunk.records, id, name, encoding, data);
+        self.chunk_record(|b| schema_record(b, id, name, encoding, data));
         schema_record(&mut self.schemas, id, name, encoding, data);
         Ok(id)
     }
@@ -436,66 +622,79 @@ impl<W: Write + Send + 'static> McapOut<W> {
             .checked_add(1)
             .ok_or_else(|| io::Error::other("more than 65535 channels"))?;
         let id = self.channel_count;
-        channel_record(&mut self.chunk.records, id, schema, topic, encoding);
+        self.chunk_record(|b| channel_record(b, id, schema, topic, encoding));
         channel_record(&mut self.channels, id, schema, topic, encoding);
         self.counts.resize(usize::from(id) + 1, 0);
         Ok(id)
     }
 
-    /// Writes one message on `channel` (an id [`McapOut::add_channel`] returned) whose data
-    /// `write` appends to the buffer it is given; log and publish time `time_ns` [ns].
+    /// Queues one message on `channel` (an id [`McapOut::add_channel`] returned), log and
+    /// publish time `time_ns` [ns], whose data a worker's encoder makes from `item` and a copy
+    /// of `data`.
     pub fn message(
         &mut self,
         channel: u16,
         sequence: u32,
         time_ns: u64,
-        write: impl FnOnce(&mut Vec<u8>),
+        item: E::Item,
+        data: &[u8],
     ) -> io::Result<()> {
-        let c = &mut self.chunk;
-        let offset = c.records.len() as u64;
-        let content = begin_record(&mut c.records, op::MESSAGE);
-        put_u16(&mut c.records, channel);
-        put_u32(&mut c.records, sequence);
-        put_u64(&mut c.records, time_ns);
-        put_u64(&mut c.records, time_ns);
-        write(&mut c.records);
-        end_record(&mut c.records, content);
-        let ch = usize::from(channel);
-        if c.index.len() <= ch {
-            c.index.resize_with(ch + 1, Vec::new);
-        }
-        if c.index[ch].is_empty() {
-            c.channels.push(channel);
-        }
-        c.index[ch].push((time_ns, offset));
-        c.bounds = Some(c.bounds.map_or((time_ns, time_ns), |(a, b)| {
-            (a.min(time_ns), b.max(time_ns))
-        }));
-        self.bounds = Some(self.bounds.map_or((time_ns, time_ns), |(a, b)| {
-            (a.min(time_ns), b.max(time_ns))
-        }));
-        if let Some(n) = self.counts.get_mut(ch) {
+        let b = &mut self.batch;
+        let start = b.data.len();
+        b.data.extend_from_slice(data);
+        b.messages.push(Queued {
+            channel,
+            sequence,
+            time_ns,
+            item,
+            data: (start, b.data.len()),
+        });
+        self.bounds = Some(widen(self.bounds, time_ns));
+        if let Some(n) = self.counts.get_mut(usize::from(channel)) {
             *n += 1;
         }
         self.messages += 1;
-        if c.records.len() >= self.chunk_bytes {
+        if b.messages.len() >= self.chunk_messages {
             self.ship()?;
         }
         Ok(())
     }
 
-    /// Sends the current chunk (if it holds a message) to the output thread.
+    /// Sends the current batch (if it holds a message) to the next worker, and the output
+    /// thread the job of writing its chunk.
     fn ship(&mut self) -> io::Result<()> {
-        if self.chunk.bounds.is_none() {
+        if self.batch.messages.is_empty() {
             return Ok(());
         }
-        // A returned buffer, or a new one while the first chunks are in flight.
-        let Ok(next) = self.back.recv() else {
+        let next = self
+            .spare_batches
+            .try_recv()
+            .unwrap_or_else(|_| Batch::new(self.chunk_messages));
+        let mut full = std::mem::replace(&mut self.batch, next);
+        // Schema and channel records added after the last message start the next chunk.
+        let k = full.messages.len();
+        let tail: Vec<_> = full
+            .records_at
+            .iter()
+            .filter(|r| r.0 >= k)
+            .copied()
+            .collect();
+        for (_, a, b) in tail {
+            let start = self.batch.records.len();
+            self.batch.records.extend_from_slice(&full.records[a..b]);
+            self.batch
+                .records_at
+                .push((0, start, self.batch.records.len()));
+        }
+        full.records_at.retain(|r| r.0 < k);
+        let w = self.next_worker;
+        self.next_worker = (w + 1) % self.batches.len().max(1);
+        let sent = self.batches.get(w).is_some_and(|tx| tx.send(full).is_ok());
+        if !sent {
             return Err(self.failed());
-        };
-        let full = std::mem::replace(&mut self.chunk, next);
+        }
         self.chunks += 1;
-        self.send(Job::Chunk(full))
+        self.send(Job::Chunk(w))
     }
 
     /// Writes a metadata record `name` (after the chunks so far).
@@ -538,8 +737,11 @@ impl<W: Write + Send + 'static> McapOut<W> {
         let schemas = std::mem::take(&mut self.schemas);
         let channels = std::mem::take(&mut self.channels);
         self.send(Job::Finish(schemas, channels, stats))?;
+        self.batches.clear();
         self.jobs = None;
-        match self.thread.take().map(JoinHandle::join) {
+        let res = self.thread.take().map(JoinHandle::join);
+        self.stop_threads();
+        match res {
             Some(Ok(r)) => r,
             Some(Err(_)) => Err(io::Error::other("the MCAP output thread panicked")),
             None => Err(io::Error::other("the MCAP output thread stopped")),
@@ -559,6 +761,52 @@ mod tests {
         limit: usize,
     }
 
+    /// The test encoder: the queued bytes, then the item's decimal digits.
+    #[derive(Debug, Clone)]
+    struct Raw;
+
+    impl Encode for Raw {
+        type Item = u64;
+        fn encode(&mut self, item: &u64, data: &[u8], out: &mut Vec<u8>) {
+            out.extend_from_slice(data);
+            out.extend_from_slice(item.to_string().as_bytes());
+        }
+    }
+
+    /// 5000 messages on 3 channels (schemas and a channel added mid-stream), in chunks of 64
+    /// messages, written with `workers` workers.
+    fn write_test_file(workers: usize) -> (Vec<u8>, BTreeMap<String, String>) {
+        let mut w = McapOut::new(Vec::new(), "", "test", &Raw, workers, 64, 1).unwrap();
+        let s1 = w.add_schema("a", "jsonschema", b"{}").unwrap();
+        let s2 = w
+            .add_schema("b", "jsonschema", b"{\"type\":\"object\"}")
+            .unwrap();
+        let mut chans = vec![
+            w.add_channel(s1, "/a", "json").unwrap(),
+            w.add_channel(s2, "/b", "json").unwrap(),
+        ];
+        for i in 0..5000u64 {
+            if i == 1234 {
+                chans.push(w.add_channel(s2, "/c", "json").unwrap());
+            }
+            let ch = chans[(i % 7 % 3) as usize % chans.len()];
+            w.message(ch, i as u32, 1_000 + i * 10, i, b"{\"i\":")
+                .unwrap();
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("k".to_string(), "v".to_string());
+        w.metadata("quadd.convert", &meta).unwrap();
+        (w.finish().unwrap(), meta)
+    }
+
+    #[test]
+    fn the_file_is_the_same_bytes_for_any_number_of_workers() {
+        let (one, _) = write_test_file(1);
+        for workers in [2, 3, 5] {
+            assert!(write_test_file(workers).0 == one, "{workers} workers");
+        }
+    }
+
     impl Write for Failing {
         fn write(&mut self, b: &[u8]) -> io::Result<usize> {
             if self.taken + b.len() > self.limit {
@@ -574,28 +822,8 @@ mod tests {
 
     #[test]
     fn many_chunks_read_back_whole_through_the_summary_and_the_indexes() {
-        // GIVEN 3 channels and 5000 messages (≈ 40 B each) in chunks of ≈ 2 kB
-        let mut w = McapOut::new(Vec::new(), "", "test", 2048, 1).unwrap();
-        let s1 = w.add_schema("a", "jsonschema", b"{}").unwrap();
-        let s2 = w
-            .add_schema("b", "jsonschema", b"{\"type\":\"object\"}")
-            .unwrap();
-        let chans = [
-            w.add_channel(s1, "/a", "json").unwrap(),
-            w.add_channel(s2, "/b", "json").unwrap(),
-            w.add_channel(s2, "/c", "json").unwrap(),
-        ];
-        for i in 0..5000u64 {
-            let ch = chans[(i % 7 % 3) as usize];
-            w.message(ch, i as u32, 1_000 + i * 10, |b| {
-                b.extend_from_slice(format!("{{\"i\":{i}}}").as_bytes());
-            })
-            .unwrap();
-        }
-        let mut meta = BTreeMap::new();
-        meta.insert("k".to_string(), "v".to_string());
-        w.metadata("quadd.convert", &meta).unwrap();
-        let bytes = w.finish().unwrap();
+        // GIVEN 3 channels and 5000 messages in chunks of 64, written by 2 workers
+        let (bytes, meta) = write_test_file(2);
         // THEN the strict linear reader gets every message in order, with its channel,
         let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
             .unwrap()
@@ -606,8 +834,13 @@ mod tests {
             let i = i as u64;
             assert_eq!(m.log_time, 1_000 + i * 10);
             assert_eq!(m.sequence, i as u32);
-            assert_eq!(m.data, Cow::from(format!("{{\"i\":{i}}}").into_bytes()));
-            let topic = ["/a", "/b", "/c"][(i % 7 % 3) as usize];
+            assert_eq!(m.data, Cow::from(format!("{{\"i\":{i}").into_bytes()));
+            let k = (i % 7 % 3) as usize;
+            let topic = if i < 1234 {
+                ["/a", "/b", "/a"][k]
+            } else {
+                ["/a", "/b", "/c"][k]
+            };
             assert_eq!(m.channel.topic, topic);
         }
         // ... the summary has the statistics, a chunk index per chunk and the metadata index,
@@ -618,11 +851,7 @@ mod tests {
             (5000, 3, 2)
         );
         assert_eq!(st.chunk_count as usize, summary.chunk_indexes.len());
-        assert!(
-            summary.chunk_indexes.len() > 50,
-            "{}",
-            summary.chunk_indexes.len()
-        );
+        assert_eq!(summary.chunk_indexes.len(), 5000_usize.div_ceil(64));
         assert_eq!(st.channel_message_counts.values().sum::<u64>(), 5000);
         assert_eq!(
             (st.message_start_time, st.message_end_time),
@@ -653,12 +882,12 @@ mod tests {
             taken: 0,
             limit: 10_000,
         };
-        let mut w = McapOut::new(out, "", "test", 1024, 1).unwrap();
+        let mut w = McapOut::new(out, "", "test", &Raw, 2, 10, 1).unwrap();
         let s = w.add_schema("a", "jsonschema", b"{}").unwrap();
         let c = w.add_channel(s, "/a", "json").unwrap();
         let mut err = None;
         for i in 0..100_000u32 {
-            if let Err(e) = w.message(c, i, u64::from(i), |b| b.extend_from_slice(&[b'x'; 100])) {
+            if let Err(e) = w.message(c, i, u64::from(i), 0, &[b'x'; 100]) {
                 err = Some(e);
                 break;
             }

@@ -32,21 +32,25 @@
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
 //! A progress line ([`crate::progress`]) is drawn on stderr when stderr is a terminal.
 //!
-//! **Throughput.** Decoding and JSON run on the calling thread; zstd (level 1, one call per
-//! 4 MiB chunk) and the file output on a second one ([`mcap_writer`]). Measured with
+//! **Throughput.** The calling thread reads, checks and decodes the records and queues one
+//! item per message; JSON, chunk building and zstd (level 1) run on worker threads, one per
+//! core, and the file output on one more ([`mcap_writer`]). The JSON is written with
+//! fixed-size copies ([`json`]) in the bytes `serde_json` writes (shortest round-trip floats,
+//! by the `zmij` formatter `serde_json` itself calls). Measured with
 //!
 //! ```text
-//! .venv/bin/python tests/e2e/tlog_check.py write /tmp/a.tlog           # 57 kB, pymavlink
-//! python3 -c "d=open('/tmp/a.tlog','rb').read(); open('/tmp/big.tlog','wb').write(d*1742)"
-//! /usr/bin/time target/release/quadd convert /tmp/big.tlog -o /tmp/big.mcap   # 100 MB
+//! .venv/bin/python py/bench/bench_convert.py BASE/quadd target/release/quadd --runs 5
 //! ```
 //!
-//! on this project's 2-core machine while two other builds ran (load average 5–10), runs of
-//! the old and the new binary interleaved: median 37 MB/s wall (was 17 MB/s with
-//! `mcap::Writer`), 1.9 s of CPU for the 100 MB (was 3.3 s). The 100 MB/s goal was not
-//! reached on a loaded machine. What the CPU does now: float formatting and the JSON
-//! around it (≈ 40 %: the JSON is 4–5× the binary size), zstd (≈ 20 %, off the main thread),
-//! the checksum (≈ 8 %, `mavlink_crc`, four bytes per step).
+//! (the pymavlink tlog of `tests/e2e/tlog_check.py write` repeated to 100 MB, the old and the
+//! new binary interleaved, medians) on this project's 2-core machine while three other builds
+//! ran (load average 5–6): 1.41 s of CPU for the 100 MB (71 MB/s of CPU; the sequential
+//! writer before: 1.44 s), of which the decoding thread 0.42 s (0.1 s of it the dynamic
+//! loader at start-up, OpenCV's libraries) and the JSON workers 0.95 s, so on two free cores
+//! the wall time is bounded by ≈ 0.7 s (≈ 140 MB/s); under that load the wall time is the
+//! CPU share the process gets (2.3 s, 44 MB/s, both binaries). What the CPU does now: float
+//! formatting (`zmij`, ≈ 15 %), the JSON around it, zstd (≈ 20 %), the checksum (≈ 6 %,
+//! `mavlink_crc`, four bytes per step), the start-up (≈ 7 %).
 
 pub mod dialect;
 mod json;

@@ -13,6 +13,15 @@
 //! (`quadd_dynamics::sensors::Rng`) and read at a per-frame random offset, so a renderer is
 //! deterministic per seed and frame sequence, and no frame allocates a large buffer.
 //!
+//! Cost per frame: only the pad's image box is resampled (the rest of the frame is ground),
+//! and only the last frame's box is reset to ground; the gain/noise pass is a vectorized
+//! formula when the gain LUT is affine (the default); [`SyntheticCamera::render_with_pad_into`]
+//! writes the frame straight into the caller's buffer (the simulated world's frame ring). The
+//! frames are the same bytes as resetting the whole frame and applying the LUT per pixel (test
+//! `frames_are_the_full_reset_and_lut_path_s_bit_for_bit`). What is left is OpenCV's
+//! `warp_perspective` of the box (≈ 18 % of a rendered landing's CPU time, against ≈ 37 % for
+//! the detector): `cargo bench -p quadd-vision --bench vision -- render`.
+//!
 //! # Geometry
 //!
 //! A texel (u, v) (OpenCV pixel-centre convention) is the pad point north = n_max − (v + ½)·r,

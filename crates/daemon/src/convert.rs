@@ -32,23 +32,28 @@
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
 //! A progress line ([`crate::progress`]) is drawn on stderr when stderr is a terminal.
 //!
-//! **Throughput.** Decoding and JSON run on the calling thread; zstd (level 1, one call per
-//! 4 MiB chunk) and the file output on a second one ([`mcap_writer`]). Measured with
+//! **Throughput.** The calling thread reads, checks and decodes the records and queues one
+//! item per message; JSON, chunk building and zstd (level 1) run on worker threads, one per
+//! core, and the file output on one more ([`mcap_writer`]). The JSON is written with
+//! fixed-size copies ([`json`]) in the bytes `serde_json` writes (shortest round-trip floats,
+//! by the `zmij` formatter `serde_json` itself calls). Measured with
 //!
 //! ```text
-//! .venv/bin/python tests/e2e/tlog_check.py write /tmp/a.tlog           # 57 kB, pymavlink
-//! python3 -c "d=open('/tmp/a.tlog','rb').read(); open('/tmp/big.tlog','wb').write(d*1742)"
-//! /usr/bin/time target/release/quadd convert /tmp/big.tlog -o /tmp/big.mcap   # 100 MB
+//! .venv/bin/python py/bench/bench_convert.py BASE/quadd target/release/quadd --runs 5
 //! ```
 //!
-//! on this project's 2-core machine while two other builds ran (load average 5–10), runs of
-//! the old and the new binary interleaved: median 37 MB/s wall (was 17 MB/s with
-//! `mcap::Writer`), 1.9 s of CPU for the 100 MB (was 3.3 s). The 100 MB/s goal was not
-//! reached on a loaded machine. What the CPU does now: float formatting and the JSON
-//! around it (≈ 40 %: the JSON is 4–5× the binary size), zstd (≈ 20 %, off the main thread),
-//! the checksum (≈ 8 %, `mavlink_crc`, four bytes per step).
+//! (the pymavlink tlog of `tests/e2e/tlog_check.py write` repeated to 100 MB, the old and the
+//! new binary interleaved, medians) on this project's 2-core machine while three other builds
+//! ran (load average 5–6): 1.41 s of CPU for the 100 MB (71 MB/s of CPU; the sequential
+//! writer before: 1.44 s), of which the decoding thread 0.42 s (0.1 s of it the dynamic
+//! loader at start-up, OpenCV's libraries) and the JSON workers 0.95 s, so on two free cores
+//! the wall time is bounded by ≈ 0.7 s (≈ 140 MB/s); under that load the wall time is the
+//! CPU share the process gets (2.3 s, 44 MB/s, both binaries). What the CPU does now: float
+//! formatting (`zmij`, ≈ 15 %), the JSON around it, zstd (≈ 20 %), the checksum (≈ 6 %,
+//! `mavlink_crc`, four bytes per step), the start-up (≈ 7 %).
 
 pub mod dialect;
+mod json;
 pub mod mcap_writer;
 
 use std::collections::BTreeMap;
@@ -59,13 +64,13 @@ use std::time::Instant;
 
 use quadd_files::AtomicFile;
 
-use serde_json::ser::{CompactFormatter, Formatter};
 use serde_json::{Value, json};
 
 use crate::progress::{Progress, Unit};
 use crate::run::{DaemonError, Outcome};
 use crate::topics::PoseSample;
 use dialect::{CType, MessageDef};
+use json::Json;
 
 /// Start-of-frame marker of MAVLink 2.
 const STX_V2: u8 = 0xFD;
@@ -83,8 +88,8 @@ const SIGNATURE_LEN: usize = 13;
 const MAX_RECORD: usize = TS_LEN + V2_HEADER + 255 + 2 + SIGNATURE_LEN;
 /// Bytes read from the file at a time.
 const READ_BLOCK: usize = 4 << 20;
-/// Uncompressed bytes per MCAP chunk.
-const CHUNK_BYTES: usize = 4 << 20;
+/// Messages per MCAP chunk (≈ 3–4 MiB of JSON for a flight log's mix).
+const CHUNK_MESSAGES: usize = 16_384;
 /// zstd level of the output (fast: convert is I/O- and JSON-bound).
 const ZSTD_LEVEL: i32 = 1;
 /// Latest tlog timestamp converted [µs since the epoch]: MCAP times are u64 nanoseconds, so a
@@ -226,6 +231,94 @@ struct Record {
     known: bool,
 }
 
+/// The frame header fields every converted message carries.
+#[derive(Debug, Clone, Copy)]
+struct FrameHeader {
+    sysid: u8,
+    compid: u8,
+    seq: u8,
+    /// MAVLink 2 (else 1).
+    v2: bool,
+}
+
+impl Record {
+    fn header(&self) -> FrameHeader {
+        FrameHeader {
+            sysid: self.sysid,
+            compid: self.compid,
+            seq: self.seq,
+            v2: self.v2,
+        }
+    }
+}
+
+/// A converted message as the decoding thread queues it for the JSON workers.
+#[derive(Debug, Clone, Copy)]
+enum Item {
+    /// Dialect message `MESSAGES[def]` from a frame with `header`; its wire payload (MAVLink 2
+    /// may have truncated trailing zeros) is the queued data.
+    Message { def: u16, header: FrameHeader },
+    /// A `/pose` ([`write_pose_json`]'s arguments).
+    Pose {
+        t: f64,
+        ns: u64,
+        p: [f64; 3],
+        q: [f64; 4],
+    },
+    /// Finished JSON, the queued data itself (`/mavlink/UNKNOWN`).
+    Json,
+}
+
+/// The JSON of [`Item`]s, on the MCAP writer's workers ([`mcap_writer::Encode`]).
+#[derive(Debug, Clone)]
+struct JsonEncoder {
+    /// The JSON of the message being written (as long as the longest the dialect can need).
+    scratch: Vec<u8>,
+    /// The payload being decoded, zero-extended to its message's full length.
+    payload: [u8; 256],
+}
+
+impl JsonEncoder {
+    fn new() -> Self {
+        let longest = dialect::MESSAGES
+            .iter()
+            .map(max_message_json)
+            .max()
+            .unwrap_or(0);
+        Self {
+            scratch: vec![0; longest.max(MAX_POSE_JSON)],
+            payload: [0; 256],
+        }
+    }
+}
+
+impl mcap_writer::Encode for JsonEncoder {
+    type Item = Item;
+
+    fn encode(&mut self, item: &Item, data: &[u8], out: &mut Vec<u8>) {
+        let mut j = Json::new(&mut self.scratch);
+        match *item {
+            Item::Message { def, header } => {
+                let Some(m) = dialect::MESSAGES.get(usize::from(def)) else {
+                    return;
+                };
+                // The payload zero-extended to the full length.
+                let n = data.len().min(m.len);
+                self.payload[..n].copy_from_slice(&data[..n]);
+                self.payload[n..m.len].fill(0);
+                write_message_json(&mut j, m, header, &self.payload[..m.len]);
+            }
+            Item::Pose { t, ns, p, q } => write_pose_json(&mut j, t, ns, p, q),
+            Item::Json => {
+                out.extend_from_slice(data);
+                return;
+            }
+        }
+        let n = j.len();
+        out.extend_from_slice(&self.scratch[..n]);
+    }
+}
+
 /// What is at a position of the buffer.
 enum Probe {
     /// A complete, valid record of this many bytes.
@@ -354,121 +447,128 @@ fn probe(b: &[u8], p: usize) -> Probe {
     }
 }
 
+/// Longest JSON [`write_message_json`] writes for `m` [bytes]: the header, then per field a
+/// comma, its key and the longest value of its type ([`json::MAX_NUMBER`] per number, the
+/// escaped string bound for `char[N]`).
+fn max_message_json(m: &MessageDef) -> usize {
+    let header = br#"{"_sysid":255,"_compid":255,"_seq":255,"_mavlink":2"#.len();
+    let fields: usize = m
+        .fields
+        .iter()
+        .map(|f| {
+            let value = if f.string {
+                json::max_string(f.count)
+            } else if f.array {
+                2 + f.count * (json::MAX_NUMBER + 1)
+            } else {
+                json::MAX_NUMBER
+            };
+            1 + f.key.len() + value
+        })
+        .sum();
+    header + fields + 1
+}
+
+/// Longest JSON [`write_pose_json`] writes [bytes]: its fixed text and eight numbers, two
+/// integers.
+const MAX_POSE_JSON: usize = 160 + 10 * json::MAX_NUMBER;
+
 /// Writes `m`'s payload `p` (zero-extended to the full length) as the JSON object of a
-/// converted message into `out`.
-fn write_message_json(out: &mut Vec<u8>, m: &MessageDef, r: &Record, p: &[u8]) {
-    let mut f = CompactFormatter;
-    out.extend_from_slice(b"{\"_sysid\":");
-    let _ = f.write_u8(out, r.sysid);
-    out.extend_from_slice(b",\"_compid\":");
-    let _ = f.write_u8(out, r.compid);
-    out.extend_from_slice(b",\"_seq\":");
-    let _ = f.write_u8(out, r.seq);
-    out.extend_from_slice(if r.v2 {
+/// converted message into `j` (at least [`max_message_json`] bytes long).
+fn write_message_json(j: &mut Json<'_>, m: &MessageDef, r: FrameHeader, p: &[u8]) {
+    j.put(b"{\"_sysid\":");
+    j.int(r.sysid);
+    j.put(b",\"_compid\":");
+    j.int(r.compid);
+    j.put(b",\"_seq\":");
+    j.int(r.seq);
+    j.put(if r.v2 {
         b",\"_mavlink\":2"
     } else {
         b",\"_mavlink\":1"
     });
     for field in m.fields {
-        out.push(b',');
-        out.extend_from_slice(field.key.as_bytes());
+        j.byte(b',');
+        j.put(field.key.as_bytes());
         let bytes = p.get(field.offset..field.offset + field.ty.size() * field.count);
         let Some(bytes) = bytes else {
             // Cannot happen: `p` has the full length.
-            out.extend_from_slice(b"null");
+            j.put(b"null");
             continue;
         };
         if field.string {
             let end = bytes.iter().position(|&c| c == 0).unwrap_or(bytes.len());
-            let s = String::from_utf8_lossy(&bytes[..end]);
-            let _ = serde_json::to_writer(&mut *out, s.as_ref());
+            j.string(&String::from_utf8_lossy(&bytes[..end]));
         } else if field.array {
-            out.push(b'[');
+            j.byte(b'[');
             for (i, e) in bytes.chunks_exact(field.ty.size()).enumerate() {
                 if i > 0 {
-                    out.push(b',');
+                    j.byte(b',');
                 }
-                write_scalar(out, field.ty, e);
+                write_scalar(j, field.ty, e);
             }
-            out.push(b']');
+            j.byte(b']');
         } else {
-            write_scalar(out, field.ty, bytes);
+            write_scalar(j, field.ty, bytes);
         }
     }
-    out.push(b'}');
+    j.byte(b'}');
 }
 
 /// One little-endian scalar of type `ty` from `e` (exactly its size) as JSON.
-fn write_scalar(out: &mut Vec<u8>, ty: CType, e: &[u8]) {
+fn write_scalar(j: &mut Json<'_>, ty: CType, e: &[u8]) {
     // Fixed-size reads (a short slice, which cannot happen, reads as 0): no length-dependent
     // copy per field.
     fn le<const N: usize>(e: &[u8]) -> [u8; N] {
         e.first_chunk::<N>().copied().unwrap_or([0; N])
     }
-    let mut f = CompactFormatter;
-    let _ = match ty {
-        CType::U8 => f.write_u8(out, le::<1>(e)[0]),
-        CType::I8 => f.write_i8(out, i8::from_le_bytes(le(e))),
-        CType::U16 => f.write_u16(out, u16::from_le_bytes(le(e))),
-        CType::I16 => f.write_i16(out, i16::from_le_bytes(le(e))),
-        CType::U32 => f.write_u32(out, u32::from_le_bytes(le(e))),
-        CType::I32 => f.write_i32(out, i32::from_le_bytes(le(e))),
-        CType::U64 => f.write_u64(out, u64::from_le_bytes(le(e))),
-        CType::I64 => f.write_i64(out, i64::from_le_bytes(le(e))),
-        CType::F32 => {
-            let v = f32::from_le_bytes(le(e));
-            if v.is_finite() {
-                f.write_f32(out, v)
-            } else {
-                f.write_null(out)
-            }
-        }
-        CType::F64 => {
-            let v = f64::from_le_bytes(le(e));
-            if v.is_finite() {
-                f.write_f64(out, v)
-            } else {
-                f.write_null(out)
-            }
-        }
+    match ty {
+        CType::U8 => j.int(le::<1>(e)[0]),
+        CType::I8 => j.int(i8::from_le_bytes(le(e))),
+        CType::U16 => j.int(u16::from_le_bytes(le(e))),
+        CType::I16 => j.int(i16::from_le_bytes(le(e))),
+        CType::U32 => j.int(u32::from_le_bytes(le(e))),
+        CType::I32 => j.int(i32::from_le_bytes(le(e))),
+        CType::U64 => j.int(u64::from_le_bytes(le(e))),
+        CType::I64 => j.int(i64::from_le_bytes(le(e))),
+        CType::F32 => j.f32(f32::from_le_bytes(le(e))),
+        CType::F64 => j.f64(f64::from_le_bytes(le(e))),
         CType::Char => {
             // A lone `char` (not an array): a one-character string.
             let c = le::<1>(e);
             let end = usize::from(c[0] != 0);
-            serde_json::to_writer(&mut *out, String::from_utf8_lossy(&c[..end]).as_ref())
-                .map_err(std::io::Error::other)
+            j.string(&String::from_utf8_lossy(&c[..end]));
         }
-    };
+    }
 }
 
-/// Writes `/pose` as `foxglove.PoseInFrame` (plus quadd's `t` [s]) into `out`, as
-/// [`crate::recorder`] writes it: `timestamp` from `ns` [ns since the epoch], position NED
-/// [m], orientation `xyzw`. The bytes are those `serde_json` writes for the same object
-/// (test `pose_json_is_serde_json_s`), without its per-key escaping.
-fn write_pose_json(out: &mut Vec<u8>, t: f64, ns: u64, p: [f64; 3], q: [f64; 4]) {
-    let mut f = CompactFormatter;
-    let mut num = |out: &mut Vec<u8>, key: &[u8], v: f64| {
-        out.extend_from_slice(key);
-        let _ = if v.is_finite() {
-            f.write_f64(out, v)
-        } else {
-            f.write_null(out)
-        };
-    };
-    num(out, b"{\"t\":", t);
-    out.extend_from_slice(b",\"timestamp\":{\"sec\":");
-    let _ = CompactFormatter.write_u64(out, ns / 1_000_000_000);
-    out.extend_from_slice(b",\"nsec\":");
-    let _ = CompactFormatter.write_u32(out, (ns % 1_000_000_000) as u32);
-    out.extend_from_slice(b"},\"frame_id\":\"ned\",\"pose\":");
-    num(out, b"{\"position\":{\"x\":", p[0]);
-    num(out, b",\"y\":", p[1]);
-    num(out, b",\"z\":", p[2]);
-    num(out, b"},\"orientation\":{\"x\":", q[0]);
-    num(out, b",\"y\":", q[1]);
-    num(out, b",\"z\":", q[2]);
-    num(out, b",\"w\":", q[3]);
-    out.extend_from_slice(b"}}}");
+/// Writes `/pose` as `foxglove.PoseInFrame` (plus quadd's `t` [s]) into `j` (at least
+/// [`MAX_POSE_JSON`] bytes long), as [`crate::recorder`] writes it: `timestamp` from `ns` [ns
+/// since the epoch], position NED [m], orientation `xyzw`. The bytes are those `serde_json`
+/// writes for the same object (test `pose_json_is_serde_json_s`), without its per-key
+/// escaping.
+fn write_pose_json(j: &mut Json<'_>, t: f64, ns: u64, p: [f64; 3], q: [f64; 4]) {
+    j.put(b"{\"t\":");
+    j.f64(t);
+    j.put(b",\"timestamp\":{\"sec\":");
+    j.int(ns / 1_000_000_000);
+    j.put(b",\"nsec\":");
+    j.int((ns % 1_000_000_000) as u32);
+    j.put(b"},\"frame_id\":\"ned\",\"pose\":{\"position\":{\"x\":");
+    j.f64(p[0]);
+    j.put(b",\"y\":");
+    j.f64(p[1]);
+    j.put(b",\"z\":");
+    j.f64(p[2]);
+    j.put(b"},\"orientation\":{\"x\":");
+    j.f64(q[0]);
+    j.put(b",\"y\":");
+    j.f64(q[1]);
+    j.put(b",\"z\":");
+    j.f64(q[2]);
+    j.put(b",\"w\":");
+    j.f64(q[3]);
+    j.put(b"}}}");
 }
 
 /// Message id of ATTITUDE.
@@ -485,11 +585,26 @@ struct PoseState {
     position_seen: [bool; 256],
     /// LOCAL_POSITION_NED x, y, z [m] of the pose system.
     position: [f64; 3],
+    /// Payload offsets of LOCAL_POSITION_NED x, y, z and ATTITUDE roll, pitch, yaw (`f32`s),
+    /// from the dialect table.
+    position_at: [Option<usize>; 3],
+    attitude_at: [Option<usize>; 3],
+}
+
+/// The payload offsets of the `f32` fields `names` of message `id`.
+fn f32_offsets(id: u32, names: [&str; 3]) -> [Option<usize>; 3] {
+    names.map(|name| {
+        dialect::message(id)?
+            .fields
+            .iter()
+            .find(|f| f.name == name && f.ty == CType::F32 && f.count == 1)
+            .map(|f| f.offset)
+    })
 }
 
 /// The MCAP side of a conversion.
 struct Output {
-    mcap: mcap_writer::McapOut<BufWriter<AtomicFile>>,
+    mcap: mcap_writer::McapOut<BufWriter<AtomicFile>, JsonEncoder>,
     path: PathBuf,
     /// Channel id per dialect message index (0: not yet created).
     channels: Vec<u16>,
@@ -502,6 +617,8 @@ struct Output {
     t0_us: Option<u64>,
     pose: PoseState,
     poses: u64,
+    /// The ATTITUDE or LOCAL_POSITION_NED payload being read for `/pose`, zero-extended.
+    payload: [u8; 256],
 }
 
 impl Output {
@@ -528,16 +645,17 @@ impl Output {
         Ok(ch)
     }
 
-    /// Writes one message on `channel` at `t_us` [µs] whose JSON `write` appends.
-    fn write_msg(
+    /// Queues one message `item` with `data` on `channel` at `t_us` [µs].
+    fn queue(
         &mut self,
         channel: u16,
         t_us: u64,
-        write: impl FnOnce(&mut Vec<u8>),
+        item: Item,
+        data: &[u8],
     ) -> Result<(), ConvertError> {
         self.sequence = self.sequence.wrapping_add(1);
         let ns = t_us.saturating_mul(1000);
-        let res = self.mcap.message(channel, self.sequence, ns, write);
+        let res = self.mcap.message(channel, self.sequence, ns, item, data);
         res.map_err(|e| self.err(e))
     }
 
@@ -551,15 +669,22 @@ impl Output {
         let Some((idx, m)) = idx.and_then(|i| dialect::MESSAGES.get(i).map(|m| (i, m))) else {
             return self.unknown(b, r);
         };
-        // The payload zero-extended to the full length (MAVLink 2 truncates trailing zeros).
         let n = r.payload_len.min(m.len);
-        let mut payload = [0u8; 256];
-        payload[..n].copy_from_slice(&b[r.payload..r.payload + n]);
-        let payload = &payload[..m.len];
+        let wire = &b[r.payload..r.payload + n];
         let ch = self.channel_for(idx, m)?;
-        self.write_msg(ch, r.t_us, |out| write_message_json(out, m, r, payload))?;
+        let item = Item::Message {
+            def: idx as u16,
+            header: r.header(),
+        };
+        self.queue(ch, r.t_us, item, wire)?;
         self.counts[idx] += 1;
-        self.update_pose(m, r, payload)
+        if m.id == ATTITUDE_ID || m.id == LOCAL_POSITION_NED_ID {
+            // The payload zero-extended to the full length (MAVLink 2 truncates trailing zeros).
+            self.payload[..n].copy_from_slice(wire);
+            self.payload[n..m.len].fill(0);
+            self.update_pose(m, r)?;
+        }
+        Ok(())
     }
 
     fn unknown_channel(&mut self) -> Result<u16, ConvertError> {
@@ -600,9 +725,8 @@ impl Output {
         }
         let v = json!({"_sysid": r.sysid, "_compid": r.compid, "_seq": r.seq,
                        "_mavlink": if r.v2 { 2 } else { 1 }, "msgid": r.msgid, "payload": hex});
-        self.write_msg(ch, r.t_us, |out| {
-            let _ = serde_json::to_writer(out, &v);
-        })?;
+        let text = serde_json::to_vec(&v).unwrap_or_default();
+        self.queue(ch, r.t_us, Item::Json, &text)?;
         self.unknown_count += 1;
         Ok(())
     }
@@ -622,16 +746,17 @@ impl Output {
         Ok(c)
     }
 
-    fn update_pose(&mut self, m: &MessageDef, r: &Record, p: &[u8]) -> Result<(), ConvertError> {
-        let f32_at = |name: &str| -> f64 {
-            m.fields
-                .iter()
-                .find(|f| f.name == name)
-                .and_then(|f| p.get(f.offset..f.offset + 4))
-                .map_or(f64::NAN, |b| {
-                    f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                })
+    /// Updates the pose state with message `m` (its payload in `self.payload`), and writes a
+    /// `/pose` for an ATTITUDE of the pose system once its position is known.
+    fn update_pose(&mut self, m: &MessageDef, r: &Record) -> Result<(), ConvertError> {
+        let p = &self.payload;
+        let f32_at = |at: Option<usize>| -> f64 {
+            at.and_then(|o| p.get(o..o + 4)).map_or(f64::NAN, |b| {
+                f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            })
         };
+        let [px, py, pz] = self.pose.position_at;
+        let [roll, pitch, yaw] = self.pose.attitude_at;
         let s = usize::from(r.sysid);
         match m.id {
             LOCAL_POSITION_NED_ID => {
@@ -640,7 +765,7 @@ impl Output {
                     self.pose.system = Some(r.sysid);
                 }
                 if self.pose.system == Some(r.sysid) {
-                    self.pose.position = [f32_at("x"), f32_at("y"), f32_at("z")];
+                    self.pose.position = [f32_at(px), f32_at(py), f32_at(pz)];
                 }
                 Ok(())
             }
@@ -663,9 +788,9 @@ impl Output {
                     0.0,
                     0.0,
                     0.0,
-                    f32_at("roll"),
-                    f32_at("pitch"),
-                    f32_at("yaw"),
+                    f32_at(roll),
+                    f32_at(pitch),
+                    f32_at(yaw),
                     0.0,
                     0.0,
                     0.0,
@@ -678,16 +803,25 @@ impl Output {
                 let pose = PoseSample::from_state(t, &state);
                 let ch = self.pose_channel()?;
                 let ns = r.t_us.saturating_mul(1000);
-                let q = pose.orientation_xyzw;
-                self.write_msg(ch, r.t_us, |out| {
-                    write_pose_json(out, t, ns, [x, y, z], q);
-                })?;
+                let item = Item::Pose {
+                    t,
+                    ns,
+                    p: [x, y, z],
+                    q: pose.orientation_xyzw,
+                };
+                self.queue(ch, r.t_us, item, &[])?;
                 self.poses += 1;
                 Ok(())
             }
             _ => Ok(()),
         }
     }
+}
+
+/// Threads writing JSON and compressing chunks: one per core, at least 2 (so decoding, JSON
+/// and compression overlap even on one core), at most 4. The output does not depend on it.
+fn json_workers() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get().clamp(2, 4))
 }
 
 /// Converts `input` (a tlog, a regular file) into the MCAP file `output`, written to a
@@ -726,7 +860,9 @@ fn convert_stream(
         BufWriter::with_capacity(1 << 20, out_file),
         "",
         concat!("quadd ", env!("CARGO_PKG_VERSION")),
-        CHUNK_BYTES,
+        &JsonEncoder::new(),
+        json_workers(),
+        CHUNK_MESSAGES,
         ZSTD_LEVEL,
     )
     .map_err(|source| ConvertError::Output {
@@ -749,8 +885,11 @@ fn convert_stream(
             attitude_seen: [false; 256],
             position_seen: [false; 256],
             position: [0.0; 3],
+            position_at: f32_offsets(LOCAL_POSITION_NED_ID, ["x", "y", "z"]),
+            attitude_at: f32_offsets(ATTITUDE_ID, ["roll", "pitch", "yaw"]),
         },
         poses: 0,
+        payload: [0; 256],
     };
     let mut stats = ConvertStats {
         bytes: total,
@@ -1116,6 +1255,98 @@ mod tests {
     }
 
     #[test]
+    fn a_long_log_converts_message_for_message_across_many_chunks() {
+        // GIVEN 40 000 attitudes (some NaN) and positions from system 1 and heartbeats from
+        // system 9, 1 ms apart: ≈ 5 chunks of JSON written by the parallel workers
+        let mut enc1 = Encoder::new(1, 1, None);
+        let mut enc9 = Encoder::new(9, 190, None);
+        let mut tlog = Vec::new();
+        let t0 = 1_700_000_000_000_000u64;
+        let mut sent = Vec::new();
+        for i in 0..40_000u32 {
+            let t = t0 + u64::from(i) * 1000;
+            let roll = (i as f32 * 0.37).sin();
+            let yaw = if i % 97 == 0 {
+                f32::NAN
+            } else {
+                i as f32 * 1e-4 - 2.0
+            };
+            let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: i,
+                roll,
+                yaw,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc1.encode(&att));
+            sent.push(("ATTITUDE", t, f64::from(roll)));
+            let z = -(i as f32) * 3.3e-5;
+            let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: i,
+                z,
+                ..Default::default()
+            });
+            record(&mut tlog, t, enc1.encode(&pos));
+            sent.push(("LOCAL_POSITION_NED", t, f64::from(z)));
+            if i % 10 == 0 {
+                let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: i,
+                    ..Default::default()
+                });
+                record(&mut tlog, t, enc9.encode(&hb));
+                sent.push(("HEARTBEAT", t, f64::from(i)));
+            }
+        }
+        let input = tmp("long.tlog");
+        let output = tmp("long.mcap");
+        std::fs::write(&input, &tlog).unwrap();
+        // WHEN it is converted
+        let stats = convert(&input, &output).unwrap();
+        // THEN the MCAP reader sees every record as one message in order, with its time, its
+        // values (to the f32) and the sequence numbers in file order; and one /pose per
+        // attitude with a finite yaw after the first position
+        let bytes = std::fs::read(&output).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(
+            summary.chunk_indexes.len() >= 5,
+            "{}",
+            summary.chunk_indexes.len()
+        );
+        let mut sent = sent.into_iter();
+        let mut poses = 0;
+        for (k, m) in mcap::MessageStream::new(&bytes).unwrap().enumerate() {
+            let m = m.unwrap();
+            assert_eq!(m.sequence as usize, k + 1);
+            let v: Value = serde_json::from_slice(&m.data).unwrap();
+            if m.channel.topic == "/pose" {
+                poses += 1;
+                continue;
+            }
+            let (name, t, value) = sent.next().unwrap();
+            assert_eq!(m.channel.topic, format!("/mavlink/{name}"));
+            assert_eq!(m.log_time, t * 1000);
+            let got = match name {
+                "ATTITUDE" => &v["roll"],
+                "LOCAL_POSITION_NED" => &v["z"],
+                _ => &v["custom_mode"],
+            };
+            assert_eq!(got.as_f64().unwrap() as f32, value as f32, "{k}: {v}");
+            if name == "ATTITUDE" {
+                assert_eq!(
+                    v["yaw"].is_null(),
+                    ((t - t0) / 1000).is_multiple_of(97),
+                    "{v}"
+                );
+            }
+        }
+        assert!(sent.next().is_none());
+        let nan_yaws = 40_000_usize.div_ceil(97);
+        assert_eq!(poses, 40_000 - 1 - (nan_yaws - 1));
+        assert_eq!(stats.poses, poses as u64);
+        let _ = std::fs::remove_file(input);
+        let _ = std::fs::remove_file(output);
+    }
+
+    #[test]
     fn records_convert_and_garbage_is_skipped_and_counted() {
         // GIVEN a tlog of heartbeats, attitudes and positions from two systems, with 37 bytes
         // of garbage between two records and a truncated record at the end
@@ -1271,13 +1502,152 @@ mod tests {
                     },
                 },
             };
-            let mut ours = Vec::new();
+            let mut buf = vec![0u8; MAX_POSE_JSON];
+            let mut ours = Json::new(&mut buf);
             write_pose_json(&mut ours, t, ns, p, q);
+            let n = ours.len();
             assert_eq!(
-                String::from_utf8(ours).unwrap(),
+                String::from_utf8(buf[..n].to_vec()).unwrap(),
                 serde_json::to_string(&j).unwrap()
             );
         }
+    }
+
+    /// One element of a field, serialized by serde_json itself (non-finite floats as `null`).
+    enum Element {
+        Int(i128),
+        F32(f32),
+        F64(f64),
+    }
+
+    impl serde::Serialize for Element {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            match *self {
+                // Through the narrowest type serde_json would get, as today's writer does.
+                Element::Int(v) => match u64::try_from(v) {
+                    Ok(u) => s.serialize_u64(u),
+                    Err(_) => s.serialize_i64(v as i64),
+                },
+                Element::F32(v) => s.serialize_f32(v),
+                Element::F64(v) => s.serialize_f64(v),
+            }
+        }
+    }
+
+    fn element(ty: CType, e: &[u8]) -> Element {
+        let mut b = [0u8; 8];
+        b[..e.len()].copy_from_slice(e);
+        match ty {
+            CType::U8 | CType::Char => Element::Int(b[0].into()),
+            CType::I8 => Element::Int((b[0] as i8).into()),
+            CType::U16 => Element::Int(u16::from_le_bytes([b[0], b[1]]).into()),
+            CType::I16 => Element::Int(i16::from_le_bytes([b[0], b[1]]).into()),
+            CType::U32 => Element::Int(u32::from_le_bytes([b[0], b[1], b[2], b[3]]).into()),
+            CType::I32 => Element::Int(i32::from_le_bytes([b[0], b[1], b[2], b[3]]).into()),
+            CType::U64 => Element::Int(u64::from_le_bytes(b).into()),
+            CType::I64 => Element::Int(i64::from_le_bytes(b).into()),
+            CType::F32 => Element::F32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            CType::F64 => Element::F64(f64::from_le_bytes(b)),
+        }
+    }
+
+    /// The JSON of a converted message built with serde_json's own serializer: the
+    /// reference `write_message_json` must equal byte for byte.
+    fn reference_message_json(m: &MessageDef, r: FrameHeader, p: &[u8]) -> String {
+        use serde::ser::{SerializeMap, Serializer};
+        let mut out = Vec::new();
+        let mut ser = serde_json::Serializer::new(&mut out);
+        let mut map = ser.serialize_map(None).unwrap();
+        map.serialize_entry("_sysid", &r.sysid).unwrap();
+        map.serialize_entry("_compid", &r.compid).unwrap();
+        map.serialize_entry("_seq", &r.seq).unwrap();
+        map.serialize_entry("_mavlink", &if r.v2 { 2 } else { 1 })
+            .unwrap();
+        for f in m.fields {
+            let b = &p[f.offset..f.offset + f.ty.size() * f.count];
+            if f.string {
+                let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+                map.serialize_entry(f.name, &*String::from_utf8_lossy(&b[..end]))
+                    .unwrap();
+            } else if f.array {
+                let v: Vec<Element> = b
+                    .chunks_exact(f.ty.size())
+                    .map(|e| element(f.ty, e))
+                    .collect();
+                map.serialize_entry(f.name, &v).unwrap();
+            } else {
+                map.serialize_entry(f.name, &element(f.ty, b)).unwrap();
+            }
+        }
+        SerializeMap::end(map).unwrap();
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn message_json_is_serde_json_s_for_every_message_of_the_dialect() {
+        // GIVEN every message of the dialect with 40 pseudo-random payloads each (every bit
+        // pattern: NaN and ±inf floats, negative integers, strings with invalid UTF-8, control
+        // characters and quotes), and payloads with the floats' most common byte patterns
+        let mut x = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut buf = vec![
+            0u8;
+            dialect::MESSAGES
+                .iter()
+                .map(max_message_json)
+                .max()
+                .unwrap()
+        ];
+        let mut checked = 0;
+        for m in dialect::MESSAGES {
+            for k in 0..40 {
+                let mut p = vec![0u8; m.len];
+                for b in &mut p {
+                    let r = next();
+                    *b = match k % 4 {
+                        // Plain random bytes.
+                        0 | 1 => r as u8,
+                        // Short ASCII, quotes, backslashes and control characters.
+                        2 => b"a\"\\\n\x01\x7f~ 0"[(r % 9) as usize],
+                        // Mostly small values: 0x00, 0x3f / 0x40 exponent bytes, 0xff.
+                        _ => [0x00, 0x3f, 0x40, 0xbf, 0xc0, 0xff, 0x80, 0x7f][(r % 8) as usize],
+                    };
+                }
+                let r = Record {
+                    t_us: 0,
+                    frame: 0,
+                    frame_len: 0,
+                    payload: 0,
+                    payload_len: m.len,
+                    msgid: m.id,
+                    sysid: next() as u8,
+                    compid: next() as u8,
+                    seq: next() as u8,
+                    v2: k % 3 != 0,
+                    signed: false,
+                    known: true,
+                };
+                let mut j = Json::new(&mut buf);
+                write_message_json(&mut j, m, r.header(), &p);
+                let n = j.len();
+                // THEN our bytes are serde_json's, and the text is within the bound
+                let ours = std::str::from_utf8(&buf[..n]).unwrap();
+                assert_eq!(
+                    ours,
+                    reference_message_json(m, r.header(), &p),
+                    "{}",
+                    m.name
+                );
+                assert!(n <= max_message_json(m), "{}", m.name);
+                checked += 1;
+            }
+        }
+        assert!(checked > 10_000, "{checked}");
     }
 
     #[test]

@@ -10,7 +10,7 @@ Times, interleaved round by round so every ratio compares like with like on a sh
   ``t_eval`` at the trace's 1 ms samples;
 * ``quadrs.run_scenario("example3")`` (the pinned Example 3, rtol 1e-9) of the quadrs this
   interpreter imports (PYTHONPATH decides: put the build under test first);
-* the same call with the quadrs under ``--baseline`` (default /work/baseline/py/python), in a
+* with ``--baseline DIR`` (an older build's package directory), the same call with that quadrs, in a
   child process (two builds of the native module cannot share one interpreter).
 
 Each figure is the median over ``--rounds`` rounds, each round the median of ``--reps`` calls.
@@ -99,7 +99,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--reps", type=int, default=5, help="quadrs calls per round")
-    ap.add_argument("--baseline", default="/work/baseline/py/python")
+    ap.add_argument("--baseline", help="an older build's quadrs package directory to time alongside")
     ap.add_argument("--json")
     args = ap.parse_args()
 
@@ -122,24 +122,26 @@ def main() -> None:
         scipy_example3(p, k_lqr, tr.t)
         scipy_s.append(time.perf_counter() - t0)
         new_s.append(own_time(args.reps))
-        base_file, b = child_time(args.baseline, args.reps)
-        base_s.append(b)
+        if args.baseline:
+            base_file, b = child_time(args.baseline, args.reps)
+            base_s.append(b)
     load = open("/proc/loadavg").read().strip()
 
     res = {
         "scipy_radau_ms": 1e3 * statistics.median(scipy_s),
         "quadrs_ms": 1e3 * statistics.median(new_s),
-        "baseline_ms": 1e3 * statistics.median(base_s),
         "difference_from_scipy": diff,
         "load_average_after": load,
         "baseline_module": base_file,
     }
     res["ratio_scipy_over_quadrs"] = res["scipy_radau_ms"] / res["quadrs_ms"]
-    res["ratio_scipy_over_baseline"] = res["scipy_radau_ms"] / res["baseline_ms"]
-    print(f"baseline module: {base_file}")
     print(f"scipy Radau        {res['scipy_radau_ms']:9.2f} ms")
     print(f"quadrs (this)      {res['quadrs_ms']:9.2f} ms   ratio {res['ratio_scipy_over_quadrs']:7.1f}x")
-    print(f"quadrs (baseline)  {res['baseline_ms']:9.2f} ms   ratio {res['ratio_scipy_over_baseline']:7.1f}x")
+    if base_s:
+        res["baseline_ms"] = 1e3 * statistics.median(base_s)
+        res["ratio_scipy_over_baseline"] = res["scipy_radau_ms"] / res["baseline_ms"]
+        print(f"baseline module: {base_file}")
+        print(f"quadrs (baseline)  {res['baseline_ms']:9.2f} ms   ratio {res['ratio_scipy_over_baseline']:7.1f}x")
     print(f"trace vs scipy: position {diff['position_m']:.3e} m, angles {diff['angles_rad']:.3e} rad")
     print(f"load average after: {load}")
     if args.json:

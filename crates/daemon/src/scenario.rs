@@ -114,10 +114,17 @@ pub fn paper_run(scenario: PaperScenario, config: &Config, duration_s: Option<f6
     }
 }
 
+/// The inputs of a mode-2 LQR design: the vehicle and the diagonals of Q and R.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LqrInputs {
+    params: Params,
+    q_diag: [f64; 12],
+    r_diag: [f64; 4],
+}
+
 thread_local! {
-    /// The last mode-2 LQR design made on this thread: the vehicle, the diagonals of Q and R,
-    /// and the gain.
-    static LAST_LQR: Cell<Option<(Params, [f64; 12], [f64; 4], Gain)>> = const { Cell::new(None) };
+    /// The last mode-2 LQR design made on this thread: its inputs and the gain.
+    static LAST_LQR: Cell<Option<(LqrInputs, Gain)>> = const { Cell::new(None) };
 }
 
 /// The mode-2 LQR gain for `params` and the diagonal weights `q_diag`, `r_diag`
@@ -130,17 +137,20 @@ fn lqr_gain_cached(
     q_diag: &[f64; 12],
     r_diag: &[f64; 4],
 ) -> Result<Gain, ControllerError> {
-    if let Some((p, q, r, k)) = LAST_LQR.with(Cell::get)
-        && p == *params
-        && q == *q_diag
-        && r == *r_diag
+    let inputs = LqrInputs {
+        params: *params,
+        q_diag: *q_diag,
+        r_diag: *r_diag,
+    };
+    if let Some((last, k)) = LAST_LQR.with(Cell::get)
+        && last == inputs
     {
         return Ok(k);
     }
     let q = SMatrix::<f64, 12, 12>::from_diagonal(&SMatrix::<f64, 12, 1>::from(*q_diag));
     let r = SMatrix::<f64, 4, 4>::from_diagonal(&SMatrix::<f64, 4, 1>::from(*r_diag));
     let (k, _) = mode2::lqr_gain(params, &q, &r)?;
-    LAST_LQR.with(|l| l.set(Some((*params, *q_diag, *r_diag, k))));
+    LAST_LQR.with(|l| l.set(Some((inputs, k))));
     Ok(k)
 }
 

@@ -433,24 +433,27 @@ mod tests {
     }
 
     #[test]
-    fn dopri5_meets_its_tolerance_on_the_oscillator() {
-        for rtol in [1e-6, 1e-9] {
-            let cfg = AdaptiveConfig {
-                rtol,
-                atol: rtol * 1e-2,
-                ..AdaptiveConfig::default()
-            };
-            let mut s = Dopri5::new(cfg, 0.0, Vector2::new(1.0, 0.0));
-            let mut worst = 0.0f64;
-            for k in 1..=100 {
-                let t = f64::from(k) * 0.1;
-                s.advance_to(oscillator, t).unwrap();
-                assert_eq!(s.t(), t);
-                worst = worst.max((s.state() - Vector2::new(t.cos(), -t.sin())).norm());
+    fn both_methods_meet_their_tolerance_on_the_oscillator_landing_on_every_sample() {
+        for method in Method::ALL {
+            for rtol in [1e-6, 1e-9] {
+                let cfg = AdaptiveConfig {
+                    rtol,
+                    atol: rtol * 1e-2,
+                    ..AdaptiveConfig::default()
+                };
+                let mut s = Adaptive::new(method, cfg, 0.0, Vector2::new(1.0, 0.0));
+                let mut worst = 0.0f64;
+                for k in 1..=100 {
+                    let t = f64::from(k) * 0.1;
+                    s.advance_to(oscillator, t).unwrap();
+                    assert_eq!(s.t(), t);
+                    worst = worst.max((s.state() - Vector2::new(t.cos(), -t.sin())).norm());
+                }
+                // Global error over 10 s (≈ 1.6 periods) within a small multiple of the
+                // tolerance.
+                assert!(worst < 50.0 * rtol, "{method:?} rtol {rtol}: error {worst}");
+                assert!(worst > 0.0);
             }
-            // Global error over 10 s (≈ 1.6 periods) within a small multiple of the tolerance.
-            assert!(worst < 50.0 * rtol, "rtol {rtol}: error {worst}");
-            assert!(worst > 0.0);
         }
     }
 

@@ -791,27 +791,6 @@ mod tests {
     }
 
     #[test]
-    fn radau_meets_its_tolerance_on_the_oscillator_landing_on_every_sample() {
-        for rtol in [1e-6, 1e-9] {
-            let cfg = AdaptiveConfig {
-                rtol,
-                atol: rtol * 1e-2,
-                ..AdaptiveConfig::default()
-            };
-            let mut s = Radau5::new(cfg, 0.0, Vector2::new(1.0, 0.0));
-            let mut worst = 0.0f64;
-            for k in 1..=100 {
-                let t = f64::from(k) * 0.1;
-                s.advance_to(oscillator, t).unwrap();
-                assert_eq!(s.t(), t);
-                worst = worst.max((s.state() - Vector2::new(t.cos(), -t.sin())).norm());
-            }
-            assert!(worst < 50.0 * rtol, "rtol {rtol}: error {worst}");
-            assert!(worst > 0.0);
-        }
-    }
-
-    #[test]
     fn robertson_matches_the_ivp_test_set_reference_at_1e11_s() {
         // Reference: the Test Set for IVP Solvers (Mazzia & Magherini, Bari), problem ROBER,
         // y(1e11) = [0.2083340149701255e-7, 0.8333360770334713e-13, 0.9999999791665050].

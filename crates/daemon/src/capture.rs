@@ -7,7 +7,7 @@
 //! `videoio` links FFmpeg, GStreamer and their dependencies (with `imgcodecs`, about 220 shared
 //! libraries): loading them took 0.1–0.3 s at every start of `quadd`, whatever the command
 //! (issue 27). Only `--hardware --camera` and `quadd check --camera` need them, so only the
-//! capture process links them; `quadd-main` loads 26 libraries. The process boundary also
+//! capture process links them; `quadd-main` loads 27 (counted as `ldd` lists them). The process boundary also
 //! contains a driver or demuxer that hangs or crashes: quadd kills the process and carries on
 //! (the camera counts as stopped).
 //!

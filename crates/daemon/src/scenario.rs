@@ -207,12 +207,13 @@ mod tests {
         let k2 = lqr_gain_cached(&params, &q2, &r).unwrap();
         assert_eq!(k2, fresh(&params, &q2, &r));
         assert_ne!(k2, k1);
-        let heavier = Params {
-            m: params.m * 1.5,
+        // (The hover linearization of eq. (24)–(26) sees the vehicle through g and J only.)
+        let stiffer = Params {
+            jx: params.jx * 1.5,
             ..params
         };
-        let k3 = lqr_gain_cached(&heavier, &q2, &r).unwrap();
-        assert_eq!(k3, fresh(&heavier, &q2, &r));
+        let k3 = lqr_gain_cached(&stiffer, &q2, &r).unwrap();
+        assert_eq!(k3, fresh(&stiffer, &q2, &r));
         assert_ne!(k3, k2);
     }
     use nalgebra::Vector4;

@@ -1,6 +1,6 @@
 """Projected-camera landing campaigns of two (or more) quadrs builds, interleaved in one run.
 
-    python py/bench/bench_landing_campaign.py --build before=/work/baseline/py/python \\
+    python py/bench/bench_landing_campaign.py --build before=OLD/py/python \\
         --build after=py/python [--n 100] [--seed 424242] [--workers 2] [--repeats 3] [--json FILE]
 
 Each repeat runs ``quadrs.monte_carlo("landing", n, seed=seed, workers=workers,

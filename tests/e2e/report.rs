@@ -339,7 +339,10 @@ fn report_states_how_each_run_ended_and_never_says_completed_without_evidence() 
     );
     std::fs::write(
         dir.path("law.toml"),
-        "[mission]\nexample2_torque_nm = [0.0, 500.0, 0.0]\nexample2_torque_start_s = 0.5\n",
+        // Dormand–Prince's short steps meet the Euler singularity inside a tick; with Radau's
+        // tick-long steps the tick's tilt failsafe ends this run first (another outcome).
+        "[mission]\nexample2_torque_nm = [0.0, 500.0, 0.0]\nexample2_torque_start_s = 0.5\n\n\
+         [sim]\nintegrator = \"dopri5\"\n",
     )
     .unwrap();
     let law = [

@@ -9,12 +9,15 @@ load change hits both alike, it measures the median wall time of:
 * ``quadd --print-config`` (the shortest command: start, parse the defaults, print, exit);
 * ``quadd --sim --scenario hover --duration 0.005`` (start-up, one tick, the log and the
   summary finished: an upper bound of start-to-first-tick);
-* the dynamic loader's own start-up time (``LD_DEBUG=statistics``, converted from cycles with
-  the CPU clock in /proc/cpuinfo): the time from exec to ``main``, where quadd-main installs its
-  signal handlers first thing;
 * the number of shared libraries ``quadd-main`` loads (``ldd``).
 
-Goals: ``--print-config`` <= 30 ms, signal handlers <= 10 ms after exec. The load average is
+Goals: ``--print-config`` <= 30 ms, signal handlers <= 10 ms after exec. The second is measured
+with strace's seccomp filter (only the two traced calls stop, so the loading runs at full speed;
+plain strace and ``LD_DEBUG=statistics`` mis-measure it): the time from ``execve`` to the first
+``rt_sigaction(SIGINT``, which quadd-main makes first thing in ``main``::
+
+    strace -f --seccomp-bpf -e trace=execve,rt_sigaction -ttt -o st.txt target/release/quadd --print-config
+ The load average is
 printed beside the figures: this machine is shared.
 """
 
@@ -22,30 +25,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import statistics
 import subprocess
 import tempfile
 import time
 
 
-def cpu_hz() -> float:
-    with open("/proc/cpuinfo") as f:
-        mhz = [float(m) for m in re.findall(r"cpu MHz\s*:\s*([0-9.]+)", f.read())]
-    return 1e6 * statistics.median(mhz)
-
-
 def wall(cmd: list[str], cwd: str) -> float:
     t0 = time.perf_counter()
     subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     return time.perf_counter() - t0
-
-
-def loader_s(main: str, hz: float) -> float:
-    env = dict(os.environ, LD_DEBUG="statistics")
-    p = subprocess.run([main, "--print-config"], env=env, capture_output=True, text=True, check=False)
-    m = re.search(r"total startup time in dynamic loader:\s*([0-9]+) cycles", p.stderr)
-    return int(m.group(1)) / hz if m else float("nan")
 
 
 def libraries(main: str) -> int:
@@ -62,9 +51,8 @@ def main() -> None:
     builds = {"this build": os.path.abspath(a.quadd)}
     if a.baseline:
         builds["baseline"] = os.path.abspath(a.baseline)
-    hz = cpu_hz()
     samples: dict[str, dict[str, list[float]]] = {
-        k: {"print": [], "sim": [], "loader": []} for k in builds
+        k: {"print": [], "sim": []} for k in builds
     }
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
@@ -75,15 +63,13 @@ def main() -> None:
                 s["print"].append(wall([q, "--print-config"], tmp))
                 s["sim"].append(wall([q, "--sim", "--scenario", "hover", "--duration", "0.005",
                                       "--log", "x.mcap"], tmp))
-                s["loader"].append(loader_s(os.path.join(d, "quadd-main"), hz))
     load1 = os.getloadavg()
     print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f}; {a.repeat} runs each, medians")
-    print(f"{'build':12} {'libs':>5} {'--print-config':>15} {'--sim 1 tick':>13} {'exec->main':>11}")
+    print(f"{'build':12} {'libs':>5} {'--print-config':>15} {'--sim 1 tick':>13}")
     for name, d in builds.items():
         s = samples[name]
         print(f"{name:12} {libraries(os.path.join(d, 'quadd-main')):5d} "
-              f"{1e3 * statistics.median(s['print']):12.1f} ms {1e3 * statistics.median(s['sim']):10.1f} ms "
-              f"{1e3 * statistics.median(s['loader']):8.1f} ms")
+              f"{1e3 * statistics.median(s['print']):12.1f} ms {1e3 * statistics.median(s['sim']):10.1f} ms")
     if a.baseline:
         r = statistics.median(samples["baseline"]["print"]) / statistics.median(samples["this build"]["print"])
         print(f"--print-config: {r:.1f}x faster than the baseline")

@@ -874,10 +874,7 @@ fn capture_thread(
                     (grab_ns, pos_ms)
                 }
                 Ok(grab) => {
-                    let grab_ns = match grab {
-                        capture::Grab::Frame { grab_ns, .. }
-                        | capture::Grab::Failed { grab_ns } => grab_ns,
-                    };
+                    let grab_ns = grab.grab_ns();
                     if is_file {
                         stop(
                             grab_ns,

@@ -304,6 +304,15 @@ pub enum Grab {
     },
 }
 
+impl Grab {
+    /// `CLOCK_MONOTONIC` after the grab, whether it delivered a frame or not [ns].
+    pub fn grab_ns(&self) -> u64 {
+        match *self {
+            Self::Frame { grab_ns, .. } | Self::Failed { grab_ns } => grab_ns,
+        }
+    }
+}
+
 impl CaptureProcess {
     /// Starts `program` on `path` and waits for its `O` record and first frame (into `pixels`).
     /// Blocks until the process answers, so call it on the capture thread: `on_spawn` receives

@@ -89,14 +89,14 @@ fn lqr<'py>(
     Ok(to_py2(py, &sol.k))
 }
 
-/// The integrity check every quadd log reader runs first (`quadd_daemon::log_integrity::check`,
+/// The integrity check every quadd log reader runs first (`quadd_log::integrity::check`,
 /// the one `quadd replay` and `quadd report` run) on the bytes of a log: `(kind, valid_len,
 /// message)`, `kind` one of `"complete"`, `"truncated"` (cut short: the first `valid_len` bytes
 /// are the magic and whole, checked records), `"corrupted"` or `"not_mcap"` (`message` says
 /// what is wrong; `valid_len` is 0). `quadrs.read_log` turns these into its result and errors.
 #[pyfunction]
 fn _check_log(py: Python<'_>, data: &[u8]) -> (&'static str, usize, String) {
-    use quadd_daemon::log_integrity::{LogCheckError, check};
+    use quadd_log::integrity::{LogCheckError, check};
     match py.detach(|| check(data)) {
         Ok(c) if c.complete => ("complete", c.valid_len, String::new()),
         Ok(c) => ("truncated", c.valid_len, String::new()),

@@ -16,9 +16,9 @@ use nalgebra::Vector3;
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use quadd_config::Config;
+use quadd_config::scenario::{ScenarioName, paper_run, paper_scenario};
 use quadd_controller::{ControllerError, SwitchPolicy};
-use quadd_daemon::config::Config;
-use quadd_daemon::scenario::{ScenarioName, paper_run, paper_scenario};
 use quadd_dynamics::environment::{Disturbance, DisturbanceSchedule};
 use quadd_dynamics::sensors::Rng;
 use quadd_dynamics::state;
@@ -210,7 +210,7 @@ fn apply_dotted<'py>(
         let Some(toml::Value::Table(t)) = table.get_mut(&section) else {
             return Err(ParameterError::new_err(format!(
                 "{section}.{name}: no configuration section [{section}]; sections: {}",
-                quadd_daemon::config::SECTIONS.join(", ")
+                quadd_config::SECTIONS.join(", ")
             )));
         };
         t.insert(name, value);
@@ -277,7 +277,7 @@ fn seed(v: &Bound<'_, PyAny>) -> PyResult<u64> {
 }
 
 /// A vision scenario: the daemon's definition under `config` when given (the same
-/// [`quadd_daemon::vision_run::vision_options`] `quadd --sim` flies, so the same TOML and seed
+/// [`quadd_config::vision::vision_options`] `quadd --sim` flies, so the same TOML and seed
 /// give the daemon's run exactly), else the paper-like defaults with seed 0; then the
 /// overrides: duration, seed, gusts, gust_peak (m/s; > 0 turns gusts on), start_offset_max,
 /// start (north, east), occlusion_after_descent, occlusion_duration, hover_settle,
@@ -296,7 +296,7 @@ pub fn parse_vision(
         Some(c) => {
             c.check_simulated_profile()
                 .map_err(ParameterError::new_err)?;
-            let mut o = quadd_daemon::vision_run::vision_options(scenario, c, 0.0);
+            let mut o = quadd_config::vision::vision_options(scenario, c, 0.0);
             o.record_trace = true;
             o
         }
@@ -466,7 +466,7 @@ pub fn parse_vision(
 }
 
 /// A paper example: the daemon's run of it under `config` (the same
-/// [`quadd_daemon::scenario::paper_run`] `quadd --sim` flies, so the same TOML gives the
+/// [`quadd_config::scenario::paper_run`] `quadd --sim` flies, so the same TOML gives the
 /// daemon's trajectory exactly; without `config` the defaults), then the overrides: duration,
 /// seed, switch_time, params, rtol, and the perturbations.
 pub fn parse_spec(

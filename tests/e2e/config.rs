@@ -61,8 +61,8 @@ fn print_config_round_trips_and_flags_override_the_file() {
         text.contains("rate_hz = 200") && text.contains("# tick rate [Hz]"),
         "{text}"
     );
-    let parsed = quadd_daemon::config::Config::from_toml_str(&text, "printed").unwrap();
-    assert_eq!(parsed, quadd_daemon::config::Config::default());
+    let parsed = quadd_config::Config::from_toml_str(&text, "printed").unwrap();
+    assert_eq!(parsed, quadd_config::Config::default());
     // The printed file runs, and --duration / --seed override it.
     std::fs::write(dir.path("c.toml"), &text).unwrap();
     let out = run_in(

@@ -195,9 +195,7 @@ fn landing_target_ardupilot_precision_lands_on_the_pad_from_quadds_fixes() {
     let zs: Vec<f64> = targets.iter().map(|t| t["z"].as_f64().unwrap()).collect();
     assert!(zs.iter().all(|z| *z > 0.0), "{zs:?}");
     let top = zs.iter().copied().fold(f64::MIN, f64::max);
-    let hold = quadd_daemon::config::Config::default()
-        .mission
-        .search_height_m;
+    let hold = quadd_config::Config::default().mission.search_height_m;
     assert!(
         (top - hold).abs() < 0.3,
         "highest target {top} m below the vehicle, held at {hold} m"

@@ -5,7 +5,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use quadd_daemon::topics::StateSample;
+use quadd_log::topics::StateSample;
 
 use crate::support::{TempDir, instance, json_of, quadd, read_mcap, state_of};
 
@@ -92,7 +92,7 @@ fn a_subscriber_in_another_node_receives_the_logged_estimates() {
 
 #[test]
 fn camera_frames_of_a_vision_run_arrive_in_shared_memory() {
-    use quadd_daemon::topics::{CameraFrame, FRAME_HEIGHT, FRAME_WIDTH};
+    use quadd_log::topics::{CameraFrame, FRAME_HEIGHT, FRAME_WIDTH};
     let dir = TempDir::new("cam");
     let inst = instance("cam");
     let child = quadd()

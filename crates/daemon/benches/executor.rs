@@ -24,16 +24,16 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
+use quadd_config::Config;
+use quadd_config::scenario::{ScenarioName, paper_run, paper_scenario};
 use quadd_daemon::clock::{SimClock, monotonic_ns};
-use quadd_daemon::config::Config;
 use quadd_daemon::executor::run_paper;
 use quadd_daemon::ipc::{self as qipc, Publishers};
-use quadd_daemon::recorder::{Recorder, RecorderConfig};
-use quadd_daemon::scenario::{ScenarioName, paper_run, paper_scenario};
-use quadd_daemon::topics::{
+use quadd_flight::paper::{StateFeedback, StateInput};
+use quadd_log::recorder::{Recorder, RecorderConfig};
+use quadd_log::topics::{
     self, CommandSample, ImuPayload, MarkerSample, StateSample, TickRecord, TimingSample,
 };
-use quadd_flight::paper::{StateFeedback, StateInput};
 
 fn record(t: f64) -> TickRecord {
     let s = StateSample {

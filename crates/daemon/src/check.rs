@@ -28,9 +28,9 @@ use quadd_link::autopilot::{Autopilot, mode_name};
 use quadd_link::telemetry::{ImuSource, Telemetry};
 use quadd_link::{BudgetVerdict, Link, VehicleCommand};
 
-use crate::config::Config;
 use crate::hardware::{HEARTBEAT_TIMEOUT_S, MIN_BARO_HZ, MIN_CAMERA_HZ, MIN_IMU_HZ};
 use crate::run::{DaemonError, Outcome};
+use quadd_config::Config;
 
 /// How long the streams are measured [s].
 pub const WINDOW_S: f64 = 3.0;
@@ -123,14 +123,14 @@ fn wait(link: &Link, counts: &mut Counts, d: Duration) -> Result<(), DaemonError
 /// `quadd check` (see the [module docs](self)).
 pub fn check(config: &Config, camera_arg: Option<&str>) -> Result<Outcome, DaemonError> {
     let rows = run_checks(config, camera_arg)?;
-    crate::output::say(&table(&rows));
+    quadd_files::output::say(&table(&rows));
     let failed: Vec<&Row> = rows.iter().filter(|r| !r.ok).collect();
     if failed.is_empty() {
-        crate::output::say("quadd check: ready\n");
+        quadd_files::output::say("quadd check: ready\n");
         Ok(Outcome::Success)
     } else {
         for r in &failed {
-            crate::output::warn(&format!(
+            quadd_files::output::warn(&format!(
                 "not ready: {}: {} (needs {})",
                 r.check, r.measured, r.needed
             ));
@@ -174,7 +174,7 @@ pub fn table(rows: &[Row]) -> String {
 fn run_checks(config: &Config, camera_arg: Option<&str>) -> Result<Vec<Row>, DaemonError> {
     let mut rows = Vec::new();
     // The camera is refused (exit 2) before the vehicle is touched, as --hardware does.
-    let vision = crate::vision_run::sim_config(config).stack;
+    let vision = quadd_config::vision::sim_config(config).stack;
     let mut camera = crate::hardware::open_camera(config, &vision, camera_arg)?;
     crate::hardware::check_serial_device(config)?;
     let link_config = crate::hardware::link_config(config);
@@ -257,7 +257,7 @@ fn run_checks(config: &Config, camera_arg: Option<&str>) -> Result<Vec<Row>, Dae
         }
     }
     if config.link.request_message_rates {
-        for (name, id, hz) in crate::autopilot::requested_rates(config) {
+        for (name, id, hz) in quadd_config::downlink::requested_rates(config) {
             let _ = link.send_command(VehicleCommand::SetMessageInterval {
                 message_id: id,
                 interval_us: (1e6 / hz) as f32,

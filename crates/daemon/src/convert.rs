@@ -17,7 +17,7 @@
 //! (`foxglove.PoseInFrame`, frame `ned`, quadd's convention: position NED [m] and the ZYX
 //! Euler attitude as a body-FRD-to-NED quaternion), one per ATTITUDE once a position is known,
 //! for the first system id that sends both. MCAP metadata `quadd.convert` records the source
-//! and the counts. The writer follows [`crate::recorder`]: zstd chunks, JSON + JSON Schema.
+//! and the counts. The writer follows [`quadd_log::recorder`]: zstd chunks, JSON + JSON Schema.
 //!
 //! **Nothing dropped.** Every record whose checksum verifies becomes one message; per-name
 //! counts in and out are reported and equal. Bytes that do not belong to a valid record
@@ -68,9 +68,9 @@ use serde_json::{Value, json};
 
 use crate::progress::{Progress, Unit};
 use crate::run::{DaemonError, Outcome};
-use crate::topics::PoseSample;
 use dialect::{CType, MessageDef};
 use json::Json;
+use quadd_log::topics::PoseSample;
 
 /// Start-of-frame marker of MAVLink 2.
 const STX_V2: u8 = 0xFD;
@@ -543,7 +543,7 @@ fn write_scalar(j: &mut Json<'_>, ty: CType, e: &[u8]) {
 }
 
 /// Writes `/pose` as `foxglove.PoseInFrame` (plus quadd's `t` [s]) into `j` (at least
-/// [`MAX_POSE_JSON`] bytes long), as [`crate::recorder`] writes it: `timestamp` from `ns` [ns
+/// [`MAX_POSE_JSON`] bytes long), as [`quadd_log::recorder`] writes it: `timestamp` from `ns` [ns
 /// since the epoch], position NED [m], orientation `xyzw`. The bytes are those `serde_json`
 /// writes for the same object (test `pose_json_is_serde_json_s`), without its per-key
 /// escaping.
@@ -735,12 +735,14 @@ impl Output {
         if let Some(c) = self.pose_channel {
             return Ok(c);
         }
-        let bytes = serde_json::to_vec(&crate::recorder::pose_schema()).unwrap_or_default();
+        let bytes = serde_json::to_vec(&quadd_log::recorder::pose_schema()).unwrap_or_default();
         let res = self
             .mcap
             .add_schema("foxglove.PoseInFrame", "jsonschema", &bytes);
         let sid = res.map_err(|e| self.err(e))?;
-        let res = self.mcap.add_channel(sid, crate::topics::POSE.log, "json");
+        let res = self
+            .mcap
+            .add_channel(sid, quadd_log::topics::POSE.log, "json");
         let c = res.map_err(|e| self.err(e))?;
         self.pose_channel = Some(c);
         Ok(c)
@@ -1051,7 +1053,7 @@ fn convert_stream(
     if out.poses > 0 {
         stats
             .messages_out
-            .insert(crate::topics::POSE.log.into(), out.poses);
+            .insert(quadd_log::topics::POSE.log.into(), out.poses);
     }
     stats.poses = out.poses;
     let mut meta = BTreeMap::new();
@@ -1092,7 +1094,7 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
     let stats = match convert(input, &output) {
         Err(e @ ConvertError::Stopped { .. }) => {
             // The temporary file is gone; end as the signal would have (130/143).
-            crate::output::warn(&format!("quadd convert: {e}"));
+            quadd_files::output::warn(&format!("quadd convert: {e}"));
             crate::signals::release().map_err(|source| DaemonError::Io {
                 what: "restoring the default signal action".into(),
                 source,

@@ -1,8 +1,8 @@
 //! The user's reference generated from the code: shell completions and the man page from the
 //! clap definitions ([`crate::cli`]), and the generated pages of `docs/` — the command line
-//! from clap, the configuration from [`crate::config::KEYS`] and the defaults, the log topics
-//! from the recorder's JSON Schemas ([`crate::recorder::schemas`]) and the shared-memory
-//! services from [`crate::topics`] with the payloads' real layout (`offset_of!`, `size_of`).
+//! from clap, the configuration from [`quadd_config::KEYS`] and the defaults, the log topics
+//! from the recorder's JSON Schemas ([`quadd_log::recorder::schemas`]) and the shared-memory
+//! services from [`quadd_log::topics`] with the payloads' real layout (`offset_of!`, `size_of`).
 //!
 //! One command regenerates the pages: `make docs` (`quadd docs --out docs`, a hidden
 //! subcommand). The end-to-end test `docs::committed_docs_match_the_code` fails when the
@@ -16,8 +16,8 @@ use clap::CommandFactory;
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::cli::{Cli, ShellArg};
-use crate::config::{Config, KEYS, SECTIONS};
-use crate::topics::{
+use quadd_config::{Config, KEYS, SECTIONS};
+use quadd_log::topics::{
     self, CameraFrame, CommandSample, EventKind, ImuPayload, MarkerSample, PoseSample, StateSample,
     TimingSample, Topic,
 };
@@ -426,7 +426,7 @@ fn log_topics_page() -> String {
           `landing`). In Python, `quadrs.read_log(path)` returns `{topic: {field: ndarray}}` \
           ([python.md](python.md)).\n\n\
           | topic | schema | shared memory |\n| --- | --- | --- |\n";
-    let schemas = crate::recorder::schemas();
+    let schemas = quadd_log::recorder::schemas();
     let mut seen: Vec<(&str, &serde_json::Value)> = Vec::new();
     for (topic, name, _) in &schemas {
         let shm = if on_shared_memory(topic) {
@@ -963,7 +963,7 @@ mod tests {
 
     #[test]
     fn every_logged_field_is_described_and_every_number_has_its_unit() {
-        for (topic, _, schema) in crate::recorder::schemas() {
+        for (topic, _, schema) in quadd_log::recorder::schemas() {
             let mut fields = Vec::new();
             leaves(&schema, "", &mut fields);
             assert!(!fields.is_empty(), "{topic}");

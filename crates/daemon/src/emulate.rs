@@ -7,8 +7,8 @@
 //! `landing` simulation flies ([`emulator_config`]): the configured vehicle as the simulation's
 //! truth flies it (`[vehicle]` under `[truth]`: mass, inertia, frame, rotor limits, motor lag,
 //! ground effect, drag; docs/vehicle.md), reading the torque setpoints with the link's
-//! normalization ([`crate::config::Config::torque_normalization`]), its IMU and barometer models (with the
-//! configuration's `sim.imu_*` / `sim.baro_*` keys, as [`crate::vision_run::sim_config`] reads
+//! normalization ([`quadd_config::Config::torque_normalization`]), its IMU and barometer models (with the
+//! configuration's `sim.imu_*` / `sim.baro_*` keys, as [`quadd_config::vision::sim_config`] reads
 //! them), resting on its landing gear (`gear_height_m` = 0.15 m) on the ground plane z = 0 at
 //! the start offset `quadd_sim::scenario::start_offset(seed, sim.start_offset_max_m)` (1 m by
 //! default) from the pad, which is the origin — the offset a `landing` run of the same seed
@@ -65,8 +65,8 @@ use quadd_vision::render::SyntheticCamera;
 use serde_json::json;
 
 use crate::clock::monotonic_ns;
-use crate::config::Config;
 use crate::run::{DaemonError, Outcome};
+use quadd_config::Config;
 
 /// JPEG quality of the served frames (the IJG scale, 1–100).
 pub const JPEG_QUALITY: u8 = 90;
@@ -104,7 +104,7 @@ pub struct EmulateOptions {
 /// The emulated vehicle of `config` and `seed`, and its start offset (north, east) [m] from the
 /// pad: the `landing` simulation's vehicle (see the module docs).
 pub fn emulator_config(config: &Config, seed: u64) -> (EmulatorConfig, [f64; 2]) {
-    let sim = crate::vision_run::sim_config(config);
+    let sim = quadd_config::vision::sim_config(config);
     let start = start_offset(seed, config.sim.start_offset_max_m);
     let mut emu = EmulatorConfig::landing_vehicle(
         sim.params,
@@ -260,7 +260,7 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
     if let Some(g) = opts.guid_options {
         emu_cfg.guid_options = g;
     }
-    let sim = crate::vision_run::sim_config(&config);
+    let sim = quadd_config::vision::sim_config(&config);
     // Bind first: a port in use is refused before anything starts.
     let server = opts
         .camera_port

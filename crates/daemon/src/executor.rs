@@ -27,12 +27,12 @@ use quadd_sim::SimError;
 use quadd_sim::paper::PaperRun;
 
 use crate::clock::{Clock, monotonic_ns};
-use crate::config::Config;
 use crate::ipc::Publishers;
 use crate::observer::DaemonObserver;
-use crate::recorder::Recorder;
 use crate::stats::Histogram;
-use crate::topics::{Event, EventKind};
+use quadd_config::Config;
+use quadd_log::recorder::Recorder;
+use quadd_log::topics::{Event, EventKind};
 
 /// Why a run ended.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -171,13 +171,49 @@ pub fn run_paper<C: Clock>(
     Ok(outcome)
 }
 
+/// The log's closing outcome ([`quadd_log::recorder::OUTCOME_METADATA`]) of runs that ended.
+pub mod log_outcome {
+    use quadd_log::recorder::LogOutcome;
+
+    use super::{RunOutcome, StopReason};
+
+    /// The outcome of a `--sim` run that ended with `run` (its stop reason and whether its
+    /// mission was met, or the error that ended it), with `quadd --sim`'s exit codes: a
+    /// signal is a normal end (0), a failsafe or a mission not met 1, a configuration error 2.
+    pub fn of_sim(run: Result<(&RunOutcome, bool), &quadd_sim::SimError>) -> LogOutcome {
+        match run.map(|(o, met)| (&o.stop, met, o.failure.as_deref())) {
+            Ok((StopReason::Completed, true, _)) => LogOutcome::new("completed", 0, String::new()),
+            Ok((StopReason::Completed, false, _)) => LogOutcome::new(
+                "mission_failed",
+                1,
+                "all ticks ran; the mission was not met".into(),
+            ),
+            Ok((StopReason::Signal(s), _, _)) => {
+                LogOutcome::new("signal", 0, format!("stopped by signal {s}"))
+            }
+            Ok((StopReason::Failsafe(k), _, _)) => LogOutcome::new("failsafe", 1, k.name().into()),
+            Ok((StopReason::Failed, _, why)) => {
+                LogOutcome::new("control_law_failure", 1, why.unwrap_or_default().into())
+            }
+            Err(e) => LogOutcome::of_error(e),
+        }
+    }
+
+    /// The outcome of a `--hardware` flight: exit 0 exactly when its mission was met.
+    pub fn of_hardware(run: &RunOutcome, mission_met: bool) -> LogOutcome {
+        let mut o = of_sim(Ok((run, mission_met)));
+        o.exit_code = u8::from(!mission_met);
+        o
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::clock::SimClock;
-    use crate::recorder::Recorder;
-    use crate::scenario::{ScenarioName, paper_run, paper_scenario};
+    use quadd_config::scenario::{ScenarioName, paper_run, paper_scenario};
     use quadd_flight::paper::StateFeedback;
+    use quadd_log::recorder::Recorder;
     use quadd_sim::session::Observer;
     use std::alloc::{GlobalAlloc, Layout, System};
     use std::cell::Cell;
@@ -230,7 +266,7 @@ mod tests {
         let mut publishers =
             Publishers::new(crate::ipc::create_node(&instance).unwrap(), &instance).unwrap();
         let path = std::env::temp_dir().join(format!("quadd-alloc-{}.mcap", std::process::id()));
-        let recorder = Recorder::start(&crate::recorder::RecorderConfig {
+        let recorder = Recorder::start(&quadd_log::recorder::RecorderConfig {
             path: path.clone(),
             chunk_size_bytes: 64 * 1024,
             zstd_level: 3,

@@ -100,15 +100,16 @@ use quadd_sim::session::{End, Session, SessionSpec, World};
 use crate::autopilot::Commanding;
 use crate::camera::{Camera, CameraOptions, CameraSource};
 use crate::clock::{Clock, RealtimeClock, monotonic_ns, realtime_setup};
-use crate::config::Config;
 use crate::executor::StopReason;
 use crate::ipc::{self, Publishers};
-use crate::recorder::{LogOutcome, Recorder, RecorderConfig};
 use crate::run::{DaemonError, Outcome};
 use crate::stats::{Histogram, Percentiles};
-use crate::topics::{Event, EventKind};
-use crate::vision_run::{DaemonObserver, VisionResult, vision_options};
+use crate::vision_run::{DaemonObserver, VisionResult};
+use quadd_config::Config;
+use quadd_config::vision::vision_options;
 use quadd_link::autopilot::Autopilot;
+use quadd_log::recorder::{LogOutcome, Recorder, RecorderConfig};
+use quadd_log::topics::{Event, EventKind};
 
 /// Longest wait for the vehicle's first HEARTBEAT [s].
 pub const HEARTBEAT_TIMEOUT_S: f64 = 10.0;
@@ -1130,7 +1131,7 @@ fn request_rates(
     if !config.link.request_message_rates {
         return Ok(warnings);
     }
-    for (name, id, hz) in crate::autopilot::requested_rates(config) {
+    for (name, id, hz) in quadd_config::downlink::requested_rates(config) {
         let interval_us = (1e6 / hz) as f32;
         let command = VehicleCommand::SetMessageInterval {
             message_id: id,
@@ -1358,7 +1359,7 @@ pub fn hardware(
     let scenario = hardware_scenario(scenario, camera_arg.is_some())?;
     let opts = vision_options(scenario, config, 0.0);
     if let Some(w) = config.touchdown_view_warning() {
-        crate::output::warn(&w);
+        quadd_files::output::warn(&w);
     }
     let stack_cfg = opts.sim_config().stack;
     let stack = FlightStack::new(&stack_cfg)
@@ -1516,7 +1517,7 @@ pub fn hardware(
         }
     };
     for w in &rate_warnings {
-        crate::output::warn(&format!("telemetry rate request: {w}"));
+        quadd_files::output::warn(&format!("telemetry rate request: {w}"));
     }
     eprintln!(
         "quadd: {} profile on {}{}",
@@ -1613,7 +1614,7 @@ pub fn hardware(
         }
         Ok(End::WorldEnded) if session.world().mode_lost().is_some() => {
             let cm = session.world().mode_lost().unwrap_or_default();
-            crate::output::warn(&format!(
+            quadd_files::output::warn(&format!(
                 "the vehicle left {} for {} at t = {t_end:.2} s: its own failsafe (or the pilot) \
                  flies it; quadd stopped commanding",
                 commanding.flight_mode().map_or_else(
@@ -1631,7 +1632,7 @@ pub fn hardware(
         }
         Ok(End::WorldEnded) if session.world().link_lost() => {
             // Stop commanding: the vehicle's own command timeout takes over.
-            crate::output::warn(&format!(
+            quadd_files::output::warn(&format!(
                 "link to {} lost at t = {t_end:.2} s (no telemetry for {} s, \
                  failsafe.link_lost_after_s): stopped commanding; the vehicle's own failsafe \
                  flies it now",
@@ -1682,7 +1683,7 @@ pub fn hardware(
     }
     let gcs_stats = observer.gcs_stats();
     if let Some(w) = gcs_stats.as_ref().and_then(crate::gcs::GcsStats::warning) {
-        crate::output::warn(&w);
+        quadd_files::output::warn(&w);
     }
     let outcome = observer.outcome((monotonic_ns() - wall0) as f64 * 1e-9);
     let end_kind = end.as_ref().ok().copied();
@@ -1809,7 +1810,8 @@ pub fn hardware(
     let (m, h) = taps_summary(&tlog_file, taps, gcs_stats, forwarder.as_ref());
     extra.extend(m);
     human += &h;
-    let (rec, rec_error) = recorder.finish_with(&LogOutcome::of_hardware(&outcome, met));
+    let (rec, rec_error) =
+        recorder.finish_with(&crate::executor::log_outcome::of_hardware(&outcome, met));
     let mut extra = Some((extra, human));
     crate::run::note_log_error(&mut extra, rec_error.as_ref());
     crate::run::report_run(

@@ -1,5 +1,5 @@
 //! The iceoryx2 side: one node per `quadd` process named `quadd/<instance>`, one
-//! publish–subscribe service per topic (`quadd/<instance>/<topic>`, see [`crate::topics`]), and
+//! publish–subscribe service per topic (`quadd/<instance>/<topic>`, see [`quadd_log::topics`]), and
 //! the start-up cleanup of services left behind by `quadd` processes that died.
 //!
 //! Services use the default iceoryx2 configuration (docs/shared-memory.md), so any subscriber — Rust or the
@@ -11,7 +11,7 @@ use iceoryx2::node::NodeView;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
-use crate::topics::{
+use quadd_log::topics::{
     self, CameraFrame, CommandSample, FRAME_HEIGHT, FRAME_WIDTH, ImuPayload, MarkerSample,
     PoseSample, StateSample, TickRecord, TimingSample, Topic,
 };

@@ -27,7 +27,7 @@ fn main() -> ExitCode {
         quadd_daemon::signals::release()
     };
     if let Err(e) = armed {
-        quadd_daemon::output::warn(&format!(
+        quadd_files::output::warn(&format!(
             "quadd: error: setting the SIGINT/SIGTERM/SIGHUP handlers: {e}"
         ));
         return ExitCode::from(1);
@@ -37,7 +37,7 @@ fn main() -> ExitCode {
         Ok(Outcome::MissionFailed) => ExitCode::from(1),
         Err(e) => {
             let code = e.exit_code();
-            quadd_daemon::output::warn(&format!("quadd: error: {e}"));
+            quadd_files::output::warn(&format!("quadd: error: {e}"));
             ExitCode::from(code)
         }
     }

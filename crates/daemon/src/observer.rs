@@ -24,15 +24,15 @@ use quadd_flight::stack::{CameraInput, FlightStack};
 use quadd_sim::session::{Flow, Observer, Onboard, Tick};
 
 use crate::clock::{Clock, monotonic_ns};
-use crate::config::Config;
 use crate::executor::{LoopStats, MAX_TRANSITIONS_KEPT, RunOutcome, StopReason};
 use crate::ipc::Publishers;
-use crate::recorder::Recorder;
-use crate::topics::{
+use crate::vision_run::{command_sample, detection_sample};
+use quadd_config::Config;
+use quadd_log::recorder::Recorder;
+use quadd_log::topics::{
     BaroPayload, CommandSample, Event, EventKind, ImuPayload, MarkerSample, StateSample,
     TickRecord, TimingSample,
 };
-use crate::vision_run::{command_sample, detection_sample};
 
 /// What a tick of an onboard part puts in the log, on iceoryx2, on the status line and to the
 /// ground station.

@@ -12,7 +12,7 @@
 //!
 //! **Vision scenarios** (`hover`, `landing`). The onboard stack (detector → estimator →
 //! mission → two-mode controller → allocation, `quadd_flight::FlightStack`) is rebuilt
-//! from the stored configuration exactly as the run built it ([`crate::vision_run::vision_options`])
+//! from the stored configuration exactly as the run built it ([`quadd_config::vision::vision_options`])
 //! and armed at t = 0. Its inputs are in the log: `/imu` every tick, `/baro` per barometer
 //! sample and `/vision/detection` per processed camera frame — the detector's raw ArUco corners
 //! of the frame, which the pose stage turns into the marker fix (the image search itself is not
@@ -42,10 +42,10 @@ use quadd_sim::session::{Flow, Observer, Session, SessionSpec, Tick, World};
 use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
-use crate::config::Config;
-use crate::recorder::{BaroJson, CommandJson, DetectionJson, ImuJson, StateJson};
-use crate::scenario::{PaperScenario, ScenarioName, paper_scenario};
-use crate::topics;
+use quadd_config::Config;
+use quadd_config::scenario::{PaperScenario, ScenarioName, paper_scenario};
+use quadd_log::recorder::{BaroJson, CommandJson, DetectionJson, ImuJson, StateJson};
+use quadd_log::topics;
 
 /// Why a log could not be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -436,7 +436,7 @@ fn replay_vision(
         path: path.to_path_buf(),
         why,
     };
-    let opts = crate::vision_run::vision_options(scenario, config, 0.0);
+    let opts = quadd_config::vision::vision_options(scenario, config, 0.0);
     let cfg = opts.sim_config();
     let stack = FlightStack::new(&cfg.stack).map_err(|e| fmt(format!("flight stack: {e}")))?;
     let stream = mcap::MessageStream::new_with_options(
@@ -506,7 +506,7 @@ fn progress(bytes: &[u8]) -> crate::progress::Progress {
 /// Whether `e` means the log was cut short: it ends in the middle of a record, or in the chunk
 /// the writer was filling when it died (the mcap writer leaves that record's length at its
 /// placeholder, `u64::MAX`, until the chunk is closed; read anyway, it ends mid-record). Every
-/// complete chunk has passed [`crate::log_integrity::check`]'s size and CRC checks before messages are decoded,
+/// complete chunk has passed [`quadd_log::integrity::check`]'s size and CRC checks before messages are decoded,
 /// so damage inside one is reported there, not mistaken for a cut here.
 fn cut_short(e: &mcap::McapError) -> bool {
     matches!(
@@ -556,9 +556,9 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let mut bytes = std::fs::read(path).map_err(io)?;
     // Only the whole, checked records are decoded: a cut log replays its prefix and says so; a
     // corrupted one is refused (exit 2) before anything is decoded.
-    let checked = match crate::log_integrity::check(&bytes) {
+    let checked = match quadd_log::integrity::check(&bytes) {
         Ok(c) => c,
-        Err(crate::log_integrity::LogCheckError::NotMcap) => {
+        Err(quadd_log::integrity::LogCheckError::NotMcap) => {
             return Err(fmt(
                 "not a quadd log: not an MCAP file (no MCAP magic at the start)".into(),
             ));
@@ -568,7 +568,7 @@ pub fn replay(path: &Path) -> Result<ReplayReport, ReplayError> {
     let truncated = checked.truncated();
     let damage = checked.damage();
     if let Some(d) = &damage {
-        crate::output::warn(&format!(
+        quadd_files::output::warn(&format!(
             "quadd replay: {}: the log is damaged: {d}",
             path.display()
         ));

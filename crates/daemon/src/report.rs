@@ -5,7 +5,7 @@
 //! What it shows, from what the log carries (`docs/log-topics.md`, the `quadd` MCAP metadata):
 //! * **Header**: scenario, seed, profile, version, a digest of the configuration (FNV-1a 64 of
 //!   the TOML in the metadata), the outcome — from the log's closing `quadd.outcome` record
-//!   ([`crate::recorder::LogOutcome`]: completed, mission failed, signal, failsafe,
+//!   ([`quadd_log::recorder::LogOutcome`]: completed, mission failed, signal, failsafe,
 //!   control-law failure, not flown …); without one (an older quadd, SIGKILL) inferred from
 //!   the `/events` (a stop request, a failsafe) or stated as unknown, never "completed"
 //!   without evidence; a converted MAVLink log and an empty log say so —, the touchdown error
@@ -27,14 +27,14 @@
 //! gives a page well under 3 MB; values no plot can hold (1e308) are clipped or left out,
 //! never drawn as NaN. A file that is not MCAP is a usage error (exit 2).
 //!
-//! **Memory.** The log is streamed chunk by chunk ([`crate::log_integrity::Scanner`]) and
+//! **Memory.** The log is streamed chunk by chunk ([`quadd_log::integrity::Scanner`]) and
 //! every series is reduced as it arrives ([`series`]: min/max buckets, thinned paths,
 //! histograms with merging bins), so the resident set does not grow with the log: measured
 //! with `/usr/bin/time -v` on a 596 MB `--sim --scenario hover --duration 120` log with PNG
 //! images, 661 MB max RSS before (the whole file read), 83 MB now — as for a 2 s log (78 MB,
 //! the binary and its libraries) — and 1.3 s instead of 2.9 s.
 //!
-//! **Integrity.** The log is checked as it is read ([`crate::log_integrity`], as replay and
+//! **Integrity.** The log is checked as it is read ([`quadd_log::integrity`], as replay and
 //! `quadrs.read_log` do): a corrupted log (a damaged chunk: one flipped byte) is an error (exit
 //! 2); a log cut short (SIGKILL, disk full) is drawn from its whole records; a damaged message
 //! index or summary (which the report does not use) is named; messages of quadd's topics that
@@ -51,11 +51,11 @@ use std::time::Instant;
 
 use serde::Deserialize;
 
-use crate::log_integrity::{Entry, LogCheckError, Scanner};
-use crate::recorder::{CommandJson, OUTCOME_METADATA, StateJson};
 use crate::run::{DaemonError, Outcome};
-use crate::topics;
 use plot::{Band, HLine, PALETTE, Series, Shading, TimePlot, esc};
+use quadd_log::integrity::{Entry, LogCheckError, Scanner};
+use quadd_log::recorder::{CommandJson, OUTCOME_METADATA, StateJson};
+use quadd_log::topics;
 use series::{Decimated, Hist, Thinned};
 
 /// A report failure.
@@ -1359,7 +1359,8 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
         || input.display().to_string(),
         |n| n.to_string_lossy().into(),
     );
-    let warn = |t: &str| crate::output::warn(&format!("quadd report: {}: {t}", input.display()));
+    let warn =
+        |t: &str| quadd_files::output::warn(&format!("quadd report: {}: {t}", input.display()));
     if let Some(t) = &d.truncated {
         warn(t);
     }
@@ -1390,7 +1391,7 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
     std::io::Write::write_all(&mut page, html.as_bytes()).map_err(out_err)?;
     if let Some(signal) = crate::signals::stop_requested() {
         drop(page);
-        crate::output::warn(&format!(
+        quadd_files::output::warn(&format!(
             "quadd report: stopped by signal {signal}; {} left as it was",
             output.display()
         ));

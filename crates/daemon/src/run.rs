@@ -10,14 +10,14 @@ use serde_json::json;
 
 use crate::cli::{Cli, Command, RunArgs};
 use crate::clock::{RealtimeClock, SimClock, realtime_setup};
-use crate::config::{Config, ConfigError};
 use crate::executor::{RunOutcome, StopReason};
 use crate::ipc::{self, IpcError, Publishers};
 use crate::paths::{NamedPath, Role};
-use crate::recorder::{LogOutcome, Recorder, RecorderConfig, RecorderError, RecorderStats};
 use crate::replay::{self, ReplayError};
-use crate::scenario::{ScenarioError, ScenarioName, paper_run, paper_scenario};
 use crate::stats::Percentiles;
+use quadd_config::scenario::{ScenarioError, ScenarioName, paper_run, paper_scenario};
+use quadd_config::{Config, ConfigError};
+use quadd_log::recorder::{Recorder, RecorderConfig, RecorderError, RecorderStats};
 
 /// Every way a `quadd` invocation can fail. [`DaemonError::exit_code`] maps them to the pinned
 /// exit codes.
@@ -337,10 +337,10 @@ pub fn resolve_config(args: &RunArgs, hardware: Option<&str>) -> Result<Config, 
     }
     if let Some(d) = args.duration {
         config.sim.duration_s = d;
-        if !(d.is_finite() && d > 0.0 && d <= crate::config::MAX_DURATION_S) {
+        if !(d.is_finite() && d > 0.0 && d <= quadd_config::MAX_DURATION_S) {
             return Err(DaemonError::Usage(format!(
                 "--duration {d}: must be a number of seconds > 0 and at most {} (one day)",
-                crate::config::MAX_DURATION_S
+                quadd_config::MAX_DURATION_S
             )));
         }
     }
@@ -394,7 +394,7 @@ fn sim(
             .map_err(DaemonError::Usage)?;
     }
     if let Some(w) = vision.and_then(|_| config.touchdown_view_warning()) {
-        crate::output::warn(&w);
+        quadd_files::output::warn(&w);
     }
     let paper = match vision {
         None => Some(paper_scenario(name, config)?),
@@ -438,14 +438,14 @@ fn sim(
         )));
     }
     if cleanup.unfinished_services > 0 {
-        crate::output::warn(&format!(
+        quadd_files::output::warn(&format!(
             "quadd: removed {} iceoryx2 service(s) of instance `{instance}` left unfinished by a \
              quadd killed while creating them",
             cleanup.unfinished_services
         ));
     }
     if cleanup.removed + cleanup.failed > 0 {
-        crate::output::warn(&format!(
+        quadd_files::output::warn(&format!(
             "quadd: removed stale iceoryx2 resources of {} dead quadd node(s){}",
             cleanup.removed,
             if cleanup.failed > 0 {
@@ -472,7 +472,7 @@ fn sim(
         if vision.is_some() { "flight" } else { "paper" }.into(),
     );
     metadata.insert("config".into(), config.resolved().to_documented_toml());
-    let images = vision.and_then(|_| crate::vision_run::image_log_config(config));
+    let images = vision.and_then(|_| quadd_config::vision::image_log_config(config));
     let recorder = Recorder::start_with_images(
         &RecorderConfig {
             path: path.clone(),
@@ -492,7 +492,7 @@ fn sim(
         let l = &config.loop_;
         let report = realtime_setup(l.realtime_priority, l.lock_memory, l.cpu);
         if !report.refused.is_empty() {
-            crate::output::warn(&format!(
+            quadd_files::output::warn(&format!(
                 "quadd: warning: real-time setup refused: {}; running with normal scheduling",
                 report.refused.join(", ")
             ));
@@ -520,7 +520,7 @@ fn sim(
             };
             // Finish the log whatever happened, then report.
             drop(publishers);
-            let ended = LogOutcome::of_sim(result.as_ref().map(|o| (o, true)));
+            let ended = crate::executor::log_outcome::of_sim(result.as_ref().map(|o| (o, true)));
             let (rec_stats, rec_error) = recorder.finish_with(&ended);
             let outcome = result.map_err(|e| match e {
                 quadd_sim::SimError::Config(m) => DaemonError::Usage(format!(
@@ -577,7 +577,7 @@ fn sim(
             };
             drop(publishers);
             let ended = result.as_ref().map(|(o, vr)| (o, vr.mission_met));
-            let ended = LogOutcome::of_sim(ended.map_err(|e| &e.0));
+            let ended = crate::executor::log_outcome::of_sim(ended.map_err(|e| &e.0));
             let (rec_stats, rec_error) = recorder.finish_with(&ended);
             let (outcome, vr) = result.map_err(|e| match e.0 {
                 quadd_sim::SimError::Config(m)
@@ -609,7 +609,7 @@ fn sim(
         extra,
     )?;
     if let Some(why) = &outcome.failure {
-        crate::output::warn(&format!("quadd: error: {why}"));
+        quadd_files::output::warn(&format!("quadd: error: {why}"));
     }
     // The summary is out; a log that could not be written completely fails the run (exit 1).
     if let Some(e) = rec_error {
@@ -668,7 +668,7 @@ pub fn report_run(
     if let Some(p) = summary_path {
         write_summary(p, &report.json())?;
     }
-    crate::output::say(&report.human());
+    quadd_files::output::say(&report.human());
     Ok(())
 }
 
@@ -901,7 +901,7 @@ fn calibrate(
         .save_yaml(out, Some(result.rms_px))
         .map_err(DaemonError::Vision)?;
     let k = &result.intrinsics;
-    crate::output::say(&format!(
+    quadd_files::output::say(&format!(
         "quadd calibrate: {} views used, {} rejected{}\n  fx {:.2} fy {:.2} cx {:.2} cy {:.2} px, \
          RMS reprojection error {:.3} px\n  written to {}\n",
         result.views_used,
@@ -972,7 +972,7 @@ fn pad_command(
     } else {
         format!("{w_mm:.1} x {h_mm:.1} mm")
     };
-    crate::output::say(&format!(
+    quadd_files::output::say(&format!(
         "quadd pad: {} marker(s) of {}, sheet {size}, touchdown point {:.1} mm from the left \
          and {:.1} mm from the top edge\n  written to {}; print at 100 % (actual size) and check \
          the 100 mm bar\n",
@@ -994,7 +994,7 @@ fn replay_command(log: &Path, summary: Option<&Path>) -> Result<Outcome, DaemonE
             source,
         })?;
     }
-    crate::output::say(&report.human());
+    quadd_files::output::say(&report.human());
     Ok(
         if report.mismatches == 0 && report.compared > 0 && report.unpaired == 0 {
             Outcome::Success

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use proptest::prelude::*;
-use quadd_daemon::config::Config;
+use quadd_config::Config;
 
 fn scratch() -> PathBuf {
     let d = std::env::temp_dir().join(format!("quadd-props-{}", std::process::id()));

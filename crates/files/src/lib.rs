@@ -6,6 +6,11 @@
 //! A symbolic link is written through: the file it names is replaced and the link stays a link.
 //! A device or FIFO (`/dev/null`, `/dev/stdout`, a pipe) is opened and written as it is, never
 //! replaced. A folder is refused.
+//!
+//! [`output`]: terminal output that never panics (a closed or full stdout/stderr), so a run's
+//! files are never lost to a terminal.
+
+pub mod output;
 
 use std::fs::File;
 use std::io::{self, Write};

@@ -2,7 +2,7 @@
 
 A quadd log is a standard MCAP file with JSON messages and JSON-Schema schemas (docs/log-topics.md):
 the messages are decoded with the ``mcap`` package. Before that, the log goes through the integrity
-check ``quadd replay`` and ``quadd report`` run (``quadd_daemon::log_integrity``, via
+check ``quadd replay`` and ``quadd report`` run (``quadd_log::integrity``, via
 ``_quadrs._check_log``): a log cut short (the writer was SIGKILLed or the disk filled) is read up to
 its last whole record and flagged ``truncated``; a corrupted one (a damaged chunk: one flipped byte)
 raises :class:`LogCorruptedError`.

@@ -11,12 +11,12 @@
 //!   message up to the last flushed chunk is readable by a linear reader; on a normal end or
 //!   SIGINT/SIGTERM the file is finished with its summary section.
 //! * The effective configuration (TOML), scenario and seed are written first, as MCAP metadata
-//!   `quadd`, so [`crate::replay`] can rebuild the same controller.
+//!   `quadd`, so `quadd replay` can rebuild the same controller.
 //!
 //! Topics written: `/truth/state` (sim), `/estimate/state`, `/control/command`,
 //! `/vision/marker`, `/imu`, `/loop/timing` (all per tick except the marker, per camera frame),
 //! `/pose` (`foxglove.PoseInFrame`, per tick) and `/events` (per event); for the vision
-//! scenarios also the stack's other inputs, so [`crate::replay`] can re-run it: `/baro` (`t`,
+//! scenarios also the stack's other inputs, so `quadd replay` can re-run it: `/baro` (`t`,
 //! `altitude_m`, per barometer sample) and `/vision/detection` (per processed frame: `t` of the
 //! tick, `t_capture`, `ok`, `markers` `[{id, corners: [[u, v] × 4]}]` — the detector's raw ArUco
 //! corners [px]; `overflow` counts markers beyond the record's capacity). Numbers are written in
@@ -49,7 +49,6 @@ use quadd_vision::image_io::{self, PngCompression};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::config::ImageFormat;
 use crate::topics::{
     self, BaroPayload, DetectionSample, Event, PoseSample, StateSample, TickRecord,
 };
@@ -168,6 +167,26 @@ enum Record {
     Outcome(Box<LogOutcome>),
 }
 
+/// Encoding of the logged camera images (`log.image_format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageFormat {
+    /// JPEG (lossy), at `log.image_jpeg_quality`.
+    Jpeg,
+    /// PNG (lossless).
+    Png,
+}
+
+impl ImageFormat {
+    /// The `format` of `foxglove.CompressedImage`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ImageFormat::Jpeg => "jpeg",
+            ImageFormat::Png => "png",
+        }
+    }
+}
+
 /// Name of the MCAP metadata record that closes a quadd log: how its run ended
 /// ([`LogOutcome`]; keys `stop`, `exit_code`, `reason`). `quadd report` reads it; a log without
 /// it (older quadd, cut short, converted) has no recorded outcome.
@@ -188,36 +207,6 @@ pub struct LogOutcome {
 }
 
 impl LogOutcome {
-    /// The outcome of a `--sim` run that ended with `run` (its stop reason and whether its
-    /// mission was met, or the error that ended it), with `quadd --sim`'s exit codes: a
-    /// signal is a normal end (0), a failsafe or a mission not met 1, a configuration error 2.
-    pub fn of_sim(run: Result<(&crate::executor::RunOutcome, bool), &quadd_sim::SimError>) -> Self {
-        use crate::executor::StopReason;
-        match run.map(|(o, met)| (&o.stop, met, o.failure.as_deref())) {
-            Ok((StopReason::Completed, true, _)) => Self::new("completed", 0, String::new()),
-            Ok((StopReason::Completed, false, _)) => Self::new(
-                "mission_failed",
-                1,
-                "all ticks ran; the mission was not met".into(),
-            ),
-            Ok((StopReason::Signal(s), _, _)) => {
-                Self::new("signal", 0, format!("stopped by signal {s}"))
-            }
-            Ok((StopReason::Failsafe(k), _, _)) => Self::new("failsafe", 1, k.name().into()),
-            Ok((StopReason::Failed, _, why)) => {
-                Self::new("control_law_failure", 1, why.unwrap_or_default().into())
-            }
-            Err(e) => Self::of_error(e),
-        }
-    }
-
-    /// The outcome of a `--hardware` flight: exit 0 exactly when its mission was met.
-    pub fn of_hardware(run: &crate::executor::RunOutcome, mission_met: bool) -> Self {
-        let mut o = Self::of_sim(Ok((run, mission_met)));
-        o.exit_code = u8::from(!mission_met);
-        o
-    }
-
     /// The outcome of a run ended by the error `e`.
     pub fn of_error(e: &quadd_sim::SimError) -> Self {
         use quadd_sim::SimError;
@@ -236,7 +225,8 @@ impl LogOutcome {
         Self::new(stop, 1, reason.into())
     }
 
-    fn new(stop: &'static str, exit_code: u8, reason: String) -> Self {
+    /// An outcome: `stop` (see [`LogOutcome::stop`]), `exit_code`, `reason`.
+    pub fn new(stop: &'static str, exit_code: u8, reason: String) -> Self {
         Self {
             stop,
             exit_code,
@@ -344,7 +334,7 @@ impl Recorder {
                     }
                     Err(e) => {
                         drop(rx);
-                        crate::output::warn(&format!("quadd: error: {e}; recording stopped"));
+                        quadd_files::output::warn(&format!("quadd: error: {e}; recording stopped"));
                         (RecorderStats::default(), Some(e))
                     }
                 };
@@ -638,8 +628,8 @@ fn state_schema(title: &str) -> serde_json::Value {
 }
 
 /// The JSON Schema of `/pose` (`foxglove.PoseInFrame` plus quadd's `t`), shared with
-/// [`crate::convert`].
-pub(crate) fn pose_schema() -> serde_json::Value {
+/// `quadd convert`.
+pub fn pose_schema() -> serde_json::Value {
     schemas()
         .into_iter()
         .find(|(topic, _, _)| *topic == topics::POSE.log)
@@ -1258,7 +1248,7 @@ impl Writer {
     /// records are dropped by the senders) and the error comes back with the counts so far.
     fn run(mut self, rx: &Receiver<Record>) -> (RecorderStats, Option<RecorderError>) {
         let failed = |stats: RecorderStats, e: RecorderError| {
-            crate::output::warn(&format!("quadd: error: {e}; recording stopped"));
+            quadd_files::output::warn(&format!("quadd: error: {e}; recording stopped"));
             (stats, Some(e))
         };
         if let Err(e) = self.drain(rx) {

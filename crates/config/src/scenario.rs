@@ -19,7 +19,7 @@ use quadd_dynamics::integrate::AdaptiveConfig;
 use quadd_dynamics::state;
 use quadd_dynamics::{Params, State};
 
-use crate::config::Config;
+use crate::Config;
 
 pub use quadd_sim::paper::{PaperRun, PaperScenario};
 pub use quadd_sim::scenario::ScenarioName;

@@ -11,6 +11,7 @@
 //! of the same layout — reads them directly from shared memory. Only [`StateSample`] is pinned;
 //! the others are documented here and versioned by their `type_name`.
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// One topic: its MCAP name and its iceoryx2 service suffix.
@@ -87,9 +88,10 @@ pub const PUBLISHED: [Topic; 7] = [
 
 /// **Pinned** (docs/shared-memory.md) payload of `truth/state` and `estimate/state`, published every tick,
 /// no user header.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::StateSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::StateSample"))]
 pub struct StateSample {
     /// Seconds since start [s].
     pub t: f64,
@@ -99,9 +101,10 @@ pub struct StateSample {
 }
 
 /// Payload of `control/command`: the commanded wrench and the rotor speeds that realize it.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::CommandSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::CommandSample"))]
 pub struct CommandSample {
     /// Seconds since start [s] (the sample the command was computed for).
     pub t: f64,
@@ -119,9 +122,10 @@ pub struct CommandSample {
 }
 
 /// Payload of `vision/marker`: the landing marker as seen by the camera.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::MarkerSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::MarkerSample"))]
 pub struct MarkerSample {
     /// Capture time of the frame [s since start].
     pub t: f64,
@@ -136,9 +140,10 @@ pub struct MarkerSample {
 }
 
 /// Payload of `imu`: one IMU sample, body frame FRD.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::ImuPayload")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::ImuPayload"))]
 pub struct ImuPayload {
     /// Sample time [s since start].
     pub t: f64,
@@ -151,9 +156,10 @@ pub struct ImuPayload {
 }
 
 /// Payload of `loop/timing`: how one tick went.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::TimingSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::TimingSample"))]
 pub struct TimingSample {
     /// The tick's nominal time [s since start].
     pub t: f64,
@@ -172,9 +178,10 @@ pub struct TimingSample {
 }
 
 /// Payload of `pose`: the vehicle pose (the log writes it as `foxglove.PoseInFrame`).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::PoseSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::PoseSample"))]
 pub struct PoseSample {
     /// Seconds since start [s].
     pub t: f64,
@@ -211,9 +218,10 @@ pub const FRAME_HEIGHT: usize = 480;
 
 /// Payload of `camera/image`: one 8-bit gray camera frame, row-major, 640 × 480 (the default
 /// synthetic camera). Frames of another size are not published.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[repr(C)]
-#[type_name("quadd::CameraFrame")]
+#[cfg_attr(feature = "iceoryx2", type_name("quadd::CameraFrame"))]
 pub struct CameraFrame {
     /// Capture (exposure) time [s since start].
     pub t: f64,

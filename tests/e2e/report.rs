@@ -10,7 +10,7 @@ use std::process::Command;
 
 use opencv::core::{Mat, MatTraitConst, Vector};
 use opencv::imgcodecs;
-use quadd_daemon::report::read_log;
+use quadd_logtools::report::read_log;
 
 use crate::support::{
     TempDir, expect_code, expect_refused, instance, mkfifo, names_in, run_in, run_in_within,

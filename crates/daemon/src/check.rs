@@ -111,7 +111,7 @@ fn wait(link: &Link, counts: &mut Counts, d: Duration) -> Result<(), DaemonError
     while t0.elapsed() < d {
         std::thread::sleep(Duration::from_millis(10));
         counts.drain(link);
-        if let Some(s) = crate::signals::stop_requested() {
+        if let Some(s) = quadd_process::signals::stop_requested() {
             return Err(DaemonError::PreArm(format!(
                 "quadd check stopped by signal {s}"
             )));
@@ -192,7 +192,7 @@ fn run_checks(config: &Config, camera_arg: Option<&str>) -> Result<Vec<Row>, Dae
     ));
     let link = Link::open(link_config, Instant::now())
         .map_err(|e| DaemonError::Usage(format!("link to {}: {e}", config.link.device)))?;
-    crate::signals::install().map_err(|source| DaemonError::Io {
+    quadd_process::signals::install().map_err(|source| DaemonError::Io {
         what: "installing the SIGINT/SIGTERM handler".into(),
         source,
     })?;

@@ -98,7 +98,7 @@ impl Clock for RealtimeClock {
                 )
             };
             // EINTR: a signal arrived; the caller checks for a stop request after the tick.
-            if rc != libc::EINTR || crate::signals::stop_requested().is_some() {
+            if rc != libc::EINTR || quadd_process::signals::stop_requested().is_some() {
                 break;
             }
         }
@@ -194,20 +194,24 @@ mod tests {
 
     #[test]
     fn realtime_clock_releases_on_absolute_deadlines() {
-        let period = 2_000_000;
+        // Tick k is released at start + k·period, whatever happened before it: after a stall of
+        // 3.5 periods the overdue ticks 1–3 are released at once and tick 4 on its own deadline
+        // (4 periods after the start). A clock that slept one period per tick would release
+        // tick 4 no earlier than 3.5 + 4 periods. The bound between them (6 periods, 100 ms of
+        // slack) holds on a loaded machine; the period is long so that scheduling delays
+        // cannot blur the two.
+        let period = 50_000_000;
         let mut c = RealtimeClock::new(period);
-        let mut last = 0;
-        for k in 1..=5 {
+        for k in 0..5 {
+            assert_eq!(c.release_ns(k), c.release_ns(0) + k * period);
+        }
+        std::thread::sleep(std::time::Duration::from_nanos(3 * period + period / 2));
+        for k in 1..=4 {
             let t = c.wait_for_tick(k);
             assert!(t >= c.release_ns(k), "tick {k} released early");
-            last = t;
         }
-        // Five periods, not five periods plus accumulated sleep overshoot per tick.
-        let elapsed = last - c.release_ns(0);
-        assert!(
-            elapsed >= 5 * period && elapsed < 5 * period + 5_000_000,
-            "{elapsed}"
-        );
+        let elapsed = monotonic_ns() - c.release_ns(0);
+        assert!(elapsed < 6 * period, "tick 4 released {elapsed} ns after the start");
     }
 
     #[test]

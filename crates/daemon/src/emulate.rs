@@ -231,20 +231,20 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
     // writable, and it is not the configuration.
     let mut paths = Vec::new();
     if let Some(p) = &opts.config {
-        paths.push(crate::paths::NamedPath {
+        paths.push(quadd_process::paths::NamedPath {
             option: "--config",
             path: p,
-            role: crate::paths::Role::Input,
+            role: quadd_process::paths::Role::Input,
         });
     }
     if let Some(p) = &opts.summary {
-        paths.push(crate::paths::NamedPath {
+        paths.push(quadd_process::paths::NamedPath {
             option: "--summary",
             path: p,
-            role: crate::paths::Role::Output,
+            role: quadd_process::paths::Role::Output,
         });
     }
-    crate::paths::check(&paths)?;
+    quadd_process::paths::check(&paths)?;
     let config = match &opts.config {
         Some(p) => Config::load(p)?,
         None => Config::default(),
@@ -272,7 +272,7 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
             })
         })
         .transpose()?;
-    crate::signals::install().map_err(|source| DaemonError::Io {
+    quadd_process::signals::install().map_err(|source| DaemonError::Io {
         what: "installing the SIGINT/SIGTERM handler".into(),
         source,
     })?;
@@ -326,7 +326,7 @@ pub fn emulate(opts: &EmulateOptions) -> Result<Outcome, DaemonError> {
         let _ = out.flush();
     }
     let mut last_print = Instant::now();
-    while crate::signals::stop_requested().is_none() {
+    while quadd_process::signals::stop_requested().is_none() {
         std::thread::sleep(Duration::from_millis(50));
         if last_print.elapsed() >= Duration::from_secs(5) {
             last_print = Instant::now();

@@ -662,7 +662,7 @@ impl World for HardwareWorld<'_> {
     }
 
     fn sense(&mut self) -> Result<Option<SensorFrame>, SimError> {
-        if crate::signals::count() >= 1 {
+        if quadd_process::signals::count() >= 1 {
             self.land = true;
             self.land_since_t.get_or_insert(self.t);
             // An autopilot with modes lands itself: hand the vehicle to its LAND.
@@ -893,7 +893,7 @@ struct PreArm {
 fn pause(d: Duration, keep: &mut dyn FnMut()) -> Result<(), PreArmError> {
     keep();
     std::thread::sleep(d);
-    crate::signals::stop_requested().map_or(Ok(()), |s| Err(PreArmError::Signal(s)))
+    quadd_process::signals::stop_requested().map_or(Ok(()), |s| Err(PreArmError::Signal(s)))
 }
 
 /// The waits before arming (see the [module docs](self)).
@@ -1416,7 +1416,7 @@ pub fn hardware(
     let link = Link::open_with(link_config, Instant::now(), taps)
         .map_err(|e| DaemonError::Usage(format!("link to {}: {e}", config.link.device)))?;
     let mut publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
-    crate::signals::install().map_err(|source| DaemonError::Io {
+    quadd_process::signals::install().map_err(|source| DaemonError::Io {
         what: "installing the SIGINT/SIGTERM handler".into(),
         source,
     })?;

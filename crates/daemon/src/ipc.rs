@@ -171,7 +171,7 @@ fn unfinished_age(path: &std::path::Path) -> Option<std::time::Duration> {
 }
 
 /// Creates the node of `instance` (no iceoryx2 signal handling: `quadd` handles SIGINT and
-/// SIGTERM itself, see [`crate::signals`]).
+/// SIGTERM itself, see [`quadd_process::signals`]).
 pub fn create_node(instance: &str) -> Result<Node<ipc::Service>, IpcError> {
     let name = NodeName::new(&node_name(instance)).map_err(|e| ipc_err("node name", e))?;
     NodeBuilder::new()

@@ -8,7 +8,7 @@
 //! before any handler exists, would kill quadd with no message and no log. A blocked signal is
 //! held instead, and the signal mask and the pending signals survive execve: `quadd-main`
 //! installs its handlers first thing and then unblocks them
-//! ([`quadd_daemon::signals::install`]), so a Ctrl-C at any moment after this launcher's first
+//! ([`quadd_process::signals::install`]), so a Ctrl-C at any moment after this launcher's first
 //! instructions (≈ 1 ms after exec) stops the run cleanly. This program links nothing but the C
 //! library, so its own start is not that window.
 //!

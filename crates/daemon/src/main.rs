@@ -9,8 +9,8 @@ use quadd_daemon::{Outcome, run};
 
 fn main() -> ExitCode {
     // First of all: a SIGINT/SIGTERM/SIGHUP during the start-up must reach the loop, which
-    // then finishes the log (quadd_daemon::signals).
-    let installed = quadd_daemon::signals::install();
+    // then finishes the log (quadd_process::signals).
+    let installed = quadd_process::signals::install();
     // clap exits with code 2 on a usage error.
     let cli = Cli::parse();
     let polls_signals = match &cli.command {
@@ -24,7 +24,7 @@ fn main() -> ExitCode {
     let armed = if polls_signals {
         installed
     } else {
-        quadd_daemon::signals::release()
+        quadd_process::signals::release()
     };
     if let Err(e) = armed {
         quadd_files::output::warn(&format!(

@@ -19,14 +19,13 @@
 
 use opencv::prelude::MatTraitConstManual;
 use quadd_dynamics::state;
-use quadd_flight::paper::{StateFeedback, StateFeedbackOutput};
+use quadd_flight::paper::StateFeedback;
 use quadd_flight::stack::{CameraInput, FlightStack};
 use quadd_sim::session::{Flow, Observer, Onboard, Tick};
 
 use crate::clock::{Clock, monotonic_ns};
 use crate::executor::{LoopStats, MAX_TRANSITIONS_KEPT, RunOutcome, StopReason};
 use crate::ipc::Publishers;
-use crate::vision_run::{command_sample, detection_sample};
 use quadd_config::Config;
 use quadd_log::recorder::Recorder;
 use quadd_log::topics::{
@@ -90,7 +89,7 @@ impl Logged for FlightStack {
         let est = &out.estimate;
         TickView {
             estimate: est.state.into(),
-            command: command_sample(t, out),
+            command: CommandSample::of_stack(t, out),
             marker: out.marker.map(|m| MarkerSample {
                 t: m.t_capture,
                 position_ned_m: m.relative_ned_m.into(),
@@ -130,7 +129,7 @@ impl Logged for FlightStack {
                 });
             }
             if let Some(m) = &tick.out.marker {
-                r.detection(&detection_sample(
+                r.detection(&quadd_log::topics::DetectionSample::of_markers(
                     sensors.t,
                     m.t_capture,
                     tick.stack.last_detection(),
@@ -164,22 +163,6 @@ impl Logged for FlightStack {
     }
 }
 
-/// The `/control/command` of a paper-profile tick (ideal actuators: never saturated).
-pub fn paper_command_sample(out: &StateFeedbackOutput) -> CommandSample {
-    CommandSample {
-        t: out.t,
-        u: out.wrench.u,
-        moments: [
-            out.wrench.moments.x,
-            out.wrench.moments.y,
-            out.wrench.moments.z,
-        ],
-        omega: out.rotor_speeds_rad_s,
-        mode: u32::from(out.mode.number()),
-        saturated: 0,
-    }
-}
-
 impl Logged for StateFeedback {
     fn view(tick: &Tick<'_, Self>, config: &Config) -> TickView {
         let (k, input, out) = (tick.k, tick.sensors, tick.out);
@@ -191,7 +174,7 @@ impl Logged for StateFeedback {
         let frame_due = k == 0 || frame(k) != frame(k - 1);
         TickView {
             estimate: input.state.into(),
-            command: paper_command_sample(out),
+            command: CommandSample::of_paper(out),
             marker: frame_due.then_some(MarkerSample {
                 t,
                 position_ned_m: [0.0; 3],
@@ -338,8 +321,8 @@ impl<'a, C: Clock> DaemonObserver<'a, C> {
 impl<C: Clock, S: Logged> Observer<S> for DaemonObserver<'_, C> {
     fn before_tick(&mut self, k: u64) -> Flow {
         self.tick_start = self.clock.wait_for_tick(k);
-        if let Some(sig) = crate::signals::stop_requested() {
-            if self.land_on_first_signal && crate::signals::count() < 2 {
+        if let Some(sig) = quadd_process::signals::stop_requested() {
+            if self.land_on_first_signal && quadd_process::signals::count() < 2 {
                 if !self.land_signal_seen {
                     self.land_signal_seen = true;
                     self.stop = StopReason::Signal(sig);

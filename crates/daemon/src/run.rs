@@ -12,12 +12,12 @@ use crate::cli::{Cli, Command, RunArgs};
 use crate::clock::{RealtimeClock, SimClock, realtime_setup};
 use crate::executor::{RunOutcome, StopReason};
 use crate::ipc::{self, IpcError, Publishers};
-use crate::paths::{NamedPath, Role};
-use crate::replay::{self, ReplayError};
 use crate::stats::Percentiles;
 use quadd_config::scenario::{ScenarioError, ScenarioName, paper_run, paper_scenario};
 use quadd_config::{Config, ConfigError};
 use quadd_log::recorder::{Recorder, RecorderConfig, RecorderError, RecorderStats};
+use quadd_logtools::replay::{self, ReplayError};
+use quadd_process::paths::{NamedPath, Role};
 
 /// Every way a `quadd` invocation can fail. [`DaemonError::exit_code`] maps them to the pinned
 /// exit codes.
@@ -57,6 +57,9 @@ pub enum DaemonError {
     /// refused, or a signal during the waits (exit 1; see [`crate::hardware`]).
     #[error("{0}")]
     PreArm(String),
+    /// An input or output of the command (exit 2 for a bad argument, 1 for a failed write).
+    #[error(transparent)]
+    Command(#[from] quadd_process::CommandError),
     /// Writing the summary or another output failed (exit 1).
     #[error("{what}: {source}")]
     Io {
@@ -86,19 +89,13 @@ impl DaemonError {
                     2
                 }
             }
+            DaemonError::Command(e) => e.exit_code(),
             _ => 1,
         }
     }
 }
 
-/// How a successful invocation ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outcome {
-    /// Everything went as asked (exit 0).
-    Success,
-    /// The run finished but failed its mission, or replay found a mismatch (exit 1).
-    MissionFailed,
-}
+pub use quadd_process::Outcome;
 
 /// Runs one `quadd` invocation.
 pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
@@ -118,7 +115,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                         role: Role::Output,
                     });
                 }
-                crate::paths::check(&paths)?;
+                quadd_process::paths::check(&paths)?;
                 replay_command(log, summary.as_deref())
             }
             Command::Emulate(args) => crate::emulate::emulate(&crate::emulate::EmulateOptions {
@@ -164,8 +161,12 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
                 Ok(Outcome::Success)
             }
             // quadd convert / report (issue 14).
-            Command::Convert { input, out } => crate::convert::command(input, out.as_deref()),
-            Command::Report { input, out } => crate::report::command(input, out.as_deref()),
+            Command::Convert { input, out } => {
+                quadd_logtools::convert::command(input, out.as_deref()).map_err(DaemonError::from)
+            }
+            Command::Report { input, out } => {
+                quadd_logtools::report::command(input, out.as_deref()).map_err(DaemonError::from)
+            }
         };
     }
     check_combination(cli)?;
@@ -204,7 +205,7 @@ pub fn run(cli: &Cli) -> Result<Outcome, DaemonError> {
 }
 
 /// The files of a `--sim` or `--hardware` run, checked before anything starts
-/// ([`crate::paths`]): `--config` and the calibration are inputs; the log, the hardware
+/// ([`quadd_process::paths`]): `--config` and the calibration are inputs; the log, the hardware
 /// run's `.tlog` and `--summary` are outputs.
 fn check_run_paths(args: &RunArgs, config: &Config, hardware: bool) -> Result<(), DaemonError> {
     let log = log_path(
@@ -255,7 +256,7 @@ fn check_run_paths(args: &RunArgs, config: &Config, hardware: bool) -> Result<()
             role: Role::Output,
         });
     }
-    crate::paths::check(&paths)
+    Ok(quadd_process::paths::check(&paths)?)
 }
 
 /// A log that cannot be created at start-up (a missing folder, no permission, ...) is a bad
@@ -456,7 +457,7 @@ fn sim(
         ));
     }
     let mut publishers = Publishers::new(ipc::create_node(instance)?, instance)?;
-    crate::signals::install().map_err(|source| DaemonError::Io {
+    quadd_process::signals::install().map_err(|source| DaemonError::Io {
         what: "installing the SIGINT/SIGTERM handler".into(),
         source,
     })?;
@@ -943,7 +944,7 @@ fn pad_command(
             role: Role::Input,
         });
     }
-    crate::paths::check(&paths)?;
+    quadd_process::paths::check(&paths)?;
     let usage = |e: VisionError| match e {
         VisionError::InvalidConfig(m) => DaemonError::Usage(format!("quadd pad: {m}")),
         VisionError::UnknownDictionary(_) => DaemonError::Usage(format!("quadd pad: pad.{e}")),

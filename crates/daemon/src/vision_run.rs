@@ -16,7 +16,7 @@
 //! frame itself goes to iceoryx2's `camera/image` ([`quadd_log::topics::CameraFrame`]) and, every
 //! `log.image_every_n_frames`-th frame, to the log's `/camera/image` (encoded by the recorder
 //! thread). The stack's inputs are logged too — `/imu`, `/baro` and `/vision/detection` (the
-//! detector's raw corners) — so [`crate::replay`] re-runs the stack from the log.
+//! detector's raw corners) — so [`quadd_logtools::replay`] re-runs the stack from the log.
 //!
 //! Failsafe: after `failsafe.max_consecutive_deadline_misses` missed deadlines in a row the
 //! run reports `failsafe_deadline_misses`, stops image logging (`image_logging_stopped`: the
@@ -28,11 +28,9 @@
 
 use std::fmt::Write as _;
 
-use quadd_flight::stack::StackOutput;
 use quadd_sim::metrics::RunMetrics;
 use quadd_sim::scenario::VisionScenario;
 use quadd_sim::session::End;
-use quadd_vision::detect::RawMarker;
 use serde_json::json;
 
 use crate::clock::{Clock, monotonic_ns};
@@ -41,7 +39,6 @@ use crate::ipc::Publishers;
 pub use crate::observer::DaemonObserver;
 use quadd_config::Config;
 use quadd_log::recorder::Recorder;
-use quadd_log::topics::{CommandSample, DetectionSample, MAX_LOGGED_MARKERS, RawMarkerSample};
 
 /// A vision-scenario failure.
 #[derive(Debug, thiserror::Error)]
@@ -224,51 +221,6 @@ impl VisionResult {
             },
         }
     }
-}
-
-/// The `/control/command` of a tick at `t` [s] (shared with [`crate::replay`]).
-pub fn command_sample(t: f64, out: &StackOutput) -> CommandSample {
-    let c = &out.command;
-    CommandSample {
-        t,
-        u: c.wrench.u,
-        moments: [c.wrench.moments.x, c.wrench.moments.y, c.wrench.moments.z],
-        omega: out.rotor_speeds_rad_s,
-        mode: u32::from(c.mode.number()),
-        saturated: u32::from(c.allocation.saturation.any()),
-    }
-}
-
-/// The `/vision/detection` record of a frame captured at `t_capture` and processed by the tick
-/// at `t` [s]: the stack's [`quadd_flight::FlightStack::last_detection`] (`None`: the
-/// detector failed).
-pub fn detection_sample(t: f64, t_capture: f64, raw: Option<&[RawMarker]>) -> DetectionSample {
-    let mut d = DetectionSample {
-        t,
-        t_capture,
-        ok: raw.is_some(),
-        n: 0,
-        markers: [RawMarkerSample::default(); MAX_LOGGED_MARKERS],
-        overflow: 0,
-    };
-    for m in raw.unwrap_or_default() {
-        if d.n == MAX_LOGGED_MARKERS {
-            d.overflow += 1;
-            continue;
-        }
-        let c = &m.corners_px;
-        d.markers[d.n] = RawMarkerSample {
-            id: m.id,
-            corners_px: [
-                [c[0].x, c[0].y],
-                [c[1].x, c[1].y],
-                [c[2].x, c[2].y],
-                [c[3].x, c[3].y],
-            ],
-        };
-        d.n += 1;
-    }
-    d
 }
 
 /// Runs `scenario` for `duration_s` (0: `sim.duration_s` or the scenario's own) on `clock`:

@@ -129,7 +129,7 @@ proptest! {
         let p = scratch().join(format!("r{}-{with_magic}.mcap", bytes.len()));
         std::fs::write(&p, &data).unwrap();
         // Err (not a log) or a report: never a panic.
-        let _ = quadd_daemon::replay::replay(&p);
+        let _ = quadd_logtools::replay::replay(&p);
     }
 
     #[test]
@@ -148,7 +148,7 @@ proptest! {
         }
         let p = scratch().join(format!("d{}.mcap", data.len()));
         std::fs::write(&p, &data).unwrap();
-        if let Ok(r) = quadd_daemon::replay::replay(&p) {
+        if let Ok(r) = quadd_logtools::replay::replay(&p) {
             // A replay that says it compared ticks read them from the log.
             prop_assert!(r.compared <= 60 + 1, "{} ticks from a 0.3 s log", r.compared);
         }

@@ -13,6 +13,9 @@
 
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
+use quadd_flight::paper::StateFeedbackOutput;
+use quadd_flight::stack::StackOutput;
+use quadd_vision::detect::RawMarker;
 
 /// One topic: its MCAP name and its iceoryx2 service suffix.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -367,6 +370,71 @@ pub struct TickRecord {
     pub imu: Option<ImuPayload>,
     /// Timing.
     pub timing: TimingSample,
+}
+
+impl CommandSample {
+    /// The `/control/command` of a tick at `t` [s] (shared with [`quadd_logtools::replay`]).
+    pub fn of_stack(t: f64, out: &StackOutput) -> Self {
+        let c = &out.command;
+        Self {
+            t,
+            u: c.wrench.u,
+            moments: [c.wrench.moments.x, c.wrench.moments.y, c.wrench.moments.z],
+            omega: out.rotor_speeds_rad_s,
+            mode: u32::from(c.mode.number()),
+            saturated: u32::from(c.allocation.saturation.any()),
+        }
+    }
+
+    /// The `/control/command` of a paper-profile tick (ideal actuators: never saturated).
+    pub fn of_paper(out: &StateFeedbackOutput) -> Self {
+        Self {
+            t: out.t,
+            u: out.wrench.u,
+            moments: [
+                out.wrench.moments.x,
+                out.wrench.moments.y,
+                out.wrench.moments.z,
+            ],
+            omega: out.rotor_speeds_rad_s,
+            mode: u32::from(out.mode.number()),
+            saturated: 0,
+        }
+    }
+}
+
+impl DetectionSample {
+    /// The `/vision/detection` record of a frame captured at `t_capture` and processed by the tick
+    /// at `t` [s]: the stack's [`quadd_flight::FlightStack::last_detection`] (`None`: the
+    /// detector failed).
+    pub fn of_markers(t: f64, t_capture: f64, raw: Option<&[RawMarker]>) -> Self {
+        let mut d = Self {
+            t,
+            t_capture,
+            ok: raw.is_some(),
+            n: 0,
+            markers: [RawMarkerSample::default(); MAX_LOGGED_MARKERS],
+            overflow: 0,
+        };
+        for m in raw.unwrap_or_default() {
+            if d.n == MAX_LOGGED_MARKERS {
+                d.overflow += 1;
+                continue;
+            }
+            let c = &m.corners_px;
+            d.markers[d.n] = RawMarkerSample {
+                id: m.id,
+                corners_px: [
+                    [c[0].x, c[0].y],
+                    [c[1].x, c[1].y],
+                    [c[2].x, c[2].y],
+                    [c[3].x, c[3].y],
+                ],
+            };
+            d.n += 1;
+        }
+        d
+    }
 }
 
 #[cfg(test)]

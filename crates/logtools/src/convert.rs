@@ -30,7 +30,7 @@
 //! summary), and everything before it is converted.
 //!
 //! A file without a single valid record is not a tlog: exit 2, and no output is left behind.
-//! A progress line ([`crate::progress`]) is drawn on stderr when stderr is a terminal.
+//! A progress line ([`quadd_process::progress`]) is drawn on stderr when stderr is a terminal.
 //!
 //! **Throughput.** The calling thread reads, checks and decodes the records and queues one
 //! item per message; JSON, chunk building and zstd (level 1) run on worker threads, one per
@@ -66,11 +66,11 @@ use quadd_files::AtomicFile;
 
 use serde_json::{Value, json};
 
-use crate::progress::{Progress, Unit};
-use crate::run::{DaemonError, Outcome};
 use dialect::{CType, MessageDef};
 use json::Json;
 use quadd_log::topics::PoseSample;
+use quadd_process::progress::{Progress, Unit};
+use quadd_process::{CommandError, Outcome};
 
 /// Start-of-frame marker of MAVLink 2.
 const STX_V2: u8 = 0xFD;
@@ -142,14 +142,16 @@ pub enum ConvertError {
     },
 }
 
-impl From<ConvertError> for DaemonError {
+impl From<ConvertError> for CommandError {
     fn from(e: ConvertError) -> Self {
         match e {
             ConvertError::Input { .. } | ConvertError::NotTlog { .. } => {
-                DaemonError::Usage(e.to_string())
+                CommandError::Usage(e.to_string())
             }
-            ConvertError::Output { path, source } => crate::paths::output_error(&path, source),
-            ConvertError::Stopped { .. } => DaemonError::Usage(e.to_string()),
+            ConvertError::Output { path, source } => {
+                quadd_process::paths::output_error(&path, source)
+            }
+            ConvertError::Stopped { .. } => CommandError::Usage(e.to_string()),
         }
     }
 }
@@ -828,7 +830,7 @@ fn json_workers() -> usize {
 
 /// Converts `input` (a tlog, a regular file) into the MCAP file `output`, written to a
 /// temporary name beside it and renamed when complete: on error, or when a stop signal is
-/// seen ([`crate::signals::stop_requested`]), `output` is left as it was (or absent).
+/// seen ([`quadd_process::signals::stop_requested`]), `output` is left as it was (or absent).
 pub fn convert(input: &Path, output: &Path) -> Result<ConvertStats, ConvertError> {
     let in_err = |source| ConvertError::Input {
         path: input.to_path_buf(),
@@ -911,7 +913,7 @@ fn convert_stream(
     let mut read_bytes = 0u64;
     let mut block = vec![0u8; READ_BLOCK];
     loop {
-        if let Some(signal) = crate::signals::stop_requested() {
+        if let Some(signal) = quadd_process::signals::stop_requested() {
             return Err(ConvertError::Stopped {
                 path: output.to_path_buf(),
                 signal,
@@ -1080,7 +1082,7 @@ pub fn default_output(input: &Path) -> PathBuf {
 
 /// `quadd convert`: converts, prints the summary (counts in and out per message, corrupt
 /// bytes, throughput).
-pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonError> {
+pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, CommandError> {
     let option = if output.is_some() {
         "-o"
     } else {
@@ -1089,16 +1091,13 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
     let output = output.map_or_else(|| default_output(input), Path::to_path_buf);
     // Before anything is written: not the input however spelled, a regular input, a
     // creatable output (exit 2).
-    crate::paths::check_input_output(input, option, &output)?;
+    quadd_process::paths::check_input_output(input, option, &output)?;
     let t0 = Instant::now();
     let stats = match convert(input, &output) {
         Err(e @ ConvertError::Stopped { .. }) => {
             // The temporary file is gone; end as the signal would have (130/143).
             quadd_files::output::warn(&format!("quadd convert: {e}"));
-            crate::signals::release().map_err(|source| DaemonError::Io {
-                what: "restoring the default signal action".into(),
-                source,
-            })?;
+            quadd_process::signals::release().map_err(CommandError::restoring_signals)?;
             return Err(e.into());
         }
         r => r?,
@@ -1690,10 +1689,10 @@ mod tests {
         std::fs::write(&input, b"# this is a text file, not a tlog\n".repeat(100)).unwrap();
         let e = convert(&input, &output).unwrap_err();
         assert!(matches!(e, ConvertError::NotTlog { .. }), "{e}");
-        assert_eq!(DaemonError::from(e).exit_code(), 2);
+        assert_eq!(CommandError::from(e).exit_code(), 2);
         assert!(!output.exists());
         let e = convert(&tmp("missing.tlog"), &output).unwrap_err();
-        assert_eq!(DaemonError::from(e).exit_code(), 2);
+        assert_eq!(CommandError::from(e).exit_code(), 2);
         let _ = std::fs::remove_file(input);
     }
 

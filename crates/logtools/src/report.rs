@@ -51,11 +51,11 @@ use std::time::Instant;
 
 use serde::Deserialize;
 
-use crate::run::{DaemonError, Outcome};
 use plot::{Band, HLine, PALETTE, Series, Shading, TimePlot, esc};
 use quadd_log::integrity::{Entry, LogCheckError, Scanner};
 use quadd_log::recorder::{CommandJson, OUTCOME_METADATA, StateJson};
 use quadd_log::topics;
+use quadd_process::{CommandError, Outcome};
 use series::{Decimated, Hist, Thinned};
 
 /// A report failure.
@@ -107,14 +107,16 @@ pub enum ReportError {
     },
 }
 
-impl From<ReportError> for DaemonError {
+impl From<ReportError> for CommandError {
     fn from(e: ReportError) -> Self {
         match e {
             ReportError::Input { .. }
             | ReportError::NotMcap { .. }
             | ReportError::Corrupted { .. }
-            | ReportError::Undecodable { .. } => DaemonError::Usage(e.to_string()),
-            ReportError::Output { path, source } => crate::paths::output_error(&path, source),
+            | ReportError::Undecodable { .. } => CommandError::Usage(e.to_string()),
+            ReportError::Output { path, source } => {
+                quadd_process::paths::output_error(&path, source)
+            }
         }
     }
 }
@@ -502,8 +504,11 @@ pub fn read_log(path: &Path) -> Result<LogData, ReportError> {
         Scanner::new(std::io::BufReader::with_capacity(1 << 16, file)).map_err(check_err)?;
     let mut d = LogData::default();
     let total = scanner.len();
-    let mut progress =
-        crate::progress::Progress::new("report", crate::progress::Unit::Bytes, Some(total as f64));
+    let mut progress = quadd_process::progress::Progress::new(
+        "report",
+        quadd_process::progress::Unit::Bytes,
+        Some(total as f64),
+    );
     while let Some(entry) = scanner.next_entry().map_err(check_err)? {
         match entry {
             Entry::Metadata(m) => match m.name.as_str() {
@@ -1343,7 +1348,7 @@ pub fn default_output(input: &Path) -> PathBuf {
 }
 
 /// `quadd report`: reads the log, writes the page, prints where and how big.
-pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonError> {
+pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, CommandError> {
     let option = if output.is_some() {
         "-o"
     } else {
@@ -1352,7 +1357,7 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
     let output = output.map_or_else(|| default_output(input), Path::to_path_buf);
     // Before anything is read or written: not the input however spelled, a regular input, a
     // creatable output (exit 2).
-    crate::paths::check_input_output(input, option, &output)?;
+    quadd_process::paths::check_input_output(input, option, &output)?;
     let t0 = Instant::now();
     let d = read_log(input)?;
     let name = input.file_name().map_or_else(
@@ -1389,18 +1394,15 @@ pub fn command(input: &Path, output: Option<&Path>) -> Result<Outcome, DaemonErr
     };
     let mut page = quadd_files::AtomicFile::create(&output).map_err(out_err)?;
     std::io::Write::write_all(&mut page, html.as_bytes()).map_err(out_err)?;
-    if let Some(signal) = crate::signals::stop_requested() {
+    if let Some(signal) = quadd_process::signals::stop_requested() {
         drop(page);
         quadd_files::output::warn(&format!(
             "quadd report: stopped by signal {signal}; {} left as it was",
             output.display()
         ));
-        crate::signals::release().map_err(|source| DaemonError::Io {
-            what: "restoring the default signal action".into(),
-            source,
-        })?;
+        quadd_process::signals::release().map_err(CommandError::restoring_signals)?;
         // Not reached: release() raised the signal again.
-        return Err(DaemonError::Usage(format!("stopped by signal {signal}")));
+        return Err(CommandError::Usage(format!("stopped by signal {signal}")));
     }
     page.commit().map_err(out_err)?;
     println!(
@@ -1452,7 +1454,7 @@ mod tests {
         std::fs::write(&p, b"hello, not an mcap file").unwrap();
         let e = read_log(&p).unwrap_err();
         assert!(matches!(e, ReportError::NotMcap { .. }));
-        assert_eq!(DaemonError::from(e).exit_code(), 2);
+        assert_eq!(CommandError::from(e).exit_code(), 2);
         let _ = std::fs::remove_file(p);
     }
 }

@@ -393,7 +393,7 @@ impl World for ReplayWorld<'_> {
 struct Comparer {
     recorded: Rc<RefCell<Recorded>>,
     tally: Tally,
-    progress: crate::progress::Progress,
+    progress: quadd_process::progress::Progress,
 }
 
 impl Observer for Comparer {
@@ -412,7 +412,7 @@ impl Observer for Comparer {
             t,
             state: tick.out.estimate.state.into(),
         });
-        let cmd = CommandJson::from_sample(&crate::vision_run::command_sample(t, tick.out));
+        let cmd = CommandJson::from_sample(&topics::CommandSample::of_stack(t, tick.out));
         let diff = rec
             .estimate
             .and_then(|r| compare_state(&r, &est))
@@ -494,13 +494,17 @@ fn replay_vision(
 }
 
 /// The progress line of a replay of the log `bytes` (its length: the summary's last log time).
-fn progress(bytes: &[u8]) -> crate::progress::Progress {
+fn progress(bytes: &[u8]) -> quadd_process::progress::Progress {
     let end_s = mcap::Summary::read(bytes)
         .ok()
         .flatten()
         .and_then(|s| s.stats)
         .map(|st| st.message_end_time as f64 * 1e-9);
-    crate::progress::Progress::new("replay", crate::progress::Unit::LogSeconds, end_s)
+    quadd_process::progress::Progress::new(
+        "replay",
+        quadd_process::progress::Unit::LogSeconds,
+        end_s,
+    )
 }
 
 /// Whether `e` means the log was cut short: it ends in the middle of a record, or in the chunk
@@ -694,7 +698,7 @@ impl World<StateFeedback> for PaperReplayWorld<'_> {
 struct PaperComparer {
     recorded: Rc<RefCell<Option<CommandJson>>>,
     tally: Tally,
-    progress: crate::progress::Progress,
+    progress: quadd_process::progress::Progress,
 }
 
 impl Observer<StateFeedback> for PaperComparer {
@@ -703,7 +707,7 @@ impl Observer<StateFeedback> for PaperComparer {
             return Flow::Continue;
         };
         self.progress.update(recorded.t);
-        let replayed = CommandJson::from_sample(&crate::observer::paper_command_sample(tick.out));
+        let replayed = CommandJson::from_sample(&topics::CommandSample::of_paper(tick.out));
         self.tally.book(recorded.t, compare(&recorded, &replayed));
         Flow::Continue
     }

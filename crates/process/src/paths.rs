@@ -10,7 +10,7 @@
 use std::os::unix::fs::MetadataExt as _;
 use std::path::{Path, PathBuf};
 
-use crate::run::DaemonError;
+use crate::CommandError;
 
 /// The first bytes of every MCAP file (MCAP spec, "Magic").
 pub const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
@@ -60,14 +60,14 @@ fn identity(path: &Path) -> Identity {
 }
 
 /// Checks the paths of one invocation (see the [module docs](self)).
-pub fn check(paths: &[NamedPath<'_>]) -> Result<(), DaemonError> {
+pub fn check(paths: &[NamedPath<'_>]) -> Result<(), CommandError> {
     for (i, a) in paths.iter().enumerate() {
         for b in &paths[i + 1..] {
             if a.role == Role::Input && b.role == Role::Input {
                 continue;
             }
             if identity(a.path) == identity(b.path) {
-                return Err(DaemonError::Usage(format!(
+                return Err(CommandError::Usage(format!(
                     "{} {} and {} {} are the same file: {}",
                     a.option,
                     a.path.display(),
@@ -90,8 +90,8 @@ pub fn check(paths: &[NamedPath<'_>]) -> Result<(), DaemonError> {
 
 /// An input must be a regular file: a device (`/dev/zero`), FIFO or folder would be read
 /// forever, block or fail late (exit 2, at once, before any output is touched).
-pub fn check_regular_input(option: &str, path: &Path) -> Result<(), DaemonError> {
-    let refuse = |why: String| DaemonError::Usage(format!("{option} {}: {why}", path.display()));
+pub fn check_regular_input(option: &str, path: &Path) -> Result<(), CommandError> {
+    let refuse = |why: String| CommandError::Usage(format!("{option} {}: {why}", path.display()));
     match std::fs::metadata(path) {
         Ok(m) if m.is_file() => Ok(()),
         Ok(m) if m.is_dir() => Err(refuse("is a directory, not a file".into())),
@@ -108,7 +108,7 @@ pub fn check_input_output(
     input: &Path,
     output_option: &str,
     output: &Path,
-) -> Result<(), DaemonError> {
+) -> Result<(), CommandError> {
     check_regular_input("input", input)?;
     check(&[
         NamedPath {
@@ -127,14 +127,14 @@ pub fn check_input_output(
 /// A failure writing the output `path`: exit 1 for a file (the disk filled up, the run went
 /// wrong), exit 2 for a device or FIFO that refuses the bytes (`-o /dev/full`: the argument is
 /// wrong).
-pub fn output_error(path: &Path, source: std::io::Error) -> DaemonError {
+pub fn output_error(path: &Path, source: std::io::Error) -> CommandError {
     if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
-        DaemonError::Usage(format!(
+        CommandError::Usage(format!(
             "-o {}: cannot be written ({source}); give a file",
             path.display()
         ))
     } else {
-        DaemonError::Io {
+        CommandError::Io {
             what: format!("writing {}", path.display()),
             source,
         }
@@ -143,9 +143,9 @@ pub fn output_error(path: &Path, source: std::io::Error) -> DaemonError {
 
 /// An output must be creatable: its folder exists and is writable, it is not a folder, and a
 /// log replaces only an MCAP file (a finished or cut-short log), an empty file or a device.
-fn check_output(p: &NamedPath<'_>) -> Result<(), DaemonError> {
+fn check_output(p: &NamedPath<'_>) -> Result<(), CommandError> {
     let shown = p.path.display();
-    let refuse = |why: String| DaemonError::Usage(format!("{} {shown}: {why}", p.option));
+    let refuse = |why: String| CommandError::Usage(format!("{} {shown}: {why}", p.option));
     match std::fs::metadata(p.path) {
         Ok(m) if m.is_dir() => return Err(refuse("is a directory".into())),
         Ok(m) if m.is_file() => {

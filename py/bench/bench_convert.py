@@ -4,7 +4,7 @@
 
 The tlog is the one `tests/e2e/tlog_check.py write` makes (pymavlink's encoders: MAVLink 1 and 2,
 three systems, strings, arrays, NaN, a run of garbage), repeated to the size asked, as the
-throughput note in crates/daemon/src/convert.rs describes. Each run converts it with each binary
+throughput note in crates/logtools/src/convert.rs describes. Each run converts it with each binary
 in turn; MB/s is input bytes over wall time and over CPU time (user + system of the process and
 its threads, from wait4's rusage). Prints per-run figures and the medians, with the load average
 before and after (the machine is shared: read the figures beside it), and checks with the `mcap`

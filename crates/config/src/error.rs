@@ -16,9 +16,8 @@ pub struct ConfigError {
     pub message: String,
 }
 
-/// The longest simulated run [s] (`sim.duration_s`, `--duration`): one day, 17.3 million ticks
-/// at 200 Hz.
-pub const MAX_DURATION_S: f64 = 86_400.0;
+/// The longest simulated run [s] (`sim.duration_s`, `--duration`): quadd-sim's one cap.
+pub use quadd_sim::MAX_DURATION_S;
 
 /// The largest configuration file [`Config::load`] reads [bytes]: 1 MiB, a hundred times the
 /// documented default configuration.

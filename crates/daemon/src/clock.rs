@@ -211,7 +211,10 @@ mod tests {
             assert!(t >= c.release_ns(k), "tick {k} released early");
         }
         let elapsed = monotonic_ns() - c.release_ns(0);
-        assert!(elapsed < 6 * period, "tick 4 released {elapsed} ns after the start");
+        assert!(
+            elapsed < 6 * period,
+            "tick 4 released {elapsed} ns after the start"
+        );
     }
 
     #[test]

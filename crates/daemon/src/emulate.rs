@@ -208,16 +208,18 @@ pub fn relative_touchdown(td: &TouchdownRecord, pad: &PadMotion) -> (f64, f64, [
     )
 }
 
-/// Landed: resting on the ground after a touchdown under 1 m/s relative to the pad (the
-/// simulation's rule on the truth side, `quadd_sim::metrics::landed`, without the mission
-/// phase the emulator cannot see).
+/// Landed: resting on the ground after a soft touchdown relative to the pad — the verdict's
+/// ground-side rule ([`quadd_sim::verdict::GroundContact::rests_after_a_soft_touchdown`]), without
+/// the mission phase the emulator cannot see.
 pub fn landed(status: &EmulatorStatus, pad: &PadMotion) -> bool {
-    status.on_ground
-        && status.touchdowns > 0
-        && status.last_touchdown.is_some_and(|td| {
+    quadd_sim::verdict::GroundContact {
+        on_ground: status.on_ground && status.touchdowns > 0,
+        touchdown_speed_m_s: status.last_touchdown.map(|td| {
             let (_, _, v) = relative_touchdown(&td, pad);
-            v.iter().map(|c| c * c).sum::<f64>().sqrt() < 1.0
-        })
+            v.iter().map(|c| c * c).sum::<f64>().sqrt()
+        }),
+    }
+    .rests_after_a_soft_touchdown()
 }
 
 /// `quadd emulate`.

@@ -1,23 +1,16 @@
 //! `quadd`, the quadrotor control daemon of Zohar, Ailon & Guterman's two-mode controller
-//! (`docs/paper.md`), as a library with a thin binary (`src/main.rs`).
+//! (`docs/paper.md`), as a library with a thin binary (`src/main.rs`): the runs and the command
+//! line. The configuration is `quadd_config`, the topics and the recorder `quadd_log`, `report`,
+//! `convert` and `replay` `quadd_logtools`, paths, signals and exit codes `quadd_process`.
 //!
 //! * [`cli`] — the pinned command line (clap definitions only).
-//! * [`config`] — the TOML configuration: every key defaulted and documented with its unit,
-//!   unknown keys rejected, errors with file, line and key.
-//! * [`scenario`] — the paper's Examples 1–3 under the configuration (the one definition the
-//!   daemon and Python fly) and the controller each runs.
 //! * [`executor`] — the tick's fixed stage order, the loop statistics and outcome of a run,
 //!   and the paper examples' run (quadd-sim's paper world on the one stepper).
 //! * [`observer`] — the daemon's observer of the one stepper: clock, signals, iceoryx2, MCAP,
 //!   status line, `--gcs` and failsafes, for the flight stack and the paper controller alike.
 //! * [`clock`] — lockstep and absolute-deadline real-time clocks; SCHED_FIFO, `mlockall`,
 //!   CPU affinity.
-//! * [`topics`] — every message payload (`#[repr(C)]`, zero-copy) and topic name, once.
 //! * [`ipc`] — iceoryx2 services `quadd/<instance>/<topic>`, stale-node cleanup.
-//! * [`recorder`] — the MCAP recorder thread (JSON + JSON Schema, zstd chunks, crash-safe).
-//! * [`log_integrity`] — the check every log reader runs first: cut short (readable prefix)
-//!   or corrupted (an error).
-//! * [`replay`] — re-running logged inputs through the controller and checking the commands.
 //! * [`vision_run`] — the `hover` and `landing` scenarios (quadd-sim's world and flight stack).
 //! * [`hardware`] — `quadd --hardware`: the flight stack on a vehicle world (link telemetry
 //!   and camera in, MAVLink commands out) driven by the one stepper.
@@ -27,14 +20,8 @@
 //!   thread, handed to the tick through a non-blocking newest-wins mailbox.
 //! * [`docs`] — shell completions, the man page and the generated pages of `docs/`.
 //! * [`status`] — the live status line of a real-time run on a terminal.
-//! * [`progress`] — the progress line of `quadd convert` and `quadd replay` on a terminal.
 //! * [`run`] — what each command line does, and the run summary.
-//! * [`output`] — terminal output that never panics (closed or full stdout/stderr).
-//! * [`paths`] — the files of an invocation checked at start-up (no output over an input or
-//!   another output, no log over a non-MCAP file).
-//! * [`convert`] — `quadd convert`: a MAVLink `.tlog` to MCAP, one JSON topic per message.
 //! * [`gcs`] — `--gcs udp:HOST:PORT`: MAVLink to a ground station, non-blocking (`--sim --realtime`, `--hardware`).
-//! * [`report`] — `quadd report`: the flight review of a log as one self-contained HTML page.
 //!
 //! Architecture invariant: the tick (one [`quadd_sim::session::Session::tick`] with the
 //! [`observer::DaemonObserver`] around it) does

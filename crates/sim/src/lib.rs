@@ -25,9 +25,15 @@ pub mod profile;
 pub mod projected;
 pub mod scenario;
 pub mod session;
+pub mod verdict;
 pub mod world;
 
 pub use profile::SimConfig;
+
+/// The longest run of any scenario [s]: one day, 17.3 million ticks at 200 Hz. The one cap of
+/// `--duration`, `sim.duration_s`, the paper examples and Python's `duration`; a run that
+/// records its trace has a lower one ([`scenario::MAX_TRACED_DURATION_S`]).
+pub const MAX_DURATION_S: f64 = 86_400.0;
 pub use projected::CameraModel;
 pub use scenario::{ScenarioName, VisionOptions, VisionScenario, VisionTrace};
 

@@ -1,4 +1,4 @@
-//! What a run measured, and the one rule for "landed".
+//! What a run measured; judged by [`crate::verdict`].
 //!
 //! [`RunMetricsAccumulator`] books every tick of a [`crate::session::Session`] without storing
 //! samples: the hover statistics, the estimator's consistency against the truth, the mission's
@@ -12,6 +12,7 @@ use quadd_flight::health::EstimatorFault;
 use quadd_flight::stack::{FlightStack, StackOutput};
 
 use crate::scenario::VisionScenario;
+use crate::verdict::{self, GroundContact, Judged};
 
 /// What a run measured.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,7 +27,7 @@ pub struct RunMetrics {
     pub touchdown: Option<Touchdown>,
     /// Horizontal touchdown error from the pad's origin [m].
     pub touchdown_error_m: Option<f64>,
-    /// Landed ([`landed`]).
+    /// Landed ([`verdict::landed`]).
     pub landed: bool,
     /// The mission landed in place after losing the marker.
     pub landed_in_place: bool,
@@ -62,7 +63,7 @@ impl RunMetrics {
     /// simulated ground is still, so after contact a vehicle that landed on a moving pad no
     /// longer moves with it) with its position in NED axes from the pad's origin, velocity and
     /// speed relative to the pad's, the heading error against the pad's heading, and
-    /// [`landed`] re-judged on the pad-relative speed (the pad carries its deck). For a still
+    /// [`verdict::landed`] re-judged on the pad-relative speed (the pad carries its deck). For a still
     /// pad at the origin with heading 0 the position and speed are the plant's own.
     ///
     /// [`VisionWorld::first_touchdown`]: crate::world::VisionWorld::first_touchdown
@@ -82,21 +83,29 @@ impl RunMetrics {
         self.touchdown_error_m = Some(td.position_ned[0].hypot(td.position_ned[1]));
         self.touchdown_yaw_error_rad =
             Some(quadd_dynamics::kinematics::wrap_angle(psi - pose.yaw_rad));
-        self.landed = matches!(self.final_phase, Phase::Touchdown | Phase::Disarmed)
-            && self.rests_on_ground
-            && td.speed < 1.0;
+        self.landed = verdict::landed(
+            self.final_phase,
+            Some(GroundContact {
+                on_ground: self.rests_on_ground,
+                touchdown_speed_m_s: Some(td.speed),
+            }),
+        );
     }
 
     /// Whether the run met its mission — the one success rule of every front end (daemon exit
     /// code, Python `success`, Monte Carlo): a landing lands on the marker (a failsafe landing,
     /// in place or on a failed estimator, is safe but not the mission); a hover holds.
     pub fn mission_met(&self, scenario: VisionScenario) -> bool {
-        match scenario {
-            VisionScenario::Landing => {
-                self.landed && !self.landed_in_place && self.estimator_fault.is_none()
-            }
-            VisionScenario::Hover => self.hover_std_m.is_some() && self.final_phase == Phase::Hover,
-        }
+        verdict::mission_met(
+            scenario,
+            &Judged {
+                landed: self.landed,
+                landed_in_place: self.landed_in_place,
+                estimator_failed: self.estimator_fault.is_some(),
+                hover_measured: self.hover_std_m.is_some(),
+                final_phase: self.final_phase,
+            },
+        )
     }
 }
 
@@ -135,19 +144,6 @@ impl HoverStats {
             })
         })
     }
-}
-
-/// Landed: the mission reached touchdown, and (where the truth is known) the vehicle rests on
-/// the ground after touching down at under 1 m/s.
-pub fn landed(final_phase: Phase, truth: Option<&PlantState>) -> bool {
-    matches!(final_phase, Phase::Touchdown | Phase::Disarmed)
-        && truth.is_none_or(|truth| {
-            truth.contact.on_ground
-                && truth
-                    .contact
-                    .last_touchdown
-                    .is_some_and(|td| td.speed < 1.0)
-        })
 }
 
 /// Books the ticks of a run.
@@ -237,7 +233,10 @@ impl RunMetricsAccumulator {
             start_ne_m: [0.0; 2],
             touchdown,
             touchdown_error_m: touchdown.map(|td| td.position_ned[0].hypot(td.position_ned[1])),
-            landed: landed(final_phase, truth),
+            landed: verdict::landed(
+                final_phase,
+                truth.map(|s| GroundContact::of_plant(&s.contact)),
+            ),
             landed_in_place: stack.mission().landed_in_place(),
             hover_std_m: self.hover.std_m(),
             hover_samples: self.hover.samples(),

@@ -93,18 +93,16 @@ pub struct PaperRun {
     pub duration_s: Option<f64>,
 }
 
-/// Longest paper run [s].
-pub const MAX_PAPER_DURATION_S: f64 = 1e6;
-
 impl PaperRun {
     /// The run's length [s], checked.
     pub fn duration(&self) -> Result<f64, SimError> {
         let d = self.duration_s.unwrap_or(self.scenario.default_duration_s);
-        if d.is_finite() && (0.0..=MAX_PAPER_DURATION_S).contains(&d) {
+        let max = crate::MAX_DURATION_S;
+        if d.is_finite() && (0.0..=max).contains(&d) {
             Ok(d)
         } else {
             Err(SimError::Config(format!(
-                "duration must be in [0, {MAX_PAPER_DURATION_S}] s, got {d}"
+                "duration must be in [0, {max}] s, got {d}"
             )))
         }
     }

@@ -241,18 +241,26 @@ pub fn start_offset(seed: u64, r_max: f64) -> [f64; 2] {
 }
 
 impl VisionOptions {
-    /// The run's length [s] (checked: finite, in (0, 3600]).
+    /// The run's length [s] (checked: finite, in (0, [`crate::MAX_DURATION_S`]], and at
+    /// most [`MAX_TRACED_DURATION_S`] when the trace is recorded).
     pub fn duration(&self) -> Result<f64, SimError> {
         let d = self
             .duration_s
             .unwrap_or_else(|| self.scenario.default_duration_s());
-        if d.is_finite() && d > 0.0 && d <= MAX_DURATION_S {
-            Ok(d)
-        } else {
-            Err(SimError::Config(format!(
-                "duration must be in (0, {MAX_DURATION_S}] s, got {d}"
-            )))
+        let max = crate::MAX_DURATION_S;
+        if !(d.is_finite() && d > 0.0 && d <= max) {
+            return Err(SimError::Config(format!(
+                "duration must be in (0, {max}] s, got {d}"
+            )));
         }
+        if self.record_trace && d > MAX_TRACED_DURATION_S {
+            return Err(SimError::Config(format!(
+                "duration {d} s: a run that records its trace keeps every physics step (about \
+                 1 GB per simulated hour), so at most {MAX_TRACED_DURATION_S} s; longer runs \
+                 without a trace: quadrs.monte_carlo or quadd --sim"
+            )));
+        }
+        Ok(d)
     }
 
     /// The start offset (north, east) from the pad [m]: the explicit one, or the seeded draw.
@@ -292,8 +300,10 @@ impl VisionOptions {
     }
 }
 
-/// Longest run [s].
-pub const MAX_DURATION_S: f64 = 3600.0;
+/// The longest run that records its trace [s]: a trace keeps every physics step (≈ 290 bytes,
+/// 1000 per simulated second: ≈ 1 GB per hour), so a traced day would not fit in memory. An
+/// untraced run (the daemon, Monte Carlo) may last [`crate::MAX_DURATION_S`].
+pub const MAX_TRACED_DURATION_S: f64 = 3600.0;
 
 /// Records every physics step into a [`VisionTrace`] (when `record` is set): truth as it
 /// evolves, the tick's estimate and command held over it; and asks `stop` before each tick.
@@ -401,5 +411,22 @@ mod tests {
             assert_eq!(p as usize, i);
             assert_eq!(PHASE_NAMES[i], p.name());
         }
+    }
+
+    #[test]
+    fn one_duration_cap_for_untraced_runs_and_a_lower_one_for_traces() {
+        // Two hours: past the traced cap, inside the one cap every front end shares.
+        let mut o = VisionOptions::new(VisionScenario::Landing);
+        o.duration_s = Some(7200.0);
+        o.record_trace = false;
+        assert!(o.duration().is_ok_and(|d| d.to_bits() == 7200f64.to_bits()));
+        o.record_trace = true;
+        let e = o.duration().unwrap_err().to_string();
+        assert!(e.contains("records its trace") && e.contains("3600"), "{e}");
+        o.record_trace = false;
+        o.duration_s = Some(crate::MAX_DURATION_S);
+        assert!(o.duration().is_ok_and(|d| d.to_bits() == 86_400f64.to_bits()));
+        o.duration_s = Some(crate::MAX_DURATION_S * 1.0001);
+        assert!(o.duration().is_err());
     }
 }

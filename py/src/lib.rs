@@ -63,15 +63,21 @@ fn linearize<'py>(
 }
 
 /// Continuous-time LQR gain K (m, n) for ẋ = Ax + Bu minimizing ∫ xᵀQx + uᵀRu; u = −Kx.
+/// The arguments are named as in the stub (`lqr(A=..., B=..., Q=..., R=...)` works).
 #[pyfunction]
+#[pyo3(signature = (A, B, Q, R))]
+#[expect(
+    non_snake_case,
+    reason = "the matrices' names in control texts and in the stub"
+)]
 fn lqr<'py>(
     py: Python<'py>,
-    a: &Bound<'py, PyAny>,
-    b: &Bound<'py, PyAny>,
-    q: &Bound<'py, PyAny>,
-    r: &Bound<'py, PyAny>,
+    A: &Bound<'py, PyAny>,
+    B: &Bound<'py, PyAny>,
+    Q: &Bound<'py, PyAny>,
+    R: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let a = matrix(a, "A", (None, None))?;
+    let a = matrix(A, "A", (None, None))?;
     let n = a.nrows();
     if a.ncols() != n {
         return Err(errors::ShapeError::new_err(format!(
@@ -79,10 +85,10 @@ fn lqr<'py>(
             a.ncols()
         )));
     }
-    let b = matrix(b, "B", (Some(n), None))?;
+    let b = matrix(B, "B", (Some(n), None))?;
     let m = b.ncols();
-    let q = matrix(q, "Q", (Some(n), Some(n)))?;
-    let r = matrix(r, "R", (Some(m), Some(m)))?;
+    let q = matrix(Q, "Q", (Some(n), Some(n)))?;
+    let r = matrix(R, "R", (Some(m), Some(m)))?;
     let sol = py
         .detach(|| quadd_controller::lqr::care(&a, &b, &q, &r))
         .map_err(|e| SolverError::new_err(e.to_string()))?;

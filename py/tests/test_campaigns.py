@@ -14,9 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pytest
-
-pd = pytest.importorskip("pandas")
 
 import quadrs  # noqa: E402
 from quadrs.campaigns import Chunk, run_chunk  # noqa: E402

@@ -125,6 +125,9 @@ def test_lqr_scalar_analytic() -> None:
     K = quadrs.lqr([[a]], [[b]], [[q]], [[r]])
     p = r * (a + np.sqrt(a * a + b * b * q / r)) / (b * b)
     assert K[0, 0] == pytest.approx(b * p / r, rel=1e-10)
+    # The stub's names are the keywords, in any order.
+    Kw = quadrs.lqr(R=[[r]], Q=[[q]], B=[[b]], A=[[a]])
+    assert Kw[0, 0] == K[0, 0]
 
 
 def test_simulator_hover_and_free_fall() -> None:

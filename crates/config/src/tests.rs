@@ -437,3 +437,20 @@ fn lqr_weights_that_break_the_riccati_solver_name_the_key_and_line() {
             .is_ok()
     );
 }
+
+#[test]
+fn a_landing_as_long_as_the_cli_allows_is_not_refused_by_the_scenario() {
+    // `--duration` and `sim.duration_s` take up to MAX_DURATION_S; the vision run the daemon
+    // flies (no trace) must take the same, not a lower cap of its own.
+    let mut c = Config::default();
+    c.sim.duration_s = MAX_DURATION_S;
+    c.check("<test>").unwrap();
+    let o = crate::vision::vision_options(quadd_sim::VisionScenario::Landing, &c, 0.0);
+    assert!(!o.record_trace);
+    assert!(
+        o.duration()
+            .is_ok_and(|d| d.to_bits() == MAX_DURATION_S.to_bits())
+    );
+    c.sim.duration_s = MAX_DURATION_S * 1.01;
+    assert!(c.check("<test>").is_err());
+}

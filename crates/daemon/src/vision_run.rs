@@ -24,7 +24,7 @@
 //! The loop settings are `quadd_sim::SimConfig`'s documented "paper-like" defaults, with the
 //! daemon's `loop.rate_hz`, `loop.physics_step_s`, `camera.rate_hz`,
 //! `mission.hover_height_m`, `sim.seed`, `sim.duration_s` and `failsafe.max_tilt_rad`
-//! ([`sim_config`]).
+//! ([`quadd_config::vision::sim_config`]).
 
 use std::fmt::Write as _;
 

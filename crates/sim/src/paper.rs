@@ -55,8 +55,10 @@ pub struct PaperScenario {
 }
 
 impl PaperScenario {
-    /// Whether a run of this scenario that ended in `final_state` met its aim — the one success
-    /// rule of the daemon's exit code and Python's `success`: the attitude regulated
+    /// Whether a run of this scenario that ended in `final_state` met its aim — the success rule
+    /// of Python's `success` and the daemon's summary key `regulated` (the daemon's exit code is
+    /// the run's: 0 when every tick ran, since a shortened example need not have converged
+    /// yet): the attitude regulated
     /// (|ξ| < 1e-3 rad) and the altitude held (|z − z_d| < 1 cm), and, when the supervisor
     /// switches to mode 2, the position regulated too (|x − x_d|, |y − y_d| < 1 cm). (Mode 1
     /// alone does not regulate x and y: Example 2 drifts, as in the paper's Fig. 4.)

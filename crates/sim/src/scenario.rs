@@ -425,7 +425,10 @@ mod tests {
         assert!(e.contains("records its trace") && e.contains("3600"), "{e}");
         o.record_trace = false;
         o.duration_s = Some(crate::MAX_DURATION_S);
-        assert!(o.duration().is_ok_and(|d| d.to_bits() == 86_400f64.to_bits()));
+        assert!(
+            o.duration()
+                .is_ok_and(|d| d.to_bits() == 86_400f64.to_bits())
+        );
         o.duration_s = Some(crate::MAX_DURATION_S * 1.0001);
         assert!(o.duration().is_err());
     }

@@ -455,7 +455,7 @@ def monte_carlo(
     submitted once more; if it fails again its runs get NaN figures, ``completed`` false and
     the error in ``reason``.
 
-    Returns a pandas DataFrame when pandas is installed, else a dict of numpy arrays. Columns:
+    Returns a pandas DataFrame (pandas is a dependency of quadrs). Columns:
     ``run``; paper examples ``final_x``, ``final_y``, ``final_z`` [m],
     ``final_position_error_m``, ``final_attitude_rad``, ``max_tilt_rad``,
     ``max_horizontal_error_m``; vision scenarios ``touchdown_x``, ``touchdown_y`` [m,
@@ -471,10 +471,7 @@ def monte_carlo(
     ``runs_requested``, ``resubmitted_chunks`` and ``failed_chunks``.
     """
     columns, _, outcome = _campaign(scenario, [overrides], n, seed, workers, executor, config, progress, chunk_size)
-    try:
-        return _frame(columns, outcome, n)
-    except ImportError:
-        return columns
+    return _frame(columns, outcome, n)
 
 
 def sweep(

@@ -5,7 +5,30 @@ use quadd_dynamics::Params;
 use crate::{Config, Invalid, LoopSection, MAX_DURATION_S, invalid, landing_defaults};
 
 impl Config {
+    /// Every section's checks in file order, then the flight design's; the first failure is
+    /// the error.
     pub(crate) fn validate(&self) -> Result<(), Invalid> {
+        self.validate_vehicle_and_controller()?;
+        self.validate_loop()?;
+        self.validate_sim()?;
+        self.validate_camera_and_pad()?;
+        self.validate_link()?;
+        self.validate_mission()?;
+        self.validate_failsafe()?;
+        self.validate_log()?;
+        // The paper profile flies its rigid body on ideal actuators: the flight design's
+        // limits are not its own.
+        let paper = quadd_sim::ScenarioName::parse(&self.sim.scenario)
+            .is_some_and(|s| s.vision().is_none());
+        if paper {
+            Ok(())
+        } else {
+            self.check_flight_design()
+        }
+    }
+
+    /// `[vehicle]` (the rigid body and rotors) and `[controller]` (the gains).
+    fn validate_vehicle_and_controller(&self) -> Result<(), Invalid> {
         self.vehicle.validate().map_err(|e| match e {
             quadd_dynamics::ParamsError::Invalid { field, value, why } => {
                 invalid(&format!("vehicle.{field}"), format!("{value}: {why}"))
@@ -40,7 +63,11 @@ impl Config {
             "controller.gust_feedforward_limit_m_s2",
             c.gust_feedforward_limit_m_s2,
         )?;
+        Ok(())
+    }
 
+    /// `[loop]`: the rate, the physics step that divides the period, the real-time settings.
+    fn validate_loop(&self) -> Result<(), Invalid> {
         let l = &self.loop_;
         if !(10..=2000).contains(&l.rate_hz) {
             return Err(invalid(
@@ -93,7 +120,11 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
 
+    /// `[sim]`: the scenario, duration, sensors, gusts, the pad's motion, the integrator.
+    fn validate_sim(&self) -> Result<(), Invalid> {
         let s = &self.sim;
         if quadd_sim::ScenarioName::parse(&s.scenario).is_none() {
             return Err(invalid(
@@ -196,9 +227,16 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
 
+    /// `[camera]` (rate, mount, latency, intrinsics) and `[pad]`.
+    fn validate_camera_and_pad(&self) -> Result<(), Invalid> {
         let cam = &self.camera;
-        if !(cam.rate_hz.is_finite() && cam.rate_hz > 0.0 && cam.rate_hz <= f64::from(l.rate_hz)) {
+        if !(cam.rate_hz.is_finite()
+            && cam.rate_hz > 0.0
+            && cam.rate_hz <= f64::from(self.loop_.rate_hz))
+        {
             return Err(invalid(
                 "camera.rate_hz",
                 format!("{}: must be in (0, loop.rate_hz]", cam.rate_hz),
@@ -256,6 +294,11 @@ impl Config {
             };
             invalid(key, e.to_string())
         })?;
+        Ok(())
+    }
+
+    /// `[link]`: normalization, rates, the line budget, the MAVLink ids.
+    fn validate_link(&self) -> Result<(), Invalid> {
         if let Some(t) = self.link.thrust_max_n {
             positive_all("link.thrust_max_n", &[t])?;
         }
@@ -351,7 +394,11 @@ impl Config {
                 "0: MAVLink system ids are 1..255 (0 is broadcast)",
             ));
         }
+        Ok(())
+    }
 
+    /// `[mission]`: heights, the examples' settings.
+    fn validate_mission(&self) -> Result<(), Invalid> {
         let m = &self.mission;
         if !(m.hover_height_m.is_finite() && m.hover_height_m > 0.0 && m.hover_height_m <= 20.0) {
             return Err(invalid(
@@ -385,7 +432,11 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
 
+    /// `[failsafe]`.
+    fn validate_failsafe(&self) -> Result<(), Invalid> {
         let f = &self.failsafe;
         if !(f.max_tilt_rad > 0.0 && f.max_tilt_rad < 1.5) {
             return Err(invalid(
@@ -412,7 +463,11 @@ impl Config {
                 "0: must be >= 1",
             ));
         }
+        Ok(())
+    }
 
+    /// `[log]`: the recorder.
+    fn validate_log(&self) -> Result<(), Invalid> {
         let g = &self.log;
         if g.chunk_size_bytes < 1024 {
             return Err(invalid(
@@ -438,15 +493,7 @@ impl Config {
                 format!("{}: must be in 1..=100", g.image_jpeg_quality),
             ));
         }
-        // The paper profile flies its rigid body on ideal actuators: the flight design's
-        // limits are not its own.
-        let paper = quadd_sim::ScenarioName::parse(&self.sim.scenario)
-            .is_some_and(|s| s.vision().is_none());
-        if paper {
-            Ok(())
-        } else {
-            self.check_flight_design()
-        }
+        Ok(())
     }
 
     /// The flight design's check of `[vehicle]` at this loop rate, for every scenario but the

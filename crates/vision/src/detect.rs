@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 use quadd_dynamics::state::State;
 
 use crate::camera::{CameraConfig, Extrinsics, Intrinsics};
+use crate::edge_refine::EdgeRefiner;
 use crate::error::{Result, VisionError};
 use crate::estimator::MarkerObservation;
 use crate::pad::PadConfig;
@@ -51,6 +52,11 @@ pub enum CornerRefinement {
     Subpixel,
     /// Lines fitted to the contour's sides, intersected (`CORNER_REFINE_CONTOUR`).
     Contour,
+    /// Sub-pixel step-edge fits along the marker's four outer border lines, corners at the
+    /// lines' intersections ([`crate::edge_refine`], AprilTag's refinement), on ArUco's contour
+    /// corners; `cornerSubPix` with the per-marker window where the edge fit fails. The
+    /// default: unbiased under any symmetric blur, where a corner window is pulled inside.
+    Edges,
 }
 
 /// Detector and tracker options.
@@ -120,7 +126,7 @@ pub struct DetectorConfig {
 impl Default for DetectorConfig {
     fn default() -> Self {
         Self {
-            refinement: CornerRefinement::Subpixel,
+            refinement: CornerRefinement::Edges,
             refinement_window_px: 5,
             refinement_window_cells: 0.7,
             refinement_window_max_px: 12,
@@ -395,6 +401,8 @@ pub struct MarkerDetector {
     corners: Vector<Vector<Point2f>>,
     ids: Vector<i32>,
     rejected: Vector<Vector<Point2f>>,
+    /// Buffers of the border-edge corner refinement.
+    edges: EdgeRefiner,
     /// Board fusion: the markers that join (index into the frame's markers, centre in the pad
     /// frame \[m\]), their corners' object points (pad frame, relative to the anchor) \[m\]
     /// and image points \[px\]; reused so a frame allocates nothing once they have grown.
@@ -452,6 +460,8 @@ impl MarkerDetector {
             }
             CornerRefinement::Subpixel => aruco::CORNER_REFINE_SUBPIX,
             CornerRefinement::Contour => aruco::CORNER_REFINE_CONTOUR,
+            // Refined in `find_corners`, after ArUco.
+            CornerRefinement::Edges => aruco::CORNER_REFINE_NONE,
         });
         params.set_corner_refinement_win_size(cfg.refinement_window_px);
         params.set_corner_refinement_max_iterations(30);
@@ -473,6 +483,7 @@ impl MarkerDetector {
             corners: Vector::new(),
             ids: Vector::new(),
             rejected: Vector::new(),
+            edges: EdgeRefiner::new(),
             fuse_used: Vec::with_capacity(8),
             fuse_obj: Vec::with_capacity(32),
             fuse_img: Vec::with_capacity(32),
@@ -774,16 +785,35 @@ impl MarkerDetector {
             if c.len() != 4 {
                 continue;
             }
-            let mut full_frame_coords = false;
-            if self.cfg.refinement == CornerRefinement::Subpixel
-                && self.cfg.refinement_window_cells > 0.0
-            {
+            let cell_px = || -> Result<f64> {
                 let mut perimeter = 0.0f32;
                 for k in 0..4 {
                     let (a, b) = (c.get(k)?, c.get((k + 1) % 4)?);
                     perimeter += (a.x - b.x).hypot(a.y - b.y);
                 }
-                let cell = f64::from(perimeter) / 4.0 / f64::from(self.dict.marker_size() + 2);
+                Ok(f64::from(perimeter) / 4.0 / f64::from(self.dict.marker_size() + 2))
+            };
+            let mut corners_px = [Vector2::zeros(); 4];
+            for (k, dst) in corners_px.iter_mut().enumerate() {
+                let p = c.get(k)?;
+                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + offset;
+            }
+            let edges = self.cfg.refinement == CornerRefinement::Edges;
+            if edges {
+                let cell = cell_px()?;
+                if let Some(r) = self.edges.refine(full, &self.intr, &corners_px, cell) {
+                    // As f32, the precision of OpenCV's corners (and of a replayed log).
+                    corners_px =
+                        r.map(|p| Vector2::new(f64::from(p.x as f32), f64::from(p.y as f32)));
+                    raw.push(RawMarker { id, corners_px });
+                    continue;
+                }
+            }
+            if (edges || self.cfg.refinement == CornerRefinement::Subpixel)
+                && self.cfg.refinement_window_cells > 0.0
+            {
+                // Per-marker `cornerSubPix` window, on the full frame.
+                let cell = cell_px()?;
                 let half = ((self.cfg.refinement_window_cells * cell).round() as i32)
                     .clamp(2, self.cfg.refinement_window_max_px);
                 let off = Point2f::new(offset.x as f32, offset.y as f32);
@@ -801,17 +831,10 @@ impl MarkerDetector {
                         0.01,
                     )?,
                 )?;
-                full_frame_coords = true;
-            }
-            let add = if full_frame_coords {
-                Vector2::zeros()
-            } else {
-                offset
-            };
-            let mut corners_px = [Vector2::zeros(); 4];
-            for (k, dst) in corners_px.iter_mut().enumerate() {
-                let p = c.get(k)?;
-                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + add;
+                for (k, dst) in corners_px.iter_mut().enumerate() {
+                    let p = c.get(k)?;
+                    *dst = Vector2::new(f64::from(p.x), f64::from(p.y));
+                }
             }
             raw.push(RawMarker { id, corners_px });
         }

@@ -15,6 +15,7 @@
 //!   noise, blur, exposure and lens distortion, deterministic per seed.
 //! * [`detect`] — ArUco detection with sub-pixel corners, IPPE-square pose, ambiguity and
 //!   reprojection checks, ROI tracking.
+//! * [`edge_refine`] — sub-pixel marker corners from line fits to the four outer border edges.
 //! * [`pnp`] — IPPE-square pose and Levenberg–Marquardt refinement in nalgebra, without
 //!   allocation (agreeing with OpenCV 4.6 on the same corners).
 //! * [`mahony`] — explicit complementary filter on SO(3) with gyro-bias estimation.
@@ -38,6 +39,7 @@ pub mod calibrate;
 pub mod calibration_views;
 pub mod camera;
 pub mod detect;
+pub mod edge_refine;
 pub mod error;
 pub mod estimator;
 pub mod image_io;

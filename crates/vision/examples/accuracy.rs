@@ -3,6 +3,7 @@
 //! to 2.5 m with 15° tilt, ≤ 3 ms median per frame).
 //!
 //! `cargo run --release --locked -p quadd-vision --example accuracy [-- SEED [HIDDEN_ID...]]`
+//! (`QV_REFINEMENT=subpixel` for the `cornerSubPix` corners instead of the border-edge fits)
 //!
 //! For each range r (camera centre to the aimed marker's centre, m) and tilt (vehicle roll/pitch
 //! magnitude, in 4 azimuths × 3 headings × 3 small offsets of the optical axis), the camera is
@@ -19,7 +20,7 @@ use nalgebra::Vector3;
 use quadd_dynamics::kinematics::rotation_matrix;
 use quadd_dynamics::state::{self, State};
 use quadd_vision::camera::CameraConfig;
-use quadd_vision::detect::{DetectorConfig, MarkerDetector};
+use quadd_vision::detect::{CornerRefinement, DetectorConfig, MarkerDetector};
 use quadd_vision::pad::PadConfig;
 use quadd_vision::render::{RenderConfig, SyntheticCamera};
 
@@ -94,17 +95,27 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(DetectorConfig::default().refinement_window_px);
+    // `QV_REFINEMENT` (`edges`, `subpixel`, `contour`, `none`) overrides the corner refinement
+    // (to compare them on the same frames).
+    let refinement = match std::env::var("QV_REFINEMENT").as_deref() {
+        Ok("subpixel") => CornerRefinement::Subpixel,
+        Ok("contour") => CornerRefinement::Contour,
+        Ok("none") => CornerRefinement::None,
+        Ok("edges") | Err(_) => CornerRefinement::Edges,
+        Ok(other) => panic!("QV_REFINEMENT: unknown refinement {other}"),
+    };
     let mut det = MarkerDetector::new(
         &cam,
         &pad,
         DetectorConfig {
             roi_tracking: false,
+            refinement,
             refinement_window_px: window,
             ..DetectorConfig::default()
         },
     )
     .expect("detector");
-    println!("refinement half-window {window} px");
+    println!("corner refinement {refinement:?}, sub-pixel half-window {window} px");
     let ranges = [0.4, 0.55, 0.7, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5];
     let tilts = [0.0, 7.5, 15.0];
     println!("seed {seed}, hidden markers {hidden:?}");

@@ -1,8 +1,9 @@
 //! ArUco marker detection and pose (OpenCV 4.6 `aruco` contrib module), with region-of-interest
 //! tracking.
 //!
-//! Per frame: `aruco::detect_markers` (sub-pixel corner refinement) on a region of interest
-//! around the predicted marker location, falling back to the full frame, then for each pad
+//! Per frame: `aruco::detect_markers` on a region of interest around the predicted marker
+//! location, falling back to the full frame, with sub-pixel corners from line fits to each
+//! marker's four outer border edges ([`crate::edge_refine`], by default), then for each pad
 //! marker IPPE for a square ([`crate::pnp::ippe_square`]: OpenCV's `solvePnPGeneric` with
 //! `SOLVEPNP_IPPE_SQUARE`, in nalgebra and without allocation) on the object points (−h, h),
 //! (h, h), (h, −h), (−h, −h) (see [`crate::pad`] for the marker frame). IPPE returns the two poses a
@@ -41,14 +42,18 @@ use crate::pnp;
 /// ArUco corner refinement (OpenCV `CornerRefineMethod`).
 ///
 /// Measured on rendered frames of the default pad (OpenCV 4.6, noise 2 DN): `Subpixel` with a
-/// 5 px half-window leaves corners ≈ 0.1 px inside the marker (range error 0.1–0.6%); `Contour`
-/// leaves them ≈ 0.5–0.7 px inside (range error up to 2.8%); `None` gives integer corners.
+/// 5 px half-window leaves corners ≈ 0.1 px inside the marker (range error 0.1–0.6%, more with
+/// blur); `Contour` leaves them ≈ 0.5–0.7 px inside (range error up to 2.8%); `None` gives
+/// integer corners; `Edges` leaves no measurable bias (worst pad error 0.04 of the bound
+/// 1 % of range + 5 mm from 0.4 to 2.5 m, against 0.32 for `Subpixel`: the `accuracy` example;
+/// on OpenCV-Python renders `py/bench/bench_detector_opencv.py`, docs/landing.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CornerRefinement {
     /// Integer contour corners.
     None,
-    /// `cornerSubPix` on each corner's neighbourhood (`CORNER_REFINE_SUBPIX`). The default.
+    /// `cornerSubPix` on each corner's neighbourhood (`CORNER_REFINE_SUBPIX`, or the
+    /// per-marker window of [`DetectorConfig::refinement_window_cells`]).
     Subpixel,
     /// Lines fitted to the contour's sides, intersected (`CORNER_REFINE_CONTOUR`).
     Contour,
@@ -260,7 +265,8 @@ pub struct RawMarker {
     pub id: i32,
     /// Corners in ArUco order (top-left, top-right, bottom-right, bottom-left of the printed
     /// marker) [px, distorted full-image coordinates: an ROI search's offset is added]. OpenCV
-    /// returns them as `f32`, so each value is an `f32` widened to `f64` plus an integer.
+    /// returns them as `f32`, and the border-edge refinement rounds to `f32` too, so each value
+    /// is an `f32` widened to `f64` (plus an integer ROI offset for unrefined corners).
     pub corners_px: [Vector2<f64>; 4],
 }
 

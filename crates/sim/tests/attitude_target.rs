@@ -133,7 +133,10 @@ fn a_stack_in_the_attitude_actuation_needs_an_autopilot_in_the_world_and_vice_ve
 /// sample count); projected camera: touchdown error 3.5e-10 m and speed 5.4e-9 m/s apart, the
 /// truth at most 6.5e-8 m apart over the run; rendered camera, where a pose 1e-9 m away can
 /// flip a pixel's 8-bit rounding in a later frame: touchdown error 7.3e-7 m apart, the truth
-/// at most 5.5e-5 m.
+/// at most 5.5e-5 m. The rendered row re-recorded again when the detector's corners moved from
+/// `cornerSubPix` to the border-edge fits (issue 26, `quadd_vision::edge_refine`; worst pad
+/// error on rendered frames 0.32 → 0.04 of the bound): same sample count, touchdown error
+/// 4.9305 → 4.9351 mm, speed 0.16344 → 0.16361 m/s.
 #[test]
 fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() {
     for (camera, fp, samples, err_bits, speed_bits) in [
@@ -146,14 +149,23 @@ fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() 
         ),
         (
             CameraModel::Rendered,
-            0x5d2c_599b_8f32_482d,
+            0xcd72_3768_8509_0ce9,
             23136,
-            0x3f74_3207_d39d_fa73,
-            0x3fc4_eb9f_2a00_17a8,
+            0x3f74_36db_ce0f_b0d2,
+            0x3fc4_f112_4b39_213f,
         ),
     ] {
         let tr = scenario::run(&landing(3, camera)).unwrap();
         let m = tr.metrics.as_ref().unwrap();
+        eprintln!(
+            "{camera:?}: {} samples, fingerprint {:#x}, touchdown error {} m ({:#x}), speed {} m/s ({:#x})",
+            tr.t.len(),
+            fingerprint(&tr),
+            m.touchdown_error_m.unwrap(),
+            m.touchdown_error_m.unwrap().to_bits(),
+            m.touchdown.unwrap().speed,
+            m.touchdown.unwrap().speed.to_bits()
+        );
         assert_eq!(tr.t.len(), samples, "{camera:?}");
         assert_eq!(fingerprint(&tr), fp, "{camera:?}");
         assert_eq!(

@@ -60,8 +60,9 @@ BLACK, WHITE, GROUND = 25.0, 215.0, 120.0
 
 
 def camera_matrix(scale: int = 1) -> np.ndarray:
-    """Intrinsics of the camera rendered at `scale`× resolution: pixel x of the 1× image covers
-    [x − ½, x + ½], so its sub-pixel i (centre at scale·x + i) sits at scale·(x + ½) − ½ + …"""
+    """Intrinsics of the camera rendered at `scale`× resolution. Pixel x of the 1× image covers
+    [x − ½, x + ½]; at `scale` s that span is s pixels, and 1× coordinate u is s·(u + ½) − ½ there
+    (so INTER_AREA's s × s block means land on the 1× pixel centres)."""
     c = lambda v: scale * (v + 0.5) - 0.5  # noqa: E731
     return np.array([[F * scale, 0, c(CX)], [0, F * scale, c(CY)], [0, 0, 1.0]])
 
@@ -110,7 +111,8 @@ def random_pose(rng: np.random.Generator, range_m: float) -> tuple[np.ndarray, n
         uv = (k @ p.T).T
         uv = uv[:, :2] / uv[:, 2:]
         m = 0.08 * np.min(np.linalg.norm(uv - np.roll(uv, 1, 0), axis=1)) + 4
-        if np.all(uv[:, 0] > m) and np.all(uv[:, 0] < W - 1 - m) and np.all(uv[:, 1] > m) and np.all(uv[:, 1] < H - 1 - m):
+        u, v = uv[:, 0], uv[:, 1]
+        if np.all(u > m) and np.all(u < W - 1 - m) and np.all(v > m) and np.all(v < H - 1 - m):
             return r, t
     raise RuntimeError(f"no pose in view at {range_m} m")
 
@@ -119,11 +121,14 @@ def warp(tex: np.ndarray, r: np.ndarray, t: np.ndarray, scale: int) -> np.ndarra
     k = camera_matrix(scale)
     hom = k @ np.column_stack([r[:, 0], r[:, 1], t]) @ tex_to_marker()
     return cv2.warpPerspective(
-        tex, hom, (W * scale, H * scale), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=GROUND
+        tex, hom, (W * scale, H * scale), flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT, borderValue=GROUND,
     )
 
 
-def render(kind: str, tex: np.ndarray, r: np.ndarray, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def render(
+    kind: str, tex: np.ndarray, r: np.ndarray, t: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     """One 8-bit frame of rendering `kind` (module docs)."""
     if kind == "point":
         img = warp(tex, r, t, 1)
@@ -139,7 +144,8 @@ def render(kind: str, tex: np.ndarray, r: np.ndarray, t: np.ndarray, rng: np.ran
             x, y = (n - 1) / 2 + s * np.cos(a), (n - 1) / 2 + s * np.sin(a)
             x0, y0 = int(np.floor(x)), int(np.floor(y))
             fx, fy = x - x0, y - y0
-            for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+            taps = ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy))
+            for dx, dy, wgt in taps:
                 if 0 <= x0 + dx < n and 0 <= y0 + dy < n:
                     ker[y0 + dy, x0 + dx] += wgt
         ker /= ker.sum()
@@ -184,7 +190,8 @@ def opencv_pose(det: Any, img: np.ndarray) -> tuple[np.ndarray | None, float]:
     if ids is not None:
         for c, i in zip(corners, ids.ravel()):
             if i == MARKER_ID:
-                ok, _, tv = cv2.solvePnP(obj, c.reshape(4, 2).astype(np.float64), camera_matrix(), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+                img_pts = c.reshape(4, 2).astype(np.float64)
+                ok, _, tv = cv2.solvePnP(obj, img_pts, camera_matrix(), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
                 if ok:
                     pos = tv.ravel()
                 break
@@ -229,11 +236,15 @@ def run_build(path: str, images: np.ndarray) -> tuple[str, list[dict[str, Any]]]
 
 
 def errors_mm(pos: list[np.ndarray | None], truth: list[np.ndarray]) -> np.ndarray:
-    return np.array([np.inf if p is None else 1e3 * float(np.linalg.norm(np.asarray(p) - t)) for p, t in zip(pos, truth)])
+    return np.array(
+        [np.inf if p is None else 1e3 * float(np.linalg.norm(np.asarray(p) - t)) for p, t in zip(pos, truth)]
+    )
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--build", action="append", default=[], help="NAME=PYTHONPATH (repeatable)")
     ap.add_argument("--poses", type=int, default=12, help="poses per range (default 12)")
     ap.add_argument("--seed", type=int, default=9100)
@@ -257,7 +268,10 @@ def main() -> None:
         modules["quadrs"] = quadrs.__file__
         rs = [quadrs_pose(quadrs, im) for im in images]
         pos["quadrs"], times["quadrs"] = [r[0] for r in rs], [r[1] for r in rs]
-    for name, refine in (("opencv_apriltag", cv2.aruco.CORNER_REFINE_APRILTAG), ("opencv_subpix", cv2.aruco.CORNER_REFINE_SUBPIX)):
+    for name, refine in (
+        ("opencv_apriltag", cv2.aruco.CORNER_REFINE_APRILTAG),
+        ("opencv_subpix", cv2.aruco.CORNER_REFINE_SUBPIX),
+    ):
         det = opencv_detector(refine)
         rs = [opencv_pose(det, im) for im in images]
         pos[name], times[name] = [r[0] for r in rs], [r[1] for r in rs]
@@ -288,12 +302,15 @@ def main() -> None:
                 cells.append(f"{med:.1f} / {mx:.1f}{flag}")
             table.append(row)
             print(f"| {kind} | {rg:g} | {bound:.0f} | " + " | ".join(cells) + " |")
-    print("\nper-frame time, median over all frames [ms]: " + ", ".join(f"{n} {1e3 * statistics.median(times[n]):.2f}" for n in names))
+    per_frame = ", ".join(f"{n} {1e3 * statistics.median(times[n]):.2f}" for n in names)
+    print(f"\nper-frame time, median over all frames [ms]: {per_frame}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(
-                {"seed": args.seed, "poses": args.poses, "load": [load0, load1], "modules": modules, "table": table,
-                 "time_ms": {n: 1e3 * statistics.median(times[n]) for n in names}},
+                {
+                    "seed": args.seed, "poses": args.poses, "load": [load0, load1], "modules": modules,
+                    "table": table, "time_ms": {n: 1e3 * statistics.median(times[n]) for n in names},
+                },
                 f,
                 indent=1,
             )

@@ -34,7 +34,8 @@ SEED = 26
 def frames() -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """(true marker centre in the camera frame [m], image) per rendering, same poses in each."""
     out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for kind, _, t, img in bench.frames(SEED, POSES, kinds=("point", "area", "blur", "motion"), ranges=(RANGE_M,)):
+    kinds = ("point", "area", "blur", "motion")
+    for kind, _, t, img in bench.frames(SEED, POSES, kinds=kinds, ranges=(RANGE_M,)):
         out.setdefault(kind, []).append((t, img))
     return out
 

@@ -459,15 +459,13 @@ impl MarkerDetector {
         cfg.validate()?;
         let mut params = DetectorParameters::create()?;
         params.set_corner_refinement_method(match cfg.refinement {
-            CornerRefinement::None => aruco::CORNER_REFINE_NONE,
-            // Per-marker windows: refined in `find_corners`, after ArUco.
+            // Edges and per-marker windows: refined in `find_corners`, after ArUco.
+            CornerRefinement::None | CornerRefinement::Edges => aruco::CORNER_REFINE_NONE,
             CornerRefinement::Subpixel if cfg.refinement_window_cells > 0.0 => {
                 aruco::CORNER_REFINE_NONE
             }
             CornerRefinement::Subpixel => aruco::CORNER_REFINE_SUBPIX,
             CornerRefinement::Contour => aruco::CORNER_REFINE_CONTOUR,
-            // Refined in `find_corners`, after ArUco.
-            CornerRefinement::Edges => aruco::CORNER_REFINE_NONE,
         });
         params.set_corner_refinement_win_size(cfg.refinement_window_px);
         params.set_corner_refinement_max_iterations(30);

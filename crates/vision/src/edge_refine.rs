@@ -279,13 +279,11 @@ impl EdgeRefiner {
             let mut inside = true;
             for j in 0..m {
                 let s = s0 + j as f64 * PROFILE_STEP_PX;
-                match gray.sample(pi.x + s * ni.x, pi.y + s * ni.y) {
-                    Some(v) => self.profile.push(v),
-                    None => {
-                        inside = false;
-                        break;
-                    }
-                }
+                let Some(v) = gray.sample(pi.x + s * ni.x, pi.y + s * ni.y) else {
+                    inside = false;
+                    break;
+                };
+                self.profile.push(v);
             }
             if !inside {
                 continue;

@@ -10,7 +10,7 @@ use opencv::prelude::*;
 use quadd_dynamics::sensors::ImuSample;
 use quadd_dynamics::state::{self, State};
 use quadd_vision::camera::CameraConfig;
-use quadd_vision::detect::{DetectorConfig, MarkerDetector};
+use quadd_vision::detect::{CornerRefinement, DetectorConfig, MarkerDetector};
 use quadd_vision::kalman::{KalmanConfig, KalmanFilter};
 use quadd_vision::mahony::{Mahony, MahonyConfig};
 use quadd_vision::pad::PadConfig;
@@ -111,6 +111,15 @@ fn bench_detect(c: &mut Criterion) {
             },
         ),
         (
+            // The corners of before the border-edge fits (issue 26), for comparison.
+            "detect_full_frame_subpixel_corners",
+            DetectorConfig {
+                roi_tracking: false,
+                refinement: CornerRefinement::Subpixel,
+                ..DetectorConfig::default()
+            },
+        ),
+        (
             "detect_full_frame_opencv_default_thresholds",
             DetectorConfig {
                 roi_tracking: false,
@@ -143,22 +152,34 @@ fn bench_detect(c: &mut Criterion) {
             });
         });
     }
-    let mut det = MarkerDetector::new(&cam, &pad, DetectorConfig::default()).expect("detector");
-    assert!(
-        det.detect(&img, Some(&r_nb), Some(&x))
-            .expect("detect")
-            .best
-            .is_some()
-    );
-    c.bench_function("detect_roi_tracked", |b| {
-        b.iter(|| {
-            let f = det
-                .detect(black_box(&img), Some(&r_nb), Some(&x))
-                .expect("detect");
-            assert!(matches!(f.search, quadd_vision::detect::SearchMode::Roi(_)));
-            f.best
+    for (name, refinement) in [
+        ("detect_roi_tracked", CornerRefinement::Edges),
+        (
+            "detect_roi_tracked_subpixel_corners",
+            CornerRefinement::Subpixel,
+        ),
+    ] {
+        let cfg = DetectorConfig {
+            refinement,
+            ..DetectorConfig::default()
+        };
+        let mut det = MarkerDetector::new(&cam, &pad, cfg).expect("detector");
+        assert!(
+            det.detect(&img, Some(&r_nb), Some(&x))
+                .expect("detect")
+                .best
+                .is_some()
+        );
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let f = det
+                    .detect(black_box(&img), Some(&r_nb), Some(&x))
+                    .expect("detect");
+                assert!(matches!(f.search, quadd_vision::detect::SearchMode::Roi(_)));
+                f.best
+            });
         });
-    });
+    }
 }
 
 fn bench_filters(c: &mut Criterion) {

@@ -1,8 +1,9 @@
 //! ArUco marker detection and pose (OpenCV 4.6 `aruco` contrib module), with region-of-interest
 //! tracking.
 //!
-//! Per frame: `aruco::detect_markers` (sub-pixel corner refinement) on a region of interest
-//! around the predicted marker location, falling back to the full frame, then for each pad
+//! Per frame: `aruco::detect_markers` on a region of interest around the predicted marker
+//! location, falling back to the full frame, with sub-pixel corners from line fits to each
+//! marker's four outer border edges ([`crate::edge_refine`], by default), then for each pad
 //! marker IPPE for a square ([`crate::pnp::ippe_square`]: OpenCV's `solvePnPGeneric` with
 //! `SOLVEPNP_IPPE_SQUARE`, in nalgebra and without allocation) on the object points (−h, h),
 //! (h, h), (h, −h), (−h, −h) (see [`crate::pad`] for the marker frame). IPPE returns the two poses a
@@ -32,6 +33,7 @@ use serde::{Deserialize, Serialize};
 use quadd_dynamics::state::State;
 
 use crate::camera::{CameraConfig, Extrinsics, Intrinsics};
+use crate::edge_refine::EdgeRefiner;
 use crate::error::{Result, VisionError};
 use crate::estimator::MarkerObservation;
 use crate::pad::PadConfig;
@@ -40,17 +42,26 @@ use crate::pnp;
 /// ArUco corner refinement (OpenCV `CornerRefineMethod`).
 ///
 /// Measured on rendered frames of the default pad (OpenCV 4.6, noise 2 DN): `Subpixel` with a
-/// 5 px half-window leaves corners ≈ 0.1 px inside the marker (range error 0.1–0.6%); `Contour`
-/// leaves them ≈ 0.5–0.7 px inside (range error up to 2.8%); `None` gives integer corners.
+/// 5 px half-window leaves corners ≈ 0.1 px inside the marker (range error 0.1–0.6%, more with
+/// blur); `Contour` leaves them ≈ 0.5–0.7 px inside (range error up to 2.8%); `None` gives
+/// integer corners; `Edges` leaves no measurable bias (worst pad error 0.04 of the bound
+/// 1 % of range + 5 mm from 0.4 to 2.5 m, against 0.32 for `Subpixel`: the `accuracy` example;
+/// on OpenCV-Python renders `py/bench/bench_detector_opencv.py`, docs/landing.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CornerRefinement {
     /// Integer contour corners.
     None,
-    /// `cornerSubPix` on each corner's neighbourhood (`CORNER_REFINE_SUBPIX`). The default.
+    /// `cornerSubPix` on each corner's neighbourhood (`CORNER_REFINE_SUBPIX`, or the
+    /// per-marker window of [`DetectorConfig::refinement_window_cells`]).
     Subpixel,
     /// Lines fitted to the contour's sides, intersected (`CORNER_REFINE_CONTOUR`).
     Contour,
+    /// Sub-pixel step-edge fits along the marker's four outer border lines, corners at the
+    /// lines' intersections ([`crate::edge_refine`], AprilTag's refinement), on ArUco's contour
+    /// corners; `cornerSubPix` with the per-marker window where the edge fit fails. The
+    /// default: unbiased under any symmetric blur, where a corner window is pulled inside.
+    Edges,
 }
 
 /// Detector and tracker options.
@@ -120,7 +131,7 @@ pub struct DetectorConfig {
 impl Default for DetectorConfig {
     fn default() -> Self {
         Self {
-            refinement: CornerRefinement::Subpixel,
+            refinement: CornerRefinement::Edges,
             refinement_window_px: 5,
             refinement_window_cells: 0.7,
             refinement_window_max_px: 12,
@@ -254,7 +265,8 @@ pub struct RawMarker {
     pub id: i32,
     /// Corners in ArUco order (top-left, top-right, bottom-right, bottom-left of the printed
     /// marker) [px, distorted full-image coordinates: an ROI search's offset is added]. OpenCV
-    /// returns them as `f32`, so each value is an `f32` widened to `f64` plus an integer.
+    /// returns them as `f32`, and the border-edge refinement rounds to `f32` too, so each value
+    /// is an `f32` widened to `f64` (plus an integer ROI offset for unrefined corners).
     pub corners_px: [Vector2<f64>; 4],
 }
 
@@ -395,6 +407,8 @@ pub struct MarkerDetector {
     corners: Vector<Vector<Point2f>>,
     ids: Vector<i32>,
     rejected: Vector<Vector<Point2f>>,
+    /// Buffers of the border-edge corner refinement.
+    edges: EdgeRefiner,
     /// Board fusion: the markers that join (index into the frame's markers, centre in the pad
     /// frame \[m\]), their corners' object points (pad frame, relative to the anchor) \[m\]
     /// and image points \[px\]; reused so a frame allocates nothing once they have grown.
@@ -445,8 +459,8 @@ impl MarkerDetector {
         cfg.validate()?;
         let mut params = DetectorParameters::create()?;
         params.set_corner_refinement_method(match cfg.refinement {
-            CornerRefinement::None => aruco::CORNER_REFINE_NONE,
-            // Per-marker windows: refined in `find_corners`, after ArUco.
+            // Edges and per-marker windows: refined in `find_corners`, after ArUco.
+            CornerRefinement::None | CornerRefinement::Edges => aruco::CORNER_REFINE_NONE,
             CornerRefinement::Subpixel if cfg.refinement_window_cells > 0.0 => {
                 aruco::CORNER_REFINE_NONE
             }
@@ -473,6 +487,7 @@ impl MarkerDetector {
             corners: Vector::new(),
             ids: Vector::new(),
             rejected: Vector::new(),
+            edges: EdgeRefiner::new(),
             fuse_used: Vec::with_capacity(8),
             fuse_obj: Vec::with_capacity(32),
             fuse_img: Vec::with_capacity(32),
@@ -774,16 +789,35 @@ impl MarkerDetector {
             if c.len() != 4 {
                 continue;
             }
-            let mut full_frame_coords = false;
-            if self.cfg.refinement == CornerRefinement::Subpixel
-                && self.cfg.refinement_window_cells > 0.0
-            {
+            let cell_px = || -> Result<f64> {
                 let mut perimeter = 0.0f32;
                 for k in 0..4 {
                     let (a, b) = (c.get(k)?, c.get((k + 1) % 4)?);
                     perimeter += (a.x - b.x).hypot(a.y - b.y);
                 }
-                let cell = f64::from(perimeter) / 4.0 / f64::from(self.dict.marker_size() + 2);
+                Ok(f64::from(perimeter) / 4.0 / f64::from(self.dict.marker_size() + 2))
+            };
+            let mut corners_px = [Vector2::zeros(); 4];
+            for (k, dst) in corners_px.iter_mut().enumerate() {
+                let p = c.get(k)?;
+                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + offset;
+            }
+            let edges = self.cfg.refinement == CornerRefinement::Edges;
+            if edges {
+                let cell = cell_px()?;
+                if let Some(r) = self.edges.refine(full, &self.intr, &corners_px, cell) {
+                    // As f32, the precision of OpenCV's corners (and of a replayed log).
+                    corners_px =
+                        r.map(|p| Vector2::new(f64::from(p.x as f32), f64::from(p.y as f32)));
+                    raw.push(RawMarker { id, corners_px });
+                    continue;
+                }
+            }
+            if (edges || self.cfg.refinement == CornerRefinement::Subpixel)
+                && self.cfg.refinement_window_cells > 0.0
+            {
+                // Per-marker `cornerSubPix` window, on the full frame.
+                let cell = cell_px()?;
                 let half = ((self.cfg.refinement_window_cells * cell).round() as i32)
                     .clamp(2, self.cfg.refinement_window_max_px);
                 let off = Point2f::new(offset.x as f32, offset.y as f32);
@@ -801,17 +835,10 @@ impl MarkerDetector {
                         0.01,
                     )?,
                 )?;
-                full_frame_coords = true;
-            }
-            let add = if full_frame_coords {
-                Vector2::zeros()
-            } else {
-                offset
-            };
-            let mut corners_px = [Vector2::zeros(); 4];
-            for (k, dst) in corners_px.iter_mut().enumerate() {
-                let p = c.get(k)?;
-                *dst = Vector2::new(f64::from(p.x), f64::from(p.y)) + add;
+                for (k, dst) in corners_px.iter_mut().enumerate() {
+                    let p = c.get(k)?;
+                    *dst = Vector2::new(f64::from(p.x), f64::from(p.y));
+                }
             }
             raw.push(RawMarker { id, corners_px });
         }

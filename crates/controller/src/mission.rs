@@ -49,6 +49,51 @@ use quadd_dynamics::state::{self, State};
 use crate::ControllerError;
 use crate::controller::Setpoint;
 
+/// Natural frequency ω of the pad-following loop that mode 1 flies over a visible marker
+/// until the supervisor takes mode 2 [rad/s] (see [`follow_acceleration`]). Mode 1's Lemma 1
+/// attitude loop settles in a fraction of a second, so a translational loop at 1 rad/s sits
+/// well below it (the cascade's inner loop is at least 5× faster), and it matches a 1 m/s pad's
+/// velocity within ≈ 1 s (τ = 1/(2ζω) = 0.5 s on the velocity error).
+pub const FOLLOW_NATURAL_FREQUENCY_RAD_S: f64 = 1.0;
+/// Damping ratio ζ of the pad-following loop (critically damped: no overshoot that would carry
+/// the marker out of the other side of the view).
+pub const FOLLOW_DAMPING: f64 = 1.0;
+/// Largest horizontal acceleration of the pad-following loop [m/s²]: a tilt of about
+/// a/g = 0.2 rad (11.5°), half of the camera's smaller half-angle of view (24.5° for 49°), so
+/// the tilt that accelerates the vehicle after the pad does not itself swing the optical axis
+/// off a marker found at the edge of the image.
+pub const FOLLOW_MAX_ACCEL_M_S2: f64 = 2.0;
+
+/// The horizontal acceleration [m/s², NED x y] with which mode 1 follows the pad while the
+/// supervisor has not yet taken mode 2 over a visible marker: a critically damped PD on the
+/// pad-relative estimate, a = −ω² (p − p_d) − 2ζω v_rel, its norm limited to
+/// [`FOLLOW_MAX_ACCEL_M_S2`]. `position_error_m` is p − p_d and `relative_velocity_m_s` the
+/// vehicle's velocity relative to the pad (the estimator's v − w): for a moving pad the
+/// velocity term is the feed-forward of the pad's velocity (v_rel = 0 means flying with the
+/// pad), so a pad found at the edge of the view stays in it while mode 1 levels and brakes the
+/// climb — in the paper's mode 1 (ξ_d level) it would drive out of the view before the
+/// supervisor's convergence test passes. Mode 1 turns it into its attitude reference
+/// (`Controller::law`: θ_d = −a′_x/g, φ_d = a′_y/g in the heading frame).
+pub fn follow_acceleration(
+    position_error_m: [f64; 2],
+    relative_velocity_m_s: [f64; 2],
+) -> [f64; 2] {
+    let w = FOLLOW_NATURAL_FREQUENCY_RAD_S;
+    let kp = w * w;
+    let kv = 2.0 * FOLLOW_DAMPING * w;
+    let a = [
+        -kp * position_error_m[0] - kv * relative_velocity_m_s[0],
+        -kp * position_error_m[1] - kv * relative_velocity_m_s[1],
+    ];
+    let n = a[0].hypot(a[1]);
+    if n > FOLLOW_MAX_ACCEL_M_S2 {
+        let s = FOLLOW_MAX_ACCEL_M_S2 / n;
+        [a[0] * s, a[1] * s]
+    } else {
+        a
+    }
+}
+
 /// Mission phases.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Phase {
@@ -247,7 +292,10 @@ impl MissionConfig {
         climb_rate_m_s: 0.5,
         takeoff_height_m: 0.1,
         altitude_tolerance_m: 0.1,
-        acquire_timeout_s: 1.0,
+        // No wait at the hover height: the camera watched the ground under the vehicle all
+        // through the climb, so waiting there shows nothing new except a pad that drives past
+        // — which the search climb's wider view catches sooner (docs/landing.md, moving pad).
+        acquire_timeout_s: 0.0,
         search_height_m: 3.0,
         search_climb_rate_m_s: 1.5,
         search_timeout_s: 20.0,
@@ -653,7 +701,11 @@ impl Mission {
                 }
                 self.xy_d = [0.0, 0.0];
                 if lost {
-                    tr = Some(self.lose(t, pos));
+                    // Lost before the vehicle was ever over the pad (a moving pad glimpsed at
+                    // the edge of the view, or a blip): search on — climbing widens the view
+                    // and the search follows the pad's predicted position while the last fix
+                    // is recent — rather than hold where it is.
+                    tr = Some(self.go(t, Phase::Search));
                 } else if t - self.since >= c.align_time_s {
                     tr = Some(self.go(t, Phase::Slide));
                 }
@@ -761,6 +813,24 @@ impl Mission {
         }
 
         let phase = self.phase;
+        // Over a visible marker, before the supervisor has taken mode 2: follow the pad in
+        // mode 1 (see `follow_acceleration`).
+        // After losing it, keep following its predicted position (the estimate is
+        // pad-relative and dead-reckons with the pad's estimated velocity) while that is recent
+        // enough to steer on, as mode 2 does in LostHold.
+        let follow = !input.in_mode2
+            && match phase {
+                Phase::Align | Phase::Slide => input.marker_visible && !lost,
+                Phase::LostHold | Phase::Search => input.time_since_fix_s < c.blind_steer_s,
+                _ => false,
+            };
+        let acceleration = if follow {
+            let a =
+                follow_acceleration([pos.x - self.xy_d[0], pos.y - self.xy_d[1]], [vel.x, vel.y]);
+            Vector3::new(a[0], a[1], 0.0)
+        } else {
+            Vector3::zeros()
+        };
         // Mode 2 needs a position fix over the marker. Without one (Search, LandInPlace, and
         // LostHold after `blind_steer_s`) the vehicle stays level in mode 1 rather than chase
         // a dead-reckoned position that drifts with the attitude-estimate bias.
@@ -774,7 +844,7 @@ impl Mission {
             setpoint: Setpoint {
                 position_ned_m: Vector3::new(self.xy_d[0], self.xy_d[1], self.z_d),
                 yaw_rad: self.yaw_d,
-                acceleration_ned_m_s2: Vector3::zeros(),
+                acceleration_ned_m_s2: acceleration,
             },
             armed: !matches!(phase, Phase::Idle | Phase::Disarmed),
             mode2_allowed,

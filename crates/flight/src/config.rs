@@ -229,9 +229,12 @@ impl Default for FlightConfig {
                 // Two seconds on the ground for the ground alignment (stack::FlightStack):
                 // the mean of 400 gyro samples leaves ≈ 1e-4 rad/s of bias.
                 arm_time_s: 2.0,
-                // A brisk climb: before the marker is seen nothing measures the horizontal
-                // drift, which grows with the square of the time in the air.
-                climb_rate_m_s: 0.8,
+                // A brisk climb (the search climb's rate): before the marker is seen nothing
+                // measures the horizontal drift, which grows with the square of the time in
+                // the air, and a pad driving past within 1 m of the start is in the camera's
+                // view only once the vehicle is about 2.5 m up by the time it passes
+                // (docs/landing.md, moving pad).
+                climb_rate_m_s: 1.5,
                 search_height_m: 6.0,
                 ..MissionConfig::default()
             },

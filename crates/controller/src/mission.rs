@@ -4,9 +4,9 @@
 //!
 //! ```text
 //! Idle ─arm→ Arming ─→ TakeOff ─→ Climb ─→ Acquire ─(marker)→ Align ─(align_time_s)─→ Slide
-//!                                            │ (not seen: climb higher)                  │
-//!                                            └→ Search ─(marker)→ Align           (centred)
-//!                                                                                         ↓
+//!                                            │ (not seen: climb higher)  ↑ │ (lost)       │
+//!                                            └→ Search ─(marker)─────────┘ ↓       (centred)
+//!                                                  ↑─────────────────── Search            ↓
 //!   Disarmed ←─ Touchdown ←─ Descend ←─(hold done, landing enabled)──────────────── Hover
 //!                  ↑            │ marker lost
 //!                  │            └→ LostHold ─(re-acquired)→ back ; ─(timeout)→ LandInPlace
@@ -26,6 +26,16 @@
 //! only once the vehicle's heading is within [`MissionConfig::align_yaw_tolerance_rad`] of it,
 //! so it touches down on the pad's heading. The frame is the pad's (see [`MissionInput`]): for
 //! a moving pad the estimate is pad-relative, so every setpoint moves with the pad.
+//!
+//! A moving pad (docs/landing.md, "Moving pad"): the vehicle waits at the hover height only
+//! `acquire_timeout_s` (0 by default) before the search climb widens the view, since a pad that
+//! drives past does not come back. Until the supervisor has taken mode 2 over a visible marker
+//! (Align, Slide), and on the pad's predicted position after losing it (LostHold, Search, while
+//! the last fix is younger than `blind_steer_s`), mode 1 follows the pad through its attitude
+//! reference ([`follow_acceleration`] in [`Setpoint::acceleration_ned_m_s2`]), so a pad found at
+//! the edge of the view does not drive out of it while mode 1 levels and brakes the climb. A pad
+//! lost in Align — glimpsed, never flown over — sends the vehicle back to the search, not to a
+//! lost hold.
 //!
 //! From any airborne phase, an estimator failure ([`MissionInput::estimate_valid`] false)
 //! latches `FailsafeDescent`: mode 1, level, descending on the fallback altitude to
@@ -107,7 +117,8 @@ pub enum Phase {
     Climb,
     /// At hover height, looking for the marker.
     Acquire,
-    /// Marker not in view: climbing, level, to widen the camera's footprint.
+    /// Marker not in view: climbing, level, to widen the camera's footprint (after a glimpse
+    /// of the pad, following its predicted position while the fix is recent).
     Search,
     /// Marker seen: the climb is braked and the altitude held; mode 2 is allowed, and the
     /// supervisor takes it once attitude, rates and altitude are in its entry region (a moving
@@ -677,7 +688,8 @@ impl Mission {
             Phase::Search => {
                 // Climb, level in mode 1, to widen the camera's footprint. No dead-reckoned
                 // pattern: without the marker the horizontal estimate drifts with the
-                // attitude-estimate bias, so a pattern would be flown in the wrong place.
+                // attitude-estimate bias, so a pattern would be flown in the wrong place (a
+                // pad glimpsed within `blind_steer_s` is followed on its prediction, below).
                 self.ramp(-c.search_height_m, c.search_climb_rate_m_s, dt);
                 // Sweep the footprint round; ψ_d stops where the marker is found.
                 self.yaw_d = wrap_angle(self.yaw_d + c.search_yaw_rate_rad_s * dt);
@@ -1320,6 +1332,131 @@ mod tests {
             (m.z_d - z0).abs() < 1e-12,
             "descended while 0.3 m off-centre"
         );
+    }
+
+    /// The follow law in closed form: with the vehicle at the pad-relative set-point and a pad
+    /// driving away at w, a = 2ζω w (the reference leads the pad by its velocity); its norm is
+    /// limited without turning it.
+    #[test]
+    fn the_follow_acceleration_leads_the_pad_by_its_velocity_and_is_limited() {
+        let kv = 2.0 * FOLLOW_DAMPING * FOLLOW_NATURAL_FREQUENCY_RAD_S;
+        // Pad at 0.6 m/s east, vehicle still over it: v_rel = −0.6 east.
+        let a = follow_acceleration([0.0, 0.0], [0.0, -0.6]);
+        assert!(
+            a[0].abs() < 1e-15 && (a[1] - kv * 0.6).abs() < 1e-12,
+            "{a:?}"
+        );
+        assert_eq!(follow_acceleration([0.0; 2], [0.0; 2]), [0.0; 2]);
+        // Far off and fast: the norm is the limit, the direction the unlimited law's.
+        let (e, v) = ([3.0, -1.0], [0.5, 2.0]);
+        let a = follow_acceleration(e, v);
+        let w2 = FOLLOW_NATURAL_FREQUENCY_RAD_S.powi(2);
+        let raw = [-w2 * e[0] - kv * v[0], -w2 * e[1] - kv * v[1]];
+        assert!((a[0].hypot(a[1]) - FOLLOW_MAX_ACCEL_M_S2).abs() < 1e-12);
+        assert!(
+            (a[0] * raw[1] - a[1] * raw[0]).abs() < 1e-12,
+            "turned: {a:?} vs {raw:?}"
+        );
+    }
+
+    /// GIVEN a vehicle (an ideal double integrator: the tilt gives the acceleration asked for)
+    /// at rest 1 m behind a pad that drives away at 1 m/s; WHEN it flies the follow law for
+    /// 8 s; THEN it is over the pad and moving with it: critically damped, the unlimited error
+    /// would be (e₀ + (v₀ + ω e₀) t) e^(−ωt) = 17 e^(−8) m ≈ 6 mm, and the limit only delays it.
+    #[test]
+    fn a_vehicle_following_a_1_m_s_pad_catches_it_and_flies_with_it() {
+        let dt = 0.005;
+        let w = [0.0, 1.0];
+        let (mut p, mut v) = ([0.0, -1.0], [0.0, 0.0]);
+        let mut max_a: f64 = 0.0;
+        for _ in 0..1600 {
+            let rel_v = [v[0] - w[0], v[1] - w[1]];
+            let a = follow_acceleration(p, rel_v);
+            max_a = max_a.max(a[0].hypot(a[1]));
+            for i in 0..2 {
+                p[i] += rel_v[i] * dt + 0.5 * a[i] * dt * dt;
+                v[i] += a[i] * dt;
+            }
+        }
+        assert!(p[0].hypot(p[1]) < 0.02, "position error {p:?}");
+        assert!(
+            (v[1] - 1.0).abs() < 0.02 && v[0].abs() < 1e-9,
+            "velocity {v:?}"
+        );
+        assert!(max_a <= FOLLOW_MAX_ACCEL_M_S2 + 1e-12, "{max_a}");
+    }
+
+    /// In mode 1 over a visible marker the set-point carries the follow acceleration; once the
+    /// supervisor is in mode 2 (the LQR on the pad-relative state) it carries none.
+    #[test]
+    fn mode_1_follows_the_pad_in_align_and_mode_2_does_not() {
+        let mut m = Mission::new(MissionConfig::default()).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Climb {
+            t = fly(&mut m, t, t + 0.005, false, &mut phases);
+        }
+        while m.phase() != Phase::Align {
+            t = fly(&mut m, t, t + 0.005, true, &mut phases);
+        }
+        let mut i = input(t, m.z_d, true);
+        i.in_mode2 = false;
+        i.estimate[state::X] = 0.4;
+        i.estimate[state::VY] = -0.5;
+        let out = m.update(&i).unwrap();
+        let a = follow_acceleration([0.4, 0.0], [0.0, -0.5]);
+        assert_eq!(
+            out.setpoint.acceleration_ned_m_s2,
+            Vector3::new(a[0], a[1], 0.0)
+        );
+        i.t += 0.005;
+        i.in_mode2 = true;
+        let out = m.update(&i).unwrap();
+        assert_eq!(out.setpoint.acceleration_ned_m_s2, Vector3::zeros());
+    }
+
+    /// GIVEN a marker glimpsed during the search (a pad at the edge of the view); WHEN it is
+    /// lost before the vehicle was over it; THEN the mission searches on (climbing), following
+    /// the predicted pad position while the fix is recent and level after `blind_steer_s`.
+    #[test]
+    fn a_pad_lost_in_align_sends_the_vehicle_back_to_the_search_following_its_prediction() {
+        let c = MissionConfig::default();
+        let mut m = Mission::new(c).unwrap();
+        let mut phases = vec![];
+        m.arm(0.0);
+        let mut t = 0.0;
+        while m.phase() != Phase::Search {
+            t = fly(&mut m, t, t + 0.005, false, &mut phases);
+        }
+        t = fly(&mut m, t, t + 0.1, true, &mut phases);
+        assert_eq!(m.phase(), Phase::Align);
+        // Lost: the last fix ages past marker_lost_after_s.
+        let z = m.z_d;
+        let t_fix = t;
+        let mut last = None;
+        while t - t_fix < c.marker_lost_after_s + 0.1 {
+            t += 0.005;
+            let mut i = input(t, z, false);
+            i.time_since_fix_s = t - t_fix;
+            i.in_mode2 = false;
+            i.estimate[state::Y] = -0.8;
+            last = Some(m.update(&i).unwrap());
+        }
+        assert_eq!(m.phase(), Phase::Search, "{phases:?}");
+        let out = last.unwrap();
+        let a = follow_acceleration([0.0, -0.8], [0.0, 0.0]);
+        assert_eq!(
+            out.setpoint.acceleration_ned_m_s2,
+            Vector3::new(a[0], a[1], 0.0)
+        );
+        // Climbing again, and level once the fix is too old to steer on.
+        let mut i = input(t + 1.0, z, false);
+        i.time_since_fix_s = c.blind_steer_s + 0.1;
+        let out = m.update(&i).unwrap();
+        assert!(m.z_d < z, "the search climbs: {} vs {z}", m.z_d);
+        assert_eq!(out.setpoint.acceleration_ned_m_s2, Vector3::zeros());
+        assert!(!phases.contains(&Phase::LostHold));
     }
 
     #[test]

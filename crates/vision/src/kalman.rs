@@ -807,6 +807,61 @@ mod tests {
         );
     }
 
+    /// GIVEN a hovering vehicle that glimpses a pad driving east at 1 m/s 0.9 m to its side —
+    /// 0.5 s of fixes at 30 Hz (σ 2 cm), as at the edge of the view — WHEN the pad is then out
+    /// of view for 1 s; THEN the filter's prediction of where the pad is relative to the vehicle
+    /// is within 3σ of its own covariance and within 15 cm (a still-pad model would be 1 m off),
+    /// which is what the mission follows after a loss.
+    #[test]
+    fn a_1_m_s_pad_glimpsed_for_half_a_second_is_predicted_through_a_second_out_of_view() {
+        let cfg = KalmanConfig::default();
+        let mut kf = KalmanFilter::new(cfg, 0.0).expect("filter");
+        // Relative position of the vehicle to the pad: (−0.9, 1.5 − t, −2.5) (pad at 1 m/s
+        // east, 1.5 m west of the vehicle at t = 0); the vehicle's own velocity is known.
+        let truth = |t: f64| Vector3::new(-0.9, 1.5 - t, -2.5);
+        kf.reset(
+            0.0,
+            &Vector3::new(0.0, 0.0, -2.5),
+            &Vector3::zeros(),
+            3.0,
+            0.05,
+        );
+        let mut rng = Rng::new(26);
+        let dt = 0.005;
+        let std = 0.02;
+        for k in 0..300 {
+            let t1 = f64::from(k + 1) * dt;
+            kf.predict(t1, &rng.gaussian3(0.05)).expect("predict");
+            if k < 100 && (k + 1) % 7 == 0 {
+                let z = truth(t1) + rng.gaussian3(std);
+                kf.update_position(t1, &z, std).expect("vision");
+            }
+        }
+        let e = kf.position() - truth(1.5);
+        let pc = kf.position_cov();
+        eprintln!(
+            "after 1 s out of view: error ({:.3}, {:.3}) m, σ ({:.3}, {:.3}) m, pad velocity {:.3?}",
+            e.x,
+            e.y,
+            pc[(0, 0)].sqrt(),
+            pc[(1, 1)].sqrt(),
+            kf.pad_velocity()
+        );
+        for i in 0..2 {
+            assert!(
+                e[i].abs() < 3.0 * pc[(i, i)].sqrt(),
+                "axis {i}: error {e}, σ {}",
+                pc[(i, i)].sqrt()
+            );
+        }
+        assert!(e.xy().norm() < 0.15, "predicted position error {e} m");
+        let w = kf.pad_velocity();
+        assert!(
+            (w.y - 1.0).abs() < 0.15 && w.x.abs() < 0.15,
+            "pad velocity {w}"
+        );
+    }
+
     /// Constant-velocity flight; vision frames captured every 33 ms but delivered 100 ms late.
     #[test]
     fn latency_compensation_beats_applying_late_measurements_as_current() {

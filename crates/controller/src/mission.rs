@@ -308,7 +308,9 @@ impl MissionConfig {
         // — which the search climb's wider view catches sooner (docs/landing.md, moving pad).
         acquire_timeout_s: 0.0,
         search_height_m: 3.0,
-        search_climb_rate_m_s: 1.5,
+        // PX4's default largest climb speed (MPC_Z_VEL_MAX_UP): the view's short side grows by
+        // 2 · 0.456 · 3 = 2.7 m/s, faster than a pad driving out of it at 1 m/s.
+        search_climb_rate_m_s: 3.0,
         search_timeout_s: 20.0,
         search_yaw_rate_rad_s: 0.5,
         early_acquire_height_m: 0.5,

@@ -133,23 +133,25 @@ fn a_stack_in_the_attitude_actuation_needs_an_autopilot_in_the_world_and_vice_ve
 /// sample count); projected camera: touchdown error 3.5e-10 m and speed 5.4e-9 m/s apart, the
 /// truth at most 6.5e-8 m apart over the run; rendered camera, where a pose 1e-9 m away can
 /// flip a pixel's 8-bit rounding in a later frame: touchdown error 7.3e-7 m apart, the truth
-/// at most 5.5e-5 m.
+/// at most 5.5e-5 m. Re-recorded for issue 26's search (1.5 m/s take-off climb, no wait at the
+/// hover height, mode 1 following the pad before mode 2): seed 3 lands 1.4 s sooner (projected
+/// 21726 samples, was 23141), touchdown error 4.1 mm (was 4.9 mm).
 #[test]
 fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() {
     for (camera, fp, samples, err_bits, speed_bits) in [
         (
             CameraModel::Projected,
-            0xdcfe_5134_42e2_fb72_u64,
-            23141,
-            0x3f74_2776_f34b_76d8_u64,
-            0x3fc4_f3c6_fe44_21e3_u64,
+            0x98fe_75ec_2fd6_326a_u64,
+            21726,
+            0x3f70_d610_e14d_012e_u64,
+            0x3fc4_b6f0_83ae_f670_u64,
         ),
         (
             CameraModel::Rendered,
-            0x5d2c_599b_8f32_482d,
-            23136,
-            0x3f74_3207_d39d_fa73,
-            0x3fc4_eb9f_2a00_17a8,
+            0x622e_fa5b_202c_6d7c,
+            21641,
+            0x3f70_a3de_ffab_9dd2,
+            0x3fc4_d586_6725_b2c2,
         ),
     ] {
         let tr = scenario::run(&landing(3, camera)).unwrap();

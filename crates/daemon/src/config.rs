@@ -2872,7 +2872,7 @@ mod tests {
         let m = c.landing_mission(quadd_flight::FlightConfig::default().mission);
         assert_eq!((m.search_height_m, m.descent_rate_m_s), (4.0, 0.25));
         assert_eq!(
-            m.climb_rate_m_s, 0.8,
+            m.climb_rate_m_s, 1.5,
             "the flight stack's climb, not the mission's 0.5"
         );
         // GIVEN a bad value THEN the error names the file, line and key

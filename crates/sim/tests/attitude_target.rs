@@ -133,26 +133,28 @@ fn a_stack_in_the_attitude_actuation_needs_an_autopilot_in_the_world_and_vice_ve
 /// sample count); projected camera: touchdown error 3.5e-10 m and speed 5.4e-9 m/s apart, the
 /// truth at most 6.5e-8 m apart over the run; rendered camera, where a pose 1e-9 m away can
 /// flip a pixel's 8-bit rounding in a later frame: touchdown error 7.3e-7 m apart, the truth
-/// at most 5.5e-5 m. The rendered row re-recorded again when the detector's corners moved from
-/// `cornerSubPix` to the border-edge fits (issue 26, `quadd_vision::edge_refine`; worst pad
-/// error on rendered frames 0.32 → 0.04 of the bound): same sample count, touchdown error
-/// 4.9305 → 4.9351 mm, speed 0.16344 → 0.16361 m/s.
+/// at most 5.5e-5 m. Re-recorded for issue 26's search (1.5 m/s take-off climb, no wait at the
+/// hover height, mode 1 following the pad before mode 2): seed 3 lands 1.4 s sooner (projected
+/// 21726 samples, was 23141), touchdown error 4.1 mm (was 4.9 mm). The rendered row
+/// re-recorded with it for the detector's border-edge corners (issue 26,
+/// `quadd_vision::edge_refine`; worst pad error on rendered frames 0.32 → 0.04 of the bound):
+/// 21641 samples, touchdown error 4.0616 mm, speed 0.16282 m/s.
 #[test]
 fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() {
     for (camera, fp, samples, err_bits, speed_bits) in [
         (
             CameraModel::Projected,
-            0xdcfe_5134_42e2_fb72_u64,
-            23141,
-            0x3f74_2776_f34b_76d8_u64,
-            0x3fc4_f3c6_fe44_21e3_u64,
+            0x98fe_75ec_2fd6_326a_u64,
+            21726,
+            0x3f70_d610_e14d_012e_u64,
+            0x3fc4_b6f0_83ae_f670_u64,
         ),
         (
             CameraModel::Rendered,
-            0xcd72_3768_8509_0ce9,
-            23136,
-            0x3f74_36db_ce0f_b0d2,
-            0x3fc4_f112_4b39_213f,
+            0x9e02_4154_b8bd_331f,
+            21641,
+            0x3f70_a2ea_e2d7_f5e5,
+            0x3fc4_d720_ee2a_e282,
         ),
     ] {
         let tr = scenario::run(&landing(3, camera)).unwrap();

@@ -1,6 +1,8 @@
 """The batched plant's figure of issue 15, measured — a benchmark, not a test.
 
 Run: python py/bench/bench_batch.py [--n 4096] [--repeats 21] [--json out.json]
+     python py/bench/bench_batch.py --build before=OLD/py/python --build after=py/python \
+         [--rounds 5] [--repeats 5] [--n 4096]
 
 At n vehicles, RK4 steps of eq. (13) (1 ms, u and M held) for every vehicle:
 
@@ -15,6 +17,12 @@ Each figure is the median over ``--repeats`` samples of vehicle-steps per second
 measured in the same run, interleaved, so the ratios compare like with like on a shared, noisy
 machine. The load average is printed: on a 2-core machine any other load halves the 2-thread
 figures. Target: >= 20 M vehicle-steps/s for BatchSimulator at n = 4096.
+
+With ``--build NAME=PYTHONPATH`` (repeated) the script compares quadrs builds instead: each round
+runs this script once per build, in that order, each in a fresh interpreter whose ``PYTHONPATH``
+is the build's package directory (two builds cannot share a process), so load on the machine
+hits every build alike; it prints per build and figure the median over the rounds of each
+round's median, and the ratio to the first build.
 """
 
 from __future__ import annotations
@@ -23,6 +31,9 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -81,12 +92,45 @@ def rate(fn, vehicle_steps: int) -> tuple[float, float]:
     return vehicle_steps / (time.perf_counter() - t0), vehicle_steps / (time.process_time() - c0)
 
 
+def compare_builds(builds: list[list[str]], n: int, repeats: int, rounds: int) -> None:
+    """Runs this script once per build per round (fresh interpreters, interleaved) and prints the
+    median over the rounds of each figure's per-round median, per build."""
+    med: dict[str, dict[str, list[float]]] = {name: {} for name, _ in builds}
+    load_before = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(rounds):
+            for name, path in builds:
+                out = os.path.join(tmp, f"{name}-{r}.json")
+                env = dict(os.environ, PYTHONPATH=os.path.abspath(path))
+                cmd = [sys.executable, os.path.abspath(__file__), "--n", str(n), "--repeats", str(repeats), "--json", out]
+                subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+                with open(out) as f:
+                    res = json.load(f)
+                for k, v in res["median_vehicle_steps_per_s"].items():
+                    med[name].setdefault(k, []).append(v)
+    load_after = os.getloadavg()[0]
+    first = builds[0][0]
+    print(f"n = {n}, {rounds} rounds x {repeats} repeats per build, load average {load_before:.2f} before / {load_after:.2f} after")
+    print("median over rounds of the per-round medians, M vehicle-steps per wall second (ratio to " + first + "):")
+    for k in med[first]:
+        cells = []
+        for name, _ in builds:
+            v = statistics.median(med[name][k])
+            cells.append(f"{name} {v / 1e6:7.2f} ({v / statistics.median(med[first][k]):4.2f}x)")
+        print(f"  {k:28s} " + "   ".join(cells))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=4096, help="vehicles")
     ap.add_argument("--repeats", type=int, default=21, help="timed samples per figure")
     ap.add_argument("--json", help="also write the results here")
+    ap.add_argument("--build", action="append", help="NAME=PYTHONPATH: compare builds, interleaved (repeatable)")
+    ap.add_argument("--rounds", type=int, default=5, help="with --build: runs per build")
     args = ap.parse_args()
+    if args.build:
+        compare_builds([b.split("=", 1) for b in args.build], args.n, args.repeats, args.rounds)
+        return
     n, dt = args.n, 1e-3
     p = quadrs.Params()
     rng = np.random.default_rng(4096)

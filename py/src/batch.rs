@@ -1,12 +1,16 @@
 //! `quadrs.BatchSimulator`: n vehicles of eq. (13) stepped together in Rust
 //! (`quadd_dynamics::batch`); each row is exactly `quadrs.Simulator`'s RK4 step.
 
+use std::mem::MaybeUninit;
 use std::num::NonZeroUsize;
 use std::sync::{Mutex, MutexGuard, TryLockError};
 use std::thread::ThreadId;
 
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArray, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use quadd_dynamics::DynamicsError;
 use quadd_dynamics::batch::{BatchError, BatchSim, LANES, MAX_VEHICLES};
@@ -284,19 +288,29 @@ impl BatchSimulator {
         }
         let (sim, m) = (&mut st.sim, &st.m);
         let m = [m[0].as_slice(), m[1].as_slice(), m[2].as_slice()];
-        // The new states are written row-major into the buffer of the returned array.
-        let mut rows = vec![0.0; 12 * n];
         if blocked {
+            let mut rows = vec![0.0; 12 * n];
             step_in_blocks(py, sim, u_slice, m, steps, block, &mut rows)?;
-        } else {
-            // Chunk by chunk during the step, on every thread of it.
-            py.detach(|| sim.step_n_rows(u_slice, m, steps, &mut rows))
-                .map_err(batch_err)?;
+            drop(held);
+            let out = Array2::from_shape_vec((n, 12), rows)
+                .map_err(|e| ShapeError::new_err(format!("internal: state rows: {e}")))?;
+            return Ok(out.into_pyarray(py));
         }
+        // The new states are written row-major straight into the returned array, chunk by
+        // chunk during the step, on every thread of it; not zeroed first (that would cost a
+        // tenth of a one-step call at n = 4096).
+        // SAFETY: a new C-ordered (n, 12) float64 array, not yet visible to Python code; it is
+        // returned only after the step succeeded, which writes every entry (on error it is
+        // dropped unread).
+        let out = unsafe { PyArray2::<f64>::new(py, [n, 12], false) };
+        // SAFETY: the array's buffer holds exactly 12·n contiguous f64, and nothing else refers
+        // to it until `out` is returned.
+        let rows: &mut [MaybeUninit<f64>] =
+            unsafe { std::slice::from_raw_parts_mut(out.data().cast(), 12 * n) };
+        py.detach(|| sim.step_n_rows_uninit(u_slice, m, steps, rows))
+            .map_err(batch_err)?;
         drop(held);
-        let out = Array2::from_shape_vec((n, 12), rows)
-            .map_err(|e| ShapeError::new_err(format!("internal: state rows: {e}")))?;
-        Ok(out.into_pyarray(py))
+        Ok(out)
     }
 
     /// The current states (a copy), shape (n, 12).
@@ -439,6 +453,12 @@ fn batch_err(e: BatchError) -> PyErr {
 
 /// `obj` as float64 (a float64 numpy array is used as is, anything else through `numpy.asarray`).
 fn as_f64<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    if let Ok(arr) = obj.cast::<PyUntypedArray>()
+        && arr.dtype().is_equiv_to(&numpy::dtype::<f64>(obj.py()))
+    {
+        // What `numpy.asarray(obj, "float64")` would return (the same data), without the call.
+        return Ok(obj.clone());
+    }
     let np = obj.py().import("numpy")?;
     np.call_method1("asarray", (obj, "float64")).map_err(|e| {
         ShapeError::new_err(format!("{name} could not be read as a float64 array: {e}"))

@@ -111,6 +111,31 @@ def test_thread_count_does_not_change_any_bit(rng: np.random.Generator) -> None:
         assert np.array_equal(bits(one.step(u, m)), bits(two.step(u, m)))
 
 
+def test_two_threads_one_step_per_call_equal_simulator_bit_for_bit(rng: np.random.Generator) -> None:
+    # The benchmark's case (n = 4096 on 2 threads, steps=1): the returned array (written during
+    # the step, not zeroed first) and the state are Simulator's rows, whether the next call
+    # comes at once (the worker still spinning) or after a pause (the worker parked).
+    import time
+
+    n = 4096
+    x0 = random_states(rng, n)
+    batch = quadrs.BatchSimulator(n, threads=2)
+    batch.reset(x0)
+    sims = []
+    for row in x0:
+        s = quadrs.Simulator()
+        s.reset(row)
+        sims.append(s)
+    for call in range(6):
+        u, m = random_inputs(rng, n)
+        want = np.array([s.step(u[i], m[i]) for i, s in enumerate(sims)])
+        if call % 2:
+            time.sleep(0.002)
+        out = batch.step(u, m)
+        assert np.array_equal(bits(out), bits(want)), f"call {call}"
+        assert np.array_equal(bits(batch.state), bits(want)), f"call {call}"
+
+
 def test_agrees_with_an_independent_numpy_rk4(rng: np.random.Generator) -> None:
     p = quadrs.Params()
     x = random_states(rng, N)

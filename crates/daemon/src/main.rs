@@ -7,6 +7,19 @@ use clap::Parser;
 use quadd_daemon::cli::{Cli, Command};
 use quadd_daemon::{Outcome, run};
 
+/// The handlers go in before the shared libraries' static constructors (OpenCV's, TBB's,
+/// libstdc++'s: 2–4 ms) and the Rust runtime's start-up: the dynamic loader calls an
+/// executable's `.preinit_array` right after relocating, before any `.init_array`. `install`
+/// needs only the C library (relocated by then) and atomics. `main` installs them again and
+/// reports an error; this early call has nowhere to report one.
+#[used]
+#[unsafe(link_section = ".preinit_array")]
+static INSTALL_SIGNAL_HANDLERS_BEFORE_CONSTRUCTORS: extern "C" fn() = install_before_constructors;
+
+extern "C" fn install_before_constructors() {
+    let _ = quadd_daemon::signals::install();
+}
+
 fn main() -> ExitCode {
     // First of all: a SIGINT/SIGTERM/SIGHUP during the start-up must reach the loop, which
     // then finishes the log (quadd_daemon::signals).

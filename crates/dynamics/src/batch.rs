@@ -41,6 +41,7 @@
     reason = "the lane kernels must inline into the AVX2 entry point to be compiled for AVX2"
 )]
 
+use std::mem::MaybeUninit;
 use std::num::NonZeroUsize;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -233,8 +234,8 @@ impl Consts {
 /// One chunk: 12 state entries × [`LANES`] vehicles.
 type Block = [[f64; LANES]; 12];
 
-/// The RK4 stages of one chunk, allocated (on the stack) once per range and overwritten by every
-/// step: zeroing them per step would cost a tenth of the step.
+/// The RK4 stages of one chunk, allocated (on the stack) once per thread of a call and
+/// overwritten by every step: zeroing them per step would cost a tenth of the step.
 struct Stages {
     k1: Block,
     k2: Block,
@@ -242,6 +243,30 @@ struct Stages {
     k4: Block,
     /// The stage input x + k·h.
     s: Block,
+}
+
+/// What a thread of a call steps its chunks in: the RK4 stages, and the chunk's state before and
+/// after a sub-step (alternating, no copy between steps). Created once per thread and call
+/// (≈ 11 KB zeroed), not once per range of rows.
+struct Scratch {
+    stages: Stages,
+    bufs: [Block; 2],
+}
+
+impl Scratch {
+    fn new() -> Self {
+        const ZERO: Block = [[0.0; LANES]; 12];
+        Self {
+            stages: Stages {
+                k1: ZERO,
+                k2: ZERO,
+                k3: ZERO,
+                k4: ZERO,
+                s: ZERO,
+            },
+            bufs: [ZERO; 2],
+        }
+    }
 }
 
 impl BatchSim {
@@ -424,6 +449,23 @@ impl BatchSim {
         steps: NonZeroUsize,
         rows: &mut [f64],
     ) -> Result<(), BatchError> {
+        // SAFETY: `MaybeUninit<f64>` has the size, alignment and validity of `f64` where it is
+        // initialized, and the step only ever writes initialized values into `rows`, so the
+        // slice stays a valid `[f64]` for the caller.
+        let rows = unsafe { &mut *(std::ptr::from_mut(rows) as *mut [MaybeUninit<f64>]) };
+        self.step_n_rows_uninit(u, moments, steps, rows)
+    }
+
+    /// [`BatchSim::step_n_rows`] into a buffer that need not be initialized (a fresh numpy
+    /// array: zeroing 12·n values first would cost as much as writing them). On success every
+    /// entry of `rows` is written; on error the state is unchanged and `rows` partly written.
+    pub fn step_n_rows_uninit(
+        &mut self,
+        u: &[f64],
+        moments: [&[f64]; 3],
+        steps: NonZeroUsize,
+        rows: &mut [MaybeUninit<f64>],
+    ) -> Result<(), BatchError> {
         Self::check_len("output rows", rows.len(), 12 * self.n)?;
         self.advance(u, moments, steps, Some(rows))
     }
@@ -433,7 +475,7 @@ impl BatchSim {
         u: &[f64],
         moments: [&[f64]; 3],
         steps: NonZeroUsize,
-        rows: Option<&mut [f64]>,
+        rows: Option<&mut [MaybeUninit<f64>]>,
     ) -> Result<(), BatchError> {
         let n = self.n;
         Self::check_len("u", u.len(), n)?;
@@ -467,7 +509,15 @@ impl BatchSim {
             rows,
         };
         let failure = match pool {
-            None => step_range(&self.params, &c, &input, 0, &mut out, steps),
+            None => step_range(
+                &self.params,
+                &c,
+                &input,
+                0,
+                &mut out,
+                steps,
+                &mut Scratch::new(),
+            ),
             Some(pool) => {
                 // Contiguous ranges of SHARE_ROWS rows (whole chunks but the last), handed out
                 // in row order to whichever thread asks next: a thread the OS delays does less,
@@ -497,12 +547,14 @@ impl BatchSim {
                     if part >= parts {
                         return;
                     }
+                    let mut scratch = Scratch::new();
                     while let Some(range) = ranges.get(next_range.fetch_add(1, Ordering::Relaxed)) {
                         let mut r = range
                             .lock()
                             .unwrap_or_else(std::sync::PoisonError::into_inner);
                         let start = r.start;
-                        r.failure = step_range(params, &c, input, start, &mut r.out, steps);
+                        r.failure =
+                            step_range(params, &c, input, start, &mut r.out, steps, &mut scratch);
                     }
                 };
                 pool.run(&job);
@@ -539,7 +591,7 @@ struct Range<'a> {
 /// row-major (12 entries per row).
 struct Out<'a> {
     soa: [&'a mut [f64]; 12],
-    rows: Option<&'a mut [f64]>,
+    rows: Option<&'a mut [MaybeUninit<f64>]>,
 }
 
 impl Out<'_> {
@@ -593,16 +645,17 @@ fn step_range(
     start: usize,
     out: &mut Out<'_>,
     steps: usize,
+    scratch: &mut Scratch,
 ) -> Option<RowFailure> {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of a
             // `#[target_feature(enable = "avx2")]` function.
-            return unsafe { step_range_avx2(params, c, input, start, out, steps) };
+            return unsafe { step_range_avx2(params, c, input, start, out, steps, scratch) };
         }
     }
-    step_range_body(params, c, input, start, out, steps)
+    step_range_body(params, c, input, start, out, steps, scratch)
 }
 
 /// [`step_range_body`] compiled for AVX2 (4 `f64` lanes per instruction instead of SSE2's 2).
@@ -616,8 +669,9 @@ fn step_range_avx2(
     start: usize,
     out: &mut Out<'_>,
     steps: usize,
+    scratch: &mut Scratch,
 ) -> Option<RowFailure> {
-    step_range_body(params, c, input, start, out, steps)
+    step_range_body(params, c, input, start, out, steps, scratch)
 }
 
 /// The chunk loop: each chunk is loaded once, stepped `steps` times in lane arrays and stored.
@@ -629,18 +683,11 @@ fn step_range_body(
     start: usize,
     out: &mut Out<'_>,
     steps: usize,
+    scratch: &mut Scratch,
 ) -> Option<RowFailure> {
     let len = out.len();
     let mut failure: Option<RowFailure> = None;
-    let mut stages = Stages {
-        k1: [[0.0; LANES]; 12],
-        k2: [[0.0; LANES]; 12],
-        k3: [[0.0; LANES]; 12],
-        k4: [[0.0; LANES]; 12],
-        s: [[0.0; LANES]; 12],
-    };
-    // The chunk's state before and after a sub-step, alternating (no copy between steps).
-    let mut bufs: [Block; 2] = [[[0.0; LANES]; 12]; 2];
+    let Scratch { stages, bufs } = scratch;
     let mut base = 0;
     while base < len {
         // After a failure at sub-step j in a lower chunk, only a failure before j can come
@@ -678,13 +725,13 @@ fn step_range_body(
         let inputs_ok = inputs_in_range(&u, &m);
         let mut failed = None;
         for sub_step in 0..limit {
-            let [a, b] = &mut bufs;
+            let [a, b] = &mut *bufs;
             let (x, next) = if sub_step % 2 == 0 {
                 (&*a, b)
             } else {
                 (&*b, a)
             };
-            let flagged = rk4_lanes(c, x, &u, &m, inputs_ok, &mut stages, next);
+            let flagged = rk4_lanes(c, x, &u, &m, inputs_ok, stages, next);
             if flagged != 0 {
                 // Rare: recompute the flagged lanes with the scalar step (in lane order, so the
                 // first error is the chunk's lowest failing row at this sub-step).
@@ -738,7 +785,7 @@ fn step_range_body(
                     .enumerate()
                 {
                     for k in 0..12 {
-                        row[k] = x[k][r];
+                        row[k] = MaybeUninit::new(x[k][r]);
                     }
                 }
             }
@@ -971,6 +1018,46 @@ mod tests {
     #[test]
     fn rows_equal_scalar_rk4_bit_for_bit_on_several_threads() {
         compare_over_steps(3 * MIN_VEHICLES_PER_THREAD + 5, 20, 3, 2);
+    }
+
+    #[test]
+    fn rows_equal_scalar_rk4_bit_for_bit_on_two_threads_one_step_per_call() {
+        // The benchmark's case: n = 4096 on 2 threads, one step per call, the returned rows
+        // written during the step into a buffer that starts uninitialized. Calls follow each
+        // other at once (the worker still spinning) or after a pause longer than the spin (the
+        // worker parked): both wake-ups must hand out every range exactly once.
+        let p = Params::default();
+        let n = 4096;
+        let mut rng = Rng::new(4);
+        let mut rows: Vec<State> = (0..n).map(|_| mild_state(&mut rng)).collect();
+        let mut b = batch_of(p, &rows);
+        b.set_threads(NonZeroUsize::new(2).unwrap());
+        let mut u = vec![0.0; n];
+        let mut m = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let mut out = vec![MaybeUninit::<f64>::uninit(); 12 * n];
+        for call in 0..12 {
+            for i in 0..n {
+                u[i] = rng.uniform_range(0.0, 25.0);
+                for axis in &mut m {
+                    axis[i] = rng.uniform_range(-0.05, 0.05);
+                }
+                let mi = Vector3::new(m[0][i], m[1][i], m[2][i]);
+                rows[i] = scalar(&p, &rows[i], u[i], &mi).unwrap();
+            }
+            if call % 3 == 2 {
+                std::thread::sleep(4 * pool::SPIN);
+            }
+            b.step_n_rows_uninit(&u, [&m[0], &m[1], &m[2]], NonZeroUsize::MIN, &mut out)
+                .unwrap();
+            assert_rows_bitwise(&b, &rows, call);
+            for (i, want) in rows.iter().enumerate() {
+                for k in 0..12 {
+                    // SAFETY: a successful step wrote every entry.
+                    let got = unsafe { out[12 * i + k].assume_init() };
+                    assert_eq!(got.to_bits(), want[k].to_bits(), "call {call}, row {i}");
+                }
+            }
+        }
     }
 
     /// `calls` calls of `step_n(steps)` with random inputs against the scalar step repeated

@@ -1,5 +1,5 @@
-//! The worker threads of a multi-threaded [`super::BatchSim`]: started once, parked on a condition
-//! variable between calls, woken per call, joined on drop. std only.
+//! The worker threads of a multi-threaded [`super::BatchSim`]: started once, woken per call, joined
+//! on drop. std only.
 //!
 //! A call ([`Pool::run`]) publishes one job, a `Fn(part)` borrowed from the caller's stack; the
 //! calling thread runs part 0 and worker `w` part `w + 1`, and `run` returns only when every worker
@@ -8,11 +8,33 @@
 //! and re-raised on the calling thread, as `std::thread::scope` does. Nothing here waits without a
 //! matching wake-up: a worker only waits for a new job or shutdown, the caller only for workers
 //! that were handed a job, and every worker hands its part back whether it returned or panicked.
+//!
+//! **Waking.** A call of the batch at n = 4096, one step, takes ≈ 0.2 ms; parking a worker on a
+//! condition variable and waking it again (two futex system calls and a reschedule, more in a
+//! VM) costs tens of µs of that, and the caller used to park the same way for the last worker.
+//! So both sides first spin for a bounded time ([`SPIN`], 50 µs) on an atomic before they park:
+//! a worker that finished a job watches the job counter, and a job published within 50 µs (the
+//! next call of a loop that steps the batch, after the Python code between two calls) starts at
+//! once; the caller watches the count of unfinished parts. Only after the spin does a thread
+//! park (on the same mutex and condition variables as before, so no wake-up can be lost), and
+//! the other side makes the `notify` system call only if someone is parked. An idle batch
+//! therefore costs at most 50 µs of one core after each call, never more.
 
 use std::any::Any;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How long a thread spins on an atomic before it parks: a worker waiting for the next job, the
+/// caller waiting for the workers' last parts. Short enough that an idle batch burns at most this
+/// much of a core after a call; long enough to cover the Python code between two calls of a loop
+/// (≈ 10–20 µs) and the last unit of work of a call (one range of 256 rows, ≈ 20 µs per step).
+pub(super) const SPIN: Duration = Duration::from_micros(50);
+
+/// Spins between two reads of the clock while spinning (a read costs ≈ 20–50 ns in a VM).
+const SPINS_PER_CLOCK_READ: u32 = 32;
 
 /// A job: part index → work. The lifetime is erased while it is published (see [`Pool::run`]).
 type Job<'a> = dyn Fn(usize) + Sync + 'a;
@@ -34,16 +56,25 @@ impl std::fmt::Debug for Pool {
     }
 }
 
+/// An atomic on a cache line of its own: the spinning threads read it in a loop, and must not
+/// slow down writes to the neighbouring fields.
+#[repr(align(64))]
+struct Padded<T>(T);
+
 struct Shared {
     state: Mutex<State>,
-    /// Signalled when a job is published or on shutdown.
+    /// Signalled when a job is published or on shutdown, if a worker is parked.
     wake: Condvar,
-    /// Signalled when the last worker hands its part back.
+    /// Signalled when the last worker hands its part back, if the caller is parked.
     done: Condvar,
+    /// `State::generation`, readable without the lock (written under it, with `Release`).
+    generation: Padded<AtomicU64>,
+    /// `State::pending`, readable without the lock (written under it, with `Release`).
+    pending: Padded<AtomicUsize>,
 }
 
 struct State {
-    /// Incremented per published job; each worker runs a job once.
+    /// Incremented per published job (and on shutdown); each worker runs a job once.
     generation: u64,
     /// The current job, valid until `pending` drops to 0.
     job: Option<JobPtr>,
@@ -52,6 +83,10 @@ struct State {
     /// The first panic of a worker in the current job.
     panic: Option<Box<dyn Any + Send>>,
     shutdown: bool,
+    /// Workers parked on `wake`.
+    parked_workers: usize,
+    /// Whether the caller is parked on `done`.
+    caller_parked: bool,
 }
 
 /// A published job: a pointer to the caller's closure with its lifetime erased.
@@ -68,6 +103,22 @@ fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
+/// Spins until `done()` or for [`SPIN`]; whether `done()` became true.
+fn spin_until(done: impl Fn() -> bool) -> bool {
+    let start = Instant::now();
+    loop {
+        for _ in 0..SPINS_PER_CLOCK_READ {
+            if done() {
+                return true;
+            }
+            std::hint::spin_loop();
+        }
+        if start.elapsed() >= SPIN {
+            return done();
+        }
+    }
+}
+
 impl Pool {
     /// Starts `workers` threads; `None` if `workers` is 0 or the OS refuses a thread (any
     /// started ones are shut down again).
@@ -82,9 +133,13 @@ impl Pool {
                 pending: 0,
                 panic: None,
                 shutdown: false,
+                parked_workers: 0,
+                caller_parked: false,
             }),
             wake: Condvar::new(),
             done: Condvar::new(),
+            generation: Padded(AtomicU64::new(0)),
+            pending: Padded(AtomicUsize::new(0)),
         });
         let mut pool = Self {
             shared,
@@ -125,14 +180,25 @@ impl Pool {
         // part unwinds) waits for `pending == 0` and withdraws the job before `run` returns, so
         // no worker touches `job` after its borrow ends.
         let ptr = JobPtr(unsafe { std::mem::transmute::<&Job<'_>, &'static Job<'static>>(job) });
-        {
+        let parked = {
             let mut s = lock(&self.shared.state);
             s.generation = s.generation.wrapping_add(1);
             s.job = Some(ptr);
             s.pending = self.handles.len();
             s.panic = None;
+            self.shared
+                .pending
+                .0
+                .store(self.handles.len(), Ordering::Release);
+            self.shared
+                .generation
+                .0
+                .store(s.generation, Ordering::Release);
+            s.parked_workers > 0
+        };
+        if parked {
+            self.shared.wake.notify_all();
         }
-        self.shared.wake.notify_all();
         let finish = Finish(&self.shared);
         job(0);
         let panic = finish.wait();
@@ -161,10 +227,14 @@ impl Drop for Finish<'_> {
 }
 
 fn wait_all(shared: &Shared) -> Option<Box<dyn Any + Send>> {
+    // The workers' last parts usually end within the spin; the lock below then is uncontended.
+    spin_until(|| shared.pending.0.load(Ordering::Acquire) == 0);
     let mut s = lock(&shared.state);
     while s.pending > 0 {
+        s.caller_parked = true;
         s = shared.done.wait(s).unwrap_or_else(PoisonError::into_inner);
     }
+    s.caller_parked = false;
     s.job = None;
     s.panic.take()
 }
@@ -172,10 +242,14 @@ fn wait_all(shared: &Shared) -> Option<Box<dyn Any + Send>> {
 fn worker(shared: &Shared, part: usize) {
     let mut seen = 0u64;
     loop {
+        // A job published soon after the last one (a loop of calls) is seen here, unparked.
+        spin_until(|| shared.generation.0.load(Ordering::Acquire) != seen);
         let job = {
             let mut s = lock(&shared.state);
             while s.generation == seen && !s.shutdown {
+                s.parked_workers += 1;
                 s = shared.wake.wait(s).unwrap_or_else(PoisonError::into_inner);
+                s.parked_workers -= 1;
             }
             if s.shutdown {
                 return;
@@ -194,7 +268,8 @@ fn worker(shared: &Shared, part: usize) {
             s.panic.get_or_insert(p);
         }
         s.pending -= 1;
-        if s.pending == 0 {
+        shared.pending.0.store(s.pending, Ordering::Release);
+        if s.pending == 0 && s.caller_parked {
             shared.done.notify_all();
         }
     }
@@ -210,7 +285,16 @@ impl Drop for Pool {
             }
             return;
         }
-        lock(&self.shared.state).shutdown = true;
+        {
+            let mut s = lock(&self.shared.state);
+            s.shutdown = true;
+            // Ends the spin of a worker that just finished a job.
+            s.generation = s.generation.wrapping_add(1);
+            self.shared
+                .generation
+                .0
+                .store(s.generation, Ordering::Release);
+        }
         self.shared.wake.notify_all();
         for h in self.handles.drain(..) {
             // A worker never panics outside `catch_unwind`; there is nothing to report.
@@ -236,6 +320,33 @@ mod tests {
         }
         for (i, c) in counts.iter().enumerate() {
             assert_eq!(c.load(Ordering::Relaxed), 2000, "part {i}");
+        }
+    }
+
+    #[test]
+    fn parked_and_spinning_workers_both_take_the_next_job() {
+        // Calls at once after each other (workers spinning), after a pause beyond the spin
+        // (workers parked on the condition variable), and with a part that outlasts the
+        // caller's spin (the caller parks): every part runs once per call either way.
+        let pool = Pool::new(2).expect("threads");
+        let counts: Vec<AtomicUsize> = (0..3).map(|_| AtomicUsize::new(0)).collect();
+        for call in 0..30 {
+            if call % 3 == 1 {
+                std::thread::sleep(4 * SPIN);
+            }
+            pool.run(&|i| {
+                if call % 5 == 0 && i == 2 {
+                    std::thread::sleep(3 * SPIN);
+                }
+                counts[i].fetch_add(1, Ordering::Relaxed);
+            });
+            for (i, c) in counts.iter().enumerate() {
+                assert_eq!(
+                    c.load(Ordering::Relaxed),
+                    call + 1,
+                    "part {i} after call {call}"
+                );
+            }
         }
     }
 

@@ -11,11 +11,13 @@
 //! L1 cache for all of them, so memory is touched once per call, not once per step. Nothing is
 //! allocated per step on one thread.
 //!
-//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges of
-//! [`SHARE_ROWS`], which the calling thread and a pool of worker threads (started once per batch,
-//! parked between calls) take in turn until none is left, so a thread the OS delays on a busy
-//! machine does less work instead of holding up the others. The pool is shut down (its threads
-//! joined) when the batch is dropped.
+//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges that
+//! shrink towards the end (guided scheduling: each a share of the rows still left, down to
+//! [`MIN_SHARE_ROWS`]), which the calling thread and a pool of worker threads (started once per
+//! batch, spinning briefly and then parked between calls) take in turn until none is left, so a
+//! thread the OS delays on a busy machine does less work instead of holding up the others, and
+//! the last range to finish is short. The pool is shut down (its threads joined) when the batch
+//! is dropped.
 //!
 //! **Each row is bit for bit [`crate::integrate::rk4_step`] of [`crate::model::deriv`]**, the step
 //! of `quadrs.Simulator`: the lane code performs the same IEEE-754 operations in the same order
@@ -26,10 +28,11 @@
 //! [`crate::trig::sin_cos`] and the lanes run the same code vectorized, so nothing in a step
 //! stays scalar.
 //!
-//! Errors are the scalar step's: a lane whose stage input is not finite, too large to be summed
-//! safely, or at the Euler singularity is flagged by a cheap conservative test (branch-free lane
-//! masks), and the flagged row is recomputed by the scalar step itself, so the error (or, for a
-//! false alarm, the result) is exactly the scalar one, tagged with the row index. A failed call
+//! Errors are the scalar step's: the lanes evaluate the scalar step's own tests of each stage
+//! input (`model::check_finite`'s sum of the state and inputs, in its order, and the
+//! pitch bound of [`crate::kinematics::check_pitch`]) as branch-free lane masks, so exactly the
+//! rows the scalar step rejects are flagged; a flagged row is recomputed by the scalar step
+//! itself, so the error is exactly the scalar one, tagged with the row index. A failed call
 //! leaves the batch unchanged.
 
 #![allow(
@@ -70,17 +73,23 @@ pub const MAX_VEHICLES: usize = 100_000_000;
 /// for it costs several µs, the time of a few hundred vehicle-steps.
 pub const MIN_VEHICLES_PER_THREAD: usize = 1024;
 
-/// Rows per unit of work on several threads (16 chunks): small enough that a delayed thread
-/// costs little, large enough that taking a unit (an atomic increment, an uncontended lock, the
-/// stage buffers) is noise next to stepping it (≥ 15 µs).
-const SHARE_ROWS: usize = 16 * LANES;
+/// The shortest unit of work on several threads (4 chunks, ≈ 5 µs of one step on one core): the
+/// most a thread can be left waiting for the last range of a call. Taking a unit (an atomic
+/// increment, an uncontended lock) costs ≈ 0.1 µs.
+const MIN_SHARE_ROWS: usize = 4 * LANES;
+
+/// Rows of the next unit of work of a step on `parts` threads with `left` rows not yet handed
+/// out: a `1/(2·parts)` share of them in whole chunks, at least [`MIN_SHARE_ROWS`] (and at most
+/// `left`). The split depends on `n` and `parts` only, never on timing.
+fn share_rows(left: usize, parts: usize) -> usize {
+    (left / (2 * parts))
+        .next_multiple_of(LANES)
+        .max(MIN_SHARE_ROWS)
+        .min(left)
+}
 
 /// |θ| must stay below this [rad]: the bound of [`crate::kinematics::check_pitch`].
 const PITCH_LIMIT: f64 = std::f64::consts::FRAC_PI_2 - SINGULARITY_MARGIN;
-
-/// Entries with |v| above this are handed to the scalar step: 16 such values (state, u, M) sum to
-/// less than `f64::MAX`, so an unflagged lane can never trip the scalar overflow test.
-const MAGNITUDE_LIMIT: f64 = 1e300;
 
 /// A batch step that failed: which vehicle, and the scalar step's error for it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -519,15 +528,14 @@ impl BatchSim {
                 &mut Scratch::new(),
             ),
             Some(pool) => {
-                // Contiguous ranges of SHARE_ROWS rows (whole chunks but the last), handed out
+                // Contiguous ranges of shrinking length (whole chunks but the last), handed out
                 // in row order to whichever thread asks next: a thread the OS delays does less,
                 // instead of the others waiting for it.
-                let mut ranges: Vec<std::sync::Mutex<Range<'_>>> =
-                    Vec::with_capacity(n.div_ceil(SHARE_ROWS));
+                let mut ranges: Vec<std::sync::Mutex<Range<'_>>> = Vec::new();
                 let mut rest = out;
                 let mut start = 0;
                 while start < n {
-                    let len = SHARE_ROWS.min(n - start);
+                    let len = share_rows(n - start, parts);
                     let (head, tail) = rest.split_at(len);
                     ranges.push(std::sync::Mutex::new(Range {
                         start,
@@ -722,7 +730,7 @@ fn step_range_body(
                 m[k][..lanes].copy_from_slice(&input.m[k][row0..row0 + lanes]);
             }
         }
-        let inputs_ok = inputs_in_range(&u, &m);
+        let m_sum = moment_sums(&m);
         let mut failed = None;
         for sub_step in 0..limit {
             let [a, b] = &mut *bufs;
@@ -731,7 +739,7 @@ fn step_range_body(
             } else {
                 (&*b, a)
             };
-            let flagged = rk4_lanes(c, x, &u, &m, inputs_ok, stages, next);
+            let flagged = rk4_lanes(c, x, &u, &m, &m_sum, stages, next);
             if flagged != 0 {
                 // Rare: recompute the flagged lanes with the scalar step (in lane order, so the
                 // first error is the chunk's lowest failing row at this sub-step).
@@ -803,17 +811,15 @@ fn lane_array(s: &[f64]) -> [f64; LANES] {
     a
 }
 
-/// Lanes whose inputs u and M are small enough for the lane kernel (see [`MAGNITUDE_LIMIT`]).
+/// `M.sum()` per lane, as [`crate::model::check_finite`] sums it (nalgebra folds from +0): the
+/// inputs are held over the call, so this part of its test is summed once per chunk.
 #[inline(always)]
-fn inputs_in_range(u: &[f64; LANES], m: &[[f64; LANES]; 3]) -> [bool; LANES] {
-    let mut ok = [false; LANES];
+fn moment_sums(m: &[[f64; LANES]; 3]) -> [f64; LANES] {
+    let mut sum = [0.0; LANES];
     for i in 0..LANES {
-        ok[i] = (u[i].abs() <= MAGNITUDE_LIMIT)
-            & (m[0][i].abs() <= MAGNITUDE_LIMIT)
-            & (m[1][i].abs() <= MAGNITUDE_LIMIT)
-            & (m[2][i].abs() <= MAGNITUDE_LIMIT);
+        sum[i] = ((0.0 + m[0][i]) + m[1][i]) + m[2][i];
     }
-    ok
+    sum
 }
 
 /// The scalar step that `quadrs.Simulator` takes (the reference each row must equal).
@@ -828,26 +834,27 @@ fn scalar_step(
 }
 
 /// RK4 of eq. (13) on one chunk, in the operation order of [`crate::integrate::rk4_step`].
-/// `ok` marks the lanes whose inputs are in range. Returns a bit mask of lanes whose stage
-/// inputs need the scalar step's checks.
+/// `m_sum` is [`moment_sums`] of `m`. Returns a bit mask of the lanes that the scalar step
+/// rejects (at some stage input).
 #[inline(always)]
 fn rk4_lanes(
     c: &Consts,
     x: &Block,
     u: &[f64; LANES],
     m: &[[f64; LANES]; 3],
-    mut ok: [bool; LANES],
+    m_sum: &[f64; LANES],
     stages: &mut Stages,
     next: &mut Block,
 ) -> u32 {
     let Stages { k1, k2, k3, k4, s } = stages;
-    deriv_lanes(c, x, u, m, k1, &mut ok);
+    let mut ok = [true; LANES];
+    deriv_lanes(c, x, u, m, m_sum, k1, &mut ok);
     axpy(x, k1, c.h2, s);
-    deriv_lanes(c, s, u, m, k2, &mut ok);
+    deriv_lanes(c, s, u, m, m_sum, k2, &mut ok);
     axpy(x, k2, c.h2, s);
-    deriv_lanes(c, s, u, m, k3, &mut ok);
+    deriv_lanes(c, s, u, m, m_sum, k3, &mut ok);
     axpy(x, k3, c.dt, s);
-    deriv_lanes(c, s, u, m, k4, &mut ok);
+    deriv_lanes(c, s, u, m, m_sum, k4, &mut ok);
     // x + (k1 + (k2 + k3)·2 + k4)·(dt/6), as nalgebra evaluates it element by element.
     for k in 0..12 {
         for i in 0..LANES {
@@ -871,23 +878,28 @@ fn axpy(x: &Block, k: &Block, h: f64, out: &mut Block) {
     }
 }
 /// eq. (13) on one chunk: `d = ζ̇(x, u, M)`, in the operation order of
-/// [`crate::model::deriv`]. Clears `ok` for lanes that [`crate::model::deriv`] might reject.
+/// [`crate::model::deriv`]. Clears `ok` for exactly the lanes that [`crate::model::deriv`]
+/// rejects (`m_sum` is [`moment_sums`] of `m`).
 #[inline(always)]
 fn deriv_lanes(
     c: &Consts,
     x: &Block,
     u: &[f64; LANES],
     m: &[[f64; LANES]; 3],
+    m_sum: &[f64; LANES],
     d: &mut Block,
     ok: &mut [bool; LANES],
 ) {
-    // Conservative version of model::check_finite and kinematics::check_pitch.
+    // model::check_finite: x.sum() + u + M.sum() + F.sum() is finite, summed in its order (the
+    // zero external force adds +0, which changes no sum's finiteness); and
+    // kinematics::check_pitch: θ finite and |θ| < the limit (false for NaN).
     for i in 0..LANES {
-        let mut fine = x[state::THETA][i].abs() < PITCH_LIMIT;
+        let mut sum = 0.0;
         for k in 0..12 {
-            fine &= x[k][i].abs() <= MAGNITUDE_LIMIT;
+            sum += x[k][i];
         }
-        ok[i] &= fine;
+        let sum = (sum + u[i]) + m_sum[i];
+        ok[i] &= sum.is_finite() & (x[state::THETA][i].abs() < PITCH_LIMIT);
     }
     let mut sf = [0.0; LANES];
     let mut cf = [0.0; LANES];
@@ -1018,6 +1030,49 @@ mod tests {
     #[test]
     fn rows_equal_scalar_rk4_bit_for_bit_on_several_threads() {
         compare_over_steps(3 * MIN_VEHICLES_PER_THREAD + 5, 20, 3, 2);
+    }
+
+    #[test]
+    fn shares_cover_the_rows_in_whole_chunks_and_shrink_to_the_minimum() {
+        for (n, parts) in [
+            (4096, 2),
+            (2051, 2),
+            (3 * 1024 + 5, 3),
+            (100_000, 4),
+            (1024, 1),
+        ] {
+            let mut lens = Vec::new();
+            let mut start = 0;
+            while start < n {
+                let len = share_rows(n - start, parts);
+                assert!(len > 0);
+                lens.push(len);
+                start += len;
+            }
+            assert_eq!(start, n);
+            let (last, whole) = lens.split_last().unwrap();
+            assert!(*last <= MIN_SHARE_ROWS.max(n - whole.iter().sum::<usize>()));
+            for w in whole.windows(2) {
+                assert!(w[1] <= w[0], "{lens:?}");
+            }
+            for len in whole {
+                assert!(len % LANES == 0 && *len >= MIN_SHARE_ROWS, "{lens:?}");
+            }
+        }
+        // The benchmark's case: 14 units, the last of them short.
+        let mut lens = Vec::new();
+        let mut left = 4096;
+        while left > 0 {
+            let len = share_rows(left, 2);
+            lens.push(len);
+            left -= len;
+        }
+        assert_eq!(
+            lens,
+            [
+                1024, 768, 576, 432, 336, 240, 192, 144, 96, 80, 64, 64, 64, 16
+            ]
+        );
     }
 
     #[test]
@@ -1338,7 +1393,7 @@ mod tests {
             }
             let mut d: Block = [[0.0; LANES]; 12];
             let mut ok = [true; LANES];
-            deriv_lanes(&c, &x, &u, &m, &mut d, &mut ok);
+            deriv_lanes(&c, &x, &u, &m, &moment_sums(&m), &mut d, &mut ok);
             for (i, (s, ui, mi)) in chunk.iter().enumerate() {
                 let want = crate::model::deriv(&p, s, *ui, mi).unwrap();
                 for k in 0..12 {
@@ -1471,9 +1526,81 @@ mod tests {
     }
 
     #[test]
-    fn huge_but_finite_rows_take_the_scalar_path_and_match_it() {
-        // 1e301 trips the conservative magnitude flag; the scalar step accepts it, and so must
-        // the batch, with the scalar result. 1e308 twice overflows the scalar sum: its error.
+    fn the_lane_flags_are_exactly_the_rows_the_scalar_step_rejects() {
+        // Rows with a few entries (state, u or M) of any magnitude up to f64::MAX, infinities
+        // and NaN, so that the scalar step's sum overflows in some summation orders and not in
+        // others: each row, alone in a batch (a chunk padded with zero lanes), is accepted with
+        // the scalar step's bits or rejected with its error.
+        let p = Params::default();
+        let mut rng = Rng::new(77);
+        let mut accepted_huge = 0;
+        let mut rejected = 0;
+        for _ in 0..6000 {
+            let mut v = [0.0; 16];
+            for (k, e) in v.iter_mut().enumerate() {
+                *e = match k {
+                    state::THETA => rng.uniform_range(-1.0, 1.0),
+                    12 => rng.uniform_range(0.0, 20.0),
+                    _ => rng.uniform_range(-2.0, 2.0),
+                };
+            }
+            for _ in 0..=((rng.uniform() * 3.0) as usize) {
+                let k = ((rng.uniform() * 16.0) as usize).min(15);
+                let sign = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                let r = rng.uniform();
+                v[k] = sign
+                    * if r < 0.7 {
+                        10f64.powf(rng.uniform_range(300.0, 308.25))
+                    } else if r < 0.85 {
+                        f64::MAX
+                    } else if r < 0.95 {
+                        f64::INFINITY
+                    } else {
+                        f64::NAN
+                    };
+            }
+            let row = State::from_fn(|k, _| v[k]);
+            let (u, m) = (v[12], Vector3::new(v[13], v[14], v[15]));
+            let want = scalar(&p, &row, u, &m);
+            let mut b = batch_of(p, &[row]);
+            let got = b.step(&[u], [&[m[0]], &[m[1]], &[m[2]]]);
+            match want {
+                Ok(s) => {
+                    assert_eq!(got, Ok(()), "{row:?}, u {u}, M {m:?}");
+                    accepted_huge += usize::from(v.iter().any(|e| e.abs() > 1e300));
+                    for k in 0..12 {
+                        let (g, w) = (b.row(0)[k], s[k]);
+                        assert!(
+                            g.to_bits() == w.to_bits() || (g.is_nan() && w.is_nan()),
+                            "entry {k}: batch {g} vs scalar {w} for {row:?}"
+                        );
+                    }
+                }
+                Err(source) => {
+                    rejected += 1;
+                    assert_eq!(
+                        got,
+                        Err(BatchError::Row {
+                            row: 0,
+                            sub_step: 0,
+                            source
+                        }),
+                        "{row:?}, u {u}, M {m:?}"
+                    );
+                }
+            }
+        }
+        // Both outcomes are well represented.
+        assert!(
+            accepted_huge > 500 && rejected > 500,
+            "{accepted_huge} {rejected}"
+        );
+    }
+
+    #[test]
+    fn huge_but_finite_rows_match_the_scalar_step_and_its_overflow_error() {
+        // 1e301 is accepted by the scalar step, and so must it be by the batch, with the scalar
+        // result. 1e308 twice overflows the scalar sum: its error.
         let p = Params::default();
         let mut rows = vec![State::zeros(); 5];
         rows[2][state::X] = 1e301;

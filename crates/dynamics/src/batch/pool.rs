@@ -18,7 +18,9 @@
 //! once; the caller watches the count of unfinished parts. Only after the spin does a thread
 //! park (on the same mutex and condition variables as before, so no wake-up can be lost), and
 //! the other side makes the `notify` system call only if someone is parked. An idle batch
-//! therefore costs at most 50 µs of one core after each call, never more.
+//! therefore costs at most 50 µs of one core after each call, never more. After the first 10 µs
+//! the spinner yields the core between two looks, so on an overloaded machine it does not keep
+//! the thread it waits for (or anyone else) from running.
 
 use std::any::Any;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
@@ -32,6 +34,11 @@ use std::time::{Duration, Instant};
 /// much of a core after a call; long enough to cover the Python code between two calls of a loop
 /// (≈ 10–20 µs) and the last unit of work of a call (one range of 256 rows, ≈ 20 µs per step).
 pub(super) const SPIN: Duration = Duration::from_micros(50);
+
+/// The first part of [`SPIN`], spent on `pause` instructions only; for the rest a spinning
+/// thread yields the core between two looks (`sched_yield`: returns at once on an idle machine,
+/// but on an overloaded one lets the thread that the spinner waits for run instead).
+const SPIN_WITHOUT_YIELDING: Duration = Duration::from_micros(10);
 
 /// Spins between two reads of the clock while spinning (a read costs ≈ 20–50 ns in a VM).
 const SPINS_PER_CLOCK_READ: u32 = 32;
@@ -113,8 +120,12 @@ fn spin_until(done: impl Fn() -> bool) -> bool {
             }
             std::hint::spin_loop();
         }
-        if start.elapsed() >= SPIN {
+        let spun = start.elapsed();
+        if spun >= SPIN {
             return done();
+        }
+        if spun >= SPIN_WITHOUT_YIELDING {
+            std::thread::yield_now();
         }
     }
 }

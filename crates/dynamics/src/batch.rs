@@ -11,13 +11,13 @@
 //! L1 cache for all of them, so memory is touched once per call, not once per step. Nothing is
 //! allocated per step on one thread.
 //!
-//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges that
-//! shrink towards the end (guided scheduling: each a share of the rows still left, down to
-//! [`MIN_SHARE_ROWS`]), which the calling thread and a pool of worker threads (started once per
-//! batch, spinning briefly and then parked between calls) take in turn until none is left, so a
-//! thread the OS delays on a busy machine does less work instead of holding up the others, and
-//! the last range to finish is short. The pool is shut down (its threads joined) when the batch
-//! is dropped.
+//! On several threads ([`BatchSim::set_threads`]) the rows are split into contiguous ranges of at
+//! most [`MAX_SHARE_ROWS`] that shrink towards the end (guided scheduling: each a share of the
+//! rows still left, down to [`MIN_SHARE_ROWS`]), which the calling thread and a pool of worker
+//! threads (started once per batch, spinning briefly and then parked between calls) take in turn
+//! until none is left, so a thread the OS delays on a busy machine does less work instead of
+//! holding up the others, and the last range to finish is short. The pool is shut down (its
+//! threads joined) when the batch is dropped.
 //!
 //! **Each row is bit for bit [`crate::integrate::rk4_step`] of [`crate::model::deriv`]**, the step
 //! of `quadrs.Simulator`: the lane code performs the same IEEE-754 operations in the same order
@@ -78,13 +78,18 @@ pub const MIN_VEHICLES_PER_THREAD: usize = 1024;
 /// increment, an uncontended lock) costs ≈ 0.1 µs.
 const MIN_SHARE_ROWS: usize = 4 * LANES;
 
+/// The longest unit of work on several threads (16 chunks, ≈ 20 µs of one step on one core): a
+/// thread that the OS preempts while it holds a unit keeps the others waiting at most that long.
+const MAX_SHARE_ROWS: usize = 16 * LANES;
+
 /// Rows of the next unit of work of a step on `parts` threads with `left` rows not yet handed
-/// out: a `1/(2·parts)` share of them in whole chunks, at least [`MIN_SHARE_ROWS`] (and at most
-/// `left`). The split depends on `n` and `parts` only, never on timing.
+/// out: a `1/(2·parts)` share of them in whole chunks, within [`MIN_SHARE_ROWS`] ..=
+/// [`MAX_SHARE_ROWS`] (and at most `left`). The split depends on `n` and `parts` only, never on
+/// timing.
 fn share_rows(left: usize, parts: usize) -> usize {
     (left / (2 * parts))
         .next_multiple_of(LANES)
-        .max(MIN_SHARE_ROWS)
+        .clamp(MIN_SHARE_ROWS, MAX_SHARE_ROWS)
         .min(left)
 }
 
@@ -1056,10 +1061,11 @@ mod tests {
                 assert!(w[1] <= w[0], "{lens:?}");
             }
             for len in whole {
-                assert!(len % LANES == 0 && *len >= MIN_SHARE_ROWS, "{lens:?}");
+                assert!(len % LANES == 0, "{lens:?}");
+                assert!((MIN_SHARE_ROWS..=MAX_SHARE_ROWS).contains(len), "{lens:?}");
             }
         }
-        // The benchmark's case: 14 units, the last of them short.
+        // The benchmark's case: 13 full units, then shrinking ones.
         let mut lens = Vec::new();
         let mut left = 4096;
         while left > 0 {
@@ -1067,12 +1073,9 @@ mod tests {
             lens.push(len);
             left -= len;
         }
-        assert_eq!(
-            lens,
-            [
-                1024, 768, 576, 432, 336, 240, 192, 144, 96, 80, 64, 64, 64, 16
-            ]
-        );
+        let mut want = vec![MAX_SHARE_ROWS; 13];
+        want.extend([192, 144, 112, 80, 64, 64, 64, 48]);
+        assert_eq!(lens, want);
     }
 
     #[test]

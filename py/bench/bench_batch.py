@@ -96,6 +96,7 @@ def compare_builds(builds: list[list[str]], n: int, repeats: int, rounds: int) -
     """Runs this script once per build per round (fresh interpreters, interleaved) and prints the
     median over the rounds of each figure's per-round median, per build."""
     med: dict[str, dict[str, list[float]]] = {name: {} for name, _ in builds}
+    med_cpu: dict[str, dict[str, list[float]]] = {name: {} for name, _ in builds}
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
@@ -108,16 +109,19 @@ def compare_builds(builds: list[list[str]], n: int, repeats: int, rounds: int) -
                     res = json.load(f)
                 for k, v in res["median_vehicle_steps_per_s"].items():
                     med[name].setdefault(k, []).append(v)
+                for k, v in res["median_vehicle_steps_per_cpu_s"].items():
+                    med_cpu[name].setdefault(k, []).append(v)
     load_after = os.getloadavg()[0]
     first = builds[0][0]
     print(f"n = {n}, {rounds} rounds x {repeats} repeats per build, load average {load_before:.2f} before / {load_after:.2f} after")
-    print("median over rounds of the per-round medians, M vehicle-steps per wall second (ratio to " + first + "):")
-    for k in med[first]:
-        cells = []
-        for name, _ in builds:
-            v = statistics.median(med[name][k])
-            cells.append(f"{name} {v / 1e6:7.2f} ({v / statistics.median(med[first][k]):4.2f}x)")
-        print(f"  {k:28s} " + "   ".join(cells))
+    for what, table in (("wall second", med), ("CPU second of the process", med_cpu)):
+        print(f"median over rounds of the per-round medians, M vehicle-steps per {what} (ratio to {first}):")
+        for k in table[first]:
+            cells = []
+            for name, _ in builds:
+                v = statistics.median(table[name][k])
+                cells.append(f"{name} {v / 1e6:7.2f} ({v / statistics.median(table[first][k]):4.2f}x)")
+            print(f"  {k:28s} " + "   ".join(cells))
 
 
 def main() -> None:

@@ -18,9 +18,9 @@
 //! once; the caller watches the count of unfinished parts. Only after the spin does a thread
 //! park (on the same mutex and condition variables as before, so no wake-up can be lost), and
 //! the other side makes the `notify` system call only if someone is parked. An idle batch
-//! therefore costs at most 50 µs of one core after each call, never more. After the first 10 µs
-//! the spinner yields the core between two looks, so on an overloaded machine it does not keep
-//! the thread it waits for (or anyone else) from running.
+//! therefore costs at most 50 µs of one core after each call, never more. The spinner yields the
+//! core about every µs, so on an overloaded machine it does not keep the thread it waits for (or
+//! anyone else) from running.
 
 use std::any::Any;
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
@@ -35,13 +35,15 @@ use std::time::{Duration, Instant};
 /// (≈ 10–20 µs) and the last unit of work of a call (one range of 256 rows, ≈ 20 µs per step).
 pub(super) const SPIN: Duration = Duration::from_micros(50);
 
-/// The first part of [`SPIN`], spent on `pause` instructions only; for the rest a spinning
-/// thread yields the core between two looks (`sched_yield`: returns at once on an idle machine,
-/// but on an overloaded one lets the thread that the spinner waits for run instead).
-const SPIN_WITHOUT_YIELDING: Duration = Duration::from_micros(10);
-
-/// Spins between two reads of the clock while spinning (a read costs ≈ 20–50 ns in a VM).
-const SPINS_PER_CLOCK_READ: u32 = 32;
+/// Looks at the atomic (with a `pause` between two) before a spinning thread reads the clock and
+/// yields the core (`sched_yield`): ≈ 1 µs. The yield returns at once on an idle machine; on an
+/// overloaded one it lets the thread the spinner waits for run instead of the spinner. Measured
+/// with an ad-hoc harness against the condition-variable-only pool (one worker, 80 µs of work
+/// per part, 15 µs between calls, load ≈ 8 on 2 cores): pure `pause` spinning for the first
+/// 10 µs cost ≈ 20 µs per call whenever both threads shared one core, yielding from the start
+/// cost nothing there, and both cut the overhead per call from 17–23 µs (futex wake-ups) to
+/// 0.4 µs whenever a core was free.
+const SPINS_PER_YIELD: u32 = 32;
 
 /// A job: part index → work. The lifetime is erased while it is published (see [`Pool::run`]).
 type Job<'a> = dyn Fn(usize) + Sync + 'a;
@@ -114,19 +116,16 @@ fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
 fn spin_until(done: impl Fn() -> bool) -> bool {
     let start = Instant::now();
     loop {
-        for _ in 0..SPINS_PER_CLOCK_READ {
+        for _ in 0..SPINS_PER_YIELD {
             if done() {
                 return true;
             }
             std::hint::spin_loop();
         }
-        let spun = start.elapsed();
-        if spun >= SPIN {
+        if start.elapsed() >= SPIN {
             return done();
         }
-        if spun >= SPIN_WITHOUT_YIELDING {
-            std::thread::yield_now();
-        }
+        std::thread::yield_now();
     }
 }
 

@@ -2,7 +2,7 @@
 //! (execve(2), same process id) with `quadd-main` from its own directory, the program that does
 //! the work.
 //!
-//! Why: `quadd-main` links OpenCV (27 shared libraries: ≈ 12 ms from exec to its handlers on
+//! Why: `quadd-main` links OpenCV (27 shared libraries: ≈ 9 ms from exec to its handlers on
 //! an idle machine, tens of ms under load; until the camera moved to the
 //! `quadd-capture` process it was ≈ 240 libraries and 0.1–0.3 s). A signal in that window,
 //! before any handler exists, would kill quadd with no message and no log. A blocked signal is

@@ -17,7 +17,7 @@ use quadd_daemon::{Outcome, run};
 static INSTALL_SIGNAL_HANDLERS_BEFORE_CONSTRUCTORS: extern "C" fn() = install_before_constructors;
 
 extern "C" fn install_before_constructors() {
-    let _ = quadd_daemon::signals::install();
+    let _ = quadd_process::signals::install();
 }
 
 fn main() -> ExitCode {

@@ -111,15 +111,15 @@ impl Default for ProjectedModel {
 }
 
 /// Fitted inward corner bias \[px\].
-pub const FIT_CORNER_BIAS_PX: f64 = 0.161;
+pub const FIT_CORNER_BIAS_PX: f64 = 0.002;
 /// Fitted constant corner noise \[px\].
-pub const FIT_CORNER_STD_PX: f64 = 0.043;
+pub const FIT_CORNER_STD_PX: f64 = 0.040;
 /// Fitted size-dependent corner noise \[px at 100 px side\].
-pub const FIT_CORNER_STD_PER_100PX: f64 = 0.001;
+pub const FIT_CORNER_STD_PER_100PX: f64 = 0.002;
 /// Fitted 50 % detection side \[px\].
-pub const FIT_DETECT_SIDE50_PX: f64 = 11.5;
+pub const FIT_DETECT_SIDE50_PX: f64 = 12.0;
 /// Fitted detection curve width \[px\].
-pub const FIT_DETECT_WIDTH_PX: f64 = 2.25;
+pub const FIT_DETECT_WIDTH_PX: f64 = 2.5;
 /// Visibility border \[px\]: OpenCV's `minDistanceToBorder` default, which the flight stack's
 /// detector keeps (not fitted).
 pub const FIT_BORDER_PX: f64 = 3.0;

@@ -138,16 +138,18 @@ fn a_stack_in_the_attitude_actuation_needs_an_autopilot_in_the_world_and_vice_ve
 /// 21726 samples, was 23141), touchdown error 4.1 mm (was 4.9 mm). The rendered row
 /// re-recorded with it for the detector's border-edge corners (issue 26,
 /// `quadd_vision::edge_refine`; worst pad error on rendered frames 0.32 → 0.04 of the bound):
-/// 21641 samples, touchdown error 4.0616 mm, speed 0.16282 m/s.
+/// 21641 samples, touchdown error 4.0616 mm, speed 0.16282 m/s. The projected row re-recorded
+/// when the projected camera was re-fitted to those corners (inward bias 0.161 → 0.002 px):
+/// 21636 samples, 4.0544 mm, 0.16249 m/s — within 0.01 mm of the rendered landing.
 #[test]
 fn the_default_rotor_actuation_flies_the_seeded_landing_bit_for_bit_as_before() {
     for (camera, fp, samples, err_bits, speed_bits) in [
         (
             CameraModel::Projected,
-            0x98fe_75ec_2fd6_326a_u64,
-            21726,
-            0x3f70_d610_e14d_012e_u64,
-            0x3fc4_b6f0_83ae_f670_u64,
+            0x33de_f5d7_0d1d_5077_u64,
+            21636,
+            0x3f70_9b5a_8db2_1ba9_u64,
+            0x3fc4_cc69_3538_fc59_u64,
         ),
         (
             CameraModel::Rendered,

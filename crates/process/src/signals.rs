@@ -6,14 +6,14 @@
 //! `quadd-main` installs the handler before anything else ([`install`], from its
 //! `.preinit_array`: before the shared libraries' constructors, and again first thing in `main`,
 //! which reports an error), so a signal during the start-up (iceoryx2, the recorder, the
-//! camera) is held until the loop sees it at its first tick, and the log is finished. SIGHUP (the terminal closed) is handled like SIGTERM.
-//! `convert` and `report` poll it too: a stop drops their temporary output (the earlier file
-//! stays) and then [`release`] ends them as the signal would have. Commands that never poll
-//! (`replay`, ...) give the default action back ([`release`]): Ctrl-C ends them at once, as
-//! for any other tool. The dynamic loader's work before that (≈ 9 ms: OpenCV's shared
-//! libraries) is covered by the `quadd` launcher (`crates/daemon/src/launcher.rs`), which execs
-//! `quadd-main` with the three signals blocked: one that arrives then is held, and [`install`] unblocks it
-//! once the handler is in.
+//! camera) is held until the loop sees it at its first tick, and the log is finished. SIGHUP
+//! (the terminal closed) is handled like SIGTERM. `convert` and `report` poll it too: a stop
+//! drops their temporary output (the earlier file stays) and then [`release`] ends them as the
+//! signal would have. Commands that never poll (`replay`, ...) give the default action back
+//! ([`release`]): Ctrl-C ends them at once, as for any other tool. The dynamic loader's work
+//! before that (≈ 9 ms: OpenCV's shared libraries) is covered by the `quadd` launcher
+//! (`crates/daemon/src/launcher.rs`), which execs `quadd-main` with the three signals blocked:
+//! one that arrives then is held, and [`install`] unblocks it once the handler is in.
 
 use std::sync::atomic::{AtomicI32, AtomicU32, Ordering};
 

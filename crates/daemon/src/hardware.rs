@@ -1728,7 +1728,17 @@ pub fn hardware(
         result.mission_met = precision_landed;
     }
     let reached_hover = metrics.transitions.iter().any(|tr| tr.to == Phase::Hover);
-    let safe_landing = result.landed && result.estimator_fault.is_none() && !result.landed_in_place;
+    // A hover landed on request lands as a landing mission would (the one verdict's rule).
+    let safe_landing = quadd_sim::verdict::mission_met(
+        VisionScenario::Landing,
+        &quadd_sim::verdict::Judged {
+            landed: result.landed,
+            landed_in_place: result.landed_in_place,
+            estimator_failed: result.estimator_fault.is_some(),
+            hover_measured: false,
+            final_phase: metrics.final_phase,
+        },
+    );
     let met = !matches!(outcome.stop, StopReason::Failsafe(_))
         && match scenario {
             VisionScenario::Landing => result.mission_met && !land_requested,
